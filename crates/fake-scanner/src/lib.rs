@@ -1,0 +1,3 @@
+//! fake-scanner: a stand-in for a SICK safety scanner (scenes, replay, CoLa2, faults).
+
+#![forbid(unsafe_code)]
