@@ -1,0 +1,494 @@
+//! Reassembly of data-output instances from datagrams, keyed by (source, identification).
+//!
+//! Rules (see `docs/protocol.md`):
+//! - fragments are placed by their offset, not by arrival order;
+//! - a scan is emitted only when every byte of its announced total length is present;
+//! - an exact duplicate (same offset, length and bytes) is ignored, also after completion
+//!   (SICK's driver never completes a scan once a duplicate arrived);
+//! - a fragment that overlaps another differently, carries different bytes for the same range, or
+//!   disagrees on the total length or protocol version rejects the whole scan; later fragments of
+//!   a rejected scan are rejected too until it times out;
+//! - incomplete scans leave only through [`Reassembler::expire`], which reports them (SICK's
+//!   driver keeps them forever);
+//! - scans in flight, bytes per scan and fragments per scan are capped by [`Limits`].
+//!
+//! The reassembler is sans-IO: the caller passes `now`, a monotonic time since any epoch of its
+//! choosing (the daemon's elapsed time, or capture timestamps), and should call `expire(now)`
+//! regularly (e.g. before every `push`) so that stale scans free their slot.
+
+use std::collections::{HashMap, VecDeque};
+use std::hash::Hash;
+use std::time::Duration;
+
+use bytes::Bytes;
+use thiserror::Error;
+
+use crate::datagram::{DatagramError, parse_datagram};
+
+/// Default cap on scans in flight: two scanners × four channels × two overlapping instances.
+pub const DEFAULT_MAX_IN_FLIGHT: usize = 16;
+/// Default cap on one instance's total length: the block table's u16 offsets and sizes cannot
+/// address past 65 535 + 65 535 bytes, so nothing larger is a meaningful instance.
+pub const DEFAULT_MAX_SCAN_BYTES: u32 = 131_072;
+/// Default cap on fragments per scan: a 131 072-byte instance in 1436-byte fragments needs 92.
+pub const DEFAULT_MAX_FRAGMENTS: usize = 128;
+/// Default time a scan may take to complete, measured from its first fragment: the scanner sends
+/// all fragments within one 30 ms cycle, and data older than ~8 cycles is useless for docking.
+pub const DEFAULT_TIMEOUT: Duration = Duration::from_millis(250);
+/// How many completed (source, identification) pairs are remembered so that a late duplicate is
+/// recognised as such instead of starting a new scan that would later expire.
+pub const RECENT_COMPLETED: usize = 64;
+
+/// The reassembler's caps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Scans (partial or rejected) held at once; a new identification beyond this is rejected.
+    pub max_in_flight: usize,
+    /// Largest total length accepted.
+    pub max_scan_bytes: u32,
+    /// Most fragments one scan may consist of.
+    pub max_fragments: usize,
+    /// Age (since the first fragment) at which `expire` drops an incomplete scan.
+    pub timeout: Duration,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_in_flight: DEFAULT_MAX_IN_FLIGHT,
+            max_scan_bytes: DEFAULT_MAX_SCAN_BYTES,
+            max_fragments: DEFAULT_MAX_FRAGMENTS,
+            timeout: DEFAULT_TIMEOUT,
+        }
+    }
+}
+
+/// A completely reassembled instance.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CompletedScan<K> {
+    /// Where it came from.
+    pub source: K,
+    /// Identification shared by its datagrams.
+    pub identification: u32,
+    /// Number of distinct datagrams that made it.
+    pub datagrams: u32,
+    /// `now` of its first fragment.
+    pub first_seen: Duration,
+    /// The instance bytes, ready for [`crate::instance::Instance::parse`].
+    pub bytes: Bytes,
+}
+
+/// Why a datagram made its scan (or itself) unacceptable.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum RejectReason {
+    /// The fragment overlaps a different, earlier fragment of the same scan.
+    #[error("fragment {offset}+{len} overlaps fragment {existing_offset}+{existing_len}")]
+    Overlap {
+        /// This fragment's offset.
+        offset: u32,
+        /// This fragment's length.
+        len: u32,
+        /// The earlier fragment's offset.
+        existing_offset: u32,
+        /// The earlier fragment's length.
+        existing_len: u32,
+    },
+    /// Same offset and length as an earlier fragment, but different bytes.
+    #[error("fragment {offset}+{len} repeats an earlier one with different bytes")]
+    Inconsistent {
+        /// The fragment's offset.
+        offset: u32,
+        /// The fragment's length.
+        len: u32,
+    },
+    /// The total length differs from the scan's first fragment.
+    #[error("total length {found} differs from {expected} announced by the first fragment")]
+    LengthMismatch {
+        /// From the first fragment.
+        expected: u32,
+        /// From this one.
+        found: u32,
+    },
+    /// The protocol version differs from the scan's first fragment.
+    #[error("protocol version {found:?} differs from {expected:?} of the first fragment")]
+    VersionMismatch {
+        /// (major, minor) of the first fragment.
+        expected: (u8, u8),
+        /// (major, minor) of this one.
+        found: (u8, u8),
+    },
+    /// The total length exceeds [`Limits::max_scan_bytes`].
+    #[error("total length {total_length} exceeds the limit of {max} bytes")]
+    TooLarge {
+        /// Announced length.
+        total_length: u32,
+        /// The limit.
+        max: u32,
+    },
+    /// The scan would consist of more than [`Limits::max_fragments`] fragments.
+    #[error("more than {max} fragments")]
+    TooManyFragments {
+        /// The limit.
+        max: usize,
+    },
+    /// A new scan while [`Limits::max_in_flight`] are already held.
+    #[error("{max} scans already in flight")]
+    TooManyInFlight {
+        /// The limit.
+        max: usize,
+    },
+    /// A fragment of a scan that was already rejected and has not timed out yet.
+    #[error("scan was already rejected")]
+    AlreadyRejected,
+}
+
+/// What one datagram did; every case is meant to be counted by the caller.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Outcome<K> {
+    /// This datagram completed a scan.
+    Complete(CompletedScan<K>),
+    /// Accepted; the scan still misses bytes.
+    Pending {
+        /// Where it came from.
+        source: K,
+        /// Its identification.
+        identification: u32,
+        /// Bytes present so far.
+        received: u32,
+        /// Bytes the scan needs.
+        total_length: u32,
+    },
+    /// An exact repeat of a fragment already held (or of a recently completed scan); ignored.
+    Duplicate {
+        /// Where it came from.
+        source: K,
+        /// Its identification.
+        identification: u32,
+    },
+    /// The scan this datagram belongs to was rejected (and its bytes dropped).
+    Rejected {
+        /// Where it came from.
+        source: K,
+        /// Its identification.
+        identification: u32,
+        /// Why.
+        reason: RejectReason,
+    },
+    /// The datagram itself could not be parsed.
+    Malformed {
+        /// Where it came from.
+        source: K,
+        /// Why.
+        error: DatagramError,
+    },
+}
+
+/// An incomplete scan dropped by [`Reassembler::expire`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Expired<K> {
+    /// Where it came from.
+    pub source: K,
+    /// Its identification.
+    pub identification: u32,
+    /// Bytes that had arrived.
+    pub received: u32,
+    /// Bytes it needed.
+    pub total_length: u32,
+    /// Distinct datagrams that had arrived.
+    pub datagrams: u32,
+}
+
+#[derive(Debug)]
+struct Partial {
+    total_length: u32,
+    version: (u8, u8),
+    buf: Vec<u8>,
+    /// Disjoint (start, end) ranges, sorted by start.
+    ranges: Vec<(u32, u32)>,
+    received: u32,
+}
+
+#[derive(Debug)]
+enum State {
+    Partial(Partial),
+    Rejected,
+}
+
+#[derive(Debug)]
+struct Entry {
+    first_seen: Duration,
+    state: State,
+}
+
+/// Reassembles instances from datagrams of many sources at once.
+#[derive(Debug)]
+pub struct Reassembler<K: Eq + Hash + Clone> {
+    limits: Limits,
+    scans: HashMap<(K, u32), Entry>,
+    /// Recently completed scans: first-fragment time and bytes, to recognise late duplicates.
+    recent: HashMap<(K, u32), (Duration, Bytes)>,
+    recent_order: VecDeque<(K, u32)>,
+}
+
+impl<K: Eq + Hash + Clone> Default for Reassembler<K> {
+    fn default() -> Self {
+        Self::new(Limits::default())
+    }
+}
+
+impl<K: Eq + Hash + Clone> Reassembler<K> {
+    /// A reassembler with the given caps.
+    pub fn new(limits: Limits) -> Self {
+        Reassembler {
+            limits,
+            scans: HashMap::new(),
+            recent: HashMap::new(),
+            recent_order: VecDeque::new(),
+        }
+    }
+
+    /// The caps in force.
+    pub fn limits(&self) -> Limits {
+        self.limits
+    }
+
+    /// Scans held (incomplete or rejected-and-not-yet-expired).
+    pub fn in_flight(&self) -> usize {
+        self.scans.len()
+    }
+
+    /// Feeds one datagram received from `source` at `now`.
+    pub fn push(&mut self, source: K, datagram: &[u8], now: Duration) -> Outcome<K> {
+        let (h, payload) = match parse_datagram(datagram) {
+            Ok(v) => v,
+            Err(error) => return Outcome::Malformed { source, error },
+        };
+        let id = h.identification;
+        let key = (source, id);
+        let reject = |key: (K, u32), reason| Outcome::Rejected {
+            source: key.0,
+            identification: key.1,
+            reason,
+        };
+
+        let Some(entry) = self.scans.get_mut(&key) else {
+            if let Some((_, done)) = self.recent.get(&key) {
+                let at = h.fragment_offset as usize;
+                let same = done.len() == h.total_length as usize
+                    && done.get(at..at + payload.len()) == Some(payload);
+                if same {
+                    return Outcome::Duplicate {
+                        source: key.0,
+                        identification: id,
+                    };
+                }
+                // Same identification, different bytes: the source restarted its counter.
+                self.forget_recent(&key);
+            }
+            if h.total_length > self.limits.max_scan_bytes {
+                let max = self.limits.max_scan_bytes;
+                return reject(
+                    key,
+                    RejectReason::TooLarge {
+                        total_length: h.total_length,
+                        max,
+                    },
+                );
+            }
+            if self.scans.len() >= self.limits.max_in_flight {
+                let max = self.limits.max_in_flight;
+                return reject(key, RejectReason::TooManyInFlight { max });
+            }
+            let mut p = Partial {
+                total_length: h.total_length,
+                version: (h.major, h.minor),
+                buf: vec![0; h.total_length as usize],
+                ranges: Vec::with_capacity(8),
+                received: 0,
+            };
+            insert_range(&mut p, h.fragment_offset, payload);
+            if p.received == p.total_length {
+                return self.complete(key, p, now);
+            }
+            let (received, total_length) = (p.received, p.total_length);
+            self.scans.insert(
+                key.clone(),
+                Entry {
+                    first_seen: now,
+                    state: State::Partial(p),
+                },
+            );
+            return Outcome::Pending {
+                source: key.0,
+                identification: id,
+                received,
+                total_length,
+            };
+        };
+
+        let p = match &mut entry.state {
+            State::Rejected => return reject(key, RejectReason::AlreadyRejected),
+            State::Partial(p) => p,
+        };
+        let problem = if h.total_length != p.total_length {
+            Some(RejectReason::LengthMismatch {
+                expected: p.total_length,
+                found: h.total_length,
+            })
+        } else if (h.major, h.minor) != p.version {
+            Some(RejectReason::VersionMismatch {
+                expected: p.version,
+                found: (h.major, h.minor),
+            })
+        } else {
+            match check_range(p, h.fragment_offset, payload) {
+                Fit::New if p.ranges.len() >= self.limits.max_fragments => {
+                    Some(RejectReason::TooManyFragments {
+                        max: self.limits.max_fragments,
+                    })
+                }
+                Fit::New => None,
+                Fit::Duplicate => {
+                    return Outcome::Duplicate {
+                        source: key.0,
+                        identification: id,
+                    };
+                }
+                Fit::Problem(r) => Some(r),
+            }
+        };
+        if let Some(reason) = problem {
+            entry.state = State::Rejected;
+            return reject(key, reason);
+        }
+        insert_range(p, h.fragment_offset, payload);
+        if p.received == p.total_length {
+            let Some(Entry {
+                first_seen,
+                state: State::Partial(p),
+            }) = self.scans.remove(&key)
+            else {
+                // Unreachable: the entry was just borrowed as a partial scan.
+                return Outcome::Duplicate {
+                    source: key.0,
+                    identification: id,
+                };
+            };
+            return self.complete(key, p, first_seen);
+        }
+        Outcome::Pending {
+            source: key.0,
+            identification: id,
+            received: p.received,
+            total_length: p.total_length,
+        }
+    }
+
+    fn complete(&mut self, key: (K, u32), p: Partial, first_seen: Duration) -> Outcome<K> {
+        if self.recent_order.len() >= RECENT_COMPLETED
+            && let Some(old) = self.recent_order.pop_front()
+        {
+            self.recent.remove(&old);
+        }
+        let bytes = Bytes::from(p.buf);
+        self.recent.insert(key.clone(), (first_seen, bytes.clone()));
+        self.recent_order.push_back(key.clone());
+        Outcome::Complete(CompletedScan {
+            source: key.0,
+            identification: key.1,
+            datagrams: p.ranges.len() as u32,
+            first_seen,
+            bytes,
+        })
+    }
+
+    fn forget_recent(&mut self, key: &(K, u32)) {
+        self.recent.remove(key);
+        self.recent_order.retain(|k| k != key);
+    }
+
+    /// Drops every scan whose first fragment is at least `timeout` older than `now`, returning
+    /// the incomplete ones (rejected scans were already reported and are dropped silently).
+    pub fn expire(&mut self, now: Duration) -> Vec<Expired<K>> {
+        let timeout = self.limits.timeout;
+        let old = |first: Duration| now.saturating_sub(first) >= timeout;
+        let mut out = Vec::new();
+        if self.scans.values().any(|e| old(e.first_seen)) {
+            let keys: Vec<(K, u32)> = self
+                .scans
+                .iter()
+                .filter(|(_, e)| old(e.first_seen))
+                .map(|(k, _)| k.clone())
+                .collect();
+            for key in keys {
+                if let Some(Entry {
+                    state: State::Partial(p),
+                    ..
+                }) = self.scans.remove(&key)
+                {
+                    out.push(Expired {
+                        source: key.0,
+                        identification: key.1,
+                        received: p.received,
+                        total_length: p.total_length,
+                        datagrams: p.ranges.len() as u32,
+                    });
+                }
+            }
+        }
+        while let Some(front) = self.recent_order.front() {
+            match self.recent.get(front) {
+                Some((first, _)) if !old(*first) => break,
+                _ => {
+                    if let Some(k) = self.recent_order.pop_front() {
+                        self.recent.remove(&k);
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+enum Fit {
+    New,
+    Duplicate,
+    Problem(RejectReason),
+}
+
+/// Classifies a fragment (already known to lie inside the total length) against those held.
+fn check_range(p: &Partial, offset: u32, payload: &[u8]) -> Fit {
+    let len = payload.len() as u32;
+    let end = offset + len;
+    // First held range that ends after this fragment starts.
+    let idx = p.ranges.partition_point(|&(_, e)| e <= offset);
+    match p.ranges.get(idx) {
+        Some(&(s, e)) if s < end => {
+            if s == offset && e == end {
+                if p.buf[s as usize..e as usize] == *payload {
+                    Fit::Duplicate
+                } else {
+                    Fit::Problem(RejectReason::Inconsistent { offset, len })
+                }
+            } else {
+                Fit::Problem(RejectReason::Overlap {
+                    offset,
+                    len,
+                    existing_offset: s,
+                    existing_len: e - s,
+                })
+            }
+        }
+        _ => Fit::New,
+    }
+}
+
+/// Copies a fragment that does not overlap any held range into place.
+fn insert_range(p: &mut Partial, offset: u32, payload: &[u8]) {
+    let start = offset as usize;
+    p.buf[start..start + payload.len()].copy_from_slice(payload);
+    let end = offset + payload.len() as u32;
+    let idx = p.ranges.partition_point(|&(s, _)| s < offset);
+    p.ranges.insert(idx, (offset, end));
+    p.received += payload.len() as u32;
+}
