@@ -1,3 +1,207 @@
-//! The dockd TOML configuration: parse with serde + toml into validated types, errors naming key and line.
+//! The dockd configuration file (TOML) → validated types.
+//!
+//! This is the only crate that knows the file's syntax (see `docs/configuration.md` for every
+//! key). [`load`] reads a file, [`parse`] parses text; both return a [`Config`] whose station
+//! models are `dock_detect` types, or a [`ConfigError`] that names the file, line, column and
+//! dotted key: `config/dockd.toml:23:7: station[0].marker[1].faces[0].code: code 9 does not fit
+//! in 3 bits (max 7)`.
+//!
+//! In the file, angles are degrees (keys end in `_deg`); in the types they are radians.
+//! [`parse_stations`] reads only `[codes]` and `[[station]]` and ignores other tables, for tools
+//! (the fake scanner) that take station models from a dockd configuration.
 
 #![forbid(unsafe_code)]
+
+mod error;
+mod geometry;
+mod locate;
+mod raw;
+mod validate;
+
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::path::Path;
+use std::time::Duration;
+
+pub use dock_detect::{FaceModel, MarkerModel, Mount, Pose, StationModel};
+pub use error::{ConfigError, ErrorKind, Location};
+
+/// Largest configuration file read, in bytes: a real file is a few kilobytes; this keeps a
+/// mistaken path (a capture, a log) from being read whole into memory.
+pub const MAX_CONFIG_BYTES: usize = 1 << 20;
+/// Largest `codes.bits`: codes are `u32` in the detector, and more than 16 sub-faces on a face
+/// of useful length would be narrower than the beam spacing at any useful range.
+pub const MAX_BITS: u32 = 16;
+/// Most scanners one daemon serves (each gets a socket and a task).
+pub const MAX_SCANNERS: usize = 16;
+/// Most stations in one file (the detector's own cap): it tries every station on every scan.
+pub const MAX_STATIONS: usize = 64;
+/// Most markers per station (the detector's own cap): real stations have two to four legs.
+pub const MAX_MARKERS_PER_STATION: usize = 16;
+/// Most faces per marker: pairing is quadratic in the faces of a marker.
+pub const MAX_FACES_PER_MARKER: usize = 8;
+/// Largest `filter_window`: the moving average keeps this many poses per station.
+pub const MAX_FILTER_WINDOW: usize = 10_000;
+/// Shortest face accepted (the detector's own minimum): a face must span several beams to be
+/// segmented at all, and 2 cm is far below any readable face.
+pub const MIN_FACE_LENGTH_M: f64 = 0.02;
+/// How close two face ends must be in the model to count as one corner of a marker (as in the
+/// detector): coordinates in the file are exact numbers, so a larger gap is a typing mistake.
+pub const CORNER_TOLERANCE_M: f64 = 0.001;
+/// Smallest turn between two faces meeting at a corner: below this the scanner sees one
+/// straight segment and the segmenter cannot split it at the corner.
+pub const MIN_CORNER_TURN_DEG: f64 = 20.0;
+/// Two markers whose faces coincide within this distance after a rotation, translation or
+/// mirroring are indistinguishable: it is about the face-length tolerance of the detector at
+/// its working range (a few beam spacings of 0.1 deg at 4 m).
+pub const AMBIGUITY_TOLERANCE_M: f64 = 0.02;
+
+/// The filter window used when a station gives none: the paper's moving average of five.
+pub const DEFAULT_FILTER_WINDOW: usize = 5;
+
+/// A validated configuration.
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// `[api]`: the TCP JSON-RPC API.
+    pub api: ApiConfig,
+    /// `[daemon]`: pipeline timing.
+    pub daemon: DaemonConfig,
+    /// `[[scanner]]`, in file order (at least one).
+    pub scanners: Vec<ScannerConfig>,
+    /// `codes.bits`: bits per face code.
+    pub bits: u32,
+    /// `[[station]]`, in file order (at least one).
+    pub stations: Vec<StationModel>,
+}
+
+/// The station part of a configuration: what [`parse_stations`] returns.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StationSet {
+    /// `codes.bits`: bits per face code.
+    pub bits: u32,
+    /// `[[station]]`, in file order (at least one).
+    pub stations: Vec<StationModel>,
+}
+
+/// `[api]`: where the JSON-RPC API listens and the caps on what clients can make grow.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ApiConfig {
+    /// TCP listen address (default `127.0.0.1:7070`).
+    pub listen: SocketAddr,
+    /// Most clients connected at once (default 64); more are refused.
+    pub max_clients: usize,
+    /// Longest request line in bytes (default 65 536); a longer one is an error reply.
+    pub max_line_bytes: usize,
+    /// Notifications queued per subscriber (default 256); beyond it they are dropped and counted.
+    pub subscriber_queue: usize,
+    /// Largest `scans` a `verify` or `teach` request may ask for (default 1000).
+    pub max_verify_scans: usize,
+    /// Largest `timeout_ms` a `verify` or `teach` request may ask for (default 60 s).
+    pub max_verify_timeout: Duration,
+}
+
+/// `[daemon]`: timing of the pipeline.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DaemonConfig {
+    /// Other scanners' features are fused into a fit when at most this old (default 60 ms).
+    pub fusion_window: Duration,
+    /// A scan whose datagrams have not all arrived after this is dropped (default 100 ms).
+    pub reassembly_timeout: Duration,
+}
+
+/// `[[scanner]]`: one scanner's data output and mounting.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScannerConfig {
+    /// Unique name (e.g. "front"); it appears in detect lines and the API.
+    pub name: String,
+    /// UDP address the scanner sends its data output to (port 0: the OS picks one).
+    pub listen: SocketAddr,
+    /// When set, datagrams from any other address are rejected (and counted).
+    pub source: Option<IpAddr>,
+    /// Scanner frame in base_link, and whether it is mounted head-down.
+    pub mount: Mount,
+    /// When set, the daemon configures the scanner's data output over CoLa2 at start.
+    pub cola2: Option<Cola2Config>,
+}
+
+/// `[scanner.cola2]`: configure the scanner's data output (ChangeCommSettings) at start and
+/// re-arm it when the scanner falls silent.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Cola2Config {
+    /// TCP address of the scanner's CoLa2 service (port 2122 on SICK devices).
+    pub address: SocketAddr,
+    /// The address the scanner shall send its data output to (this host, as the scanner sees it).
+    pub host: Ipv4Addr,
+    /// Data-output channel, 0–3 (default 0).
+    pub channel: u8,
+    /// Publishing frequency: send every n-th scan (default 1, every scan).
+    pub every_nth: u16,
+    /// Angular range (start, end) in the scanner frame, radians; `None` = whole field of view.
+    pub angle_range: Option<(f64, f64)>,
+    /// Silence after which the scanner is re-armed (default 1 s).
+    pub silence_timeout: Duration,
+    /// Time allowed for one CoLa2 connect or request (default 1 s).
+    pub request_timeout: Duration,
+    /// First delay between re-arm attempts (default 250 ms); it doubles up to `backoff_max`.
+    pub backoff_initial: Duration,
+    /// Longest delay between re-arm attempts (default 10 s).
+    pub backoff_max: Duration,
+}
+
+/// Reads and validates the configuration file at `path`; errors name the path as given.
+pub fn load(path: impl AsRef<Path>) -> Result<Config, ConfigError> {
+    let path = path.as_ref();
+    let text = read_capped(path)?;
+    parse(&text, &path.display().to_string())
+}
+
+/// Parses and validates configuration text; `origin` names it in errors (usually the path).
+pub fn parse(text: &str, origin: &str) -> Result<Config, ConfigError> {
+    validate::config(text, origin)
+}
+
+/// Reads only `[codes]` and `[[station]]` of the file at `path`, validated as [`load`] would,
+/// and ignores every other table.
+pub fn load_stations(path: impl AsRef<Path>) -> Result<StationSet, ConfigError> {
+    let path = path.as_ref();
+    let text = read_capped(path)?;
+    parse_stations(&text, &path.display().to_string())
+}
+
+/// Parses only `[codes]` and `[[station]]` of configuration text (see [`load_stations`]).
+pub fn parse_stations(text: &str, origin: &str) -> Result<StationSet, ConfigError> {
+    validate::stations_only(text, origin)
+}
+
+fn read_capped(path: &Path) -> Result<String, ConfigError> {
+    use std::io::Read;
+    let fail = |kind| ConfigError {
+        origin: path.display().to_string(),
+        location: None,
+        key: String::new(),
+        kind: Box::new(kind),
+    };
+    let read_err = |source| {
+        fail(ErrorKind::Read {
+            path: path.to_path_buf(),
+            source,
+        })
+    };
+    let file = std::fs::File::open(path).map_err(read_err)?;
+    let mut bytes = Vec::new();
+    file.take(MAX_CONFIG_BYTES as u64 + 1)
+        .read_to_end(&mut bytes)
+        .map_err(read_err)?;
+    if bytes.len() > MAX_CONFIG_BYTES {
+        let size = std::fs::metadata(path).map_or(bytes.len() as u64, |m| m.len());
+        return Err(fail(ErrorKind::TooLarge {
+            size,
+            max: MAX_CONFIG_BYTES,
+        }));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        fail(ErrorKind::Syntax(format!(
+            "the file is not UTF-8 (invalid byte at offset {})",
+            e.utf8_error().valid_up_to()
+        )))
+    })
+}

@@ -1,0 +1,750 @@
+//! From the raw serde structs to the validated types, with defaults and every check.
+
+use std::collections::HashMap;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::ops::Range;
+use std::time::Duration;
+
+use dock_detect::{FaceModel, MarkerModel, Mount, Pose, StationModel};
+use nalgebra::{Point2, Vector2};
+use serde::de::DeserializeOwned;
+use toml::Spanned;
+use toml::de::DeTable;
+
+use crate::error::{ConfigError, ErrorKind};
+use crate::geometry::same_arrangement;
+use crate::raw::{
+    RawApi, RawCodes, RawCola2, RawConfig, RawDaemon, RawMarker, RawPose, RawScanner, RawStation,
+    RawStationsOnly,
+};
+use crate::{
+    AMBIGUITY_TOLERANCE_M, ApiConfig, CORNER_TOLERANCE_M, Cola2Config, Config,
+    DEFAULT_FILTER_WINDOW, DaemonConfig, MAX_BITS, MAX_FACES_PER_MARKER, MAX_FILTER_WINDOW,
+    MAX_MARKERS_PER_STATION, MAX_SCANNERS, MAX_STATIONS, MIN_CORNER_TURN_DEG, MIN_FACE_LENGTH_M,
+    ScannerConfig, StationSet, locate,
+};
+
+type Result<T> = std::result::Result<T, ConfigError>;
+
+/// The text being validated and its name, for building errors.
+struct Ctx<'a> {
+    text: &'a str,
+    origin: &'a str,
+}
+
+impl Ctx<'_> {
+    fn err(
+        &self,
+        span: Option<Range<usize>>,
+        key: impl Into<String>,
+        kind: ErrorKind,
+    ) -> ConfigError {
+        ConfigError {
+            origin: self.origin.to_string(),
+            location: span.map(|s| locate::location(self.text, s.start)),
+            key: key.into(),
+            kind: Box::new(kind),
+        }
+    }
+
+    fn line(&self, span: &Range<usize>) -> usize {
+        locate::location(self.text, span.start).line
+    }
+
+    /// Parses the text as TOML into `T`, mapping syntax and schema errors to [`ConfigError`].
+    fn deserialize<T: DeserializeOwned>(&self) -> Result<T> {
+        let (doc, errors) = DeTable::parse_recoverable(self.text);
+        if let Some(e) = errors.first() {
+            let span = e.span();
+            let key = span
+                .as_ref()
+                .map(|s| {
+                    let key = locate::key_at(doc.get_ref(), s.start);
+                    if key.is_empty() {
+                        locate::key_before(doc.get_ref(), s.start)
+                    } else {
+                        key
+                    }
+                })
+                .unwrap_or_default();
+            return Err(self.err(span, key, ErrorKind::Syntax(e.message().to_string())));
+        }
+        toml::from_str(self.text).map_err(|e| {
+            let span = e.span();
+            let mut key = span
+                .as_ref()
+                .map(|s| locate::key_at(doc.get_ref(), s.start))
+                .unwrap_or_default();
+            // A missing key has no span of its own; the error points at the table that lacks
+            // it, so name the key inside that table.
+            if let Some(field) = missing_field(e.message()) {
+                if !key.is_empty() {
+                    key.push('.');
+                }
+                key.push_str(field);
+            }
+            self.err(span, key, ErrorKind::Schema(e.message().to_string()))
+        })
+    }
+
+    fn finite(&self, v: &Spanned<f64>, key: &str) -> Result<f64> {
+        let value = *v.get_ref();
+        if value.is_finite() {
+            Ok(value)
+        } else {
+            Err(self.err(Some(v.span()), key, ErrorKind::NotFinite { value }))
+        }
+    }
+
+    fn point(&self, v: &Spanned<[Spanned<f64>; 2]>, key: &str) -> Result<Point2<f64>> {
+        let [x, y] = v.get_ref();
+        Ok(Point2::new(
+            self.finite(x, &format!("{key}[0]"))?,
+            self.finite(y, &format!("{key}[1]"))?,
+        ))
+    }
+
+    fn pose(&self, v: &Spanned<RawPose>, key: &str) -> Result<Pose> {
+        let p = v.get_ref();
+        let x = self.finite(&p.x, &format!("{key}.x"))?;
+        let y = self.finite(&p.y, &format!("{key}.y"))?;
+        let yaw = self.finite(&p.yaw_deg, &format!("{key}.yaw_deg"))?;
+        Ok(Pose::new(Vector2::new(x, y), yaw.to_radians()))
+    }
+
+    /// An optional integer key within `min..=max`, or `default` when absent.
+    fn int(
+        &self,
+        v: &Option<Spanned<u64>>,
+        key: &str,
+        default: u64,
+        (min, max): (u64, u64),
+        expected: &'static str,
+    ) -> Result<u64> {
+        let Some(v) = v else { return Ok(default) };
+        let value = *v.get_ref();
+        if (min..=max).contains(&value) {
+            Ok(value)
+        } else {
+            Err(self.err(
+                Some(v.span()),
+                key,
+                ErrorKind::OutOfRange {
+                    value: value.to_string(),
+                    expected,
+                },
+            ))
+        }
+    }
+
+    fn millis(
+        &self,
+        v: &Option<Spanned<u64>>,
+        key: &str,
+        default: u64,
+        range: (u64, u64),
+        expected: &'static str,
+    ) -> Result<Duration> {
+        self.int(v, key, default, range, expected)
+            .map(Duration::from_millis)
+    }
+
+    fn name(&self, v: &Spanned<String>, key: &str) -> Result<String> {
+        if v.get_ref().trim().is_empty() {
+            Err(self.err(Some(v.span()), key, ErrorKind::EmptyName))
+        } else {
+            Ok(v.get_ref().clone())
+        }
+    }
+}
+
+/// The message of a serde "missing field" error names the field in backticks.
+fn missing_field(message: &str) -> Option<&str> {
+    message
+        .strip_prefix("missing field `")
+        .and_then(|rest| rest.split('`').next())
+}
+
+/// Validates a whole configuration.
+pub(crate) fn config(text: &str, origin: &str) -> Result<Config> {
+    let ctx = Ctx { text, origin };
+    let raw: RawConfig = ctx.deserialize()?;
+    let api = api(&ctx, raw.api.as_ref())?;
+    let daemon = daemon(&ctx, raw.daemon.as_ref())?;
+    let scanners = scanners(&ctx, &raw.scanner)?;
+    let set = stations(&ctx, raw.codes.as_ref(), &raw.station)?;
+    Ok(Config {
+        api,
+        daemon,
+        scanners,
+        bits: set.bits,
+        stations: set.stations,
+    })
+}
+
+/// Validates only the station part, ignoring other top-level tables.
+pub(crate) fn stations_only(text: &str, origin: &str) -> Result<StationSet> {
+    let ctx = Ctx { text, origin };
+    let raw: RawStationsOnly = ctx.deserialize()?;
+    stations(&ctx, raw.codes.as_ref(), &raw.station)
+}
+
+fn api(ctx: &Ctx<'_>, raw: Option<&RawApi>) -> Result<ApiConfig> {
+    let default_listen = SocketAddr::from(([127, 0, 0, 1], 7070));
+    let Some(raw) = raw else {
+        return api(
+            ctx,
+            Some(&RawApi {
+                listen: Some(default_listen),
+                max_clients: None,
+                max_line_bytes: None,
+                subscriber_queue: None,
+                max_verify_scans: None,
+                max_verify_timeout_ms: None,
+            }),
+        );
+    };
+    Ok(ApiConfig {
+        listen: raw.listen.unwrap_or(default_listen),
+        max_clients: ctx.int(
+            &raw.max_clients,
+            "api.max_clients",
+            64,
+            (1, 100_000),
+            "1 to 100000",
+        )? as usize,
+        max_line_bytes: ctx.int(
+            &raw.max_line_bytes,
+            "api.max_line_bytes",
+            65_536,
+            (256, 16 << 20),
+            "256 to 16777216 bytes",
+        )? as usize,
+        subscriber_queue: ctx.int(
+            &raw.subscriber_queue,
+            "api.subscriber_queue",
+            256,
+            (1, 1_000_000),
+            "1 to 1000000",
+        )? as usize,
+        max_verify_scans: ctx.int(
+            &raw.max_verify_scans,
+            "api.max_verify_scans",
+            1000,
+            (1, 1_000_000),
+            "1 to 1000000",
+        )? as usize,
+        max_verify_timeout: ctx.millis(
+            &raw.max_verify_timeout_ms,
+            "api.max_verify_timeout_ms",
+            60_000,
+            (1, 3_600_000),
+            "1 to 3600000 ms",
+        )?,
+    })
+}
+
+fn daemon(ctx: &Ctx<'_>, raw: Option<&RawDaemon>) -> Result<DaemonConfig> {
+    let (fusion, reassembly) = match raw {
+        Some(r) => (&r.fusion_window_ms, &r.reassembly_timeout_ms),
+        None => (&None, &None),
+    };
+    Ok(DaemonConfig {
+        fusion_window: ctx.millis(
+            fusion,
+            "daemon.fusion_window_ms",
+            60,
+            (0, 10_000),
+            "0 to 10000 ms",
+        )?,
+        reassembly_timeout: ctx.millis(
+            reassembly,
+            "daemon.reassembly_timeout_ms",
+            100,
+            (1, 10_000),
+            "1 to 10000 ms",
+        )?,
+    })
+}
+
+fn scanners(ctx: &Ctx<'_>, raw: &[Spanned<RawScanner>]) -> Result<Vec<ScannerConfig>> {
+    if raw.is_empty() {
+        return Err(ctx.err(
+            None,
+            "scanner",
+            ErrorKind::TooFew {
+                what: "the file",
+                items: "[[scanner]] tables",
+                min: 1,
+                found: 0,
+            },
+        ));
+    }
+    if raw.len() > MAX_SCANNERS {
+        return Err(ctx.err(
+            Some(raw[MAX_SCANNERS].span()),
+            format!("scanner[{MAX_SCANNERS}]"),
+            ErrorKind::TooMany {
+                what: "the file",
+                items: "[[scanner]] tables",
+                max: MAX_SCANNERS,
+                found: raw.len(),
+            },
+        ));
+    }
+    let mut names: HashMap<&str, usize> = HashMap::new();
+    let mut listens: HashMap<SocketAddr, usize> = HashMap::new();
+    let mut out = Vec::with_capacity(raw.len());
+    for (i, s) in raw.iter().enumerate() {
+        let key = format!("scanner[{i}]");
+        let s = s.get_ref();
+        let name = ctx.name(&s.name, &format!("{key}.name"))?;
+        if let Some(first) = names.insert(s.name.get_ref(), ctx.line(&s.name.span())) {
+            return Err(ctx.err(
+                Some(s.name.span()),
+                format!("{key}.name"),
+                ErrorKind::Duplicate {
+                    what: "scanner name",
+                    name,
+                    first_line: first,
+                },
+            ));
+        }
+        let listen = *s.listen.get_ref();
+        // Port 0 lets the OS pick a fresh port per socket, so it may repeat.
+        if listen.port() != 0
+            && let Some(first) = listens.insert(listen, ctx.line(&s.listen.span()))
+        {
+            return Err(ctx.err(
+                Some(s.listen.span()),
+                format!("{key}.listen"),
+                ErrorKind::Duplicate {
+                    what: "listen address",
+                    name: listen.to_string(),
+                    first_line: first,
+                },
+            ));
+        }
+        let mount = Mount {
+            pose: ctx.pose(&s.mount, &format!("{key}.mount"))?,
+            upside_down: s.upside_down,
+        };
+        let cola2 = match &s.cola2 {
+            Some(c) => Some(cola2(ctx, c, &format!("{key}.cola2"))?),
+            None => None,
+        };
+        out.push(ScannerConfig {
+            name,
+            listen,
+            source: s.source,
+            mount,
+            cola2,
+        });
+    }
+    Ok(out)
+}
+
+fn cola2(ctx: &Ctx<'_>, raw: &Spanned<RawCola2>, key: &str) -> Result<Cola2Config> {
+    let c = raw.get_ref();
+    if c.host == Ipv4Addr::UNSPECIFIED {
+        return Err(ctx.err(
+            Some(raw.span()),
+            format!("{key}.host"),
+            ErrorKind::Inconsistent(
+                "host 0.0.0.0 is not an address the scanner can send to; give this host's \
+                 address as the scanner reaches it"
+                    .into(),
+            ),
+        ));
+    }
+    if IpAddr::V4(c.host).is_loopback() != c.address.ip().is_loopback() {
+        return Err(ctx.err(
+            Some(raw.span()),
+            format!("{key}.host"),
+            ErrorKind::Inconsistent(format!(
+                "host {} and scanner address {} are not on the same kind of network (one is \
+                 loopback, the other is not), so the data output could never arrive",
+                c.host, c.address
+            )),
+        ));
+    }
+    let channel = ctx.int(&c.channel, &format!("{key}.channel"), 0, (0, 3), "0 to 3")? as u8;
+    let every_nth = ctx.int(
+        &c.every_nth,
+        &format!("{key}.every_nth"),
+        1,
+        (1, u64::from(u16::MAX)),
+        "1 to 65535",
+    )? as u16;
+    let angle_range = match (&c.start_angle_deg, &c.end_angle_deg) {
+        (None, None) => None,
+        (Some(s), Some(e)) => {
+            let start = ctx.finite(s, &format!("{key}.start_angle_deg"))?;
+            let end = ctx.finite(e, &format!("{key}.end_angle_deg"))?;
+            for (v, span, k) in [(start, s.span(), "start"), (end, e.span(), "end")] {
+                if !(-180.0..=180.0).contains(&v) {
+                    return Err(ctx.err(
+                        Some(span),
+                        format!("{key}.{k}_angle_deg"),
+                        ErrorKind::OutOfRange {
+                            value: v.to_string(),
+                            expected: "-180 to 180 deg (scanner frame, 0 = front)",
+                        },
+                    ));
+                }
+            }
+            if start >= end {
+                return Err(ctx.err(
+                    Some(e.span()),
+                    format!("{key}.end_angle_deg"),
+                    ErrorKind::Inconsistent(format!(
+                        "end_angle_deg ({end}) must be greater than start_angle_deg ({start})"
+                    )),
+                ));
+            }
+            Some((start.to_radians(), end.to_radians()))
+        }
+        (Some(_), None) | (None, Some(_)) => {
+            return Err(ctx.err(
+                Some(raw.span()),
+                key,
+                ErrorKind::Inconsistent(
+                    "give both start_angle_deg and end_angle_deg, or neither (whole field of view)"
+                        .into(),
+                ),
+            ));
+        }
+    };
+    let ms = |v: &Option<Spanned<u64>>, k: &str, default| {
+        ctx.millis(
+            v,
+            &format!("{key}.{k}"),
+            default,
+            (1, 3_600_000),
+            "1 to 3600000 ms",
+        )
+    };
+    let backoff_initial = ms(&c.backoff_initial_ms, "backoff_initial_ms", 250)?;
+    let backoff_max = ms(&c.backoff_max_ms, "backoff_max_ms", 10_000)?;
+    if backoff_initial > backoff_max {
+        return Err(ctx.err(
+            c.backoff_max_ms
+                .as_ref()
+                .map(Spanned::span)
+                .or(Some(raw.span())),
+            format!("{key}.backoff_max_ms"),
+            ErrorKind::Inconsistent(format!(
+                "backoff_max_ms ({} ms) is less than backoff_initial_ms ({} ms)",
+                backoff_max.as_millis(),
+                backoff_initial.as_millis()
+            )),
+        ));
+    }
+    Ok(Cola2Config {
+        address: c.address,
+        host: c.host,
+        channel,
+        every_nth,
+        angle_range,
+        silence_timeout: ms(&c.silence_timeout_ms, "silence_timeout_ms", 1000)?,
+        request_timeout: ms(&c.request_timeout_ms, "request_timeout_ms", 1000)?,
+        backoff_initial,
+        backoff_max,
+    })
+}
+
+fn stations(
+    ctx: &Ctx<'_>,
+    codes: Option<&Spanned<RawCodes>>,
+    raw: &[Spanned<RawStation>],
+) -> Result<StationSet> {
+    let Some(codes) = codes else {
+        return Err(ctx.err(
+            None,
+            "codes.bits",
+            ErrorKind::Missing("the [codes] table with `bits` (bits per face code, e.g. 3)"),
+        ));
+    };
+    let bits_v = &codes.get_ref().bits;
+    let bits = ctx.int(
+        &Some(bits_v.clone()),
+        "codes.bits",
+        0,
+        (1, u64::from(MAX_BITS)),
+        "1 to 16",
+    )? as u32;
+    if raw.is_empty() {
+        return Err(ctx.err(
+            None,
+            "station",
+            ErrorKind::TooFew {
+                what: "the file",
+                items: "[[station]] tables",
+                min: 1,
+                found: 0,
+            },
+        ));
+    }
+    if raw.len() > MAX_STATIONS {
+        return Err(ctx.err(
+            Some(raw[MAX_STATIONS].span()),
+            format!("station[{MAX_STATIONS}]"),
+            ErrorKind::TooMany {
+                what: "the file",
+                items: "[[station]] tables",
+                max: MAX_STATIONS,
+                found: raw.len(),
+            },
+        ));
+    }
+    let mut names: HashMap<&str, usize> = HashMap::new();
+    let mut out = Vec::with_capacity(raw.len());
+    for (i, s) in raw.iter().enumerate() {
+        let key = format!("station[{i}]");
+        let span = s.span();
+        let s = s.get_ref();
+        let name = ctx.name(&s.name, &format!("{key}.name"))?;
+        if let Some(first) = names.insert(s.name.get_ref(), ctx.line(&s.name.span())) {
+            return Err(ctx.err(
+                Some(s.name.span()),
+                format!("{key}.name"),
+                ErrorKind::Duplicate {
+                    what: "station name",
+                    name,
+                    first_line: first,
+                },
+            ));
+        }
+        let dock = ctx.pose(&s.dock, &format!("{key}.dock"))?;
+        let filter_window = ctx.int(
+            &s.filter_window,
+            &format!("{key}.filter_window"),
+            DEFAULT_FILTER_WINDOW as u64,
+            (1, MAX_FILTER_WINDOW as u64),
+            "1 to 10000 detections",
+        )? as usize;
+        let markers = markers(ctx, &s.marker, &key, span, bits)?;
+        out.push(StationModel {
+            name,
+            dock,
+            filter_window,
+            markers,
+        });
+    }
+    Ok(StationSet {
+        bits,
+        stations: out,
+    })
+}
+
+fn markers(
+    ctx: &Ctx<'_>,
+    raw: &[Spanned<RawMarker>],
+    station_key: &str,
+    station_span: Range<usize>,
+    bits: u32,
+) -> Result<Vec<MarkerModel>> {
+    if raw.is_empty() {
+        return Err(ctx.err(
+            Some(station_span),
+            format!("{station_key}.marker"),
+            ErrorKind::TooFew {
+                what: "a station",
+                items: "[[station.marker]] tables",
+                min: 1,
+                found: 0,
+            },
+        ));
+    }
+    if raw.len() > MAX_MARKERS_PER_STATION {
+        return Err(ctx.err(
+            Some(raw[MAX_MARKERS_PER_STATION].span()),
+            format!("{station_key}.marker[{MAX_MARKERS_PER_STATION}]"),
+            ErrorKind::TooMany {
+                what: "a station",
+                items: "markers",
+                max: MAX_MARKERS_PER_STATION,
+                found: raw.len(),
+            },
+        ));
+    }
+    let mut names: HashMap<&str, usize> = HashMap::new();
+    let mut out: Vec<MarkerModel> = Vec::with_capacity(raw.len());
+    for (i, m) in raw.iter().enumerate() {
+        let key = format!("{station_key}.marker[{i}]");
+        let span = m.span();
+        let m = m.get_ref();
+        let name = ctx.name(&m.name, &format!("{key}.name"))?;
+        if let Some(first) = names.insert(m.name.get_ref(), ctx.line(&m.name.span())) {
+            return Err(ctx.err(
+                Some(m.name.span()),
+                format!("{key}.name"),
+                ErrorKind::Duplicate {
+                    what: "marker name",
+                    name,
+                    first_line: first,
+                },
+            ));
+        }
+        let centre = ctx.point(&m.centre, &format!("{key}.centre"))?;
+        let faces = faces(ctx, &m.faces, &format!("{key}.faces"), bits)?;
+        let marker = MarkerModel {
+            name,
+            centre,
+            faces,
+        };
+        for earlier in &out {
+            if let Some(mirrored) = same_arrangement(earlier, &marker, bits, AMBIGUITY_TOLERANCE_M)
+            {
+                return Err(ctx.err(
+                    Some(span),
+                    key,
+                    ErrorKind::AmbiguousMarkers {
+                        a: earlier.name.clone(),
+                        b: marker.name.clone(),
+                        how: if mirrored { " (mirrored)" } else { "" },
+                    },
+                ));
+            }
+        }
+        out.push(marker);
+    }
+    Ok(out)
+}
+
+fn faces(
+    ctx: &Ctx<'_>,
+    raw: &Spanned<Vec<Spanned<crate::raw::RawFace>>>,
+    key: &str,
+    bits: u32,
+) -> Result<Vec<FaceModel>> {
+    let list = raw.get_ref();
+    if list.len() < 2 {
+        return Err(ctx.err(
+            Some(raw.span()),
+            key,
+            ErrorKind::TooFew {
+                what: "a marker",
+                items: "faces (meeting at corners)",
+                min: 2,
+                found: list.len(),
+            },
+        ));
+    }
+    if list.len() > MAX_FACES_PER_MARKER {
+        return Err(ctx.err(
+            Some(list[MAX_FACES_PER_MARKER].span()),
+            format!("{key}[{MAX_FACES_PER_MARKER}]"),
+            ErrorKind::TooMany {
+                what: "a marker",
+                items: "faces",
+                max: MAX_FACES_PER_MARKER,
+                found: list.len(),
+            },
+        ));
+    }
+    let max_code = (1u64 << bits) - 1;
+    let mut out: Vec<FaceModel> = Vec::with_capacity(list.len());
+    for (i, f) in list.iter().enumerate() {
+        let fkey = format!("{key}[{i}]");
+        let span = f.span();
+        let f = f.get_ref();
+        let code = *f.code.get_ref();
+        if code > max_code {
+            return Err(ctx.err(
+                Some(f.code.span()),
+                format!("{fkey}.code"),
+                ErrorKind::CodeTooWide {
+                    code,
+                    bits,
+                    max: max_code,
+                },
+            ));
+        }
+        if code == 0 {
+            return Err(ctx.err(
+                Some(f.code.span()),
+                format!("{fkey}.code"),
+                ErrorKind::CodeZero,
+            ));
+        }
+        let face = FaceModel {
+            code: code as u32,
+            from: ctx.point(&f.from, &format!("{fkey}.from"))?,
+            to: ctx.point(&f.to, &format!("{fkey}.to"))?,
+        };
+        let length = face.length();
+        if length < MIN_FACE_LENGTH_M {
+            return Err(ctx.err(
+                Some(span),
+                fkey,
+                ErrorKind::FaceTooShort {
+                    length,
+                    min: MIN_FACE_LENGTH_M,
+                },
+            ));
+        }
+        if i > 0 {
+            corner(ctx, &out, &face, i, span, &fkey)?;
+        }
+        out.push(face);
+    }
+    Ok(out)
+}
+
+/// Checks that face `i` meets an earlier face at a corner with a real turn.
+fn corner(
+    ctx: &Ctx<'_>,
+    earlier: &[FaceModel],
+    face: &FaceModel,
+    i: usize,
+    span: Range<usize>,
+    key: &str,
+) -> Result<()> {
+    let ends = |f: &FaceModel| [(f.from, f.to), (f.to, f.from)];
+    let mut met = false;
+    for (j, other) in earlier.iter().enumerate() {
+        for (corner_a, far_a) in ends(other) {
+            for (corner_b, far_b) in ends(face) {
+                if (corner_a - corner_b).norm() > CORNER_TOLERANCE_M {
+                    continue;
+                }
+                met = true;
+                let u = far_a - corner_a;
+                let v = far_b - corner_b;
+                let cos = (u.dot(&v) / (u.norm() * v.norm())).clamp(-1.0, 1.0);
+                let angle_deg = cos.acos().to_degrees();
+                let (min_deg, max_deg) = (MIN_CORNER_TURN_DEG, 180.0 - MIN_CORNER_TURN_DEG);
+                if !(min_deg..=max_deg).contains(&angle_deg) {
+                    return Err(ctx.err(
+                        Some(span),
+                        key,
+                        ErrorKind::BadCorner {
+                            a: j,
+                            b: i,
+                            angle_deg,
+                            min_deg,
+                            max_deg,
+                        },
+                    ));
+                }
+            }
+        }
+    }
+    if met {
+        Ok(())
+    } else {
+        Err(ctx.err(
+            Some(span),
+            key,
+            ErrorKind::NoCorner {
+                face: i,
+                x0: face.from.x,
+                y0: face.from.y,
+                x1: face.to.x,
+                y1: face.to.y,
+                tolerance: CORNER_TOLERANCE_M,
+            },
+        ))
+    }
+}

@@ -1,0 +1,465 @@
+//! Every kind of configuration mistake is refused with the key, the line and a reason.
+//!
+//! Each case edits a known-good file (`BASE`) in one place and states the dotted key, the line
+//! and a piece of the message the error must carry.
+
+use dock_config::{ConfigError, ErrorKind, parse};
+
+/// A valid file: the paper's station seen by one scanner. Line numbers below refer to it.
+const BASE: &str = r#"[api]
+listen = "127.0.0.1:7070"
+
+[[scanner]]
+name = "front"
+listen = "127.0.0.1:6060"
+mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }
+
+[codes]
+bits = 3
+
+[[station]]
+name = "AS1"
+dock = { x = 0.0, y = -0.55, yaw_deg = 90.0 }
+filter_window = 5
+
+[[station.marker]]
+name = "left"
+centre = [-0.60, 0.06]
+faces = [
+  { code = 7, from = [-0.75, 0.0], to = [-0.54, 0.0] },
+  { code = 5, from = [-0.54, 0.0], to = [-0.54, 0.21] },
+]
+
+[[station.marker]]
+name = "right"
+centre = [0.60, 0.06]
+faces = [
+  { code = 7, from = [0.54, 0.0], to = [0.75, 0.0] },
+  { code = 2, from = [0.54, 0.0], to = [0.54, 0.21] },
+]
+"#;
+
+/// One mistake: how to make it, and what the error must say.
+struct Case {
+    name: &'static str,
+    /// (text to find in BASE, its replacement); the text must occur exactly once.
+    edit: (&'static str, &'static str),
+    key: &'static str,
+    /// Expected line (None: the error has no place, e.g. a missing table).
+    line: Option<usize>,
+    /// A piece of the Display text.
+    says: &'static str,
+}
+
+fn edited(edit: (&str, &str)) -> String {
+    assert_eq!(
+        BASE.matches(edit.0).count(),
+        1,
+        "edit target {:?} must be unique",
+        edit.0
+    );
+    BASE.replacen(edit.0, edit.1, 1)
+}
+
+fn fail(text: &str) -> ConfigError {
+    match parse(text, "test.toml") {
+        Ok(c) => panic!("expected an error, got {c:#?}"),
+        Err(e) => e,
+    }
+}
+
+#[test]
+fn base_is_valid() {
+    let c = parse(BASE, "test.toml").unwrap();
+    assert_eq!(c.stations[0].markers.len(), 2);
+}
+
+const CASES: &[Case] = &[
+    Case {
+        name: "toml syntax",
+        edit: ("bits = 3", "bits = = 3"),
+        key: "codes.bits",
+        line: Some(10),
+        says: "TOML syntax",
+    },
+    Case {
+        name: "duplicate key",
+        edit: ("bits = 3", "bits = 3\nbits = 4"),
+        key: "codes.bits",
+        line: Some(11),
+        says: "duplicate key",
+    },
+    Case {
+        name: "unknown top-level table",
+        edit: ("[codes]", "[codez]"),
+        key: "codez",
+        line: Some(9),
+        says: "unknown field `codez`",
+    },
+    Case {
+        name: "unknown key in a face",
+        edit: ("{ code = 2, from", "{ code = 2, colour = 1, from"),
+        key: "station[0].marker[1].faces[1].colour",
+        line: Some(30),
+        says: "unknown field `colour`",
+    },
+    Case {
+        name: "unknown key in a mount",
+        edit: ("yaw_deg = 0.0 }", "yaw = 0.0 }"),
+        key: "scanner[0].mount.yaw",
+        line: Some(7),
+        says: "unknown field `yaw`",
+    },
+    Case {
+        name: "wrong type",
+        edit: ("filter_window = 5", "filter_window = \"five\""),
+        key: "station[0].filter_window",
+        line: Some(15),
+        says: "invalid type",
+    },
+    Case {
+        name: "negative count",
+        edit: ("filter_window = 5", "filter_window = -5"),
+        key: "station[0].filter_window",
+        line: Some(15),
+        says: "-5",
+    },
+    Case {
+        name: "bad socket address",
+        edit: ("listen = \"127.0.0.1:6060\"", "listen = \"127.0.0.1\""),
+        key: "scanner[0].listen",
+        line: Some(6),
+        says: "socket address",
+    },
+    Case {
+        name: "point with one coordinate",
+        edit: ("centre = [0.60, 0.06]", "centre = [0.60]"),
+        key: "station[0].marker[1].centre",
+        line: Some(27),
+        says: "length 1",
+    },
+    Case {
+        name: "missing key names the key inside its table",
+        edit: ("name = \"right\"\n", ""),
+        key: "station[0].marker[1].name",
+        line: Some(25),
+        says: "missing field `name`",
+    },
+    Case {
+        name: "missing codes table",
+        edit: ("[codes]\nbits = 3\n", ""),
+        key: "codes.bits",
+        line: None,
+        says: "missing the [codes] table",
+    },
+    Case {
+        name: "bits zero",
+        edit: ("bits = 3", "bits = 0"),
+        key: "codes.bits",
+        line: Some(10),
+        says: "1 to 16",
+    },
+    Case {
+        name: "code does not fit",
+        edit: ("{ code = 2, from", "{ code = 9, from"),
+        key: "station[0].marker[1].faces[1].code",
+        line: Some(30),
+        says: "test.toml:30:12: station[0].marker[1].faces[1].code: code 9 does not fit in 3 bits (max 7)",
+    },
+    Case {
+        name: "code zero",
+        edit: ("{ code = 2, from", "{ code = 0, from"),
+        key: "station[0].marker[1].faces[1].code",
+        line: Some(30),
+        says: "no reflective sub-face",
+    },
+    Case {
+        name: "zero-length face",
+        edit: ("to = [0.54, 0.21]", "to = [0.54, 0.0]"),
+        key: "station[0].marker[1].faces[1]",
+        line: Some(30),
+        says: "length 0.0000 m",
+    },
+    Case {
+        name: "face not meeting the others",
+        edit: (
+            "from = [0.54, 0.0], to = [0.54, 0.21]",
+            "from = [0.56, 0.0], to = [0.56, 0.21]",
+        ),
+        key: "station[0].marker[1].faces[1]",
+        line: Some(30),
+        says: "does not meet any earlier face",
+    },
+    Case {
+        name: "collinear faces",
+        edit: (
+            "from = [0.54, 0.0], to = [0.54, 0.21]",
+            "from = [0.54, 0.0], to = [0.33, 0.0]",
+        ),
+        key: "station[0].marker[1].faces[1]",
+        line: Some(30),
+        says: "angle of 180.0 deg",
+    },
+    Case {
+        name: "single face marker",
+        edit: (
+            "  { code = 2, from = [0.54, 0.0], to = [0.54, 0.21] },\n",
+            "",
+        ),
+        key: "station[0].marker[1].faces",
+        line: Some(28),
+        says: "at least 2 faces",
+    },
+    Case {
+        name: "filter window zero",
+        edit: ("filter_window = 5", "filter_window = 0"),
+        key: "station[0].filter_window",
+        line: Some(15),
+        says: "1 to 10000",
+    },
+    Case {
+        name: "duplicate marker name",
+        edit: ("name = \"right\"", "name = \"left\""),
+        key: "station[0].marker[1].name",
+        line: Some(26),
+        says: "duplicate marker name \"left\" (already used at line 18)",
+    },
+    Case {
+        name: "empty station name",
+        edit: ("name = \"AS1\"", "name = \" \""),
+        key: "station[0].name",
+        line: Some(13),
+        says: "must not be empty",
+    },
+    Case {
+        name: "mirrored markers with the same codes",
+        edit: ("{ code = 2, from", "{ code = 5, from"),
+        key: "station[0].marker[1]",
+        line: Some(25),
+        says: "markers \"left\" and \"right\" carry the same codes in the same arrangement (mirrored)",
+    },
+    Case {
+        name: "not finite",
+        edit: ("x = 0.40", "x = nan"),
+        key: "scanner[0].mount.x",
+        line: Some(7),
+        says: "not a finite number",
+    },
+    Case {
+        name: "no scanner",
+        edit: (
+            "[[scanner]]\nname = \"front\"\nlisten = \"127.0.0.1:6060\"\nmount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }\n",
+            "",
+        ),
+        key: "scanner",
+        line: None,
+        says: "at least 1 [[scanner]]",
+    },
+    Case {
+        name: "api cap zero",
+        edit: (
+            "listen = \"127.0.0.1:7070\"",
+            "listen = \"127.0.0.1:7070\"\nmax_clients = 0",
+        ),
+        key: "api.max_clients",
+        line: Some(3),
+        says: "1 to 100000",
+    },
+    Case {
+        name: "unknown daemon key",
+        edit: ("[codes]", "[daemon]\nfusion_ms = 3\n\n[codes]"),
+        key: "daemon.fusion_ms",
+        line: Some(10),
+        says: "unknown field `fusion_ms`",
+    },
+];
+
+#[test]
+fn every_mistake_names_key_line_and_reason() {
+    let mut failures = Vec::new();
+    for case in CASES {
+        let err = fail(&edited(case.edit));
+        let shown = err.to_string();
+        let line = err.location.map(|l| l.line);
+        if err.key != case.key || line != case.line || !shown.contains(case.says) {
+            failures.push(format!(
+                "{}: got key {:?} line {:?} message {shown:?}; want key {:?} line {:?} saying {:?}",
+                case.name, err.key, line, case.key, case.line, case.says
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn duplicate_station_and_scanner_names_point_at_the_second() {
+    let two_stations =
+        format!("{BASE}\n[[station]]\nname = \"AS1\"\ndock = {{ x = 0, y = 0, yaw_deg = 0 }}\n");
+    let err = fail(&two_stations);
+    assert_eq!(err.key, "station[1].name");
+    assert_eq!(err.location.unwrap().line, 34);
+    assert!(matches!(
+        *err.kind,
+        ErrorKind::Duplicate {
+            what: "station name",
+            first_line: 13,
+            ..
+        }
+    ));
+
+    let two_scanners = BASE.replace(
+        "[codes]",
+        "[[scanner]]\nname = \"front\"\nlisten = \"127.0.0.1:6061\"\nmount = { x = 0, y = 0, yaw_deg = 180 }\n\n[codes]",
+    );
+    let err = fail(&two_scanners);
+    assert_eq!(err.key, "scanner[1].name");
+    assert!(matches!(
+        *err.kind,
+        ErrorKind::Duplicate {
+            what: "scanner name",
+            first_line: 5,
+            ..
+        }
+    ));
+}
+
+#[test]
+fn two_scanners_on_one_port_are_refused_but_port_zero_may_repeat() {
+    let second = |listen: &str| {
+        BASE.replace(
+            "[codes]",
+            &format!(
+                "[[scanner]]\nname = \"rear\"\nlisten = \"{listen}\"\nmount = {{ x = 0, y = 0, yaw_deg = 180 }}\n\n[codes]"
+            ),
+        )
+    };
+    let err = fail(&second("127.0.0.1:6060"));
+    assert_eq!(err.key, "scanner[1].listen");
+    assert!(matches!(
+        *err.kind,
+        ErrorKind::Duplicate {
+            what: "listen address",
+            ..
+        }
+    ));
+
+    let both_zero = second("127.0.0.1:0").replace("127.0.0.1:6060", "127.0.0.1:0");
+    let c = parse(&both_zero, "t").unwrap();
+    assert_eq!(c.scanners.len(), 2);
+}
+
+#[test]
+fn cola2_values_are_checked() {
+    let with = |body: &str| {
+        BASE.replace(
+            "[codes]",
+            &format!("[scanner.cola2]\naddress = \"127.0.0.1:2122\"\nhost = \"127.0.0.1\"\n{body}\n[codes]"),
+        )
+    };
+    let c = parse(&with(""), "t").unwrap();
+    let cola2 = c.scanners[0].cola2.as_ref().unwrap();
+    assert_eq!(cola2.channel, 0);
+    assert_eq!(cola2.every_nth, 1);
+    assert_eq!(cola2.angle_range, None);
+
+    let c = parse(&with("start_angle_deg = -90\nend_angle_deg = 90\n"), "t").unwrap();
+    let (s, e) = c.scanners[0].cola2.as_ref().unwrap().angle_range.unwrap();
+    assert!(
+        (s + std::f64::consts::FRAC_PI_2).abs() < 1e-12
+            && (e - std::f64::consts::FRAC_PI_2).abs() < 1e-12
+    );
+
+    for (body, key, says) in [
+        ("channel = 4\n", "scanner[0].cola2.channel", "0 to 3"),
+        (
+            "every_nth = 0\n",
+            "scanner[0].cola2.every_nth",
+            "1 to 65535",
+        ),
+        ("start_angle_deg = 10\n", "scanner[0].cola2", "give both"),
+        (
+            "start_angle_deg = 10\nend_angle_deg = -10\n",
+            "scanner[0].cola2.end_angle_deg",
+            "greater than",
+        ),
+        (
+            "backoff_initial_ms = 5000\nbackoff_max_ms = 100\n",
+            "scanner[0].cola2.backoff_max_ms",
+            "less than",
+        ),
+        (
+            "silence_timeout_ms = 0\n",
+            "scanner[0].cola2.silence_timeout_ms",
+            "1 to 3600000",
+        ),
+        (
+            "port = 1\n",
+            "scanner[0].cola2.port",
+            "unknown field `port`",
+        ),
+    ] {
+        let err = fail(&with(body));
+        assert_eq!(err.key, key, "{body}: {err}");
+        assert!(err.to_string().contains(says), "{body}: {err}");
+        assert!(err.location.is_some(), "{body}: {err}");
+    }
+    let err = fail(&with("").replace("host = \"127.0.0.1\"", "host = \"0.0.0.0\""));
+    assert_eq!(err.key, "scanner[0].cola2.host");
+}
+
+#[test]
+fn defaults_fill_what_the_file_leaves_out() {
+    let minimal = BASE
+        .replace("[api]\nlisten = \"127.0.0.1:7070\"\n", "")
+        .replace("filter_window = 5\n", "");
+    let c = parse(&minimal, "t").unwrap();
+    assert_eq!(c.api.listen, "127.0.0.1:7070".parse().unwrap());
+    assert_eq!(c.api.max_clients, 64);
+    assert_eq!(
+        c.stations[0].filter_window,
+        dock_config::DEFAULT_FILTER_WINDOW
+    );
+    assert_eq!(c.daemon.fusion_window.as_millis(), 60);
+    assert!(!c.scanners[0].mount.upside_down);
+}
+
+#[test]
+fn degrees_in_the_file_are_radians_in_the_types() {
+    let text = BASE
+        .replace("yaw_deg = 0.0 }", "yaw_deg = 180.0 }\nupside_down = true")
+        .replace("yaw_deg = 90.0", "yaw_deg = -45.0");
+    let c = parse(&text, "t").unwrap();
+    let mount = &c.scanners[0].mount;
+    assert!(mount.upside_down);
+    assert!((mount.pose.rotation.angle().abs() - std::f64::consts::PI).abs() < 1e-12);
+    assert!((c.stations[0].dock.rotation.angle() + std::f64::consts::FRAC_PI_4).abs() < 1e-12);
+}
+
+#[test]
+fn stations_only_ignores_other_tables_but_checks_stations() {
+    let text = format!(
+        "[scene]\nanything = 1\n\n{}",
+        BASE.split("[codes]")
+            .nth(1)
+            .map(|s| format!("[codes]{s}"))
+            .unwrap()
+    );
+    let set = dock_config::parse_stations(&text, "scene.toml").unwrap();
+    assert_eq!(set.bits, 3);
+    assert_eq!(set.stations[0].name, "AS1");
+    let err = dock_config::parse_stations(&text.replace("code = 2", "code = 8"), "scene.toml")
+        .unwrap_err();
+    assert_eq!(err.key, "station[0].marker[1].faces[1].code");
+    assert!(err.to_string().starts_with("scene.toml:"));
+}
+
+#[test]
+fn load_names_the_path_of_an_unreadable_file() {
+    let err = dock_config::load("/nonexistent/dockd.toml").unwrap_err();
+    assert!(matches!(*err.kind, ErrorKind::Read { .. }));
+    assert!(
+        err.to_string()
+            .starts_with("/nonexistent/dockd.toml: cannot read"),
+        "{err}"
+    );
+}
