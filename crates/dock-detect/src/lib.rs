@@ -2,9 +2,246 @@
 //! docking pose → correction.
 //!
 //! Pure: nalgebra and arithmetic only. No I/O, no clock, no threads, no serde on its types.
+//!
+//! ```text
+//! Detector::scan_features(mount, scan) ─► ScanFeatures (points, segments, faces, markers)
+//! Detector::fit(&[&front, &rear])      ─► StationFit (pose, rms, points, dock)
+//! DockFilter::push(fit.dock)           ─► dock_filtered ─► correction()
+//! ```
 
 #![forbid(unsafe_code)]
 
+pub mod code;
+pub mod filter;
+pub mod fit;
+pub mod geometry;
+pub mod marker;
 pub mod model;
+pub mod params;
+pub mod points;
+pub mod segment;
+pub mod validate;
 
+use nalgebra::Point2;
+
+pub use code::{CodedFace, FaceAssignment, Threshold};
+pub use filter::{Correction, DockFilter, correction};
+pub use fit::{FitRejection, FitReport, StationFit};
+pub use geometry::{Line, wrap_angle};
+pub use marker::{MarkerObservation, ObservedFace};
 pub use model::{Beam, FaceModel, MarkerModel, Mount, Pose, Scan, StationModel};
+pub use params::{DetectorParams, ReflectivityStatistic, ThresholdMode};
+pub use points::ScanPoint;
+pub use segment::Segment;
+pub use validate::{MAX_BITS, ModelError};
+
+/// What was dropped, and why, at each stage of one scan.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DropCounts {
+    /// Beams in the scan.
+    pub beams: usize,
+    /// Beams skipped for their status bits (not valid, infinite, glare).
+    pub beams_status: usize,
+    /// Beams skipped for a range that is not finite or outside the configured range.
+    pub beams_range: usize,
+    /// Segments found.
+    pub segments: usize,
+    /// Point runs too short to be a segment.
+    pub short_runs: usize,
+    /// Segments whose length matched no face.
+    pub length_mismatch: usize,
+    /// Faces of the right length whose bits could not be read (too few points per sub-face).
+    pub undecodable: usize,
+    /// Faces whose code is no model code (either reading).
+    pub unknown_code: usize,
+    /// Candidate faces beyond `code::MAX_CANDIDATE_FACES`.
+    pub over_limit: usize,
+    /// Coded faces that fit no marker.
+    pub unpaired: usize,
+    /// Markers found.
+    pub markers: usize,
+}
+
+/// Everything one scan yields, in base_link.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScanFeatures {
+    /// The scanner's origin in base_link.
+    pub scanner: Point2<f64>,
+    /// The valid beams as points.
+    pub points: Vec<ScanPoint>,
+    /// Straight segments.
+    pub segments: Vec<Segment>,
+    /// Segments of a model face length with a model code.
+    pub faces: Vec<CodedFace>,
+    /// Markers found (each at most once).
+    pub markers: Vec<MarkerObservation>,
+    /// The threshold that decided the bits (`None` if no face was of a model length).
+    pub threshold: Option<Threshold>,
+    /// What was dropped.
+    pub counts: DropCounts,
+}
+
+/// The detector: validated station models plus tuning.
+#[derive(Clone, Debug)]
+pub struct Detector {
+    params: DetectorParams,
+    bits: u32,
+    stations: Vec<StationModel>,
+    /// Distinct model face lengths, with the codes faces of that length carry.
+    lengths: Vec<(f64, Vec<u32>)>,
+}
+
+/// Model face lengths closer than this (m) are the same length class for matching.
+const SAME_LENGTH_M: f64 = 1e-9;
+
+impl Detector {
+    /// Validates `stations` and `params` (see [`ModelError`]) and builds the detector.
+    pub fn new(
+        params: DetectorParams,
+        bits: u32,
+        stations: Vec<StationModel>,
+    ) -> Result<Detector, ModelError> {
+        validate::validate_params(&params)?;
+        validate::validate_stations(bits, &stations, params.angle_tol_deg, params.length_tol_m)?;
+        let mut lengths: Vec<(f64, Vec<u32>)> = Vec::new();
+        for f in stations
+            .iter()
+            .flat_map(|s| &s.markers)
+            .flat_map(|m| &m.faces)
+        {
+            let l = f.length();
+            match lengths
+                .iter_mut()
+                .find(|(x, _)| (x - l).abs() <= SAME_LENGTH_M)
+            {
+                Some((_, codes)) => {
+                    if !codes.contains(&f.code) {
+                        codes.push(f.code);
+                    }
+                }
+                None => lengths.push((l, vec![f.code])),
+            }
+        }
+        Ok(Detector {
+            params,
+            bits,
+            stations,
+            lengths,
+        })
+    }
+
+    /// The station models.
+    pub fn stations(&self) -> &[StationModel] {
+        &self.stations
+    }
+
+    /// Bits per face.
+    pub fn bits(&self) -> u32 {
+        self.bits
+    }
+
+    /// The tuning.
+    pub fn params(&self) -> &DetectorParams {
+        &self.params
+    }
+
+    /// Points, segments, coded faces and markers of one scan from a scanner at `mount`.
+    pub fn scan_features(&self, mount: &Mount, scan: &Scan) -> ScanFeatures {
+        let p = &self.params;
+        let mut points = Vec::with_capacity(scan.beams.len());
+        let bc = points::scan_points(p, mount, scan, &mut points);
+        let mut segments = Vec::new();
+        let res = if scan.resolution.is_finite() {
+            scan.resolution
+        } else {
+            0.0
+        };
+        let sc = segment::segment(p, &points, res, &mut segments);
+        let scanner = Point2::from(mount.pose.translation.vector);
+        let mut counts = DropCounts {
+            beams: bc.beams,
+            beams_status: bc.status,
+            beams_range: bc.range,
+            segments: sc.segments,
+            short_runs: sc.short,
+            ..DropCounts::default()
+        };
+
+        // Length filter: (segment, model length, spacing).
+        let mut cands: Vec<(usize, f64)> = Vec::new();
+        let mut spacing = Vec::new();
+        for (i, s) in segments.iter().enumerate() {
+            let sp = code::beam_spacing(s, &scanner, res);
+            let matched = self
+                .lengths
+                .iter()
+                .map(|(l, _)| *l)
+                .filter(|l| {
+                    s.length <= l + p.length_tol_m && s.length >= l - 2.0 * sp - p.length_tol_m
+                })
+                .min_by(|a, b| {
+                    (s.length - (a - sp))
+                        .abs()
+                        .total_cmp(&(s.length - (b - sp)).abs())
+                });
+            match matched {
+                Some(l) if cands.len() < code::MAX_CANDIDATE_FACES => {
+                    cands.push((i, l));
+                    spacing.push(sp);
+                }
+                Some(_) => counts.over_limit += 1,
+                None => counts.length_mismatch += 1,
+            }
+        }
+        let threshold =
+            (!cands.is_empty()).then(|| code::scan_threshold(p, &points, &cands, &segments));
+        let mut faces = Vec::new();
+        if let Some(th) = threshold {
+            for (&(si, l), &sp) in cands.iter().zip(&spacing) {
+                let seg = &segments[si];
+                let Some((c, margin)) = code::read_code(p, &points, seg, l, self.bits, th) else {
+                    counts.undecodable += 1;
+                    continue;
+                };
+                let codes = &self
+                    .lengths
+                    .iter()
+                    .find(|(x, _)| *x == l)
+                    .expect("l comes from lengths")
+                    .1;
+                let mut face = code::coded_face(si, seg, c, self.bits, l, sp, margin);
+                if codes.contains(&face.code) {
+                    faces.push(face);
+                } else if codes.contains(&face.reversed_code) {
+                    face.flip();
+                    faces.push(face);
+                } else {
+                    counts.unknown_code += 1;
+                }
+            }
+        }
+        let (markers, mc) = marker::find_markers(p, &self.stations, &mut faces);
+        counts.unpaired = mc.unpaired;
+        counts.markers = mc.markers;
+        ScanFeatures {
+            scanner,
+            points,
+            segments,
+            faces,
+            markers,
+            threshold,
+            counts,
+        }
+    }
+
+    /// One least-squares station pose per station seen in `features` (scans of several
+    /// scanners at once, all in base_link).
+    pub fn fit(&self, features: &[&ScanFeatures]) -> Vec<StationFit> {
+        self.fit_report(features).fits
+    }
+
+    /// [`Detector::fit`] plus the reasons stations seen were rejected.
+    pub fn fit_report(&self, features: &[&ScanFeatures]) -> FitReport {
+        fit::fit(&self.params, &self.stations, features)
+    }
+}

@@ -1,0 +1,375 @@
+//! Marker observations (from one or several scans) → one least-squares station pose.
+//!
+//! The fit minimises Σ w·d² over every point of every face found, d being the point's
+//! distance to the model face line it belongs to under the station pose, w = 1/σ(range)².
+//! It starts from a closed-form Procrustes of the markers' corners and face midpoints, runs
+//! Gauss-Newton with the point→face correspondences refreshed each step, drops points beyond
+//! `outlier_sigma_k`·σ and runs again. A fit whose normal matrix is (near) singular — faces
+//! along one direction only, which leave a translation free — is rejected as degenerate.
+
+use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector3};
+
+use crate::ScanFeatures;
+use crate::geometry::{Line, direction, pose, procrustes, wrap_angle, yaw_of};
+use crate::marker::MarkerObservation;
+use crate::model::{Pose, StationModel};
+use crate::params::DetectorParams;
+
+/// Smallest eigenvalue of the correlation-scaled normal matrix for a well-posed fit. It is
+/// scale-free (1 for independent parameters, 0 for a free direction); an L of two 0.21 m
+/// faces gives about 0.3, collinear faces give 0 up to rounding (1e-12).
+pub const DEGENERATE_EPS: f64 = 1e-6;
+
+/// Gauss-Newton stops when a step moves less than this (m, and rad).
+pub const STEP_EPS: f64 = 1e-10;
+
+/// A station found in one or more scans.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StationFit {
+    /// Station index.
+    pub station: usize,
+    /// Markers that contributed (indices into the station's markers, sorted, unique).
+    pub markers: Vec<usize>,
+    /// The station frame in base_link.
+    pub pose: Pose,
+    /// RMS point-to-face distance of the points used (m).
+    pub rms: f64,
+    /// Number of points used.
+    pub points: usize,
+    /// The docking pose in base_link: `pose * station.dock`.
+    pub dock: Pose,
+    /// Covariance of (x, y, yaw) of `pose` predicted from the noise model (m², m·rad, rad²):
+    /// the inverse of the weighted normal matrix, i.e. the Cramér-Rao bound for this geometry.
+    pub covariance: Matrix3<f64>,
+    /// Indices into the `features` slice given to `fit` that contributed.
+    pub scans: Vec<usize>,
+}
+
+/// Why a station seen in the scans gave no fit.
+#[derive(Clone, Debug, PartialEq)]
+pub enum FitRejection {
+    /// Marker observations disagree (leg spacing, yaw or position), and no majority agrees.
+    Inconsistent {
+        /// Observations of this station.
+        observations: usize,
+        /// Largest group that agreed.
+        agreeing: usize,
+    },
+    /// The faces leave a direction of the pose free.
+    Degenerate {
+        /// Smallest scaled eigenvalue found.
+        eigenvalue: f64,
+    },
+    /// Fewer points than `min_fit_points`.
+    TooFewPoints {
+        /// Points left.
+        points: usize,
+        /// Needed.
+        min: usize,
+    },
+    /// RMS residual above `max_rms_m`.
+    Residual {
+        /// The RMS (m).
+        rms: f64,
+        /// The limit (m).
+        max: f64,
+    },
+}
+
+/// Fits plus the stations that were seen but rejected.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FitReport {
+    /// Accepted fits, in station order.
+    pub fits: Vec<StationFit>,
+    /// (station index, reason) for each station seen but not fitted.
+    pub rejected: Vec<(usize, FitRejection)>,
+}
+
+/// A point with the marker it belongs to.
+struct Obs {
+    p: Point2<f64>,
+    w: f64,
+    sigma: f64,
+    marker: usize,
+}
+
+/// Model face lines of one marker (line, length).
+fn marker_lines(s: &StationModel, m: usize) -> Vec<(Line, f64)> {
+    s.markers[m]
+        .faces
+        .iter()
+        .filter_map(|f| {
+            direction(f.to - f.from).map(|d| {
+                (
+                    Line {
+                        point: f.from,
+                        direction: d,
+                    },
+                    f.length(),
+                )
+            })
+        })
+        .collect()
+}
+
+/// Whether two observations of the same station agree.
+fn consistent(
+    p: &DetectorParams,
+    s: &StationModel,
+    a: &MarkerObservation,
+    b: &MarkerObservation,
+) -> bool {
+    let yaw_tol = p.marker_yaw_tol_deg.to_radians();
+    if wrap_angle(a.yaw - b.yaw).abs() > yaw_tol {
+        return false;
+    }
+    let ca = s.markers[a.marker].centre;
+    let cb = s.markers[b.marker].centre;
+    let model_spacing = (cb - ca).norm();
+    let obs_spacing = (b.centre - a.centre).norm();
+    if (model_spacing - obs_spacing).abs() > p.marker_spacing_tol_m {
+        return false;
+    }
+    // Where a's pose puts b's centre (catches swapped legs), with the yaw allowance's lever.
+    let predicted = a.pose * cb;
+    (predicted - b.centre).norm() <= p.marker_spacing_tol_m + model_spacing * yaw_tol
+}
+
+/// Fits every station seen in `features`.
+pub fn fit(p: &DetectorParams, stations: &[StationModel], features: &[&ScanFeatures]) -> FitReport {
+    let mut report = FitReport::default();
+    for (si, s) in stations.iter().enumerate() {
+        let obs: Vec<(usize, &MarkerObservation)> = features
+            .iter()
+            .enumerate()
+            .flat_map(|(k, f)| {
+                f.markers
+                    .iter()
+                    .filter(|m| m.station == si)
+                    .map(move |m| (k, m))
+            })
+            .collect();
+        if obs.is_empty() {
+            continue;
+        }
+        // The largest mutually consistent group, seeded from each observation in turn.
+        let mut best: Vec<usize> = Vec::new();
+        for seed in 0..obs.len() {
+            let mut group = vec![seed];
+            for j in 0..obs.len() {
+                if j != seed && group.iter().all(|&g| consistent(p, s, obs[g].1, obs[j].1)) {
+                    group.push(j);
+                }
+            }
+            if group.len() > best.len() {
+                best = group;
+            }
+        }
+        if obs.len() > 1 && best.len() * 2 <= obs.len() {
+            report.rejected.push((
+                si,
+                FitRejection::Inconsistent {
+                    observations: obs.len(),
+                    agreeing: best.len(),
+                },
+            ));
+            continue;
+        }
+        match fit_station(p, s, si, features, &obs, &best) {
+            Ok(f) => report.fits.push(f),
+            Err(r) => report.rejected.push((si, r)),
+        }
+    }
+    report
+}
+
+fn fit_station(
+    p: &DetectorParams,
+    s: &StationModel,
+    si: usize,
+    features: &[&ScanFeatures],
+    obs: &[(usize, &MarkerObservation)],
+    group: &[usize],
+) -> Result<StationFit, FitRejection> {
+    let mut points: Vec<Obs> = Vec::new();
+    let mut pairs = Vec::new();
+    let mut markers: Vec<usize> = Vec::new();
+    let mut scans: Vec<usize> = Vec::new();
+    for &g in group {
+        let (k, o) = obs[g];
+        let feat = features[k];
+        markers.push(o.marker);
+        scans.push(k);
+        let model = &s.markers[o.marker];
+        let mut idx: Vec<usize> = Vec::new();
+        let mut lines = Vec::new();
+        for of in &o.faces {
+            let face = &feat.faces[of.face];
+            idx.extend(face.point_range.clone());
+            let mf = &model.faces[of.model_face];
+            // Initial-guess correspondences: face midpoints (their shortening is symmetric).
+            pairs.push((
+                nalgebra::center(&mf.from, &mf.to),
+                nalgebra::center(&face.from, &face.to),
+                face.length,
+            ));
+            lines.push((face.line, mf));
+        }
+        // Corners: observed line intersections against model line intersections.
+        for (a, (la, ma)) in lines.iter().enumerate() {
+            for (lb, mb) in &lines[a + 1..] {
+                let (Some(da), Some(db)) = (direction(ma.to - ma.from), direction(mb.to - mb.from))
+                else {
+                    continue;
+                };
+                let mla = Line {
+                    point: ma.from,
+                    direction: da,
+                };
+                let mlb = Line {
+                    point: mb.from,
+                    direction: db,
+                };
+                if let (Some(xo), Some(xm)) = (la.intersect(lb), mla.intersect(&mlb)) {
+                    pairs.push((xm, xo, 0.5 * (ma.length() + mb.length())));
+                }
+            }
+        }
+        idx.sort_unstable();
+        idx.dedup();
+        for i in idx {
+            let q = &feat.points[i];
+            let sigma = p.sigma_at(q.range);
+            points.push(Obs {
+                p: q.position,
+                w: 1.0 / (sigma * sigma),
+                sigma,
+                marker: o.marker,
+            });
+        }
+    }
+    markers.sort_unstable();
+    markers.dedup();
+    scans.sort_unstable();
+    scans.dedup();
+    let lines: Vec<Vec<(Line, f64)>> = (0..s.markers.len()).map(|m| marker_lines(s, m)).collect();
+    let init = procrustes(&pairs).unwrap_or(obs[group[0]].1.pose);
+    let mut x = Vector3::new(init.translation.x, init.translation.y, yaw_of(&init));
+    let mut keep = vec![true; points.len()];
+    for round in 0..2 {
+        for _ in 0..p.max_iterations {
+            let (h, g, _, _) = normal_equations(&points, &keep, &lines, &x);
+            let Some(chol) = h.cholesky() else {
+                return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
+            };
+            let step = -chol.solve(&g);
+            x += step;
+            if step.x.hypot(step.y) < STEP_EPS && step.z.abs() < STEP_EPS {
+                break;
+            }
+        }
+        if round == 0 {
+            let (_, _, res, _) = normal_equations(&points, &keep, &lines, &x);
+            for (i, r) in res.iter().enumerate() {
+                if keep[i] && r.abs() > p.outlier_sigma_k * points[i].sigma + p.tape_bias_m {
+                    keep[i] = false;
+                }
+            }
+        }
+    }
+    let (h, _, res, _) = normal_equations(&points, &keep, &lines, &x);
+    let n = keep.iter().filter(|k| **k).count();
+    if n < p.min_fit_points {
+        return Err(FitRejection::TooFewPoints {
+            points: n,
+            min: p.min_fit_points,
+        });
+    }
+    // Scale-free conditioning test on the correlation form of the normal matrix.
+    let d = Vector3::new(h[(0, 0)], h[(1, 1)], h[(2, 2)]);
+    if d.iter().any(|v| v.is_nan() || *v <= 0.0) {
+        return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
+    }
+    let scale = Matrix3::from_diagonal(&d.map(|v| 1.0 / v.sqrt()));
+    let corr = scale * h * scale;
+    let min_eig = SymmetricEigen::new(corr).eigenvalues.min();
+    if min_eig.is_nan() || min_eig <= DEGENERATE_EPS {
+        return Err(FitRejection::Degenerate {
+            eigenvalue: min_eig,
+        });
+    }
+    let covariance = h.try_inverse().ok_or(FitRejection::Degenerate {
+        eigenvalue: min_eig,
+    })?;
+    let ss: f64 = res
+        .iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(r, _)| r * r)
+        .sum();
+    let rms = (ss / n as f64).sqrt();
+    if rms.is_nan() || rms > p.max_rms_m {
+        return Err(FitRejection::Residual {
+            rms,
+            max: p.max_rms_m,
+        });
+    }
+    let station_pose = pose(x.x, x.y, wrap_angle(x.z));
+    Ok(StationFit {
+        station: si,
+        markers,
+        pose: station_pose,
+        rms,
+        points: n,
+        dock: station_pose * s.dock,
+        covariance,
+        scans,
+    })
+}
+
+/// Builds JᵀWJ and JᵀWr at pose `x`, assigning each point to the nearest face of its marker.
+/// Returns (H, g, residuals of all points, cost).
+fn normal_equations(
+    points: &[Obs],
+    keep: &[bool],
+    lines: &[Vec<(Line, f64)>],
+    x: &Vector3<f64>,
+) -> (Matrix3<f64>, Vector3<f64>, Vec<f64>, f64) {
+    let (s, c) = x.z.sin_cos();
+    let mut h = Matrix3::zeros();
+    let mut g = Vector3::zeros();
+    let mut res = Vec::with_capacity(points.len());
+    let mut cost = 0.0;
+    for (o, &k) in points.iter().zip(keep) {
+        // Model-frame position q = Rᵀ (p − t).
+        let v = o.p.coords - x.xy();
+        let q = Point2::new(c * v.x + s * v.y, -s * v.x + c * v.y);
+        // Nearest face of the marker (distance to the finite face).
+        let mut best: Option<(f64, &Line)> = None;
+        for (l, len) in &lines[o.marker] {
+            let t = l.along(&q).clamp(0.0, *len);
+            let dist = (q - l.at(t)).norm();
+            if best.is_none_or(|b| dist < b.0) {
+                best = Some((dist, l));
+            }
+        }
+        let Some((_, l)) = best else {
+            res.push(0.0);
+            continue;
+        };
+        let n = l.normal();
+        let r = n.dot(&(q - l.point));
+        res.push(r);
+        if !k {
+            continue;
+        }
+        // ∂r/∂t = −(R n)ᵀ; ∂r/∂θ = nᵀ (dRᵀ/dθ) v with dRᵀ/dθ = [[−s, c], [−c, −s]].
+        let rn = nalgebra::Vector2::new(c * n.x - s * n.y, s * n.x + c * n.y);
+        let dq = nalgebra::Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y);
+        let j = Vector3::new(-rn.x, -rn.y, n.dot(&dq));
+        h += j * j.transpose() * o.w;
+        g += j * (o.w * r);
+        cost += o.w * r * r;
+    }
+    (h, g, res, cost)
+}

@@ -1,0 +1,258 @@
+//! Coded faces → markers: two faces whose codes, corner angle and corner position match a
+//! marker of a station model make a marker observation, with the station pose that marker
+//! alone gives.
+
+use nalgebra::{Point2, Vector2};
+
+use crate::code::{CodedFace, FaceAssignment};
+use crate::geometry::{Line, circular_mean, direction, wrap_angle, yaw_of};
+use crate::model::{FaceModel, Pose, StationModel};
+use crate::params::DetectorParams;
+
+/// One observed face of a marker observation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ObservedFace {
+    /// Index into `ScanFeatures::faces`.
+    pub face: usize,
+    /// Face index within the marker model.
+    pub model_face: usize,
+}
+
+/// A marker found in one scan.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MarkerObservation {
+    /// Station index.
+    pub station: usize,
+    /// Marker index in the station.
+    pub marker: usize,
+    /// The marker's `centre` in base_link.
+    pub centre: Point2<f64>,
+    /// The station's x axis in base_link as this marker alone shows it (rad, (−π, π]).
+    pub yaw: f64,
+    /// The station frame in base_link as this marker alone shows it.
+    pub pose: Pose,
+    /// The faces it was made of (at least two).
+    pub faces: Vec<ObservedFace>,
+    /// Sum of squared normalised misfits of the face ends (smaller is better).
+    pub score: f64,
+}
+
+/// Model face as a line plus length.
+fn model_line(f: &FaceModel) -> Option<(Line, f64)> {
+    let d = direction(f.to - f.from)?;
+    Some((
+        Line {
+            point: f.from,
+            direction: d,
+        },
+        f.length(),
+    ))
+}
+
+/// Orientation of observed face `f` that reads `code` (false: as stored, true: flipped).
+fn orientations(f: &CodedFace, code: u32) -> impl Iterator<Item = bool> {
+    let a = (f.code == code).then_some(false);
+    // A palindrome reads the same both ways: both orientations are candidates.
+    let b = (f.reversed_code == code).then_some(true);
+    a.into_iter().chain(b)
+}
+
+/// Observed face directed as its model face: (from, to, line).
+fn oriented(f: &CodedFace, flipped: bool) -> (Point2<f64>, Point2<f64>, Line) {
+    if flipped {
+        let mut l = f.line;
+        l.direction = -l.direction;
+        (f.to, f.from, l)
+    } else {
+        (f.from, f.to, f.line)
+    }
+}
+
+/// Misfit of observed face `f` (oriented) against model face `m` under station pose `t`:
+/// `None` if the face is off the model's line or its ends are outside the allowance.
+fn face_misfit(
+    p: &DetectorParams,
+    t: &Pose,
+    f: &CodedFace,
+    flipped: bool,
+    m: &FaceModel,
+) -> Option<f64> {
+    let (from, to, line) = oriented(f, flipped);
+    let (ml, len) = model_line(m)?;
+    let angle = (yaw_of(t) + ml.direction.y.atan2(ml.direction.x))
+        - line.direction.y.atan2(line.direction.x);
+    if wrap_angle(angle).abs() > p.angle_tol_deg.to_radians() {
+        return None;
+    }
+    let inv = t.inverse();
+    let (qa, qb) = (inv * from, inv * to);
+    let tol = p.corner_tol_m;
+    let (ta, tb) = (ml.along(&qa), ml.along(&qb));
+    let (da, db) = (ml.signed_distance(&qa), ml.signed_distance(&qb));
+    // Each observed end lies inside the face by at most one beam spacing.
+    let outside = |t: f64, lo: f64, hi: f64| (lo - t).max(t - hi).max(0.0);
+    let ea = outside(ta, 0.0, f.spacing);
+    let eb = outside(tb, len - f.spacing, len);
+    if da.abs() > tol || db.abs() > tol || ea > tol || eb > tol {
+        return None;
+    }
+    Some((da * da + db * db + ea * ea + eb * eb) / (tol * tol))
+}
+
+/// The station pose from observed faces `fa`, `fb` taken as model faces `ma`, `mb`.
+fn pair_pose(
+    fa: (&CodedFace, bool),
+    fb: (&CodedFace, bool),
+    ma: &FaceModel,
+    mb: &FaceModel,
+) -> Option<Pose> {
+    let (afrom, ato, al) = oriented(fa.0, fa.1);
+    let (bfrom, bto, bl) = oriented(fb.0, fb.1);
+    let (mla, _) = model_line(ma)?;
+    let (mlb, _) = model_line(mb)?;
+    let ang = |l: &Line| l.direction.y.atan2(l.direction.x);
+    let ya = ang(&al) - ang(&mla);
+    let yb = ang(&bl) - ang(&mlb);
+    let yaw = circular_mean([(ya, fa.0.length), (yb, fb.0.length)])?;
+    let rot = nalgebra::Rotation2::new(yaw);
+    let t: Vector2<f64> = match (al.intersect(&bl), mla.intersect(&mlb)) {
+        (Some(xo), Some(xm)) => xo.coords - rot * xm.coords,
+        // Parallel faces: the midpoints fix the translation.
+        _ => {
+            let mo = (afrom.coords + ato.coords + bfrom.coords + bto.coords) / 4.0;
+            let mm = (ma.from.coords + ma.to.coords + mb.from.coords + mb.to.coords) / 4.0;
+            mo - rot * mm
+        }
+    };
+    Some(crate::geometry::pose(t.x, t.y, yaw))
+}
+
+/// Pairing counts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MarkerCounts {
+    /// Coded faces that ended up in no marker.
+    pub unpaired: usize,
+    /// Markers found.
+    pub markers: usize,
+}
+
+/// Pairs `faces` into marker observations and records each used face's assignment (and turns
+/// it to read from the model face's `from`).
+pub fn find_markers(
+    p: &DetectorParams,
+    stations: &[StationModel],
+    faces: &mut [CodedFace],
+) -> (Vec<MarkerObservation>, MarkerCounts) {
+    struct Cand {
+        station: usize,
+        marker: usize,
+        pose: Pose,
+        faces: Vec<(usize, bool, usize)>,
+        score: f64,
+    }
+    let mut cands: Vec<Cand> = Vec::new();
+    for (si, s) in stations.iter().enumerate() {
+        for (mi, m) in s.markers.iter().enumerate() {
+            for (ia, ma) in m.faces.iter().enumerate() {
+                for (ib, mb) in m.faces.iter().enumerate().skip(ia + 1) {
+                    for (fi, fa) in faces.iter().enumerate() {
+                        if (fa.model_length - ma.length()).abs() > 1e-9 {
+                            continue;
+                        }
+                        for oa in orientations(fa, ma.code) {
+                            for (fj, fb) in faces.iter().enumerate() {
+                                if fj == fi || (fb.model_length - mb.length()).abs() > 1e-9 {
+                                    continue;
+                                }
+                                for ob in orientations(fb, mb.code) {
+                                    let Some(pose) = pair_pose((fa, oa), (fb, ob), ma, mb) else {
+                                        continue;
+                                    };
+                                    let (Some(ea), Some(eb)) = (
+                                        face_misfit(p, &pose, fa, oa, ma),
+                                        face_misfit(p, &pose, fb, ob, mb),
+                                    ) else {
+                                        continue;
+                                    };
+                                    cands.push(Cand {
+                                        station: si,
+                                        marker: mi,
+                                        pose,
+                                        faces: vec![(fi, oa, ia), (fj, ob, ib)],
+                                        score: ea + eb,
+                                    });
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    cands.sort_by(|a, b| a.score.total_cmp(&b.score));
+    let mut used = vec![false; faces.len()];
+    let mut seen: Vec<(usize, usize)> = Vec::new();
+    let mut out = Vec::new();
+    for mut c in cands {
+        if c.faces.iter().any(|f| used[f.0]) || seen.contains(&(c.station, c.marker)) {
+            continue;
+        }
+        let model = &stations[c.station].markers[c.marker];
+        // Grow: further faces of the same marker that sit where this pose puts them.
+        for (mk, mf) in model.faces.iter().enumerate() {
+            if c.faces.iter().any(|f| f.2 == mk) {
+                continue;
+            }
+            let mut best: Option<(usize, bool, f64)> = None;
+            for (fk, f) in faces.iter().enumerate() {
+                if used[fk] || c.faces.iter().any(|x| x.0 == fk) {
+                    continue;
+                }
+                if (f.model_length - mf.length()).abs() > 1e-9 {
+                    continue;
+                }
+                for o in orientations(f, mf.code) {
+                    if let Some(e) = face_misfit(p, &c.pose, f, o, mf)
+                        && best.is_none_or(|b| e < b.2)
+                    {
+                        best = Some((fk, o, e));
+                    }
+                }
+            }
+            if let Some((fk, o, e)) = best {
+                c.faces.push((fk, o, mk));
+                c.score += e;
+            }
+        }
+        for &(fi, flipped, mk) in &c.faces {
+            used[fi] = true;
+            if flipped {
+                faces[fi].flip();
+            }
+            faces[fi].assignment = Some(FaceAssignment {
+                station: c.station,
+                marker: c.marker,
+                face: mk,
+            });
+        }
+        seen.push((c.station, c.marker));
+        out.push(MarkerObservation {
+            station: c.station,
+            marker: c.marker,
+            centre: c.pose * model.centre,
+            yaw: yaw_of(&c.pose),
+            pose: c.pose,
+            faces: c
+                .faces
+                .iter()
+                .map(|&(face, _, model_face)| ObservedFace { face, model_face })
+                .collect(),
+            score: c.score,
+        });
+    }
+    let counts = MarkerCounts {
+        unpaired: used.iter().filter(|u| !**u).count(),
+        markers: out.len(),
+    };
+    (out, counts)
+}

@@ -1,0 +1,320 @@
+//! Points → straight segments: adaptive breakpoints, iterative end-point fit (IEPF), merging
+//! of collinear neighbours, total-least-squares refit.
+//!
+//! Every threshold that decides "still one straight surface" grows with the range noise
+//! σ(r) and allows for [`DetectorParams::tape_bias_m`], so the few millimetres reflective tape
+//! adds to the range (sick_safetyscanners #67) do not cut a coded face at a tape/paper edge.
+
+use std::ops::Range;
+
+use nalgebra::{Matrix2, Point2};
+
+use crate::geometry::{Line, Moments, direction};
+use crate::params::DetectorParams;
+use crate::points::ScanPoint;
+
+/// A straight run of neighbouring points.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Segment {
+    /// The points, as indices into `ScanFeatures::points` (contiguous, in scan order; the
+    /// point at a corner goes to the side it lies closer to).
+    pub points: Range<usize>,
+    /// TLS line through the points; the direction runs in scan order.
+    pub line: Line,
+    /// Projection of the first point in scan order onto the line (base_link).
+    pub from: Point2<f64>,
+    /// Projection of the last point.
+    pub to: Point2<f64>,
+    /// Extent of the projections (m).
+    pub length: f64,
+    /// Scatter (covariance) of the points, m².
+    pub covariance: Matrix2<f64>,
+    /// RMS distance of the points from the line (m).
+    pub rms: f64,
+    /// Mean range of the points (m).
+    pub mean_range: f64,
+}
+
+impl Segment {
+    /// The segment's points.
+    pub fn points<'a>(&self, all: &'a [ScanPoint]) -> &'a [ScanPoint] {
+        &all[self.points.clone()]
+    }
+
+    /// The reflectivities of its points, in scan order.
+    pub fn reflectivities<'a>(&self, all: &'a [ScanPoint]) -> impl Iterator<Item = u8> + 'a {
+        all[self.points.clone()].iter().map(|p| p.reflectivity)
+    }
+}
+
+/// Counts of the segmentation stage.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SegmentCounts {
+    /// Runs between breakpoints.
+    pub clusters: usize,
+    /// Segments kept.
+    pub segments: usize,
+    /// Pieces dropped for having fewer than `min_segment_points` points.
+    pub short: usize,
+}
+
+/// Threshold for "this point is off the line" at range `r` (m).
+fn split_threshold(p: &DetectorParams, r: f64) -> f64 {
+    p.split_min_m
+        .max(p.split_sigma_k * p.sigma_at(r) + p.tape_bias_m)
+}
+
+/// Segments `points` (in scan order) taken with angular resolution `resolution` (rad).
+pub fn segment(
+    p: &DetectorParams,
+    points: &[ScanPoint],
+    resolution: f64,
+    out: &mut Vec<Segment>,
+) -> SegmentCounts {
+    out.clear();
+    let mut counts = SegmentCounts::default();
+    if points.is_empty() {
+        return counts;
+    }
+    let lambda = p.break_lambda_deg.to_radians();
+    let res = resolution.abs();
+    let mut start = 0;
+    let mut pieces: Vec<(usize, usize)> = Vec::new();
+    for k in 1..=points.len() {
+        let brk = if k == points.len() {
+            true
+        } else {
+            let (a, b) = (&points[k - 1], &points[k]);
+            let gap = b.beam.saturating_sub(a.beam);
+            let dphi = gap as f64 * res;
+            if gap > p.max_gap_beams + 1 || dphi >= lambda || dphi <= 0.0 {
+                true
+            } else {
+                let r = a.range.min(b.range);
+                let dmax = r * dphi.sin() / (lambda - dphi).sin()
+                    + p.break_sigma_k * p.sigma_at(r)
+                    + p.tape_bias_m;
+                (b.position - a.position).norm() > dmax
+            }
+        };
+        if brk {
+            counts.clusters += 1;
+            if k - start >= p.min_segment_points {
+                pieces.clear();
+                iepf(p, points, start, k - 1, &mut pieces);
+                merge(p, points, &mut pieces);
+                for &(s, e) in &pieces {
+                    if e + 1 - s < p.min_segment_points {
+                        counts.short += 1;
+                        continue;
+                    }
+                    if let Some(seg) = make_segment(points, s, e) {
+                        out.push(seg);
+                    } else {
+                        counts.short += 1;
+                    }
+                }
+            } else {
+                counts.short += 1;
+            }
+            start = k;
+        }
+    }
+    counts.segments = out.len();
+    counts
+}
+
+/// Iterative end-point fit of the inclusive run `s..=e`, without recursion (an outsider's
+/// scan cannot overflow the stack). Pieces come out in scan order.
+fn iepf(p: &DetectorParams, pts: &[ScanPoint], s: usize, e: usize, out: &mut Vec<(usize, usize)>) {
+    let mut stack = vec![(s, e)];
+    while let Some((s, e)) = stack.pop() {
+        if e < s + 2 {
+            if e >= s {
+                out.push((s, e));
+            }
+            continue;
+        }
+        let a = pts[s].position;
+        let b = pts[e].position;
+        let dir = direction(b - a);
+        let mut best = (s, -1.0);
+        for (k, q) in pts.iter().enumerate().take(e).skip(s + 1) {
+            let d = match dir {
+                Some(u) => (q.position - a).perp(&u).abs(),
+                // Coincident end points: distance from the start instead.
+                None => (q.position - a).norm(),
+            };
+            if d > best.1 {
+                best = (k, d);
+            }
+        }
+        let (k, d) = best;
+        if d > split_threshold(p, pts[k].range) {
+            // The split point goes to the side whose chord it lies closer to: it is the point
+            // nearest the corner, but on one of the two surfaces only.
+            let chord_distance = |i: usize, j: usize| {
+                direction(pts[j].position - pts[i].position)
+                    .map(|u| (pts[k].position - pts[i].position).perp(&u).abs())
+                    .unwrap_or(f64::INFINITY)
+            };
+            let left = if k >= s + 2 {
+                chord_distance(s, k - 1)
+            } else {
+                f64::INFINITY
+            };
+            let right = if e >= k + 2 {
+                chord_distance(k + 1, e)
+            } else {
+                f64::INFINITY
+            };
+            let (l, r) = if left <= right {
+                ((s, k), (k + 1, e))
+            } else {
+                ((s, k - 1), (k, e))
+            };
+            // Right half first on the stack, so the left half is handled (and output) first.
+            stack.push(r);
+            stack.push(l);
+        } else {
+            out.push((s, e));
+        }
+    }
+}
+
+/// The TLS fit and the largest residual of the run `s..=e`.
+fn run_fit(pts: &[ScanPoint], s: usize, e: usize) -> Option<(Line, Matrix2<f64>, f64, f64)> {
+    let run = &pts[s..=e];
+    let (line, cov) = Moments::of(run.iter().map(|q| &q.position)).line()?;
+    let mut max: f64 = 0.0;
+    let mut rmax: f64 = 0.0;
+    for q in run {
+        max = max.max(line.signed_distance(&q.position).abs());
+        rmax = rmax.max(q.range);
+    }
+    Some((line, cov, max, rmax))
+}
+
+/// Merges neighbouring pieces while their union is still straight.
+fn merge(p: &DetectorParams, pts: &[ScanPoint], pieces: &mut Vec<(usize, usize)>) {
+    let mut i = 0;
+    while i + 1 < pieces.len() {
+        let (s, _) = pieces[i];
+        let (_, e) = pieces[i + 1];
+        let ok = match run_fit(pts, s, e) {
+            Some((_, _, max, rmax)) => max <= split_threshold(p, rmax),
+            None => false,
+        };
+        if ok {
+            pieces[i] = (s, e);
+            pieces.remove(i + 1);
+        } else {
+            i += 1;
+        }
+    }
+}
+
+fn make_segment(pts: &[ScanPoint], s: usize, e: usize) -> Option<Segment> {
+    let (mut line, covariance, _, _) = run_fit(pts, s, e)?;
+    let run = &pts[s..=e];
+    // Direction in scan order.
+    if line.along(&run[run.len() - 1].position) < line.along(&run[0].position) {
+        line.direction = -line.direction;
+    }
+    let (mut tmin, mut tmax) = (f64::INFINITY, f64::NEG_INFINITY);
+    let (mut ss, mut rsum) = (0.0, 0.0);
+    for q in run {
+        let t = line.along(&q.position);
+        tmin = tmin.min(t);
+        tmax = tmax.max(t);
+        let d = line.signed_distance(&q.position);
+        ss += d * d;
+        rsum += q.range;
+    }
+    let n = run.len() as f64;
+    Some(Segment {
+        points: s..e + 1,
+        line,
+        from: line.at(tmin),
+        to: line.at(tmax),
+        length: tmax - tmin,
+        covariance,
+        rms: (ss / n).sqrt(),
+        mean_range: rsum / n,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pt(beam: usize, x: f64, y: f64) -> ScanPoint {
+        ScanPoint {
+            beam,
+            position: Point2::new(x, y),
+            range: (x * x + y * y).sqrt(),
+            reflectivity: 0,
+            reflector: false,
+        }
+    }
+
+    /// Points of an ideal L seen from the origin: a wall at x = 1 then a wall at y = 0.3.
+    fn l_shape() -> Vec<ScanPoint> {
+        let mut v = Vec::new();
+        let mut beam = 0;
+        let res = 0.2f64.to_radians();
+        let mut a: f64 = -0.2;
+        while a < 0.6 {
+            let (s, c) = a.sin_cos();
+            // Ray hits x = 1 or y = 0.3, whichever is nearer.
+            let t1 = 1.0 / c;
+            let t2 = if s > 0.0 { 0.3 / s } else { f64::INFINITY };
+            let t = t1.min(t2);
+            v.push(pt(beam, t * c, t * s));
+            beam += 1;
+            a += res;
+        }
+        v
+    }
+
+    #[test]
+    fn an_l_splits_into_two_straight_segments() {
+        let pts = l_shape();
+        let mut out = Vec::new();
+        let c = segment(
+            &DetectorParams::default(),
+            &pts,
+            0.2f64.to_radians(),
+            &mut out,
+        );
+        assert_eq!(c.segments, 2, "{out:?}");
+        assert!(out[0].line.direction.x.abs() < 1e-9);
+        assert!(out[1].line.direction.y.abs() < 1e-9);
+        // The runs are contiguous and every point is on its own segment's line.
+        assert_eq!(out[0].points.end, out[1].points.start);
+        assert!(out[0].rms < 1e-9 && out[1].rms < 1e-9);
+    }
+
+    #[test]
+    fn a_jump_breaks_and_collinear_runs_stay_whole() {
+        let mut pts: Vec<_> = (0..50)
+            .map(|i| pt(i, 1.0, -0.25 + i as f64 * 0.005))
+            .collect();
+        pts.extend((50..100).map(|i| pt(i, 2.0, -0.25 + i as f64 * 0.01)));
+        let mut out = Vec::new();
+        segment(&DetectorParams::default(), &pts, 0.005, &mut out);
+        assert_eq!(out.len(), 2);
+        assert_eq!(out[0].points, 0..50);
+        assert!((out[0].length - 49.0 * 0.005).abs() < 1e-9);
+    }
+
+    #[test]
+    fn one_point_coincident_points_and_empty_input() {
+        let mut out = Vec::new();
+        let p = DetectorParams::default();
+        assert_eq!(segment(&p, &[], 0.01, &mut out).segments, 0);
+        assert_eq!(segment(&p, &[pt(0, 1.0, 0.0)], 0.01, &mut out).segments, 0);
+        let same: Vec<_> = (0..20).map(|i| pt(i, 1.0, 0.0)).collect();
+        assert_eq!(segment(&p, &same, 0.01, &mut out).segments, 0);
+    }
+}
