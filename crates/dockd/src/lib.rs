@@ -1,6 +1,19 @@
 //! The dockd daemon as a library, so that tests and `dockctl` can run the very same code.
 //!
 //! `pipeline` is pure (no sockets, no clock of its own) and is what `dockctl detect` runs
-//! offline; the other modules are the daemon's I/O.
+//! offline; the other modules are the daemon's I/O, laid out like mini-redis: `server`
+//! (bind, run, accept), [`connection`] (one client), [`cmd`] (one file per API method),
+//! `shutdown` (signals), plus the UDP [`intake`], the pipeline `worker`, the `cola2`
+//! start-up and re-arm, the status [`monitor`] and [`systemd`] notification.
 
 #![forbid(unsafe_code)]
+
+pub mod cmd;
+pub mod connection;
+pub mod intake;
+pub mod limits;
+pub mod monitor;
+pub mod rpc;
+pub mod state;
+pub mod stats;
+pub mod systemd;

@@ -1,0 +1,54 @@
+//! `subscribe` / `unsubscribe`: topics `scans`, `stations`, `status`. The connection keeps the
+//! subscriptions; these types only parse and answer.
+
+use serde::{Deserialize, Serialize};
+
+/// A notification topic.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Topic {
+    /// Every processed scan: `scan` notifications carrying a detect line.
+    Scans,
+    /// Detected stations: `stations` notifications.
+    Stations,
+    /// Daemon status, on change and every second: `status` notifications.
+    Status,
+}
+
+impl Topic {
+    /// All topics.
+    pub const ALL: [Topic; 3] = [Topic::Scans, Topic::Stations, Topic::Status];
+
+    /// The topic's name on the wire.
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::Scans => "scans",
+            Topic::Stations => "stations",
+            Topic::Status => "status",
+        }
+    }
+}
+
+/// `subscribe` lists topics.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Topics to add.
+    pub topics: Vec<Topic>,
+}
+
+/// `unsubscribe` lists topics, or none for all.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnsubscribeParams {
+    /// Topics to drop; absent drops all.
+    #[serde(default)]
+    pub topics: Option<Vec<Topic>>,
+}
+
+/// The result of both: the topics subscribed now.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Subscribed {
+    /// Topics this connection now receives.
+    pub subscribed: Vec<Topic>,
+}

@@ -1,0 +1,37 @@
+//! Named limits on everything a client or a scanner can make grow.
+//!
+//! Each value says why it is that number. The caps a deployment may want to change (clients,
+//! line length, subscriber queue, measurement size) are `[api]` keys of the configuration
+//! instead (see `dock_config::ApiConfig`).
+
+use std::time::Duration;
+
+/// Requests one client may have in flight at once (only `verify` and `teach` wait). A client that
+/// needs more is pipelining without reading its answers.
+pub const MAX_PENDING_PER_CLIENT: usize = 16;
+
+/// Completed scans waiting for the pipeline. One scanner delivers a scan every 30 ms; eight
+/// queued scans is a quarter second of backlog, after which new scans are dropped (counted)
+/// rather than delivered late.
+pub const PIPELINE_QUEUE: usize = 8;
+
+/// How long one write to a client may block before the client is dropped. A client that has
+/// not read for this long is gone or stuck, and its socket buffer is already full.
+pub const WRITE_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Largest UDP payload the intake reads; a datagram cannot be larger.
+pub const MAX_DATAGRAM: usize = 65_535;
+
+/// How often the reassembler's expiry runs. Incomplete scans older than the reassembler's own
+/// timeout are dropped at the next tick, so this bounds how late that happens.
+pub const EXPIRE_PERIOD: Duration = Duration::from_millis(50);
+
+/// How often a `status` notification goes out to subscribers when nothing changed.
+pub const STATUS_PERIOD: Duration = Duration::from_secs(1);
+
+/// How often a repeated error of the same kind is logged (once, then a summary at most this
+/// often), so that a flood of bad datagrams cannot flood the journal.
+pub const LOG_REPEAT_PERIOD: Duration = Duration::from_secs(10);
+
+/// Scan arrival times kept per scanner for the scan rate in `status`.
+pub const RATE_WINDOW: usize = 33;

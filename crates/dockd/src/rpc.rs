@@ -1,0 +1,357 @@
+//! JSON-RPC 2.0 framing: one JSON object per line, the request envelope, responses, errors.
+//!
+//! The wire format is documented with examples in `docs/api.md`. Requests are parsed in two
+//! steps: the line must be JSON (else -32700), then a request object (else -32600); the method's
+//! own parameters are checked by its command (-32601, -32602).
+
+use bytes::{BufMut, Bytes, BytesMut};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use tokio_util::codec::{Decoder, LinesCodec, LinesCodecError};
+
+/// JSON-RPC error codes the daemon answers with.
+pub mod code {
+    /// The line is not valid JSON.
+    pub const PARSE_ERROR: i64 = -32700;
+    /// The JSON is not a valid request object (or the line is too long).
+    pub const INVALID_REQUEST: i64 = -32600;
+    /// No such method.
+    pub const METHOD_NOT_FOUND: i64 = -32601;
+    /// The method exists but its parameters are wrong.
+    pub const INVALID_PARAMS: i64 = -32602;
+    /// A bug in the daemon; the message says what failed.
+    pub const INTERNAL_ERROR: i64 = -32603;
+    /// The named station is not configured.
+    pub const UNKNOWN_STATION: i64 = -32000;
+    /// A measurement (`verify`, `teach`) did not get enough detections in time.
+    pub const TIMEOUT: i64 = -32001;
+    /// The daemon serves its maximum number of clients.
+    pub const TOO_MANY_CLIENTS: i64 = -32002;
+    /// This client has its maximum number of requests in flight.
+    pub const TOO_MANY_REQUESTS: i64 = -32003;
+    /// The daemon is shutting down.
+    pub const SHUTTING_DOWN: i64 = -32004;
+}
+
+/// An error as sent to the client: a code from [`code`] and a message a person can act on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, thiserror::Error)]
+#[error("{message} (code {code})")]
+pub struct RpcError {
+    /// One of the [`code`] constants.
+    pub code: i64,
+    /// What was wrong and what to do about it.
+    pub message: String,
+    /// Facts that help a program act on the error (e.g. the configured station names).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data: Option<Value>,
+}
+
+impl RpcError {
+    /// An error without data.
+    pub fn new(code: i64, message: impl Into<String>) -> Self {
+        RpcError {
+            code,
+            message: message.into(),
+            data: None,
+        }
+    }
+
+    /// Adds machine-readable facts.
+    pub fn with_data(mut self, data: Value) -> Self {
+        self.data = Some(data);
+        self
+    }
+
+    /// Wrong parameters for `method`.
+    pub fn invalid_params(method: &str, detail: impl std::fmt::Display) -> Self {
+        RpcError::new(
+            code::INVALID_PARAMS,
+            format!("invalid params for `{method}`: {detail} (see docs/api.md)"),
+        )
+    }
+}
+
+/// A request id: a number, a string or null, echoed in the response.
+pub type Id = Value;
+
+/// The request envelope. Unknown members are an invalid request.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Request {
+    /// Must be exactly "2.0".
+    pub jsonrpc: String,
+    /// The method name.
+    pub method: String,
+    /// By-name parameters (an object) or absent.
+    #[serde(default)]
+    pub params: Option<Value>,
+    /// Absent for a notification (which gets no response).
+    #[serde(default, deserialize_with = "some_value")]
+    pub id: Option<Id>,
+}
+
+/// Keeps `"id": null` apart from a missing id (a notification).
+fn some_value<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Value>, D::Error> {
+    Value::deserialize(d).map(Some)
+}
+
+/// Parses one request line. On failure returns the error and the id to answer with (null when
+/// the id itself could not be read).
+pub fn parse_request(line: &str) -> Result<Request, (RpcError, Id)> {
+    let value: Value = serde_json::from_str(line).map_err(|e| {
+        (
+            RpcError::new(
+                code::PARSE_ERROR,
+                format!("not valid JSON: {e}; send one JSON-RPC 2.0 object per line"),
+            ),
+            Value::Null,
+        )
+    })?;
+    let id = match &value {
+        Value::Object(map) => match map.get("id") {
+            Some(id @ (Value::Number(_) | Value::String(_))) => id.clone(),
+            _ => Value::Null,
+        },
+        Value::Array(_) => {
+            return Err((
+                RpcError::new(
+                    code::INVALID_REQUEST,
+                    "batch requests are not supported; send one request object per line",
+                ),
+                Value::Null,
+            ));
+        }
+        _ => {
+            return Err((
+                RpcError::new(
+                    code::INVALID_REQUEST,
+                    "a request must be a JSON object like \
+                     {\"jsonrpc\":\"2.0\",\"method\":\"status\",\"id\":1}",
+                ),
+                Value::Null,
+            ));
+        }
+    };
+    let request: Request = serde_json::from_value(value).map_err(|e| {
+        (
+            RpcError::new(
+                code::INVALID_REQUEST,
+                format!("not a JSON-RPC 2.0 request: {e}"),
+            ),
+            id.clone(),
+        )
+    })?;
+    if request.jsonrpc != "2.0" {
+        return Err((
+            RpcError::new(
+                code::INVALID_REQUEST,
+                format!("\"jsonrpc\" must be \"2.0\", found {:?}", request.jsonrpc),
+            ),
+            id,
+        ));
+    }
+    if let Some(bad) = request
+        .id
+        .as_ref()
+        .filter(|v| !matches!(v, Value::Null | Value::Number(_) | Value::String(_)))
+    {
+        return Err((
+            RpcError::new(
+                code::INVALID_REQUEST,
+                format!("\"id\" must be a number, a string or null, found {bad}"),
+            ),
+            Value::Null,
+        ));
+    }
+    Ok(request)
+}
+
+/// A success response line, newline included.
+pub fn response(id: &Id, result: &impl Serialize) -> Bytes {
+    #[derive(Serialize)]
+    struct Ok<'a, T> {
+        jsonrpc: &'static str,
+        result: &'a T,
+        id: &'a Id,
+    }
+    line(&Ok {
+        jsonrpc: "2.0",
+        result,
+        id,
+    })
+}
+
+/// An error response line, newline included.
+pub fn error_response(id: &Id, error: &RpcError) -> Bytes {
+    #[derive(Serialize)]
+    struct Err<'a> {
+        jsonrpc: &'static str,
+        error: &'a RpcError,
+        id: &'a Id,
+    }
+    line(&Err {
+        jsonrpc: "2.0",
+        error,
+        id,
+    })
+}
+
+/// A notification line (`method` with `params`, no id), newline included.
+pub fn notification(method: &str, params: &impl Serialize) -> Bytes {
+    #[derive(Serialize)]
+    struct Note<'a, T> {
+        jsonrpc: &'static str,
+        method: &'a str,
+        params: &'a T,
+    }
+    line(&Note {
+        jsonrpc: "2.0",
+        method,
+        params,
+    })
+}
+
+fn line(value: &impl Serialize) -> Bytes {
+    let mut buf = BytesMut::with_capacity(256).writer();
+    // Our DTOs have string keys and no maps with non-string keys, so this cannot fail; if it
+    // ever does the client still gets a well-formed error line.
+    if serde_json::to_writer(&mut buf, value).is_err() {
+        return Bytes::from_static(
+            b"{\"jsonrpc\":\"2.0\",\"error\":{\"code\":-32603,\"message\":\"internal error: response not serializable\"},\"id\":null}\n",
+        );
+    }
+    let mut buf = buf.into_inner();
+    buf.put_u8(b'\n');
+    buf.freeze()
+}
+
+/// One unit read off a client connection.
+#[derive(Debug, PartialEq)]
+pub enum Frame {
+    /// A complete line (without its `\n` or `\r\n`).
+    Line(String),
+    /// A line longer than the cap; it is skipped up to its newline.
+    TooLong,
+    /// A line that is not UTF-8; it is skipped.
+    NotUtf8,
+}
+
+/// Newline-delimited framing with a cap on the line length. Unlike a bare `LinesCodec` an
+/// over-long or non-UTF-8 line is a frame, not a stream error, so one bad line costs one error
+/// response and nothing else.
+#[derive(Debug)]
+pub struct LineCodec {
+    inner: LinesCodec,
+}
+
+impl LineCodec {
+    /// Lines of at most `max_length` bytes.
+    pub fn new(max_length: usize) -> Self {
+        LineCodec {
+            inner: LinesCodec::new_with_max_length(max_length),
+        }
+    }
+}
+
+impl Decoder for LineCodec {
+    type Item = Frame;
+    type Error = std::io::Error;
+
+    fn decode(&mut self, buf: &mut BytesMut) -> Result<Option<Frame>, std::io::Error> {
+        lift(self.inner.decode(buf))
+    }
+
+    fn decode_eof(&mut self, buf: &mut BytesMut) -> Result<Option<Frame>, std::io::Error> {
+        lift(self.inner.decode_eof(buf))
+    }
+}
+
+fn lift(r: Result<Option<String>, LinesCodecError>) -> Result<Option<Frame>, std::io::Error> {
+    match r {
+        Ok(line) => Ok(line.map(Frame::Line)),
+        Err(LinesCodecError::MaxLineLengthExceeded) => Ok(Some(Frame::TooLong)),
+        Err(LinesCodecError::Io(e)) if e.kind() == std::io::ErrorKind::InvalidData => {
+            Ok(Some(Frame::NotUtf8))
+        }
+        Err(LinesCodecError::Io(e)) => Err(e),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn garbage_is_a_parse_error_with_null_id() {
+        let (err, id) = parse_request("{nope").unwrap_err();
+        assert_eq!(err.code, code::PARSE_ERROR);
+        assert_eq!(id, Value::Null);
+    }
+
+    #[test]
+    fn unknown_member_is_invalid_request_and_keeps_the_id() {
+        let (err, id) =
+            parse_request(r#"{"jsonrpc":"2.0","method":"status","id":7,"x":1}"#).unwrap_err();
+        assert_eq!(err.code, code::INVALID_REQUEST);
+        assert!(err.message.contains("unknown field `x`"), "{}", err.message);
+        assert_eq!(id, Value::from(7));
+    }
+
+    #[test]
+    fn wrong_version_and_batch_are_invalid_requests() {
+        for line in [
+            r#"{"jsonrpc":"1.0","method":"status","id":1}"#,
+            r#"[{"jsonrpc":"2.0","method":"status","id":1}]"#,
+            r#"42"#,
+            r#"{"jsonrpc":"2.0","method":"status","id":[1]}"#,
+        ] {
+            assert_eq!(
+                parse_request(line).unwrap_err().0.code,
+                code::INVALID_REQUEST,
+                "{line}"
+            );
+        }
+    }
+
+    #[test]
+    fn notification_has_no_id_but_null_id_is_kept() {
+        let n = parse_request(r#"{"jsonrpc":"2.0","method":"status"}"#).unwrap();
+        assert_eq!(n.id, None);
+        let r = parse_request(r#"{"jsonrpc":"2.0","method":"status","id":null}"#).unwrap();
+        assert_eq!(r.id, Some(Value::Null));
+    }
+
+    #[test]
+    fn over_long_line_is_one_frame_then_reading_goes_on() {
+        let mut codec = LineCodec::new(8);
+        let mut buf = BytesMut::from(&b"0123456789abcdef\nok\n"[..]);
+        assert_eq!(codec.decode(&mut buf).unwrap(), Some(Frame::TooLong));
+        let mut frames = Vec::new();
+        while let Some(f) = codec.decode(&mut buf).unwrap() {
+            frames.push(f);
+        }
+        assert_eq!(frames, vec![Frame::Line("ok".into())]);
+    }
+
+    #[test]
+    fn invalid_utf8_is_one_frame() {
+        let mut codec = LineCodec::new(64);
+        let mut buf = BytesMut::from(&b"\xff\xfe\n{}\n"[..]);
+        assert_eq!(codec.decode(&mut buf).unwrap(), Some(Frame::NotUtf8));
+        assert_eq!(
+            codec.decode(&mut buf).unwrap(),
+            Some(Frame::Line("{}".into()))
+        );
+    }
+
+    #[test]
+    fn responses_end_in_one_newline() {
+        let r = response(&Value::from(1), &serde_json::json!({"a": 1}));
+        assert_eq!(
+            &r[..],
+            b"{\"jsonrpc\":\"2.0\",\"result\":{\"a\":1},\"id\":1}\n"
+        );
+        let e = error_response(&Value::Null, &RpcError::new(code::PARSE_ERROR, "x"));
+        assert!(e.ends_with(b"}\n"));
+    }
+}

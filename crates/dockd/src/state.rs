@@ -1,0 +1,398 @@
+//! What the daemon knows at run time, shared between its tasks: per-scanner counters and state,
+//! the latest detections, the CoLa2 state, the notification topics.
+//!
+//! Counters are atomics written by one task each and read by `status`; the rest sits behind
+//! short `std::sync::Mutex` sections that never span an `.await`.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::net::{IpAddr, SocketAddr};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering::Relaxed};
+use std::sync::{Arc, Mutex, MutexGuard, RwLock};
+use std::time::Duration;
+
+use bytes::Bytes;
+use serde_json::{Map, Value};
+use tokio::sync::{Notify, broadcast, mpsc, oneshot};
+use tokio::time::Instant;
+
+use crate::limits;
+
+/// Locks a mutex, carrying on with the data if a panicking holder poisoned it: every section
+/// leaves the data consistent, so poison only means another task died.
+pub fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Per-scanner counters, written by the intake and the pipeline worker.
+#[derive(Debug, Default)]
+pub struct ScannerCounters {
+    /// UDP datagrams received on the scanner's socket (from any source).
+    pub datagrams: AtomicU64,
+    /// Datagrams from an address other than the configured `source`.
+    pub rejected_source: AtomicU64,
+    /// Datagrams the reassembler refused (bad header, inconsistent fragment, limits).
+    pub rejected: AtomicU64,
+    /// Datagrams the reassembler could not parse at all.
+    pub malformed: AtomicU64,
+    /// Fragments received twice.
+    pub duplicates: AtomicU64,
+    /// Scans reassembled completely.
+    pub scans: AtomicU64,
+    /// Scans dropped incomplete (a fragment never came).
+    pub incomplete: AtomicU64,
+    /// Complete scans dropped because the pipeline was behind.
+    pub dropped: AtomicU64,
+    /// Complete scans the pipeline rejected (instance not parseable, missing blocks, ...).
+    pub pipeline_errors: AtomicU64,
+    /// Scans in which at least one station was found.
+    pub detections: AtomicU64,
+}
+
+impl ScannerCounters {
+    /// Adds one to a counter.
+    pub fn bump(c: &AtomicU64) {
+        c.fetch_add(1, Relaxed);
+    }
+}
+
+/// The CoLa2 start-up's state for one scanner.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Cola2State {
+    /// Opening the TCP connection and the session.
+    Connecting,
+    /// Reading type code, serial number, firmware version.
+    Identifying,
+    /// Sending ChangeCommSettings.
+    Configuring,
+    /// Configured; data is expected.
+    Armed,
+    /// Configured, data flows.
+    Streaming,
+    /// Configured but no data for the silence timeout; about to re-arm.
+    Silent,
+    /// The last attempt failed; waiting before the next.
+    BackingOff,
+}
+
+/// What the scanner told us about itself over CoLa2.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DeviceInfo {
+    /// Type code (variable 13), e.g. "NANS3-AAAZ30AN1".
+    pub type_code: Option<String>,
+    /// Serial number (variable 3).
+    pub serial: Option<String>,
+    /// Firmware version (variable 4).
+    pub firmware: Option<String>,
+}
+
+/// The CoLa2 part of a scanner's status.
+#[derive(Clone, Debug)]
+pub struct Cola2Status {
+    /// Where the scanner's CoLa2 server is.
+    pub address: SocketAddr,
+    /// Current state.
+    pub state: Cola2State,
+    /// When the state was entered.
+    pub since: Instant,
+    /// Start-up attempts so far (successful or not).
+    pub attempts: u64,
+    /// Times the scanner was re-armed after going silent.
+    pub rearms: u64,
+    /// The last failure, as a sentence.
+    pub last_error: Option<String>,
+    /// Device identity, once read.
+    pub device: Option<DeviceInfo>,
+}
+
+/// One scanner as the daemon runs it.
+#[derive(Debug)]
+pub struct ScannerState {
+    /// Configured name.
+    pub name: String,
+    /// The bound UDP address (with the OS-chosen port when the configuration said 0).
+    pub listen: SocketAddr,
+    /// Accept datagrams from this address only.
+    pub source: Option<IpAddr>,
+    /// No scan for this long makes the scanner "silent".
+    pub silence: Duration,
+    /// Counters.
+    pub counters: ScannerCounters,
+    /// Arrival times of the last completed scans, for the rate.
+    pub recent_scans: Mutex<VecDeque<Instant>>,
+    /// CoLa2 state, when `[scanner.cola2]` is configured.
+    pub cola2: Mutex<Option<Cola2Status>>,
+}
+
+impl ScannerState {
+    /// A scanner with zeroed counters.
+    pub fn new(
+        name: String,
+        listen: SocketAddr,
+        source: Option<IpAddr>,
+        silence: Duration,
+    ) -> Self {
+        ScannerState {
+            name,
+            listen,
+            source,
+            silence,
+            counters: ScannerCounters::default(),
+            recent_scans: Mutex::new(VecDeque::with_capacity(limits::RATE_WINDOW)),
+            cola2: Mutex::new(None),
+        }
+    }
+
+    /// Records a completed scan's arrival for the rate.
+    pub fn record_scan(&self, at: Instant) {
+        let mut q = lock(&self.recent_scans);
+        if q.len() == limits::RATE_WINDOW {
+            q.pop_front();
+        }
+        q.push_back(at);
+    }
+
+    /// Age of the last completed scan, if any.
+    pub fn last_scan_age(&self, now: Instant) -> Option<Duration> {
+        lock(&self.recent_scans)
+            .back()
+            .map(|t| now.saturating_duration_since(*t))
+    }
+
+    /// Scans per second over the recent window; 0 when the scanner is silent.
+    pub fn scan_rate(&self, now: Instant) -> f64 {
+        let q = lock(&self.recent_scans);
+        match (q.front(), q.back()) {
+            (Some(first), Some(last)) if q.len() >= 2 => {
+                if now.saturating_duration_since(*last) > self.silence {
+                    return 0.0;
+                }
+                let span = last.saturating_duration_since(*first).as_secs_f64();
+                if span > 0.0 {
+                    (q.len() - 1) as f64 / span
+                } else {
+                    0.0
+                }
+            }
+            _ => 0.0,
+        }
+    }
+}
+
+/// The latest detection of one station.
+#[derive(Clone, Debug)]
+pub struct StationRecord {
+    /// The station object exactly as in a detect line.
+    pub object: Map<String, Value>,
+    /// Scanners whose scans went into it.
+    pub scanners: Vec<String>,
+    /// When it was detected.
+    pub at: Instant,
+}
+
+/// The latest markers one scanner saw.
+#[derive(Clone, Debug)]
+pub struct MarkersRecord {
+    /// Marker objects as in a detect line.
+    pub markers: Vec<Value>,
+    /// When the scan came in.
+    pub at: Instant,
+}
+
+/// The latest results, replaced by each scan.
+#[derive(Debug, Default)]
+pub struct Latest {
+    /// By station name.
+    pub stations: BTreeMap<String, StationRecord>,
+    /// By scanner index.
+    pub markers: Vec<Option<MarkersRecord>>,
+}
+
+/// A pose as the API writes it.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PoseXy {
+    /// Metres.
+    pub x: f64,
+    /// Metres.
+    pub y: f64,
+    /// Radians, counter-clockwise.
+    pub yaw: f64,
+}
+
+/// One station in one detection, the numbers `verify` and `teach` average.
+#[derive(Clone, Debug)]
+pub struct StationSample {
+    /// Station name.
+    pub station: String,
+    /// Markers used.
+    pub markers: Vec<String>,
+    /// Station frame in base_link, this scan.
+    pub pose: PoseXy,
+    /// Docking pose in base_link, this scan (unfiltered).
+    pub dock: PoseXy,
+}
+
+/// One processed scan, for waiters (`verify`, `teach`).
+#[derive(Clone, Debug)]
+pub struct Detection {
+    /// Scanner name.
+    pub scanner: String,
+    /// Stations found.
+    pub stations: Vec<StationSample>,
+}
+
+/// The notification topics. Each subscriber holds its own receiver, so the pipeline never waits
+/// for one and a slow one only loses its own oldest notifications.
+#[derive(Debug)]
+pub struct Topics {
+    /// Every processed scan (`scan` notifications, a detect line each).
+    pub scans: broadcast::Sender<Bytes>,
+    /// Stations as they are detected (`stations` notifications).
+    pub stations: broadcast::Sender<Bytes>,
+    /// Daemon status, on change and periodically (`status` notifications).
+    pub status: broadcast::Sender<Bytes>,
+}
+
+/// A request to the pipeline worker, which owns the detector state.
+#[derive(Debug)]
+pub enum Control {
+    /// Clear a station's filter window; the answer is false for an unknown station.
+    Reset {
+        /// Station name.
+        station: String,
+        /// Answer.
+        reply: oneshot::Sender<bool>,
+    },
+    /// Replace the station models (SIGHUP). Already validated.
+    Reload {
+        /// The new configuration.
+        config: Box<dock_config::Config>,
+        /// Answer: the pipeline's error, if it rejected the configuration.
+        reply: oneshot::Sender<Result<(), String>>,
+    },
+}
+
+/// API-side counters.
+#[derive(Debug, Default)]
+pub struct ApiCounters {
+    /// Clients connected now.
+    pub clients: AtomicUsize,
+    /// Clients accepted since start.
+    pub accepted: AtomicU64,
+    /// Connections refused because of the client cap.
+    pub refused: AtomicU64,
+    /// Requests answered.
+    pub requests: AtomicU64,
+    /// Requests answered with an error.
+    pub errors: AtomicU64,
+    /// Notifications lost by slow subscribers, all clients together.
+    pub lost: AtomicU64,
+    /// Configuration reloads that succeeded / failed.
+    pub reloads: AtomicU64,
+    /// Configuration reloads rejected (the old one was kept).
+    pub reload_failures: AtomicU64,
+}
+
+/// The API caps in force (from `[api]`).
+#[derive(Clone, Copy, Debug)]
+pub struct Caps {
+    /// Most clients at once.
+    pub max_clients: usize,
+    /// Longest request line, bytes.
+    pub max_line: usize,
+    /// Notifications queued per subscriber and topic.
+    pub subscriber_queue: usize,
+    /// Largest `scans` of `verify` / `teach`.
+    pub max_scans: u32,
+    /// Largest `timeout_ms` of `verify` / `teach`.
+    pub max_timeout: Duration,
+}
+
+impl Caps {
+    /// The caps of a configuration.
+    pub fn of(api: &dock_config::ApiConfig) -> Self {
+        Caps {
+            max_clients: api.max_clients,
+            max_line: api.max_line_bytes,
+            subscriber_queue: api.subscriber_queue.max(1),
+            max_scans: u32::try_from(api.max_verify_scans).unwrap_or(u32::MAX),
+            max_timeout: api.max_verify_timeout,
+        }
+    }
+}
+
+/// A little log hygiene: the first event of a kind is logged, repeats at most once per
+/// [`limits::LOG_REPEAT_PERIOD`] with the number suppressed in between.
+#[derive(Debug, Default)]
+pub struct Repeats {
+    last: Option<Instant>,
+    suppressed: u64,
+}
+
+impl Repeats {
+    /// Whether to log this event now; `Some(n)` carries the number of events not logged since.
+    pub fn check(&mut self, now: Instant) -> Option<u64> {
+        match self.last {
+            Some(t) if now.saturating_duration_since(t) < limits::LOG_REPEAT_PERIOD => {
+                self.suppressed += 1;
+                None
+            }
+            _ => {
+                self.last = Some(now);
+                Some(std::mem::take(&mut self.suppressed))
+            }
+        }
+    }
+}
+
+/// Everything the tasks share.
+#[derive(Debug)]
+pub struct Shared {
+    /// When the daemon started.
+    pub started: Instant,
+    /// API caps.
+    pub caps: Caps,
+    /// The scanners, in configuration order.
+    pub scanners: Vec<ScannerState>,
+    /// The latest results.
+    pub latest: Mutex<Latest>,
+    /// Configured station names (replaced on reload).
+    pub stations: RwLock<Vec<String>>,
+    /// Notification topics.
+    pub topics: Topics,
+    /// Processed scans, for `verify` and `teach`.
+    pub detections: broadcast::Sender<Arc<Detection>>,
+    /// Requests to the pipeline worker.
+    pub control: mpsc::Sender<Control>,
+    /// Woken on every state change worth a `status` notification.
+    pub changed: Notify,
+    /// API counters.
+    pub api: ApiCounters,
+    /// Set while the pipeline worker is alive and keeping up (for the systemd watchdog):
+    /// nanoseconds since start of its last heartbeat.
+    pub worker_heartbeat_ns: AtomicU64,
+}
+
+impl Shared {
+    /// Nanoseconds since the daemon started (for the atomics above).
+    pub fn since_start_ns(&self, now: Instant) -> u64 {
+        u64::try_from(now.saturating_duration_since(self.started).as_nanos()).unwrap_or(u64::MAX)
+    }
+
+    /// Whether `station` is configured.
+    pub fn has_station(&self, station: &str) -> bool {
+        self.stations
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .any(|s| s == station)
+    }
+
+    /// The configured station names.
+    pub fn station_names(&self) -> Vec<String> {
+        self.stations
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+}
