@@ -16,6 +16,7 @@
 #![forbid(unsafe_code)]
 
 pub mod angle;
+pub mod cola2;
 pub mod encode;
 pub mod instance;
 pub mod reassembly;
