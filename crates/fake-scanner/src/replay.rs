@@ -1,0 +1,248 @@
+//! Sending recorded datagrams with their recorded timing.
+//!
+//! The schedule is absolute: datagram i goes out at `start + (t_i − t_0) / speed`, so a late
+//! wake-up never shifts the datagrams after it (no drift over long captures). Tokio's timer
+//! has millisecond granularity, so the last [`SPIN_WINDOW`] before a target is spent yielding
+//! instead of sleeping; that keeps the send error well under a millisecond on a loaded machine.
+
+use std::collections::BTreeMap;
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
+use std::time::Duration;
+
+use tokio::net::UdpSocket;
+use tokio::time::Instant;
+
+use crate::Datagram;
+use crate::faults::{FaultConfig, FaultCounts, FaultInjector};
+
+/// Before a target time, sleep until this much is left, then yield until it is reached.
+pub const SPIN_WINDOW: Duration = Duration::from_millis(2);
+/// Pause between the end of one loop and the start of the next (one scan cycle).
+pub const LOOP_GAP: Duration = Duration::from_millis(30);
+/// Most distinct sources a replay opens sockets for (one local socket per recorded source).
+pub const MAX_SOURCES: usize = 64;
+/// Most loops a replay may run.
+pub const MAX_LOOPS: u32 = 1_000_000;
+
+/// How fast to replay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Speed {
+    /// Recorded timing divided by this factor (1.0 = real time).
+    Factor(f64),
+    /// As fast as the socket takes them.
+    Max,
+}
+
+/// Where each recorded datagram goes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Targets {
+    /// By recorded source address (checked first).
+    pub by_source: BTreeMap<Ipv4Addr, SocketAddr>,
+    /// By recorded destination port.
+    pub by_port: BTreeMap<u16, SocketAddr>,
+    /// Everything else; `None` skips unmapped datagrams (counted).
+    pub default: Option<SocketAddr>,
+}
+
+impl Targets {
+    /// The target of a datagram.
+    pub fn route(&self, src: SocketAddrV4, dst: SocketAddrV4) -> Option<SocketAddr> {
+        self.by_source
+            .get(src.ip())
+            .or_else(|| self.by_port.get(&dst.port()))
+            .copied()
+            .or(self.default)
+    }
+
+    fn all(&self) -> impl Iterator<Item = SocketAddr> + '_ {
+        self.by_source
+            .values()
+            .chain(self.by_port.values())
+            .chain(self.default.iter())
+            .copied()
+    }
+}
+
+/// Options of one replay.
+#[derive(Clone, Debug)]
+pub struct ReplayOptions {
+    /// Timing.
+    pub speed: Speed,
+    /// Number of passes over the capture (at least 1).
+    pub loops: u32,
+    /// Where datagrams go.
+    pub targets: Targets,
+    /// Faults to inject while sending.
+    pub faults: FaultConfig,
+    /// Seed of the fault injector.
+    pub seed: u64,
+}
+
+/// What a replay did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ReplayStats {
+    /// Datagrams sent.
+    pub sent: u64,
+    /// Datagrams with no target (no `--to`, no matching `--map`).
+    pub unmapped: u64,
+    /// Datagrams the socket refused (e.g. nobody listening: ICMP port unreachable).
+    pub send_errors: u64,
+    /// Largest lateness of a send against its schedule.
+    pub max_late: Duration,
+    /// Faults injected, when enabled.
+    pub faults: Option<FaultCounts>,
+}
+
+/// Why a replay could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// This build only sends to loopback (a rule of the workplace it was made in).
+    #[error("target {0} is not a loopback address; fake-scanner only sends to 127.0.0.0/8 or ::1")]
+    NotLoopback(SocketAddr),
+    /// No target at all.
+    #[error("no target: give --to HOST:PORT or --map")]
+    NoTarget,
+    /// Bad options.
+    #[error("{0}")]
+    Options(String),
+    /// A socket could not be opened.
+    #[error("cannot open a UDP socket: {0}")]
+    Socket(std::io::Error),
+    /// The capture has more distinct sources than [`MAX_SOURCES`].
+    #[error("capture has more than {MAX_SOURCES} distinct source addresses")]
+    TooManySources,
+}
+
+/// Checks that every target is loopback.
+pub fn check_targets(t: &Targets) -> Result<(), ReplayError> {
+    let mut any = false;
+    for a in t.all() {
+        any = true;
+        if !a.ip().is_loopback() {
+            return Err(ReplayError::NotLoopback(a));
+        }
+    }
+    if any {
+        Ok(())
+    } else {
+        Err(ReplayError::NoTarget)
+    }
+}
+
+/// Waits until `target`: a timer sleep to within [`SPIN_WINDOW`], then cooperative spinning.
+pub async fn wait_until(target: Instant) {
+    let now = Instant::now();
+    if target > now + SPIN_WINDOW {
+        tokio::time::sleep_until(target - SPIN_WINDOW).await;
+    }
+    while Instant::now() < target {
+        tokio::task::yield_now().await;
+    }
+}
+
+/// Replays `datagrams` (in the order given, times as recorded) to their targets.
+pub async fn replay(
+    datagrams: &[Datagram],
+    opts: &ReplayOptions,
+) -> Result<ReplayStats, ReplayError> {
+    check_targets(&opts.targets)?;
+    if opts.loops == 0 || opts.loops > MAX_LOOPS {
+        return Err(ReplayError::Options(format!(
+            "--loop {}: need 1..={MAX_LOOPS}",
+            opts.loops
+        )));
+    }
+    if let Speed::Factor(f) = opts.speed
+        && !(f > 0.0 && f.is_finite())
+    {
+        return Err(ReplayError::Options(format!(
+            "--speed {f}: need a number > 0"
+        )));
+    }
+    opts.faults.validate().map_err(ReplayError::Options)?;
+
+    // One local socket per recorded source, so a receiver can tell the sources apart.
+    let mut sockets: BTreeMap<SocketAddrV4, UdpSocket> = BTreeMap::new();
+    let mut sources: Vec<SocketAddrV4> = datagrams.iter().map(|d| d.src).collect();
+    if opts.faults.garbage > 0.0 {
+        sources.push(opts.faults.garbage_src);
+    }
+    sources.sort();
+    sources.dedup();
+    if sources.len() > MAX_SOURCES {
+        return Err(ReplayError::TooManySources);
+    }
+    for s in sources {
+        let sock = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0))
+            .await
+            .map_err(ReplayError::Socket)?;
+        sockets.insert(s, sock);
+    }
+
+    let mut stats = ReplayStats::default();
+    let Some(first) = datagrams.first() else {
+        return Ok(stats);
+    };
+    let t0 = first.time;
+    let span = datagrams.iter().map(|d| d.time).max().unwrap_or(t0) - t0;
+    let mut injector = opts
+        .faults
+        .any()
+        .then(|| FaultInjector::new(opts.faults.clone(), opts.seed));
+    let start = Instant::now();
+    let mut batch = Vec::new();
+    for l in 0..opts.loops {
+        let loop_offset = (span + LOOP_GAP) * l;
+        for d in datagrams {
+            let mut d = d.clone();
+            // Relative schedule time; clamp times that go backwards in the capture.
+            d.time = loop_offset + d.time.saturating_sub(t0);
+            batch.clear();
+            match injector.as_mut() {
+                Some(inj) => inj.push(d, &mut batch),
+                None => batch.push(d),
+            }
+            for out in batch.drain(..) {
+                send_one(&out, start, opts, &sockets, &mut stats).await;
+            }
+        }
+    }
+    if let Some(inj) = injector {
+        let mut rest = Vec::new();
+        let counts = inj.finish(&mut rest);
+        for out in rest {
+            send_one(&out, start, opts, &sockets, &mut stats).await;
+        }
+        stats.faults = Some(counts);
+    }
+    Ok(stats)
+}
+
+async fn send_one(
+    d: &Datagram,
+    start: Instant,
+    opts: &ReplayOptions,
+    sockets: &BTreeMap<SocketAddrV4, UdpSocket>,
+    stats: &mut ReplayStats,
+) {
+    let Some(to) = opts.targets.route(d.src, d.dst) else {
+        stats.unmapped += 1;
+        return;
+    };
+    if let Speed::Factor(f) = opts.speed {
+        let target = start + d.time.div_f64(f);
+        wait_until(target).await;
+        stats.max_late = stats.max_late.max(Instant::now() - target);
+    }
+    let Some(sock) = sockets.get(&d.src) else {
+        stats.unmapped += 1;
+        return;
+    };
+    match sock.send_to(&d.payload, to).await {
+        Ok(_) => stats.sent += 1,
+        Err(e) => {
+            stats.send_errors += 1;
+            tracing::debug!(cause = %e, %to, "send failed");
+        }
+    }
+}

@@ -1,0 +1,881 @@
+//! Scene files: which stations stand where, what else is in the room, which scanners look at
+//! it from which vehicle pose or path, and how the sensor errs.
+//!
+//! A scene names a dockd configuration (`config = "dockd.toml"`, relative to the scene file);
+//! the station models, the code length and the scanner mounts come from it through
+//! `dock_config`, so the fake scanner and the daemon can never disagree about the geometry.
+//! Lengths are metres, angles in the file are degrees (`_deg`), as in the daemon's file.
+
+use std::collections::BTreeMap;
+use std::net::SocketAddrV4;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use dock_detect::{Mount, Pose, StationModel};
+use nalgebra::{Point2, Vector2};
+use serde::Deserialize;
+
+use crate::device::Device;
+use crate::faults::FaultConfig;
+use crate::material::{MaterialSpec, Materials};
+
+/// Most scanners one scene may hold; a vehicle carries one to four.
+pub const MAX_SCANNERS: usize = 8;
+/// Most objects one scene may hold; each costs ray-cast time for every beam of every scan.
+pub const MAX_OBJECTS: usize = 1000;
+/// Most scans one scene may ask for; 10 000 scans of a microScan3 are about 200 MB of pcap.
+pub const MAX_SCANS: usize = 10_000;
+/// Most waypoints in a path.
+pub const MAX_WAYPOINTS: usize = 1000;
+/// Largest scene file read, in bytes; a scene is a page of TOML.
+pub const MAX_SCENE_BYTES: u64 = 1 << 20;
+
+/// Why a scene could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The scene file could not be read.
+    #[error("cannot read scene {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The scene file is larger than [`MAX_SCENE_BYTES`].
+    #[error("scene {path} is {size} bytes, more than the limit of {MAX_SCENE_BYTES}")]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Its size.
+        size: u64,
+    },
+    /// The TOML did not parse or did not match the scene schema (message names key and line).
+    #[error("scene {origin}: {message}")]
+    Syntax {
+        /// File name or other origin of the text.
+        origin: String,
+        /// What toml/serde said, with the line.
+        message: String,
+    },
+    /// The dockd configuration the scene names failed to load.
+    #[error("scene {origin}: config {path}: {message}")]
+    Config {
+        /// The scene.
+        origin: String,
+        /// The configuration file.
+        path: PathBuf,
+        /// What dock_config said.
+        message: String,
+    },
+    /// A value is out of range or refers to something that does not exist.
+    #[error("scene {origin}: {key}: {message}")]
+    Invalid {
+        /// The scene.
+        origin: String,
+        /// The key (e.g. `scanner[1].device`).
+        key: String,
+        /// What is wrong and what would be accepted.
+        message: String,
+    },
+}
+
+/// A loaded, validated scene.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// Where the scene came from (file name), for messages.
+    pub origin: String,
+    /// Path of the dockd configuration the scene uses.
+    pub config_path: PathBuf,
+    /// The configuration's text as read (used to write a matching `dockd.toml`).
+    pub config_text: String,
+    /// Bits per coded face.
+    pub bits: u32,
+    /// The stations placed in the world, with their models.
+    pub stations: Vec<PlacedStation>,
+    /// Walls, boxes and bait.
+    pub objects: Vec<Object>,
+    /// The scanners that record.
+    pub scanners: Vec<SceneScanner>,
+    /// Where the vehicle is.
+    pub vehicle: Vehicle,
+    /// Range noise and edge effects.
+    pub noise: Noise,
+    /// Reflectivity model.
+    pub reflectivity: Reflectivity,
+    /// Surface materials by name.
+    pub materials: Materials,
+    /// Faults to inject into the datagram stream.
+    pub faults: FaultConfig,
+    /// Seed used when the command line gives none.
+    pub seed: u64,
+    /// Number of scans (per scanner) when the command line gives none.
+    pub scans: usize,
+    /// Wall-clock time of the first scan, seconds since the Unix epoch (pcap and device stamps).
+    pub start_unix: Duration,
+}
+
+/// A station model placed in the world.
+#[derive(Clone, Debug)]
+pub struct PlacedStation {
+    /// The model from the configuration.
+    pub model: StationModel,
+    /// Station frame in the world.
+    pub pose: Pose,
+}
+
+/// An extra object in the world.
+#[derive(Clone, Debug)]
+pub enum Object {
+    /// A polyline of flat panels of one material (a wall, a shelf front, a shiny panel).
+    Wall {
+        /// Corner points, world frame.
+        points: Vec<Point2<f64>>,
+        /// Close the polyline back to its first point.
+        closed: bool,
+        /// Material name.
+        material: String,
+    },
+    /// A rectangular solid.
+    Box {
+        /// Centre, world frame.
+        centre: Point2<f64>,
+        /// Width (along its x) and depth (along its y).
+        size: Vector2<f64>,
+        /// Rotation, radians.
+        yaw: f64,
+        /// Material name.
+        material: String,
+    },
+    /// Coded faces that belong to no station (bait: lone strips, wrong codes, wrong angles).
+    Marker {
+        /// Faces in world coordinates.
+        faces: Vec<dock_detect::FaceModel>,
+        /// Bits per face.
+        bits: u32,
+        /// Depth of the solid behind a lone face, metres.
+        thickness: f64,
+    },
+}
+
+/// One scanner of the scene.
+#[derive(Clone, Debug)]
+pub struct SceneScanner {
+    /// Name; matches a `[[scanner]]` of the configuration.
+    pub name: String,
+    /// Device model (beam layout, timing).
+    pub device: Device,
+    /// Mount from the configuration.
+    pub mount: Mount,
+    /// Source address of the datagrams (data in the pcap only).
+    pub src: SocketAddrV4,
+    /// Destination address of the datagrams (data in the pcap only).
+    pub dst: SocketAddrV4,
+    /// Delay of this scanner's first scan after the start.
+    pub phase: Duration,
+    /// Data-output channel reported in the header.
+    pub channel: u8,
+    /// Device serial number reported in the header.
+    pub serial_number: u32,
+    /// System-plug serial number reported in the header.
+    pub system_plug_serial: u32,
+    /// Identification of the first instance.
+    pub first_identification: u32,
+    /// Sequence number of the first instance.
+    pub first_sequence: u32,
+    /// Scan number of the first scan.
+    pub first_scan_number: u32,
+}
+
+/// Where the vehicle is during the scans.
+#[derive(Clone, Debug)]
+pub enum Vehicle {
+    /// Standing still at a pose (base_link in the world).
+    Static(Pose),
+    /// Driving along waypoints at the given speeds, then standing at the last one.
+    Path(Vec<Waypoint>),
+}
+
+/// One point of a path.
+#[derive(Clone, Debug)]
+pub struct Waypoint {
+    /// base_link in the world at this point.
+    pub pose: Pose,
+    /// Speed towards the next waypoint, m/s.
+    pub speed: f64,
+}
+
+/// Range noise and edge effects.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Noise {
+    /// Range-independent part of the standard deviation, metres.
+    pub sigma0: f64,
+    /// Range-proportional part of the standard deviation, metres per metre.
+    pub sigma1: f64,
+    /// Range added on retro-reflective tape, metres (real scanners read tape a few mm long).
+    pub tape_bias: f64,
+    /// Probability that a beam straddling a depth edge returns a blend of both surfaces.
+    pub mixed_pixel_probability: f64,
+    /// Range jump across one beam's footprint that counts as a depth edge, metres.
+    pub edge_jump: f64,
+    /// Probability that a beam that would hit returns no echo anyway.
+    pub dropout_probability: f64,
+}
+
+impl Default for Noise {
+    fn default() -> Self {
+        Noise {
+            sigma0: 0.0025,
+            sigma1: 0.0005,
+            tape_bias: 0.003,
+            mixed_pixel_probability: 0.5,
+            edge_jump: 0.05,
+            dropout_probability: 0.0005,
+        }
+    }
+}
+
+impl Noise {
+    /// Standard deviation of a range at `r` metres.
+    pub fn sigma(&self, r: f64) -> f64 {
+        self.sigma0 + self.sigma1 * r
+    }
+}
+
+/// The reflectivity model's global knobs (see `material` for the per-material part).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reflectivity {
+    /// Multiplies every reflectivity; 1.0 maps an ideal retro-reflector to 255.
+    pub scale: f64,
+    /// Standard deviation of the reflectivity noise, in counts.
+    pub noise: f64,
+    /// Fraction of full scale at or above which the reflector status bit is set.
+    pub reflector_level: f64,
+    /// Range at which the return has dropped to half (1 / (1 + (r/r_half)^2)), metres.
+    pub range_half: f64,
+    /// Returns weaker than this fraction of full scale give no echo.
+    pub min_echo: f64,
+    /// Incidence angles beyond this give no echo, radians.
+    pub max_incidence: f64,
+}
+
+impl Default for Reflectivity {
+    fn default() -> Self {
+        Reflectivity {
+            scale: 1.0,
+            noise: 3.0,
+            reflector_level: 0.6,
+            range_half: 30.0,
+            min_echo: 0.01,
+            max_incidence: 87f64.to_radians(),
+        }
+    }
+}
+
+// ---- The file schema (serde only here, at the boundary). ----
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneFile {
+    config: PathBuf,
+    seed: Option<u64>,
+    scans: Option<usize>,
+    /// RFC 3339, e.g. "2026-12-13T10:00:00Z".
+    start_time: Option<String>,
+    #[serde(default)]
+    noise: NoiseFile,
+    #[serde(default)]
+    reflectivity: ReflectivityFile,
+    #[serde(default)]
+    materials: BTreeMap<String, MaterialSpec>,
+    #[serde(default)]
+    faults: FaultConfig,
+    #[serde(default)]
+    station: Vec<StationFile>,
+    #[serde(default)]
+    object: Vec<ObjectFile>,
+    #[serde(default)]
+    scanner: Vec<ScannerFile>,
+    vehicle: VehicleFile,
+}
+
+#[derive(Deserialize, Clone, Copy)]
+#[serde(deny_unknown_fields)]
+struct PoseFile {
+    x: f64,
+    y: f64,
+    #[serde(default)]
+    yaw_deg: f64,
+}
+
+impl PoseFile {
+    fn pose(self) -> Pose {
+        Pose::new(Vector2::new(self.x, self.y), self.yaw_deg.to_radians())
+    }
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct NoiseFile {
+    sigma0_mm: Option<f64>,
+    sigma1_mm_per_m: Option<f64>,
+    tape_bias_mm: Option<f64>,
+    mixed_pixel_probability: Option<f64>,
+    edge_jump_m: Option<f64>,
+    dropout_probability: Option<f64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct ReflectivityFile {
+    scale: Option<f64>,
+    noise: Option<f64>,
+    reflector_level: Option<f64>,
+    range_half_m: Option<f64>,
+    min_echo: Option<f64>,
+    max_incidence_deg: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StationFile {
+    name: String,
+    pose: PoseFile,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, tag = "type", rename_all = "lowercase")]
+enum ObjectFile {
+    Wall {
+        points: Vec<[f64; 2]>,
+        #[serde(default)]
+        closed: bool,
+        #[serde(default = "default_wall_material")]
+        material: String,
+    },
+    Box {
+        centre: [f64; 2],
+        size: [f64; 2],
+        #[serde(default)]
+        yaw_deg: f64,
+        #[serde(default = "default_wall_material")]
+        material: String,
+    },
+    Marker {
+        faces: Vec<FaceFile>,
+        bits: Option<u32>,
+        #[serde(default = "default_thickness")]
+        thickness: f64,
+    },
+}
+
+fn default_wall_material() -> String {
+    "wall".to_owned()
+}
+
+fn default_thickness() -> f64 {
+    0.01
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FaceFile {
+    code: u32,
+    from: [f64; 2],
+    to: [f64; 2],
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScannerFile {
+    name: String,
+    #[serde(default = "default_device")]
+    device: String,
+    src: String,
+    dst: String,
+    #[serde(default)]
+    phase_ms: f64,
+    #[serde(default)]
+    channel: u8,
+    serial_number: Option<u32>,
+    system_plug_serial: Option<u32>,
+    first_identification: Option<u32>,
+    first_sequence: Option<u32>,
+    first_scan_number: Option<u32>,
+}
+
+fn default_device() -> String {
+    "microScan3".to_owned()
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VehicleFile {
+    pose: Option<PoseFile>,
+    path: Option<Vec<WaypointFile>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WaypointFile {
+    x: Option<f64>,
+    y: Option<f64>,
+    yaw_deg: Option<f64>,
+    /// The docking pose of this station (in the world) instead of x/y/yaw_deg.
+    dock: Option<String>,
+    #[serde(default = "default_speed")]
+    speed: f64,
+}
+
+fn default_speed() -> f64 {
+    0.3
+}
+
+/// Default start time: 2026-12-13T10:00:00Z, seconds since the Unix epoch.
+pub const DEFAULT_START_UNIX: u64 = 1_797_156_000;
+
+impl Scene {
+    /// Reads and validates a scene file; its `config` is resolved relative to the file.
+    pub fn load(path: &Path) -> Result<Scene, SceneError> {
+        let read_err = |source| SceneError::Read {
+            path: path.to_owned(),
+            source,
+        };
+        let size = std::fs::metadata(path).map_err(read_err)?.len();
+        if size > MAX_SCENE_BYTES {
+            return Err(SceneError::TooLarge {
+                path: path.to_owned(),
+                size,
+            });
+        }
+        let text = std::fs::read_to_string(path).map_err(read_err)?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Scene::parse(&text, &path.display().to_string(), base)
+    }
+
+    /// Parses a scene from text; `base` is the folder relative paths are resolved against.
+    pub fn parse(text: &str, origin: &str, base: &Path) -> Result<Scene, SceneError> {
+        let file: SceneFile = toml::from_str(text).map_err(|e| SceneError::Syntax {
+            origin: origin.to_owned(),
+            message: e.to_string(),
+        })?;
+        let invalid = |key: &str, message: String| SceneError::Invalid {
+            origin: origin.to_owned(),
+            key: key.to_owned(),
+            message,
+        };
+        let config_path = base.join(&file.config);
+        let config_text =
+            std::fs::read_to_string(&config_path).map_err(|e| SceneError::Config {
+                origin: origin.to_owned(),
+                path: config_path.clone(),
+                message: e.to_string(),
+            })?;
+        let config =
+            dock_config::parse(&config_text, &config_path.display().to_string()).map_err(|e| {
+                SceneError::Config {
+                    origin: origin.to_owned(),
+                    path: config_path.clone(),
+                    message: e.to_string(),
+                }
+            })?;
+        let bits = config.bits;
+
+        let mut stations = Vec::new();
+        for (i, s) in file.station.iter().enumerate() {
+            let model = config
+                .stations
+                .iter()
+                .find(|m| m.name == s.name)
+                .cloned()
+                .ok_or_else(|| {
+                    invalid(
+                        &format!("station[{i}].name"),
+                        format!("no station {:?} in {}", s.name, config_path.display()),
+                    )
+                })?;
+            if stations
+                .iter()
+                .any(|p: &PlacedStation| p.model.name == s.name)
+            {
+                return Err(invalid(
+                    &format!("station[{i}].name"),
+                    format!("station {:?} placed twice", s.name),
+                ));
+            }
+            stations.push(PlacedStation {
+                model,
+                pose: s.pose.pose(),
+            });
+        }
+
+        let mut materials = Materials::default();
+        for (name, spec) in file.materials {
+            spec.validate()
+                .map_err(|m| invalid(&format!("materials.{name}"), m))?;
+            materials.insert(name, spec);
+        }
+
+        if file.object.len() > MAX_OBJECTS {
+            return Err(invalid(
+                "object",
+                format!("{} objects, at most {MAX_OBJECTS}", file.object.len()),
+            ));
+        }
+        let mut objects = Vec::new();
+        for (i, o) in file.object.into_iter().enumerate() {
+            let key = format!("object[{i}]");
+            let check_material = |m: &str| {
+                if materials.get(m).is_some() {
+                    Ok(())
+                } else {
+                    Err(invalid(
+                        &format!("{key}.material"),
+                        format!("unknown material {m:?}; known: {}", materials.names()),
+                    ))
+                }
+            };
+            objects.push(match o {
+                ObjectFile::Wall {
+                    points,
+                    closed,
+                    material,
+                } => {
+                    check_material(&material)?;
+                    if points.len() < 2 {
+                        return Err(invalid(
+                            &format!("{key}.points"),
+                            "a wall needs at least 2 points".into(),
+                        ));
+                    }
+                    Object::Wall {
+                        points: points.iter().map(|p| Point2::new(p[0], p[1])).collect(),
+                        closed,
+                        material,
+                    }
+                }
+                ObjectFile::Box {
+                    centre,
+                    size,
+                    yaw_deg,
+                    material,
+                } => {
+                    check_material(&material)?;
+                    if !(size[0] > 0.0 && size[1] > 0.0) {
+                        return Err(invalid(
+                            &format!("{key}.size"),
+                            format!("both sides must be > 0, found {size:?}"),
+                        ));
+                    }
+                    Object::Box {
+                        centre: Point2::new(centre[0], centre[1]),
+                        size: Vector2::new(size[0], size[1]),
+                        yaw: yaw_deg.to_radians(),
+                        material,
+                    }
+                }
+                ObjectFile::Marker {
+                    faces,
+                    bits: obits,
+                    thickness,
+                } => {
+                    let obits = obits.unwrap_or(bits);
+                    if !(1..=16).contains(&obits) {
+                        return Err(invalid(
+                            &format!("{key}.bits"),
+                            format!("must be 1..=16, found {obits}"),
+                        ));
+                    }
+                    if faces.is_empty() {
+                        return Err(invalid(&format!("{key}.faces"), "no faces".into()));
+                    }
+                    if !(thickness.is_finite() && thickness > 0.0) {
+                        return Err(invalid(
+                            &format!("{key}.thickness"),
+                            format!("must be > 0, found {thickness}"),
+                        ));
+                    }
+                    let mut out = Vec::new();
+                    for (j, f) in faces.iter().enumerate() {
+                        if f.code >= 1 << obits {
+                            return Err(invalid(
+                                &format!("{key}.faces[{j}].code"),
+                                format!("{} does not fit in {obits} bits", f.code),
+                            ));
+                        }
+                        let face = dock_detect::FaceModel {
+                            code: f.code,
+                            from: Point2::new(f.from[0], f.from[1]),
+                            to: Point2::new(f.to[0], f.to[1]),
+                        };
+                        if face.length() < 1e-6 {
+                            return Err(invalid(
+                                &format!("{key}.faces[{j}]"),
+                                "face of zero length".into(),
+                            ));
+                        }
+                        out.push(face);
+                    }
+                    Object::Marker {
+                        faces: out,
+                        bits: obits,
+                        thickness,
+                    }
+                }
+            });
+        }
+
+        if file.scanner.is_empty() || file.scanner.len() > MAX_SCANNERS {
+            return Err(invalid(
+                "scanner",
+                format!("{} scanners, need 1..={MAX_SCANNERS}", file.scanner.len()),
+            ));
+        }
+        let mut scanners = Vec::new();
+        for (i, s) in file.scanner.iter().enumerate() {
+            let key = format!("scanner[{i}]");
+            let mount = config
+                .scanners
+                .iter()
+                .find(|m| m.name == s.name)
+                .map(|m| m.mount.clone())
+                .ok_or_else(|| {
+                    invalid(
+                        &format!("{key}.name"),
+                        format!(
+                            "no scanner {:?} in {} (its mount comes from there)",
+                            s.name,
+                            config_path.display()
+                        ),
+                    )
+                })?;
+            if scanners.iter().any(|x: &SceneScanner| x.name == s.name) {
+                return Err(invalid(
+                    &format!("{key}.name"),
+                    format!("scanner {:?} listed twice", s.name),
+                ));
+            }
+            let device = Device::by_name(&s.device).ok_or_else(|| {
+                invalid(
+                    &format!("{key}.device"),
+                    format!(
+                        "unknown device {:?}; known: {}",
+                        s.device,
+                        Device::NAMES.join(", ")
+                    ),
+                )
+            })?;
+            let addr = |k: &str, v: &str| {
+                v.parse::<SocketAddrV4>().map_err(|e| {
+                    invalid(
+                        &format!("{key}.{k}"),
+                        format!("{v:?} is not an IPv4 address:port ({e})"),
+                    )
+                })
+            };
+            let cycle_ms = f64::from(device.scan_time_ms);
+            if !(0.0..cycle_ms).contains(&s.phase_ms) {
+                return Err(invalid(
+                    &format!("{key}.phase_ms"),
+                    format!(
+                        "must be in 0..{cycle_ms} (one scan cycle), found {}",
+                        s.phase_ms
+                    ),
+                ));
+            }
+            let n = i as u32;
+            scanners.push(SceneScanner {
+                name: s.name.clone(),
+                device,
+                mount,
+                src: addr("src", &s.src)?,
+                dst: addr("dst", &s.dst)?,
+                phase: Duration::from_secs_f64(s.phase_ms / 1000.0),
+                channel: s.channel,
+                serial_number: s.serial_number.unwrap_or(21_470_000 + n),
+                system_plug_serial: s.system_plug_serial.unwrap_or(21_480_000 + n),
+                first_identification: s.first_identification.unwrap_or(1),
+                first_sequence: s.first_sequence.unwrap_or(1),
+                first_scan_number: s.first_scan_number.unwrap_or(1),
+            });
+        }
+
+        let vehicle = match (file.vehicle.pose, file.vehicle.path) {
+            (Some(p), None) => Vehicle::Static(p.pose()),
+            (None, Some(path)) => {
+                if path.is_empty() || path.len() > MAX_WAYPOINTS {
+                    return Err(invalid(
+                        "vehicle.path",
+                        format!("{} waypoints, need 1..={MAX_WAYPOINTS}", path.len()),
+                    ));
+                }
+                let mut wps = Vec::new();
+                for (i, w) in path.iter().enumerate() {
+                    let key = format!("vehicle.path[{i}]");
+                    let pose = match (&w.dock, w.x, w.y) {
+                        (Some(name), None, None) if w.yaw_deg.is_none() => {
+                            let st = stations.iter().find(|s| &s.model.name == name).ok_or_else(
+                                || {
+                                    invalid(
+                                        &format!("{key}.dock"),
+                                        format!("station {name:?} is not placed in this scene"),
+                                    )
+                                },
+                            )?;
+                            st.pose * st.model.dock
+                        }
+                        (None, Some(x), Some(y)) => {
+                            Pose::new(Vector2::new(x, y), w.yaw_deg.unwrap_or(0.0).to_radians())
+                        }
+                        _ => {
+                            return Err(invalid(
+                                &key,
+                                "give either x, y (and yaw_deg) or dock = \"STATION\"".into(),
+                            ));
+                        }
+                    };
+                    if !(w.speed > 0.0 && w.speed <= 10.0) {
+                        return Err(invalid(
+                            &format!("{key}.speed"),
+                            format!("must be in (0, 10] m/s, found {}", w.speed),
+                        ));
+                    }
+                    wps.push(Waypoint {
+                        pose,
+                        speed: w.speed,
+                    });
+                }
+                Vehicle::Path(wps)
+            }
+            _ => {
+                return Err(invalid(
+                    "vehicle",
+                    "give exactly one of pose = { x, y, yaw_deg } or path = [...]".into(),
+                ));
+            }
+        };
+
+        let d = Noise::default();
+        let nf = &file.noise;
+        let noise = Noise {
+            sigma0: nf.sigma0_mm.map_or(d.sigma0, |v| v / 1000.0),
+            sigma1: nf.sigma1_mm_per_m.map_or(d.sigma1, |v| v / 1000.0),
+            tape_bias: nf.tape_bias_mm.map_or(d.tape_bias, |v| v / 1000.0),
+            mixed_pixel_probability: nf
+                .mixed_pixel_probability
+                .unwrap_or(d.mixed_pixel_probability),
+            edge_jump: nf.edge_jump_m.unwrap_or(d.edge_jump),
+            dropout_probability: nf.dropout_probability.unwrap_or(d.dropout_probability),
+        };
+        for (k, v) in [
+            ("noise.sigma0_mm", noise.sigma0),
+            ("noise.sigma1_mm_per_m", noise.sigma1),
+            ("noise.edge_jump_m", noise.edge_jump),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(invalid(k, format!("must be >= 0, found {v}")));
+            }
+        }
+        for (k, v) in [
+            (
+                "noise.mixed_pixel_probability",
+                noise.mixed_pixel_probability,
+            ),
+            ("noise.dropout_probability", noise.dropout_probability),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(invalid(
+                    k,
+                    format!("must be a probability 0..=1, found {v}"),
+                ));
+            }
+        }
+        if !(-1.0..=1.0).contains(&noise.tape_bias) {
+            return Err(invalid(
+                "noise.tape_bias_mm",
+                format!(
+                    "must be within ±1000 mm, found {}",
+                    noise.tape_bias * 1000.0
+                ),
+            ));
+        }
+
+        let r = Reflectivity::default();
+        let rf = &file.reflectivity;
+        let reflectivity = Reflectivity {
+            scale: rf.scale.unwrap_or(r.scale),
+            noise: rf.noise.unwrap_or(r.noise),
+            reflector_level: rf.reflector_level.unwrap_or(r.reflector_level),
+            range_half: rf.range_half_m.unwrap_or(r.range_half),
+            min_echo: rf.min_echo.unwrap_or(r.min_echo),
+            max_incidence: rf
+                .max_incidence_deg
+                .map_or(r.max_incidence, f64::to_radians),
+        };
+        if !(reflectivity.scale > 0.0 && reflectivity.scale <= 10.0) {
+            return Err(invalid(
+                "reflectivity.scale",
+                format!("must be in (0, 10], found {}", reflectivity.scale),
+            ));
+        }
+        if !(reflectivity.noise >= 0.0 && reflectivity.range_half > 0.0) {
+            return Err(invalid(
+                "reflectivity",
+                "noise must be >= 0 and range_half_m > 0".into(),
+            ));
+        }
+        if !(0.0..=1.0).contains(&reflectivity.reflector_level)
+            || !(0.0..1.0).contains(&reflectivity.min_echo)
+        {
+            return Err(invalid(
+                "reflectivity",
+                "reflector_level must be in 0..=1 and min_echo in 0..1".into(),
+            ));
+        }
+
+        file.faults.validate().map_err(|m| invalid("faults", m))?;
+
+        let scans = file.scans.unwrap_or(40);
+        if scans == 0 || scans > MAX_SCANS {
+            return Err(invalid(
+                "scans",
+                format!("{scans} scans, need 1..={MAX_SCANS}"),
+            ));
+        }
+        let start_unix = match &file.start_time {
+            None => Duration::from_secs(DEFAULT_START_UNIX),
+            Some(s) => {
+                let t =
+                    time::OffsetDateTime::parse(s, &time::format_description::well_known::Rfc3339)
+                        .map_err(|e| {
+                            invalid(
+                                "start_time",
+                                format!("{s:?} is not RFC 3339 (e.g. 2026-12-13T10:00:00Z): {e}"),
+                            )
+                        })?;
+                let ns = t.unix_timestamp_nanos();
+                if ns < 0 {
+                    return Err(invalid("start_time", "must be after 1970".into()));
+                }
+                Duration::from_nanos(ns as u64)
+            }
+        };
+
+        Ok(Scene {
+            origin: origin.to_owned(),
+            config_path,
+            config_text,
+            bits,
+            stations,
+            objects,
+            scanners,
+            vehicle,
+            noise,
+            reflectivity,
+            materials,
+            faults: file.faults,
+            seed: file.seed.unwrap_or(1),
+            scans,
+            start_unix,
+        })
+    }
+}

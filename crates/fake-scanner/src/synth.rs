@@ -1,0 +1,464 @@
+//! Rendering a scene: ray-cast every beam of every scan, apply the sensor model, encode with
+//! `sick_proto`, fragment into datagrams, and compute the ground truth.
+//!
+//! The vehicle stands still during one scan (its pose at the scan's start); at docking speeds
+//! of 0.3 m/s the sweep of 23 ms moves it 7 mm, which the truth would otherwise have to smear.
+
+use std::time::Duration;
+
+use dock_detect::Pose;
+use nalgebra::{Point2, Vector2};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use sick_proto::encode::{Layout, OwnedInstance, fragment};
+use sick_proto::wire::data_header::DataHeader;
+use sick_proto::wire::derived::DerivedValues;
+use sick_proto::wire::measurement::{BeamRecord, BeamStatus};
+use sick_proto::wire::system_state::GeneralSystemState;
+
+use crate::Datagram;
+use crate::scene::{Scene, SceneScanner, Vehicle, Waypoint};
+use crate::truth::{Correction, FaceTruth, MarkerTruth, PoseJson, ScanTruth, StationTruth};
+use crate::world::{FaceTag, World};
+
+/// Largest fragment payload after the 24-byte datagram header: 1460-byte UDP payloads fit a
+/// 1500-byte MTU, as on real devices (sick-protocol.md §1).
+pub const MAX_FRAGMENT_PAYLOAD: usize = 1436;
+/// Delay from the end of the sweep to the first datagram of the scan.
+pub const SEND_DELAY: Duration = Duration::from_micros(200);
+/// Time between two datagrams of one scan (a 1460-byte datagram at 100 Mbit/s takes 117 µs).
+pub const DATAGRAM_GAP: Duration = Duration::from_micros(120);
+/// Seconds between 1970-01-01 and 1972-01-01, the device's date epoch.
+pub const DEVICE_EPOCH_UNIX: u64 = 63_072_000;
+/// A rotation of this many radians takes as long as driving one metre on a path.
+pub const YAW_PER_METRE: f64 = 2.0;
+
+/// One rendered scan of one scanner.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Index into `Scene::scanners`.
+    pub scanner: usize,
+    /// The beams as encoded.
+    pub beams: Vec<BeamRecord>,
+    /// The encoded instance, before fragmentation.
+    pub instance: Vec<u8>,
+    /// The datagrams that carry it, in send order.
+    pub datagrams: Vec<Datagram>,
+    /// What the scan shows.
+    pub truth: ScanTruth,
+}
+
+/// Per-scanner counters and noise source.
+#[derive(Debug)]
+struct ScannerState {
+    rng: ChaCha8Rng,
+    identification: u32,
+    sequence: u32,
+    scan_number: u32,
+}
+
+/// Iterator over the frames of a scene, in time order (scan by scan, scanners by phase).
+#[derive(Debug)]
+pub struct Render<'a> {
+    scene: &'a Scene,
+    world: World,
+    states: Vec<ScannerState>,
+    order: Vec<usize>,
+    scans: usize,
+    k: usize,
+    j: usize,
+}
+
+/// Renders `scans` scans per scanner with noise from `seed`; the same inputs give the same
+/// bytes on every machine (ChaCha8, no floating-point reductions that depend on threads).
+pub fn render(scene: &Scene, seed: u64, scans: usize) -> Render<'_> {
+    let states = scene
+        .scanners
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            // One stream per scanner, so adding a scanner leaves the others' noise alone.
+            rng.set_stream(i as u64);
+            ScannerState {
+                rng,
+                identification: s.first_identification,
+                sequence: s.first_sequence,
+                scan_number: s.first_scan_number,
+            }
+        })
+        .collect();
+    let mut order: Vec<usize> = (0..scene.scanners.len()).collect();
+    order.sort_by_key(|&i| scene.scanners[i].phase);
+    Render {
+        scene,
+        world: World::build(scene),
+        states,
+        order,
+        scans,
+        k: 0,
+        j: 0,
+    }
+}
+
+impl Iterator for Render<'_> {
+    type Item = Frame;
+
+    fn next(&mut self) -> Option<Frame> {
+        if self.k >= self.scans {
+            return None;
+        }
+        let si = self.order[self.j];
+        let k = self.k;
+        self.j += 1;
+        if self.j == self.order.len() {
+            self.j = 0;
+            self.k += 1;
+        }
+        Some(render_scan(
+            self.scene,
+            &self.world,
+            si,
+            &mut self.states[si],
+            k,
+        ))
+    }
+}
+
+/// Start of scan `k` of `scanner`, measured from the scene's start.
+pub fn scan_start(scanner: &SceneScanner, k: usize) -> Duration {
+    scanner.phase + scanner.device.cycle() * k as u32
+}
+
+/// The vehicle's pose (base_link in the world) at time `t` after the start.
+pub fn vehicle_pose(vehicle: &Vehicle, t: Duration) -> Pose {
+    match vehicle {
+        Vehicle::Static(p) => *p,
+        Vehicle::Path(wps) => path_pose(wps, t.as_secs_f64()),
+    }
+}
+
+fn path_pose(wps: &[Waypoint], mut t: f64) -> Pose {
+    for w in wps.windows(2) {
+        let (a, b) = (&w[0].pose, &w[1].pose);
+        let dist = (b.translation.vector - a.translation.vector).norm();
+        let dyaw = crate::truth::wrap(b.rotation.angle() - a.rotation.angle());
+        let dur = dist.max(dyaw.abs() / YAW_PER_METRE) / w[0].speed;
+        if t < dur {
+            let f = t / dur;
+            let p = a.translation.vector.lerp(&b.translation.vector, f);
+            return Pose::new(p, a.rotation.angle() + f * dyaw);
+        }
+        t -= dur;
+    }
+    wps.last().map_or_else(Pose::identity, |w| w.pose)
+}
+
+/// What one ray saw, before noise.
+#[derive(Clone, Copy, Debug)]
+struct Echo {
+    range: f64,
+    /// Return strength, fraction of full scale, before noise.
+    strength: f64,
+    /// Tape range bias applies.
+    biased: bool,
+    tag: Option<FaceTag>,
+}
+
+fn trace(
+    scene: &Scene,
+    world: &World,
+    origin: Point2<f64>,
+    angle: f64,
+    range_max: f64,
+) -> Option<Echo> {
+    let dir = Vector2::new(angle.cos(), angle.sin());
+    let hit = world.cast(origin, dir, range_max)?;
+    let refl = &scene.reflectivity;
+    if hit.incidence > refl.max_incidence {
+        return None;
+    }
+    let panel = &world.panels[hit.panel];
+    let mat = &world.materials[panel.material];
+    let falloff = 1.0 / (1.0 + (hit.range / refl.range_half).powi(2));
+    let strength = mat.response(hit.incidence) * falloff * refl.scale;
+    if strength < refl.min_echo {
+        return None;
+    }
+    Some(Echo {
+        range: hit.range,
+        strength,
+        biased: mat.biased,
+        tag: panel.tag,
+    })
+}
+
+fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k: usize) -> Frame {
+    let sc = &scene.scanners[si];
+    let dev = &sc.device;
+    let t_scan = scan_start(sc, k);
+    let vehicle = vehicle_pose(&scene.vehicle, t_scan);
+    let scanner_pose = vehicle * sc.mount.pose;
+    let origin = Point2::from(scanner_pose.translation.vector);
+    let heading = scanner_pose.rotation.angle();
+    let mirror = if sc.mount.upside_down { -1.0 } else { 1.0 };
+    let half = dev.resolution_rad() / 2.0;
+    let noise = &scene.noise;
+    let refl = &scene.reflectivity;
+
+    // Beams hitting each face, per station and marker.
+    let mut face_hits: Vec<Vec<Vec<u32>>> = scene
+        .stations
+        .iter()
+        .map(|s| {
+            s.model
+                .markers
+                .iter()
+                .map(|m| vec![0; m.faces.len()])
+                .collect()
+        })
+        .collect();
+
+    let rng = &mut st.rng;
+    let mut beams = Vec::with_capacity(usize::from(dev.beams));
+    for i in 0..usize::from(dev.beams) {
+        let a = dev.beam_angle(i);
+        let world_angle = |a: f64| heading + mirror * a;
+        let centre = trace(scene, world, origin, world_angle(a), dev.range_max);
+        let left = trace(scene, world, origin, world_angle(a - half), dev.range_max);
+        let right = trace(scene, world, origin, world_angle(a + half), dev.range_max);
+        // Always draw the same number of random values per beam, so that one beam's fate
+        // does not shift the noise of all later beams (keeps fixtures stable under tuning).
+        let u_mixed: f64 = rng.random();
+        let w_mixed: f64 = rng.random();
+        let u_drop: f64 = rng.random();
+        let n_range: f64 = StandardNormal.sample(rng);
+        let n_refl: f64 = StandardNormal.sample(rng);
+
+        let echo = match (left, right) {
+            (Some(l), Some(r))
+                if (l.range - r.range).abs() > noise.edge_jump
+                    && u_mixed < noise.mixed_pixel_probability =>
+            {
+                // The footprint straddles a depth edge: the device reports a blend.
+                Some(Echo {
+                    range: w_mixed * l.range + (1.0 - w_mixed) * r.range,
+                    strength: w_mixed * l.strength + (1.0 - w_mixed) * r.strength,
+                    biased: false,
+                    tag: None,
+                })
+            }
+            _ => centre,
+        };
+        let record = match echo {
+            Some(e) if u_drop >= noise.dropout_probability => {
+                let bias = if e.biased { noise.tape_bias } else { 0.0 };
+                let r = e.range + bias + n_range * noise.sigma(e.range);
+                let mm = (r * 1000.0).round();
+                if !(1.0..f64::from(u16::MAX)).contains(&mm) || r > dev.range_max {
+                    no_echo(dev.no_echo_distance)
+                } else {
+                    if let Some(t) = e.tag {
+                        face_hits[t.station][t.marker][t.face] += 1;
+                    }
+                    let value = (e.strength * 255.0 + n_refl * refl.noise)
+                        .round()
+                        .clamp(1.0, 255.0);
+                    let mut status = BeamStatus::VALID.0;
+                    if value >= refl.reflector_level * 255.0 {
+                        status |= BeamStatus::REFLECTOR.0;
+                    }
+                    BeamRecord {
+                        distance: mm as u16,
+                        reflectivity: value as u8,
+                        status: BeamStatus(status),
+                    }
+                }
+            }
+            _ => no_echo(dev.no_echo_distance),
+        };
+        beams.push(record);
+    }
+
+    // The instance is created when the sweep ends; that is the device's timestamp.
+    let created = scene.start_unix + t_scan + dev.sweep();
+    let (date_days, time_ms) = device_stamp(created);
+    let header = DataHeader {
+        version_indicator: b'R',
+        version_major: 1,
+        version_minor: 0,
+        version_release: 0,
+        serial_number: sc.serial_number,
+        system_plug_serial: sc.system_plug_serial,
+        channel: sc.channel,
+        sequence: st.sequence,
+        scan_number: st.scan_number,
+        date_days,
+        time_ms,
+        ..DataHeader::default()
+    };
+    let instance = OwnedInstance {
+        header,
+        system_state: Some(GeneralSystemState {
+            // Run mode active, no errors.
+            state_flags: 0x01,
+            monitoring_cases: [1, 0, 0, 0],
+            ..GeneralSystemState::default()
+        }),
+        derived: Some(DerivedValues {
+            multiplication_factor: 1,
+            num_beams: dev.beams,
+            scan_time_ms: dev.scan_time_ms,
+            start_angle: dev.start_angle,
+            angular_resolution: dev.resolution,
+            interbeam_period_us: dev.interbeam_us,
+        }),
+        beams: Some(beams.clone()),
+        // The real nanoScan3 also sends its 64-byte local I/O block (all zero here).
+        local_io: dev.nanoscan_layout.then(|| vec![0; 64]),
+        layout: if dev.nanoscan_layout {
+            Layout::NanoScan3
+        } else {
+            Layout::Contiguous
+        },
+        ..OwnedInstance::default()
+    };
+    // At most 2751 beams: every block fits the u16 table, so encoding cannot fail.
+    let bytes = instance.encode();
+    let first_send = created + SEND_DELAY;
+    let datagrams = fragment(&bytes, st.identification, MAX_FRAGMENT_PAYLOAD)
+        .into_iter()
+        .enumerate()
+        .map(|(j, payload)| Datagram {
+            time: first_send + DATAGRAM_GAP * j as u32,
+            src: sc.src,
+            dst: sc.dst,
+            payload,
+        })
+        .collect();
+
+    let base_inv = vehicle.inverse();
+    let stations = scene
+        .stations
+        .iter()
+        .enumerate()
+        .map(|(si, s)| {
+            let in_base = base_inv * s.pose;
+            let dock = in_base * s.model.dock;
+            StationTruth {
+                station: s.model.name.clone(),
+                pose: PoseJson::from(&in_base),
+                markers: s
+                    .model
+                    .markers
+                    .iter()
+                    .enumerate()
+                    .map(|(mi, m)| {
+                        let c = in_base * m.centre;
+                        MarkerTruth {
+                            marker: m.name.clone(),
+                            x: c.x,
+                            y: c.y,
+                            faces: m
+                                .faces
+                                .iter()
+                                .enumerate()
+                                .map(|(fi, f)| FaceTruth {
+                                    code: f.code,
+                                    beams: face_hits[si][mi][fi],
+                                })
+                                .collect(),
+                        }
+                    })
+                    .collect(),
+                dock: PoseJson::from(&dock),
+                correction: Correction::from_dock(&dock),
+            }
+        })
+        .collect();
+    let truth = ScanTruth {
+        scanner: sc.name.clone(),
+        scan_number: st.scan_number,
+        sequence: st.sequence,
+        identification: st.identification,
+        time_s: t_scan.as_secs_f64(),
+        timestamp: rfc3339_ms(created),
+        vehicle: PoseJson::from(&vehicle),
+        stations,
+    };
+    st.identification = st.identification.wrapping_add(1);
+    st.sequence = st.sequence.wrapping_add(1);
+    st.scan_number = st.scan_number.wrapping_add(1);
+    Frame {
+        scanner: si,
+        beams,
+        instance: bytes,
+        datagrams,
+        truth,
+    }
+}
+
+fn no_echo(distance: u16) -> BeamRecord {
+    BeamRecord {
+        distance,
+        reflectivity: 0,
+        status: BeamStatus::INFINITE,
+    }
+}
+
+/// The device's (days since 1972-01-01, milliseconds since midnight) for a Unix time.
+pub fn device_stamp(unix: Duration) -> (u16, u32) {
+    let since = unix.saturating_sub(Duration::from_secs(DEVICE_EPOCH_UNIX));
+    let ms = since.as_millis();
+    let day_ms = 86_400_000u128;
+    // Dates past 2151 wrap the u16 day counter, as they would on the device.
+    ((ms / day_ms) as u16, (ms % day_ms) as u32)
+}
+
+/// A Unix time as RFC 3339 with milliseconds, e.g. `2026-12-13T10:00:00.023Z`.
+pub fn rfc3339_ms(unix: Duration) -> String {
+    let t = time::OffsetDateTime::UNIX_EPOCH + unix;
+    let fmt = time::macros::format_description!(
+        "[year]-[month]-[day]T[hour]:[minute]:[second].[subsecond digits:3]Z"
+    );
+    t.format(&fmt).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn device_stamp_matches_the_documented_example() {
+        // sick-protocol.md §2: date 18071 / time 81588594 ↔ 2021-06-23 22:39:48.594 UTC.
+        let unix = Duration::from_millis(1_624_487_988_594);
+        assert_eq!(device_stamp(unix), (18071, 81_588_594));
+    }
+
+    #[test]
+    fn rfc3339_has_milliseconds() {
+        assert_eq!(
+            rfc3339_ms(Duration::from_millis(1_797_156_000_023)),
+            "2026-12-13T10:00:00.023Z"
+        );
+    }
+
+    #[test]
+    fn path_stops_at_the_last_waypoint() {
+        let wps = vec![
+            Waypoint {
+                pose: Pose::new(Vector2::new(0.0, 0.0), 0.0),
+                speed: 0.5,
+            },
+            Waypoint {
+                pose: Pose::new(Vector2::new(1.0, 0.0), 0.0),
+                speed: 0.5,
+            },
+        ];
+        let mid = path_pose(&wps, 1.0);
+        assert!((mid.translation.x - 0.5).abs() < 1e-12);
+        let end = path_pose(&wps, 10.0);
+        assert!((end.translation.x - 1.0).abs() < 1e-12);
+    }
+}
