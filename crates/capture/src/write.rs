@@ -76,6 +76,14 @@ impl<W: Write> PcapUdpWriter<W> {
         Ok(())
     }
 
+    /// Appends one ready-made Ethernet frame (e.g. ARP or TCP noise in a test capture).
+    pub fn write_raw_frame(&mut self, timestamp: Duration, frame: &[u8]) -> Result<(), WriteError> {
+        let ts = Duration::from_micros(timestamp.as_micros() as u64);
+        self.writer
+            .write_packet(&PcapPacket::new(ts, frame.len() as u32, frame))?;
+        Ok(())
+    }
+
     /// Flushes and returns the underlying writer.
     pub fn into_inner(self) -> W {
         self.writer.into_writer()

@@ -1,7 +1,33 @@
-//! `dockctl inspect CAPTURE.pcap [--beams]`.
+//! `dockctl inspect CAPTURE.pcap [--beams]`: decode a capture of a scanner's data output.
+//!
+//! Output (JSON Lines on stdout), one object per reassembled scan, in completion order:
+//! `source` ("ip:port" of the sender), `dst_port`, `identification`, `datagrams` (distinct
+//! datagrams that made the scan), `length` (instance bytes), `capture_time` (seconds since the
+//! Unix epoch of the scan's first datagram), the data-output header fields (`version`,
+//! `serial_number`, `system_plug_serial`, `channel`, `sequence`, `scan_number`, `date_days`,
+//! `time_ms`), `blocks` (offset/size of each present block), `derived` (or null),
+//! `system_state` (or null), `beams` (count), `valid` and `reflector` (beams with those status
+//! bits) and, with `--beams`, the arrays `distance_mm` (raw distance × multiplication factor),
+//! `reflectivity` and `status`. A scan whose instance does not parse is reported on stderr and
+//! counted as `invalid`.
+//!
+//! On stderr: warnings naming what was wrong (capped), then one summary line
+//! `summary: datagrams=… scans=… incomplete=… malformed=… rejected=… duplicates=… invalid=…
+//! skipped=…`. Datagrams are reassembled per (sender, destination port); incomplete scans expire
+//! by capture time with the reassembler's default timeout, and at the end of the file.
 
+use std::fmt;
+use std::io::{BufWriter, Read, Write};
+use std::net::SocketAddrV4;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use capture::{CaptureError, CaptureReader, SkipCounts};
+use serde_json::{Value, json};
+use sick_proto::reassembly::{CompletedScan, Outcome, Reassembler};
+use sick_proto::{BlockKind, Instance};
 
 /// Arguments of `dockctl inspect`.
 #[derive(Debug, clap::Args)]
@@ -13,7 +39,364 @@ pub struct Args {
     pub beams: bool,
 }
 
+/// Warnings printed to stderr before the rest are only counted; a capture full of garbage
+/// should not drown the summary.
+const MAX_WARNINGS: u64 = 20;
+
+/// Reassembly key: the sender and the destination port (one scanner channel per port).
+type Key = (SocketAddrV4, u16);
+
+/// What the capture held, as counted while decoding it.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Summary {
+    /// UDP datagrams read.
+    pub datagrams: u64,
+    /// Scans reassembled and parsed.
+    pub scans: u64,
+    /// Scans that expired with bytes missing.
+    pub incomplete: u64,
+    /// Datagrams that are not data-output datagrams.
+    pub malformed: u64,
+    /// Datagrams rejected by the reassembler (overlap, inconsistency, limits).
+    pub rejected: u64,
+    /// Duplicate datagrams ignored.
+    pub duplicates: u64,
+    /// Reassembled scans whose instance failed to parse.
+    pub invalid: u64,
+    /// Frames that were not IPv4/UDP, by reason.
+    pub skipped: SkipCounts,
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let s = &self.skipped;
+        write!(
+            f,
+            "summary: datagrams={} scans={} incomplete={} malformed={} rejected={} duplicates={} \
+             invalid={} skipped={} (not_ipv4={} not_udp={} ip_fragments={} truncated={} \
+             unsupported_link={})",
+            self.datagrams,
+            self.scans,
+            self.incomplete,
+            self.malformed,
+            self.rejected,
+            self.duplicates,
+            self.invalid,
+            s.total(),
+            s.not_ipv4,
+            s.not_udp,
+            s.ip_fragments,
+            s.truncated,
+            s.unsupported_link
+        )
+    }
+}
+
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("inspect {}: not built yet (issue 2)", args.capture.display())
+    let path = args.capture.display().to_string();
+    let reader = CaptureReader::open(&args.capture).with_context(|| format!("inspect {path}"))?;
+    let mut out = BufWriter::new(std::io::stdout().lock());
+    let mut err = std::io::stderr().lock();
+    let (summary, read_error) = inspect(reader, args.beams, &mut out, &mut err)?;
+    match out.flush() {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => return Err(e.into()),
+        _ => {}
+    }
+    writeln!(err, "{summary}")?;
+    match read_error {
+        // A capture cut off mid-record (tcpdump killed) still decodes up to the cut.
+        Some(e @ CaptureError::Truncated { .. }) => {
+            writeln!(err, "warning: {path}: {e}")?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(e) => Err(anyhow::Error::new(e).context(format!("inspect {path}"))),
+        None => Ok(ExitCode::SUCCESS),
+    }
+}
+
+/// Decodes every datagram of `reader`, writing scan lines to `out` and warnings to `warn`.
+/// Returns the counts and the error that ended reading early, if any.
+pub fn inspect<R: Read>(
+    mut reader: CaptureReader<R>,
+    beams: bool,
+    out: &mut impl Write,
+    warn: &mut impl Write,
+) -> anyhow::Result<(Summary, Option<CaptureError>)> {
+    let mut s = Summary::default();
+    let mut r: Reassembler<Key> = Reassembler::default();
+    let mut warnings = 0u64;
+    let mut warn_line = |warn: &mut dyn Write, msg: String| -> std::io::Result<()> {
+        warnings += 1;
+        if warnings <= MAX_WARNINGS {
+            writeln!(warn, "warning: {msg}")?;
+        } else if warnings == MAX_WARNINGS + 1 {
+            writeln!(warn, "warning: further warnings are only counted")?;
+        }
+        Ok(())
+    };
+    let mut out_open = true;
+    let mut read_error = None;
+    let mut last = Duration::ZERO;
+    loop {
+        let d = match reader.next_datagram() {
+            None => break,
+            Some(Ok(d)) => d,
+            Some(Err(e)) => {
+                read_error = Some(e);
+                break;
+            }
+        };
+        s.datagrams += 1;
+        last = last.max(d.timestamp);
+        for e in r.expire(d.timestamp) {
+            s.incomplete += 1;
+            warn_line(
+                warn,
+                format!(
+                    "{}->:{}: scan {} incomplete: {} of {} bytes in {} datagrams",
+                    e.source.0,
+                    e.source.1,
+                    e.identification,
+                    e.received,
+                    e.total_length,
+                    e.datagrams
+                ),
+            )?;
+        }
+        let key = (d.src, d.dst.port());
+        match r.push(key, &d.payload, d.timestamp) {
+            Outcome::Complete(scan) => match Instance::parse(&scan.bytes) {
+                Ok(inst) => {
+                    s.scans += 1;
+                    if out_open {
+                        let line = scan_json(&scan, &inst, beams);
+                        if let Err(e) = writeln!(out, "{line}") {
+                            if e.kind() != std::io::ErrorKind::BrokenPipe {
+                                return Err(e.into());
+                            }
+                            // The reader went away (e.g. `| head`); keep counting for the summary.
+                            out_open = false;
+                        }
+                    }
+                }
+                Err(e) => {
+                    s.invalid += 1;
+                    warn_line(
+                        warn,
+                        format!("{}->:{}: scan {}: {e}", key.0, key.1, scan.identification),
+                    )?;
+                }
+            },
+            Outcome::Pending { .. } => {}
+            Outcome::Duplicate { .. } => s.duplicates += 1,
+            Outcome::Rejected {
+                identification,
+                reason,
+                ..
+            } => {
+                s.rejected += 1;
+                warn_line(
+                    warn,
+                    format!(
+                        "{}->:{}: scan {identification} rejected: {reason}",
+                        key.0, key.1
+                    ),
+                )?;
+            }
+            Outcome::Malformed { error, .. } => {
+                s.malformed += 1;
+                warn_line(
+                    warn,
+                    format!("{}->:{}: malformed datagram: {error}", key.0, key.1),
+                )?;
+            }
+        }
+    }
+    for e in r.expire(Duration::MAX) {
+        s.incomplete += 1;
+        warn_line(
+            warn,
+            format!(
+                "{}->:{}: scan {} incomplete at end of capture: {} of {} bytes in {} datagrams",
+                e.source.0, e.source.1, e.identification, e.received, e.total_length, e.datagrams
+            ),
+        )?;
+    }
+    s.skipped = *reader.skipped();
+    Ok((s, read_error))
+}
+
+/// The JSON line of one scan.
+fn scan_json(scan: &CompletedScan<Key>, inst: &Instance<'_>, with_beams: bool) -> Value {
+    let h = inst.header();
+    let mut blocks = serde_json::Map::new();
+    for kind in BlockKind::ALL {
+        let b = h.blocks.get(kind);
+        if b.is_present() {
+            blocks.insert(
+                block_key(kind).into(),
+                json!({"offset": b.offset, "size": b.size}),
+            );
+        }
+    }
+    let derived = inst.derived();
+    let factor = derived.map_or(1, |d| u32::from(d.multiplication_factor));
+    let m = inst.measurement();
+    let count = |f: fn(sick_proto::BeamStatus) -> bool| {
+        m.map_or(0, |m| m.iter().filter(|b| f(b.status)).count())
+    };
+    let mut v = json!({
+        "source": scan.source.0.to_string(),
+        "dst_port": scan.source.1,
+        "identification": scan.identification,
+        "datagrams": scan.datagrams,
+        "length": scan.bytes.len(),
+        "capture_time": scan.first_seen.as_secs_f64(),
+        "version": format!("{}{}.{}.{}", char::from(h.version_indicator), h.version_major,
+            h.version_minor, h.version_release),
+        "serial_number": h.serial_number,
+        "system_plug_serial": h.system_plug_serial,
+        "channel": h.channel,
+        "sequence": h.sequence,
+        "scan_number": h.scan_number,
+        "date_days": h.date_days,
+        "time_ms": h.time_ms,
+        "blocks": blocks,
+        "derived": derived.map(|d| json!({
+            "multiplication_factor": d.multiplication_factor,
+            "num_beams": d.num_beams,
+            "scan_time_ms": d.scan_time_ms,
+            "start_angle": d.start_angle,
+            "start_angle_deg": f64::from(d.start_angle) / sick_proto::angle::UNITS_PER_DEGREE,
+            "angular_resolution": d.angular_resolution,
+            "angular_resolution_deg": f64::from(d.angular_resolution) / sick_proto::angle::UNITS_PER_DEGREE,
+            "interbeam_period_us": d.interbeam_period_us,
+        })),
+        "system_state": inst.system_state().map(|g| json!({
+            "state_flags": g.state_flags,
+            "run_mode_active": g.run_mode_active(),
+            "contamination_warning": g.contamination_warning(),
+            "contamination_error": g.contamination_error(),
+            "monitoring_cases": g.monitoring_cases,
+            "application_error": g.application_error(),
+            "device_error": g.device_error(),
+        })),
+        "beams": m.map_or(0, |m| m.len()),
+        "valid": count(|s| s.valid()),
+        "reflector": count(|s| s.reflector()),
+    });
+    if with_beams && let (Some(m), Some(obj)) = (m, v.as_object_mut()) {
+        let distance: Vec<u32> = m.iter().map(|b| u32::from(b.distance) * factor).collect();
+        let refl: Vec<u8> = m.iter().map(|b| b.reflectivity).collect();
+        let status: Vec<u8> = m.iter().map(|b| b.status.0).collect();
+        obj.insert("distance_mm".into(), json!(distance));
+        obj.insert("reflectivity".into(), json!(refl));
+        obj.insert("status".into(), json!(status));
+    }
+    v
+}
+
+fn block_key(kind: BlockKind) -> &'static str {
+    match kind {
+        BlockKind::GeneralSystemState => "general_system_state",
+        BlockKind::DerivedValues => "derived_values",
+        BlockKind::MeasurementData => "measurement_data",
+        BlockKind::IntrusionData => "intrusion_data",
+        BlockKind::ApplicationData => "application_data",
+        BlockKind::LocalIo => "local_io",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fixture(name: &str) -> PathBuf {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../../fixtures")
+            .join(name)
+    }
+
+    fn run_on(name: &str, beams: bool) -> (Summary, Vec<Value>, String) {
+        let reader = CaptureReader::open(fixture(name)).unwrap();
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        let (s, e) = inspect(reader, beams, &mut out, &mut err).unwrap();
+        assert!(e.is_none());
+        let lines = String::from_utf8(out).unwrap();
+        let lines = lines
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        (s, lines, String::from_utf8(err).unwrap())
+    }
+
+    #[test]
+    fn nanoscan3_fixture_prints_three_scans_with_header_and_counts() {
+        let (s, lines, _) = run_on("nanoscan3-layout.pcap", false);
+        assert_eq!(
+            (s.datagrams, s.scans, s.incomplete, s.malformed),
+            (15, 3, 0, 0)
+        );
+        assert_eq!(lines.len(), 3);
+        let l = &lines[0];
+        assert_eq!(l["source"], "192.168.1.10:50000");
+        assert_eq!(l["dst_port"], 6060);
+        assert_eq!(l["datagrams"], 5);
+        assert_eq!(l["length"], 6812);
+        assert_eq!(l["beams"], 1651);
+        assert_eq!(l["derived"]["start_angle_deg"], -47.5);
+        assert_eq!(l["blocks"]["measurement_data"]["offset"], 124);
+        assert_eq!(l["valid"], 1651);
+        assert!(l["reflector"].as_u64().unwrap() > 0);
+        assert!(l.get("distance_mm").is_none());
+    }
+
+    #[test]
+    fn beams_flag_adds_the_per_beam_arrays() {
+        let (_, lines, _) = run_on("microscan3-2751.pcap", true);
+        assert_eq!(lines.len(), 2);
+        assert_eq!(lines[0]["distance_mm"].as_array().unwrap().len(), 2751);
+        assert_eq!(lines[0]["status"][0], 1);
+    }
+
+    #[test]
+    fn faults_fixture_counts_match_the_readme() {
+        let (s, lines, err) = run_on("faults.pcap", false);
+        assert_eq!(
+            (
+                s.datagrams,
+                s.scans,
+                s.incomplete,
+                s.malformed,
+                s.rejected,
+                s.duplicates,
+                s.invalid
+            ),
+            (46, 5, 2, 5, 4, 2, 0)
+        );
+        assert_eq!(s.skipped.not_ipv4, 1);
+        assert_eq!(lines.len(), 5);
+        assert!(
+            err.contains("bad datagram marker: expected 4D 53 33 20 (\"MS3 \"), found 4D 53 34 20"),
+            "{err}"
+        );
+        assert!(err.contains("overlaps"), "{err}");
+        assert!(err.contains("scan 101 incomplete"), "{err}");
+    }
+
+    #[test]
+    fn not_a_capture_is_a_clear_error() {
+        let path = fixture("README.md");
+        let err = run(Args {
+            capture: path,
+            beams: false,
+        })
+        .unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(
+            msg.contains("not a pcap or pcapng file: first bytes 23 20"),
+            "{msg}"
+        );
+    }
 }
