@@ -1,0 +1,371 @@
+//! The daemon's top level: bind every socket ([`Bound::bind`]), then run the tasks
+//! ([`Bound::run`]) until the cancellation token fires: one intake task per scanner, the
+//! pipeline worker, one CoLa2 task per scanner with `[scanner.cola2]`, the status monitor, the
+//! watchdog under systemd, and one task per API client, all tracked so that shutdown waits for
+//! each to finish.
+//!
+//! Tests bind `127.0.0.1:0` everywhere, read the chosen ports from [`Bound::api_addr`] and
+//! [`Bound::scanner_addrs`], and stop the daemon with the token.
+
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::atomic::Ordering::Relaxed;
+use std::sync::{Arc, Mutex, RwLock};
+use std::time::Duration;
+
+use dock_config::{Config, ConfigError};
+use tokio::io::AsyncWriteExt;
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio::sync::{Notify, broadcast, mpsc, oneshot};
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+use tracing::{error, info, warn};
+
+use crate::connection::{self, Connection};
+use crate::rpc::{self, RpcError, code};
+use crate::state::{ApiCounters, Caps, Control, Latest, ScannerState, Shared, Topics, lock};
+use crate::{cola2, intake, limits, monitor, systemd, worker};
+
+/// Capacity of the internal detection channel `verify` and `teach` listen on: a waiter that
+/// falls this far behind merely skips detections.
+const DETECTION_QUEUE: usize = 64;
+
+/// Control requests (reset, reload) queued for the worker; each is answered within one scan.
+const CONTROL_QUEUE: usize = 16;
+
+/// How long a refused client gets to receive the "too many clients" line.
+const REFUSE_WRITE_TIMEOUT: Duration = Duration::from_millis(100);
+
+/// Pause after a failed `accept` (e.g. out of file descriptors) before trying again.
+const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
+
+/// Why the daemon could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum BindError {
+    /// The API's TCP address.
+    #[error("cannot listen for the API on {addr}: {source} (check [api] listen)")]
+    Api {
+        /// Configured address.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A scanner's UDP address.
+    #[error("scanner {name:?}: cannot bind UDP {addr}: {source} (check [[scanner]] listen)")]
+    Scanner {
+        /// Scanner name.
+        name: String,
+        /// Configured address.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The detector rejected the configuration.
+    #[error("cannot build the pipeline: {0}")]
+    Pipeline(String),
+}
+
+/// Every socket bound and the shared state built: ready to run.
+#[derive(Debug)]
+pub struct Bound {
+    config: Config,
+    api: TcpListener,
+    sockets: Vec<UdpSocket>,
+    shared: Arc<Shared>,
+    control: mpsc::Receiver<Control>,
+    pipeline: crate::pipeline::Pipeline,
+    current: Arc<Mutex<Config>>,
+}
+
+impl Bound {
+    /// Binds the API listener and one UDP socket per scanner.
+    pub async fn bind(config: Config) -> Result<Bound, BindError> {
+        let pipeline = crate::pipeline::Pipeline::new(&config)
+            .map_err(|e| BindError::Pipeline(e.to_string()))?;
+        let api = TcpListener::bind(config.api.listen)
+            .await
+            .map_err(|source| BindError::Api {
+                addr: config.api.listen,
+                source,
+            })?;
+        let mut sockets = Vec::with_capacity(config.scanners.len());
+        let mut scanners = Vec::with_capacity(config.scanners.len());
+        for s in &config.scanners {
+            let fail = |source| BindError::Scanner {
+                name: s.name.clone(),
+                addr: s.listen,
+                source,
+            };
+            let socket = UdpSocket::bind(s.listen).await.map_err(fail)?;
+            let listen = socket.local_addr().map_err(fail)?;
+            let silence = s
+                .cola2
+                .as_ref()
+                .map_or(DEFAULT_SILENCE, |c| c.silence_timeout);
+            scanners.push(ScannerState::new(s.name.clone(), listen, s.source, silence));
+            sockets.push(socket);
+        }
+        let caps = Caps::of(&config.api);
+        let (control_tx, control) = mpsc::channel(CONTROL_QUEUE);
+        let shared = Arc::new(Shared {
+            started: Instant::now(),
+            caps,
+            latest: Mutex::new(Latest {
+                stations: Default::default(),
+                markers: vec![None; scanners.len()],
+            }),
+            scanners,
+            stations: RwLock::new(config.stations.iter().map(|s| s.name.clone()).collect()),
+            topics: Topics {
+                scans: broadcast::channel(caps.subscriber_queue).0,
+                stations: broadcast::channel(caps.subscriber_queue).0,
+                status: broadcast::channel(caps.subscriber_queue).0,
+            },
+            detections: broadcast::channel(DETECTION_QUEUE).0,
+            control: control_tx,
+            changed: Notify::new(),
+            api: ApiCounters::default(),
+            worker_heartbeat_ns: Default::default(),
+        });
+        Ok(Bound {
+            current: Arc::new(Mutex::new(config.clone())),
+            config,
+            api,
+            sockets,
+            shared,
+            control,
+            pipeline,
+        })
+    }
+
+    /// The API's bound address.
+    pub fn api_addr(&self) -> SocketAddr {
+        self.api.local_addr().unwrap_or(self.config.api.listen)
+    }
+
+    /// Each scanner's bound UDP address, in configuration order.
+    pub fn scanner_addrs(&self) -> Vec<SocketAddr> {
+        self.shared.scanners.iter().map(|s| s.listen).collect()
+    }
+
+    /// A handle that reloads the station models while the daemon runs.
+    pub fn reloader(&self) -> Reloader {
+        Reloader {
+            shared: self.shared.clone(),
+            current: self.current.clone(),
+        }
+    }
+
+    /// Runs until `shutdown` fires, then waits for every task to finish.
+    pub async fn run(self, shutdown: CancellationToken) {
+        let Bound {
+            config,
+            api,
+            sockets,
+            shared,
+            control,
+            pipeline,
+            current: _,
+        } = self;
+        let tracker = TaskTracker::new();
+        let (jobs_tx, jobs_rx) = mpsc::channel(limits::PIPELINE_QUEUE);
+        let reassembly = sick_proto::reassembly::Limits {
+            timeout: config.daemon.reassembly_timeout,
+            ..Default::default()
+        };
+        for (i, socket) in sockets.into_iter().enumerate() {
+            tracker.spawn(intake::run(
+                shared.clone(),
+                i,
+                socket,
+                reassembly,
+                jobs_tx.clone(),
+                shutdown.clone(),
+            ));
+        }
+        drop(jobs_tx);
+        tracker.spawn(worker::run(
+            shared.clone(),
+            pipeline,
+            config.clone(),
+            jobs_rx,
+            control,
+            shutdown.clone(),
+        ));
+        for (i, s) in config.scanners.iter().enumerate() {
+            if let Some(c) = &s.cola2 {
+                tracker.spawn(cola2::run(shared.clone(), i, c.clone(), shutdown.clone()));
+            }
+        }
+        tracker.spawn(monitor::run(shared.clone(), shutdown.clone()));
+        if let Some(interval) = systemd::watchdog_interval() {
+            tracker.spawn(systemd::watchdog(
+                shared.clone(),
+                interval,
+                shutdown.clone(),
+            ));
+        }
+        info!(api = %api.local_addr().map_or(config.api.listen, |a| a),
+            scanners = shared.scanners.len(), stations = config.stations.len(), "dockd running");
+        accept_loop(&shared, &api, &tracker, &shutdown).await;
+        drop(api);
+        tracker.close();
+        tracker.wait().await;
+        info!("dockd stopped");
+    }
+}
+
+/// Silence after which a scanner without CoLa2 is reported "silent": about 30 missed scans.
+pub const DEFAULT_SILENCE: Duration = Duration::from_secs(1);
+
+/// Binds and runs in one call.
+pub async fn run(config: Config, shutdown: CancellationToken) -> Result<(), BindError> {
+    Bound::bind(config).await?.run(shutdown).await;
+    Ok(())
+}
+
+async fn accept_loop(
+    shared: &Arc<Shared>,
+    listener: &TcpListener,
+    tracker: &TaskTracker,
+    shutdown: &CancellationToken,
+) {
+    let mut last_refusal_log: Option<Instant> = None;
+    loop {
+        let (socket, peer) = tokio::select! {
+            _ = shutdown.cancelled() => return,
+            r = listener.accept() => match r {
+                Ok(v) => v,
+                Err(e) => {
+                    error!(cause = %e, "failed to accept");
+                    tokio::select! {
+                        _ = shutdown.cancelled() => return,
+                        _ = tokio::time::sleep(ACCEPT_BACKOFF) => continue,
+                    }
+                }
+            },
+        };
+        let max = shared.caps.max_clients;
+        if shared.api.clients.load(Relaxed) >= max {
+            shared.api.refused.fetch_add(1, Relaxed);
+            let now = Instant::now();
+            if last_refusal_log.is_none_or(|t| now - t >= limits::LOG_REPEAT_PERIOD) {
+                last_refusal_log = Some(now);
+                warn!(%peer, max_clients = max, "client refused, too many clients");
+            }
+            tracker.spawn(refuse(socket, max));
+            continue;
+        }
+        shared.api.clients.fetch_add(1, Relaxed);
+        shared.api.accepted.fetch_add(1, Relaxed);
+        let guard = ClientGuard(shared.clone());
+        let conn = Connection::new(shared.clone(), socket, peer);
+        let token = shutdown.clone();
+        tracker.spawn(async move {
+            let _guard = guard;
+            connection::log_end(peer, conn.run(token).await);
+        });
+    }
+}
+
+/// Decrements the client count however the connection task ends.
+struct ClientGuard(Arc<Shared>);
+
+impl Drop for ClientGuard {
+    fn drop(&mut self) {
+        self.0.api.clients.fetch_sub(1, Relaxed);
+    }
+}
+
+async fn refuse(mut socket: TcpStream, max: usize) {
+    let err = RpcError::new(
+        code::TOO_MANY_CLIENTS,
+        format!("too many clients (api.max_clients = {max}); try again later"),
+    );
+    let line = rpc::error_response(&serde_json::Value::Null, &err);
+    let _ = tokio::time::timeout(REFUSE_WRITE_TIMEOUT, socket.write_all(&line)).await;
+}
+
+/// Why a reload was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ReloadError {
+    /// The new file is not valid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The pipeline rejected the new models.
+    #[error("cannot build the pipeline: {0}")]
+    Pipeline(String),
+    /// The daemon is stopping.
+    #[error("the daemon is shutting down")]
+    ShuttingDown,
+}
+
+/// Reloads the station models (and detector settings) from the configuration file without
+/// touching sockets or clients; `[api]`, `[daemon]` and `[[scanner]]` need a restart.
+#[derive(Clone, Debug)]
+pub struct Reloader {
+    shared: Arc<Shared>,
+    current: Arc<Mutex<Config>>,
+}
+
+impl Reloader {
+    /// Loads `path`; on success the pipeline switches to the new stations, on failure the old
+    /// ones stay and the error is logged and returned.
+    pub async fn reload_from(&self, path: &Path) -> Result<(), ReloadError> {
+        let r = self.try_reload(path).await;
+        match &r {
+            Ok(()) => {
+                self.shared.api.reloads.fetch_add(1, Relaxed);
+                info!(path = %path.display(), stations = self.shared.station_names().len(),
+                    "stations reloaded");
+                systemd::status("running; stations reloaded");
+            }
+            Err(e) => {
+                self.shared.api.reload_failures.fetch_add(1, Relaxed);
+                error!(path = %path.display(), cause = %e, "reload rejected, old stations kept");
+            }
+        }
+        self.shared.changed.notify_one();
+        r
+    }
+
+    async fn try_reload(&self, path: &Path) -> Result<(), ReloadError> {
+        let new = dock_config::load(path)?;
+        let merged = {
+            let old = lock(&self.current);
+            if new.scanners != old.scanners || new.api != old.api || new.daemon != old.daemon {
+                warn!(
+                    "changes to [api], [daemon] or [[scanner]] need a restart; only stations reloaded"
+                );
+            }
+            Config {
+                api: old.api.clone(),
+                daemon: old.daemon.clone(),
+                scanners: old.scanners.clone(),
+                ..new
+            }
+        };
+        let (reply, answer) = oneshot::channel();
+        self.shared
+            .control
+            .send(Control::Reload {
+                config: Box::new(merged.clone()),
+                reply,
+            })
+            .await
+            .map_err(|_| ReloadError::ShuttingDown)?;
+        answer
+            .await
+            .map_err(|_| ReloadError::ShuttingDown)?
+            .map_err(ReloadError::Pipeline)?;
+        *self
+            .shared
+            .stations
+            .write()
+            .unwrap_or_else(|p| p.into_inner()) =
+            merged.stations.iter().map(|s| s.name.clone()).collect();
+        *lock(&self.current) = merged;
+        Ok(())
+    }
+}

@@ -1,0 +1,204 @@
+//! The pipeline worker: owns the detector state (filter windows, fusion), runs the pipeline on
+//! each complete scan off the I/O tasks (on the blocking pool), records the results and
+//! publishes them to subscribers and waiters. It also carries out `reset` and reloads.
+//!
+//! Results are serialized once per scan; every subscriber gets the same bytes.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::Duration;
+
+use dock_config::Config;
+use serde::Deserialize;
+use serde_json::{Map, Value};
+use tokio::sync::mpsc;
+use tokio::time::{Instant, MissedTickBehavior};
+use tokio_util::sync::CancellationToken;
+use tracing::{error, info, warn};
+
+use crate::intake::Job;
+use crate::pipeline::Pipeline;
+use crate::rpc;
+use crate::state::{
+    Control, Detection, MarkersRecord, PoseXy, Repeats, ScannerCounters, Shared, StationRecord,
+    StationSample, lock,
+};
+
+/// How often the worker proves it is alive when no scans come (for the watchdog).
+pub const HEARTBEAT: Duration = Duration::from_millis(250);
+
+/// Runs until `shutdown` or until every intake task is gone.
+pub async fn run(
+    shared: Arc<Shared>,
+    pipeline: Pipeline,
+    config: Config,
+    mut jobs: mpsc::Receiver<Job>,
+    mut control: mpsc::Receiver<Control>,
+    shutdown: CancellationToken,
+) {
+    let mut pipeline = Some(pipeline);
+    let mut config = config;
+    let mut heartbeat = tokio::time::interval(HEARTBEAT);
+    heartbeat.set_missed_tick_behavior(MissedTickBehavior::Delay);
+    let mut errors = Repeats::default();
+    loop {
+        tokio::select! {
+            biased;
+            _ = shutdown.cancelled() => return,
+            Some(c) = control.recv() => match c {
+                Control::Reset { station, reply } => {
+                    let ok = pipeline.as_mut().is_some_and(|p| p.reset(&station));
+                    if ok {
+                        info!(%station, "station filter reset");
+                    }
+                    let _ = reply.send(ok);
+                }
+                Control::Reload { config: new, reply } => match Pipeline::new(&new) {
+                    Ok(p) => {
+                        pipeline = Some(p);
+                        let names: Vec<&str> = new.stations.iter().map(|s| s.name.as_str()).collect();
+                        lock(&shared.latest).stations.retain(|k, _| names.contains(&k.as_str()));
+                        config = *new;
+                        let _ = reply.send(Ok(()));
+                    }
+                    Err(e) => {
+                        let _ = reply.send(Err(e.to_string()));
+                    }
+                },
+            },
+            job = jobs.recv() => {
+                let Some(job) = job else { return };
+                let Some(p) = pipeline.take() else { return };
+                let s = shared.clone();
+                match tokio::task::spawn_blocking(move || {
+                    let mut p = p;
+                    let r = process(&s, &mut p, &job);
+                    (p, r)
+                })
+                .await
+                {
+                    Ok((p, r)) => {
+                        pipeline = Some(p);
+                        if let Err((scanner, cause)) = r
+                            && let Some(suppressed) = errors.check(Instant::now())
+                        {
+                            warn!(scanner = %shared.scanners[scanner].name, %cause, suppressed,
+                                "scan not usable");
+                        }
+                    }
+                    Err(e) => {
+                        // A panic in the detector is a bug; keep serving with fresh state.
+                        error!(cause = %e, "pipeline panicked, state rebuilt");
+                        match Pipeline::new(&config) {
+                            Ok(p) => pipeline = Some(p),
+                            Err(e) => {
+                                error!(cause = %e, "cannot rebuild pipeline");
+                                return;
+                            }
+                        }
+                    }
+                }
+            }
+            _ = heartbeat.tick() => {}
+        }
+        shared
+            .worker_heartbeat_ns
+            .store(shared.since_start_ns(Instant::now()), Relaxed);
+    }
+}
+
+/// The parts of a station object that `verify` and `teach` need (contract §4).
+#[derive(Deserialize)]
+struct StationView {
+    station: String,
+    #[serde(default)]
+    markers: Vec<String>,
+    pose: PoseXy,
+    dock: PoseXy,
+}
+
+/// Runs the pipeline on one scan and publishes the result. Errors carry the scanner index and
+/// a sentence for the log.
+fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (usize, String)> {
+    let me = &shared.scanners[job.scanner];
+    let fail = |cause: String| {
+        ScannerCounters::bump(&me.counters.pipeline_errors);
+        (job.scanner, cause)
+    };
+    let instance =
+        sick_proto::Instance::parse(&job.bytes).map_err(|e| fail(format!("instance: {e}")))?;
+    let now = job.received.saturating_duration_since(shared.started);
+    let line = pipeline
+        .on_instance(job.scanner, &instance, now)
+        .map_err(|e| fail(e.to_string()))?;
+    let value = serde_json::to_value(&line).map_err(|e| fail(format!("serialize: {e}")))?;
+    let Value::Object(mut obj) = value else {
+        return Err(fail("detect line is not an object".into()));
+    };
+    // Scans go out first: they are the latency-critical notification.
+    if shared.topics.scans.receiver_count() > 0 {
+        let _ = shared.topics.scans.send(rpc::notification("scan", &obj));
+    }
+    let stations: Vec<Map<String, Value>> = match obj.remove("stations") {
+        Some(Value::Array(a)) => a
+            .into_iter()
+            .filter_map(|v| match v {
+                Value::Object(o) => Some(o),
+                _ => None,
+            })
+            .collect(),
+        _ => Vec::new(),
+    };
+    let markers: Vec<Value> = match obj.remove("markers") {
+        Some(Value::Array(a)) => a,
+        _ => Vec::new(),
+    };
+    let at = job.received;
+    let mut samples = Vec::with_capacity(stations.len());
+    let mut entries = Vec::with_capacity(stations.len());
+    {
+        let mut latest = lock(&shared.latest);
+        latest.markers[job.scanner] = Some(MarkersRecord { markers, at });
+        for o in stations {
+            let Ok(view) = StationView::deserialize(Value::Object(o.clone())) else {
+                continue;
+            };
+            let scanners = match o.get("scanners") {
+                Some(Value::Array(a)) => a
+                    .iter()
+                    .filter_map(|v| v.as_str().map(String::from))
+                    .collect(),
+                _ => vec![me.name.clone()],
+            };
+            let record = StationRecord {
+                object: o,
+                scanners,
+                at,
+            };
+            entries.push(crate::cmd::stations::entry(&record, at));
+            latest.stations.insert(view.station.clone(), record);
+            samples.push(StationSample {
+                station: view.station,
+                markers: view.markers,
+                pose: view.pose,
+                dock: view.dock,
+            });
+        }
+    }
+    if !samples.is_empty() {
+        ScannerCounters::bump(&me.counters.detections);
+        if shared.topics.stations.receiver_count() > 0 {
+            let _ = shared.topics.stations.send(rpc::notification(
+                "stations",
+                &serde_json::json!({ "stations": entries }),
+            ));
+        }
+    }
+    if shared.detections.receiver_count() > 0 {
+        let _ = shared.detections.send(Arc::new(Detection {
+            scanner: me.name.clone(),
+            stations: samples,
+        }));
+    }
+    Ok(())
+}

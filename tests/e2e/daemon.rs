@@ -1,0 +1,187 @@
+//! Helpers for the daemon's end-to-end tests: run dockd in-process on loopback (every port
+//! chosen by the OS), feed it synthesized scans, and talk JSON-RPC to it like a client would.
+
+use std::net::SocketAddr;
+use std::path::Path;
+use std::time::Duration;
+
+use dockd::{Bound, CancellationToken, Reloader};
+use fake_scanner::scene::Scene;
+use fake_scanner::synth::{Frame, render};
+use serde_json::{Value, json};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
+use tokio::net::{TcpStream, UdpSocket};
+use tokio::task::JoinHandle;
+
+/// Generous bound on any single wait in these tests (a loaded 2-core CI machine).
+pub const PATIENCE: Duration = Duration::from_secs(10);
+
+/// A daemon running in this process.
+pub struct Daemon {
+    /// The API address.
+    pub api: SocketAddr,
+    /// Each scanner's UDP address.
+    pub udp: Vec<SocketAddr>,
+    /// Stops the daemon.
+    pub token: CancellationToken,
+    /// The daemon's task.
+    pub task: JoinHandle<()>,
+    /// Reloads stations.
+    pub reloader: Reloader,
+}
+
+impl Daemon {
+    /// Stops the daemon and waits until it is gone; returns how long that took.
+    pub async fn stop(self) -> Duration {
+        let t = std::time::Instant::now();
+        self.token.cancel();
+        tokio::time::timeout(PATIENCE, self.task)
+            .await
+            .expect("daemon did not stop")
+            .expect("daemon task panicked");
+        t.elapsed()
+    }
+}
+
+/// The configuration text with every listen address moved to `127.0.0.1:0`.
+pub fn loopback(config: &str) -> String {
+    config
+        .lines()
+        .map(|l| {
+            let t = l.trim_start();
+            if t.starts_with("listen") {
+                "listen = \"127.0.0.1:0\"".to_string()
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// Starts dockd on `config` (TOML text).
+pub async fn start(config: &str) -> Daemon {
+    let config = dock_config::parse(config, "test config").expect("test config is valid");
+    let bound = Bound::bind(config).await.expect("bind");
+    let api = bound.api_addr();
+    let udp = bound.scanner_addrs();
+    let reloader = bound.reloader();
+    let token = CancellationToken::new();
+    let task = tokio::spawn(bound.run(token.clone()));
+    Daemon {
+        api,
+        udp,
+        token,
+        task,
+        reloader,
+    }
+}
+
+/// A scene from `fixtures/scenes/`.
+pub fn scene(name: &str) -> Scene {
+    let path = dockd_tests::fixture(&format!("scenes/{name}"));
+    Scene::load(Path::new(&path)).expect("scene loads")
+}
+
+/// `n` rendered frames of `scene` with its own seed.
+pub fn frames(scene: &Scene, n: usize) -> Vec<Frame> {
+    render(scene, scene.seed, n).collect()
+}
+
+/// Sends frames to the daemon's scanner sockets, one scan every `period`.
+pub async fn send(udp: &[SocketAddr], frames: &[Frame], period: Duration) {
+    let sock = UdpSocket::bind("127.0.0.1:0").await.expect("udp bind");
+    let mut tick = tokio::time::interval(period);
+    for f in frames {
+        tick.tick().await;
+        for d in &f.datagrams {
+            sock.send_to(&d.payload, udp[f.scanner])
+                .await
+                .expect("udp send");
+        }
+    }
+}
+
+/// A JSON-RPC client.
+pub struct Client {
+    reader: BufReader<OwnedReadHalf>,
+    writer: OwnedWriteHalf,
+    next_id: u64,
+}
+
+impl Client {
+    /// Connects.
+    pub async fn connect(addr: SocketAddr) -> Client {
+        let s = TcpStream::connect(addr).await.expect("connect");
+        let (r, w) = s.into_split();
+        Client {
+            reader: BufReader::new(r),
+            writer: w,
+            next_id: 1,
+        }
+    }
+
+    /// Sends raw bytes.
+    pub async fn send_raw(&mut self, bytes: &[u8]) {
+        self.writer.write_all(bytes).await.expect("write");
+    }
+
+    /// The next line from the daemon, parsed.
+    pub async fn line(&mut self) -> Value {
+        let mut s = String::new();
+        let n = tokio::time::timeout(PATIENCE, self.reader.read_line(&mut s))
+            .await
+            .expect("daemon answered in time")
+            .expect("read");
+        assert!(n > 0, "daemon closed the connection");
+        serde_json::from_str(&s).unwrap_or_else(|e| panic!("not JSON ({e}): {s:?}"))
+    }
+
+    /// The next response (skipping notifications).
+    pub async fn response(&mut self) -> Value {
+        loop {
+            let v = self.line().await;
+            if v.get("method").is_none() {
+                return v;
+            }
+        }
+    }
+
+    /// Calls `method` and returns the whole response object.
+    pub async fn call(&mut self, method: &str, params: Value) -> Value {
+        let id = self.next_id;
+        self.next_id += 1;
+        let mut line =
+            serde_json::to_vec(&json!({"jsonrpc":"2.0","method":method,"params":params,"id":id}))
+                .unwrap();
+        line.push(b'\n');
+        self.send_raw(&line).await;
+        let v = self.response().await;
+        assert_eq!(v["id"], json!(id), "answer to the right request: {v}");
+        v
+    }
+
+    /// Calls `method` and returns its result, failing on an error.
+    pub async fn result(&mut self, method: &str, params: Value) -> Value {
+        let v = self.call(method, params).await;
+        assert!(v.get("error").is_none(), "{method} failed: {v}");
+        v["result"].clone()
+    }
+}
+
+/// Waits until `status` shows `pred` true (polling), or panics with the last status.
+pub async fn wait_status(c: &mut Client, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
+    let deadline = tokio::time::Instant::now() + PATIENCE;
+    loop {
+        let s = c.result("status", json!({})).await;
+        if pred(&s) {
+            return s;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "timed out waiting for {what}: {s}"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}

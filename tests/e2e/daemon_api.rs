@@ -1,0 +1,140 @@
+//! Replay → dockd → API: the station the daemon reports matches the scene's ground truth, and
+//! `verify` returns the mean and spread of fresh detections.
+
+use std::time::Duration;
+
+use serde_json::{Value, json};
+
+use crate::daemon::{Client, frames, loopback, scene, send, start};
+
+/// Tolerances from the scene's noise model (fixtures/scenes/both-legs.toml, default `Noise`):
+/// one range reading has σ(r) = 2.5 mm + 0.5 mm/m · r, about 3.5 mm at the 2 m the legs are
+/// seen from, and retro-reflective tape reads 3 mm long (a bias the detector cannot know). A
+/// fit over hundreds of beams averages the noise far below σ, so one σ-sized allowance for
+/// noise plus the tape bias, times three, bounds the station position; the yaw follows from
+/// that error at both legs 1.2 m apart, and the docking pose (0.55 m from the station origin)
+/// adds its lever arm.
+fn tolerances(scene: &fake_scanner::scene::Scene) -> (f64, f64) {
+    let pos = 3.0 * (scene.noise.sigma(2.0) + scene.noise.tape_bias);
+    let yaw = 2.0 * pos / 1.2;
+    (pos + 0.55 * yaw, yaw)
+}
+
+fn num(v: &Value, path: &[&str]) -> f64 {
+    let mut v = v;
+    for k in path {
+        v = &v[*k];
+    }
+    v.as_f64()
+        .unwrap_or_else(|| panic!("{path:?} is not a number in {v}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replayed_scene_gives_the_true_station_and_correction() {
+    let sc = scene("both-legs.toml");
+    let d = start(&loopback(&sc.config_text)).await;
+    let fr = frames(&sc, 20);
+    send(&d.udp, &fr, Duration::from_millis(10)).await;
+    let mut c = Client::connect(d.api).await;
+    let s = crate::daemon::wait_status(&mut c, "20 scans", |s| {
+        s["scanners"][0]["scans"].as_u64() == Some(20)
+            && s["scanners"][0]["detections"].as_u64() == Some(20)
+    })
+    .await;
+    assert_eq!(s["scanners"][0]["malformed"], json!(0));
+    let stations = c.result("stations", json!({})).await;
+    let st = &stations["stations"][0];
+    assert_eq!(st["station"], "AS1", "{stations}");
+    assert_eq!(st["scanners"], json!(["front"]));
+    assert!(st["age_ms"].as_u64().unwrap() < 5000);
+    let truth = &fr.last().unwrap().truth.stations[0];
+    let (pos_tol, yaw_tol) = tolerances(&sc);
+    for (k, t) in [("x", truth.pose.x), ("y", truth.pose.y)] {
+        let got = num(st, &["pose", k]);
+        assert!(
+            (got - t).abs() < pos_tol,
+            "pose.{k} {got} vs truth {t} (tol {pos_tol})"
+        );
+    }
+    let yaw = num(st, &["pose", "yaw"]);
+    assert!(
+        (yaw - truth.pose.yaw).abs() < yaw_tol,
+        "yaw {yaw} vs {}",
+        truth.pose.yaw
+    );
+    for (k, t) in [("dx", truth.correction.dx), ("dy", truth.correction.dy)] {
+        let got = num(st, &["correction", k]);
+        assert!(
+            (got - t).abs() < pos_tol,
+            "correction.{k} {got} vs truth {t} (tol {pos_tol})"
+        );
+    }
+    let dyaw = num(st, &["correction", "dyaw"]);
+    assert!((dyaw - truth.correction.dyaw).abs() < yaw_tol);
+    let markers = c.result("markers", json!({})).await;
+    assert_eq!(markers["markers"].as_array().unwrap().len(), 2, "{markers}");
+    let took = d.stop().await;
+    assert!(took < Duration::from_secs(1), "stop took {took:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn verify_returns_mean_and_spread_of_fresh_detections() {
+    let sc = scene("both-legs.toml");
+    let d = start(&loopback(&sc.config_text)).await;
+    let fr = frames(&sc, 30);
+    let mut c = Client::connect(d.api).await;
+    // No scans yet: verify must time out with an error that says so.
+    let v = c
+        .call(
+            "verify",
+            json!({"station":"AS1","scans":3,"timeout_ms":100}),
+        )
+        .await;
+    assert_eq!(v["error"]["code"], json!(-32001), "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("only 0 of 3"),
+        "{v}"
+    );
+    let udp = d.udp.clone();
+    let sender = tokio::spawn(async move { send(&udp, &fr, Duration::from_millis(10)).await });
+    let r = c
+        .result(
+            "verify",
+            json!({"station":"AS1","scans":10,"timeout_ms":5000}),
+        )
+        .await;
+    sender.await.unwrap();
+    assert_eq!(r["count"], json!(10));
+    assert_eq!(r["markers"], json!(["left", "right"]));
+    let truth = &frames(&sc, 1)[0].truth.stations[0];
+    let (pos_tol, yaw_tol) = tolerances(&sc);
+    assert!(
+        (num(&r, &["mean", "dx"]) - truth.correction.dx).abs() < pos_tol,
+        "{r}"
+    );
+    assert!(
+        (num(&r, &["mean", "dy"]) - truth.correction.dy).abs() < pos_tol,
+        "{r}"
+    );
+    assert!(
+        (num(&r, &["mean", "dyaw"]) - truth.correction.dyaw).abs() < yaw_tol,
+        "{r}"
+    );
+    // The scans are noisy, so the spread is positive, and well inside the tolerance.
+    for k in ["dx", "dy", "dyaw"] {
+        let s = num(&r, &["std", k]);
+        assert!(s > 0.0 && s < pos_tol, "std.{k} = {s}");
+    }
+    // Unknown station: a server error naming the configured ones.
+    let v = c.call("verify", json!({"station":"AS9"})).await;
+    assert_eq!(v["error"]["code"], json!(-32000));
+    assert!(
+        v["error"]["message"].as_str().unwrap().contains("AS1"),
+        "{v}"
+    );
+    let took = d.stop().await;
+    assert!(took < Duration::from_secs(1), "stop took {took:?}");
+}
