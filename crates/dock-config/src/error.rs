@@ -207,6 +207,10 @@ pub enum ErrorKind {
         /// " (mirrored)" when only a reflection maps one onto the other.
         how: &'static str,
     },
+    /// The detector refuses the station models or the `[detector]` values (its own checks,
+    /// which also compare markers across stations).
+    #[error("the detector refuses this: {0}")]
+    Detector(dock_detect::ModelError),
     /// Two keys that must be given together (or be consistent) are not.
     #[error("{0}")]
     Inconsistent(String),

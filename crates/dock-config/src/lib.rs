@@ -22,33 +22,34 @@ use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::Path;
 use std::time::Duration;
 
-pub use dock_detect::{FaceModel, MarkerModel, Mount, Pose, StationModel};
+pub use dock_detect::{DetectorParams, FaceModel, MarkerModel, Mount, Pose, StationModel};
 pub use error::{ConfigError, ErrorKind, Location};
 
 /// Largest configuration file read, in bytes: a real file is a few kilobytes; this keeps a
 /// mistaken path (a capture, a log) from being read whole into memory.
 pub const MAX_CONFIG_BYTES: usize = 1 << 20;
-/// Largest `codes.bits`: codes are `u32` in the detector, and more than 16 sub-faces on a face
-/// of useful length would be narrower than the beam spacing at any useful range.
-pub const MAX_BITS: u32 = 16;
+/// Largest `codes.bits` (the detector's own cap): at 16 bits a 0.21 m face has 13 mm
+/// sub-faces, 1.5 beams each at 2 m and 0.1°.
+pub const MAX_BITS: u32 = dock_detect::MAX_BITS;
 /// Most scanners one daemon serves (each gets a socket and a task).
 pub const MAX_SCANNERS: usize = 16;
 /// Most stations in one file (the detector's own cap): it tries every station on every scan.
-pub const MAX_STATIONS: usize = 64;
+pub const MAX_STATIONS: usize = dock_detect::validate::MAX_STATIONS;
 /// Most markers per station (the detector's own cap): real stations have two to four legs.
-pub const MAX_MARKERS_PER_STATION: usize = 16;
-/// Most faces per marker: pairing is quadratic in the faces of a marker.
-pub const MAX_FACES_PER_MARKER: usize = 8;
-/// Largest `filter_window`: the moving average keeps this many poses per station.
-pub const MAX_FILTER_WINDOW: usize = 10_000;
+pub const MAX_MARKERS_PER_STATION: usize = dock_detect::validate::MAX_MARKERS_PER_STATION;
+/// Most faces per marker (the detector's own cap): a leg box has four sides.
+pub const MAX_FACES_PER_MARKER: usize = dock_detect::validate::MAX_FACES_PER_MARKER;
+/// Largest `filter_window` (the detector's own cap): at 40 scans/s, 1024 detections are 25 s,
+/// longer than any sensible docking average.
+pub const MAX_FILTER_WINDOW: usize = dock_detect::filter::MAX_FILTER_WINDOW;
 /// Shortest face accepted (the detector's own minimum): a face must span several beams to be
 /// segmented at all, and 2 cm is far below any readable face.
-pub const MIN_FACE_LENGTH_M: f64 = 0.02;
+pub const MIN_FACE_LENGTH_M: f64 = dock_detect::validate::MIN_FACE_LENGTH_M;
 /// How close two face ends must be in the model to count as one corner of a marker (as in the
 /// detector): coordinates in the file are exact numbers, so a larger gap is a typing mistake.
-pub const CORNER_TOLERANCE_M: f64 = 0.001;
-/// Smallest turn between two faces meeting at a corner: below this the scanner sees one
-/// straight segment and the segmenter cannot split it at the corner.
+pub const CORNER_TOLERANCE_M: f64 = dock_detect::validate::CORNER_EPS_M;
+/// Smallest angle between two faces meeting at a corner (and 180° minus it the largest):
+/// flatter, the scanner sees one straight segment; sharper, the faces lie on each other.
 pub const MIN_CORNER_TURN_DEG: f64 = 20.0;
 /// Two markers whose faces coincide within this distance after a rotation, translation or
 /// mirroring are indistinguishable: it is about the face-length tolerance of the detector at
@@ -71,6 +72,8 @@ pub struct Config {
     pub bits: u32,
     /// `[[station]]`, in file order (at least one).
     pub stations: Vec<StationModel>,
+    /// `[detector]`: tuning, every key defaulting to `DetectorParams::default()`.
+    pub detector: DetectorParams,
 }
 
 /// The station part of a configuration: what [`parse_stations`] returns.

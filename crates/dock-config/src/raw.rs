@@ -5,7 +5,9 @@
 //! are applied during validation, where they are documented.
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::ops::Range;
 
+use dock_detect::{DetectorParams, ReflectivityStatistic, ThresholdMode};
 use serde::Deserialize;
 use toml::Spanned;
 
@@ -20,6 +22,7 @@ pub(crate) struct RawConfig {
     pub codes: Option<Spanned<RawCodes>>,
     #[serde(default)]
     pub station: Vec<Spanned<RawStation>>,
+    pub detector: Option<RawDetector>,
 }
 
 /// Only the station part of a file; other top-level tables are ignored (for scene files that
@@ -29,6 +32,7 @@ pub(crate) struct RawStationsOnly {
     pub codes: Option<Spanned<RawCodes>>,
     #[serde(default)]
     pub station: Vec<Spanned<RawStation>>,
+    pub detector: Option<RawDetector>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -115,4 +119,123 @@ pub(crate) struct RawFace {
     pub code: Spanned<u64>,
     pub from: Spanned<[Spanned<f64>; 2]>,
     pub to: Spanned<[Spanned<f64>; 2]>,
+}
+
+/// `statistic` in `[detector]`.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum RawStatistic {
+    ModeMean,
+    Median,
+}
+
+impl From<RawStatistic> for ReflectivityStatistic {
+    fn from(r: RawStatistic) -> Self {
+        match r {
+            RawStatistic::ModeMean => ReflectivityStatistic::ModeMean,
+            RawStatistic::Median => ReflectivityStatistic::Median,
+        }
+    }
+}
+
+/// `threshold_mode` in `[detector]`.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(crate) enum RawThresholdMode {
+    Fixed,
+    ReflectorBit,
+    Adaptive,
+}
+
+impl From<RawThresholdMode> for ThresholdMode {
+    fn from(r: RawThresholdMode) -> Self {
+        match r {
+            RawThresholdMode::Fixed => ThresholdMode::Fixed,
+            RawThresholdMode::ReflectorBit => ThresholdMode::ReflectorBit,
+            RawThresholdMode::Adaptive => ThresholdMode::Adaptive,
+        }
+    }
+}
+
+/// Declares `[detector]`: one optional key per field of `DetectorParams`, same name and unit.
+macro_rules! detector_table {
+    ($($field:ident: $ty:ty),* $(,)?) => {
+        /// `[detector]`: every key optional, defaulting to `DetectorParams::default()`.
+        #[derive(Debug, Default, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub(crate) struct RawDetector {
+            $(pub $field: Option<Spanned<$ty>>,)*
+        }
+
+        impl RawDetector {
+            /// The defaults with every given key applied, and the span of each given key.
+            pub(crate) fn apply(&self) -> (DetectorParams, Vec<(&'static str, Range<usize>)>) {
+                let mut p = DetectorParams::default();
+                let mut given = Vec::new();
+                $(
+                    if let Some(v) = &self.$field {
+                        p.$field = (*v.get_ref()).into();
+                        given.push((stringify!($field), v.span()));
+                    }
+                )*
+                (p, given)
+            }
+        }
+
+        /// The keys of `[detector]`, in declaration order.
+        #[cfg(test)]
+        pub(crate) const DETECTOR_KEYS: &[&str] = &[$(stringify!($field)),*];
+    };
+}
+
+detector_table! {
+    min_range_m: f64,
+    max_range_m: f64,
+    noise_sigma_m: f64,
+    noise_sigma_per_m: f64,
+    tape_bias_m: f64,
+    break_lambda_deg: f64,
+    break_sigma_k: f64,
+    max_gap_beams: usize,
+    split_min_m: f64,
+    split_sigma_k: f64,
+    min_segment_points: usize,
+    length_tol_m: f64,
+    subface_guard: f64,
+    min_subface_points: usize,
+    statistic: RawStatistic,
+    threshold_mode: RawThresholdMode,
+    reflectivity_threshold: f64,
+    min_separability: f64,
+    min_contrast: f64,
+    angle_tol_deg: f64,
+    corner_tol_m: f64,
+    marker_spacing_tol_m: f64,
+    marker_yaw_tol_deg: f64,
+    max_iterations: usize,
+    outlier_sigma_k: f64,
+    max_rms_m: f64,
+    min_fit_points: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every field of `DetectorParams` is a `[detector]` key: a field added to the detector
+    /// without a key here fails this test (the field names are read from its `Debug` output).
+    #[test]
+    fn detector_table_covers_every_detector_param() {
+        let debug = format!("{:?}", DetectorParams::default());
+        let inner = debug
+            .trim_start_matches("DetectorParams {")
+            .trim_end_matches('}');
+        let fields: Vec<&str> = inner
+            .split(", ")
+            .filter_map(|kv| kv.split(':').next())
+            .map(str::trim)
+            .filter(|k| !k.is_empty())
+            .collect();
+        assert_eq!(fields, DETECTOR_KEYS);
+    }
 }

@@ -5,7 +5,7 @@ use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::ops::Range;
 use std::time::Duration;
 
-use dock_detect::{FaceModel, MarkerModel, Mount, Pose, StationModel};
+use dock_detect::{DetectorParams, FaceModel, MarkerModel, ModelError, Mount, Pose, StationModel};
 use nalgebra::{Point2, Vector2};
 use serde::de::DeserializeOwned;
 use toml::Spanned;
@@ -14,8 +14,8 @@ use toml::de::DeTable;
 use crate::error::{ConfigError, ErrorKind};
 use crate::geometry::same_arrangement;
 use crate::raw::{
-    RawApi, RawCodes, RawCola2, RawConfig, RawDaemon, RawMarker, RawPose, RawScanner, RawStation,
-    RawStationsOnly,
+    RawApi, RawCodes, RawCola2, RawConfig, RawDaemon, RawDetector, RawMarker, RawPose, RawScanner,
+    RawStation, RawStationsOnly,
 };
 use crate::{
     AMBIGUITY_TOLERANCE_M, ApiConfig, CORNER_TOLERANCE_M, Cola2Config, Config,
@@ -172,13 +172,15 @@ pub(crate) fn config(text: &str, origin: &str) -> Result<Config> {
     let api = api(&ctx, raw.api.as_ref())?;
     let daemon = daemon(&ctx, raw.daemon.as_ref())?;
     let scanners = scanners(&ctx, &raw.scanner)?;
-    let set = stations(&ctx, raw.codes.as_ref(), &raw.station)?;
+    let detector = detector(&ctx, raw.detector.as_ref())?;
+    let set = stations(&ctx, raw.codes.as_ref(), &raw.station, &detector)?;
     Ok(Config {
         api,
         daemon,
         scanners,
         bits: set.bits,
         stations: set.stations,
+        detector,
     })
 }
 
@@ -186,7 +188,80 @@ pub(crate) fn config(text: &str, origin: &str) -> Result<Config> {
 pub(crate) fn stations_only(text: &str, origin: &str) -> Result<StationSet> {
     let ctx = Ctx { text, origin };
     let raw: RawStationsOnly = ctx.deserialize()?;
-    stations(&ctx, raw.codes.as_ref(), &raw.station)
+    let detector = detector(&ctx, raw.detector.as_ref())?;
+    stations(&ctx, raw.codes.as_ref(), &raw.station, &detector)
+}
+
+/// `[detector]`: the defaults with the given keys applied, checked by the detector's own rules.
+fn detector(ctx: &Ctx<'_>, raw: Option<&RawDetector>) -> Result<DetectorParams> {
+    let (params, given) = raw.map(RawDetector::apply).unwrap_or_default();
+    if let Err(e) = dock_detect::validate::validate_params(&params) {
+        let (key, span) = match &e {
+            ModelError::Param { name, .. } => (
+                format!("detector.{name}"),
+                given
+                    .iter()
+                    .find(|(k, _)| k == name)
+                    .map(|(_, s)| s.clone()),
+            ),
+            _ => ("detector".to_string(), None),
+        };
+        return Err(ctx.err(span, key, ErrorKind::Detector(e)));
+    }
+    Ok(params)
+}
+
+/// Where each station and marker is written, to place the detector's own errors.
+struct Places {
+    stations: Vec<Place>,
+}
+
+/// A station's name and span, and its markers' names and spans.
+struct Place {
+    name: String,
+    span: Range<usize>,
+    markers: Vec<(String, Range<usize>)>,
+}
+
+impl Places {
+    /// Key and span of a station (and marker, when named) by name.
+    fn find(&self, station: &str, marker: Option<&str>) -> Option<(String, Range<usize>)> {
+        let (i, place) = self
+            .stations
+            .iter()
+            .enumerate()
+            .find(|(_, p)| p.name == station)?;
+        if let Some(m) = marker
+            && let Some((j, (_, mspan))) =
+                place.markers.iter().enumerate().find(|(_, (n, _))| n == m)
+        {
+            return Some((format!("station[{i}].marker[{j}]"), mspan.clone()));
+        }
+        Some((format!("station[{i}]"), place.span.clone()))
+    }
+
+    /// Key and span for an error of the detector's station checks.
+    fn of(&self, e: &ModelError) -> Option<(String, Range<usize>)> {
+        match e {
+            ModelError::DuplicateArrangement { second, .. } => {
+                let (s, m) = second.split_once('/')?;
+                self.find(s, Some(m))
+            }
+            ModelError::NoMarkers { station }
+            | ModelError::FilterWindow { station }
+            | ModelError::NotFinite { station, .. } => self.find(station, None),
+            ModelError::Degenerate {
+                station, marker, ..
+            }
+            | ModelError::FaceLength {
+                station, marker, ..
+            }
+            | ModelError::CodeTooWide {
+                station, marker, ..
+            } => self.find(station, Some(marker)),
+            _ => None,
+        }
+    }
 }
 
 fn api(ctx: &Ctx<'_>, raw: Option<&RawApi>) -> Result<ApiConfig> {
@@ -457,6 +532,7 @@ fn stations(
     ctx: &Ctx<'_>,
     codes: Option<&Spanned<RawCodes>>,
     raw: &[Spanned<RawStation>],
+    params: &DetectorParams,
 ) -> Result<StationSet> {
     let Some(codes) = codes else {
         return Err(ctx.err(
@@ -499,6 +575,9 @@ fn stations(
     }
     let mut names: HashMap<&str, usize> = HashMap::new();
     let mut out = Vec::with_capacity(raw.len());
+    let mut places = Places {
+        stations: Vec::with_capacity(raw.len()),
+    };
     for (i, s) in raw.iter().enumerate() {
         let key = format!("station[{i}]");
         let span = s.span();
@@ -521,15 +600,37 @@ fn stations(
             &format!("{key}.filter_window"),
             DEFAULT_FILTER_WINDOW as u64,
             (1, MAX_FILTER_WINDOW as u64),
-            "1 to 10000 detections",
+            "1 to 1024 detections",
         )? as usize;
-        let markers = markers(ctx, &s.marker, &key, span, bits)?;
+        let markers = markers(ctx, &s.marker, &key, span.clone(), bits)?;
+        places.stations.push(Place {
+            name: name.clone(),
+            span,
+            markers: s
+                .marker
+                .iter()
+                .map(|m| (m.get_ref().name.get_ref().clone(), m.span()))
+                .collect(),
+        });
         out.push(StationModel {
             name,
             dock,
             filter_window,
             markers,
         });
+    }
+    // The detector's own checks have the last word (they also compare markers across
+    // stations); what they refuse is placed by the names it reports.
+    if let Err(e) = dock_detect::validate::validate_stations(
+        bits,
+        &out,
+        params.angle_tol_deg,
+        params.length_tol_m,
+    ) {
+        let (key, span) = places
+            .of(&e)
+            .map_or((String::from("station"), None), |(k, s)| (k, Some(s)));
+        return Err(ctx.err(span, key, ErrorKind::Detector(e)));
     }
     Ok(StationSet {
         bits,

@@ -215,7 +215,7 @@ const CASES: &[Case] = &[
         edit: ("filter_window = 5", "filter_window = 0"),
         key: "station[0].filter_window",
         line: Some(15),
-        says: "1 to 10000",
+        says: "1 to 1024 detections",
     },
     Case {
         name: "duplicate marker name",
@@ -462,4 +462,74 @@ fn load_names_the_path_of_an_unreadable_file() {
             .starts_with("/nonexistent/dockd.toml: cannot read"),
         "{err}"
     );
+}
+
+#[test]
+fn detector_table_sets_params_and_refuses_bad_values_by_key() {
+    let with = |body: &str| BASE.replace("[codes]", &format!("[detector]\n{body}\n[codes]"));
+    let c = parse(
+        &with("length_tol_m = 0.03\nstatistic = \"mode_mean\"\nmin_fit_points = 20\n"),
+        "t",
+    )
+    .unwrap();
+    assert_eq!(c.detector.length_tol_m, 0.03);
+    assert_eq!(
+        c.detector.statistic,
+        dock_detect::ReflectivityStatistic::ModeMean
+    );
+    assert_eq!(c.detector.min_fit_points, 20);
+    assert_eq!(
+        c.detector.max_rms_m,
+        dock_detect::DetectorParams::default().max_rms_m
+    );
+    let c = parse(BASE, "t").unwrap();
+    assert_eq!(c.detector, dock_detect::DetectorParams::default());
+
+    // The [detector] table starts on line 9, so its first key is on line 10.
+    for (body, key, says) in [
+        (
+            "length_tol_m = -0.01\n",
+            "detector.length_tol_m",
+            "length_tol_m",
+        ),
+        (
+            "subface_guard = 0.7\n",
+            "detector.subface_guard",
+            "subface_guard",
+        ),
+        (
+            "threshold_mode = \"otsu\"\n",
+            "detector.threshold_mode",
+            "unknown variant `otsu`",
+        ),
+        (
+            "lenght_tol_m = 0.01\n",
+            "detector.lenght_tol_m",
+            "unknown field `lenght_tol_m`",
+        ),
+        ("min_fit_points = -3\n", "detector.min_fit_points", "-3"),
+    ] {
+        let err = fail(&with(body));
+        assert_eq!(err.key, key, "{body}: {err}");
+        assert_eq!(err.location.map(|l| l.line), Some(10), "{body}: {err}");
+        assert!(err.to_string().contains(says), "{body}: {err}");
+    }
+    // A value that is wrong only together with a default has no line of its own.
+    let err = fail(&with("min_range_m = 40.0\n"));
+    assert_eq!(err.key, "detector.min_range_m");
+    assert!(err.to_string().contains("max_range_m"), "{err}");
+}
+
+#[test]
+fn markers_repeated_across_stations_are_refused_by_the_detector() {
+    let second = BASE
+        .split("[[station]]")
+        .nth(1)
+        .unwrap()
+        .replace("AS1", "AS2");
+    let text = format!("{BASE}\n[[station]]{second}");
+    let err = fail(&text);
+    assert!(matches!(*err.kind, ErrorKind::Detector(_)), "{err}");
+    assert_eq!(err.key, "station[1].marker[0]", "{err}");
+    assert!(err.location.is_some());
 }
