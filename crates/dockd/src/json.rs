@@ -1,0 +1,336 @@
+//! The JSON of a detect line: what `dockctl detect` prints and what the API's `scan`
+//! notifications and `stations` / `markers` replies carry.
+//!
+//! # Format (JSON Lines)
+//!
+//! `dockctl detect` writes one [`DetectLine`] per completed scan, as one JSON object on one line
+//! (UTF-8, terminated by `\n`), in capture order:
+//!
+//! ```json
+//! {"scanner":"front","scan_number":42,"sequence":42,"timestamp":"2026-12-13T10:00:01.260Z",
+//!  "segments":[{"code":7,"from":[1.0,0.75],"to":[1.0,0.54],"points":61}],
+//!  "markers":[{"station":"AS1","marker":"left","x":1.06,"y":0.60,"yaw":-1.571}],
+//!  "stations":[{"station":"AS1","markers":["left","right"],
+//!    "pose":{"x":1.0,"y":0.0,"yaw":-1.5708},"rms":0.0021,"points":240,
+//!    "dock":{"x":0.45,"y":0.0,"yaw":0.0},"dock_filtered":{"x":0.45,"y":0.0,"yaw":0.0},
+//!    "correction":{"dx":0.45,"dy":0.0,"dyaw":0.0}}]}
+//! ```
+//! (wrapped here for reading; on the wire each object is a single line).
+//!
+//! - `scanner`: the configured scanner name; `scan_number`, `sequence`: from the device's
+//!   data-output header.
+//! - `timestamp`: the device's date and time (days since 1972-01-01 and ms since midnight) as
+//!   RFC 3339 UTC with milliseconds. A scanner without time synchronisation counts days from
+//!   power-on, so the date then lies in the 1970s.
+//! - `segments`: the coded faces found, in base_link (m): `code` read from `from` to `to`,
+//!   `points` the beams on the face.
+//! - `markers`: each marker found: its `centre` in base_link (`x`, `y`, m) and `yaw`, the
+//!   station's x axis as that marker alone shows it (rad).
+//! - `stations`: each station fitted: `markers` used (names), `pose` (the station frame in
+//!   base_link), `rms` (RMS point-to-face distance of the fit, m), `points` (beams used), `dock`
+//!   (the docking pose in base_link for this scan), `dock_filtered` (its moving average over the
+//!   station's `filter_window`), `correction` (what the vehicle must still move, in the docking
+//!   pose's axes: `dx`, `dy` in m, `dyaw` in rad), and `scanners`, the scanners whose scans the
+//!   fit used (this line's scanner first, then others fused because their scans were fresh).
+//!
+//! All lengths are metres, all angles radians, counter-clockwise, wrapped to (−π, π]. Lengths
+//! are rounded to the micrometre and angles to the microradian ([`LENGTH_QUANTUM_M`],
+//! [`ANGLE_QUANTUM_RAD`]), three orders of magnitude below the detector's accuracy, so lines
+//! stay short and diff well. Empty lists are written as `[]`, never left out.
+
+use serde::{Deserialize, Serialize};
+
+/// Lengths are rounded to this (1 µm), far below the detector's accuracy (~0.1 mm).
+pub const LENGTH_QUANTUM_M: f64 = 1e-6;
+/// Angles are rounded to this (1 µrad, 0.00006°), far below the detector's accuracy.
+pub const ANGLE_QUANTUM_RAD: f64 = 1e-6;
+/// `rms` is rounded to this (0.1 µm): it is often well below a millimetre.
+pub const RMS_QUANTUM_M: f64 = 1e-7;
+
+/// One detect line: everything found in one scan (plus fresh scans of other scanners).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DetectLine {
+    /// Configured scanner name.
+    pub scanner: String,
+    /// The device's scan number.
+    pub scan_number: u32,
+    /// The device's per-channel sequence number.
+    pub sequence: u32,
+    /// Device time as RFC 3339 UTC with milliseconds, e.g. `2026-12-13T10:00:01.260Z`.
+    pub timestamp: String,
+    /// Coded faces found, in base_link.
+    pub segments: Vec<SegmentJson>,
+    /// Markers found.
+    pub markers: Vec<MarkerJson>,
+    /// Stations fitted.
+    pub stations: Vec<StationJson>,
+}
+
+/// A coded face found in the scan, in base_link.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SegmentJson {
+    /// The code read from `from` to `to` (most significant bit at `from`).
+    pub code: u32,
+    /// Start of the face (m).
+    pub from: [f64; 2],
+    /// End of the face (m).
+    pub to: [f64; 2],
+    /// Beams on the face.
+    pub points: usize,
+}
+
+/// A marker found in the scan.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MarkerJson {
+    /// Station name.
+    pub station: String,
+    /// Marker name.
+    pub marker: String,
+    /// The marker's `centre` in base_link (m).
+    pub x: f64,
+    /// The marker's `centre` in base_link (m).
+    pub y: f64,
+    /// The station's x axis in base_link as this marker alone shows it (rad).
+    pub yaw: f64,
+}
+
+/// A station fitted to the faces found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StationJson {
+    /// Station name.
+    pub station: String,
+    /// Names of the markers used.
+    pub markers: Vec<String>,
+    /// The station frame in base_link.
+    pub pose: PoseJson,
+    /// RMS point-to-face distance of the fit (m).
+    pub rms: f64,
+    /// Beams used by the fit.
+    pub points: usize,
+    /// The docking pose in base_link from this scan.
+    pub dock: PoseJson,
+    /// The moving average of `dock` over the station's filter window.
+    pub dock_filtered: PoseJson,
+    /// What the vehicle must still move, from `dock_filtered`.
+    pub correction: CorrectionJson,
+    /// Names of the scanners whose scans the fit used (this one first). An addition to the
+    /// contract's station object; readers that do not know it may ignore it.
+    #[serde(default)]
+    pub scanners: Vec<String>,
+}
+
+/// A pose: translation (m) and yaw (rad, (−π, π]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PoseJson {
+    /// x (m).
+    pub x: f64,
+    /// y (m).
+    pub y: f64,
+    /// Yaw (rad).
+    pub yaw: f64,
+}
+
+/// The correction in the docking pose's axes (contract §2).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CorrectionJson {
+    /// Along the docking pose's x axis (m).
+    pub dx: f64,
+    /// Along its y axis (m).
+    pub dy: f64,
+    /// Rotation still needed (rad).
+    pub dyaw: f64,
+}
+
+impl PoseJson {
+    /// From a pose, wrapped and rounded.
+    pub fn from_pose(pose: &dock_detect::Pose) -> PoseJson {
+        PoseJson {
+            x: length(pose.translation.x),
+            y: length(pose.translation.y),
+            yaw: angle(pose.rotation.angle()),
+        }
+    }
+}
+
+impl CorrectionJson {
+    /// From the components, wrapped and rounded.
+    pub fn new(dx: f64, dy: f64, dyaw: f64) -> CorrectionJson {
+        CorrectionJson {
+            dx: length(dx),
+            dy: length(dy),
+            dyaw: angle(dyaw),
+        }
+    }
+}
+
+/// Wraps an angle to (−π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let w = a.rem_euclid(TAU);
+    if w > PI { w - TAU } else { w }
+}
+
+fn round_to(v: f64, quantum: f64) -> f64 {
+    // Dividing by the (exact) power of ten gives the double nearest the decimal, which prints
+    // short ("1.230601"); multiplying by the inexact quantum would not.
+    let scale = (1.0 / quantum).round();
+    let r = (v * scale).round() / scale;
+    // Rounding can leave -0.0, which prints as "-0.0"; zero is zero.
+    if r == 0.0 { 0.0 } else { r }
+}
+
+/// A length (m) as written in JSON: rounded to [`LENGTH_QUANTUM_M`].
+pub fn length(v: f64) -> f64 {
+    round_to(v, LENGTH_QUANTUM_M)
+}
+
+/// An RMS (m) as written in JSON: rounded to [`RMS_QUANTUM_M`].
+pub fn rms(v: f64) -> f64 {
+    round_to(v, RMS_QUANTUM_M)
+}
+
+/// An angle (rad) as written in JSON: wrapped to (−π, π] and rounded to [`ANGLE_QUANTUM_RAD`].
+/// Rounding may carry an angle just below π up to π, never past it.
+pub fn angle(a: f64) -> f64 {
+    let r = round_to(wrap_angle(a), ANGLE_QUANTUM_RAD);
+    // −π rounds to a value just beyond −π; the interval is (−π, π], so that is +π.
+    if r <= -std::f64::consts::PI {
+        std::f64::consts::PI
+    } else {
+        r.min(std::f64::consts::PI)
+    }
+}
+
+/// A point (m) as written in JSON.
+pub fn point(x: f64, y: f64) -> [f64; 2] {
+    [length(x), length(y)]
+}
+
+/// The device's date and time as RFC 3339 UTC with milliseconds.
+///
+/// `date_days` counts days since 1972-01-01 and `time_ms` milliseconds since midnight, as in the
+/// data-output header. A `time_ms` past midnight (not sent by a healthy device) carries into
+/// the next day rather than being refused: the timestamp is information, not a check.
+pub fn device_timestamp(date_days: u16, time_ms: u32) -> String {
+    use time::macros::{date, format_description};
+    let epoch = date!(1972 - 01 - 01).midnight().assume_utc();
+    let at = epoch
+        + time::Duration::days(i64::from(date_days))
+        + time::Duration::milliseconds(i64::from(time_ms));
+    let format =
+        format_description!("[year]-[month]-[day]T[hour]:[minute]:[second].[subsecond digits:3]Z");
+    // The range is 1972 to ~2151, always four-digit years, so formatting cannot fail; keep a
+    // readable fallback anyway rather than a panic.
+    at.format(format)
+        .unwrap_or_else(|_| format!("1972-01-01+{date_days}d+{time_ms}ms"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn angles_wrap_to_minus_pi_exclusive_pi_inclusive() {
+        assert_eq!(angle(PI), PI);
+        assert_eq!(angle(-PI), PI);
+        assert_eq!(angle(3.0 * PI), PI);
+        assert!((angle(-PI + 0.5) - (-PI + 0.5)).abs() < 1e-6);
+        assert!((angle(2.0 * PI + 0.25) - 0.25).abs() < 1e-12);
+        assert_eq!(angle(-1e-9), 0.0);
+        assert!(angle(-1e-9).is_sign_positive());
+        for k in -20..=20 {
+            let a = angle(f64::from(k) * 0.7);
+            assert!(a > -PI && a <= PI, "{a}");
+        }
+    }
+
+    #[test]
+    fn lengths_round_to_the_micrometre() {
+        assert_eq!(length(1.000_000_4), 1.0);
+        assert_eq!(length(-0.000_000_4), 0.0);
+        assert_eq!(rms(0.002_100_04), 0.002_1);
+        assert_eq!(
+            serde_json::to_string(&length(1.230_600_999_999_999_8)).unwrap(),
+            "1.230601"
+        );
+        assert_eq!(
+            serde_json::to_string(&angle(-1.518_430_999_999_999_9)).unwrap(),
+            "-1.518431"
+        );
+    }
+
+    #[test]
+    fn timestamp_counts_from_1972_in_utc_with_milliseconds() {
+        assert_eq!(device_timestamp(0, 0), "1972-01-01T00:00:00.000Z");
+        // 2026-12-13 is 20 070 days after 1972-01-01.
+        assert_eq!(
+            device_timestamp(20_070, 36_001_260),
+            "2026-12-13T10:00:01.260Z"
+        );
+        assert_eq!(
+            device_timestamp(0, 86_400_000 + 1),
+            "1972-01-02T00:00:00.001Z"
+        );
+        assert!(device_timestamp(u16::MAX, u32::MAX).starts_with("21"));
+    }
+
+    #[test]
+    fn detect_line_serializes_with_the_contract_keys_in_order() {
+        let line = DetectLine {
+            scanner: "front".into(),
+            scan_number: 42,
+            sequence: 42,
+            timestamp: device_timestamp(20_070, 36_001_260),
+            segments: vec![SegmentJson {
+                code: 7,
+                from: [1.0, 0.75],
+                to: [1.0, 0.54],
+                points: 61,
+            }],
+            markers: vec![MarkerJson {
+                station: "AS1".into(),
+                marker: "left".into(),
+                x: 1.06,
+                y: 0.6,
+                yaw: -1.571,
+            }],
+            stations: vec![StationJson {
+                station: "AS1".into(),
+                markers: vec!["left".into(), "right".into()],
+                pose: PoseJson {
+                    x: 1.0,
+                    y: 0.0,
+                    yaw: -1.25,
+                },
+                rms: 0.0021,
+                points: 240,
+                dock: PoseJson {
+                    x: 0.45,
+                    y: 0.0,
+                    yaw: 0.0,
+                },
+                dock_filtered: PoseJson {
+                    x: 0.45,
+                    y: 0.0,
+                    yaw: 0.0,
+                },
+                correction: CorrectionJson::new(0.45, 0.0, 0.0),
+                scanners: vec!["front".into()],
+            }],
+        };
+        let text = serde_json::to_string(&line).unwrap();
+        let expected = concat!(
+            r#"{"scanner":"front","scan_number":42,"sequence":42,"timestamp":"2026-12-13T10:00:01.260Z","#,
+            r#""segments":[{"code":7,"from":[1.0,0.75],"to":[1.0,0.54],"points":61}],"#,
+            r#""markers":[{"station":"AS1","marker":"left","x":1.06,"y":0.6,"yaw":-1.571}],"#,
+            r#""stations":[{"station":"AS1","markers":["left","right"],"#,
+            r#""pose":{"x":1.0,"y":0.0,"yaw":-1.25},"rms":0.0021,"points":240,"#,
+            r#""dock":{"x":0.45,"y":0.0,"yaw":0.0},"dock_filtered":{"x":0.45,"y":0.0,"yaw":0.0},"#,
+            r#""correction":{"dx":0.45,"dy":0.0,"dyaw":0.0},"scanners":["front"]}]}"#
+        );
+        assert_eq!(text, expected);
+        let back: DetectLine = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, line);
+    }
+}

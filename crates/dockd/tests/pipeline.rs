@@ -1,0 +1,347 @@
+//! The pipeline on synthetic instances of the example station: truth in, detect line out.
+//!
+//! Tolerances: the synthetic scans are noiseless except for the wire's 1 mm range quantum, so
+//! every point lies within q = 0.5 mm of its true face. A least-squares line through points all
+//! within q of the truth is offset by at most q, and turned by at most 2q over the face's
+//! visible span; the station fit is at least as good as its best face. Hence position within
+//! 2q = 1 mm and yaw within 2q / 0.21 m ≈ 4.8 mrad (one 0.21 m face, the worst case).
+
+mod synth;
+
+use std::f64::consts::FRAC_PI_2;
+use std::net::IpAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use dock_config::Config;
+use dock_detect::geometry::pose;
+use dock_detect::{Pose, StationModel};
+use dockd::json::DetectLine;
+use dockd::pipeline::{Pipeline, PipelineError};
+use sick_proto::{BeamRecord, BeamStatus, Instance};
+
+const Q: f64 = synth::RANGE_QUANTUM_M / 2.0;
+const POS_TOL: f64 = 2.0 * Q;
+const YAW_TOL: f64 = 2.0 * Q / 0.21;
+
+fn config(file: &str) -> Config {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config")
+        .join(file);
+    dock_config::load(path).unwrap()
+}
+
+fn run(
+    p: &mut Pipeline,
+    cfg: &Config,
+    scanner: usize,
+    truth: &Pose,
+    n: u32,
+    now_ms: u64,
+) -> DetectLine {
+    let bytes = synth::instance(
+        &cfg.stations[0],
+        cfg.bits,
+        truth,
+        &cfg.scanners[scanner].mount,
+        n,
+    );
+    let inst = Instance::parse(&bytes).unwrap();
+    p.on_instance(scanner, &inst, Duration::from_millis(now_ms))
+        .unwrap()
+}
+
+fn wrap(a: f64) -> f64 {
+    dockd::json::wrap_angle(a)
+}
+
+fn assert_pose(got: &dockd::json::PoseJson, want: &Pose, what: &str) {
+    let (dx, dy) = (got.x - want.translation.x, got.y - want.translation.y);
+    let dyaw = wrap(got.yaw - want.rotation.angle());
+    assert!(
+        dx.abs() <= POS_TOL && dy.abs() <= POS_TOL && dyaw.abs() <= YAW_TOL,
+        "{what}: got {got:?}, want ({}, {}, {}); off by ({dx:.5}, {dy:.5}, {dyaw:.5})",
+        want.translation.x,
+        want.translation.y,
+        want.rotation.angle()
+    );
+}
+
+fn dock_of(station: &StationModel, truth: &Pose) -> Pose {
+    truth * station.dock
+}
+
+#[test]
+fn a_scan_of_the_example_station_gives_its_pose_dock_and_correction() {
+    let cfg = config("dockd.toml");
+    let mut p = Pipeline::new(&cfg).unwrap();
+    // Station 0.8 m ahead of the scanner, a little to the left, turned by 3 degrees.
+    let truth = pose(1.2, 0.05, -FRAC_PI_2 + 3f64.to_radians());
+    let line = run(&mut p, &cfg, 0, &truth, 7, 1000);
+
+    assert_eq!(line.scanner, "front");
+    assert_eq!(line.scan_number, 7);
+    assert_eq!(line.timestamp, "2026-12-13T10:00:00.210Z");
+    let mut codes: Vec<u32> = line.segments.iter().map(|s| s.code).collect();
+    codes.sort_unstable();
+    assert_eq!(codes, [2, 5, 7, 7], "{line:#?}");
+    let mut markers: Vec<&str> = line.markers.iter().map(|m| m.marker.as_str()).collect();
+    markers.sort_unstable();
+    assert_eq!(markers, ["left", "right"]);
+    for m in &line.markers {
+        let model = cfg.stations[0]
+            .markers
+            .iter()
+            .find(|x| x.name == m.marker)
+            .unwrap();
+        let (x, y) = synth::apply(&truth, model.centre.x, model.centre.y);
+        assert!(
+            (m.x - x).abs() < 2.0 * POS_TOL && (m.y - y).abs() < 2.0 * POS_TOL,
+            "{m:?}"
+        );
+    }
+
+    assert_eq!(line.stations.len(), 1, "{line:#?}");
+    let s = &line.stations[0];
+    assert_eq!(s.station, "AS1");
+    assert_eq!(s.markers, ["left", "right"]);
+    assert_eq!(s.scanners, ["front"]);
+    assert_pose(&s.pose, &truth, "pose");
+    let dock = dock_of(&cfg.stations[0], &truth);
+    assert_pose(&s.dock, &dock, "dock");
+    assert_eq!(
+        s.dock, s.dock_filtered,
+        "one detection: the average is the detection"
+    );
+    assert!(s.rms <= Q, "rms {} above the quantisation bound", s.rms);
+    assert!(s.points >= 4 * 20, "{} points", s.points);
+    // The correction is the docking pose in its own axes.
+    let (sn, cs) = s.dock_filtered.yaw.sin_cos();
+    let (x, y) = (s.dock_filtered.x, s.dock_filtered.y);
+    assert!((s.correction.dx - (cs * x + sn * y)).abs() < 1e-5);
+    assert!((s.correction.dy - (-sn * x + cs * y)).abs() < 1e-5);
+    assert!((s.correction.dyaw - s.dock_filtered.yaw).abs() < 1e-6);
+
+    let json = serde_json::to_string(&line).unwrap();
+    assert!(!json.contains('\n'));
+    assert_eq!(p.counters(0).unwrap().with_station, 1);
+    assert_eq!(p.latest_stations().count(), 1);
+    assert_eq!(p.latest_markers().next().unwrap().markers.len(), 2);
+}
+
+#[test]
+fn a_docked_vehicle_reads_zero_correction() {
+    let cfg = config("dockd.toml");
+    let mut p = Pipeline::new(&cfg).unwrap();
+    // base_link at the docking pose: the station frame is dock⁻¹ in base_link.
+    let truth = cfg.stations[0].dock.inverse();
+    let line = run(&mut p, &cfg, 0, &truth, 1, 0);
+    let c = &line.stations[0].correction;
+    assert!(
+        c.dx.abs() <= POS_TOL && c.dy.abs() <= POS_TOL && c.dyaw.abs() <= YAW_TOL,
+        "{c:?}"
+    );
+}
+
+#[test]
+fn the_filter_averages_the_window_and_reset_clears_it() {
+    let cfg = config("dockd.toml");
+    let window = cfg.stations[0].filter_window;
+    let mut p = Pipeline::new(&cfg).unwrap();
+    let near = pose(1.20, 0.0, -FRAC_PI_2);
+    let far = pose(1.30, 0.0, -FRAC_PI_2);
+    let mut last = None;
+    for k in 0..window as u32 {
+        let truth = if k % 2 == 0 { near } else { far };
+        last = Some(run(&mut p, &cfg, 0, &truth, k, u64::from(k) * 30));
+    }
+    let s = &last.unwrap().stations[0];
+    // Three at `near`, two at `far`: the mean docking x is 0.04 m beyond `near`'s.
+    let near_dock = dock_of(&cfg.stations[0], &near).translation.x;
+    let far_dock = dock_of(&cfg.stations[0], &far).translation.x;
+    let mean = (3.0 * near_dock + 2.0 * far_dock) / 5.0;
+    assert!(
+        (s.dock_filtered.x - mean).abs() <= POS_TOL,
+        "{} vs {mean}",
+        s.dock_filtered.x
+    );
+    assert!((s.dock.x - near_dock).abs() <= POS_TOL);
+
+    assert!(p.reset("AS1"));
+    assert!(!p.reset("AS9"));
+    assert_eq!(p.latest_stations().count(), 0);
+    let s = run(&mut p, &cfg, 0, &far, 99, 3000).stations.remove(0);
+    assert_eq!(
+        s.dock, s.dock_filtered,
+        "after a reset the window starts again"
+    );
+}
+
+#[test]
+fn fresh_scans_of_two_scanners_are_fused_and_stale_ones_are_not() {
+    let cfg = config("two-scanners.toml");
+    let window = cfg.daemon.fusion_window.as_millis() as u64;
+    let mut p = Pipeline::new(&cfg).unwrap();
+    // The station on the vehicle's left, faces towards it: front and rear scanner both see it.
+    let truth = pose(0.0, 1.0, 0.0);
+    let front = run(&mut p, &cfg, 0, &truth, 1, 1000);
+    assert_eq!(front.stations[0].scanners, ["front"]);
+    let rear = run(&mut p, &cfg, 1, &truth, 1, 1000 + window / 2);
+    assert_eq!(rear.stations[0].scanners, ["rear", "front"]);
+    assert_pose(&rear.stations[0].pose, &truth, "fused pose");
+    let fused_points = rear.stations[0].points;
+    assert!(
+        fused_points > front.stations[0].points,
+        "fusion adds the other scanner's points"
+    );
+
+    // Much later, the front's features are stale: the rear fits alone.
+    let rear = run(&mut p, &cfg, 1, &truth, 2, 1000 + 10 * window);
+    assert_eq!(rear.stations[0].scanners, ["rear"]);
+    assert!(rear.stations[0].points < fused_points);
+}
+
+#[test]
+fn a_station_only_another_scanner_sees_is_not_repeated_on_this_scanners_line() {
+    let cfg = config("two-scanners.toml");
+    let mut p = Pipeline::new(&cfg).unwrap();
+    // Straight ahead of the front scanner, behind the rear scanner's back.
+    let truth = pose(1.2, 0.0, -FRAC_PI_2);
+    let front = run(&mut p, &cfg, 0, &truth, 1, 1000);
+    assert_eq!(front.stations.len(), 1);
+    let rear = run(&mut p, &cfg, 1, &truth, 1, 1010);
+    assert!(rear.stations.is_empty(), "{rear:#?}");
+    assert!(rear.markers.is_empty());
+}
+
+#[test]
+fn instances_without_the_needed_blocks_are_refused_counted_and_harmless() {
+    let cfg = config("dockd.toml");
+    let mut p = Pipeline::new(&cfg).unwrap();
+    let beams = vec![
+        BeamRecord {
+            distance: 1000,
+            reflectivity: 50,
+            status: BeamStatus::VALID,
+        };
+        usize::from(synth::BEAMS)
+    ];
+    type Check = fn(&PipelineError) -> bool;
+    let cases: [(Vec<u8>, Check); 2] = [
+        (synth::encode(beams.clone(), 1, false, true), |e| {
+            matches!(e, PipelineError::NoDerivedValues { scan_number: 1, .. })
+        }),
+        (synth::encode(beams.clone(), 2, true, false), |e| {
+            matches!(e, PipelineError::NoMeasurement { scan_number: 2, .. })
+        }),
+    ];
+    for (bytes, expected) in cases {
+        let inst = Instance::parse(&bytes).unwrap();
+        let err = p.on_instance(0, &inst, Duration::ZERO).unwrap_err();
+        assert!(expected(&err), "{err}");
+        assert!(err.to_string().contains("front"), "{err}");
+    }
+    // Fewer beams than the derived values announce.
+    let mut short = sick_proto::encode::OwnedInstance::from_instance(
+        &Instance::parse(&synth::encode(beams.clone(), 3, true, true)).unwrap(),
+        sick_proto::encode::Layout::Contiguous,
+    );
+    short.beams.as_mut().unwrap().truncate(100);
+    let bytes = short.encode();
+    let err = p
+        .on_instance(0, &Instance::parse(&bytes).unwrap(), Duration::ZERO)
+        .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            PipelineError::BeamCountMismatch {
+                derived: 2751,
+                measured: 100,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    // A multiplication factor of zero.
+    let mut zero = short.clone();
+    zero.beams = Some(beams);
+    zero.derived.as_mut().unwrap().multiplication_factor = 0;
+    let bytes = zero.encode();
+    let err = p
+        .on_instance(0, &Instance::parse(&bytes).unwrap(), Duration::ZERO)
+        .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            PipelineError::BadDerivedValue {
+                field: "multiplication_factor",
+                ..
+            }
+        ),
+        "{err}"
+    );
+
+    let c = p.counters(0).unwrap();
+    assert_eq!(
+        (c.no_derived_values, c.no_measurement, c.bad_derived_values),
+        (1, 1, 2)
+    );
+    assert_eq!((c.scans, c.refused()), (0, 4));
+    let err = p
+        .on_instance(5, &Instance::parse(&bytes).unwrap(), Duration::ZERO)
+        .unwrap_err();
+    assert_eq!(err, PipelineError::UnknownScanner { index: 5, count: 1 });
+
+    // A good scan afterwards is unaffected.
+    let line = run(&mut p, &cfg, 0, &pose(1.2, 0.0, -FRAC_PI_2), 9, 100);
+    assert_eq!(line.stations.len(), 1);
+}
+
+#[test]
+fn an_empty_scan_gives_a_line_with_nothing_found() {
+    let cfg = config("dockd.toml");
+    let mut p = Pipeline::new(&cfg).unwrap();
+    let beams = vec![
+        BeamRecord {
+            distance: 0,
+            reflectivity: 0,
+            status: BeamStatus::INFINITE,
+        };
+        usize::from(synth::BEAMS)
+    ];
+    let bytes = synth::encode(beams, 4, true, true);
+    let line = p
+        .on_instance(0, &Instance::parse(&bytes).unwrap(), Duration::ZERO)
+        .unwrap();
+    assert!(line.segments.is_empty() && line.markers.is_empty() && line.stations.is_empty());
+    assert_eq!(p.counters(0).unwrap().scans, 1);
+}
+
+#[test]
+fn datagrams_are_assigned_by_port_and_source() {
+    let text = std::fs::read_to_string(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/two-scanners.toml"),
+    )
+    .unwrap()
+    .replace(
+        "listen = \"127.0.0.1:6061\"",
+        "listen = \"127.0.0.1:6060\"\nsource = \"192.168.1.11\"",
+    );
+    // Two scanners on one port (allowed in a capture only by `source`): the port check in
+    // dock-config refuses identical listen addresses, so give the rear another address.
+    let text = text.replacen(
+        "listen = \"127.0.0.1:6060\"\nsource",
+        "listen = \"127.0.0.2:6060\"\nsource",
+        1,
+    );
+    let cfg = dock_config::parse(&text, "t").unwrap();
+    let p = Pipeline::new(&cfg).unwrap();
+    let ip = |s: &str| s.parse::<IpAddr>().unwrap();
+    assert_eq!(p.scanner_for(6060, ip("192.168.1.11")), Some(1));
+    assert_eq!(p.scanner_for(6060, ip("192.168.1.10")), Some(0));
+    assert_eq!(p.scanner_for(6061, ip("192.168.1.11")), None);
+    let single = config("dockd.toml");
+    let p = Pipeline::new(&single).unwrap();
+    assert_eq!(p.scanner_for(6060, ip("10.0.0.1")), Some(0));
+    assert_eq!(p.scanner_for(2122, ip("10.0.0.1")), None);
+}
