@@ -2,13 +2,14 @@
 
 #![forbid(unsafe_code)]
 
+use std::net::{Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use fake_scanner::faults::FaultConfig;
-use fake_scanner::output;
 use fake_scanner::scene::Scene;
+use fake_scanner::{output, replay};
 
 #[derive(Parser)]
 #[command(
@@ -25,6 +26,8 @@ struct Cli {
 enum Command {
     /// Ray-cast a scene into capture.pcap + truth.jsonl (+ dockd.toml, faults.json).
     Synth(SynthArgs),
+    /// Send a capture's UDP payloads with their recorded timing.
+    Replay(ReplayArgs),
 }
 
 /// Fault probabilities; each overrides the scene's `[faults]` value when given.
@@ -90,6 +93,52 @@ struct SynthArgs {
     faults: FaultArgs,
 }
 
+#[derive(Args)]
+struct ReplayArgs {
+    /// The capture (pcap or pcapng).
+    capture: PathBuf,
+    /// Target for datagrams no --map matches (loopback only).
+    #[arg(long, value_name = "HOST:PORT")]
+    to: Option<SocketAddr>,
+    /// Send datagrams recorded to this destination port to this target (repeatable).
+    #[arg(long, value_name = "PORT=HOST:PORT", value_parser = parse_port_map)]
+    map: Vec<(u16, SocketAddr)>,
+    /// Send datagrams recorded from this source address to this target (repeatable).
+    #[arg(long, value_name = "IP=HOST:PORT", value_parser = parse_source_map)]
+    map_source: Vec<(Ipv4Addr, SocketAddr)>,
+    /// Timing factor: 2 = twice as fast as recorded.
+    #[arg(long, default_value_t = 1.0, conflicts_with = "max")]
+    speed: f64,
+    /// As fast as possible, ignoring the recorded timing.
+    #[arg(long)]
+    max: bool,
+    /// Number of passes over the capture.
+    #[arg(long = "loop", default_value_t = 1, value_name = "N")]
+    loops: u32,
+    /// Seed of the fault injector.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Write the injected fault counts as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    faults_out: Option<PathBuf>,
+    #[command(flatten)]
+    faults: FaultArgs,
+}
+
+fn parse_port_map(s: &str) -> Result<(u16, SocketAddr), String> {
+    let (k, v) = s.split_once('=').ok_or("expected PORT=HOST:PORT")?;
+    let port = k.parse().map_err(|e| format!("port {k:?}: {e}"))?;
+    let to = v.parse().map_err(|e| format!("target {v:?}: {e}"))?;
+    Ok((port, to))
+}
+
+fn parse_source_map(s: &str) -> Result<(Ipv4Addr, SocketAddr), String> {
+    let (k, v) = s.split_once('=').ok_or("expected IP=HOST:PORT")?;
+    let ip = k.parse().map_err(|e| format!("source {k:?}: {e}"))?;
+    let to = v.parse().map_err(|e| format!("target {v:?}: {e}"))?;
+    Ok((ip, to))
+}
+
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -101,7 +150,52 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Synth(a) => synth(a),
+        Command::Replay(a) => runtime()?.block_on(replay(a)),
     }
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?)
+}
+
+async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
+    let (datagrams, skipped) = replay::load_capture(&a.capture)?;
+    if skipped > 0 {
+        eprintln!("skipped {skipped} frames that are not IPv4/UDP datagrams");
+    }
+    let opts = replay::ReplayOptions {
+        speed: if a.max {
+            replay::Speed::Max
+        } else {
+            replay::Speed::Factor(a.speed)
+        },
+        loops: a.loops,
+        targets: replay::Targets {
+            by_source: a.map_source.into_iter().collect(),
+            by_port: a.map.into_iter().collect(),
+            default: a.to,
+        },
+        faults: a.faults.apply(FaultConfig::default())?,
+        seed: a.seed,
+    };
+    let stats = replay::replay(&datagrams, &opts).await?;
+    eprintln!(
+        "fake-scanner replay: {} datagrams sent, {} unmapped, {} send errors, max lateness {:.3} ms",
+        stats.sent,
+        stats.unmapped,
+        stats.send_errors,
+        stats.max_late.as_secs_f64() * 1000.0
+    );
+    if let Some(f) = &stats.faults {
+        eprintln!("faults injected: {}", serde_json::to_string(f)?);
+        if let Some(p) = &a.faults_out {
+            std::fs::write(p, serde_json::to_string_pretty(f)? + "\n")
+                .with_context(|| format!("writing {}", p.display()))?;
+        }
+    }
+    Ok(())
 }
 
 fn synth(a: SynthArgs) -> anyhow::Result<()> {

@@ -1,22 +1,18 @@
 //! Sending recorded datagrams with their recorded timing.
 //!
 //! The schedule is absolute: datagram i goes out at `start + (t_i − t_0) / speed`, so a late
-//! wake-up never shifts the datagrams after it (no drift over long captures). Tokio's timer
-//! has millisecond granularity, so the last [`SPIN_WINDOW`] before a target is spent yielding
-//! instead of sleeping; that keeps the send error well under a millisecond on a loaded machine.
+//! wake-up never shifts the datagrams after it (no drift over long captures).
 
 use std::collections::BTreeMap;
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::time::Duration;
 
-use tokio::net::UdpSocket;
-use tokio::time::Instant;
+use std::net::UdpSocket;
+use std::time::Instant;
 
 use crate::Datagram;
 use crate::faults::{FaultConfig, FaultCounts, FaultInjector};
 
-/// Before a target time, sleep until this much is left, then yield until it is reached.
-pub const SPIN_WINDOW: Duration = Duration::from_millis(2);
 /// Pause between the end of one loop and the start of the next (one scan cycle).
 pub const LOOP_GAP: Duration = Duration::from_millis(30);
 /// Most distinct sources a replay opens sockets for (one local socket per recorded source).
@@ -129,19 +125,24 @@ pub fn check_targets(t: &Targets) -> Result<(), ReplayError> {
     }
 }
 
-/// Waits until `target`: a timer sleep to within [`SPIN_WINDOW`], then cooperative spinning.
-pub async fn wait_until(target: Instant) {
-    let now = Instant::now();
-    if target > now + SPIN_WINDOW {
-        tokio::time::sleep_until(target - SPIN_WINDOW).await;
-    }
-    while Instant::now() < target {
-        tokio::task::yield_now().await;
+/// Replays `datagrams` (in the order given, times as recorded) to their targets.
+///
+/// The sending runs on a blocking thread of the tokio runtime: `std::thread::sleep` wakes
+/// within ~0.1 ms, where tokio's millisecond timer (or spinning, which a loaded machine
+/// preempts for whole time slices) would miss the 1 ms budget.
+pub async fn replay(
+    datagrams: &[Datagram],
+    opts: &ReplayOptions,
+) -> Result<ReplayStats, ReplayError> {
+    let (d, o) = (datagrams.to_vec(), opts.clone());
+    match tokio::task::spawn_blocking(move || replay_blocking(&d, &o)).await {
+        Ok(r) => r,
+        Err(e) => Err(ReplayError::Options(format!("replay thread failed: {e}"))),
     }
 }
 
-/// Replays `datagrams` (in the order given, times as recorded) to their targets.
-pub async fn replay(
+/// [`replay`] without a runtime: blocks the calling thread until everything is sent.
+pub fn replay_blocking(
     datagrams: &[Datagram],
     opts: &ReplayOptions,
 ) -> Result<ReplayStats, ReplayError> {
@@ -173,9 +174,7 @@ pub async fn replay(
         return Err(ReplayError::TooManySources);
     }
     for s in sources {
-        let sock = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0))
-            .await
-            .map_err(ReplayError::Socket)?;
+        let sock = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0)).map_err(ReplayError::Socket)?;
         sockets.insert(s, sock);
     }
 
@@ -203,7 +202,7 @@ pub async fn replay(
                 None => batch.push(d),
             }
             for out in batch.drain(..) {
-                send_one(&out, start, opts, &sockets, &mut stats).await;
+                send_one(&out, start, opts, &sockets, &mut stats);
             }
         }
     }
@@ -211,14 +210,22 @@ pub async fn replay(
         let mut rest = Vec::new();
         let counts = inj.finish(&mut rest);
         for out in rest {
-            send_one(&out, start, opts, &sockets, &mut stats).await;
+            send_one(&out, start, opts, &sockets, &mut stats);
         }
         stats.faults = Some(counts);
     }
     Ok(stats)
 }
 
-async fn send_one(
+/// Sleeps until `target` (absolute, so lateness never accumulates).
+pub fn sleep_until(target: Instant) {
+    let now = Instant::now();
+    if target > now {
+        std::thread::sleep(target - now);
+    }
+}
+
+fn send_one(
     d: &Datagram,
     start: Instant,
     opts: &ReplayOptions,
@@ -231,18 +238,68 @@ async fn send_one(
     };
     if let Speed::Factor(f) = opts.speed {
         let target = start + d.time.div_f64(f);
-        wait_until(target).await;
-        stats.max_late = stats.max_late.max(Instant::now() - target);
+        sleep_until(target);
+        stats.max_late = stats
+            .max_late
+            .max(Instant::now().saturating_duration_since(target));
     }
     let Some(sock) = sockets.get(&d.src) else {
         stats.unmapped += 1;
         return;
     };
-    match sock.send_to(&d.payload, to).await {
+    match sock.send_to(&d.payload, to) {
         Ok(_) => stats.sent += 1,
         Err(e) => {
             stats.send_errors += 1;
             tracing::debug!(cause = %e, %to, "send failed");
         }
     }
+}
+
+/// Most datagrams read from one capture (about 2 GB of scanner data; a day at 34 Hz is less).
+pub const MAX_CAPTURE_DATAGRAMS: usize = 2_000_000;
+
+/// Why a capture could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The capture crate could not read the file.
+    #[error("{path}: {source}")]
+    Capture {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong, with the record number.
+        source: capture::CaptureError,
+    },
+    /// More than [`MAX_CAPTURE_DATAGRAMS`] UDP datagrams.
+    #[error("{path}: more than {MAX_CAPTURE_DATAGRAMS} UDP datagrams")]
+    TooLarge {
+        /// The file.
+        path: std::path::PathBuf,
+    },
+}
+
+/// The UDP datagrams of a pcap/pcapng file, in file order, and how many frames were skipped
+/// (not IPv4/UDP, fragments, cut short).
+pub fn load_capture(path: &std::path::Path) -> Result<(Vec<Datagram>, u64), LoadError> {
+    let err = |source| LoadError::Capture {
+        path: path.to_owned(),
+        source,
+    };
+    let mut reader = capture::CaptureReader::open(path).map_err(err)?;
+    let mut out = Vec::new();
+    while let Some(d) = reader.next_datagram() {
+        let d = d.map_err(err)?;
+        if out.len() == MAX_CAPTURE_DATAGRAMS {
+            return Err(LoadError::TooLarge {
+                path: path.to_owned(),
+            });
+        }
+        out.push(Datagram {
+            time: d.timestamp,
+            src: d.src,
+            dst: d.dst,
+            payload: d.payload,
+        });
+    }
+    Ok((out, reader.skipped().total()))
 }
