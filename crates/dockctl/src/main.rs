@@ -8,6 +8,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod client;
+mod detect;
 mod inspect;
 
 /// Command line for dockd.
@@ -22,12 +24,36 @@ struct Cli {
 enum Command {
     /// Decode a capture: one JSON line per reassembled scan, a summary on stderr.
     Inspect(inspect::Args),
+    /// Run the daemon's detection pipeline over a capture: one detect line per completed scan.
+    Detect(detect::Args),
+    /// Daemon: version, uptime, per-scanner state and counters, CoLa2 state.
+    Status(client::StatusArgs),
+    /// Daemon: the latest station poses, docking poses and corrections.
+    Stations(client::StationsArgs),
+    /// Daemon: the latest markers of each scanner.
+    Markers(client::MarkersArgs),
+    /// Daemon: average N fresh detections of a station (mean correction and spread).
+    Verify(client::VerifyArgs),
+    /// Daemon: measure the `dock` entry that makes the current pose the docking pose.
+    Teach(client::TeachArgs),
+    /// Daemon: clear a station's filter window.
+    Reset(client::ResetArgs),
+    /// Daemon: subscribe and print notifications (scans, stations, status).
+    Watch(client::WatchArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(args),
+        Command::Detect(args) => detect::run(args),
+        Command::Status(args) => client::status(args),
+        Command::Stations(args) => client::stations(args),
+        Command::Markers(args) => client::markers(args),
+        Command::Verify(args) => client::verify(args),
+        Command::Teach(args) => client::teach(args),
+        Command::Reset(args) => client::reset(args),
+        Command::Watch(args) => client::watch(args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,278 @@
+//! `dockctl detect --config FILE CAPTURE.pcap`: the daemon's pipeline, offline.
+//!
+//! Output (JSON Lines on stdout): one detect line (see `dockd::json`) per completed scan, in
+//! capture order, produced by the very `dockd::pipeline::Pipeline` the daemon runs, with the
+//! capture timestamps as its clock (so fusion of several scanners sees the same timing the
+//! daemon saw when the capture was taken).
+//!
+//! Datagrams are assigned to the configured scanners by UDP destination port and, when a
+//! scanner has `source`, by sender address; datagrams no scanner takes are counted as
+//! `unassigned`. They are reassembled per (sender, destination port) with the configuration's
+//! `daemon.reassembly_timeout_ms`, measured in capture time.
+//!
+//! On stderr: warnings naming what was wrong (capped), then one summary line
+//! `summary: datagrams=… unassigned=… scans=… with_station=… incomplete=… malformed=…
+//! rejected=… duplicates=… invalid=… refused=… skipped=…` and one line per scanner.
+
+use std::collections::HashSet;
+use std::fmt;
+use std::io::{BufWriter, Read, Write};
+use std::net::{IpAddr, SocketAddrV4};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use capture::{CaptureError, CaptureReader, SkipCounts};
+use dockd::pipeline::Pipeline;
+use sick_proto::Instance;
+use sick_proto::reassembly::{Limits, Outcome, Reassembler};
+
+/// Arguments of `dockctl detect`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dockd configuration (scanners, stations, detector tuning).
+    #[arg(long, short = 'c', value_name = "FILE")]
+    pub config: PathBuf,
+    /// The capture file (pcap or pcapng) of the scanners' data output.
+    pub capture: PathBuf,
+}
+
+/// Warnings printed to stderr before the rest are only counted.
+const MAX_WARNINGS: u64 = 20;
+
+/// Reassembly key: the sender and the destination port.
+type Key = (SocketAddrV4, u16);
+
+/// What the capture held and what the pipeline made of it.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Summary {
+    /// UDP datagrams read.
+    pub datagrams: u64,
+    /// Datagrams no configured scanner takes (other port, or a `source` mismatch).
+    pub unassigned: u64,
+    /// Detect lines written (completed scans the pipeline accepted).
+    pub scans: u64,
+    /// Of those, lines with at least one station.
+    pub with_station: u64,
+    /// Scans that expired with bytes missing.
+    pub incomplete: u64,
+    /// Datagrams that are not data-output datagrams.
+    pub malformed: u64,
+    /// Datagrams rejected by the reassembler.
+    pub rejected: u64,
+    /// Duplicate datagrams ignored.
+    pub duplicates: u64,
+    /// Reassembled scans whose instance failed to parse.
+    pub invalid: u64,
+    /// Parsed scans the pipeline refused (missing blocks, inconsistent derived values).
+    pub refused: u64,
+    /// Frames that were not IPv4/UDP.
+    pub skipped: SkipCounts,
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "summary: datagrams={} unassigned={} scans={} with_station={} incomplete={} \
+             malformed={} rejected={} duplicates={} invalid={} refused={} skipped={}",
+            self.datagrams,
+            self.unassigned,
+            self.scans,
+            self.with_station,
+            self.incomplete,
+            self.malformed,
+            self.rejected,
+            self.duplicates,
+            self.invalid,
+            self.refused,
+            self.skipped.total()
+        )
+    }
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let config = dock_config::load(&args.config)?;
+    let mut pipeline = Pipeline::new(&config)
+        .with_context(|| format!("detect: configuration {}", args.config.display()))?;
+    let path = args.capture.display().to_string();
+    let reader = CaptureReader::open(&args.capture).with_context(|| format!("detect {path}"))?;
+    let limits = Limits {
+        timeout: config.daemon.reassembly_timeout,
+        ..Limits::default()
+    };
+    let mut out = BufWriter::new(std::io::stdout().lock());
+    let mut err = std::io::stderr().lock();
+    let (summary, read_error) = detect(reader, &mut pipeline, limits, &mut out, &mut err)?;
+    match out.flush() {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => return Err(e.into()),
+        _ => {}
+    }
+    writeln!(err, "{summary}")?;
+    for (i, name) in pipeline.scanner_names().enumerate() {
+        if let Some(c) = pipeline.counters(i) {
+            writeln!(
+                err,
+                "scanner {name}: scans={} with_station={} refused={} (no_derived_values={} \
+                 no_measurement={} bad_derived_values={})",
+                c.scans,
+                c.with_station,
+                c.refused(),
+                c.no_derived_values,
+                c.no_measurement,
+                c.bad_derived_values
+            )?;
+        }
+    }
+    match read_error {
+        // A capture cut off mid-record still decodes up to the cut.
+        Some(e @ CaptureError::Truncated { .. }) => {
+            writeln!(err, "warning: {path}: {e}")?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(e) => Err(anyhow::Error::new(e).context(format!("detect {path}"))),
+        None => Ok(ExitCode::SUCCESS),
+    }
+}
+
+/// Runs every datagram of `reader` through reassembly and `pipeline`, writing detect lines to
+/// `out` and warnings to `warn`. Returns the counts and the error that ended reading early.
+pub fn detect<R: Read>(
+    mut reader: CaptureReader<R>,
+    pipeline: &mut Pipeline,
+    limits: Limits,
+    out: &mut impl Write,
+    warn: &mut impl Write,
+) -> anyhow::Result<(Summary, Option<CaptureError>)> {
+    let mut s = Summary::default();
+    let mut r: Reassembler<Key> = Reassembler::new(limits);
+    let mut warnings = 0u64;
+    let mut warn_line = |warn: &mut dyn Write, msg: String| -> std::io::Result<()> {
+        warnings += 1;
+        if warnings <= MAX_WARNINGS {
+            writeln!(warn, "warning: {msg}")?;
+        } else if warnings == MAX_WARNINGS + 1 {
+            writeln!(warn, "warning: further warnings are only counted")?;
+        }
+        Ok(())
+    };
+    // Each (sender, port) no scanner takes is named once; the rest are counted.
+    let mut unassigned_seen: HashSet<Key> = HashSet::new();
+    let mut out_open = true;
+    let mut read_error = None;
+    loop {
+        let d = match reader.next_datagram() {
+            None => break,
+            Some(Ok(d)) => d,
+            Some(Err(e)) => {
+                read_error = Some(e);
+                break;
+            }
+        };
+        s.datagrams += 1;
+        for e in r.expire(d.timestamp) {
+            s.incomplete += 1;
+            warn_line(
+                warn,
+                format!(
+                    "{}->:{}: scan {} incomplete: {} of {} bytes in {} datagrams",
+                    e.source.0,
+                    e.source.1,
+                    e.identification,
+                    e.received,
+                    e.total_length,
+                    e.datagrams
+                ),
+            )?;
+        }
+        let key = (d.src, d.dst.port());
+        let Some(scanner) = pipeline.scanner_for(d.dst.port(), IpAddr::V4(*d.src.ip())) else {
+            s.unassigned += 1;
+            if unassigned_seen.len() < MAX_UNASSIGNED_NAMED && unassigned_seen.insert(key) {
+                warn_line(
+                    warn,
+                    format!(
+                        "{}->:{}: no configured scanner listens on port {} for this sender; \
+                         its datagrams are ignored",
+                        key.0, key.1, key.1
+                    ),
+                )?;
+            }
+            continue;
+        };
+        match r.push(key, &d.payload, d.timestamp) {
+            Outcome::Complete(scan) => match Instance::parse(&scan.bytes) {
+                Ok(inst) => match pipeline.on_instance(scanner, &inst, d.timestamp) {
+                    Ok(line) => {
+                        s.scans += 1;
+                        if !line.stations.is_empty() {
+                            s.with_station += 1;
+                        }
+                        if out_open {
+                            let text = serde_json::to_string(&line)?;
+                            if let Err(e) = writeln!(out, "{text}") {
+                                if e.kind() != std::io::ErrorKind::BrokenPipe {
+                                    return Err(e.into());
+                                }
+                                // The reader went away (`| head`); keep counting for the summary.
+                                out_open = false;
+                            }
+                        }
+                    }
+                    Err(e) => {
+                        s.refused += 1;
+                        warn_line(warn, format!("{}->:{}: {e}", key.0, key.1))?;
+                    }
+                },
+                Err(e) => {
+                    s.invalid += 1;
+                    warn_line(
+                        warn,
+                        format!("{}->:{}: scan {}: {e}", key.0, key.1, scan.identification),
+                    )?;
+                }
+            },
+            Outcome::Pending { .. } => {}
+            Outcome::Duplicate { .. } => s.duplicates += 1,
+            Outcome::Rejected {
+                identification,
+                reason,
+                ..
+            } => {
+                s.rejected += 1;
+                warn_line(
+                    warn,
+                    format!(
+                        "{}->:{}: scan {identification} rejected: {reason}",
+                        key.0, key.1
+                    ),
+                )?;
+            }
+            Outcome::Malformed { error, .. } => {
+                s.malformed += 1;
+                warn_line(
+                    warn,
+                    format!("{}->:{}: malformed datagram: {error}", key.0, key.1),
+                )?;
+            }
+        }
+    }
+    for e in r.expire(Duration::MAX) {
+        s.incomplete += 1;
+        warn_line(
+            warn,
+            format!(
+                "{}->:{}: scan {} incomplete at end of capture: {} of {} bytes in {} datagrams",
+                e.source.0, e.source.1, e.identification, e.received, e.total_length, e.datagrams
+            ),
+        )?;
+    }
+    s.skipped = *reader.skipped();
+    Ok((s, read_error))
+}
+
+/// Distinct unassigned (sender, port) pairs remembered for naming: a capture of a busy network
+/// has many senders, and only the first few are worth a warning each.
+const MAX_UNASSIGNED_NAMED: usize = 64;
