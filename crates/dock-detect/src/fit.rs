@@ -7,11 +7,13 @@
 //! `outlier_sigma_k`·σ and runs again. A fit whose normal matrix is (near) singular — faces
 //! along one direction only, which leave a translation free — is rejected as degenerate.
 
+use std::collections::HashSet;
+
 use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector3};
 
 use crate::ScanFeatures;
 use crate::geometry::{Line, direction, pose, procrustes, wrap_angle, yaw_of};
-use crate::marker::MarkerObservation;
+use crate::marker::{MarkerObservation, face_misfit_tol};
 use crate::model::{Pose, StationModel};
 use crate::params::DetectorParams;
 
@@ -19,6 +21,10 @@ use crate::params::DetectorParams;
 /// scale-free (1 for independent parameters, 0 for a free direction); an L of two 0.21 m
 /// faces gives about 0.3, collinear faces give 0 up to rounding (1e-12).
 pub const DEGENERATE_EPS: f64 = 1e-6;
+
+/// Standard deviations of the first-round pose's uncertainty at a face allowed when adding a
+/// face that made no marker: 4σ misses one true face in about 16 000.
+pub const GROW_SIGMA_K: f64 = 4.0;
 
 /// Gauss-Newton stops when a step moves less than this (m, and rad).
 pub const STEP_EPS: f64 = 1e-10;
@@ -43,6 +49,8 @@ pub struct StationFit {
     pub covariance: Matrix3<f64>,
     /// Indices into the `features` slice given to `fit` that contributed.
     pub scans: Vec<usize>,
+    /// Coded faces in no marker that joined the fit because they lie on a model face.
+    pub extra_faces: usize,
 }
 
 /// Why a station seen in the scans gave no fit.
@@ -87,10 +95,47 @@ pub struct FitReport {
 
 /// A point with the marker it belongs to.
 struct Obs {
+    /// The point (base_link).
     p: Point2<f64>,
-    w: f64,
-    sigma: f64,
+    /// The scanner that measured it (base_link): the beam runs from here through `p`.
+    o: Point2<f64>,
+    /// Range noise σ at its range (m).
+    sigma_r: f64,
+    /// Marker whose faces it may belong to.
     marker: usize,
+}
+
+/// A point's ray may miss its face's model extent by this much (m) and still hit it: face
+/// ends are cut by hand to a few millimetres, and the pose is not exact during the fit.
+pub const RAY_MARGIN_M: f64 = 0.01;
+
+/// Below this |cos| of the incidence angle (75.5°) a point's perpendicular noise is not
+/// taken smaller: at grazing incidence the beam footprint and tape bias dominate.
+pub const MIN_COS_WEIGHT: f64 = 0.25;
+
+/// Adds the points of coded face `fi` of scan `k` (not yet taken) as belonging to marker `m`.
+fn add_face_points(
+    p: &DetectorParams,
+    points: &mut Vec<Obs>,
+    taken: &mut HashSet<(usize, usize)>,
+    k: usize,
+    feat: &ScanFeatures,
+    fi: usize,
+    marker: usize,
+) {
+    let face = &feat.faces[fi];
+    for i in face.point_range.clone() {
+        if !taken.insert((k, i)) {
+            continue;
+        }
+        let q = &feat.points[i];
+        points.push(Obs {
+            p: q.position,
+            o: feat.scanner,
+            sigma_r: p.sigma_at(q.range),
+            marker,
+        });
+    }
 }
 
 /// Model face lines of one marker (line, length).
@@ -192,6 +237,7 @@ fn fit_station(
     group: &[usize],
 ) -> Result<StationFit, FitRejection> {
     let mut points: Vec<Obs> = Vec::new();
+    let mut taken: HashSet<(usize, usize)> = HashSet::new();
     let mut pairs = Vec::new();
     let mut markers: Vec<usize> = Vec::new();
     let mut scans: Vec<usize> = Vec::new();
@@ -201,11 +247,9 @@ fn fit_station(
         markers.push(o.marker);
         scans.push(k);
         let model = &s.markers[o.marker];
-        let mut idx: Vec<usize> = Vec::new();
         let mut lines = Vec::new();
         for of in &o.faces {
             let face = &feat.faces[of.face];
-            idx.extend(face.point_range.clone());
             let mf = &model.faces[of.model_face];
             // Initial-guess correspondences: face midpoints (their shortening is symmetric).
             pairs.push((
@@ -235,17 +279,8 @@ fn fit_station(
                 }
             }
         }
-        idx.sort_unstable();
-        idx.dedup();
-        for i in idx {
-            let q = &feat.points[i];
-            let sigma = p.sigma_at(q.range);
-            points.push(Obs {
-                p: q.position,
-                w: 1.0 / (sigma * sigma),
-                sigma,
-                marker: o.marker,
-            });
+        for of in &o.faces {
+            add_face_points(p, &mut points, &mut taken, k, feat, of.face, o.marker);
         }
     }
     markers.sort_unstable();
@@ -256,7 +291,8 @@ fn fit_station(
     let init = procrustes(&pairs).unwrap_or(obs[group[0]].1.pose);
     let mut x = Vector3::new(init.translation.x, init.translation.y, yaw_of(&init));
     let mut keep = vec![true; points.len()];
-    for round in 0..2 {
+    let mut extra_faces = 0;
+    for round in 0..3 {
         for _ in 0..p.max_iterations {
             let (h, g, _, _) = normal_equations(&points, &keep, &lines, &x);
             let Some(chol) = h.cholesky() else {
@@ -269,14 +305,73 @@ fn fit_station(
             }
         }
         if round == 0 {
-            let (_, _, res, _) = normal_equations(&points, &keep, &lines, &x);
+            // Coded faces that made no marker (e.g. the far leg's front face when its side is
+            // hidden) but sit on a model face under this pose join the fit: they carry the
+            // longest lever arm.
+            let t = pose(x.x, x.y, x.z);
+            let (h, _, _, _) = normal_equations(&points, &keep, &lines, &x);
+            let Some(cov) = h.try_inverse() else {
+                return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
+            };
+            // The allowance grows with how far this pose may be off at the face: GROW_SIGMA_K
+            // standard deviations of the model face midpoint under the pose covariance.
+            let spread = |mf: &crate::model::FaceModel| {
+                let c = nalgebra::center(&mf.from, &mf.to);
+                let (sn, cs) = x.z.sin_cos();
+                // d(R c + t)/d(tx, ty, θ).
+                let j = nalgebra::Matrix2x3::new(
+                    1.0,
+                    0.0,
+                    -sn * c.x - cs * c.y,
+                    0.0,
+                    1.0,
+                    cs * c.x - sn * c.y,
+                );
+                let pos = (j * cov * j.transpose()).trace().max(0.0).sqrt();
+                let ang = cov[(2, 2)].max(0.0).sqrt();
+                (
+                    p.corner_tol_m + GROW_SIGMA_K * pos,
+                    p.angle_tol_deg.to_radians() + GROW_SIGMA_K * ang,
+                )
+            };
+            for (k, feat) in features.iter().enumerate() {
+                for (fi, f) in feat.faces.iter().enumerate() {
+                    if f.assignment.is_some() {
+                        continue;
+                    }
+                    let hit = s.markers.iter().enumerate().find_map(|(mi, m)| {
+                        m.faces.iter().find_map(|mf| {
+                            [false, true]
+                                .into_iter()
+                                .filter(|&o| if o { f.reversed_code } else { f.code } == mf.code)
+                                .find_map(|o| {
+                                    let (tol, atol) = spread(mf);
+                                    face_misfit_tol(&t, f, o, mf, tol, atol)
+                                })
+                                .map(|_| mi)
+                        })
+                    });
+                    if let Some(mi) = hit {
+                        add_face_points(p, &mut points, &mut taken, k, feat, fi, mi);
+                        extra_faces += 1;
+                        if !scans.contains(&k) {
+                            scans.push(k);
+                        }
+                    }
+                }
+            }
+            keep.resize(points.len(), true);
+        }
+        if round == 1 {
+            let (_, _, res, sig) = normal_equations(&points, &keep, &lines, &x);
             for (i, r) in res.iter().enumerate() {
-                if keep[i] && r.abs() > p.outlier_sigma_k * points[i].sigma + p.tape_bias_m {
+                if keep[i] && r.abs() > p.outlier_sigma_k * sig[i] + p.tape_bias_m {
                     keep[i] = false;
                 }
             }
         }
     }
+    scans.sort_unstable();
     let (h, _, res, _) = normal_equations(&points, &keep, &lines, &x);
     let n = keep.iter().filter(|k| **k).count();
     if n < p.min_fit_points {
@@ -324,52 +419,83 @@ fn fit_station(
         dock: station_pose * s.dock,
         covariance,
         scans,
+        extra_faces,
     })
 }
 
-/// Builds JᵀWJ and JᵀWr at pose `x`, assigning each point to the nearest face of its marker.
-/// Returns (H, g, residuals of all points, cost).
+/// Builds JᵀWJ and JᵀWr at pose `x`. Each point belongs to the face of its marker that its
+/// beam hits first under this pose (the beam direction is exact, only the range is noisy),
+/// falling back to the nearest face; choosing the nearest face instead would hand the
+/// points next to a corner to the wrong face, always on the same side, and bias the fit.
+/// Each residual is weighted by its perpendicular noise σ(range)·|cos incidence|.
+/// Returns (H, g, residuals, perpendicular σ of every point).
 fn normal_equations(
     points: &[Obs],
     keep: &[bool],
     lines: &[Vec<(Line, f64)>],
     x: &Vector3<f64>,
-) -> (Matrix3<f64>, Vector3<f64>, Vec<f64>, f64) {
+) -> (Matrix3<f64>, Vector3<f64>, Vec<f64>, Vec<f64>) {
     let (s, c) = x.z.sin_cos();
+    let to_model =
+        |v: nalgebra::Vector2<f64>| nalgebra::Vector2::new(c * v.x + s * v.y, -s * v.x + c * v.y);
     let mut h = Matrix3::zeros();
     let mut g = Vector3::zeros();
     let mut res = Vec::with_capacity(points.len());
-    let mut cost = 0.0;
+    let mut sig = Vec::with_capacity(points.len());
     for (o, &k) in points.iter().zip(keep) {
-        // Model-frame position q = Rᵀ (p − t).
+        // Model-frame position q = Rᵀ (p − t) and beam direction.
         let v = o.p.coords - x.xy();
-        let q = Point2::new(c * v.x + s * v.y, -s * v.x + c * v.y);
-        // Nearest face of the marker (distance to the finite face).
-        let mut best: Option<(f64, &Line)> = None;
+        let q = Point2::from(to_model(v));
+        let beam = direction(to_model(o.p - o.o));
+        let origin = Point2::from(to_model(o.o.coords - x.xy()));
+        let mut hit: Option<(u8, f64, &Line)> = None;
+        let mut near: Option<(f64, &Line)> = None;
         for (l, len) in &lines[o.marker] {
             let t = l.along(&q).clamp(0.0, *len);
             let dist = (q - l.at(t)).norm();
-            if best.is_none_or(|b| dist < b.0) {
-                best = Some((dist, l));
+            if near.is_none_or(|b| dist < b.0) {
+                near = Some((dist, l));
+            }
+            if let Some(b) = beam {
+                let ray = Line {
+                    point: origin,
+                    direction: b,
+                };
+                if let Some(xp) = ray.intersect(l) {
+                    let along = l.along(&xp);
+                    let range = ray.along(&xp);
+                    // A hit inside the face beats one in the margin: at a corner the beam
+                    // that just misses one face's end does hit the other face.
+                    let inside = along >= 0.0 && along <= *len;
+                    let in_margin = along >= -RAY_MARGIN_M && along <= len + RAY_MARGIN_M;
+                    let rank = if inside { 0 } else { 1 };
+                    if range > 0.0 && in_margin && hit.is_none_or(|h| (rank, range) < (h.0, h.1)) {
+                        hit = Some((rank, range, l));
+                    }
+                }
             }
         }
-        let Some((_, l)) = best else {
+        let Some(l) = hit.map(|h| h.2).or(near.map(|n| n.1)) else {
             res.push(0.0);
+            sig.push(o.sigma_r);
             continue;
         };
         let n = l.normal();
         let r = n.dot(&(q - l.point));
+        let cos = beam.map(|b| n.dot(&b).abs()).unwrap_or(1.0);
+        let sigma = o.sigma_r * cos.clamp(MIN_COS_WEIGHT, 1.0);
         res.push(r);
+        sig.push(sigma);
         if !k {
             continue;
         }
+        let w = 1.0 / (sigma * sigma);
         // ∂r/∂t = −(R n)ᵀ; ∂r/∂θ = nᵀ (dRᵀ/dθ) v with dRᵀ/dθ = [[−s, c], [−c, −s]].
         let rn = nalgebra::Vector2::new(c * n.x - s * n.y, s * n.x + c * n.y);
         let dq = nalgebra::Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y);
         let j = Vector3::new(-rn.x, -rn.y, n.dot(&dq));
-        h += j * j.transpose() * o.w;
-        g += j * (o.w * r);
-        cost += o.w * r * r;
+        h += j * j.transpose() * w;
+        g += j * (w * r);
     }
-    (h, g, res, cost)
+    (h, g, res, sig)
 }

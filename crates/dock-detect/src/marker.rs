@@ -77,16 +77,34 @@ fn face_misfit(
     flipped: bool,
     m: &FaceModel,
 ) -> Option<f64> {
+    face_misfit_tol(
+        t,
+        f,
+        flipped,
+        m,
+        p.corner_tol_m,
+        p.angle_tol_deg.to_radians(),
+    )
+}
+
+/// [`face_misfit`] with explicit tolerances (m, rad), for poses less certain than a pair's.
+pub(crate) fn face_misfit_tol(
+    t: &Pose,
+    f: &CodedFace,
+    flipped: bool,
+    m: &FaceModel,
+    tol: f64,
+    angle_tol: f64,
+) -> Option<f64> {
     let (from, to, line) = oriented(f, flipped);
     let (ml, len) = model_line(m)?;
     let angle = (yaw_of(t) + ml.direction.y.atan2(ml.direction.x))
         - line.direction.y.atan2(line.direction.x);
-    if wrap_angle(angle).abs() > p.angle_tol_deg.to_radians() {
+    if wrap_angle(angle).abs() > angle_tol {
         return None;
     }
     let inv = t.inverse();
     let (qa, qb) = (inv * from, inv * to);
-    let tol = p.corner_tol_m;
     let (ta, tb) = (ml.along(&qa), ml.along(&qb));
     let (da, db) = (ml.signed_distance(&qa), ml.signed_distance(&qb));
     // Each observed end lies inside the face by at most one beam spacing.

@@ -103,6 +103,7 @@ pub fn segment(
                 pieces.clear();
                 iepf(p, points, start, k - 1, &mut pieces);
                 merge(p, points, &mut pieces);
+                refine_boundaries(points, &mut pieces);
                 for &(s, e) in &pieces {
                     if e + 1 - s < p.min_segment_points {
                         counts.short += 1;
@@ -210,6 +211,37 @@ fn merge(p: &DetectorParams, pts: &[ScanPoint], pieces: &mut Vec<(usize, usize)>
             pieces.remove(i + 1);
         } else {
             i += 1;
+        }
+    }
+}
+
+/// Most points moved across one boundary: IEPF misplaces at most the few points within the
+/// split threshold of the corner (1–3 beams); a cap keeps a pathological scan linear.
+const MAX_BOUNDARY_MOVES: usize = 8;
+
+/// Moves the points next to each boundary between neighbouring pieces to the piece whose TLS
+/// line they are closer to: IEPF splits at the point farthest from the chord, which may sit a
+/// beam or two beside the true corner.
+fn refine_boundaries(pts: &[ScanPoint], pieces: &mut [(usize, usize)]) {
+    for i in 0..pieces.len().saturating_sub(1) {
+        let (Some((la, ..)), Some((lb, ..))) = (
+            run_fit(pts, pieces[i].0, pieces[i].1),
+            run_fit(pts, pieces[i + 1].0, pieces[i + 1].1),
+        ) else {
+            continue;
+        };
+        let d = |l: &Line, k: usize| l.signed_distance(&pts[k].position).abs();
+        for _ in 0..MAX_BOUNDARY_MOVES {
+            let (a, b) = (pieces[i], pieces[i + 1]);
+            if a.1 > a.0 + 2 && d(&lb, a.1) < d(&la, a.1) {
+                pieces[i].1 -= 1;
+                pieces[i + 1].0 -= 1;
+            } else if b.1 > b.0 + 2 && d(&la, b.0) < d(&lb, b.0) {
+                pieces[i].1 += 1;
+                pieces[i + 1].0 += 1;
+            } else {
+                break;
+            }
         }
     }
 }

@@ -363,6 +363,19 @@ pub fn station_at(from: Point2<f64>, range: f64, bearing: f64, incidence: f64) -
     pose(c.x, c.y, bearing - std::f64::consts::FRAC_PI_2 + incidence)
 }
 
+/// The station pose that puts marker `m`'s centre at `range` straight ahead of the origin,
+/// its first (front) face seen at `incidence` (rad) and its second face at 90° − incidence.
+pub fn marker_at(model: &StationModel, m: usize, range: f64, incidence: f64) -> Pose {
+    let yaw = if m == 0 {
+        -std::f64::consts::FRAC_PI_2 - incidence
+    } else {
+        -std::f64::consts::FRAC_PI_2 + incidence
+    };
+    let r = nalgebra::Rotation2::new(yaw);
+    let t = Vector2::new(range, 0.0) - r * model.markers[m].centre.coords;
+    pose(t.x, t.y, yaw)
+}
+
 /// A seeded generator.
 pub fn rng(seed: u64) -> ChaCha8Rng {
     use rand::SeedableRng;
