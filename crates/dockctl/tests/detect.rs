@@ -174,6 +174,8 @@ fn check_against_truth(fixture: &str, noise: Noise, markers: &[&str], rule: Mark
     let (lines, _) = detect(fixture);
     let truth = truth(fixture);
     let mut found = 0;
+    // Largest absolute pose errors (x, y in m; yaw in rad), reported for docs/configuration.md.
+    let mut worst = [0.0f64; 3];
     for line in &lines {
         let scanner = line["scanner"].as_str().unwrap();
         let n = line["scan_number"].as_u64().unwrap();
@@ -219,9 +221,23 @@ fn check_against_truth(fixture: &str, noise: Noise, markers: &[&str], rule: Mark
                 "{fixture}: scan {n}: errors / tolerance {errs:.2?} (tolerances {pos_tol:.4} m, \
                  {yaw_tol:.4} rad, dock {dock_tol:.4} m)\n got {s}\n truth {ts}"
             );
+            let abs = [
+                (f(p, "x") - f(tp, "x")).abs(),
+                (f(p, "y") - f(tp, "y")).abs(),
+                wrap(f(p, "yaw") - f(tp, "yaw")).abs(),
+            ];
+            for (w, a) in worst.iter_mut().zip(abs) {
+                *w = w.max(a);
+            }
             found += 1;
         }
     }
+    eprintln!(
+        "{fixture}: {found} detections, max |dx| {:.2} mm, |dy| {:.2} mm, |dyaw| {:.3} deg",
+        worst[0] * 1e3,
+        worst[1] * 1e3,
+        worst[2].to_degrees()
+    );
     found
 }
 
