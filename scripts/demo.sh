@@ -22,7 +22,7 @@ config=config/dockd.toml
 api=127.0.0.1:7070      # [api] listen in config/dockd.toml
 udp=127.0.0.1:6060      # [[scanner]] "front" listen in config/dockd.toml
 scene=fixtures/scenes/both-legs.toml
-capture=${CAPTURE:-fixtures/as1-both-legs/capture.pcap}
+capture=${CAPTURE:-fixtures/both-legs/capture.pcap}
 
 echo "== building dockd, dockctl, fake-scanner ($profile)"
 cargo build "${cargo_flags[@]}" --quiet -p dockd -p dockctl -p fake-scanner

@@ -89,19 +89,56 @@ pub fn frames(scene: &Scene, n: usize) -> Vec<Frame> {
     render(scene, scene.seed, n).collect()
 }
 
-/// Sends frames to the daemon's scanner sockets, one scan every `period`.
-pub async fn send(udp: &[SocketAddr], frames: &[Frame], period: Duration) {
+/// Frames of `fixtures/scenes/both-legs.toml` (a vehicle standing still in front of AS1),
+/// rendered once per test process: ray-casting is slow in an unoptimized build.
+pub fn both_legs() -> &'static (Scene, Vec<Frame>) {
+    static FRAMES: std::sync::OnceLock<(Scene, Vec<Frame>)> = std::sync::OnceLock::new();
+    FRAMES.get_or_init(|| {
+        let sc = scene("both-legs.toml");
+        let fr = frames(&sc, 8);
+        (sc, fr)
+    })
+}
+
+/// Byte range of the identification in the datagram header (sick-protocol.md §1).
+const IDENTIFICATION: std::ops::Range<usize> = 12..16;
+
+/// The datagrams of `frames[k % len]` for scans k = 0..n, each scan with a fresh
+/// identification (`first + k`), so that a few rendered scans stand for any number of them.
+pub fn cycled(frames: &[Frame], n: usize, first: u32) -> Vec<(usize, Vec<Vec<u8>>)> {
+    (0..n)
+        .map(|k| {
+            let f = &frames[k % frames.len()];
+            let id = first.wrapping_add(k as u32).to_le_bytes();
+            let ds = f
+                .datagrams
+                .iter()
+                .map(|d| {
+                    let mut p = d.payload.clone();
+                    p[IDENTIFICATION].copy_from_slice(&id);
+                    p
+                })
+                .collect();
+            (f.scanner, ds)
+        })
+        .collect()
+}
+
+/// Sends scans (scanner index, datagrams) one every `period`.
+pub async fn send_scans(udp: &[SocketAddr], scans: &[(usize, Vec<Vec<u8>>)], period: Duration) {
     let sock = UdpSocket::bind("127.0.0.1:0").await.expect("udp bind");
     let mut tick = tokio::time::interval(period);
-    for f in frames {
+    for (scanner, ds) in scans {
         tick.tick().await;
-        for d in &f.datagrams {
-            sock.send_to(&d.payload, udp[f.scanner])
-                .await
-                .expect("udp send");
+        for d in ds {
+            sock.send_to(d, udp[*scanner]).await.expect("udp send");
         }
     }
 }
+
+/// A scan period an unoptimized build's pipeline keeps up with on a loaded 2-core machine
+/// (it needs about 25 ms per microScan3 scan; the device's own period is 30 ms).
+pub const PACE: Duration = Duration::from_millis(40);
 
 /// A JSON-RPC client.
 pub struct Client {
@@ -113,7 +150,11 @@ pub struct Client {
 impl Client {
     /// Connects.
     pub async fn connect(addr: SocketAddr) -> Client {
-        let s = TcpStream::connect(addr).await.expect("connect");
+        Client::from_stream(TcpStream::connect(addr).await.expect("connect"))
+    }
+
+    /// Wraps a connected socket.
+    pub fn from_stream(s: TcpStream) -> Client {
         let (r, w) = s.into_split();
         Client {
             reader: BufReader::new(r),

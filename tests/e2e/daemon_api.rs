@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use serde_json::{Value, json};
 
-use crate::daemon::{Client, frames, loopback, scene, send, start};
+use crate::daemon::{Client, PACE, both_legs, cycled, loopback, send_scans, start};
 
 /// Tolerances from the scene's noise model (fixtures/scenes/both-legs.toml, default `Noise`):
 /// one range reading has σ(r) = 2.5 mm + 0.5 mm/m · r, about 3.5 mm at the 2 m the legs are
@@ -31,14 +31,13 @@ fn num(v: &Value, path: &[&str]) -> f64 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn replayed_scene_gives_the_true_station_and_correction() {
-    let sc = scene("both-legs.toml");
+    let (sc, fr) = both_legs();
     let d = start(&loopback(&sc.config_text)).await;
-    let fr = frames(&sc, 20);
-    send(&d.udp, &fr, Duration::from_millis(10)).await;
+    send_scans(&d.udp, &cycled(fr, 12, 1000), PACE).await;
     let mut c = Client::connect(d.api).await;
-    let s = crate::daemon::wait_status(&mut c, "20 scans", |s| {
-        s["scanners"][0]["scans"].as_u64() == Some(20)
-            && s["scanners"][0]["detections"].as_u64() == Some(20)
+    let s = crate::daemon::wait_status(&mut c, "12 scans", |s| {
+        s["scanners"][0]["scans"].as_u64() == Some(12)
+            && s["scanners"][0]["detections"].as_u64() == Some(12)
     })
     .await;
     assert_eq!(s["scanners"][0]["malformed"], json!(0));
@@ -48,7 +47,7 @@ async fn replayed_scene_gives_the_true_station_and_correction() {
     assert_eq!(st["scanners"], json!(["front"]));
     assert!(st["age_ms"].as_u64().unwrap() < 5000);
     let truth = &fr.last().unwrap().truth.stations[0];
-    let (pos_tol, yaw_tol) = tolerances(&sc);
+    let (pos_tol, yaw_tol) = tolerances(sc);
     for (k, t) in [("x", truth.pose.x), ("y", truth.pose.y)] {
         let got = num(st, &["pose", k]);
         assert!(
@@ -79,9 +78,9 @@ async fn replayed_scene_gives_the_true_station_and_correction() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn verify_returns_mean_and_spread_of_fresh_detections() {
-    let sc = scene("both-legs.toml");
+    let (sc, fr) = both_legs();
     let d = start(&loopback(&sc.config_text)).await;
-    let fr = frames(&sc, 30);
+    let scans = cycled(fr, 16, 2000);
     let mut c = Client::connect(d.api).await;
     // No scans yet: verify must time out with an error that says so.
     let v = c
@@ -99,7 +98,7 @@ async fn verify_returns_mean_and_spread_of_fresh_detections() {
         "{v}"
     );
     let udp = d.udp.clone();
-    let sender = tokio::spawn(async move { send(&udp, &fr, Duration::from_millis(10)).await });
+    let sender = tokio::spawn(async move { send_scans(&udp, &scans, PACE).await });
     let r = c
         .result(
             "verify",
@@ -109,8 +108,8 @@ async fn verify_returns_mean_and_spread_of_fresh_detections() {
     sender.await.unwrap();
     assert_eq!(r["count"], json!(10));
     assert_eq!(r["markers"], json!(["left", "right"]));
-    let truth = &frames(&sc, 1)[0].truth.stations[0];
-    let (pos_tol, yaw_tol) = tolerances(&sc);
+    let truth = &fr[0].truth.stations[0];
+    let (pos_tol, yaw_tol) = tolerances(sc);
     assert!(
         (num(&r, &["mean", "dx"]) - truth.correction.dx).abs() < pos_tol,
         "{r}"

@@ -37,6 +37,13 @@ const CONTROL_QUEUE: usize = 16;
 /// How long a refused client gets to receive the "too many clients" line.
 const REFUSE_WRITE_TIMEOUT: Duration = Duration::from_millis(100);
 
+/// Kernel send buffer per API client (Linux doubles it for bookkeeping). Explicit, because
+/// autotuning grows it to megabytes on loopback: this bounds the kernel memory a client that
+/// stops reading can pin to a few dozen notifications, so that the daemon's own per-subscriber
+/// queue (`api.subscriber_queue`, counted and reported when it overflows) is what holds the
+/// backlog rather than minutes of invisible kernel buffering.
+pub const CLIENT_SEND_BUFFER: u32 = 16 * 1024;
+
 /// Pause after a failed `accept` (e.g. out of file descriptors) before trying again.
 const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 
@@ -206,8 +213,13 @@ impl Bound {
                 shutdown.clone(),
             ));
         }
-        info!(api = %api.local_addr().map_or(config.api.listen, |a| a),
-            scanners = shared.scanners.len(), stations = config.stations.len(), "dockd running");
+        let udp: Vec<String> = shared
+            .scanners
+            .iter()
+            .map(|s| s.listen.to_string())
+            .collect();
+        info!(api = %api.local_addr().map_or(config.api.listen, |a| a), udp = %udp.join(","),
+            stations = config.stations.len(), "dockd running");
         accept_loop(&shared, &api, &tracker, &shutdown).await;
         drop(api);
         tracker.close();
@@ -257,6 +269,13 @@ async fn accept_loop(
             tracker.spawn(refuse(socket, max));
             continue;
         }
+        let socket = match limit_send_buffer(socket) {
+            Ok(s) => s,
+            Err(e) => {
+                warn!(%peer, cause = %e, "cannot set up client socket");
+                continue;
+            }
+        };
         shared.api.clients.fetch_add(1, Relaxed);
         shared.api.accepted.fetch_add(1, Relaxed);
         let guard = ClientGuard(shared.clone());
@@ -267,6 +286,15 @@ async fn accept_loop(
             connection::log_end(peer, conn.run(token).await);
         });
     }
+}
+
+/// Sets [`CLIENT_SEND_BUFFER`] on an accepted socket (through a duplicate descriptor, since
+/// tokio's `TcpStream` has no setter; the option belongs to the socket, not the descriptor).
+fn limit_send_buffer(socket: TcpStream) -> std::io::Result<TcpStream> {
+    let std = socket.into_std()?;
+    tokio::net::TcpSocket::from_std_stream(std.try_clone()?)
+        .set_send_buffer_size(CLIENT_SEND_BUFFER)?;
+    TcpStream::from_std(std)
 }
 
 /// Decrements the client count however the connection task ends.
