@@ -432,6 +432,17 @@ fn cola2(ctx: &Ctx<'_>, raw: &Spanned<RawCola2>, key: &str) -> Result<Cola2Confi
             ),
         ));
     }
+    if c.address.port() == 0 {
+        return Err(ctx.err(
+            Some(raw.span()),
+            format!("{key}.address"),
+            ErrorKind::Inconsistent(format!(
+                "address {} has port 0, which cannot be connected to; SICK scanners serve \
+                 CoLa2 on port 2122",
+                c.address
+            )),
+        ));
+    }
     if IpAddr::V4(c.host).is_loopback() != c.address.ip().is_loopback() {
         return Err(ctx.err(
             Some(raw.span()),

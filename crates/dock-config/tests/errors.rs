@@ -405,6 +405,12 @@ fn cola2_values_are_checked() {
     }
     let err = fail(&with("").replace("host = \"127.0.0.1\"", "host = \"0.0.0.0\""));
     assert_eq!(err.key, "scanner[0].cola2.host");
+    let err = fail(&with("").replace("127.0.0.1:2122", "127.0.0.1:0"));
+    assert_eq!(err.key, "scanner[0].cola2.address");
+    assert!(err.to_string().contains("port 0"), "{err}");
+    let err = fail(&with("").replace("host = \"127.0.0.1\"", "host = \"192.168.1.100\""));
+    assert_eq!(err.key, "scanner[0].cola2.host");
+    assert!(err.to_string().contains("loopback"), "{err}");
 }
 
 #[test]
