@@ -123,6 +123,18 @@ impl Moments {
         self.sxy += p.x * p.y;
     }
 
+    /// The moments of the points in `self` but not in `earlier` (prefix sums).
+    pub fn minus(&self, earlier: &Moments) -> Moments {
+        Moments {
+            n: self.n - earlier.n,
+            sx: self.sx - earlier.sx,
+            sy: self.sy - earlier.sy,
+            sxx: self.sxx - earlier.sxx,
+            syy: self.syy - earlier.syy,
+            sxy: self.sxy - earlier.sxy,
+        }
+    }
+
     /// The moments of a set of points.
     pub fn of<'a>(points: impl IntoIterator<Item = &'a Point2<f64>>) -> Moments {
         let mut m = Moments::default();

@@ -78,38 +78,49 @@ pub fn segment(
     }
     let lambda = p.break_lambda_deg.to_radians();
     let res = resolution.abs();
+    // sin Δφ / sin(λ − Δφ) per beam gap, computed once per scan rather than per point.
+    let ratio: Vec<f64> = (0..=p.max_gap_beams + 1)
+        .map(|g| {
+            let dphi = g as f64 * res;
+            if g == 0 || dphi >= lambda || !dphi.is_finite() {
+                f64::NAN
+            } else {
+                dphi.sin() / (lambda - dphi).sin()
+            }
+        })
+        .collect();
     let mut start = 0;
     let mut pieces: Vec<(usize, usize)> = Vec::new();
+    let mut prefix = Prefix::default();
     for k in 1..=points.len() {
         let brk = if k == points.len() {
             true
         } else {
             let (a, b) = (&points[k - 1], &points[k]);
             let gap = b.beam.saturating_sub(a.beam);
-            let dphi = gap as f64 * res;
-            if gap > p.max_gap_beams + 1 || dphi >= lambda || dphi <= 0.0 {
-                true
-            } else {
-                let r = a.range.min(b.range);
-                let dmax = r * dphi.sin() / (lambda - dphi).sin()
-                    + p.break_sigma_k * p.sigma_at(r)
-                    + p.tape_bias_m;
-                (b.position - a.position).norm() > dmax
+            match ratio.get(gap) {
+                Some(q) if q.is_finite() => {
+                    let r = a.range.min(b.range);
+                    let dmax = r * q + p.break_sigma_k * p.sigma_at(r) + p.tape_bias_m;
+                    (b.position - a.position).norm_squared() > dmax * dmax
+                }
+                _ => true,
             }
         };
         if brk {
             counts.clusters += 1;
             if k - start >= p.min_segment_points {
                 pieces.clear();
+                prefix.build(points, start, k);
                 iepf(p, points, start, k - 1, &mut pieces);
-                merge(p, points, &mut pieces);
-                refine_boundaries(points, &mut pieces);
+                merge(p, points, &prefix, &mut pieces);
+                refine_boundaries(points, &prefix, &mut pieces);
                 for &(s, e) in &pieces {
                     if e + 1 - s < p.min_segment_points {
                         counts.short += 1;
                         continue;
                     }
-                    if let Some(seg) = make_segment(points, s, e) {
+                    if let Some(seg) = make_segment(points, &prefix, s, e) {
                         out.push(seg);
                     } else {
                         counts.short += 1;
@@ -183,13 +194,50 @@ fn iepf(p: &DetectorParams, pts: &[ScanPoint], s: usize, e: usize, out: &mut Vec
     }
 }
 
+/// Prefix sums of point moments over one cluster, relative to its first point (small
+/// coordinates keep the sums' rounding far below a segment's scatter), so that the TLS line
+/// of any run costs O(1).
+#[derive(Debug, Default)]
+struct Prefix {
+    start: usize,
+    origin: Point2<f64>,
+    sums: Vec<Moments>,
+}
+
+impl Prefix {
+    /// Sums over the cluster `pts[start..end]`.
+    fn build(&mut self, pts: &[ScanPoint], start: usize, end: usize) {
+        self.start = start;
+        self.origin = pts[start].position;
+        self.sums.clear();
+        let mut m = Moments::default();
+        self.sums.push(m);
+        for q in &pts[start..end] {
+            m.push(&Point2::from(q.position - self.origin));
+            self.sums.push(m);
+        }
+    }
+
+    /// The TLS line and scatter of the inclusive run `s..=e` (indices into the points).
+    fn line(&self, s: usize, e: usize) -> Option<(Line, Matrix2<f64>)> {
+        let m = self.sums[e + 1 - self.start].minus(&self.sums[s - self.start]);
+        let (mut line, cov) = m.line()?;
+        line.point += self.origin.coords;
+        Some((line, cov))
+    }
+}
+
 /// The TLS fit and the largest residual of the run `s..=e`.
-fn run_fit(pts: &[ScanPoint], s: usize, e: usize) -> Option<(Line, Matrix2<f64>, f64, f64)> {
-    let run = &pts[s..=e];
-    let (line, cov) = Moments::of(run.iter().map(|q| &q.position)).line()?;
+fn run_fit(
+    pts: &[ScanPoint],
+    prefix: &Prefix,
+    s: usize,
+    e: usize,
+) -> Option<(Line, Matrix2<f64>, f64, f64)> {
+    let (line, cov) = prefix.line(s, e)?;
     let mut max: f64 = 0.0;
     let mut rmax: f64 = 0.0;
-    for q in run {
+    for q in &pts[s..=e] {
         max = max.max(line.signed_distance(&q.position).abs());
         rmax = rmax.max(q.range);
     }
@@ -197,12 +245,12 @@ fn run_fit(pts: &[ScanPoint], s: usize, e: usize) -> Option<(Line, Matrix2<f64>,
 }
 
 /// Merges neighbouring pieces while their union is still straight.
-fn merge(p: &DetectorParams, pts: &[ScanPoint], pieces: &mut Vec<(usize, usize)>) {
+fn merge(p: &DetectorParams, pts: &[ScanPoint], prefix: &Prefix, pieces: &mut Vec<(usize, usize)>) {
     let mut i = 0;
     while i + 1 < pieces.len() {
         let (s, _) = pieces[i];
         let (_, e) = pieces[i + 1];
-        let ok = match run_fit(pts, s, e) {
+        let ok = match run_fit(pts, prefix, s, e) {
             Some((_, _, max, rmax)) => max <= split_threshold(p, rmax),
             None => false,
         };
@@ -222,11 +270,11 @@ const MAX_BOUNDARY_MOVES: usize = 8;
 /// Moves the points next to each boundary between neighbouring pieces to the piece whose TLS
 /// line they are closer to: IEPF splits at the point farthest from the chord, which may sit a
 /// beam or two beside the true corner.
-fn refine_boundaries(pts: &[ScanPoint], pieces: &mut [(usize, usize)]) {
+fn refine_boundaries(pts: &[ScanPoint], prefix: &Prefix, pieces: &mut [(usize, usize)]) {
     for i in 0..pieces.len().saturating_sub(1) {
-        let (Some((la, ..)), Some((lb, ..))) = (
-            run_fit(pts, pieces[i].0, pieces[i].1),
-            run_fit(pts, pieces[i + 1].0, pieces[i + 1].1),
+        let (Some((la, _)), Some((lb, _))) = (
+            prefix.line(pieces[i].0, pieces[i].1),
+            prefix.line(pieces[i + 1].0, pieces[i + 1].1),
         ) else {
             continue;
         };
@@ -246,8 +294,8 @@ fn refine_boundaries(pts: &[ScanPoint], pieces: &mut [(usize, usize)]) {
     }
 }
 
-fn make_segment(pts: &[ScanPoint], s: usize, e: usize) -> Option<Segment> {
-    let (mut line, covariance, _, _) = run_fit(pts, s, e)?;
+fn make_segment(pts: &[ScanPoint], prefix: &Prefix, s: usize, e: usize) -> Option<Segment> {
+    let (mut line, covariance) = prefix.line(s, e)?;
     let run = &pts[s..=e];
     // Direction in scan order.
     if line.along(&run[run.len() - 1].position) < line.along(&run[0].position) {
