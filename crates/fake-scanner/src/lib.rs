@@ -19,6 +19,7 @@ pub mod material;
 pub mod output;
 pub mod replay;
 pub mod scene;
+pub mod serve;
 pub mod synth;
 pub mod truth;
 pub mod world;

@@ -2,14 +2,16 @@
 
 #![forbid(unsafe_code)]
 
-use std::net::{Ipv4Addr, SocketAddr};
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use fake_scanner::faults::FaultConfig;
 use fake_scanner::scene::Scene;
-use fake_scanner::{output, replay};
+use fake_scanner::{output, replay, serve};
 
 #[derive(Parser)]
 #[command(
@@ -28,6 +30,53 @@ enum Command {
     Synth(SynthArgs),
     /// Send a capture's UDP payloads with their recorded timing.
     Replay(ReplayArgs),
+    /// Answer CoLa2 like a scanner and stream data output where ChangeCommSettings says.
+    Serve(ServeArgs),
+}
+
+#[derive(Args)]
+struct ServeArgs {
+    /// TCP address to serve CoLa2 on (the real device uses port 2122).
+    #[arg(long, value_name = "ADDR")]
+    cola2: SocketAddr,
+    /// Render scans live from this scene.
+    #[arg(
+        long,
+        value_name = "SCENE.toml",
+        required_unless_present = "pcap",
+        conflicts_with = "pcap"
+    )]
+    scene: Option<PathBuf>,
+    /// Which scanner of the scene this device is (default: the first).
+    #[arg(long, requires = "scene")]
+    scanner: Option<String>,
+    /// Stream this capture's datagrams (looping) instead of a scene.
+    #[arg(long, value_name = "CAPTURE")]
+    pcap: Option<PathBuf>,
+    /// Noise seed (default: the scene's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Stream here from the start and after each restart, as if the device's own
+    /// configuration named it (loopback only).
+    #[arg(long, value_name = "HOST:PORT")]
+    persistent: Option<SocketAddrV4>,
+    /// Simulate a device restart this many seconds after start.
+    #[arg(long, value_name = "SECS")]
+    restart_after: Option<f64>,
+    /// Fall silent this many seconds after start...
+    #[arg(long, value_name = "SECS", requires = "silence_for")]
+    silence_after: Option<f64>,
+    /// ...for this many seconds.
+    #[arg(long, value_name = "SECS", requires = "silence_after")]
+    silence_for: Option<f64>,
+    /// Dark time after a restart, seconds.
+    #[arg(long, value_name = "SECS", default_value_t = 0.5)]
+    boot_time: f64,
+    /// Device name reported over CoLa2 (variable 17).
+    #[arg(long, default_value = "fake-scanner")]
+    device_name: String,
+    #[command(flatten)]
+    faults: FaultArgs,
 }
 
 /// Fault probabilities; each overrides the scene's `[faults]` value when given.
@@ -151,6 +200,7 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Synth(a) => synth(a),
         Command::Replay(a) => runtime()?.block_on(replay(a)),
+        Command::Serve(a) => runtime()?.block_on(serve(a)),
     }
 }
 
@@ -222,6 +272,101 @@ fn synth(a: SynthArgs) -> anyhow::Result<()> {
     );
     if let Some(f) = &summary.faults {
         eprintln!("faults injected: {}", serde_json::to_string(f)?);
+    }
+    Ok(())
+}
+
+fn secs(name: &str, v: f64) -> anyhow::Result<Duration> {
+    Duration::try_from_secs_f64(v).map_err(|e| anyhow::anyhow!("--{name} {v}: {e}"))
+}
+
+async fn serve(a: ServeArgs) -> anyhow::Result<()> {
+    let (source, scene_faults) = match (&a.scene, &a.pcap) {
+        (Some(path), _) => {
+            let scene = Scene::load(path)?;
+            let scanner = match &a.scanner {
+                None => 0,
+                Some(name) => scene
+                    .scanners
+                    .iter()
+                    .position(|s| &s.name == name)
+                    .with_context(|| format!("--scanner {name}: not in {}", path.display()))?,
+            };
+            let seed = a.seed.unwrap_or(scene.seed);
+            let faults = scene.faults.clone();
+            (
+                serve::Source::Scene {
+                    scene: Arc::new(scene),
+                    scanner,
+                    seed,
+                },
+                faults,
+            )
+        }
+        (None, Some(path)) => {
+            let (d, _) = replay::load_capture(path)?;
+            (serve::Source::Capture(Arc::new(d)), FaultConfig::default())
+        }
+        (None, None) => anyhow::bail!("give --scene or --pcap"),
+    };
+    let config = serve::ServeConfig {
+        cola2: a.cola2,
+        source,
+        device: serve::DeviceInfo {
+            device_name: a.device_name.clone(),
+            ..serve::DeviceInfo::default()
+        },
+        persistent_target: a.persistent,
+        boot_time: secs("boot-time", a.boot_time)?,
+        faults: a.faults.apply(scene_faults)?,
+        fault_seed: a.seed.unwrap_or(1),
+    };
+    let handle = serve::spawn(config).await?;
+    eprintln!("fake-scanner serve: CoLa2 on {}", handle.local_addr());
+    let started = tokio::time::Instant::now();
+    let restart_at = a
+        .restart_after
+        .map(|s| secs("restart-after", s))
+        .transpose()?;
+    let silence = match (a.silence_after, a.silence_for) {
+        (Some(after), Some(dur)) => {
+            Some((secs("silence-after", after)?, secs("silence-for", dur)?))
+        }
+        _ => None,
+    };
+    let mut restart_done = restart_at.is_none();
+    let mut silence_done = silence.is_none();
+    let mut tick = tokio::time::interval(Duration::from_millis(10));
+    loop {
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => break,
+            _ = tick.tick() => {}
+        }
+        let t = started.elapsed();
+        if !restart_done && restart_at.is_some_and(|r| t >= r) {
+            handle.restart();
+            restart_done = true;
+        }
+        if let (false, Some((after, dur))) = (silence_done, silence)
+            && t >= after
+        {
+            handle.silence(dur);
+            silence_done = true;
+        }
+    }
+    let stats = handle.stats();
+    handle.shutdown().await;
+    eprintln!(
+        "fake-scanner serve: {} sessions, {} requests ({} refused hosts), {} scans / {} datagrams sent, {} restarts",
+        stats.sessions_opened,
+        stats.requests,
+        stats.refused_hosts,
+        stats.scans_sent,
+        stats.datagrams_sent,
+        stats.restarts
+    );
+    if stats.faults.datagrams_in > 0 {
+        eprintln!("faults injected: {}", serde_json::to_string(&stats.faults)?);
     }
     Ok(())
 }

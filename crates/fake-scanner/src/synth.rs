@@ -221,13 +221,40 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
         .collect();
 
     let rng = &mut st.rng;
-    let mut beams = Vec::with_capacity(usize::from(dev.beams));
-    for i in 0..usize::from(dev.beams) {
+    let n = usize::from(dev.beams);
+    let world_angle = |a: f64| heading + mirror * a;
+    let centres: Vec<Option<Echo>> = (0..n)
+        .map(|i| {
+            trace(
+                scene,
+                world,
+                origin,
+                world_angle(dev.beam_angle(i)),
+                dev.range_max,
+            )
+        })
+        .collect();
+    // A footprint can only straddle a depth edge where a neighbouring beam sees another
+    // depth; only those beams pay for the two extra rays at the footprint's borders.
+    let differs = |a: Option<Echo>, b: Option<Echo>| match (a, b) {
+        (Some(a), Some(b)) => (a.range - b.range).abs() > noise.edge_jump,
+        (None, None) => false,
+        _ => true,
+    };
+    let mut beams = Vec::with_capacity(n);
+    for i in 0..n {
         let a = dev.beam_angle(i);
-        let world_angle = |a: f64| heading + mirror * a;
-        let centre = trace(scene, world, origin, world_angle(a), dev.range_max);
-        let left = trace(scene, world, origin, world_angle(a - half), dev.range_max);
-        let right = trace(scene, world, origin, world_angle(a + half), dev.range_max);
+        let centre = centres[i];
+        let near_edge = (i > 0 && differs(centres[i - 1], centre))
+            || (i + 1 < n && differs(centres[i + 1], centre));
+        let (left, right) = if near_edge {
+            (
+                trace(scene, world, origin, world_angle(a - half), dev.range_max),
+                trace(scene, world, origin, world_angle(a + half), dev.range_max),
+            )
+        } else {
+            (centre, centre)
+        };
         // Always draw the same number of random values per beam, so that one beam's fate
         // does not shift the noise of all later beams (keeps fixtures stable under tuning).
         let u_mixed: f64 = rng.random();
