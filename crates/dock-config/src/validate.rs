@@ -83,7 +83,7 @@ impl Ctx<'_> {
                 }
                 key.push_str(field);
             }
-            self.err(span, key, ErrorKind::Schema(e.message().to_string()))
+            self.err(span, key, ErrorKind::Schema(explain(e.message())))
         })
     }
 
@@ -156,6 +156,60 @@ impl Ctx<'_> {
             Ok(v.get_ref().clone())
         }
     }
+}
+
+/// serde's message in words a person writing TOML knows, with a suggestion for a misspelt key.
+fn explain(message: &str) -> String {
+    // serde names Rust types; say what to write instead.
+    let mut out = message
+        .replace("expected u64", "expected a whole number, 0 or more")
+        .replace("expected usize", "expected a whole number, 0 or more")
+        .replace("expected f64", "expected a number")
+        .replace("expected a sequence", "expected an array")
+        .replace("expected a boolean", "expected true or false");
+    if let Some(rest) = message.strip_prefix("unknown field `")
+        && let Some((field, known)) = rest.split_once('`')
+        && let Some(best) = closest(field, known.split('`').skip(1).step_by(2))
+    {
+        out.push_str(&format!("; did you mean `{best}`?"));
+    }
+    out
+}
+
+/// The candidate nearest `word`: the same key with its unit suffix (`yaw` → `yaw_deg`), or one
+/// near enough by edit distance to be a typing slip.
+fn closest<'a>(word: &str, candidates: impl Iterator<Item = &'a str>) -> Option<&'a str> {
+    let candidates: Vec<&str> = candidates.collect();
+    let with_unit = candidates.iter().find(|c| {
+        c.strip_prefix(word)
+            .is_some_and(|unit| ["_deg", "_ms", "_m"].contains(&unit))
+    });
+    if let Some(c) = with_unit {
+        return Some(c);
+    }
+    let limit = (word.chars().count() / 3).max(1);
+    candidates
+        .into_iter()
+        .map(|c| (edit_distance(word, c), c))
+        .filter(|(d, _)| *d <= limit)
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, c)| c)
+}
+
+/// Levenshtein distance (insertions, deletions, substitutions), by characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diag = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let up = row[j + 1];
+            row[j + 1] = (diag + usize::from(ca != *cb)).min(up + 1).min(row[j] + 1);
+            diag = up;
+        }
+    }
+    row[b.len()]
 }
 
 /// The message of a serde "missing field" error names the field in backticks.
@@ -858,5 +912,38 @@ fn corner(
                 tolerance: CORNER_TOLERANCE_M,
             },
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_misspelt_key_gets_a_suggestion_and_a_far_one_does_not() {
+        let m = "unknown field `lenght_tol_m`, expected one of `min_range_m`, `length_tol_m`";
+        assert!(
+            explain(m).ends_with("; did you mean `length_tol_m`?"),
+            "{}",
+            explain(m)
+        );
+        let m = "unknown field `colour`, expected one of `code`, `from`, `to`";
+        assert!(!explain(m).contains("did you mean"));
+        let m = "unknown field `yaw`, expected one of `x`, `y`, `yaw_deg`";
+        assert!(
+            explain(m).ends_with("did you mean `yaw_deg`?"),
+            "{}",
+            explain(m)
+        );
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+        assert_eq!(edit_distance("", "abc"), 3);
+    }
+
+    #[test]
+    fn rust_type_names_become_toml_words() {
+        assert_eq!(
+            explain("invalid type: string \"five\", expected u64"),
+            "invalid type: string \"five\", expected a whole number, 0 or more"
+        );
     }
 }
