@@ -345,3 +345,23 @@ fn datagrams_are_assigned_by_port_and_source() {
     assert_eq!(p.scanner_for(6060, ip("10.0.0.1")), Some(0));
     assert_eq!(p.scanner_for(2122, ip("10.0.0.1")), None);
 }
+
+#[test]
+fn an_upside_down_scanner_sees_the_station_where_it_is() {
+    let text = std::fs::read_to_string(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/dockd.toml"),
+    )
+    .unwrap()
+    .replace(
+        "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
+        "mount = { x = 0.40, y = 0.10, yaw_deg = 10.0 }\nupside_down = true",
+    );
+    let cfg = dock_config::parse(&text, "t").unwrap();
+    assert!(cfg.scanners[0].mount.upside_down);
+    let mut p = Pipeline::new(&cfg).unwrap();
+    // Off to the left and turned, so a mirroring mistake would show as a wrong y and yaw.
+    let truth = pose(1.3, 0.4, -FRAC_PI_2 + 0.2);
+    let line = run(&mut p, &cfg, 0, &truth, 1, 0);
+    assert_eq!(line.stations.len(), 1, "{line:#?}");
+    assert_pose(&line.stations[0].pose, &truth, "upside-down pose");
+}
