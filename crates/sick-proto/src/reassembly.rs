@@ -16,7 +16,7 @@
 //! choosing (the daemon's elapsed time, or capture timestamps), and should call `expire(now)`
 //! regularly (e.g. before every `push`) so that stale scans free their slot.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 use std::hash::Hash;
 use std::time::Duration;
 
@@ -202,6 +202,7 @@ pub struct Expired<K> {
 struct Partial {
     total_length: u32,
     version: (u8, u8),
+    /// The instance; shorter than `total_length` while only an in-order prefix has arrived.
     buf: Vec<u8>,
     /// Disjoint (start, end) ranges, sorted by start.
     ranges: Vec<(u32, u32)>,
@@ -221,13 +222,17 @@ struct Entry {
 }
 
 /// Reassembles instances from datagrams of many sources at once.
+///
+/// The scans in flight and the recently completed ones are kept in small vectors searched
+/// linearly: both are capped (16 and 64 by default), so a scan costs no hashing, and an outsider
+/// choosing identifications cannot provoke hash collisions.
 #[derive(Debug)]
 pub struct Reassembler<K: Eq + Hash + Clone> {
     limits: Limits,
-    scans: HashMap<(K, u32), Entry>,
-    /// Recently completed scans: first-fragment time and bytes, to recognise late duplicates.
-    recent: HashMap<(K, u32), (Duration, Bytes)>,
-    recent_order: VecDeque<(K, u32)>,
+    scans: Vec<((K, u32), Entry)>,
+    /// Recently completed scans, oldest first: key, first-fragment time and bytes, to
+    /// recognise late duplicates.
+    recent: VecDeque<((K, u32), Duration, Bytes)>,
 }
 
 impl<K: Eq + Hash + Clone> Default for Reassembler<K> {
@@ -241,9 +246,8 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
     pub fn new(limits: Limits) -> Self {
         Reassembler {
             limits,
-            scans: HashMap::new(),
-            recent: HashMap::new(),
-            recent_order: VecDeque::new(),
+            scans: Vec::with_capacity(limits.max_in_flight.min(64)),
+            recent: VecDeque::with_capacity(RECENT_COMPLETED),
         }
     }
 
@@ -264,31 +268,39 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             Err(error) => return Outcome::Malformed { source, error },
         };
         let id = h.identification;
-        let key = (source, id);
-        let reject = |key: (K, u32), reason| Outcome::Rejected {
-            source: key.0,
-            identification: key.1,
+        let reject = |source: K, reason| Outcome::Rejected {
+            source,
+            identification: id,
             reason,
         };
+        let found = self
+            .scans
+            .iter()
+            .position(|((k, i), _)| *i == id && *k == source);
 
-        let Some(entry) = self.scans.get_mut(&key) else {
-            if let Some((_, done)) = self.recent.get(&key) {
-                let at = h.fragment_offset as usize;
+        let Some(at) = found else {
+            if let Some(pos) = self
+                .recent
+                .iter()
+                .position(|((k, i), _, _)| *i == id && *k == source)
+            {
+                let done = &self.recent[pos].2;
+                let off = h.fragment_offset as usize;
                 let same = done.len() == h.total_length as usize
-                    && done.get(at..at + payload.len()) == Some(payload);
+                    && done.get(off..off + payload.len()) == Some(payload);
                 if same {
                     return Outcome::Duplicate {
-                        source: key.0,
+                        source,
                         identification: id,
                     };
                 }
                 // Same identification, different bytes: the source restarted its counter.
-                self.forget_recent(&key);
+                self.recent.remove(pos);
             }
             if h.total_length > self.limits.max_scan_bytes {
                 let max = self.limits.max_scan_bytes;
                 return reject(
-                    key,
+                    source,
                     RejectReason::TooLarge {
                         total_length: h.total_length,
                         max,
@@ -297,37 +309,38 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             }
             if self.scans.len() >= self.limits.max_in_flight {
                 let max = self.limits.max_in_flight;
-                return reject(key, RejectReason::TooManyInFlight { max });
+                return reject(source, RejectReason::TooManyInFlight { max });
             }
             let mut p = Partial {
                 total_length: h.total_length,
                 version: (h.major, h.minor),
-                buf: vec![0; h.total_length as usize],
-                ranges: Vec::with_capacity(8),
+                buf: Vec::with_capacity(h.total_length as usize),
+                ranges: Vec::with_capacity(16),
                 received: 0,
             };
             insert_range(&mut p, h.fragment_offset, payload);
             if p.received == p.total_length {
-                return self.complete(key, p, now);
+                return self.complete((source, id), p, now);
             }
             let (received, total_length) = (p.received, p.total_length);
-            self.scans.insert(
-                key.clone(),
+            self.scans.push((
+                (source.clone(), id),
                 Entry {
                     first_seen: now,
                     state: State::Partial(p),
                 },
-            );
+            ));
             return Outcome::Pending {
-                source: key.0,
+                source,
                 identification: id,
                 received,
                 total_length,
             };
         };
 
+        let entry = &mut self.scans[at].1;
         let p = match &mut entry.state {
-            State::Rejected => return reject(key, RejectReason::AlreadyRejected),
+            State::Rejected => return reject(source, RejectReason::AlreadyRejected),
             State::Partial(p) => p,
         };
         let problem = if h.total_length != p.total_length {
@@ -350,7 +363,7 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
                 Fit::New => None,
                 Fit::Duplicate => {
                     return Outcome::Duplicate {
-                        source: key.0,
+                        source,
                         identification: id,
                     };
                 }
@@ -358,26 +371,23 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             }
         };
         if let Some(reason) = problem {
+            // Drop the bytes now; keep the entry so later fragments are not taken for a new scan.
             entry.state = State::Rejected;
-            return reject(key, reason);
+            return reject(source, reason);
         }
         insert_range(p, h.fragment_offset, payload);
         if p.received == p.total_length {
-            let Some(Entry {
-                first_seen,
-                state: State::Partial(p),
-            }) = self.scans.remove(&key)
-            else {
-                // Unreachable: the entry was just borrowed as a partial scan.
-                return Outcome::Duplicate {
-                    source: key.0,
-                    identification: id,
-                };
-            };
-            return self.complete(key, p, first_seen);
+            let (key, entry) = self.scans.swap_remove(at);
+            if let State::Partial(p) = entry.state {
+                return self.complete(key, p, entry.first_seen);
+            }
         }
+        let State::Partial(p) = &self.scans[at].1.state else {
+            // Unreachable: a rejected entry returned above.
+            return reject(source, RejectReason::AlreadyRejected);
+        };
         Outcome::Pending {
-            source: key.0,
+            source,
             identification: id,
             received: p.received,
             total_length: p.total_length,
@@ -385,26 +395,20 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
     }
 
     fn complete(&mut self, key: (K, u32), p: Partial, first_seen: Duration) -> Outcome<K> {
-        if self.recent_order.len() >= RECENT_COMPLETED
-            && let Some(old) = self.recent_order.pop_front()
-        {
-            self.recent.remove(&old);
+        if self.recent.len() >= RECENT_COMPLETED {
+            self.recent.pop_front();
         }
         let bytes = Bytes::from(p.buf);
-        self.recent.insert(key.clone(), (first_seen, bytes.clone()));
-        self.recent_order.push_back(key.clone());
+        let datagrams = p.ranges.len() as u32;
+        self.recent
+            .push_back((key.clone(), first_seen, bytes.clone()));
         Outcome::Complete(CompletedScan {
             source: key.0,
             identification: key.1,
-            datagrams: p.ranges.len() as u32,
+            datagrams,
             first_seen,
             bytes,
         })
-    }
-
-    fn forget_recent(&mut self, key: &(K, u32)) {
-        self.recent.remove(key);
-        self.recent_order.retain(|k| k != key);
     }
 
     /// Drops every scan whose first fragment is at least `timeout` older than `now`, returning
@@ -413,38 +417,25 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
         let timeout = self.limits.timeout;
         let old = |first: Duration| now.saturating_sub(first) >= timeout;
         let mut out = Vec::new();
-        if self.scans.values().any(|e| old(e.first_seen)) {
-            let keys: Vec<(K, u32)> = self
-                .scans
-                .iter()
-                .filter(|(_, e)| old(e.first_seen))
-                .map(|(k, _)| k.clone())
-                .collect();
-            for key in keys {
-                if let Some(Entry {
-                    state: State::Partial(p),
-                    ..
-                }) = self.scans.remove(&key)
-                {
-                    out.push(Expired {
-                        source: key.0,
-                        identification: key.1,
-                        received: p.received,
-                        total_length: p.total_length,
-                        datagrams: p.ranges.len() as u32,
-                    });
-                }
+        let mut i = 0;
+        while i < self.scans.len() {
+            if !old(self.scans[i].1.first_seen) {
+                i += 1;
+                continue;
+            }
+            let (key, entry) = self.scans.swap_remove(i);
+            if let State::Partial(p) = entry.state {
+                out.push(Expired {
+                    source: key.0,
+                    identification: key.1,
+                    received: p.received,
+                    total_length: p.total_length,
+                    datagrams: p.ranges.len() as u32,
+                });
             }
         }
-        while let Some(front) = self.recent_order.front() {
-            match self.recent.get(front) {
-                Some((first, _)) if !old(*first) => break,
-                _ => {
-                    if let Some(k) = self.recent_order.pop_front() {
-                        self.recent.remove(&k);
-                    }
-                }
-            }
+        while self.recent.front().is_some_and(|(_, first, _)| old(*first)) {
+            self.recent.pop_front();
         }
         out
     }
@@ -484,9 +475,19 @@ fn check_range(p: &Partial, offset: u32, payload: &[u8]) -> Fit {
 }
 
 /// Copies a fragment that does not overlap any held range into place.
+///
+/// While fragments arrive in order the buffer only grows by appending (no zero-fill of the
+/// whole instance first); the first out-of-order fragment zero-extends it to the full length.
 fn insert_range(p: &mut Partial, offset: u32, payload: &[u8]) {
     let start = offset as usize;
-    p.buf[start..start + payload.len()].copy_from_slice(payload);
+    if start == p.buf.len() {
+        p.buf.extend_from_slice(payload);
+    } else {
+        if p.buf.len() < p.total_length as usize {
+            p.buf.resize(p.total_length as usize, 0);
+        }
+        p.buf[start..start + payload.len()].copy_from_slice(payload);
+    }
     let end = offset + payload.len() as u32;
     let idx = p.ranges.partition_point(|&(s, _)| s < offset);
     p.ranges.insert(idx, (offset, end));
