@@ -365,3 +365,38 @@ fn an_upside_down_scanner_sees_the_station_where_it_is() {
     assert_eq!(line.stations.len(), 1, "{line:#?}");
     assert_pose(&line.stations[0].pose, &truth, "upside-down pose");
 }
+
+/// The loader runs the detector's own checks, so whatever it accepts builds a pipeline: swept
+/// over edits of the example at every 9th byte (a deterministic stand-in for a fuzzer).
+#[test]
+fn every_configuration_the_loader_accepts_builds_a_pipeline() {
+    let base = std::fs::read_to_string(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/dockd.toml"),
+    )
+    .unwrap();
+    let inserts = ["0", "9", "-", ".5", "1", "\n", "]", "0.75"];
+    let (mut accepted, mut tried) = (0, 0);
+    for at in (0..base.len()).step_by(9) {
+        if !base.is_char_boundary(at) {
+            continue;
+        }
+        for insert in inserts {
+            let mut end = (at + 1).min(base.len());
+            while !base.is_char_boundary(end) {
+                end += 1;
+            }
+            let text = format!("{}{}{}", &base[..at], insert, &base[end..]);
+            tried += 1;
+            if let Ok(cfg) = dock_config::parse(&text, "t") {
+                accepted += 1;
+                if let Err(e) = Pipeline::new(&cfg) {
+                    panic!("accepted by the loader, refused by the detector: {e}\n{text}");
+                }
+            }
+        }
+    }
+    assert!(
+        accepted > 100 && accepted < tried,
+        "{accepted} of {tried} edits accepted"
+    );
+}

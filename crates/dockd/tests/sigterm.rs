@@ -1,0 +1,121 @@
+//! The real binary: READY-like start on a valid file, SIGTERM during traffic exits 0 within a
+//! second, and a bad file fails at start with a message naming the key.
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::{SocketAddr, TcpStream, UdpSocket};
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, mpsc};
+use std::time::{Duration, Instant};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// config/dockd.toml with every listen address on 127.0.0.1:0, written to a temp file.
+fn config_file(tag: &str, edit: impl Fn(String) -> String) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("config/dockd.toml")).unwrap();
+    let text: String = text
+        .lines()
+        .map(|l| if l.trim_start().starts_with("listen") { "listen = \"127.0.0.1:0\"" } else { l })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let path = std::env::temp_dir().join(format!("dockd-{tag}-{}.toml", std::process::id()));
+    std::fs::write(&path, edit(text)).unwrap();
+    path
+}
+
+/// Pulls `key=value` out of a log line.
+fn field(line: &str, key: &str) -> Option<String> {
+    let at = line.find(&format!("{key}="))? + key.len() + 1;
+    Some(line[at..].split_whitespace().next()?.to_string())
+}
+
+#[test]
+fn sigterm_during_traffic_exits_zero_within_a_second() {
+    let path = config_file("sigterm", |t| t);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--config")
+        .arg(&path)
+        .env("RUST_LOG", "info")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("dockd starts");
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if line.contains("dockd running") {
+                let _ = tx.send(line.clone());
+            }
+        }
+    });
+    let line = rx.recv_timeout(Duration::from_secs(20)).expect("dockd reports running");
+    let api: SocketAddr = field(&line, "api").unwrap().parse().unwrap();
+    let udp: SocketAddr = field(&line, "udp").unwrap().parse().unwrap();
+
+    // Traffic: the shipped capture's datagrams in a loop, and a subscribed API client.
+    let mut reader = capture::CaptureReader::open(root().join("fixtures/both-legs/capture.pcap")).unwrap();
+    let mut payloads = Vec::new();
+    while let Some(d) = reader.next_datagram() {
+        payloads.push(d.unwrap().payload);
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let sender = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+            let mut sent = 0u64;
+            while !stop.load(Ordering::Relaxed) {
+                for p in &payloads {
+                    let _ = sock.send_to(p, udp);
+                    sent += 1;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            sent
+        })
+    };
+    let mut client = TcpStream::connect(api).unwrap();
+    client
+        .write_all(b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"scans\",\"status\"]},\"id\":1}\n")
+        .unwrap();
+    let mut lines = BufReader::new(client.try_clone().unwrap());
+    let mut first = String::new();
+    lines.read_line(&mut first).unwrap();
+    assert!(first.contains("subscribed"), "{first}");
+    std::thread::sleep(Duration::from_millis(300));
+
+    let t = Instant::now();
+    let kill = Command::new("kill").arg("-TERM").arg(child.id().to_string()).status().unwrap();
+    assert!(kill.success());
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t.elapsed() < Duration::from_secs(5), "dockd did not exit");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let took = t.elapsed();
+    stop.store(true, Ordering::Relaxed);
+    assert!(sender.join().unwrap() > 0);
+    assert!(status.success(), "exit status {status:?}");
+    assert!(took < Duration::from_secs(1), "exit took {took:?}");
+    std::fs::remove_file(&path).ok();
+}
+
+#[test]
+fn a_bad_file_fails_at_start_naming_the_key() {
+    let path = config_file("bad", |t| t.replace("filter_window = 5", "filter_windw = 5"));
+    let out = Command::new(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--config")
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("filter_windw"), "{err}");
+    std::fs::remove_file(&path).ok();
+}
