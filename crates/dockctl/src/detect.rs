@@ -105,6 +105,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let mut out = BufWriter::new(std::io::stdout().lock());
     let mut err = std::io::stderr().lock();
+    for s in config.scanners.iter().filter(|s| s.listen.port() == 0) {
+        writeln!(
+            err,
+            "warning: scanner {} listens on port 0 (the daemon picks a port at start); no \
+             captured datagram can be assigned to it, give it the port the capture shows",
+            s.name
+        )?;
+    }
     let (summary, read_error) = detect(reader, &mut pipeline, limits, &mut out, &mut err)?;
     match out.flush() {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => return Err(e.into()),
