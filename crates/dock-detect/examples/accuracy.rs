@@ -194,7 +194,11 @@ fn main() {
             ReflectivityStatistic::ModeMean,
             ReflectivityStatistic::Median,
         ] {
-            for mode in [ThresholdMode::Fixed, ThresholdMode::Adaptive] {
+            for mode in [
+                ThresholdMode::Fixed,
+                ThresholdMode::ReflectorBit,
+                ThresholdMode::Adaptive,
+            ] {
                 let params = DetectorParams {
                     statistic: stat,
                     threshold_mode: mode,

@@ -103,7 +103,15 @@ struct Obs {
     sigma_r: f64,
     /// Marker whose faces it may belong to.
     marker: usize,
+    /// Which of the marker's faces it may belong to (bit i = face i): the faces seen in its
+    /// scan. A face that was not seen — e.g. the back of a leg — never takes points.
+    mask: u8,
 }
+
+/// Gauss-Newton iterations (per round) that refresh the point→face correspondences; later
+/// iterations keep them fixed, so a point next to a corner cannot make the fit oscillate
+/// between two correspondences.
+pub const ASSOC_ITERATIONS: usize = 3;
 
 /// A point's ray may miss its face's model extent by this much (m) and still hit it: face
 /// ends are cut by hand to a few millimetres, and the pose is not exact during the fit.
@@ -114,6 +122,7 @@ pub const RAY_MARGIN_M: f64 = 0.01;
 pub const MIN_COS_WEIGHT: f64 = 0.25;
 
 /// Adds the points of coded face `fi` of scan `k` (not yet taken) as belonging to marker `m`.
+#[allow(clippy::too_many_arguments)] // Private helper with two call sites.
 fn add_face_points(
     p: &DetectorParams,
     points: &mut Vec<Obs>,
@@ -122,6 +131,7 @@ fn add_face_points(
     feat: &ScanFeatures,
     fi: usize,
     marker: usize,
+    mask: u8,
 ) {
     let face = &feat.faces[fi];
     for i in face.point_range.clone() {
@@ -134,16 +144,17 @@ fn add_face_points(
             o: feat.scanner,
             sigma_r: p.sigma_at(q.range),
             marker,
+            mask,
         });
     }
 }
 
 /// Model face lines of one marker (line, length).
-fn marker_lines(s: &StationModel, m: usize) -> Vec<(Line, f64)> {
+fn marker_lines(s: &StationModel, m: usize) -> Vec<Option<(Line, f64)>> {
     s.markers[m]
         .faces
         .iter()
-        .filter_map(|f| {
+        .map(|f| {
             direction(f.to - f.from).map(|d| {
                 (
                     Line {
@@ -279,22 +290,29 @@ fn fit_station(
                 }
             }
         }
+        let mask = o
+            .faces
+            .iter()
+            .fold(0u8, |m, of| m | (1u8 << of.model_face.min(7)));
         for of in &o.faces {
-            add_face_points(p, &mut points, &mut taken, k, feat, of.face, o.marker);
+            add_face_points(p, &mut points, &mut taken, k, feat, of.face, o.marker, mask);
         }
     }
     markers.sort_unstable();
     markers.dedup();
     scans.sort_unstable();
     scans.dedup();
-    let lines: Vec<Vec<(Line, f64)>> = (0..s.markers.len()).map(|m| marker_lines(s, m)).collect();
+    let lines: Vec<Vec<Option<(Line, f64)>>> =
+        (0..s.markers.len()).map(|m| marker_lines(s, m)).collect();
     let init = procrustes(&pairs).unwrap_or(obs[group[0]].1.pose);
     let mut x = Vector3::new(init.translation.x, init.translation.y, yaw_of(&init));
     let mut keep = vec![true; points.len()];
+    let mut assign = vec![0u8; points.len()];
     let mut extra_faces = 0;
     for round in 0..3 {
-        for _ in 0..p.max_iterations {
-            let (h, g, _, _) = normal_equations(&points, &keep, &lines, &x);
+        for it in 0..p.max_iterations {
+            let refresh = it < ASSOC_ITERATIONS;
+            let (h, g, _, _) = normal_equations(&points, &keep, &lines, &x, &mut assign, refresh);
             let Some(chol) = h.cholesky() else {
                 return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
             };
@@ -309,7 +327,7 @@ fn fit_station(
             // hidden) but sit on a model face under this pose join the fit: they carry the
             // longest lever arm.
             let t = pose(x.x, x.y, x.z);
-            let (h, _, _, _) = normal_equations(&points, &keep, &lines, &x);
+            let (h, _, _, _) = normal_equations(&points, &keep, &lines, &x, &mut assign, false);
             let Some(cov) = h.try_inverse() else {
                 return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
             };
@@ -340,7 +358,7 @@ fn fit_station(
                         continue;
                     }
                     let hit = s.markers.iter().enumerate().find_map(|(mi, m)| {
-                        m.faces.iter().find_map(|mf| {
+                        m.faces.iter().enumerate().find_map(|(fk, mf)| {
                             [false, true]
                                 .into_iter()
                                 .filter(|&o| if o { f.reversed_code } else { f.code } == mf.code)
@@ -348,11 +366,12 @@ fn fit_station(
                                     let (tol, atol) = spread(mf);
                                     face_misfit_tol(&t, f, o, mf, tol, atol)
                                 })
-                                .map(|_| mi)
+                                .map(|_| (mi, fk))
                         })
                     });
-                    if let Some(mi) = hit {
-                        add_face_points(p, &mut points, &mut taken, k, feat, fi, mi);
+                    if let Some((mi, fk)) = hit {
+                        let mask = 1u8 << fk.min(7);
+                        add_face_points(p, &mut points, &mut taken, k, feat, fi, mi, mask);
                         extra_faces += 1;
                         if !scans.contains(&k) {
                             scans.push(k);
@@ -361,9 +380,10 @@ fn fit_station(
                 }
             }
             keep.resize(points.len(), true);
+            assign.resize(points.len(), 0);
         }
         if round == 1 {
-            let (_, _, res, sig) = normal_equations(&points, &keep, &lines, &x);
+            let (_, _, res, sig) = normal_equations(&points, &keep, &lines, &x, &mut assign, false);
             for (i, r) in res.iter().enumerate() {
                 if keep[i] && r.abs() > p.outlier_sigma_k * sig[i] + p.tape_bias_m {
                     keep[i] = false;
@@ -372,7 +392,7 @@ fn fit_station(
         }
     }
     scans.sort_unstable();
-    let (h, _, res, _) = normal_equations(&points, &keep, &lines, &x);
+    let (h, _, res, _) = normal_equations(&points, &keep, &lines, &x, &mut assign, false);
     let n = keep.iter().filter(|k| **k).count();
     if n < p.min_fit_points {
         return Err(FitRejection::TooFewPoints {
@@ -432,8 +452,10 @@ fn fit_station(
 fn normal_equations(
     points: &[Obs],
     keep: &[bool],
-    lines: &[Vec<(Line, f64)>],
+    lines: &[Vec<Option<(Line, f64)>>],
     x: &Vector3<f64>,
+    assign: &mut [u8],
+    refresh: bool,
 ) -> (Matrix3<f64>, Vector3<f64>, Vec<f64>, Vec<f64>) {
     let (s, c) = x.z.sin_cos();
     let to_model =
@@ -442,21 +464,26 @@ fn normal_equations(
     let mut g = Vector3::zeros();
     let mut res = Vec::with_capacity(points.len());
     let mut sig = Vec::with_capacity(points.len());
-    for (o, &k) in points.iter().zip(keep) {
+    for (i, (o, &k)) in points.iter().zip(keep).enumerate() {
         // Model-frame position q = Rᵀ (p − t) and beam direction.
         let v = o.p.coords - x.xy();
         let q = Point2::from(to_model(v));
         let beam = direction(to_model(o.p - o.o));
         let origin = Point2::from(to_model(o.o.coords - x.xy()));
-        let mut hit: Option<(u8, f64, &Line)> = None;
-        let mut near: Option<(f64, &Line)> = None;
-        for (l, len) in &lines[o.marker] {
-            let t = l.along(&q).clamp(0.0, *len);
-            let dist = (q - l.at(t)).norm();
-            if near.is_none_or(|b| dist < b.0) {
-                near = Some((dist, l));
-            }
-            if let Some(b) = beam {
+        if refresh {
+            let mut hit: Option<(u8, f64, usize)> = None;
+            let mut near: Option<(f64, usize)> = None;
+            for (fi, face) in lines[o.marker].iter().enumerate() {
+                let Some((l, len)) = face else { continue };
+                if fi >= 8 || o.mask & (1u8 << fi) == 0 {
+                    continue;
+                }
+                let t = l.along(&q).clamp(0.0, *len);
+                let dist = (q - l.at(t)).norm();
+                if near.is_none_or(|b| dist < b.0) {
+                    near = Some((dist, fi));
+                }
+                let Some(b) = beam else { continue };
                 let ray = Line {
                     point: origin,
                     direction: b,
@@ -470,12 +497,18 @@ fn normal_equations(
                     let in_margin = along >= -RAY_MARGIN_M && along <= len + RAY_MARGIN_M;
                     let rank = if inside { 0 } else { 1 };
                     if range > 0.0 && in_margin && hit.is_none_or(|h| (rank, range) < (h.0, h.1)) {
-                        hit = Some((rank, range, l));
+                        hit = Some((rank, range, fi));
                     }
                 }
             }
+            if let Some(fi) = hit.map(|h| h.2).or(near.map(|n| n.1)) {
+                assign[i] = fi as u8;
+            }
         }
-        let Some(l) = hit.map(|h| h.2).or(near.map(|n| n.1)) else {
+        let Some((l, _)) = lines[o.marker]
+            .get(assign[i] as usize)
+            .and_then(|f| f.as_ref())
+        else {
             res.push(0.0);
             sig.push(o.sigma_r);
             continue;

@@ -111,8 +111,13 @@ fn contract_example_pose_gives_the_contract_dock_and_correction() {
     assert!(c.dyaw.abs() < K_SINGLE * s[2], "{c:?}");
 }
 
-/// Runs N_MC scans and checks bias and spread against the predicted σ.
+/// Runs N_MC scans and checks bias and spread against the predicted σ, and that at least
+/// `min_rate` of the scans found the station.
 fn monte_carlo(truth: &Pose, legs: &[usize], sensors: &[Sensor], seed: u64) {
+    monte_carlo_rate(truth, legs, sensors, seed, 1.0)
+}
+
+fn monte_carlo_rate(truth: &Pose, legs: &[usize], sensors: &[Sensor], seed: u64, min_rate: f64) {
     let det = detector();
     let edges = scene(truth, legs);
     let mut r = rng(seed);
@@ -125,19 +130,27 @@ fn monte_carlo(truth: &Pose, legs: &[usize], sensors: &[Sensor], seed: u64) {
             .collect();
         let refs: Vec<&ScanFeatures> = feats.iter().collect();
         let fits = det.fit(&refs);
-        assert_eq!(
-            fits.len(),
-            1,
-            "no station: {:?}",
-            feats.iter().map(|f| f.counts).collect::<Vec<_>>()
-        );
-        errs.push(errors(truth, &fits[0].pose));
-        let s = sigmas(&fits[0]);
+        assert!(fits.len() <= 1);
+        if min_rate >= 1.0 {
+            assert_eq!(
+                fits.len(),
+                1,
+                "no station: {:?}",
+                feats.iter().map(|f| f.counts).collect::<Vec<_>>()
+            );
+        }
+        let Some(fit) = fits.first() else { continue };
+        errs.push(errors(truth, &fit.pose));
+        let s = sigmas(fit);
         for k in 0..3 {
-            pred[k] += s[k] / N_MC as f64;
+            pred[k] += s[k];
         }
     }
-    let n = N_MC as f64;
+    let n = errs.len() as f64;
+    assert!(n >= min_rate * N_MC as f64, "detected {n} of {N_MC}");
+    for p in pred.iter_mut() {
+        *p /= n;
+    }
     for k in 0..3 {
         let mean = errs.iter().map(|e| e[k]).sum::<f64>() / n;
         let sd = (errs.iter().map(|e| (e[k] - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
@@ -164,6 +177,21 @@ fn both_legs_at_one_metre_30_degrees_is_unbiased_with_predicted_spread() {
 fn both_legs_at_two_metres_45_degrees_is_unbiased_with_predicted_spread() {
     let truth = station_at(Point2::origin(), 2.0, -0.3, 45f64.to_radians());
     monte_carlo(&truth, &[0, 1], &[Sensor::microscan3(Mount::default())], 12);
+}
+
+/// Regression: at long range with one L and the far leg's front face only, corner points
+/// once flipped between a face and the unseen back of a leg, and the fit oscillated 13 mm.
+#[test]
+fn far_station_turned_60_degrees_fit_does_not_oscillate() {
+    let truth = station_at(Point2::origin(), 4.0, 0.0, 60f64.to_radians());
+    // 94 % detection there (docs/accuracy.md): the side faces are near their reading limit.
+    monte_carlo_rate(
+        &truth,
+        &[0, 1],
+        &[Sensor::microscan3(Mount::default())],
+        4060,
+        0.85,
+    );
 }
 
 #[test]
