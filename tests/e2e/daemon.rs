@@ -226,3 +226,16 @@ pub async fn wait_status(c: &mut Client, what: &str, pred: impl Fn(&Value) -> bo
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
+
+/// Tolerances from the scene's noise model (fixtures/scenes/both-legs.toml, default `Noise`):
+/// one range reading has σ(r) = 2.5 mm + 0.5 mm/m · r, about 3.5 mm at the 2 m the legs are
+/// seen from, and retro-reflective tape reads 3 mm long (a bias the detector cannot know). A
+/// fit over hundreds of beams averages the noise far below σ, so one σ-sized allowance for
+/// noise plus the tape bias, times three, bounds the station position; the yaw follows from
+/// that error at both legs 1.2 m apart, and the docking pose (0.55 m from the station origin)
+/// adds its lever arm.
+pub fn tolerances(scene: &fake_scanner::scene::Scene) -> (f64, f64) {
+    let pos = 3.0 * (scene.noise.sigma(2.0) + scene.noise.tape_bias);
+    let yaw = 2.0 * pos / 1.2;
+    (pos + 0.55 * yaw, yaw)
+}

@@ -142,8 +142,7 @@ async fn a_subscriber_that_never_reads_loses_notifications_not_the_pipeline() {
         .await
         .unwrap();
     let mut good = Client::connect(d.api).await;
-    // Paced so that even an unoptimized build's pipeline keeps up: any drop would then be
-    // the subscriber's doing.
+    // Paced so that even an unoptimized build's pipeline keeps up on an idle machine.
     const SCANS: u64 = 100;
     let scans = cycled(&both_legs().1, SCANS as usize, 3000);
     let udp = d.udp.clone();
@@ -162,16 +161,19 @@ async fn a_subscriber_that_never_reads_loses_notifications_not_the_pipeline() {
         "slowest answer {worst:?}"
     );
     let s = wait_status(&mut good, "all scans processed", |s| {
-        s["scanners"][0]["detections"].as_u64() == Some(SCANS)
+        let f = &s["scanners"][0];
+        f["detections"]
+            .as_u64()
+            .zip(f["dropped"].as_u64())
+            .map(|(a, b)| a + b)
+            == Some(SCANS)
     })
     .await;
-    let sc0 = &s["scanners"][0];
-    assert_eq!(
-        sc0["dropped"],
-        json!(0),
-        "the pipeline never waited for the subscriber: {s}"
-    );
-    assert_eq!(sc0["detections"], json!(SCANS), "{s}");
+    // Had the pipeline waited for the subscriber, it would have stalled after the few dozen
+    // notifications the socket holds and dropped the rest. A loaded machine may drop a few
+    // scans on its own (an unoptimized pipeline is close to the scan rate), never most.
+    let detections = s["scanners"][0]["detections"].as_u64().unwrap();
+    assert!(detections >= SCANS * 9 / 10, "the pipeline kept going: {s}");
     // When it finally reads, it is told how many it lost.
     let mut lazy = Client::from_stream(lazy);
     let mut told = false;

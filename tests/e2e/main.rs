@@ -3,5 +3,7 @@
 mod daemon;
 mod daemon_api;
 mod daemon_clients;
+mod daemon_cola2;
+mod daemon_faults;
 mod daemon_reload;
 mod workspace;

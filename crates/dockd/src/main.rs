@@ -3,6 +3,7 @@
 
 #![forbid(unsafe_code)]
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -34,8 +35,9 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_target(false)
-        // journald adds its own timestamps; keep the line short there.
-        .with_ansi(std::env::var_os("JOURNAL_STREAM").is_none())
+        // Logs go to stderr (the journal under systemd); colour only on a terminal.
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .init();
     let config = match dock_config::load(&args.config) {
         Ok(c) => c,

@@ -18,7 +18,13 @@ fn config_file(tag: &str, edit: impl Fn(String) -> String) -> PathBuf {
     let text = std::fs::read_to_string(root().join("config/dockd.toml")).unwrap();
     let text: String = text
         .lines()
-        .map(|l| if l.trim_start().starts_with("listen") { "listen = \"127.0.0.1:0\"" } else { l })
+        .map(|l| {
+            if l.trim_start().starts_with("listen") {
+                "listen = \"127.0.0.1:0\""
+            } else {
+                l
+            }
+        })
         .collect::<Vec<_>>()
         .join("\n");
     let path = std::env::temp_dir().join(format!("dockd-{tag}-{}.toml", std::process::id()));
@@ -52,12 +58,15 @@ fn sigterm_during_traffic_exits_zero_within_a_second() {
             }
         }
     });
-    let line = rx.recv_timeout(Duration::from_secs(20)).expect("dockd reports running");
+    let line = rx
+        .recv_timeout(Duration::from_secs(20))
+        .expect("dockd reports running");
     let api: SocketAddr = field(&line, "api").unwrap().parse().unwrap();
     let udp: SocketAddr = field(&line, "udp").unwrap().parse().unwrap();
 
     // Traffic: the shipped capture's datagrams in a loop, and a subscribed API client.
-    let mut reader = capture::CaptureReader::open(root().join("fixtures/both-legs/capture.pcap")).unwrap();
+    let mut reader =
+        capture::CaptureReader::open(root().join("fixtures/both-legs/capture.pcap")).unwrap();
     let mut payloads = Vec::new();
     while let Some(d) = reader.next_datagram() {
         payloads.push(d.unwrap().payload);
@@ -89,7 +98,11 @@ fn sigterm_during_traffic_exits_zero_within_a_second() {
     std::thread::sleep(Duration::from_millis(300));
 
     let t = Instant::now();
-    let kill = Command::new("kill").arg("-TERM").arg(child.id().to_string()).status().unwrap();
+    let kill = Command::new("kill")
+        .arg("-TERM")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap();
     assert!(kill.success());
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
@@ -108,7 +121,9 @@ fn sigterm_during_traffic_exits_zero_within_a_second() {
 
 #[test]
 fn a_bad_file_fails_at_start_naming_the_key() {
-    let path = config_file("bad", |t| t.replace("filter_window = 5", "filter_windw = 5"));
+    let path = config_file("bad", |t| {
+        t.replace("filter_window = 5", "filter_windw = 5")
+    });
     let out = Command::new(env!("CARGO_BIN_EXE_dockd"))
         .arg("--config")
         .arg(&path)

@@ -1,0 +1,104 @@
+//! The CoLa2 path: dockd configures the fake scanner's data output over CoLa2 (to the port the
+//! OS gave dockd's UDP socket), data flows; the fake restarts (forgetting the setting) and later
+//! goes silent; each time dockd notices the silence, re-arms it and data flows again, without
+//! dockd being restarted.
+
+use std::net::{Ipv4Addr, SocketAddrV4};
+use std::sync::Arc;
+use std::time::Duration;
+
+use fake_scanner::Datagram;
+use fake_scanner::serve::{ServeConfig, Source, spawn};
+use serde_json::{Value, json};
+
+use crate::daemon::{Client, PACE, both_legs, cycled, loopback, start, wait_status};
+
+/// A capture of `n` scans, one every [`PACE`], with distinct identifications (a real device
+/// counts them up; the fake loops the capture only after all `n`).
+fn capture(n: usize) -> Vec<Datagram> {
+    let any = SocketAddrV4::new(Ipv4Addr::LOCALHOST, 1);
+    cycled(&both_legs().1, n, 50_000)
+        .into_iter()
+        .enumerate()
+        .flat_map(|(k, (_, ds))| {
+            ds.into_iter()
+                .enumerate()
+                .map(move |(i, payload)| Datagram {
+                    time: PACE * k as u32 + Duration::from_micros(120 * i as u64),
+                    src: any,
+                    dst: any,
+                    payload,
+                })
+        })
+        .collect()
+}
+
+fn cola2(s: &Value) -> &Value {
+    &s["scanners"][0]["cola2"]
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dockd_arms_the_scanner_and_re_arms_it_after_restart_and_silence() {
+    let (sc, _) = both_legs();
+    let mut fake_cfg = ServeConfig::new("127.0.0.1:0".parse().unwrap(), Arc::new(sc.clone()));
+    fake_cfg.source = Source::Capture(Arc::new(capture(400)));
+    fake_cfg.boot_time = Duration::from_millis(300);
+    let fake = spawn(fake_cfg).await.expect("fake scanner starts");
+    // Give the front scanner a [scanner.cola2] table pointing at the fake.
+    let config = loopback(&sc.config_text).replacen(
+        "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
+        &format!(
+            "mount = {{ x = 0.40, y = 0.0, yaw_deg = 0.0 }}\n\n[scanner.cola2]\naddress = \"{}\"\n\
+             host = \"127.0.0.1\"\nsilence_timeout_ms = 400\nrequest_timeout_ms = 1000\n\
+             backoff_initial_ms = 50\nbackoff_max_ms = 400",
+            fake.local_addr()
+        ),
+        1,
+    );
+    assert!(config.contains("[scanner.cola2]"), "{config}");
+    let d = start(&config).await;
+    let mut c = Client::connect(d.api).await;
+
+    let s = wait_status(&mut c, "armed and streaming", |s| {
+        cola2(s)["state"] == "streaming" && s["scanners"][0]["detections"].as_u64() >= Some(5)
+    })
+    .await;
+    let dev = &cola2(&s)["device"];
+    assert_eq!(dev["type_code"], "MICS3-CBAZ55ZA1P01", "{s}");
+    assert_eq!(dev["serial"], "21470000");
+    assert_eq!(dev["firmware"], "V1.1.0");
+    let port = d.udp[0].port();
+    assert_eq!(
+        fake.stats().target,
+        Some(SocketAddrV4::new(Ipv4Addr::LOCALHOST, port))
+    );
+    assert_eq!(fake.stats().comm_settings, 1);
+
+    // Restart: the fake forgets where to send and refuses connections while it boots.
+    fake.restart();
+    let before = s["scanners"][0]["scans"].as_u64().unwrap();
+    let s = wait_status(&mut c, "re-armed after restart", |s| {
+        cola2(s)["rearms"].as_u64() >= Some(1)
+            && cola2(s)["state"] == "streaming"
+            && s["scanners"][0]["scans"].as_u64() >= Some(before + 5)
+    })
+    .await;
+    assert!(fake.stats().comm_settings >= 2, "{:?}", fake.stats());
+    let attempts = cola2(&s)["attempts"].as_u64().unwrap();
+    assert!(attempts >= 2, "{s}");
+
+    // Silence without a restart: dockd re-arms again once the silence timeout passes.
+    fake.silence(Duration::from_millis(800));
+    let rearms = cola2(&s)["rearms"].as_u64().unwrap();
+    let before = s["scanners"][0]["scans"].as_u64().unwrap();
+    let s = wait_status(&mut c, "re-armed after silence", |s| {
+        cola2(s)["rearms"].as_u64() > Some(rearms)
+            && s["scanners"][0]["scans"].as_u64() >= Some(before + 5)
+    })
+    .await;
+    assert_eq!(s["scanners"][0]["pipeline_errors"], json!(0), "{s}");
+    let stations = c.result("stations", json!({})).await;
+    assert_eq!(stations["stations"][0]["station"], "AS1");
+    d.stop().await;
+    fake.shutdown().await;
+}
