@@ -539,3 +539,21 @@ fn markers_repeated_across_stations_are_refused_by_the_detector() {
     assert_eq!(err.key, "station[1].marker[0]", "{err}");
     assert!(err.location.is_some());
 }
+
+#[test]
+fn load_refuses_oversized_and_non_utf8_files_without_reading_them_whole() {
+    let dir = std::env::temp_dir().join(format!("dock-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let big = dir.join("big.toml");
+    std::fs::write(&big, vec![b'#'; dock_config::MAX_CONFIG_BYTES + 1]).unwrap();
+    let err = dock_config::load(&big).unwrap_err();
+    assert!(
+        matches!(*err.kind, ErrorKind::TooLarge { size, max } if size == max as u64 + 1),
+        "{err}"
+    );
+    let binary = dir.join("capture.pcap");
+    std::fs::write(&binary, [0xd4, 0xc3, 0xb2, 0xa1, 2, 0, 4, 0, 0xff, 0xfe]).unwrap();
+    let err = dock_config::load(&binary).unwrap_err();
+    assert!(err.to_string().contains("not UTF-8"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
