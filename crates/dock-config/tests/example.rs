@@ -60,3 +60,56 @@ fn shipped_examples_send_nothing_beyond_loopback() {
         }
     }
 }
+
+/// The example of the contract (§3), verbatim: a file written to the contract keeps loading.
+const CONTRACT_EXAMPLE: &str = r#"[api]
+listen = "127.0.0.1:7070"          # TCP JSON API
+
+[[scanner]]
+name = "front"
+listen = "0.0.0.0:6060"            # UDP address the scanner sends its data output to
+source = "192.168.1.10"            # optional: accept datagrams from this address only
+mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }
+
+[scanner.cola2]                     # optional: configure the scanner's data output at start
+address = "192.168.1.10:2122"
+host = "192.168.1.100"             # the address the scanner shall send to
+channel = 0
+
+[codes]
+bits = 3                            # bits per face
+
+[[station]]
+name = "AS1"
+dock = { x = 0.0, y = -0.55, yaw_deg = 90.0 }
+filter_window = 5
+
+[[station.marker]]
+name = "left"
+centre = [-0.60, 0.06]
+faces = [
+  { code = 7, from = [-0.75, 0.0], to = [-0.54, 0.0] },
+  { code = 5, from = [-0.54, 0.0], to = [-0.54, 0.21] },
+]
+
+[[station.marker]]
+name = "right"
+centre = [0.60, 0.06]
+faces = [
+  { code = 7, from = [0.54, 0.0], to = [0.75, 0.0] },
+  { code = 2, from = [0.54, 0.0], to = [0.54, 0.21] },
+]
+"#;
+
+#[test]
+fn the_contracts_example_loads_unchanged() {
+    let c = dock_config::parse(CONTRACT_EXAMPLE, "contract.md").unwrap();
+    let s = &c.scanners[0];
+    assert_eq!(s.listen, "0.0.0.0:6060".parse().unwrap());
+    assert_eq!(s.source, Some("192.168.1.10".parse().unwrap()));
+    let cola2 = s.cola2.as_ref().unwrap();
+    assert_eq!(cola2.address, "192.168.1.10:2122".parse().unwrap());
+    assert_eq!(cola2.host, std::net::Ipv4Addr::new(192, 168, 1, 100));
+    assert_eq!(c.stations[0].markers.len(), 2);
+    assert_eq!(c.detector, dock_detect::DetectorParams::default());
+}
