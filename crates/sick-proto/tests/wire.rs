@@ -361,3 +361,31 @@ proptest! {
         let _ = Instance::parse(&bytes);
     }
 }
+
+/// sick_safetyscanners #58/#107/#115 crashed on empty scan vectors: zero beams is a valid scan.
+#[test]
+fn empty_measurement_block_is_zero_beams_not_a_crash() {
+    let mut o = common::instance(10, 1, Layout::NanoScan3, false);
+    o.beams = Some(Vec::new());
+    let bytes = o.encode();
+    let inst = Instance::parse(&bytes).unwrap();
+    let m = inst.measurement().unwrap();
+    assert!(m.is_empty() && m.get(0).is_none() && m.iter().next().is_none());
+}
+
+/// SICK's driver silently zeroes every block when the sizes do not add up ("Skipping data, sizes
+/// do not match"); we reject the instance and name the block that does not fit.
+#[test]
+fn block_sizes_that_do_not_fit_name_the_block() {
+    let bytes = common::instance(1651, 1, Layout::NanoScan3, true).encode();
+    let cut = &bytes[..5060];
+    assert_eq!(
+        Instance::parse(cut).unwrap_err(),
+        InstanceError::BlockOutOfBounds {
+            block: BlockKind::MeasurementData,
+            offset: 124,
+            size: 6608,
+            instance_len: 5060
+        }
+    );
+}
