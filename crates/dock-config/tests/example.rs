@@ -113,3 +113,39 @@ fn the_contracts_example_loads_unchanged() {
     assert_eq!(c.stations[0].markers.len(), 2);
     assert_eq!(c.detector, dock_detect::DetectorParams::default());
 }
+
+/// docs/configuration.md documents every `[detector]` key with the detector's real default.
+#[test]
+fn the_documented_detector_defaults_are_the_real_ones() {
+    let doc = std::fs::read_to_string(repo("docs/configuration.md")).unwrap();
+    let section = doc
+        .split("## `[detector]`")
+        .nth(1)
+        .and_then(|s| s.split("\n## ").next())
+        .expect("a [detector] section");
+    let mut documented = Vec::new();
+    for row in section.lines().filter(|l| l.starts_with("| `")) {
+        let cells: Vec<&str> = row.split(" | ").collect();
+        let key = cells[0].trim_start_matches("| `").trim_end_matches('`');
+        let default = cells[2].trim().trim_matches('`');
+        documented.push(format!("{key} = {default}"));
+    }
+    // Each documented default, as TOML, must give the default parameters back.
+    let text = format!("[detector]\n{}\n", documented.join("\n"));
+    let defaults = dock_detect::DetectorParams::default();
+    let config = std::fs::read_to_string(repo("config/dockd.toml"))
+        .unwrap()
+        .replace("[codes]", &format!("{text}\n[codes]"));
+    let parsed = dock_config::parse(&config, "docs").unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        parsed.detector, defaults,
+        "docs/configuration.md [detector] defaults drifted"
+    );
+    let debug = format!("{defaults:?}");
+    let fields = debug.matches(": ").count();
+    assert_eq!(
+        documented.len(),
+        fields,
+        "every field documented once: {documented:?}"
+    );
+}
