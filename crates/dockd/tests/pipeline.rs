@@ -400,3 +400,31 @@ fn every_configuration_the_loader_accepts_builds_a_pipeline() {
         "{accepted} of {tried} edits accepted"
     );
 }
+
+#[test]
+fn the_fusion_window_is_inclusive_and_symmetric_in_time() {
+    let cfg = config("two-scanners.toml");
+    let window = cfg.daemon.fusion_window.as_millis() as u64;
+    let truth = pose(0.0, 1.0, 0.0);
+    let scanners_of = |line: &DetectLine| line.stations[0].scanners.clone();
+
+    let mut p = Pipeline::new(&cfg).unwrap();
+    run(&mut p, &cfg, 0, &truth, 1, 1000);
+    let at_edge = run(&mut p, &cfg, 1, &truth, 1, 1000 + window);
+    assert_eq!(
+        scanners_of(&at_edge),
+        ["rear", "front"],
+        "exactly `window` old is fresh"
+    );
+
+    let mut p = Pipeline::new(&cfg).unwrap();
+    run(&mut p, &cfg, 0, &truth, 1, 1000);
+    let past = run(&mut p, &cfg, 1, &truth, 1, 1000 + window + 1);
+    assert_eq!(scanners_of(&past), ["rear"], "one ms more is stale");
+
+    // A scan processed out of order (older than the other scanner's latest) fuses the same way.
+    let mut p = Pipeline::new(&cfg).unwrap();
+    run(&mut p, &cfg, 0, &truth, 1, 1000 + window / 2);
+    let older = run(&mut p, &cfg, 1, &truth, 1, 1000);
+    assert_eq!(scanners_of(&older), ["rear", "front"]);
+}
