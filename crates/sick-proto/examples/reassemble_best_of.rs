@@ -72,7 +72,11 @@ fn main() {
             println!(
                 "{beams} beams, {} datagrams, {}: {:.2} µs per scan",
                 scans[0].len(),
-                if walk { "reassemble + parse + walk beams" } else { "reassemble + parse" },
+                if walk {
+                    "reassemble + parse + walk beams"
+                } else {
+                    "reassemble + parse"
+                },
                 best * 1e6
             );
         }
