@@ -188,7 +188,7 @@ fn parse_source_map(s: &str) -> Result<(Ipv4Addr, SocketAddr), String> {
     Ok((ip, to))
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -197,10 +197,26 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    match cli.command {
+    let result = match cli.command {
         Command::Synth(a) => synth(a),
-        Command::Replay(a) => runtime()?.block_on(replay(a)),
-        Command::Serve(a) => runtime()?.block_on(serve(a)),
+        Command::Replay(a) => runtime().and_then(|rt| rt.block_on(replay(a))),
+        Command::Serve(a) => runtime().and_then(|rt| rt.block_on(serve(a))),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // The cause chain on one line (causes our errors already quote are left out);
+            // no backtrace for a user's mistake.
+            let mut msg = e.to_string();
+            for cause in e.chain().skip(1) {
+                let c = cause.to_string();
+                if !msg.contains(&c) {
+                    msg = format!("{msg}: {c}");
+                }
+            }
+            eprintln!("fake-scanner: {msg}");
+            std::process::ExitCode::from(2)
+        }
     }
 }
 

@@ -1,0 +1,204 @@
+//! Bad scene files fail with a message naming the key; an upside-down mount mirrors the beams.
+
+use std::path::{Path, PathBuf};
+
+use fake_scanner::scene::{Scene, SceneError};
+use fake_scanner::synth::{self, Frame};
+use nalgebra::{Point2, Vector2};
+use sick_proto::Instance;
+
+fn scenes() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/scenes")
+}
+
+const GOOD: &str = r#"
+config = "as1.dockd.toml"
+[[station]]
+name = "AS1"
+pose = { x = 0.0, y = 0.0 }
+[[scanner]]
+name = "front"
+src = "192.168.1.10:6060"
+dst = "192.168.1.100:6060"
+[vehicle]
+pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }
+"#;
+
+#[test]
+fn the_minimal_scene_loads_with_defaults() {
+    let s = Scene::parse(GOOD, "good", &scenes()).unwrap();
+    assert_eq!((s.seed, s.scans, s.bits), (1, 40, 3));
+    assert_eq!(s.scanners[0].device.beams, 2751);
+    assert_eq!(s.noise, fake_scanner::scene::Noise::default());
+}
+
+/// (what to replace in GOOD, with what, text the error must contain).
+const BAD: &[(&str, &str, &str)] = &[
+    (
+        "config = \"as1.dockd.toml\"",
+        "config = \"missing.toml\"",
+        "missing.toml",
+    ),
+    ("name = \"AS1\"", "name = \"AS9\"", "station[0].name"),
+    ("name = \"front\"", "name = \"left\"", "scanner[0].name"),
+    (
+        "dst = \"192.168.1.100:6060\"",
+        "dst = \"192.168.1.100\"",
+        "scanner[0].dst",
+    ),
+    (
+        "dst = \"192.168.1.100:6060\"",
+        "dst = \"192.168.1.100:6060\"\ndevice = \"lms111\"",
+        "scanner[0].device",
+    ),
+    (
+        "dst = \"192.168.1.100:6060\"",
+        "dst = \"192.168.1.100:6060\"\nphase_ms = 30.0",
+        "scanner[0].phase_ms",
+    ),
+    ("[vehicle]", "[vehicle]\npath = []", "vehicle"),
+    (
+        "[vehicle]",
+        "[noise]\nmixed_pixel_probability = 1.5\n[vehicle]",
+        "noise.mixed_pixel_probability",
+    ),
+    (
+        "[vehicle]",
+        "[noise]\nsigma0_mm = -1.0\n[vehicle]",
+        "noise.sigma0_mm",
+    ),
+    (
+        "[vehicle]",
+        "[reflectivity]\nscale = 0.0\n[vehicle]",
+        "reflectivity.scale",
+    ),
+    (
+        "[vehicle]",
+        "[faults]\ndrop = 2.0\n[vehicle]",
+        "drop must be a probability",
+    ),
+    ("[vehicle]", "[faults]\nexplode = 0.1\n[vehicle]", "explode"),
+    (
+        "[vehicle]",
+        "[[object]]\ntype = \"wall\"\npoints = [[0.0, 0.0]]\n[vehicle]",
+        "object[0].points",
+    ),
+    (
+        "[vehicle]",
+        "[[object]]\ntype = \"wall\"\npoints = [[0.0, 0.0], [1.0, 0.0]]\nmaterial = \"gold\"\n[vehicle]",
+        "object[0].material",
+    ),
+    (
+        "[vehicle]",
+        "[[object]]\ntype = \"marker\"\nfaces = [{ code = 9, from = [0.0, 0.0], to = [0.2, 0.0] }]\n[vehicle]",
+        "object[0].faces[0].code",
+    ),
+    (
+        "[vehicle]",
+        "[[object]]\ntype = \"marker\"\nfaces = [{ code = 1, from = [0.0, 0.0], to = [0.0, 0.0] }]\n[vehicle]",
+        "zero length",
+    ),
+    (
+        "[vehicle]",
+        "[[object]]\ntype = \"cylinder\"\n[vehicle]",
+        "cylinder",
+    ),
+    (
+        "[vehicle]",
+        "[materials.foil]\nkind = \"retro\"\nalbedo = 3.0\n[vehicle]",
+        "materials.foil",
+    ),
+    (
+        "[vehicle]",
+        "start_time = \"yesterday\"\n[vehicle]",
+        "start_time",
+    ),
+    (
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }",
+        "pose = { x = 0.0, y = -2.0, yaw = 90.0 }",
+        "yaw",
+    ),
+];
+
+#[test]
+fn bad_scenes_name_the_key() {
+    for (from, to, expect) in BAD {
+        assert!(GOOD.contains(from), "test table: {from:?} not in GOOD");
+        let text = GOOD.replacen(from, to, 1);
+        let err = match Scene::parse(&text, "bad.toml", &scenes()) {
+            Ok(_) => panic!("accepted: {to:?}"),
+            Err(e) => e,
+        };
+        let msg = err.to_string();
+        assert!(
+            msg.contains(expect),
+            "{to:?}: message {msg:?} lacks {expect:?}"
+        );
+        assert!(
+            msg.starts_with("scene bad.toml") || matches!(err, SceneError::Read { .. }),
+            "{msg}"
+        );
+    }
+}
+
+#[test]
+fn dock_waypoint_is_the_stations_docking_pose_in_the_world() {
+    let text = GOOD.replace(
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }",
+        "path = [{ x = 0.0, y = -1.0, yaw_deg = 90.0 }, { dock = \"AS1\" }]",
+    );
+    let s = Scene::parse(&text, "path", &scenes()).unwrap();
+    let last = synth::render(&s, 1, 200).last().unwrap();
+    let c = last.truth.stations[0].correction;
+    assert!(
+        c.dx.abs() < 1e-9 && c.dy.abs() < 1e-9 && c.dyaw.abs() < 1e-9,
+        "{c:?}"
+    );
+}
+
+/// Decodes a frame's valid beams into world points, mirroring when the mount is upside down.
+fn world_points(scene: &Scene, f: &Frame, mirror: bool) -> Vec<Point2<f64>> {
+    let inst = Instance::parse(&f.instance).unwrap();
+    let d = inst.derived().unwrap();
+    let v = f.truth.vehicle;
+    let sp = dock_detect::Pose::new(Vector2::new(v.x, v.y), v.yaw) * scene.scanners[0].mount.pose;
+    inst.measurement()
+        .unwrap()
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| b.status.valid())
+        .map(|(i, b)| {
+            let r = f64::from(b.distance) / 1000.0;
+            let a = d.beam_angle_rad(i);
+            let y = if mirror { -r * a.sin() } else { r * a.sin() };
+            sp * Point2::new(r * a.cos(), y)
+        })
+        .collect()
+}
+
+#[test]
+fn upside_down_mount_mirrors_the_beam_angles() {
+    // A config whose front scanner is mounted head-down, written next to the build's temp files.
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("upside-down");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = std::fs::read_to_string(scenes().join("as1.dockd.toml"))
+        .unwrap()
+        .replacen(
+            "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
+            "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }\nupside_down = true",
+            1,
+        );
+    std::fs::write(dir.join("as1.dockd.toml"), cfg).unwrap();
+    // An asymmetric room: a wall only on the vehicle's left.
+    let text = GOOD.replace(
+        "[vehicle]",
+        "[[object]]\ntype = \"wall\"\npoints = [[-1.5, -4.0], [-1.5, 1.0]]\n[vehicle]",
+    );
+    let s = Scene::parse(&text, "upside", &dir).unwrap();
+    assert!(s.scanners[0].mount.upside_down);
+    let f = synth::render(&s, 1, 1).next().unwrap();
+    let on_wall = |pts: &[Point2<f64>]| pts.iter().filter(|p| (p.x + 1.5).abs() < 0.02).count();
+    // Read with the mirror, the beams land on the wall; read without it, they would not.
+    assert!(on_wall(&world_points(&s, &f, true)) > 200);
+    assert!(on_wall(&world_points(&s, &f, false)) < 20);
+}
