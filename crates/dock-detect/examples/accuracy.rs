@@ -175,6 +175,37 @@ fn main() {
         println!();
     }
 
+    // Tape range bias: a systematic error the fit cannot see.
+    println!("### Tape range bias (sick_safetyscanners #67)\n");
+    println!("Both legs at 1.5 m, 30°; tape reads long by the given amount; {n} scans.\n");
+    println!("| tape bias mm | tape_range_correction_m | detected | x mm | y mm | yaw ° |");
+    println!("|---|---|---|---|---|---|");
+    for (bias, corr) in [(0.0, 0.0), (3.0, 0.0), (6.0, 0.0), (6.0, 0.006)] {
+        let noise = Noise {
+            tape_bias: bias * 1e-3,
+            ..Noise::default()
+        };
+        let det = Detector::new(
+            DetectorParams {
+                tape_range_correction_m: corr,
+                ..DetectorParams::default()
+            },
+            3,
+            vec![paper_station()],
+        )
+        .expect("model");
+        let c = run_cell(&det, 1.5, 30.0, &[0, 1], &noise, n, 150 + bias as u64);
+        let f = |s: (f64, f64), d: usize| format!("{:+.*} ± {:.*}", d, s.0, d, s.1);
+        println!(
+            "| {bias:.0} | {corr} | {:.0} % | {} | {} | {} |",
+            c.rate * 100.0,
+            f(c.single[0], 2),
+            f(c.single[1], 2),
+            f(c.single[2], 3)
+        );
+    }
+    println!();
+
     // Reading the codes: statistic × threshold mode, under device changes and speckle.
     println!("### Code reading: detection rate by statistic and threshold\n");
     println!(

@@ -12,6 +12,7 @@ use std::collections::HashSet;
 use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector3};
 
 use crate::ScanFeatures;
+use crate::code::Threshold;
 use crate::geometry::{Line, direction, pose, procrustes, wrap_angle, yaw_of};
 use crate::marker::{MarkerObservation, face_misfit_tol};
 use crate::model::{Pose, StationModel};
@@ -121,7 +122,8 @@ pub const RAY_MARGIN_M: f64 = 0.01;
 /// taken smaller: at grazing incidence the beam footprint and tape bias dominate.
 pub const MIN_COS_WEIGHT: f64 = 0.25;
 
-/// Adds the points of coded face `fi` of scan `k` (not yet taken) as belonging to marker `m`.
+/// Adds the points of coded face `fi` of scan `k` (not yet taken) as belonging to marker `m`,
+/// tape points moved back along their beam by `tape_range_correction_m`.
 #[allow(clippy::too_many_arguments)] // Private helper with two call sites.
 fn add_face_points(
     p: &DetectorParams,
@@ -139,8 +141,17 @@ fn add_face_points(
             continue;
         }
         let q = &feat.points[i];
+        let on_tape = match feat.threshold {
+            Some(Threshold::Value { value, .. }) => q.reflectivity as f64 > value,
+            Some(Threshold::ReflectorBit) => q.reflector,
+            None => false,
+        };
+        let position = match direction(q.position - feat.scanner) {
+            Some(u) if on_tape => q.position - u.into_inner() * p.tape_range_correction_m,
+            _ => q.position,
+        };
         points.push(Obs {
-            p: q.position,
+            p: position,
             o: feat.scanner,
             sigma_r: p.sigma_at(q.range),
             marker,

@@ -42,6 +42,10 @@ pub struct DetectorParams {
     /// Range bias reflective tape may add (m, sick_safetyscanners #67); thresholds that decide
     /// "is this still one straight face" allow for it so tape/paper edges do not split a face.
     pub tape_bias_m: f64,
+    /// Range the device adds on reflective tape (m): subtracted, along the beam, from every
+    /// tape point used in the station fit. 0 = no correction. Measure it once per device and
+    /// tape (see `docs/markers.md`); the fit cannot see this offset by itself.
+    pub tape_range_correction_m: f64,
     /// Breakpoint detector: the smallest surface-to-beam angle still seen as one surface
     /// (deg, Borges & Aldon's λ). Larger breaks more eagerly.
     pub break_lambda_deg: f64,
@@ -101,6 +105,7 @@ impl Default for DetectorParams {
             noise_sigma_m: 0.0025,
             noise_sigma_per_m: 0.0005,
             tape_bias_m: 0.006,
+            tape_range_correction_m: 0.0,
             break_lambda_deg: 10.0,
             break_sigma_k: 3.0,
             max_gap_beams: 4,

@@ -24,6 +24,10 @@ pub const MAX_MARKERS_PER_STATION: usize = 16;
 /// Most faces per marker: a leg box has four sides.
 pub const MAX_FACES_PER_MARKER: usize = 8;
 
+/// Largest tape range correction (m): reported tape biases are a few millimetres; 5 cm is
+/// surely a typo and would move every tape point off its face.
+pub const MAX_TAPE_CORRECTION_M: f64 = 0.05;
+
 /// Two faces meet at a corner when their ends are closer than this (m) in the model.
 pub const CORNER_EPS_M: f64 = 1e-3;
 
@@ -198,6 +202,15 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
                 why: "must be a finite number, 0 or more",
             });
         }
+    }
+    if !(p.tape_range_correction_m.is_finite()
+        && p.tape_range_correction_m.abs() <= MAX_TAPE_CORRECTION_M)
+    {
+        return Err(ModelError::Param {
+            name: "tape_range_correction_m",
+            value: p.tape_range_correction_m,
+            why: "must be a finite number within ±0.05 m",
+        });
     }
     if p.min_range_m >= p.max_range_m {
         return Err(ModelError::Param {

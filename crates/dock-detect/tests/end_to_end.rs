@@ -184,7 +184,7 @@ fn both_legs_at_two_metres_45_degrees_is_unbiased_with_predicted_spread() {
 #[test]
 fn far_station_turned_60_degrees_fit_does_not_oscillate() {
     let truth = station_at(Point2::origin(), 4.0, 0.0, 60f64.to_radians());
-    // 94 % detection there (docs/accuracy.md): the side faces are near their reading limit.
+    // The side faces are near their reading limit there: allow some missed scans.
     monte_carlo_rate(
         &truth,
         &[0, 1],
@@ -368,6 +368,39 @@ fn tape_range_bias_does_not_split_a_coded_face() {
         );
         assert_eq!(det.fit(&[&f]).len(), 1, "range {range}: {:?}", f.counts);
     }
+}
+
+#[test]
+fn tape_range_correction_removes_the_tape_bias() {
+    // Tape reads 6 mm long: uncorrected the station moves by millimetres; with the measured
+    // correction it is back within the noise.
+    let truth = station_at(Point2::origin(), 1.5, 0.0, 30f64.to_radians());
+    let edges = scene(&truth, &[0, 1]);
+    let sensor = Sensor::microscan3(Mount::default());
+    let noise = Noise {
+        tape_bias: 0.006,
+        ..Noise::default()
+    };
+    let params = DetectorParams {
+        tape_range_correction_m: 0.006,
+        ..DetectorParams::default()
+    };
+    let corrected = Detector::new(params, 3, vec![paper_station()]).unwrap();
+    let plain = detector();
+    let (mut e_plain, mut e_corr) = (0.0, 0.0);
+    for seed in 0..10 {
+        let scan = render(&edges, &sensor, &noise, &mut rng(200 + seed));
+        let fc = corrected.fit(&[&corrected.scan_features(&sensor.mount, &scan)]);
+        let fp = plain.fit(&[&plain.scan_features(&sensor.mount, &scan)]);
+        assert_within(&fc[0], &truth, K_SINGLE);
+        e_corr += (fc[0].pose.translation.vector - truth.translation.vector).norm() / 10.0;
+        e_plain += (fp[0].pose.translation.vector - truth.translation.vector).norm() / 10.0;
+    }
+    assert!(
+        e_plain > 0.003,
+        "the bias should show uncorrected: {e_plain}"
+    );
+    assert!(e_corr < e_plain / 4.0, "corrected {e_corr} vs {e_plain}");
 }
 
 #[test]
