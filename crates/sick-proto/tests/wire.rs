@@ -389,3 +389,13 @@ fn block_sizes_that_do_not_fit_name_the_block() {
         }
     );
 }
+
+#[test]
+fn beam_index_near_usize_max_is_none_not_an_overflow() {
+    let bytes = common::instance(3, 1, Layout::Contiguous, false).encode();
+    let m = Instance::parse(&bytes).unwrap().measurement().unwrap();
+    assert_eq!(m.get(usize::MAX / 4), None);
+    assert_eq!(m.get(usize::MAX), None);
+    assert_eq!(m.get(3), None);
+    assert!(m.get(2).is_some());
+}

@@ -126,7 +126,7 @@ impl<'a> Measurement<'a> {
     /// Beam `i`, or `None` past the end.
     pub fn get(&self, i: usize) -> Option<BeamRecord> {
         let at = i.checked_mul(BEAM_LEN)?;
-        let rec = self.beams.get(at..at + BEAM_LEN)?;
+        let rec = self.beams.get(at..at.checked_add(BEAM_LEN)?)?;
         Some(BeamRecord {
             distance: le16(rec, 0),
             reflectivity: rec[2],
