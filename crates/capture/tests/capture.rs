@@ -209,3 +209,31 @@ fn pcapng_with_nanosecond_resolution_and_cooked_link_reads() {
     assert_eq!(v[1].timestamp, Duration::from_nanos(2_000_000_123));
     assert_eq!(v[1].payload, b"one");
 }
+
+mod never_panic {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn arbitrary_frames_never_panic(frame in prop::collection::vec(any::<u8>(), 0..120), link in 0u32..300) {
+            let _ = decode_frame(LinkType::from_linktype(link), &frame);
+            let _ = decode_frame(LinkType::Ethernet, &frame);
+        }
+
+        #[test]
+        fn arbitrary_files_never_panic(mut bytes in prop::collection::vec(any::<u8>(), 0..300), magic in 0usize..3) {
+            let m: [&[u8]; 3] = [&[0xD4, 0xC3, 0xB2, 0xA1], &[0x0A, 0x0D, 0x0D, 0x0A], &[]];
+            if bytes.len() >= 4 {
+                bytes[..m[magic].len()].copy_from_slice(m[magic]);
+            }
+            if let Ok(r) = CaptureReader::new(Cursor::new(bytes)) {
+                for item in r.take(100) {
+                    let _ = item;
+                }
+            }
+        }
+    }
+}
