@@ -59,6 +59,43 @@ pub const AMBIGUITY_TOLERANCE_M: f64 = 0.02;
 /// The filter window used when a station gives none: the paper's moving average of five.
 pub const DEFAULT_FILTER_WINDOW: usize = 5;
 
+/// The defaults of optional keys (see `docs/configuration.md` for why each value).
+pub mod defaults {
+    use std::net::SocketAddr;
+
+    /// `api.listen`: loopback, so the API is not on the network unless asked for.
+    pub const API_LISTEN: SocketAddr = SocketAddr::V4(std::net::SocketAddrV4::new(
+        std::net::Ipv4Addr::LOCALHOST,
+        7070,
+    ));
+    /// `api.max_clients`: a fleet manager, a few tools and a watcher, with room to spare.
+    pub const MAX_CLIENTS: u64 = 64;
+    /// `api.max_line_bytes`: requests are a few hundred bytes.
+    pub const MAX_LINE_BYTES: u64 = 65_536;
+    /// `api.subscriber_queue`: about 8 s of scan notifications at 33 Hz.
+    pub const SUBSCRIBER_QUEUE: u64 = 256;
+    /// `api.max_verify_scans`: 30 s of detections at 33 Hz.
+    pub const MAX_VERIFY_SCANS: u64 = 1000;
+    /// `api.max_verify_timeout_ms`: a minute; longer belongs to a script, not one request.
+    pub const MAX_VERIFY_TIMEOUT_MS: u64 = 60_000;
+    /// `daemon.fusion_window_ms`: two 30 ms scan periods, so unsynchronised scanners fuse.
+    pub const FUSION_WINDOW_MS: u64 = 60;
+    /// `daemon.reassembly_timeout_ms`: three scan periods; a scan's datagrams come within one.
+    pub const REASSEMBLY_TIMEOUT_MS: u64 = 100;
+    /// `scanner.cola2.channel`: the first (on microScan3 the only) data-output channel.
+    pub const CHANNEL: u64 = 0;
+    /// `scanner.cola2.every_nth`: every scan.
+    pub const EVERY_NTH: u64 = 1;
+    /// `scanner.cola2.silence_timeout_ms`: about 33 missed scans.
+    pub const SILENCE_TIMEOUT_MS: u64 = 1000;
+    /// `scanner.cola2.request_timeout_ms`: a CoLa2 reply takes milliseconds on a healthy link.
+    pub const REQUEST_TIMEOUT_MS: u64 = 1000;
+    /// `scanner.cola2.backoff_initial_ms`: retry soon after a first failure.
+    pub const BACKOFF_INITIAL_MS: u64 = 250;
+    /// `scanner.cola2.backoff_max_ms`: a scanner back from a restart is armed within 10 s.
+    pub const BACKOFF_MAX_MS: u64 = 10_000;
+}
+
 /// A validated configuration.
 #[derive(Clone, Debug)]
 pub struct Config {

@@ -35,7 +35,7 @@ pub(crate) struct RawStationsOnly {
     pub detector: Option<RawDetector>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawApi {
     pub listen: Option<SocketAddr>,

@@ -21,7 +21,7 @@ use crate::{
     AMBIGUITY_TOLERANCE_M, ApiConfig, CORNER_TOLERANCE_M, Cola2Config, Config,
     DEFAULT_FILTER_WINDOW, DaemonConfig, MAX_BITS, MAX_FACES_PER_MARKER, MAX_FILTER_WINDOW,
     MAX_MARKERS_PER_STATION, MAX_SCANNERS, MAX_STATIONS, MIN_CORNER_TURN_DEG, MIN_FACE_LENGTH_M,
-    ScannerConfig, StationSet, locate,
+    ScannerConfig, StationSet, defaults, locate,
 };
 
 type Result<T> = std::result::Result<T, ConfigError>;
@@ -319,54 +319,42 @@ impl Places {
 }
 
 fn api(ctx: &Ctx<'_>, raw: Option<&RawApi>) -> Result<ApiConfig> {
-    let default_listen = SocketAddr::from(([127, 0, 0, 1], 7070));
-    let Some(raw) = raw else {
-        return api(
-            ctx,
-            Some(&RawApi {
-                listen: Some(default_listen),
-                max_clients: None,
-                max_line_bytes: None,
-                subscriber_queue: None,
-                max_verify_scans: None,
-                max_verify_timeout_ms: None,
-            }),
-        );
-    };
+    let empty = RawApi::default();
+    let raw = raw.unwrap_or(&empty);
     Ok(ApiConfig {
-        listen: raw.listen.unwrap_or(default_listen),
+        listen: raw.listen.unwrap_or(defaults::API_LISTEN),
         max_clients: ctx.int(
             &raw.max_clients,
             "api.max_clients",
-            64,
+            defaults::MAX_CLIENTS,
             (1, 100_000),
             "1 to 100000",
         )? as usize,
         max_line_bytes: ctx.int(
             &raw.max_line_bytes,
             "api.max_line_bytes",
-            65_536,
+            defaults::MAX_LINE_BYTES,
             (256, 16 << 20),
             "256 to 16777216 bytes",
         )? as usize,
         subscriber_queue: ctx.int(
             &raw.subscriber_queue,
             "api.subscriber_queue",
-            256,
+            defaults::SUBSCRIBER_QUEUE,
             (1, 1_000_000),
             "1 to 1000000",
         )? as usize,
         max_verify_scans: ctx.int(
             &raw.max_verify_scans,
             "api.max_verify_scans",
-            1000,
+            defaults::MAX_VERIFY_SCANS,
             (1, 1_000_000),
             "1 to 1000000",
         )? as usize,
         max_verify_timeout: ctx.millis(
             &raw.max_verify_timeout_ms,
             "api.max_verify_timeout_ms",
-            60_000,
+            defaults::MAX_VERIFY_TIMEOUT_MS,
             (1, 3_600_000),
             "1 to 3600000 ms",
         )?,
@@ -382,14 +370,14 @@ fn daemon(ctx: &Ctx<'_>, raw: Option<&RawDaemon>) -> Result<DaemonConfig> {
         fusion_window: ctx.millis(
             fusion,
             "daemon.fusion_window_ms",
-            60,
+            defaults::FUSION_WINDOW_MS,
             (0, 10_000),
             "0 to 10000 ms",
         )?,
         reassembly_timeout: ctx.millis(
             reassembly,
             "daemon.reassembly_timeout_ms",
-            100,
+            defaults::REASSEMBLY_TIMEOUT_MS,
             (1, 10_000),
             "1 to 10000 ms",
         )?,
@@ -508,11 +496,17 @@ fn cola2(ctx: &Ctx<'_>, raw: &Spanned<RawCola2>, key: &str) -> Result<Cola2Confi
             )),
         ));
     }
-    let channel = ctx.int(&c.channel, &format!("{key}.channel"), 0, (0, 3), "0 to 3")? as u8;
+    let channel = ctx.int(
+        &c.channel,
+        &format!("{key}.channel"),
+        defaults::CHANNEL,
+        (0, 3),
+        "0 to 3",
+    )? as u8;
     let every_nth = ctx.int(
         &c.every_nth,
         &format!("{key}.every_nth"),
-        1,
+        defaults::EVERY_NTH,
         (1, u64::from(u16::MAX)),
         "1 to 65535",
     )? as u16;
@@ -564,8 +558,16 @@ fn cola2(ctx: &Ctx<'_>, raw: &Spanned<RawCola2>, key: &str) -> Result<Cola2Confi
             "1 to 3600000 ms",
         )
     };
-    let backoff_initial = ms(&c.backoff_initial_ms, "backoff_initial_ms", 250)?;
-    let backoff_max = ms(&c.backoff_max_ms, "backoff_max_ms", 10_000)?;
+    let backoff_initial = ms(
+        &c.backoff_initial_ms,
+        "backoff_initial_ms",
+        defaults::BACKOFF_INITIAL_MS,
+    )?;
+    let backoff_max = ms(
+        &c.backoff_max_ms,
+        "backoff_max_ms",
+        defaults::BACKOFF_MAX_MS,
+    )?;
     if backoff_initial > backoff_max {
         return Err(ctx.err(
             c.backoff_max_ms
@@ -586,8 +588,16 @@ fn cola2(ctx: &Ctx<'_>, raw: &Spanned<RawCola2>, key: &str) -> Result<Cola2Confi
         channel,
         every_nth,
         angle_range,
-        silence_timeout: ms(&c.silence_timeout_ms, "silence_timeout_ms", 1000)?,
-        request_timeout: ms(&c.request_timeout_ms, "request_timeout_ms", 1000)?,
+        silence_timeout: ms(
+            &c.silence_timeout_ms,
+            "silence_timeout_ms",
+            defaults::SILENCE_TIMEOUT_MS,
+        )?,
+        request_timeout: ms(
+            &c.request_timeout_ms,
+            "request_timeout_ms",
+            defaults::REQUEST_TIMEOUT_MS,
+        )?,
         backoff_initial,
         backoff_max,
     })
