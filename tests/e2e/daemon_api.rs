@@ -124,3 +124,44 @@ async fn verify_returns_mean_and_spread_of_fresh_detections() {
     let took = d.stop().await;
     assert!(took < Duration::from_secs(1), "stop took {took:?}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn teach_returns_the_dock_entry_of_the_current_pose() {
+    let (sc, fr) = both_legs();
+    let d = start(&loopback(&sc.config_text)).await;
+    let scans = cycled(fr, 16, 4000);
+    let udp = d.udp.clone();
+    let sender = tokio::spawn(async move { send_scans(&udp, &scans, PACE).await });
+    let mut c = Client::connect(d.api).await;
+    let r = c
+        .result(
+            "teach",
+            json!({"station":"AS1","scans":10,"timeout_ms":5000}),
+        )
+        .await;
+    sender.await.unwrap();
+    // base_link in station coordinates is the inverse of the true station pose P.
+    let p = &fr[0].truth.stations[0].pose;
+    let (s, c_) = p.yaw.sin_cos();
+    let want = (
+        -(c_ * p.x + s * p.y),
+        -(-s * p.x + c_ * p.y),
+        (-p.yaw).to_degrees(),
+    );
+    let (pos_tol, yaw_tol) = tolerances(sc);
+    let got = (
+        num(&r, &["dock", "x"]),
+        num(&r, &["dock", "y"]),
+        num(&r, &["dock", "yaw_deg"]),
+    );
+    assert!((got.0 - want.0).abs() < pos_tol, "{r} vs {want:?}");
+    assert!((got.1 - want.1).abs() < pos_tol, "{r} vs {want:?}");
+    assert!(
+        (got.2 - want.2).abs() < yaw_tol.to_degrees(),
+        "{r} vs {want:?}"
+    );
+    assert_eq!(r["count"], json!(10));
+    let line = r["toml"].as_str().unwrap();
+    assert!(line.starts_with("dock = { x = "), "{line}");
+    d.stop().await;
+}

@@ -33,5 +33,9 @@ pub const STATUS_PERIOD: Duration = Duration::from_secs(1);
 /// often), so that a flood of bad datagrams cannot flood the journal.
 pub const LOG_REPEAT_PERIOD: Duration = Duration::from_secs(10);
 
+/// Scans older than this before the latest do not count towards the scan rate, so that a
+/// scanner that paused and resumed shows its current rate.
+pub const RATE_HORIZON: Duration = Duration::from_secs(2);
+
 /// Scan arrival times kept per scanner for the scan rate in `status`.
 pub const RATE_WINDOW: usize = 33;

@@ -159,22 +159,26 @@ impl ScannerState {
             .map(|t| now.saturating_duration_since(*t))
     }
 
-    /// Scans per second over the recent window; 0 when the scanner is silent.
+    /// Scans per second over the recent window (at most [`limits::RATE_WINDOW`] scans, none
+    /// older than [`limits::RATE_HORIZON`] before the last); 0 when the scanner is silent.
     pub fn scan_rate(&self, now: Instant) -> f64 {
         let q = lock(&self.recent_scans);
-        match (q.front(), q.back()) {
-            (Some(first), Some(last)) if q.len() >= 2 => {
-                if now.saturating_duration_since(*last) > self.silence {
-                    return 0.0;
-                }
-                let span = last.saturating_duration_since(*first).as_secs_f64();
-                if span > 0.0 {
-                    (q.len() - 1) as f64 / span
-                } else {
-                    0.0
-                }
-            }
-            _ => 0.0,
+        let Some(last) = q.back().copied() else {
+            return 0.0;
+        };
+        if now.saturating_duration_since(last) > self.silence {
+            return 0.0;
+        }
+        let recent: Vec<Instant> = q
+            .iter()
+            .copied()
+            .filter(|t| last.saturating_duration_since(*t) <= limits::RATE_HORIZON)
+            .collect();
+        let span = last.saturating_duration_since(recent[0]).as_secs_f64();
+        if recent.len() >= 2 && span > 0.0 {
+            (recent.len() - 1) as f64 / span
+        } else {
+            0.0
         }
     }
 }

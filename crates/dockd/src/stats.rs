@@ -30,6 +30,14 @@ pub fn circular_mean_std(angles: &[f64]) -> (f64, f64) {
     (mean, std)
 }
 
+/// Rounds `v` to a multiple of `quantum` (the API writes lengths to the micrometre and angles
+/// to the microradian, like detect lines; see `crate::json`).
+pub fn round_to(v: f64, quantum: f64) -> f64 {
+    let r = (v / quantum).round() * quantum;
+    // Avoid "-0.0" in JSON.
+    if r == 0.0 { 0.0 } else { r }
+}
+
 /// Wraps an angle to (-pi, pi].
 pub fn wrap(a: f64) -> f64 {
     use std::f64::consts::{PI, TAU};

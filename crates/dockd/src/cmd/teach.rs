@@ -12,9 +12,13 @@ use tokio::time::Instant;
 
 use super::verify::{check, collect};
 use super::{millis, unknown_station};
+use crate::json::LENGTH_QUANTUM_M;
 use crate::rpc::RpcError;
 use crate::state::Shared;
-use crate::stats::{circular_mean_std, mean_std};
+use crate::stats::{circular_mean_std, mean_std, round_to};
+
+/// Degrees are written to this (a microradian is 0.00006 degrees).
+const DEGREE_QUANTUM: f64 = 1e-4;
 
 /// Default number of detections to average: more than `verify`, since the result is kept.
 pub const DEFAULT_SCANS: u32 = 30;
@@ -93,9 +97,9 @@ pub async fn execute(p: Params, shared: &Shared) -> Result<Teach, RpcError> {
     let (y, sy) = mean_std(&inv.iter().map(|v| v.1).collect::<Vec<_>>());
     let (yaw, syaw) = circular_mean_std(&inv.iter().map(|v| v.2).collect::<Vec<_>>());
     let dock = DockEntry {
-        x,
-        y,
-        yaw_deg: yaw.to_degrees(),
+        x: round_to(x, LENGTH_QUANTUM_M),
+        y: round_to(y, LENGTH_QUANTUM_M),
+        yaw_deg: round_to(yaw.to_degrees(), DEGREE_QUANTUM),
     };
     let markers: BTreeSet<&str> = samples
         .iter()
@@ -107,9 +111,9 @@ pub async fn execute(p: Params, shared: &Shared) -> Result<Teach, RpcError> {
         count: p.scans,
         dock,
         std: DockEntry {
-            x: sx,
-            y: sy,
-            yaw_deg: syaw.to_degrees(),
+            x: round_to(sx, LENGTH_QUANTUM_M),
+            y: round_to(sy, LENGTH_QUANTUM_M),
+            yaw_deg: round_to(syaw.to_degrees(), DEGREE_QUANTUM),
         },
         markers: markers.into_iter().map(String::from).collect(),
         elapsed_ms: millis(started.elapsed()),

@@ -12,9 +12,10 @@ use tokio::sync::broadcast::error::RecvError;
 use tokio::time::Instant;
 
 use super::{millis, unknown_station};
+use crate::json::{ANGLE_QUANTUM_RAD, LENGTH_QUANTUM_M};
 use crate::rpc::{RpcError, code};
 use crate::state::{Shared, StationSample};
-use crate::stats::{circular_mean_std, mean_std};
+use crate::stats::{circular_mean_std, mean_std, round_to};
 
 /// Default number of detections to wait for.
 pub const DEFAULT_SCANS: u32 = 10;
@@ -51,6 +52,17 @@ pub struct Correction {
     pub dy: f64,
     /// Radians.
     pub dyaw: f64,
+}
+
+impl Correction {
+    /// Rounded like the detect lines: micrometres and microradians.
+    pub fn rounded(dx: f64, dy: f64, dyaw: f64) -> Self {
+        Correction {
+            dx: round_to(dx, LENGTH_QUANTUM_M),
+            dy: round_to(dy, LENGTH_QUANTUM_M),
+            dyaw: round_to(dyaw, ANGLE_QUANTUM_RAD),
+        }
+    }
 }
 
 /// The `verify` result.
@@ -176,16 +188,8 @@ pub async fn execute(p: Params, shared: &Shared) -> Result<Verify, RpcError> {
     Ok(Verify {
         station: p.station,
         count: p.scans,
-        mean: Correction {
-            dx: mdx,
-            dy: mdy,
-            dyaw: myaw,
-        },
-        std: Correction {
-            dx: sdx,
-            dy: sdy,
-            dyaw: syaw,
-        },
+        mean: Correction::rounded(mdx, mdy, myaw),
+        std: Correction::rounded(sdx, sdy, syaw),
         markers: markers.into_iter().map(String::from).collect(),
         scanners: scanners.into_iter().map(String::from).collect(),
         elapsed_ms: millis(started.elapsed()),
