@@ -118,7 +118,7 @@ fn main() {
     let n: usize = std::env::args()
         .nth(1)
         .and_then(|a| a.parse().ok())
-        .unwrap_or(100);
+        .unwrap_or(500);
     let det = Detector::new(DetectorParams::default(), 3, vec![paper_station()]).expect("model");
     let noise = Noise::default();
     println!(

@@ -114,7 +114,10 @@ pub fn segment(
                 prefix.build(points, start, k);
                 iepf(p, points, start, k - 1, &mut pieces);
                 merge(p, points, &prefix, &mut pieces);
-                refine_boundaries(points, &prefix, &mut pieces);
+                if peel_ends(p, points, &prefix, &mut pieces) {
+                    merge(p, points, &prefix, &mut pieces);
+                }
+                refine_boundaries(p, points, &prefix, &mut pieces);
                 for &(s, e) in &pieces {
                     if e + 1 - s < p.min_segment_points {
                         counts.short += 1;
@@ -263,28 +266,88 @@ fn merge(p: &DetectorParams, pts: &[ScanPoint], prefix: &Prefix, pieces: &mut Ve
     }
 }
 
-/// Most points moved across one boundary: IEPF misplaces at most the few points within the
-/// split threshold of the corner (1–3 beams); a cap keeps a pathological scan linear.
-const MAX_BOUNDARY_MOVES: usize = 8;
+/// Splits off the end points of each piece that lie off its TLS line: a few beams on a
+/// grazing surface next to a face (a leg's plain side) can end up in a piece of the face, and
+/// keep that piece from merging with the rest of the face. Returns whether anything moved.
+fn peel_ends(
+    p: &DetectorParams,
+    pts: &[ScanPoint],
+    prefix: &Prefix,
+    pieces: &mut Vec<(usize, usize)>,
+) -> bool {
+    let mut out = Vec::with_capacity(pieces.len() + 2);
+    let mut moved = false;
+    for &(s0, e0) in pieces.iter() {
+        let (mut s, mut e) = (s0, e0);
+        for _ in 0..MAX_BOUNDARY_MOVES {
+            if e < s + p.min_segment_points {
+                break;
+            }
+            // Each end against the line of the rest (leave-one-out): an outlying end point
+            // pulls a short piece's own line toward itself and would hide.
+            let off = |k: usize, s: usize, e: usize| {
+                prefix.line(s, e).is_some_and(|(l, _)| {
+                    l.signed_distance(&pts[k].position).abs() > split_threshold(p, pts[k].range)
+                })
+            };
+            if off(s, s + 1, e) {
+                s += 1;
+            } else if off(e, s, e - 1) {
+                e -= 1;
+            } else {
+                break;
+            }
+        }
+        if s > s0 {
+            out.push((s0, s - 1));
+            moved = true;
+        }
+        out.push((s, e));
+        if e < e0 {
+            out.push((e + 1, e0));
+            moved = true;
+        }
+    }
+    *pieces = out;
+    moved
+}
+
+/// A longer piece takes a neighbour's end point lying within this many σ(range) of its line.
+const GROW_SIGMA_K: f64 = 3.0;
+
+/// Most points moved across one boundary: IEPF misplaces the points within the split
+/// threshold of a corner — a few beams, up to about 20 next to a grazing face; the cap keeps
+/// a pathological scan linear.
+const MAX_BOUNDARY_MOVES: usize = 32;
 
 /// Moves the points next to each boundary between neighbouring pieces to the piece whose TLS
 /// line they are closer to: IEPF splits at the point farthest from the chord, which may sit a
 /// beam or two beside the true corner.
-fn refine_boundaries(pts: &[ScanPoint], prefix: &Prefix, pieces: &mut [(usize, usize)]) {
+fn refine_boundaries(
+    p: &DetectorParams,
+    pts: &[ScanPoint],
+    prefix: &Prefix,
+    pieces: &mut [(usize, usize)],
+) {
     for i in 0..pieces.len().saturating_sub(1) {
-        let (Some((la, _)), Some((lb, _))) = (
-            prefix.line(pieces[i].0, pieces[i].1),
-            prefix.line(pieces[i + 1].0, pieces[i + 1].1),
-        ) else {
-            continue;
-        };
-        let d = |l: &Line, k: usize| l.signed_distance(&pts[k].position).abs();
         for _ in 0..MAX_BOUNDARY_MOVES {
             let (a, b) = (pieces[i], pieces[i + 1]);
-            if a.1 > a.0 + 2 && d(&lb, a.1) < d(&la, a.1) {
+            // Lines refitted after every move (O(1) from the prefix sums).
+            let (Some((la, _)), Some((lb, _))) = (prefix.line(a.0, a.1), prefix.line(b.0, b.1))
+            else {
+                break;
+            };
+            let d = |l: &Line, k: usize| l.signed_distance(&pts[k].position).abs();
+            // The longer piece's line is the better estimate: it also takes the neighbour's
+            // points that lie on it within the noise, even when the shorter piece's (possibly
+            // contaminated) line passes near them too.
+            let (na, nb) = (a.1 - a.0, b.1 - b.0);
+            let on = |l: &Line, k: usize| d(l, k) <= GROW_SIGMA_K * p.sigma_at(pts[k].range);
+            if a.1 > a.0 + 2 && (d(&lb, a.1) < d(&la, a.1) || (nb > 2 * na && on(&lb, a.1))) {
                 pieces[i].1 -= 1;
                 pieces[i + 1].0 -= 1;
-            } else if b.1 > b.0 + 2 && d(&la, b.0) < d(&lb, b.0) {
+            } else if b.1 > b.0 + 2 && (d(&la, b.0) < d(&lb, b.0) || (na > 2 * nb && on(&la, b.0)))
+            {
                 pieces[i].1 += 1;
                 pieces[i + 1].0 += 1;
             } else {
@@ -386,6 +449,23 @@ mod tests {
         assert_eq!(out.len(), 2);
         assert_eq!(out[0].points, 0..50);
         assert!((out[0].length - 49.0 * 0.005).abs() < 1e-9);
+    }
+
+    /// Regression: a grazing beam at a face's end pulled a short IEPF piece's line off the
+    /// face, the piece could not merge back, and the face came out 3 cm short.
+    #[test]
+    fn an_outlying_end_point_does_not_keep_a_face_cut() {
+        let mut pts = vec![pt(0, 1.0 - 0.022, -0.002)];
+        // A face at x = 1 with ±2.5 mm alternating noise, 1.75 mm spacing.
+        pts.extend((1..121).map(|i| {
+            let noise = if i % 2 == 0 { 0.0025 } else { -0.0025 };
+            pt(i, 1.0 + noise, i as f64 * 0.00175)
+        }));
+        let mut out = Vec::new();
+        segment(&DetectorParams::default(), &pts, 0.00175, &mut out);
+        let longest = out.iter().map(|s| s.length).fold(0.0, f64::max);
+        // Within a few beams of the full face (the outlier and its neighbours may go).
+        assert!((longest - 119.0 * 0.00175).abs() < 4.0 * 0.00175, "{out:?}");
     }
 
     #[test]
