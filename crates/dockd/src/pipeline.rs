@@ -186,6 +186,35 @@ impl Pipeline {
         })
     }
 
+    /// A pipeline for a reloaded configuration that keeps what is still valid: the filter
+    /// window and latest fit of every station whose model is unchanged, and the latest features
+    /// of every scanner whose configuration is unchanged (same name, mount, addresses), when the
+    /// detector tuning is unchanged too. A station whose `dock` or markers changed starts afresh,
+    /// so a `teach`-then-reload never averages old and new docking poses.
+    pub fn reload(self, config: &Config) -> Result<Pipeline, PipelineError> {
+        let mut next = Pipeline::new(config)?;
+        if self.detector.params() != next.detector.params()
+            || self.detector.bits() != next.detector.bits()
+        {
+            return Ok(next);
+        }
+        let old_stations = self.detector.stations();
+        for (i, model) in next.detector.stations().iter().enumerate() {
+            if let Some(j) = old_stations.iter().position(|o| o == model) {
+                next.filters[i] = self.filters[j].clone();
+                next.stations[i] = self.stations[j].clone();
+            }
+        }
+        for slot in &mut next.scanners {
+            if let Some(old) = self.scanners.iter().find(|o| o.config == slot.config) {
+                slot.latest = old.latest.clone();
+                slot.markers = old.markers.clone();
+                slot.counters = old.counters;
+            }
+        }
+        Ok(next)
+    }
+
     /// The detector (station models and tuning).
     pub fn detector(&self) -> &Detector {
         &self.detector

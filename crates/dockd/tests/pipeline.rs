@@ -428,3 +428,37 @@ fn the_fusion_window_is_inclusive_and_symmetric_in_time() {
     let older = run(&mut p, &cfg, 1, &truth, 1, 1000);
     assert_eq!(scanners_of(&older), ["rear", "front"]);
 }
+
+#[test]
+fn reload_keeps_unchanged_stations_and_restarts_changed_ones() {
+    let cfg = config("dockd.toml");
+    let mut p = Pipeline::new(&cfg).unwrap();
+    let near = pose(1.20, 0.0, -FRAC_PI_2);
+    let far = pose(1.30, 0.0, -FRAC_PI_2);
+    run(&mut p, &cfg, 0, &near, 1, 0);
+
+    // The same configuration: the filter window carries over.
+    let mut p = p.reload(&cfg).unwrap();
+    assert_eq!(p.latest_stations().count(), 1);
+    let s = run(&mut p, &cfg, 0, &far, 2, 30).stations.remove(0);
+    assert_ne!(
+        s.dock, s.dock_filtered,
+        "the window still holds the first detection"
+    );
+
+    // A taught (changed) dock: that station starts afresh.
+    let mut taught = cfg.clone();
+    taught.stations[0].dock = pose(0.0, -0.60, FRAC_PI_2);
+    let mut p = p.reload(&taught).unwrap();
+    assert_eq!(p.latest_stations().count(), 0);
+    let s = run(&mut p, &taught, 0, &far, 3, 60).stations.remove(0);
+    assert_eq!(
+        s.dock, s.dock_filtered,
+        "a changed station's window starts empty"
+    );
+    assert_eq!(
+        p.counters(0).unwrap().scans,
+        3,
+        "the unchanged scanner keeps its counters"
+    );
+}
