@@ -190,13 +190,15 @@ impl Pipeline {
     /// window and latest fit of every station whose model is unchanged, and the latest features
     /// of every scanner whose configuration is unchanged (same name, mount, addresses), when the
     /// detector tuning is unchanged too. A station whose `dock` or markers changed starts afresh,
-    /// so a `teach`-then-reload never averages old and new docking poses.
-    pub fn reload(self, config: &Config) -> Result<Pipeline, PipelineError> {
+    /// so a `teach`-then-reload never averages old and new docking poses. On error (the detector
+    /// refuses the new configuration) nothing changes.
+    pub fn reload(&mut self, config: &Config) -> Result<(), PipelineError> {
         let mut next = Pipeline::new(config)?;
         if self.detector.params() != next.detector.params()
             || self.detector.bits() != next.detector.bits()
         {
-            return Ok(next);
+            *self = next;
+            return Ok(());
         }
         let old_stations = self.detector.stations();
         for (i, model) in next.detector.stations().iter().enumerate() {
@@ -212,7 +214,8 @@ impl Pipeline {
                 slot.counters = old.counters;
             }
         }
-        Ok(next)
+        *self = next;
+        Ok(())
     }
 
     /// The detector (station models and tuning).

@@ -438,7 +438,7 @@ fn reload_keeps_unchanged_stations_and_restarts_changed_ones() {
     run(&mut p, &cfg, 0, &near, 1, 0);
 
     // The same configuration: the filter window carries over.
-    let mut p = p.reload(&cfg).unwrap();
+    p.reload(&cfg).unwrap();
     assert_eq!(p.latest_stations().count(), 1);
     let s = run(&mut p, &cfg, 0, &far, 2, 30).stations.remove(0);
     assert_ne!(
@@ -449,7 +449,7 @@ fn reload_keeps_unchanged_stations_and_restarts_changed_ones() {
     // A taught (changed) dock: that station starts afresh.
     let mut taught = cfg.clone();
     taught.stations[0].dock = pose(0.0, -0.60, FRAC_PI_2);
-    let mut p = p.reload(&taught).unwrap();
+    p.reload(&taught).unwrap();
     assert_eq!(p.latest_stations().count(), 0);
     let s = run(&mut p, &taught, 0, &far, 3, 60).stations.remove(0);
     assert_eq!(
