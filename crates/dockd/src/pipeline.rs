@@ -307,6 +307,7 @@ impl Pipeline {
             .filter_map(|&i| self.scanners[i].latest.as_ref().map(|(f, _)| f))
             .collect();
         let fits = self.detector.fit(&refs);
+        // Cannot be out of bounds: `used[0]` is this scanner, whose features were stored above.
         let own = refs[0];
 
         let header = instance.header();
