@@ -39,7 +39,13 @@ fn start_daemon() -> (Child, SocketAddr, SocketAddr) {
             }
         })
         .collect::<Vec<_>>()
-        .join("\n");
+        .join("\n")
+        // Room for the 100 subscribers (and the first run's one) above the default cap of 64.
+        .replacen("[api]\n", "[api]\nmax_clients = 256\n", 1);
+    assert!(
+        text.contains("max_clients = 256"),
+        "the fixture has an [api] table"
+    );
     let path = std::env::temp_dir().join(format!("dockd-bench-{}.toml", std::process::id()));
     std::fs::write(&path, text).unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_dockd"))
