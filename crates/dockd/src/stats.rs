@@ -33,7 +33,10 @@ pub fn circular_mean_std(angles: &[f64]) -> (f64, f64) {
 /// Rounds `v` to a multiple of `quantum` (the API writes lengths to the micrometre and angles
 /// to the microradian, like detect lines; see `crate::json`).
 pub fn round_to(v: f64, quantum: f64) -> f64 {
-    let r = (v / quantum).round() * quantum;
+    // Divide by the exact power of ten (not multiply by the inexact quantum), so that the
+    // result is the double nearest the decimal and prints short.
+    let scale = (1.0 / quantum).round();
+    let r = (v * scale).round() / scale;
     // Avoid "-0.0" in JSON.
     if r == 0.0 { 0.0 } else { r }
 }
@@ -63,6 +66,13 @@ mod tests {
         let (m, s) = circular_mean_std(&[PI - 0.01, -PI + 0.01]);
         assert!((m.abs() - PI).abs() < 1e-9, "{m}");
         assert!((s - 0.02f64 / 2f64.sqrt()).abs() < 1e-9, "{s}");
+    }
+
+    #[test]
+    fn rounded_values_print_short() {
+        assert_eq!(round_to(1.502_735_999_9, 1e-6).to_string(), "1.502736");
+        assert_eq!(round_to(91.993_800_000_01, 1e-4).to_string(), "91.9938");
+        assert_eq!(round_to(-0.000_000_1, 1e-6).to_string(), "0");
     }
 
     #[test]
