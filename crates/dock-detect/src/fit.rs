@@ -7,8 +7,6 @@
 //! `outlier_sigma_k`·σ and runs again. A fit whose normal matrix is (near) singular — faces
 //! along one direction only, which leave a translation free — is rejected as degenerate.
 
-use std::collections::HashSet;
-
 use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector3};
 
 use crate::ScanFeatures;
@@ -27,8 +25,9 @@ pub const DEGENERATE_EPS: f64 = 1e-6;
 /// face that made no marker: 4σ misses one true face in about 16 000.
 pub const GROW_SIGMA_K: f64 = 4.0;
 
-/// Gauss-Newton stops when a step moves less than this (m, and rad).
-pub const STEP_EPS: f64 = 1e-10;
+/// Gauss-Newton stops when a step moves less than this (m, and rad): 10 nm is five orders
+/// below the noise.
+pub const STEP_EPS: f64 = 1e-8;
 
 /// A station found in one or more scans.
 #[derive(Clone, Debug, PartialEq)]
@@ -100,6 +99,8 @@ struct Obs {
     p: Point2<f64>,
     /// The scanner that measured it (base_link): the beam runs from here through `p`.
     o: Point2<f64>,
+    /// The beam's unit direction (base_link); `None` for a point at the scanner.
+    beam: Option<nalgebra::Unit<nalgebra::Vector2<f64>>>,
     /// Range noise σ at its range (m).
     sigma_r: f64,
     /// Marker whose faces it may belong to.
@@ -128,7 +129,7 @@ pub const MIN_COS_WEIGHT: f64 = 0.25;
 fn add_face_points(
     p: &DetectorParams,
     points: &mut Vec<Obs>,
-    taken: &mut HashSet<(usize, usize)>,
+    taken: &mut [Vec<bool>],
     k: usize,
     feat: &ScanFeatures,
     fi: usize,
@@ -137,7 +138,7 @@ fn add_face_points(
 ) {
     let face = &feat.faces[fi];
     for i in face.point_range.clone() {
-        if !taken.insert((k, i)) {
+        if std::mem::replace(&mut taken[k][i], true) {
             continue;
         }
         let q = &feat.points[i];
@@ -153,6 +154,7 @@ fn add_face_points(
         points.push(Obs {
             p: position,
             o: feat.scanner,
+            beam: direction(q.position - feat.scanner),
             sigma_r: p.sigma_at(q.range),
             marker,
             mask,
@@ -259,7 +261,11 @@ fn fit_station(
     group: &[usize],
 ) -> Result<StationFit, FitRejection> {
     let mut points: Vec<Obs> = Vec::new();
-    let mut taken: HashSet<(usize, usize)> = HashSet::new();
+    // Points already in the fit, per scan: a corner point may belong to two coded faces.
+    let mut taken: Vec<Vec<bool>> = features
+        .iter()
+        .map(|f| vec![false; f.points.len()])
+        .collect();
     let mut pairs = Vec::new();
     let mut markers: Vec<usize> = Vec::new();
     let mut scans: Vec<usize> = Vec::new();
@@ -320,7 +326,11 @@ fn fit_station(
     let mut keep = vec![true; points.len()];
     let mut assign = vec![0u8; points.len()];
     let mut extra_faces = 0;
+    let mut trimmed = false;
     for round in 0..3 {
+        if round == 2 && !trimmed {
+            break;
+        }
         for it in 0..p.max_iterations {
             let refresh = it < ASSOC_ITERATIONS;
             let (h, g, _, _) = normal_equations(&points, &keep, &lines, &x, &mut assign, refresh);
@@ -398,6 +408,7 @@ fn fit_station(
             for (i, r) in res.iter().enumerate() {
                 if keep[i] && r.abs() > p.outlier_sigma_k * sig[i] + p.tape_bias_m {
                     keep[i] = false;
+                    trimmed = true;
                 }
             }
         }
@@ -479,7 +490,10 @@ fn normal_equations(
         // Model-frame position q = Rᵀ (p − t) and beam direction.
         let v = o.p.coords - x.xy();
         let q = Point2::from(to_model(v));
-        let beam = direction(to_model(o.p - o.o));
+        // Rotating a unit vector keeps it unit: no renormalisation needed.
+        let beam = o
+            .beam
+            .map(|b| nalgebra::Unit::new_unchecked(to_model(b.into_inner())));
         let origin = Point2::from(to_model(o.o.coords - x.xy()));
         if refresh {
             let mut hit: Option<(u8, f64, usize)> = None;

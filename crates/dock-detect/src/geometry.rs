@@ -167,9 +167,20 @@ impl Moments {
         if cxx + cyy < SPREAD_EPS {
             return None;
         }
-        // Principal axis of a symmetric 2×2 matrix in closed form.
-        let theta = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
-        let dir = direction(Vector2::new(theta.cos(), theta.sin()))?;
+        // Principal axis of a symmetric 2×2 matrix in closed form, without trigonometry:
+        // the eigenvector of the larger eigenvalue λ, from whichever row of (C − λI) is
+        // better conditioned.
+        let half = 0.5 * (cxx - cyy);
+        let lambda = 0.5 * (cxx + cyy) + half.hypot(cxy);
+        let v1 = Vector2::new(cxy, lambda - cxx);
+        let v2 = Vector2::new(lambda - cyy, cxy);
+        let v = if v1.norm_squared() >= v2.norm_squared() {
+            v1
+        } else {
+            v2
+        };
+        // Isotropic scatter (a disc, no line): any direction is as good; take x.
+        let dir = direction(v).or_else(|| direction(Vector2::new(1.0, 0.0)))?;
         Some((
             Line {
                 point: c,

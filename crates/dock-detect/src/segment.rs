@@ -154,14 +154,24 @@ fn iepf(p: &DetectorParams, pts: &[ScanPoint], s: usize, e: usize, out: &mut Vec
         let b = pts[e].position;
         let dir = direction(b - a);
         let mut best = (s, -1.0);
-        for (k, q) in pts.iter().enumerate().take(e).skip(s + 1) {
-            let d = match dir {
-                Some(u) => (q.position - a).perp(&u).abs(),
-                // Coincident end points: distance from the start instead.
-                None => (q.position - a).norm(),
-            };
-            if d > best.1 {
-                best = (k, d);
+        let inner = &pts[s + 1..e];
+        match dir {
+            Some(u) => {
+                for (k, q) in inner.iter().enumerate() {
+                    let d = (q.position - a).perp(&u).abs();
+                    if d > best.1 {
+                        best = (s + 1 + k, d);
+                    }
+                }
+            }
+            // Coincident end points: distance from the start instead.
+            None => {
+                for (k, q) in inner.iter().enumerate() {
+                    let d = (q.position - a).norm();
+                    if d > best.1 {
+                        best = (s + 1 + k, d);
+                    }
+                }
             }
         }
         let (k, d) = best;
