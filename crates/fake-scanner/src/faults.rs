@@ -233,3 +233,120 @@ pub fn apply(
     let counts = inj.finish(&mut out);
     (out, counts)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stream(n: usize) -> Vec<Datagram> {
+        (0..n)
+            .map(|i| Datagram {
+                time: Duration::from_millis(i as u64),
+                src: "192.168.1.10:6060".parse().unwrap(),
+                dst: "192.168.1.100:6060".parse().unwrap(),
+                payload: vec![i as u8; 100],
+            })
+            .collect()
+    }
+
+    fn only(f: impl Fn(&mut FaultConfig)) -> FaultConfig {
+        let mut c = FaultConfig::default();
+        f(&mut c);
+        c
+    }
+
+    #[test]
+    fn no_faults_pass_everything_through_unchanged() {
+        let (out, c) = apply(stream(50), &FaultConfig::default(), 1);
+        assert_eq!(out, stream(50));
+        assert_eq!((c.datagrams_in, c.datagrams_out), (50, 50));
+    }
+
+    #[test]
+    fn each_fault_at_probability_one_does_what_it_says() {
+        let s = stream(10);
+        let (out, c) = apply(s.clone(), &only(|c| c.drop = 1.0), 1);
+        assert!(out.is_empty() && c.dropped == 10);
+
+        let (out, c) = apply(s.clone(), &only(|c| c.duplicate = 1.0), 1);
+        assert_eq!((out.len(), c.duplicated), (20, 10));
+        assert_eq!(out[0].payload, out[1].payload);
+
+        let (out, c) = apply(s.clone(), &only(|c| c.corrupt = 1.0), 1);
+        assert_eq!(c.corrupted, 10);
+        for (a, b) in out.iter().zip(&s) {
+            let flipped: u32 = a
+                .payload
+                .iter()
+                .zip(&b.payload)
+                .map(|(x, y)| (x ^ y).count_ones())
+                .sum();
+            assert!(
+                (1..=MAX_FLIPPED_BITS as u32).contains(&flipped),
+                "{flipped} bits"
+            );
+        }
+
+        let (out, c) = apply(s.clone(), &only(|c| c.truncate = 1.0), 1);
+        assert_eq!(c.truncated, 10);
+        assert!(
+            out.iter()
+                .zip(&s)
+                .all(|(a, b)| a.payload.len() < b.payload.len())
+        );
+
+        let (out, c) = apply(s.clone(), &only(|c| c.garbage = 1.0), 1);
+        assert_eq!((out.len(), c.garbage), (20, 10));
+        let g: Vec<_> = out
+            .iter()
+            .filter(|d| d.src == default_garbage_src())
+            .collect();
+        assert_eq!(g.len(), 10);
+        assert!(
+            g.iter()
+                .all(|d| (1..=MAX_GARBAGE_LEN).contains(&d.payload.len()))
+        );
+    }
+
+    #[test]
+    fn reorder_sends_a_datagram_after_its_successor_with_monotonic_times() {
+        let (out, c) = apply(stream(2), &only(|c| c.reorder = 1.0), 1);
+        assert_eq!(c.reordered, 1);
+        assert_eq!(out[0].payload[0], 1);
+        assert_eq!(out[1].payload[0], 0);
+        assert!(out[1].time > out[0].time);
+    }
+
+    #[test]
+    fn counts_add_up_and_the_seed_decides() {
+        let cfg = FaultConfig {
+            drop: 0.1,
+            duplicate: 0.1,
+            reorder: 0.1,
+            corrupt: 0.1,
+            truncate: 0.1,
+            garbage: 0.1,
+            ..FaultConfig::default()
+        };
+        let (a, ca) = apply(stream(500), &cfg, 7);
+        let (b, cb) = apply(stream(500), &cfg, 7);
+        let (_, cc) = apply(stream(500), &cfg, 8);
+        assert_eq!((a, &ca), (b, &cb));
+        assert_ne!(ca, cc);
+        assert_eq!(
+            ca.datagrams_out,
+            ca.datagrams_in - ca.dropped + ca.duplicated + ca.garbage
+        );
+    }
+
+    #[test]
+    fn probabilities_outside_zero_one_are_refused() {
+        assert!(
+            only(|c| c.corrupt = -0.1)
+                .validate()
+                .unwrap_err()
+                .contains("corrupt")
+        );
+        assert!(only(|c| c.garbage = f64::NAN).validate().is_err());
+    }
+}

@@ -194,3 +194,98 @@ fn same_seed_same_bytes_other_seed_other_noise() {
     assert_ne!(bytes(&a), bytes(&c));
     assert_eq!(a[0].truth.stations[0].pose, c[0].truth.stations[0].pose);
 }
+
+/// Decoded valid points of a frame in the world, with their range.
+fn points(scene: &Scene, f: &Frame) -> Vec<(Point2<f64>, f64)> {
+    let inst = Instance::parse(&f.instance).unwrap();
+    let d = inst.derived().unwrap();
+    let v = f.truth.vehicle;
+    let sp = dock_detect::Pose::new(Vector2::new(v.x, v.y), v.yaw)
+        * scene.scanners[f.scanner].mount.pose;
+    inst.measurement()
+        .unwrap()
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| b.status.valid())
+        .map(|(i, b)| {
+            let r = f64::from(b.distance) / 1000.0;
+            let a = d.beam_angle_rad(i);
+            (sp * Point2::new(r * a.cos(), r * a.sin()), r)
+        })
+        .collect()
+}
+
+/// Distance from `p` to the nearest panel of the scene.
+fn to_nearest_panel(world: &fake_scanner::world::World, p: Point2<f64>) -> f64 {
+    world
+        .panels
+        .iter()
+        .map(|s| {
+            let e = s.b - s.a;
+            let t = ((p - s.a).dot(&e) / e.norm_squared()).clamp(0.0, 1.0);
+            (p - (s.a + e * t)).norm()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn mixed_pixels_float_between_surfaces_only_when_enabled() {
+    let count = |p: f64| {
+        let scene = scene_with(&format!(
+            "[noise]\nmixed_pixel_probability = {p}\ndropout_probability = 0.0"
+        ));
+        let world = fake_scanner::world::World::build(&scene);
+        let frames: Vec<Frame> = synth::render(&scene, 2, 5).collect();
+        frames
+            .iter()
+            .flat_map(|f| points(&scene, f))
+            // Farther from every surface than 6σ of the range noise (plus the tape bias).
+            .filter(|(pt, r)| {
+                to_nearest_panel(&world, *pt) > 6.0 * scene.noise.sigma(*r) + scene.noise.tape_bias
+            })
+            .count()
+    };
+    let (none, all) = (count(0.0), count(1.0));
+    assert!(none <= 2, "{none} floating points without mixed pixels");
+    // Each scan has about four depth edges (leg ends against the wall 1.2 m behind).
+    assert!(all >= 10, "only {all} mixed pixels with probability 1");
+}
+
+#[test]
+fn beams_into_the_open_report_no_echo_by_the_device_convention() {
+    let scene = Scene::load(&scenes().join("both-legs.toml")).unwrap();
+    let f = synth::render(&scene, 1, 1).next().unwrap();
+    let inst = Instance::parse(&f.instance).unwrap();
+    let m = inst.measurement().unwrap();
+    let no_echo: Vec<_> = m.iter().filter(|b| !b.status.valid()).collect();
+    // The scene is open behind and beside the vehicle: most of the 275° sees nothing.
+    assert!(no_echo.len() > 1000, "{}", no_echo.len());
+    for b in no_echo {
+        assert!(b.status.infinite() && !b.status.reflector());
+        assert_eq!((b.distance, b.reflectivity), (40_000, 0));
+    }
+    assert!(
+        m.iter()
+            .filter(|b| b.status.valid())
+            .all(|b| !b.status.infinite() && b.reflectivity > 0)
+    );
+}
+
+#[test]
+fn tape_reads_long_by_the_configured_bias() {
+    let scene = scene_with("[noise]\ntape_bias_mm = 8.0\nmixed_pixel_probability = 0.0");
+    let frames: Vec<Frame> = synth::render(&scene, 4, 20).collect();
+    let s = face_samples(&scene, &frames);
+    // face_samples' residual is positive on the right of from → to, the side the scanner
+    // sees on every face of AS1, so a range that reads long is negative.
+    let mean = |tape: bool| {
+        let v: Vec<f64> = s.iter().filter(|x| x.4 == tape).map(|x| x.1).collect();
+        (v.iter().sum::<f64>() / v.len() as f64, v.len())
+    };
+    let ((mt, nt), (mp, np)) = (mean(true), mean(false));
+    // σ ≈ 3.6 mm at 2 m: the means are good to 3σ/√n ≈ 0.5 mm; incidence shortens the
+    // perpendicular part of the bias by cos θ (≤ 45° here), hence the lower bound.
+    let d = (mp - mt) * 1000.0;
+    assert!(nt > 300 && np > 100, "{nt} tape, {np} paper samples");
+    assert!((5.0..=9.0).contains(&d), "tape − paper = {d:.2} mm");
+}
