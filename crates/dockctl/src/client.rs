@@ -237,6 +237,12 @@ pub fn status(a: StatusArgs) -> anyhow::Result<ExitCode> {
             sc.pipeline_errors,
             sc.detections
         );
+        if let Some(l) = &sc.latency_us {
+            println!(
+                "  latency datagram -> notification  p50 {} us  p99 {} us  max {} us",
+                l.p50, l.p99, l.max
+            );
+        }
         if let Some(c) = &sc.cola2 {
             let state = serde_json::to_value(c.state)?;
             print!(

@@ -191,6 +191,22 @@ fn run(api: SocketAddr, udp: SocketAddr, scans: &[Vec<Vec<u8>>], subscribers: us
         percentile(&per_scan_max, 0.5).as_secs_f64() * 1e3,
         percentile(&per_scan_max, 0.99).as_secs_f64() * 1e3,
     );
+    // The daemon's own view: last datagram in → notification queued (no client scheduling).
+    let mut st = TcpStream::connect(api).unwrap();
+    st.write_all(b"{\"jsonrpc\":\"2.0\",\"method\":\"status\",\"id\":1}\n")
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(st).read_line(&mut line).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+    let l = &v["result"]["scanners"][0]["latency_us"];
+    println!(
+        "subscribers {subscribers:>3}: in-daemon latency (last {} scans) p50 {} us  p99 {} us  max {} us; dropped {}",
+        dockd::limits::LATENCY_WINDOW.min(scans.len()),
+        l["p50"],
+        l["p99"],
+        l["max"],
+        v["result"]["scanners"][0]["dropped"]
+    );
     println!(
         "subscribers {subscribers:>3}: daemon CPU {:.1} % of one core over {:.1} s at 33 Hz (one scanner)",
         100.0 * cpu / wall,

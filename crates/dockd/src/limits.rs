@@ -37,5 +37,8 @@ pub const LOG_REPEAT_PERIOD: Duration = Duration::from_secs(10);
 /// scanner that paused and resumed shows its current rate.
 pub const RATE_HORIZON: Duration = Duration::from_secs(2);
 
+/// Scans whose in-daemon latency is kept per scanner for `status` (ten seconds at 33 Hz).
+pub const LATENCY_WINDOW: usize = 330;
+
 /// Scan arrival times kept per scanner for the scan rate in `status`.
 pub const RATE_WINDOW: usize = 33;

@@ -122,6 +122,9 @@ pub struct ScannerState {
     pub recent_scans: Mutex<VecDeque<Instant>>,
     /// CoLa2 state, when `[scanner.cola2]` is configured.
     pub cola2: Mutex<Option<Cola2Status>>,
+    /// Time from a scan's last datagram to its `scan` notification being queued for every
+    /// subscriber, in microseconds, for the last [`limits::LATENCY_WINDOW`] scans.
+    pub latency_us: Mutex<VecDeque<u32>>,
 }
 
 impl ScannerState {
@@ -140,7 +143,29 @@ impl ScannerState {
             counters: ScannerCounters::default(),
             recent_scans: Mutex::new(VecDeque::with_capacity(limits::RATE_WINDOW)),
             cola2: Mutex::new(None),
+            latency_us: Mutex::new(VecDeque::with_capacity(limits::LATENCY_WINDOW)),
         }
+    }
+
+    /// Records one scan's in-daemon latency.
+    pub fn record_latency(&self, latency: Duration) {
+        let us = u32::try_from(latency.as_micros()).unwrap_or(u32::MAX);
+        let mut q = lock(&self.latency_us);
+        if q.len() == limits::LATENCY_WINDOW {
+            q.pop_front();
+        }
+        q.push_back(us);
+    }
+
+    /// (p50, p99, max) of the recorded latencies in microseconds, if any.
+    pub fn latency_percentiles(&self) -> Option<(u32, u32, u32)> {
+        let mut v: Vec<u32> = lock(&self.latency_us).iter().copied().collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_unstable();
+        let at = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+        Some((at(0.5), at(0.99), v[v.len() - 1]))
     }
 
     /// Records a completed scan's arrival for the rate.

@@ -139,6 +139,7 @@ fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (u
     if shared.topics.scans.receiver_count() > 0 {
         let _ = shared.topics.scans.send(rpc::notification("scan", &obj));
     }
+    me.record_latency(job.received.elapsed());
     let stations: Vec<Map<String, Value>> = match obj.remove("stations") {
         Some(Value::Array(a)) => a
             .into_iter()

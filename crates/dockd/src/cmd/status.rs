@@ -62,8 +62,22 @@ pub struct ScannerStatus {
     pub pipeline_errors: u64,
     /// Scans in which a station was found.
     pub detections: u64,
+    /// Last datagram in → `scan` notification queued for every subscriber, over the last
+    /// scans (µs): p50, p99, max. Null before the first scan.
+    pub latency_us: Option<Latency>,
     /// CoLa2 start-up, when configured.
     pub cola2: Option<Cola2Report>,
+}
+
+/// Percentiles of the in-daemon latency (µs).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+pub struct Latency {
+    /// Median.
+    pub p50: u32,
+    /// 99th percentile.
+    pub p99: u32,
+    /// Largest.
+    pub max: u32,
 }
 
 /// The CoLa2 part of a scanner's status.
@@ -168,6 +182,9 @@ fn scanner(s: &ScannerState, now: Instant) -> ScannerStatus {
         dropped: c.dropped.load(Relaxed),
         pipeline_errors: c.pipeline_errors.load(Relaxed),
         detections: c.detections.load(Relaxed),
+        latency_us: s
+            .latency_percentiles()
+            .map(|(p50, p99, max)| Latency { p50, p99, max }),
         cola2,
     }
 }
