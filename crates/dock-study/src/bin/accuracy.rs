@@ -1,0 +1,93 @@
+//! The accuracy study: `cargo run --release -p dock-study --bin accuracy [-- --quick]`.
+//!
+//! Writes its tables into `docs/accuracy.md` (between its markers) and its figures into
+//! `docs/img/` unless `--no-write`; `--quick` runs the CI size and writes nothing unless
+//! `--write` is given too.
+
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Parser;
+use dock_study::accuracy::{self, Size};
+use dock_study::{Setup, charts, par, workspace_root};
+
+#[derive(Parser, Debug)]
+#[command(about = "Monte-Carlo accuracy of the detector against the Cramér-Rao bound")]
+struct Args {
+    /// The small size CI runs.
+    #[arg(long)]
+    quick: bool,
+    /// Write docs/accuracy.md and docs/img/ even with --quick.
+    #[arg(long)]
+    write: bool,
+    /// Print only; do not touch docs/.
+    #[arg(long, conflicts_with = "write")]
+    no_write: bool,
+    /// Scans per run (overrides the size).
+    #[arg(long)]
+    scans: Option<usize>,
+    /// Runs per cell (overrides the size).
+    #[arg(long)]
+    blocks: Option<usize>,
+    /// Worker threads (default: the machine's cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let mut size = if args.quick {
+        Size::quick()
+    } else {
+        Size::full()
+    };
+    if let Some(n) = args.scans {
+        size.scans = n;
+    }
+    if let Some(n) = args.blocks {
+        size.blocks = n;
+    }
+    let setup = Setup::both_legs().context("loading the both-legs scene")?;
+    let threads = args.threads.unwrap_or_else(par::threads);
+    let t0 = Instant::now();
+    let results = accuracy::run(&setup, &size, threads)?;
+    let secs = t0.elapsed().as_secs_f64();
+    let body = accuracy::markdown(&results, &size);
+    println!("{body}");
+    eprintln!(
+        "{} cells, {} scans in {secs:.1} s on {threads} threads",
+        results.len(),
+        results.iter().map(|r| r.scans).sum::<usize>()
+    );
+    let write = if args.quick {
+        args.write
+    } else {
+        !args.no_write
+    };
+    if write {
+        let root = workspace_root();
+        let img = root.join("docs/img");
+        std::fs::create_dir_all(&img).with_context(|| format!("creating {}", img.display()))?;
+        let sigma = img.join("accuracy-sigma-vs-range.svg");
+        charts::sigma_vs_range(&results, &sigma)?;
+        let det = img.join("accuracy-detection.svg");
+        charts::detection_rate(&results, &det)?;
+        let doc_path = root.join("docs/accuracy.md");
+        let doc = std::fs::read_to_string(&doc_path).unwrap_or_default();
+        let doc = accuracy::splice(
+            &doc,
+            "dock-study accuracy",
+            "## Monte-Carlo study (fake scanner)",
+            &body,
+        );
+        std::fs::write(&doc_path, doc)
+            .with_context(|| format!("writing {}", doc_path.display()))?;
+        eprintln!(
+            "wrote {}, {} and {}",
+            doc_path.display(),
+            sigma.display(),
+            det.display()
+        );
+    }
+    Ok(())
+}

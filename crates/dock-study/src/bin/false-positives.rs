@@ -1,0 +1,80 @@
+//! The false-positive study: `cargo run --release -p dock-study --bin false-positives
+//! [-- --quick]`.
+//!
+//! Writes its counts into `docs/accuracy.md` (between its markers) unless `--no-write`;
+//! `--quick` writes nothing unless `--write` is given too. Exits with status 1 when it found a
+//! false marker or station, so a script can gate on it.
+
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Parser;
+use dock_study::false_positives::{self, FpSize};
+use dock_study::{Setup, accuracy, par, workspace_root};
+
+#[derive(Parser, Debug)]
+#[command(about = "Clutter and bait scans: count false markers and false stations")]
+struct Args {
+    /// The small size CI runs.
+    #[arg(long)]
+    quick: bool,
+    /// Write docs/accuracy.md even with --quick.
+    #[arg(long)]
+    write: bool,
+    /// Print only; do not touch docs/.
+    #[arg(long, conflicts_with = "write")]
+    no_write: bool,
+    /// Number of scenes (overrides the size).
+    #[arg(long)]
+    scenes: Option<usize>,
+    /// Scans per scene (overrides the size).
+    #[arg(long)]
+    scans: Option<usize>,
+    /// Worker threads (default: the machine's cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let mut size = if args.quick {
+        FpSize::quick()
+    } else {
+        FpSize::full()
+    };
+    if let Some(n) = args.scenes {
+        size.scenes = n;
+    }
+    if let Some(n) = args.scans {
+        size.scans_per_scene = n;
+    }
+    let setup = Setup::both_legs().context("loading the both-legs scene")?;
+    let threads = args.threads.unwrap_or_else(par::threads);
+    let t0 = Instant::now();
+    let result = false_positives::run(&setup, &size, threads)?;
+    let secs = t0.elapsed().as_secs_f64();
+    let body = false_positives::markdown(&result, &size, secs, threads);
+    println!("{body}");
+    let write = if args.quick {
+        args.write
+    } else {
+        !args.no_write
+    };
+    if write {
+        let doc_path = workspace_root().join("docs/accuracy.md");
+        let doc = std::fs::read_to_string(&doc_path).unwrap_or_default();
+        let doc = accuracy::splice(
+            &doc,
+            "dock-study false-positives",
+            "## False positives",
+            &body,
+        );
+        std::fs::write(&doc_path, doc)
+            .with_context(|| format!("writing {}", doc_path.display()))?;
+        eprintln!("wrote {}", doc_path.display());
+    }
+    if result.false_markers + result.false_stations > 0 {
+        std::process::exit(1);
+    }
+    Ok(())
+}

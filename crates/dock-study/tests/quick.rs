@@ -1,0 +1,82 @@
+//! The studies at their `--quick` size, so they cannot rot: the detector must stay near the
+//! Cramér-Rao bound and detect in easy cells, and clutter must yield no station.
+
+use dock_study::Setup;
+use dock_study::accuracy::{self, Effects, Size};
+
+/// σ may exceed √CRB by this factor at most. With 30 scans per cell the sample σ itself
+/// scatters by about ±13 % (1σ), and a detector that ignores the incidence weighting or the
+/// extra faces lands at 1.5–5×; 3 separates the two with a wide margin.
+const MAX_SIGMA_OVER_CRB: f64 = 3.0;
+
+/// Smallest detection rate in the quick cells (all within 2 m and 20–40° incidence, where
+/// both faces of a leg show at least 15 beams).
+const MIN_DETECTION_RATE: f64 = 0.9;
+
+#[test]
+fn quick_accuracy_study_is_near_the_bound_and_detects_easy_cells() {
+    let setup = Setup::both_legs().expect("the both-legs scene loads");
+    let size = Size::quick();
+    let results = accuracy::run(&setup, &size, dock_study::par::threads()).expect("study runs");
+    assert_eq!(results.len(), size.cells().len());
+    for r in &results {
+        let c = &r.cell;
+        assert_eq!(r.scans, size.blocks * size.scans);
+        assert!(
+            r.detection_rate() >= MIN_DETECTION_RATE,
+            "{c:?}: detection rate {}",
+            r.detection_rate()
+        );
+        assert_eq!(r.identity_errors, 0, "{c:?}: identity errors");
+        assert_eq!(r.gross, 0, "{c:?}: gross errors");
+        if c.effects == Effects::Clean {
+            for (axis, ratio) in ["x", "y", "yaw"].iter().zip(r.ratio()) {
+                let ratio = ratio.unwrap_or_else(|| panic!("{c:?}: no σ/CRB for {axis}"));
+                assert!(
+                    ratio < MAX_SIGMA_OVER_CRB && ratio > 1.0 / MAX_SIGMA_OVER_CRB,
+                    "{c:?}: σ/√CRB of {axis} = {ratio:.2}"
+                );
+            }
+            // Without tape bias the estimate is unbiased within a few σ of the mean.
+            let n = (r.detected - r.gross) as f64;
+            for a in 0..3 {
+                let (bias, sigma) = (r.bias[a].unwrap(), r.sigma[a].unwrap());
+                assert!(
+                    bias.abs() < 5.0 * sigma / n.sqrt() + 0.5 * sigma,
+                    "{c:?}: axis {a} bias {bias:e} against σ {sigma:e}"
+                );
+            }
+        }
+    }
+    let md = accuracy::markdown(&results, &size);
+    assert!(md.contains("| both | clean | 1 | 20 |"));
+}
+
+#[test]
+fn quick_false_positive_study_finds_no_false_marker_or_station() {
+    use dock_study::false_positives::{self, Bait, FpSize};
+    let setup = Setup::both_legs().expect("the both-legs scene loads");
+    let size = FpSize::quick();
+    let r = false_positives::run(&setup, &size, dock_study::par::threads()).expect("study runs");
+    assert_eq!(r.scans, size.scenes * size.scans_per_scene);
+    // The bait is really there and really read: coded faces are found in the scans.
+    for (k, b) in Bait::ALL.iter().enumerate() {
+        assert!(r.placed[k] > 0, "no {b:?} placed");
+    }
+    assert!(
+        r.coded_faces > r.scans,
+        "bait shows too few coded faces: {}",
+        r.coded_faces
+    );
+    assert_eq!(r.false_markers, 0, "{:#?}", r.offences);
+    assert_eq!(r.false_stations, 0, "{:#?}", r.offences);
+    // Half the scenes hold the station where the accuracy study detects it; bait placed at
+    // random may hide a leg, so only most scans must find it.
+    assert!(r.station_scans > 0);
+    assert!(
+        r.station_found * 10 >= r.station_scans * 6,
+        "station found in {} of {} scans",
+        r.station_found,
+        r.station_scans
+    );
+}
