@@ -1,5 +1,6 @@
 //! End-to-end tests, all on loopback. One module per area.
 
+mod conformance;
 mod daemon;
 mod daemon_api;
 mod daemon_clients;

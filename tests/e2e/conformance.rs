@@ -1,0 +1,305 @@
+//! dockd against a CoLa2 peer that behaves like a real scanner rather than like our fake: a
+//! minimal TCP responder written here from the literal frames of the protocol notes (§6) and
+//! PyCola (`emanueltay/nanoScan_lidar_CoLa2`), using none of our encoders. It
+//! - splits every reply over several TCP segments (PyCola reads "fragmented data responses"),
+//! - hands out a session id in bytes 10..14 of a bare 'O','A' reply, echoing the request id,
+//! - refuses commands that carry another session id ('F','A' 0x22, session unknown id),
+//! - closes the connection after the one command of each connection (SICK's drivers open a new
+//!   connection per command, so a device need not keep one open for a CloseSession),
+//! - answers the first ChangeCommSettings with 'F','A' code 4 (local condition failed, as in
+//!   sick_safetyscanners #23/#123) and accepts the next.
+//!
+//! dockd must report the refusal in `status`, retry, arm, and the data it asked for must flow.
+
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use serde_json::{Value, json};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
+
+use crate::daemon::{Client, PACE, both_legs, cycled, loopback, start, wait_status};
+
+/// Hex text (spaces allowed) to bytes.
+fn hex(s: &str) -> Vec<u8> {
+    let s: String = s.chars().filter(|c| c.is_ascii_hexdigit()).collect();
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
+}
+
+/// A reply as a device writes it: STX, u32 BE length, hub 0, NoC 0, session, request id,
+/// type/mode, payload.
+fn reply(session: u32, request_id: u16, cmd: &[u8; 2], payload: &[u8]) -> Vec<u8> {
+    let mut f = hex("02020202");
+    f.extend_from_slice(&(10 + payload.len() as u32).to_be_bytes());
+    f.extend_from_slice(&[0, 0]);
+    f.extend_from_slice(&session.to_be_bytes());
+    f.extend_from_slice(&request_id.to_be_bytes());
+    f.extend_from_slice(cmd);
+    f.extend_from_slice(payload);
+    f
+}
+
+/// 'R','A' with the index echo and a u16 LE length + characters string.
+fn string_reply(session: u32, request_id: u16, index: u16, s: &str) -> Vec<u8> {
+    let mut p = index.to_le_bytes().to_vec();
+    p.extend_from_slice(&(s.len() as u16).to_le_bytes());
+    p.extend_from_slice(s.as_bytes());
+    reply(session, request_id, b"RA", &p)
+}
+
+const TYPE_CODE: &str = "MICS3-CBAZ55ZA1P01";
+const SERIAL: &str = "21470000 21470001";
+const FIRMWARE: &str = "V1.2.0";
+
+/// One request the responder received.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Seen {
+    /// Connection number, from 1.
+    conn: u32,
+    /// Type and mode, e.g. `*b"RI"`.
+    cmd: [u8; 2],
+    /// Session id in the request.
+    session: u32,
+    /// Variable or method index (u16 LE at 18), if any.
+    index: Option<u16>,
+    /// The whole frame.
+    frame: Vec<u8>,
+}
+
+#[derive(Default)]
+struct PeerState {
+    conns: AtomicU32,
+    refusals_left: AtomicU32,
+    log: Mutex<Vec<Seen>>,
+    /// Where ChangeCommSettings told us to send, read by hand from the argument bytes.
+    told: Mutex<Option<SocketAddrV4>>,
+}
+
+/// Reads one request frame, or `None` when the client hung up.
+async fn read_frame(s: &mut TcpStream) -> Option<Vec<u8>> {
+    let mut head = [0u8; 8];
+    s.read_exact(&mut head).await.ok()?;
+    assert_eq!(&head[..4], &[2, 2, 2, 2], "dockd sent a frame without STX");
+    let len = u32::from_be_bytes([head[4], head[5], head[6], head[7]]) as usize;
+    assert!((10..1024).contains(&len), "implausible length {len}");
+    let mut rest = vec![0u8; len];
+    s.read_exact(&mut rest).await.ok()?;
+    let mut f = head.to_vec();
+    f.extend_from_slice(&rest);
+    Some(f)
+}
+
+/// Writes `bytes` in pieces with pauses, so the client sees several TCP segments (with
+/// TCP_NODELAY each write leaves at once).
+async fn write_segmented(s: &mut TcpStream, bytes: &[u8]) {
+    let mut at = 0;
+    for cut in [3usize, 9, 17, 21] {
+        let cut = cut.min(bytes.len());
+        if cut > at {
+            let _ = s.write_all(&bytes[at..cut]).await;
+            let _ = s.flush().await;
+            tokio::time::sleep(Duration::from_millis(3)).await;
+            at = cut;
+        }
+    }
+    let _ = s.write_all(&bytes[at..]).await;
+    let _ = s.flush().await;
+}
+
+async fn serve_connection(mut s: TcpStream, state: Arc<PeerState>) {
+    let _ = s.set_nodelay(true);
+    let conn = state.conns.fetch_add(1, Ordering::SeqCst) + 1;
+    let session = 0x5C00_0000 | conn;
+    while let Some(f) = read_frame(&mut s).await {
+        let sid = u32::from_be_bytes([f[10], f[11], f[12], f[13]]);
+        let rid = u16::from_be_bytes([f[14], f[15]]);
+        let cmd = [f[16], f[17]];
+        let index = (f.len() >= 20).then(|| u16::from_le_bytes([f[18], f[19]]));
+        state.log.lock().unwrap().push(Seen {
+            conn,
+            cmd,
+            session: sid,
+            index,
+            frame: f.clone(),
+        });
+        if &cmd == b"OX" {
+            write_segmented(&mut s, &reply(session, rid, b"OA", &[])).await;
+            continue;
+        }
+        let answer = if sid != session {
+            reply(sid, rid, b"FA", &hex("00 22"))
+        } else {
+            match (&cmd, index) {
+                (b"RI", Some(13)) => string_reply(session, rid, 13, TYPE_CODE),
+                (b"RI", Some(3)) => string_reply(session, rid, 3, SERIAL),
+                (b"RI", Some(4)) => string_reply(session, rid, 4, FIRMWARE),
+                (b"RI", _) => reply(session, rid, b"FA", &hex("00 03")),
+                (b"MI", Some(0xB0)) if f.len() == 48 => {
+                    let refuse = state
+                        .refusals_left
+                        .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| n.checked_sub(1))
+                        .is_ok();
+                    if refuse {
+                        reply(session, rid, b"FA", &hex("00 04"))
+                    } else {
+                        // Arguments from frame byte 20: host at 8..12 (LE number), port at 12..14.
+                        let a = &f[20..];
+                        let host = Ipv4Addr::new(a[11], a[10], a[9], a[8]);
+                        let port = u16::from_le_bytes([a[12], a[13]]);
+                        *state.told.lock().unwrap() = Some(SocketAddrV4::new(host, port));
+                        reply(session, rid, b"AI", &hex("B0 00 00 00"))
+                    }
+                }
+                (b"MI", _) => reply(session, rid, b"FA", &hex("00 05")),
+                (b"CX", _) => reply(session, rid, b"CA", &[]),
+                _ => reply(session, rid, b"FA", &hex("00 0C")),
+            }
+        };
+        write_segmented(&mut s, &answer).await;
+        // One command per connection: hang up, as the drivers' devices are used.
+        return;
+    }
+}
+
+async fn spawn_peer(refusals: u32) -> (SocketAddr, Arc<PeerState>, tokio::task::JoinHandle<()>) {
+    let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind peer");
+    let addr = listener.local_addr().unwrap();
+    let state = Arc::new(PeerState::default());
+    state.refusals_left.store(refusals, Ordering::SeqCst);
+    let st = state.clone();
+    let task = tokio::spawn(async move {
+        while let Ok((s, _)) = listener.accept().await {
+            tokio::spawn(serve_connection(s, st.clone()));
+        }
+    });
+    (addr, state, task)
+}
+
+fn cola2(s: &Value) -> &Value {
+    &s["scanners"][0]["cola2"]
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dockd_arms_a_scanner_that_refuses_once_and_hangs_up_after_every_command() {
+    let (peer, state, peer_task) = spawn_peer(1).await;
+    let (sc, _) = both_legs();
+    let config = loopback(&sc.config_text).replacen(
+        "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
+        &format!(
+            "mount = {{ x = 0.40, y = 0.0, yaw_deg = 0.0 }}\n\n[scanner.cola2]\naddress = \"{peer}\"\n\
+             host = \"127.0.0.1\"\nsilence_timeout_ms = 5000\nrequest_timeout_ms = 2000\n\
+             backoff_initial_ms = 400\nbackoff_max_ms = 800"
+        ),
+        1,
+    );
+    assert!(config.contains("[scanner.cola2]"), "{config}");
+    let d = start(&config).await;
+    let mut c = Client::connect(d.api).await;
+
+    // The refusal is in status, as a sentence with the code's meaning, while dockd backs off.
+    let s = wait_status(&mut c, "the refusal reported", |s| {
+        cola2(s)["state"] == "backing_off" && !cola2(s)["last_error"].is_null()
+    })
+    .await;
+    let err = cola2(&s)["last_error"].as_str().unwrap().to_string();
+    assert!(
+        err.contains("change comm settings") && err.contains("local condition failed"),
+        "{err}"
+    );
+    assert!(err.contains("0x0004"), "{err}");
+
+    // Then it retries and arms.
+    let s = wait_status(&mut c, "armed after the retry", |s| {
+        matches!(cola2(s)["state"].as_str(), Some("armed" | "streaming"))
+    })
+    .await;
+    assert_eq!(cola2(&s)["attempts"], json!(2), "{s}");
+    assert!(cola2(&s)["last_error"].is_null(), "{s}");
+    let dev = &cola2(&s)["device"];
+    assert_eq!(dev["type_code"], TYPE_CODE, "{s}");
+    assert_eq!(dev["serial"], SERIAL);
+    assert_eq!(dev["firmware"], FIRMWARE);
+    let told = state.told.lock().unwrap().expect("settings accepted");
+    assert_eq!(
+        told,
+        SocketAddrV4::new(Ipv4Addr::LOCALHOST, d.udp[0].port()),
+        "dockd names its bound UDP port"
+    );
+
+    // What dockd sent, connection by connection: a session, then one command in it.
+    let log = state.log.lock().unwrap().clone();
+    let conns = state.conns.load(Ordering::SeqCst);
+    assert_eq!(conns, 8, "two attempts of four commands: {log:#?}");
+    let mut commands = Vec::new();
+    for conn in 1..=conns {
+        let seen: Vec<&Seen> = log.iter().filter(|s| s.conn == conn).collect();
+        assert_eq!(seen.len(), 2, "conn {conn}: {seen:#?}");
+        // CreateSession: SICK's driver's 23 bytes, request id aside.
+        let open = &seen[0].frame;
+        let base = hex("02020202 0000000F 00 00 00000000 0001 4F 58 3C 00000001");
+        assert_eq!(open.len(), 23, "conn {conn}");
+        assert_eq!((&open[..14], &open[16..]), (&base[..14], &base[16..]));
+        assert_eq!(
+            seen[1].session,
+            0x5C00_0000 | conn,
+            "session id of conn {conn}"
+        );
+        commands.push((seen[1].cmd, seen[1].index));
+    }
+    let attempt = [
+        (*b"RI", Some(13)),
+        (*b"RI", Some(3)),
+        (*b"RI", Some(4)),
+        (*b"MI", Some(0xB0)),
+    ];
+    assert_eq!(commands, [attempt, attempt].concat());
+    // The accepted ChangeCommSettings: channel 0, enabled, EFI-pro ("ZA" in the type code),
+    // host 127.0.0.1 as 01 00 00 7F, every scan, full range, features 0x07.
+    let cs = &log.iter().rev().find(|s| s.cmd == *b"MI").unwrap().frame;
+    let mut want = hex("02020202 00000028 00 00");
+    want.extend_from_slice(&cs[10..16]);
+    want.extend_from_slice(&hex("4D 49 B0 00 00 000000 01 00 0000 0100007F"));
+    want.extend_from_slice(&d.udp[0].port().to_le_bytes());
+    want.extend_from_slice(&hex("0100 00000000 00000000 0700 0000"));
+    assert_eq!(cs, &want);
+
+    // The device now sends where it was told; dockd sees the data flow.
+    let scans = cycled(&both_legs().1, 40, 7_000);
+    let target = SocketAddr::V4(told);
+    let sender = tokio::spawn(async move {
+        let sock = UdpSocket::bind("127.0.0.1:0").await.expect("udp bind");
+        let mut tick = tokio::time::interval(PACE);
+        for (_, ds) in &scans {
+            tick.tick().await;
+            for dgram in ds {
+                let _ = sock.send_to(dgram, target).await;
+            }
+        }
+    });
+    let s = wait_status(&mut c, "streaming", |s| {
+        cola2(s)["state"] == "streaming" && s["scanners"][0]["scans"].as_u64() >= Some(3)
+    })
+    .await;
+    assert_eq!(cola2(&s)["attempts"], json!(2), "{s}");
+    sender.abort();
+    d.stop().await;
+    peer_task.abort();
+}
+
+#[test]
+fn pr83_device_timestamp_is_formatted_as_the_host_clock_saw_it() {
+    // sick_safetyscanners PR #83: date 18071, time 81 588 594 ms, host clock 1624487988.688 s.
+    assert_eq!(
+        dockd::json::device_timestamp(18_071, 81_588_594),
+        "2021-06-23T22:39:48.594Z"
+    );
+    // The same instant in Unix milliseconds (1970 → 1972 is 730 days) is 94 ms before the
+    // host's stamp: the device stamps when the instance is created, before it is sent.
+    let unix_ms = (18_071u64 + 730) * 86_400_000 + 81_588_594;
+    assert_eq!(1_624_487_988_688 - unix_ms, 94);
+}
