@@ -76,7 +76,9 @@ pub async fn watchdog(shared: Arc<Shared>, interval: Duration, shutdown: Cancell
             _ = shutdown.cancelled() => return,
             _ = tick.tick() => {}
         }
-        let ok = healthy(&shared, Instant::now(), interval / 2);
+        // The worker beats every `HEARTBEAT`; allow two beats even for a very short watchdog.
+        let max_age = (interval / 2).max(crate::worker::HEARTBEAT * 2);
+        let ok = healthy(&shared, Instant::now(), max_age);
         if ok {
             let _ = sd_notify::notify(&[NotifyState::Watchdog]);
         }

@@ -134,3 +134,62 @@ fn a_bad_file_fails_at_start_naming_the_key() {
     assert!(err.contains("filter_windw"), "{err}");
     std::fs::remove_file(&path).ok();
 }
+
+#[test]
+fn systemd_gets_ready_watchdog_kicks_and_stopping() {
+    use std::os::unix::net::UnixDatagram;
+    let dir = std::env::temp_dir().join(format!("dockd-notify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sock_path = dir.join("notify.sock");
+    let _ = std::fs::remove_file(&sock_path);
+    let sock = UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
+    let path = config_file("notify", |t| t);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--config")
+        .arg(&path)
+        .env("NOTIFY_SOCKET", &sock_path)
+        // A 400 ms watchdog: dockd must kick it every 200 ms while its pipeline is healthy.
+        .env("WATCHDOG_USEC", "400000")
+        .env_remove("WATCHDOG_PID")
+        .stderr(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("dockd starts");
+    let mut buf = [0u8; 4096];
+    let mut recv = || {
+        let n = sock.recv(&mut buf).expect("a notification in time");
+        String::from_utf8_lossy(&buf[..n]).to_string()
+    };
+    let first = recv();
+    assert!(first.contains("READY=1"), "{first:?}");
+    let mut kicks = 0;
+    let t = Instant::now();
+    while kicks < 3 {
+        if recv().contains("WATCHDOG=1") {
+            kicks += 1;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "watchdog kicked too rarely"
+        );
+    }
+    let kill = Command::new("kill")
+        .arg("-TERM")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let mut stopping = false;
+    for _ in 0..20 {
+        if recv().contains("STOPPING=1") {
+            stopping = true;
+            break;
+        }
+    }
+    assert!(stopping, "STOPPING=1 sent at SIGTERM");
+    assert!(child.wait().unwrap().success());
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::remove_file(&path).ok();
+}
