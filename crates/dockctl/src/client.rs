@@ -244,11 +244,10 @@ pub fn status(a: StatusArgs) -> anyhow::Result<ExitCode> {
             );
         }
         if let Some(c) = &sc.cola2 {
-            let state = serde_json::to_value(c.state)?;
             print!(
                 "  cola2 {}  {} for {:.1} s  attempts {}  rearms {}",
                 c.address,
-                state.as_str().unwrap_or("?"),
+                c.state,
                 c.since_ms as f64 / 1000.0,
                 c.attempts,
                 c.rearms

@@ -64,7 +64,7 @@ fn set_state(shared: &Shared, me: &ScannerState, state: Cola2State) {
     drop(g);
     match state {
         Cola2State::Silent | Cola2State::BackingOff => {}
-        _ => info!(scanner = %me.name, state = ?state, "cola2 state"),
+        _ => info!(scanner = %me.name, %state, "cola2 state"),
     }
     shared.changed.notify_one();
 }

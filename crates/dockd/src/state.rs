@@ -75,6 +75,21 @@ pub enum Cola2State {
     BackingOff,
 }
 
+impl std::fmt::Display for Cola2State {
+    /// The same word as in `status` (snake case).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Cola2State::Connecting => "connecting",
+            Cola2State::Identifying => "identifying",
+            Cola2State::Configuring => "configuring",
+            Cola2State::Armed => "armed",
+            Cola2State::Streaming => "streaming",
+            Cola2State::Silent => "silent",
+            Cola2State::BackingOff => "backing_off",
+        })
+    }
+}
+
 /// What the scanner told us about itself over CoLa2.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DeviceInfo {
