@@ -6,11 +6,11 @@ use std::net::SocketAddrV4;
 use std::path::Path;
 use std::time::Duration;
 
-use pcap_file::PcapError;
 use pcap_file::pcap::PcapReader;
 use pcap_file::pcapng::{
     Block, PcapNgReader, blocks::interface_description::InterfaceDescriptionOption,
 };
+use pcap_file::{PcapError, TsResolution};
 use thiserror::Error;
 
 use crate::frame::{LinkType, Skip, decode_frame};
@@ -129,6 +129,8 @@ enum Inner<R: Read> {
     Pcap {
         reader: PcapReader<R>,
         link: LinkType,
+        /// Record timestamps count nanoseconds (else microseconds).
+        nanos: bool,
     },
     PcapNg {
         reader: PcapNgReader<R>,
@@ -177,7 +179,12 @@ impl<R: BufRead> CaptureReader<R> {
             Some(m) if PCAP_MAGICS.contains(&m) => {
                 let reader = PcapReader::new(reader).map_err(CaptureError::BadHeader)?;
                 let link = LinkType::from_linktype(u32::from(reader.header().datalink));
-                Inner::Pcap { reader, link }
+                let nanos = reader.header().ts_resolution == TsResolution::NanoSecond;
+                Inner::Pcap {
+                    reader,
+                    link,
+                    nanos,
+                }
             }
             Some(PCAPNG_MAGIC) => {
                 let reader = PcapNgReader::new(reader).map_err(CaptureError::BadHeader)?;
@@ -214,13 +221,29 @@ impl<R: Read> CaptureReader<R> {
                 source => CaptureError::Corrupt { records, source },
             };
             let (ts, link, data) = match &mut self.inner {
-                Inner::Pcap { reader, link } => match reader.next_packet() {
+                // Raw records: pcap-file's checked `next_packet` refuses any record whose
+                // original length exceeds the snap length, i.e. every long packet of a
+                // `tcpdump -s N` capture; such a record is only cut short, and the frame
+                // decoder counts it as truncated.
+                Inner::Pcap {
+                    reader,
+                    link,
+                    nanos,
+                } => match reader.next_raw_packet() {
                     None => break,
                     Some(Err(e)) => {
                         self.done = true;
                         return Some(Err(fail(e)));
                     }
-                    Some(Ok(p)) => (p.timestamp, *link, p.data.into_owned()),
+                    Some(Ok(p)) => {
+                        let frac = if *nanos {
+                            Duration::from_nanos(u64::from(p.ts_frac))
+                        } else {
+                            Duration::from_micros(u64::from(p.ts_frac))
+                        };
+                        let ts = Duration::from_secs(u64::from(p.ts_sec)) + frac;
+                        (ts, *link, p.data.into_owned())
+                    }
                 },
                 Inner::PcapNg { reader, interfaces } => {
                     let block = match reader.next_block() {
