@@ -102,3 +102,48 @@ async fn dockd_arms_the_scanner_and_re_arms_it_after_restart_and_silence() {
     d.stop().await;
     fake.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_refused_start_up_is_reported_and_retried_with_back_off() {
+    let (sc, _) = both_legs();
+    let mut fake_cfg = ServeConfig::new("127.0.0.1:0".parse().unwrap(), Arc::new(sc.clone()));
+    fake_cfg.source = Source::Capture(Arc::new(capture(10)));
+    let fake = spawn(fake_cfg).await.expect("fake scanner starts");
+    // The fake, like PyCola, accepts a publishing frequency of 1 to 40 and answers 'F','A'
+    // (invalid data) otherwise, so every_nth = 50 fails the start-up every time.
+    let config = loopback(&sc.config_text).replacen(
+        "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
+        &format!(
+            "mount = {{ x = 0.40, y = 0.0, yaw_deg = 0.0 }}\n\n[scanner.cola2]\naddress = \"{}\"\n\
+             host = \"127.0.0.1\"\nevery_nth = 50\nrequest_timeout_ms = 1000\nbackoff_initial_ms = 50\n\
+             backoff_max_ms = 200",
+            fake.local_addr()
+        ),
+        1,
+    );
+    let d = start(&config).await;
+    let mut c = Client::connect(d.api).await;
+    let s = wait_status(&mut c, "several refused attempts", |s| {
+        cola2(s)["attempts"].as_u64() >= Some(4)
+    })
+    .await;
+    let err = cola2(&s)["last_error"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        err.contains("change comm settings") && err.contains("refused"),
+        "{s}"
+    );
+    assert_eq!(cola2(&s)["rearms"], json!(0));
+    // The device identity was read before the refusal.
+    assert_eq!(
+        cola2(&s)["device"],
+        Value::Null,
+        "identity is kept only once armed: {s}"
+    );
+    assert_eq!(fake.stats().comm_settings, 0);
+    assert!(fake.stats().error_replies >= 3, "{:?}", fake.stats());
+    d.stop().await;
+    fake.shutdown().await;
+}
