@@ -57,6 +57,10 @@ async fn replayed_scene_gives_the_true_station_and_correction() {
     }
     let dyaw = num(st, &["correction", "dyaw"]);
     assert!((dyaw - truth.correction.dyaw).abs() < yaw_tol);
+    let only = c.result("stations", json!({"station": "AS1"})).await;
+    assert_eq!(only["stations"].as_array().unwrap().len(), 1);
+    let v = c.call("stations", json!({"station": "AS2"})).await;
+    assert_eq!(v["error"]["code"], json!(-32000), "{v}");
     let markers = c.result("markers", json!({})).await;
     assert_eq!(markers["markers"].as_array().unwrap().len(), 2, "{markers}");
     let took = d.stop().await;

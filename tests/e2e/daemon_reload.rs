@@ -31,6 +31,17 @@ async fn reload_swaps_stations_keeps_clients_and_rejects_bad_files() {
     assert_eq!(s["stations"], json!(["AS7"]), "{s}");
     assert_eq!(s["api"]["reloads"], json!(1));
     assert_eq!(s["api"]["clients"], json!(1), "the client stayed connected");
+    // Subscribers to `status` hear of the reload without asking.
+    let mut heard = false;
+    for _ in 0..50 {
+        let v = c.line().await;
+        if v["method"] == "status" && v["params"]["api"]["reloads"] == json!(1) {
+            assert_eq!(v["params"]["stations"], json!(["AS7"]));
+            heard = true;
+            break;
+        }
+    }
+    assert!(heard, "a status notification followed the reload");
     let v = c.call("reset", json!({"station": "AS1"})).await;
     assert_eq!(v["error"]["code"], json!(-32000), "{v}");
     c.result("reset", json!({"station": "AS7"})).await;
