@@ -1,15 +1,35 @@
 //! A full microScan3 scan (2751 beams of 0.1°, −137.5°…137.5°) with a station in view:
 //! `cargo bench -p dock-detect --bench detect`. Target: ≤ 100 µs per scan.
+//!
+//! Two clocks: `wall/…` is criterion's usual wall time; `cpu/…` is this thread's CPU time,
+//! because on the shared two-core machine wall time mostly measures the other processes.
 
 #[path = "../tests/support/mod.rs"]
 mod support;
 
 use std::hint::black_box;
+use std::time::Duration;
 
-use criterion::{Criterion, criterion_group, criterion_main};
-use dock_detect::{Detector, DetectorParams, Mount};
+use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
+use dock_detect::{Detector, DetectorParams, Mount, Scan};
 use nalgebra::Point2;
 use support::*;
+
+/// CPU time of this thread in nanoseconds (Linux `/proc/thread-self/schedstat`; 0 where it
+/// does not exist). The kernel updates it every 1–4 ms, so the CPU group samples flat with
+/// many iterations per sample (≥ 100 ms each).
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(0)
+}
+
+/// One detection: features of one scan and the station fit.
+fn detect(det: &Detector, mount: &Mount, scan: &Scan) -> usize {
+    let f = det.scan_features(black_box(mount), black_box(scan));
+    det.fit(&[&f]).len()
+}
 
 fn bench(c: &mut Criterion) {
     let det = Detector::new(DetectorParams::default(), 3, vec![paper_station()]).expect("model");
@@ -27,25 +47,34 @@ fn bench(c: &mut Criterion) {
     let scan = render(&edges, &sensor, &Noise::default(), &mut r);
     assert_eq!(scan.beams.len(), 2751);
     // The benchmark is only meaningful if the station is found.
-    let f = det.scan_features(&sensor.mount, &scan);
-    assert_eq!(det.fit(&[&f]).len(), 1, "station not found: {:?}", f.counts);
+    assert_eq!(detect(&det, &sensor.mount, &scan), 1, "station not found");
+    let empty_room = render(&room(8.0), &sensor, &Noise::default(), &mut r);
 
-    c.bench_function("scan_features + fit, 2751 beams, station in view", |b| {
-        b.iter(|| {
-            let f = det.scan_features(black_box(&sensor.mount), black_box(&scan));
-            black_box(det.fit(&[&f]))
-        })
-    });
-    c.bench_function("scan_features only", |b| {
+    c.bench_function(
+        "wall/scan_features + fit, 2751 beams, station in view",
+        |b| b.iter(|| detect(&det, &sensor.mount, &scan)),
+    );
+    c.bench_function("wall/scan_features only", |b| {
         b.iter(|| black_box(det.scan_features(black_box(&sensor.mount), black_box(&scan))))
     });
-    let empty_room = render(&room(8.0), &sensor, &Noise::default(), &mut r);
-    c.bench_function("scan_features + fit, 2751 beams, no station", |b| {
-        b.iter(|| {
-            let f = det.scan_features(black_box(&sensor.mount), black_box(&empty_room));
-            black_box(det.fit(&[&f]))
-        })
+    c.bench_function("wall/scan_features + fit, 2751 beams, no station", |b| {
+        b.iter(|| detect(&det, &sensor.mount, &empty_room))
     });
+
+    let mut g = c.benchmark_group("cpu");
+    g.sampling_mode(SamplingMode::Flat).sample_size(20);
+    for (name, s) in [("station in view", &scan), ("no station", &empty_room)] {
+        g.bench_function(format!("scan_features + fit, 2751 beams, {name}"), |b| {
+            b.iter_custom(|iters| {
+                let t0 = thread_cpu_ns();
+                for _ in 0..iters {
+                    black_box(detect(&det, &sensor.mount, s));
+                }
+                Duration::from_nanos(thread_cpu_ns().saturating_sub(t0))
+            })
+        });
+    }
+    g.finish();
 }
 
 criterion_group!(benches, bench);

@@ -25,9 +25,9 @@ pub const DEGENERATE_EPS: f64 = 1e-6;
 /// face that made no marker: 4σ misses one true face in about 16 000.
 pub const GROW_SIGMA_K: f64 = 4.0;
 
-/// Gauss-Newton stops when a step moves less than this (m, and rad): 10 nm is five orders
-/// below the noise.
-pub const STEP_EPS: f64 = 1e-8;
+/// Gauss-Newton stops when a step moves less than this (m, and rad): 1 µm (and 1 µrad,
+/// 1 µm at a metre) is two orders below the best σ the fit reaches (0.1 mm).
+pub const STEP_EPS: f64 = 1e-6;
 
 /// A station found in one or more scans.
 #[derive(Clone, Debug, PartialEq)]
@@ -327,18 +327,23 @@ fn fit_station(
     let mut assign = vec![0u8; points.len()];
     let mut extra_faces = 0;
     let mut trimmed = false;
+    // Normal matrix, residuals and σ of the latest iteration: its step was below STEP_EPS,
+    // so they stand for the converged pose without another pass over the points.
+    let mut last = (Matrix3::zeros(), Vec::new(), Vec::new());
     for round in 0..3 {
         if round == 2 && !trimmed {
             break;
         }
         for it in 0..p.max_iterations {
             let refresh = it < ASSOC_ITERATIONS;
-            let (h, g, _, _) = normal_equations(&points, &keep, &lines, &x, &mut assign, refresh);
+            let (h, g, res, sig) =
+                normal_equations(&points, &keep, &lines, &x, &mut assign, refresh);
             let Some(chol) = h.cholesky() else {
                 return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
             };
             let step = -chol.solve(&g);
             x += step;
+            last = (h, res, sig);
             if step.x.hypot(step.y) < STEP_EPS && step.z.abs() < STEP_EPS {
                 break;
             }
@@ -348,8 +353,7 @@ fn fit_station(
             // hidden) but sit on a model face under this pose join the fit: they carry the
             // longest lever arm.
             let t = pose(x.x, x.y, x.z);
-            let (h, _, _, _) = normal_equations(&points, &keep, &lines, &x, &mut assign, false);
-            let Some(cov) = h.try_inverse() else {
+            let Some(cov) = last.0.try_inverse() else {
                 return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
             };
             // The allowance grows with how far this pose may be off at the face: GROW_SIGMA_K
@@ -404,7 +408,7 @@ fn fit_station(
             assign.resize(points.len(), 0);
         }
         if round == 1 {
-            let (_, _, res, sig) = normal_equations(&points, &keep, &lines, &x, &mut assign, false);
+            let (_, res, sig) = &last;
             for (i, r) in res.iter().enumerate() {
                 if keep[i] && r.abs() > p.outlier_sigma_k * sig[i] + p.tape_bias_m {
                     keep[i] = false;
@@ -414,7 +418,7 @@ fn fit_station(
         }
     }
     scans.sort_unstable();
-    let (h, _, res, _) = normal_equations(&points, &keep, &lines, &x, &mut assign, false);
+    let (h, res, _) = last;
     let n = keep.iter().filter(|k| **k).count();
     if n < p.min_fit_points {
         return Err(FitRejection::TooFewPoints {

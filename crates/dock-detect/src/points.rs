@@ -13,8 +13,9 @@ const TRIG_REFRESH: usize = 64;
 /// One valid beam as a point in base_link.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ScanPoint {
-    /// Index of the beam in the scan.
-    pub beam: usize,
+    /// Index of the beam in the scan (u32 keeps the point at 32 bytes: a 2751-beam scan's
+    /// points stay under glibc's 128 KiB mmap threshold instead of costing page faults).
+    pub beam: u32,
     /// Position in base_link (m).
     pub position: Point2<f64>,
     /// Measured range (m), for the range-dependent noise model.
@@ -78,7 +79,8 @@ pub fn scan_points(
         }
         let local = Point2::from(dir * b.range);
         out.push(ScanPoint {
-            beam: i,
+            // Beyond u32::MAX beams (no scanner has them) indices saturate; gaps then break.
+            beam: u32::try_from(i).unwrap_or(u32::MAX),
             position: mount.pose * local,
             range: b.range,
             reflectivity: b.reflectivity,

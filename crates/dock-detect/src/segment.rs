@@ -97,7 +97,7 @@ pub fn segment(
             true
         } else {
             let (a, b) = (&points[k - 1], &points[k]);
-            let gap = b.beam.saturating_sub(a.beam);
+            let gap = b.beam.saturating_sub(a.beam) as usize;
             match ratio.get(gap) {
                 Some(q) if q.is_finite() => {
                     let r = a.range.min(b.range);
@@ -223,6 +223,7 @@ impl Prefix {
         self.start = start;
         self.origin = pts[start].position;
         self.sums.clear();
+        self.sums.reserve(end - start + 1);
         let mut m = Moments::default();
         self.sums.push(m);
         for q in &pts[start..end] {
@@ -240,33 +241,18 @@ impl Prefix {
     }
 }
 
-/// The TLS fit and the largest residual of the run `s..=e`.
-fn run_fit(
-    pts: &[ScanPoint],
-    prefix: &Prefix,
-    s: usize,
-    e: usize,
-) -> Option<(Line, Matrix2<f64>, f64, f64)> {
-    let (line, cov) = prefix.line(s, e)?;
-    let mut max: f64 = 0.0;
-    let mut rmax: f64 = 0.0;
-    for q in &pts[s..=e] {
-        max = max.max(line.signed_distance(&q.position).abs());
-        rmax = rmax.max(q.range);
-    }
-    Some((line, cov, max, rmax))
-}
-
 /// Merges neighbouring pieces while their union is still straight.
 fn merge(p: &DetectorParams, pts: &[ScanPoint], prefix: &Prefix, pieces: &mut Vec<(usize, usize)>) {
     let mut i = 0;
     while i + 1 < pieces.len() {
         let (s, _) = pieces[i];
         let (_, e) = pieces[i + 1];
-        let ok = match run_fit(pts, prefix, s, e) {
-            Some((_, _, max, rmax)) => max <= split_threshold(p, rmax),
-            None => false,
-        };
+        // Each point against the threshold at its own range; stops at the first point off.
+        let ok = prefix.line(s, e).is_some_and(|(l, _)| {
+            pts[s..=e]
+                .iter()
+                .all(|q| l.signed_distance(&q.position).abs() <= split_threshold(p, q.range))
+        });
         if ok {
             pieces[i] = (s, e);
             pieces.remove(i + 1);
@@ -401,7 +387,7 @@ fn make_segment(pts: &[ScanPoint], prefix: &Prefix, s: usize, e: usize) -> Optio
 mod tests {
     use super::*;
 
-    fn pt(beam: usize, x: f64, y: f64) -> ScanPoint {
+    fn pt(beam: u32, x: f64, y: f64) -> ScanPoint {
         ScanPoint {
             beam,
             position: Point2::new(x, y),
