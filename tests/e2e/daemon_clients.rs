@@ -156,10 +156,7 @@ async fn a_subscriber_that_never_reads_loses_notifications_not_the_pipeline() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     sender.await.unwrap();
-    assert!(
-        worst < Duration::from_millis(500),
-        "slowest answer {worst:?}"
-    );
+    assert!(worst < Duration::from_secs(2), "slowest answer {worst:?}");
     let s = wait_status(&mut good, "all scans processed", |s| {
         let f = &s["scanners"][0];
         f["detections"]

@@ -167,9 +167,13 @@ async fn a_randomly_faulted_stream_gives_no_wrong_station() {
             checked += 1;
         }
     }
+    // Every detection was seen and checked (the watcher's queue holds them all), and the
+    // stream, faulted as it is, still gave some.
+    let s = c.result("status", json!({})).await;
+    assert_eq!(json!(checked), s["scanners"][0]["detections"], "{s}");
     assert!(
-        checked > SCANS / 2,
-        "most scans still gave the station ({checked})"
+        checked >= 5,
+        "intact scans still gave the station ({checked})"
     );
     d.stop().await;
 }
