@@ -254,8 +254,9 @@ fn method_return_echoes_the_method_index() {
 
 #[test]
 fn error_replies_carry_the_code_and_its_meaning() {
-    // (code, meaning) from Wireshark's table, which agrees with SICK's CoLaError.h.
-    let table: [(u16, &str); 13] = [
+    // (code, meaning) from Wireshark's table, which agrees with SICK's CoLaError.h; the last
+    // rows are named only by SICK's list.
+    let table: [(u16, &str); 16] = [
         (0x01, "method access denied"),
         (0x02, "unknown method index"),
         (0x03, "unknown variable index"),
@@ -269,6 +270,9 @@ fn error_replies_carry_the_code_and_its_meaning() {
         (0x0D, "method server busy"),
         (0x21, "session: no resources"),
         (0x22, "session: unknown id"),
+        (0x0E, "array index out of bounds"),
+        (0x27, "write mode not enabled (device in RUN mode)"),
+        (0x7FFF, "unknown error (unknown command)"),
     ];
     for (code, meaning) in table {
         // The code is read big-endian at 18..20 (base, Wireshark).
@@ -303,14 +307,14 @@ fn error_replies_carry_the_code_and_its_meaning() {
         Err(ReplyError::Device(ErrorCode::LOCAL_CONDITION_FAILED))
     );
     // A code nobody documents is kept as data.
-    let f = reply(1, 1, b"FA", &hex("7F FF"));
+    let f = reply(1, 1, b"FA", &hex("0F FF"));
     assert_eq!(
         ReplyFrame::decode(&f)
             .unwrap()
             .check(1)
             .unwrap_err()
             .to_string(),
-        "device refused the request: unknown CoLa2 error 0x7FFF"
+        "device refused the request: unknown CoLa2 error 0x0FFF"
     );
 }
 

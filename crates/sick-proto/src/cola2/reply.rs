@@ -37,7 +37,9 @@ impl ErrorCode {
     /// Unknown session id.
     pub const SESSION_UNKNOWN_ID: ErrorCode = ErrorCode(0x22);
 
-    /// What the code means (Wireshark's table); `None` for codes we do not know.
+    /// What the code means; `None` for codes we do not know. Wireshark's table, completed
+    /// from SICK's own CoLa error list (`CoLaError.h` of SICK's Visionary C++ base), which
+    /// agrees with Wireshark on every code both name.
     pub fn meaning(self) -> Option<&'static str> {
         Some(match self.0 {
             0x01 => "method access denied",
@@ -48,11 +50,34 @@ impl ErrorCode {
             0x06 => "unknown error",
             0x07 => "buffer overflow",
             0x08 => "buffer underflow",
+            0x09 => "unknown variable type",
             0x0A => "write access denied",
+            0x0B => "unknown command for the name server",
             0x0C => "unknown CoLa command",
             0x0D => "method server busy",
+            0x0E => "array index out of bounds",
+            0x0F => "unknown event index",
+            0x10 => "value does not fit its field",
+            0x11 => "invalid character",
+            0x12 => "no OS message",
+            0x13 => "no OS answer message",
+            0x14 => "internal firmware error",
+            0x15 => "hub address corrupted",
+            0x16 => "hub address cannot be decoded",
+            0x17 => "too many hubs in the address",
+            0x18 => "hub address: blank expected",
+            0x19 => "asynchronous methods are suppressed",
+            0x20 => "complex arrays not supported",
             0x21 => "session: no resources",
             0x22 => "session: unknown id",
+            0x23 => "cannot connect",
+            0x24 => "invalid port",
+            0x25 => "scan already active",
+            0x26 => "out of timers",
+            0x27 => "write mode not enabled (device in RUN mode)",
+            0x28 => "set port failed",
+            0x100 => "IO-Link function temporarily not available",
+            0x7FFF => "unknown error (unknown command)",
             _ => return None,
         })
     }
