@@ -23,7 +23,8 @@ use crate::material::{MaterialSpec, Materials};
 pub const MAX_SCANNERS: usize = 8;
 /// Most objects one scene may hold; each costs ray-cast time for every beam of every scan.
 pub const MAX_OBJECTS: usize = 1000;
-/// Most scans one scene may ask for; 10 000 scans of a microScan3 are about 200 MB of pcap.
+/// Most scans one scene may ask for; 10 000 microScan3 scans are about 120 MB of pcap (held in
+/// memory while writing).
 pub const MAX_SCANS: usize = 10_000;
 /// Most waypoints in a path.
 pub const MAX_WAYPOINTS: usize = 1000;
