@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod client;
 mod detect;
 mod inspect;
+mod plot;
 
 /// Command line for dockd.
 #[derive(Debug, Parser)]
@@ -26,6 +27,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Run the daemon's detection pipeline over a capture: one detect line per completed scan.
     Detect(detect::Args),
+    /// Draw one scan of a capture as SVG: points, segments, bits, markers, station, docking pose.
+    Plot(plot::Args),
     /// Daemon: version, uptime, per-scanner state and counters, CoLa2 state.
     Status(client::StatusArgs),
     /// Daemon: the latest station poses, docking poses and corrections.
@@ -47,6 +50,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Inspect(args) => inspect::run(args),
         Command::Detect(args) => detect::run(args),
+        Command::Plot(args) => plot::run(args),
         Command::Status(args) => client::status(args),
         Command::Stations(args) => client::stations(args),
         Command::Markers(args) => client::markers(args),

@@ -1,0 +1,733 @@
+//! `dockctl plot --config FILE CAPTURE.pcap [--scan N] -o out.svg`: one scan as a picture.
+//!
+//! The capture runs through the very `dockd::pipeline::Pipeline` `dockctl detect` runs (same
+//! reassembly, same clock, same moving average), so the station pose, docking pose and
+//! correction drawn are those of detect line N. The chosen scan's points, segments and coded
+//! faces come from the same detector (`Pipeline::detector`) on the same decoded scan.
+//!
+//! Drawn in base_link (x right, y up, metres, equal scale): the points coloured by
+//! reflectivity (ringed when the device set its reflector bit), every straight segment, each
+//! coded face cut into its sub-faces with the bits read, the markers with their names, the
+//! station frame and its model faces under the fitted pose, the docking pose, the vehicle's
+//! outline where it stands and where it should stand, a scale bar and a legend.
+
+use std::net::IpAddr;
+use std::net::SocketAddrV4;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use capture::CaptureReader;
+use dock_detect::{Pose, ScanFeatures};
+use dockd::json::DetectLine;
+use dockd::pipeline::{Pipeline, to_scan};
+use nalgebra::{Isometry2, Point2, Vector2};
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use sick_proto::Instance;
+use sick_proto::reassembly::{Limits, Outcome, Reassembler};
+
+/// Arguments of `dockctl plot`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The dockd configuration (scanners, stations, detector tuning).
+    #[arg(long, short = 'c', value_name = "FILE")]
+    pub config: PathBuf,
+    /// The capture file (pcap or pcapng).
+    pub capture: PathBuf,
+    /// Which detect line to draw (0-based, in `dockctl detect` order); default: the last one
+    /// with a station, else the last one.
+    #[arg(long, value_name = "N")]
+    pub scan: Option<usize>,
+    /// The SVG file to write.
+    #[arg(long, short = 'o', value_name = "FILE")]
+    pub out: PathBuf,
+    /// Vehicle footprint length along base_link x (m); default: the paper's Formica 3.
+    #[arg(long, default_value_t = 0.85)]
+    pub vehicle_length: f64,
+    /// Vehicle footprint width along base_link y (m).
+    #[arg(long, default_value_t = 0.58)]
+    pub vehicle_width: f64,
+    /// Half-width of the view around what matters (m); points beyond are not drawn.
+    #[arg(long, default_value_t = 0.5)]
+    pub margin: f64,
+}
+
+/// Width of the plotting area in pixels; the height follows from the view's aspect.
+const PLOT_WIDTH_PX: u32 = 1100;
+/// The height is kept within these bounds (px); the view grows to fit.
+const PLOT_HEIGHT_PX: (u32, u32) = (500, 1100);
+/// Extra pixels for the title and the legend panel.
+const TITLE_PX: u32 = 60;
+/// Width of the legend panel (px).
+const LEGEND_PX: u32 = 300;
+/// View radius around the vehicle when nothing coded was found (m).
+const EMPTY_VIEW_M: f64 = 4.0;
+/// Most points drawn: a 2751-beam scan has at most 2751, a bigger count means a bug upstream.
+const MAX_POINTS: usize = 16_384;
+
+/// The scan chosen for the picture.
+struct Chosen {
+    index: usize,
+    line: DetectLine,
+    features: ScanFeatures,
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let config = dock_config::load(&args.config)?;
+    let mut pipeline = Pipeline::new(&config)
+        .with_context(|| format!("plot: configuration {}", args.config.display()))?;
+    let path = args.capture.display().to_string();
+    let mut reader = CaptureReader::open(&args.capture).with_context(|| format!("plot {path}"))?;
+    let limits = Limits {
+        timeout: config.daemon.reassembly_timeout,
+        ..Limits::default()
+    };
+    let mut r: Reassembler<(SocketAddrV4, u16)> = Reassembler::new(limits);
+    let mut index = 0usize;
+    let mut chosen: Option<Chosen> = None;
+    while let Some(d) = reader.next_datagram() {
+        let d = match d {
+            Ok(d) => d,
+            // A capture cut off mid-record still plots up to the cut.
+            Err(e @ capture::CaptureError::Truncated { .. }) => {
+                eprintln!("warning: {path}: {e}");
+                break;
+            }
+            Err(e) => return Err(anyhow::Error::new(e).context(format!("plot {path}"))),
+        };
+        r.expire(d.timestamp);
+        let Some(scanner) = pipeline.scanner_for(d.dst.port(), IpAddr::V4(*d.src.ip())) else {
+            continue;
+        };
+        let Outcome::Complete(scan) = r.push((d.src, d.dst.port()), &d.payload, d.timestamp) else {
+            continue;
+        };
+        let Ok(inst) = Instance::parse(&scan.bytes) else {
+            continue;
+        };
+        let Ok(line) = pipeline.on_instance(scanner, &inst, d.timestamp) else {
+            continue;
+        };
+        let want = match args.scan {
+            Some(n) => n == index,
+            None => {
+                !line.stations.is_empty()
+                    || chosen.as_ref().is_none_or(|c| c.line.stations.is_empty())
+            }
+        };
+        if want {
+            let sc = &config.scanners[scanner];
+            let decoded = to_scan(&sc.name, &inst)?;
+            let features = pipeline.detector().scan_features(&sc.mount, &decoded);
+            chosen = Some(Chosen {
+                index,
+                line,
+                features,
+            });
+            if args.scan.is_some() {
+                break;
+            }
+        }
+        index += 1;
+    }
+    let Some(chosen) = chosen else {
+        match args.scan {
+            Some(n) => bail!("plot {path}: there is no detect line {n} (the capture has {index})"),
+            None => bail!("plot {path}: the capture holds no scan of a configured scanner"),
+        }
+    };
+    draw(&args, &pipeline, &chosen)?;
+    eprintln!(
+        "plot: wrote {} (detect line {}, scanner {}, scan {}, {} station(s))",
+        args.out.display(),
+        chosen.index,
+        chosen.line.scanner,
+        chosen.line.scan_number,
+        chosen.line.stations.len()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn pose_of(p: &dockd::json::PoseJson) -> Pose {
+    Isometry2::new(Vector2::new(p.x, p.y), p.yaw)
+}
+
+/// Reflectivity → colour: dark blue (dull) through teal to orange and red (tape).
+fn reflectivity_colour(r: u8) -> RGBColor {
+    let stops = [
+        (0.0, (40, 40, 120)),
+        (0.35, (30, 140, 160)),
+        (0.7, (240, 160, 30)),
+        (1.0, (210, 20, 20)),
+    ];
+    let t = f64::from(r) / 255.0;
+    for w in stops.windows(2) {
+        let ((t0, a), (t1, b)) = (w[0], w[1]);
+        if t <= t1 {
+            let f = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
+            let mix =
+                |x: u8, y: u8| (f64::from(x) + f * (f64::from(y) - f64::from(x))).round() as u8;
+            return RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2));
+        }
+    }
+    RGBColor(210, 20, 20)
+}
+
+/// The vehicle footprint at `pose` (base_link): the closed outline, then a nose line from the
+/// centre to the front that shows which way it faces.
+fn footprint(pose: &Pose, length: f64, width: f64) -> Vec<(f64, f64)> {
+    let (hx, hy) = (length / 2.0, width / 2.0);
+    [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy)]
+        .iter()
+        .map(|&(x, y)| {
+            let p = pose * Point2::new(x, y);
+            (p.x, p.y)
+        })
+        .collect()
+}
+
+/// The nose line of [`footprint`].
+fn nose(pose: &Pose, length: f64) -> Vec<(f64, f64)> {
+    let (a, b) = (
+        pose * Point2::origin(),
+        pose * Point2::new(length / 2.0, 0.0),
+    );
+    vec![(a.x, a.y), (b.x, b.y)]
+}
+
+const INK: RGBColor = RGBColor(30, 30, 30);
+const RING: RGBColor = RGBColor(120, 120, 120);
+const SEGMENT: RGBColor = RGBColor(150, 150, 150);
+const BIT1: RGBColor = RGBColor(255, 140, 0);
+const BIT0: RGBColor = RGBColor(70, 70, 70);
+const STATION: RGBColor = RGBColor(0, 110, 200);
+const DOCK: RGBColor = RGBColor(0, 150, 60);
+const VEHICLE: RGBColor = RGBColor(90, 40, 140);
+
+fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()> {
+    let f = &chosen.features;
+    let line = &chosen.line;
+    let det = pipeline.detector();
+    let bits = det.bits();
+
+    // What must be in view: the vehicle, the scanner, the coded faces, the stations.
+    let mut keep: Vec<Point2<f64>> =
+        footprint(&Pose::identity(), args.vehicle_length, args.vehicle_width)
+            .into_iter()
+            .map(|(x, y)| Point2::new(x, y))
+            .collect();
+    keep.push(f.scanner);
+    for face in &f.faces {
+        keep.extend([face.from, face.to]);
+    }
+    for s in &line.stations {
+        let pose = pose_of(&s.pose);
+        if let Some(model) = det.stations().iter().find(|m| m.name == s.station) {
+            for m in &model.markers {
+                for mf in &m.faces {
+                    keep.extend([pose * mf.from, pose * mf.to]);
+                }
+            }
+        }
+        let dock = pose_of(&s.dock_filtered);
+        keep.extend(
+            footprint(&dock, args.vehicle_length, args.vehicle_width)
+                .into_iter()
+                .map(|(x, y)| Point2::new(x, y)),
+        );
+    }
+    if f.faces.is_empty() && line.stations.is_empty() {
+        keep.push(Point2::new(-EMPTY_VIEW_M, -EMPTY_VIEW_M));
+        keep.push(Point2::new(EMPTY_VIEW_M, EMPTY_VIEW_M));
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = keep.iter().fold(
+        (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ),
+        |(a, b, c, d), p| (a.min(p.x), b.max(p.x), c.min(p.y), d.max(p.y)),
+    );
+    let m = args.margin.max(0.05);
+    (x0, x1, y0, y1) = (x0 - m, x1 + m, y0 - m, y1 + m);
+    // Equal scale: widen the shorter side so that metres per pixel match.
+    let w = PLOT_WIDTH_PX;
+    let mut h = ((f64::from(w) * (y1 - y0) / (x1 - x0)).round() as u32)
+        .clamp(PLOT_HEIGHT_PX.0, PLOT_HEIGHT_PX.1);
+    let mpp = ((x1 - x0) / f64::from(w)).max((y1 - y0) / f64::from(h));
+    h = ((y1 - y0) / mpp)
+        .round()
+        .clamp(f64::from(PLOT_HEIGHT_PX.0), f64::from(PLOT_HEIGHT_PX.1)) as u32;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let (hw, hh) = (f64::from(w) * mpp / 2.0, f64::from(h) * mpp / 2.0);
+    let (x0, x1, y0, y1) = (cx - hw, cx + hw, cy - hh, cy + hh);
+
+    let size = (w + LEGEND_PX + 80, h + TITLE_PX + 60);
+    let root = SVGBackend::new(&args.out, size).into_drawing_area();
+    let e =
+        |x: &dyn std::fmt::Display| anyhow::anyhow!("plot: drawing {}: {x}", args.out.display());
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let (plot_area, legend_area) = root.split_horizontally(w + 80);
+    let mut title = format!(
+        "{}  scanner {}  scan {}  {}",
+        args.capture
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+        line.scanner,
+        line.scan_number,
+        line.timestamp
+    );
+    if let Some(s) = line.stations.first() {
+        title.push_str(&format!(
+            "  |  {}: correction dx {:+.1} mm, dy {:+.1} mm, dyaw {:+.2}°",
+            s.station,
+            s.correction.dx * 1e3,
+            s.correction.dy * 1e3,
+            s.correction.dyaw.to_degrees()
+        ));
+    } else {
+        title.push_str("  |  no station");
+    }
+    let mut chart = ChartBuilder::on(&plot_area)
+        .caption(title, ("sans-serif", 16))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc("base_link x (m)")
+        .y_desc("base_link y (m)")
+        .light_line_style(RGBColor(235, 235, 235))
+        .bold_line_style(RGBColor(215, 215, 215))
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|x| e(&x))?;
+    let inside = |p: &Point2<f64>| p.x >= x0 && p.x <= x1 && p.y >= y0 && p.y <= y1;
+    let font = |px: u32, c: RGBColor| ("sans-serif", px).into_font().color(&c);
+
+    // Vehicle outlines: where it stands (solid) and where it should stand (dashed, green).
+    chart
+        .draw_series([
+            PathElement::new(
+                footprint(&Pose::identity(), args.vehicle_length, args.vehicle_width),
+                VEHICLE.stroke_width(2),
+            ),
+            PathElement::new(
+                nose(&Pose::identity(), args.vehicle_length),
+                VEHICLE.stroke_width(1),
+            ),
+        ])
+        .map_err(|x| e(&x))?
+        .label("vehicle (base_link) now")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], VEHICLE.stroke_width(2)));
+    chart
+        .draw_series(std::iter::once(Circle::new(
+            (f.scanner.x, f.scanner.y),
+            5,
+            VEHICLE.filled(),
+        )))
+        .map_err(|x| e(&x))?;
+    for s in &line.stations {
+        let dock = pose_of(&s.dock_filtered);
+        chart
+            .draw_series(DashedLineSeries::new(
+                footprint(&dock, args.vehicle_length, args.vehicle_width),
+                8,
+                5,
+                DOCK.stroke_width(2),
+            ))
+            .map_err(|x| e(&x))?;
+        chart
+            .draw_series(DashedLineSeries::new(
+                nose(&dock, args.vehicle_length),
+                6,
+                4,
+                DOCK.stroke_width(1),
+            ))
+            .map_err(|x| e(&x))?;
+    }
+
+    // Points, coloured by reflectivity; reflector-bit points ringed.
+    let pts: Vec<_> = f
+        .points
+        .iter()
+        .filter(|p| inside(&p.position))
+        .take(MAX_POINTS)
+        .collect();
+    chart
+        .draw_series(pts.iter().map(|p| {
+            Circle::new(
+                (p.position.x, p.position.y),
+                3,
+                reflectivity_colour(p.reflectivity).filled(),
+            )
+        }))
+        .map_err(|x| e(&x))?;
+    chart
+        .draw_series(
+            pts.iter()
+                .filter(|p| p.reflector)
+                .map(|p| Circle::new((p.position.x, p.position.y), 5, RING.stroke_width(1))),
+        )
+        .map_err(|x| e(&x))?
+        .label("reflector bit set")
+        .legend(|(x, y)| Circle::new((x + 11, y), 5, RING.stroke_width(1)));
+
+    // All straight segments.
+    chart
+        .draw_series(
+            f.segments
+                .iter()
+                .filter(|s| inside(&s.from) || inside(&s.to))
+                .map(|s| {
+                    PathElement::new(
+                        vec![(s.from.x, s.from.y), (s.to.x, s.to.y)],
+                        SEGMENT.stroke_width(1),
+                    )
+                }),
+        )
+        .map_err(|x| e(&x))?
+        .label("straight segment")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], SEGMENT.stroke_width(1)));
+
+    // Station model faces under the fitted pose (thin, dashed) — the fit against the points.
+    for s in &line.stations {
+        let pose = pose_of(&s.pose);
+        let Some(model) = det.stations().iter().find(|m| m.name == s.station) else {
+            continue;
+        };
+        for m in &model.markers {
+            for mf in &m.faces {
+                let (a, b) = (pose * mf.from, pose * mf.to);
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        vec![(a.x, a.y), (b.x, b.y)],
+                        4,
+                        3,
+                        STATION.stroke_width(1),
+                    ))
+                    .map_err(|x| e(&x))?;
+            }
+        }
+    }
+
+    // Coded faces: each sub-face in the colour of its bit, the bits and the code beside it.
+    for face in &f.faces {
+        let d = face.to - face.from;
+        let len = d.norm();
+        if len <= 0.0 || bits == 0 {
+            continue;
+        }
+        for k in 0..bits {
+            let bit = (face.code >> (bits - 1 - k)) & 1;
+            let a = face.from + d * (f64::from(k) / f64::from(bits));
+            let b = face.from + d * (f64::from(k + 1) / f64::from(bits));
+            let c = if bit == 1 { BIT1 } else { BIT0 };
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(a.x, a.y), (b.x, b.y)],
+                    c.stroke_width(5),
+                )))
+                .map_err(|x| e(&x))?;
+        }
+        // The `from` end (most significant bit) gets a dot.
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                (face.from.x, face.from.y),
+                4,
+                INK.filled(),
+            )))
+            .map_err(|x| e(&x))?;
+        // Label on the scanner's side of the face, 6 % of the view away.
+        let mid = nalgebra::center(&face.from, &face.to);
+        let mut n = Vector2::new(-d.y, d.x) / len;
+        if n.dot(&(f.scanner - mid)) < 0.0 {
+            n = -n;
+        }
+        let at = mid + n * (0.06 * (x1 - x0).min(y1 - y0));
+        let text: String = (0..bits)
+            .map(|k| {
+                if (face.code >> (bits - 1 - k)) & 1 == 1 {
+                    '1'
+                } else {
+                    '0'
+                }
+            })
+            .collect();
+        let tag = match face.assignment {
+            Some(_) => format!("{text} = {}", face.code),
+            None => format!("{text} = {} (unpaired)", face.code),
+        };
+        // Anchor the text on the side away from the face so it never covers it.
+        let h = if n.x < -0.3 {
+            HPos::Right
+        } else if n.x > 0.3 {
+            HPos::Left
+        } else {
+            HPos::Center
+        };
+        let v = if n.y > 0.3 {
+            VPos::Bottom
+        } else if n.y < -0.3 {
+            VPos::Top
+        } else {
+            VPos::Center
+        };
+        chart
+            .draw_series(std::iter::once(Text::new(
+                tag,
+                (at.x, at.y),
+                font(14, INK).pos(Pos::new(h, v)),
+            )))
+            .map_err(|x| e(&x))?;
+    }
+
+    // Markers: centre and name.
+    for mk in &line.markers {
+        chart
+            .draw_series(std::iter::once(Cross::new(
+                (mk.x, mk.y),
+                7,
+                STATION.stroke_width(3),
+            )))
+            .map_err(|x| e(&x))?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                format!("{}/{}", mk.station, mk.marker),
+                (mk.x + 0.01 * (x1 - x0), mk.y - 0.01 * (y1 - y0)),
+                font(15, STATION),
+            )))
+            .map_err(|x| e(&x))?;
+    }
+
+    // Station frame (x axis long, y axis short) and the docking pose arrows.
+    let axis = 0.08 * (x1 - x0).min(y1 - y0);
+    let arrow = |pose: &Pose, len: f64, along_y: bool| -> Vec<(f64, f64)> {
+        let dir = if along_y {
+            Vector2::new(0.0, 1.0)
+        } else {
+            Vector2::new(1.0, 0.0)
+        };
+        let side = Vector2::new(-dir.y, dir.x);
+        let tip = pose * (Point2::origin() + dir * len);
+        let l = pose * (Point2::origin() + dir * (len * 0.8) + side * (len * 0.1));
+        let r = pose * (Point2::origin() + dir * (len * 0.8) - side * (len * 0.1));
+        let o = pose * Point2::origin();
+        vec![
+            (o.x, o.y),
+            (tip.x, tip.y),
+            (l.x, l.y),
+            (tip.x, tip.y),
+            (r.x, r.y),
+        ]
+    };
+    for s in &line.stations {
+        let pose = pose_of(&s.pose);
+        chart
+            .draw_series([
+                PathElement::new(arrow(&pose, axis, false), STATION.stroke_width(2)),
+                PathElement::new(arrow(&pose, axis * 0.6, true), STATION.stroke_width(2)),
+            ])
+            .map_err(|x| e(&x))?;
+        for (label, at) in [
+            ("x", Point2::new(axis * 1.15, 0.0)),
+            ("y", Point2::new(0.0, axis * 0.75)),
+        ] {
+            let p = pose * at;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    label,
+                    (p.x, p.y),
+                    font(14, STATION).pos(Pos::new(HPos::Center, VPos::Center)),
+                )))
+                .map_err(|x| e(&x))?;
+        }
+        let o = pose * Point2::new(-axis * 0.3, -axis * 0.3);
+        chart
+            .draw_series(std::iter::once(Text::new(
+                format!(
+                    "{} (rms {:.1} mm, {} pts)",
+                    s.station,
+                    s.rms * 1e3,
+                    s.points
+                ),
+                (o.x, o.y),
+                font(15, STATION),
+            )))
+            .map_err(|x| e(&x))?;
+        let dock = pose_of(&s.dock_filtered);
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                arrow(&dock, axis, false),
+                DOCK.stroke_width(3),
+            )))
+            .map_err(|x| e(&x))?;
+        let at = dock * Point2::new(axis * 1.1, 0.0);
+        chart
+            .draw_series(std::iter::once(Text::new(
+                "dock",
+                (at.x, at.y),
+                font(15, DOCK),
+            )))
+            .map_err(|x| e(&x))?;
+    }
+
+    // Scale bar: a round length near a fifth of the view, bottom left.
+    let target = (x1 - x0) / 5.0;
+    let bar = [0.05, 0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .rfind(|b| *b <= target)
+        .unwrap_or(0.05);
+    let (bx, by) = (x0 + 0.04 * (x1 - x0), y0 + 0.05 * (y1 - y0));
+    chart
+        .draw_series([
+            PathElement::new(vec![(bx, by), (bx + bar, by)], INK.stroke_width(4)),
+            PathElement::new(
+                vec![(bx, by - 0.01 * (y1 - y0)), (bx, by + 0.01 * (y1 - y0))],
+                INK.stroke_width(2),
+            ),
+            PathElement::new(
+                vec![
+                    (bx + bar, by - 0.01 * (y1 - y0)),
+                    (bx + bar, by + 0.01 * (y1 - y0)),
+                ],
+                INK.stroke_width(2),
+            ),
+        ])
+        .map_err(|x| e(&x))?;
+    chart
+        .draw_series(std::iter::once(Text::new(
+            if bar >= 1.0 {
+                format!("{bar} m")
+            } else {
+                format!("{:.0} cm", bar * 100.0)
+            },
+            (bx, by + 0.025 * (y1 - y0)),
+            font(14, INK),
+        )))
+        .map_err(|x| e(&x))?;
+
+    // Legend entries for what has no series of its own.
+    for (label, c) in [
+        ("coded sub-face, bit 1", BIT1),
+        ("coded sub-face, bit 0", BIT0),
+    ] {
+        chart
+            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+            .map_err(|x| e(&x))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(5)));
+    }
+    chart
+        .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+        .map_err(|x| e(&x))?
+        .label("station model under the fit")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], STATION.stroke_width(1)));
+    chart
+        .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+        .map_err(|x| e(&x))?
+        .label("docking pose (filtered), vehicle there")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], DOCK.stroke_width(3)));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.9))
+        .border_style(INK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(|x| e(&x))?;
+
+    // The legend panel: the reflectivity scale and what the marks mean.
+    let lx = 10;
+    let mut ly = TITLE_PX as i32;
+    legend_area
+        .draw(&Text::new("reflectivity (raw)", (lx, ly), font(15, INK)))
+        .map_err(|x| e(&x))?;
+    ly += 22;
+    for k in 0..=10u8 {
+        let r = k.saturating_mul(25).saturating_add(k / 2);
+        legend_area
+            .draw(&Rectangle::new(
+                [
+                    (lx + i32::from(k) * 22, ly),
+                    (lx + i32::from(k) * 22 + 20, ly + 16),
+                ],
+                reflectivity_colour(r).filled(),
+            ))
+            .map_err(|x| e(&x))?;
+    }
+    ly += 20;
+    legend_area
+        .draw(&Text::new("0", (lx, ly), font(12, INK)))
+        .map_err(|x| e(&x))?;
+    legend_area
+        .draw(&Text::new("255", (lx + 220, ly), font(12, INK)))
+        .map_err(|x| e(&x))?;
+    ly += 30;
+    let mut lines = vec![
+        format!(
+            "{} points, {} segments, {} coded faces",
+            f.points.len(),
+            f.segments.len(),
+            f.faces.len()
+        ),
+        format!(
+            "{} marker(s), {} station(s)",
+            line.markers.len(),
+            line.stations.len()
+        ),
+        "bits read most significant first".to_owned(),
+        "from the dotted end of each face".to_owned(),
+    ];
+    for s in &line.stations {
+        lines.push(format!(
+            "{} pose x {:.3} y {:.3} yaw {:.2}°",
+            s.station,
+            s.pose.x,
+            s.pose.y,
+            s.pose.yaw.to_degrees()
+        ));
+        lines.push(format!(
+            "dock (filtered) x {:.3} y {:.3} yaw {:.2}°",
+            s.dock_filtered.x,
+            s.dock_filtered.y,
+            s.dock_filtered.yaw.to_degrees()
+        ));
+    }
+    for l in lines {
+        legend_area
+            .draw(&Text::new(l, (lx, ly), font(13, INK)))
+            .map_err(|x| e(&x))?;
+        ly += 20;
+    }
+    root.present().map_err(|x| e(&x))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reflectivity_colours_run_from_blue_to_red() {
+        let lo = reflectivity_colour(0);
+        let hi = reflectivity_colour(255);
+        assert!(lo.2 > lo.0, "dull is blue");
+        assert!(hi.0 > hi.2, "tape is red");
+        assert_ne!(reflectivity_colour(128), reflectivity_colour(200));
+    }
+
+    #[test]
+    fn footprint_is_closed_and_faces_forward() {
+        let v = footprint(&Pose::identity(), 0.8, 0.6);
+        assert_eq!(v.len(), 5);
+        assert_eq!(v[0], v[4]);
+        let n = nose(&Pose::identity(), 0.8);
+        assert!((n[1].0 - 0.4).abs() < 1e-12 && n[1].1.abs() < 1e-12);
+    }
+}
