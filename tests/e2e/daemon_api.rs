@@ -169,3 +169,59 @@ async fn teach_returns_the_dock_entry_of_the_current_pose() {
     assert!(line.starts_with("dock = { x = "), "{line}");
     d.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_shipped_fixture_replayed_by_fake_scanner_matches_its_truth() {
+    use fake_scanner::replay::{ReplayOptions, Speed, Targets, load_capture, replay};
+    let dir = dockd_tests::fixture("both-legs");
+    let config = std::fs::read_to_string(dir.join("dockd.toml")).unwrap();
+    let d = start(&loopback(&config)).await;
+    let (datagrams, _) = load_capture(&dir.join("capture.pcap")).expect("fixture capture");
+    let opts = ReplayOptions {
+        // Recorded timing (30 ms per scan): an unoptimized pipeline keeps up with it.
+        speed: Speed::Factor(1.0),
+        loops: 1,
+        targets: Targets {
+            default: Some(d.udp[0]),
+            ..Targets::default()
+        },
+        faults: Default::default(),
+        seed: 1,
+    };
+    let stats = replay(&datagrams, &opts).await.expect("replay");
+    assert_eq!(stats.sent, datagrams.len() as u64);
+    let truth: Vec<Value> = std::fs::read_to_string(dir.join("truth.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let mut c = Client::connect(d.api).await;
+    let s = crate::daemon::wait_status(&mut c, "the capture processed", |s| {
+        let f = &s["scanners"][0];
+        f["scans"].as_u64() == Some(truth.len() as u64)
+            && f["detections"]
+                .as_u64()
+                .zip(f["dropped"].as_u64())
+                .map(|(a, b)| a + b)
+                == Some(truth.len() as u64)
+    })
+    .await;
+    assert_eq!(s["scanners"][0]["malformed"], json!(0), "{s}");
+    let st = &c.result("stations", json!({})).await["stations"][0];
+    let t = &truth.last().unwrap()["stations"][0];
+    let (pos_tol, yaw_tol) = tolerances(&both_legs().0);
+    for k in ["x", "y"] {
+        let (got, want) = (num(st, &["pose", k]), num(t, &["pose", k]));
+        assert!((got - want).abs() < pos_tol, "pose.{k} {got} vs {want}");
+    }
+    assert!((num(st, &["pose", "yaw"]) - num(t, &["pose", "yaw"])).abs() < yaw_tol);
+    for k in ["dx", "dy"] {
+        let (got, want) = (num(st, &["correction", k]), num(t, &["correction", k]));
+        assert!(
+            (got - want).abs() < pos_tol,
+            "correction.{k} {got} vs {want}"
+        );
+    }
+    assert!((num(st, &["correction", "dyaw"]) - num(t, &["correction", "dyaw"])).abs() < yaw_tol);
+    d.stop().await;
+}
