@@ -225,3 +225,60 @@ async fn the_shipped_fixture_replayed_by_fake_scanner_matches_its_truth() {
     assert!((num(st, &["correction", "dyaw"]) - num(t, &["correction", "dyaw"])).abs() < yaw_tol);
     d.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_scanners_are_fed_by_port_and_the_station_names_its_scanner() {
+    use fake_scanner::replay::{ReplayOptions, Speed, Targets, load_capture, replay};
+    let dir = dockd_tests::fixture("two-scanners");
+    let config = std::fs::read_to_string(dir.join("dockd.toml")).unwrap();
+    let d = start(&loopback(&config)).await;
+    let (datagrams, _) = load_capture(&dir.join("capture.pcap")).expect("fixture capture");
+    let opts = ReplayOptions {
+        speed: Speed::Factor(1.0),
+        loops: 1,
+        targets: Targets {
+            by_port: [(6060, d.udp[0]), (6061, d.udp[1])].into_iter().collect(),
+            ..Targets::default()
+        },
+        faults: Default::default(),
+        seed: 1,
+    };
+    replay(&datagrams, &opts).await.expect("replay");
+    let mut c = Client::connect(d.api).await;
+    // fixtures/README.md: 20 scans each; AS1 in the 20 front scans, the rear sees walls.
+    let s = crate::daemon::wait_status(&mut c, "both scanners' scans", |s| {
+        let done = |i: usize| {
+            let f = &s["scanners"][i];
+            f["scans"].as_u64() == Some(20)
+                && f["detections"]
+                    .as_u64()
+                    .zip(f["dropped"].as_u64())
+                    .map(|(a, b)| a + b)
+                    >= Some(if i == 0 { 20 } else { 0 })
+        };
+        done(0) && done(1)
+    })
+    .await;
+    assert_eq!(s["scanners"][1]["detections"], json!(0), "{s}");
+    let st = &c.result("stations", json!({})).await["stations"][0];
+    assert_eq!(st["station"], "AS1");
+    assert_eq!(st["scanners"], json!(["front"]), "{st}");
+    // The truth of the last front scan (truth.jsonl has one line per scan of either scanner).
+    let truth: Value = std::fs::read_to_string(dir.join("truth.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .rfind(|t| t["scanner"] == "front")
+        .unwrap();
+    let t = &truth["stations"][0];
+    let (pos_tol, yaw_tol) = tolerances(&both_legs().0);
+    for k in ["dx", "dy"] {
+        let (got, want) = (num(st, &["correction", k]), num(t, &["correction", k]));
+        assert!(
+            (got - want).abs() < pos_tol,
+            "correction.{k} {got} vs {want}"
+        );
+    }
+    assert!((num(st, &["correction", "dyaw"]) - num(t, &["correction", "dyaw"])).abs() < yaw_tol);
+    d.stop().await;
+}
