@@ -331,7 +331,7 @@ pub struct ApiCounters {
     pub errors: AtomicU64,
     /// Notifications lost by slow subscribers, all clients together.
     pub lost: AtomicU64,
-    /// Configuration reloads that succeeded / failed.
+    /// Configuration reloads that succeeded.
     pub reloads: AtomicU64,
     /// Configuration reloads rejected (the old one was kept).
     pub reload_failures: AtomicU64,
