@@ -303,3 +303,105 @@ fn pr83_device_timestamp_is_formatted_as_the_host_clock_saw_it() {
     let unix_ms = (18_071u64 + 730) * 86_400_000 + 81_588_594;
     assert_eq!(1_624_487_988_688 - unix_ms, 94);
 }
+
+/// A real-layout nanoScan3 telegram (kookoo9999/NanoScan3, joelevander10/amrslam): 6812 bytes,
+/// GSS@76/16, derived@96/24, measurement@124/6608 (1651 beams), local I/O@6744/64, the gaps
+/// filled with 0xEE; PR #83's date and time; beams on a 2 m circle, no tape.
+fn nanoscan3_telegram(scan_number: u32) -> Vec<u8> {
+    let mut b = vec![0xEEu8; 6812];
+    let put16 =
+        |b: &mut Vec<u8>, at: usize, v: u16| b[at..at + 2].copy_from_slice(&v.to_le_bytes());
+    let put32 =
+        |b: &mut Vec<u8>, at: usize, v: u32| b[at..at + 4].copy_from_slice(&v.to_le_bytes());
+    b[0..4].copy_from_slice(&[b'R', 1, 3, 0]);
+    put32(&mut b, 4, 21_470_000);
+    put32(&mut b, 8, 21_470_001);
+    b[12..16].fill(0);
+    put32(&mut b, 16, scan_number);
+    put32(&mut b, 20, scan_number);
+    put16(&mut b, 24, 18_071);
+    b[26..28].fill(0);
+    put32(&mut b, 28, 81_588_594);
+    for (k, (off, size)) in [(76, 16), (96, 24), (124, 6608), (0, 0), (0, 0), (6744, 64)]
+        .into_iter()
+        .enumerate()
+    {
+        put16(&mut b, 32 + 4 * k, off);
+        put16(&mut b, 34 + 4 * k, size);
+    }
+    b[76..92].copy_from_slice(&[1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0]);
+    put16(&mut b, 96, 1);
+    put16(&mut b, 98, 1651);
+    put16(&mut b, 100, 30);
+    put16(&mut b, 102, 0);
+    put32(&mut b, 104, (-199_229_440i32) as u32);
+    put32(&mut b, 108, 699_050);
+    put32(&mut b, 112, 14);
+    put32(&mut b, 116, 0);
+    put32(&mut b, 124, 1651);
+    for i in 0..1651 {
+        put16(&mut b, 128 + 4 * i, 2_000);
+        b[130 + 4 * i] = 40; // dull wall, far below tape
+        b[131 + 4 * i] = 0x01;
+    }
+    b[6744..6808].fill(0);
+    b
+}
+
+/// The telegram as the device sends it: ≤ 1436 payload bytes per datagram.
+fn nanoscan3_datagrams(identification: u32, telegram: &[u8]) -> Vec<Vec<u8>> {
+    telegram
+        .chunks(1436)
+        .enumerate()
+        .map(|(k, chunk)| {
+            let mut d = b"MS3 MD\x01\x00".to_vec();
+            d.extend_from_slice(&(telegram.len() as u32).to_le_bytes());
+            d.extend_from_slice(&identification.to_le_bytes());
+            d.extend_from_slice(&((k * 1436) as u32).to_le_bytes());
+            d.extend_from_slice(&[0; 4]);
+            d.extend_from_slice(chunk);
+            d
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dockd_takes_real_layout_nanoscan3_telegrams_out_of_order() {
+    let (sc, _) = both_legs();
+    let d = start(&loopback(&sc.config_text)).await;
+    let mut c = Client::connect(d.api).await;
+    c.result("subscribe", json!({"topics": ["scans"]})).await;
+    let sock = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    for n in 0..3u32 {
+        let ds = nanoscan3_datagrams(500 + n, &nanoscan3_telegram(9_000 + n));
+        assert_eq!(
+            ds.iter().map(Vec::len).collect::<Vec<_>>(),
+            [1460, 1460, 1460, 1460, 1092]
+        );
+        for k in [3usize, 0, 4, 1, 2] {
+            sock.send_to(&ds[k], d.udp[0]).await.unwrap();
+        }
+        tokio::time::sleep(PACE).await;
+    }
+    // The scan notifications carry the device's header and its timestamp.
+    let mut seen = Vec::new();
+    while seen.len() < 3 {
+        let v = c.line().await;
+        if v["method"] == "scan" {
+            let p = &v["params"];
+            assert_eq!(p["scanner"], "front", "{v}");
+            assert_eq!(p["timestamp"], "2021-06-23T22:39:48.594Z", "{v}");
+            assert_eq!(p["stations"], json!([]), "no tape, no station: {v}");
+            seen.push(p["scan_number"].as_u64().unwrap());
+        }
+    }
+    assert_eq!(seen, [9_000, 9_001, 9_002]);
+    let s = wait_status(&mut c, "three scans counted", |s| {
+        s["scanners"][0]["scans"].as_u64() == Some(3)
+    })
+    .await;
+    let front = &s["scanners"][0];
+    assert_eq!(front["malformed"], json!(0), "{s}");
+    assert_eq!(front["pipeline_errors"], json!(0), "{s}");
+    d.stop().await;
+}
