@@ -1,5 +1,6 @@
-//! The real binary: READY-like start on a valid file, SIGTERM during traffic exits 0 within a
-//! second, and a bad file fails at start with a message naming the key.
+//! The real binary under signals and systemd: SIGTERM during traffic exits 0 within a second,
+//! SIGHUP reloads (a bad file is rejected, clients stay), READY / WATCHDOG / STOPPING reach
+//! `NOTIFY_SOCKET`, and a bad file fails at start with a message naming the key.
 
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream, UdpSocket};
@@ -191,5 +192,85 @@ fn systemd_gets_ready_watchdog_kicks_and_stopping() {
     assert!(stopping, "STOPPING=1 sent at SIGTERM");
     assert!(child.wait().unwrap().success());
     std::fs::remove_dir_all(&dir).ok();
+    std::fs::remove_file(&path).ok();
+}
+
+/// Asks the daemon for its status over the API.
+fn status(api: SocketAddr) -> serde_json::Value {
+    let mut s = TcpStream::connect(api).unwrap();
+    s.write_all(b"{\"jsonrpc\":\"2.0\",\"method\":\"status\",\"id\":1}\n")
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(s).read_line(&mut line).unwrap();
+    serde_json::from_str::<serde_json::Value>(&line).unwrap()["result"].clone()
+}
+
+#[test]
+fn sighup_reloads_stations_and_rejects_a_bad_file_keeping_clients() {
+    let path = config_file("sighup", |t| t);
+    let good = std::fs::read_to_string(&path).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--config")
+        .arg(&path)
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("dockd starts");
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let wait_for = |what: &str| loop {
+        let line = rx.recv_timeout(Duration::from_secs(20)).expect(what);
+        if line.contains(what) {
+            return line;
+        }
+    };
+    let api: SocketAddr = field(&wait_for("dockd running"), "api")
+        .unwrap()
+        .parse()
+        .unwrap();
+    // A client that stays connected across both reloads.
+    let kept = TcpStream::connect(api).unwrap();
+    let hup = || {
+        let s = Command::new("kill")
+            .arg("-HUP")
+            .arg(child.id().to_string())
+            .status()
+            .unwrap();
+        assert!(s.success());
+    };
+
+    std::fs::write(&path, good.replace("[codes]", "[codez]")).unwrap();
+    hup();
+    let line = wait_for("reload rejected");
+    assert!(line.contains("codez"), "the log names the bad key: {line}");
+    let s = status(api);
+    assert_eq!(
+        s["stations"],
+        serde_json::json!(["AS1"]),
+        "old stations kept: {s}"
+    );
+    assert_eq!(s["api"]["reload_failures"], serde_json::json!(1));
+
+    std::fs::write(&path, good.replace("name = \"AS1\"", "name = \"AS2\"")).unwrap();
+    hup();
+    wait_for("stations reloaded");
+    let s = status(api);
+    assert_eq!(s["stations"], serde_json::json!(["AS2"]), "{s}");
+    assert_eq!(
+        s["api"]["clients"],
+        serde_json::json!(2),
+        "the first client is still there"
+    );
+    drop(kept);
+    let _ = Command::new("kill")
+        .arg("-TERM")
+        .arg(child.id().to_string())
+        .status();
+    assert!(child.wait().unwrap().success());
     std::fs::remove_file(&path).ok();
 }
