@@ -110,6 +110,10 @@ struct Obs {
     mask: u8,
 }
 
+/// Gauss-Newton iterations of the first round: from the Procrustes start (about 0.5° and a
+/// few mm off) two steps leave micrometres, far inside the face-adding allowance.
+pub const ROUND0_ITERATIONS: usize = 2;
+
 /// Gauss-Newton iterations (per round) that refresh the point→face correspondences; later
 /// iterations keep them fixed, so a point next to a corner cannot make the fit oscillate
 /// between two correspondences.
@@ -334,7 +338,14 @@ fn fit_station(
         if round == 2 && !trimmed {
             break;
         }
-        for it in 0..p.max_iterations {
+        // Round 0 only has to bring the pose close enough to pick up further faces; the
+        // later rounds converge.
+        let iterations = if round == 0 {
+            p.max_iterations.min(ROUND0_ITERATIONS)
+        } else {
+            p.max_iterations
+        };
+        for it in 0..iterations {
             let refresh = it < ASSOC_ITERATIONS;
             let (h, g, res, sig) =
                 normal_equations(&points, &keep, &lines, &x, &mut assign, refresh);
