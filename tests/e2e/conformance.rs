@@ -10,12 +10,17 @@
 //!   sick_safetyscanners #23/#123) and accepts the next.
 //!
 //! dockd must report the refusal in `status`, retry, arm, and the data it asked for must flow.
+//!
+//! Also: real-layout nanoScan3 telegrams through dockd, and the fake scanner answering an
+//! outside client (PyCola's literal frames), so the fake is held to the same sources.
 
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use fake_scanner::Datagram;
+use fake_scanner::serve::{ServeConfig, Source, spawn};
 use serde_json::{Value, json};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
@@ -404,4 +409,98 @@ async fn dockd_takes_real_layout_nanoscan3_telegrams_out_of_order() {
     assert_eq!(front["malformed"], json!(0), "{s}");
     assert_eq!(front["pipeline_errors"], json!(0), "{s}");
     d.stop().await;
+}
+
+/// Sends `frame` and reads one reply frame (length from bytes 4..8), as PyCola does.
+async fn pycola_exchange(s: &mut TcpStream, frame: &[u8]) -> Vec<u8> {
+    s.write_all(frame).await.unwrap();
+    let mut head = [0u8; 8];
+    tokio::time::timeout(Duration::from_secs(5), s.read_exact(&mut head))
+        .await
+        .expect("reply in time")
+        .expect("reply header");
+    assert_eq!(&head[..4], &[2, 2, 2, 2]);
+    let len = u32::from_be_bytes([head[4], head[5], head[6], head[7]]) as usize;
+    let mut rest = vec![0u8; len];
+    s.read_exact(&mut rest).await.unwrap();
+    [head.to_vec(), rest].concat()
+}
+
+/// One PyCola `make_request`: connect, its 21-byte CreateSession, the command (with the
+/// session id read from reply bytes 10..14 spliced in at 10..14), CloseSession with request id
+/// 5; returns the command's reply.
+async fn pycola_request(addr: SocketAddr, command: &[u8]) -> Vec<u8> {
+    let mut s = TcpStream::connect(addr).await.expect("connect");
+    let open = pycola_exchange(&mut s, &hex("020202020000000d00000000000000014f581e0000")).await;
+    assert_eq!(&open[16..18], b"OA", "{open:02X?}");
+    let sid = &open[10..14];
+    let mut cmd = command.to_vec();
+    cmd[10..14].copy_from_slice(sid);
+    let reply = pycola_exchange(&mut s, &cmd).await;
+    let mut close = hex("020202020000000a0000");
+    close.extend_from_slice(sid);
+    close.extend_from_slice(&hex("00054358"));
+    let _ = s.write_all(&close).await;
+    reply
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fake_scanner_answers_pycolas_literal_frames() {
+    let any = SocketAddrV4::new(Ipv4Addr::LOCALHOST, 1);
+    let capture: Vec<Datagram> = (0..50u32)
+        .flat_map(|n| {
+            nanoscan3_datagrams(n, &nanoscan3_telegram(n))
+                .into_iter()
+                .map(move |payload| Datagram {
+                    time: PACE * n,
+                    src: any,
+                    dst: any,
+                    payload,
+                })
+        })
+        .collect();
+    let (sc, _) = both_legs();
+    let mut cfg = ServeConfig::new("127.0.0.1:0".parse().unwrap(), Arc::new(sc.clone()));
+    cfg.source = Source::Capture(Arc::new(capture));
+    let fake = spawn(cfg).await.expect("fake scanner starts");
+    let addr = fake.local_addr();
+
+    // Read type code: "020202020000000c0000" + sid + "00015249" + "0d00" (request id 1 again).
+    let r = pycola_request(addr, &hex("020202020000000c0000 00000000 00015249 0d00")).await;
+    assert_eq!(&r[16..18], b"RA", "{r:02X?}");
+    assert_eq!(&r[14..16], &[0, 1], "request id echoed");
+    assert_eq!(&r[18..20], &[0x0D, 0x00], "index echoed");
+    let n = u16::from_le_bytes([r[20], r[21]]) as usize;
+    assert_eq!(r.len(), 22 + n, "{r:02X?}");
+    assert!(r[22..].iter().all(|c| c.is_ascii_graphic()), "{r:02X?}");
+    // Device status (0x0F): one byte at 20.
+    let r = pycola_request(addr, &hex("020202020000000c0000 00000000 00015249 0f00")).await;
+    assert_eq!((&r[16..18], r.len()), (&b"RA"[..], 21), "{r:02X?}");
+    // An unknown variable: 'F','A' with code 3 at 18..20.
+    let r = pycola_request(addr, &hex("020202020000000c0000 00000000 00015249 fefe")).await;
+    assert_eq!(&r[16..20], &[b'F', b'A', 0, 3], "{r:02X?}");
+
+    // ChangeCommSettings with PyCola's template and its "3f00" feature mask, to a local socket.
+    let rx = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let port = rx.local_addr().unwrap().port();
+    let mut cs = hex("02020202000000280000 00000000 00034d49b0000000000001");
+    cs.extend_from_slice(&hex("00 0000 0100007F"));
+    cs.extend_from_slice(&port.to_le_bytes());
+    cs.extend_from_slice(&hex("0100 00000000 00000000 3f00 0000"));
+    assert_eq!(cs.len(), 48);
+    let r = pycola_request(addr, &cs).await;
+    assert_eq!(&r[16..20], &[b'A', b'I', 0xB0, 0x00], "{r:02X?}");
+    assert_eq!(
+        fake.stats().target,
+        Some(SocketAddrV4::new(Ipv4Addr::LOCALHOST, port))
+    );
+    // Data arrives where PyCola asked.
+    let mut buf = vec![0u8; 2048];
+    let (n, _) = tokio::time::timeout(Duration::from_secs(5), rx.recv_from(&mut buf))
+        .await
+        .expect("data output after ChangeCommSettings")
+        .unwrap();
+    assert_eq!(&buf[..6], b"MS3 MD");
+    assert!(n <= 1460, "{n}");
+    fake.shutdown().await;
 }
