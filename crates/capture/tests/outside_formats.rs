@@ -645,3 +645,52 @@ fn pcapng_cut_off_inside_a_block_yields_the_rest_then_says_so() {
         "{err:?}"
     );
 }
+
+#[test]
+fn files_we_write_are_read_by_tshark_with_good_checksums() {
+    // The other direction: what `PcapUdpWriter` (fixtures, the fake's recordings) writes must
+    // be a capture an outside tool reads, with IPv4 and UDP checksums it accepts.
+    let Some(t) = tshark() else {
+        eprintln!("tshark not installed: skipping the check of our writer's output");
+        return;
+    };
+    let mut w = capture::PcapUdpWriter::new(Vec::new()).unwrap();
+    let payloads: [&[u8]; 3] = [b"odd length", b"even len", &[0xFF; 1460]];
+    for (k, p) in payloads.iter().enumerate() {
+        w.write(Duration::from_millis(30 * k as u64), SCANNER, HOST, p)
+            .unwrap();
+    }
+    let path = temp_file("ours.pcap", &w.into_inner());
+    let out = Command::new(t)
+        .args([
+            "-n",
+            "-o",
+            "ip.check_checksum:TRUE",
+            "-o",
+            "udp.check_checksum:TRUE",
+            "-r",
+        ])
+        .arg(&path)
+        .args([
+            "-T",
+            "fields",
+            "-e",
+            "ip.checksum.status",
+            "-e",
+            "udp.checksum.status",
+        ])
+        .args(["-e", "udp.srcport", "-e", "udp.dstport", "-e", "udp.length"])
+        .output()
+        .expect("tshark runs");
+    let _ = std::fs::remove_file(&path);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 3, "{text}");
+    for (line, p) in lines.iter().zip(payloads) {
+        // Wireshark's checksum status: 0 bad, 1 good, 2 unverified.
+        let f: Vec<&str> = line.split('\t').collect();
+        assert_eq!(f[..2], ["1", "1"], "checksums not good: {line}");
+        assert_eq!(f[2..4], ["6060", "6060"], "{line}");
+        assert_eq!(f[4], (8 + p.len()).to_string(), "{line}");
+    }
+}
