@@ -8,6 +8,14 @@
 //! Detector::fit(&[&front, &rear])      ─► StationFit (pose, rms, points, dock)
 //! DockFilter::push(fit.dock)           ─► dock_filtered ─► correction()
 //! ```
+//!
+//! Degenerate geometry is refused, never guessed: a direction is built with `Unit::try_new`
+//! (`geometry::direction`), a line fit of one point or coincident points is `None`, parallel
+//! lines have no intersection (`geometry::PARALLEL_EPS`), a marker whose faces are all parallel
+//! (or a single face) is a `ModelError::Degenerate` at construction, and a station fit whose
+//! faces leave a direction of the pose free (one face seen, or only parallel ones) is rejected
+//! as `FitRejection::Degenerate` by the smallest eigenvalue of its scaled normal matrix
+//! (`fit::DEGENERATE_EPS`). An empty or all-invalid scan yields no points and no station.
 
 #![forbid(unsafe_code)]
 

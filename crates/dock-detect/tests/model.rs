@@ -185,6 +185,36 @@ proptest! {
         let _ = det.fit(&[&f, &f]);
     }
 
+    /// Arbitrary station models are accepted or refused, never a panic.
+    #[test]
+    fn arbitrary_models_never_panic(
+        bits in 0u32..20,
+        faces in prop::collection::vec(
+            (0u32..70_000, -2.0f64..2.0, -2.0f64..2.0, -2.0f64..2.0, -2.0f64..2.0),
+            0..5,
+        ),
+        window in 0usize..8,
+    ) {
+        let mut s = paper_station();
+        s.filter_window = window;
+        s.markers[0].faces = faces
+            .iter()
+            .map(|&(code, a, b, c, d)| dock_detect::FaceModel {
+                code,
+                from: Point2::new(a, b),
+                to: Point2::new(c, d),
+            })
+            .collect();
+        if let Ok(det) = Detector::new(DetectorParams::default(), bits, vec![s]) {
+            let sensor = Sensor::microscan3(Mount::default());
+            let truth = station_at(Point2::origin(), 1.5, 0.0, 0.3);
+            let mut edges = station_edges(&paper_station(), &truth, &[0, 1], 3);
+            edges.extend(room(8.0));
+            let scan = render(&edges, &sensor, &Noise::default(), &mut rng(1));
+            let _ = det.fit(&[&det.scan_features(&sensor.mount, &scan)]);
+        }
+    }
+
     /// Random noise around a real station still never panics, and any station found is
     /// near the truth (a wrong pose would be worse than none).
     #[test]

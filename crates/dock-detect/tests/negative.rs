@@ -188,6 +188,25 @@ fn beam(range: f64, valid: bool) -> Beam {
 }
 
 #[test]
+fn a_marker_seen_with_one_face_only_is_rejected_as_degenerate() {
+    // One straight face leaves the position along it free: the fit must refuse, not guess.
+    let model = paper_station();
+    let truth = marker_at(&model, 0, 1.0, 45f64.to_radians());
+    let (det, mut f) = run(station_edges(&model, &truth, &[0], 3), 9);
+    assert_eq!(f.markers.len(), 1);
+    assert_eq!(det.fit(&[&f]).len(), 1, "the unmodified scan fits");
+    // Keep the marker but only its first face (as if the other had given no points).
+    f.markers[0].faces.truncate(1);
+    let report = det.fit_report(&[&f]);
+    assert!(report.fits.is_empty());
+    assert!(
+        matches!(report.rejected[0].1, FitRejection::Degenerate { .. }),
+        "{:?}",
+        report.rejected
+    );
+}
+
+#[test]
 fn empty_and_all_invalid_scans_give_nothing() {
     let det = detector();
     let empty = Scan {
