@@ -639,6 +639,43 @@ proptest! {
         }
     }
 
+    /// A device's string variable (u16 LE length + Latin-1 bytes, any bytes at all) decodes to
+    /// exactly those characters, whatever follows it; cutting its data anywhere names the bytes
+    /// needed and found.
+    #[test]
+    fn device_string_replies_decode_exactly_and_cut_ones_fail_exactly(
+        chars in prop::collection::vec(any::<u8>(), 0..60),
+        trailer in prop::collection::vec(any::<u8>(), 0..6),
+        index in prop::sample::select(vec![3u16, 4, 13, 14, 17, 18]),
+        cut_frac in 0.0f64..1.0,
+    ) {
+        let mut data = (chars.len() as u16).to_le_bytes().to_vec();
+        data.extend_from_slice(&chars);
+        let whole = data.len();
+        data.extend_from_slice(&trailer);
+        let mut payload = index.to_le_bytes().to_vec();
+        payload.extend_from_slice(&data);
+        let f = reply(0x0102_0304, 2, b"RA", &payload);
+        let v = ReplyFrame::decode(&f).unwrap().variable(VariableIndex(index)).unwrap();
+        let want: String = chars.iter().map(|&c| char::from(c)).collect();
+        prop_assert_eq!(v.as_str(), Some(want.as_str()));
+
+        let cut = (whole as f64 * cut_frac) as usize;
+        let mut payload = index.to_le_bytes().to_vec();
+        payload.extend_from_slice(&data[..cut]);
+        let f = reply(0x0102_0304, 2, b"RA", &payload);
+        let err = ReplyFrame::decode(&f).unwrap().variable(VariableIndex(index)).unwrap_err();
+        let needed = if cut < 2 { 2 } else { whole };
+        prop_assert_eq!(
+            err,
+            ReplyError::Variable(sick_proto::cola2::variables::VariableError::Truncated {
+                index: VariableIndex(index),
+                needed,
+                found: cut,
+            })
+        );
+    }
+
     /// A device reply with any payload, cut at any byte, is a typed truncation error.
     #[test]
     fn any_reply_cut_anywhere_fails_with_both_lengths(
