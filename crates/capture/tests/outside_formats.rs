@@ -694,3 +694,70 @@ fn files_we_write_are_read_by_tshark_with_good_checksums() {
         assert_eq!(f[4], (8 + p.len()).to_string(), "{line}");
     }
 }
+
+#[test]
+fn other_traffic_on_the_wire_is_counted_by_reason() {
+    // What else a capture on the AGV holds: ARP, IPv6, TCP (the CoLa2 session), a snap-cut
+    // pcapng packet; and a file of a link type we do not decode (802.11 radiotap, 127).
+    let arp = {
+        let mut f = ethernet(&[0; 28]);
+        f[12..14].copy_from_slice(&[0x08, 0x06]);
+        f
+    };
+    let ipv6 = {
+        let mut f = ethernet(&[0x60; 40]);
+        f[12..14].copy_from_slice(&[0x86, 0xDD]);
+        f
+    };
+    let tcp = {
+        let mut ip = ipv4_udp(&[0; 12], &[], 0x4000);
+        ip[9] = 6;
+        ethernet(&ip)
+    };
+    let udp = ethernet(&ipv4_udp(b"scan", &[], 0));
+    let fmt = PcapFormat {
+        big_endian: false,
+        nanos: false,
+        linktype: 1,
+    };
+    let recs: Vec<_> = [&arp, &ipv6, &tcp, &udp]
+        .iter()
+        .map(|f| (1u32, 0u32, f.as_slice(), f.len() as u32))
+        .collect();
+    let file = pcap(fmt, 65_535, &recs);
+    let (v, skipped, err) = read(&file);
+    assert!(err.is_none(), "{err:?}");
+    assert_eq!(payloads(&v), [&b"scan"[..]]);
+    assert_eq!(
+        (skipped.not_ipv4, skipped.not_udp, skipped.frames),
+        (2, 1, 4),
+        "{skipped:?}"
+    );
+    cross_check("other-traffic", &file, &v);
+
+    let radiotap = PcapFormat {
+        big_endian: false,
+        nanos: false,
+        linktype: 127,
+    };
+    let file = pcap(radiotap, 65_535, &[(1, 0, &udp, udp.len() as u32)]);
+    let (v, skipped, err) = read(&file);
+    assert!(v.is_empty() && err.is_none());
+    assert_eq!(skipped.unsupported_link, 1, "{skipped:?}");
+
+    // pcapng: an EPB keeping 60 of 300 bytes (captured length < original length).
+    let long = ethernet(&ipv4_udp(&[0x55; 258], &[], 0));
+    let mut f = shb(false, "snap");
+    f.extend(idb(false, 1, "eth0", None));
+    let mut body = 0u32.to_le_bytes().to_vec();
+    body.extend_from_slice(&[0; 8]);
+    body.extend_from_slice(&60u32.to_le_bytes());
+    body.extend_from_slice(&(long.len() as u32).to_le_bytes());
+    body.extend_from_slice(&long[..60]);
+    f.extend(block(6, &body, false));
+    f.extend(epb(false, 0, 5, &udp, None));
+    let (v, skipped, err) = read(&f);
+    assert!(err.is_none(), "{err:?}");
+    assert_eq!(payloads(&v), [&b"scan"[..]]);
+    assert_eq!((skipped.truncated, skipped.frames), (1, 2), "{skipped:?}");
+}
