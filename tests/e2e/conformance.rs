@@ -80,6 +80,8 @@ struct Seen {
 struct PeerState {
     conns: AtomicU32,
     refusals_left: AtomicU32,
+    /// Variables answered with 'F','A' 3 (unknown variable index), as a device without them.
+    unknown_variables: Mutex<Vec<u16>>,
     log: Mutex<Vec<Seen>>,
     /// Where ChangeCommSettings told us to send, read by hand from the argument bytes.
     told: Mutex<Option<SocketAddrV4>>,
@@ -139,7 +141,10 @@ async fn serve_connection(mut s: TcpStream, state: Arc<PeerState>) {
         let answer = if sid != session {
             reply(sid, rid, b"FA", &hex("00 22"))
         } else {
+            let unknown =
+                index.is_some_and(|i| state.unknown_variables.lock().unwrap().contains(&i));
             match (&cmd, index) {
+                (b"RI", _) if unknown => reply(session, rid, b"FA", &hex("00 03")),
                 (b"RI", Some(13)) => string_reply(session, rid, 13, TYPE_CODE),
                 (b"RI", Some(3)) => string_reply(session, rid, 3, SERIAL),
                 (b"RI", Some(4)) => string_reply(session, rid, 4, FIRMWARE),
@@ -503,4 +508,39 @@ async fn fake_scanner_answers_pycolas_literal_frames() {
     assert_eq!(&buf[..6], b"MS3 MD");
     assert!(n <= 1460, "{n}");
     fake.shutdown().await;
+}
+
+/// SICK's drivers never read variable 3 (notes §6.6); a device that does not have it must
+/// still be configured, its serial number left unknown.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "dockd's start-up fails on a refused identification read; see /work/coord/requests.md (conform → daemon, 15:36)"]
+async fn dockd_arms_a_device_without_a_serial_number_variable() {
+    let (peer, state, peer_task) = spawn_peer(0).await;
+    state.unknown_variables.lock().unwrap().push(3);
+    let (sc, _) = both_legs();
+    let config = loopback(&sc.config_text).replacen(
+        "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
+        &format!(
+            "mount = {{ x = 0.40, y = 0.0, yaw_deg = 0.0 }}\n\n[scanner.cola2]\naddress = \"{peer}\"\n\
+             host = \"127.0.0.1\"\nsilence_timeout_ms = 5000\nrequest_timeout_ms = 2000\n\
+             backoff_initial_ms = 100\nbackoff_max_ms = 200"
+        ),
+        1,
+    );
+    let d = start(&config).await;
+    let mut c = Client::connect(d.api).await;
+    let s = wait_status(&mut c, "armed without a serial number", |s| {
+        matches!(cola2(s)["state"].as_str(), Some("armed" | "streaming"))
+    })
+    .await;
+    let dev = &cola2(&s)["device"];
+    assert_eq!(dev["type_code"], TYPE_CODE, "{s}");
+    assert!(dev["serial"].is_null(), "{s}");
+    assert_eq!(dev["firmware"], FIRMWARE, "{s}");
+    assert_eq!(
+        *state.told.lock().unwrap(),
+        Some(SocketAddrV4::new(Ipv4Addr::LOCALHOST, d.udp[0].port()))
+    );
+    d.stop().await;
+    peer_task.abort();
 }
