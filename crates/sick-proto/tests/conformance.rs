@@ -613,6 +613,88 @@ fn identification_counts_up_by_one_per_telegram() {
     assert_eq!(done, vec![100, 101]);
 }
 
+#[test]
+fn all_blocks_telegram_decodes_intrusion_and_application_as_the_drivers_read_them() {
+    // The nanoScan3 telegram with the intrusion block (base & Rust port: 24 records of u32 byte
+    // count + per-beam flags, LSB first; 4 + 207 bytes each for 1651 beams) and a 264-byte
+    // application block (base's field offsets) added after the measurement, with gaps.
+    let mut b = nanoscan3_instance();
+    b.truncate(6744); // drop local I/O and the end padding; re-add below
+    let intrusion_at = b.len();
+    for path in 0..24u32 {
+        let mut flags = [0u8; 207];
+        match path {
+            0 => flags[0] = 0x01,      // beam 0
+            5 => flags[1] = 0xFF,      // beams 8..=15
+            19 => flags[206] = 1 << 2, // beam 8 × 206 + 2 = 1650
+            _ => {}
+        }
+        b.extend_from_slice(&207u32.to_le_bytes());
+        b.extend_from_slice(&flags);
+    }
+    assert_eq!(b.len() - intrusion_at, 24 * 211);
+    b.extend_from_slice(&[0xEE; 4]);
+    let app_at = b.len();
+    let mut app = vec![0u8; 264];
+    app[0..4].copy_from_slice(&0x0000_0005u32.to_le_bytes()); // unsafe input sources
+    app[4..8].copy_from_slice(&0x0000_0007u32.to_le_bytes()); // their flags
+    for k in 0..20u16 {
+        app[12 + 2 * k as usize..14 + 2 * k as usize].copy_from_slice(&(k + 1).to_le_bytes());
+        app[152 + 2 * k as usize..154 + 2 * k as usize].copy_from_slice(&(100 + k).to_le_bytes());
+    }
+    app[52..56].copy_from_slice(&0x000F_FFFFu32.to_le_bytes()); // 20 case flags
+    app[140..144].copy_from_slice(&0x0000_0003u32.to_le_bytes()); // eval out: paths 1, 2
+    app[144..148].copy_from_slice(&0x0000_0001u32.to_le_bytes());
+    app[148..152].copy_from_slice(&0x0000_0003u32.to_le_bytes());
+    b.extend_from_slice(&app);
+    b.extend_from_slice(&[0xEE; 4]);
+    let lio_at = b.len();
+    b.extend_from_slice(&[0x5A; 64]);
+    b.extend_from_slice(&[0xEE; 4]);
+    for (slot, off, size) in [
+        (3usize, intrusion_at, 24 * 211),
+        (4, app_at, 264),
+        (5, lio_at, 64),
+    ] {
+        put_u16(&mut b, 32 + 4 * slot, off as u16);
+        put_u16(&mut b, 34 + 4 * slot, size as u16);
+    }
+    assert_eq!(b.len(), 12_148);
+
+    let inst = Instance::parse(&b).unwrap();
+    assert_eq!(inst.measurement().unwrap().len(), 1651);
+    let paths: Vec<_> = inst
+        .intrusion()
+        .unwrap()
+        .paths()
+        .map(Result::unwrap)
+        .collect();
+    assert_eq!(paths.len(), 24);
+    assert!(paths.iter().all(|p| p.flags.len() == 207));
+    let set: Vec<(usize, usize)> = paths
+        .iter()
+        .flat_map(|p| (0..1651).filter(|&i| p.beam(i)).map(move |i| (p.index, i)))
+        .collect();
+    let mut want = vec![(0, 0)];
+    want.extend((8..16).map(|i| (5, i)));
+    want.push((19, 1650));
+    assert_eq!(set, want);
+
+    let a = inst.application().unwrap();
+    assert_eq!(a.as_bytes().len(), 264);
+    assert_eq!(a.unsafe_input_sources(), Some(5));
+    assert_eq!(a.unsafe_input_flags(), Some(7));
+    let cases: Vec<u16> = (1..=20).collect();
+    assert_eq!(a.input_monitoring_cases().unwrap().to_vec(), cases);
+    assert_eq!(a.input_monitoring_case_flags(), Some(0x000F_FFFF));
+    assert_eq!(a.eval_out(), Some(3));
+    assert_eq!(a.eval_out_is_safe(), Some(1));
+    assert_eq!(a.eval_out_valid(), Some(3));
+    let out_cases: Vec<u16> = (100..120).collect();
+    assert_eq!(a.output_monitoring_cases().unwrap().to_vec(), out_cases);
+    assert_eq!(inst.local_io().unwrap().as_bytes(), &[0x5A; 64][..]);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Properties the other test files do not cover.
 
