@@ -117,7 +117,7 @@ pub fn segment(
                 if peel_ends(p, points, &prefix, &mut pieces) {
                     merge(p, points, &prefix, &mut pieces);
                 }
-                refine_boundaries(p, points, &prefix, &mut pieces);
+                refine_boundaries(points, &prefix, &mut pieces);
                 for &(s, e) in &pieces {
                     if e + 1 - s < p.min_segment_points {
                         counts.short += 1;
@@ -308,9 +308,6 @@ fn peel_ends(
     moved
 }
 
-/// A longer piece takes a neighbour's end point lying within this many σ(range) of its line.
-const GROW_SIGMA_K: f64 = 3.0;
-
 /// Most points moved across one boundary: IEPF misplaces the points within the split
 /// threshold of a corner — a few beams, up to about 20 next to a grazing face; the cap keeps
 /// a pathological scan linear.
@@ -319,12 +316,7 @@ const MAX_BOUNDARY_MOVES: usize = 32;
 /// Moves the points next to each boundary between neighbouring pieces to the piece whose TLS
 /// line they are closer to: IEPF splits at the point farthest from the chord, which may sit a
 /// beam or two beside the true corner.
-fn refine_boundaries(
-    p: &DetectorParams,
-    pts: &[ScanPoint],
-    prefix: &Prefix,
-    pieces: &mut [(usize, usize)],
-) {
+fn refine_boundaries(pts: &[ScanPoint], prefix: &Prefix, pieces: &mut [(usize, usize)]) {
     for i in 0..pieces.len().saturating_sub(1) {
         for _ in 0..MAX_BOUNDARY_MOVES {
             let (a, b) = (pieces[i], pieces[i + 1]);
@@ -334,16 +326,10 @@ fn refine_boundaries(
                 break;
             };
             let d = |l: &Line, k: usize| l.signed_distance(&pts[k].position).abs();
-            // The longer piece's line is the better estimate: it also takes the neighbour's
-            // points that lie on it within the noise, even when the shorter piece's (possibly
-            // contaminated) line passes near them too.
-            let (na, nb) = (a.1 - a.0, b.1 - b.0);
-            let on = |l: &Line, k: usize| d(l, k) <= GROW_SIGMA_K * p.sigma_at(pts[k].range);
-            if a.1 > a.0 + 2 && (d(&lb, a.1) < d(&la, a.1) || (nb > 2 * na && on(&lb, a.1))) {
+            if a.1 > a.0 + 2 && d(&lb, a.1) < d(&la, a.1) {
                 pieces[i].1 -= 1;
                 pieces[i + 1].0 -= 1;
-            } else if b.1 > b.0 + 2 && (d(&la, b.0) < d(&lb, b.0) || (na > 2 * nb && on(&la, b.0)))
-            {
+            } else if b.1 > b.0 + 2 && d(&la, b.0) < d(&lb, b.0) {
                 pieces[i].1 += 1;
                 pieces[i + 1].0 += 1;
             } else {
@@ -462,6 +448,20 @@ mod tests {
         let longest = out.iter().map(|s| s.length).fold(0.0, f64::max);
         // Within a few beams of the full face (the outlier and its neighbours may go).
         assert!((longest - 119.0 * 0.00175).abs() < 4.0 * 0.00175, "{out:?}");
+    }
+
+    /// Regression (fixtures/both-legs scan 12): a sparse face seen at grazing incidence lost
+    /// its points next to the corner to the dense neighbour face, came out short and was not
+    /// read. Points near a corner stay with the face whose line they are closer to.
+    #[test]
+    fn a_sparse_grazing_face_keeps_its_corner_points() {
+        let mut pts: Vec<_> = (0..120).map(|i| pt(i, 1.0, i as f64 * 0.00175)).collect();
+        let y = 119.0 * 0.00175;
+        pts.extend((0..17).map(|k| pt(120 + k, 1.004 + 0.012 * k as f64, y)));
+        let mut out = Vec::new();
+        segment(&DetectorParams::default(), &pts, 0.00175, &mut out);
+        assert_eq!(out.len(), 2, "{out:?}");
+        assert_eq!(out[1].points.len(), 17, "{out:?}");
     }
 
     #[test]
