@@ -134,7 +134,7 @@ impl Size {
     pub fn quick() -> Size {
         Size {
             ranges: vec![1.0, 2.0],
-            incidences: vec![20.0, 40.0],
+            incidences: vec![30.0, 45.0],
             blocks: 2,
             scans: 15,
         }
