@@ -513,7 +513,6 @@ async fn fake_scanner_answers_pycolas_literal_frames() {
 /// SICK's drivers never read variable 3 (notes §6.6); a device that does not have it must
 /// still be configured, its serial number left unknown.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "dockd's start-up fails on a refused identification read; see /work/coord/requests.md (conform → daemon, 15:36)"]
 async fn dockd_arms_a_device_without_a_serial_number_variable() {
     let (peer, state, peer_task) = spawn_peer(0).await;
     state.unknown_variables.lock().unwrap().push(3);

@@ -53,18 +53,27 @@ pub async fn run(
                     }
                     let _ = reply.send(ok);
                 }
-                Control::Reload { config: new, reply } => match Pipeline::new(&new) {
-                    Ok(p) => {
-                        pipeline = Some(p);
-                        let names: Vec<&str> = new.stations.iter().map(|s| s.name.as_str()).collect();
-                        lock(&shared.latest).stations.retain(|k, _| names.contains(&k.as_str()));
-                        config = *new;
-                        let _ = reply.send(Ok(()));
+                Control::Reload { config: new, reply } => {
+                    // In place: stations whose model did not change keep their filter window.
+                    let r = match pipeline.as_mut() {
+                        Some(p) => p.reload(&new),
+                        None => Pipeline::new(&new).map(|p| pipeline = Some(p)),
+                    };
+                    match r {
+                        Ok(()) => {
+                            let names: Vec<&str> =
+                                new.stations.iter().map(|s| s.name.as_str()).collect();
+                            lock(&shared.latest)
+                                .stations
+                                .retain(|k, _| names.contains(&k.as_str()));
+                            config = *new;
+                            let _ = reply.send(Ok(()));
+                        }
+                        Err(e) => {
+                            let _ = reply.send(Err(e.to_string()));
+                        }
                     }
-                    Err(e) => {
-                        let _ = reply.send(Err(e.to_string()));
-                    }
-                },
+                }
             },
             job = jobs.recv() => {
                 let Some(job) = job else { return };

@@ -16,6 +16,7 @@ use sick_proto::cola2::{
 };
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
+use tracing::warn;
 
 use crate::state::{Cola2State, DeviceInfo};
 
@@ -185,9 +186,30 @@ impl Client<'_> {
             .variable(index)
             .map_err(|source| SessionError::Reply { step, source })
     }
+
+    /// Like [`Client::read`], but a refusal by the device (or a value that does not decode)
+    /// gives `None` and a warning instead of an error.
+    async fn read_optional(
+        &mut self,
+        step: &'static str,
+        index: VariableIndex,
+    ) -> Result<Option<VariableValue>, SessionError> {
+        match self.read(step, index).await {
+            Ok(v) => Ok(Some(v)),
+            Err(SessionError::Reply {
+                source: source @ (ReplyError::Device(_) | ReplyError::Variable(_)),
+                ..
+            }) => {
+                warn!(address = %self.cfg.address, variable = index.0, cause = %source,
+                    "{step} refused, continuing without it");
+                Ok(None)
+            }
+            Err(e) => Err(e),
+        }
+    }
 }
 
-/// Reads type code, serial number and firmware version, then points the scanner's data output
+/// Reads type code, serial number and firmware version (best effort), then points the scanner's data output
 /// at `cfg.host`:`port` with `features`. `step` is told each state as it is entered.
 pub async fn arm(
     cfg: &Cola2Config,
@@ -197,23 +219,29 @@ pub async fn arm(
 ) -> Result<DeviceInfo, SessionError> {
     let mut c = Client { cfg, request_id: 0 };
     step(Cola2State::Connecting);
-    let type_code = match c.read("read type code", VariableIndex::TYPE_CODE).await? {
-        VariableValue::TypeCode(t) => Some(t),
+    // Identification is best effort: SICK's own drivers never read the serial number, so a
+    // device may refuse it ('F','A'); that leaves the field unknown and the start-up goes on.
+    // Only a device that cannot be reached or answers garbage fails the attempt here.
+    let type_code = match c
+        .read_optional("read type code", VariableIndex::TYPE_CODE)
+        .await?
+    {
+        Some(VariableValue::TypeCode(t)) => Some(t),
         _ => None,
     };
     step(Cola2State::Identifying);
     let serial = match c
-        .read("read serial number", VariableIndex::SERIAL_NUMBER)
+        .read_optional("read serial number", VariableIndex::SERIAL_NUMBER)
         .await?
     {
-        VariableValue::SerialNumber(s) => Some(s),
+        Some(VariableValue::SerialNumber(s)) => Some(s),
         _ => None,
     };
     let firmware = match c
-        .read("read firmware version", VariableIndex::FIRMWARE_VERSION)
+        .read_optional("read firmware version", VariableIndex::FIRMWARE_VERSION)
         .await?
     {
-        VariableValue::FirmwareVersion(s) => Some(s),
+        Some(VariableValue::FirmwareVersion(s)) => Some(s),
         _ => None,
     };
     step(Cola2State::Configuring);
