@@ -1,0 +1,60 @@
+//! The daemon's per-scan work off the socket: `Pipeline::on_instance` on a 2751-beam
+//! microScan3 instance of the example station (decode + features + fit + filter + detect-line
+//! DTO), and serializing that line. `cargo bench -p dockd --bench pipeline`.
+
+#[path = "../tests/synth/mod.rs"]
+mod synth;
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use dock_detect::geometry::pose;
+use dockd::pipeline::Pipeline;
+use sick_proto::Instance;
+
+fn bench(c: &mut Criterion) {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/dockd.toml");
+    let cfg = dock_config::load(path).expect("the shipped example loads");
+    let truth = pose(1.5, 0.05, -std::f64::consts::FRAC_PI_2 + 0.035);
+    let bytes = synth::instance(
+        &cfg.stations[0],
+        cfg.bits,
+        &truth,
+        &cfg.scanners[0].mount,
+        1,
+    );
+    let mut p = Pipeline::new(&cfg).expect("the example builds a pipeline");
+    let mut now = Duration::ZERO;
+    let line = p
+        .on_instance(0, &Instance::parse(&bytes).expect("parses"), now)
+        .expect("accepted");
+    assert_eq!(
+        line.stations.len(),
+        1,
+        "the bench scan must show the station"
+    );
+
+    let mut g = c.benchmark_group("pipeline");
+    g.bench_function("parse_and_on_instance_2751_beams", |b| {
+        b.iter(|| {
+            now += Duration::from_millis(30);
+            let inst = Instance::parse(black_box(&bytes)).expect("parses");
+            black_box(p.on_instance(0, &inst, now).expect("accepted"))
+        })
+    });
+    g.bench_function("serialize_detect_line", |b| {
+        b.iter(|| serde_json::to_string(black_box(&line)).expect("serializes"))
+    });
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default()
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3));
+    targets = bench
+}
+criterion_main!(benches);
