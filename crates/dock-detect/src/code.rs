@@ -98,6 +98,8 @@ pub enum Threshold {
         value: f64,
         /// Otsu's separability η, or `None` for the fixed threshold.
         separability: Option<f64>,
+        /// Difference of the two classes' means (raw units), `None` for the fixed threshold.
+        contrast: Option<f64>,
     },
     /// The reflector status bit.
     ReflectorBit,
@@ -162,7 +164,9 @@ pub fn otsu(hist: &[u32; 256]) -> Option<Otsu> {
     })
 }
 
-/// The per-scan threshold for the adaptive mode (see module docs).
+/// The per-scan threshold for the adaptive mode (see module docs): Otsu's cut. It sits nearer
+/// the paper class than the midpoint of the class means, which keeps tape seen at grazing
+/// incidence (whose reflectivity falls) reading 1.
 pub fn scan_threshold(
     p: &DetectorParams,
     points: &[ScanPoint],
@@ -173,6 +177,7 @@ pub fn scan_threshold(
         ThresholdMode::Fixed => Threshold::Value {
             value: p.reflectivity_threshold,
             separability: None,
+            contrast: None,
         },
         ThresholdMode::ReflectorBit => Threshold::ReflectorBit,
         ThresholdMode::Adaptive => {
@@ -191,6 +196,7 @@ pub fn scan_threshold(
                 return Threshold::Value {
                     value: o.cut as f64 + 0.5,
                     separability: Some(o.separability),
+                    contrast: Some(o.mean1 - o.mean0),
                 };
             }
             let mut hist = [0u32; 256];
@@ -201,6 +207,7 @@ pub fn scan_threshold(
                 Some(o) => Threshold::Value {
                     value: o.cut as f64 + 0.5,
                     separability: Some(o.separability),
+                    contrast: Some(o.mean1 - o.mean0),
                 },
                 None => Threshold::ReflectorBit,
             }
@@ -313,6 +320,19 @@ pub fn beam_spacing(seg: &Segment, scanner: &Point2<f64>, res: f64) -> f64 {
         1.0
     };
     r * res.abs() / cos.max(MIN_COS_INCIDENCE)
+}
+
+/// The smallest reading margin a face needs to count as coded: `min_code_margin` of half the
+/// class separation (raw units), or of half the reflector-bit scale (127.5); no floor for a
+/// fixed threshold, whose classes are unknown.
+pub fn required_margin(p: &DetectorParams, threshold: Threshold) -> f64 {
+    match threshold {
+        Threshold::Value {
+            contrast: Some(c), ..
+        } => p.min_code_margin * 0.5 * c,
+        Threshold::Value { contrast: None, .. } => 0.0,
+        Threshold::ReflectorBit => p.min_code_margin * 127.5,
+    }
 }
 
 /// Builds the coded face of segment `index` read as `code` in scan order.

@@ -62,6 +62,8 @@ pub struct DropCounts {
     pub undecodable: usize,
     /// Faces whose code is no model code (either reading).
     pub unknown_code: usize,
+    /// Faces with a sub-face read too close to the threshold (`min_code_margin`).
+    pub low_margin: usize,
     /// Candidate faces beyond `code::MAX_CANDIDATE_FACES`.
     pub over_limit: usize,
     /// Coded faces that fit no marker.
@@ -211,6 +213,10 @@ impl Detector {
                     counts.undecodable += 1;
                     continue;
                 };
+                if margin < code::required_margin(p, th) {
+                    counts.low_margin += 1;
+                    continue;
+                }
                 let codes = &self
                     .lengths
                     .iter()

@@ -77,6 +77,12 @@ pub struct DetectorParams {
     pub min_separability: f64,
     /// Adaptive: the two classes' means must differ by at least this (raw units).
     pub min_contrast: f64,
+    /// A face counts as coded only if every sub-face's statistic is at least this fraction of
+    /// half the tape/paper separation away from the threshold (0..1): bits decided at the
+    /// threshold are guesses, and a guessed code can make a false marker. Off (0) by default:
+    /// tape seen at grazing incidence (a docked vehicle's view of the front faces) reads with
+    /// margins of 0.1–0.2 and would be lost; see docs/accuracy.md.
+    pub min_code_margin: f64,
     /// Markers: largest difference between observed and model corner angle (deg).
     pub angle_tol_deg: f64,
     /// Markers: largest distance of an observed face end from where the model puts it (m),
@@ -120,6 +126,7 @@ impl Default for DetectorParams {
             reflectivity_threshold: 128.0,
             min_separability: 0.8,
             min_contrast: 10.0,
+            min_code_margin: 0.0,
             angle_tol_deg: 8.0,
             corner_tol_m: 0.02,
             marker_spacing_tol_m: 0.03,

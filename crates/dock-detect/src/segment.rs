@@ -247,15 +247,39 @@ fn merge(p: &DetectorParams, pts: &[ScanPoint], prefix: &Prefix, pieces: &mut Ve
     while i + 1 < pieces.len() {
         let (s, _) = pieces[i];
         let (_, e) = pieces[i + 1];
+        let Some((l, _)) = prefix.line(s, e) else {
+            i += 1;
+            continue;
+        };
+        let on = |k: usize| {
+            l.signed_distance(&pts[k].position).abs() <= split_threshold(p, pts[k].range)
+        };
+        // Up to MAX_END_TRIM stray beams at the union's outer ends (a grazing neighbour
+        // surface) are split off rather than stopping the merge.
+        let mut s2 = s;
+        while s2 < e && s2 - s < MAX_END_TRIM && !on(s2) {
+            s2 += 1;
+        }
+        let mut e2 = e;
+        while e2 > s2 && e - e2 < MAX_END_TRIM && !on(e2) {
+            e2 -= 1;
+        }
         // Each point against the threshold at its own range; stops at the first point off.
-        let ok = prefix.line(s, e).is_some_and(|(l, _)| {
-            pts[s..=e]
-                .iter()
-                .all(|q| l.signed_distance(&q.position).abs() <= split_threshold(p, q.range))
-        });
+        let ok = e2 >= s2 + 2 && (s2..=e2).all(on);
         if ok {
-            pieces[i] = (s, e);
-            pieces.remove(i + 1);
+            let mut merged = Vec::with_capacity(3);
+            if s2 > s {
+                merged.push((s, s2 - 1));
+            }
+            merged.push((s2, e2));
+            if e2 < e {
+                merged.push((e2 + 1, e));
+            }
+            // Continue with the merged piece; past a split-off tail, which must not be
+            // merged back in (that would split it off again, for ever).
+            let at = i + usize::from(s2 > s) + usize::from(e2 < e);
+            pieces.splice(i..i + 2, merged);
+            i = at;
         } else {
             i += 1;
         }
@@ -307,6 +331,10 @@ fn peel_ends(
     *pieces = out;
     moved
 }
+
+/// Most stray beams split off each outer end of two pieces being merged: next to a face, a
+/// grazing surface contributes one to three beams that lie off the face's line.
+const MAX_END_TRIM: usize = 3;
 
 /// Most points moved across one boundary: IEPF misplaces the points within the split
 /// threshold of a corner — a few beams, up to about 20 next to a grazing face; the cap keeps

@@ -233,6 +233,13 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
             why: "must be in [0, 0.5)",
         });
     }
+    if !(0.0..=1.0).contains(&p.min_code_margin) {
+        return Err(ModelError::Param {
+            name: "min_code_margin",
+            value: p.min_code_margin,
+            why: "must be in [0, 1]",
+        });
+    }
     if !(0.0..=1.0).contains(&p.min_separability) {
         return Err(ModelError::Param {
             name: "min_separability",

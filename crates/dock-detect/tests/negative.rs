@@ -158,6 +158,28 @@ fn clutter_alone_gives_no_station() {
     }
 }
 
+/// Regression (dock-study false positives): a leg-sized box covered in tape (7 on every side)
+/// seen obliquely read 7/5 or 7/2 from bits decided at the threshold and made a marker.
+#[test]
+fn an_all_tape_box_is_no_marker() {
+    let det = detector();
+    let sensor = Sensor::microscan3(Mount::default());
+    let mut found = 0;
+    for seed in 0..40u64 {
+        let mut r = rng(300 + seed);
+        let range = 0.8 + 0.1 * (seed % 25) as f64;
+        let bearing = -1.0 + 0.05 * seed as f64;
+        let yaw = 0.4 * seed as f64;
+        let c = Point2::new(range * bearing.cos(), range * bearing.sin());
+        let mut edges = plain_box(c, 0.21, 0.21, yaw, Material::Tape);
+        edges.extend(room(8.0));
+        let scan = render(&edges, &sensor, &Noise::default(), &mut r);
+        let f = det.scan_features(&sensor.mount, &scan);
+        found += f.markers.len() + det.fit(&[&f]).len();
+    }
+    assert_eq!(found, 0);
+}
+
 #[test]
 fn legs_at_the_wrong_spacing_are_rejected_as_inconsistent() {
     let model = paper_station();
