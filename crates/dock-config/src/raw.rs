@@ -209,6 +209,7 @@ detector_table! {
     reflectivity_threshold: f64,
     min_separability: f64,
     min_contrast: f64,
+    min_code_margin: f64,
     angle_tol_deg: f64,
     corner_tol_m: f64,
     marker_spacing_tol_m: f64,
