@@ -51,6 +51,9 @@ pub struct StationFit {
     pub scans: Vec<usize>,
     /// Coded faces in no marker that joined the fit because they lie on a model face.
     pub extra_faces: usize,
+    /// Every coded face used: (index into `features`, index into that scan's `faces`,
+    /// marker, face in the marker). Faces of marker observations first, then the extra ones.
+    pub faces: Vec<(usize, usize, usize, usize)>,
 }
 
 /// Why a station seen in the scans gave no fit.
@@ -265,6 +268,7 @@ fn fit_station(
     group: &[usize],
 ) -> Result<StationFit, FitRejection> {
     let mut points: Vec<Obs> = Vec::new();
+    let mut used_faces: Vec<(usize, usize, usize, usize)> = Vec::new();
     // Points already in the fit, per scan: a corner point may belong to two coded faces.
     let mut taken: Vec<Vec<bool>> = features
         .iter()
@@ -317,6 +321,7 @@ fn fit_station(
             .fold(0u8, |m, of| m | (1u8 << of.model_face.min(7)));
         for of in &o.faces {
             add_face_points(p, &mut points, &mut taken, k, feat, of.face, o.marker, mask);
+            used_faces.push((k, of.face, o.marker, of.model_face));
         }
     }
     markers.sort_unstable();
@@ -408,6 +413,7 @@ fn fit_station(
                     if let Some((mi, fk)) = hit {
                         let mask = 1u8 << fk.min(7);
                         add_face_points(p, &mut points, &mut taken, k, feat, fi, mi, mask);
+                        used_faces.push((k, fi, mi, fk));
                         extra_faces += 1;
                         if !scans.contains(&k) {
                             scans.push(k);
@@ -477,6 +483,7 @@ fn fit_station(
         covariance,
         scans,
         extra_faces,
+        faces: used_faces,
     })
 }
 

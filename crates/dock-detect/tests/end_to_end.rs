@@ -100,6 +100,12 @@ fn contract_example_pose_gives_the_contract_dock_and_correction() {
     assert_eq!(fits.len(), 1);
     let fit = &fits[0];
     assert_eq!(fit.markers, vec![0, 1]);
+    assert_eq!(fit.faces.len(), 4, "{:?}", fit.faces);
+    for &(k, fi, m, mf) in &fit.faces {
+        assert_eq!(k, 0);
+        let a = f.faces[fi].assignment.unwrap();
+        assert_eq!((a.marker, a.face), (m, mf));
+    }
     assert_within(fit, &truth, K_SINGLE);
     assert!(fit.rms < 0.005, "rms {}", fit.rms);
     let c = correction(&fit.dock);
