@@ -28,6 +28,14 @@ use crate::{Setup, StudyError, mix_seed};
 pub const SEED: u64 = 0xfa15_e000;
 /// Most offending scans listed in the report (the counts cover all of them).
 pub const MAX_LISTED: usize = 20;
+/// Placement attempts per object before it is left out (the room is rarely that full).
+pub const PLACEMENT_TRIES: usize = 50;
+/// Footprint radius kept clear around each station leg (m): a leg is 0.21 m square.
+pub const LEG_RADIUS_M: f64 = 0.3;
+/// Footprint radius of a bait marker (m): faces up to 0.30 m from the corner.
+pub const MARKER_RADIUS_M: f64 = 0.32;
+/// Gap kept between footprints (m).
+pub const CLEARANCE_M: f64 = 0.05;
 /// The face length of the paper's markers (m); bait is built around it.
 pub const FACE_M: f64 = 0.21;
 
@@ -300,20 +308,25 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
     } else {
         Vec::new()
     };
-    let place = |rng: &mut ChaCha8Rng| -> Pose {
-        for _ in 0..20 {
+    // Objects do not interpenetrate: each placement keeps its footprint circle clear of the
+    // legs and of everything placed before (two overlapping bait objects can otherwise line up
+    // into a real-looking L, which no room holds).
+    let mut taken: Vec<(Point2<f64>, f64)> = legs.iter().map(|l| (*l, LEG_RADIUS_M)).collect();
+    let mut place = |rng: &mut ChaCha8Rng, radius: f64| -> Option<Pose> {
+        for _ in 0..PLACEMENT_TRIES {
             let r = rng.random_range(0.6..4.0);
             let b = heading + rng.random_range(-110f64..110.0).to_radians();
             let p = origin + Vector2::new(b.cos(), b.sin()) * r;
-            if legs.iter().all(|l| (l - p).norm() > 0.6) {
-                return pose(
-                    p.x,
-                    p.y,
-                    rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
-                );
+            if taken
+                .iter()
+                .all(|(c, rc)| (c - p).norm() > rc + radius + CLEARANCE_M)
+            {
+                taken.push((p, radius));
+                let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+                return Some(pose(p.x, p.y, yaw));
             }
         }
-        pose(origin.x + 3.0, origin.y + 3.0, 0.0)
+        None
     };
 
     let mut placed = Vec::new();
@@ -352,7 +365,9 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
             Bait::CornerGap => l_faces(a, b, FACE_M, FACE_M, 90.0, false, 0.05),
             _ => mirrored_marker(setup, &mut rng),
         };
-        let at = place(&mut rng);
+        let Some(at) = place(&mut rng, MARKER_RADIUS_M) else {
+            continue;
+        };
         scene.objects.push(Object::Marker {
             faces: faces
                 .into_iter()
@@ -369,12 +384,14 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
     }
     let box_materials = ["wall", "metal", "paper", "black", "shiny", "tape"];
     for _ in 0..rng.random_range(3..=8) {
-        let at = place(&mut rng);
         // A fifth of the boxes are 0.21 m square: their corners mimic an L of two coded faces.
         let size = if rng.random_bool(0.2) {
             Vector2::new(FACE_M, FACE_M)
         } else {
             Vector2::new(rng.random_range(0.1..0.8), rng.random_range(0.1..0.8))
+        };
+        let Some(at) = place(&mut rng, size.norm() / 2.0) else {
+            continue;
         };
         scene.objects.push(Object::Box {
             centre: Point2::from(at.translation.vector),
@@ -385,8 +402,10 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
         placed.push(Bait::Box);
     }
     for _ in 0..rng.random_range(0..=2) {
-        let at = place(&mut rng);
         let len = rng.random_range(0.5..3.0);
+        let Some(at) = place(&mut rng, len / 2.0) else {
+            continue;
+        };
         scene.objects.push(Object::Wall {
             points: vec![
                 at * Point2::new(-len / 2.0, 0.0),
