@@ -14,19 +14,20 @@
 //! `summary: datagrams=… unassigned=… scans=… with_station=… incomplete=… malformed=…
 //! rejected=… duplicates=… invalid=… refused=… skipped=…` and one line per scanner.
 
+use std::cell::RefCell;
 use std::collections::HashSet;
 use std::fmt;
 use std::io::{BufWriter, Read, Write};
-use std::net::{IpAddr, SocketAddrV4};
+use std::net::IpAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::Context;
 use capture::{CaptureError, CaptureReader, SkipCounts};
 use dockd::pipeline::Pipeline;
-use sick_proto::Instance;
-use sick_proto::reassembly::{Limits, Outcome, Reassembler};
+use sick_proto::reassembly::Limits;
+
+use crate::scans::{Key, Warnings, for_each_scan};
 
 /// Arguments of `dockctl detect`.
 #[derive(Debug, clap::Args)]
@@ -37,12 +38,6 @@ pub struct Args {
     /// The capture file (pcap or pcapng) of the scanners' data output.
     pub capture: PathBuf,
 }
-
-/// Warnings printed to stderr before the rest are only counted.
-const MAX_WARNINGS: u64 = 20;
-
-/// Reassembly key: the sender and the destination port.
-type Key = (SocketAddrV4, u16);
 
 /// What the capture held and what the pipeline made of it.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
@@ -148,136 +143,72 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// Runs every datagram of `reader` through reassembly and `pipeline`, writing detect lines to
 /// `out` and warnings to `warn`. Returns the counts and the error that ended reading early.
 pub fn detect<R: Read>(
-    mut reader: CaptureReader<R>,
+    reader: CaptureReader<R>,
     pipeline: &mut Pipeline,
     limits: Limits,
     out: &mut impl Write,
     warn: &mut impl Write,
 ) -> anyhow::Result<(Summary, Option<CaptureError>)> {
     let mut s = Summary::default();
-    let mut r: Reassembler<Key> = Reassembler::new(limits);
-    let mut warnings = 0u64;
-    let mut warn_line = |warn: &mut dyn Write, msg: String| -> std::io::Result<()> {
-        warnings += 1;
-        if warnings <= MAX_WARNINGS {
-            writeln!(warn, "warning: {msg}")?;
-        } else if warnings == MAX_WARNINGS + 1 {
-            writeln!(warn, "warning: further warnings are only counted")?;
-        }
-        Ok(())
-    };
     // Each (sender, port) no scanner takes is named once; the rest are counted.
     let mut unassigned_seen: HashSet<Key> = HashSet::new();
     let mut out_open = true;
-    let mut read_error = None;
-    loop {
-        let d = match reader.next_datagram() {
-            None => break,
-            Some(Ok(d)) => d,
-            Some(Err(e)) => {
-                read_error = Some(e);
-                break;
-            }
-        };
-        s.datagrams += 1;
-        for e in r.expire(d.timestamp) {
-            s.incomplete += 1;
-            warn_line(
-                warn,
-                format!(
-                    "{}->:{}: scan {} incomplete: {} of {} bytes in {} datagrams",
-                    e.source.0,
-                    e.source.1,
-                    e.identification,
-                    e.received,
-                    e.total_length,
-                    e.datagrams
-                ),
-            )?;
-        }
-        let key = (d.src, d.dst.port());
-        let Some(scanner) = pipeline.scanner_for(d.dst.port(), IpAddr::V4(*d.src.ip())) else {
-            s.unassigned += 1;
-            if unassigned_seen.len() < MAX_UNASSIGNED_NAMED && unassigned_seen.insert(key) {
-                warn_line(
-                    warn,
-                    format!(
+    // Assignment reads the pipeline and detection changes it, one after the other.
+    let pipeline = RefCell::new(pipeline);
+    let (c, read_error) = for_each_scan(
+        reader,
+        limits,
+        &mut Warnings::new(warn),
+        |d, warn| {
+            let key = (d.src, d.dst.port());
+            let scanner = pipeline
+                .borrow()
+                .scanner_for(d.dst.port(), IpAddr::V4(*d.src.ip()));
+            if scanner.is_none() {
+                s.unassigned += 1;
+                if unassigned_seen.len() < MAX_UNASSIGNED_NAMED && unassigned_seen.insert(key) {
+                    warn.warn(format_args!(
                         "{}->:{}: no configured scanner listens on port {} for this sender; \
                          its datagrams are ignored",
                         key.0, key.1, key.1
-                    ),
-                )?;
-            }
-            continue;
-        };
-        match r.push(key, &d.payload, d.timestamp) {
-            Outcome::Complete(scan) => match Instance::parse(&scan.bytes) {
-                Ok(inst) => match pipeline.on_instance(scanner, &inst, d.timestamp) {
-                    Ok(line) => {
-                        s.scans += 1;
-                        if !line.stations.is_empty() {
-                            s.with_station += 1;
-                        }
-                        if out_open {
-                            let text = serde_json::to_string(&line)?;
-                            if let Err(e) = writeln!(out, "{text}") {
-                                if e.kind() != std::io::ErrorKind::BrokenPipe {
-                                    return Err(e.into());
-                                }
-                                // The reader went away (`| head`); keep counting for the summary.
-                                out_open = false;
-                            }
-                        }
-                    }
-                    Err(e) => {
-                        s.refused += 1;
-                        warn_line(warn, format!("{}->:{}: {e}", key.0, key.1))?;
-                    }
-                },
-                Err(e) => {
-                    s.invalid += 1;
-                    warn_line(
-                        warn,
-                        format!("{}->:{}: scan {}: {e}", key.0, key.1, scan.identification),
-                    )?;
+                    ))?;
                 }
-            },
-            Outcome::Pending { .. } => {}
-            Outcome::Duplicate { .. } => s.duplicates += 1,
-            Outcome::Rejected {
-                identification,
-                reason,
-                ..
-            } => {
-                s.rejected += 1;
-                warn_line(
-                    warn,
-                    format!(
-                        "{}->:{}: scan {identification} rejected: {reason}",
-                        key.0, key.1
-                    ),
-                )?;
             }
-            Outcome::Malformed { error, .. } => {
-                s.malformed += 1;
-                warn_line(
-                    warn,
-                    format!("{}->:{}: malformed datagram: {error}", key.0, key.1),
-                )?;
+            Ok(scanner)
+        },
+        |scanner, scan, inst, now, warn| {
+            match pipeline.borrow_mut().on_instance(scanner, inst, now) {
+                Ok(line) => {
+                    s.scans += 1;
+                    if !line.stations.is_empty() {
+                        s.with_station += 1;
+                    }
+                    if out_open {
+                        let text = serde_json::to_string(&line)?;
+                        if let Err(e) = writeln!(out, "{text}") {
+                            if e.kind() != std::io::ErrorKind::BrokenPipe {
+                                return Err(e.into());
+                            }
+                            // The reader went away (`| head`); keep counting for the summary.
+                            out_open = false;
+                        }
+                    }
+                }
+                Err(e) => {
+                    s.refused += 1;
+                    warn.warn(format_args!("{}->:{}: {e}", scan.source.0, scan.source.1))?;
+                }
             }
-        }
-    }
-    for e in r.expire(Duration::MAX) {
-        s.incomplete += 1;
-        warn_line(
-            warn,
-            format!(
-                "{}->:{}: scan {} incomplete at end of capture: {} of {} bytes in {} datagrams",
-                e.source.0, e.source.1, e.identification, e.received, e.total_length, e.datagrams
-            ),
-        )?;
-    }
-    s.skipped = *reader.skipped();
+            Ok(())
+        },
+    )?;
+    s.datagrams = c.datagrams;
+    s.incomplete = c.incomplete;
+    s.malformed = c.malformed;
+    s.rejected = c.rejected;
+    s.duplicates = c.duplicates;
+    s.invalid = c.invalid;
+    s.skipped = c.skipped;
     Ok((s, read_error))
 }
 

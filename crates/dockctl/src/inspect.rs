@@ -18,16 +18,16 @@
 
 use std::fmt;
 use std::io::{BufWriter, Read, Write};
-use std::net::SocketAddrV4;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::Context;
 use capture::{CaptureError, CaptureReader, SkipCounts};
 use serde_json::{Value, json};
-use sick_proto::reassembly::{CompletedScan, Outcome, Reassembler};
+use sick_proto::reassembly::{CompletedScan, Limits};
 use sick_proto::{BlockKind, Instance};
+
+use crate::scans::{Key, Warnings, for_each_scan};
 
 /// Arguments of `dockctl inspect`.
 #[derive(Debug, clap::Args)]
@@ -38,13 +38,6 @@ pub struct Args {
     #[arg(long)]
     pub beams: bool,
 }
-
-/// Warnings printed to stderr before the rest are only counted; a capture full of garbage
-/// should not drown the summary.
-const MAX_WARNINGS: u64 = 20;
-
-/// Reassembly key: the sender and the destination port (one scanner channel per port).
-type Key = (SocketAddrV4, u16);
 
 /// What the capture held, as counted while decoding it.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
@@ -118,113 +111,44 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// Decodes every datagram of `reader`, writing scan lines to `out` and warnings to `warn`.
 /// Returns the counts and the error that ended reading early, if any.
 pub fn inspect<R: Read>(
-    mut reader: CaptureReader<R>,
+    reader: CaptureReader<R>,
     beams: bool,
     out: &mut impl Write,
     warn: &mut impl Write,
 ) -> anyhow::Result<(Summary, Option<CaptureError>)> {
-    let mut s = Summary::default();
-    let mut r: Reassembler<Key> = Reassembler::default();
-    let mut warnings = 0u64;
-    let mut warn_line = |warn: &mut dyn Write, msg: String| -> std::io::Result<()> {
-        warnings += 1;
-        if warnings <= MAX_WARNINGS {
-            writeln!(warn, "warning: {msg}")?;
-        } else if warnings == MAX_WARNINGS + 1 {
-            writeln!(warn, "warning: further warnings are only counted")?;
-        }
-        Ok(())
-    };
+    let mut scans = 0u64;
     let mut out_open = true;
-    let mut read_error = None;
-    let mut last = Duration::ZERO;
-    loop {
-        let d = match reader.next_datagram() {
-            None => break,
-            Some(Ok(d)) => d,
-            Some(Err(e)) => {
-                read_error = Some(e);
-                break;
-            }
-        };
-        s.datagrams += 1;
-        last = last.max(d.timestamp);
-        for e in r.expire(d.timestamp) {
-            s.incomplete += 1;
-            warn_line(
-                warn,
-                format!(
-                    "{}->:{}: scan {} incomplete: {} of {} bytes in {} datagrams",
-                    e.source.0,
-                    e.source.1,
-                    e.identification,
-                    e.received,
-                    e.total_length,
-                    e.datagrams
-                ),
-            )?;
-        }
-        let key = (d.src, d.dst.port());
-        match r.push(key, &d.payload, d.timestamp) {
-            Outcome::Complete(scan) => match Instance::parse(&scan.bytes) {
-                Ok(inst) => {
-                    s.scans += 1;
-                    if out_open {
-                        let line = scan_json(&scan, &inst, beams);
-                        if let Err(e) = writeln!(out, "{line}") {
-                            if e.kind() != std::io::ErrorKind::BrokenPipe {
-                                return Err(e.into());
-                            }
-                            // The reader went away (e.g. `| head`); keep counting for the summary.
-                            out_open = false;
-                        }
+    let (c, read_error) = for_each_scan(
+        reader,
+        Limits::default(),
+        &mut Warnings::new(warn),
+        |_, _| Ok(Some(())),
+        |(), scan, inst, _, _| {
+            scans += 1;
+            if out_open {
+                let line = scan_json(scan, inst, beams);
+                if let Err(e) = writeln!(out, "{line}") {
+                    if e.kind() != std::io::ErrorKind::BrokenPipe {
+                        return Err(e.into());
                     }
+                    // The reader went away (e.g. `| head`); keep counting for the summary.
+                    out_open = false;
                 }
-                Err(e) => {
-                    s.invalid += 1;
-                    warn_line(
-                        warn,
-                        format!("{}->:{}: scan {}: {e}", key.0, key.1, scan.identification),
-                    )?;
-                }
-            },
-            Outcome::Pending { .. } => {}
-            Outcome::Duplicate { .. } => s.duplicates += 1,
-            Outcome::Rejected {
-                identification,
-                reason,
-                ..
-            } => {
-                s.rejected += 1;
-                warn_line(
-                    warn,
-                    format!(
-                        "{}->:{}: scan {identification} rejected: {reason}",
-                        key.0, key.1
-                    ),
-                )?;
             }
-            Outcome::Malformed { error, .. } => {
-                s.malformed += 1;
-                warn_line(
-                    warn,
-                    format!("{}->:{}: malformed datagram: {error}", key.0, key.1),
-                )?;
-            }
-        }
-    }
-    for e in r.expire(Duration::MAX) {
-        s.incomplete += 1;
-        warn_line(
-            warn,
-            format!(
-                "{}->:{}: scan {} incomplete at end of capture: {} of {} bytes in {} datagrams",
-                e.source.0, e.source.1, e.identification, e.received, e.total_length, e.datagrams
-            ),
-        )?;
-    }
-    s.skipped = *reader.skipped();
-    Ok((s, read_error))
+            Ok(())
+        },
+    )?;
+    let summary = Summary {
+        datagrams: c.datagrams,
+        scans,
+        incomplete: c.incomplete,
+        malformed: c.malformed,
+        rejected: c.rejected,
+        duplicates: c.duplicates,
+        invalid: c.invalid,
+        skipped: c.skipped,
+    };
+    Ok((summary, read_error))
 }
 
 /// The JSON line of one scan.

@@ -12,6 +12,7 @@ mod client;
 mod detect;
 mod inspect;
 mod plot;
+mod scans;
 
 /// Command line for dockd.
 #[derive(Debug, Parser)]

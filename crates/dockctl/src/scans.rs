@@ -1,0 +1,149 @@
+//! The loop `inspect` and `detect` share: read a capture, reassemble its datagrams per
+//! (sender, destination port), parse each completed instance, and count and name (capped)
+//! everything that went wrong on the way.
+
+use std::fmt::Display;
+use std::io::{Read, Write};
+use std::net::SocketAddrV4;
+use std::time::Duration;
+
+use capture::{CaptureError, CaptureReader, SkipCounts, UdpDatagram};
+use sick_proto::Instance;
+use sick_proto::reassembly::{CompletedScan, Limits, Outcome, Reassembler};
+
+/// Warnings printed to stderr before the rest are only counted; a capture full of garbage
+/// should not drown the summary.
+const MAX_WARNINGS: u64 = 20;
+
+/// Reassembly key: the sender and the destination port (one scanner channel per port).
+pub type Key = (SocketAddrV4, u16);
+
+/// What reading and reassembling the capture counted.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Counts {
+    /// UDP datagrams read.
+    pub datagrams: u64,
+    /// Scans that expired with bytes missing.
+    pub incomplete: u64,
+    /// Datagrams that are not data-output datagrams.
+    pub malformed: u64,
+    /// Datagrams rejected by the reassembler (overlap, inconsistency, limits).
+    pub rejected: u64,
+    /// Duplicate datagrams ignored.
+    pub duplicates: u64,
+    /// Reassembled scans whose instance failed to parse.
+    pub invalid: u64,
+    /// Frames that were not IPv4/UDP, by reason.
+    pub skipped: SkipCounts,
+}
+
+/// Warning lines on stderr: the first `MAX_WARNINGS` are printed, the rest only counted.
+#[derive(Debug)]
+pub struct Warnings<'w, W: Write> {
+    out: &'w mut W,
+    count: u64,
+}
+
+impl<'w, W: Write> Warnings<'w, W> {
+    /// Warnings written to `out`.
+    pub fn new(out: &'w mut W) -> Self {
+        Warnings { out, count: 0 }
+    }
+
+    /// Prints (or, past the cap, counts) one warning.
+    pub fn warn(&mut self, msg: impl Display) -> std::io::Result<()> {
+        self.count += 1;
+        if self.count <= MAX_WARNINGS {
+            writeln!(self.out, "warning: {msg}")?;
+        } else if self.count == MAX_WARNINGS + 1 {
+            writeln!(self.out, "warning: further warnings are only counted")?;
+        }
+        Ok(())
+    }
+}
+
+/// Reads every datagram of `reader`. `accept` sees each datagram after expiry by its
+/// timestamp and returns what the caller needs for its scans (or `None` to skip the datagram
+/// before reassembly); `on_scan` gets every completed scan whose instance parses, with the
+/// value `accept` returned for its last datagram and that datagram's timestamp. Returns the
+/// counts and the error that ended reading early, if any.
+pub fn for_each_scan<R: Read, W: Write, T>(
+    mut reader: CaptureReader<R>,
+    limits: Limits,
+    warn: &mut Warnings<'_, W>,
+    mut accept: impl FnMut(&UdpDatagram, &mut Warnings<'_, W>) -> std::io::Result<Option<T>>,
+    mut on_scan: impl FnMut(
+        T,
+        &CompletedScan<Key>,
+        &Instance<'_>,
+        Duration,
+        &mut Warnings<'_, W>,
+    ) -> anyhow::Result<()>,
+) -> anyhow::Result<(Counts, Option<CaptureError>)> {
+    let mut c = Counts::default();
+    let mut r: Reassembler<Key> = Reassembler::new(limits);
+    let mut read_error = None;
+    loop {
+        let d = match reader.next_datagram() {
+            None => break,
+            Some(Ok(d)) => d,
+            Some(Err(e)) => {
+                read_error = Some(e);
+                break;
+            }
+        };
+        c.datagrams += 1;
+        for e in r.expire(d.timestamp) {
+            c.incomplete += 1;
+            warn.warn(format_args!(
+                "{}->:{}: scan {} incomplete: {} of {} bytes in {} datagrams",
+                e.source.0, e.source.1, e.identification, e.received, e.total_length, e.datagrams
+            ))?;
+        }
+        let Some(tag) = accept(&d, warn)? else {
+            continue;
+        };
+        let key = (d.src, d.dst.port());
+        match r.push(key, &d.payload, d.timestamp) {
+            Outcome::Complete(scan) => match Instance::parse(&scan.bytes) {
+                Ok(inst) => on_scan(tag, &scan, &inst, d.timestamp, warn)?,
+                Err(e) => {
+                    c.invalid += 1;
+                    warn.warn(format_args!(
+                        "{}->:{}: scan {}: {e}",
+                        key.0, key.1, scan.identification
+                    ))?;
+                }
+            },
+            Outcome::Pending { .. } => {}
+            Outcome::Duplicate { .. } => c.duplicates += 1,
+            Outcome::Rejected {
+                identification,
+                reason,
+                ..
+            } => {
+                c.rejected += 1;
+                warn.warn(format_args!(
+                    "{}->:{}: scan {identification} rejected: {reason}",
+                    key.0, key.1
+                ))?;
+            }
+            Outcome::Malformed { error, .. } => {
+                c.malformed += 1;
+                warn.warn(format_args!(
+                    "{}->:{}: malformed datagram: {error}",
+                    key.0, key.1
+                ))?;
+            }
+        }
+    }
+    for e in r.expire(Duration::MAX) {
+        c.incomplete += 1;
+        warn.warn(format_args!(
+            "{}->:{}: scan {} incomplete at end of capture: {} of {} bytes in {} datagrams",
+            e.source.0, e.source.1, e.identification, e.received, e.total_length, e.datagrams
+        ))?;
+    }
+    c.skipped = *reader.skipped();
+    Ok((c, read_error))
+}
