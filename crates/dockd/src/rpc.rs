@@ -31,6 +31,8 @@ pub mod code {
     pub const TOO_MANY_REQUESTS: i64 = -32003;
     /// The daemon is shutting down.
     pub const SHUTTING_DOWN: i64 = -32004;
+    /// `scan`: the scanner has no scan through the pipeline yet.
+    pub const NO_SCAN: i64 = -32005;
 }
 
 /// An error as sent to the client: a code from [`code`] and a message a person can act on.

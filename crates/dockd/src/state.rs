@@ -140,6 +140,8 @@ pub struct ScannerState {
     /// Time from a scan's last datagram to its `scan` notification being queued for every
     /// subscriber, in microseconds, for the last [`limits::LATENCY_WINDOW`] scans.
     pub latency_us: Mutex<VecDeque<u32>>,
+    /// The latest scan the pipeline used, for the `scan` method.
+    pub latest_scan: Mutex<Option<Arc<ScanRecord>>>,
 }
 
 impl ScannerState {
@@ -159,6 +161,7 @@ impl ScannerState {
             recent_scans: Mutex::new(VecDeque::with_capacity(limits::RATE_WINDOW)),
             cola2: Mutex::new(None),
             latency_us: Mutex::new(VecDeque::with_capacity(limits::LATENCY_WINDOW)),
+            latest_scan: Mutex::new(None),
         }
     }
 
@@ -221,6 +224,24 @@ impl ScannerState {
             0.0
         }
     }
+}
+
+/// A scan the pipeline used, kept as cheaply as the pipeline can: the reassembled bytes (shared
+/// with the intake's buffer, not copied), its detect line (moved, not cloned) and the detector
+/// and mount that processed it (shared). The `scan` method decodes it again and reruns the
+/// (pure) detector on it in the request's own time, so the pipeline never builds the big reply.
+#[derive(Debug)]
+pub struct ScanRecord {
+    /// The reassembled data-output instance.
+    pub bytes: Bytes,
+    /// Its detect line, as the `scans` topic sent it.
+    pub line: crate::json::DetectLine,
+    /// The detector that processed it (a reload swaps in a new one for later scans).
+    pub detector: Arc<dock_detect::Detector>,
+    /// The scanner's mount at the time.
+    pub mount: dock_detect::Mount,
+    /// When its last datagram arrived.
+    pub at: Instant,
 }
 
 /// The latest detection of one station.

@@ -9,6 +9,7 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
 use dock_config::Config;
+use dock_detect::{Detector, Mount};
 use serde::Deserialize;
 use serde_json::{Map, Value};
 use tokio::sync::mpsc;
@@ -20,8 +21,8 @@ use crate::intake::Job;
 use crate::pipeline::Pipeline;
 use crate::rpc;
 use crate::state::{
-    Control, Detection, MarkersRecord, PoseXy, Repeats, ScannerCounters, Shared, StationRecord,
-    StationSample, lock,
+    Control, Detection, MarkersRecord, PoseXy, Repeats, ScanRecord, ScannerCounters, Shared,
+    StationRecord, StationSample, lock,
 };
 
 /// How often the worker proves it is alive when no scans come (for the watchdog).
@@ -36,6 +37,9 @@ pub async fn run(
     mut control: mpsc::Receiver<Control>,
     shutdown: CancellationToken,
 ) {
+    // The `scan` method reruns the detector on stored scans; it shares this copy, which is
+    // replaced whenever the pipeline's detector is (reload, rebuild).
+    let mut detector = Arc::new(pipeline.detector().clone());
     let mut pipeline = Some(pipeline);
     let mut config = config;
     let mut heartbeat = tokio::time::interval(HEARTBEAT);
@@ -61,6 +65,9 @@ pub async fn run(
                     };
                     match r {
                         Ok(()) => {
+                            if let Some(p) = &pipeline {
+                                detector = Arc::new(p.detector().clone());
+                            }
                             let names: Vec<&str> =
                                 new.stations.iter().map(|s| s.name.as_str()).collect();
                             lock(&shared.latest)
@@ -79,9 +86,13 @@ pub async fn run(
                 let Some(job) = job else { return };
                 let Some(p) = pipeline.take() else { return };
                 let s = shared.clone();
+                let used = config
+                    .scanners
+                    .get(job.scanner)
+                    .map(|c| (detector.clone(), c.mount.clone()));
                 match tokio::task::spawn_blocking(move || {
                     let mut p = p;
-                    let r = process(&s, &mut p, &job);
+                    let r = process(&s, &mut p, &job, used);
                     (p, r)
                 })
                 .await
@@ -99,7 +110,10 @@ pub async fn run(
                         // A panic in the detector is a bug; keep serving with fresh state.
                         error!(cause = %e, "pipeline panicked, state rebuilt");
                         match Pipeline::new(&config) {
-                            Ok(p) => pipeline = Some(p),
+                            Ok(p) => {
+                                detector = Arc::new(p.detector().clone());
+                                pipeline = Some(p);
+                            }
                             Err(e) => {
                                 error!(cause = %e, "cannot rebuild pipeline");
                                 return;
@@ -126,9 +140,15 @@ struct StationView {
     dock: PoseXy,
 }
 
-/// Runs the pipeline on one scan and publishes the result. Errors carry the scanner index and
-/// a sentence for the log.
-fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (usize, String)> {
+/// Runs the pipeline on one scan and publishes the result; `used` is the detector and mount
+/// it runs with, recorded with the scan for the `scan` method. Errors carry the scanner index
+/// and a sentence for the log.
+fn process(
+    shared: &Shared,
+    pipeline: &mut Pipeline,
+    job: &Job,
+    used: Option<(Arc<Detector>, Mount)>,
+) -> Result<(), (usize, String)> {
     let me = &shared.scanners[job.scanner];
     let fail = |cause: String| {
         ScannerCounters::bump(&me.counters.pipeline_errors);
@@ -149,6 +169,18 @@ fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (u
         let _ = shared.topics.scans.send(rpc::notification("scan", &obj));
     }
     me.record_latency(job.received.elapsed());
+    if let Some((detector, mount)) = used {
+        let record = Arc::new(ScanRecord {
+            bytes: job.bytes.clone(),
+            line,
+            detector,
+            mount,
+            at: job.received,
+        });
+        // The previous record is dropped after the lock is released.
+        let previous = lock(&me.latest_scan).replace(record);
+        drop(previous);
+    }
     let stations: Vec<Map<String, Value>> = match obj.remove("stations") {
         Some(Value::Array(a)) => a
             .into_iter()

@@ -10,6 +10,7 @@ use crate::state::Shared;
 
 pub mod markers;
 pub mod reset;
+pub mod scan;
 pub mod stations;
 pub mod status;
 pub mod subscribe;
@@ -21,6 +22,7 @@ pub const METHODS: &[&str] = &[
     "status",
     "stations",
     "markers",
+    "scan",
     "verify",
     "reset",
     "teach",
@@ -37,6 +39,8 @@ pub enum Command {
     Stations(stations::Params),
     /// `markers`.
     Markers(markers::Params),
+    /// `scan`.
+    Scan(scan::Params),
     /// `verify`.
     Verify(verify::Params),
     /// `reset`.
@@ -56,6 +60,7 @@ impl Command {
             "status" => Command::Status(params_of(method, params)?),
             "stations" => Command::Stations(params_of(method, params)?),
             "markers" => Command::Markers(params_of(method, params)?),
+            "scan" => Command::Scan(params_of(method, params)?),
             "verify" => Command::Verify(params_of(method, params)?),
             "reset" => Command::Reset(params_of(method, params)?),
             "teach" => Command::Teach(params_of(method, params)?),
@@ -84,6 +89,7 @@ impl Command {
             Command::Status(p) => to_value(status::execute(p, shared)),
             Command::Stations(p) => to_value(stations::execute(p, shared)?),
             Command::Markers(p) => to_value(markers::execute(p, shared)),
+            Command::Scan(p) => to_value(scan::execute(p, shared).await?),
             Command::Verify(p) => to_value(verify::execute(p, shared).await?),
             Command::Reset(p) => to_value(reset::execute(p, shared).await?),
             Command::Teach(p) => to_value(teach::execute(p, shared).await?),
