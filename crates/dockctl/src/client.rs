@@ -1,4 +1,4 @@
-//! `dockctl status | stations | markers | verify | teach | reset | watch`: talk to a running
+//! `dockctl status | stations | markers | scan | verify | teach | reset | watch`: talk to a running
 //! dockd over its JSON-RPC API (one JSON object per line on TCP). Human-readable by default,
 //! `--json` prints the daemon's result (or each notification) as one JSON line for scripts.
 //!
@@ -15,11 +15,15 @@ use dockd::cmd::stations::Stations;
 use dockd::cmd::status::Status;
 use dockd::cmd::teach::Teach;
 use dockd::cmd::verify::Verify;
+use dockd::json::ScanPicture;
 use serde_json::{Map, Value, json};
 
-/// Longest line accepted from the daemon (a `status` of 16 scanners is a few kilobytes; a
-/// detect line of a cluttered scan tens of kilobytes).
-const MAX_REPLY_LINE: u64 = 4 << 20;
+/// Longest line accepted from the daemon: the largest `scan` reply the daemon can send (a
+/// `status` of 16 scanners is a few kilobytes, a detect line of a cluttered scan tens).
+const MAX_REPLY_LINE: usize = dockd::cmd::scan::MAX_REPLY_BYTES;
+
+/// How much of a bad line an error message quotes.
+const QUOTE_BYTES: usize = 200;
 
 /// Time allowed for the daemon's answer on top of the request's own timeout.
 const REPLY_MARGIN: Duration = Duration::from_secs(3);
@@ -88,6 +92,16 @@ pub struct TeachArgs {
     timeout_ms: u64,
 }
 
+/// `dockctl scan [--scanner NAME]`.
+#[derive(Debug, clap::Args)]
+pub struct ScanArgs {
+    #[command(flatten)]
+    conn: Conn,
+    /// The scanner (needed when the daemon has more than one).
+    #[arg(long, value_name = "NAME")]
+    scanner: Option<String>,
+}
+
 /// `dockctl reset STATION`.
 #[derive(Debug, clap::Args)]
 pub struct ResetArgs {
@@ -141,14 +155,25 @@ impl Client {
     fn line(&mut self) -> anyhow::Result<Value> {
         let mut buf = String::new();
         let n = Read::by_ref(&mut self.reader)
-            .take(MAX_REPLY_LINE)
+            .take(MAX_REPLY_LINE as u64 + 1)
             .read_line(&mut buf)
             .context("no answer from dockd")?;
         if n == 0 {
             bail!("dockd closed the connection");
         }
-        serde_json::from_str(&buf)
-            .with_context(|| format!("dockd sent a line that is not JSON: {buf:?}"))
+        if n > MAX_REPLY_LINE {
+            bail!("dockd sent a line longer than {MAX_REPLY_LINE} bytes; it is not a reply");
+        }
+        serde_json::from_str(&buf).with_context(|| {
+            let mut end = buf.len().min(QUOTE_BYTES);
+            while !buf.is_char_boundary(end) {
+                end -= 1;
+            }
+            format!(
+                "dockd sent a line that is not JSON ({n} bytes): {:?}",
+                &buf[..end]
+            )
+        })
     }
 
     /// Sends a request and returns its result; a daemon error becomes an error.
@@ -184,7 +209,13 @@ impl Client {
 }
 
 fn one_call(conn: &Conn, method: &str, params: Value, wait: Duration) -> anyhow::Result<Value> {
-    Client::connect(&conn.addr, wait + REPLY_MARGIN)?.call(method, params)
+    request(&conn.addr, method, params, wait)
+}
+
+/// One request to the daemon at `addr` on a fresh connection; `wait` is how long the method
+/// itself may take (on top of the usual reply margin).
+pub fn request(addr: &str, method: &str, params: Value, wait: Duration) -> anyhow::Result<Value> {
+    Client::connect(addr, wait + REPLY_MARGIN)?.call(method, params)
 }
 
 fn print_json(v: &Value) -> anyhow::Result<ExitCode> {
@@ -365,6 +396,83 @@ pub fn markers(a: MarkersArgs) -> anyhow::Result<ExitCode> {
             f(o, &["yaw"]).to_degrees(),
             o.get("scanner").and_then(Value::as_str).unwrap_or("?"),
             o.get("age_ms").and_then(Value::as_u64).unwrap_or(0)
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `scan`: the latest scan of a scanner, as the daemon's `scan` method gives it.
+pub fn scan(a: ScanArgs) -> anyhow::Result<ExitCode> {
+    let params = match &a.scanner {
+        Some(s) => json!({ "scanner": s }),
+        None => json!({}),
+    };
+    let v = one_call(&a.conn, "scan", params, Duration::ZERO)?;
+    if a.conn.json {
+        return print_json(&v);
+    }
+    let p: ScanPicture = serde_json::from_value(v).context("unexpected scan reply from dockd")?;
+    let d = &p.detect;
+    println!(
+        "scanner {}  scan {}  {}  age {} ms",
+        d.scanner,
+        d.scan_number,
+        d.timestamp,
+        p.age_ms.unwrap_or(0)
+    );
+    let c = &p.counts;
+    println!(
+        "  {} beams: {} points ({} dropped for status, {} for range), {} straight segments",
+        p.beams,
+        p.points.len(),
+        c.beams_status,
+        c.beams_range,
+        p.straight_segments.len()
+    );
+    match &p.threshold {
+        Some(t) => println!(
+            "  threshold {} ({}, {}{})",
+            t.value.map_or("-".to_string(), |v| format!("{v:.1}")),
+            t.kind,
+            t.statistic,
+            t.separability
+                .map_or(String::new(), |s| format!(", separability {s:.3}"))
+        ),
+        None => println!("  no segment of a model face's length (no threshold)"),
+    }
+    println!(
+        "  dropped faces: {} length, {} undecodable, {} unknown code, {} low margin, {} over limit, {} unpaired",
+        c.length_mismatch, c.undecodable, c.unknown_code, c.low_margin, c.over_limit, c.unpaired
+    );
+    for f in &p.coded_faces {
+        let at = f.assignment.as_ref().map_or("unpaired".to_string(), |a| {
+            format!("{}/{} face {}", a.station, a.marker, a.face)
+        });
+        println!(
+            "  face {} = {}  from ({:.3}, {:.3}) to ({:.3}, {:.3})  {} points  margin {:.1}  {at}",
+            f.bits, f.code, f.from[0], f.from[1], f.to[0], f.to[1], f.points, f.margin
+        );
+    }
+    for m in &d.markers {
+        println!(
+            "  marker {}/{}  x {:>8.4} m  y {:>8.4} m  yaw {:>8.3} deg",
+            m.station,
+            m.marker,
+            m.x,
+            m.y,
+            m.yaw.to_degrees()
+        );
+    }
+    for s in &d.stations {
+        println!(
+            "  station {}  pose x {:.4} y {:.4} yaw {:.3} deg  correction dx {:.4} dy {:.4} dyaw {:.3} deg",
+            s.station,
+            s.pose.x,
+            s.pose.y,
+            s.pose.yaw.to_degrees(),
+            s.correction.dx,
+            s.correction.dy,
+            s.correction.dyaw.to_degrees()
         );
     }
     Ok(ExitCode::SUCCESS)

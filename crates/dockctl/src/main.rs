@@ -28,7 +28,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Run the daemon's detection pipeline over a capture: one detect line per completed scan.
     Detect(detect::Args),
-    /// Draw one scan of a capture as SVG: points, segments, bits, markers, station, docking pose.
+    /// Draw one scan (of a capture, or a daemon's latest) as SVG: points, segments, bits,
+    /// markers, station, docking pose.
     Plot(plot::Args),
     /// Daemon: version, uptime, per-scanner state and counters, CoLa2 state.
     Status(client::StatusArgs),
@@ -36,6 +37,8 @@ enum Command {
     Stations(client::StationsArgs),
     /// Daemon: the latest markers of each scanner.
     Markers(client::MarkersArgs),
+    /// Daemon: the latest scan of a scanner (points, segments, coded faces, threshold).
+    Scan(client::ScanArgs),
     /// Daemon: average N fresh detections of a station (mean correction and spread).
     Verify(client::VerifyArgs),
     /// Daemon: measure the `dock` entry that makes the current pose the docking pose.
@@ -55,6 +58,7 @@ fn main() -> ExitCode {
         Command::Status(args) => client::status(args),
         Command::Stations(args) => client::stations(args),
         Command::Markers(args) => client::markers(args),
+        Command::Scan(args) => client::scan(args),
         Command::Verify(args) => client::verify(args),
         Command::Teach(args) => client::teach(args),
         Command::Reset(args) => client::reset(args),

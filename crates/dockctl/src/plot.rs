@@ -1,9 +1,12 @@
-//! `dockctl plot --config FILE CAPTURE.pcap [--scan N] -o out.svg`: one scan as a picture.
+//! `dockctl plot --config FILE CAPTURE.pcap [--scan N] -o out.svg` and
+//! `dockctl plot --addr HOST:PORT [--scanner NAME] -o out.svg`: one scan as a picture.
 //!
-//! The capture runs through the very `dockd::pipeline::Pipeline` `dockctl detect` runs (same
-//! reassembly, same clock, same moving average), so the station pose, docking pose and
-//! correction drawn are those of detect line N. The chosen scan's points, segments and coded
-//! faces come from the same detector (`Pipeline::detector`) on the same decoded scan.
+//! Both draw a `dockd::json::ScanPicture` with the same [`draw`]. Offline, the capture runs
+//! through the very `dockd::pipeline::Pipeline` `dockctl detect` runs (same reassembly, same
+//! clock, same moving average), so the station pose, docking pose and correction drawn are
+//! those of detect line N, and the picture is built from that line and the same detector's
+//! features of the same decoded scan (`ScanPicture::new`). Live, the daemon's `scan` method
+//! builds the picture of its scanner's latest scan with the same `ScanPicture::new`.
 //!
 //! Drawn in base_link (x right, y up, metres, equal scale): the points coloured by
 //! reflectivity (ringed when the device set its reflector bit), every straight segment, each
@@ -13,32 +16,42 @@
 
 use std::net::IpAddr;
 use std::net::SocketAddrV4;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::{Context, bail};
 use capture::CaptureReader;
-use dock_detect::{Pose, ScanFeatures};
-use dockd::json::DetectLine;
+use dock_detect::Pose;
+use dockd::json::ScanPicture;
 use dockd::pipeline::{Pipeline, to_scan};
 use nalgebra::{Isometry2, Point2, Vector2};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
+use serde_json::json;
 use sick_proto::Instance;
 use sick_proto::reassembly::{Limits, Outcome, Reassembler};
 
-/// Arguments of `dockctl plot`.
+/// Arguments of `dockctl plot`: a capture (`--config FILE CAPTURE`) or a daemon (`--addr`).
 #[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["config", "addr"])))]
 pub struct Args {
-    /// The dockd configuration (scanners, stations, detector tuning).
-    #[arg(long, short = 'c', value_name = "FILE")]
-    pub config: PathBuf,
-    /// The capture file (pcap or pcapng).
-    pub capture: PathBuf,
-    /// Which detect line to draw (0-based, in `dockctl detect` order); default: the last one
-    /// with a station, else the last one.
-    #[arg(long, value_name = "N")]
+    /// Offline: the dockd configuration (scanners, stations, detector tuning); needs CAPTURE.
+    #[arg(long, short = 'c', value_name = "FILE", requires = "capture")]
+    pub config: Option<PathBuf>,
+    /// Offline: the capture file (pcap or pcapng).
+    #[arg(requires = "config")]
+    pub capture: Option<PathBuf>,
+    /// Offline: which detect line to draw (0-based, in `dockctl detect` order); default: the
+    /// last one with a station, else the last one.
+    #[arg(long, value_name = "N", conflicts_with = "addr")]
     pub scan: Option<usize>,
+    /// Live: a running dockd's API address; draws the latest scan of `--scanner`.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub addr: Option<String>,
+    /// Live: which scanner (needed when the daemon has more than one).
+    #[arg(long, value_name = "NAME", requires = "addr")]
+    pub scanner: Option<String>,
     /// The SVG file to write.
     #[arg(long, short = 'o', value_name = "FILE")]
     pub out: PathBuf,
@@ -63,30 +76,70 @@ const TITLE_PX: u32 = 60;
 const LEGEND_PX: u32 = 300;
 /// View radius around the vehicle when nothing coded was found (m).
 const EMPTY_VIEW_M: f64 = 4.0;
-/// Most points drawn: a 2751-beam scan has at most 2751, a bigger count means a bug upstream.
+/// Most points drawn: a measurement block holds at most 16 382 beams, a bigger count means a
+/// bug upstream.
 const MAX_POINTS: usize = 16_384;
 
-/// The scan chosen for the picture.
-struct Chosen {
-    index: usize,
-    line: DetectLine,
-    features: ScanFeatures,
+/// How the picture is drawn, whatever its source.
+#[derive(Debug)]
+pub struct Style<'a> {
+    /// The SVG file to write.
+    pub out: &'a Path,
+    /// Where the scan came from, first in the title (capture file name, daemon address).
+    pub source: String,
+    /// Vehicle footprint length (m).
+    pub vehicle_length: f64,
+    /// Vehicle footprint width (m).
+    pub vehicle_width: f64,
+    /// View margin (m).
+    pub margin: f64,
 }
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let config = dock_config::load(&args.config)?;
+    let (picture, source, what) = match (&args.config, &args.capture, &args.addr) {
+        (Some(config), Some(capture), None) => offline(config, capture, args.scan)?,
+        (None, None, Some(addr)) => live(addr, args.scanner.as_deref())?,
+        // clap's group and `requires` rule the other combinations out.
+        _ => bail!("plot: give either --config FILE CAPTURE or --addr HOST:PORT"),
+    };
+    let style = Style {
+        out: &args.out,
+        source,
+        vehicle_length: args.vehicle_length,
+        vehicle_width: args.vehicle_width,
+        margin: args.margin,
+    };
+    draw(&style, &picture)?;
+    eprintln!(
+        "plot: wrote {} ({what}, scanner {}, scan {}, {} station(s))",
+        args.out.display(),
+        picture.detect.scanner,
+        picture.detect.scan_number,
+        picture.detect.stations.len()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The picture of detect line `scan` (or the default choice) of a capture, the title's source
+/// and what was chosen.
+fn offline(
+    config_path: &Path,
+    capture: &Path,
+    scan: Option<usize>,
+) -> anyhow::Result<(ScanPicture, String, String)> {
+    let config = dock_config::load(config_path)?;
     let mut pipeline = Pipeline::new(&config)
-        .with_context(|| format!("plot: configuration {}", args.config.display()))?;
-    let path = args.capture.display().to_string();
-    let mut reader = CaptureReader::open(&args.capture).with_context(|| format!("plot {path}"))?;
+        .with_context(|| format!("plot: configuration {}", config_path.display()))?;
+    let path = capture.display().to_string();
+    let mut reader = CaptureReader::open(capture).with_context(|| format!("plot {path}"))?;
     let limits = Limits {
         timeout: config.daemon.reassembly_timeout,
         ..Limits::default()
     };
     let mut r: Reassembler<(SocketAddrV4, u16)> = Reassembler::new(limits);
     let mut index = 0usize;
-    let mut chosen: Option<Chosen> = None;
+    let mut chosen: Option<(usize, ScanPicture)> = None;
     while let Some(d) = reader.next_datagram() {
         let d = match d {
             Ok(d) => d,
@@ -101,53 +154,64 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let Some(scanner) = pipeline.scanner_for(d.dst.port(), IpAddr::V4(*d.src.ip())) else {
             continue;
         };
-        let Outcome::Complete(scan) = r.push((d.src, d.dst.port()), &d.payload, d.timestamp) else {
+        let Outcome::Complete(complete) = r.push((d.src, d.dst.port()), &d.payload, d.timestamp)
+        else {
             continue;
         };
-        let Ok(inst) = Instance::parse(&scan.bytes) else {
+        let Ok(inst) = Instance::parse(&complete.bytes) else {
             continue;
         };
         let Ok(line) = pipeline.on_instance(scanner, &inst, d.timestamp) else {
             continue;
         };
-        let want = match args.scan {
+        let want = match scan {
             Some(n) => n == index,
             None => {
                 !line.stations.is_empty()
-                    || chosen.as_ref().is_none_or(|c| c.line.stations.is_empty())
+                    || chosen
+                        .as_ref()
+                        .is_none_or(|(_, c)| c.detect.stations.is_empty())
             }
         };
         if want {
             let sc = &config.scanners[scanner];
             let decoded = to_scan(&sc.name, &inst)?;
             let features = pipeline.detector().scan_features(&sc.mount, &decoded);
-            chosen = Some(Chosen {
-                index,
-                line,
-                features,
-            });
-            if args.scan.is_some() {
+            let picture =
+                ScanPicture::new(pipeline.detector(), line, &features, decoded.beams.len());
+            chosen = Some((index, picture));
+            if scan.is_some() {
                 break;
             }
         }
         index += 1;
     }
-    let Some(chosen) = chosen else {
-        match args.scan {
+    let Some((index, picture)) = chosen else {
+        match scan {
             Some(n) => bail!("plot {path}: there is no detect line {n} (the capture has {index})"),
             None => bail!("plot {path}: the capture holds no scan of a configured scanner"),
         }
     };
-    draw(&args, &pipeline, &chosen)?;
-    eprintln!(
-        "plot: wrote {} (detect line {}, scanner {}, scan {}, {} station(s))",
-        args.out.display(),
-        chosen.index,
-        chosen.line.scanner,
-        chosen.line.scan_number,
-        chosen.line.stations.len()
-    );
-    Ok(ExitCode::SUCCESS)
+    let source = capture
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    Ok((picture, source, format!("detect line {index}")))
+}
+
+/// The picture of the latest scan of a running daemon's scanner (its `scan` method).
+fn live(addr: &str, scanner: Option<&str>) -> anyhow::Result<(ScanPicture, String, String)> {
+    let params = match scanner {
+        Some(s) => json!({ "scanner": s }),
+        None => json!({}),
+    };
+    let v = crate::client::request(addr, "scan", params, Duration::ZERO)?;
+    let picture: ScanPicture =
+        serde_json::from_value(v).context("plot: unexpected `scan` reply from dockd")?;
+    let what = match picture.age_ms {
+        Some(ms) => format!("latest scan, {ms} ms old"),
+        None => "latest scan".to_string(),
+    };
+    Ok((picture, format!("dockd {addr}"), what))
 }
 
 fn pose_of(p: &dockd::json::PoseJson) -> Pose {
@@ -206,11 +270,15 @@ const STATION: RGBColor = RGBColor(0, 110, 200);
 const DOCK: RGBColor = RGBColor(0, 150, 60);
 const VEHICLE: RGBColor = RGBColor(90, 40, 140);
 
-fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()> {
-    let f = &chosen.features;
-    let line = &chosen.line;
-    let det = pipeline.detector();
-    let bits = det.bits();
+fn pt(p: [f64; 2]) -> Point2<f64> {
+    Point2::new(p[0], p[1])
+}
+
+/// Draws `pic` as SVG into `style.out`.
+pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
+    let line = &pic.detect;
+    let scanner = pt(pic.scanner_origin);
+    let args = style;
 
     // What must be in view: the vehicle, the scanner, the coded faces, the stations.
     let mut keep: Vec<Point2<f64>> =
@@ -218,19 +286,18 @@ fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()>
             .into_iter()
             .map(|(x, y)| Point2::new(x, y))
             .collect();
-    keep.push(f.scanner);
-    for face in &f.faces {
-        keep.extend([face.from, face.to]);
+    keep.push(scanner);
+    for face in &pic.coded_faces {
+        keep.extend([pt(face.from), pt(face.to)]);
     }
-    for s in &line.stations {
-        let pose = pose_of(&s.pose);
-        if let Some(model) = det.stations().iter().find(|m| m.name == s.station) {
-            for m in &model.markers {
-                for mf in &m.faces {
-                    keep.extend([pose * mf.from, pose * mf.to]);
-                }
+    for model in &pic.models {
+        for m in &model.markers {
+            for mf in &m.faces {
+                keep.extend([pt(mf.from), pt(mf.to)]);
             }
         }
+    }
+    for s in &line.stations {
         let dock = pose_of(&s.dock_filtered);
         keep.extend(
             footprint(&dock, args.vehicle_length, args.vehicle_width)
@@ -238,7 +305,7 @@ fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()>
                 .map(|(x, y)| Point2::new(x, y)),
         );
     }
-    if f.faces.is_empty() && line.stations.is_empty() {
+    if pic.coded_faces.is_empty() && line.stations.is_empty() {
         keep.push(Point2::new(-EMPTY_VIEW_M, -EMPTY_VIEW_M));
         keep.push(Point2::new(EMPTY_VIEW_M, EMPTY_VIEW_M));
     }
@@ -273,12 +340,7 @@ fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()>
     let (plot_area, legend_area) = root.split_horizontally(w + 80);
     let mut title = format!(
         "{}  scanner {}  scan {}  {}",
-        args.capture
-            .file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
-        line.scanner,
-        line.scan_number,
-        line.timestamp
+        args.source, line.scanner, line.scan_number, line.timestamp
     );
     if let Some(s) = line.stations.first() {
         title.push_str(&format!(
@@ -327,7 +389,7 @@ fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()>
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], VEHICLE.stroke_width(2)));
     chart
         .draw_series(std::iter::once(Circle::new(
-            (f.scanner.x, f.scanner.y),
+            (scanner.x, scanner.y),
             5,
             VEHICLE.filled(),
         )))
@@ -353,26 +415,23 @@ fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()>
     }
 
     // Points, coloured by reflectivity; reflector-bit points ringed.
-    let pts: Vec<_> = f
+    let pts: Vec<_> = pic
         .points
         .iter()
-        .filter(|p| inside(&p.position))
+        .filter(|p| inside(&Point2::new(p.x, p.y)))
         .take(MAX_POINTS)
         .collect();
     chart
-        .draw_series(pts.iter().map(|p| {
-            Circle::new(
-                (p.position.x, p.position.y),
-                3,
-                reflectivity_colour(p.reflectivity).filled(),
-            )
-        }))
+        .draw_series(
+            pts.iter()
+                .map(|p| Circle::new((p.x, p.y), 3, reflectivity_colour(p.reflectivity).filled())),
+        )
         .map_err(|x| e(&x))?;
     chart
         .draw_series(
             pts.iter()
                 .filter(|p| p.reflector)
-                .map(|p| Circle::new((p.position.x, p.position.y), 5, RING.stroke_width(1))),
+                .map(|p| Circle::new((p.x, p.y), 5, RING.stroke_width(1))),
         )
         .map_err(|x| e(&x))?
         .label("reflector bit set")
@@ -381,12 +440,12 @@ fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()>
     // All straight segments.
     chart
         .draw_series(
-            f.segments
+            pic.straight_segments
                 .iter()
-                .filter(|s| inside(&s.from) || inside(&s.to))
+                .filter(|s| inside(&pt(s.from)) || inside(&pt(s.to)))
                 .map(|s| {
                     PathElement::new(
-                        vec![(s.from.x, s.from.y), (s.to.x, s.to.y)],
+                        vec![(s.from[0], s.from[1]), (s.to[0], s.to[1])],
                         SEGMENT.stroke_width(1),
                     )
                 }),
@@ -396,14 +455,10 @@ fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()>
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], SEGMENT.stroke_width(1)));
 
     // Station model faces under the fitted pose (thin, dashed) — the fit against the points.
-    for s in &line.stations {
-        let pose = pose_of(&s.pose);
-        let Some(model) = det.stations().iter().find(|m| m.name == s.station) else {
-            continue;
-        };
+    for model in &pic.models {
         for m in &model.markers {
             for mf in &m.faces {
-                let (a, b) = (pose * mf.from, pose * mf.to);
+                let (a, b) = (pt(mf.from), pt(mf.to));
                 chart
                     .draw_series(DashedLineSeries::new(
                         vec![(a.x, a.y), (b.x, b.y)],
@@ -417,17 +472,17 @@ fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()>
     }
 
     // Coded faces: each sub-face in the colour of its bit, the bits and the code beside it.
-    for face in &f.faces {
-        let d = face.to - face.from;
+    for face in &pic.coded_faces {
+        let (from, to) = (pt(face.from), pt(face.to));
+        let d = to - from;
         let len = d.norm();
-        if len <= 0.0 || bits == 0 {
+        if len <= 0.0 {
             continue;
         }
-        for k in 0..bits {
-            let bit = (face.code >> (bits - 1 - k)) & 1;
-            let a = face.from + d * (f64::from(k) / f64::from(bits));
-            let b = face.from + d * (f64::from(k + 1) / f64::from(bits));
-            let c = if bit == 1 { BIT1 } else { BIT0 };
+        // Sub-face k lies between boundaries k and k+1 and carries the k-th bit read.
+        for (w, bit) in face.subfaces.windows(2).zip(face.bits.chars()) {
+            let (a, b) = (pt(w[0]), pt(w[1]));
+            let c = if bit == '1' { BIT1 } else { BIT0 };
             chart
                 .draw_series(std::iter::once(PathElement::new(
                     vec![(a.x, a.y), (b.x, b.y)],
@@ -438,30 +493,21 @@ fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()>
         // The `from` end (most significant bit) gets a dot.
         chart
             .draw_series(std::iter::once(Circle::new(
-                (face.from.x, face.from.y),
+                (from.x, from.y),
                 4,
                 INK.filled(),
             )))
             .map_err(|x| e(&x))?;
         // Label on the scanner's side of the face, 6 % of the view away.
-        let mid = nalgebra::center(&face.from, &face.to);
+        let mid = nalgebra::center(&from, &to);
         let mut n = Vector2::new(-d.y, d.x) / len;
-        if n.dot(&(f.scanner - mid)) < 0.0 {
+        if n.dot(&(scanner - mid)) < 0.0 {
             n = -n;
         }
         let at = mid + n * (0.06 * (x1 - x0).min(y1 - y0));
-        let text: String = (0..bits)
-            .map(|k| {
-                if (face.code >> (bits - 1 - k)) & 1 == 1 {
-                    '1'
-                } else {
-                    '0'
-                }
-            })
-            .collect();
         let tag = match face.assignment {
-            Some(_) => format!("{text} = {}", face.code),
-            None => format!("{text} = {} (unpaired)", face.code),
+            Some(_) => format!("{} = {}", face.bits, face.code),
+            None => format!("{} = {} (unpaired)", face.bits, face.code),
         };
         // Anchor the text on the side away from the face so it never covers it.
         let h = if n.x < -0.3 {
@@ -669,13 +715,21 @@ fn draw(args: &Args, pipeline: &Pipeline, chosen: &Chosen) -> anyhow::Result<()>
         .draw(&Text::new("255", (lx + 220, ly), font(12, INK)))
         .map_err(|x| e(&x))?;
     ly += 30;
+    let threshold = match &pic.threshold {
+        None => "threshold: none (no face-length segment)".to_owned(),
+        Some(t) => match t.value {
+            Some(v) => format!("threshold {v:.1} ({}, {})", t.kind, t.statistic),
+            None => format!("threshold: {}", t.kind),
+        },
+    };
     let mut lines = vec![
         format!(
-            "{} points, {} segments, {} coded faces",
-            f.points.len(),
-            f.segments.len(),
-            f.faces.len()
+            "{} points, {} beams, {} segments",
+            pic.points.len(),
+            pic.beams,
+            pic.straight_segments.len()
         ),
+        format!("{} coded faces, {}", pic.coded_faces.len(), threshold),
         format!(
             "{} marker(s), {} station(s)",
             line.markers.len(),
