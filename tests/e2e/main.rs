@@ -7,4 +7,5 @@ mod daemon_clients;
 mod daemon_cola2;
 mod daemon_faults;
 mod daemon_reload;
+mod daemon_scan;
 mod workspace;
