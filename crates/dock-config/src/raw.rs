@@ -210,6 +210,7 @@ detector_table! {
     min_separability: f64,
     min_contrast: f64,
     min_code_margin: f64,
+    min_bit_contrast: f64,
     angle_tol_deg: f64,
     corner_tol_m: f64,
     marker_spacing_tol_m: f64,

@@ -255,9 +255,22 @@ pub fn median(values: &mut [u8]) -> Option<f64> {
     })
 }
 
+/// What reading one face's sub-faces gave.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reading {
+    /// The code, most significant bit at the segment's `from`.
+    pub code: u32,
+    /// Smallest |statistic − threshold| over the sub-faces (raw units; for the reflector bit,
+    /// |fraction − 0.5| × 255).
+    pub margin: f64,
+    /// Dimmest 1 sub-face's statistic minus the brightest 0 sub-face's (same units), or
+    /// infinity when every bit reads the same.
+    pub split: f64,
+}
+
 /// Reads the `bits` sub-faces of `seg` in scan order (bit `bits-1` at `seg.from`), assuming
-/// the face is `model_length` long and centred on the observed extent. Returns the code and
-/// the reading margin, or `None` when a sub-face has too few points.
+/// the face is `model_length` long and centred on the observed extent; `None` when a
+/// sub-face has too few points.
 pub fn read_code(
     p: &DetectorParams,
     points: &[ScanPoint],
@@ -265,7 +278,7 @@ pub fn read_code(
     model_length: f64,
     bits: u32,
     threshold: Threshold,
-) -> Option<(u32, f64)> {
+) -> Option<Reading> {
     let pts = seg.points(points);
     let t0 = seg.line.along(&seg.from);
     let t1 = seg.line.along(&seg.to);
@@ -274,6 +287,8 @@ pub fn read_code(
     let guard = p.subface_guard * w;
     let mut code = 0u32;
     let mut margin = f64::INFINITY;
+    let mut dimmest_one = f64::INFINITY;
+    let mut brightest_zero = f64::NEG_INFINITY;
     let mut values: Vec<u8> = Vec::with_capacity(pts.len());
     for k in 0..bits {
         let lo = start + k as f64 * w + guard;
@@ -290,23 +305,42 @@ pub fn read_code(
         if values.len() < p.min_subface_points {
             return None;
         }
-        let (bit, m) = match threshold {
+        // The statistic and the threshold on one scale (the reflector fraction × 255).
+        let (stat, value) = match threshold {
             Threshold::ReflectorBit => {
                 let f = reflectors as f64 / values.len() as f64;
-                (f >= 0.5, (f - 0.5).abs() * 255.0)
+                (f * 255.0, 127.5)
             }
             Threshold::Value { value, .. } => {
                 let stat = match p.statistic {
                     ReflectivityStatistic::Median => median(&mut values)?,
                     ReflectivityStatistic::ModeMean => mode_mean(&values)?,
                 };
-                (stat > value, (stat - value).abs())
+                (stat, value)
             }
         };
+        let bit = match threshold {
+            Threshold::ReflectorBit => stat >= value,
+            Threshold::Value { .. } => stat > value,
+        };
+        if bit {
+            dimmest_one = dimmest_one.min(stat);
+        } else {
+            brightest_zero = brightest_zero.max(stat);
+        }
         code = (code << 1) | bit as u32;
-        margin = margin.min(m);
+        margin = margin.min((stat - value).abs());
     }
-    Some((code, margin))
+    let split = if dimmest_one.is_finite() && brightest_zero.is_finite() {
+        dimmest_one - brightest_zero
+    } else {
+        f64::INFINITY
+    };
+    Some(Reading {
+        code,
+        margin,
+        split,
+    })
 }
 
 /// Beam spacing (m) along a segment seen from `scanner` with angular resolution `res`.
@@ -332,6 +366,19 @@ pub fn required_margin(p: &DetectorParams, threshold: Threshold) -> f64 {
         } => p.min_code_margin * 0.5 * c,
         Threshold::Value { contrast: None, .. } => 0.0,
         Threshold::ReflectorBit => p.min_code_margin * 127.5,
+    }
+}
+
+/// The smallest split between a face's 1 and 0 sub-faces for it to count as coded:
+/// `min_bit_contrast` of the tape/paper separation (raw units), or of the reflector-bit scale
+/// (255); no floor for a fixed threshold, whose classes are unknown.
+pub fn required_split(p: &DetectorParams, threshold: Threshold) -> f64 {
+    match threshold {
+        Threshold::Value {
+            contrast: Some(c), ..
+        } => p.min_bit_contrast * c,
+        Threshold::Value { contrast: None, .. } => 0.0,
+        Threshold::ReflectorBit => p.min_bit_contrast * 255.0,
     }
 }
 

@@ -64,6 +64,8 @@ pub struct DropCounts {
     pub unknown_code: usize,
     /// Faces with a sub-face read too close to the threshold (`min_code_margin`).
     pub low_margin: usize,
+    /// Faces whose 1 and 0 sub-faces differ too little (`min_bit_contrast`).
+    pub low_contrast: usize,
     /// Candidate faces beyond `code::MAX_CANDIDATE_FACES`.
     pub over_limit: usize,
     /// Coded faces that fit no marker.
@@ -209,12 +211,17 @@ impl Detector {
         if let Some(th) = threshold {
             for (&(si, l), &sp) in cands.iter().zip(&spacing) {
                 let seg = &segments[si];
-                let Some((c, margin)) = code::read_code(p, &points, seg, l, self.bits, th) else {
+                let Some(reading) = code::read_code(p, &points, seg, l, self.bits, th) else {
                     counts.undecodable += 1;
                     continue;
                 };
+                let (c, margin) = (reading.code, reading.margin);
                 if margin < code::required_margin(p, th) {
                     counts.low_margin += 1;
+                    continue;
+                }
+                if reading.split < code::required_split(p, th) {
+                    counts.low_contrast += 1;
                     continue;
                 }
                 let codes = &self

@@ -83,6 +83,13 @@ pub struct DetectorParams {
     /// tape seen at grazing incidence (a docked vehicle's view of the front faces) reads with
     /// margins of 0.1–0.2 and would be lost; see docs/accuracy.md.
     pub min_code_margin: f64,
+    /// A face that reads both bit values counts as coded only if its dimmest 1 sub-face
+    /// outshines its brightest 0 sub-face by this fraction of the tape/paper separation
+    /// (0..1). Both ends of that comparison lie on one face, at one range and incidence, so
+    /// tape that dims at grazing incidence still passes, while an all-tape face whose bits
+    /// straddle the threshold (a taped box corner seen obliquely) does not; see
+    /// docs/accuracy.md.
+    pub min_bit_contrast: f64,
     /// Markers: largest difference between observed and model corner angle (deg).
     pub angle_tol_deg: f64,
     /// Markers: largest distance of an observed face end from where the model puts it (m),
@@ -127,6 +134,7 @@ impl Default for DetectorParams {
             min_separability: 0.8,
             min_contrast: 10.0,
             min_code_margin: 0.0,
+            min_bit_contrast: 0.5,
             angle_tol_deg: 8.0,
             corner_tol_m: 0.02,
             marker_spacing_tol_m: 0.03,

@@ -240,6 +240,13 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
             why: "must be in [0, 1]",
         });
     }
+    if !(0.0..=1.0).contains(&p.min_bit_contrast) {
+        return Err(ModelError::Param {
+            name: "min_bit_contrast",
+            value: p.min_bit_contrast,
+            why: "must be in [0, 1]",
+        });
+    }
     if !(0.0..=1.0).contains(&p.min_separability) {
         return Err(ModelError::Param {
             name: "min_separability",
