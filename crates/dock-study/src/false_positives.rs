@@ -95,6 +95,9 @@ pub struct FpSize {
     pub scenes: usize,
     /// Scans rendered per scene (the vehicle stands still; the noise differs).
     pub scans_per_scene: usize,
+    /// Index of the first scene. Scenes are drawn from their index, so another range is an
+    /// independent sample (the documented run uses 0; tuning checks use others).
+    pub first: usize,
 }
 
 impl FpSize {
@@ -103,6 +106,7 @@ impl FpSize {
         FpSize {
             scenes: 5000,
             scans_per_scene: 20,
+            first: 0,
         }
     }
 
@@ -111,6 +115,7 @@ impl FpSize {
         FpSize {
             scenes: 24,
             scans_per_scene: 4,
+            first: 0,
         }
     }
 }
@@ -520,7 +525,9 @@ pub fn run_scene(setup: &Setup, index: usize, size: &FpSize) -> Result<FpResult,
 
 /// Runs the whole study on `threads` threads.
 pub fn run(setup: &Setup, size: &FpSize, threads: usize) -> Result<FpResult, StudyError> {
-    let parts = crate::par::map(size.scenes, threads, |i| run_scene(setup, i, size));
+    let parts = crate::par::map(size.scenes, threads, |i| {
+        run_scene(setup, size.first + i, size)
+    });
     let mut total = FpResult::default();
     for p in parts {
         total.merge(p?);
@@ -534,9 +541,11 @@ pub fn markdown(r: &FpResult, size: &FpSize, seconds: f64, threads: usize) -> St
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{} scenes × {} scans = **{} scans** of 2751 beams (microScan3, σ = {} mm + {} mm/m, \
-         tape bias and mixed pixels on), seed {SEED:#x}, {seconds:.0} s on {threads} threads.\n",
+        "{} scenes (from index {}) × {} scans = **{} scans** of 2751 beams (microScan3, \
+         σ = {} mm + {} mm/m, tape bias and mixed pixels on), seed {SEED:#x}, {seconds:.0} s on \
+         {threads} threads.\n",
         r.scenes,
+        size.first,
         size.scans_per_scene,
         r.scans,
         SIGMA0_M * 1e3,

@@ -81,3 +81,50 @@ fn quick_false_positive_study_finds_no_false_marker_or_station() {
         r.station_scans
     );
 }
+
+/// Scenes of the full false-positive study (seed `SEED`) whose scans once gave false markers:
+/// 1444–3865 a tape-covered leg-sized box read 7/5 or 7/2 from an oblique face whose bits
+/// straddled the threshold, 4004 an L with a 5 cm corner gap whose oblique face read
+/// 170/32/105. `min_bit_contrast` removes them; with it off they must come back, or this test
+/// no longer tests anything.
+const ONCE_FALSE: [usize; 10] = [1444, 1726, 2001, 2577, 3148, 3267, 3355, 3675, 3865, 4004];
+
+#[test]
+fn the_scenes_that_once_made_false_markers_make_none() {
+    use dock_study::false_positives::{FpSize, run_scene};
+    let size = FpSize::full();
+    let count = |setup: &Setup| {
+        let mut found = (0, 0, 0);
+        for &i in &ONCE_FALSE {
+            let r = run_scene(setup, i, &size).expect("scene runs");
+            found.0 += r.false_markers;
+            found.1 += r.false_stations;
+            found.2 += r.true_markers;
+        }
+        found
+    };
+    let shipped = Setup::both_legs().expect("the both-legs scene loads");
+    let (markers, stations, true_markers) = count(&shipped);
+    assert_eq!((markers, stations), (0, 0));
+    let mut off = Setup::both_legs().expect("the both-legs scene loads");
+    let params = dock_detect::DetectorParams {
+        min_bit_contrast: 0.0,
+        ..off.detector.params().clone()
+    };
+    off.detector = dock_detect::Detector::new(
+        params,
+        off.detector.bits(),
+        off.detector.stations().to_vec(),
+    )
+    .expect("valid");
+    let (markers_off, stations_off, true_off) = count(&off);
+    assert!(
+        markers_off >= ONCE_FALSE.len() && stations_off > 0,
+        "without the contrast check: {markers_off} false markers, {stations_off} stations"
+    );
+    // The check costs the real station (in the even scenes) next to nothing.
+    assert!(
+        true_markers * 100 >= true_off * 99,
+        "{true_markers} against {true_off}"
+    );
+}

@@ -2,7 +2,7 @@
 //! [-- --quick]`.
 //!
 //! Writes its counts into `docs/accuracy.md` (between its markers) unless `--no-write`;
-//! `--quick` writes nothing unless `--write` is given too. Exits with status 1 when it found a
+//! `--quick` and `--first-scene K` (K > 0) write nothing unless `--write` is given too. Exits with status 1 when it found a
 //! false marker or station, so a script can gate on it.
 
 use std::time::Instant;
@@ -30,6 +30,9 @@ struct Args {
     /// Scans per scene (overrides the size).
     #[arg(long)]
     scans: Option<usize>,
+    /// Index of the first scene: another range is an independent sample.
+    #[arg(long, default_value_t = 0)]
+    first_scene: usize,
     /// Worker threads (default: the machine's cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -48,6 +51,7 @@ fn main() -> anyhow::Result<()> {
     if let Some(n) = args.scans {
         size.scans_per_scene = n;
     }
+    size.first = args.first_scene;
     let setup = Setup::both_legs().context("loading the both-legs scene")?;
     let threads = args.threads.unwrap_or_else(par::threads);
     let t0 = Instant::now();
@@ -55,7 +59,8 @@ fn main() -> anyhow::Result<()> {
     let secs = t0.elapsed().as_secs_f64();
     let body = false_positives::markdown(&result, &size, secs, threads);
     println!("{body}");
-    let write = if args.quick {
+    // Only the documented sample (the full size from scene 0) writes by default.
+    let write = if args.quick || args.first_scene != 0 {
         args.write
     } else {
         !args.no_write
