@@ -7,6 +7,29 @@ use serde_json::{Value, json};
 
 use crate::daemon::{Client, PACE, both_legs, cycled, loopback, send_scans, start};
 
+/// The `scan` reply of `scanner` once it shows scan `number` (the worker may still be busy
+/// with the last scans when `status` counts them received).
+async fn scan_numbered(c: &mut Client, scanner: &str, number: u64) -> Value {
+    let deadline = tokio::time::Instant::now() + crate::daemon::PATIENCE;
+    loop {
+        let v = c.call("scan", json!({ "scanner": scanner })).await;
+        if v["result"]["detect"]["scan_number"] == json!(number) {
+            return v["result"].clone();
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "scan {number} never showed: {}",
+            v["error"]
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+}
+
+fn scan_number(frame: &fake_scanner::synth::Frame) -> u64 {
+    let inst = sick_proto::Instance::parse(&frame.instance).unwrap();
+    u64::from(inst.header().scan_number)
+}
+
 fn without(v: &Value, keys: &[&str]) -> Value {
     let mut v = v.clone();
     if let Value::Object(o) = &mut v {
@@ -49,22 +72,14 @@ async fn scan_returns_the_latest_scan_with_its_points_faces_and_model() {
 
     let n = 10;
     send_scans(&d.udp, &cycled(fr, n, 7000), PACE).await;
-    crate::daemon::wait_status(&mut c, "10 scans", |s| {
-        s["scanners"][0]["scans"].as_u64() == Some(n as u64)
-    })
-    .await;
-    let r = c.result("scan", json!({"scanner": "front"})).await;
+    let last = &fr[(n - 1) % fr.len()];
+    let r = scan_numbered(&mut c, "front", scan_number(last)).await;
     // The rear scanner still has none.
     let v = c.call("scan", json!({"scanner": "rear"})).await;
     assert_eq!(v["error"]["code"], json!(-32005), "{v}");
 
-    // It is the last scan sent: find its frame by scan number.
     let det = &r["detect"];
     assert_eq!(det["scanner"], "front");
-    let scan_number = det["scan_number"].as_u64().unwrap();
-    let last = &fr[(n - 1) % fr.len()];
-    let inst = sick_proto::Instance::parse(&last.instance).unwrap();
-    assert_eq!(u64::from(inst.header().scan_number), scan_number);
 
     // Every beam is accounted for; every point is a valid beam with its reflectivity and bit.
     assert_eq!(r["beams"].as_u64().unwrap() as usize, last.beams.len());
@@ -158,5 +173,39 @@ async fn scan_returns_the_latest_scan_with_its_points_faces_and_model() {
         last.beams.len(),
         points.len()
     );
+    d.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn scan_after_a_reload_runs_the_detector_that_processed_it() {
+    let (sc, fr) = both_legs();
+    let text = loopback(&sc.config_text);
+    let d = start(&text).await;
+    let mut c = Client::connect(d.api).await;
+    send_scans(&d.udp, &cycled(fr, 3, 9000), PACE).await;
+    scan_numbered(&mut c, "front", scan_number(&fr[2])).await;
+    let station_of = |r: &Value| {
+        (
+            r["models"][0]["station"].clone(),
+            r["coded_faces"][0]["assignment"]["station"].clone(),
+            r["detect"]["stations"][0]["station"].clone(),
+        )
+    };
+    let r = c.result("scan", json!({"scanner": "front"})).await;
+    assert_eq!(station_of(&r), (json!("AS1"), json!("AS1"), json!("AS1")));
+
+    let dir = std::env::temp_dir().join(format!("dockd-scan-reload-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("dockd.toml");
+    std::fs::write(&path, text.replace("name = \"AS1\"", "name = \"AS7\"")).unwrap();
+    d.reloader.reload_from(&path).await.unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    // The stored scan was processed before the reload: its picture still tells of AS1.
+    let r = c.result("scan", json!({"scanner": "front"})).await;
+    assert_eq!(station_of(&r), (json!("AS1"), json!("AS1"), json!("AS1")));
+    // A scan after the reload is processed, and pictured, with the new models.
+    send_scans(&d.udp, &cycled(fr, 2, 9100), PACE).await;
+    let r = scan_numbered(&mut c, "front", scan_number(&fr[1])).await;
+    assert_eq!(station_of(&r), (json!("AS7"), json!("AS7"), json!("AS7")));
     d.stop().await;
 }

@@ -169,18 +169,6 @@ fn process(
         let _ = shared.topics.scans.send(rpc::notification("scan", &obj));
     }
     me.record_latency(job.received.elapsed());
-    if let Some((detector, mount)) = used {
-        let record = Arc::new(ScanRecord {
-            bytes: job.bytes.clone(),
-            line,
-            detector,
-            mount,
-            at: job.received,
-        });
-        // The previous record is dropped after the lock is released.
-        let previous = lock(&me.latest_scan).replace(record);
-        drop(previous);
-    }
     let stations: Vec<Map<String, Value>> = match obj.remove("stations") {
         Some(Value::Array(a)) => a
             .into_iter()
@@ -226,6 +214,19 @@ fn process(
                 dock: view.dock,
             });
         }
+    }
+    // After `latest`: once `scan` shows this scan, `stations` and `markers` show it too.
+    if let Some((detector, mount)) = used {
+        let record = Arc::new(ScanRecord {
+            bytes: job.bytes.clone(),
+            line,
+            detector,
+            mount,
+            at: job.received,
+        });
+        // The previous record is dropped after the lock is released.
+        let previous = lock(&me.latest_scan).replace(record);
+        drop(previous);
     }
     if !samples.is_empty() {
         ScannerCounters::bump(&me.counters.detections);
