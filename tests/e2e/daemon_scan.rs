@@ -138,7 +138,20 @@ async fn scan_returns_the_latest_scan_with_its_points_faces_and_model() {
         assert_eq!(f["to"], s["to"]);
         let code = f["code"].as_u64().unwrap();
         assert_eq!(f["bits"], json!(format!("{code:03b}")));
-        assert_eq!(f["subfaces"].as_array().unwrap().len(), bits + 1);
+        // Boundaries: evenly spaced by model_length / bits along the face, centred on it,
+        // starting on the `from` side.
+        let at = |v: &Value| [v[0].as_f64().unwrap(), v[1].as_f64().unwrap()];
+        let dist = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+        let b: Vec<[f64; 2]> = f["subfaces"].as_array().unwrap().iter().map(at).collect();
+        assert_eq!(b.len(), bits + 1);
+        let w = f["model_length"].as_f64().unwrap() / bits as f64;
+        for k in 0..bits {
+            assert!((dist(b[k], b[k + 1]) - w).abs() < 1e-5, "{f}");
+        }
+        let (from, to) = (at(&f["from"]), at(&f["to"]));
+        assert!(dist(b[0], from) < dist(b[0], to), "{f}");
+        let mid = |a: [f64; 2], b: [f64; 2]| [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
+        assert!(dist(mid(b[0], b[bits]), mid(from, to)) < 1e-5, "{f}");
         assert_eq!(f["assignment"]["station"], "AS1", "{f}");
     }
     let t = &r["threshold"];

@@ -1,5 +1,7 @@
 //! The JSON of a detect line: what `dockctl detect` prints and what the API's `scan`
-//! notifications and `stations` / `markers` replies carry.
+//! notifications and `stations` / `markers` replies carry; and [`ScanPicture`], one scan with
+//! its points, segments and coded faces, which the `scan` method returns and `dockctl plot`
+//! draws (fields in `docs/api.md`).
 //!
 //! # Format (JSON Lines)
 //!
