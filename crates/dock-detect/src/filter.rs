@@ -9,12 +9,39 @@ use crate::model::Pose;
 /// 25 s, longer than any sensible docking average, and bounds the filter's memory.
 pub const MAX_FILTER_WINDOW: usize = 1024;
 
+/// A docking pose farther than this (m) from the window's mean is an outlier until the next
+/// detection confirms it. An AGV at 2 m/s moves 6 cm in a 30 ms scan and the mean of 5 lags
+/// two scans behind, so a real pose stays within 12 cm of the mean; a fit that is wrong is wrong
+/// by decimetres to metres (the false stations of docs/accuracy.md were 0.5–4 m off).
+pub const GATE_M: f64 = 0.2;
+
+/// As [`GATE_M`] for yaw (rad, 10°): turning at 90°/s the mean lags about 5°.
+pub const GATE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
+
 /// Moving average over the last `window` docking poses: arithmetic mean of x and y, circular
 /// mean of yaw (so poses around ±180° average correctly).
+///
+/// A pose that jumps from the mean by more than [`GATE_M`] or [`GATE_RAD`] is held back, not
+/// averaged: if the next detection agrees with it (within the same gate), the vehicle really is
+/// elsewhere (it moved while the station was out of view, or the window held a wrong fit) and
+/// the window restarts from the two; if not, it was a single wrong fit and is dropped. One wrong
+/// fit therefore never enters the average, at the price of one scan's delay after a real jump.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DockFilter {
     window: usize,
     poses: VecDeque<Pose>,
+    /// A pose outside the gate, waiting for the next detection to confirm it.
+    candidate: Option<Pose>,
+    /// Poses held back and then dropped as outliers.
+    outliers: u64,
+    /// Restarts on a confirmed jump.
+    restarts: u64,
+}
+
+/// Whether `a` and `b` are within the gate of each other.
+fn within_gate(a: &Pose, b: &Pose) -> bool {
+    (a.translation.vector - b.translation.vector).norm() <= GATE_M
+        && wrap_angle(yaw_of(a) - yaw_of(b)).abs() <= GATE_RAD
 }
 
 impl DockFilter {
@@ -24,16 +51,62 @@ impl DockFilter {
         DockFilter {
             window,
             poses: VecDeque::with_capacity(window),
+            candidate: None,
+            outliers: 0,
+            restarts: 0,
         }
     }
 
-    /// Adds a detection and returns the filtered pose.
+    /// Adds a detection and returns the filtered pose (the mean before it, while a jump waits
+    /// for confirmation).
     pub fn push(&mut self, dock: Pose) -> Pose {
+        let Some(mean) = self.mean() else {
+            self.poses.push_back(dock);
+            return dock;
+        };
+        if within_gate(&dock, &mean) {
+            // The held-back pose, if any, was not confirmed.
+            if self.candidate.take().is_some() {
+                self.outliers += 1;
+            }
+            self.add(dock);
+        } else if let Some(c) = self.candidate.take() {
+            if within_gate(&dock, &c) {
+                self.poses.clear();
+                self.poses.push_back(c);
+                self.add(dock);
+                self.restarts += 1;
+            } else {
+                self.outliers += 1;
+                self.candidate = Some(dock);
+            }
+        } else {
+            self.candidate = Some(dock);
+        }
+        self.mean().unwrap_or(dock)
+    }
+
+    /// Appends to the window, dropping the oldest when full.
+    fn add(&mut self, dock: Pose) {
         if self.poses.len() == self.window {
             self.poses.pop_front();
         }
         self.poses.push_back(dock);
-        self.mean().unwrap_or(dock)
+    }
+
+    /// Whether the latest detection is held back as a possible outlier.
+    pub fn holding(&self) -> bool {
+        self.candidate.is_some()
+    }
+
+    /// Detections dropped as outliers so far.
+    pub fn outliers(&self) -> u64 {
+        self.outliers
+    }
+
+    /// Restarts of the window on a confirmed jump so far.
+    pub fn restarts(&self) -> u64 {
+        self.restarts
     }
 
     /// The current filtered pose, `None` when empty.
@@ -51,9 +124,10 @@ impl DockFilter {
         Some(pose(sx / n as f64, sy / n as f64, yaw))
     }
 
-    /// Forgets all detections.
+    /// Forgets all detections (the counters stay).
     pub fn reset(&mut self) {
         self.poses.clear();
+        self.candidate = None;
     }
 
     /// Number of detections held.
@@ -119,24 +193,78 @@ mod tests {
     fn filter_averages_over_the_window_with_circular_yaw() {
         let mut f = DockFilter::new(2);
         assert!(f.is_empty());
-        f.push(pose(1.0, 0.0, PI - 0.1));
-        let m = f.push(pose(3.0, 2.0, -PI + 0.1));
-        assert!((m.translation.x - 2.0).abs() < 1e-12);
-        assert!((m.translation.y - 1.0).abs() < 1e-12);
+        f.push(pose(1.0, 0.0, PI - 0.05));
+        let m = f.push(pose(1.1, 0.1, -PI + 0.05));
+        assert!((m.translation.x - 1.05).abs() < 1e-12);
+        assert!((m.translation.y - 0.05).abs() < 1e-12);
         assert!((yaw_of(&m).abs() - PI).abs() < 1e-12);
-        let m = f.push(pose(5.0, 2.0, -PI + 0.1));
+        let m = f.push(pose(1.2, 0.1, -PI + 0.05));
         assert_eq!(f.len(), 2);
-        assert!((m.translation.x - 4.0).abs() < 1e-12);
+        assert!((m.translation.x - 1.15).abs() < 1e-12);
         f.reset();
         assert_eq!(f.len(), 0);
         assert_eq!(DockFilter::new(0).window(), 1);
     }
 
     #[test]
+    fn a_single_wrong_fit_is_not_averaged_in() {
+        let mut f = DockFilter::new(5);
+        for k in 0..5 {
+            f.push(pose(1.0 + 0.01 * k as f64, 0.0, 0.0));
+        }
+        let before = f.mean().unwrap();
+        // Metres off: held back, the mean stands.
+        let m = f.push(pose(3.0, -2.0, 1.0));
+        assert_eq!(m, before);
+        assert!(f.holding());
+        // The next detection is back on track: the outlier is dropped, the track goes on.
+        let m = f.push(pose(1.05, 0.0, 0.0));
+        assert!(!f.holding());
+        assert_eq!((f.outliers(), f.restarts()), (1, 0));
+        assert!((m.translation.x - 1.03).abs() < 1e-12, "{m:?}");
+        // A yaw jump beyond the gate counts too.
+        let m = f.push(pose(1.06, 0.0, 2.0 * GATE_RAD));
+        assert!(f.holding() && (m.translation.x - 1.03).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_confirmed_jump_restarts_the_window() {
+        let mut f = DockFilter::new(5);
+        for _ in 0..5 {
+            f.push(pose(1.0, 0.0, 0.0));
+        }
+        // The station comes back into view from elsewhere: two agreeing detections.
+        assert_eq!(f.push(pose(2.0, 1.0, 0.5)), pose(1.0, 0.0, 0.0));
+        let m = f.push(pose(2.02, 1.0, 0.5));
+        assert!((m.translation.x - 2.01).abs() < 1e-12 && (yaw_of(&m) - 0.5).abs() < 1e-12);
+        assert_eq!((f.len(), f.outliers(), f.restarts()), (2, 0, 1));
+        // Two outliers that disagree with each other: both dropped, the window untouched.
+        f.push(pose(5.0, 5.0, 0.0));
+        f.push(pose(-5.0, 5.0, 0.0));
+        assert_eq!((f.len(), f.outliers()), (2, 1));
+        assert!(f.holding());
+        f.reset();
+        assert!(f.is_empty() && !f.holding());
+    }
+
+    #[test]
+    fn a_vehicle_driving_at_2_m_per_s_stays_inside_the_gate() {
+        // 6 cm and 2.7° (90°/s) a scan: every detection is averaged, none held back.
+        let mut f = DockFilter::new(5);
+        for k in 0..100 {
+            let t = k as f64;
+            f.push(pose(3.0 - 0.06 * t, 0.0, 0.047 * t));
+            assert!(!f.holding(), "scan {k}");
+        }
+        assert_eq!((f.outliers(), f.restarts()), (0, 0));
+    }
+
+    #[test]
     fn opposite_yaws_keep_the_latest() {
+        // The gate keeps such windows from forming; the mean still has an answer for them.
         let mut f = DockFilter::new(2);
-        f.push(pose(0.0, 0.0, 0.0));
-        let m = f.push(pose(0.0, 0.0, PI));
-        assert!((yaw_of(&m) - PI).abs() < 1e-12);
+        f.poses.push_back(pose(0.0, 0.0, 0.0));
+        f.poses.push_back(pose(0.0, 0.0, PI));
+        assert!((yaw_of(&f.mean().unwrap()) - PI).abs() < 1e-12);
     }
 }
