@@ -441,8 +441,14 @@ pub fn scan(a: ScanArgs) -> anyhow::Result<ExitCode> {
         None => println!("  no segment of a model face's length (no threshold)"),
     }
     println!(
-        "  dropped faces: {} length, {} undecodable, {} unknown code, {} low margin, {} over limit, {} unpaired",
-        c.length_mismatch, c.undecodable, c.unknown_code, c.low_margin, c.over_limit, c.unpaired
+        "  dropped faces: {} length, {} undecodable, {} unknown code, {} low margin, {} low contrast, {} over limit, {} unpaired",
+        c.length_mismatch,
+        c.undecodable,
+        c.unknown_code,
+        c.low_margin,
+        c.low_contrast,
+        c.over_limit,
+        c.unpaired
     );
     for f in &p.coded_faces {
         let at = f.assignment.as_ref().map_or("unpaired".to_string(), |a| {

@@ -119,6 +119,12 @@ pub struct StationJson {
     /// contract's station object; readers that do not know it may ignore it.
     #[serde(default)]
     pub scanners: Vec<String>,
+    /// True when this scan's docking pose jumped from the filter's mean by more than its gate
+    /// (`dock_detect::filter::GATE_M`, `GATE_RAD`) and waits for the next detection to confirm
+    /// it: `dock_filtered` and `correction` are then still the mean before it, and `verify`
+    /// and `teach` skip the scan. Written only when true (an addition to the contract).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub held: bool,
 }
 
 /// A pose: translation (m) and yaw (rad, (−π, π]).
@@ -300,6 +306,9 @@ pub struct CountsJson {
     pub unknown_code: usize,
     /// Faces read too close to the threshold (`min_code_margin`).
     pub low_margin: usize,
+    /// Faces whose 1 and 0 sub-faces differ too little (`min_bit_contrast`).
+    #[serde(default)]
+    pub low_contrast: usize,
     /// Candidate faces beyond the detector's per-scan cap.
     pub over_limit: usize,
     /// Coded faces that fit no marker.
@@ -447,6 +456,7 @@ impl ScanPicture {
             undecodable: c.undecodable,
             unknown_code: c.unknown_code,
             low_margin: c.low_margin,
+            low_contrast: c.low_contrast,
             over_limit: c.over_limit,
             unpaired: c.unpaired,
             markers: c.markers,
@@ -661,6 +671,7 @@ mod tests {
                 },
                 correction: CorrectionJson::new(0.45, 0.0, 0.0),
                 scanners: vec!["front".into()],
+                held: false,
             }],
         };
         let text = serde_json::to_string(&line).unwrap();
@@ -676,5 +687,14 @@ mod tests {
         assert_eq!(text, expected);
         let back: DetectLine = serde_json::from_str(&text).unwrap();
         assert_eq!(back, line);
+        // A held pose says so; readers of the contract's object read it back as not held.
+        let mut held = line.clone();
+        held.stations[0].held = true;
+        let text = serde_json::to_string(&held).unwrap();
+        assert!(
+            text.contains(r#""scanners":["front"],"held":true}"#),
+            "{text}"
+        );
+        assert_eq!(serde_json::from_str::<DetectLine>(&text).unwrap(), held);
     }
 }

@@ -343,13 +343,15 @@ impl Pipeline {
                 continue;
             };
             let filtered = self.filters[fit.station].push(fit.dock);
+            let held = self.filters[fit.station].holding();
             let scanners = fit
                 .scans
                 .iter()
                 .filter_map(|&k| used.get(k))
                 .map(|&i| self.scanners[i].config.name.clone())
                 .collect();
-            let line = station_json(model, fit, &filtered, scanners);
+            let mut line = station_json(model, fit, &filtered, scanners);
+            line.held = held;
             self.stations[fit.station] = Some(LatestStation {
                 json: line.clone(),
                 at: now,
@@ -401,6 +403,7 @@ fn station_json(
         dock_filtered: PoseJson::from_pose(filtered),
         correction: CorrectionJson::new(c.dx, c.dy, c.dyaw),
         scanners,
+        held: false,
     }
 }
 

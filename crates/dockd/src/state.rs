@@ -295,6 +295,8 @@ pub struct StationSample {
     pub pose: PoseXy,
     /// Docking pose in base_link, this scan (unfiltered).
     pub dock: PoseXy,
+    /// The station filter held this pose back as a possible outlier (`StationJson::held`).
+    pub held: bool,
 }
 
 /// One processed scan, for waiters (`verify`, `teach`).

@@ -138,6 +138,8 @@ struct StationView {
     markers: Vec<String>,
     pose: PoseXy,
     dock: PoseXy,
+    #[serde(default)]
+    held: bool,
 }
 
 /// Runs the pipeline on one scan and publishes the result; `used` is the detector and mount
@@ -212,6 +214,7 @@ fn process(
                 markers: view.markers,
                 pose: view.pose,
                 dock: view.dock,
+                held: view.held,
             });
         }
     }

@@ -178,6 +178,36 @@ fn the_filter_averages_the_window_and_reset_clears_it() {
 }
 
 #[test]
+fn a_jump_is_held_back_one_scan_then_restarts_the_window_or_is_dropped() {
+    let cfg = config("dockd.toml");
+    let mut p = Pipeline::new(&cfg).unwrap();
+    let here = pose(1.20, 0.0, -FRAC_PI_2);
+    let there = pose(1.20, 0.5, -FRAC_PI_2);
+    for k in 0..5u32 {
+        let s = run(&mut p, &cfg, 0, &here, k, u64::from(k) * 30)
+            .stations
+            .remove(0);
+        assert!(!s.held, "scan {k}");
+    }
+    let here_dock = dock_of(&cfg.stations[0], &here);
+    let there_dock = dock_of(&cfg.stations[0], &there);
+    // One scan 0.5 m off: reported as seen, but held out of the average and the correction.
+    let s = run(&mut p, &cfg, 0, &there, 5, 150).stations.remove(0);
+    assert!(s.held);
+    assert_pose(&s.dock, &there_dock, "the held scan's own dock");
+    assert_pose(&s.dock_filtered, &here_dock, "the mean before it");
+    // Back where it was: the jump was a single wrong fit, dropped.
+    let s = run(&mut p, &cfg, 0, &here, 6, 180).stations.remove(0);
+    assert!(!s.held);
+    assert_pose(&s.dock_filtered, &here_dock, "the outlier never entered");
+    // Two agreeing scans elsewhere: the window restarts from them.
+    assert!(run(&mut p, &cfg, 0, &there, 7, 210).stations[0].held);
+    let s = run(&mut p, &cfg, 0, &there, 8, 240).stations.remove(0);
+    assert!(!s.held);
+    assert_pose(&s.dock_filtered, &there_dock, "restarted at the new pose");
+}
+
+#[test]
 fn fresh_scans_of_two_scanners_are_fused_and_stale_ones_are_not() {
     let cfg = config("two-scanners.toml");
     let window = cfg.daemon.fusion_window.as_millis() as u64;

@@ -136,7 +136,12 @@ pub async fn collect(
                 .with_data(serde_json::json!({ "count": got.len() })));
             }
             Ok(Ok(det)) => {
-                for s in det.stations.iter().filter(|s| s.station == station) {
+                // A pose the filter holds back may be a wrong fit: it does not count.
+                for s in det
+                    .stations
+                    .iter()
+                    .filter(|s| s.station == station && !s.held)
+                {
                     got.push((det.scanner.clone(), s.clone()));
                 }
             }
