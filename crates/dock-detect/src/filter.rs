@@ -24,8 +24,10 @@ pub const GATE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
 /// A pose that jumps from the mean by more than [`GATE_M`] or [`GATE_RAD`] is held back, not
 /// averaged: if the next detection agrees with it (within the same gate), the vehicle really is
 /// elsewhere (it moved while the station was out of view, or the window held a wrong fit) and
-/// the window restarts from the two; if not, it was a single wrong fit and is dropped. One wrong
-/// fit therefore never enters the average, at the price of one scan's delay after a real jump.
+/// the window restarts from the two; if not, it was a single wrong fit and is dropped. An empty
+/// window (at start, after [`DockFilter::reset`]) is held back the same way: it starts from two
+/// agreeing detections. One wrong fit therefore never enters the average, at the price of one
+/// scan's delay after a real jump and before the first output.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DockFilter {
     window: usize,
@@ -57,12 +59,23 @@ impl DockFilter {
         }
     }
 
-    /// Adds a detection and returns the filtered pose (the mean before it, while a jump waits
-    /// for confirmation).
+    /// Adds a detection and returns the filtered pose: the mean before it while a jump waits
+    /// for confirmation, `dock` itself while an empty window does ([`DockFilter::holding`]
+    /// tells).
     pub fn push(&mut self, dock: Pose) -> Pose {
         let Some(mean) = self.mean() else {
-            self.poses.push_back(dock);
-            return dock;
+            match self.candidate.take() {
+                Some(c) if within_gate(&dock, &c) => {
+                    self.poses.push_back(c);
+                    self.add(dock);
+                }
+                Some(_) => {
+                    self.outliers += 1;
+                    self.candidate = Some(dock);
+                }
+                None => self.candidate = Some(dock),
+            }
+            return self.mean().unwrap_or(dock);
         };
         if within_gate(&dock, &mean) {
             // The held-back pose, if any, was not confirmed.
@@ -193,8 +206,12 @@ mod tests {
     fn filter_averages_over_the_window_with_circular_yaw() {
         let mut f = DockFilter::new(2);
         assert!(f.is_empty());
-        f.push(pose(1.0, 0.0, PI - 0.05));
+        // An empty window waits for a second, agreeing detection.
+        let first = pose(1.0, 0.0, PI - 0.05);
+        assert_eq!(f.push(first), first);
+        assert!(f.holding() && f.is_empty());
         let m = f.push(pose(1.1, 0.1, -PI + 0.05));
+        assert!(!f.holding());
         assert!((m.translation.x - 1.05).abs() < 1e-12);
         assert!((m.translation.y - 0.05).abs() < 1e-12);
         assert!((yaw_of(&m).abs() - PI).abs() < 1e-12);
@@ -228,11 +245,25 @@ mod tests {
     }
 
     #[test]
+    fn an_empty_window_starts_only_from_two_agreeing_detections() {
+        let mut f = DockFilter::new(5);
+        // A lone wrong fit, then the real pose twice: the wrong one never enters.
+        f.push(pose(4.0, 4.0, 0.0));
+        f.push(pose(1.0, 0.0, 0.0));
+        assert!(f.is_empty() && f.holding());
+        let m = f.push(pose(1.0, 0.01, 0.0));
+        assert!(!f.holding() && f.len() == 2);
+        assert!((m.translation.y - 0.005).abs() < 1e-12);
+        assert_eq!((f.outliers(), f.restarts()), (1, 0));
+    }
+
+    #[test]
     fn a_confirmed_jump_restarts_the_window() {
         let mut f = DockFilter::new(5);
-        for _ in 0..5 {
+        for _ in 0..6 {
             f.push(pose(1.0, 0.0, 0.0));
         }
+        assert_eq!(f.len(), 5);
         // The station comes back into view from elsewhere: two agreeing detections.
         assert_eq!(f.push(pose(2.0, 1.0, 0.5)), pose(1.0, 0.0, 0.0));
         let m = f.push(pose(2.02, 1.0, 0.5));
@@ -254,7 +285,7 @@ mod tests {
         for k in 0..100 {
             let t = k as f64;
             f.push(pose(3.0 - 0.06 * t, 0.0, 0.047 * t));
-            assert!(!f.holding(), "scan {k}");
+            assert_eq!(f.holding(), k == 0, "scan {k}");
         }
         assert_eq!((f.outliers(), f.restarts()), (0, 0));
     }

@@ -187,7 +187,8 @@ fn a_jump_is_held_back_one_scan_then_restarts_the_window_or_is_dropped() {
         let s = run(&mut p, &cfg, 0, &here, k, u64::from(k) * 30)
             .stations
             .remove(0);
-        assert!(!s.held, "scan {k}");
+        // The first detection waits for the second to agree with it.
+        assert_eq!(s.held, k == 0, "scan {k}");
     }
     let here_dock = dock_of(&cfg.stations[0], &here);
     let there_dock = dock_of(&cfg.stations[0], &there);
