@@ -63,7 +63,9 @@ fn run_cell(
     let mut filter = DockFilter::new(model.filter_window);
     let (mut single, mut filtered): (Vec<[f64; 3]>, Vec<[f64; 3]>) = (Vec::new(), Vec::new());
     let mut pred = [0.0; 3];
-    for _ in 0..n {
+    for k in 0..n {
+        // One detection per microScan3 cycle, as the daemon's filter sees them.
+        let now = std::time::Duration::from_millis(30 * k as u64);
         let scan = render(&edges, &sensor, noise, &mut r);
         let f = det.scan_features(&sensor.mount, &scan);
         let fits = det.fit(&[&f]);
@@ -95,7 +97,7 @@ fn run_cell(
         for (k, p) in pred.iter_mut().enumerate() {
             *p += cov[(k, k)].sqrt();
         }
-        let d = filter.push(fit.dock);
+        let d = filter.push(fit.dock, now);
         if filter.len() == model.filter_window {
             filtered.push(errors(&at(&truth), &at(&(d * model.dock.inverse()))));
         }

@@ -1,6 +1,7 @@
 //! The moving average of docking poses and the correction (contract §2).
 
 use std::collections::VecDeque;
+use std::time::Duration;
 
 use crate::geometry::{circular_mean, pose, wrap_angle, yaw_of};
 use crate::model::Pose;
@@ -18,6 +19,12 @@ pub const GATE_M: f64 = 0.2;
 /// As [`GATE_M`] for yaw (rad, 10°): turning at 90°/s the mean lags about 5°.
 pub const GATE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
 
+/// A held pose counts as confirmed only by a detection at most this long after it: three scan
+/// cycles of a microScan3 (30 ms), room for one lost scan or the other scanner's scan in
+/// between. A wrong fit that recurs only now and then (bait seen again a second later) starts
+/// over each time instead of confirming itself.
+pub const CONFIRM_WITHIN: Duration = Duration::from_millis(100);
+
 /// Moving average over the last `window` docking poses: arithmetic mean of x and y, circular
 /// mean of yaw (so poses around ±180° average correctly).
 ///
@@ -32,8 +39,9 @@ pub const GATE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
 pub struct DockFilter {
     window: usize,
     poses: VecDeque<Pose>,
-    /// A pose outside the gate, waiting for the next detection to confirm it.
-    candidate: Option<Pose>,
+    /// A pose outside the gate and when it was seen, waiting for the next detection to
+    /// confirm it.
+    candidate: Option<(Pose, Duration)>,
     /// Poses held back and then dropped as outliers.
     outliers: u64,
     /// Restarts on a confirmed jump.
@@ -59,42 +67,35 @@ impl DockFilter {
         }
     }
 
-    /// Adds a detection and returns the filtered pose: the mean before it while a jump waits
-    /// for confirmation, `dock` itself while an empty window does ([`DockFilter::holding`]
-    /// tells).
-    pub fn push(&mut self, dock: Pose) -> Pose {
-        let Some(mean) = self.mean() else {
-            match self.candidate.take() {
-                Some(c) if within_gate(&dock, &c) => {
-                    self.poses.push_back(c);
-                    self.add(dock);
-                }
-                Some(_) => {
-                    self.outliers += 1;
-                    self.candidate = Some(dock);
-                }
-                None => self.candidate = Some(dock),
+    /// Adds a detection seen at `now` and returns the filtered pose: the mean before it while
+    /// a jump waits for confirmation, `dock` itself while an empty window does
+    /// ([`DockFilter::holding`] tells).
+    pub fn push(&mut self, dock: Pose, now: Duration) -> Pose {
+        // A waiting pose the new detection confirms (in time and in place), or `None`; one it
+        // does not confirm is dropped as an outlier.
+        let confirmed = match self.candidate.take() {
+            Some((c, at)) if now.abs_diff(at) <= CONFIRM_WITHIN && within_gate(&dock, &c) => {
+                Some(c)
             }
-            return self.mean().unwrap_or(dock);
-        };
-        if within_gate(&dock, &mean) {
-            // The held-back pose, if any, was not confirmed.
-            if self.candidate.take().is_some() {
+            Some(_) => {
                 self.outliers += 1;
+                None
             }
-            self.add(dock);
-        } else if let Some(c) = self.candidate.take() {
-            if within_gate(&dock, &c) {
+            None => None,
+        };
+        match (self.mean(), confirmed) {
+            (Some(mean), _) if within_gate(&dock, &mean) => self.add(dock),
+            (Some(_), Some(c)) => {
                 self.poses.clear();
                 self.poses.push_back(c);
                 self.add(dock);
                 self.restarts += 1;
-            } else {
-                self.outliers += 1;
-                self.candidate = Some(dock);
             }
-        } else {
-            self.candidate = Some(dock);
+            (None, Some(c)) => {
+                self.poses.push_back(c);
+                self.add(dock);
+            }
+            (_, None) => self.candidate = Some((dock, now)),
         }
         self.mean().unwrap_or(dock)
     }
@@ -187,6 +188,43 @@ pub fn correction(dock: &Pose) -> Correction {
 mod tests {
     use super::*;
     use std::f64::consts::PI;
+    use std::ops::{Deref, DerefMut};
+
+    /// Scan period of the tests' detections.
+    const CYCLE: Duration = Duration::from_millis(30);
+
+    /// A filter fed one detection a scan cycle.
+    struct Scans {
+        f: DockFilter,
+        now: Duration,
+    }
+
+    impl Scans {
+        fn new(window: usize) -> Scans {
+            Scans {
+                f: DockFilter::new(window),
+                now: Duration::ZERO,
+            }
+        }
+
+        fn push(&mut self, p: Pose) -> Pose {
+            self.now += CYCLE;
+            self.f.push(p, self.now)
+        }
+    }
+
+    impl Deref for Scans {
+        type Target = DockFilter;
+        fn deref(&self) -> &DockFilter {
+            &self.f
+        }
+    }
+
+    impl DerefMut for Scans {
+        fn deref_mut(&mut self) -> &mut DockFilter {
+            &mut self.f
+        }
+    }
 
     #[test]
     fn correction_of_identity_is_zero_and_rotates_into_dock_axes() {
@@ -204,7 +242,7 @@ mod tests {
 
     #[test]
     fn filter_averages_over_the_window_with_circular_yaw() {
-        let mut f = DockFilter::new(2);
+        let mut f = Scans::new(2);
         assert!(f.is_empty());
         // An empty window waits for a second, agreeing detection.
         let first = pose(1.0, 0.0, PI - 0.05);
@@ -225,7 +263,7 @@ mod tests {
 
     #[test]
     fn a_single_wrong_fit_is_not_averaged_in() {
-        let mut f = DockFilter::new(5);
+        let mut f = Scans::new(5);
         for k in 0..5 {
             f.push(pose(1.0 + 0.01 * k as f64, 0.0, 0.0));
         }
@@ -246,7 +284,7 @@ mod tests {
 
     #[test]
     fn an_empty_window_starts_only_from_two_agreeing_detections() {
-        let mut f = DockFilter::new(5);
+        let mut f = Scans::new(5);
         // A lone wrong fit, then the real pose twice: the wrong one never enters.
         f.push(pose(4.0, 4.0, 0.0));
         f.push(pose(1.0, 0.0, 0.0));
@@ -258,8 +296,22 @@ mod tests {
     }
 
     #[test]
+    fn a_pose_seen_again_too_late_confirms_nothing() {
+        let mut f = Scans::new(5);
+        f.push(pose(4.0, 4.0, 0.0));
+        // The same wrong fit four cycles later (120 ms > CONFIRM_WITHIN): it starts over.
+        f.now += 3 * CYCLE;
+        f.push(pose(4.0, 4.0, 0.0));
+        assert!(f.is_empty() && f.holding());
+        assert_eq!(f.outliers(), 1);
+        // One cycle later it would be confirmed: a real station seen twice in a row.
+        f.push(pose(4.0, 4.0, 0.0));
+        assert!(!f.holding() && f.len() == 2);
+    }
+
+    #[test]
     fn a_confirmed_jump_restarts_the_window() {
-        let mut f = DockFilter::new(5);
+        let mut f = Scans::new(5);
         for _ in 0..6 {
             f.push(pose(1.0, 0.0, 0.0));
         }
@@ -281,7 +333,7 @@ mod tests {
     #[test]
     fn a_vehicle_driving_at_2_m_per_s_stays_inside_the_gate() {
         // 6 cm and 2.7° (90°/s) a scan: every detection is averaged, none held back.
-        let mut f = DockFilter::new(5);
+        let mut f = Scans::new(5);
         for k in 0..100 {
             let t = k as f64;
             f.push(pose(3.0 - 0.06 * t, 0.0, 0.047 * t));
@@ -293,7 +345,7 @@ mod tests {
     #[test]
     fn opposite_yaws_keep_the_latest() {
         // The gate keeps such windows from forming; the mean still has an answer for them.
-        let mut f = DockFilter::new(2);
+        let mut f = Scans::new(2);
         f.poses.push_back(pose(0.0, 0.0, 0.0));
         f.poses.push_back(pose(0.0, 0.0, PI));
         assert!((yaw_of(&f.mean().unwrap()) - PI).abs() < 1e-12);

@@ -420,12 +420,13 @@ fn docked_vehicle_reads_zero_correction_through_the_filter() {
     let mut filter = DockFilter::new(model.filter_window);
     let mut last = None;
     let mut r = rng(80);
-    for _ in 0..8 {
+    for k in 0..8u64 {
         let scan = render(&edges, &sensor, &Noise::default(), &mut r);
         let f = det.scan_features(&sensor.mount, &scan);
         let fits = det.fit(&[&f]);
         assert_eq!(fits.len(), 1);
-        last = Some((filter.push(fits[0].dock), sigmas(&fits[0])));
+        let now = std::time::Duration::from_millis(30 * k);
+        last = Some((filter.push(fits[0].dock, now), sigmas(&fits[0])));
     }
     assert_eq!(filter.len(), model.filter_window);
     let (d, s) = last.unwrap();

@@ -422,7 +422,8 @@ pub fn run_cell(
                     v.push(b[(a, a)]);
                 }
             }
-            let filtered = filter.push(fit.pose);
+            let now = std::time::Duration::from_secs_f64(frame.truth.time_s);
+            let filtered = filter.push(fit.pose, now);
             if filter.len() == window {
                 let ef = [
                     filtered.translation.x - run.truth.translation.x,

@@ -14,7 +14,7 @@
 //! scenes without the station).
 
 use dock_detect::geometry::{pose, wrap_angle, yaw_of};
-use dock_detect::{FaceModel, Pose};
+use dock_detect::{DockFilter, FaceModel, Pose};
 use fake_scanner::scene::{Noise, Object, Scene, Vehicle};
 use fake_scanner::synth::render;
 use nalgebra::{Point2, Vector2};
@@ -146,6 +146,10 @@ pub struct FpResult {
     pub false_markers: usize,
     /// Station fits where there is no station, or off the truth.
     pub false_stations: usize,
+    /// Filtered docking poses (`dock_filtered`, what the correction is computed from) the
+    /// daemon's `DockFilter` would have put out where there is no station, or off the truth:
+    /// a false fit that got past the filter's gate.
+    pub false_filtered: usize,
     /// Correct marker observations (in station scenes).
     pub true_markers: usize,
     /// Coded faces read in all scans (faces of a model length whose code is a model code).
@@ -164,6 +168,7 @@ impl FpResult {
         self.station_found += o.station_found;
         self.false_markers += o.false_markers;
         self.false_stations += o.false_stations;
+        self.false_filtered += o.false_filtered;
         self.true_markers += o.true_markers;
         self.coded_faces += o.coded_faces;
         for (a, b) in self.placed.iter_mut().zip(o.placed) {
@@ -458,8 +463,15 @@ pub fn run_scene(setup: &Setup, index: usize, size: &FpSize) -> Result<FpResult,
         .map(|s| s.model.name.as_str())
         .collect();
     let seed = mix_seed(SEED ^ 0x5eed, index as u64);
+    // The daemon's filter per station, fed every fit in scan order, as the pipeline does.
+    let mut filters: Vec<DockFilter> = detector
+        .stations()
+        .iter()
+        .map(|s| DockFilter::new(s.filter_window))
+        .collect();
     for (k, frame) in render(&bs.scene, seed, size.scans_per_scene).enumerate() {
         out.scans += 1;
+        let now = std::time::Duration::from_secs_f64(frame.truth.time_s);
         let features = crate::frame_features(detector, &mount, &frame, k)?;
         out.coded_faces += features.faces.len();
         let offend = |what: String, out: &mut FpResult| {
@@ -496,12 +508,31 @@ pub fn run_scene(setup: &Setup, index: usize, size: &FpSize) -> Result<FpResult,
         }
         for fit in detector.fit(&[&features]) {
             let model = &detector.stations()[fit.station];
-            let good = bs.truth.as_ref().is_some_and(|t| {
-                let d = fit.pose.translation.vector - t.translation.vector;
+            let near = |got: &Pose, want: &Pose| {
+                let d = got.translation.vector - want.translation.vector;
                 names.contains(&model.name.as_str())
                     && d.norm() <= GROSS_M
-                    && wrap_angle(yaw_of(&fit.pose) - yaw_of(t)).abs() <= GROSS_DEG.to_radians()
-            });
+                    && wrap_angle(yaw_of(got) - yaw_of(want)).abs() <= GROSS_DEG.to_radians()
+            };
+            let good = bs.truth.as_ref().is_some_and(|t| near(&fit.pose, t));
+            let filter = &mut filters[fit.station];
+            let filtered = filter.push(fit.dock, now);
+            if !filter.holding() {
+                let ok = bs
+                    .truth
+                    .as_ref()
+                    .is_some_and(|t| near(&filtered, &(t * model.dock)));
+                if !ok {
+                    out.false_filtered += 1;
+                    offend(
+                        format!(
+                            "false dock_filtered {} at ({:.3}, {:.3})",
+                            model.name, filtered.translation.x, filtered.translation.y
+                        ),
+                        &mut out,
+                    );
+                }
+            }
             if good {
                 out.station_found += 1;
             } else {
@@ -555,6 +586,11 @@ pub fn markdown(r: &FpResult, size: &FpSize, seconds: f64, threads: usize) -> St
     let _ = writeln!(s, "|---|---:|");
     let _ = writeln!(s, "| **false markers** | **{}** |", r.false_markers);
     let _ = writeln!(s, "| **false stations** | **{}** |", r.false_stations);
+    let _ = writeln!(
+        s,
+        "| **false `dock_filtered`** (past the daemon's filter) | **{}** |",
+        r.false_filtered
+    );
     let _ = writeln!(
         s,
         "| coded faces read (bait and real) | {} |",

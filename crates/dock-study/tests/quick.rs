@@ -70,6 +70,7 @@ fn quick_false_positive_study_finds_no_false_marker_or_station() {
     );
     assert_eq!(r.false_markers, 0, "{:#?}", r.offences);
     assert_eq!(r.false_stations, 0, "{:#?}", r.offences);
+    assert_eq!(r.false_filtered, 0, "{:#?}", r.offences);
     // Half the scenes hold the station where the accuracy study detects it; bait placed at
     // random often hides a leg (the full study finds it in about 60 % of such scans), so this
     // only checks that bait does not hide it wholesale.
@@ -94,18 +95,19 @@ fn the_scenes_that_once_made_false_markers_make_none() {
     use dock_study::false_positives::{FpSize, run_scene};
     let size = FpSize::full();
     let count = |setup: &Setup| {
-        let mut found = (0, 0, 0);
+        let mut found = (0, 0, 0, 0);
         for &i in &ONCE_FALSE {
             let r = run_scene(setup, i, &size).expect("scene runs");
             found.0 += r.false_markers;
             found.1 += r.false_stations;
             found.2 += r.true_markers;
+            found.3 += r.false_filtered;
         }
         found
     };
     let shipped = Setup::both_legs().expect("the both-legs scene loads");
-    let (markers, stations, true_markers) = count(&shipped);
-    assert_eq!((markers, stations), (0, 0));
+    let (markers, stations, true_markers, filtered) = count(&shipped);
+    assert_eq!((markers, stations, filtered), (0, 0, 0));
     let mut off = Setup::both_legs().expect("the both-legs scene loads");
     let params = dock_detect::DetectorParams {
         min_bit_contrast: 0.0,
@@ -117,10 +119,15 @@ fn the_scenes_that_once_made_false_markers_make_none() {
         off.detector.stations().to_vec(),
     )
     .expect("valid");
-    let (markers_off, stations_off, true_off) = count(&off);
+    let (markers_off, stations_off, true_off, filtered_off) = count(&off);
     assert!(
         markers_off >= ONCE_FALSE.len() && stations_off > 0,
         "without the contrast check: {markers_off} false markers, {stations_off} stations"
+    );
+    // Those false stations are single scans: the daemon's filter holds every one back.
+    assert_eq!(
+        filtered_off, 0,
+        "false dock_filtered without the contrast check"
     );
     // The check costs the real station (in the even scenes) next to nothing.
     assert!(

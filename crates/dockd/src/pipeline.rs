@@ -342,7 +342,7 @@ impl Pipeline {
             let Some(model) = stations.get(fit.station) else {
                 continue;
             };
-            let filtered = self.filters[fit.station].push(fit.dock);
+            let filtered = self.filters[fit.station].push(fit.dock, now);
             let held = self.filters[fit.station].holding();
             let scanners = fit
                 .scans

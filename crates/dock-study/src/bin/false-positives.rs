@@ -78,7 +78,7 @@ fn main() -> anyhow::Result<()> {
             .with_context(|| format!("writing {}", doc_path.display()))?;
         eprintln!("wrote {}", doc_path.display());
     }
-    if result.false_markers + result.false_stations > 0 {
+    if result.false_markers + result.false_stations + result.false_filtered > 0 {
         std::process::exit(1);
     }
     Ok(())
