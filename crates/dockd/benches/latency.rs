@@ -1,26 +1,41 @@
 //! Latency and CPU of the running daemon, end to end on loopback.
 //!
-//! Starts the real `dockd` binary on the shipped AS1 fixture's configuration (every port chosen
-//! by the OS), connects 1 and then 100 subscribers to the `scans` topic, and sends the fixture's
-//! scans at the device's 33 Hz. For each scan it measures from just before the last datagram
-//! is sent to the moment each subscriber has read the complete `scan` notification, and
-//! reports p50 / p99 / max. The daemon's CPU per scanner is its user + system time (from
-//! `/proc/PID/stat`) over the wall time of the 1-subscriber run.
+//! Starts the real `dockd` binary on the both-legs fixture's configuration (every port chosen by
+//! the OS), connects subscribers to the `scans` topic, and sends the fixture's scans at the
+//! device's 33 Hz. For each scan it measures from just before the last datagram is sent to the
+//! moment each subscriber has read the complete `scan` notification, and reports p50 / p99 /
+//! max; then the daemon's own figure (last datagram in → notification queued for every
+//! subscriber, from `status`) and its CPU (user + system time from `/proc/PID/stat` over the
+//! wall time of the run).
 //!
-//! Run: `cargo bench -p dockd --bench latency` (set `DOCKD_BENCH_SCANS` to change the number of
-//! scans per run, default 300).
+//! Each round gets a fresh daemon, so that the in-daemon window and the CPU time hold that
+//! round's scans only. The rounds (`DOCKD_BENCH_ROUNDS`, comma-separated, default
+//! `1:poll,100:poll,100:threads`) are a number of subscribers and how the bench reads them:
+//! - `poll`: all subscribers from one thread (a current-thread tokio runtime on non-blocking
+//!   sockets), so the bench adds one runnable thread, not one per subscriber, and what is
+//!   measured is mostly the daemon;
+//! - `threads`: one blocking OS thread per subscriber, as a naive client fleet on the same
+//!   machine would; on 2 cores those threads compete with the daemon for the CPU.
+//!
+//! Run: `cargo bench -p dockd --bench latency` (`DOCKD_BENCH_SCANS` sets the scans per round,
+//! default 300; `DOCKD_BENCH_BIN` runs another `dockd` binary instead of this build's).
 
 use std::io::{BufRead, BufReader, Write};
-use std::net::{SocketAddr, TcpStream, UdpSocket};
+use std::net::{Shutdown, SocketAddr, TcpStream, UdpSocket};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt};
+
 /// Byte range of the identification in the datagram header (sick-protocol.md §1).
 const IDENTIFICATION: std::ops::Range<usize> = 12..16;
 /// The device's scan period.
 const PERIOD: Duration = Duration::from_micros(30_303);
+/// The subscribe request every subscriber sends.
+const SUBSCRIBE: &[u8] =
+    b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"scans\"]},\"id\":1}\n";
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -40,7 +55,7 @@ fn start_daemon() -> (Child, SocketAddr, SocketAddr) {
         })
         .collect::<Vec<_>>()
         .join("\n")
-        // Room for the 100 subscribers (and the first run's one) above the default cap of 64.
+        // Room for 100 subscribers and more, above the default cap of 64.
         .replacen("[api]\n", "[api]\nmax_clients = 256\n", 1);
     assert!(
         text.contains("max_clients = 256"),
@@ -48,7 +63,10 @@ fn start_daemon() -> (Child, SocketAddr, SocketAddr) {
     );
     let path = std::env::temp_dir().join(format!("dockd-bench-{}.toml", std::process::id()));
     std::fs::write(&path, text).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_dockd"))
+    // Another build of the daemon (e.g. an older commit's) can be measured with the same bench.
+    let bin = std::env::var_os("DOCKD_BENCH_BIN")
+        .map_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_dockd")), PathBuf::from);
+    let mut child = Command::new(bin)
         .arg("--config")
         .arg(&path)
         .env("RUST_LOG", "warn,dockd=info")
@@ -80,6 +98,14 @@ fn start_daemon() -> (Child, SocketAddr, SocketAddr) {
     (child, field("api"), field("udp"))
 }
 
+fn stop_daemon(mut child: Child) {
+    let _ = Command::new("kill")
+        .arg("-TERM")
+        .arg(child.id().to_string())
+        .status();
+    let _ = child.wait();
+}
+
 fn cpu_seconds(pid: u32) -> f64 {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
     // Fields after the parenthesised command name; utime and stime are the 12th and 13th.
@@ -96,49 +122,166 @@ fn percentile(sorted: &[Duration], p: f64) -> Duration {
     sorted[i.min(sorted.len() - 1)]
 }
 
-fn run(api: SocketAddr, udp: SocketAddr, scans: &[Vec<Vec<u8>>], subscribers: usize, pid: u32) {
-    let (tx, rx) = mpsc::channel::<(usize, Instant)>();
-    let (lost_tx, lost_rx) = mpsc::channel::<usize>();
-    let mut readers = Vec::new();
-    for _ in 0..subscribers {
+/// How the bench reads its subscribers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Readers {
+    /// One thread, non-blocking sockets.
+    Poll,
+    /// One blocking thread per subscriber.
+    Threads,
+}
+
+/// What a subscriber reports: a `scan` notification read (scan index, when), or a `lost`
+/// notification (how many).
+enum Event {
+    Scan(usize, Instant),
+    Lost(usize),
+}
+
+/// Follows one subscriber's notifications: returns the event a line means, keeping the scan
+/// index aligned across `lost` notifications. Lines are matched by the daemon's fixed prefix,
+/// as bytes, so that the reader spends as little as it can per line.
+#[derive(Default)]
+struct Follow {
+    next: usize,
+}
+
+impl Follow {
+    fn line(&mut self, line: &[u8], at: Instant) -> Option<Event> {
+        if line.starts_with(b"{\"jsonrpc\":\"2.0\",\"method\":\"scan\"") {
+            self.next += 1;
+            Some(Event::Scan(self.next - 1, at))
+        } else if line.starts_with(b"{\"jsonrpc\":\"2.0\",\"method\":\"lost\"") {
+            let lost = std::str::from_utf8(line)
+                .ok()
+                .and_then(|l| l.split("\"lost\":").nth(1))
+                .and_then(|r| r.split([',', '}']).next())
+                .and_then(|n| n.parse::<usize>().ok())
+                .unwrap_or(0);
+            self.next += lost;
+            Some(Event::Lost(lost))
+        } else {
+            None
+        }
+    }
+}
+
+/// The subscribers of one round, being read; dropping it disconnects them all.
+struct Subscribers {
+    stop: Box<dyn FnOnce()>,
+}
+
+impl Drop for Subscribers {
+    fn drop(&mut self) {
+        let stop = std::mem::replace(&mut self.stop, Box::new(|| {}));
+        stop();
+    }
+}
+
+/// Connects and subscribes `n` clients, read by one thread each; returns once all are
+/// subscribed.
+fn subscribe_threads(api: SocketAddr, n: usize, tx: mpsc::Sender<Event>) -> Subscribers {
+    let mut handles = Vec::new();
+    let mut threads = Vec::new();
+    for _ in 0..n {
         let mut s = TcpStream::connect(api).unwrap();
         s.set_nodelay(true).unwrap();
-        s.write_all(b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"scans\"]},\"id\":1}\n")
-            .unwrap();
+        s.write_all(SUBSCRIBE).unwrap();
+        handles.push(s.try_clone().unwrap());
         let mut r = BufReader::new(s);
         let mut first = String::new();
         r.read_line(&mut first).unwrap();
         let tx = tx.clone();
-        let lost_tx = lost_tx.clone();
-        readers.push(std::thread::spawn(move || {
-            let mut line = String::new();
-            let mut k = 0usize;
+        threads.push(std::thread::spawn(move || {
+            let mut follow = Follow::default();
+            let mut line = Vec::new();
             loop {
                 line.clear();
-                match r.read_line(&mut line) {
+                match r.read_until(b'\n', &mut line) {
                     Ok(0) | Err(_) => return,
                     Ok(_) => {}
                 }
-                if line.contains("\"method\":\"scan\"") {
-                    if tx.send((k, Instant::now())).is_err() {
-                        return;
-                    }
-                    k += 1;
-                } else if line.contains("\"method\":\"lost\"") {
-                    // Skipped notifications: keep the scan index aligned.
-                    let lost = line
-                        .split("\"lost\":")
-                        .nth(1)
-                        .and_then(|r| r.split([',', '}']).next())
-                        .and_then(|n| n.parse::<usize>().ok())
-                        .unwrap_or(0);
-                    k += lost;
-                    let _ = lost_tx.send(lost);
+                let at = Instant::now();
+                if let Some(e) = follow.line(&line, at)
+                    && tx.send(e).is_err()
+                {
+                    return;
                 }
             }
         }));
     }
-    drop(tx);
+    Subscribers {
+        stop: Box::new(move || {
+            for h in handles {
+                let _ = h.shutdown(Shutdown::Both);
+            }
+            for t in threads {
+                let _ = t.join();
+            }
+        }),
+    }
+}
+
+/// Connects and subscribes `n` clients, all read by one thread running a current-thread tokio
+/// runtime; returns once all are subscribed.
+fn subscribe_poll(api: SocketAddr, n: usize, tx: mpsc::Sender<Event>) -> Subscribers {
+    let (ready_tx, ready_rx) = mpsc::channel::<()>();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let thread = std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async move {
+            let mut tasks = tokio::task::JoinSet::new();
+            for _ in 0..n {
+                let mut s = tokio::net::TcpStream::connect(api).await.unwrap();
+                s.set_nodelay(true).unwrap();
+                s.write_all(SUBSCRIBE).await.unwrap();
+                let mut r = tokio::io::BufReader::new(s);
+                let mut line = Vec::new();
+                r.read_until(b'\n', &mut line).await.unwrap();
+                assert!(line.ends_with(b"\n"), "subscribe answered");
+                let tx = tx.clone();
+                tasks.spawn(async move {
+                    let mut follow = Follow::default();
+                    loop {
+                        line.clear();
+                        if !matches!(r.read_until(b'\n', &mut line).await, Ok(n) if n > 0) {
+                            return;
+                        }
+                        let at = Instant::now();
+                        if let Some(e) = follow.line(&line, at)
+                            && tx.send(e).is_err()
+                        {
+                            return;
+                        }
+                    }
+                });
+            }
+            let _ = ready_tx.send(());
+            let _ = stop_rx.await;
+            tasks.abort_all();
+            while tasks.join_next().await.is_some() {}
+        });
+    });
+    ready_rx.recv().expect("subscribers connected");
+    Subscribers {
+        stop: Box::new(move || {
+            let _ = stop_tx.send(());
+            let _ = thread.join();
+        }),
+    }
+}
+
+fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers) {
+    let (child, api, udp) = start_daemon();
+    let pid = child.id();
+    let (tx, rx) = mpsc::channel::<Event>();
+    let subs = match readers {
+        Readers::Poll => subscribe_poll(api, subscribers, tx),
+        Readers::Threads => subscribe_threads(api, subscribers, tx),
+    };
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let mut sent_at = Vec::with_capacity(scans.len());
     let cpu0 = cpu_seconds(pid);
@@ -161,36 +304,48 @@ fn run(api: SocketAddr, udp: SocketAddr, scans: &[Vec<Vec<u8>>], subscribers: us
     let cpu = cpu_seconds(pid) - cpu0;
     let mut lat = Vec::new();
     let mut per_scan_max = vec![Duration::ZERO; scans.len()];
+    let mut per_scan_min = vec![Duration::MAX; scans.len()];
     let mut received = 0usize;
+    let mut lost = 0usize;
     // Readers on a loaded machine may lag: drain until everything came or 2 s pass quietly.
     let expected = scans.len() * subscribers;
-    while received < expected {
-        let Ok((k, at)) = rx.recv_timeout(Duration::from_secs(2)) else {
-            break;
-        };
-        if let Some(t0) = sent_at.get(k) {
-            let l = at.saturating_duration_since(*t0);
-            lat.push(l);
-            per_scan_max[k] = per_scan_max[k].max(l);
-            received += 1;
+    while received + lost < expected {
+        match rx.recv_timeout(Duration::from_secs(2)) {
+            Ok(Event::Scan(k, at)) => {
+                if let Some(t0) = sent_at.get(k) {
+                    let l = at.saturating_duration_since(*t0);
+                    lat.push(l);
+                    per_scan_max[k] = per_scan_max[k].max(l);
+                    per_scan_min[k] = per_scan_min[k].min(l);
+                    received += 1;
+                }
+            }
+            Ok(Event::Lost(n)) => lost += n,
+            Err(_) => break,
         }
     }
-    let lost: usize = lost_rx.try_iter().sum();
-    lat.sort();
-    per_scan_max.sort();
+    let label = format!("{subscribers:>3} subscribers, {readers:?} readers");
     if lat.is_empty() {
-        println!("subscribers {subscribers}: no notifications received");
-        return;
+        println!("{label}: no notifications received");
+    } else {
+        lat.sort();
+        per_scan_max.sort();
+        // A scan every subscriber lost has no fastest subscriber.
+        per_scan_min.retain(|d| *d != Duration::MAX);
+        per_scan_min.sort();
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        println!(
+            "{label}: {received} notifications of {} scans ({lost} lost); client latency p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms; slowest subscriber per scan p50 {:.3} ms  p99 {:.3} ms; fastest per scan p50 {:.3} ms  p99 {:.3} ms",
+            scans.len(),
+            ms(percentile(&lat, 0.5)),
+            ms(percentile(&lat, 0.99)),
+            ms(*lat.last().unwrap()),
+            ms(percentile(&per_scan_max, 0.5)),
+            ms(percentile(&per_scan_max, 0.99)),
+            ms(percentile(&per_scan_min, 0.5)),
+            ms(percentile(&per_scan_min, 0.99)),
+        );
     }
-    println!(
-        "subscribers {subscribers:>3}: {received} notifications of {} scans ({lost} lost); latency p50 {:>7.3} ms  p99 {:>7.3} ms  max {:>7.3} ms; slowest subscriber per scan p50 {:>7.3} ms  p99 {:>7.3} ms",
-        scans.len(),
-        percentile(&lat, 0.5).as_secs_f64() * 1e3,
-        percentile(&lat, 0.99).as_secs_f64() * 1e3,
-        lat.last().unwrap().as_secs_f64() * 1e3,
-        percentile(&per_scan_max, 0.5).as_secs_f64() * 1e3,
-        percentile(&per_scan_max, 0.99).as_secs_f64() * 1e3,
-    );
     // The daemon's own view: last datagram in → notification queued (no client scheduling).
     let mut st = TcpStream::connect(api).unwrap();
     st.write_all(b"{\"jsonrpc\":\"2.0\",\"method\":\"status\",\"id\":1}\n")
@@ -198,20 +353,41 @@ fn run(api: SocketAddr, udp: SocketAddr, scans: &[Vec<Vec<u8>>], subscribers: us
     let mut line = String::new();
     BufReader::new(st).read_line(&mut line).unwrap();
     let v: serde_json::Value = serde_json::from_str(&line).unwrap();
-    let l = &v["result"]["scanners"][0]["latency_us"];
+    let s = &v["result"]["scanners"][0];
+    let l = &s["latency_us"];
     println!(
-        "subscribers {subscribers:>3}: in-daemon latency (last {} scans) p50 {} us  p99 {} us  max {} us; dropped {}",
+        "{label}: in-daemon latency (last {} scans) p50 {} us  p99 {} us  max {} us; dropped {}",
         dockd::limits::LATENCY_WINDOW.min(scans.len()),
         l["p50"],
         l["p99"],
         l["max"],
-        v["result"]["scanners"][0]["dropped"]
+        s["dropped"]
     );
     println!(
-        "subscribers {subscribers:>3}: daemon CPU {:.1} % of one core over {:.1} s at 33 Hz (one scanner)",
+        "{label}: daemon CPU {:.1} % of one core over {wall:.1} s at 33 Hz (one scanner)",
         100.0 * cpu / wall,
-        wall
     );
+    drop(subs);
+    stop_daemon(child);
+}
+
+fn rounds() -> Vec<(usize, Readers)> {
+    let spec = std::env::var("DOCKD_BENCH_ROUNDS")
+        .unwrap_or_else(|_| "1:poll,100:poll,100:threads".into());
+    spec.split(',')
+        .map(|r| {
+            let (n, how) = r.trim().split_once(':').unwrap_or((r.trim(), "poll"));
+            let n = n.parse().unwrap_or_else(|_| {
+                panic!("DOCKD_BENCH_ROUNDS: {r:?} is not SUBSCRIBERS:poll|threads")
+            });
+            let how = match how {
+                "poll" => Readers::Poll,
+                "threads" => Readers::Threads,
+                _ => panic!("DOCKD_BENCH_ROUNDS: {how:?} is neither poll nor threads"),
+            };
+            (n, how)
+        })
+        .collect()
 }
 
 fn main() {
@@ -234,12 +410,11 @@ fn main() {
         }
         frames.last_mut().unwrap().push(p);
     }
-    let (mut child, api, udp) = start_daemon();
-    for (round, subs) in [1usize, 100].into_iter().enumerate() {
+    for (i, (subs, readers)) in rounds().into_iter().enumerate() {
         // Fresh identifications for every scan, so none is taken for a duplicate.
         let scans: Vec<Vec<Vec<u8>>> = (0..n)
             .map(|k| {
-                let id = (100_000 * (round as u32 + 1) + k as u32).to_le_bytes();
+                let id = (100_000 * (i as u32 + 1) + k as u32).to_le_bytes();
                 frames[k % frames.len()]
                     .iter()
                     .map(|d| {
@@ -250,11 +425,6 @@ fn main() {
                     .collect()
             })
             .collect();
-        run(api, udp, &scans, subs, child.id());
+        round(&scans, subs, readers);
     }
-    let _ = Command::new("kill")
-        .arg("-TERM")
-        .arg(child.id().to_string())
-        .status();
-    let _ = child.wait();
 }

@@ -93,28 +93,48 @@ impl Connection {
 
     /// Serves the client until it hangs up, fails, or `shutdown` fires.
     pub async fn run(mut self, shutdown: CancellationToken) -> Result<(), ConnectionError> {
+        // Made once, not per turn of the loop: a fresh future each turn would register with the
+        // token and unregister again for every notification forwarded.
+        let cancelled = shutdown.cancelled();
+        tokio::pin!(cancelled);
         loop {
+            // In this order, so that a task woken for a `scan` notification polls one branch
+            // and writes: with 100 subscribers, polling every branch on every wake-up was a
+            // measurable part of the fan-out. Nothing starves: notifications come at most a
+            // queue's worth at a time, and shutdown is seen as soon as the rest is idle.
             tokio::select! {
-                _ = shutdown.cancelled() => return Ok(()),
-                frame = self.reader.next() => match frame {
-                    None => return Ok(()),
-                    Some(Err(e)) => return Err(e.into()),
-                    Some(Ok(frame)) => self.on_frame(frame).await?,
-                },
+                biased;
+                r = recv(&mut self.scans) => self.forward(Topic::Scans, r).await?,
+                r = recv(&mut self.stations) => self.forward(Topic::Stations, r).await?,
+                r = recv(&mut self.status) => self.forward(Topic::Status, r).await?,
                 Some(answer) = self.pending.next(), if !self.pending.is_empty() => {
                     if let Some(answer) = answer {
                         self.write(&answer).await?;
                     }
                 }
-                r = recv(&mut self.scans) => self.forward(Topic::Scans, r).await?,
-                r = recv(&mut self.stations) => self.forward(Topic::Stations, r).await?,
-                r = recv(&mut self.status) => self.forward(Topic::Status, r).await?,
+                frame = self.reader.next() => match frame {
+                    None => return Ok(()),
+                    Some(Err(e)) => return Err(e.into()),
+                    Some(Ok(frame)) => self.on_frame(frame).await?,
+                },
+                _ = &mut cancelled => return Ok(()),
             }
         }
     }
 
+    /// Writes one whole line. The usual case is one `write` syscall that takes it all; only
+    /// when the socket buffer is full does it wait (with a timer) for the rest.
     async fn write(&mut self, bytes: &[u8]) -> Result<(), ConnectionError> {
-        match tokio::time::timeout(limits::WRITE_TIMEOUT, self.writer.write_all(bytes)).await {
+        let done = match self.writer.try_write(bytes) {
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => 0,
+            Err(e) => return Err(e.into()),
+        };
+        let rest = &bytes[done..];
+        if rest.is_empty() {
+            return Ok(());
+        }
+        match tokio::time::timeout(limits::WRITE_TIMEOUT, self.writer.write_all(rest)).await {
             Ok(r) => Ok(r?),
             Err(_) => Err(ConnectionError::WriteTimeout),
         }

@@ -280,7 +280,9 @@ async fn accept_loop(
         shared.api.accepted.fetch_add(1, Relaxed);
         let guard = ClientGuard(shared.clone());
         let conn = Connection::new(shared.clone(), socket, peer);
-        let token = shutdown.clone();
+        // A child token of its own: each client's task checks it on every notification, which
+        // then touches only that client's state, not state shared by all clients.
+        let token = shutdown.child_token();
         tracker.spawn(async move {
             let _guard = guard;
             connection::log_end(peer, conn.run(token).await);

@@ -162,15 +162,17 @@ fn process(
     let line = pipeline
         .on_instance(job.scanner, &instance, now)
         .map_err(|e| fail(e.to_string()))?;
+    // Scans go out first: they are the latency-critical notification. The line is serialized
+    // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's
+    // queue shares these bytes. The `Value` tree for `latest` is built only after.
+    if shared.topics.scans.receiver_count() > 0 {
+        let _ = shared.topics.scans.send(rpc::notification("scan", &line));
+    }
+    me.record_latency(job.received.elapsed());
     let value = serde_json::to_value(&line).map_err(|e| fail(format!("serialize: {e}")))?;
     let Value::Object(mut obj) = value else {
         return Err(fail("detect line is not an object".into()));
     };
-    // Scans go out first: they are the latency-critical notification.
-    if shared.topics.scans.receiver_count() > 0 {
-        let _ = shared.topics.scans.send(rpc::notification("scan", &obj));
-    }
-    me.record_latency(job.received.elapsed());
     let stations: Vec<Map<String, Value>> = match obj.remove("stations") {
         Some(Value::Array(a)) => a
             .into_iter()
