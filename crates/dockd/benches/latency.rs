@@ -285,6 +285,7 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers) {
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let mut sent_at = Vec::with_capacity(scans.len());
     let cpu0 = cpu_seconds(pid);
+    let bench_cpu0 = cpu_seconds(std::process::id());
     let wall0 = Instant::now();
     let mut next = Instant::now();
     for ds in scans {
@@ -302,6 +303,7 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers) {
     std::thread::sleep(Duration::from_millis(200));
     let wall = wall0.elapsed().as_secs_f64();
     let cpu = cpu_seconds(pid) - cpu0;
+    let bench_cpu = cpu_seconds(std::process::id()) - bench_cpu0;
     let mut lat = Vec::new();
     let mut per_scan_max = vec![Duration::ZERO; scans.len()];
     let mut per_scan_min = vec![Duration::MAX; scans.len()];
@@ -363,9 +365,13 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers) {
         l["max"],
         s["dropped"]
     );
+    // Per scan, so that the cost of each extra subscriber can be read off two rounds.
+    let per_scan_us = |c: f64| 1e6 * c / scans.len() as f64;
     println!(
-        "{label}: daemon CPU {:.1} % of one core over {wall:.1} s at 33 Hz (one scanner)",
+        "{label}: daemon CPU {:.1} % of one core over {wall:.1} s at 33 Hz (one scanner), {:.0} us per scan; the bench's own (sender and readers) {:.0} us per scan",
         100.0 * cpu / wall,
+        per_scan_us(cpu),
+        per_scan_us(bench_cpu),
     );
     drop(subs);
     stop_daemon(child);
