@@ -1,12 +1,14 @@
 //! The daemon's per-scan work off the socket: `Pipeline::on_instance` on a 2751-beam
 //! microScan3 instance of the example station (decode + features + fit + filter + detect-line
-//! DTO), and serializing that line. `cargo bench -p dockd --bench pipeline`.
+//! DTO), and serializing that line; and what one `scan` request costs (re-decode, rerun the
+//! detector, build and serialize the picture). `cargo bench -p dockd --bench pipeline`.
 
 #[path = "../tests/synth/mod.rs"]
 mod synth;
 
 use std::hint::black_box;
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -46,6 +48,25 @@ fn bench(c: &mut Criterion) {
     });
     g.bench_function("serialize_detect_line", |b| {
         b.iter(|| serde_json::to_string(black_box(&line)).expect("serializes"))
+    });
+    let record = dockd::state::ScanRecord {
+        bytes: bytes::Bytes::from(bytes.clone()),
+        line: line.clone(),
+        detector: Arc::new(p.detector().clone()),
+        mount: cfg.scanners[0].mount.clone(),
+        at: tokio::time::Instant::now(),
+    };
+    let reply = dockd::cmd::scan::picture(&record).expect("the picture builds");
+    eprintln!(
+        "scan reply: {} bytes, {} points",
+        serde_json::to_string(&reply).expect("serializes").len(),
+        reply.points.len()
+    );
+    g.bench_function("scan_reply_build_and_serialize", |b| {
+        b.iter(|| {
+            let pic = dockd::cmd::scan::picture(black_box(&record)).expect("builds");
+            serde_json::to_string(&pic).expect("serializes")
+        })
     });
     g.finish();
 }
