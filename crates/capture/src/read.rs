@@ -242,7 +242,7 @@ impl<R: Read> CaptureReader<R> {
                             Duration::from_micros(u64::from(p.ts_frac))
                         };
                         let ts = Duration::from_secs(u64::from(p.ts_sec)) + frac;
-                        (ts, *link, p.data.into_owned())
+                        (ts, *link, p.data)
                     }
                 },
                 Inner::PcapNg { reader, interfaces } => {
@@ -279,14 +279,11 @@ impl<R: Read> CaptureReader<R> {
                         Block::EnhancedPacket(epb) => {
                             // pcap-file stores the raw count of units as nanoseconds.
                             let units = epb.timestamp.as_nanos();
-                            iface(interfaces, epb.interface_id)
-                                .map(|i| (units, i, epb.data.into_owned()))
+                            iface(interfaces, epb.interface_id).map(|i| (units, i, epb.data))
                         }
                         Block::Packet(pb) => iface(interfaces, u32::from(pb.interface_id))
-                            .map(|i| (u128::from(pb.timestamp), i, pb.data.into_owned())),
-                        Block::SimplePacket(spb) => {
-                            iface(interfaces, 0).map(|i| (0, i, spb.data.into_owned()))
-                        }
+                            .map(|i| (u128::from(pb.timestamp), i, pb.data)),
+                        Block::SimplePacket(spb) => iface(interfaces, 0).map(|i| (0, i, spb.data)),
                         _ => continue,
                     };
                     match found {
