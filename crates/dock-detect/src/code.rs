@@ -268,9 +268,40 @@ pub struct Reading {
     pub split: f64,
 }
 
-/// Reads the `bits` sub-faces of `seg` in scan order (bit `bits-1` at `seg.from`), assuming
-/// the face is `model_length` long and centred on the observed extent; `None` when a
-/// sub-face has too few points.
+/// Collects into `values` the reflectivities of the points on sub-face `k` of `seg` (0 at
+/// `seg.from`; the face taken `model_length` long, centred on the observed extent, cut into
+/// `bits` equal sub-faces less `subface_guard` at each side) and returns how many of them
+/// carry the reflector bit.
+pub fn subface_values(
+    p: &DetectorParams,
+    points: &[ScanPoint],
+    seg: &Segment,
+    model_length: f64,
+    bits: u32,
+    k: u32,
+    values: &mut Vec<u8>,
+) -> usize {
+    let t0 = seg.line.along(&seg.from);
+    let t1 = seg.line.along(&seg.to);
+    let start = 0.5 * (t0 + t1) - 0.5 * model_length;
+    let w = model_length / bits as f64;
+    let guard = p.subface_guard * w;
+    let lo = start + k as f64 * w + guard;
+    let hi = start + (k + 1) as f64 * w - guard;
+    values.clear();
+    let mut reflectors = 0usize;
+    for q in seg.points(points) {
+        let t = seg.line.along(&q.position);
+        if t >= lo && t <= hi {
+            values.push(q.reflectivity);
+            reflectors += q.reflector as usize;
+        }
+    }
+    reflectors
+}
+
+/// Reads the `bits` sub-faces of `seg` in scan order (bit `bits-1` at `seg.from`, see
+/// [`subface_values`]); `None` when a sub-face has too few points.
 pub fn read_code(
     p: &DetectorParams,
     points: &[ScanPoint],
@@ -279,29 +310,13 @@ pub fn read_code(
     bits: u32,
     threshold: Threshold,
 ) -> Option<Reading> {
-    let pts = seg.points(points);
-    let t0 = seg.line.along(&seg.from);
-    let t1 = seg.line.along(&seg.to);
-    let start = 0.5 * (t0 + t1) - 0.5 * model_length;
-    let w = model_length / bits as f64;
-    let guard = p.subface_guard * w;
     let mut code = 0u32;
     let mut margin = f64::INFINITY;
     let mut dimmest_one = f64::INFINITY;
     let mut brightest_zero = f64::NEG_INFINITY;
-    let mut values: Vec<u8> = Vec::with_capacity(pts.len());
+    let mut values: Vec<u8> = Vec::with_capacity(seg.points.len());
     for k in 0..bits {
-        let lo = start + k as f64 * w + guard;
-        let hi = start + (k + 1) as f64 * w - guard;
-        values.clear();
-        let mut reflectors = 0usize;
-        for q in pts {
-            let t = seg.line.along(&q.position);
-            if t >= lo && t <= hi {
-                values.push(q.reflectivity);
-                reflectors += q.reflector as usize;
-            }
-        }
+        let reflectors = subface_values(p, points, seg, model_length, bits, k, &mut values);
         if values.len() < p.min_subface_points {
             return None;
         }

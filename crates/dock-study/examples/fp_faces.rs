@@ -17,7 +17,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
-use dock_detect::code::{Threshold, median};
+use dock_detect::code::{Threshold, median, subface_values};
 use dock_detect::{Detector, Pose, ScanFeatures};
 use dock_study::false_positives::{FpSize, SEED, bait_scene};
 use dock_study::{Setup, frame_features, mix_seed};
@@ -113,23 +113,12 @@ fn dump(det: &Detector, f: &ScanFeatures, truth: Truth, label: &str) {
         for of in &m.faces {
             let face = &f.faces[of.face];
             let seg = &f.segments[face.segment];
-            let pts = seg.points(&f.points);
-            let t0 = seg.line.along(&seg.from);
-            let t1 = seg.line.along(&seg.to);
-            let start = 0.5 * (t0 + t1) - 0.5 * face.model_length;
-            let w = face.model_length / det.bits() as f64;
-            let guard = p.subface_guard * w;
             let mut subs = Vec::new();
             let mut dimmest_one = f64::INFINITY;
             let mut brightest_zero = f64::NEG_INFINITY;
+            let mut v = Vec::new();
             for b in 0..det.bits() {
-                let lo = start + b as f64 * w + guard;
-                let hi = start + (b + 1) as f64 * w - guard;
-                let mut v: Vec<u8> = pts
-                    .iter()
-                    .filter(|q| (lo..=hi).contains(&seg.line.along(&q.position)))
-                    .map(|q| q.reflectivity)
-                    .collect();
+                subface_values(p, &f.points, seg, face.model_length, det.bits(), b, &mut v);
                 let med = median(&mut v).unwrap_or(f64::NAN);
                 if med > thr {
                     dimmest_one = dimmest_one.min(med);
