@@ -156,6 +156,29 @@ impl Ctx<'_> {
             Ok(v.get_ref().clone())
         }
     }
+
+    /// A non-empty name not yet in `seen` (name → line of its first use), which it joins.
+    fn unique_name<'n>(
+        &self,
+        seen: &mut HashMap<&'n str, usize>,
+        v: &'n Spanned<String>,
+        key: &str,
+        what: &'static str,
+    ) -> Result<String> {
+        let name = self.name(v, key)?;
+        match seen.insert(v.get_ref(), self.line(&v.span())) {
+            None => Ok(name),
+            Some(first_line) => Err(self.err(
+                Some(v.span()),
+                key,
+                ErrorKind::Duplicate {
+                    what,
+                    name,
+                    first_line,
+                },
+            )),
+        }
+    }
 }
 
 /// serde's message in words a person writing TOML knows, with a suggestion for a misspelt key.
@@ -415,18 +438,7 @@ fn scanners(ctx: &Ctx<'_>, raw: &[Spanned<RawScanner>]) -> Result<Vec<ScannerCon
     for (i, s) in raw.iter().enumerate() {
         let key = format!("scanner[{i}]");
         let s = s.get_ref();
-        let name = ctx.name(&s.name, &format!("{key}.name"))?;
-        if let Some(first) = names.insert(s.name.get_ref(), ctx.line(&s.name.span())) {
-            return Err(ctx.err(
-                Some(s.name.span()),
-                format!("{key}.name"),
-                ErrorKind::Duplicate {
-                    what: "scanner name",
-                    name,
-                    first_line: first,
-                },
-            ));
-        }
+        let name = ctx.unique_name(&mut names, &s.name, &format!("{key}.name"), "scanner name")?;
         let listen = *s.listen.get_ref();
         // Port 0 lets the OS pick a fresh port per socket, so it may repeat.
         if listen.port() != 0
@@ -657,18 +669,7 @@ fn stations(
         let key = format!("station[{i}]");
         let span = s.span();
         let s = s.get_ref();
-        let name = ctx.name(&s.name, &format!("{key}.name"))?;
-        if let Some(first) = names.insert(s.name.get_ref(), ctx.line(&s.name.span())) {
-            return Err(ctx.err(
-                Some(s.name.span()),
-                format!("{key}.name"),
-                ErrorKind::Duplicate {
-                    what: "station name",
-                    name,
-                    first_line: first,
-                },
-            ));
-        }
+        let name = ctx.unique_name(&mut names, &s.name, &format!("{key}.name"), "station name")?;
         let dock = ctx.pose(&s.dock, &format!("{key}.dock"))?;
         let filter_window = ctx.int(
             &s.filter_window,
@@ -750,18 +751,7 @@ fn markers(
         let key = format!("{station_key}.marker[{i}]");
         let span = m.span();
         let m = m.get_ref();
-        let name = ctx.name(&m.name, &format!("{key}.name"))?;
-        if let Some(first) = names.insert(m.name.get_ref(), ctx.line(&m.name.span())) {
-            return Err(ctx.err(
-                Some(m.name.span()),
-                format!("{key}.name"),
-                ErrorKind::Duplicate {
-                    what: "marker name",
-                    name,
-                    first_line: first,
-                },
-            ));
-        }
+        let name = ctx.unique_name(&mut names, &m.name, &format!("{key}.name"), "marker name")?;
         let centre = ctx.point(&m.centre, &format!("{key}.centre"))?;
         let faces = faces(ctx, &m.faces, &format!("{key}.faces"), bits)?;
         let marker = MarkerModel {
