@@ -2,7 +2,7 @@
 
 use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
-use std::ops::Range;
+use std::ops::{Range, RangeInclusive};
 use std::time::Duration;
 
 use dock_detect::{DetectorParams, FaceModel, MarkerModel, ModelError, Mount, Pose, StationModel};
@@ -155,6 +155,46 @@ impl Ctx<'_> {
         } else {
             Ok(v.get_ref().clone())
         }
+    }
+
+    /// Checks that the list at `key` holds a number of entries within `bounds`: too few is
+    /// placed at `span` (the whole list, when it has one), too many at the first entry past the
+    /// limit. `what` owns the list; `[few, many]` name its entries in the two errors.
+    fn count<T>(
+        &self,
+        list: &[Spanned<T>],
+        key: &str,
+        span: Option<Range<usize>>,
+        what: &'static str,
+        [few, many]: [&'static str; 2],
+        bounds: RangeInclusive<usize>,
+    ) -> Result<()> {
+        let (min, max) = bounds.into_inner();
+        if list.len() < min {
+            return Err(self.err(
+                span,
+                key,
+                ErrorKind::TooFew {
+                    what,
+                    items: few,
+                    min,
+                    found: list.len(),
+                },
+            ));
+        }
+        if list.len() > max {
+            return Err(self.err(
+                Some(list[max].span()),
+                format!("{key}[{max}]"),
+                ErrorKind::TooMany {
+                    what,
+                    items: many,
+                    max,
+                    found: list.len(),
+                },
+            ));
+        }
+        Ok(())
     }
 
     /// A non-empty name not yet in `seen` (name → line of its first use), which it joins.
@@ -408,30 +448,14 @@ fn daemon(ctx: &Ctx<'_>, raw: Option<&RawDaemon>) -> Result<DaemonConfig> {
 }
 
 fn scanners(ctx: &Ctx<'_>, raw: &[Spanned<RawScanner>]) -> Result<Vec<ScannerConfig>> {
-    if raw.is_empty() {
-        return Err(ctx.err(
-            None,
-            "scanner",
-            ErrorKind::TooFew {
-                what: "the file",
-                items: "[[scanner]] tables",
-                min: 1,
-                found: 0,
-            },
-        ));
-    }
-    if raw.len() > MAX_SCANNERS {
-        return Err(ctx.err(
-            Some(raw[MAX_SCANNERS].span()),
-            format!("scanner[{MAX_SCANNERS}]"),
-            ErrorKind::TooMany {
-                what: "the file",
-                items: "[[scanner]] tables",
-                max: MAX_SCANNERS,
-                found: raw.len(),
-            },
-        ));
-    }
+    ctx.count(
+        raw,
+        "scanner",
+        None,
+        "the file",
+        ["[[scanner]] tables"; 2],
+        1..=MAX_SCANNERS,
+    )?;
     let mut names: HashMap<&str, usize> = HashMap::new();
     let mut listens: HashMap<SocketAddr, usize> = HashMap::new();
     let mut out = Vec::with_capacity(raw.len());
@@ -636,30 +660,14 @@ fn stations(
         (1, u64::from(MAX_BITS)),
         "1 to 16",
     )? as u32;
-    if raw.is_empty() {
-        return Err(ctx.err(
-            None,
-            "station",
-            ErrorKind::TooFew {
-                what: "the file",
-                items: "[[station]] tables",
-                min: 1,
-                found: 0,
-            },
-        ));
-    }
-    if raw.len() > MAX_STATIONS {
-        return Err(ctx.err(
-            Some(raw[MAX_STATIONS].span()),
-            format!("station[{MAX_STATIONS}]"),
-            ErrorKind::TooMany {
-                what: "the file",
-                items: "[[station]] tables",
-                max: MAX_STATIONS,
-                found: raw.len(),
-            },
-        ));
-    }
+    ctx.count(
+        raw,
+        "station",
+        None,
+        "the file",
+        ["[[station]] tables"; 2],
+        1..=MAX_STATIONS,
+    )?;
     let mut names: HashMap<&str, usize> = HashMap::new();
     let mut out = Vec::with_capacity(raw.len());
     let mut places = Places {
@@ -721,30 +729,14 @@ fn markers(
     station_span: Range<usize>,
     bits: u32,
 ) -> Result<Vec<MarkerModel>> {
-    if raw.is_empty() {
-        return Err(ctx.err(
-            Some(station_span),
-            format!("{station_key}.marker"),
-            ErrorKind::TooFew {
-                what: "a station",
-                items: "[[station.marker]] tables",
-                min: 1,
-                found: 0,
-            },
-        ));
-    }
-    if raw.len() > MAX_MARKERS_PER_STATION {
-        return Err(ctx.err(
-            Some(raw[MAX_MARKERS_PER_STATION].span()),
-            format!("{station_key}.marker[{MAX_MARKERS_PER_STATION}]"),
-            ErrorKind::TooMany {
-                what: "a station",
-                items: "markers",
-                max: MAX_MARKERS_PER_STATION,
-                found: raw.len(),
-            },
-        ));
-    }
+    ctx.count(
+        raw,
+        &format!("{station_key}.marker"),
+        Some(station_span),
+        "a station",
+        ["[[station.marker]] tables", "markers"],
+        1..=MAX_MARKERS_PER_STATION,
+    )?;
     let mut names: HashMap<&str, usize> = HashMap::new();
     let mut out: Vec<MarkerModel> = Vec::with_capacity(raw.len());
     for (i, m) in raw.iter().enumerate() {
@@ -785,30 +777,14 @@ fn faces(
     bits: u32,
 ) -> Result<Vec<FaceModel>> {
     let list = raw.get_ref();
-    if list.len() < 2 {
-        return Err(ctx.err(
-            Some(raw.span()),
-            key,
-            ErrorKind::TooFew {
-                what: "a marker",
-                items: "faces (meeting at corners)",
-                min: 2,
-                found: list.len(),
-            },
-        ));
-    }
-    if list.len() > MAX_FACES_PER_MARKER {
-        return Err(ctx.err(
-            Some(list[MAX_FACES_PER_MARKER].span()),
-            format!("{key}[{MAX_FACES_PER_MARKER}]"),
-            ErrorKind::TooMany {
-                what: "a marker",
-                items: "faces",
-                max: MAX_FACES_PER_MARKER,
-                found: list.len(),
-            },
-        ));
-    }
+    ctx.count(
+        list,
+        key,
+        Some(raw.span()),
+        "a marker",
+        ["faces (meeting at corners)", "faces"],
+        2..=MAX_FACES_PER_MARKER,
+    )?;
     let max_code = (1u64 << bits) - 1;
     let mut out: Vec<FaceModel> = Vec::with_capacity(list.len());
     for (i, f) in list.iter().enumerate() {
