@@ -19,6 +19,7 @@ use std::collections::HashSet;
 use std::fmt;
 use std::io::{BufWriter, Read, Write};
 use std::net::IpAddr;
+use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -199,7 +200,7 @@ pub fn detect<R: Read>(
                     warn.warn(format_args!("{}->:{}: {e}", scan.source.0, scan.source.1))?;
                 }
             }
-            Ok(())
+            Ok(ControlFlow::Continue(()))
         },
     )?;
     s.datagrams = c.datagrams;

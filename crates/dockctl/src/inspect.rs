@@ -18,6 +18,7 @@
 
 use std::fmt;
 use std::io::{BufWriter, Read, Write};
+use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -135,7 +136,7 @@ pub fn inspect<R: Read>(
                     out_open = false;
                 }
             }
-            Ok(())
+            Ok(ControlFlow::Continue(()))
         },
     )?;
     let summary = Summary {

@@ -14,8 +14,9 @@
 //! station frame and its model faces under the fitted pose, the docking pose, the vehicle's
 //! outline where it stands and where it should stand, a scale bar and a legend.
 
+use std::cell::RefCell;
 use std::net::IpAddr;
-use std::net::SocketAddrV4;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -29,8 +30,9 @@ use nalgebra::{Isometry2, Point2, Vector2};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use serde_json::json;
-use sick_proto::Instance;
-use sick_proto::reassembly::{Limits, Outcome, Reassembler};
+use sick_proto::reassembly::Limits;
+
+use crate::scans::{Warnings, for_each_scan};
 
 /// Arguments of `dockctl plot`: a capture (`--config FILE CAPTURE`) or a daemon (`--addr`).
 #[derive(Debug, clap::Args)]
@@ -129,62 +131,62 @@ fn offline(
     scan: Option<usize>,
 ) -> anyhow::Result<(ScanPicture, String, String)> {
     let config = dock_config::load(config_path)?;
-    let mut pipeline = Pipeline::new(&config)
+    let pipeline = Pipeline::new(&config)
         .with_context(|| format!("plot: configuration {}", config_path.display()))?;
     let path = capture.display().to_string();
-    let mut reader = CaptureReader::open(capture).with_context(|| format!("plot {path}"))?;
+    let reader = CaptureReader::open(capture).with_context(|| format!("plot {path}"))?;
     let limits = Limits {
         timeout: config.daemon.reassembly_timeout,
         ..Limits::default()
     };
-    let mut r: Reassembler<(SocketAddrV4, u16)> = Reassembler::new(limits);
     let mut index = 0usize;
     let mut chosen: Option<(usize, ScanPicture)> = None;
-    while let Some(d) = reader.next_datagram() {
-        let d = match d {
-            Ok(d) => d,
-            // A capture cut off mid-record still plots up to the cut.
-            Err(e @ capture::CaptureError::Truncated { .. }) => {
-                eprintln!("warning: {path}: {e}");
-                break;
+    // Plot names no faults in the capture, only a cut at its end (below).
+    let mut sink = std::io::sink();
+    let pipeline = RefCell::new(pipeline);
+    let (_, read_error) = for_each_scan(
+        reader,
+        limits,
+        &mut Warnings::new(&mut sink),
+        |d, _| {
+            Ok(pipeline
+                .borrow()
+                .scanner_for(d.dst.port(), IpAddr::V4(*d.src.ip())))
+        },
+        |scanner, _, inst, now, _| {
+            let mut pipeline = pipeline.borrow_mut();
+            let Ok(line) = pipeline.on_instance(scanner, inst, now) else {
+                return Ok(ControlFlow::Continue(()));
+            };
+            let want = match scan {
+                Some(n) => n == index,
+                None => {
+                    !line.stations.is_empty()
+                        || chosen
+                            .as_ref()
+                            .is_none_or(|(_, c)| c.detect.stations.is_empty())
+                }
+            };
+            if want {
+                let sc = &config.scanners[scanner];
+                let decoded = to_scan(&sc.name, inst)?;
+                let features = pipeline.detector().scan_features(&sc.mount, &decoded);
+                let picture =
+                    ScanPicture::new(pipeline.detector(), line, &features, decoded.beams.len());
+                chosen = Some((index, picture));
+                if scan.is_some() {
+                    return Ok(ControlFlow::Break(()));
+                }
             }
-            Err(e) => return Err(anyhow::Error::new(e).context(format!("plot {path}"))),
-        };
-        r.expire(d.timestamp);
-        let Some(scanner) = pipeline.scanner_for(d.dst.port(), IpAddr::V4(*d.src.ip())) else {
-            continue;
-        };
-        let Outcome::Complete(complete) = r.push((d.src, d.dst.port()), &d.payload, d.timestamp)
-        else {
-            continue;
-        };
-        let Ok(inst) = Instance::parse(&complete.bytes) else {
-            continue;
-        };
-        let Ok(line) = pipeline.on_instance(scanner, &inst, d.timestamp) else {
-            continue;
-        };
-        let want = match scan {
-            Some(n) => n == index,
-            None => {
-                !line.stations.is_empty()
-                    || chosen
-                        .as_ref()
-                        .is_none_or(|(_, c)| c.detect.stations.is_empty())
-            }
-        };
-        if want {
-            let sc = &config.scanners[scanner];
-            let decoded = to_scan(&sc.name, &inst)?;
-            let features = pipeline.detector().scan_features(&sc.mount, &decoded);
-            let picture =
-                ScanPicture::new(pipeline.detector(), line, &features, decoded.beams.len());
-            chosen = Some((index, picture));
-            if scan.is_some() {
-                break;
-            }
-        }
-        index += 1;
+            index += 1;
+            Ok(ControlFlow::Continue(()))
+        },
+    )?;
+    match read_error {
+        // A capture cut off mid-record still plots up to the cut.
+        Some(e @ capture::CaptureError::Truncated { .. }) => eprintln!("warning: {path}: {e}"),
+        Some(e) => return Err(anyhow::Error::new(e).context(format!("plot {path}"))),
+        None => {}
     }
     let Some((index, picture)) = chosen else {
         match scan {

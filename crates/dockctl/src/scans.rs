@@ -1,10 +1,11 @@
-//! The loop `inspect` and `detect` share: read a capture, reassemble its datagrams per
+//! The loop `inspect`, `detect` and `plot` share: read a capture, reassemble its datagrams per
 //! (sender, destination port), parse each completed instance, and count and name (capped)
 //! everything that went wrong on the way.
 
 use std::fmt::Display;
 use std::io::{Read, Write};
 use std::net::SocketAddrV4;
+use std::ops::ControlFlow;
 use std::time::Duration;
 
 use capture::{CaptureError, CaptureReader, SkipCounts, UdpDatagram};
@@ -65,7 +66,8 @@ impl<'w, W: Write> Warnings<'w, W> {
 /// Reads every datagram of `reader`. `accept` sees each datagram after expiry by its
 /// timestamp and returns what the caller needs for its scans (or `None` to skip the datagram
 /// before reassembly); `on_scan` gets every completed scan whose instance parses, with the
-/// value `accept` returned for its last datagram and that datagram's timestamp. Returns the
+/// value `accept` returned for its last datagram and that datagram's timestamp, and may stop
+/// reading (`Break`; the rest of the capture is then neither read nor counted). Returns the
 /// counts and the error that ended reading early, if any.
 pub fn for_each_scan<R: Read, W: Write, T>(
     mut reader: CaptureReader<R>,
@@ -78,7 +80,7 @@ pub fn for_each_scan<R: Read, W: Write, T>(
         &Instance<'_>,
         Duration,
         &mut Warnings<'_, W>,
-    ) -> anyhow::Result<()>,
+    ) -> anyhow::Result<ControlFlow<()>>,
 ) -> anyhow::Result<(Counts, Option<CaptureError>)> {
     let mut c = Counts::default();
     let mut r: Reassembler<Key> = Reassembler::new(limits);
@@ -106,7 +108,11 @@ pub fn for_each_scan<R: Read, W: Write, T>(
         let key = (d.src, d.dst.port());
         match r.push(key, &d.payload, d.timestamp) {
             Outcome::Complete(scan) => match Instance::parse(&scan.bytes) {
-                Ok(inst) => on_scan(tag, &scan, &inst, d.timestamp, warn)?,
+                Ok(inst) => {
+                    if on_scan(tag, &scan, &inst, d.timestamp, warn)?.is_break() {
+                        break;
+                    }
+                }
                 Err(e) => {
                     c.invalid += 1;
                     warn.warn(format_args!(
