@@ -273,17 +273,6 @@ pub struct Latest {
     pub markers: Vec<Option<MarkersRecord>>,
 }
 
-/// A pose as the API writes it.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct PoseXy {
-    /// Metres.
-    pub x: f64,
-    /// Metres.
-    pub y: f64,
-    /// Radians, counter-clockwise.
-    pub yaw: f64,
-}
-
 /// One station in one detection, the numbers `verify` and `teach` average.
 #[derive(Clone, Debug)]
 pub struct StationSample {
@@ -292,9 +281,9 @@ pub struct StationSample {
     /// Markers used.
     pub markers: Vec<String>,
     /// Station frame in base_link, this scan.
-    pub pose: PoseXy,
+    pub pose: crate::json::PoseJson,
     /// Docking pose in base_link, this scan (unfiltered).
-    pub dock: PoseXy,
+    pub dock: crate::json::PoseJson,
     /// The station filter held this pose back as a possible outlier (`StationJson::held`).
     pub held: bool,
 }

@@ -10,8 +10,7 @@ use std::time::Duration;
 
 use dock_config::Config;
 use dock_detect::{Detector, Mount};
-use serde::Deserialize;
-use serde_json::{Map, Value};
+use serde_json::Value;
 use tokio::sync::mpsc;
 use tokio::time::{Instant, MissedTickBehavior};
 use tokio_util::sync::CancellationToken;
@@ -21,8 +20,8 @@ use crate::intake::Job;
 use crate::pipeline::Pipeline;
 use crate::rpc;
 use crate::state::{
-    Control, Detection, MarkersRecord, PoseXy, Repeats, ScanRecord, ScannerCounters, Shared,
-    StationRecord, StationSample, lock,
+    Control, Detection, MarkersRecord, Repeats, ScanRecord, ScannerCounters, Shared, StationRecord,
+    StationSample, lock,
 };
 
 /// How often the worker proves it is alive when no scans come (for the watchdog).
@@ -130,18 +129,6 @@ pub async fn run(
     }
 }
 
-/// The parts of a station object that `verify` and `teach` need (contract §4).
-#[derive(Deserialize)]
-struct StationView {
-    station: String,
-    #[serde(default)]
-    markers: Vec<String>,
-    pose: PoseXy,
-    dock: PoseXy,
-    #[serde(default)]
-    held: bool,
-}
-
 /// Runs the pipeline on one scan and publishes the result; `used` is the detector and mount
 /// it runs with, recorded with the scan for the `scan` method. Errors carry the scanner index
 /// and a sentence for the log.
@@ -164,61 +151,50 @@ fn process(
         .map_err(|e| fail(e.to_string()))?;
     // Scans go out first: they are the latency-critical notification. The line is serialized
     // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's
-    // queue shares these bytes. The `Value` tree for `latest` is built only after.
+    // queue shares these bytes. The `Value`s for `latest` are built only after, and only for
+    // the parts `latest` keeps (not the segments).
     if shared.topics.scans.receiver_count() > 0 {
         let _ = shared.topics.scans.send(rpc::notification("scan", &line));
     }
     me.record_latency(job.received.elapsed());
-    let value = serde_json::to_value(&line).map_err(|e| fail(format!("serialize: {e}")))?;
-    let Value::Object(mut obj) = value else {
-        return Err(fail("detect line is not an object".into()));
-    };
-    let stations: Vec<Map<String, Value>> = match obj.remove("stations") {
-        Some(Value::Array(a)) => a
-            .into_iter()
-            .filter_map(|v| match v {
-                Value::Object(o) => Some(o),
-                _ => None,
-            })
-            .collect(),
-        _ => Vec::new(),
-    };
-    let markers: Vec<Value> = match obj.remove("markers") {
-        Some(Value::Array(a)) => a,
-        _ => Vec::new(),
-    };
     let at = job.received;
-    let mut samples = Vec::with_capacity(stations.len());
-    let mut entries = Vec::with_capacity(stations.len());
+    // The `stations` topic's entries are built only when someone listens.
+    let notify_stations = shared.topics.stations.receiver_count() > 0;
+    let mut samples = Vec::with_capacity(line.stations.len());
+    let mut records = Vec::with_capacity(line.stations.len());
+    let mut entries = Vec::new();
+    for s in &line.stations {
+        let Value::Object(object) =
+            serde_json::to_value(s).map_err(|e| fail(format!("serialize: {e}")))?
+        else {
+            continue;
+        };
+        let record = StationRecord {
+            object,
+            scanners: s.scanners.clone(),
+            at,
+        };
+        if notify_stations {
+            entries.push(crate::cmd::stations::entry(&record, at));
+        }
+        records.push((s.station.clone(), record));
+        samples.push(StationSample {
+            station: s.station.clone(),
+            markers: s.markers.clone(),
+            pose: s.pose,
+            dock: s.dock,
+            held: s.held,
+        });
+    }
+    let markers =
+        match serde_json::to_value(&line.markers).map_err(|e| fail(format!("serialize: {e}")))? {
+            Value::Array(a) => a,
+            _ => Vec::new(),
+        };
     {
         let mut latest = lock(&shared.latest);
         latest.markers[job.scanner] = Some(MarkersRecord { markers, at });
-        for o in stations {
-            let Ok(view) = StationView::deserialize(Value::Object(o.clone())) else {
-                continue;
-            };
-            let scanners = match o.get("scanners") {
-                Some(Value::Array(a)) => a
-                    .iter()
-                    .filter_map(|v| v.as_str().map(String::from))
-                    .collect(),
-                _ => vec![me.name.clone()],
-            };
-            let record = StationRecord {
-                object: o,
-                scanners,
-                at,
-            };
-            entries.push(crate::cmd::stations::entry(&record, at));
-            latest.stations.insert(view.station.clone(), record);
-            samples.push(StationSample {
-                station: view.station,
-                markers: view.markers,
-                pose: view.pose,
-                dock: view.dock,
-                held: view.held,
-            });
-        }
+        latest.stations.extend(records);
     }
     // After `latest`: once `scan` shows this scan, `stations` and `markers` show it too.
     if let Some((detector, mount)) = used {
@@ -235,7 +211,7 @@ fn process(
     }
     if !samples.is_empty() {
         ScannerCounters::bump(&me.counters.detections);
-        if shared.topics.stations.receiver_count() > 0 {
+        if notify_stations {
             let _ = shared.topics.stations.send(rpc::notification(
                 "stations",
                 &serde_json::json!({ "stations": entries }),
