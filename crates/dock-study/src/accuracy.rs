@@ -679,6 +679,15 @@ pub fn splice(doc: &str, tag: &str, heading: &str, body: &str) -> String {
     out
 }
 
+/// Splices `body` into the project's `docs/accuracy.md` (see [`splice`]) and returns the
+/// file's path.
+pub fn write_section(tag: &str, heading: &str, body: &str) -> std::io::Result<std::path::PathBuf> {
+    let path = crate::workspace_root().join("docs/accuracy.md");
+    let doc = std::fs::read_to_string(&path).unwrap_or_default();
+    std::fs::write(&path, splice(&doc, tag, heading, body))?;
+    Ok(path)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

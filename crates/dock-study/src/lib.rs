@@ -151,3 +151,30 @@ pub fn mix_seed(a: u64, b: u64) -> u64 {
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
 }
+
+/// The write flags both study binaries take: by default the documented run writes `docs/`, and
+/// a run of another size only prints.
+#[derive(clap::Args, Debug)]
+pub struct WriteFlags {
+    /// The small size CI runs.
+    #[arg(long)]
+    pub quick: bool,
+    /// Write docs/ even with --quick (or another non-default sample).
+    #[arg(long)]
+    pub write: bool,
+    /// Print only; do not touch docs/.
+    #[arg(long, conflicts_with = "write")]
+    pub no_write: bool,
+}
+
+impl WriteFlags {
+    /// Whether to write `docs/`: the documented sample (full size, `documented`) writes
+    /// unless `--no-write`; any other only with `--write`.
+    pub fn write(&self, documented: bool) -> bool {
+        if self.quick || !documented {
+            self.write
+        } else {
+            !self.no_write
+        }
+    }
+}

@@ -9,20 +9,13 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Parser;
 use dock_study::accuracy::{self, Size};
-use dock_study::{Setup, charts, par, workspace_root};
+use dock_study::{Setup, WriteFlags, charts, par, workspace_root};
 
 #[derive(Parser, Debug)]
 #[command(about = "Monte-Carlo accuracy of the detector against the Cramér-Rao bound")]
 struct Args {
-    /// The small size CI runs.
-    #[arg(long)]
-    quick: bool,
-    /// Write docs/accuracy.md and docs/img/ even with --quick.
-    #[arg(long)]
-    write: bool,
-    /// Print only; do not touch docs/.
-    #[arg(long, conflicts_with = "write")]
-    no_write: bool,
+    #[command(flatten)]
+    out: WriteFlags,
     /// Scans per run (overrides the size).
     #[arg(long)]
     scans: Option<usize>,
@@ -36,7 +29,7 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let mut size = if args.quick {
+    let mut size = if args.out.quick {
         Size::quick()
     } else {
         Size::full()
@@ -59,12 +52,7 @@ fn main() -> anyhow::Result<()> {
         results.len(),
         results.iter().map(|r| r.scans).sum::<usize>()
     );
-    let write = if args.quick {
-        args.write
-    } else {
-        !args.no_write
-    };
-    if write {
+    if args.out.write(true) {
         let root = workspace_root();
         let img = root.join("docs/img");
         std::fs::create_dir_all(&img).with_context(|| format!("creating {}", img.display()))?;
@@ -72,16 +60,12 @@ fn main() -> anyhow::Result<()> {
         charts::sigma_vs_range(&results, &sigma)?;
         let det = img.join("accuracy-detection.svg");
         charts::detection_rate(&results, &det)?;
-        let doc_path = root.join("docs/accuracy.md");
-        let doc = std::fs::read_to_string(&doc_path).unwrap_or_default();
-        let doc = accuracy::splice(
-            &doc,
+        let doc_path = accuracy::write_section(
             "dock-study accuracy",
             "## Monte-Carlo study (fake scanner)",
             &body,
-        );
-        std::fs::write(&doc_path, doc)
-            .with_context(|| format!("writing {}", doc_path.display()))?;
+        )
+        .context("writing docs/accuracy.md")?;
         eprintln!(
             "wrote {}, {} and {}",
             doc_path.display(),

@@ -2,28 +2,22 @@
 //! [-- --quick]`.
 //!
 //! Writes its counts into `docs/accuracy.md` (between its markers) unless `--no-write`;
-//! `--quick` and `--first-scene K` (K > 0) write nothing unless `--write` is given too. Exits with status 1 when it found a
-//! false marker or station, so a script can gate on it.
+//! `--quick` and `--first-scene K` (K > 0) write nothing unless `--write` is given too. Exits
+//! with status 1 when it found a false marker, station or filtered pose, so a script can gate
+//! on it.
 
 use std::time::Instant;
 
 use anyhow::Context;
 use clap::Parser;
 use dock_study::false_positives::{self, FpSize};
-use dock_study::{Setup, accuracy, par, workspace_root};
+use dock_study::{Setup, WriteFlags, accuracy, par};
 
 #[derive(Parser, Debug)]
 #[command(about = "Clutter and bait scans: count false markers and false stations")]
 struct Args {
-    /// The small size CI runs.
-    #[arg(long)]
-    quick: bool,
-    /// Write docs/accuracy.md even with --quick.
-    #[arg(long)]
-    write: bool,
-    /// Print only; do not touch docs/.
-    #[arg(long, conflicts_with = "write")]
-    no_write: bool,
+    #[command(flatten)]
+    out: WriteFlags,
     /// Number of scenes (overrides the size).
     #[arg(long)]
     scenes: Option<usize>,
@@ -40,7 +34,7 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let mut size = if args.quick {
+    let mut size = if args.out.quick {
         FpSize::quick()
     } else {
         FpSize::full()
@@ -60,22 +54,10 @@ fn main() -> anyhow::Result<()> {
     let body = false_positives::markdown(&result, &size, secs, threads);
     println!("{body}");
     // Only the documented sample (the full size from scene 0) writes by default.
-    let write = if args.quick || args.first_scene != 0 {
-        args.write
-    } else {
-        !args.no_write
-    };
-    if write {
-        let doc_path = workspace_root().join("docs/accuracy.md");
-        let doc = std::fs::read_to_string(&doc_path).unwrap_or_default();
-        let doc = accuracy::splice(
-            &doc,
-            "dock-study false-positives",
-            "## False positives",
-            &body,
-        );
-        std::fs::write(&doc_path, doc)
-            .with_context(|| format!("writing {}", doc_path.display()))?;
+    if args.out.write(args.first_scene == 0) {
+        let doc_path =
+            accuracy::write_section("dock-study false-positives", "## False positives", &body)
+                .context("writing docs/accuracy.md")?;
         eprintln!("wrote {}", doc_path.display());
     }
     if result.false_markers + result.false_stations + result.false_filtered > 0 {
