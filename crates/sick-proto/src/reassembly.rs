@@ -376,21 +376,19 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             return reject(source, reason);
         }
         insert_range(p, h.fragment_offset, payload);
-        if p.received == p.total_length {
-            let (key, entry) = self.scans.swap_remove(at);
-            if let State::Partial(p) = entry.state {
-                return self.complete(key, p, entry.first_seen);
-            }
+        if p.received != p.total_length {
+            return Outcome::Pending {
+                source,
+                identification: id,
+                received: p.received,
+                total_length: p.total_length,
+            };
         }
-        let State::Partial(p) = &self.scans[at].1.state else {
+        let (key, entry) = self.scans.swap_remove(at);
+        match entry.state {
+            State::Partial(p) => self.complete(key, p, entry.first_seen),
             // Unreachable: a rejected entry returned above.
-            return reject(source, RejectReason::AlreadyRejected);
-        };
-        Outcome::Pending {
-            source,
-            identification: id,
-            received: p.received,
-            total_length: p.total_length,
+            State::Rejected => reject(source, RejectReason::AlreadyRejected),
         }
     }
 
