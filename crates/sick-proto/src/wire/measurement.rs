@@ -1,6 +1,6 @@
 //! The measurement data block: a u32 beam count, then 4 bytes per beam (sick-protocol.md §4).
 
-use super::{le16, le32};
+use super::le32;
 
 /// Length of the beam-count prefix.
 pub const COUNT_LEN: usize = 4;
@@ -98,6 +98,15 @@ pub(crate) enum MeasurementProblem {
     Short { beams: u32, needed: usize },
 }
 
+/// Decodes one `BEAM_LEN`-byte record (the caller has cut it to that length).
+fn record(rec: &[u8]) -> BeamRecord {
+    BeamRecord {
+        distance: u16::from_le_bytes([rec[0], rec[1]]),
+        reflectivity: rec[2],
+        status: BeamStatus(rec[3]),
+    }
+}
+
 /// Validates a block (which may be longer than needed) and returns the view.
 pub(crate) fn parse_measurement(block: &[u8]) -> Result<Measurement<'_>, MeasurementProblem> {
     if block.len() < COUNT_LEN {
@@ -126,20 +135,11 @@ impl<'a> Measurement<'a> {
     /// Beam `i`, or `None` past the end.
     pub fn get(&self, i: usize) -> Option<BeamRecord> {
         let at = i.checked_mul(BEAM_LEN)?;
-        let rec = self.beams.get(at..at.checked_add(BEAM_LEN)?)?;
-        Some(BeamRecord {
-            distance: le16(rec, 0),
-            reflectivity: rec[2],
-            status: BeamStatus(rec[3]),
-        })
+        self.beams.get(at..at.checked_add(BEAM_LEN)?).map(record)
     }
     /// All beams in index order.
     pub fn iter(&self) -> impl ExactSizeIterator<Item = BeamRecord> + 'a {
-        self.beams.chunks_exact(BEAM_LEN).map(|rec| BeamRecord {
-            distance: u16::from_le_bytes([rec[0], rec[1]]),
-            reflectivity: rec[2],
-            status: BeamStatus(rec[3]),
-        })
+        self.beams.chunks_exact(BEAM_LEN).map(record)
     }
     /// The raw beam records (4 bytes each), without the count prefix.
     pub fn as_bytes(&self) -> &'a [u8] {
