@@ -4,6 +4,7 @@
 #[path = "../tests/support/mod.rs"]
 mod support;
 
+use dock_detect::geometry::point_jacobian;
 use dock_detect::{
     Detector, DetectorParams, DockFilter, Mount, Pose, ReflectivityStatistic, ThresholdMode,
     wrap_angle,
@@ -81,18 +82,9 @@ fn run_cell(
             [m] => model.markers[*m].centre,
             _ => Point2::origin(),
         };
-        let (s, co) = fit.pose.rotation.angle().sin_cos();
-        let j = nalgebra::Matrix3::new(
-            1.0,
-            0.0,
-            -s * c.x - co * c.y,
-            0.0,
-            1.0,
-            co * c.x - s * c.y,
-            0.0,
-            0.0,
-            1.0,
-        );
+        let mut j = nalgebra::Matrix3::identity();
+        j.fixed_view_mut::<2, 3>(0, 0)
+            .copy_from(&point_jacobian(fit.pose.rotation.angle(), &c));
         let cov = j * fit.covariance * j.transpose();
         for (k, p) in pred.iter_mut().enumerate() {
             *p += cov[(k, k)].sqrt();

@@ -376,16 +376,7 @@ fn fit_station(
             // standard deviations of the model face midpoint under the pose covariance.
             let spread = |mf: &crate::model::FaceModel| {
                 let c = nalgebra::center(&mf.from, &mf.to);
-                let (sn, cs) = x.z.sin_cos();
-                // d(R c + t)/d(tx, ty, θ).
-                let j = nalgebra::Matrix2x3::new(
-                    1.0,
-                    0.0,
-                    -sn * c.x - cs * c.y,
-                    0.0,
-                    1.0,
-                    cs * c.x - sn * c.y,
-                );
+                let j = crate::geometry::point_jacobian(x.z, &c);
                 let pos = (j * cov * j.transpose()).trace().max(0.0).sqrt();
                 let ang = cov[(2, 2)].max(0.0).sqrt();
                 (

@@ -2,7 +2,7 @@
 //! Procrustes. Degenerate input (one point, coincident points, parallel lines) returns `None`
 //! instead of a NaN.
 
-use nalgebra::{Matrix2, Point2, Rotation2, Translation2, Unit, UnitComplex, Vector2};
+use nalgebra::{Matrix2, Matrix2x3, Point2, Rotation2, Translation2, Unit, UnitComplex, Vector2};
 
 use crate::model::Pose;
 
@@ -38,6 +38,13 @@ pub fn yaw_of(pose: &Pose) -> f64 {
 /// Builds a pose from x, y and yaw (radians).
 pub fn pose(x: f64, y: f64, yaw: f64) -> Pose {
     Pose::from_parts(Translation2::new(x, y), UnitComplex::new(yaw))
+}
+
+/// d(R(yaw) c + t)/d(tx, ty, yaw): how a point `c` of the station frame moves in base_link
+/// with the pose, to carry the pose covariance to that point (J Σ Jᵀ).
+pub fn point_jacobian(yaw: f64, c: &Point2<f64>) -> Matrix2x3<f64> {
+    let (s, co) = yaw.sin_cos();
+    Matrix2x3::new(1.0, 0.0, -s * c.x - co * c.y, 0.0, 1.0, co * c.x - s * c.y)
 }
 
 /// A direction built without a NaN: `None` when `v` is shorter than [`DIRECTION_EPS`].
