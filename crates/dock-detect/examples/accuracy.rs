@@ -108,6 +108,11 @@ fn run_cell(
     }
 }
 
+/// "bias ± σ" with `d` decimals.
+fn pm(s: (f64, f64), d: usize) -> String {
+    format!("{:+.*} ± {:.*}", d, s.0, d, s.1)
+}
+
 fn main() {
     let n: usize = std::env::args()
         .nth(1)
@@ -150,19 +155,18 @@ fn main() {
                     n,
                     (range * 1000.0) as u64 + inc as u64,
                 );
-                let f = |s: (f64, f64), d: usize| format!("{:+.*} ± {:.*}", d, s.0, d, s.1);
                 println!(
                     "| {range:.1} | {inc:.0} | {:.0} % | {} | {} | {} | {:.2}, {:.2}, {:.3} | {} | {} | {} |",
                     c.rate * 100.0,
-                    f(c.single[0], 2),
-                    f(c.single[1], 2),
-                    f(c.single[2], 3),
+                    pm(c.single[0], 2),
+                    pm(c.single[1], 2),
+                    pm(c.single[2], 3),
                     c.predicted[0],
                     c.predicted[1],
                     c.predicted[2],
-                    f(c.filtered[0], 2),
-                    f(c.filtered[1], 2),
-                    f(c.filtered[2], 3),
+                    pm(c.filtered[0], 2),
+                    pm(c.filtered[1], 2),
+                    pm(c.filtered[2], 3),
                 );
             }
         }
@@ -189,13 +193,12 @@ fn main() {
         )
         .expect("model");
         let c = run_cell(&det, 1.5, 30.0, &[0, 1], &noise, n, 150 + bias as u64);
-        let f = |s: (f64, f64), d: usize| format!("{:+.*} ± {:.*}", d, s.0, d, s.1);
         println!(
             "| {bias:.0} | {corr} | {:.0} % | {} | {} | {} |",
             c.rate * 100.0,
-            f(c.single[0], 2),
-            f(c.single[1], 2),
-            f(c.single[2], 3)
+            pm(c.single[0], 2),
+            pm(c.single[1], 2),
+            pm(c.single[2], 3)
         );
     }
     println!();
