@@ -328,33 +328,28 @@ fn detector(ctx: &Ctx<'_>, raw: Option<&RawDetector>) -> Result<DetectorParams> 
     Ok(params)
 }
 
-/// Where each station and marker is written, to place the detector's own errors.
-struct Places {
-    stations: Vec<Place>,
-}
+/// The raw station tables, to place the detector's own errors by the names they report.
+struct Places<'r>(&'r [Spanned<RawStation>]);
 
-/// A station's name and span, and its markers' names and spans.
-struct Place {
-    name: String,
-    span: Range<usize>,
-    markers: Vec<(String, Range<usize>)>,
-}
-
-impl Places {
+impl Places<'_> {
     /// Key and span of a station (and marker, when named) by name.
     fn find(&self, station: &str, marker: Option<&str>) -> Option<(String, Range<usize>)> {
-        let (i, place) = self
-            .stations
+        let (i, s) = self
+            .0
             .iter()
             .enumerate()
-            .find(|(_, p)| p.name == station)?;
+            .find(|(_, s)| s.get_ref().name.get_ref() == station)?;
         if let Some(m) = marker
-            && let Some((j, (_, mspan))) =
-                place.markers.iter().enumerate().find(|(_, (n, _))| n == m)
+            && let Some((j, ms)) = s
+                .get_ref()
+                .marker
+                .iter()
+                .enumerate()
+                .find(|(_, ms)| ms.get_ref().name.get_ref() == m)
         {
-            return Some((format!("station[{i}].marker[{j}]"), mspan.clone()));
+            return Some((format!("station[{i}].marker[{j}]"), ms.span()));
         }
-        Some((format!("station[{i}]"), place.span.clone()))
+        Some((format!("station[{i}]"), s.span()))
     }
 
     /// Key and span for an error of the detector's station checks.
@@ -670,9 +665,6 @@ fn stations(
     )?;
     let mut names: HashMap<&str, usize> = HashMap::new();
     let mut out = Vec::with_capacity(raw.len());
-    let mut places = Places {
-        stations: Vec::with_capacity(raw.len()),
-    };
     for (i, s) in raw.iter().enumerate() {
         let key = format!("station[{i}]");
         let span = s.span();
@@ -686,16 +678,7 @@ fn stations(
             (1, MAX_FILTER_WINDOW as u64),
             "1 to 1024 detections",
         )? as usize;
-        let markers = markers(ctx, &s.marker, &key, span.clone(), bits)?;
-        places.stations.push(Place {
-            name: name.clone(),
-            span,
-            markers: s
-                .marker
-                .iter()
-                .map(|m| (m.get_ref().name.get_ref().clone(), m.span()))
-                .collect(),
-        });
+        let markers = markers(ctx, &s.marker, &key, span, bits)?;
         out.push(StationModel {
             name,
             dock,
@@ -711,7 +694,7 @@ fn stations(
         params.angle_tol_deg,
         params.length_tol_m,
     ) {
-        let (key, span) = places
+        let (key, span) = Places(raw)
             .of(&e)
             .map_or((String::from("station"), None), |(k, s)| (k, Some(s)));
         return Err(ctx.err(span, key, ErrorKind::Detector(e)));
