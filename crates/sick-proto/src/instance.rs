@@ -6,6 +6,7 @@
 
 use thiserror::Error;
 
+use crate::wire::NomResult;
 use crate::wire::application::Application;
 use crate::wire::data_header::{
     BlockKind, BlockRef, DATA_HEADER_LEN, DataHeader, parse_data_header,
@@ -116,6 +117,25 @@ fn too_short(block: BlockKind, size: usize, needed: usize) -> InstanceError {
     }
 }
 
+/// Decodes a fixed-layout block, when present, refusing one shorter than its `min` bytes.
+fn fixed<T>(
+    bytes: &[u8],
+    kind: BlockKind,
+    r: BlockRef,
+    min: usize,
+    parse: impl Fn(&[u8]) -> NomResult<'_, T>,
+) -> Result<Option<T>, InstanceError> {
+    let Some(b) = locate(bytes, kind, r)? else {
+        return Ok(None);
+    };
+    if b.len() < min {
+        return Err(too_short(kind, b.len(), min));
+    }
+    parse(b)
+        .map(|(_, v)| Some(v))
+        .map_err(|_| too_short(kind, b.len(), min))
+}
+
 impl<'a> Instance<'a> {
     /// Validates `bytes` as one complete instance.
     pub fn parse(bytes: &'a [u8]) -> Result<Instance<'a>, InstanceError> {
@@ -132,39 +152,20 @@ impl<'a> Instance<'a> {
             locate(bytes, kind, t.get(kind))?;
         }
 
-        let derived = match locate(bytes, BlockKind::DerivedValues, t.derived_values)? {
-            None => None,
-            Some(b) if b.len() < derived::MIN_LEN => {
-                return Err(too_short(
-                    BlockKind::DerivedValues,
-                    b.len(),
-                    derived::MIN_LEN,
-                ));
-            }
-            Some(b) => Some(
-                parse_derived(b)
-                    .map_err(|_| too_short(BlockKind::DerivedValues, b.len(), derived::MIN_LEN))?
-                    .1,
-            ),
-        };
-        let system_state =
-            match locate(bytes, BlockKind::GeneralSystemState, t.general_system_state)? {
-                None => None,
-                Some(b) if b.len() < system_state::LEN => {
-                    return Err(too_short(
-                        BlockKind::GeneralSystemState,
-                        b.len(),
-                        system_state::LEN,
-                    ));
-                }
-                Some(b) => Some(
-                    parse_system_state(b)
-                        .map_err(|_| {
-                            too_short(BlockKind::GeneralSystemState, b.len(), system_state::LEN)
-                        })?
-                        .1,
-                ),
-            };
+        let derived = fixed(
+            bytes,
+            BlockKind::DerivedValues,
+            t.derived_values,
+            derived::MIN_LEN,
+            parse_derived,
+        )?;
+        let system_state = fixed(
+            bytes,
+            BlockKind::GeneralSystemState,
+            t.general_system_state,
+            system_state::LEN,
+            parse_system_state,
+        )?;
         let measurement = match locate(bytes, BlockKind::MeasurementData, t.measurement_data)? {
             None => None,
             Some(b) => Some(parse_measurement(b).map_err(|p| match p {
