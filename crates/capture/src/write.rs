@@ -69,15 +69,12 @@ impl<W: Write> PcapUdpWriter<W> {
                 max: MAX_UDP_PAYLOAD,
             })?;
         self.ip_id = self.ip_id.wrapping_add(1);
-        // Microsecond files hold whole microseconds; round down so reading back is exact.
-        let ts = Duration::from_micros(timestamp.as_micros() as u64);
-        self.writer
-            .write_packet(&PcapPacket::new(ts, frame.len() as u32, &frame))?;
-        Ok(())
+        self.write_raw_frame(timestamp, &frame)
     }
 
     /// Appends one ready-made Ethernet frame (e.g. ARP or TCP noise in a test capture).
     pub fn write_raw_frame(&mut self, timestamp: Duration, frame: &[u8]) -> Result<(), WriteError> {
+        // Microsecond files hold whole microseconds; round down so reading back is exact.
         let ts = Duration::from_micros(timestamp.as_micros() as u64);
         self.writer
             .write_packet(&PcapPacket::new(ts, frame.len() as u32, frame))?;
