@@ -193,16 +193,23 @@ pub fn replay_blocking(
     for l in 0..opts.loops {
         let loop_offset = (span + LOOP_GAP) * l;
         for d in datagrams {
-            let mut d = d.clone();
             // Relative schedule time; clamp times that go backwards in the capture.
-            d.time = loop_offset + d.time.saturating_sub(t0);
-            batch.clear();
-            match injector.as_mut() {
-                Some(inj) => inj.push(d, &mut batch),
-                None => batch.push(d),
-            }
+            let at = loop_offset + d.time.saturating_sub(t0);
+            // Only the injector needs its own copy of the datagram; otherwise send the
+            // recorded one as it is.
+            let Some(inj) = injector.as_mut() else {
+                send_one(d, at, start, opts, &sockets, &mut stats);
+                continue;
+            };
+            inj.push(
+                Datagram {
+                    time: at,
+                    ..d.clone()
+                },
+                &mut batch,
+            );
             for out in batch.drain(..) {
-                send_one(&out, start, opts, &sockets, &mut stats);
+                send_one(&out, out.time, start, opts, &sockets, &mut stats);
             }
         }
     }
@@ -210,7 +217,7 @@ pub fn replay_blocking(
         let mut rest = Vec::new();
         let counts = inj.finish(&mut rest);
         for out in rest {
-            send_one(&out, start, opts, &sockets, &mut stats);
+            send_one(&out, out.time, start, opts, &sockets, &mut stats);
         }
         stats.faults = Some(counts);
     }
@@ -225,8 +232,10 @@ pub fn sleep_until(target: Instant) {
     }
 }
 
+/// Sends `d` at `at` after `start` (its schedule time, which may differ from the recorded one).
 fn send_one(
     d: &Datagram,
+    at: Duration,
     start: Instant,
     opts: &ReplayOptions,
     sockets: &BTreeMap<SocketAddrV4, UdpSocket>,
@@ -237,7 +246,7 @@ fn send_one(
         return;
     };
     if let Speed::Factor(f) = opts.speed {
-        let target = start + d.time.div_f64(f);
+        let target = start + at.div_f64(f);
         sleep_until(target);
         stats.max_late = stats
             .max_late
