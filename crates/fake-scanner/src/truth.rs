@@ -40,7 +40,9 @@ pub struct Correction {
 }
 
 impl Correction {
-    /// The correction for docking pose `d` in base_link.
+    /// The correction for docking pose `d` in base_link. The same formula as
+    /// `dock_detect::correction`, but from the rotation's stored cosine and sine rather than
+    /// ones re-derived from its angle: switching changes the committed truth files' last digits.
     pub fn from_dock(d: &Pose) -> Correction {
         let t = d.rotation.inverse() * d.translation.vector;
         Correction {
@@ -109,15 +111,9 @@ pub struct ScanTruth {
     pub stations: Vec<StationTruth>,
 }
 
-/// Wraps an angle to (−π, π].
-pub fn wrap(a: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    let mut w = a.rem_euclid(TAU);
-    if w > PI {
-        w -= TAU;
-    }
-    w
-}
+/// Wraps an angle to (−π, π]: the detector's own wrap, so truth and detect lines agree on
+/// the interval.
+pub use dock_detect::wrap_angle as wrap;
 
 #[cfg(test)]
 mod tests {
