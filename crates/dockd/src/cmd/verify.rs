@@ -160,13 +160,13 @@ pub async fn collect(
 }
 
 /// What the vehicle must still move, for a docking pose `(x, y, yaw)` in base_link: the
-/// displacement in the docking pose's own axes, and its yaw (contract §2).
+/// detector's own [`dock_detect::correction`] (contract §2), as the API writes it.
 pub fn correction(x: f64, y: f64, yaw: f64) -> Correction {
-    let (s, c) = yaw.sin_cos();
+    let c = dock_detect::correction(&dock_detect::geometry::pose(x, y, yaw));
     Correction {
-        dx: c * x + s * y,
-        dy: -s * x + c * y,
-        dyaw: yaw,
+        dx: c.dx,
+        dy: c.dy,
+        dyaw: c.dyaw,
     }
 }
 
