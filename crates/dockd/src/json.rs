@@ -517,14 +517,10 @@ pub fn bit_string(code: u32, bits: u32) -> String {
         .collect()
 }
 
-/// Wraps an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    let w = a.rem_euclid(TAU);
-    if w > PI { w - TAU } else { w }
-}
+pub use dock_detect::wrap_angle;
 
-fn round_to(v: f64, quantum: f64) -> f64 {
+/// Rounds `v` to a multiple of `quantum` (a power of ten), never to −0.
+pub fn round_to(v: f64, quantum: f64) -> f64 {
     // Dividing by the (exact) power of ten gives the double nearest the decimal, which prints
     // short ("1.230601"); multiplying by the inexact quantum would not.
     let scale = (1.0 / quantum).round();

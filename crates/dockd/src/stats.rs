@@ -1,6 +1,8 @@
 //! Mean and spread of repeated measurements, for `verify` and `teach`. Angles use the circular
 //! mean so that samples either side of ±pi average correctly.
 
+use dock_detect::wrap_angle as wrap;
+
 /// Mean and sample standard deviation (n − 1; 0 for a single sample).
 pub fn mean_std(xs: &[f64]) -> (f64, f64) {
     if xs.is_empty() {
@@ -30,27 +32,11 @@ pub fn circular_mean_std(angles: &[f64]) -> (f64, f64) {
     (mean, std)
 }
 
-/// Rounds `v` to a multiple of `quantum` (the API writes lengths to the micrometre and angles
-/// to the microradian, like detect lines; see `crate::json`).
-pub fn round_to(v: f64, quantum: f64) -> f64 {
-    // Divide by the exact power of ten (not multiply by the inexact quantum), so that the
-    // result is the double nearest the decimal and prints short.
-    let scale = (1.0 / quantum).round();
-    let r = (v * scale).round() / scale;
-    // Avoid "-0.0" in JSON.
-    if r == 0.0 { 0.0 } else { r }
-}
-
-/// Wraps an angle to (-pi, pi].
-pub fn wrap(a: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    let w = a.rem_euclid(TAU);
-    if w > PI { w - TAU } else { w }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    // The rounding `verify` and `teach` write with.
+    use crate::json::round_to;
     use std::f64::consts::PI;
 
     #[test]

@@ -12,10 +12,10 @@ use tokio::time::Instant;
 
 use super::verify::{check, collect};
 use super::{millis, unknown_station};
-use crate::json::LENGTH_QUANTUM_M;
+use crate::json::{LENGTH_QUANTUM_M, round_to};
 use crate::rpc::RpcError;
 use crate::state::Shared;
-use crate::stats::{circular_mean_std, mean_std, round_to};
+use crate::stats::{circular_mean_std, mean_std};
 
 /// Degrees are written to this (a microradian is 0.00006 degrees).
 const DEGREE_QUANTUM: f64 = 1e-4;

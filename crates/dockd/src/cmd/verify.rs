@@ -12,10 +12,10 @@ use tokio::sync::broadcast::error::RecvError;
 use tokio::time::Instant;
 
 use super::{millis, unknown_station};
-use crate::json::{ANGLE_QUANTUM_RAD, LENGTH_QUANTUM_M};
+use crate::json::{ANGLE_QUANTUM_RAD, LENGTH_QUANTUM_M, round_to};
 use crate::rpc::{RpcError, code};
 use crate::state::{Shared, StationSample};
-use crate::stats::{circular_mean_std, mean_std, round_to};
+use crate::stats::{circular_mean_std, mean_std};
 
 /// Default number of detections to wait for.
 pub const DEFAULT_SCANS: u32 = 10;
