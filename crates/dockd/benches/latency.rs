@@ -20,6 +20,9 @@
 //! Run: `cargo bench -p dockd --bench latency` (`DOCKD_BENCH_SCANS` sets the scans per round,
 //! default 300; `DOCKD_BENCH_BIN` runs another `dockd` binary instead of this build's).
 
+#[path = "../tests/loopback/mod.rs"]
+mod loopback;
+
 use std::io::{BufRead, BufReader, Write};
 use std::net::{Shutdown, SocketAddr, TcpStream, UdpSocket};
 use std::path::PathBuf;
@@ -44,17 +47,7 @@ fn root() -> PathBuf {
 fn start_daemon() -> (Child, SocketAddr, SocketAddr) {
     let text = std::fs::read_to_string(root().join("fixtures/both-legs/dockd.toml"))
         .expect("fixture config");
-    let text: String = text
-        .lines()
-        .map(|l| {
-            if l.trim_start().starts_with("listen") {
-                "listen = \"127.0.0.1:0\""
-            } else {
-                l
-            }
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
+    let text = loopback::loopback(&text)
         // Room for 100 subscribers and more, above the default cap of 64.
         .replacen("[api]\n", "[api]\nmax_clients = 256\n", 1);
     assert!(

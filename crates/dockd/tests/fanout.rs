@@ -3,6 +3,8 @@
 //! `dockctl detect` writes it (the DTO's own field order); and shutdown ends every client's task
 //! while the clients are still connected.
 
+mod loopback;
+
 use std::time::Duration;
 
 use dockd::pipeline::Pipeline;
@@ -31,17 +33,7 @@ fn fixture(file: &str) -> std::path::PathBuf {
 /// The fixture's configuration with every port chosen by the OS.
 fn config() -> dock_config::Config {
     let text = std::fs::read_to_string(fixture("dockd.toml")).unwrap();
-    let text: String = text
-        .lines()
-        .map(|l| {
-            if l.trim_start().starts_with("listen") {
-                "listen = \"127.0.0.1:0\""
-            } else {
-                l
-            }
-        })
-        .collect::<Vec<_>>()
-        .join("\n");
+    let text = loopback::loopback(&text);
     dock_config::parse(&text, "both-legs fixture").unwrap()
 }
 

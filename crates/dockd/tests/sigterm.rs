@@ -2,6 +2,8 @@
 //! SIGHUP reloads (a bad file is rejected, clients stay), READY / WATCHDOG / STOPPING reach
 //! `NOTIFY_SOCKET`, and a bad file fails at start with a message naming the key.
 
+mod loopback;
+
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream, UdpSocket};
 use std::path::PathBuf;
@@ -17,17 +19,7 @@ fn root() -> PathBuf {
 /// config/dockd.toml with every listen address on 127.0.0.1:0, written to a temp file.
 fn config_file(tag: &str, edit: impl Fn(String) -> String) -> PathBuf {
     let text = std::fs::read_to_string(root().join("config/dockd.toml")).unwrap();
-    let text: String = text
-        .lines()
-        .map(|l| {
-            if l.trim_start().starts_with("listen") {
-                "listen = \"127.0.0.1:0\""
-            } else {
-                l
-            }
-        })
-        .collect::<Vec<_>>()
-        .join("\n");
+    let text = loopback::loopback(&text);
     let path = std::env::temp_dir().join(format!("dockd-{tag}-{}.toml", std::process::id()));
     std::fs::write(&path, edit(text)).unwrap();
     path
