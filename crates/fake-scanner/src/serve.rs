@@ -17,6 +17,7 @@
 //! again with identification, sequence and scan number reset. [`Handle::silence`] stops
 //! sending for a while without touching the counters (the scans still happen, unseen).
 
+use std::borrow::Cow;
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
@@ -567,8 +568,10 @@ fn current(inner: &Inner) -> (u64, Option<Output>, bool) {
     (s.generation, s.output, dark)
 }
 
+/// Sends `datagrams` (through the fault injector, when there is one) to `out.target`; only
+/// the injector, which keeps datagrams, needs them owned, so borrowed ones are copied only then.
 async fn send_all(
-    datagrams: Vec<Datagram>,
+    datagrams: Cow<'_, [Datagram]>,
     out: Output,
     udp: &UdpSocket,
     garbage_udp: &UdpSocket,
@@ -576,15 +579,18 @@ async fn send_all(
     inner: &Inner,
 ) {
     let garbage_src = inner.config.faults.garbage_src;
-    let mut batch = Vec::new();
-    for d in datagrams {
-        match injector.as_mut() {
-            Some(inj) => inj.push(d, &mut batch),
-            None => batch.push(d),
+    let batch = match injector.as_mut() {
+        Some(inj) => {
+            let mut batch = Vec::new();
+            for d in datagrams.into_owned() {
+                inj.push(d, &mut batch);
+            }
+            Cow::Owned(batch)
         }
-    }
+        None => datagrams,
+    };
     let mut sent = 0;
-    for d in &batch {
+    for d in batch.iter() {
         let sock = if d.src == garbage_src {
             garbage_udp
         } else {
@@ -701,7 +707,15 @@ async fn stream_scene(
                 payload,
             })
             .collect();
-        send_all(datagrams, out, udp, garbage_udp, injector, inner).await;
+        send_all(
+            Cow::Owned(datagrams),
+            out,
+            udp,
+            garbage_udp,
+            injector,
+            inner,
+        )
+        .await;
         inner.lock().stats.scans_sent += 1;
     }
 }
@@ -743,7 +757,15 @@ async fn stream_capture(
             {
                 inner.lock().stats.scans_sent += 1;
             }
-            send_all(vec![d.clone()], out, udp, garbage_udp, injector, inner).await;
+            send_all(
+                Cow::Borrowed(std::slice::from_ref(d)),
+                out,
+                udp,
+                garbage_udp,
+                injector,
+                inner,
+            )
+            .await;
         }
     }
 }
