@@ -3,9 +3,11 @@
 use std::path::{Path, PathBuf};
 
 use fake_scanner::scene::{Scene, SceneError};
-use fake_scanner::synth::{self, Frame};
-use nalgebra::{Point2, Vector2};
-use sick_proto::Instance;
+use fake_scanner::synth;
+use nalgebra::Point2;
+
+mod common;
+use common::world_points;
 
 fn scenes() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/scenes")
@@ -156,26 +158,6 @@ fn dock_waypoint_is_the_stations_docking_pose_in_the_world() {
     );
 }
 
-/// Decodes a frame's valid beams into world points, mirroring when the mount is upside down.
-fn world_points(scene: &Scene, f: &Frame, mirror: bool) -> Vec<Point2<f64>> {
-    let inst = Instance::parse(&f.instance).unwrap();
-    let d = inst.derived().unwrap();
-    let v = f.truth.vehicle;
-    let sp = dock_detect::Pose::new(Vector2::new(v.x, v.y), v.yaw) * scene.scanners[0].mount.pose;
-    inst.measurement()
-        .unwrap()
-        .iter()
-        .enumerate()
-        .filter(|(_, b)| b.status.valid())
-        .map(|(i, b)| {
-            let r = f64::from(b.distance) / 1000.0;
-            let a = d.beam_angle_rad(i);
-            let y = if mirror { -r * a.sin() } else { r * a.sin() };
-            sp * Point2::new(r * a.cos(), y)
-        })
-        .collect()
-}
-
 #[test]
 fn upside_down_mount_mirrors_the_beam_angles() {
     // A config whose front scanner is mounted head-down, written next to the build's temp files.
@@ -197,7 +179,8 @@ fn upside_down_mount_mirrors_the_beam_angles() {
     let s = Scene::parse(&text, "upside", &dir).unwrap();
     assert!(s.scanners[0].mount.upside_down);
     let f = synth::render(&s, 1, 1).next().unwrap();
-    let on_wall = |pts: &[Point2<f64>]| pts.iter().filter(|p| (p.x + 1.5).abs() < 0.02).count();
+    let on_wall =
+        |pts: &[(Point2<f64>, f64)]| pts.iter().filter(|(p, _)| (p.x + 1.5).abs() < 0.02).count();
     // Read with the mirror, the beams land on the wall; read without it, they would not.
     assert!(on_wall(&world_points(&s, &f, true)) > 200);
     assert!(on_wall(&world_points(&s, &f, false)) < 20);

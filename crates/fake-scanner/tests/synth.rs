@@ -11,6 +11,9 @@ use nalgebra::{Point2, Vector2};
 use sick_proto::Instance;
 use sick_proto::reassembly::{Limits, Outcome, Reassembler};
 
+mod common;
+use common::world_points;
+
 fn scenes() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/scenes")
 }
@@ -195,26 +198,6 @@ fn same_seed_same_bytes_other_seed_other_noise() {
     assert_eq!(a[0].truth.stations[0].pose, c[0].truth.stations[0].pose);
 }
 
-/// Decoded valid points of a frame in the world, with their range.
-fn points(scene: &Scene, f: &Frame) -> Vec<(Point2<f64>, f64)> {
-    let inst = Instance::parse(&f.instance).unwrap();
-    let d = inst.derived().unwrap();
-    let v = f.truth.vehicle;
-    let sp = dock_detect::Pose::new(Vector2::new(v.x, v.y), v.yaw)
-        * scene.scanners[f.scanner].mount.pose;
-    inst.measurement()
-        .unwrap()
-        .iter()
-        .enumerate()
-        .filter(|(_, b)| b.status.valid())
-        .map(|(i, b)| {
-            let r = f64::from(b.distance) / 1000.0;
-            let a = d.beam_angle_rad(i);
-            (sp * Point2::new(r * a.cos(), r * a.sin()), r)
-        })
-        .collect()
-}
-
 /// Distance from `p` to the nearest panel of the scene.
 fn to_nearest_panel(world: &fake_scanner::world::World, p: Point2<f64>) -> f64 {
     world
@@ -238,7 +221,7 @@ fn mixed_pixels_float_between_surfaces_only_when_enabled() {
         let frames: Vec<Frame> = synth::render(&scene, 2, 5).collect();
         frames
             .iter()
-            .flat_map(|f| points(&scene, f))
+            .flat_map(|f| world_points(&scene, f, false))
             // Farther from every surface than 6σ of the range noise (plus the tape bias).
             .filter(|(pt, r)| {
                 to_nearest_panel(&world, *pt) > 6.0 * scene.noise.sigma(*r) + scene.noise.tape_bias
