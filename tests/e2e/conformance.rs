@@ -25,7 +25,7 @@ use serde_json::{Value, json};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 
-use crate::daemon::{Client, PACE, both_legs, cycled, loopback, start, wait_status};
+use crate::daemon::{Client, PACE, both_legs, cycled, loopback, start, wait_status, with_cola2};
 
 /// Hex text (spaces allowed) to bytes.
 fn hex(s: &str) -> Vec<u8> {
@@ -198,14 +198,10 @@ fn cola2(s: &Value) -> &Value {
 async fn dockd_arms_a_scanner_that_refuses_once_and_hangs_up_after_every_command() {
     let (peer, state, peer_task) = spawn_peer(1).await;
     let (sc, _) = both_legs();
-    let config = loopback(&sc.config_text).replacen(
-        "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
-        &format!(
-            "mount = {{ x = 0.40, y = 0.0, yaw_deg = 0.0 }}\n\n[scanner.cola2]\naddress = \"{peer}\"\n\
-             host = \"127.0.0.1\"\nsilence_timeout_ms = 5000\nrequest_timeout_ms = 2000\n\
-             backoff_initial_ms = 400\nbackoff_max_ms = 800"
-        ),
-        1,
+    let config = with_cola2(
+        &sc.config_text,
+        peer,
+        "silence_timeout_ms = 5000\nrequest_timeout_ms = 2000\nbackoff_initial_ms = 400\nbackoff_max_ms = 800",
     );
     assert!(config.contains("[scanner.cola2]"), "{config}");
     let d = start(&config).await;
@@ -517,14 +513,10 @@ async fn dockd_arms_a_device_without_a_serial_number_variable() {
     let (peer, state, peer_task) = spawn_peer(0).await;
     state.unknown_variables.lock().unwrap().push(3);
     let (sc, _) = both_legs();
-    let config = loopback(&sc.config_text).replacen(
-        "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
-        &format!(
-            "mount = {{ x = 0.40, y = 0.0, yaw_deg = 0.0 }}\n\n[scanner.cola2]\naddress = \"{peer}\"\n\
-             host = \"127.0.0.1\"\nsilence_timeout_ms = 5000\nrequest_timeout_ms = 2000\n\
-             backoff_initial_ms = 100\nbackoff_max_ms = 200"
-        ),
-        1,
+    let config = with_cola2(
+        &sc.config_text,
+        peer,
+        "silence_timeout_ms = 5000\nrequest_timeout_ms = 2000\nbackoff_initial_ms = 100\nbackoff_max_ms = 200",
     );
     let d = start(&config).await;
     let mut c = Client::connect(d.api).await;

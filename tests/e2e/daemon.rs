@@ -60,6 +60,20 @@ pub fn loopback(config: &str) -> String {
         .join("\n")
 }
 
+/// [`loopback`] with a `[scanner.cola2]` table for the first scanner (the one mounted at
+/// x = 0.40) that arms the device at `peer` from 127.0.0.1; `keys` are the table's further
+/// `key = value` lines.
+pub fn with_cola2(config: &str, peer: impl std::fmt::Display, keys: &str) -> String {
+    loopback(config).replacen(
+        "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
+        &format!(
+            "mount = {{ x = 0.40, y = 0.0, yaw_deg = 0.0 }}\n\n[scanner.cola2]\naddress = \"{peer}\"\n\
+             host = \"127.0.0.1\"\n{keys}"
+        ),
+        1,
+    )
+}
+
 /// Starts dockd on `config` (TOML text).
 pub async fn start(config: &str) -> Daemon {
     let config = dock_config::parse(config, "test config").expect("test config is valid");

@@ -11,7 +11,7 @@ use fake_scanner::Datagram;
 use fake_scanner::serve::{ServeConfig, Source, spawn};
 use serde_json::{Value, json};
 
-use crate::daemon::{Client, PACE, both_legs, cycled, loopback, start, wait_status};
+use crate::daemon::{Client, PACE, both_legs, cycled, start, wait_status, with_cola2};
 
 /// A capture of `n` scans, one every [`PACE`], with distinct identifications (a real device
 /// counts them up; the fake loops the capture only after all `n`).
@@ -45,15 +45,10 @@ async fn dockd_arms_the_scanner_and_re_arms_it_after_restart_and_silence() {
     fake_cfg.boot_time = Duration::from_millis(300);
     let fake = spawn(fake_cfg).await.expect("fake scanner starts");
     // Give the front scanner a [scanner.cola2] table pointing at the fake.
-    let config = loopback(&sc.config_text).replacen(
-        "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
-        &format!(
-            "mount = {{ x = 0.40, y = 0.0, yaw_deg = 0.0 }}\n\n[scanner.cola2]\naddress = \"{}\"\n\
-             host = \"127.0.0.1\"\nsilence_timeout_ms = 400\nrequest_timeout_ms = 1000\n\
-             backoff_initial_ms = 50\nbackoff_max_ms = 400",
-            fake.local_addr()
-        ),
-        1,
+    let config = with_cola2(
+        &sc.config_text,
+        fake.local_addr(),
+        "silence_timeout_ms = 400\nrequest_timeout_ms = 1000\nbackoff_initial_ms = 50\nbackoff_max_ms = 400",
     );
     assert!(config.contains("[scanner.cola2]"), "{config}");
     let d = start(&config).await;
@@ -111,15 +106,10 @@ async fn a_refused_start_up_is_reported_and_retried_with_back_off() {
     let fake = spawn(fake_cfg).await.expect("fake scanner starts");
     // The fake, like PyCola, accepts a publishing frequency of 1 to 40 and answers 'F','A'
     // (invalid data) otherwise, so every_nth = 50 fails the start-up every time.
-    let config = loopback(&sc.config_text).replacen(
-        "mount = { x = 0.40, y = 0.0, yaw_deg = 0.0 }",
-        &format!(
-            "mount = {{ x = 0.40, y = 0.0, yaw_deg = 0.0 }}\n\n[scanner.cola2]\naddress = \"{}\"\n\
-             host = \"127.0.0.1\"\nevery_nth = 50\nrequest_timeout_ms = 1000\nbackoff_initial_ms = 50\n\
-             backoff_max_ms = 200",
-            fake.local_addr()
-        ),
-        1,
+    let config = with_cola2(
+        &sc.config_text,
+        fake.local_addr(),
+        "every_nth = 50\nrequest_timeout_ms = 1000\nbackoff_initial_ms = 50\nbackoff_max_ms = 200",
     );
     let d = start(&config).await;
     let mut c = Client::connect(d.api).await;
