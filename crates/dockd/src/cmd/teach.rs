@@ -84,13 +84,11 @@ pub async fn execute(p: Params, shared: &Shared) -> Result<Teach, RpcError> {
     }
     let started = Instant::now();
     let samples = collect(shared, &p.station, p.scans, timeout).await?;
-    // P⁻¹ for P = (t, θ): rotation −θ, translation −R(−θ)·t.
     let inv: Vec<(f64, f64, f64)> = samples
         .iter()
         .map(|(_, s)| {
-            let (sin, cos) = s.pose.yaw.sin_cos();
-            let (tx, ty) = (s.pose.x, s.pose.y);
-            (-(cos * tx + sin * ty), -(-sin * tx + cos * ty), -s.pose.yaw)
+            let p = dock_detect::geometry::pose(s.pose.x, s.pose.y, s.pose.yaw).inverse();
+            (p.translation.x, p.translation.y, p.rotation.angle())
         })
         .collect();
     let (x, sx) = mean_std(&inv.iter().map(|v| v.0).collect::<Vec<_>>());
