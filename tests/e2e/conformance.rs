@@ -301,7 +301,7 @@ async fn dockd_arms_a_scanner_that_refuses_once_and_hangs_up_after_every_command
 fn pr83_device_timestamp_is_formatted_as_the_host_clock_saw_it() {
     // sick_safetyscanners PR #83: date 18071, time 81 588 594 ms, host clock 1624487988.688 s.
     assert_eq!(
-        dockd::json::device_timestamp(18_071, 81_588_594),
+        dock_api::json::device_timestamp(18_071, 81_588_594),
         "2021-06-23T22:39:48.594Z"
     );
     // The same instant in Unix milliseconds (1970 → 1972 is 730 days) is 94 ms before the

@@ -178,7 +178,7 @@ async fn scan_returns_the_latest_scan_with_its_points_faces_and_model() {
     // The reply of a 2751-beam scan is one line, far under the cap.
     let line = serde_json::to_vec(&r).unwrap().len();
     assert!(
-        line < dockd::cmd::scan::MAX_REPLY_BYTES / 10,
+        line < dock_api::method::scan::MAX_REPLY_BYTES / 10,
         "{line} bytes"
     );
     eprintln!(

@@ -29,7 +29,7 @@ fn scan_of(setup: &Setup, device: Device) -> Scan {
     run.scene.scanners[0].device = device;
     let frame = render(&run.scene, 7, 1).next().expect("one frame");
     let inst = Instance::parse(&frame.instance).expect("fake scanner output parses");
-    dockd::pipeline::to_scan("front", &inst).expect("pipeline accepts it")
+    dock_api::pipeline::to_scan("front", &inst).expect("pipeline accepts it")
 }
 
 fn bench(c: &mut Criterion) {

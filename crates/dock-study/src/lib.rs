@@ -9,7 +9,7 @@
 //!
 //! Scans are synthesized in-process with `fake_scanner::synth::render` (ray-cast, noise,
 //! encoded by `sick_proto`), decoded with `sick_proto::Instance::parse` and turned into the
-//! detector's scan by `dockd::pipeline::to_scan`, so the detector sees exactly the beams
+//! detector's scan by `dock_api::pipeline::to_scan`, so the detector sees exactly the beams
 //! `dockctl detect` would see from the same capture.
 
 #![forbid(unsafe_code)]
@@ -51,7 +51,7 @@ pub enum StudyError {
     },
     /// A synthesized instance was refused by the pipeline (a fake-scanner bug).
     #[error(transparent)]
-    Pipeline(#[from] dockd::pipeline::PipelineError),
+    Pipeline(#[from] dock_api::pipeline::PipelineError),
     /// The scene has no scanner of this name.
     #[error("scene {scene} has no scanner {name:?}")]
     NoScanner {
@@ -137,7 +137,7 @@ pub fn frame_features(
         scan: index,
         source,
     })?;
-    let scan = dockd::pipeline::to_scan(&frame.truth.scanner, &instance)?;
+    let scan = dock_api::pipeline::to_scan(&frame.truth.scanner, &instance)?;
     Ok(detector.scan_features(mount, &scan))
 }
 

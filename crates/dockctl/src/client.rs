@@ -1,32 +1,50 @@
 //! `dockctl status | stations | markers | scan | verify | teach | reset | watch`: talk to a running
 //! dockd over its JSON-RPC API (one JSON object per line on TCP). Human-readable by default,
-//! `--json` prints the daemon's result (or each notification) as one JSON line for scripts.
+//! `--json` prints the daemon's result (or each notification) exactly as the daemon sent it, as
+//! one JSON line for scripts. The text output reads the results into `dock_api`'s own types, the
+//! ones the daemon serializes.
 //!
 //! Plain blocking sockets: one request, one answer (or a stream of notifications for `watch`).
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
 use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use dockd::cmd::markers::Markers;
-use dockd::cmd::stations::Stations;
-use dockd::cmd::status::Status;
-use dockd::cmd::teach::Teach;
-use dockd::cmd::verify::Verify;
-use dockd::json::ScanPicture;
-use serde_json::{Map, Value, json};
+use dock_api::ScanPicture;
+use dock_api::json::DetectLine;
+use dock_api::method::markers::Markers;
+use dock_api::method::stations::{StationEntry, Stations};
+use dock_api::method::status::Status;
+use dock_api::method::subscribe::Lost;
+use dock_api::method::teach::Teach;
+use dock_api::method::verify::Verify;
+use dock_api::rpc::{RpcError, code};
+use serde::Deserialize;
+use serde::de::DeserializeOwned;
+use serde_json::json;
+use serde_json::value::RawValue;
+
+use crate::out::Out;
 
 /// Longest line accepted from the daemon: the largest `scan` reply the daemon can send (a
 /// `status` of 16 scanners is a few kilobytes, a detect line of a cluttered scan tens).
-const MAX_REPLY_LINE: usize = dockd::cmd::scan::MAX_REPLY_BYTES;
+const MAX_REPLY_LINE: usize = dock_api::method::scan::MAX_REPLY_BYTES;
 
 /// How much of a bad line an error message quotes.
 const QUOTE_BYTES: usize = 200;
 
 /// Time allowed for the daemon's answer on top of the request's own timeout.
 const REPLY_MARGIN: Duration = Duration::from_secs(3);
+
+/// A station result older than this is marked stale in the text output: the scanner delivers a
+/// scan every 30 ms, so half a second is more than fifteen scans without the station (Nav2's
+/// docking server refuses detections older than a second).
+pub const STALE_MS: u64 = 500;
+
+/// How long `watch` waits in silence before saying so (it then keeps waiting).
+const WATCH_SILENCE: Duration = Duration::from_secs(10);
 
 /// Where the daemon is and how to print.
 #[derive(Debug, clap::Args)]
@@ -70,10 +88,10 @@ pub struct VerifyArgs {
     /// The station.
     station: String,
     /// Fresh detections to average.
-    #[arg(long, default_value_t = dockd::cmd::verify::DEFAULT_SCANS)]
+    #[arg(long, default_value_t = dock_api::method::verify::DEFAULT_SCANS)]
     scans: u32,
     /// How long to wait for them (ms).
-    #[arg(long, default_value_t = dockd::cmd::verify::DEFAULT_TIMEOUT_MS)]
+    #[arg(long, default_value_t = dock_api::method::verify::DEFAULT_TIMEOUT_MS)]
     timeout_ms: u64,
 }
 
@@ -85,10 +103,10 @@ pub struct TeachArgs {
     /// The station.
     station: String,
     /// Fresh detections to average.
-    #[arg(long, default_value_t = dockd::cmd::teach::DEFAULT_SCANS)]
+    #[arg(long, default_value_t = dock_api::method::teach::DEFAULT_SCANS)]
     scans: u32,
     /// How long to wait for them (ms).
-    #[arg(long, default_value_t = dockd::cmd::teach::DEFAULT_TIMEOUT_MS)]
+    #[arg(long, default_value_t = dock_api::method::teach::DEFAULT_TIMEOUT_MS)]
     timeout_ms: u64,
 }
 
@@ -124,11 +142,31 @@ pub struct WatchArgs {
     count: Option<u64>,
 }
 
+/// One line from the daemon: a response (`result` or `error` with an `id`) or a notification
+/// (`method` and `params`). The payloads stay raw until the caller knows their type.
+#[derive(Debug, Deserialize)]
+struct Envelope<'a> {
+    #[serde(borrow, default)]
+    result: Option<&'a RawValue>,
+    #[serde(default)]
+    error: Option<RpcError>,
+    #[serde(default)]
+    method: Option<String>,
+    #[serde(borrow, default)]
+    params: Option<&'a RawValue>,
+}
+
+/// A daemon's answer that is an error: kept typed so callers can add the hint that fixes it.
+#[derive(Debug, thiserror::Error)]
+#[error("dockd: {} (error {})", .0.message, .0.code)]
+pub struct DaemonError(pub RpcError);
+
 /// A connection to the daemon.
 struct Client {
     reader: BufReader<TcpStream>,
     writer: TcpStream,
     next_id: u64,
+    buf: String,
 }
 
 impl Client {
@@ -148,36 +186,51 @@ impl Client {
             reader: BufReader::new(stream.try_clone()?),
             writer: stream,
             next_id: 1,
+            buf: String::new(),
         })
     }
 
-    /// Reads one line from the daemon.
-    fn line(&mut self) -> anyhow::Result<Value> {
-        let mut buf = String::new();
-        let n = Read::by_ref(&mut self.reader)
+    /// Reads one line from the daemon into `self.buf`; `Ok(false)` when the read timed out.
+    fn read_line(&mut self) -> anyhow::Result<bool> {
+        self.buf.clear();
+        let n = match Read::by_ref(&mut self.reader)
             .take(MAX_REPLY_LINE as u64 + 1)
-            .read_line(&mut buf)
-            .context("no answer from dockd")?;
+            .read_line(&mut self.buf)
+        {
+            Ok(n) => n,
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                return Ok(false);
+            }
+            Err(e) => return Err(e).context("reading from dockd failed"),
+        };
         if n == 0 {
             bail!("dockd closed the connection");
         }
         if n > MAX_REPLY_LINE {
             bail!("dockd sent a line longer than {MAX_REPLY_LINE} bytes; it is not a reply");
         }
-        serde_json::from_str(&buf).with_context(|| {
+        Ok(true)
+    }
+
+    /// The line just read, as an envelope.
+    fn envelope(&self) -> anyhow::Result<Envelope<'_>> {
+        let buf = &self.buf;
+        serde_json::from_str(buf).with_context(|| {
             let mut end = buf.len().min(QUOTE_BYTES);
             while !buf.is_char_boundary(end) {
                 end -= 1;
             }
             format!(
-                "dockd sent a line that is not JSON ({n} bytes): {:?}",
+                "dockd sent a line that is not a JSON-RPC message ({} bytes): {:?}",
+                buf.len(),
                 &buf[..end]
             )
         })
     }
 
-    /// Sends a request and returns its result; a daemon error becomes an error.
-    fn call(&mut self, method: &str, params: Value) -> anyhow::Result<Value> {
+    /// Sends a request and returns its raw result text; a daemon error becomes a
+    /// [`DaemonError`].
+    fn call_raw(&mut self, method: &str, params: serde_json::Value) -> anyhow::Result<String> {
         let id = self.next_id;
         self.next_id += 1;
         let mut line =
@@ -187,57 +240,87 @@ impl Client {
             .write_all(&line)
             .context("cannot send to dockd")?;
         loop {
-            let v = self.line()?;
+            if !self.read_line()? {
+                bail!("no answer from dockd to `{method}` in time");
+            }
+            let e = self.envelope()?;
             // Notifications may come before the answer; skip them.
-            if v.get("id").is_none() && v.get("method").is_some() {
+            if e.method.is_some() {
                 continue;
             }
-            if let Some(err) = v.get("error") {
-                let code = err.get("code").and_then(Value::as_i64).unwrap_or(0);
-                let msg = err
-                    .get("message")
-                    .and_then(Value::as_str)
-                    .unwrap_or("(no message)");
-                bail!("dockd: {msg} (error {code})");
+            if let Some(err) = e.error {
+                return Err(DaemonError(err).into());
             }
-            return v
-                .get("result")
-                .cloned()
+            return e
+                .result
+                .map(|r| r.get().to_string())
                 .context("dockd's answer has neither result nor error");
         }
     }
 }
 
-fn one_call(conn: &Conn, method: &str, params: Value, wait: Duration) -> anyhow::Result<Value> {
-    request(&conn.addr, method, params, wait)
+/// A result as text (`--json`) or read into its type.
+enum Answer<T> {
+    /// `--json`: the daemon's result, as it sent it.
+    Raw(String),
+    /// The typed result.
+    Typed(T),
 }
 
-/// One request to the daemon at `addr` on a fresh connection; `wait` is how long the method
-/// itself may take (on top of the usual reply margin).
-pub fn request(addr: &str, method: &str, params: Value, wait: Duration) -> anyhow::Result<Value> {
-    Client::connect(addr, wait + REPLY_MARGIN)?.call(method, params)
+/// One request to the daemon on a fresh connection; `wait` is how long the method itself may
+/// take (on top of the usual reply margin). With `json` the result is printed as sent.
+fn ask<T: DeserializeOwned>(
+    conn: &Conn,
+    method: &str,
+    params: serde_json::Value,
+    wait: Duration,
+) -> anyhow::Result<Answer<T>> {
+    let raw = Client::connect(&conn.addr, wait + REPLY_MARGIN)?.call_raw(method, params)?;
+    if conn.json {
+        return Ok(Answer::Raw(raw));
+    }
+    serde_json::from_str(&raw)
+        .map(Answer::Typed)
+        .with_context(|| format!("unexpected `{method}` result from dockd"))
 }
 
-fn print_json(v: &Value) -> anyhow::Result<ExitCode> {
-    println!("{}", serde_json::to_string(v)?);
-    Ok(ExitCode::SUCCESS)
+/// One request to the daemon at `addr` on a fresh connection, its result read as `T`.
+pub fn request<T: DeserializeOwned>(
+    addr: &str,
+    method: &str,
+    params: serde_json::Value,
+    wait: Duration,
+) -> anyhow::Result<T> {
+    let raw = Client::connect(addr, wait + REPLY_MARGIN)?.call_raw(method, params)?;
+    serde_json::from_str(&raw).with_context(|| format!("unexpected `{method}` result from dockd"))
+}
+
+/// Prints the raw result line; `empty` says the result holds nothing to show (exit 1, the same
+/// as the text output).
+fn print_raw(out: &mut Out, raw: &str, empty: bool) -> anyhow::Result<ExitCode> {
+    out.line(raw)?;
+    Ok(if empty {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 /// `status`.
 pub fn status(a: StatusArgs) -> anyhow::Result<ExitCode> {
-    let v = one_call(&a.conn, "status", json!({}), Duration::ZERO)?;
-    if a.conn.json {
-        return print_json(&v);
-    }
-    let s: Status = serde_json::from_value(v).context("unexpected status from dockd")?;
-    println!(
+    let mut out = Out::stdout();
+    let s: Status = match ask(&a.conn, "status", json!({}), Duration::ZERO)? {
+        Answer::Raw(raw) => return print_raw(&mut out, &raw, false),
+        Answer::Typed(s) => s,
+    };
+    out.line(&format!(
         "dockd {}, up {:.1} s, stations: {}",
         s.version,
         s.uptime_s,
         s.stations.join(", ")
-    );
+    ))?;
     let api = &s.api;
-    println!(
+    out.line(&format!(
         "api: {} client(s), {} refused, {} requests, {} errors, {} notifications lost, {} reloads ({} rejected)",
         api.clients,
         api.refused,
@@ -246,111 +329,107 @@ pub fn status(a: StatusArgs) -> anyhow::Result<ExitCode> {
         api.lost_notifications,
         api.reloads,
         api.reload_failures
-    );
+    ))?;
     for sc in &s.scanners {
-        let age = sc.last_scan_age_ms.map_or("no scan yet".to_string(), |ms| {
-            format!("last scan {ms} ms ago")
-        });
-        println!(
-            "scanner {}  udp {}  {}  {:.1} Hz  {}",
-            sc.name, sc.listen, sc.state, sc.scan_rate_hz, age
-        );
-        println!(
-            "  datagrams {}  scans {}  incomplete {}  malformed {}  rejected {}  rejected_source {}  duplicates {}  dropped {}  pipeline_errors {}  detections {}",
-            sc.datagrams,
-            sc.scans,
-            sc.incomplete,
-            sc.malformed,
-            sc.rejected,
-            sc.rejected_source,
-            sc.duplicates,
-            sc.dropped,
-            sc.pipeline_errors,
-            sc.detections
-        );
-        if let Some(l) = &sc.latency_us {
-            println!(
-                "  latency datagram -> notification  p50 {} us  p99 {} us  max {} us",
-                l.p50, l.p99, l.max
-            );
-        }
-        if let Some(c) = &sc.cola2 {
-            print!(
-                "  cola2 {}  {} for {:.1} s  attempts {}  rearms {}",
-                c.address,
-                c.state,
-                c.since_ms as f64 / 1000.0,
-                c.attempts,
-                c.rearms
-            );
-            if let Some(d) = &c.device {
-                print!(
-                    "  device {} serial {} firmware {}",
-                    d.type_code.as_deref().unwrap_or("?"),
-                    d.serial.as_deref().unwrap_or("?"),
-                    d.firmware.as_deref().unwrap_or("?")
-                );
-            }
-            println!();
-            if let Some(e) = &c.last_error {
-                println!("  last cola2 error: {e}");
-            }
-        }
+        print_scanner(&mut out, sc)?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
-fn f(o: &Map<String, Value>, path: &[&str]) -> f64 {
-    let mut v = o.get(path[0]);
-    for k in &path[1..] {
-        v = v.and_then(|v| v.get(k));
+fn print_scanner(
+    out: &mut Out,
+    sc: &dock_api::method::status::ScannerStatus,
+) -> anyhow::Result<()> {
+    let age = sc.last_scan_age_ms.map_or("no scan yet".to_string(), |ms| {
+        format!("last scan {ms} ms ago")
+    });
+    out.line(&format!(
+        "scanner {}  udp {}  {}  {:.1} Hz  {}",
+        sc.name, sc.listen, sc.state, sc.scan_rate_hz, age
+    ))?;
+    out.line(&format!(
+        "  datagrams {}  scans {}  incomplete {}  malformed {}  rejected {}  rejected_source {}  duplicates {}  dropped {}  pipeline_errors {}  detections {}",
+        sc.datagrams,
+        sc.scans,
+        sc.incomplete,
+        sc.malformed,
+        sc.rejected,
+        sc.rejected_source,
+        sc.duplicates,
+        sc.dropped,
+        sc.pipeline_errors,
+        sc.detections
+    ))?;
+    if let Some(l) = &sc.latency_us {
+        out.line(&format!(
+            "  latency datagram -> notification  p50 {} us  p99 {} us  max {} us",
+            l.p50, l.p99, l.max
+        ))?;
     }
-    v.and_then(Value::as_f64).unwrap_or(f64::NAN)
-}
-
-fn strs(o: &Map<String, Value>, key: &str) -> String {
-    match o.get(key) {
-        Some(Value::Array(a)) => a
-            .iter()
-            .filter_map(Value::as_str)
-            .collect::<Vec<_>>()
-            .join(","),
-        _ => String::new(),
-    }
-}
-
-fn print_station(o: &Map<String, Value>) {
-    let name = o.get("station").and_then(Value::as_str).unwrap_or("?");
-    let age = o
-        .get("age_ms")
-        .and_then(Value::as_u64)
-        .map_or(String::new(), |a| format!("  age {a} ms"));
-    println!(
-        "{name}  markers {}  scanners {}{age}",
-        strs(o, "markers"),
-        strs(o, "scanners")
-    );
-    for (label, key) in [
-        ("pose", "pose"),
-        ("dock", "dock"),
-        ("dock_filtered", "dock_filtered"),
-    ] {
-        println!(
-            "  {label:<14} x {:>8.4} m  y {:>8.4} m  yaw {:>8.3} deg",
-            f(o, &[key, "x"]),
-            f(o, &[key, "y"]),
-            f(o, &[key, "yaw"]).to_degrees()
+    if let Some(c) = &sc.cola2 {
+        let mut line = format!(
+            "  cola2 {}  {} for {:.1} s  attempts {}  rearms {}",
+            c.address,
+            c.state,
+            c.since_ms as f64 / 1000.0,
+            c.attempts,
+            c.rearms
         );
+        if let Some(d) = &c.device {
+            line += &format!(
+                "  device {} serial {} firmware {}",
+                d.type_code.as_deref().unwrap_or("?"),
+                d.serial.as_deref().unwrap_or("?"),
+                d.firmware.as_deref().unwrap_or("?")
+            );
+        }
+        out.line(&line)?;
+        if let Some(e) = &c.last_error {
+            out.line(&format!("  last cola2 error: {e}"))?;
+        }
     }
-    println!(
+    Ok(())
+}
+
+fn print_station(out: &mut Out, s: &StationEntry) -> anyhow::Result<()> {
+    let stale = if s.age_ms > STALE_MS {
+        "  STALE (not seen for over 0.5 s)"
+    } else {
+        ""
+    };
+    let held = if s.held {
+        "  HELD (a jump from the mean, waiting for confirmation)"
+    } else {
+        ""
+    };
+    out.line(&format!(
+        "{}  markers {}  scanners {}  age {} ms{stale}{held}",
+        s.station,
+        s.markers.join(","),
+        s.scanners.join(","),
+        s.age_ms
+    ))?;
+    for (label, p) in [
+        ("pose", &s.pose),
+        ("dock", &s.dock),
+        ("dock_filtered", &s.dock_filtered),
+    ] {
+        out.line(&format!(
+            "  {label:<14} x {:>8.4} m  y {:>8.4} m  yaw {:>8.3} deg",
+            p.x,
+            p.y,
+            p.yaw.to_degrees()
+        ))?;
+    }
+    out.line(&format!(
         "  {:<14} dx {:>7.4} m  dy {:>7.4} m  dyaw {:>7.3} deg   rms {:.2} mm, {} points",
         "correction",
-        f(o, &["correction", "dx"]),
-        f(o, &["correction", "dy"]),
-        f(o, &["correction", "dyaw"]).to_degrees(),
-        f(o, &["rms"]) * 1000.0,
-        o.get("points").and_then(Value::as_u64).unwrap_or(0)
-    );
+        s.correction.dx,
+        s.correction.dy,
+        s.correction.dyaw.to_degrees(),
+        s.rms * 1000.0,
+        s.points
+    ))
 }
 
 /// `stations`.
@@ -359,78 +438,123 @@ pub fn stations(a: StationsArgs) -> anyhow::Result<ExitCode> {
         Some(s) => json!({ "station": s }),
         None => json!({}),
     };
-    let v = one_call(&a.conn, "stations", params, Duration::ZERO)?;
-    if a.conn.json {
-        return print_json(&v);
-    }
-    let s: Stations = serde_json::from_value(v).context("unexpected stations from dockd")?;
+    let mut out = Out::stdout();
+    let s: Stations = match ask(&a.conn, "stations", params, Duration::ZERO)? {
+        Answer::Raw(raw) => {
+            let empty = serde_json::from_str::<Stations>(&raw).is_ok_and(|s| s.stations.is_empty());
+            return print_raw(&mut out, &raw, empty);
+        }
+        Answer::Typed(s) => s,
+    };
     if s.stations.is_empty() {
         eprintln!("dockctl: no station detected yet (see `dockctl status`)");
         return Ok(ExitCode::from(1));
     }
-    for o in &s.stations {
-        print_station(o);
+    for st in &s.stations {
+        print_station(&mut out, st)?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
 /// `markers`.
 pub fn markers(a: MarkersArgs) -> anyhow::Result<ExitCode> {
-    let v = one_call(&a.conn, "markers", json!({}), Duration::ZERO)?;
-    if a.conn.json {
-        return print_json(&v);
-    }
-    let m: Markers = serde_json::from_value(v).context("unexpected markers from dockd")?;
+    let mut out = Out::stdout();
+    let m: Markers = match ask(&a.conn, "markers", json!({}), Duration::ZERO)? {
+        Answer::Raw(raw) => {
+            let empty = serde_json::from_str::<Markers>(&raw).is_ok_and(|m| m.markers.is_empty());
+            return print_raw(&mut out, &raw, empty);
+        }
+        Answer::Typed(m) => m,
+    };
     if m.markers.is_empty() {
         eprintln!("dockctl: no marker in the latest scans");
         return Ok(ExitCode::from(1));
     }
-    for v in &m.markers {
-        let Some(o) = v.as_object() else { continue };
-        println!(
+    for m in &m.markers {
+        out.line(&format!(
             "{}/{}  x {:>8.4} m  y {:>8.4} m  yaw {:>8.3} deg  scanner {}  age {} ms",
-            o.get("station").and_then(Value::as_str).unwrap_or("?"),
-            o.get("marker").and_then(Value::as_str).unwrap_or("?"),
-            f(o, &["x"]),
-            f(o, &["y"]),
-            f(o, &["yaw"]).to_degrees(),
-            o.get("scanner").and_then(Value::as_str).unwrap_or("?"),
-            o.get("age_ms").and_then(Value::as_u64).unwrap_or(0)
-        );
+            m.station,
+            m.marker,
+            m.x,
+            m.y,
+            m.yaw.to_degrees(),
+            m.scanner,
+            m.age_ms
+        ))?;
     }
     Ok(ExitCode::SUCCESS)
 }
 
-/// `scan`: the latest scan of a scanner, as the daemon's `scan` method gives it.
-pub fn scan(a: ScanArgs) -> anyhow::Result<ExitCode> {
-    let params = match &a.scanner {
+/// The `scan` request, with the hint `dockctl` users need when a scanner must be named.
+pub fn scan_picture(addr: &str, scanner: Option<&str>) -> anyhow::Result<ScanPicture> {
+    let params = match scanner {
         Some(s) => json!({ "scanner": s }),
         None => json!({}),
     };
-    let v = one_call(&a.conn, "scan", params, Duration::ZERO)?;
-    if a.conn.json {
-        return print_json(&v);
+    request(addr, "scan", params, Duration::ZERO).map_err(scanner_hint)
+}
+
+/// Turns the daemon's "name one with {"scanner": …}" into the flag that does it.
+fn scanner_hint(e: anyhow::Error) -> anyhow::Error {
+    let Some(DaemonError(err)) = e.downcast_ref::<DaemonError>() else {
+        return e;
+    };
+    let names: Vec<String> = err
+        .data
+        .as_ref()
+        .and_then(|d| d.get("scanners"))
+        .and_then(|v| serde_json::from_value(v.clone()).ok())
+        .unwrap_or_default();
+    // An unknown name: the daemon's message already names it and the configured ones.
+    if err.code != code::INVALID_PARAMS || names.len() < 2 || err.message.contains("unknown") {
+        return e;
     }
-    let p: ScanPicture = serde_json::from_value(v).context("unexpected scan reply from dockd")?;
+    anyhow::anyhow!(
+        "dockd has {} scanners ({}): name one with --scanner {}",
+        names.len(),
+        names.join(", "),
+        names[0]
+    )
+}
+
+/// `scan`: the latest scan of a scanner, as the daemon's `scan` method gives it.
+pub fn scan(a: ScanArgs) -> anyhow::Result<ExitCode> {
+    let mut out = Out::stdout();
+    if a.conn.json {
+        let params = match &a.scanner {
+            Some(s) => json!({ "scanner": s }),
+            None => json!({}),
+        };
+        let raw = Client::connect(&a.conn.addr, REPLY_MARGIN)?
+            .call_raw("scan", params)
+            .map_err(scanner_hint)?;
+        return print_raw(&mut out, &raw, false);
+    }
+    let p = scan_picture(&a.conn.addr, a.scanner.as_deref())?;
+    print_picture(&mut out, &p)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_picture(out: &mut Out, p: &ScanPicture) -> anyhow::Result<()> {
     let d = &p.detect;
-    println!(
+    out.line(&format!(
         "scanner {}  scan {}  {}  age {} ms",
         d.scanner,
         d.scan_number,
         d.timestamp,
         p.age_ms.unwrap_or(0)
-    );
+    ))?;
     let c = &p.counts;
-    println!(
+    out.line(&format!(
         "  {} beams: {} points ({} dropped for status, {} for range), {} straight segments",
         p.beams,
         p.points.len(),
         c.beams_status,
         c.beams_range,
         p.straight_segments.len()
-    );
-    match &p.threshold {
-        Some(t) => println!(
+    ))?;
+    out.line(&match &p.threshold {
+        Some(t) => format!(
             "  threshold {} ({}, {}{})",
             t.value.map_or("-".to_string(), |v| format!("{v:.1}")),
             t.kind,
@@ -438,9 +562,9 @@ pub fn scan(a: ScanArgs) -> anyhow::Result<ExitCode> {
             t.separability
                 .map_or(String::new(), |s| format!(", separability {s:.3}"))
         ),
-        None => println!("  no segment of a model face's length (no threshold)"),
-    }
-    println!(
+        None => "  no segment of a model face's length (no threshold)".to_string(),
+    })?;
+    out.line(&format!(
         "  dropped faces: {} length, {} undecodable, {} unknown code, {} low margin, {} low contrast, {} over limit, {} unpaired",
         c.length_mismatch,
         c.undecodable,
@@ -449,28 +573,28 @@ pub fn scan(a: ScanArgs) -> anyhow::Result<ExitCode> {
         c.low_contrast,
         c.over_limit,
         c.unpaired
-    );
+    ))?;
     for f in &p.coded_faces {
         let at = f.assignment.as_ref().map_or("unpaired".to_string(), |a| {
             format!("{}/{} face {}", a.station, a.marker, a.face)
         });
-        println!(
+        out.line(&format!(
             "  face {} = {}  from ({:.3}, {:.3}) to ({:.3}, {:.3})  {} points  margin {:.1}  {at}",
             f.bits, f.code, f.from[0], f.from[1], f.to[0], f.to[1], f.points, f.margin
-        );
+        ))?;
     }
     for m in &d.markers {
-        println!(
+        out.line(&format!(
             "  marker {}/{}  x {:>8.4} m  y {:>8.4} m  yaw {:>8.3} deg",
             m.station,
             m.marker,
             m.x,
             m.y,
             m.yaw.to_degrees()
-        );
+        ))?;
     }
     for s in &d.stations {
-        println!(
+        out.line(&format!(
             "  station {}  pose x {:.4} y {:.4} yaw {:.3} deg  correction dx {:.4} dy {:.4} dyaw {:.3} deg",
             s.station,
             s.pose.x,
@@ -479,61 +603,49 @@ pub fn scan(a: ScanArgs) -> anyhow::Result<ExitCode> {
             s.correction.dx,
             s.correction.dy,
             s.correction.dyaw.to_degrees()
-        );
+        ))?;
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }
 
 /// `verify`.
 pub fn verify(a: VerifyArgs) -> anyhow::Result<ExitCode> {
     let params = json!({"station": a.station, "scans": a.scans, "timeout_ms": a.timeout_ms});
-    let v = one_call(
-        &a.conn,
-        "verify",
-        params,
-        Duration::from_millis(a.timeout_ms),
-    )?;
-    if a.conn.json {
-        return print_json(&v);
-    }
-    let r: Verify = serde_json::from_value(v).context("unexpected verify result from dockd")?;
-    println!(
+    let wait = Duration::from_millis(a.timeout_ms);
+    let mut out = Out::stdout();
+    let r: Verify = match ask(&a.conn, "verify", params, wait)? {
+        Answer::Raw(raw) => return print_raw(&mut out, &raw, false),
+        Answer::Typed(r) => r,
+    };
+    out.line(&format!(
         "{}: {} detections in {} ms, markers {}, scanners {}",
         r.station,
         r.count,
         r.elapsed_ms,
         r.markers.join(","),
         r.scanners.join(",")
-    );
-    println!(
-        "  correction mean  dx {:>8.4} m  dy {:>8.4} m  dyaw {:>7.3} deg",
-        r.mean.dx,
-        r.mean.dy,
-        r.mean.dyaw.to_degrees()
-    );
-    println!(
-        "  std dev          dx {:>8.4} m  dy {:>8.4} m  dyaw {:>7.3} deg",
-        r.std.dx,
-        r.std.dy,
-        r.std.dyaw.to_degrees()
-    );
+    ))?;
+    for (label, c) in [("correction mean", &r.mean), ("std dev", &r.std)] {
+        out.line(&format!(
+            "  {label:<16} dx {:>8.4} m  dy {:>8.4} m  dyaw {:>7.3} deg",
+            c.dx,
+            c.dy,
+            c.dyaw.to_degrees()
+        ))?;
+    }
     Ok(ExitCode::SUCCESS)
 }
 
 /// `teach`.
 pub fn teach(a: TeachArgs) -> anyhow::Result<ExitCode> {
     let params = json!({"station": a.station, "scans": a.scans, "timeout_ms": a.timeout_ms});
-    let v = one_call(
-        &a.conn,
-        "teach",
-        params,
-        Duration::from_millis(a.timeout_ms),
-    )?;
-    if a.conn.json {
-        return print_json(&v);
-    }
-    let t: Teach = serde_json::from_value(v).context("unexpected teach result from dockd")?;
-    println!(
+    let wait = Duration::from_millis(a.timeout_ms);
+    let mut out = Out::stdout();
+    let t: Teach = match ask(&a.conn, "teach", params, wait)? {
+        Answer::Raw(raw) => return print_raw(&mut out, &raw, false),
+        Answer::Typed(t) => t,
+    };
+    out.line(&format!(
         "# station {}: {} detections in {} ms, markers {}; std dev x {:.4} m, y {:.4} m, yaw {:.3} deg",
         t.station,
         t.count,
@@ -542,118 +654,132 @@ pub fn teach(a: TeachArgs) -> anyhow::Result<ExitCode> {
         t.std.x,
         t.std.y,
         t.std.yaw_deg
-    );
-    println!("# paste into the [[station]] table named {:?}:", t.station);
-    println!("{}", t.toml);
+    ))?;
+    out.line(&format!(
+        "# paste into the [[station]] table named {:?}:",
+        t.station
+    ))?;
+    out.line(&t.toml)?;
     Ok(ExitCode::SUCCESS)
 }
 
 /// `reset`.
 pub fn reset(a: ResetArgs) -> anyhow::Result<ExitCode> {
-    let v = one_call(
-        &a.conn,
-        "reset",
-        json!({"station": a.station}),
-        Duration::ZERO,
-    )?;
-    if a.conn.json {
-        return print_json(&v);
+    let mut out = Out::stdout();
+    let params = json!({"station": a.station});
+    match ask::<dock_api::method::reset::Reset>(&a.conn, "reset", params, Duration::ZERO)? {
+        Answer::Raw(raw) => print_raw(&mut out, &raw, false),
+        Answer::Typed(r) => {
+            out.line(&format!("{}: filter reset", r.station))?;
+            Ok(ExitCode::SUCCESS)
+        }
     }
-    println!("{}: filter reset", a.station);
+}
+
+/// A notification `watch` prints.
+enum Note {
+    Scan(DetectLine),
+    Stations(Stations),
+    Status(Status),
+    Lost(Lost),
+    Other,
+}
+
+impl Note {
+    fn parse(method: &str, params: &str) -> anyhow::Result<Note> {
+        let what = || format!("unexpected `{method}` notification from dockd");
+        Ok(match method {
+            "scan" => Note::Scan(serde_json::from_str(params).with_context(what)?),
+            "stations" => Note::Stations(serde_json::from_str(params).with_context(what)?),
+            "status" => Note::Status(serde_json::from_str(params).with_context(what)?),
+            "lost" => Note::Lost(serde_json::from_str(params).with_context(what)?),
+            _ => Note::Other,
+        })
+    }
+}
+
+/// `watch`: subscribe and print notifications until interrupted (or `--count`). A silent
+/// scanner is no error: `watch` says so on stderr and keeps waiting.
+pub fn watch(a: WatchArgs) -> anyhow::Result<ExitCode> {
+    let mut c = Client::connect(&a.conn.addr, WATCH_SILENCE)?;
+    c.call_raw("subscribe", json!({ "topics": a.topics }))?;
+    let mut out = Out::stdout();
+    let mut seen = 0u64;
+    let mut silent_for = Duration::ZERO;
+    while a.count.is_none_or(|n| seen < n) {
+        if !c.read_line()? {
+            silent_for += WATCH_SILENCE;
+            eprintln!(
+                "dockctl: no notification for {} s; still subscribed to {}, waiting (is the \
+                 scanner streaming? see `dockctl status`)",
+                silent_for.as_secs(),
+                a.topics.join(",")
+            );
+            continue;
+        }
+        silent_for = Duration::ZERO;
+        seen += 1;
+        if a.conn.json {
+            out.line(c.buf.trim_end())?;
+            continue;
+        }
+        let e = c.envelope()?;
+        let note = match (&e.method, e.params) {
+            (Some(m), Some(p)) => Note::parse(m, p.get())?,
+            _ => Note::Other,
+        };
+        print_note(&mut out, note, c.buf.trim_end())?;
+    }
     Ok(ExitCode::SUCCESS)
 }
 
-/// `watch`: subscribe and print notifications until interrupted (or `--count`).
-pub fn watch(a: WatchArgs) -> anyhow::Result<ExitCode> {
-    // Notifications come at scan rate; a minute of silence is worth saying.
-    let mut c = Client::connect(&a.conn.addr, Duration::from_secs(60))?;
-    c.call("subscribe", json!({ "topics": a.topics }))?;
-    let mut seen = 0u64;
-    while a.count.is_none_or(|n| seen < n) {
-        let v = c.line()?;
-        seen += 1;
-        if a.conn.json {
-            println!("{}", serde_json::to_string(&v)?);
-            continue;
-        }
-        let method = v.get("method").and_then(Value::as_str).unwrap_or("");
-        let empty = Map::new();
-        let p = v.get("params").and_then(Value::as_object).unwrap_or(&empty);
-        match method {
-            "scan" => {
-                let stations: Vec<String> = p
-                    .get("stations")
-                    .and_then(Value::as_array)
-                    .map(|a| {
-                        a.iter()
-                            .filter_map(Value::as_object)
-                            .map(|s| {
-                                format!(
-                                    "{} dx {:.4} dy {:.4} dyaw {:.3}deg",
-                                    s.get("station").and_then(Value::as_str).unwrap_or("?"),
-                                    f(s, &["correction", "dx"]),
-                                    f(s, &["correction", "dy"]),
-                                    f(s, &["correction", "dyaw"]).to_degrees()
-                                )
-                            })
-                            .collect()
-                    })
-                    .unwrap_or_default();
-                println!(
-                    "scan {} #{}  {} segments  {} markers  {}",
-                    p.get("scanner").and_then(Value::as_str).unwrap_or("?"),
-                    p.get("scan_number").and_then(Value::as_u64).unwrap_or(0),
-                    p.get("segments")
-                        .and_then(Value::as_array)
-                        .map_or(0, Vec::len),
-                    p.get("markers")
-                        .and_then(Value::as_array)
-                        .map_or(0, Vec::len),
-                    if stations.is_empty() {
-                        "no station".to_string()
-                    } else {
-                        stations.join("; ")
-                    }
-                );
-            }
-            "stations" => {
-                for s in p
-                    .get("stations")
-                    .and_then(Value::as_array)
-                    .into_iter()
-                    .flatten()
-                {
-                    if let Some(o) = s.as_object() {
-                        print_station(o);
-                    }
+fn print_note(out: &mut Out, note: Note, line: &str) -> anyhow::Result<()> {
+    match note {
+        Note::Scan(d) => {
+            let stations: Vec<String> = d
+                .stations
+                .iter()
+                .map(|s| {
+                    format!(
+                        "{} dx {:.4} dy {:.4} dyaw {:.3}deg",
+                        s.station,
+                        s.correction.dx,
+                        s.correction.dy,
+                        s.correction.dyaw.to_degrees()
+                    )
+                })
+                .collect();
+            out.line(&format!(
+                "scan {} #{}  {} segments  {} markers  {}",
+                d.scanner,
+                d.scan_number,
+                d.segments.len(),
+                d.markers.len(),
+                if stations.is_empty() {
+                    "no station".to_string()
+                } else {
+                    stations.join("; ")
                 }
-            }
-            "status" => {
-                let line: Vec<String> = p
-                    .get("scanners")
-                    .and_then(Value::as_array)
-                    .into_iter()
-                    .flatten()
-                    .filter_map(Value::as_object)
-                    .map(|s| {
-                        format!(
-                            "{} {} {:.1} Hz",
-                            s.get("name").and_then(Value::as_str).unwrap_or("?"),
-                            s.get("state").and_then(Value::as_str).unwrap_or("?"),
-                            f(s, &["scan_rate_hz"])
-                        )
-                    })
-                    .collect();
-                println!("status: {}", line.join(", "));
-            }
-            "lost" => println!(
-                "(lost {} {} notifications; {} in total)",
-                p.get("lost").and_then(Value::as_u64).unwrap_or(0),
-                p.get("topic").and_then(Value::as_str).unwrap_or("?"),
-                p.get("lost_total").and_then(Value::as_u64).unwrap_or(0)
-            ),
-            _ => println!("{}", serde_json::to_string(&v)?),
+            ))
         }
+        Note::Stations(s) => {
+            for st in &s.stations {
+                print_station(out, st)?;
+            }
+            Ok(())
+        }
+        Note::Status(s) => {
+            let line: Vec<String> = s
+                .scanners
+                .iter()
+                .map(|s| format!("{} {} {:.1} Hz", s.name, s.state, s.scan_rate_hz))
+                .collect();
+            out.line(&format!("status: {}", line.join(", ")))
+        }
+        Note::Lost(l) => out.line(&format!(
+            "(lost {} {} notifications; {} in total)",
+            l.lost, l.topic, l.lost_total
+        )),
+        Note::Other => out.line(line),
     }
-    Ok(ExitCode::SUCCESS)
 }

@@ -1,7 +1,7 @@
 //! `dockctl detect --config FILE CAPTURE.pcap`: the daemon's pipeline, offline.
 //!
 //! Output (JSON Lines on stdout): one detect line (see `dockd::json`) per completed scan, in
-//! capture order, produced by the very `dockd::pipeline::Pipeline` the daemon runs, with the
+//! capture order, produced by the very `dock_api::pipeline::Pipeline` the daemon runs, with the
 //! capture timestamps as its clock (so fusion of several scanners sees the same timing the
 //! daemon saw when the capture was taken).
 //!
@@ -25,7 +25,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use capture::{CaptureError, CaptureReader, SkipCounts};
-use dockd::pipeline::Pipeline;
+use dock_api::pipeline::Pipeline;
 use sick_proto::reassembly::Limits;
 
 use crate::scans::{Key, Warnings, for_each_scan};

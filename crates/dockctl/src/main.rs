@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod client;
 mod detect;
 mod inspect;
+mod out;
 mod plot;
 mod scans;
 
@@ -66,6 +67,8 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(code) => code,
+        // The reader went away (`dockctl watch | head`): nothing more to say to anyone.
+        Err(err) if out::is_broken_pipe(&err) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("dockctl: {err:#}");
             ExitCode::from(2)

@@ -1,8 +1,8 @@
 //! `dockctl plot --config FILE CAPTURE.pcap [--scan N] -o out.svg` and
 //! `dockctl plot --addr HOST:PORT [--scanner NAME] -o out.svg`: one scan as a picture.
 //!
-//! Both draw a `dockd::json::ScanPicture` with the same [`draw`]. Offline, the capture runs
-//! through the very `dockd::pipeline::Pipeline` `dockctl detect` runs (same reassembly, same
+//! Both draw a `dock_api::ScanPicture` with the same [`draw`]. Offline, the capture runs
+//! through the very `dock_api::pipeline::Pipeline` `dockctl detect` runs (same reassembly, same
 //! clock, same moving average), so the station pose, docking pose and correction drawn are
 //! those of detect line N, and the picture is built from that line and the same detector's
 //! features of the same decoded scan (`ScanPicture::new`). Live, the daemon's `scan` method
@@ -19,17 +19,15 @@ use std::net::IpAddr;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::Duration;
 
 use anyhow::{Context, bail};
 use capture::CaptureReader;
+use dock_api::ScanPicture;
+use dock_api::{Pipeline, to_scan};
 use dock_detect::Pose;
-use dockd::json::ScanPicture;
-use dockd::pipeline::{Pipeline, to_scan};
 use nalgebra::{Isometry2, Point2, Vector2};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
-use serde_json::json;
 use sick_proto::reassembly::Limits;
 
 use crate::scans::{Warnings, for_each_scan};
@@ -202,13 +200,7 @@ fn offline(
 
 /// The picture of the latest scan of a running daemon's scanner (its `scan` method).
 fn live(addr: &str, scanner: Option<&str>) -> anyhow::Result<(ScanPicture, String, String)> {
-    let params = match scanner {
-        Some(s) => json!({ "scanner": s }),
-        None => json!({}),
-    };
-    let v = crate::client::request(addr, "scan", params, Duration::ZERO)?;
-    let picture: ScanPicture =
-        serde_json::from_value(v).context("plot: unexpected `scan` reply from dockd")?;
+    let picture = crate::client::scan_picture(addr, scanner)?;
     let what = match picture.age_ms {
         Some(ms) => format!("latest scan, {ms} ms old"),
         None => "latest scan".to_string(),
@@ -216,7 +208,7 @@ fn live(addr: &str, scanner: Option<&str>) -> anyhow::Result<(ScanPicture, Strin
     Ok((picture, format!("dockd {addr}"), what))
 }
 
-fn pose_of(p: &dockd::json::PoseJson) -> Pose {
+fn pose_of(p: &dock_api::json::PoseJson) -> Pose {
     Isometry2::new(Vector2::new(p.x, p.y), p.yaw)
 }
 

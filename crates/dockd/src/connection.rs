@@ -12,9 +12,11 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 
 use bytes::Bytes;
+use dock_api::method::subscribe::{Lost, Subscribed, Topic};
+use dock_api::method::{Method, Reply};
+use dock_api::rpc::{self, Id, RpcError, code};
 use futures::stream::FuturesUnordered;
 use futures::{Future, StreamExt};
-use serde::Serialize;
 use serde_json::Value;
 use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
@@ -24,11 +26,9 @@ use tokio_util::codec::FramedRead;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
 
-use crate::cmd::Command;
-use crate::cmd::subscribe::{Subscribed, Topic};
-use crate::limits;
-use crate::rpc::{self, Frame, Id, LineCodec, RpcError, code};
+use crate::codec::{Frame, LineCodec};
 use crate::state::Shared;
+use crate::{cmd, limits};
 
 type Pending = Pin<Box<dyn Future<Output = Option<Bytes>> + Send>>;
 
@@ -62,13 +62,6 @@ impl std::fmt::Debug for Connection {
             .field("peer", &self.peer)
             .finish_non_exhaustive()
     }
-}
-
-#[derive(Serialize)]
-struct Lost {
-    topic: &'static str,
-    lost: u64,
-    lost_total: u64,
 }
 
 impl Connection {
@@ -143,7 +136,7 @@ impl Connection {
     async fn answer(
         &mut self,
         id: &Id,
-        result: Result<Value, RpcError>,
+        result: Result<Reply, RpcError>,
     ) -> Result<(), ConnectionError> {
         let line = answer_line(&self.shared, id, result);
         self.write(&line).await
@@ -177,7 +170,7 @@ impl Connection {
         };
         // A notification (no id) is carried out but never answered, not even with an error.
         let id = request.id;
-        let command = match Command::parse(&request.method, request.params) {
+        let command = match Method::parse(&request.method, request.params) {
             Ok(c) => c,
             Err(err) => match id {
                 Some(id) => return self.answer(&id, Err(err)).await,
@@ -186,13 +179,13 @@ impl Connection {
         };
         debug!(peer = %self.peer, method = %request.method, "request");
         let result = match command {
-            Command::Subscribe(p) => {
+            Method::Subscribe(p) => {
                 for t in p.topics {
                     self.subscribe(t);
                 }
                 Ok(self.subscribed())
             }
-            Command::Unsubscribe(p) => {
+            Method::Unsubscribe(p) => {
                 for t in p.topics.unwrap_or_else(|| Topic::ALL.to_vec()) {
                     *self.slot(t) = None;
                 }
@@ -211,13 +204,13 @@ impl Connection {
                 } else {
                     let shared = self.shared.clone();
                     self.pending.push(Box::pin(async move {
-                        let result = c.execute(&shared).await;
+                        let result = cmd::execute(c, &shared).await;
                         id.map(|id| answer_line(&shared, &id, result))
                     }));
                     return Ok(());
                 }
             }
-            c => c.execute(&self.shared).await,
+            c => cmd::execute(c, &self.shared).await,
         };
         match id {
             Some(id) => self.answer(&id, result).await,
@@ -247,7 +240,7 @@ impl Connection {
         }
     }
 
-    fn subscribed(&self) -> Value {
+    fn subscribed(&self) -> Reply {
         let mut topics = Vec::new();
         for (t, s) in [
             (Topic::Scans, &self.scans),
@@ -258,7 +251,7 @@ impl Connection {
                 topics.push(t);
             }
         }
-        serde_json::to_value(Subscribed { subscribed: topics }).unwrap_or(Value::Null)
+        Reply::Subscribed(Subscribed { subscribed: topics })
     }
 
     async fn forward(
@@ -277,7 +270,7 @@ impl Connection {
                 let note = rpc::notification(
                     "lost",
                     &Lost {
-                        topic: t.name(),
+                        topic: t.name().to_string(),
                         lost: n,
                         lost_total: self.lost_total,
                     },
@@ -292,7 +285,7 @@ impl Connection {
     }
 }
 
-fn answer_line(shared: &Shared, id: &Id, result: Result<Value, RpcError>) -> Bytes {
+fn answer_line(shared: &Shared, id: &Id, result: Result<Reply, RpcError>) -> Bytes {
     shared.api.requests.fetch_add(1, Relaxed);
     match result {
         Ok(v) => rpc::response(id, &v),

@@ -1,7 +1,8 @@
-//! The dockd daemon as a library, so that tests and `dockctl` can run the very same code.
+//! The dockd daemon's I/O as a library, so that tests can start the very same daemon.
 //!
-//! `pipeline` is pure (no sockets, no clock of its own) and is what `dockctl detect` runs
-//! offline; the other modules are the daemon's I/O, laid out like mini-redis: [`server`]
+//! The pure pipeline, the API's types and the JSON-RPC envelope are `dock_api`'s (which is what
+//! `dockctl detect` runs offline); this crate is the I/O around them, laid out like mini-redis:
+//! [`server`]
 //! (bind, run, accept), [`connection`] (one client), [`cmd`] (one file per API method),
 //! [`shutdown`] (signals), plus the UDP [`intake`], the pipeline [`worker`], the [`cola2`]
 //! start-up and re-arm, the status [`monitor`] and [`systemd`] notification.
@@ -9,18 +10,15 @@
 #![forbid(unsafe_code)]
 
 pub mod cmd;
+pub mod codec;
 pub mod cola2;
 pub mod connection;
 pub mod intake;
-pub mod json;
 pub mod limits;
 pub mod monitor;
-pub mod pipeline;
-pub mod rpc;
 pub mod server;
 pub mod shutdown;
 pub mod state;
-pub mod stats;
 pub mod systemd;
 pub mod worker;
 

@@ -9,8 +9,8 @@ use tracing::{info, warn};
 
 use crate::cmd::status::{scanner_state, snapshot};
 use crate::limits;
-use crate::rpc;
 use crate::state::Shared;
+use dock_api::rpc;
 
 /// Runs until `shutdown`.
 pub async fn run(shared: Arc<Shared>, shutdown: CancellationToken) {

@@ -23,9 +23,9 @@ use tokio_util::task::TaskTracker;
 use tracing::{error, info, warn};
 
 use crate::connection::{self, Connection};
-use crate::rpc::{self, RpcError, code};
 use crate::state::{ApiCounters, Caps, Control, Latest, ScannerState, Shared, Topics, lock};
 use crate::{cola2, intake, limits, monitor, systemd, worker};
+use dock_api::rpc::{self, RpcError, code};
 
 /// Capacity of the internal detection channel `verify` and `teach` listen on: a waiter that
 /// falls this far behind merely skips detections.
@@ -81,15 +81,15 @@ pub struct Bound {
     sockets: Vec<UdpSocket>,
     shared: Arc<Shared>,
     control: mpsc::Receiver<Control>,
-    pipeline: crate::pipeline::Pipeline,
+    pipeline: dock_api::Pipeline,
     current: Arc<Mutex<Config>>,
 }
 
 impl Bound {
     /// Binds the API listener and one UDP socket per scanner.
     pub async fn bind(config: Config) -> Result<Bound, BindError> {
-        let pipeline = crate::pipeline::Pipeline::new(&config)
-            .map_err(|e| BindError::Pipeline(e.to_string()))?;
+        let pipeline =
+            dock_api::Pipeline::new(&config).map_err(|e| BindError::Pipeline(e.to_string()))?;
         let api = TcpListener::bind(config.api.listen)
             .await
             .map_err(|source| BindError::Api {
@@ -120,7 +120,7 @@ impl Bound {
             caps,
             latest: Mutex::new(Latest {
                 stations: Default::default(),
-                markers: vec![None; scanners.len()],
+                scans: vec![None; scanners.len()],
             }),
             scanners,
             stations: RwLock::new(config.stations.iter().map(|s| s.name.clone()).collect()),

@@ -11,9 +11,11 @@ use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 use std::time::Duration;
 
 use bytes::Bytes;
-use serde_json::{Map, Value};
+use dock_api::json::{DetectLine, StationJson};
 use tokio::sync::{Notify, broadcast, mpsc, oneshot};
 use tokio::time::Instant;
+
+pub use dock_api::method::status::{Cola2State, DeviceInfo};
 
 use crate::limits;
 
@@ -53,52 +55,6 @@ impl ScannerCounters {
     pub fn bump(c: &AtomicU64) {
         c.fetch_add(1, Relaxed);
     }
-}
-
-/// The CoLa2 start-up's state for one scanner.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Cola2State {
-    /// Opening the TCP connection and the session.
-    Connecting,
-    /// Reading type code, serial number, firmware version.
-    Identifying,
-    /// Sending ChangeCommSettings.
-    Configuring,
-    /// Configured; data is expected.
-    Armed,
-    /// Configured, data flows.
-    Streaming,
-    /// Configured but no data for the silence timeout; about to re-arm.
-    Silent,
-    /// The last attempt failed; waiting before the next.
-    BackingOff,
-}
-
-impl std::fmt::Display for Cola2State {
-    /// The same word as in `status` (snake case).
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Cola2State::Connecting => "connecting",
-            Cola2State::Identifying => "identifying",
-            Cola2State::Configuring => "configuring",
-            Cola2State::Armed => "armed",
-            Cola2State::Streaming => "streaming",
-            Cola2State::Silent => "silent",
-            Cola2State::BackingOff => "backing_off",
-        })
-    }
-}
-
-/// What the scanner told us about itself over CoLa2.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct DeviceInfo {
-    /// Type code (variable 13), e.g. "NANS3-AAAZ30AN1".
-    pub type_code: Option<String>,
-    /// Serial number (variable 3).
-    pub serial: Option<String>,
-    /// Firmware version (variable 4).
-    pub firmware: Option<String>,
 }
 
 /// The CoLa2 part of a scanner's status.
@@ -227,15 +183,16 @@ impl ScannerState {
 }
 
 /// A scan the pipeline used, kept as cheaply as the pipeline can: the reassembled bytes (shared
-/// with the intake's buffer, not copied), its detect line (moved, not cloned) and the detector
-/// and mount that processed it (shared). The `scan` method decodes it again and reruns the
-/// (pure) detector on it in the request's own time, so the pipeline never builds the big reply.
+/// with the intake's buffer, not copied), its detect line (shared with [`Latest`]) and the
+/// detector and mount that processed it (shared). The `scan` method decodes it again and reruns
+/// the (pure) detector on it in the request's own time, so the pipeline never builds the big
+/// reply.
 #[derive(Debug)]
 pub struct ScanRecord {
     /// The reassembled data-output instance.
     pub bytes: Bytes,
     /// Its detect line, as the `scans` topic sent it.
-    pub line: crate::json::DetectLine,
+    pub line: Arc<DetectLine>,
     /// The detector that processed it (a reload swaps in a new one for later scans).
     pub detector: Arc<dock_detect::Detector>,
     /// The scanner's mount at the time.
@@ -244,57 +201,39 @@ pub struct ScanRecord {
     pub at: Instant,
 }
 
-/// The latest detection of one station.
+/// A detect line and when its scan came in.
+#[derive(Clone, Debug)]
+pub struct LineRecord {
+    /// The line, shared with the scan record, the station records and the waiters.
+    pub line: Arc<DetectLine>,
+    /// When the scan's last datagram arrived.
+    pub at: Instant,
+}
+
+/// The latest detection of one station: the line that carried it.
 #[derive(Clone, Debug)]
 pub struct StationRecord {
-    /// The station object exactly as in a detect line.
-    pub object: Map<String, Value>,
-    /// Scanners whose scans went into it.
-    pub scanners: Vec<String>,
-    /// When it was detected.
-    pub at: Instant,
+    /// The line and its time.
+    pub record: LineRecord,
+    /// Index of the station's object in `line.stations`.
+    pub index: usize,
 }
 
-/// The latest markers one scanner saw.
-#[derive(Clone, Debug)]
-pub struct MarkersRecord {
-    /// Marker objects as in a detect line.
-    pub markers: Vec<Value>,
-    /// When the scan came in.
-    pub at: Instant,
+impl StationRecord {
+    /// The station object.
+    pub fn station(&self) -> Option<&StationJson> {
+        self.record.line.stations.get(self.index)
+    }
 }
 
-/// The latest results, replaced by each scan.
+/// The latest results, replaced by each scan: the daemon's one store of them. Every entry is an
+/// `Arc` of the typed detect line it came in, serialized only when a request asks.
 #[derive(Debug, Default)]
 pub struct Latest {
     /// By station name.
     pub stations: BTreeMap<String, StationRecord>,
-    /// By scanner index.
-    pub markers: Vec<Option<MarkersRecord>>,
-}
-
-/// One station in one detection, the numbers `verify` and `teach` average.
-#[derive(Clone, Debug)]
-pub struct StationSample {
-    /// Station name.
-    pub station: String,
-    /// Markers used.
-    pub markers: Vec<String>,
-    /// Station frame in base_link, this scan.
-    pub pose: crate::json::PoseJson,
-    /// Docking pose in base_link, this scan (unfiltered).
-    pub dock: crate::json::PoseJson,
-    /// The station filter held this pose back as a possible outlier (`StationJson::held`).
-    pub held: bool,
-}
-
-/// One processed scan, for waiters (`verify`, `teach`).
-#[derive(Clone, Debug)]
-pub struct Detection {
-    /// Scanner name.
-    pub scanner: String,
-    /// Stations found.
-    pub stations: Vec<StationSample>,
+    /// By scanner index: the scanner's latest line (for its markers).
+    pub scans: Vec<Option<LineRecord>>,
 }
 
 /// The notification topics. Each subscriber holds its own receiver, so the pipeline never waits
@@ -417,7 +356,7 @@ pub struct Shared {
     /// Notification topics.
     pub topics: Topics,
     /// Processed scans, for `verify` and `teach`.
-    pub detections: broadcast::Sender<Arc<Detection>>,
+    pub detections: broadcast::Sender<Arc<DetectLine>>,
     /// Requests to the pipeline worker.
     pub control: mpsc::Sender<Control>,
     /// Woken on every state change worth a `status` notification.

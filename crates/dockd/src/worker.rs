@@ -8,20 +8,18 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
+use dock_api::Pipeline;
+use dock_api::method::stations::{StationEntry, Stations};
+use dock_api::rpc;
 use dock_config::Config;
-use dock_detect::{Detector, Mount};
-use serde_json::Value;
 use tokio::sync::mpsc;
 use tokio::time::{Instant, MissedTickBehavior};
 use tokio_util::sync::CancellationToken;
 use tracing::{error, info, warn};
 
 use crate::intake::Job;
-use crate::pipeline::Pipeline;
-use crate::rpc;
 use crate::state::{
-    Control, Detection, MarkersRecord, Repeats, ScanRecord, ScannerCounters, Shared, StationRecord,
-    StationSample, lock,
+    Control, LineRecord, Repeats, ScanRecord, ScannerCounters, Shared, StationRecord, lock,
 };
 
 /// How often the worker proves it is alive when no scans come (for the watchdog).
@@ -36,9 +34,6 @@ pub async fn run(
     mut control: mpsc::Receiver<Control>,
     shutdown: CancellationToken,
 ) {
-    // The `scan` method reruns the detector on stored scans; it shares this copy, which is
-    // replaced whenever the pipeline's detector is (reload, rebuild).
-    let mut detector = Arc::new(pipeline.detector().clone());
     let mut pipeline = Some(pipeline);
     let mut config = config;
     let mut heartbeat = tokio::time::interval(HEARTBEAT);
@@ -64,9 +59,6 @@ pub async fn run(
                     };
                     match r {
                         Ok(()) => {
-                            if let Some(p) = &pipeline {
-                                detector = Arc::new(p.detector().clone());
-                            }
                             let names: Vec<&str> =
                                 new.stations.iter().map(|s| s.name.as_str()).collect();
                             lock(&shared.latest)
@@ -85,13 +77,9 @@ pub async fn run(
                 let Some(job) = job else { return };
                 let Some(p) = pipeline.take() else { return };
                 let s = shared.clone();
-                let used = config
-                    .scanners
-                    .get(job.scanner)
-                    .map(|c| (detector.clone(), c.mount.clone()));
                 match tokio::task::spawn_blocking(move || {
                     let mut p = p;
-                    let r = process(&s, &mut p, &job, used);
+                    let r = process(&s, &mut p, &job);
                     (p, r)
                 })
                 .await
@@ -109,10 +97,7 @@ pub async fn run(
                         // A panic in the detector is a bug; keep serving with fresh state.
                         error!(cause = %e, "pipeline panicked, state rebuilt");
                         match Pipeline::new(&config) {
-                            Ok(p) => {
-                                detector = Arc::new(p.detector().clone());
-                                pipeline = Some(p);
-                            }
+                            Ok(p) => pipeline = Some(p),
                             Err(e) => {
                                 error!(cause = %e, "cannot rebuild pipeline");
                                 return;
@@ -129,15 +114,10 @@ pub async fn run(
     }
 }
 
-/// Runs the pipeline on one scan and publishes the result; `used` is the detector and mount
-/// it runs with, recorded with the scan for the `scan` method. Errors carry the scanner index
-/// and a sentence for the log.
-fn process(
-    shared: &Shared,
-    pipeline: &mut Pipeline,
-    job: &Job,
-    used: Option<(Arc<Detector>, Mount)>,
-) -> Result<(), (usize, String)> {
+/// Runs the pipeline on one scan and publishes the result, recording it with the detector and
+/// mount that processed it for the `scan` method. Errors carry the scanner index and a sentence
+/// for the log.
+fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (usize, String)> {
     let me = &shared.scanners[job.scanner];
     let fail = |cause: String| {
         ScannerCounters::bump(&me.counters.pipeline_errors);
@@ -146,83 +126,73 @@ fn process(
     let instance =
         sick_proto::Instance::parse(&job.bytes).map_err(|e| fail(format!("instance: {e}")))?;
     let now = job.received.saturating_duration_since(shared.started);
-    let line = pipeline
-        .on_instance(job.scanner, &instance, now)
-        .map_err(|e| fail(e.to_string()))?;
+    let line = Arc::new(
+        pipeline
+            .on_instance(job.scanner, &instance, now)
+            .map_err(|e| fail(e.to_string()))?,
+    );
     // Scans go out first: they are the latency-critical notification. The line is serialized
     // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's
-    // queue shares these bytes. The `Value`s for `latest` are built only after, and only for
-    // the parts `latest` keeps (not the segments).
+    // queue shares these bytes.
     if shared.topics.scans.receiver_count() > 0 {
-        let _ = shared.topics.scans.send(rpc::notification("scan", &line));
+        let _ = shared.topics.scans.send(rpc::notification("scan", &*line));
     }
     me.record_latency(job.received.elapsed());
     let at = job.received;
-    // The `stations` topic's entries are built only when someone listens.
-    let notify_stations = shared.topics.stations.receiver_count() > 0;
-    let mut samples = Vec::with_capacity(line.stations.len());
-    let mut records = Vec::with_capacity(line.stations.len());
-    let mut entries = Vec::new();
-    for s in &line.stations {
-        let Value::Object(object) =
-            serde_json::to_value(s).map_err(|e| fail(format!("serialize: {e}")))?
-        else {
-            continue;
-        };
-        let record = StationRecord {
-            object,
-            scanners: s.scanners.clone(),
-            at,
-        };
-        if notify_stations {
-            entries.push(crate::cmd::stations::entry(&record, at));
-        }
-        records.push((s.station.clone(), record));
-        samples.push(StationSample {
-            station: s.station.clone(),
-            markers: s.markers.clone(),
-            pose: s.pose,
-            dock: s.dock,
-            held: s.held,
-        });
-    }
-    let markers =
-        match serde_json::to_value(&line.markers).map_err(|e| fail(format!("serialize: {e}")))? {
-            Value::Array(a) => a,
-            _ => Vec::new(),
-        };
+    let record = LineRecord {
+        line: line.clone(),
+        at,
+    };
     {
         let mut latest = lock(&shared.latest);
-        latest.markers[job.scanner] = Some(MarkersRecord { markers, at });
-        latest.stations.extend(records);
+        for (index, s) in line.stations.iter().enumerate() {
+            let station = StationRecord {
+                record: record.clone(),
+                index,
+            };
+            match latest.stations.get_mut(&s.station) {
+                Some(r) => *r = station,
+                None => {
+                    latest.stations.insert(s.station.clone(), station);
+                }
+            }
+        }
+        if let Some(slot) = latest.scans.get_mut(job.scanner) {
+            *slot = Some(record);
+        }
     }
     // After `latest`: once `scan` shows this scan, `stations` and `markers` show it too.
-    if let Some((detector, mount)) = used {
-        let record = Arc::new(ScanRecord {
+    if let Some(mount) = pipeline.mount(job.scanner) {
+        let scan = Arc::new(ScanRecord {
             bytes: job.bytes.clone(),
-            line,
-            detector,
-            mount,
-            at: job.received,
+            line: line.clone(),
+            detector: pipeline.detector().clone(),
+            mount: mount.clone(),
+            at,
         });
         // The previous record is dropped after the lock is released.
-        let previous = lock(&me.latest_scan).replace(record);
+        let previous = lock(&me.latest_scan).replace(scan);
         drop(previous);
     }
-    if !samples.is_empty() {
+    if !line.stations.is_empty() {
         ScannerCounters::bump(&me.counters.detections);
-        if notify_stations {
-            let _ = shared.topics.stations.send(rpc::notification(
-                "stations",
-                &serde_json::json!({ "stations": entries }),
-            ));
+        // The `stations` topic's entries are built only when someone listens.
+        if shared.topics.stations.receiver_count() > 0 {
+            let stations = Stations {
+                stations: line
+                    .stations
+                    .iter()
+                    .map(|s| StationEntry::new(s, 0))
+                    .collect(),
+            };
+            let _ = shared
+                .topics
+                .stations
+                .send(rpc::notification("stations", &stations));
         }
     }
     if shared.detections.receiver_count() > 0 {
-        let _ = shared.detections.send(Arc::new(Detection {
-            scanner: me.name.clone(),
-            stations: samples,
-        }));
+        let _ = shared.detections.send(line);
     }
     Ok(())
 }

@@ -7,7 +7,7 @@ mod loopback;
 
 use std::time::Duration;
 
-use dockd::pipeline::Pipeline;
+use dock_api::pipeline::Pipeline;
 use dockd::server::Bound;
 use sick_proto::Instance;
 use sick_proto::reassembly::{Limits, Outcome, Reassembler};

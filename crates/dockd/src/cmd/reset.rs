@@ -1,28 +1,11 @@
 //! `reset`: clears a station's filter window (the moving average starts afresh).
 
-use serde::{Deserialize, Serialize};
+use dock_api::method::reset::{Params, Reset};
+use dock_api::rpc::{RpcError, code};
 use tokio::sync::oneshot;
 
 use super::unknown_station;
-use crate::rpc::{RpcError, code};
 use crate::state::{Control, Shared, lock};
-
-/// `reset` names the station.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Params {
-    /// The station to reset.
-    pub station: String,
-}
-
-/// The `reset` result.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Reset {
-    /// The station that was reset.
-    pub station: String,
-    /// Always true (an unknown station is an error).
-    pub reset: bool,
-}
 
 /// Asks the pipeline worker to clear the station's filter and forgets its latest detection.
 pub async fn execute(p: Params, shared: &Shared) -> Result<Reset, RpcError> {

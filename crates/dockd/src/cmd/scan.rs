@@ -7,22 +7,14 @@
 //! detector on it, on the blocking pool and one request at a time, so the reply (about 200 KB
 //! for a 2751-beam scan) costs the pipeline nothing.
 
-use serde::Deserialize;
+use dock_api::method::millis;
+use dock_api::method::scan::Params;
+use dock_api::rpc::{RpcError, code};
+use dock_api::{DetectLine, ScanPicture};
 use tokio::sync::Semaphore;
 use tokio::time::Instant;
 
-use super::millis;
-use crate::json::ScanPicture;
-use crate::pipeline::to_scan;
-use crate::rpc::{RpcError, code};
 use crate::state::{ScanRecord, Shared, lock};
-
-/// Largest `scan` reply in bytes, and the line length `dockctl` accepts. The reply is bounded
-/// by the protocol: a measurement block holds at most 16 382 beams (65 535 bytes: a 4-byte count,
-/// then 4 bytes a beam), so at most that many points (~85 bytes each) and half as many straight segments
-/// (~110 bytes each), plus at most `dock_detect::code::MAX_CANDIDATE_FACES` coded faces: 2.5 MB
-/// at most. The test `the_largest_possible_reply_fits_the_cap` checks it.
-pub const MAX_REPLY_BYTES: usize = 4 << 20;
 
 /// Replies built at once, daemon-wide. Building one takes a core for about a millisecond; on a
 /// two-core vehicle computer one at a time leaves the other core to the pipeline however many
@@ -30,15 +22,6 @@ pub const MAX_REPLY_BYTES: usize = 4 << 20;
 pub const CONCURRENT_REPLIES: usize = 1;
 
 static BUILDING: Semaphore = Semaphore::const_new(CONCURRENT_REPLIES);
-
-/// `scan` parameters.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Params {
-    /// The scanner; may be left out when only one is configured.
-    #[serde(default)]
-    pub scanner: Option<String>,
-}
 
 /// The latest scan of the scanner, as a [`ScanPicture`] with `age_ms`.
 pub async fn execute(p: Params, shared: &Shared) -> Result<ScanPicture, RpcError> {
@@ -111,19 +94,14 @@ fn scanner_index(p: &Params, shared: &Shared) -> Result<usize, RpcError> {
 
 /// Decodes the recorded scan and reruns the detector that processed it.
 pub fn picture(record: &ScanRecord) -> Result<ScanPicture, RpcError> {
-    let scanner = &record.line.scanner;
-    // The pipeline accepted these very bytes, so neither step can fail short of a bug.
-    let bug = |what: String| RpcError::new(code::INTERNAL_ERROR, format!("internal error: {what}"));
-    let instance = sick_proto::Instance::parse(&record.bytes)
-        .map_err(|e| bug(format!("stored scan of {scanner:?} no longer parses: {e}")))?;
-    let scan = to_scan(scanner, &instance).map_err(|e| bug(e.to_string()))?;
-    let features = record.detector.scan_features(&record.mount, &scan);
-    Ok(ScanPicture::new(
+    ScanPicture::rebuild(
+        &record.bytes,
+        DetectLine::clone(&record.line),
         &record.detector,
-        record.line.clone(),
-        &features,
-        scan.beams.len(),
-    ))
+        &record.mount,
+    )
+    // The pipeline accepted these very bytes, so this cannot fail short of a bug.
+    .map_err(|e| RpcError::new(code::INTERNAL_ERROR, format!("internal error: {e}")))
 }
 
 #[cfg(test)]
@@ -133,18 +111,15 @@ mod tests {
     use std::time::Duration;
 
     use bytes::Bytes;
-    use serde_json::{Value, json};
+    use serde_json::json;
     use sick_proto::encode::OwnedInstance;
     use sick_proto::wire::data_header::DataHeader;
     use sick_proto::{BeamRecord, BeamStatus, DerivedValues};
 
     use super::*;
-    use crate::cmd::Command;
-    use crate::json::{
-        CodedFaceJson, CountsJson, DetectLine, FaceRefJson, PointJson, StraightSegmentJson,
-    };
-    use crate::pipeline::Pipeline;
     use crate::state::ScannerState;
+    use dock_api::Pipeline;
+    use dock_api::method::Method;
 
     const CONFIG: &str = r#"
 [api]
@@ -201,7 +176,7 @@ faces = [
             caps: crate::state::Caps::of(&config.api),
             latest: std::sync::Mutex::new(crate::state::Latest {
                 stations: Default::default(),
-                markers: vec![None; scanners.len()],
+                scans: vec![None; scanners.len()],
             }),
             scanners,
             stations: std::sync::RwLock::new(vec!["AS1".into()]),
@@ -270,8 +245,8 @@ faces = [
             .unwrap();
         ScanRecord {
             bytes: Bytes::from(bytes),
-            line,
-            detector: Arc::new(p.detector().clone()),
+            line: Arc::new(line),
+            detector: p.detector().clone(),
             mount: config.scanners[scanner].mount.clone(),
             at: Instant::now(),
         }
@@ -288,11 +263,11 @@ faces = [
             json!({"scanner": "front", "beams": true}),
             json!(["front"]),
         ] {
-            let e = Command::parse("scan", Some(params.clone())).unwrap_err();
+            let e = Method::parse("scan", Some(params.clone())).unwrap_err();
             assert_eq!(e.code, code::INVALID_PARAMS, "{params}: {e}");
             assert!(e.message.contains("`scan`"), "{e}");
         }
-        assert!(Command::parse("scan", None).is_ok());
+        assert!(Method::parse("scan", None).is_ok());
     }
 
     #[tokio::test]
@@ -348,7 +323,7 @@ faces = [
         let cfg = config();
         let s = shared(&cfg);
         let rec = record(&cfg, 1, wall_instance(400));
-        let line = rec.line.clone();
+        let line = DetectLine::clone(&rec.line);
         *lock(&s.scanners[1].latest_scan) = Some(Arc::new(rec));
         let r = execute(
             Params {
@@ -378,68 +353,5 @@ faces = [
         assert_eq!(v["detect"]["scanner"], "rear");
         let back: ScanPicture = serde_json::from_value(v).unwrap();
         assert_eq!(back, r);
-    }
-
-    #[test]
-    fn the_largest_possible_reply_fits_the_cap() {
-        // Every field at its widest: 16 382 points, half as many segments, the most faces.
-        const BEAMS: usize = 16_382;
-        let wide = -1_234.567_891;
-        let face = CodedFaceJson {
-            code: 7,
-            bits: "111".into(),
-            from: [wide, wide],
-            to: [wide, wide],
-            subfaces: vec![[wide, wide]; 4],
-            points: BEAMS,
-            length: wide,
-            model_length: wide,
-            margin: wide,
-            assignment: Some(FaceRefJson {
-                station: "a-long-station-name".into(),
-                marker: "a-long-marker-name".into(),
-                face: 1,
-            }),
-        };
-        let line: DetectLine = serde_json::from_value(json!({
-            "scanner": "front", "scan_number": u32::MAX, "sequence": u32::MAX,
-            "timestamp": "2026-12-13T10:00:01.260Z", "segments": [], "markers": [],
-            "stations": []
-        }))
-        .unwrap();
-        let pic = ScanPicture {
-            detect: line,
-            age_ms: Some(u64::MAX),
-            scanner_origin: [wide, wide],
-            beams: BEAMS,
-            bits: 3,
-            counts: CountsJson::default(),
-            threshold: None,
-            points: vec![
-                PointJson {
-                    beam: BEAMS as u32,
-                    x: wide,
-                    y: wide,
-                    reflectivity: 255,
-                    reflector: false,
-                };
-                BEAMS
-            ],
-            straight_segments: vec![
-                StraightSegmentJson {
-                    from: [wide, wide],
-                    to: [wide, wide],
-                    length: wide,
-                    rms: wide,
-                    points: BEAMS,
-                };
-                BEAMS / 2
-            ],
-            coded_faces: vec![face; dock_detect::code::MAX_CANDIDATE_FACES],
-            models: Vec::new(),
-        };
-        let v: Value = serde_json::to_value(&pic).unwrap();
-        let bytes = crate::rpc::response(&json!(u64::MAX), &v).len();
-        assert!(bytes < MAX_REPLY_BYTES, "{bytes} bytes");
     }
 }

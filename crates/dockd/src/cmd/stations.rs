@@ -1,28 +1,12 @@
 //! `stations`: the latest station objects (as in a detect line) with `age_ms` and `scanners`.
 
-use serde::{Deserialize, Serialize};
-use serde_json::{Map, Value};
+use dock_api::method::millis;
+use dock_api::method::stations::{Params, StationEntry, Stations};
+use dock_api::rpc::RpcError;
 use tokio::time::Instant;
 
-use super::{millis, unknown_station};
-use crate::rpc::RpcError;
-use crate::state::{Shared, StationRecord, lock};
-
-/// `stations` optionally narrows to one station.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Params {
-    /// Only this station.
-    #[serde(default)]
-    pub station: Option<String>,
-}
-
-/// The `stations` result.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Stations {
-    /// One entry per station detected at least once since start (or reload), by name.
-    pub stations: Vec<Map<String, Value>>,
-}
+use super::unknown_station;
+use crate::state::{Shared, lock};
 
 /// The latest stations.
 pub fn execute(p: Params, shared: &Shared) -> Result<Stations, RpcError> {
@@ -36,23 +20,9 @@ pub fn execute(p: Params, shared: &Shared) -> Result<Stations, RpcError> {
     let stations = latest
         .stations
         .values()
-        .filter(|r| {
-            p.station
-                .as_deref()
-                .is_none_or(|n| r.object.get("station") == Some(&Value::from(n)))
-        })
-        .map(|r| entry(r, now))
+        .filter_map(|r| Some((r.station()?, r.record.at)))
+        .filter(|(s, _)| p.station.as_deref().is_none_or(|n| s.station == n))
+        .map(|(s, at)| StationEntry::new(s, millis(now.saturating_duration_since(at))))
         .collect();
     Ok(Stations { stations })
-}
-
-/// A station object with its age and scanners added.
-pub fn entry(r: &StationRecord, now: Instant) -> Map<String, Value> {
-    let mut o = r.object.clone();
-    o.insert(
-        "age_ms".into(),
-        millis(now.saturating_duration_since(r.at)).into(),
-    );
-    o.insert("scanners".into(), r.scanners.clone().into());
-    o
 }

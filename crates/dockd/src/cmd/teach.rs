@@ -1,80 +1,14 @@
 //! `teach`: measure the station over N scans and return the `dock` entry that makes the
-//! vehicle's current pose the docking pose, as numbers and as a TOML line to paste.
-//!
-//! The station pose P (station frame in base_link) is measured each scan; base_link in station
-//! coordinates is P⁻¹, which is exactly what `dock` holds. The samples of P⁻¹ are averaged
-//! (circular mean for the yaw).
+//! vehicle's current pose the docking pose (computed by
+//! `dock_api::method::teach::Teach::from_samples`).
 
-use std::collections::BTreeSet;
-
-use serde::{Deserialize, Serialize};
+use dock_api::method::teach::{Params, Teach};
+use dock_api::rpc::RpcError;
 use tokio::time::Instant;
 
+use super::unknown_station;
 use super::verify::{check, collect};
-use super::{millis, unknown_station};
-use crate::json::{LENGTH_QUANTUM_M, round_to};
-use crate::rpc::RpcError;
 use crate::state::Shared;
-use crate::stats::{circular_mean_std, mean_std};
-
-/// Degrees are written to this (a microradian is 0.00006 degrees).
-const DEGREE_QUANTUM: f64 = 1e-4;
-
-/// Default number of detections to average: more than `verify`, since the result is kept.
-pub const DEFAULT_SCANS: u32 = 30;
-/// Default time to wait for them, in milliseconds.
-pub const DEFAULT_TIMEOUT_MS: u64 = 5000;
-
-/// `teach` parameters.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Params {
-    /// The station.
-    pub station: String,
-    /// How many fresh detections to average (1 ..= `api.max_verify_scans`, default 30).
-    #[serde(default = "default_scans")]
-    pub scans: u32,
-    /// How long to wait for them, in ms (1 ..= `api.max_verify_timeout`, default 5000).
-    #[serde(default = "default_timeout")]
-    pub timeout_ms: u64,
-}
-
-fn default_scans() -> u32 {
-    DEFAULT_SCANS
-}
-fn default_timeout() -> u64 {
-    DEFAULT_TIMEOUT_MS
-}
-
-/// A pose as the configuration writes it (degrees).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct DockEntry {
-    /// Metres, station frame.
-    pub x: f64,
-    /// Metres, station frame.
-    pub y: f64,
-    /// Degrees, counter-clockwise.
-    pub yaw_deg: f64,
-}
-
-/// The `teach` result.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Teach {
-    /// The station.
-    pub station: String,
-    /// Detections averaged.
-    pub count: u32,
-    /// The measured `dock` entry.
-    pub dock: DockEntry,
-    /// Sample standard deviation of each field.
-    pub std: DockEntry,
-    /// The line to paste into the station's `[[station]]` table.
-    pub toml: String,
-    /// Markers seen in any of the detections.
-    pub markers: Vec<String>,
-    /// How long the measurement took.
-    pub elapsed_ms: u64,
-}
 
 /// Runs the measurement.
 pub async fn execute(p: Params, shared: &Shared) -> Result<Teach, RpcError> {
@@ -84,70 +18,5 @@ pub async fn execute(p: Params, shared: &Shared) -> Result<Teach, RpcError> {
     }
     let started = Instant::now();
     let samples = collect(shared, &p.station, p.scans, timeout).await?;
-    let inv: Vec<(f64, f64, f64)> = samples
-        .iter()
-        .map(|(_, s)| {
-            let p = dock_detect::geometry::pose(s.pose.x, s.pose.y, s.pose.yaw).inverse();
-            (p.translation.x, p.translation.y, p.rotation.angle())
-        })
-        .collect();
-    let (x, sx) = mean_std(&inv.iter().map(|v| v.0).collect::<Vec<_>>());
-    let (y, sy) = mean_std(&inv.iter().map(|v| v.1).collect::<Vec<_>>());
-    let (yaw, syaw) = circular_mean_std(&inv.iter().map(|v| v.2).collect::<Vec<_>>());
-    let dock = DockEntry {
-        x: round_to(x, LENGTH_QUANTUM_M),
-        y: round_to(y, LENGTH_QUANTUM_M),
-        yaw_deg: round_to(yaw.to_degrees(), DEGREE_QUANTUM),
-    };
-    let markers: BTreeSet<&str> = samples
-        .iter()
-        .flat_map(|(_, s)| s.markers.iter().map(String::as_str))
-        .collect();
-    Ok(Teach {
-        toml: toml_line(&dock),
-        station: p.station,
-        count: p.scans,
-        dock,
-        std: DockEntry {
-            x: round_to(sx, LENGTH_QUANTUM_M),
-            y: round_to(sy, LENGTH_QUANTUM_M),
-            yaw_deg: round_to(syaw.to_degrees(), DEGREE_QUANTUM),
-        },
-        markers: markers.into_iter().map(String::from).collect(),
-        elapsed_ms: millis(started.elapsed()),
-    })
-}
-
-/// `dock = { x = …, y = …, yaw_deg = … }` with millimetre / centidegree precision (well below
-/// the measurement's spread).
-pub fn toml_line(d: &DockEntry) -> String {
-    // Avoid printing "-0.000".
-    let z = |v: f64, p: i32| {
-        let s = 10f64.powi(p);
-        let r = (v * s).round() / s;
-        if r == 0.0 { 0.0 } else { r }
-    };
-    format!(
-        "dock = {{ x = {:.3}, y = {:.3}, yaw_deg = {:.2} }}",
-        z(d.x, 3),
-        z(d.y, 3),
-        z(d.yaw_deg, 2)
-    )
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn toml_line_is_pasteable() {
-        let line = toml_line(&DockEntry {
-            x: -0.0001,
-            y: -0.55049,
-            yaw_deg: 90.004,
-        });
-        assert_eq!(line, "dock = { x = 0.000, y = -0.550, yaw_deg = 90.00 }");
-        let parsed: toml::Table = toml::from_str(&line).unwrap();
-        assert_eq!(parsed["dock"]["yaw_deg"].as_float(), Some(90.0));
-    }
+    Ok(Teach::from_samples(p.station, &samples, started.elapsed()))
 }

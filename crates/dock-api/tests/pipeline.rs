@@ -13,11 +13,11 @@ use std::net::IpAddr;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use dock_api::json::DetectLine;
+use dock_api::pipeline::{Pipeline, PipelineError};
 use dock_config::Config;
 use dock_detect::geometry::pose;
 use dock_detect::{Pose, StationModel};
-use dockd::json::DetectLine;
-use dockd::pipeline::{Pipeline, PipelineError};
 use sick_proto::{BeamRecord, BeamStatus, Instance};
 
 const Q: f64 = synth::RANGE_QUANTUM_M / 2.0;
@@ -52,10 +52,10 @@ fn run(
 }
 
 fn wrap(a: f64) -> f64 {
-    dockd::json::wrap_angle(a)
+    dock_api::json::wrap_angle(a)
 }
 
-fn assert_pose(got: &dockd::json::PoseJson, want: &Pose, what: &str) {
+fn assert_pose(got: &dock_api::json::PoseJson, want: &Pose, what: &str) {
     let (dx, dy) = (got.x - want.translation.x, got.y - want.translation.y);
     let dyaw = wrap(got.yaw - want.rotation.angle());
     assert!(
@@ -125,8 +125,7 @@ fn a_scan_of_the_example_station_gives_its_pose_dock_and_correction() {
     let json = serde_json::to_string(&line).unwrap();
     assert!(!json.contains('\n'));
     assert_eq!(p.counters(0).unwrap().with_station, 1);
-    assert_eq!(p.latest_stations().count(), 1);
-    assert_eq!(p.latest_markers().next().unwrap().markers.len(), 2);
+    assert_eq!(line.markers.len(), 2);
 }
 
 #[test]
@@ -169,7 +168,6 @@ fn the_filter_averages_the_window_and_reset_clears_it() {
 
     assert!(p.reset("AS1"));
     assert!(!p.reset("AS9"));
-    assert_eq!(p.latest_stations().count(), 0);
     let s = run(&mut p, &cfg, 0, &far, 99, 3000).stations.remove(0);
     assert_eq!(
         s.dock, s.dock_filtered,
@@ -470,7 +468,6 @@ fn reload_keeps_unchanged_stations_and_restarts_changed_ones() {
 
     // The same configuration: the filter window carries over.
     p.reload(&cfg).unwrap();
-    assert_eq!(p.latest_stations().count(), 1);
     let s = run(&mut p, &cfg, 0, &far, 2, 30).stations.remove(0);
     assert_ne!(
         s.dock, s.dock_filtered,
@@ -481,7 +478,6 @@ fn reload_keeps_unchanged_stations_and_restarts_changed_ones() {
     let mut taught = cfg.clone();
     taught.stations[0].dock = pose(0.0, -0.60, FRAC_PI_2);
     p.reload(&taught).unwrap();
-    assert_eq!(p.latest_stations().count(), 0);
     let s = run(&mut p, &taught, 0, &far, 3, 60).stations.remove(0);
     assert_eq!(
         s.dock, s.dock_filtered,

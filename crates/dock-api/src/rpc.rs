@@ -1,4 +1,5 @@
-//! JSON-RPC 2.0 framing: one JSON object per line, the request envelope, responses, errors.
+//! JSON-RPC 2.0 envelope: one JSON object per line, the request envelope, responses, errors.
+//! (The line framing on the socket is the daemon's.)
 //!
 //! The wire format is documented with examples in `docs/api.md`. Requests are parsed in two
 //! steps: the line must be JSON (else -32700), then a request object (else -32600); the method's
@@ -7,7 +8,6 @@
 use bytes::{BufMut, Bytes, BytesMut};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use tokio_util::codec::{Decoder, LinesCodec, LinesCodecError};
 
 /// JSON-RPC error codes the daemon answers with.
 pub mod code {
@@ -97,6 +97,9 @@ fn some_value<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Value>, D
     Value::deserialize(d).map(Some)
 }
 
+/// A well-formed request, quoted by the error for a line that is not an object.
+const EXAMPLE_REQUEST: &str = r#"{"jsonrpc":"2.0","method":"status","id":1}"#;
+
 /// Parses one request line. On failure returns the error and the id to answer with (null when
 /// the id itself could not be read).
 pub fn parse_request(line: &str) -> Result<Request, (RpcError, Id)> {
@@ -127,8 +130,7 @@ pub fn parse_request(line: &str) -> Result<Request, (RpcError, Id)> {
             return Err((
                 RpcError::new(
                     code::INVALID_REQUEST,
-                    "a request must be a JSON object like \
-                     {\"jsonrpc\":\"2.0\",\"method\":\"status\",\"id\":1}",
+                    format!("a request must be a JSON object like {EXAMPLE_REQUEST}"),
                 ),
                 Value::Null,
             ));
@@ -227,58 +229,6 @@ fn line(value: &impl Serialize) -> Bytes {
     buf.freeze()
 }
 
-/// One unit read off a client connection.
-#[derive(Debug, PartialEq)]
-pub enum Frame {
-    /// A complete line (without its `\n` or `\r\n`).
-    Line(String),
-    /// A line longer than the cap; it is skipped up to its newline.
-    TooLong,
-    /// A line that is not UTF-8; it is skipped.
-    NotUtf8,
-}
-
-/// Newline-delimited framing with a cap on the line length. Unlike a bare `LinesCodec` an
-/// over-long or non-UTF-8 line is a frame, not a stream error, so one bad line costs one error
-/// response and nothing else.
-#[derive(Debug)]
-pub struct LineCodec {
-    inner: LinesCodec,
-}
-
-impl LineCodec {
-    /// Lines of at most `max_length` bytes.
-    pub fn new(max_length: usize) -> Self {
-        LineCodec {
-            inner: LinesCodec::new_with_max_length(max_length),
-        }
-    }
-}
-
-impl Decoder for LineCodec {
-    type Item = Frame;
-    type Error = std::io::Error;
-
-    fn decode(&mut self, buf: &mut BytesMut) -> Result<Option<Frame>, std::io::Error> {
-        lift(self.inner.decode(buf))
-    }
-
-    fn decode_eof(&mut self, buf: &mut BytesMut) -> Result<Option<Frame>, std::io::Error> {
-        lift(self.inner.decode_eof(buf))
-    }
-}
-
-fn lift(r: Result<Option<String>, LinesCodecError>) -> Result<Option<Frame>, std::io::Error> {
-    match r {
-        Ok(line) => Ok(line.map(Frame::Line)),
-        Err(LinesCodecError::MaxLineLengthExceeded) => Ok(Some(Frame::TooLong)),
-        Err(LinesCodecError::Io(e)) if e.kind() == std::io::ErrorKind::InvalidData => {
-            Ok(Some(Frame::NotUtf8))
-        }
-        Err(LinesCodecError::Io(e)) => Err(e),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -321,29 +271,6 @@ mod tests {
         assert_eq!(n.id, None);
         let r = parse_request(r#"{"jsonrpc":"2.0","method":"status","id":null}"#).unwrap();
         assert_eq!(r.id, Some(Value::Null));
-    }
-
-    #[test]
-    fn over_long_line_is_one_frame_then_reading_goes_on() {
-        let mut codec = LineCodec::new(8);
-        let mut buf = BytesMut::from(&b"0123456789abcdef\nok\n"[..]);
-        assert_eq!(codec.decode(&mut buf).unwrap(), Some(Frame::TooLong));
-        let mut frames = Vec::new();
-        while let Some(f) = codec.decode(&mut buf).unwrap() {
-            frames.push(f);
-        }
-        assert_eq!(frames, vec![Frame::Line("ok".into())]);
-    }
-
-    #[test]
-    fn invalid_utf8_is_one_frame() {
-        let mut codec = LineCodec::new(64);
-        let mut buf = BytesMut::from(&b"\xff\xfe\n{}\n"[..]);
-        assert_eq!(codec.decode(&mut buf).unwrap(), Some(Frame::NotUtf8));
-        assert_eq!(
-            codec.decode(&mut buf).unwrap(),
-            Some(Frame::Line("{}".into()))
-        );
     }
 
     #[test]

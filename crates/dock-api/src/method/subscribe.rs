@@ -1,5 +1,5 @@
 //! `subscribe` / `unsubscribe`: topics `scans`, `stations`, `status`. The connection keeps the
-//! subscriptions; these types only parse and answer.
+//! subscriptions; these types only parse and answer. Also the `lost` notification.
 
 use serde::{Deserialize, Serialize};
 
@@ -47,8 +47,19 @@ pub struct UnsubscribeParams {
 }
 
 /// The result of both: the topics subscribed now.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Subscribed {
     /// Topics this connection now receives.
     pub subscribed: Vec<Topic>,
+}
+
+/// The `lost` notification: a slow subscriber's queue overflowed and lost its oldest entries.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Lost {
+    /// The topic (`scans`, `stations`, `status`).
+    pub topic: String,
+    /// Notifications lost this time.
+    pub lost: u64,
+    /// Notifications this connection lost in all.
+    pub lost_total: u64,
 }

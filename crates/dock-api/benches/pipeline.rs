@@ -1,19 +1,18 @@
 //! The daemon's per-scan work off the socket: `Pipeline::on_instance` on a 2751-beam
 //! microScan3 instance of the example station (decode + features + fit + filter + detect-line
 //! DTO), and serializing that line; and what one `scan` request costs (re-decode, rerun the
-//! detector, build and serialize the picture). `cargo bench -p dockd --bench pipeline`.
+//! detector, build and serialize the picture). `cargo bench -p dock-api --bench pipeline`.
 
 #[path = "../tests/synth/mod.rs"]
 mod synth;
 
 use std::hint::black_box;
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use dock_api::{Pipeline, ScanPicture};
 use dock_detect::geometry::pose;
-use dockd::pipeline::Pipeline;
 use sick_proto::Instance;
 
 fn bench(c: &mut Criterion) {
@@ -49,14 +48,10 @@ fn bench(c: &mut Criterion) {
     g.bench_function("serialize_detect_line", |b| {
         b.iter(|| serde_json::to_string(black_box(&line)).expect("serializes"))
     });
-    let record = dockd::state::ScanRecord {
-        bytes: bytes::Bytes::from(bytes.clone()),
-        line: line.clone(),
-        detector: Arc::new(p.detector().clone()),
-        mount: cfg.scanners[0].mount.clone(),
-        at: tokio::time::Instant::now(),
-    };
-    let reply = dockd::cmd::scan::picture(&record).expect("the picture builds");
+    let detector = p.detector().clone();
+    let mount = &cfg.scanners[0].mount;
+    let reply =
+        ScanPicture::rebuild(&bytes, line.clone(), &detector, mount).expect("the picture builds");
     eprintln!(
         "scan reply: {} bytes, {} points",
         serde_json::to_string(&reply).expect("serializes").len(),
@@ -64,7 +59,8 @@ fn bench(c: &mut Criterion) {
     );
     g.bench_function("scan_reply_build_and_serialize", |b| {
         b.iter(|| {
-            let pic = dockd::cmd::scan::picture(black_box(&record)).expect("builds");
+            let pic = ScanPicture::rebuild(black_box(&bytes), line.clone(), &detector, mount)
+                .expect("builds");
             serde_json::to_string(&pic).expect("serializes")
         })
     });

@@ -15,6 +15,7 @@
 //! the front's, so its filter does not count the same faces twice.
 
 use std::net::IpAddr;
+use std::sync::Arc;
 use std::time::Duration;
 
 use dock_config::{Config, ScannerConfig};
@@ -24,9 +25,7 @@ use dock_detect::{
 use sick_proto::Instance;
 use sick_proto::angle::{UNITS_PER_DEGREE, sick_to_rad};
 
-use crate::json::{
-    self, CorrectionJson, DetectLine, MarkerJson, PoseJson, SegmentJson, StationJson,
-};
+use crate::json::{self, CorrectionJson, DetectLine, FaceJson, MarkerJson, PoseJson, StationJson};
 
 /// Why a pipeline could not be built or a scan not be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -117,41 +116,23 @@ impl PipelineCounters {
     }
 }
 
-/// The latest fit of one station.
-#[derive(Clone, Debug, PartialEq)]
-pub struct LatestStation {
-    /// The station object as in a detect line.
-    pub json: StationJson,
-    /// `now` of the scan that produced it.
-    pub at: Duration,
-}
-
-/// The markers of a scanner's latest scan.
-#[derive(Clone, Debug, PartialEq)]
-pub struct LatestMarkers {
-    /// Scanner name.
-    pub scanner: String,
-    /// The markers as in a detect line (possibly empty: the latest scan saw none).
-    pub markers: Vec<MarkerJson>,
-    /// `now` of that scan.
-    pub at: Duration,
-}
-
 #[derive(Debug)]
 struct Slot {
     config: ScannerConfig,
     latest: Option<(ScanFeatures, Duration)>,
-    markers: Option<LatestMarkers>,
     counters: PipelineCounters,
 }
 
 /// The detector, one moving average per station, and the latest features of every scanner.
+///
+/// It keeps no results: each call returns its [`DetectLine`], and whoever serves results (the
+/// daemon's worker) keeps the latest of them.
 #[derive(Debug)]
 pub struct Pipeline {
-    detector: Detector,
+    /// Shared, not copied, with whoever reruns it on a stored scan (the `scan` method).
+    detector: Arc<Detector>,
     scanners: Vec<Slot>,
     filters: Vec<DockFilter>,
-    stations: Vec<Option<LatestStation>>,
     fusion_window: Duration,
 }
 
@@ -169,19 +150,17 @@ impl Pipeline {
             .map(|s| DockFilter::new(s.filter_window))
             .collect();
         Ok(Pipeline {
-            detector,
+            detector: Arc::new(detector),
             scanners: config
                 .scanners
                 .iter()
                 .map(|c| Slot {
                     config: c.clone(),
                     latest: None,
-                    markers: None,
                     counters: PipelineCounters::default(),
                 })
                 .collect(),
             filters,
-            stations: vec![None; config.stations.len()],
             fusion_window: config.daemon.fusion_window,
         })
     }
@@ -204,13 +183,11 @@ impl Pipeline {
         for (i, model) in next.detector.stations().iter().enumerate() {
             if let Some(j) = old_stations.iter().position(|o| o == model) {
                 next.filters[i] = self.filters[j].clone();
-                next.stations[i] = self.stations[j].clone();
             }
         }
         for slot in &mut next.scanners {
             if let Some(old) = self.scanners.iter().find(|o| o.config == slot.config) {
                 slot.latest = old.latest.clone();
-                slot.markers = old.markers.clone();
                 slot.counters = old.counters;
             }
         }
@@ -218,9 +195,15 @@ impl Pipeline {
         Ok(())
     }
 
-    /// The detector (station models and tuning).
-    pub fn detector(&self) -> &Detector {
+    /// The detector (station models and tuning), shared: a reload replaces it, so a holder
+    /// keeps the one that processed its scan.
+    pub fn detector(&self) -> &Arc<Detector> {
         &self.detector
+    }
+
+    /// The mount of scanner `index`, as its scans are processed.
+    pub fn mount(&self, index: usize) -> Option<&dock_detect::Mount> {
+        self.scanners.get(index).map(|s| &s.config.mount)
     }
 
     /// Configured scanner names, by index.
@@ -241,24 +224,13 @@ impl Pipeline {
         scanner_for(self.scanners.iter().map(|s| &s.config), dst_port, src)
     }
 
-    /// Clears station `name`'s moving average and latest fit; false if there is no such station.
+    /// Clears station `name`'s moving average; false if there is no such station.
     pub fn reset(&mut self, name: &str) -> bool {
         let Some(i) = self.detector.stations().iter().position(|s| s.name == name) else {
             return false;
         };
         self.filters[i].reset();
-        self.stations[i] = None;
         true
-    }
-
-    /// The latest fit of every station that has been seen (since start or its reset).
-    pub fn latest_stations(&self) -> impl Iterator<Item = &LatestStation> {
-        self.stations.iter().flatten()
-    }
-
-    /// The markers of every scanner's latest usable scan.
-    pub fn latest_markers(&self) -> impl Iterator<Item = &LatestMarkers> {
-        self.scanners.iter().filter_map(|s| s.markers.as_ref())
     }
 
     /// Runs one reassembled instance of scanner `scanner` received at `now` through the
@@ -315,7 +287,7 @@ impl Pipeline {
         let segments = own
             .faces
             .iter()
-            .map(|f| SegmentJson {
+            .map(|f| FaceJson {
                 code: f.code,
                 from: json::point(f.from.x, f.from.y),
                 to: json::point(f.to.x, f.to.y),
@@ -352,10 +324,6 @@ impl Pipeline {
                 .collect();
             let mut line = station_json(model, fit, &filtered, scanners);
             line.held = held;
-            self.stations[fit.station] = Some(LatestStation {
-                json: line.clone(),
-                at: now,
-            });
             station_lines.push(line);
         }
 
@@ -364,11 +332,6 @@ impl Pipeline {
         if !station_lines.is_empty() {
             slot.counters.with_station += 1;
         }
-        slot.markers = Some(LatestMarkers {
-            scanner: slot.config.name.clone(),
-            markers: markers.clone(),
-            at: now,
-        });
         Ok(DetectLine {
             scanner: slot.config.name.clone(),
             scan_number: header.scan_number,

@@ -1,0 +1,27 @@
+//! dockd's pure core above the detector, shared by the daemon, `dockctl` and the studies.
+//!
+//! - [`pipeline`]: a reassembled data-output instance → the detector → a [`json::DetectLine`]
+//!   (with [`pipeline::to_scan`], the beams as the detector sees them). `now` is an argument.
+//! - [`json`]: the detect line's DTOs and the rounding of every number written.
+//! - [`picture`]: [`picture::ScanPicture`], the `scan` method's reply and `dockctl plot`'s input.
+//! - [`method`]: every API method's parameters and typed result; [`method::Method`] parses a
+//!   request, [`method::Reply`] is what is written back.
+//! - [`rpc`]: the JSON-RPC 2.0 envelope (requests, responses, notifications, error codes).
+//! - [`stats`]: the means and spreads of `verify` and `teach`.
+//!
+//! Like quinn-proto beside quinn, this crate has no networking code, no runtime and no clock: it
+//! depends on neither tokio nor the daemon, so `dockctl` and `dock-study` run the daemon's very
+//! pipeline and read its very types without linking either.
+
+#![forbid(unsafe_code)]
+
+pub mod json;
+pub mod method;
+pub mod picture;
+pub mod pipeline;
+pub mod rpc;
+pub mod stats;
+
+pub use json::DetectLine;
+pub use picture::ScanPicture;
+pub use pipeline::{Pipeline, PipelineError, to_scan};

@@ -1,0 +1,146 @@
+//! The API's methods as types: each method's parameters (checked with `deny_unknown_fields`)
+//! and its typed result, one module per method. [`Method::parse`] turns a request's method name
+//! and params into a [`Method`]; the daemon executes it and answers with a [`Reply`], which is
+//! serialized once, when the response line is written. `dockctl` deserializes the same result
+//! types. The wire format with examples is in `docs/api.md`.
+
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use serde_json::Value;
+
+use crate::picture::ScanPicture;
+use crate::rpc::{RpcError, code};
+
+pub mod markers;
+pub mod reset;
+pub mod scan;
+pub mod stations;
+pub mod status;
+pub mod subscribe;
+pub mod teach;
+pub mod verify;
+
+/// The method names, for the "unknown method" message.
+pub const METHODS: &[&str] = &[
+    "status",
+    "stations",
+    "markers",
+    "scan",
+    "verify",
+    "reset",
+    "teach",
+    "subscribe",
+    "unsubscribe",
+];
+
+/// A parsed request: the method and its checked parameters.
+#[derive(Debug)]
+pub enum Method {
+    /// `status`.
+    Status(status::Params),
+    /// `stations`.
+    Stations(stations::Params),
+    /// `markers`.
+    Markers(markers::Params),
+    /// `scan`.
+    Scan(scan::Params),
+    /// `verify`.
+    Verify(verify::Params),
+    /// `reset`.
+    Reset(reset::Params),
+    /// `teach`.
+    Teach(teach::Params),
+    /// `subscribe`.
+    Subscribe(subscribe::Params),
+    /// `unsubscribe`.
+    Unsubscribe(subscribe::UnsubscribeParams),
+}
+
+impl Method {
+    /// Parses `method` and its `params` (absent means `{}`).
+    pub fn parse(method: &str, params: Option<Value>) -> Result<Method, RpcError> {
+        Ok(match method {
+            "status" => Method::Status(params_of(method, params)?),
+            "stations" => Method::Stations(params_of(method, params)?),
+            "markers" => Method::Markers(params_of(method, params)?),
+            "scan" => Method::Scan(params_of(method, params)?),
+            "verify" => Method::Verify(params_of(method, params)?),
+            "reset" => Method::Reset(params_of(method, params)?),
+            "teach" => Method::Teach(params_of(method, params)?),
+            "subscribe" => Method::Subscribe(params_of(method, params)?),
+            "unsubscribe" => Method::Unsubscribe(params_of(method, params)?),
+            other => {
+                return Err(RpcError::new(
+                    code::METHOD_NOT_FOUND,
+                    format!(
+                        "unknown method {other:?}; methods are: {}",
+                        METHODS.join(", ")
+                    ),
+                ));
+            }
+        })
+    }
+
+    /// Whether the method waits for scans (and so runs beside the connection's other work).
+    pub fn waits(&self) -> bool {
+        matches!(self, Method::Verify(_) | Method::Teach(_))
+    }
+}
+
+/// A method's result, typed until the response line is written. Serializes as the result
+/// itself (no tag).
+#[derive(Clone, Debug, Serialize)]
+#[serde(untagged)]
+pub enum Reply {
+    /// `status`.
+    Status(status::Status),
+    /// `stations`.
+    Stations(stations::Stations),
+    /// `markers`.
+    Markers(markers::Markers),
+    /// `scan`.
+    Scan(Box<ScanPicture>),
+    /// `verify`.
+    Verify(verify::Verify),
+    /// `reset`.
+    Reset(reset::Reset),
+    /// `teach`.
+    Teach(teach::Teach),
+    /// `subscribe` and `unsubscribe`.
+    Subscribed(subscribe::Subscribed),
+}
+
+fn params_of<T: DeserializeOwned>(method: &str, params: Option<Value>) -> Result<T, RpcError> {
+    let value = match params {
+        None | Some(Value::Null) => Value::Object(Default::default()),
+        Some(v @ Value::Object(_)) => v,
+        Some(other) => {
+            return Err(RpcError::invalid_params(
+                method,
+                format!("params must be an object of named values, found {other}"),
+            ));
+        }
+    };
+    serde_json::from_value(value).map_err(|e| RpcError::invalid_params(method, e))
+}
+
+/// The error for a station name that is not configured, listing those that are.
+pub fn unknown_station(names: &[String], station: &str) -> RpcError {
+    RpcError::new(
+        code::UNKNOWN_STATION,
+        format!(
+            "unknown station {station:?}; configured stations: {}",
+            if names.is_empty() {
+                "none".to_string()
+            } else {
+                names.join(", ")
+            }
+        ),
+    )
+    .with_data(serde_json::json!({ "stations": names }))
+}
+
+/// Milliseconds as an integer, for `age_ms` fields.
+pub fn millis(d: std::time::Duration) -> u64 {
+    u64::try_from(d.as_millis()).unwrap_or(u64::MAX)
+}

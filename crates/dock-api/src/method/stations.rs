@@ -1,0 +1,118 @@
+//! `stations`: the latest station objects (as in a detect line) with `age_ms` and `scanners`;
+//! also what `stations` notifications carry.
+
+use serde::{Deserialize, Serialize};
+
+use crate::json::{CorrectionJson, PoseJson, StationJson};
+
+/// `stations` optionally narrows to one station.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Only this station.
+    #[serde(default)]
+    pub station: Option<String>,
+}
+
+/// The `stations` result, and the params of a `stations` notification.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Stations {
+    /// One entry per station detected at least once since start (or reload), by name.
+    pub stations: Vec<StationEntry>,
+}
+
+/// A station object of a detect line ([`StationJson`]) with its age.
+///
+/// The members are written in alphabetical order: that is the order the API has always sent
+/// them in (it once built this object as a sorted JSON map), and clients may diff the bytes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StationEntry {
+    /// Milliseconds since the scan that produced it came in.
+    pub age_ms: u64,
+    /// What the vehicle must still move, from `dock_filtered`.
+    pub correction: CorrectionJson,
+    /// The docking pose in base_link from this scan.
+    pub dock: PoseJson,
+    /// The moving average of `dock` over the station's filter window.
+    pub dock_filtered: PoseJson,
+    /// The filter holds this scan's pose back as a possible outlier ([`StationJson::held`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub held: bool,
+    /// Names of the markers used.
+    pub markers: Vec<String>,
+    /// Beams used by the fit.
+    pub points: usize,
+    /// The station frame in base_link.
+    pub pose: PoseJson,
+    /// RMS point-to-face distance of the fit (m).
+    pub rms: f64,
+    /// Names of the scanners whose scans the fit used.
+    pub scanners: Vec<String>,
+    /// Station name.
+    pub station: String,
+}
+
+impl StationEntry {
+    /// The entry of a detect line's station object, `age_ms` after its scan came in.
+    pub fn new(s: &StationJson, age_ms: u64) -> StationEntry {
+        StationEntry {
+            age_ms,
+            correction: s.correction,
+            dock: s.dock,
+            dock_filtered: s.dock_filtered,
+            held: s.held,
+            markers: s.markers.clone(),
+            points: s.points,
+            pose: s.pose,
+            rms: s.rms,
+            scanners: s.scanners.clone(),
+            station: s.station.clone(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::json::{CorrectionJson, PoseJson};
+
+    /// The entry as the API built it before it was typed: the station object as a sorted JSON
+    /// map with `age_ms` and `scanners` inserted. The typed entry must write the same bytes.
+    fn as_map(s: &StationJson, age_ms: u64) -> String {
+        let mut o = match serde_json::to_value(s).unwrap() {
+            serde_json::Value::Object(o) => o,
+            _ => unreachable!(),
+        };
+        o.insert("age_ms".into(), age_ms.into());
+        o.insert("scanners".into(), s.scanners.clone().into());
+        serde_json::to_string(&o).unwrap()
+    }
+
+    #[test]
+    fn entries_write_the_bytes_the_map_did() {
+        let pose = PoseJson {
+            x: 1.25,
+            y: -0.003,
+            yaw: -1.5708,
+        };
+        let mut s = StationJson {
+            station: "AS1".into(),
+            markers: vec!["left".into(), "right".into()],
+            pose,
+            rms: 0.0028595,
+            points: 162,
+            dock: pose,
+            dock_filtered: pose,
+            correction: CorrectionJson::new(1.5, 0.05, -0.035),
+            scanners: vec!["front".into(), "rear".into()],
+            held: false,
+        };
+        for held in [false, true] {
+            s.held = held;
+            let typed = serde_json::to_string(&StationEntry::new(&s, 17)).unwrap();
+            assert_eq!(typed, as_map(&s, 17));
+            let back: StationEntry = serde_json::from_str(&typed).unwrap();
+            assert_eq!(back, StationEntry::new(&s, 17));
+        }
+    }
+}
