@@ -45,7 +45,35 @@ pub struct RpcError {
     pub message: String,
     /// Facts that help a program act on the error (e.g. the configured station names).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub data: Option<Value>,
+    pub data: Option<ErrorData>,
+}
+
+/// The `data` of an error: the facts a program needs to act on it, one shape per kind.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ErrorData {
+    /// The configured stations (an unknown station).
+    Stations {
+        /// Their names.
+        stations: Vec<String>,
+    },
+    /// The configured scanners (an unknown or missing scanner name).
+    Scanners {
+        /// Their names.
+        scanners: Vec<String>,
+    },
+    /// How many detections came before a measurement timed out.
+    Count {
+        /// Detections collected.
+        count: usize,
+    },
+    /// The scanner an error is about.
+    Scanner {
+        /// Its name.
+        scanner: String,
+    },
+    /// Anything else (from a newer daemon): kept as it came.
+    Other(Value),
 }
 
 impl RpcError {
@@ -59,7 +87,7 @@ impl RpcError {
     }
 
     /// Adds machine-readable facts.
-    pub fn with_data(mut self, data: Value) -> Self {
+    pub fn with_data(mut self, data: ErrorData) -> Self {
         self.data = Some(data);
         self
     }

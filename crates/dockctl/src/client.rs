@@ -20,7 +20,7 @@ use dock_api::method::status::Status;
 use dock_api::method::subscribe::Lost;
 use dock_api::method::teach::Teach;
 use dock_api::method::verify::Verify;
-use dock_api::rpc::{RpcError, code};
+use dock_api::rpc::{ErrorData, RpcError, code};
 use serde::Deserialize;
 use serde::de::DeserializeOwned;
 use serde_json::json;
@@ -499,12 +499,10 @@ fn scanner_hint(e: anyhow::Error) -> anyhow::Error {
     let Some(DaemonError(err)) = e.downcast_ref::<DaemonError>() else {
         return e;
     };
-    let names: Vec<String> = err
-        .data
-        .as_ref()
-        .and_then(|d| d.get("scanners"))
-        .and_then(|v| serde_json::from_value(v.clone()).ok())
-        .unwrap_or_default();
+    let names = match &err.data {
+        Some(ErrorData::Scanners { scanners }) => scanners,
+        _ => return e,
+    };
     // An unknown name: the daemon's message already names it and the configured ones.
     if err.code != code::INVALID_PARAMS || names.len() < 2 || err.message.contains("unknown") {
         return e;

@@ -23,7 +23,7 @@ use tokio_util::task::TaskTracker;
 use tracing::{error, info, warn};
 
 use crate::connection::{self, Connection};
-use crate::state::{ApiCounters, Caps, Control, Latest, ScannerState, Shared, Topics, lock};
+use crate::state::{ApiCounters, Caps, Control, Latest, ScannerState, Shared, Topics};
 use crate::{cola2, intake, limits, monitor, systemd, worker};
 use dock_api::rpc::{self, RpcError, code};
 
@@ -76,13 +76,11 @@ pub enum BindError {
 /// Every socket bound and the shared state built: ready to run.
 #[derive(Debug)]
 pub struct Bound {
-    config: Config,
     api: TcpListener,
     sockets: Vec<UdpSocket>,
     shared: Arc<Shared>,
     control: mpsc::Receiver<Control>,
     pipeline: dock_api::Pipeline,
-    current: Arc<Mutex<Config>>,
 }
 
 impl Bound {
@@ -123,7 +121,7 @@ impl Bound {
                 scans: vec![None; scanners.len()],
             }),
             scanners,
-            stations: RwLock::new(config.stations.iter().map(|s| s.name.clone()).collect()),
+            config: RwLock::new(Arc::new(config)),
             topics: Topics {
                 scans: broadcast::channel(caps.subscriber_queue).0,
                 stations: broadcast::channel(caps.subscriber_queue).0,
@@ -136,8 +134,6 @@ impl Bound {
             worker_heartbeat_ns: Default::default(),
         });
         Ok(Bound {
-            current: Arc::new(Mutex::new(config.clone())),
-            config,
             api,
             sockets,
             shared,
@@ -148,7 +144,9 @@ impl Bound {
 
     /// The API's bound address.
     pub fn api_addr(&self) -> SocketAddr {
-        self.api.local_addr().unwrap_or(self.config.api.listen)
+        self.api
+            .local_addr()
+            .unwrap_or_else(|_| self.shared.config().api.listen)
     }
 
     /// Each scanner's bound UDP address, in configuration order.
@@ -160,21 +158,19 @@ impl Bound {
     pub fn reloader(&self) -> Reloader {
         Reloader {
             shared: self.shared.clone(),
-            current: self.current.clone(),
         }
     }
 
     /// Runs until `shutdown` fires, then waits for every task to finish.
     pub async fn run(self, shutdown: CancellationToken) {
         let Bound {
-            config,
             api,
             sockets,
             shared,
             control,
             pipeline,
-            current: _,
         } = self;
+        let config = shared.config();
         let tracker = TaskTracker::new();
         let (jobs_tx, jobs_rx) = mpsc::channel(limits::PIPELINE_QUEUE);
         let reassembly = sick_proto::reassembly::Limits {
@@ -195,7 +191,6 @@ impl Bound {
         tracker.spawn(worker::run(
             shared.clone(),
             pipeline,
-            config.clone(),
             jobs_rx,
             control,
             shutdown.clone(),
@@ -336,7 +331,6 @@ pub enum ReloadError {
 #[derive(Clone, Debug)]
 pub struct Reloader {
     shared: Arc<Shared>,
-    current: Arc<Mutex<Config>>,
 }
 
 impl Reloader {
@@ -363,7 +357,7 @@ impl Reloader {
     async fn try_reload(&self, path: &Path) -> Result<(), ReloadError> {
         let new = dock_config::load(path)?;
         let merged = {
-            let old = lock(&self.current);
+            let old = self.shared.config();
             if new.scanners != old.scanners || new.api != old.api || new.daemon != old.daemon {
                 warn!(
                     "changes to [api], [daemon] or [[scanner]] need a restart; only stations reloaded"
@@ -389,13 +383,7 @@ impl Reloader {
             .await
             .map_err(|_| ReloadError::ShuttingDown)?
             .map_err(ReloadError::Pipeline)?;
-        *self
-            .shared
-            .stations
-            .write()
-            .unwrap_or_else(|p| p.into_inner()) =
-            merged.stations.iter().map(|s| s.name.clone()).collect();
-        *lock(&self.current) = merged;
+        self.shared.set_config(merged);
         Ok(())
     }
 }

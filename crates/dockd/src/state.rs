@@ -351,8 +351,9 @@ pub struct Shared {
     pub scanners: Vec<ScannerState>,
     /// The latest results.
     pub latest: Mutex<Latest>,
-    /// Configured station names (replaced on reload).
-    pub stations: RwLock<Vec<String>>,
+    /// The configuration in force, the daemon's one copy of it (a reload replaces it; the
+    /// pipeline keeps its own working state derived from it).
+    pub config: RwLock<Arc<dock_config::Config>>,
     /// Notification topics.
     pub topics: Topics,
     /// Processed scans, for `verify` and `teach`.
@@ -374,20 +375,30 @@ impl Shared {
         u64::try_from(now.saturating_duration_since(self.started).as_nanos()).unwrap_or(u64::MAX)
     }
 
-    /// Whether `station` is configured.
-    pub fn has_station(&self, station: &str) -> bool {
-        self.stations
+    /// The configuration in force.
+    pub fn config(&self) -> Arc<dock_config::Config> {
+        self.config
             .read()
             .unwrap_or_else(|p| p.into_inner())
-            .iter()
-            .any(|s| s == station)
+            .clone()
+    }
+
+    /// Puts a reloaded configuration in force.
+    pub fn set_config(&self, config: dock_config::Config) {
+        *self.config.write().unwrap_or_else(|p| p.into_inner()) = Arc::new(config);
+    }
+
+    /// Whether `station` is configured.
+    pub fn has_station(&self, station: &str) -> bool {
+        self.config().stations.iter().any(|s| s.name == station)
     }
 
     /// The configured station names.
     pub fn station_names(&self) -> Vec<String> {
-        self.stations
-            .read()
-            .unwrap_or_else(|p| p.into_inner())
-            .clone()
+        self.config()
+            .stations
+            .iter()
+            .map(|s| s.name.clone())
+            .collect()
     }
 }

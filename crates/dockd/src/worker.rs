@@ -11,7 +11,6 @@ use std::time::Duration;
 use dock_api::Pipeline;
 use dock_api::method::stations::{StationEntry, Stations};
 use dock_api::rpc;
-use dock_config::Config;
 use tokio::sync::mpsc;
 use tokio::time::{Instant, MissedTickBehavior};
 use tokio_util::sync::CancellationToken;
@@ -29,13 +28,11 @@ pub const HEARTBEAT: Duration = Duration::from_millis(250);
 pub async fn run(
     shared: Arc<Shared>,
     pipeline: Pipeline,
-    config: Config,
     mut jobs: mpsc::Receiver<Job>,
     mut control: mpsc::Receiver<Control>,
     shutdown: CancellationToken,
 ) {
     let mut pipeline = Some(pipeline);
-    let mut config = config;
     let mut heartbeat = tokio::time::interval(HEARTBEAT);
     heartbeat.set_missed_tick_behavior(MissedTickBehavior::Delay);
     let mut errors = Repeats::default();
@@ -64,7 +61,6 @@ pub async fn run(
                             lock(&shared.latest)
                                 .stations
                                 .retain(|k, _| names.contains(&k.as_str()));
-                            config = *new;
                             let _ = reply.send(Ok(()));
                         }
                         Err(e) => {
@@ -96,7 +92,7 @@ pub async fn run(
                     Err(e) => {
                         // A panic in the detector is a bug; keep serving with fresh state.
                         error!(cause = %e, "pipeline panicked, state rebuilt");
-                        match Pipeline::new(&config) {
+                        match Pipeline::new(&shared.config()) {
                             Ok(p) => pipeline = Some(p),
                             Err(e) => {
                                 error!(cause = %e, "cannot rebuild pipeline");

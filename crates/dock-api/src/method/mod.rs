@@ -9,7 +9,7 @@ use serde::de::DeserializeOwned;
 use serde_json::Value;
 
 use crate::picture::ScanPicture;
-use crate::rpc::{RpcError, code};
+use crate::rpc::{ErrorData, RpcError, code};
 
 pub mod markers;
 pub mod reset;
@@ -137,7 +137,9 @@ pub fn unknown_station(names: &[String], station: &str) -> RpcError {
             }
         ),
     )
-    .with_data(serde_json::json!({ "stations": names }))
+    .with_data(ErrorData::Stations {
+        stations: names.to_vec(),
+    })
 }
 
 /// Milliseconds as an integer, for `age_ms` fields.

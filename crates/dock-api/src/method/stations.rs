@@ -93,7 +93,7 @@ mod tests {
         let pose = PoseJson {
             x: 1.25,
             y: -0.003,
-            yaw: -1.5708,
+            yaw: -1.25,
         };
         let mut s = StationJson {
             station: "AS1".into(),

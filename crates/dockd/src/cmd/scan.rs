@@ -9,7 +9,7 @@
 
 use dock_api::method::millis;
 use dock_api::method::scan::Params;
-use dock_api::rpc::{RpcError, code};
+use dock_api::rpc::{ErrorData, RpcError, code};
 use dock_api::{DetectLine, ScanPicture};
 use tokio::sync::Semaphore;
 use tokio::time::Instant;
@@ -39,7 +39,9 @@ pub async fn execute(p: Params, shared: &Shared) -> Result<ScanPicture, RpcError
                 c.pipeline_errors.load(std::sync::atomic::Ordering::Relaxed),
             ),
         )
-        .with_data(serde_json::json!({ "scanner": me.name })));
+        .with_data(ErrorData::Scanner {
+            scanner: me.name.clone(),
+        }));
     };
     let _permit = BUILDING.acquire().await.map_err(|_| {
         RpcError::new(
@@ -65,7 +67,9 @@ pub async fn execute(p: Params, shared: &Shared) -> Result<ScanPicture, RpcError
 /// Which scanner `p` names, or the only one.
 fn scanner_index(p: &Params, shared: &Shared) -> Result<usize, RpcError> {
     let names: Vec<&str> = shared.scanners.iter().map(|s| s.name.as_str()).collect();
-    let known = || serde_json::json!({ "scanners": names });
+    let known = || ErrorData::Scanners {
+        scanners: names.iter().map(|n| n.to_string()).collect(),
+    };
     match &p.scanner {
         Some(name) => names.iter().position(|n| n == name).ok_or_else(|| {
             RpcError::invalid_params(
@@ -179,7 +183,7 @@ faces = [
                 scans: vec![None; scanners.len()],
             }),
             scanners,
-            stations: std::sync::RwLock::new(vec!["AS1".into()]),
+            config: std::sync::RwLock::new(Arc::new(config.clone())),
             topics: crate::state::Topics {
                 scans: tokio::sync::broadcast::channel(1).0,
                 stations: tokio::sync::broadcast::channel(1).0,
@@ -284,7 +288,12 @@ faces = [
         assert_eq!(e.code, code::INVALID_PARAMS);
         assert!(e.message.contains("unknown scanner \"side\""), "{e}");
         assert!(e.message.contains("front, rear"), "{e}");
-        assert_eq!(e.data, Some(json!({"scanners": ["front", "rear"]})));
+        assert_eq!(
+            e.data,
+            Some(ErrorData::Scanners {
+                scanners: vec!["front".into(), "rear".into()]
+            })
+        );
         // Two scanners: the name is required.
         let e = err(execute(Params::default(), &s).await);
         assert_eq!(e.code, code::INVALID_PARAMS);

@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use dock_api::method::verify::{self, Params, StationSample, Verify};
-use dock_api::rpc::{RpcError, code};
+use dock_api::rpc::{ErrorData, RpcError, code};
 use tokio::sync::broadcast::error::RecvError;
 use tokio::time::Instant;
 
@@ -47,7 +47,7 @@ pub async fn collect(
                         timeout.as_millis()
                     ),
                 )
-                .with_data(serde_json::json!({ "count": got.len() })));
+                .with_data(ErrorData::Count { count: got.len() }));
             }
             Ok(Ok(line)) => {
                 // A pose the filter holds back may be a wrong fit: it does not count.
