@@ -454,412 +454,30 @@ impl Scene {
     }
 
     /// Parses a scene from text; `base` is the folder relative paths are resolved against.
+    ///
+    /// One step per table, checked in file order (the first error found is the one reported):
+    /// stations, materials, objects, scanners, vehicle, noise, reflectivity, faults, scans,
+    /// start time.
     pub fn parse(text: &str, origin: &str, base: &Path) -> Result<Scene, SceneError> {
         let file: SceneFile = toml::from_str(text).map_err(|e| SceneError::Syntax {
             origin: origin.to_owned(),
             message: e.to_string(),
         })?;
-        let invalid = |key: &str, message: String| SceneError::Invalid {
-            origin: origin.to_owned(),
-            key: key.to_owned(),
-            message,
-        };
-        let config_path = base.join(&file.config);
-        let config_text =
-            std::fs::read_to_string(&config_path).map_err(|e| SceneError::Config {
-                origin: origin.to_owned(),
-                path: config_path.clone(),
-                message: e.to_string(),
-            })?;
-        let config =
-            dock_config::parse(&config_text, &config_path.display().to_string()).map_err(|e| {
-                SceneError::Config {
-                    origin: origin.to_owned(),
-                    path: config_path.clone(),
-                    message: e.to_string(),
-                }
-            })?;
+        let at = Origin(origin);
+        let (config_path, config_text, config) = load_config(origin, &base.join(&file.config))?;
         let bits = config.bits;
-
-        let mut stations = Vec::new();
-        for (i, s) in file.station.iter().enumerate() {
-            let model = config
-                .stations
-                .iter()
-                .find(|m| m.name == s.name)
-                .cloned()
-                .ok_or_else(|| {
-                    invalid(
-                        &format!("station[{i}].name"),
-                        format!("no station {:?} in {}", s.name, config_path.display()),
-                    )
-                })?;
-            if stations
-                .iter()
-                .any(|p: &PlacedStation| p.model.name == s.name)
-            {
-                return Err(invalid(
-                    &format!("station[{i}].name"),
-                    format!("station {:?} placed twice", s.name),
-                ));
-            }
-            stations.push(PlacedStation {
-                model,
-                pose: s.pose.pose(),
-            });
-        }
-
-        let mut materials = Materials::default();
-        for (name, spec) in file.materials {
-            spec.validate()
-                .map_err(|m| invalid(&format!("materials.{name}"), m))?;
-            materials.insert(name, spec);
-        }
-
-        if file.object.len() > MAX_OBJECTS {
-            return Err(invalid(
-                "object",
-                format!("{} objects, at most {MAX_OBJECTS}", file.object.len()),
-            ));
-        }
-        let mut objects = Vec::new();
-        for (i, o) in file.object.into_iter().enumerate() {
-            let key = format!("object[{i}]");
-            let check_material = |m: &str| {
-                if materials.get(m).is_some() {
-                    Ok(())
-                } else {
-                    Err(invalid(
-                        &format!("{key}.material"),
-                        format!("unknown material {m:?}; known: {}", materials.names()),
-                    ))
-                }
-            };
-            objects.push(match o {
-                ObjectFile::Wall {
-                    points,
-                    closed,
-                    material,
-                } => {
-                    check_material(&material)?;
-                    if points.len() < 2 {
-                        return Err(invalid(
-                            &format!("{key}.points"),
-                            "a wall needs at least 2 points".into(),
-                        ));
-                    }
-                    Object::Wall {
-                        points: points.iter().map(|p| Point2::new(p[0], p[1])).collect(),
-                        closed,
-                        material,
-                    }
-                }
-                ObjectFile::Box {
-                    centre,
-                    size,
-                    yaw_deg,
-                    material,
-                } => {
-                    check_material(&material)?;
-                    if !(size[0] > 0.0 && size[1] > 0.0) {
-                        return Err(invalid(
-                            &format!("{key}.size"),
-                            format!("both sides must be > 0, found {size:?}"),
-                        ));
-                    }
-                    Object::Box {
-                        centre: Point2::new(centre[0], centre[1]),
-                        size: Vector2::new(size[0], size[1]),
-                        yaw: yaw_deg.to_radians(),
-                        material,
-                    }
-                }
-                ObjectFile::Marker {
-                    faces,
-                    bits: obits,
-                    thickness,
-                } => {
-                    let obits = obits.unwrap_or(bits);
-                    if !(1..=16).contains(&obits) {
-                        return Err(invalid(
-                            &format!("{key}.bits"),
-                            format!("must be 1..=16, found {obits}"),
-                        ));
-                    }
-                    if faces.is_empty() {
-                        return Err(invalid(&format!("{key}.faces"), "no faces".into()));
-                    }
-                    if !(thickness.is_finite() && thickness > 0.0) {
-                        return Err(invalid(
-                            &format!("{key}.thickness"),
-                            format!("must be > 0, found {thickness}"),
-                        ));
-                    }
-                    let mut out = Vec::new();
-                    for (j, f) in faces.iter().enumerate() {
-                        if f.code >= 1 << obits {
-                            return Err(invalid(
-                                &format!("{key}.faces[{j}].code"),
-                                format!("{} does not fit in {obits} bits", f.code),
-                            ));
-                        }
-                        let face = dock_detect::FaceModel {
-                            code: f.code,
-                            from: Point2::new(f.from[0], f.from[1]),
-                            to: Point2::new(f.to[0], f.to[1]),
-                        };
-                        if face.length() < 1e-6 {
-                            return Err(invalid(
-                                &format!("{key}.faces[{j}]"),
-                                "face of zero length".into(),
-                            ));
-                        }
-                        out.push(face);
-                    }
-                    Object::Marker {
-                        faces: out,
-                        bits: obits,
-                        thickness,
-                    }
-                }
-            });
-        }
-
-        if file.scanner.is_empty() || file.scanner.len() > MAX_SCANNERS {
-            return Err(invalid(
-                "scanner",
-                format!("{} scanners, need 1..={MAX_SCANNERS}", file.scanner.len()),
-            ));
-        }
-        let mut scanners = Vec::new();
-        for (i, s) in file.scanner.iter().enumerate() {
-            let key = format!("scanner[{i}]");
-            let mount = config
-                .scanners
-                .iter()
-                .find(|m| m.name == s.name)
-                .map(|m| m.mount.clone())
-                .ok_or_else(|| {
-                    invalid(
-                        &format!("{key}.name"),
-                        format!(
-                            "no scanner {:?} in {} (its mount comes from there)",
-                            s.name,
-                            config_path.display()
-                        ),
-                    )
-                })?;
-            if scanners.iter().any(|x: &SceneScanner| x.name == s.name) {
-                return Err(invalid(
-                    &format!("{key}.name"),
-                    format!("scanner {:?} listed twice", s.name),
-                ));
-            }
-            let device = Device::by_name(&s.device).ok_or_else(|| {
-                invalid(
-                    &format!("{key}.device"),
-                    format!(
-                        "unknown device {:?}; known: {}",
-                        s.device,
-                        Device::NAMES.join(", ")
-                    ),
-                )
-            })?;
-            let addr = |k: &str, v: &str| {
-                v.parse::<SocketAddrV4>().map_err(|e| {
-                    invalid(
-                        &format!("{key}.{k}"),
-                        format!("{v:?} is not an IPv4 address:port ({e})"),
-                    )
-                })
-            };
-            let cycle_ms = f64::from(device.scan_time_ms);
-            if !(0.0..cycle_ms).contains(&s.phase_ms) {
-                return Err(invalid(
-                    &format!("{key}.phase_ms"),
-                    format!(
-                        "must be in 0..{cycle_ms} (one scan cycle), found {}",
-                        s.phase_ms
-                    ),
-                ));
-            }
-            let n = i as u32;
-            scanners.push(SceneScanner {
-                name: s.name.clone(),
-                device,
-                mount,
-                src: addr("src", &s.src)?,
-                dst: addr("dst", &s.dst)?,
-                phase: Duration::from_secs_f64(s.phase_ms / 1000.0),
-                channel: s.channel,
-                serial_number: s.serial_number.unwrap_or(21_470_000 + n),
-                system_plug_serial: s.system_plug_serial.unwrap_or(21_480_000 + n),
-                first_identification: s.first_identification.unwrap_or(1),
-                first_sequence: s.first_sequence.unwrap_or(1),
-                first_scan_number: s.first_scan_number.unwrap_or(1),
-            });
-        }
-
-        let vehicle = match (file.vehicle.pose, file.vehicle.path) {
-            (Some(p), None) => Vehicle::Static(p.pose()),
-            (None, Some(path)) => {
-                if path.is_empty() || path.len() > MAX_WAYPOINTS {
-                    return Err(invalid(
-                        "vehicle.path",
-                        format!("{} waypoints, need 1..={MAX_WAYPOINTS}", path.len()),
-                    ));
-                }
-                let mut wps = Vec::new();
-                for (i, w) in path.iter().enumerate() {
-                    let key = format!("vehicle.path[{i}]");
-                    let pose = match (&w.dock, w.x, w.y) {
-                        (Some(name), None, None) if w.yaw_deg.is_none() => {
-                            let st = stations.iter().find(|s| &s.model.name == name).ok_or_else(
-                                || {
-                                    invalid(
-                                        &format!("{key}.dock"),
-                                        format!("station {name:?} is not placed in this scene"),
-                                    )
-                                },
-                            )?;
-                            st.pose * st.model.dock
-                        }
-                        (None, Some(x), Some(y)) => {
-                            Pose::new(Vector2::new(x, y), w.yaw_deg.unwrap_or(0.0).to_radians())
-                        }
-                        _ => {
-                            return Err(invalid(
-                                &key,
-                                "give either x, y (and yaw_deg) or dock = \"STATION\"".into(),
-                            ));
-                        }
-                    };
-                    if !(w.speed > 0.0 && w.speed <= 10.0) {
-                        return Err(invalid(
-                            &format!("{key}.speed"),
-                            format!("must be in (0, 10] m/s, found {}", w.speed),
-                        ));
-                    }
-                    wps.push(Waypoint {
-                        pose,
-                        speed: w.speed,
-                    });
-                }
-                Vehicle::Path(wps)
-            }
-            _ => {
-                return Err(invalid(
-                    "vehicle",
-                    "give exactly one of pose = { x, y, yaw_deg } or path = [...]".into(),
-                ));
-            }
-        };
-
-        let d = Noise::default();
-        let nf = &file.noise;
-        let noise = Noise {
-            sigma0: nf.sigma0_mm.map_or(d.sigma0, |v| v / 1000.0),
-            sigma1: nf.sigma1_mm_per_m.map_or(d.sigma1, |v| v / 1000.0),
-            tape_bias: nf.tape_bias_mm.map_or(d.tape_bias, |v| v / 1000.0),
-            mixed_pixel_probability: nf
-                .mixed_pixel_probability
-                .unwrap_or(d.mixed_pixel_probability),
-            edge_jump: nf.edge_jump_m.unwrap_or(d.edge_jump),
-            dropout_probability: nf.dropout_probability.unwrap_or(d.dropout_probability),
-        };
-        for (k, v) in [
-            ("noise.sigma0_mm", noise.sigma0),
-            ("noise.sigma1_mm_per_m", noise.sigma1),
-            ("noise.edge_jump_m", noise.edge_jump),
-        ] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(invalid(k, format!("must be >= 0, found {v}")));
-            }
-        }
-        for (k, v) in [
-            (
-                "noise.mixed_pixel_probability",
-                noise.mixed_pixel_probability,
-            ),
-            ("noise.dropout_probability", noise.dropout_probability),
-        ] {
-            if !(0.0..=1.0).contains(&v) {
-                return Err(invalid(
-                    k,
-                    format!("must be a probability 0..=1, found {v}"),
-                ));
-            }
-        }
-        if !(-1.0..=1.0).contains(&noise.tape_bias) {
-            return Err(invalid(
-                "noise.tape_bias_mm",
-                format!(
-                    "must be within ±1000 mm, found {}",
-                    noise.tape_bias * 1000.0
-                ),
-            ));
-        }
-
-        let r = Reflectivity::default();
-        let rf = &file.reflectivity;
-        let reflectivity = Reflectivity {
-            scale: rf.scale.unwrap_or(r.scale),
-            noise: rf.noise.unwrap_or(r.noise),
-            reflector_level: rf.reflector_level.unwrap_or(r.reflector_level),
-            range_half: rf.range_half_m.unwrap_or(r.range_half),
-            min_echo: rf.min_echo.unwrap_or(r.min_echo),
-            max_incidence: rf
-                .max_incidence_deg
-                .map_or(r.max_incidence, f64::to_radians),
-        };
-        if !(reflectivity.scale > 0.0 && reflectivity.scale <= 10.0) {
-            return Err(invalid(
-                "reflectivity.scale",
-                format!("must be in (0, 10], found {}", reflectivity.scale),
-            ));
-        }
-        if !(reflectivity.noise >= 0.0 && reflectivity.range_half > 0.0) {
-            return Err(invalid(
-                "reflectivity",
-                "noise must be >= 0 and range_half_m > 0".into(),
-            ));
-        }
-        if !(0.0..=1.0).contains(&reflectivity.reflector_level)
-            || !(0.0..1.0).contains(&reflectivity.min_echo)
-        {
-            return Err(invalid(
-                "reflectivity",
-                "reflector_level must be in 0..=1 and min_echo in 0..1".into(),
-            ));
-        }
-
-        file.faults.validate().map_err(|m| invalid("faults", m))?;
-
-        let scans = file.scans.unwrap_or(40);
-        if scans == 0 || scans > MAX_SCANS {
-            return Err(invalid(
-                "scans",
-                format!("{scans} scans, need 1..={MAX_SCANS}"),
-            ));
-        }
-        let start_unix = match &file.start_time {
-            None => Duration::from_secs(DEFAULT_START_UNIX),
-            Some(s) => {
-                let t =
-                    time::OffsetDateTime::parse(s, &time::format_description::well_known::Rfc3339)
-                        .map_err(|e| {
-                            invalid(
-                                "start_time",
-                                format!("{s:?} is not RFC 3339 (e.g. 2026-12-13T10:00:00Z): {e}"),
-                            )
-                        })?;
-                let ns = t.unix_timestamp_nanos();
-                if ns < 0 {
-                    return Err(invalid("start_time", "must be after 1970".into()));
-                }
-                Duration::from_nanos(ns as u64)
-            }
-        };
+        let stations = parse_stations(at, &file.station, &config, &config_path)?;
+        let materials = parse_materials(at, file.materials)?;
+        let objects = parse_objects(at, file.object, &materials, bits)?;
+        let scanners = parse_scanners(at, &file.scanner, &config, &config_path)?;
+        let vehicle = parse_vehicle(at, file.vehicle, &stations)?;
+        let noise = parse_noise(at, &file.noise)?;
+        let reflectivity = parse_reflectivity(at, &file.reflectivity)?;
+        file.faults
+            .validate()
+            .map_err(|m| at.invalid("faults", m))?;
+        let scans = parse_scans(at, file.scans)?;
+        let start_unix = parse_start_time(at, file.start_time.as_deref())?;
 
         Ok(Scene {
             origin: origin.to_owned(),
@@ -879,4 +497,489 @@ impl Scene {
             start_unix,
         })
     }
+}
+
+/// The scene's origin, for building [`SceneError::Invalid`].
+#[derive(Clone, Copy)]
+struct Origin<'a>(&'a str);
+
+impl Origin<'_> {
+    fn invalid(self, key: &str, message: String) -> SceneError {
+        SceneError::Invalid {
+            origin: self.0.to_owned(),
+            key: key.to_owned(),
+            message,
+        }
+    }
+}
+
+/// Reads and parses the dockd configuration the scene names: its path, text and content.
+fn load_config(
+    origin: &str,
+    config_path: &Path,
+) -> Result<(PathBuf, String, dock_config::Config), SceneError> {
+    let config_err = |message: String| SceneError::Config {
+        origin: origin.to_owned(),
+        path: config_path.to_owned(),
+        message,
+    };
+    let config_text =
+        std::fs::read_to_string(config_path).map_err(|e| config_err(e.to_string()))?;
+    let config = dock_config::parse(&config_text, &config_path.display().to_string())
+        .map_err(|e| config_err(e.to_string()))?;
+    Ok((config_path.to_owned(), config_text, config))
+}
+
+/// `[[station]]`: each names a station model of the configuration, placed once.
+fn parse_stations(
+    at: Origin<'_>,
+    placed: &[StationFile],
+    config: &dock_config::Config,
+    config_path: &Path,
+) -> Result<Vec<PlacedStation>, SceneError> {
+    let mut stations = Vec::new();
+    for (i, s) in placed.iter().enumerate() {
+        let model = config
+            .stations
+            .iter()
+            .find(|m| m.name == s.name)
+            .cloned()
+            .ok_or_else(|| {
+                at.invalid(
+                    &format!("station[{i}].name"),
+                    format!("no station {:?} in {}", s.name, config_path.display()),
+                )
+            })?;
+        if stations
+            .iter()
+            .any(|p: &PlacedStation| p.model.name == s.name)
+        {
+            return Err(at.invalid(
+                &format!("station[{i}].name"),
+                format!("station {:?} placed twice", s.name),
+            ));
+        }
+        stations.push(PlacedStation {
+            model,
+            pose: s.pose.pose(),
+        });
+    }
+    Ok(stations)
+}
+
+/// `[materials]`: the file's materials added to the built-in ones.
+fn parse_materials(
+    at: Origin<'_>,
+    specs: BTreeMap<String, MaterialSpec>,
+) -> Result<Materials, SceneError> {
+    let mut materials = Materials::default();
+    for (name, spec) in specs {
+        spec.validate()
+            .map_err(|m| at.invalid(&format!("materials.{name}"), m))?;
+        materials.insert(name, spec);
+    }
+    Ok(materials)
+}
+
+/// `[[object]]`: walls, boxes and bait markers (`bits` is the configuration's code length,
+/// the default of a marker's).
+fn parse_objects(
+    at: Origin<'_>,
+    objects: Vec<ObjectFile>,
+    materials: &Materials,
+    bits: u32,
+) -> Result<Vec<Object>, SceneError> {
+    if objects.len() > MAX_OBJECTS {
+        return Err(at.invalid(
+            "object",
+            format!("{} objects, at most {MAX_OBJECTS}", objects.len()),
+        ));
+    }
+    let mut out = Vec::new();
+    for (i, o) in objects.into_iter().enumerate() {
+        let key = format!("object[{i}]");
+        let check_material = |m: &str| {
+            if materials.get(m).is_some() {
+                Ok(())
+            } else {
+                Err(at.invalid(
+                    &format!("{key}.material"),
+                    format!("unknown material {m:?}; known: {}", materials.names()),
+                ))
+            }
+        };
+        out.push(match o {
+            ObjectFile::Wall {
+                points,
+                closed,
+                material,
+            } => {
+                check_material(&material)?;
+                if points.len() < 2 {
+                    return Err(at.invalid(
+                        &format!("{key}.points"),
+                        "a wall needs at least 2 points".into(),
+                    ));
+                }
+                Object::Wall {
+                    points: points.iter().map(|p| Point2::new(p[0], p[1])).collect(),
+                    closed,
+                    material,
+                }
+            }
+            ObjectFile::Box {
+                centre,
+                size,
+                yaw_deg,
+                material,
+            } => {
+                check_material(&material)?;
+                if !(size[0] > 0.0 && size[1] > 0.0) {
+                    return Err(at.invalid(
+                        &format!("{key}.size"),
+                        format!("both sides must be > 0, found {size:?}"),
+                    ));
+                }
+                Object::Box {
+                    centre: Point2::new(centre[0], centre[1]),
+                    size: Vector2::new(size[0], size[1]),
+                    yaw: yaw_deg.to_radians(),
+                    material,
+                }
+            }
+            ObjectFile::Marker {
+                faces,
+                bits: obits,
+                thickness,
+            } => parse_marker(at, &key, &faces, obits.unwrap_or(bits), thickness)?,
+        });
+    }
+    Ok(out)
+}
+
+/// One `type = "marker"` object: coded faces of `bits` bits on a solid `thickness` deep.
+fn parse_marker(
+    at: Origin<'_>,
+    key: &str,
+    faces: &[FaceFile],
+    bits: u32,
+    thickness: f64,
+) -> Result<Object, SceneError> {
+    if !(1..=16).contains(&bits) {
+        return Err(at.invalid(
+            &format!("{key}.bits"),
+            format!("must be 1..=16, found {bits}"),
+        ));
+    }
+    if faces.is_empty() {
+        return Err(at.invalid(&format!("{key}.faces"), "no faces".into()));
+    }
+    if !(thickness.is_finite() && thickness > 0.0) {
+        return Err(at.invalid(
+            &format!("{key}.thickness"),
+            format!("must be > 0, found {thickness}"),
+        ));
+    }
+    let mut out = Vec::new();
+    for (j, f) in faces.iter().enumerate() {
+        if f.code >= 1 << bits {
+            return Err(at.invalid(
+                &format!("{key}.faces[{j}].code"),
+                format!("{} does not fit in {bits} bits", f.code),
+            ));
+        }
+        let face = dock_detect::FaceModel {
+            code: f.code,
+            from: Point2::new(f.from[0], f.from[1]),
+            to: Point2::new(f.to[0], f.to[1]),
+        };
+        if face.length() < 1e-6 {
+            return Err(at.invalid(&format!("{key}.faces[{j}]"), "face of zero length".into()));
+        }
+        out.push(face);
+    }
+    Ok(Object::Marker {
+        faces: out,
+        bits,
+        thickness,
+    })
+}
+
+/// `[[scanner]]`: one to [`MAX_SCANNERS`], each a scanner of the configuration, listed once.
+fn parse_scanners(
+    at: Origin<'_>,
+    listed: &[ScannerFile],
+    config: &dock_config::Config,
+    config_path: &Path,
+) -> Result<Vec<SceneScanner>, SceneError> {
+    if listed.is_empty() || listed.len() > MAX_SCANNERS {
+        return Err(at.invalid(
+            "scanner",
+            format!("{} scanners, need 1..={MAX_SCANNERS}", listed.len()),
+        ));
+    }
+    let mut scanners = Vec::new();
+    for (i, s) in listed.iter().enumerate() {
+        let key = format!("scanner[{i}]");
+        let mount = config
+            .scanners
+            .iter()
+            .find(|m| m.name == s.name)
+            .map(|m| m.mount.clone())
+            .ok_or_else(|| {
+                at.invalid(
+                    &format!("{key}.name"),
+                    format!(
+                        "no scanner {:?} in {} (its mount comes from there)",
+                        s.name,
+                        config_path.display()
+                    ),
+                )
+            })?;
+        if scanners.iter().any(|x: &SceneScanner| x.name == s.name) {
+            return Err(at.invalid(
+                &format!("{key}.name"),
+                format!("scanner {:?} listed twice", s.name),
+            ));
+        }
+        scanners.push(parse_scanner(at, &key, i as u32, s, mount)?);
+    }
+    Ok(scanners)
+}
+
+/// The device, addresses, phase and header numbers of the `n`-th scanner (`key`).
+fn parse_scanner(
+    at: Origin<'_>,
+    key: &str,
+    n: u32,
+    s: &ScannerFile,
+    mount: Mount,
+) -> Result<SceneScanner, SceneError> {
+    let device = Device::by_name(&s.device).ok_or_else(|| {
+        at.invalid(
+            &format!("{key}.device"),
+            format!(
+                "unknown device {:?}; known: {}",
+                s.device,
+                Device::NAMES.join(", ")
+            ),
+        )
+    })?;
+    let addr = |k: &str, v: &str| {
+        v.parse::<SocketAddrV4>().map_err(|e| {
+            at.invalid(
+                &format!("{key}.{k}"),
+                format!("{v:?} is not an IPv4 address:port ({e})"),
+            )
+        })
+    };
+    let cycle_ms = f64::from(device.scan_time_ms);
+    if !(0.0..cycle_ms).contains(&s.phase_ms) {
+        return Err(at.invalid(
+            &format!("{key}.phase_ms"),
+            format!(
+                "must be in 0..{cycle_ms} (one scan cycle), found {}",
+                s.phase_ms
+            ),
+        ));
+    }
+    Ok(SceneScanner {
+        name: s.name.clone(),
+        device,
+        mount,
+        src: addr("src", &s.src)?,
+        dst: addr("dst", &s.dst)?,
+        phase: Duration::from_secs_f64(s.phase_ms / 1000.0),
+        channel: s.channel,
+        serial_number: s.serial_number.unwrap_or(21_470_000 + n),
+        system_plug_serial: s.system_plug_serial.unwrap_or(21_480_000 + n),
+        first_identification: s.first_identification.unwrap_or(1),
+        first_sequence: s.first_sequence.unwrap_or(1),
+        first_scan_number: s.first_scan_number.unwrap_or(1),
+    })
+}
+
+/// `[vehicle]`: a pose or a path of waypoints (a waypoint may be a placed station's dock).
+fn parse_vehicle(
+    at: Origin<'_>,
+    vehicle: VehicleFile,
+    stations: &[PlacedStation],
+) -> Result<Vehicle, SceneError> {
+    match (vehicle.pose, vehicle.path) {
+        (Some(p), None) => Ok(Vehicle::Static(p.pose())),
+        (None, Some(path)) => {
+            if path.is_empty() || path.len() > MAX_WAYPOINTS {
+                return Err(at.invalid(
+                    "vehicle.path",
+                    format!("{} waypoints, need 1..={MAX_WAYPOINTS}", path.len()),
+                ));
+            }
+            let mut wps = Vec::new();
+            for (i, w) in path.iter().enumerate() {
+                wps.push(parse_waypoint(
+                    at,
+                    &format!("vehicle.path[{i}]"),
+                    w,
+                    stations,
+                )?);
+            }
+            Ok(Vehicle::Path(wps))
+        }
+        _ => Err(at.invalid(
+            "vehicle",
+            "give exactly one of pose = { x, y, yaw_deg } or path = [...]".into(),
+        )),
+    }
+}
+
+/// One waypoint (`key`) of the vehicle's path.
+fn parse_waypoint(
+    at: Origin<'_>,
+    key: &str,
+    w: &WaypointFile,
+    stations: &[PlacedStation],
+) -> Result<Waypoint, SceneError> {
+    let pose = match (&w.dock, w.x, w.y) {
+        (Some(name), None, None) if w.yaw_deg.is_none() => {
+            let st = stations
+                .iter()
+                .find(|s| &s.model.name == name)
+                .ok_or_else(|| {
+                    at.invalid(
+                        &format!("{key}.dock"),
+                        format!("station {name:?} is not placed in this scene"),
+                    )
+                })?;
+            st.pose * st.model.dock
+        }
+        (None, Some(x), Some(y)) => {
+            Pose::new(Vector2::new(x, y), w.yaw_deg.unwrap_or(0.0).to_radians())
+        }
+        _ => {
+            return Err(at.invalid(
+                key,
+                "give either x, y (and yaw_deg) or dock = \"STATION\"".into(),
+            ));
+        }
+    };
+    if !(w.speed > 0.0 && w.speed <= 10.0) {
+        return Err(at.invalid(
+            &format!("{key}.speed"),
+            format!("must be in (0, 10] m/s, found {}", w.speed),
+        ));
+    }
+    Ok(Waypoint {
+        pose,
+        speed: w.speed,
+    })
+}
+
+/// `[noise]`: the file's values (millimetres where named `_mm`) over [`Noise::default`].
+fn parse_noise(at: Origin<'_>, nf: &NoiseFile) -> Result<Noise, SceneError> {
+    let d = Noise::default();
+    let noise = Noise {
+        sigma0: nf.sigma0_mm.map_or(d.sigma0, |v| v / 1000.0),
+        sigma1: nf.sigma1_mm_per_m.map_or(d.sigma1, |v| v / 1000.0),
+        tape_bias: nf.tape_bias_mm.map_or(d.tape_bias, |v| v / 1000.0),
+        mixed_pixel_probability: nf
+            .mixed_pixel_probability
+            .unwrap_or(d.mixed_pixel_probability),
+        edge_jump: nf.edge_jump_m.unwrap_or(d.edge_jump),
+        dropout_probability: nf.dropout_probability.unwrap_or(d.dropout_probability),
+    };
+    for (k, v) in [
+        ("noise.sigma0_mm", noise.sigma0),
+        ("noise.sigma1_mm_per_m", noise.sigma1),
+        ("noise.edge_jump_m", noise.edge_jump),
+    ] {
+        if !(v >= 0.0 && v.is_finite()) {
+            return Err(at.invalid(k, format!("must be >= 0, found {v}")));
+        }
+    }
+    for (k, v) in [
+        (
+            "noise.mixed_pixel_probability",
+            noise.mixed_pixel_probability,
+        ),
+        ("noise.dropout_probability", noise.dropout_probability),
+    ] {
+        if !(0.0..=1.0).contains(&v) {
+            return Err(at.invalid(k, format!("must be a probability 0..=1, found {v}")));
+        }
+    }
+    if !(-1.0..=1.0).contains(&noise.tape_bias) {
+        return Err(at.invalid(
+            "noise.tape_bias_mm",
+            format!(
+                "must be within ±1000 mm, found {}",
+                noise.tape_bias * 1000.0
+            ),
+        ));
+    }
+    Ok(noise)
+}
+
+/// `[reflectivity]`: the file's values over [`Reflectivity::default`].
+fn parse_reflectivity(at: Origin<'_>, rf: &ReflectivityFile) -> Result<Reflectivity, SceneError> {
+    let r = Reflectivity::default();
+    let reflectivity = Reflectivity {
+        scale: rf.scale.unwrap_or(r.scale),
+        noise: rf.noise.unwrap_or(r.noise),
+        reflector_level: rf.reflector_level.unwrap_or(r.reflector_level),
+        range_half: rf.range_half_m.unwrap_or(r.range_half),
+        min_echo: rf.min_echo.unwrap_or(r.min_echo),
+        max_incidence: rf
+            .max_incidence_deg
+            .map_or(r.max_incidence, f64::to_radians),
+    };
+    if !(reflectivity.scale > 0.0 && reflectivity.scale <= 10.0) {
+        return Err(at.invalid(
+            "reflectivity.scale",
+            format!("must be in (0, 10], found {}", reflectivity.scale),
+        ));
+    }
+    if !(reflectivity.noise >= 0.0 && reflectivity.range_half > 0.0) {
+        return Err(at.invalid(
+            "reflectivity",
+            "noise must be >= 0 and range_half_m > 0".into(),
+        ));
+    }
+    if !(0.0..=1.0).contains(&reflectivity.reflector_level)
+        || !(0.0..1.0).contains(&reflectivity.min_echo)
+    {
+        return Err(at.invalid(
+            "reflectivity",
+            "reflector_level must be in 0..=1 and min_echo in 0..1".into(),
+        ));
+    }
+    Ok(reflectivity)
+}
+
+/// `scans`: 1 to [`MAX_SCANS`], 40 when not given.
+fn parse_scans(at: Origin<'_>, scans: Option<usize>) -> Result<usize, SceneError> {
+    let scans = scans.unwrap_or(40);
+    if scans == 0 || scans > MAX_SCANS {
+        return Err(at.invalid("scans", format!("{scans} scans, need 1..={MAX_SCANS}")));
+    }
+    Ok(scans)
+}
+
+/// `start_time` (RFC 3339, after 1970) as time since the Unix epoch; [`DEFAULT_START_UNIX`]
+/// when not given.
+fn parse_start_time(at: Origin<'_>, start_time: Option<&str>) -> Result<Duration, SceneError> {
+    let Some(s) = start_time else {
+        return Ok(Duration::from_secs(DEFAULT_START_UNIX));
+    };
+    let t = time::OffsetDateTime::parse(s, &time::format_description::well_known::Rfc3339)
+        .map_err(|e| {
+            at.invalid(
+                "start_time",
+                format!("{s:?} is not RFC 3339 (e.g. 2026-12-13T10:00:00Z): {e}"),
+            )
+        })?;
+    let ns = t.unix_timestamp_nanos();
+    if ns < 0 {
+        return Err(at.invalid("start_time", "must be after 1970".into()));
+    }
+    Ok(Duration::from_nanos(ns as u64))
 }
