@@ -18,6 +18,7 @@ use sick_proto::wire::measurement::{BeamRecord, BeamStatus};
 use sick_proto::wire::system_state::GeneralSystemState;
 
 use crate::Datagram;
+use crate::device::Device;
 use crate::scene::{Scene, SceneScanner, Vehicle, Waypoint};
 use crate::truth::{Correction, FaceTruth, MarkerTruth, PoseJson, ScanTruth, StationTruth};
 use crate::world::{FaceTag, World};
@@ -196,19 +197,47 @@ fn trace(
 
 fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k: usize) -> Frame {
     let sc = &scene.scanners[si];
-    let dev = &sc.device;
     let t_scan = scan_start(sc, k);
     let vehicle = vehicle_pose(&scene.vehicle, t_scan);
-    let scanner_pose = vehicle * sc.mount.pose;
-    let origin = Point2::from(scanner_pose.translation.vector);
-    let heading = scanner_pose.rotation.angle();
-    let mirror = if sc.mount.upside_down { -1.0 } else { 1.0 };
-    let half = dev.resolution_rad() / 2.0;
-    let noise = &scene.noise;
-    let refl = &scene.reflectivity;
+    let mut face_hits = no_face_hits(scene);
+    let beams = sweep(
+        scene,
+        world,
+        sc,
+        vehicle * sc.mount.pose,
+        &mut st.rng,
+        &mut face_hits,
+    );
 
-    // Beams hitting each face, per station and marker.
-    let mut face_hits: Vec<Vec<Vec<u32>>> = scene
+    // The instance is created when the sweep ends; that is the device's timestamp.
+    let created = scene.start_unix + t_scan + sc.device.sweep();
+    let bytes = encode_scan(sc, st, created, beams.clone());
+    let datagrams = send_datagrams(sc, st.identification, &bytes, created + SEND_DELAY);
+    let truth = ScanTruth {
+        scanner: sc.name.clone(),
+        scan_number: st.scan_number,
+        sequence: st.sequence,
+        identification: st.identification,
+        time_s: t_scan.as_secs_f64(),
+        timestamp: rfc3339_ms(created),
+        vehicle: PoseJson::from(&vehicle),
+        stations: station_truths(scene, &vehicle, &face_hits),
+    };
+    st.identification = st.identification.wrapping_add(1);
+    st.sequence = st.sequence.wrapping_add(1);
+    st.scan_number = st.scan_number.wrapping_add(1);
+    Frame {
+        scanner: si,
+        beams,
+        instance: bytes,
+        datagrams,
+        truth,
+    }
+}
+
+/// Beams hitting each face, per station and marker: all zero.
+fn no_face_hits(scene: &Scene) -> Vec<Vec<Vec<u32>>> {
+    scene
         .stations
         .iter()
         .map(|s| {
@@ -218,9 +247,54 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
                 .map(|m| vec![0; m.faces.len()])
                 .collect()
         })
-        .collect();
+        .collect()
+}
 
-    let rng = &mut st.rng;
+/// The random values one beam draws, in draw order.
+struct BeamDraws {
+    u_mixed: f64,
+    w_mixed: f64,
+    u_drop: f64,
+    n_range: f64,
+    n_refl: f64,
+}
+
+impl BeamDraws {
+    /// Always draws the same number of random values per beam, so that one beam's fate does
+    /// not shift the noise of all later beams (keeps fixtures stable under tuning).
+    fn sample(rng: &mut ChaCha8Rng) -> BeamDraws {
+        let u_mixed: f64 = rng.random();
+        let w_mixed: f64 = rng.random();
+        let u_drop: f64 = rng.random();
+        let n_range: f64 = StandardNormal.sample(rng);
+        let n_refl: f64 = StandardNormal.sample(rng);
+        BeamDraws {
+            u_mixed,
+            w_mixed,
+            u_drop,
+            n_range,
+            n_refl,
+        }
+    }
+}
+
+/// Ray-casts every beam of one scan of `sc` from `scanner_pose` (in the world) and applies the
+/// sensor model; counts in `face_hits` the beams whose echo comes from each face.
+fn sweep(
+    scene: &Scene,
+    world: &World,
+    sc: &SceneScanner,
+    scanner_pose: Pose,
+    rng: &mut ChaCha8Rng,
+    face_hits: &mut [Vec<Vec<u32>>],
+) -> Vec<BeamRecord> {
+    let dev = &sc.device;
+    let origin = Point2::from(scanner_pose.translation.vector);
+    let heading = scanner_pose.rotation.angle();
+    let mirror = if sc.mount.upside_down { -1.0 } else { 1.0 };
+    let half = dev.resolution_rad() / 2.0;
+    let noise = &scene.noise;
+
     let n = usize::from(dev.beams);
     let world_angle = |a: f64| heading + mirror * a;
     let centres: Vec<Option<Echo>> = (0..n)
@@ -255,61 +329,77 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
         } else {
             (centre, centre)
         };
-        // Always draw the same number of random values per beam, so that one beam's fate
-        // does not shift the noise of all later beams (keeps fixtures stable under tuning).
-        let u_mixed: f64 = rng.random();
-        let w_mixed: f64 = rng.random();
-        let u_drop: f64 = rng.random();
-        let n_range: f64 = StandardNormal.sample(rng);
-        let n_refl: f64 = StandardNormal.sample(rng);
-
+        let draws = BeamDraws::sample(rng);
         let echo = match (left, right) {
             (Some(l), Some(r))
                 if (l.range - r.range).abs() > noise.edge_jump
-                    && u_mixed < noise.mixed_pixel_probability =>
+                    && draws.u_mixed < noise.mixed_pixel_probability =>
             {
                 // The footprint straddles a depth edge: the device reports a blend.
+                let w = draws.w_mixed;
                 Some(Echo {
-                    range: w_mixed * l.range + (1.0 - w_mixed) * r.range,
-                    strength: w_mixed * l.strength + (1.0 - w_mixed) * r.strength,
+                    range: w * l.range + (1.0 - w) * r.range,
+                    strength: w * l.strength + (1.0 - w) * r.strength,
                     biased: false,
                     tag: None,
                 })
             }
             _ => centre,
         };
-        let record = match echo {
-            Some(e) if u_drop >= noise.dropout_probability => {
-                let bias = if e.biased { noise.tape_bias } else { 0.0 };
-                let r = e.range + bias + n_range * noise.sigma(e.range);
-                let mm = (r * 1000.0).round();
-                if !(1.0..f64::from(u16::MAX)).contains(&mm) || r > dev.range_max {
-                    no_echo(dev.no_echo_distance)
-                } else {
-                    if let Some(t) = e.tag {
-                        face_hits[t.station][t.marker][t.face] += 1;
-                    }
-                    let value = (e.strength * 255.0 + n_refl * refl.noise)
-                        .round()
-                        .clamp(1.0, 255.0);
-                    let mut status = BeamStatus::VALID.0;
-                    if value >= refl.reflector_level * 255.0 {
-                        status |= BeamStatus::REFLECTOR.0;
-                    }
-                    BeamRecord {
-                        distance: mm as u16,
-                        reflectivity: value as u8,
-                        status: BeamStatus(status),
-                    }
+        beams.push(beam_record(scene, dev, echo, &draws, face_hits));
+    }
+    beams
+}
+
+/// What the device reports for `echo` with the sensor's range and reflectivity noise, dropout
+/// and limits; counts a reported echo from a face in `face_hits`.
+fn beam_record(
+    scene: &Scene,
+    dev: &Device,
+    echo: Option<Echo>,
+    draws: &BeamDraws,
+    face_hits: &mut [Vec<Vec<u32>>],
+) -> BeamRecord {
+    let noise = &scene.noise;
+    let refl = &scene.reflectivity;
+    match echo {
+        Some(e) if draws.u_drop >= noise.dropout_probability => {
+            let bias = if e.biased { noise.tape_bias } else { 0.0 };
+            let r = e.range + bias + draws.n_range * noise.sigma(e.range);
+            let mm = (r * 1000.0).round();
+            if !(1.0..f64::from(u16::MAX)).contains(&mm) || r > dev.range_max {
+                no_echo(dev.no_echo_distance)
+            } else {
+                if let Some(t) = e.tag {
+                    face_hits[t.station][t.marker][t.face] += 1;
+                }
+                let value = (e.strength * 255.0 + draws.n_refl * refl.noise)
+                    .round()
+                    .clamp(1.0, 255.0);
+                let mut status = BeamStatus::VALID.0;
+                if value >= refl.reflector_level * 255.0 {
+                    status |= BeamStatus::REFLECTOR.0;
+                }
+                BeamRecord {
+                    distance: mm as u16,
+                    reflectivity: value as u8,
+                    status: BeamStatus(status),
                 }
             }
-            _ => no_echo(dev.no_echo_distance),
-        };
-        beams.push(record);
+        }
+        _ => no_echo(dev.no_echo_distance),
     }
+}
 
-    // The instance is created when the sweep ends; that is the device's timestamp.
-    let created = scene.start_unix + t_scan + dev.sweep();
+/// The encoded instance of one scan of `sc`, created at `created` (Unix time), with the
+/// counters of `st`.
+fn encode_scan(
+    sc: &SceneScanner,
+    st: &ScannerState,
+    created: Duration,
+    beams: Vec<BeamRecord>,
+) -> Vec<u8> {
+    let dev = &sc.device;
     let (date_days, time_ms) = device_stamp(created);
     let header = DataHeader {
         version_indicator: b'R',
@@ -341,7 +431,7 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
             angular_resolution: dev.resolution,
             interbeam_period_us: dev.interbeam_us,
         }),
-        beams: Some(beams.clone()),
+        beams: Some(beams),
         // The real nanoScan3 also sends its 64-byte local I/O block (all zero here).
         local_io: dev.nanoscan_layout.then(|| vec![0; 64]),
         layout: if dev.nanoscan_layout {
@@ -352,9 +442,17 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
         ..OwnedInstance::default()
     };
     // At most 2751 beams: every block fits the u16 table, so encoding cannot fail.
-    let bytes = instance.encode();
-    let first_send = created + SEND_DELAY;
-    let datagrams = fragment(&bytes, st.identification, MAX_FRAGMENT_PAYLOAD)
+    instance.encode()
+}
+
+/// The datagrams of one instance from `sc`, the first sent at `first_send`.
+fn send_datagrams(
+    sc: &SceneScanner,
+    identification: u32,
+    bytes: &[u8],
+    first_send: Duration,
+) -> Vec<Datagram> {
+    fragment(bytes, identification, MAX_FRAGMENT_PAYLOAD)
         .into_iter()
         .enumerate()
         .map(|(j, payload)| Datagram {
@@ -363,10 +461,14 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
             dst: sc.dst,
             payload,
         })
-        .collect();
+        .collect()
+}
 
+/// Where each station, its markers and its dock are seen from the vehicle at `vehicle`, with
+/// the beams that hit each face.
+fn station_truths(scene: &Scene, vehicle: &Pose, face_hits: &[Vec<Vec<u32>>]) -> Vec<StationTruth> {
     let base_inv = vehicle.inverse();
-    let stations = scene
+    scene
         .stations
         .iter()
         .enumerate()
@@ -403,27 +505,7 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
                 correction: Correction::from_dock(&dock),
             }
         })
-        .collect();
-    let truth = ScanTruth {
-        scanner: sc.name.clone(),
-        scan_number: st.scan_number,
-        sequence: st.sequence,
-        identification: st.identification,
-        time_s: t_scan.as_secs_f64(),
-        timestamp: rfc3339_ms(created),
-        vehicle: PoseJson::from(&vehicle),
-        stations,
-    };
-    st.identification = st.identification.wrapping_add(1);
-    st.sequence = st.sequence.wrapping_add(1);
-    st.scan_number = st.scan_number.wrapping_add(1);
-    Frame {
-        scanner: si,
-        beams,
-        instance: bytes,
-        datagrams,
-        truth,
-    }
+        .collect()
 }
 
 fn no_echo(distance: u16) -> BeamRecord {
