@@ -267,74 +267,13 @@ fn fit_station(
     obs: &[(usize, &MarkerObservation)],
     group: &[usize],
 ) -> Result<StationFit, FitRejection> {
-    let mut points: Vec<Obs> = Vec::new();
-    let mut used_faces: Vec<(usize, usize, usize, usize)> = Vec::new();
-    // Points already in the fit, per scan: a corner point may belong to two coded faces.
-    let mut taken: Vec<Vec<bool>> = features
-        .iter()
-        .map(|f| vec![false; f.points.len()])
-        .collect();
-    let mut pairs = Vec::new();
-    let mut markers: Vec<usize> = Vec::new();
-    let mut scans: Vec<usize> = Vec::new();
-    for &g in group {
-        let (k, o) = obs[g];
-        let feat = features[k];
-        markers.push(o.marker);
-        scans.push(k);
-        let model = &s.markers[o.marker];
-        let mut lines = Vec::new();
-        for of in &o.faces {
-            let face = &feat.faces[of.face];
-            let mf = &model.faces[of.model_face];
-            // Initial-guess correspondences: face midpoints (their shortening is symmetric).
-            pairs.push((
-                nalgebra::center(&mf.from, &mf.to),
-                nalgebra::center(&face.from, &face.to),
-                face.length,
-            ));
-            lines.push((face.line, mf));
-        }
-        // Corners: observed line intersections against model line intersections.
-        for (a, (la, ma)) in lines.iter().enumerate() {
-            for (lb, mb) in &lines[a + 1..] {
-                let (Some(da), Some(db)) = (direction(ma.to - ma.from), direction(mb.to - mb.from))
-                else {
-                    continue;
-                };
-                let mla = Line {
-                    point: ma.from,
-                    direction: da,
-                };
-                let mlb = Line {
-                    point: mb.from,
-                    direction: db,
-                };
-                if let (Some(xo), Some(xm)) = (la.intersect(lb), mla.intersect(&mlb)) {
-                    pairs.push((xm, xo, 0.5 * (ma.length() + mb.length())));
-                }
-            }
-        }
-        let mask = o
-            .faces
-            .iter()
-            .fold(0u8, |m, of| m | (1u8 << of.model_face.min(7)));
-        for of in &o.faces {
-            add_face_points(p, &mut points, &mut taken, k, feat, of.face, o.marker, mask);
-            used_faces.push((k, of.face, o.marker, of.model_face));
-        }
-    }
-    markers.sort_unstable();
-    markers.dedup();
-    scans.sort_unstable();
-    scans.dedup();
+    let mut gathered = gather(p, s, features, obs, group);
     let lines: Vec<Vec<Option<(Line, f64)>>> =
         (0..s.markers.len()).map(|m| marker_lines(s, m)).collect();
-    let init = procrustes(&pairs).unwrap_or(obs[group[0]].1.pose);
+    let init = procrustes(&gathered.pairs).unwrap_or(obs[group[0]].1.pose);
     let mut x = Vector3::new(init.translation.x, init.translation.y, yaw_of(&init));
-    let mut keep = vec![true; points.len()];
-    let mut assign = vec![0u8; points.len()];
-    let mut extra_faces = 0;
+    let mut keep = vec![true; gathered.points.len()];
+    let mut assign = vec![0u8; gathered.points.len()];
     let mut trimmed = false;
     // Normal matrix, residuals and σ of the latest iteration: its step was below STEP_EPS,
     // so they stand for the converged pose without another pass over the points.
@@ -350,82 +289,256 @@ fn fit_station(
         } else {
             p.max_iterations
         };
+        let step = GaussNewton {
+            points: &gathered.points,
+            keep: &keep,
+            lines: &lines,
+        };
+        step.run(iterations, &mut x, &mut assign, &mut last)?;
+        if round == 0 {
+            grow_faces(p, s, features, &x, &last.0, &mut gathered)?;
+            keep.resize(gathered.points.len(), true);
+            assign.resize(gathered.points.len(), 0);
+        }
+        if round == 1 {
+            trimmed = trim(p, &last, &mut keep);
+        }
+    }
+    gathered.scans.sort_unstable();
+    accept(p, s, si, &x, last, &keep, gathered)
+}
+
+/// Normal matrix, residuals and perpendicular σ of one Gauss-Newton iteration.
+type Normal = (Matrix3<f64>, Vec<f64>, Vec<f64>);
+
+/// Initial-guess correspondences (model point, observed point, weight).
+type Pairs = Vec<(Point2<f64>, Point2<f64>, f64)>;
+
+/// The points of a station fit and where they came from.
+struct Gathered {
+    /// The points, in the order they joined.
+    points: Vec<Obs>,
+    /// Points already in the fit, per scan: a corner point may belong to two coded faces.
+    taken: Vec<Vec<bool>>,
+    /// Coded faces used: (scan, face in the scan, marker, face in the marker).
+    used_faces: Vec<(usize, usize, usize, usize)>,
+    /// Correspondences for the initial pose.
+    pairs: Pairs,
+    /// Markers that contributed (sorted, unique).
+    markers: Vec<usize>,
+    /// Scans that contributed (sorted, unique until faces are grown).
+    scans: Vec<usize>,
+    /// Coded faces in no marker that joined the fit.
+    extra_faces: usize,
+}
+
+/// The points of the group's marker observations, with midpoint and corner correspondences
+/// for the initial pose.
+fn gather(
+    p: &DetectorParams,
+    s: &StationModel,
+    features: &[&ScanFeatures],
+    obs: &[(usize, &MarkerObservation)],
+    group: &[usize],
+) -> Gathered {
+    let mut g = Gathered {
+        points: Vec::new(),
+        used_faces: Vec::new(),
+        taken: features
+            .iter()
+            .map(|f| vec![false; f.points.len()])
+            .collect(),
+        pairs: Vec::new(),
+        markers: Vec::new(),
+        scans: Vec::new(),
+        extra_faces: 0,
+    };
+    for &gi in group {
+        let (k, o) = obs[gi];
+        let feat = features[k];
+        g.markers.push(o.marker);
+        g.scans.push(k);
+        let model = &s.markers[o.marker];
+        let mut lines = Vec::new();
+        for of in &o.faces {
+            let face = &feat.faces[of.face];
+            let mf = &model.faces[of.model_face];
+            // Initial-guess correspondences: face midpoints (their shortening is symmetric).
+            g.pairs.push((
+                nalgebra::center(&mf.from, &mf.to),
+                nalgebra::center(&face.from, &face.to),
+                face.length,
+            ));
+            lines.push((face.line, mf));
+        }
+        corner_pairs(&lines, &mut g.pairs);
+        let mask = o
+            .faces
+            .iter()
+            .fold(0u8, |m, of| m | (1u8 << of.model_face.min(7)));
+        for of in &o.faces {
+            add_face_points(
+                p,
+                &mut g.points,
+                &mut g.taken,
+                k,
+                feat,
+                of.face,
+                o.marker,
+                mask,
+            );
+            g.used_faces.push((k, of.face, o.marker, of.model_face));
+        }
+    }
+    g.markers.sort_unstable();
+    g.markers.dedup();
+    g.scans.sort_unstable();
+    g.scans.dedup();
+    g
+}
+
+/// Corners: observed line intersections against model line intersections, for every pair of
+/// (observed line, model face) of one marker observation.
+fn corner_pairs(lines: &[(Line, &crate::model::FaceModel)], pairs: &mut Pairs) {
+    for (a, (la, ma)) in lines.iter().enumerate() {
+        for (lb, mb) in &lines[a + 1..] {
+            let (Some(da), Some(db)) = (direction(ma.to - ma.from), direction(mb.to - mb.from))
+            else {
+                continue;
+            };
+            let mla = Line {
+                point: ma.from,
+                direction: da,
+            };
+            let mlb = Line {
+                point: mb.from,
+                direction: db,
+            };
+            if let (Some(xo), Some(xm)) = (la.intersect(lb), mla.intersect(&mlb)) {
+                pairs.push((xm, xo, 0.5 * (ma.length() + mb.length())));
+            }
+        }
+    }
+}
+
+/// The points and model lines of one round of Gauss-Newton.
+struct GaussNewton<'a> {
+    points: &'a [Obs],
+    keep: &'a [bool],
+    lines: &'a [Vec<Option<(Line, f64)>>],
+}
+
+impl GaussNewton<'_> {
+    /// Up to `iterations` steps from `x`; `last` is the normal matrix, residuals and σ of the
+    /// latest iteration run (left alone if none is).
+    fn run(
+        &self,
+        iterations: usize,
+        x: &mut Vector3<f64>,
+        assign: &mut [u8],
+        last: &mut Normal,
+    ) -> Result<(), FitRejection> {
         for it in 0..iterations {
             let refresh = it < ASSOC_ITERATIONS;
             let (h, g, res, sig) =
-                normal_equations(&points, &keep, &lines, &x, &mut assign, refresh);
+                normal_equations(self.points, self.keep, self.lines, x, assign, refresh);
             let Some(chol) = h.cholesky() else {
                 return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
             };
             let step = -chol.solve(&g);
-            x += step;
-            last = (h, res, sig);
+            *x += step;
+            *last = (h, res, sig);
             if step.x.hypot(step.y) < STEP_EPS && step.z.abs() < STEP_EPS {
                 break;
             }
         }
-        if round == 0 {
-            // Coded faces that made no marker (e.g. the far leg's front face when its side is
-            // hidden) but sit on a model face under this pose join the fit: they carry the
-            // longest lever arm.
-            let t = pose(x.x, x.y, x.z);
-            let Some(cov) = last.0.try_inverse() else {
-                return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
-            };
-            // The allowance grows with how far this pose may be off at the face: GROW_SIGMA_K
-            // standard deviations of the model face midpoint under the pose covariance.
-            let spread = |mf: &crate::model::FaceModel| {
-                let c = nalgebra::center(&mf.from, &mf.to);
-                let j = crate::geometry::point_jacobian(x.z, &c);
-                let pos = (j * cov * j.transpose()).trace().max(0.0).sqrt();
-                let ang = cov[(2, 2)].max(0.0).sqrt();
-                (
-                    p.corner_tol_m + GROW_SIGMA_K * pos,
-                    p.angle_tol_deg.to_radians() + GROW_SIGMA_K * ang,
-                )
-            };
-            for (k, feat) in features.iter().enumerate() {
-                for (fi, f) in feat.faces.iter().enumerate() {
-                    if f.assignment.is_some() {
-                        continue;
-                    }
-                    let hit = s.markers.iter().enumerate().find_map(|(mi, m)| {
-                        m.faces.iter().enumerate().find_map(|(fk, mf)| {
-                            [false, true]
-                                .into_iter()
-                                .filter(|&o| if o { f.reversed_code } else { f.code } == mf.code)
-                                .find_map(|o| {
-                                    let (tol, atol) = spread(mf);
-                                    face_misfit_tol(&t, f, o, mf, tol, atol)
-                                })
-                                .map(|_| (mi, fk))
-                        })
-                    });
-                    if let Some((mi, fk)) = hit {
-                        let mask = 1u8 << fk.min(7);
-                        add_face_points(p, &mut points, &mut taken, k, feat, fi, mi, mask);
-                        used_faces.push((k, fi, mi, fk));
-                        extra_faces += 1;
-                        if !scans.contains(&k) {
-                            scans.push(k);
-                        }
-                    }
-                }
+        Ok(())
+    }
+}
+
+/// Coded faces that made no marker (e.g. the far leg's front face when its side is hidden)
+/// but sit on a model face under the first-round pose `x` join the fit: they carry the
+/// longest lever arm. `h` is that round's normal matrix.
+fn grow_faces(
+    p: &DetectorParams,
+    s: &StationModel,
+    features: &[&ScanFeatures],
+    x: &Vector3<f64>,
+    h: &Matrix3<f64>,
+    g: &mut Gathered,
+) -> Result<(), FitRejection> {
+    let t = pose(x.x, x.y, x.z);
+    let Some(cov) = h.try_inverse() else {
+        return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
+    };
+    // The allowance grows with how far this pose may be off at the face: GROW_SIGMA_K
+    // standard deviations of the model face midpoint under the pose covariance.
+    let spread = |mf: &crate::model::FaceModel| {
+        let c = nalgebra::center(&mf.from, &mf.to);
+        let j = crate::geometry::point_jacobian(x.z, &c);
+        let pos = (j * cov * j.transpose()).trace().max(0.0).sqrt();
+        let ang = cov[(2, 2)].max(0.0).sqrt();
+        (
+            p.corner_tol_m + GROW_SIGMA_K * pos,
+            p.angle_tol_deg.to_radians() + GROW_SIGMA_K * ang,
+        )
+    };
+    for (k, feat) in features.iter().enumerate() {
+        for (fi, f) in feat.faces.iter().enumerate() {
+            if f.assignment.is_some() {
+                continue;
             }
-            keep.resize(points.len(), true);
-            assign.resize(points.len(), 0);
-        }
-        if round == 1 {
-            let (_, res, sig) = &last;
-            for (i, r) in res.iter().enumerate() {
-                if keep[i] && r.abs() > p.outlier_sigma_k * sig[i] + p.tape_bias_m {
-                    keep[i] = false;
-                    trimmed = true;
+            let hit = s.markers.iter().enumerate().find_map(|(mi, m)| {
+                m.faces.iter().enumerate().find_map(|(fk, mf)| {
+                    [false, true]
+                        .into_iter()
+                        .filter(|&o| if o { f.reversed_code } else { f.code } == mf.code)
+                        .find_map(|o| {
+                            let (tol, atol) = spread(mf);
+                            face_misfit_tol(&t, f, o, mf, tol, atol)
+                        })
+                        .map(|_| (mi, fk))
+                })
+            });
+            if let Some((mi, fk)) = hit {
+                let mask = 1u8 << fk.min(7);
+                add_face_points(p, &mut g.points, &mut g.taken, k, feat, fi, mi, mask);
+                g.used_faces.push((k, fi, mi, fk));
+                g.extra_faces += 1;
+                if !g.scans.contains(&k) {
+                    g.scans.push(k);
                 }
             }
         }
     }
-    scans.sort_unstable();
+    Ok(())
+}
+
+/// Drops the kept points whose residual in `last` exceeds `outlier_sigma_k`·σ plus the tape
+/// bias; true if any was dropped.
+fn trim(p: &DetectorParams, last: &Normal, keep: &mut [bool]) -> bool {
+    let (_, res, sig) = last;
+    let mut trimmed = false;
+    for (i, r) in res.iter().enumerate() {
+        if keep[i] && r.abs() > p.outlier_sigma_k * sig[i] + p.tape_bias_m {
+            keep[i] = false;
+            trimmed = true;
+        }
+    }
+    trimmed
+}
+
+/// The fit at the converged pose `x` (with its normal matrix and residuals `last`) if it has
+/// enough points, is well conditioned and its RMS residual is small enough.
+fn accept(
+    p: &DetectorParams,
+    s: &StationModel,
+    si: usize,
+    x: &Vector3<f64>,
+    last: Normal,
+    keep: &[bool],
+    gathered: Gathered,
+) -> Result<StationFit, FitRejection> {
     let (h, res, _) = last;
     let n = keep.iter().filter(|k| **k).count();
     if n < p.min_fit_points {
@@ -452,7 +565,7 @@ fn fit_station(
     })?;
     let ss: f64 = res
         .iter()
-        .zip(&keep)
+        .zip(keep)
         .filter(|(_, k)| **k)
         .map(|(r, _)| r * r)
         .sum();
@@ -466,15 +579,15 @@ fn fit_station(
     let station_pose = pose(x.x, x.y, wrap_angle(x.z));
     Ok(StationFit {
         station: si,
-        markers,
+        markers: gathered.markers,
         pose: station_pose,
         rms,
         points: n,
         dock: station_pose * s.dock,
         covariance,
-        scans,
-        extra_faces,
-        faces: used_faces,
+        scans: gathered.scans,
+        extra_faces: gathered.extra_faces,
+        faces: gathered.used_faces,
     })
 }
 
