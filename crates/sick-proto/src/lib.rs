@@ -28,7 +28,10 @@ pub mod datagram {
 }
 
 pub use instance::{BeamRecord, BeamStatus, Instance, InstanceError};
-pub use wire::data_header::{BlockKind, BlockRef, BlockTable, DataHeader};
+pub use wire::data_header::{
+    BlockKind, BlockRef, BlockTable, DATE_EPOCH_UNIX_SECS, DataHeader, stamp_to_unix_ms,
+    unix_ms_to_stamp,
+};
 pub use wire::derived::DerivedValues;
 pub use wire::measurement::Measurement;
 pub use wire::system_state::GeneralSystemState;

@@ -13,6 +13,27 @@ use super::NomResult;
 /// Length of the header including the six block-table entries (offsets 0–55).
 pub const DATA_HEADER_LEN: usize = 56;
 
+/// The device's date epoch, 1972-01-01T00:00:00Z, in days since the Unix epoch:
+/// [`DataHeader::date_days`] counts days from here.
+pub const DATE_EPOCH_UNIX_DAYS: u64 = 730;
+/// The device's date epoch, 1972-01-01T00:00:00Z, in seconds since the Unix epoch.
+pub const DATE_EPOCH_UNIX_SECS: u64 = DATE_EPOCH_UNIX_DAYS * 86_400;
+/// Milliseconds in one day: the range of [`DataHeader::time_ms`] on a synchronised device.
+pub const MS_PER_DAY: u64 = 86_400_000;
+
+/// A header's (`date_days`, `time_ms`) as milliseconds since the Unix epoch (a `time_ms` of a
+/// day or more runs on into the following days). Every pair of a u16 and a u32 fits.
+pub fn stamp_to_unix_ms(date_days: u16, time_ms: u32) -> u64 {
+    (DATE_EPOCH_UNIX_DAYS + u64::from(date_days)) * MS_PER_DAY + u64::from(time_ms)
+}
+
+/// Milliseconds since the Unix epoch as a header's (`date_days`, `time_ms`): times before
+/// 1972 give (0, 0), dates past 2151 wrap the u16 day counter, as they would on the device.
+pub fn unix_ms_to_stamp(unix_ms: u64) -> (u16, u32) {
+    let since = unix_ms.saturating_sub(DATE_EPOCH_UNIX_SECS * 1000);
+    ((since / MS_PER_DAY) as u16, (since % MS_PER_DAY) as u32)
+}
+
 /// Byte offsets of the header fields.
 pub mod field {
     /// Version indicator, ASCII `'V'` or `'R'`.
@@ -170,7 +191,8 @@ pub struct DataHeader {
     pub sequence: u32,
     /// Scan number.
     pub scan_number: u32,
-    /// Days since 1972-01-01 (or since power-on without time sync).
+    /// Days since 1972-01-01 ([`DATE_EPOCH_UNIX_DAYS`]; or since power-on without time sync);
+    /// [`stamp_to_unix_ms`] converts it with `time_ms` to Unix time.
     pub date_days: u16,
     /// Milliseconds since midnight.
     pub time_ms: u32,
@@ -242,5 +264,41 @@ impl DataHeader {
             out.extend_from_slice(&b.offset.to_le_bytes());
             out.extend_from_slice(&b.size.to_le_bytes());
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_date_epoch_is_1972_01_01() {
+        // 1970 and 1971 have 365 days each.
+        assert_eq!(DATE_EPOCH_UNIX_DAYS, 2 * 365);
+        assert_eq!(DATE_EPOCH_UNIX_SECS, 63_072_000);
+        assert_eq!(stamp_to_unix_ms(0, 0), 63_072_000_000);
+        assert_eq!(unix_ms_to_stamp(63_072_000_000), (0, 0));
+        assert_eq!(unix_ms_to_stamp(0), (0, 0));
+    }
+
+    #[test]
+    fn stamps_match_the_documented_example() {
+        // sick-protocol.md §2: date 18071 / time 81588594 ↔ 2021-06-23 22:39:48.594 UTC.
+        assert_eq!(stamp_to_unix_ms(18_071, 81_588_594), 1_624_487_988_594);
+        assert_eq!(unix_ms_to_stamp(1_624_487_988_594), (18_071, 81_588_594));
+    }
+
+    #[test]
+    fn stamps_round_trip_and_overflowing_time_runs_into_the_next_day() {
+        for (d, t) in [(0, 1), (1, 0), (20_070, 36_001_260), (u16::MAX, 86_399_999)] {
+            assert_eq!(unix_ms_to_stamp(stamp_to_unix_ms(d, t)), (d, t));
+        }
+        assert_eq!(stamp_to_unix_ms(0, 86_400_001), stamp_to_unix_ms(1, 1));
+        assert!(stamp_to_unix_ms(u16::MAX, u32::MAX) < u64::MAX);
+        // One day past the last u16 day wraps to day 0.
+        assert_eq!(
+            unix_ms_to_stamp(stamp_to_unix_ms(u16::MAX, 0) + MS_PER_DAY),
+            (0, 0)
+        );
     }
 }
