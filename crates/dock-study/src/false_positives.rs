@@ -272,15 +272,7 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
 
     // The scanner: in front of the station looking at it ± 20°, or anywhere.
     let scanner_world = match (with_station, station_pose) {
-        (true, Some(sp)) => {
-            // Where the accuracy study detects reliably: 0.8–2.5 m, 10–50° either side.
-            let r = rng.random_range(0.8..2.5);
-            let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-            let phi = side * rng.random_range(10f64..50.0).to_radians();
-            let at = Point2::new(r * phi.sin(), -r * phi.cos());
-            let heading = (-at.y).atan2(-at.x) + rng.random_range(-20f64..20.0).to_radians();
-            sp * pose(at.x, at.y, heading)
-        }
+        (true, Some(sp)) => scanner_near_station(&mut rng, sp),
         _ => {
             scene.stations.clear();
             pose(
@@ -293,19 +285,7 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
     let vehicle = scanner_world * scanner.mount.pose.inverse();
     scene.vehicle = Vehicle::Static(vehicle);
     let origin = Point2::from(scanner_world.translation.vector);
-    let heading = yaw_of(&scanner_world);
-
-    // The room.
-    let room_materials = ["wall", "wall", "black", "shiny", "tape", "paper"];
-    let (hx, hy) = (rng.random_range(4.0..7.0), rng.random_range(3.0..5.0));
-    let c = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)].map(|(x, y)| origin + Vector2::new(x, y));
-    for i in 0..4 {
-        scene.objects.push(Object::Wall {
-            points: vec![c[i], c[(i + 1) % 4]],
-            closed: false,
-            material: room_materials[rng.random_range(0..room_materials.len())].to_owned(),
-        });
-    }
+    room_walls(&mut rng, origin, &mut scene.objects);
 
     // A placement in front of the scanner, away from the station's legs.
     let legs: Vec<Point2<f64>> = if with_station {
@@ -318,67 +298,106 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
     } else {
         Vec::new()
     };
-    // Objects do not interpenetrate: each placement keeps its footprint circle clear of the
-    // legs and of everything placed before (two overlapping bait objects can otherwise line up
-    // into a real-looking L, which no room holds).
-    let mut taken: Vec<(Point2<f64>, f64)> = legs.iter().map(|l| (*l, LEG_RADIUS_M)).collect();
-    let mut place = |rng: &mut ChaCha8Rng, radius: f64| -> Option<Pose> {
+    let mut placer = Placer {
+        origin,
+        heading: yaw_of(&scanner_world),
+        taken: legs.iter().map(|l| (*l, LEG_RADIUS_M)).collect(),
+    };
+    let mut placed = Vec::new();
+    add_bait_markers(
+        setup,
+        &mut rng,
+        &mut placer,
+        &mut scene.objects,
+        &mut placed,
+    );
+    add_boxes(&mut rng, &mut placer, &mut scene.objects, &mut placed);
+    add_shiny_walls(&mut rng, &mut placer, &mut scene.objects, &mut placed);
+    let truth = match (with_station, station_pose) {
+        (true, Some(sp)) => Some(vehicle.inverse() * sp),
+        _ => None,
+    };
+    Ok(BaitScene {
+        scene,
+        truth,
+        placed,
+    })
+}
+
+/// The scanner in the world, in front of the station at `sp` and looking at it ± 20°.
+fn scanner_near_station(rng: &mut ChaCha8Rng, sp: Pose) -> Pose {
+    // Where the accuracy study detects reliably: 0.8–2.5 m, 10–50° either side.
+    let r = rng.random_range(0.8..2.5);
+    let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+    let phi = side * rng.random_range(10f64..50.0).to_radians();
+    let at = Point2::new(r * phi.sin(), -r * phi.cos());
+    let heading = (-at.y).atan2(-at.x) + rng.random_range(-20f64..20.0).to_radians();
+    sp * pose(at.x, at.y, heading)
+}
+
+/// The room: four walls of random materials around the scanner at `origin`.
+fn room_walls(rng: &mut ChaCha8Rng, origin: Point2<f64>, objects: &mut Vec<Object>) {
+    let room_materials = ["wall", "wall", "black", "shiny", "tape", "paper"];
+    let (hx, hy) = (rng.random_range(4.0..7.0), rng.random_range(3.0..5.0));
+    let c = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)].map(|(x, y)| origin + Vector2::new(x, y));
+    for i in 0..4 {
+        objects.push(Object::Wall {
+            points: vec![c[i], c[(i + 1) % 4]],
+            closed: false,
+            material: room_materials[rng.random_range(0..room_materials.len())].to_owned(),
+        });
+    }
+}
+
+/// Places objects in front of the scanner. Objects do not interpenetrate: each placement keeps
+/// its footprint circle clear of the legs and of everything placed before (two overlapping
+/// bait objects can otherwise line up into a real-looking L, which no room holds).
+struct Placer {
+    /// The scanner's position in the world.
+    origin: Point2<f64>,
+    /// The scanner's heading in the world.
+    heading: f64,
+    /// Footprint circles (centre, radius) taken so far.
+    taken: Vec<(Point2<f64>, f64)>,
+}
+
+impl Placer {
+    /// A free pose for a footprint of `radius`, or `None` after [`PLACEMENT_TRIES`] tries.
+    fn place(&mut self, rng: &mut ChaCha8Rng, radius: f64) -> Option<Pose> {
         for _ in 0..PLACEMENT_TRIES {
             let r = rng.random_range(0.6..4.0);
-            let b = heading + rng.random_range(-110f64..110.0).to_radians();
-            let p = origin + Vector2::new(b.cos(), b.sin()) * r;
-            if taken
+            let b = self.heading + rng.random_range(-110f64..110.0).to_radians();
+            let p = self.origin + Vector2::new(b.cos(), b.sin()) * r;
+            if self
+                .taken
                 .iter()
                 .all(|(c, rc)| (c - p).norm() > rc + radius + CLEARANCE_M)
             {
-                taken.push((p, radius));
+                self.taken.push((p, radius));
                 let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
                 return Some(pose(p.x, p.y, yaw));
             }
         }
         None
-    };
+    }
+}
 
-    let mut placed = Vec::new();
-    let model_pairs = [(7u32, 5u32), (7, 2)];
+/// Five to ten coded bait markers of random kinds.
+fn add_bait_markers(
+    setup: &Setup,
+    rng: &mut ChaCha8Rng,
+    placer: &mut Placer,
+    objects: &mut Vec<Object>,
+    placed: &mut Vec<Bait>,
+) {
     let n_bait = rng.random_range(5..=10);
     for _ in 0..n_bait {
         let kind = Bait::ALL[rng.random_range(0..6)];
-        let (a, b) = model_pairs[rng.random_range(0..2)];
-        let faces = match kind {
-            Bait::LoneStrip => vec![FaceModel {
-                code: [7, 5, 2][rng.random_range(0..3)],
-                from: Point2::new(0.0, 0.0),
-                to: Point2::new(FACE_M, 0.0),
-            }],
-            Bait::WrongCode => {
-                // Any pair but a model marker's ({7,5} or {7,2}, all palindromes).
-                let (x, y) = loop {
-                    let (x, y) = (rng.random_range(0..8u32), rng.random_range(0..8u32));
-                    let m = |p: u32, q: u32| {
-                        (p == 7 && (q == 5 || q == 2)) || (q == 7 && (p == 5 || p == 2))
-                    };
-                    if !m(x, y) {
-                        break (x, y);
-                    }
-                };
-                l_faces(x, y, FACE_M, FACE_M, 90.0, false, 0.0)
-            }
-            Bait::WrongAngle => {
-                let angle = if rng.random_bool(0.5) { 60.0 } else { 120.0 };
-                l_faces(a, b, FACE_M, FACE_M, angle, false, 0.0)
-            }
-            Bait::WrongLength => {
-                let len = if rng.random_bool(0.5) { 0.15 } else { 0.30 };
-                l_faces(a, b, len, len, 90.0, false, 0.0)
-            }
-            Bait::CornerGap => l_faces(a, b, FACE_M, FACE_M, 90.0, false, 0.05),
-            _ => mirrored_marker(setup, &mut rng),
-        };
-        let Some(at) = place(&mut rng, MARKER_RADIUS_M) else {
+        let faces = bait_faces(setup, rng, kind);
+        let Some(at) = placer.place(rng, MARKER_RADIUS_M) else {
             continue;
         };
-        scene.objects.push(Object::Marker {
+        objects.push(Object::Marker {
             faces: faces
                 .into_iter()
                 .map(|f| FaceModel {
@@ -392,6 +411,51 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
         });
         placed.push(kind);
     }
+}
+
+/// The faces of one bait marker of `kind`, in its own frame.
+fn bait_faces(setup: &Setup, rng: &mut ChaCha8Rng, kind: Bait) -> Vec<FaceModel> {
+    let model_pairs = [(7u32, 5u32), (7, 2)];
+    let (a, b) = model_pairs[rng.random_range(0..2)];
+    match kind {
+        Bait::LoneStrip => vec![FaceModel {
+            code: [7, 5, 2][rng.random_range(0..3)],
+            from: Point2::new(0.0, 0.0),
+            to: Point2::new(FACE_M, 0.0),
+        }],
+        Bait::WrongCode => {
+            // Any pair but a model marker's ({7,5} or {7,2}, all palindromes).
+            let (x, y) = loop {
+                let (x, y) = (rng.random_range(0..8u32), rng.random_range(0..8u32));
+                let m = |p: u32, q: u32| {
+                    (p == 7 && (q == 5 || q == 2)) || (q == 7 && (p == 5 || p == 2))
+                };
+                if !m(x, y) {
+                    break (x, y);
+                }
+            };
+            l_faces(x, y, FACE_M, FACE_M, 90.0, false, 0.0)
+        }
+        Bait::WrongAngle => {
+            let angle = if rng.random_bool(0.5) { 60.0 } else { 120.0 };
+            l_faces(a, b, FACE_M, FACE_M, angle, false, 0.0)
+        }
+        Bait::WrongLength => {
+            let len = if rng.random_bool(0.5) { 0.15 } else { 0.30 };
+            l_faces(a, b, len, len, 90.0, false, 0.0)
+        }
+        Bait::CornerGap => l_faces(a, b, FACE_M, FACE_M, 90.0, false, 0.05),
+        _ => mirrored_marker(setup, rng),
+    }
+}
+
+/// Three to eight boxes; a fifth of them 0.21 m square.
+fn add_boxes(
+    rng: &mut ChaCha8Rng,
+    placer: &mut Placer,
+    objects: &mut Vec<Object>,
+    placed: &mut Vec<Bait>,
+) {
     let box_materials = ["wall", "metal", "paper", "black", "shiny", "tape"];
     for _ in 0..rng.random_range(3..=8) {
         // A fifth of the boxes are 0.21 m square: their corners mimic an L of two coded faces.
@@ -400,10 +464,10 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
         } else {
             Vector2::new(rng.random_range(0.1..0.8), rng.random_range(0.1..0.8))
         };
-        let Some(at) = place(&mut rng, size.norm() / 2.0) else {
+        let Some(at) = placer.place(rng, size.norm() / 2.0) else {
             continue;
         };
-        scene.objects.push(Object::Box {
+        objects.push(Object::Box {
             centre: Point2::from(at.translation.vector),
             size,
             yaw: yaw_of(&at),
@@ -411,12 +475,21 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
         });
         placed.push(Bait::Box);
     }
+}
+
+/// Up to two free-standing shiny or taped wall panels.
+fn add_shiny_walls(
+    rng: &mut ChaCha8Rng,
+    placer: &mut Placer,
+    objects: &mut Vec<Object>,
+    placed: &mut Vec<Bait>,
+) {
     for _ in 0..rng.random_range(0..=2) {
         let len = rng.random_range(0.5..3.0);
-        let Some(at) = place(&mut rng, len / 2.0) else {
+        let Some(at) = placer.place(rng, len / 2.0) else {
             continue;
         };
-        scene.objects.push(Object::Wall {
+        objects.push(Object::Wall {
             points: vec![
                 at * Point2::new(-len / 2.0, 0.0),
                 at * Point2::new(len / 2.0, 0.0),
@@ -431,15 +504,6 @@ pub fn bait_scene(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> 
         });
         placed.push(Bait::ShinyWall);
     }
-    let truth = match (with_station, station_pose) {
-        (true, Some(sp)) => Some(vehicle.inverse() * sp),
-        _ => None,
-    };
-    Ok(BaitScene {
-        scene,
-        truth,
-        placed,
-    })
 }
 
 /// Runs scene `index`.
