@@ -94,7 +94,7 @@ pub enum ErrorKind {
         /// The value as read, formatted.
         value: String,
         /// The allowed range in words, e.g. "1 to 16".
-        expected: &'static str,
+        expected: String,
     },
     /// Two items of the same kind carry the same name (or listen address).
     #[error("duplicate {what} {name:?} (already used at line {first_line})")]

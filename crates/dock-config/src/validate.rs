@@ -26,6 +26,9 @@ use crate::{
 
 type Result<T> = std::result::Result<T, ConfigError>;
 
+/// Longest timeout or period key (`api.max_verify_timeout_ms`, `scanner.cola2.*_ms`): an hour.
+const MAX_TIMEOUT_MS: u64 = 3_600_000;
+
 /// The text being validated and its name, for building errors.
 struct Ctx<'a> {
     text: &'a str,
@@ -112,14 +115,15 @@ impl Ctx<'_> {
         Ok(Pose::new(Vector2::new(x, y), yaw.to_radians()))
     }
 
-    /// An optional integer key within `min..=max`, or `default` when absent.
+    /// An optional integer key within `min..=max`, or `default` when absent; out of range,
+    /// the error says `"{min} to {max}{unit}"` (so the words always match the check).
     fn int(
         &self,
         v: &Option<Spanned<u64>>,
         key: &str,
         default: u64,
         (min, max): (u64, u64),
-        expected: &'static str,
+        unit: &'static str,
     ) -> Result<u64> {
         let Some(v) = v else { return Ok(default) };
         let value = *v.get_ref();
@@ -131,21 +135,21 @@ impl Ctx<'_> {
                 key,
                 ErrorKind::OutOfRange {
                     value: value.to_string(),
-                    expected,
+                    expected: format!("{min} to {max}{unit}"),
                 },
             ))
         }
     }
 
+    /// An optional integer key in milliseconds within `range`, or `default` when absent.
     fn millis(
         &self,
         v: &Option<Spanned<u64>>,
         key: &str,
         default: u64,
         range: (u64, u64),
-        expected: &'static str,
     ) -> Result<Duration> {
-        self.int(v, key, default, range, expected)
+        self.int(v, key, default, range, " ms")
             .map(Duration::from_millis)
     }
 
@@ -386,35 +390,34 @@ fn api(ctx: &Ctx<'_>, raw: Option<&RawApi>) -> Result<ApiConfig> {
             "api.max_clients",
             defaults::MAX_CLIENTS,
             (1, 100_000),
-            "1 to 100000",
+            "",
         )? as usize,
         max_line_bytes: ctx.int(
             &raw.max_line_bytes,
             "api.max_line_bytes",
             defaults::MAX_LINE_BYTES,
             (256, 16 << 20),
-            "256 to 16777216 bytes",
+            " bytes",
         )? as usize,
         subscriber_queue: ctx.int(
             &raw.subscriber_queue,
             "api.subscriber_queue",
             defaults::SUBSCRIBER_QUEUE,
             (1, 1_000_000),
-            "1 to 1000000",
+            "",
         )? as usize,
         max_verify_scans: ctx.int(
             &raw.max_verify_scans,
             "api.max_verify_scans",
             defaults::MAX_VERIFY_SCANS,
             (1, 1_000_000),
-            "1 to 1000000",
+            "",
         )? as usize,
         max_verify_timeout: ctx.millis(
             &raw.max_verify_timeout_ms,
             "api.max_verify_timeout_ms",
             defaults::MAX_VERIFY_TIMEOUT_MS,
-            (1, 3_600_000),
-            "1 to 3600000 ms",
+            (1, MAX_TIMEOUT_MS),
         )?,
     })
 }
@@ -430,14 +433,12 @@ fn daemon(ctx: &Ctx<'_>, raw: Option<&RawDaemon>) -> Result<DaemonConfig> {
             "daemon.fusion_window_ms",
             defaults::FUSION_WINDOW_MS,
             (0, 10_000),
-            "0 to 10000 ms",
         )?,
         reassembly_timeout: ctx.millis(
             reassembly,
             "daemon.reassembly_timeout_ms",
             defaults::REASSEMBLY_TIMEOUT_MS,
             (1, 10_000),
-            "1 to 10000 ms",
         )?,
     })
 }
@@ -532,14 +533,14 @@ fn cola2(ctx: &Ctx<'_>, raw: &Spanned<RawCola2>, key: &str) -> Result<Cola2Confi
         &format!("{key}.channel"),
         defaults::CHANNEL,
         (0, 3),
-        "0 to 3",
+        "",
     )? as u8;
     let every_nth = ctx.int(
         &c.every_nth,
         &format!("{key}.every_nth"),
         defaults::EVERY_NTH,
         (1, u64::from(u16::MAX)),
-        "1 to 65535",
+        "",
     )? as u16;
     let angle_range = match (&c.start_angle_deg, &c.end_angle_deg) {
         (None, None) => None,
@@ -553,7 +554,7 @@ fn cola2(ctx: &Ctx<'_>, raw: &Spanned<RawCola2>, key: &str) -> Result<Cola2Confi
                         format!("{key}.{k}_angle_deg"),
                         ErrorKind::OutOfRange {
                             value: v.to_string(),
-                            expected: "-180 to 180 deg (scanner frame, 0 = front)",
+                            expected: "-180 to 180 deg (scanner frame, 0 = front)".into(),
                         },
                     ));
                 }
@@ -581,13 +582,7 @@ fn cola2(ctx: &Ctx<'_>, raw: &Spanned<RawCola2>, key: &str) -> Result<Cola2Confi
         }
     };
     let ms = |v: &Option<Spanned<u64>>, k: &str, default| {
-        ctx.millis(
-            v,
-            &format!("{key}.{k}"),
-            default,
-            (1, 3_600_000),
-            "1 to 3600000 ms",
-        )
+        ctx.millis(v, &format!("{key}.{k}"), default, (1, MAX_TIMEOUT_MS))
     };
     let backoff_initial = ms(
         &c.backoff_initial_ms,
@@ -653,7 +648,7 @@ fn stations(
         "codes.bits",
         0,
         (1, u64::from(MAX_BITS)),
-        "1 to 16",
+        "",
     )? as u32;
     ctx.count(
         raw,
@@ -676,7 +671,7 @@ fn stations(
             &format!("{key}.filter_window"),
             DEFAULT_FILTER_WINDOW as u64,
             (1, MAX_FILTER_WINDOW as u64),
-            "1 to 1024 detections",
+            " detections",
         )? as usize;
         let markers = markers(ctx, &s.marker, &key, span, bits)?;
         out.push(StationModel {
