@@ -15,6 +15,7 @@ use crate::geometry::{Line, direction, pose, procrustes, wrap_angle, yaw_of};
 use crate::marker::{MarkerObservation, face_misfit_tol};
 use crate::model::{Pose, StationModel};
 use crate::params::DetectorParams;
+use crate::validate::MAX_FACES_PER_MARKER;
 
 /// Smallest eigenvalue of the correlation-scaled normal matrix for a well-posed fit. It is
 /// scale-free (1 for independent parameters, 0 for a free direction); an L of two 0.21 m
@@ -112,6 +113,9 @@ struct Obs {
     /// scan. A face that was not seen — e.g. the back of a leg — never takes points.
     mask: u8,
 }
+
+// A marker's faces must all have a bit in `Obs::mask`.
+const _: () = assert!(MAX_FACES_PER_MARKER <= u8::BITS as usize);
 
 /// Gauss-Newton iterations of the first round: from the Procrustes start (about 0.5° and a
 /// few mm off) two steps leave micrometres, far inside the face-adding allowance.
@@ -372,10 +376,9 @@ fn gather(
             lines.push((face.line, mf));
         }
         corner_pairs(&lines, &mut g.pairs);
-        let mask = o
-            .faces
-            .iter()
-            .fold(0u8, |m, of| m | (1u8 << of.model_face.min(7)));
+        let mask = o.faces.iter().fold(0u8, |m, of| {
+            m | (1u8 << of.model_face.min(MAX_FACES_PER_MARKER - 1))
+        });
         for of in &o.faces {
             add_face_points(
                 p,
@@ -501,7 +504,7 @@ fn grow_faces(
                 })
             });
             if let Some((mi, fk)) = hit {
-                let mask = 1u8 << fk.min(7);
+                let mask = 1u8 << fk.min(MAX_FACES_PER_MARKER - 1);
                 add_face_points(p, &mut g.points, &mut g.taken, k, feat, fi, mi, mask);
                 g.used_faces.push((k, fi, mi, fk));
                 g.extra_faces += 1;
@@ -626,7 +629,7 @@ fn normal_equations(
             let mut near: Option<(f64, usize)> = None;
             for (fi, face) in lines[o.marker].iter().enumerate() {
                 let Some((l, len)) = face else { continue };
-                if fi >= 8 || o.mask & (1u8 << fi) == 0 {
+                if fi >= MAX_FACES_PER_MARKER || o.mask & (1u8 << fi) == 0 {
                     continue;
                 }
                 let t = l.along(&q).clamp(0.0, *len);
