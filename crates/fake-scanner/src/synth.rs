@@ -23,15 +23,13 @@ use crate::scene::{Scene, SceneScanner, Vehicle, Waypoint};
 use crate::truth::{Correction, FaceTruth, MarkerTruth, PoseJson, ScanTruth, StationTruth};
 use crate::world::{FaceTag, World};
 
-/// Largest fragment payload after the 24-byte datagram header: 1460-byte UDP payloads fit a
-/// 1500-byte MTU, as on real devices (sick-protocol.md §1).
-pub const MAX_FRAGMENT_PAYLOAD: usize = 1436;
+/// Largest fragment payload after the 24-byte datagram header, as on real devices
+/// (sick-protocol.md §1): sick-proto's.
+pub use sick_proto::wire::datagram::MAX_FRAGMENT_PAYLOAD;
 /// Delay from the end of the sweep to the first datagram of the scan.
 pub const SEND_DELAY: Duration = Duration::from_micros(200);
 /// Time between two datagrams of one scan (a 1460-byte datagram at 100 Mbit/s takes 117 µs).
 pub const DATAGRAM_GAP: Duration = Duration::from_micros(120);
-/// Seconds between 1970-01-01 and 1972-01-01, the device's date epoch.
-pub const DEVICE_EPOCH_UNIX: u64 = 63_072_000;
 /// A rotation of this many radians takes as long as driving one metre on a path.
 pub const YAW_PER_METRE: f64 = 2.0;
 
@@ -517,12 +515,9 @@ fn no_echo(distance: u16) -> BeamRecord {
 }
 
 /// The device's (days since 1972-01-01, milliseconds since midnight) for a Unix time.
+/// (sick-proto's epoch and conversion; dates past 2151 wrap, as they would on the device).
 pub fn device_stamp(unix: Duration) -> (u16, u32) {
-    let since = unix.saturating_sub(Duration::from_secs(DEVICE_EPOCH_UNIX));
-    let ms = since.as_millis();
-    let day_ms = 86_400_000u128;
-    // Dates past 2151 wrap the u16 day counter, as they would on the device.
-    ((ms / day_ms) as u16, (ms % day_ms) as u32)
+    sick_proto::unix_ms_to_stamp(u64::try_from(unix.as_millis()).unwrap_or(u64::MAX))
 }
 
 /// A Unix time as RFC 3339 with milliseconds, e.g. `2026-12-13T10:00:00.023Z`.
