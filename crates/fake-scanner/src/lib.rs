@@ -6,6 +6,8 @@
 //! - [`output`]: write `capture.pcap`, `truth.jsonl`, `faults.json` and a matching `dockd.toml`.
 //! - [`replay`]: send a capture's datagrams with their recorded timing.
 //! - [`serve`]: a CoLa2 TCP server that streams data output where ChangeCommSettings says.
+//!   ([`serve`], timed replay and the binary need the default feature `net`, which brings
+//!   tokio; without it the crate is the pure synthesis.)
 //! - [`faults`]: seeded drop / duplicate / reorder / corrupt / truncate / garbage.
 //!
 //! Every byte it sends comes from `sick_proto`'s encoders, so what the parser is tested
@@ -19,6 +21,7 @@ pub mod material;
 pub mod output;
 pub mod replay;
 pub mod scene;
+#[cfg(feature = "net")]
 pub mod serve;
 pub mod synth;
 pub mod truth;

@@ -129,7 +129,8 @@ pub fn check_targets(t: &Targets) -> Result<(), ReplayError> {
 ///
 /// The sending runs on a blocking thread of the tokio runtime: `std::thread::sleep` wakes
 /// within ~0.1 ms, where tokio's millisecond timer (or spinning, which a loaded machine
-/// preempts for whole time slices) would miss the 1 ms budget.
+/// preempts for whole time slices) would miss the 1 ms budget. Needs the feature `net`.
+#[cfg(feature = "net")]
 pub async fn replay(
     datagrams: &[Datagram],
     opts: &ReplayOptions,
