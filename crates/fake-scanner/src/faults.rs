@@ -11,8 +11,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::Datagram;
 
-/// Largest garbage datagram, bytes: the scanner's own largest UDP payload.
-pub const MAX_GARBAGE_LEN: usize = 1460;
+/// Largest garbage datagram, bytes: the scanner's own largest UDP payload (1460).
+pub const MAX_GARBAGE_LEN: usize =
+    sick_proto::wire::datagram::HEADER_LEN + sick_proto::wire::datagram::MAX_FRAGMENT_PAYLOAD;
 /// Most bits flipped in one corrupted datagram.
 pub const MAX_FLIPPED_BITS: usize = 4;
 /// Time between a datagram and its duplicate or a garbage datagram that follows it.

@@ -665,10 +665,10 @@ fn parse_marker(
     bits: u32,
     thickness: f64,
 ) -> Result<Object, SceneError> {
-    if !(1..=16).contains(&bits) {
+    if !(1..=dock_config::MAX_BITS).contains(&bits) {
         return Err(at.invalid(
             &format!("{key}.bits"),
-            format!("must be 1..=16, found {bits}"),
+            format!("must be 1..={}, found {bits}", dock_config::MAX_BITS),
         ));
     }
     if faces.is_empty() {
