@@ -225,17 +225,16 @@ pub fn point(x: f64, y: f64) -> [f64; 2] {
 /// data-output header. A `time_ms` past midnight (not sent by a healthy device) carries into
 /// the next day rather than being refused: the timestamp is information, not a check.
 pub fn device_timestamp(date_days: u16, time_ms: u32) -> String {
-    use time::macros::{date, format_description};
-    let epoch = date!(1972 - 01 - 01).midnight().assume_utc();
-    let at = epoch
-        + time::Duration::days(i64::from(date_days))
-        + time::Duration::milliseconds(i64::from(time_ms));
+    use time::macros::format_description;
+    let unix_ms = sick_proto::stamp_to_unix_ms(date_days, time_ms);
     let format =
         format_description!("[year]-[month]-[day]T[hour]:[minute]:[second].[subsecond digits:3]Z");
-    // The range is 1972 to ~2151, always four-digit years, so formatting cannot fail; keep a
+    // The range is 1972 to ~2151, always four-digit years, so neither step can fail; keep a
     // readable fallback anyway rather than a panic.
-    at.format(format)
-        .unwrap_or_else(|_| format!("1972-01-01+{date_days}d+{time_ms}ms"))
+    time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(unix_ms) * 1_000_000)
+        .ok()
+        .and_then(|at| at.format(format).ok())
+        .unwrap_or_else(|| format!("1972-01-01+{date_days}d+{time_ms}ms"))
 }
 
 #[cfg(test)]
