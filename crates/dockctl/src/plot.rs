@@ -276,73 +276,140 @@ fn pt(p: [f64; 2]) -> Point2<f64> {
     Point2::new(p[0], p[1])
 }
 
-/// Draws `pic` as SVG into `style.out`.
-pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
-    let line = &pic.detect;
-    let scanner = pt(pic.scanner_origin);
-    let args = style;
+/// The chart every layer draws on: base_link metres on both axes.
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    SVGBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
 
-    // What must be in view: the vehicle, the scanner, the coded faces, the stations.
-    let mut keep: Vec<Point2<f64>> =
-        footprint(&Pose::identity(), args.vehicle_length, args.vehicle_width)
-            .into_iter()
-            .map(|(x, y)| Point2::new(x, y))
-            .collect();
-    keep.push(scanner);
-    for face in &pic.coded_faces {
-        keep.extend([pt(face.from), pt(face.to)]);
-    }
-    for model in &pic.models {
-        for m in &model.markers {
-            for mf in &m.faces {
-                keep.extend([pt(mf.from), pt(mf.to)]);
+/// A drawing error as plotters words it; [`draw`] names the file.
+fn fail<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
+
+fn font(px: u32, c: RGBColor) -> TextStyle<'static> {
+    ("sans-serif", px).into_font().color(&c)
+}
+
+/// The part of base_link drawn (m), at equal scale, and the plotting area's size (px).
+#[derive(Clone, Copy, Debug)]
+struct View {
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+    w: u32,
+    h: u32,
+}
+
+impl View {
+    /// What must be in view (the vehicle, the scanner, the coded faces, the stations) with
+    /// `style.margin` around it, widened to equal scale.
+    fn of(style: &Style<'_>, pic: &ScanPicture) -> View {
+        let line = &pic.detect;
+        let mut keep: Vec<Point2<f64>> =
+            footprint(&Pose::identity(), style.vehicle_length, style.vehicle_width)
+                .into_iter()
+                .map(|(x, y)| Point2::new(x, y))
+                .collect();
+        keep.push(pt(pic.scanner_origin));
+        for face in &pic.coded_faces {
+            keep.extend([pt(face.from), pt(face.to)]);
+        }
+        for model in &pic.models {
+            for m in &model.markers {
+                for mf in &m.faces {
+                    keep.extend([pt(mf.from), pt(mf.to)]);
+                }
             }
         }
-    }
-    for s in &line.stations {
-        let dock = pose_of(&s.dock_filtered);
-        keep.extend(
-            footprint(&dock, args.vehicle_length, args.vehicle_width)
-                .into_iter()
-                .map(|(x, y)| Point2::new(x, y)),
+        for s in &line.stations {
+            let dock = pose_of(&s.dock_filtered);
+            keep.extend(
+                footprint(&dock, style.vehicle_length, style.vehicle_width)
+                    .into_iter()
+                    .map(|(x, y)| Point2::new(x, y)),
+            );
+        }
+        if pic.coded_faces.is_empty() && line.stations.is_empty() {
+            keep.push(Point2::new(-EMPTY_VIEW_M, -EMPTY_VIEW_M));
+            keep.push(Point2::new(EMPTY_VIEW_M, EMPTY_VIEW_M));
+        }
+        let (mut x0, mut x1, mut y0, mut y1) = keep.iter().fold(
+            (
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            ),
+            |(a, b, c, d), p| (a.min(p.x), b.max(p.x), c.min(p.y), d.max(p.y)),
         );
+        let m = style.margin.max(0.05);
+        (x0, x1, y0, y1) = (x0 - m, x1 + m, y0 - m, y1 + m);
+        // Equal scale: widen the shorter side so that metres per pixel match.
+        let w = PLOT_WIDTH_PX;
+        let mut h = ((f64::from(w) * (y1 - y0) / (x1 - x0)).round() as u32)
+            .clamp(PLOT_HEIGHT_PX.0, PLOT_HEIGHT_PX.1);
+        let mpp = ((x1 - x0) / f64::from(w)).max((y1 - y0) / f64::from(h));
+        h = ((y1 - y0) / mpp)
+            .round()
+            .clamp(f64::from(PLOT_HEIGHT_PX.0), f64::from(PLOT_HEIGHT_PX.1)) as u32;
+        let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        let (hw, hh) = (f64::from(w) * mpp / 2.0, f64::from(h) * mpp / 2.0);
+        View {
+            x0: cx - hw,
+            x1: cx + hw,
+            y0: cy - hh,
+            y1: cy + hh,
+            w,
+            h,
+        }
     }
-    if pic.coded_faces.is_empty() && line.stations.is_empty() {
-        keep.push(Point2::new(-EMPTY_VIEW_M, -EMPTY_VIEW_M));
-        keep.push(Point2::new(EMPTY_VIEW_M, EMPTY_VIEW_M));
-    }
-    let (mut x0, mut x1, mut y0, mut y1) = keep.iter().fold(
-        (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        ),
-        |(a, b, c, d), p| (a.min(p.x), b.max(p.x), c.min(p.y), d.max(p.y)),
-    );
-    let m = args.margin.max(0.05);
-    (x0, x1, y0, y1) = (x0 - m, x1 + m, y0 - m, y1 + m);
-    // Equal scale: widen the shorter side so that metres per pixel match.
-    let w = PLOT_WIDTH_PX;
-    let mut h = ((f64::from(w) * (y1 - y0) / (x1 - x0)).round() as u32)
-        .clamp(PLOT_HEIGHT_PX.0, PLOT_HEIGHT_PX.1);
-    let mpp = ((x1 - x0) / f64::from(w)).max((y1 - y0) / f64::from(h));
-    h = ((y1 - y0) / mpp)
-        .round()
-        .clamp(f64::from(PLOT_HEIGHT_PX.0), f64::from(PLOT_HEIGHT_PX.1)) as u32;
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let (hw, hh) = (f64::from(w) * mpp / 2.0, f64::from(h) * mpp / 2.0);
-    let (x0, x1, y0, y1) = (cx - hw, cx + hw, cy - hh, cy + hh);
 
-    let size = (w + LEGEND_PX + 80, h + TITLE_PX + 60);
-    let root = SVGBackend::new(&args.out, size).into_drawing_area();
-    let e =
-        |x: &dyn std::fmt::Display| anyhow::anyhow!("plot: drawing {}: {x}", args.out.display());
-    root.fill(&WHITE).map_err(|x| e(&x))?;
-    let (plot_area, legend_area) = root.split_horizontally(w + 80);
+    fn inside(&self, p: &Point2<f64>) -> bool {
+        p.x >= self.x0 && p.x <= self.x1 && p.y >= self.y0 && p.y <= self.y1
+    }
+
+    /// Width and height (m).
+    fn span(&self) -> (f64, f64) {
+        (self.x1 - self.x0, self.y1 - self.y0)
+    }
+}
+
+/// Draws `pic` as SVG into `style.out`.
+pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
+    render(style, pic, &View::of(style, pic))
+        .with_context(|| format!("plot: drawing {}", style.out.display()))
+}
+
+/// Every layer, background first.
+fn render(style: &Style<'_>, pic: &ScanPicture, view: &View) -> anyhow::Result<()> {
+    let size = (view.w + LEGEND_PX + 80, view.h + TITLE_PX + 60);
+    let root = SVGBackend::new(&style.out, size).into_drawing_area();
+    root.fill(&WHITE).map_err(fail)?;
+    let (plot_area, legend_area) = root.split_horizontally(view.w + 80);
+    let mut chart = frame(&plot_area, view, title(style, pic))?;
+    vehicles(&mut chart, style, pic)?;
+    points(&mut chart, view, pic)?;
+    straight_segments(&mut chart, view, pic)?;
+    models(&mut chart, pic)?;
+    coded_faces(&mut chart, view, pic)?;
+    markers(&mut chart, view, pic)?;
+    stations(&mut chart, view, pic)?;
+    scale_bar(&mut chart, view)?;
+    series_legend(&mut chart)?;
+    legend_panel(&legend_area, pic)?;
+    root.present().map_err(fail)?;
+    Ok(())
+}
+
+/// The title: source, scanner, scan, time and the first station's correction.
+fn title(style: &Style<'_>, pic: &ScanPicture) -> String {
+    let line = &pic.detect;
     let mut title = format!(
         "{}  scanner {}  scan {}  {}",
-        args.source, line.scanner, line.scan_number, line.timestamp
+        style.source, line.scanner, line.scan_number, line.timestamp
     );
     if let Some(s) = line.stations.first() {
         title.push_str(&format!(
@@ -355,13 +422,22 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
     } else {
         title.push_str("  |  no station");
     }
-    let mut chart = ChartBuilder::on(&plot_area)
+    title
+}
+
+/// The chart with its title, axes and grid.
+fn frame<'a, 'b>(
+    area: &'a DrawingArea<SVGBackend<'b>, plotters::coord::Shift>,
+    view: &View,
+    title: String,
+) -> anyhow::Result<Chart<'a, 'b>> {
+    let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 16))
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(45)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|x| e(&x))?;
+        .build_cartesian_2d(view.x0..view.x1, view.y0..view.y1)
+        .map_err(fail)?;
     chart
         .configure_mesh()
         .x_desc("base_link x (m)")
@@ -370,23 +446,25 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
         .bold_line_style(RGBColor(215, 215, 215))
         .label_style(("sans-serif", 13))
         .draw()
-        .map_err(|x| e(&x))?;
-    let inside = |p: &Point2<f64>| p.x >= x0 && p.x <= x1 && p.y >= y0 && p.y <= y1;
-    let font = |px: u32, c: RGBColor| ("sans-serif", px).into_font().color(&c);
+        .map_err(fail)?;
+    Ok(chart)
+}
 
-    // Vehicle outlines: where it stands (solid) and where it should stand (dashed, green).
+/// Vehicle outlines: where it stands (solid) and where it should stand (dashed, green).
+fn vehicles(chart: &mut Chart<'_, '_>, style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
+    let scanner = pt(pic.scanner_origin);
     chart
         .draw_series([
             PathElement::new(
-                footprint(&Pose::identity(), args.vehicle_length, args.vehicle_width),
+                footprint(&Pose::identity(), style.vehicle_length, style.vehicle_width),
                 VEHICLE.stroke_width(2),
             ),
             PathElement::new(
-                nose(&Pose::identity(), args.vehicle_length),
+                nose(&Pose::identity(), style.vehicle_length),
                 VEHICLE.stroke_width(1),
             ),
         ])
-        .map_err(|x| e(&x))?
+        .map_err(fail)?
         .label("vehicle (base_link) now")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], VEHICLE.stroke_width(2)));
     chart
@@ -395,32 +473,35 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
             5,
             VEHICLE.filled(),
         )))
-        .map_err(|x| e(&x))?;
-    for s in &line.stations {
+        .map_err(fail)?;
+    for s in &pic.detect.stations {
         let dock = pose_of(&s.dock_filtered);
         chart
             .draw_series(DashedLineSeries::new(
-                footprint(&dock, args.vehicle_length, args.vehicle_width),
+                footprint(&dock, style.vehicle_length, style.vehicle_width),
                 8,
                 5,
                 DOCK.stroke_width(2),
             ))
-            .map_err(|x| e(&x))?;
+            .map_err(fail)?;
         chart
             .draw_series(DashedLineSeries::new(
-                nose(&dock, args.vehicle_length),
+                nose(&dock, style.vehicle_length),
                 6,
                 4,
                 DOCK.stroke_width(1),
             ))
-            .map_err(|x| e(&x))?;
+            .map_err(fail)?;
     }
+    Ok(())
+}
 
-    // Points, coloured by reflectivity; reflector-bit points ringed.
+/// Points, coloured by reflectivity; reflector-bit points ringed.
+fn points(chart: &mut Chart<'_, '_>, view: &View, pic: &ScanPicture) -> anyhow::Result<()> {
     let pts: Vec<_> = pic
         .points
         .iter()
-        .filter(|p| inside(&Point2::new(p.x, p.y)))
+        .filter(|p| view.inside(&Point2::new(p.x, p.y)))
         .take(MAX_POINTS)
         .collect();
     chart
@@ -428,23 +509,30 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
             pts.iter()
                 .map(|p| Circle::new((p.x, p.y), 3, reflectivity_colour(p.reflectivity).filled())),
         )
-        .map_err(|x| e(&x))?;
+        .map_err(fail)?;
     chart
         .draw_series(
             pts.iter()
                 .filter(|p| p.reflector)
                 .map(|p| Circle::new((p.x, p.y), 5, RING.stroke_width(1))),
         )
-        .map_err(|x| e(&x))?
+        .map_err(fail)?
         .label("reflector bit set")
         .legend(|(x, y)| Circle::new((x + 11, y), 5, RING.stroke_width(1)));
+    Ok(())
+}
 
-    // All straight segments.
+/// All straight segments.
+fn straight_segments(
+    chart: &mut Chart<'_, '_>,
+    view: &View,
+    pic: &ScanPicture,
+) -> anyhow::Result<()> {
     chart
         .draw_series(
             pic.straight_segments
                 .iter()
-                .filter(|s| inside(&pt(s.from)) || inside(&pt(s.to)))
+                .filter(|s| view.inside(&pt(s.from)) || view.inside(&pt(s.to)))
                 .map(|s| {
                     PathElement::new(
                         vec![(s.from[0], s.from[1]), (s.to[0], s.to[1])],
@@ -452,11 +540,14 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
                     )
                 }),
         )
-        .map_err(|x| e(&x))?
+        .map_err(fail)?
         .label("straight segment")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], SEGMENT.stroke_width(1)));
+    Ok(())
+}
 
-    // Station model faces under the fitted pose (thin, dashed) — the fit against the points.
+/// Station model faces under the fitted pose (thin, dashed) — the fit against the points.
+fn models(chart: &mut Chart<'_, '_>, pic: &ScanPicture) -> anyhow::Result<()> {
     for model in &pic.models {
         for m in &model.markers {
             for mf in &m.faces {
@@ -468,12 +559,17 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
                         3,
                         STATION.stroke_width(1),
                     ))
-                    .map_err(|x| e(&x))?;
+                    .map_err(fail)?;
             }
         }
     }
+    Ok(())
+}
 
-    // Coded faces: each sub-face in the colour of its bit, the bits and the code beside it.
+/// Coded faces: each sub-face in the colour of its bit, the bits and the code beside it.
+fn coded_faces(chart: &mut Chart<'_, '_>, view: &View, pic: &ScanPicture) -> anyhow::Result<()> {
+    let scanner = pt(pic.scanner_origin);
+    let (vw, vh) = view.span();
     for face in &pic.coded_faces {
         let (from, to) = (pt(face.from), pt(face.to));
         let d = to - from;
@@ -490,7 +586,7 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
                     vec![(a.x, a.y), (b.x, b.y)],
                     c.stroke_width(5),
                 )))
-                .map_err(|x| e(&x))?;
+                .map_err(fail)?;
         }
         // The `from` end (most significant bit) gets a dot.
         chart
@@ -499,14 +595,14 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
                 4,
                 INK.filled(),
             )))
-            .map_err(|x| e(&x))?;
+            .map_err(fail)?;
         // Label on the scanner's side of the face, 6 % of the view away.
         let mid = nalgebra::center(&from, &to);
         let mut n = Vector2::new(-d.y, d.x) / len;
         if n.dot(&(scanner - mid)) < 0.0 {
             n = -n;
         }
-        let at = mid + n * (0.06 * (x1 - x0).min(y1 - y0));
+        let at = mid + n * (0.06 * vw.min(vh));
         let tag = match face.assignment {
             Some(_) => format!("{} = {}", face.bits, face.code),
             None => format!("{} = {} (unpaired)", face.bits, face.code),
@@ -532,56 +628,67 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
                 (at.x, at.y),
                 font(14, INK).pos(Pos::new(h, v)),
             )))
-            .map_err(|x| e(&x))?;
+            .map_err(fail)?;
     }
+    Ok(())
+}
 
-    // Markers: centre and name.
-    for mk in &line.markers {
+/// Markers: centre and name.
+fn markers(chart: &mut Chart<'_, '_>, view: &View, pic: &ScanPicture) -> anyhow::Result<()> {
+    let (vw, vh) = view.span();
+    for mk in &pic.detect.markers {
         chart
             .draw_series(std::iter::once(Cross::new(
                 (mk.x, mk.y),
                 7,
                 STATION.stroke_width(3),
             )))
-            .map_err(|x| e(&x))?;
+            .map_err(fail)?;
         chart
             .draw_series(std::iter::once(Text::new(
                 format!("{}/{}", mk.station, mk.marker),
-                (mk.x + 0.01 * (x1 - x0), mk.y - 0.01 * (y1 - y0)),
+                (mk.x + 0.01 * vw, mk.y - 0.01 * vh),
                 font(15, STATION),
             )))
-            .map_err(|x| e(&x))?;
+            .map_err(fail)?;
     }
+    Ok(())
+}
 
-    // Station frame (x axis long, y axis short) and the docking pose arrows.
-    let axis = 0.08 * (x1 - x0).min(y1 - y0);
-    let arrow = |pose: &Pose, len: f64, along_y: bool| -> Vec<(f64, f64)> {
-        let dir = if along_y {
-            Vector2::new(0.0, 1.0)
-        } else {
-            Vector2::new(1.0, 0.0)
-        };
-        let side = Vector2::new(-dir.y, dir.x);
-        let tip = pose * (Point2::origin() + dir * len);
-        let l = pose * (Point2::origin() + dir * (len * 0.8) + side * (len * 0.1));
-        let r = pose * (Point2::origin() + dir * (len * 0.8) - side * (len * 0.1));
-        let o = pose * Point2::origin();
-        vec![
-            (o.x, o.y),
-            (tip.x, tip.y),
-            (l.x, l.y),
-            (tip.x, tip.y),
-            (r.x, r.y),
-        ]
+/// An arrow from `pose`'s origin along its x axis (or y axis), `len` long: shaft, then the
+/// two barbs.
+fn arrow(pose: &Pose, len: f64, along_y: bool) -> Vec<(f64, f64)> {
+    let dir = if along_y {
+        Vector2::new(0.0, 1.0)
+    } else {
+        Vector2::new(1.0, 0.0)
     };
-    for s in &line.stations {
+    let side = Vector2::new(-dir.y, dir.x);
+    let tip = pose * (Point2::origin() + dir * len);
+    let l = pose * (Point2::origin() + dir * (len * 0.8) + side * (len * 0.1));
+    let r = pose * (Point2::origin() + dir * (len * 0.8) - side * (len * 0.1));
+    let o = pose * Point2::origin();
+    vec![
+        (o.x, o.y),
+        (tip.x, tip.y),
+        (l.x, l.y),
+        (tip.x, tip.y),
+        (r.x, r.y),
+    ]
+}
+
+/// Station frame (x axis long, y axis short), its name and fit, and the docking pose arrow.
+fn stations(chart: &mut Chart<'_, '_>, view: &View, pic: &ScanPicture) -> anyhow::Result<()> {
+    let (vw, vh) = view.span();
+    let axis = 0.08 * vw.min(vh);
+    for s in &pic.detect.stations {
         let pose = pose_of(&s.pose);
         chart
             .draw_series([
                 PathElement::new(arrow(&pose, axis, false), STATION.stroke_width(2)),
                 PathElement::new(arrow(&pose, axis * 0.6, true), STATION.stroke_width(2)),
             ])
-            .map_err(|x| e(&x))?;
+            .map_err(fail)?;
         for (label, at) in [
             ("x", Point2::new(axis * 1.15, 0.0)),
             ("y", Point2::new(0.0, axis * 0.75)),
@@ -593,7 +700,7 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
                     (p.x, p.y),
                     font(14, STATION).pos(Pos::new(HPos::Center, VPos::Center)),
                 )))
-                .map_err(|x| e(&x))?;
+                .map_err(fail)?;
         }
         let o = pose * Point2::new(-axis * 0.3, -axis * 0.3);
         chart
@@ -607,14 +714,14 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
                 (o.x, o.y),
                 font(15, STATION),
             )))
-            .map_err(|x| e(&x))?;
+            .map_err(fail)?;
         let dock = pose_of(&s.dock_filtered);
         chart
             .draw_series(std::iter::once(PathElement::new(
                 arrow(&dock, axis, false),
                 DOCK.stroke_width(3),
             )))
-            .map_err(|x| e(&x))?;
+            .map_err(fail)?;
         let at = dock * Point2::new(axis * 1.1, 0.0);
         chart
             .draw_series(std::iter::once(Text::new(
@@ -622,32 +729,31 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
                 (at.x, at.y),
                 font(15, DOCK),
             )))
-            .map_err(|x| e(&x))?;
+            .map_err(fail)?;
     }
+    Ok(())
+}
 
-    // Scale bar: a round length near a fifth of the view, bottom left.
-    let target = (x1 - x0) / 5.0;
+/// Scale bar: a round length near a fifth of the view, bottom left.
+fn scale_bar(chart: &mut Chart<'_, '_>, view: &View) -> anyhow::Result<()> {
+    let (vw, vh) = view.span();
+    let target = vw / 5.0;
     let bar = [0.05, 0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0]
         .into_iter()
         .rfind(|b| *b <= target)
         .unwrap_or(0.05);
-    let (bx, by) = (x0 + 0.04 * (x1 - x0), y0 + 0.05 * (y1 - y0));
+    let (bx, by) = (view.x0 + 0.04 * vw, view.y0 + 0.05 * vh);
+    let tick = 0.01 * vh;
     chart
         .draw_series([
             PathElement::new(vec![(bx, by), (bx + bar, by)], INK.stroke_width(4)),
+            PathElement::new(vec![(bx, by - tick), (bx, by + tick)], INK.stroke_width(2)),
             PathElement::new(
-                vec![(bx, by - 0.01 * (y1 - y0)), (bx, by + 0.01 * (y1 - y0))],
-                INK.stroke_width(2),
-            ),
-            PathElement::new(
-                vec![
-                    (bx + bar, by - 0.01 * (y1 - y0)),
-                    (bx + bar, by + 0.01 * (y1 - y0)),
-                ],
+                vec![(bx + bar, by - tick), (bx + bar, by + tick)],
                 INK.stroke_width(2),
             ),
         ])
-        .map_err(|x| e(&x))?;
+        .map_err(fail)?;
     chart
         .draw_series(std::iter::once(Text::new(
             if bar >= 1.0 {
@@ -655,30 +761,33 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
             } else {
                 format!("{:.0} cm", bar * 100.0)
             },
-            (bx, by + 0.025 * (y1 - y0)),
+            (bx, by + 0.025 * vh),
             font(14, INK),
         )))
-        .map_err(|x| e(&x))?;
+        .map_err(fail)?;
+    Ok(())
+}
 
-    // Legend entries for what has no series of its own.
+/// The series legend, with entries for what has no series of its own.
+fn series_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> anyhow::Result<()> {
     for (label, c) in [
         ("coded sub-face, bit 1", BIT1),
         ("coded sub-face, bit 0", BIT0),
     ] {
         chart
             .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-            .map_err(|x| e(&x))?
+            .map_err(fail)?
             .label(label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(5)));
     }
     chart
         .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-        .map_err(|x| e(&x))?
+        .map_err(fail)?
         .label("station model under the fit")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], STATION.stroke_width(1)));
     chart
         .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-        .map_err(|x| e(&x))?
+        .map_err(fail)?
         .label("docking pose (filtered), vehicle there")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], DOCK.stroke_width(3)));
     chart
@@ -688,34 +797,37 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
         .border_style(INK)
         .label_font(("sans-serif", 13))
         .draw()
-        .map_err(|x| e(&x))?;
+        .map_err(fail)?;
+    Ok(())
+}
 
-    // The legend panel: the reflectivity scale and what the marks mean.
+/// The legend panel: the reflectivity scale, what was found and the poses.
+fn legend_panel(
+    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    pic: &ScanPicture,
+) -> anyhow::Result<()> {
+    let line = &pic.detect;
     let lx = 10;
     let mut ly = TITLE_PX as i32;
-    legend_area
-        .draw(&Text::new("reflectivity (raw)", (lx, ly), font(15, INK)))
-        .map_err(|x| e(&x))?;
+    area.draw(&Text::new("reflectivity (raw)", (lx, ly), font(15, INK)))
+        .map_err(fail)?;
     ly += 22;
     for k in 0..=10u8 {
         let r = k.saturating_mul(25).saturating_add(k / 2);
-        legend_area
-            .draw(&Rectangle::new(
-                [
-                    (lx + i32::from(k) * 22, ly),
-                    (lx + i32::from(k) * 22 + 20, ly + 16),
-                ],
-                reflectivity_colour(r).filled(),
-            ))
-            .map_err(|x| e(&x))?;
+        area.draw(&Rectangle::new(
+            [
+                (lx + i32::from(k) * 22, ly),
+                (lx + i32::from(k) * 22 + 20, ly + 16),
+            ],
+            reflectivity_colour(r).filled(),
+        ))
+        .map_err(fail)?;
     }
     ly += 20;
-    legend_area
-        .draw(&Text::new("0", (lx, ly), font(12, INK)))
-        .map_err(|x| e(&x))?;
-    legend_area
-        .draw(&Text::new("255", (lx + 220, ly), font(12, INK)))
-        .map_err(|x| e(&x))?;
+    area.draw(&Text::new("0", (lx, ly), font(12, INK)))
+        .map_err(fail)?;
+    area.draw(&Text::new("255", (lx + 220, ly), font(12, INK)))
+        .map_err(fail)?;
     ly += 30;
     let threshold = match &pic.threshold {
         None => "threshold: none (no face-length segment)".to_owned(),
@@ -756,12 +868,10 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
         ));
     }
     for l in lines {
-        legend_area
-            .draw(&Text::new(l, (lx, ly), font(13, INK)))
-            .map_err(|x| e(&x))?;
+        area.draw(&Text::new(l, (lx, ly), font(13, INK)))
+            .map_err(fail)?;
         ly += 20;
     }
-    root.present().map_err(|x| e(&x))?;
     Ok(())
 }
 
