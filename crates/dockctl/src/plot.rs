@@ -63,8 +63,13 @@ pub struct Args {
     /// Vehicle footprint width along base_link y (m).
     #[arg(long, default_value_t = 0.58)]
     pub vehicle_width: f64,
-    /// Half-width of the view around what matters (m); points beyond are not drawn.
-    #[arg(long, default_value_t = 0.5)]
+    /// How far (m) beyond the vehicle, the coded faces and the stations scan points still
+    /// widen the view (the back wall, the cell around the station); points further out are
+    /// not drawn.
+    #[arg(long, value_name = "M", default_value_t = 3.0)]
+    pub reach: f64,
+    /// Margin (m) around everything in view.
+    #[arg(long, value_name = "M", default_value_t = 0.25)]
     pub margin: f64,
 }
 
@@ -72,10 +77,16 @@ pub struct Args {
 const PLOT_WIDTH_PX: u32 = 1100;
 /// The height is kept within these bounds (px); the view grows to fit.
 const PLOT_HEIGHT_PX: (u32, u32) = (500, 1100);
-/// Extra pixels for the title and the legend panel.
-const TITLE_PX: u32 = 60;
+/// Height of the title band above the chart (px).
+const TITLE_PX: u32 = 40;
+/// Blank border around the chart (px).
+const MARGIN_PX: u32 = 10;
+/// Room for the x axis' tick labels and name below the plotting area (px).
+const X_LABELS_PX: u32 = 35;
+/// Room for the y axis' tick labels and name left of the plotting area (px).
+const Y_LABELS_PX: u32 = 45;
 /// Width of the legend panel (px).
-const LEGEND_PX: u32 = 300;
+const LEGEND_PX: u32 = 330;
 /// View radius around the vehicle when nothing coded was found (m).
 const EMPTY_VIEW_M: f64 = 4.0;
 /// Most points drawn: a measurement block holds at most 16 382 beams, a bigger count means a
@@ -93,6 +104,8 @@ pub struct Style<'a> {
     pub vehicle_length: f64,
     /// Vehicle footprint width (m).
     pub vehicle_width: f64,
+    /// How far beyond what matters points widen the view (m).
+    pub reach: f64,
     /// View margin (m).
     pub margin: f64,
 }
@@ -110,6 +123,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         source,
         vehicle_length: args.vehicle_length,
         vehicle_width: args.vehicle_width,
+        reach: args.reach,
         margin: args.margin,
     };
     draw(&style, &picture)?;
@@ -292,7 +306,8 @@ fn font(px: u32, c: RGBColor) -> TextStyle<'static> {
     ("sans-serif", px).into_font().color(&c)
 }
 
-/// The part of base_link drawn (m), at equal scale, and the plotting area's size (px).
+/// The part of base_link drawn (m), at equal scale, and the plotting area's size (px): the
+/// chart's axes span exactly `w` × `h` pixels.
 #[derive(Clone, Copy, Debug)]
 struct View {
     x0: f64,
@@ -304,8 +319,9 @@ struct View {
 }
 
 impl View {
-    /// What must be in view (the vehicle, the scanner, the coded faces, the stations) with
-    /// `style.margin` around it, widened to equal scale.
+    /// What must be in view (the vehicle, the scanner, the coded faces, the stations), the
+    /// points within `style.reach` of it, `style.margin` around all that, widened to equal
+    /// scale.
     fn of(style: &Style<'_>, pic: &ScanPicture) -> View {
         let line = &pic.detect;
         let mut keep: Vec<Point2<f64>> =
@@ -345,6 +361,14 @@ impl View {
             ),
             |(a, b, c, d), p| (a.min(p.x), b.max(p.x), c.min(p.y), d.max(p.y)),
         );
+        // The scene around it: walls behind the station, the cell's clutter.
+        let r = style.reach.max(0.0);
+        let (ax0, ax1, ay0, ay1) = (x0 - r, x1 + r, y0 - r, y1 + r);
+        for p in &pic.points {
+            if p.x >= ax0 && p.x <= ax1 && p.y >= ay0 && p.y <= ay1 {
+                (x0, x1, y0, y1) = (x0.min(p.x), x1.max(p.x), y0.min(p.y), y1.max(p.y));
+            }
+        }
         let m = style.margin.max(0.05);
         (x0, x1, y0, y1) = (x0 - m, x1 + m, y0 - m, y1 + m);
         // Equal scale: widen the shorter side so that metres per pixel match.
@@ -371,6 +395,30 @@ impl View {
         p.x >= self.x0 && p.x <= self.x1 && p.y >= self.y0 && p.y <= self.y1
     }
 
+    /// The part of the segment a–b in view (Liang–Barsky), if any: the drawing area pins
+    /// coordinates outside it to its edges, which would bend a line that leaves the view.
+    fn clip(&self, a: Point2<f64>, b: Point2<f64>) -> Option<(Point2<f64>, Point2<f64>)> {
+        let d = b - a;
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        for (p, q) in [
+            (-d.x, a.x - self.x0),
+            (d.x, self.x1 - a.x),
+            (-d.y, a.y - self.y0),
+            (d.y, self.y1 - a.y),
+        ] {
+            if p == 0.0 {
+                if q < 0.0 {
+                    return None;
+                }
+            } else if p < 0.0 {
+                t0 = t0.max(q / p);
+            } else {
+                t1 = t1.min(q / p);
+            }
+        }
+        (t0 <= t1).then(|| (a + d * t0, a + d * t1))
+    }
+
     /// Width and height (m).
     fn span(&self) -> (f64, f64) {
         (self.x1 - self.x0, self.y1 - self.y0)
@@ -385,11 +433,15 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
 
 /// Every layer, background first.
 fn render(style: &Style<'_>, pic: &ScanPicture, view: &View) -> anyhow::Result<()> {
-    let size = (view.w + LEGEND_PX + 80, view.h + TITLE_PX + 60);
+    let chart_w = Y_LABELS_PX + view.w + 2 * MARGIN_PX;
+    let size = (
+        chart_w + LEGEND_PX,
+        TITLE_PX + view.h + X_LABELS_PX + 2 * MARGIN_PX,
+    );
     let root = SVGBackend::new(&style.out, size).into_drawing_area();
     root.fill(&WHITE).map_err(fail)?;
-    let (plot_area, legend_area) = root.split_horizontally(view.w + 80);
-    let mut chart = frame(&plot_area, view, title(style, pic))?;
+    let (plot_area, legend_area) = root.split_horizontally(chart_w);
+    let mut chart = frame(&plot_area, view, &title(style, pic))?;
     vehicles(&mut chart, style, pic)?;
     points(&mut chart, view, pic)?;
     straight_segments(&mut chart, view, pic)?;
@@ -425,17 +477,26 @@ fn title(style: &Style<'_>, pic: &ScanPicture) -> String {
     title
 }
 
-/// The chart with its title, axes and grid.
+/// The chart with its title, axes and grid; its plotting area is `view.w` × `view.h` pixels
+/// (the title is drawn here rather than as plotters' caption, whose height plotters guesses).
 fn frame<'a, 'b>(
     area: &'a DrawingArea<SVGBackend<'b>, plotters::coord::Shift>,
     view: &View,
-    title: String,
+    title: &str,
 ) -> anyhow::Result<Chart<'a, 'b>> {
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 16))
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(45)
+    let (title_area, chart_area) = area.split_vertically(TITLE_PX);
+    let (tw, th) = title_area.dim_in_pixel();
+    title_area
+        .draw(&Text::new(
+            title,
+            ((tw / 2) as i32, (th / 2) as i32),
+            font(16, INK).pos(Pos::new(HPos::Center, VPos::Center)),
+        ))
+        .map_err(fail)?;
+    let mut chart = ChartBuilder::on(&chart_area)
+        .margin(MARGIN_PX)
+        .x_label_area_size(X_LABELS_PX)
+        .y_label_area_size(Y_LABELS_PX)
         .build_cartesian_2d(view.x0..view.x1, view.y0..view.y1)
         .map_err(fail)?;
     chart
@@ -532,12 +593,9 @@ fn straight_segments(
         .draw_series(
             pic.straight_segments
                 .iter()
-                .filter(|s| view.inside(&pt(s.from)) || view.inside(&pt(s.to)))
-                .map(|s| {
-                    PathElement::new(
-                        vec![(s.from[0], s.from[1]), (s.to[0], s.to[1])],
-                        SEGMENT.stroke_width(1),
-                    )
+                .filter_map(|s| view.clip(pt(s.from), pt(s.to)))
+                .map(|(a, b)| {
+                    PathElement::new(vec![(a.x, a.y), (b.x, b.y)], SEGMENT.stroke_width(1))
                 }),
         )
         .map_err(fail)?
