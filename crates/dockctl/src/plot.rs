@@ -8,11 +8,15 @@
 //! features of the same decoded scan (`ScanPicture::new`). Live, the daemon's `scan` method
 //! builds the picture of its scanner's latest scan with the same `ScanPicture::new`.
 //!
-//! Drawn in base_link (x right, y up, metres, equal scale): the points coloured by
-//! reflectivity (ringed when the device set its reflector bit), every straight segment, each
-//! coded face cut into its sub-faces with the bits read, the markers with their names, the
-//! station frame and its model faces under the fitted pose, the docking pose, the vehicle's
-//! outline where it stands and where it should stand, a scale bar and a legend.
+//! Drawn in base_link (x right, y up, metres, equal scale), bottom up: the vehicle's outline
+//! where it stands and where it should stand, every straight segment, each coded face's
+//! sub-faces as bars in the colours of the bits read beside the face, the points coloured by
+//! reflectivity (over faint rings where the device set its reflector bit), then over them the
+//! station model's faces under the fitted pose, the marker centres, the station frame and the
+//! docking pose, and last the labels, each placed clear of points, lines and other labels. The
+//! view holds the vehicle, the faces and the stations and the points within `--reach` of
+//! them (the wall behind the station); the panel beside it holds the reflectivity scale, a
+//! scale bar, the key and the numbers.
 
 use std::cell::RefCell;
 use std::net::IpAddr;
@@ -66,7 +70,7 @@ pub struct Args {
     /// How far (m) beyond the vehicle, the coded faces and the stations scan points still
     /// widen the view (the back wall, the cell around the station); points further out are
     /// not drawn.
-    #[arg(long, value_name = "M", default_value_t = 3.0)]
+    #[arg(long, value_name = "M", default_value_t = 2.0)]
     pub reach: f64,
     /// Margin (m) around everything in view.
     #[arg(long, value_name = "M", default_value_t = 0.25)]
@@ -419,9 +423,9 @@ impl View {
         (t0 <= t1).then(|| (a + d * t0, a + d * t1))
     }
 
-    /// Width and height (m).
-    fn span(&self) -> (f64, f64) {
-        (self.x1 - self.x0, self.y1 - self.y0)
+    /// Metres per pixel (the same along both axes).
+    fn mpp(&self) -> f64 {
+        (self.x1 - self.x0) / f64::from(self.w)
     }
 }
 
@@ -431,7 +435,8 @@ pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
         .with_context(|| format!("plot: drawing {}", style.out.display()))
 }
 
-/// Every layer, background first.
+/// Every layer, bottom up: the vehicle outlines and segments, the bits beside the faces, the
+/// points, then what was fitted to them, then the labels, placed clear of all that.
 fn render(style: &Style<'_>, pic: &ScanPicture, view: &View) -> anyhow::Result<()> {
     let chart_w = Y_LABELS_PX + view.w + 2 * MARGIN_PX;
     let size = (
@@ -442,16 +447,15 @@ fn render(style: &Style<'_>, pic: &ScanPicture, view: &View) -> anyhow::Result<(
     root.fill(&WHITE).map_err(fail)?;
     let (plot_area, legend_area) = root.split_horizontally(chart_w);
     let mut chart = frame(&plot_area, view, &title(style, pic))?;
-    vehicles(&mut chart, style, pic)?;
-    points(&mut chart, view, pic)?;
-    straight_segments(&mut chart, view, pic)?;
-    models(&mut chart, pic)?;
-    coded_faces(&mut chart, view, pic)?;
-    markers(&mut chart, view, pic)?;
-    stations(&mut chart, view, pic)?;
-    scale_bar(&mut chart, view)?;
-    series_legend(&mut chart)?;
-    legend_panel(&legend_area, pic)?;
+    let marks = Marks::of(style, view, pic);
+    draw_vehicles(&mut chart, &marks)?;
+    draw_straight_segments(&mut chart, view, pic)?;
+    draw_bits(&mut chart, &marks)?;
+    draw_points(&mut chart, view, pic)?;
+    draw_models(&mut chart, pic)?;
+    draw_poses(&mut chart, &marks)?;
+    draw_labels(&mut chart, &labels(view, pic, &marks))?;
+    legend_panel(&legend_area, view, pic)?;
     root.present().map_err(fail)?;
     Ok(())
 }
@@ -503,88 +507,179 @@ fn frame<'a, 'b>(
         .configure_mesh()
         .x_desc("base_link x (m)")
         .y_desc("base_link y (m)")
-        .light_line_style(RGBColor(235, 235, 235))
-        .bold_line_style(RGBColor(215, 215, 215))
+        .light_line_style(RGBColor(245, 245, 245))
+        .bold_line_style(RGBColor(225, 225, 225))
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(fail)?;
     Ok(chart)
 }
 
+/// A polyline in base_link (m).
+type Line = Vec<(f64, f64)>;
+
+/// The geometry of the vehicle, bit and pose marks, worked out once: the layers draw it and
+/// the labels keep clear of it.
+#[derive(Debug, Default)]
+struct Marks {
+    /// The vehicle's outline and nose where it stands.
+    vehicle: [Line; 2],
+    /// The scanner's origin.
+    scanner: Point2<f64>,
+    /// Per station: the vehicle's outline and nose at the filtered docking pose.
+    docked: Vec<[Line; 2]>,
+    /// Each coded sub-face as a bar beside its face (on the scanner's side), with its bit.
+    bars: Vec<(Point2<f64>, Point2<f64>, bool)>,
+    /// The most significant end of each coded face's bar.
+    msb: Vec<Point2<f64>>,
+    /// Per station: its x axis, its y axis, the docking pose's arrow.
+    arrows: Vec<[Line; 3]>,
+    /// Length of a station's x axis arrow (m).
+    axis: f64,
+}
+
+impl Marks {
+    fn of(style: &Style<'_>, view: &View, pic: &ScanPicture) -> Marks {
+        let (len, wid) = (style.vehicle_length, style.vehicle_width);
+        let here = Pose::identity();
+        let scanner = pt(pic.scanner_origin);
+        let mut marks = Marks {
+            vehicle: [footprint(&here, len, wid), nose(&here, len)],
+            scanner,
+            axis: axis_length(view, pic),
+            ..Marks::default()
+        };
+        for s in &pic.detect.stations {
+            let dock = pose_of(&s.dock_filtered);
+            marks
+                .docked
+                .push([footprint(&dock, len, wid), nose(&dock, len)]);
+            let pose = pose_of(&s.pose);
+            marks.arrows.push([
+                arrow(&pose, marks.axis, false),
+                arrow(&pose, marks.axis * 0.6, true),
+                arrow(&dock, marks.axis, false),
+            ]);
+        }
+        let offset = BAR_OFFSET_PX * view.mpp();
+        for face in &pic.coded_faces {
+            let Some(n) = normal_towards(pt(face.from), pt(face.to), scanner) else {
+                continue;
+            };
+            // Sub-face k lies between boundaries k and k+1 and carries the k-th bit read.
+            for (w, bit) in face.subfaces.windows(2).zip(face.bits.chars()) {
+                marks
+                    .bars
+                    .push((pt(w[0]) + n * offset, pt(w[1]) + n * offset, bit == '1'));
+            }
+            if let Some(first) = face.subfaces.first() {
+                marks.msb.push(pt(*first) + n * offset);
+            }
+        }
+        marks
+    }
+
+    /// Every line drawn, as segments, for the labels to avoid.
+    fn segments(&self) -> Vec<(Point2<f64>, Point2<f64>)> {
+        let lines = self
+            .vehicle
+            .iter()
+            .chain(self.docked.iter().flatten())
+            .chain(self.arrows.iter().flatten());
+        let mut out: Vec<_> = lines
+            .flat_map(|l| l.windows(2))
+            .map(|w| (Point2::new(w[0].0, w[0].1), Point2::new(w[1].0, w[1].1)))
+            .collect();
+        out.extend(self.bars.iter().map(|&(a, b, _)| (a, b)));
+        out
+    }
+}
+
+/// Length of the station axes' arrows: `AXIS_PX`, but short of the model's faces (3/5 of the
+/// way from a station's origin to the nearest face end) so that they point at, not into, them.
+fn axis_length(view: &View, pic: &ScanPicture) -> f64 {
+    let nearest = pic
+        .detect
+        .stations
+        .iter()
+        .flat_map(|s| {
+            let o = Point2::new(s.pose.x, s.pose.y);
+            pic.models
+                .iter()
+                .filter(move |m| m.station == s.station)
+                .flat_map(|m| &m.markers)
+                .flat_map(|m| &m.faces)
+                .flat_map(move |f| [(pt(f.from) - o).norm(), (pt(f.to) - o).norm()])
+        })
+        .fold(f64::INFINITY, f64::min);
+    (AXIS_PX * view.mpp()).min(0.6 * nearest)
+}
+
+/// The unit normal of the line a–b on the side of `towards` (None for a point).
+fn normal_towards(a: Point2<f64>, b: Point2<f64>, towards: Point2<f64>) -> Option<Vector2<f64>> {
+    let d = b - a;
+    let len = d.norm();
+    if len <= 0.0 {
+        return None;
+    }
+    let n = Vector2::new(-d.y, d.x) / len;
+    Some(if n.dot(&(towards - nalgebra::center(&a, &b))) < 0.0 {
+        -n
+    } else {
+        n
+    })
+}
+
+/// Gap between a coded face and the bars of its bits (px).
+const BAR_OFFSET_PX: f64 = 7.0;
+/// Half-size of a marker centre's cross (px).
+const CROSS_PX: f64 = 6.0;
+/// Length of a station's x axis arrow (px).
+const AXIS_PX: f64 = 60.0;
+
+fn path(l: &[(f64, f64)]) -> Line {
+    l.to_vec()
+}
+
 /// Vehicle outlines: where it stands (solid) and where it should stand (dashed, green).
-fn vehicles(chart: &mut Chart<'_, '_>, style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
-    let scanner = pt(pic.scanner_origin);
+fn draw_vehicles(chart: &mut Chart<'_, '_>, marks: &Marks) -> anyhow::Result<()> {
+    let [outline, nose] = &marks.vehicle;
     chart
         .draw_series([
-            PathElement::new(
-                footprint(&Pose::identity(), style.vehicle_length, style.vehicle_width),
-                VEHICLE.stroke_width(2),
-            ),
-            PathElement::new(
-                nose(&Pose::identity(), style.vehicle_length),
-                VEHICLE.stroke_width(1),
-            ),
+            PathElement::new(path(outline), VEHICLE.stroke_width(2)),
+            PathElement::new(path(nose), VEHICLE.stroke_width(1)),
         ])
-        .map_err(fail)?
-        .label("vehicle (base_link) now")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], VEHICLE.stroke_width(2)));
+        .map_err(fail)?;
     chart
         .draw_series(std::iter::once(Circle::new(
-            (scanner.x, scanner.y),
-            5,
+            (marks.scanner.x, marks.scanner.y),
+            4,
             VEHICLE.filled(),
         )))
         .map_err(fail)?;
-    for s in &pic.detect.stations {
-        let dock = pose_of(&s.dock_filtered);
+    for [outline, nose] in &marks.docked {
         chart
             .draw_series(DashedLineSeries::new(
-                footprint(&dock, style.vehicle_length, style.vehicle_width),
+                path(outline),
                 8,
                 5,
-                DOCK.stroke_width(2),
+                DOCK.mix(0.8).stroke_width(2),
             ))
             .map_err(fail)?;
         chart
             .draw_series(DashedLineSeries::new(
-                nose(&dock, style.vehicle_length),
+                path(nose),
                 6,
                 4,
-                DOCK.stroke_width(1),
+                DOCK.mix(0.8).stroke_width(1),
             ))
             .map_err(fail)?;
     }
     Ok(())
 }
 
-/// Points, coloured by reflectivity; reflector-bit points ringed.
-fn points(chart: &mut Chart<'_, '_>, view: &View, pic: &ScanPicture) -> anyhow::Result<()> {
-    let pts: Vec<_> = pic
-        .points
-        .iter()
-        .filter(|p| view.inside(&Point2::new(p.x, p.y)))
-        .take(MAX_POINTS)
-        .collect();
-    chart
-        .draw_series(
-            pts.iter()
-                .map(|p| Circle::new((p.x, p.y), 3, reflectivity_colour(p.reflectivity).filled())),
-        )
-        .map_err(fail)?;
-    chart
-        .draw_series(
-            pts.iter()
-                .filter(|p| p.reflector)
-                .map(|p| Circle::new((p.x, p.y), 5, RING.stroke_width(1))),
-        )
-        .map_err(fail)?
-        .label("reflector bit set")
-        .legend(|(x, y)| Circle::new((x + 11, y), 5, RING.stroke_width(1)));
-    Ok(())
-}
-
-/// All straight segments.
-fn straight_segments(
+/// All straight segments, thin and light.
+fn draw_straight_segments(
     chart: &mut Chart<'_, '_>,
     view: &View,
     pic: &ScanPicture,
@@ -598,124 +693,85 @@ fn straight_segments(
                     PathElement::new(vec![(a.x, a.y), (b.x, b.y)], SEGMENT.stroke_width(1))
                 }),
         )
-        .map_err(fail)?
-        .label("straight segment")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], SEGMENT.stroke_width(1)));
+        .map_err(fail)?;
     Ok(())
 }
 
-/// Station model faces under the fitted pose (thin, dashed) — the fit against the points.
-fn models(chart: &mut Chart<'_, '_>, pic: &ScanPicture) -> anyhow::Result<()> {
+/// The bits read: each sub-face as a bar in its bit's colour beside the face, so that the
+/// face's points stay in sight, and a dot at the most significant end.
+fn draw_bits(chart: &mut Chart<'_, '_>, marks: &Marks) -> anyhow::Result<()> {
+    chart
+        .draw_series(marks.bars.iter().map(|&(a, b, one)| {
+            let c = if one { BIT1 } else { BIT0 };
+            PathElement::new(vec![(a.x, a.y), (b.x, b.y)], c.mix(0.75).stroke_width(5))
+        }))
+        .map_err(fail)?;
+    chart
+        .draw_series(
+            marks
+                .msb
+                .iter()
+                .map(|p| Circle::new((p.x, p.y), 3, INK.filled())),
+        )
+        .map_err(fail)?;
+    Ok(())
+}
+
+/// Points, coloured by reflectivity, over faint rings where the reflector bit is set.
+fn draw_points(chart: &mut Chart<'_, '_>, view: &View, pic: &ScanPicture) -> anyhow::Result<()> {
+    let pts: Vec<_> = pic
+        .points
+        .iter()
+        .filter(|p| view.inside(&Point2::new(p.x, p.y)))
+        .take(MAX_POINTS)
+        .collect();
+    chart
+        .draw_series(
+            pts.iter()
+                .filter(|p| p.reflector)
+                .map(|p| Circle::new((p.x, p.y), 4, RING.mix(0.45).stroke_width(1))),
+        )
+        .map_err(fail)?;
+    chart
+        .draw_series(
+            pts.iter()
+                .map(|p| Circle::new((p.x, p.y), 2, reflectivity_colour(p.reflectivity).filled())),
+        )
+        .map_err(fail)?;
+    Ok(())
+}
+
+/// Over the points: the station model's faces under the fitted pose (dashed) — the fit
+/// against the points — and the marker centres found.
+fn draw_models(chart: &mut Chart<'_, '_>, pic: &ScanPicture) -> anyhow::Result<()> {
     for model in &pic.models {
         for m in &model.markers {
             for mf in &m.faces {
-                let (a, b) = (pt(mf.from), pt(mf.to));
                 chart
                     .draw_series(DashedLineSeries::new(
-                        vec![(a.x, a.y), (b.x, b.y)],
-                        4,
+                        vec![(mf.from[0], mf.from[1]), (mf.to[0], mf.to[1])],
+                        6,
                         3,
-                        STATION.stroke_width(1),
+                        STATION.stroke_width(2),
                     ))
                     .map_err(fail)?;
             }
         }
     }
-    Ok(())
-}
-
-/// Coded faces: each sub-face in the colour of its bit, the bits and the code beside it.
-fn coded_faces(chart: &mut Chart<'_, '_>, view: &View, pic: &ScanPicture) -> anyhow::Result<()> {
-    let scanner = pt(pic.scanner_origin);
-    let (vw, vh) = view.span();
-    for face in &pic.coded_faces {
-        let (from, to) = (pt(face.from), pt(face.to));
-        let d = to - from;
-        let len = d.norm();
-        if len <= 0.0 {
-            continue;
-        }
-        // Sub-face k lies between boundaries k and k+1 and carries the k-th bit read.
-        for (w, bit) in face.subfaces.windows(2).zip(face.bits.chars()) {
-            let (a, b) = (pt(w[0]), pt(w[1]));
-            let c = if bit == '1' { BIT1 } else { BIT0 };
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    vec![(a.x, a.y), (b.x, b.y)],
-                    c.stroke_width(5),
-                )))
-                .map_err(fail)?;
-        }
-        // The `from` end (most significant bit) gets a dot.
-        chart
-            .draw_series(std::iter::once(Circle::new(
-                (from.x, from.y),
-                4,
-                INK.filled(),
-            )))
-            .map_err(fail)?;
-        // Label on the scanner's side of the face, 6 % of the view away.
-        let mid = nalgebra::center(&from, &to);
-        let mut n = Vector2::new(-d.y, d.x) / len;
-        if n.dot(&(scanner - mid)) < 0.0 {
-            n = -n;
-        }
-        let at = mid + n * (0.06 * vw.min(vh));
-        let tag = match face.assignment {
-            Some(_) => format!("{} = {}", face.bits, face.code),
-            None => format!("{} = {} (unpaired)", face.bits, face.code),
-        };
-        // Anchor the text on the side away from the face so it never covers it.
-        let h = if n.x < -0.3 {
-            HPos::Right
-        } else if n.x > 0.3 {
-            HPos::Left
-        } else {
-            HPos::Center
-        };
-        let v = if n.y > 0.3 {
-            VPos::Bottom
-        } else if n.y < -0.3 {
-            VPos::Top
-        } else {
-            VPos::Center
-        };
-        chart
-            .draw_series(std::iter::once(Text::new(
-                tag,
-                (at.x, at.y),
-                font(14, INK).pos(Pos::new(h, v)),
-            )))
-            .map_err(fail)?;
-    }
-    Ok(())
-}
-
-/// Markers: centre and name.
-fn markers(chart: &mut Chart<'_, '_>, view: &View, pic: &ScanPicture) -> anyhow::Result<()> {
-    let (vw, vh) = view.span();
-    for mk in &pic.detect.markers {
-        chart
-            .draw_series(std::iter::once(Cross::new(
-                (mk.x, mk.y),
-                7,
-                STATION.stroke_width(3),
-            )))
-            .map_err(fail)?;
-        chart
-            .draw_series(std::iter::once(Text::new(
-                format!("{}/{}", mk.station, mk.marker),
-                (mk.x + 0.01 * vw, mk.y - 0.01 * vh),
-                font(15, STATION),
-            )))
-            .map_err(fail)?;
-    }
+    chart
+        .draw_series(
+            pic.detect
+                .markers
+                .iter()
+                .map(|mk| Cross::new((mk.x, mk.y), CROSS_PX as i32, STATION.stroke_width(2))),
+        )
+        .map_err(fail)?;
     Ok(())
 }
 
 /// An arrow from `pose`'s origin along its x axis (or y axis), `len` long: shaft, then the
 /// two barbs.
-fn arrow(pose: &Pose, len: f64, along_y: bool) -> Vec<(f64, f64)> {
+fn arrow(pose: &Pose, len: f64, along_y: bool) -> Line {
     let dir = if along_y {
         Vector2::new(0.0, 1.0)
     } else {
@@ -735,138 +791,377 @@ fn arrow(pose: &Pose, len: f64, along_y: bool) -> Vec<(f64, f64)> {
     ]
 }
 
-/// Station frame (x axis long, y axis short), its name and fit, and the docking pose arrow.
-fn stations(chart: &mut Chart<'_, '_>, view: &View, pic: &ScanPicture) -> anyhow::Result<()> {
-    let (vw, vh) = view.span();
-    let axis = 0.08 * vw.min(vh);
-    for s in &pic.detect.stations {
-        let pose = pose_of(&s.pose);
+/// On top: each station's frame (x axis long, y axis short) and its docking pose's arrow.
+fn draw_poses(chart: &mut Chart<'_, '_>, marks: &Marks) -> anyhow::Result<()> {
+    for [x, y, dock] in &marks.arrows {
         chart
             .draw_series([
-                PathElement::new(arrow(&pose, axis, false), STATION.stroke_width(2)),
-                PathElement::new(arrow(&pose, axis * 0.6, true), STATION.stroke_width(2)),
+                PathElement::new(path(x), STATION.stroke_width(2)),
+                PathElement::new(path(y), STATION.stroke_width(2)),
+                PathElement::new(path(dock), DOCK.stroke_width(3)),
             ])
             .map_err(fail)?;
-        for (label, at) in [
-            ("x", Point2::new(axis * 1.15, 0.0)),
-            ("y", Point2::new(0.0, axis * 0.75)),
-        ] {
-            let p = pose * at;
-            chart
-                .draw_series(std::iter::once(Text::new(
-                    label,
-                    (p.x, p.y),
-                    font(14, STATION).pos(Pos::new(HPos::Center, VPos::Center)),
-                )))
-                .map_err(fail)?;
+    }
+    Ok(())
+}
+
+/// A text's box in base_link (m): centre and half extents.
+#[derive(Clone, Copy, Debug)]
+struct TextBox {
+    c: Point2<f64>,
+    hw: f64,
+    hh: f64,
+}
+
+/// Average advance of a sans-serif glyph (em), and the em of a plotters font of `px` pixels
+/// (its SVG backend writes `font-size` as px / 1.24).
+const GLYPH_EM: f64 = 0.6;
+const EM_PER_PX: f64 = 1.0 / 1.24;
+
+impl TextBox {
+    /// The box `text` in a `px` font takes at `mpp` metres per pixel, centred on the origin.
+    fn of(text: &str, px: u32, mpp: f64) -> TextBox {
+        let em = f64::from(px) * EM_PER_PX * mpp;
+        TextBox {
+            c: Point2::origin(),
+            hw: text.chars().count() as f64 * GLYPH_EM * em / 2.0,
+            hh: 0.6 * em,
         }
-        let o = pose * Point2::new(-axis * 0.3, -axis * 0.3);
-        chart
-            .draw_series(std::iter::once(Text::new(
-                format!(
-                    "{} (rms {:.1} mm, {} pts)",
-                    s.station,
-                    s.rms * 1e3,
-                    s.points
-                ),
-                (o.x, o.y),
-                font(15, STATION),
-            )))
-            .map_err(fail)?;
+    }
+
+    fn grown(self, by: f64) -> TextBox {
+        TextBox {
+            hw: self.hw + by,
+            hh: self.hh + by,
+            ..self
+        }
+    }
+
+    fn contains(&self, p: &Point2<f64>) -> bool {
+        (p.x - self.c.x).abs() <= self.hw && (p.y - self.c.y).abs() <= self.hh
+    }
+
+    fn overlaps(&self, o: &TextBox) -> bool {
+        (self.c.x - o.c.x).abs() < self.hw + o.hw && (self.c.y - o.c.y).abs() < self.hh + o.hh
+    }
+
+    /// The box as a view, to clip segments against.
+    fn as_view(&self) -> View {
+        View {
+            x0: self.c.x - self.hw,
+            x1: self.c.x + self.hw,
+            y0: self.c.y - self.hh,
+            y1: self.c.y + self.hh,
+            w: 1,
+            h: 1,
+        }
+    }
+}
+
+/// A label to draw, centred on `at`.
+#[derive(Debug)]
+struct Label {
+    text: String,
+    px: u32,
+    colour: RGBColor,
+    at: Point2<f64>,
+}
+
+/// Where labels may go: clear of the points, of every line drawn, of the labels placed so far
+/// and inside the view.
+#[derive(Debug)]
+struct Layout {
+    view: View,
+    points: Vec<Point2<f64>>,
+    segments: Vec<(Point2<f64>, Point2<f64>)>,
+    placed: Vec<TextBox>,
+}
+
+/// Distances tried between a label and what it names (px), nearest first.
+const LABEL_GAPS_PX: [f64; 8] = [5.0, 10.0, 16.0, 24.0, 36.0, 52.0, 76.0, 110.0];
+/// What a label's position costs: per point and per line under it, per label it overlaps, for
+/// leaving the view; per pixel from what it names and per degree from the side it prefers.
+const COST_POINT: f64 = 40.0;
+const COST_LINE: f64 = 400.0;
+const COST_LABEL: f64 = 1e4;
+const COST_OUTSIDE: f64 = 1e6;
+const COST_PER_PX: f64 = 1.0;
+const COST_PER_DEGREE: f64 = 0.25;
+
+impl Layout {
+    fn new(view: &View, pic: &ScanPicture, marks: &Marks) -> Layout {
+        let mut points: Vec<Point2<f64>> = pic
+            .points
+            .iter()
+            .map(|p| Point2::new(p.x, p.y))
+            .filter(|p| view.inside(p))
+            .take(MAX_POINTS)
+            .collect();
+        points.extend(&marks.msb);
+        points.push(marks.scanner);
+        // The marker crosses are kept clear like labels.
+        let cross = CROSS_PX * view.mpp();
+        let placed = pic
+            .detect
+            .markers
+            .iter()
+            .map(|m| TextBox {
+                c: Point2::new(m.x, m.y),
+                hw: cross,
+                hh: cross,
+            })
+            .collect();
+        let mut segments = marks.segments();
+        segments.extend(pic.coded_faces.iter().map(|f| (pt(f.from), pt(f.to))));
+        for model in &pic.models {
+            for m in &model.markers {
+                segments.extend(m.faces.iter().map(|f| (pt(f.from), pt(f.to))));
+            }
+        }
+        segments.extend(
+            pic.straight_segments
+                .iter()
+                .filter_map(|s| view.clip(pt(s.from), pt(s.to))),
+        );
+        Layout {
+            view: *view,
+            points,
+            segments,
+            placed,
+        }
+    }
+
+    /// How bad a label in box `b` would be, before the preferences.
+    fn cost(&self, b: &TextBox) -> f64 {
+        let v = &self.view;
+        let pad = 2.0 * v.mpp();
+        let g = b.grown(pad);
+        let mut cost = 0.0;
+        if g.c.x - g.hw < v.x0 || g.c.x + g.hw > v.x1 || g.c.y - g.hh < v.y0 || g.c.y + g.hh > v.y1
+        {
+            cost += COST_OUTSIDE;
+        }
+        let hit = g.grown(pad);
+        cost += COST_POINT * self.points.iter().filter(|p| hit.contains(p)).count() as f64;
+        // Lines are up to 5 px wide: keep their middle twice the padding away.
+        let clip = g.grown(pad).as_view();
+        cost += COST_LINE
+            * self
+                .segments
+                .iter()
+                .filter(|(p, q)| clip.clip(*p, *q).is_some())
+                .count() as f64;
+        cost + COST_LABEL * self.placed.iter().filter(|o| o.overlaps(&g)).count() as f64
+    }
+
+    /// A label for what is at `at`, beside it towards `prefer` if that side is clear, else
+    /// on the clearest side nearby.
+    fn place(
+        &mut self,
+        text: String,
+        px: u32,
+        colour: RGBColor,
+        at: Point2<f64>,
+        prefer: Vector2<f64>,
+    ) -> Label {
+        let mpp = self.view.mpp();
+        let size = TextBox::of(&text, px, mpp);
+        let base = prefer
+            .try_normalize(1e-12)
+            .unwrap_or_else(|| Vector2::new(0.0, 1.0));
+        let mut best: Option<(f64, TextBox)> = None;
+        for gap in LABEL_GAPS_PX {
+            for step in -6i32..6 {
+                let deg = f64::from(step * 30);
+                let (s, c) = deg.to_radians().sin_cos();
+                let u = Vector2::new(c * base.x - s * base.y, s * base.x + c * base.y);
+                // The box's side (or corner) nearest `at` lies `gap` px from it along u.
+                let k = u.x.abs().max(u.y.abs());
+                let centre =
+                    at + u * (gap * mpp) + Vector2::new(u.x / k * size.hw, u.y / k * size.hh);
+                let b = TextBox { c: centre, ..size };
+                let score = self.cost(&b) + COST_PER_PX * gap + COST_PER_DEGREE * deg.abs();
+                if best.as_ref().is_none_or(|(s, _)| score < *s) {
+                    best = Some((score, b));
+                }
+            }
+        }
+        let b = best.map_or(TextBox { c: at, ..size }, |(_, b)| b);
+        self.placed.push(b);
+        Label {
+            text,
+            px,
+            colour,
+            at: b.c,
+        }
+    }
+}
+
+/// The mean of a station model's face midpoints: what "outward" is measured from.
+fn model_centre(pic: &ScanPicture, station: &str) -> Option<Point2<f64>> {
+    let mids: Vec<Point2<f64>> = pic
+        .models
+        .iter()
+        .filter(|m| m.station == station)
+        .flat_map(|m| &m.markers)
+        .flat_map(|m| &m.faces)
+        .map(|f| nalgebra::center(&pt(f.from), &pt(f.to)))
+        .collect();
+    (!mids.is_empty()).then(|| {
+        let sum = mids.iter().fold(Vector2::zeros(), |s, p| s + p.coords);
+        Point2::from(sum / mids.len() as f64)
+    })
+}
+
+/// Every label, placed: the axis letters beyond their arrows' tips, then each coded face's bits and
+/// code outward from its station along the face normal (unpaired faces: towards the
+/// scanner), the markers' names outward from their station, the stations' fits behind them
+/// and "dock" beside the docking pose's arrow.
+fn labels(view: &View, pic: &ScanPicture, marks: &Marks) -> Vec<Label> {
+    let mut lay = Layout::new(view, pic, marks);
+    let mut out = Vec::new();
+    let axis = marks.axis;
+    for s in &pic.detect.stations {
+        let pose = pose_of(&s.pose);
+        let (x, y) = (pose.rotation * Vector2::x(), pose.rotation * Vector2::y());
+        let o = pose * Point2::origin();
+        out.push(lay.place("x".to_owned(), 14, STATION, o + x * axis, x));
+        out.push(lay.place("y".to_owned(), 14, STATION, o + y * axis * 0.6, y));
+    }
+    for face in &pic.coded_faces {
+        let (a, b) = (pt(face.from), pt(face.to));
+        let Some(n) = normal_towards(a, b, marks.scanner) else {
+            continue;
+        };
+        let mid = nalgebra::center(&a, &b);
+        let centre = face
+            .assignment
+            .as_ref()
+            .and_then(|r| model_centre(pic, &r.station));
+        let prefer = match centre.map(|c| n.dot(&(mid - c))) {
+            Some(k) if k.abs() > 0.01 => n * k.signum(),
+            _ => n,
+        };
+        let tag = match face.assignment {
+            Some(_) => format!("{} = {}", face.bits, face.code),
+            None => format!("{} = {} (unpaired)", face.bits, face.code),
+        };
+        out.push(lay.place(tag, 14, INK, mid, prefer));
+    }
+    for mk in &pic.detect.markers {
+        let at = Point2::new(mk.x, mk.y);
+        let centre = model_centre(pic, &mk.station).unwrap_or(marks.scanner);
+        let name = format!("{}/{}", mk.station, mk.marker);
+        out.push(lay.place(name, 15, STATION, at, at - centre));
+    }
+    for s in &pic.detect.stations {
+        let pose = pose_of(&s.pose);
+        let fit = format!(
+            "{} (rms {:.1} mm, {} pts)",
+            s.station,
+            s.rms * 1e3,
+            s.points
+        );
+        let behind = pose.rotation * Vector2::new(0.0, 1.0);
+        out.push(lay.place(fit, 15, STATION, pose * Point2::origin(), behind));
         let dock = pose_of(&s.dock_filtered);
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                arrow(&dock, axis, false),
-                DOCK.stroke_width(3),
-            )))
-            .map_err(fail)?;
-        let at = dock * Point2::new(axis * 1.1, 0.0);
-        chart
-            .draw_series(std::iter::once(Text::new(
-                "dock",
-                (at.x, at.y),
-                font(15, DOCK),
-            )))
-            .map_err(fail)?;
+        let at = dock * Point2::new(axis * 0.5, 0.0);
+        let side = dock.rotation * Vector2::new(0.0, 1.0);
+        out.push(lay.place("dock".to_owned(), 15, DOCK, at, side));
     }
-    Ok(())
+    out
 }
 
-/// Scale bar: a round length near a fifth of the view, bottom left.
-fn scale_bar(chart: &mut Chart<'_, '_>, view: &View) -> anyhow::Result<()> {
-    let (vw, vh) = view.span();
-    let target = vw / 5.0;
-    let bar = [0.05, 0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0]
-        .into_iter()
-        .rfind(|b| *b <= target)
-        .unwrap_or(0.05);
-    let (bx, by) = (view.x0 + 0.04 * vw, view.y0 + 0.05 * vh);
-    let tick = 0.01 * vh;
+/// The labels, over everything else.
+fn draw_labels(chart: &mut Chart<'_, '_>, labels: &[Label]) -> anyhow::Result<()> {
     chart
-        .draw_series([
-            PathElement::new(vec![(bx, by), (bx + bar, by)], INK.stroke_width(4)),
-            PathElement::new(vec![(bx, by - tick), (bx, by + tick)], INK.stroke_width(2)),
-            PathElement::new(
-                vec![(bx + bar, by - tick), (bx + bar, by + tick)],
-                INK.stroke_width(2),
-            ),
-        ])
-        .map_err(fail)?;
-    chart
-        .draw_series(std::iter::once(Text::new(
-            if bar >= 1.0 {
-                format!("{bar} m")
-            } else {
-                format!("{:.0} cm", bar * 100.0)
-            },
-            (bx, by + 0.025 * vh),
-            font(14, INK),
-        )))
+        .draw_series(labels.iter().map(|l| {
+            Text::new(
+                l.text.clone(),
+                (l.at.x, l.at.y),
+                font(l.px, l.colour).pos(Pos::new(HPos::Center, VPos::Center)),
+            )
+        }))
         .map_err(fail)?;
     Ok(())
 }
 
-/// The series legend, with entries for what has no series of its own.
-fn series_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> anyhow::Result<()> {
-    for (label, c) in [
-        ("coded sub-face, bit 1", BIT1),
-        ("coded sub-face, bit 0", BIT0),
-    ] {
-        chart
-            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-            .map_err(fail)?
-            .label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(5)));
+/// A sample in the legend panel's key.
+#[derive(Clone, Copy, Debug)]
+enum Mark {
+    Line(RGBColor, u32),
+    Dashed(RGBColor, u32),
+    Dot(RGBColor, u32),
+    Ring,
+    Cross,
+}
+
+/// The key: one sample and what it means per mark of the chart.
+const KEY: [(Mark, &str); 12] = [
+    (
+        Mark::Dot(RGBColor(30, 140, 160), 2),
+        "scan point (colour: reflectivity)",
+    ),
+    (Mark::Ring, "reflector bit set"),
+    (Mark::Line(SEGMENT, 1), "straight segment"),
+    (
+        Mark::Line(BIT1, 5),
+        "coded sub-face, bit 1 (beside the face)",
+    ),
+    (
+        Mark::Line(BIT0, 5),
+        "coded sub-face, bit 0 (beside the face)",
+    ),
+    (Mark::Dot(INK, 3), "end read first (most significant bit)"),
+    (Mark::Dashed(STATION, 2), "station model under the fit"),
+    (Mark::Cross, "marker centre found"),
+    (Mark::Line(STATION, 2), "station frame (x long, y short)"),
+    (Mark::Line(DOCK, 3), "docking pose (filtered)"),
+    (Mark::Dashed(DOCK, 2), "vehicle at the docking pose"),
+    (Mark::Line(VEHICLE, 2), "vehicle (base_link) now"),
+];
+
+/// Draws `mark` 24 px wide from (x, y), y its middle.
+fn key_sample(area: &Panel<'_>, mark: Mark, x: i32, y: i32) -> anyhow::Result<()> {
+    match mark {
+        Mark::Line(c, w) => area.draw(&PathElement::new(
+            vec![(x, y), (x + 24, y)],
+            c.stroke_width(w),
+        )),
+        Mark::Dashed(c, w) => area
+            .draw(&PathElement::new(
+                vec![(x, y), (x + 8, y)],
+                c.stroke_width(w),
+            ))
+            .and_then(|()| {
+                area.draw(&PathElement::new(
+                    vec![(x + 12, y), (x + 20, y)],
+                    c.stroke_width(w),
+                ))
+            }),
+        Mark::Dot(c, r) => area.draw(&Circle::new((x + 12, y), r, c.filled())),
+        Mark::Ring => area
+            .draw(&Circle::new((x + 12, y), 4, RING.mix(0.45).stroke_width(1)))
+            .and_then(|()| {
+                area.draw(&Circle::new(
+                    (x + 12, y),
+                    2,
+                    reflectivity_colour(250).filled(),
+                ))
+            }),
+        Mark::Cross => area.draw(&Cross::new((x + 12, y), 6, STATION.stroke_width(2))),
     }
-    chart
-        .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-        .map_err(fail)?
-        .label("station model under the fit")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], STATION.stroke_width(1)));
-    chart
-        .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-        .map_err(fail)?
-        .label("docking pose (filtered), vehicle there")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], DOCK.stroke_width(3)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.9))
-        .border_style(INK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(fail)?;
-    Ok(())
+    .map_err(fail)
 }
 
-/// The legend panel: the reflectivity scale, what was found and the poses.
-fn legend_panel(
-    area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
-    pic: &ScanPicture,
-) -> anyhow::Result<()> {
-    let line = &pic.detect;
+/// The legend panel beside the chart.
+type Panel<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
+
+/// The legend panel: the reflectivity scale, the scale bar, the key, what was found and the
+/// poses.
+fn legend_panel(area: &Panel<'_>, view: &View, pic: &ScanPicture) -> anyhow::Result<()> {
     let lx = 10;
-    let mut ly = TITLE_PX as i32;
+    let mut ly = (TITLE_PX + MARGIN_PX) as i32;
     area.draw(&Text::new("reflectivity (raw)", (lx, ly), font(15, INK)))
         .map_err(fail)?;
     ly += 22;
@@ -886,7 +1181,63 @@ fn legend_panel(
         .map_err(fail)?;
     area.draw(&Text::new("255", (lx + 220, ly), font(12, INK)))
         .map_err(fail)?;
-    ly += 30;
+    ly += 34;
+    ly = scale_bar(area, view, lx, ly)? + 18;
+    for (mark, what) in KEY {
+        key_sample(area, mark, lx, ly)?;
+        area.draw(&Text::new(
+            what,
+            (lx + 32, ly),
+            font(13, INK).pos(Pos::new(HPos::Left, VPos::Center)),
+        ))
+        .map_err(fail)?;
+        ly += 20;
+    }
+    ly += 14;
+    for l in summary(pic) {
+        area.draw(&Text::new(l, (lx, ly), font(13, INK)))
+            .map_err(fail)?;
+        ly += 20;
+    }
+    Ok(())
+}
+
+/// Scale bar at (x, y) of the panel: a round length the chart draws at most 250 px long;
+/// returns the y below it.
+fn scale_bar(area: &Panel<'_>, view: &View, x: i32, y: i32) -> anyhow::Result<i32> {
+    let mpp = view.mpp();
+    let bar = [0.05, 0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0]
+        .into_iter()
+        .rfind(|b| b / mpp <= 250.0)
+        .unwrap_or(0.05);
+    let len = (bar / mpp).round() as i32;
+    area.draw(&Text::new(
+        if bar >= 1.0 {
+            format!("{bar} m")
+        } else {
+            format!("{:.0} cm", bar * 100.0)
+        },
+        (x, y),
+        font(14, INK),
+    ))
+    .map_err(fail)?;
+    let by = y + 26;
+    for e in [
+        PathElement::new(vec![(x, by), (x + len, by)], INK.stroke_width(4)),
+        PathElement::new(vec![(x, by - 6), (x, by + 6)], INK.stroke_width(2)),
+        PathElement::new(
+            vec![(x + len, by - 6), (x + len, by + 6)],
+            INK.stroke_width(2),
+        ),
+    ] {
+        area.draw(&e).map_err(fail)?;
+    }
+    Ok(by + 8)
+}
+
+/// The panel's text: counts, threshold, poses.
+fn summary(pic: &ScanPicture) -> Vec<String> {
+    let line = &pic.detect;
     let threshold = match &pic.threshold {
         None => "threshold: none (no face-length segment)".to_owned(),
         Some(t) => match t.value {
@@ -925,12 +1276,7 @@ fn legend_panel(
             s.dock_filtered.yaw.to_degrees()
         ));
     }
-    for l in lines {
-        area.draw(&Text::new(l, (lx, ly), font(13, INK)))
-            .map_err(fail)?;
-        ly += 20;
-    }
-    Ok(())
+    lines
 }
 
 #[cfg(test)]
@@ -944,6 +1290,52 @@ mod tests {
         assert!(lo.2 > lo.0, "dull is blue");
         assert!(hi.0 > hi.2, "tape is red");
         assert_ne!(reflectivity_colour(128), reflectivity_colour(200));
+    }
+
+    fn view() -> View {
+        View {
+            x0: 0.0,
+            x1: 10.0,
+            y0: 0.0,
+            y1: 10.0,
+            w: 1000,
+            h: 1000,
+        }
+    }
+
+    #[test]
+    fn segments_are_clipped_to_the_view_not_bent() {
+        let v = view();
+        let (a, b) = v
+            .clip(Point2::new(5.0, 5.0), Point2::new(15.0, 10.0))
+            .expect("half in view");
+        assert_eq!(a, Point2::new(5.0, 5.0));
+        assert!((b - Point2::new(10.0, 7.5)).norm() < 1e-12, "{b}");
+        assert!(
+            v.clip(Point2::new(11.0, 0.0), Point2::new(20.0, 5.0))
+                .is_none()
+        );
+    }
+
+    #[test]
+    fn a_label_keeps_off_the_line_it_names_and_off_other_labels() {
+        let face = (Point2::new(4.0, 5.0), Point2::new(6.0, 5.0));
+        let mut lay = Layout {
+            view: view(),
+            points: Vec::new(),
+            segments: vec![face],
+            placed: Vec::new(),
+        };
+        // Asked to sit along the face (over it), it moves off it.
+        let mid = Point2::new(5.0, 5.0);
+        let first = lay.place("111 = 7".into(), 14, INK, mid, Vector2::new(1.0, 0.0));
+        let second = lay.place("101 = 5".into(), 14, INK, mid, Vector2::new(1.0, 0.0));
+        let boxes = [lay.placed[0], lay.placed[1]];
+        for b in &boxes {
+            assert!(b.as_view().clip(face.0, face.1).is_none(), "{b:?}");
+        }
+        assert!(!boxes[0].overlaps(&boxes[1]), "{boxes:?}");
+        assert_ne!(first.at, second.at);
     }
 
     #[test]
