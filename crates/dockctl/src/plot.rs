@@ -1,5 +1,5 @@
 //! `dockctl plot --config FILE CAPTURE.pcap [--scan N] -o out.svg` and
-//! `dockctl plot --addr HOST:PORT [--scanner NAME] -o out.svg`: one scan as a picture.
+//! `dockctl plot --addr [HOST:PORT] [--scanner NAME] -o out.svg`: one scan as a picture.
 //!
 //! Both draw a `dockd::json::ScanPicture` with the same [`draw`]. Offline, the capture runs
 //! through the very `dockd::pipeline::Pipeline` `dockctl detect` runs (same reassembly, same
@@ -52,8 +52,14 @@ pub struct Args {
     /// last one with a station, else the last one.
     #[arg(long, value_name = "N", conflicts_with = "addr")]
     pub scan: Option<usize>,
-    /// Live: a running dockd's API address; draws the latest scan of `--scanner`.
-    #[arg(long, value_name = "HOST:PORT")]
+    /// Live: a running dockd's API address (`--addr` alone: 127.0.0.1:7070, the API's
+    /// default); draws the latest scan of `--scanner`.
+    #[arg(
+        long,
+        value_name = "HOST:PORT",
+        num_args = 0..=1,
+        default_missing_value = "127.0.0.1:7070"
+    )]
     pub addr: Option<String>,
     /// Live: which scanner (needed when the daemon has more than one).
     #[arg(long, value_name = "NAME", requires = "addr")]
@@ -61,11 +67,11 @@ pub struct Args {
     /// The SVG file to write.
     #[arg(long, short = 'o', value_name = "FILE")]
     pub out: PathBuf,
-    /// Vehicle footprint length along base_link x (m); default: the paper's Formica 3.
-    #[arg(long, default_value_t = 0.85)]
+    /// Length (m) of the vehicle outline drawn, along base_link x.
+    #[arg(long, value_name = "M", default_value_t = 0.85)]
     pub vehicle_length: f64,
-    /// Vehicle footprint width along base_link y (m).
-    #[arg(long, default_value_t = 0.58)]
+    /// Width (m) of the vehicle outline drawn, along base_link y.
+    #[arg(long, value_name = "M", default_value_t = 0.58)]
     pub vehicle_width: f64,
     /// How far (m) beyond the vehicle, the coded faces and the stations scan points still
     /// widen the view (the back wall, the cell around the station); points further out are
@@ -1336,6 +1342,31 @@ mod tests {
         }
         assert!(!boxes[0].overlaps(&boxes[1]), "{boxes:?}");
         assert_ne!(first.at, second.at);
+    }
+
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn parse(argv: &[&str]) -> Result<Args, clap::Error> {
+        use clap::Parser;
+        Cli::try_parse_from(std::iter::once("plot").chain(argv.iter().copied())).map(|c| c.args)
+    }
+
+    #[test]
+    fn addr_alone_is_the_api_default_and_offline_needs_no_addr() {
+        let a = parse(&["--addr", "-o", "x.svg"]).unwrap();
+        assert_eq!(a.addr.as_deref(), Some("127.0.0.1:7070"));
+        let a = parse(&["-o", "x.svg", "--addr"]).unwrap();
+        assert_eq!(a.addr.as_deref(), Some("127.0.0.1:7070"));
+        let a = parse(&["--addr", "10.0.0.2:7071", "-o", "x.svg"]).unwrap();
+        assert_eq!(a.addr.as_deref(), Some("10.0.0.2:7071"));
+        let a = parse(&["-c", "d.toml", "c.pcap", "-o", "x.svg"]).unwrap();
+        assert_eq!(a.addr, None);
+        assert!(parse(&["-c", "d.toml", "c.pcap", "--addr", "-o", "x.svg"]).is_err());
+        assert!(parse(&["-o", "x.svg"]).is_err(), "a source is required");
     }
 
     #[test]
