@@ -29,6 +29,8 @@ pub struct Daemon {
     pub task: JoinHandle<()>,
     /// Reloads stations.
     pub reloader: Reloader,
+    /// The API token the daemon created in its (per-test) token file.
+    pub secret: String,
 }
 
 impl Daemon {
@@ -76,8 +78,15 @@ pub fn with_cola2(config: &str, peer: impl std::fmt::Display, keys: &str) -> Str
 
 /// Starts dockd on `config` (TOML text).
 pub async fn start(config: &str) -> Daemon {
-    let config = dock_config::parse(config, "test config").expect("test config is valid");
+    let mut config = dock_config::parse(config, "test config").expect("test config is valid");
+    if config.api.token_file.is_none() {
+        config.api.token_file = Some(temp_token_file());
+    }
     let bound = Bound::bind(config).await.expect("bind");
+    let secret = std::fs::read_to_string(bound.token_file())
+        .expect("the daemon created its token file")
+        .trim()
+        .to_string();
     let api = bound.api_addr();
     let udp = bound.scanner_addrs();
     let reloader = bound.reloader();
@@ -89,7 +98,18 @@ pub async fn start(config: &str) -> Daemon {
         token,
         task,
         reloader,
+        secret,
     }
+}
+
+/// A token file path of its own for each daemon a test starts (the file does not exist yet, so
+/// the daemon creates it).
+pub fn temp_token_file() -> std::path::PathBuf {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("dockd-e2e-{}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir.join("token")
 }
 
 /// A scene from `fixtures/scenes/`.
@@ -215,6 +235,12 @@ impl Client {
         let v = self.response().await;
         assert_eq!(v["id"], json!(id), "answer to the right request: {v}");
         v
+    }
+
+    /// Authenticates the connection for the control methods (`reset`).
+    pub async fn auth(&mut self, secret: &str) {
+        let r = self.result("auth", json!({"token": secret})).await;
+        assert_eq!(r, json!({"authenticated": true}));
     }
 
     /// Calls `method` and returns its result, failing on an error.

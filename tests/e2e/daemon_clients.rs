@@ -92,11 +92,20 @@ async fn malformed_requests_get_json_rpc_errors_and_the_connection_lives_on() {
 async fn a_thousand_connections_are_capped_and_the_good_client_is_still_served() {
     const MAX: usize = 16;
     let d = start(&config(MAX, 1024, 16)).await;
+    // Every client here is busy (subscribed), so none is idle and so none makes room: the cap
+    // refuses. (Idle ones would be evicted instead: daemon_access.rs.)
     let mut good = Client::connect(d.api).await;
-    good.result("status", json!({})).await;
+    good.result("subscribe", json!({"topics": ["status"]}))
+        .await;
     let mut held = Vec::with_capacity(1000);
-    for _ in 0..1000 {
-        held.push(TcpStream::connect(d.api).await.expect("connect"));
+    for _ in 0..MAX - 1 {
+        let mut c = Client::connect(d.api).await;
+        c.result("subscribe", json!({"topics": ["status"]})).await;
+        held.push(c);
+    }
+    let mut refused_ones = Vec::with_capacity(1000);
+    for _ in 0..1000 - (MAX - 1) {
+        refused_ones.push(TcpStream::connect(d.api).await.expect("connect"));
     }
     // The good client is answered promptly while a thousand sockets hang on the daemon.
     let t = Instant::now();
@@ -111,8 +120,9 @@ async fn a_thousand_connections_are_capped_and_the_good_client_is_still_served()
     })
     .await;
     assert_eq!(s["api"]["clients"].as_u64(), Some(MAX as u64), "{s}");
+    assert_eq!(s["api"]["evicted"].as_u64(), Some(0), "{s}");
     // A refused connection gets one line saying why, then is closed.
-    let mut refused = held.pop().unwrap();
+    let mut refused = refused_ones.pop().unwrap();
     let mut buf = String::new();
     tokio::time::timeout(PATIENCE, refused.read_to_string(&mut buf))
         .await
@@ -121,6 +131,7 @@ async fn a_thousand_connections_are_capped_and_the_good_client_is_still_served()
     let v: Value = serde_json::from_str(buf.trim()).unwrap();
     assert_eq!(code(&v), -32002, "{v}");
     drop(held);
+    drop(refused_ones);
     // Once they are gone, new clients get in again.
     wait_status(&mut good, "clients to leave", |s| {
         s["api"]["clients"].as_u64() == Some(1)

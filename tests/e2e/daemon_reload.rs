@@ -42,6 +42,7 @@ async fn reload_swaps_stations_keeps_clients_and_rejects_bad_files() {
         }
     }
     assert!(heard, "a status notification followed the reload");
+    c.auth(&d.secret).await;
     let v = c.call("reset", json!({"station": "AS1"})).await;
     assert_eq!(v["error"]["code"], json!(-32000), "{v}");
     c.result("reset", json!({"station": "AS7"})).await;

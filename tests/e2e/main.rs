@@ -2,6 +2,7 @@
 
 mod conformance;
 mod daemon;
+mod daemon_access;
 mod daemon_api;
 mod daemon_clients;
 mod daemon_cola2;

@@ -33,6 +33,10 @@ pub mod code {
     pub const SHUTTING_DOWN: i64 = -32004;
     /// `scan`: the scanner has no scan through the pipeline yet.
     pub const NO_SCAN: i64 = -32005;
+    /// A control method (`reset`, ...) on a connection that has not passed `auth`.
+    pub const AUTH_REQUIRED: i64 = -32006;
+    /// `auth` with a token that is not the daemon's.
+    pub const AUTH_FAILED: i64 = -32007;
 }
 
 /// An error as sent to the client: a code from [`code`] and a message a person can act on.

@@ -109,6 +109,9 @@ pub enum ErrorKind {
     /// A name is empty.
     #[error("a name must not be empty")]
     EmptyName,
+    /// A file path is empty.
+    #[error("a file path must not be empty")]
+    EmptyPath,
     /// A list has fewer entries than needed.
     #[error("{what} needs at least {min} {items}, found {found}")]
     TooFew {

@@ -78,6 +78,31 @@ pub mod defaults {
     pub const MAX_VERIFY_SCANS: u64 = 1000;
     /// `api.max_verify_timeout_ms`: a minute; longer belongs to a script, not one request.
     pub const MAX_VERIFY_TIMEOUT_MS: u64 = 60_000;
+    /// `api.idle_timeout_ms`: a minute. A client that polls `status` or `stations` does so every
+    /// few seconds at most; one silent for a minute with nothing subscribed and nothing in
+    /// flight is holding a slot for nothing.
+    pub const IDLE_TIMEOUT_MS: u64 = 60_000;
+    /// The token file's name inside the service's runtime directory.
+    pub const TOKEN_FILE_NAME: &str = "token";
+    /// The runtime directory when `$RUNTIME_DIRECTORY` is not set: what systemd's
+    /// `RuntimeDirectory=dockd` makes, so that `dockctl` run from a shell (which has no
+    /// `$RUNTIME_DIRECTORY`) finds the token of the service.
+    pub const RUNTIME_DIRECTORY: &str = "/run/dockd";
+
+    /// `api.token_file` when the file does not set it: `token` in `runtime_directory` (the
+    /// value of `$RUNTIME_DIRECTORY`, which systemd sets from `RuntimeDirectory=`; the first
+    /// entry when it lists several), else in [`RUNTIME_DIRECTORY`]. Pure: the caller reads the
+    /// environment.
+    pub fn token_file(runtime_directory: Option<&std::ffi::OsStr>) -> std::path::PathBuf {
+        let first = runtime_directory
+            .and_then(|v| {
+                v.to_str()
+                    .map(|s| s.split(':').next().unwrap_or("").to_string())
+            })
+            .filter(|s| !s.is_empty());
+        let dir = first.unwrap_or_else(|| RUNTIME_DIRECTORY.to_string());
+        std::path::Path::new(&dir).join(TOKEN_FILE_NAME)
+    }
     /// `daemon.fusion_window_ms`: two 30 ms scan periods, so unsynchronised scanners fuse.
     pub const FUSION_WINDOW_MS: u64 = 60;
     /// `daemon.reassembly_timeout_ms`: three scan periods; a scan's datagrams come within one.
@@ -137,6 +162,12 @@ pub struct ApiConfig {
     pub max_verify_scans: usize,
     /// Largest `timeout_ms` a `verify` or `teach` request may ask for (default 60 s).
     pub max_verify_timeout: Duration,
+    /// A connection with no subscription and no request in flight for this long is closed,
+    /// and at `max_clients` the longest idle one makes room for a new client (default 60 s).
+    pub idle_timeout: Duration,
+    /// Where the token that control methods (`reset`, ...) need is read from, created with a
+    /// random token when absent. `None`: [`defaults::token_file`] of `$RUNTIME_DIRECTORY`.
+    pub token_file: Option<std::path::PathBuf>,
 }
 
 /// `[daemon]`: timing of the pipeline.

@@ -44,6 +44,8 @@ pub(crate) struct RawApi {
     pub subscriber_queue: Option<Spanned<u64>>,
     pub max_verify_scans: Option<Spanned<u64>>,
     pub max_verify_timeout_ms: Option<Spanned<u64>>,
+    pub idle_timeout_ms: Option<Spanned<u64>>,
+    pub token_file: Option<Spanned<String>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -419,6 +419,19 @@ fn api(ctx: &Ctx<'_>, raw: Option<&RawApi>) -> Result<ApiConfig> {
             defaults::MAX_VERIFY_TIMEOUT_MS,
             (1, MAX_TIMEOUT_MS),
         )?,
+        idle_timeout: ctx.millis(
+            &raw.idle_timeout_ms,
+            "api.idle_timeout_ms",
+            defaults::IDLE_TIMEOUT_MS,
+            (100, MAX_TIMEOUT_MS),
+        )?,
+        token_file: match &raw.token_file {
+            None => None,
+            Some(v) if v.get_ref().trim().is_empty() => {
+                return Err(ctx.err(Some(v.span()), "api.token_file", ErrorKind::EmptyPath));
+            }
+            Some(v) => Some(std::path::PathBuf::from(v.get_ref())),
+        },
     })
 }
 

@@ -8,6 +8,7 @@
 
 use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -125,6 +126,11 @@ pub struct ScanArgs {
 pub struct ResetArgs {
     #[command(flatten)]
     conn: Conn,
+    /// The daemon's API token file (control methods need `auth` first). Default: `token` in
+    /// `$RUNTIME_DIRECTORY`, else /run/dockd/token, where the systemd unit's dockd keeps it
+    /// (readable by root: `sudo dockctl reset ...`).
+    #[arg(long, value_name = "FILE")]
+    token_file: Option<PathBuf>,
     /// The station.
     station: String,
 }
@@ -661,11 +667,41 @@ pub fn teach(a: TeachArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `reset`.
+/// The token in `path` (or the default token file), for `auth`.
+fn read_token(path: Option<PathBuf>) -> anyhow::Result<String> {
+    let path = path.unwrap_or_else(|| {
+        dock_config::defaults::token_file(std::env::var_os("RUNTIME_DIRECTORY").as_deref())
+    });
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "cannot read the API token from {} (dockd creates it at start; it is readable by \
+             dockd's user and root only: try sudo, or pass --token-file)",
+            path.display()
+        )
+    })?;
+    let token = text.trim();
+    if token.is_empty() {
+        bail!("the API token file {} is empty", path.display());
+    }
+    Ok(token.to_string())
+}
+
+/// `reset`: `auth` with the token, then `reset`, on one connection.
 pub fn reset(a: ResetArgs) -> anyhow::Result<ExitCode> {
     let mut out = Out::stdout();
-    let params = json!({"station": a.station});
-    match ask::<dock_api::method::reset::Reset>(&a.conn, "reset", params, Duration::ZERO)? {
+    let token = read_token(a.token_file)?;
+    let mut client = Client::connect(&a.conn.addr, REPLY_MARGIN)?;
+    client.call_raw("auth", json!({"token": token}))?;
+    let raw = client.call_raw("reset", json!({"station": a.station}))?;
+    let answer = if a.conn.json {
+        Answer::Raw(raw)
+    } else {
+        Answer::Typed(
+            serde_json::from_str::<dock_api::method::reset::Reset>(&raw)
+                .context("unexpected `reset` result from dockd")?,
+        )
+    };
+    match answer {
         Answer::Raw(raw) => print_raw(&mut out, &raw, false),
         Answer::Typed(r) => {
             out.line(&format!("{}: filter reset", r.station))?;

@@ -43,7 +43,10 @@ fn loopback_config() -> dock_config::Config {
             }
         })
         .collect();
-    dock_config::parse(&text.join("\n"), "both-legs on loopback").unwrap()
+    let mut config = dock_config::parse(&text.join("\n"), "both-legs on loopback").unwrap();
+    let dir = std::env::temp_dir().join(format!("dockctl-plot-{}", std::process::id()));
+    config.api.token_file = Some(dir.join("token"));
+    config
 }
 
 /// Byte range of the identification in the datagram header (sick-protocol.md §1): one value

@@ -5,6 +5,12 @@
 //! Nothing here can slow the pipeline: notifications come from broadcast channels whose
 //! senders never wait, and a client that falls behind loses its oldest notifications and gets
 //! a `lost` notification saying how many.
+//!
+//! Nothing here can hold a slot or the shutdown either: a connection with no subscription and
+//! no request in flight is closed after `api.idle_timeout_ms` (or earlier, when a new client
+//! needs its place at `api.max_clients`), and every write races the shutdown token, so that a
+//! client that does not read cannot delay SIGTERM. Control methods
+//! ([`Method::needs_auth`]) need `auth` with the daemon's token first.
 
 use std::net::SocketAddr;
 use std::pin::Pin;
@@ -12,22 +18,24 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 
 use bytes::Bytes;
+use dock_api::method::auth::Auth;
 use dock_api::method::subscribe::{Lost, Subscribed, Topic};
 use dock_api::method::{Method, Reply};
 use dock_api::rpc::{self, Id, RpcError, code};
 use futures::stream::FuturesUnordered;
-use futures::{Future, StreamExt};
+use futures::{Future, FutureExt, StreamExt};
 use serde_json::Value;
 use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
 use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use tokio::sync::broadcast::{self, error::RecvError};
+use tokio::time::{Instant, Sleep};
 use tokio_util::codec::FramedRead;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
 
 use crate::codec::{Frame, LineCodec};
-use crate::state::Shared;
+use crate::state::{BUSY, ClientSlot, Shared, log_now};
 use crate::{cmd, limits};
 
 type Pending = Pin<Box<dyn Future<Output = Option<Bytes>> + Send>>;
@@ -41,6 +49,9 @@ pub enum ConnectionError {
     /// The client did not read for [`limits::WRITE_TIMEOUT`].
     #[error("client did not read for {} s", limits::WRITE_TIMEOUT.as_secs())]
     WriteTimeout,
+    /// A write was cut short because the daemon is stopping.
+    #[error("daemon shutting down")]
+    ShuttingDown,
 }
 
 /// A client connection and its subscriptions.
@@ -54,6 +65,9 @@ pub struct Connection {
     status: Option<broadcast::Receiver<Bytes>>,
     lost_total: u64,
     pending: FuturesUnordered<Pending>,
+    shutdown: CancellationToken,
+    slot: Arc<ClientSlot>,
+    authenticated: bool,
 }
 
 impl std::fmt::Debug for Connection {
@@ -65,8 +79,15 @@ impl std::fmt::Debug for Connection {
 }
 
 impl Connection {
-    /// Wraps an accepted socket.
-    pub fn new(shared: Arc<Shared>, socket: TcpStream, peer: SocketAddr) -> Self {
+    /// Wraps an accepted socket; `shutdown` ends it (and cuts its writes short), `slot` is its
+    /// entry in [`Shared::clients`](crate::state::Shared::clients).
+    pub fn new(
+        shared: Arc<Shared>,
+        socket: TcpStream,
+        peer: SocketAddr,
+        shutdown: CancellationToken,
+        slot: Arc<ClientSlot>,
+    ) -> Self {
         // Small answers should leave at once rather than wait for more bytes.
         let _ = socket.set_nodelay(true);
         let (r, w) = socket.into_split();
@@ -81,20 +102,33 @@ impl Connection {
             status: None,
             lost_total: 0,
             pending: FuturesUnordered::new(),
+            shutdown,
+            slot,
+            authenticated: false,
         }
     }
 
-    /// Serves the client until it hangs up, fails, or `shutdown` fires.
-    pub async fn run(mut self, shutdown: CancellationToken) -> Result<(), ConnectionError> {
+    /// Serves the client until it hangs up, fails, idles out, is evicted, or the shutdown
+    /// token fires.
+    pub async fn run(mut self) -> Result<(), ConnectionError> {
         // Made once, not per turn of the loop: a fresh future each turn would register with the
         // token and unregister again for every notification forwarded.
+        let shutdown = self.shutdown.clone();
         let cancelled = shutdown.cancelled();
         tokio::pin!(cancelled);
+        let slot = self.slot.clone();
+        let evicted = slot.evict.cancelled();
+        tokio::pin!(evicted);
+        let idle_timeout = self.shared.caps.idle_timeout;
+        let idle = tokio::time::sleep(idle_timeout);
+        tokio::pin!(idle);
         loop {
+            let busy = self.busy();
             // In this order, so that a task woken for a `scan` notification polls one branch
             // and writes: with 100 subscribers, polling every branch on every wake-up was a
             // measurable part of the fan-out. Nothing starves: notifications come at most a
-            // queue's worth at a time, and shutdown is seen as soon as the rest is idle.
+            // queue's worth at a time, and shutdown is seen as soon as the rest is idle (and
+            // at once by a write that waits).
             tokio::select! {
                 biased;
                 r = recv(&mut self.scans) => self.forward(Topic::Scans, r).await?,
@@ -104,19 +138,76 @@ impl Connection {
                     if let Some(answer) = answer {
                         self.write(&answer).await?;
                     }
+                    self.touch(&mut idle);
                 }
-                frame = self.reader.next() => match frame {
-                    None => return Ok(()),
-                    Some(Err(e)) => return Err(e.into()),
-                    Some(Ok(frame)) => self.on_frame(frame).await?,
-                },
-                _ = &mut cancelled => return Ok(()),
+                frame = self.reader.next() => {
+                    match frame {
+                        None => return Ok(()),
+                        Some(Err(e)) => return Err(e.into()),
+                        Some(Ok(frame)) => self.on_frame(frame).await?,
+                    }
+                    self.touch(&mut idle);
+                }
+                _ = &mut cancelled => {
+                    self.answer_pending_at_shutdown().await;
+                    return Ok(());
+                }
+                _ = &mut evicted => {
+                    self.shared.api.evicted.fetch_add(1, Relaxed);
+                    self.log_idle("idle client closed to make room for a new one");
+                    return Ok(());
+                }
+                _ = &mut idle, if !busy => {
+                    self.shared.api.idle_closed.fetch_add(1, Relaxed);
+                    self.log_idle("idle client closed");
+                    return Ok(());
+                }
             }
         }
     }
 
+    /// Whether the connection has a subscription or a request in flight (so is never idle).
+    fn busy(&self) -> bool {
+        self.scans.is_some()
+            || self.stations.is_some()
+            || self.status.is_some()
+            || !self.pending.is_empty()
+    }
+
+    /// Restarts the idle clock after the client did something, and tells the accept loop.
+    fn touch(&self, idle: &mut Pin<&mut Sleep>) {
+        let now = Instant::now();
+        idle.as_mut().reset(now + self.shared.caps.idle_timeout);
+        let since = if self.busy() {
+            BUSY
+        } else {
+            self.shared.since_start_ns(now)
+        };
+        self.slot.idle_since_ns.store(since, Relaxed);
+    }
+
+    fn log_idle(&self, what: &'static str) {
+        if let Some(suppressed) = log_now(&self.shared.clients.log_idle, Instant::now()) {
+            debug!(peer = %self.peer, suppressed, "{what}");
+        }
+    }
+
+    /// At shutdown, each waiting `verify` / `teach` has already given up (its future races the
+    /// same token) with -32004: the answers go out if the socket takes them at once or
+    /// within [`limits::SHUTDOWN_WRITE_GRACE`], so that the client knows why it got no result.
+    async fn answer_pending_at_shutdown(&mut self) {
+        let deadline = Instant::now() + limits::SHUTDOWN_WRITE_GRACE;
+        for _ in 0..self.pending.len() {
+            let Some(Some(Some(answer))) = self.pending.next().now_or_never() else {
+                continue;
+            };
+            let _ = tokio::time::timeout_at(deadline, self.writer.write_all(&answer)).await;
+        }
+    }
+
     /// Writes one whole line. The usual case is one `write` syscall that takes it all; only
-    /// when the socket buffer is full does it wait (with a timer) for the rest.
+    /// when the socket buffer is full does it wait (with a timer, and racing the shutdown
+    /// token) for the rest.
     async fn write(&mut self, bytes: &[u8]) -> Result<(), ConnectionError> {
         let done = match self.writer.try_write(bytes) {
             Ok(n) => n,
@@ -127,9 +218,12 @@ impl Connection {
         if rest.is_empty() {
             return Ok(());
         }
-        match tokio::time::timeout(limits::WRITE_TIMEOUT, self.writer.write_all(rest)).await {
-            Ok(r) => Ok(r?),
-            Err(_) => Err(ConnectionError::WriteTimeout),
+        tokio::select! {
+            r = tokio::time::timeout(limits::WRITE_TIMEOUT, self.writer.write_all(rest)) => match r {
+                Ok(r) => Ok(r?),
+                Err(_) => Err(ConnectionError::WriteTimeout),
+            },
+            _ = self.shutdown.cancelled() => Err(ConnectionError::ShuttingDown),
         }
     }
 
@@ -177,8 +271,12 @@ impl Connection {
                 None => return Ok(()),
             },
         };
-        debug!(peer = %self.peer, method = %request.method, "request");
+        if let Some(suppressed) = log_now(&self.shared.clients.log_request, Instant::now()) {
+            debug!(peer = %self.peer, method = %request.method, suppressed, "request");
+        }
         let result = match command {
+            Method::Auth(p) => self.auth(&p.token),
+            c if c.needs_auth() && !self.authenticated => Err(self.unauthenticated(&c)),
             Method::Subscribe(p) => {
                 for t in p.topics {
                     self.subscribe(t);
@@ -203,8 +301,16 @@ impl Connection {
                     ))
                 } else {
                     let shared = self.shared.clone();
+                    let shutdown = self.shutdown.clone();
                     self.pending.push(Box::pin(async move {
-                        let result = cmd::execute(c, &shared).await;
+                        let result = tokio::select! {
+                            biased;
+                            _ = shutdown.cancelled() => Err(RpcError::new(
+                                code::SHUTTING_DOWN,
+                                "the daemon is shutting down; the measurement was abandoned",
+                            )),
+                            r = cmd::execute(c, &shared) => r,
+                        };
                         id.map(|id| answer_line(&shared, &id, result))
                     }));
                     return Ok(());
@@ -216,6 +322,47 @@ impl Connection {
             Some(id) => self.answer(&id, result).await,
             None => Ok(()),
         }
+    }
+
+    /// `auth`: a right token unlocks the control methods on this connection.
+    fn auth(&mut self, offered: &str) -> Result<Reply, RpcError> {
+        if self.shared.token.matches(offered) {
+            self.authenticated = true;
+            return Ok(Reply::Auth(Auth {
+                authenticated: true,
+            }));
+        }
+        self.shared.api.auth_failures.fetch_add(1, Relaxed);
+        if let Some(suppressed) = log_now(&self.shared.clients.log_auth_failed, Instant::now()) {
+            warn!(peer = %self.peer, suppressed, "auth with a wrong token");
+        }
+        Err(RpcError::new(
+            code::AUTH_FAILED,
+            format!(
+                "wrong token; the token is the content of {} on the daemon's host ([api] \
+                 token_file)",
+                self.shared.token.path.display()
+            ),
+        ))
+    }
+
+    fn unauthenticated(&self, method: &Method) -> RpcError {
+        self.shared.api.unauthenticated.fetch_add(1, Relaxed);
+        if let Some(suppressed) = log_now(&self.shared.clients.log_unauthenticated, Instant::now())
+        {
+            info!(peer = %self.peer, method = method.name(), suppressed,
+                "control request refused, connection not authenticated");
+        }
+        RpcError::new(
+            code::AUTH_REQUIRED,
+            format!(
+                "`{}` changes what dockd computes: call `auth` with {{\"token\": ...}} first on \
+                 this connection; the token is the content of {} on the daemon's host \
+                 ([api] token_file; dockctl reads it with --token-file)",
+                method.name(),
+                self.shared.token.path.display()
+            ),
+        )
     }
 
     fn slot(&mut self, t: Topic) -> &mut Option<broadcast::Receiver<Bytes>> {
@@ -303,10 +450,20 @@ async fn recv(rx: &mut Option<broadcast::Receiver<Bytes>>) -> Result<Bytes, Recv
     }
 }
 
-/// Logs how a connection ended: a hang-up is normal, the rest is one line per client.
-pub fn log_end(peer: SocketAddr, r: Result<(), ConnectionError>) {
+/// Logs how a connection ended: a hang-up or a shutdown is normal; the rest is a warning,
+/// rate-limited like every line a client can cause.
+pub fn log_end(shared: &Shared, peer: SocketAddr, r: Result<(), ConnectionError>) {
+    let now = Instant::now();
     match r {
-        Ok(()) => debug!(%peer, "client disconnected"),
-        Err(e) => warn!(%peer, cause = %e, "client dropped"),
+        Ok(()) | Err(ConnectionError::ShuttingDown) => {
+            if let Some(suppressed) = log_now(&shared.clients.log_idle, now) {
+                debug!(%peer, suppressed, "client disconnected");
+            }
+        }
+        Err(e) => {
+            if let Some(suppressed) = log_now(&shared.clients.log_dropped, now) {
+                warn!(%peer, cause = %e, suppressed, "client dropped");
+            }
+        }
     }
 }

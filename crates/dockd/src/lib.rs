@@ -9,6 +9,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod access;
 pub mod cmd;
 pub mod codec;
 pub mod cola2;

@@ -19,6 +19,11 @@ pub const PIPELINE_QUEUE: usize = 8;
 /// not read for this long is gone or stuck, and its socket buffer is already full.
 pub const WRITE_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// At shutdown, how long a connection may take to hand its waiting `verify` / `teach` their
+/// -32004 answers: a tenth of the one second a stop may take (`TimeoutStopSec=` and the
+/// docs promise well within one), since the answers go out while the other tasks wind down.
+pub const SHUTDOWN_WRITE_GRACE: Duration = Duration::from_millis(100);
+
 /// Largest UDP payload the intake reads; a datagram cannot be larger.
 pub const MAX_DATAGRAM: usize = 65_535;
 

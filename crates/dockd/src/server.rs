@@ -22,6 +22,7 @@ use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 use tracing::{error, info, warn};
 
+use crate::access::{self, AccessError};
 use crate::connection::{self, Connection};
 use crate::state::{ApiCounters, Caps, Control, Latest, ScannerState, Shared, Topics};
 use crate::{cola2, intake, limits, monitor, systemd, worker};
@@ -71,6 +72,9 @@ pub enum BindError {
     /// The detector rejected the configuration.
     #[error("cannot build the pipeline: {0}")]
     Pipeline(String),
+    /// The token file, or too few file descriptors for `api.max_clients`.
+    #[error(transparent)]
+    Access(#[from] AccessError),
 }
 
 /// Every socket bound and the shared state built: ready to run.
@@ -88,6 +92,9 @@ impl Bound {
     pub async fn bind(config: Config) -> Result<Bound, BindError> {
         let pipeline =
             dock_api::Pipeline::new(&config).map_err(|e| BindError::Pipeline(e.to_string()))?;
+        access::check_fd_limit(config.api.max_clients, config.scanners.len())?;
+        let token = access::load_or_create_token(&access::token_path(&config.api))?;
+        access::warn_if_exposed(config.api.listen);
         let api = TcpListener::bind(config.api.listen)
             .await
             .map_err(|source| BindError::Api {
@@ -131,6 +138,8 @@ impl Bound {
             control: control_tx,
             changed: Notify::new(),
             api: ApiCounters::default(),
+            clients: Default::default(),
+            token,
             worker_heartbeat_ns: Default::default(),
         });
         Ok(Bound {
@@ -147,6 +156,11 @@ impl Bound {
         self.api
             .local_addr()
             .unwrap_or_else(|_| self.shared.config().api.listen)
+    }
+
+    /// The file the API token was read from (or created in).
+    pub fn token_file(&self) -> &Path {
+        &self.shared.token.path
     }
 
     /// Each scanner's bound UDP address, in configuration order.
@@ -254,7 +268,9 @@ async fn accept_loop(
             },
         };
         let max = shared.caps.max_clients;
-        if shared.api.clients.load(Relaxed) >= max {
+        // At the cap, the longest idle connection makes room; only when every connection is
+        // subscribed or waiting for an answer is the new one refused.
+        if shared.api.clients.load(Relaxed) >= max && !shared.clients.evict_longest_idle() {
             shared.api.refused.fetch_add(1, Relaxed);
             let now = Instant::now();
             if last_refusal_log.is_none_or(|t| now - t >= limits::LOG_REPEAT_PERIOD) {
@@ -273,14 +289,16 @@ async fn accept_loop(
         };
         shared.api.clients.fetch_add(1, Relaxed);
         shared.api.accepted.fetch_add(1, Relaxed);
-        let guard = ClientGuard(shared.clone());
-        let conn = Connection::new(shared.clone(), socket, peer);
+        let (id, slot) = shared
+            .clients
+            .register(shared.since_start_ns(Instant::now()));
+        let guard = ClientGuard(shared.clone(), id);
         // A child token of its own: each client's task checks it on every notification, which
         // then touches only that client's state, not state shared by all clients.
-        let token = shutdown.child_token();
+        let conn = Connection::new(shared.clone(), socket, peer, shutdown.child_token(), slot);
         tracker.spawn(async move {
-            let _guard = guard;
-            connection::log_end(peer, conn.run(token).await);
+            let r = conn.run().await;
+            connection::log_end(&guard.0, peer, r);
         });
     }
 }
@@ -294,11 +312,12 @@ fn limit_send_buffer(socket: TcpStream) -> std::io::Result<TcpStream> {
     TcpStream::from_std(std)
 }
 
-/// Decrements the client count however the connection task ends.
-struct ClientGuard(Arc<Shared>);
+/// Decrements the client count and forgets the connection however its task ends.
+struct ClientGuard(Arc<Shared>, u64);
 
 impl Drop for ClientGuard {
     fn drop(&mut self) {
+        self.0.clients.remove(self.1);
         self.0.api.clients.fetch_sub(1, Relaxed);
     }
 }

@@ -286,6 +286,86 @@ pub struct ApiCounters {
     pub reloads: AtomicU64,
     /// Configuration reloads rejected (the old one was kept).
     pub reload_failures: AtomicU64,
+    /// Connections closed after `api.idle_timeout_ms` idle.
+    pub idle_closed: AtomicU64,
+    /// Idle connections closed at `api.max_clients` to make room for a new client.
+    pub evicted: AtomicU64,
+    /// `auth` requests with a wrong token.
+    pub auth_failures: AtomicU64,
+    /// Control requests refused on a connection that had not passed `auth`.
+    pub unauthenticated: AtomicU64,
+}
+
+/// [`ClientSlot::idle_since_ns`] of a connection that has a subscription or a request in
+/// flight: never idle, never evicted.
+pub const BUSY: u64 = u64::MAX;
+
+/// One connected client as the accept loop sees it, to find the longest idle one.
+#[derive(Debug, Default)]
+pub struct ClientSlot {
+    /// Since when the connection has been idle (nanoseconds since start), or [`BUSY`].
+    pub idle_since_ns: AtomicU64,
+    /// Fired to close the connection so that a new client can have its place.
+    pub evict: tokio_util::sync::CancellationToken,
+}
+
+/// The connected clients, for eviction at `api.max_clients`, and the rate limits of the log
+/// lines that clients can cause per request.
+#[derive(Debug, Default)]
+pub struct Clients {
+    slots: Mutex<BTreeMap<u64, Arc<ClientSlot>>>,
+    next_id: AtomicU64,
+    /// Per-request log lines (debug `request`), at most one per period.
+    pub log_request: Mutex<Repeats>,
+    /// `reset` done.
+    pub log_reset: Mutex<Repeats>,
+    /// `auth` with a wrong token.
+    pub log_auth_failed: Mutex<Repeats>,
+    /// Control request without `auth`.
+    pub log_unauthenticated: Mutex<Repeats>,
+    /// A connection dropped for an error.
+    pub log_dropped: Mutex<Repeats>,
+    /// A connection closed for idling, or evicted.
+    pub log_idle: Mutex<Repeats>,
+}
+
+impl Clients {
+    /// Registers a new connection (idle since `now_ns`); the id removes it again.
+    pub fn register(&self, now_ns: u64) -> (u64, Arc<ClientSlot>) {
+        let id = self.next_id.fetch_add(1, Relaxed);
+        let slot = Arc::new(ClientSlot {
+            idle_since_ns: AtomicU64::new(now_ns),
+            evict: Default::default(),
+        });
+        lock(&self.slots).insert(id, slot.clone());
+        (id, slot)
+    }
+
+    /// Forgets a connection that ended.
+    pub fn remove(&self, id: u64) {
+        lock(&self.slots).remove(&id);
+    }
+
+    /// Closes the connection that has been idle the longest, if any is idle; it is forgotten at
+    /// once so that the next call picks another.
+    pub fn evict_longest_idle(&self) -> bool {
+        let mut slots = lock(&self.slots);
+        let oldest = slots
+            .iter()
+            .map(|(id, s)| (s.idle_since_ns.load(Relaxed), *id))
+            .filter(|(since, _)| *since != BUSY)
+            .min();
+        let Some((_, id)) = oldest else { return false };
+        if let Some(slot) = slots.remove(&id) {
+            slot.evict.cancel();
+        }
+        true
+    }
+}
+
+/// Whether to log now under `repeats` (see [`Repeats::check`]).
+pub fn log_now(repeats: &Mutex<Repeats>, now: Instant) -> Option<u64> {
+    lock(repeats).check(now)
 }
 
 /// The API caps in force (from `[api]`).
@@ -301,6 +381,8 @@ pub struct Caps {
     pub max_scans: u32,
     /// Largest `timeout_ms` of `verify` / `teach`.
     pub max_timeout: Duration,
+    /// An idle connection is closed after this.
+    pub idle_timeout: Duration,
 }
 
 impl Caps {
@@ -312,6 +394,7 @@ impl Caps {
             subscriber_queue: api.subscriber_queue.max(1),
             max_scans: u32::try_from(api.max_verify_scans).unwrap_or(u32::MAX),
             max_timeout: api.max_verify_timeout,
+            idle_timeout: api.idle_timeout,
         }
     }
 }
@@ -364,6 +447,10 @@ pub struct Shared {
     pub changed: Notify,
     /// API counters.
     pub api: ApiCounters,
+    /// The connected clients.
+    pub clients: Clients,
+    /// The token control methods need.
+    pub token: crate::access::Token,
     /// Set while the pipeline worker is alive and keeping up (for the systemd watchdog):
     /// nanoseconds since start of its last heartbeat.
     pub worker_heartbeat_ns: AtomicU64,

@@ -18,7 +18,7 @@ use tracing::{error, info, warn};
 
 use crate::intake::Job;
 use crate::state::{
-    Control, LineRecord, Repeats, ScanRecord, ScannerCounters, Shared, StationRecord, lock,
+    Control, LineRecord, Repeats, ScanRecord, ScannerCounters, Shared, StationRecord, lock, log_now,
 };
 
 /// How often the worker proves it is alive when no scans come (for the watchdog).
@@ -44,7 +44,10 @@ pub async fn run(
                 Control::Reset { station, reply } => {
                     let ok = pipeline.as_mut().is_some_and(|p| p.reset(&station));
                     if ok {
-                        info!(%station, "station filter reset");
+                        let now = tokio::time::Instant::now();
+                        if let Some(suppressed) = log_now(&shared.clients.log_reset, now) {
+                            info!(%station, suppressed, "station filter reset");
+                        }
                     }
                     let _ = reply.send(ok);
                 }

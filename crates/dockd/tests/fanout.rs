@@ -91,6 +91,9 @@ async fn every_subscriber_gets_the_same_detect_line_and_shutdown_ends_them_all()
         "{{\"jsonrpc\":\"2.0\",\"method\":\"scan\",\"params\":{}}}",
         offline_first_line(&cfg, &scans[0])
     );
+    let mut cfg = cfg;
+    let token_dir = std::env::temp_dir().join(format!("dockd-fanout-{}", std::process::id()));
+    cfg.api.token_file = Some(token_dir.join("token"));
     let bound = Bound::bind(cfg).await.unwrap();
     let api = bound.api_addr();
     let udp = bound.scanner_addrs()[0];

@@ -16,10 +16,17 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// config/dockd.toml with every listen address on 127.0.0.1:0, written to a temp file.
+/// config/dockd.toml with every listen address on 127.0.0.1:0 and the API token in a temp
+/// directory of its own, written to a temp file.
 fn config_file(tag: &str, edit: impl Fn(String) -> String) -> PathBuf {
     let text = std::fs::read_to_string(root().join("config/dockd.toml")).unwrap();
-    let text = loopback::loopback(&text);
+    let token =
+        std::env::temp_dir().join(format!("dockd-{tag}-{}-token/token", std::process::id()));
+    let text = loopback::loopback(&text).replacen(
+        "[api]\n",
+        &format!("[api]\ntoken_file = {:?}\n", token.display().to_string()),
+        1,
+    );
     let path = std::env::temp_dir().join(format!("dockd-{tag}-{}.toml", std::process::id()));
     std::fs::write(&path, edit(text)).unwrap();
     path
@@ -34,9 +41,33 @@ fn field(line: &str, key: &str) -> Option<String> {
 #[test]
 fn sigterm_during_traffic_exits_zero_within_a_second() {
     let path = config_file("sigterm", |t| t);
+    let (mut child, api, udp) = spawn_dockd(&path);
+    // Traffic: the shipped capture's datagrams in a loop, and a subscribed API client.
+    let stop = Arc::new(AtomicBool::new(false));
+    let sender = stream_capture(udp, stop.clone());
+    let mut client = TcpStream::connect(api).unwrap();
+    client
+        .write_all(b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"scans\",\"status\"]},\"id\":1}\n")
+        .unwrap();
+    let mut lines = BufReader::new(client.try_clone().unwrap());
+    let mut first = String::new();
+    lines.read_line(&mut first).unwrap();
+    assert!(first.contains("subscribed"), "{first}");
+    std::thread::sleep(Duration::from_millis(300));
+
+    let (status, took) = terminate(&mut child);
+    stop.store(true, Ordering::Relaxed);
+    assert!(sender.join().unwrap() > 0);
+    assert!(status.success(), "exit status {status:?}");
+    assert!(took < Duration::from_secs(1), "exit took {took:?}");
+    std::fs::remove_file(&path).ok();
+}
+
+/// Starts the binary on `path`; returns it and its API and UDP addresses from the log.
+fn spawn_dockd(path: &PathBuf) -> (std::process::Child, SocketAddr, SocketAddr) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_dockd"))
         .arg("--config")
-        .arg(&path)
+        .arg(path)
         .env("RUST_LOG", "info")
         .stderr(Stdio::piped())
         .stdout(Stdio::null())
@@ -54,42 +85,13 @@ fn sigterm_during_traffic_exits_zero_within_a_second() {
     let line = rx
         .recv_timeout(Duration::from_secs(20))
         .expect("dockd reports running");
-    let api: SocketAddr = field(&line, "api").unwrap().parse().unwrap();
-    let udp: SocketAddr = field(&line, "udp").unwrap().parse().unwrap();
+    let api = field(&line, "api").unwrap().parse().unwrap();
+    let udp = field(&line, "udp").unwrap().parse().unwrap();
+    (child, api, udp)
+}
 
-    // Traffic: the shipped capture's datagrams in a loop, and a subscribed API client.
-    let mut reader =
-        capture::CaptureReader::open(root().join("fixtures/both-legs/capture.pcap")).unwrap();
-    let mut payloads = Vec::new();
-    while let Some(d) = reader.next_datagram() {
-        payloads.push(d.unwrap().payload);
-    }
-    let stop = Arc::new(AtomicBool::new(false));
-    let sender = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
-            let mut sent = 0u64;
-            while !stop.load(Ordering::Relaxed) {
-                for p in &payloads {
-                    let _ = sock.send_to(p, udp);
-                    sent += 1;
-                }
-                std::thread::sleep(Duration::from_millis(5));
-            }
-            sent
-        })
-    };
-    let mut client = TcpStream::connect(api).unwrap();
-    client
-        .write_all(b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"scans\",\"status\"]},\"id\":1}\n")
-        .unwrap();
-    let mut lines = BufReader::new(client.try_clone().unwrap());
-    let mut first = String::new();
-    lines.read_line(&mut first).unwrap();
-    assert!(first.contains("subscribed"), "{first}");
-    std::thread::sleep(Duration::from_millis(300));
-
+/// Sends `SIGTERM` and returns the exit status and how long the exit took (at most 5 s).
+fn terminate(child: &mut std::process::Child) -> (std::process::ExitStatus, Duration) {
     let t = Instant::now();
     let kill = Command::new("kill")
         .arg("-TERM")
@@ -97,19 +99,94 @@ fn sigterm_during_traffic_exits_zero_within_a_second() {
         .status()
         .unwrap();
     assert!(kill.success());
-    let status = loop {
+    loop {
         if let Some(s) = child.try_wait().unwrap() {
-            break s;
+            return (s, t.elapsed());
         }
         assert!(t.elapsed() < Duration::from_secs(5), "dockd did not exit");
         std::thread::sleep(Duration::from_millis(5));
-    };
-    let took = t.elapsed();
+    }
+}
+
+/// A thread that sends the shipped capture's datagrams to `udp` in a loop until `stop`.
+fn stream_capture(udp: SocketAddr, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<u64> {
+    let mut reader =
+        capture::CaptureReader::open(root().join("fixtures/both-legs/capture.pcap")).unwrap();
+    let mut payloads = Vec::new();
+    while let Some(d) = reader.next_datagram() {
+        payloads.push(d.unwrap().payload);
+    }
+    std::thread::spawn(move || {
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut sent = 0u64;
+        // Bounded: at most a minute even if the test never says stop.
+        let t = Instant::now();
+        while !stop.load(Ordering::Relaxed) && t.elapsed() < Duration::from_secs(60) {
+            for p in &payloads {
+                let _ = sock.send_to(p, udp);
+                sent += 1;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        sent
+    })
+}
+
+/// The must-hold: a subscriber that never reads, with a small receive buffer, while
+/// scans stream, used to hold the exit for up to the 5 s write timeout; a `verify` waiting on
+/// another connection gets -32004 before its connection closes.
+#[test]
+fn sigterm_with_a_subscriber_that_never_reads_exits_zero_within_a_second() {
+    let path = config_file("sigterm-stuck", |t| t);
+    let (mut child, api, udp) = spawn_dockd(&path);
+    let stop = Arc::new(AtomicBool::new(false));
+    let sender = stream_capture(udp, stop.clone());
+
+    let mut stuck = small_rcvbuf_client(api);
+    stuck
+        .write_all(b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"scans\",\"stations\",\"status\"]},\"id\":1}\n")
+        .unwrap();
+    // A verify that cannot finish before the SIGTERM (an unknown station would fail at once,
+    // so ask AS1 for more scans than a second brings).
+    let mut waiting = TcpStream::connect(api).unwrap();
+    waiting
+        .write_all(b"{\"jsonrpc\":\"2.0\",\"method\":\"verify\",\"params\":{\"station\":\"AS1\",\"scans\":1000,\"timeout_ms\":60000},\"id\":7}\n")
+        .unwrap();
+    // Long enough for the stuck client's buffers (daemon send and client receive) to fill:
+    // a few hundred scans' lines of ~1 KB at 33 Hz.
+    std::thread::sleep(Duration::from_millis(1500));
+
+    let (status, took) = terminate(&mut child);
     stop.store(true, Ordering::Relaxed);
     assert!(sender.join().unwrap() > 0);
     assert!(status.success(), "exit status {status:?}");
     assert!(took < Duration::from_secs(1), "exit took {took:?}");
+    waiting
+        .set_read_timeout(Some(Duration::from_secs(2)))
+        .unwrap();
+    let mut answer = String::new();
+    BufReader::new(&waiting).read_line(&mut answer).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&answer).unwrap();
+    assert_eq!(v["error"]["code"], serde_json::json!(-32004), "{v}");
+    assert_eq!(v["id"], serde_json::json!(7), "{v}");
+    drop(stuck);
     std::fs::remove_file(&path).ok();
+}
+
+/// A client socket with a 4 KiB receive buffer (set before connecting, so that the window it
+/// offers stays small) that the test never reads from.
+fn small_rcvbuf_client(api: SocketAddr) -> TcpStream {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let s = tokio::net::TcpSocket::new_v4().unwrap();
+        s.set_recv_buffer_size(4096).unwrap();
+        let std = s.connect(api).await.unwrap().into_std().unwrap();
+        std.set_nonblocking(false).unwrap();
+        std
+    })
 }
 
 #[test]

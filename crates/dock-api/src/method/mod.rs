@@ -11,6 +11,7 @@ use serde_json::Value;
 use crate::picture::ScanPicture;
 use crate::rpc::{ErrorData, RpcError, code};
 
+pub mod auth;
 pub mod markers;
 pub mod reset;
 pub mod scan;
@@ -31,6 +32,7 @@ pub const METHODS: &[&str] = &[
     "teach",
     "subscribe",
     "unsubscribe",
+    "auth",
 ];
 
 /// A parsed request: the method and its checked parameters.
@@ -54,6 +56,8 @@ pub enum Method {
     Subscribe(subscribe::Params),
     /// `unsubscribe`.
     Unsubscribe(subscribe::UnsubscribeParams),
+    /// `auth`.
+    Auth(auth::Params),
 }
 
 impl Method {
@@ -69,6 +73,7 @@ impl Method {
             "teach" => Method::Teach(params_of(method, params)?),
             "subscribe" => Method::Subscribe(params_of(method, params)?),
             "unsubscribe" => Method::Unsubscribe(params_of(method, params)?),
+            "auth" => Method::Auth(params_of(method, params)?),
             other => {
                 return Err(RpcError::new(
                     code::METHOD_NOT_FOUND,
@@ -84,6 +89,40 @@ impl Method {
     /// Whether the method waits for scans (and so runs beside the connection's other work).
     pub fn waits(&self) -> bool {
         matches!(self, Method::Verify(_) | Method::Teach(_))
+    }
+
+    /// Whether the method changes what the daemon computes, and so needs a connection that
+    /// passed `auth` first. A new control method is one more arm here; the read-only methods
+    /// (and `auth` itself) stay open to every client.
+    pub fn needs_auth(&self) -> bool {
+        match self {
+            Method::Reset(_) => true,
+            Method::Status(_)
+            | Method::Stations(_)
+            | Method::Markers(_)
+            | Method::Scan(_)
+            | Method::Verify(_)
+            | Method::Teach(_)
+            | Method::Subscribe(_)
+            | Method::Unsubscribe(_)
+            | Method::Auth(_) => false,
+        }
+    }
+
+    /// The method's name, as the request spelled it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Status(_) => "status",
+            Method::Stations(_) => "stations",
+            Method::Markers(_) => "markers",
+            Method::Scan(_) => "scan",
+            Method::Verify(_) => "verify",
+            Method::Reset(_) => "reset",
+            Method::Teach(_) => "teach",
+            Method::Subscribe(_) => "subscribe",
+            Method::Unsubscribe(_) => "unsubscribe",
+            Method::Auth(_) => "auth",
+        }
     }
 }
 
@@ -108,6 +147,8 @@ pub enum Reply {
     Teach(teach::Teach),
     /// `subscribe` and `unsubscribe`.
     Subscribed(subscribe::Subscribed),
+    /// `auth`.
+    Auth(auth::Auth),
 }
 
 fn params_of<T: DeserializeOwned>(method: &str, params: Option<Value>) -> Result<T, RpcError> {

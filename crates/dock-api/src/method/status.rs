@@ -114,6 +114,18 @@ pub struct ApiStatus {
     pub reloads: u64,
     /// Rejected reloads (old configuration kept).
     pub reload_failures: u64,
+    /// Connections closed after `api.idle_timeout_ms` with nothing subscribed or in flight.
+    #[serde(default)]
+    pub idle_closed: u64,
+    /// Idle connections closed at `api.max_clients` to make room for a new client.
+    #[serde(default)]
+    pub evicted: u64,
+    /// `auth` requests with a wrong token.
+    #[serde(default)]
+    pub auth_failures: u64,
+    /// Control requests refused because the connection had not passed `auth`.
+    #[serde(default)]
+    pub unauthenticated: u64,
 }
 
 /// The CoLa2 start-up's state for one scanner.

@@ -1,7 +1,7 @@
 //! The API methods, one file each: each executes a parsed [`Method`] against the shared state
 //! and returns its typed result. The parameter and result types are `dock_api::method`'s, so
-//! `dockctl` reads exactly what is written here. `subscribe` and `unsubscribe` change the
-//! connection, so the connection applies them itself.
+//! `dockctl` reads exactly what is written here. `subscribe`, `unsubscribe` and `auth` change
+//! the connection, so the connection applies them itself.
 
 use dock_api::method::{Method, Reply};
 use dock_api::rpc::{RpcError, code};
@@ -26,10 +26,10 @@ pub async fn execute(method: Method, shared: &Shared) -> Result<Reply, RpcError>
         Method::Verify(p) => Reply::Verify(verify::execute(p, shared).await?),
         Method::Reset(p) => Reply::Reset(reset::execute(p, shared).await?),
         Method::Teach(p) => Reply::Teach(teach::execute(p, shared).await?),
-        Method::Subscribe(_) | Method::Unsubscribe(_) => {
+        Method::Subscribe(_) | Method::Unsubscribe(_) | Method::Auth(_) => {
             return Err(RpcError::new(
                 code::INTERNAL_ERROR,
-                "internal error: subscription handled outside the connection",
+                "internal error: subscription and auth are handled by the connection",
             ));
         }
     })

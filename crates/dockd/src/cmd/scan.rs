@@ -193,6 +193,8 @@ faces = [
             control: tokio::sync::mpsc::channel(1).0,
             changed: tokio::sync::Notify::new(),
             api: Default::default(),
+            clients: Default::default(),
+            token: crate::access::Token::new("test", "unused".into()),
             worker_heartbeat_ns: Default::default(),
         }
     }

@@ -30,6 +30,10 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
             lost_notifications: a.lost.load(Relaxed),
             reloads: a.reloads.load(Relaxed),
             reload_failures: a.reload_failures.load(Relaxed),
+            idle_closed: a.idle_closed.load(Relaxed),
+            evicted: a.evicted.load(Relaxed),
+            auth_failures: a.auth_failures.load(Relaxed),
+            unauthenticated: a.unauthenticated.load(Relaxed),
         },
     }
 }

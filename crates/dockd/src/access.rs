@@ -1,0 +1,220 @@
+//! Who may do what, checked at start: the token that control methods need (read from
+//! `[api] token_file`, created with a random token when absent), the file-descriptor limit
+//! against `api.max_clients`, and a warning when the API listens beyond loopback.
+
+use std::io::Write;
+use std::net::SocketAddr;
+use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+
+use rand::Rng;
+use rustix::process::{Resource, Rlimit, getrlimit, setrlimit};
+use tracing::{info, warn};
+
+/// Random bytes in a created token: 256 bits, far beyond guessing at any request rate.
+const TOKEN_BYTES: usize = 32;
+
+/// Longest token file read: a token is a line; anything longer is not a token file.
+const MAX_TOKEN_FILE: u64 = 4096;
+
+/// File descriptors the daemon needs besides one per client: stdio, the API listener, the
+/// runtime's epoll and wake-up descriptors, a CoLa2 connection per scanner, the systemd
+/// socket, and room for a refused client being told so.
+pub const FD_MARGIN: u64 = 32;
+
+/// Why the daemon could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum AccessError {
+    /// The token file exists but cannot be read, or holds no token.
+    #[error("cannot read the API token from {path}: {cause} (check [api] token_file)")]
+    ReadToken {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        cause: String,
+    },
+    /// The token file was absent and could not be created.
+    #[error(
+        "cannot create the API token file {path}: {source} (set [api] token_file to a \
+         writable place, or run under systemd with RuntimeDirectory=dockd)"
+    )]
+    CreateToken {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Too few file descriptors for `max_clients`.
+    #[error(
+        "api.max_clients = {max_clients} needs {needed} file descriptors but the process may \
+         open only {limit} (hard limit {hard}); raise LimitNOFILE= in the unit (or ulimit -n) \
+         or lower api.max_clients"
+    )]
+    FdLimit {
+        /// Configured.
+        max_clients: usize,
+        /// Clients + scanner sockets + margin.
+        needed: u64,
+        /// The soft limit in force.
+        limit: u64,
+        /// The hard limit.
+        hard: String,
+    },
+}
+
+/// The token control methods need, and where it came from (named in error messages).
+#[derive(Clone)]
+pub struct Token {
+    secret: String,
+    /// The file it was read from.
+    pub path: PathBuf,
+}
+
+impl std::fmt::Debug for Token {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Token")
+            .field("path", &self.path)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Token {
+    /// Whether `offered` is the token. Compares every byte whatever the first difference, so
+    /// that the time taken tells nothing about how much of a guess was right.
+    pub fn matches(&self, offered: &str) -> bool {
+        let (a, b) = (self.secret.as_bytes(), offered.trim().as_bytes());
+        a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    }
+
+    /// A token for tests and embedders that do not use a file.
+    pub fn new(secret: impl Into<String>, path: PathBuf) -> Token {
+        Token {
+            secret: secret.into(),
+            path,
+        }
+    }
+}
+
+/// The token file of a configuration: `[api] token_file`, or the default under
+/// `$RUNTIME_DIRECTORY`.
+pub fn token_path(api: &dock_config::ApiConfig) -> PathBuf {
+    api.token_file.clone().unwrap_or_else(|| {
+        dock_config::defaults::token_file(std::env::var_os("RUNTIME_DIRECTORY").as_deref())
+    })
+}
+
+/// Reads the token at `path`, creating the file (mode 0600, directory 0700 if missing) with a
+/// random token when it does not exist.
+pub fn load_or_create_token(path: &Path) -> Result<Token, AccessError> {
+    match read_token(path) {
+        Ok(t) => return Ok(t),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => {
+            return Err(AccessError::ReadToken {
+                path: path.to_path_buf(),
+                cause: e.to_string(),
+            });
+        }
+    }
+    let bytes: [u8; TOKEN_BYTES] = rand::rng().random();
+    let secret: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+    let create = |source| AccessError::CreateToken {
+        path: path.to_path_buf(),
+        source,
+    };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.exists() {
+            std::fs::create_dir_all(dir).map_err(create)?;
+            std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
+                .map_err(create)?;
+        }
+    }
+    // Written under a temporary name and linked into place, so that a reader (dockctl, a
+    // second daemon) never sees a half-written file and a token created meanwhile wins.
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    let written = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(&tmp)
+        .and_then(|mut f| f.write_all(format!("{secret}\n").as_bytes()));
+    let linked = written.and_then(|()| std::fs::hard_link(&tmp, path));
+    let _ = std::fs::remove_file(&tmp);
+    match linked {
+        Ok(()) => {
+            info!(path = %path.display(), "api token created");
+            Ok(Token::new(secret, path.to_path_buf()))
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            read_token(path).map_err(|e| AccessError::ReadToken {
+                path: path.to_path_buf(),
+                cause: e.to_string(),
+            })
+        }
+        Err(e) => Err(create(e)),
+    }
+}
+
+fn read_token(path: &Path) -> std::io::Result<Token> {
+    use std::io::Read;
+    let mut text = String::new();
+    std::fs::File::open(path)?
+        .take(MAX_TOKEN_FILE)
+        .read_to_string(&mut text)?;
+    let secret = text.trim();
+    if secret.is_empty() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            "the file is empty (delete it and restart to get a new token)",
+        ));
+    }
+    let mode = std::fs::metadata(path)?.permissions().mode();
+    if mode & 0o077 != 0 {
+        warn!(path = %path.display(), mode = format!("{:o}", mode & 0o777),
+            "api token file is readable by others; chmod 600 it");
+    }
+    Ok(Token::new(secret, path.to_path_buf()))
+}
+
+/// Checks that the process may open `max_clients` connections besides its own sockets,
+/// raising the soft limit towards the hard one when that is enough.
+pub fn check_fd_limit(max_clients: usize, scanners: usize) -> Result<(), AccessError> {
+    let needed = max_clients as u64 + 2 * scanners as u64 + FD_MARGIN;
+    let limits = getrlimit(Resource::Nofile);
+    let Some(lim) = limits.current else {
+        return Ok(()); // unlimited
+    };
+    if lim >= needed {
+        return Ok(());
+    }
+    let hard = limits.maximum;
+    if hard.is_none_or(|h| h >= needed) {
+        let raised = Rlimit {
+            current: Some(needed),
+            maximum: hard,
+        };
+        if setrlimit(Resource::Nofile, raised).is_ok() {
+            info!(
+                from = lim,
+                to = needed,
+                "raised the file-descriptor limit for api.max_clients"
+            );
+            return Ok(());
+        }
+    }
+    Err(AccessError::FdLimit {
+        max_clients,
+        needed,
+        limit: lim,
+        hard: hard.map_or("unlimited".to_string(), |h| h.to_string()),
+    })
+}
+
+/// Warns when the API listens on an address other hosts can reach.
+pub fn warn_if_exposed(listen: SocketAddr) {
+    if !listen.ip().is_loopback() {
+        warn!(%listen, "the API listens beyond loopback: any host that reaches it can read \
+            detections; keep [api] listen on 127.0.0.1 unless fleet software runs elsewhere, \
+            and firewall it");
+    }
+}
