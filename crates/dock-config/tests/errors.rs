@@ -266,6 +266,26 @@ const CASES: &[Case] = &[
         says: "1 to 100000",
     },
     Case {
+        name: "idle timeout too short",
+        edit: (
+            "listen = \"127.0.0.1:7070\"",
+            "listen = \"127.0.0.1:7070\"\nidle_timeout_ms = 5",
+        ),
+        key: "api.idle_timeout_ms",
+        line: Some(3),
+        says: "100 to 3600000 ms",
+    },
+    Case {
+        name: "empty token file",
+        edit: (
+            "listen = \"127.0.0.1:7070\"",
+            "listen = \"127.0.0.1:7070\"\ntoken_file = \" \"",
+        ),
+        key: "api.token_file",
+        line: Some(3),
+        says: "file path must not be empty",
+    },
+    Case {
         name: "unknown daemon key",
         edit: ("[codes]", "[daemon]\nfusion_ms = 3\n\n[codes]"),
         key: "daemon.fusion_ms",
@@ -421,6 +441,8 @@ fn defaults_fill_what_the_file_leaves_out() {
     let c = parse(&minimal, "t").unwrap();
     assert_eq!(c.api.listen, "127.0.0.1:7070".parse().unwrap());
     assert_eq!(c.api.max_clients, 64);
+    assert_eq!(c.api.idle_timeout.as_secs(), 60);
+    assert_eq!(c.api.token_file, None);
     assert_eq!(
         c.stations[0].filter_window,
         dock_config::DEFAULT_FILTER_WINDOW
@@ -556,4 +578,29 @@ fn load_refuses_oversized_and_non_utf8_files_without_reading_them_whole() {
     let err = dock_config::load(&binary).unwrap_err();
     assert!(err.to_string().contains("not UTF-8"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn token_file_is_read_and_defaults_under_the_runtime_directory() {
+    let text = BASE.replace(
+        "listen = \"127.0.0.1:7070\"",
+        "listen = \"127.0.0.1:7070\"\ntoken_file = \"/etc/dockd/api-token\"",
+    );
+    let c = parse(&text, "t").unwrap();
+    assert_eq!(
+        c.api.token_file.as_deref(),
+        Some(std::path::Path::new("/etc/dockd/api-token"))
+    );
+    use dock_config::defaults::token_file;
+    use std::ffi::OsStr;
+    assert_eq!(token_file(None), std::path::Path::new("/run/dockd/token"));
+    assert_eq!(
+        token_file(Some(OsStr::new("/run/x:/run/y"))),
+        std::path::Path::new("/run/x/token"),
+        "systemd lists several directories with colons; the first is ours"
+    );
+    assert_eq!(
+        token_file(Some(OsStr::new(""))),
+        std::path::Path::new("/run/dockd/token")
+    );
 }

@@ -218,3 +218,76 @@ pub fn warn_if_exposed(listen: SocketAddr) {
             and firewall it");
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp_dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("dockd-access-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn an_absent_token_file_is_created_0600_with_a_random_token_and_then_kept() {
+        let dir = temp_dir("create");
+        let path = dir.join("sub/token");
+        let t = load_or_create_token(&path).unwrap();
+        let meta = std::fs::metadata(&path).unwrap();
+        assert_eq!(meta.permissions().mode() & 0o777, 0o600);
+        assert_eq!(
+            std::fs::metadata(path.parent().unwrap())
+                .unwrap()
+                .permissions()
+                .mode()
+                & 0o777,
+            0o700
+        );
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.trim().len(), 2 * TOKEN_BYTES);
+        assert!(
+            t.matches(text.trim()) && t.matches(&text),
+            "white space is ignored"
+        );
+        assert!(!t.matches("") && !t.matches(&text.trim()[1..]));
+        // A second start reads the same token instead of making a new one.
+        let again = load_or_create_token(&path).unwrap();
+        assert!(again.matches(text.trim()));
+        let other = load_or_create_token(&dir.join("other")).unwrap();
+        assert!(!other.matches(text.trim()), "every created token is new");
+        assert!(
+            !format!("{t:?}").contains(text.trim()),
+            "Debug hides the token"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn an_empty_token_file_is_an_error_naming_it() {
+        let dir = temp_dir("empty");
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("token");
+        std::fs::write(&path, "\n").unwrap();
+        let e = load_or_create_token(&path).unwrap_err().to_string();
+        assert!(
+            e.contains(&path.display().to_string()) && e.contains("empty"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn too_many_clients_for_the_hard_fd_limit_names_both_numbers() {
+        let hard = getrlimit(Resource::Nofile).maximum;
+        let Some(hard) = hard.filter(|h| *h < 50_000_000) else {
+            return; // an unlimited hard limit cannot be exceeded
+        };
+        let max = usize::try_from(hard).unwrap() + 1;
+        let e = check_fd_limit(max, 1).unwrap_err().to_string();
+        assert!(e.contains(&format!("api.max_clients = {max}")), "{e}");
+        assert!(e.contains(&(max as u64 + 2 + FD_MARGIN).to_string()), "{e}");
+        assert!(e.contains("LimitNOFILE"), "{e}");
+        check_fd_limit(16, 1).unwrap();
+    }
+}

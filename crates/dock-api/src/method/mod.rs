@@ -187,3 +187,31 @@ pub fn unknown_station(names: &[String], station: &str) -> RpcError {
 pub fn millis(d: std::time::Duration) -> u64 {
     u64::try_from(d.as_millis()).unwrap_or(u64::MAX)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reset_needs_auth_and_the_read_only_methods_do_not() {
+        let reset = Method::parse("reset", Some(serde_json::json!({"station": "AS1"}))).unwrap();
+        assert!(reset.needs_auth());
+        for name in ["status", "stations", "markers", "subscribe", "unsubscribe"] {
+            let params = (name == "subscribe").then(|| serde_json::json!({"topics": ["scans"]}));
+            let m = Method::parse(name, params).unwrap();
+            assert!(!m.needs_auth(), "{name}");
+            assert_eq!(m.name(), name);
+        }
+    }
+
+    #[test]
+    fn auth_takes_a_token_and_never_prints_it() {
+        let m = Method::parse("auth", Some(serde_json::json!({"token": "s3cret"}))).unwrap();
+        assert!(!m.needs_auth());
+        assert!(!format!("{m:?}").contains("s3cret"), "{m:?}");
+        let e = Method::parse("auth", None).unwrap_err();
+        assert_eq!(e.code, code::INVALID_PARAMS);
+        assert!(e.message.contains("token"), "{}", e.message);
+        assert!(METHODS.contains(&"auth"));
+    }
+}
