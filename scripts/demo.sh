@@ -35,10 +35,19 @@ if [[ ! -f "$capture" ]]; then
   capture="$tmp/capture.pcap"
 fi
 
+# The API token file goes to a temporary runtime directory (as systemd's RuntimeDirectory= would
+# give the service), so that the demo needs no root for /run/dockd; dockctl looks there too.
+RUNTIME_DIRECTORY=$(mktemp -d)
+export RUNTIME_DIRECTORY
+
 echo "== starting dockd --config $config"
 "$bin/dockd" --config "$config" &
 pid=$!
-cleanup() { kill "$pid" 2>/dev/null || true; wait "$pid" 2>/dev/null || true; }
+cleanup() {
+  kill "$pid" 2>/dev/null || true
+  wait "$pid" 2>/dev/null || true
+  rm -rf "$RUNTIME_DIRECTORY"
+}
 trap cleanup EXIT
 
 for _ in $(seq 100); do
@@ -58,5 +67,6 @@ kill -TERM "$pid"
 status=0
 wait "$pid" || status=$?
 trap - EXIT
+rm -rf "$RUNTIME_DIRECTORY"
 if [[ $status -ne 0 ]]; then echo "dockd exited with status $status" >&2; exit "$status"; fi
 echo "== done"
