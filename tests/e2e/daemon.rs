@@ -31,6 +31,8 @@ pub struct Daemon {
     pub reloader: Reloader,
     /// The API token the daemon created in its (per-test) token file.
     pub secret: String,
+    /// The token file's directory, removed at `stop`.
+    token_dir: Option<std::path::PathBuf>,
 }
 
 impl Daemon {
@@ -42,7 +44,11 @@ impl Daemon {
             .await
             .expect("daemon did not stop")
             .expect("daemon task panicked");
-        t.elapsed()
+        let took = t.elapsed();
+        if let Some(dir) = &self.token_dir {
+            let _ = std::fs::remove_dir_all(dir);
+        }
+        took
     }
 }
 
@@ -82,6 +88,13 @@ pub async fn start(config: &str) -> Daemon {
     if config.api.token_file.is_none() {
         config.api.token_file = Some(temp_token_file());
     }
+    let token_dir = config
+        .api
+        .token_file
+        .as_ref()
+        .and_then(|f| f.parent())
+        .filter(|d| d.starts_with(std::env::temp_dir()))
+        .map(|d| d.to_path_buf());
     let bound = Bound::bind(config).await.expect("bind");
     let secret = std::fs::read_to_string(bound.token_file())
         .expect("the daemon created its token file")
@@ -99,6 +112,7 @@ pub async fn start(config: &str) -> Daemon {
         task,
         reloader,
         secret,
+        token_dir,
     }
 }
 
