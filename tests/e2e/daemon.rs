@@ -29,6 +29,10 @@ pub struct Daemon {
     pub task: JoinHandle<()>,
     /// Reloads stations.
     pub reloader: Reloader,
+    /// The API token the daemon created in its (per-test) token file.
+    pub secret: String,
+    /// The token file's directory, removed at `stop`.
+    token_dir: Option<std::path::PathBuf>,
 }
 
 impl Daemon {
@@ -40,7 +44,11 @@ impl Daemon {
             .await
             .expect("daemon did not stop")
             .expect("daemon task panicked");
-        t.elapsed()
+        let took = t.elapsed();
+        if let Some(dir) = &self.token_dir {
+            let _ = std::fs::remove_dir_all(dir);
+        }
+        took
     }
 }
 
@@ -76,8 +84,22 @@ pub fn with_cola2(config: &str, peer: impl std::fmt::Display, keys: &str) -> Str
 
 /// Starts dockd on `config` (TOML text).
 pub async fn start(config: &str) -> Daemon {
-    let config = dock_config::parse(config, "test config").expect("test config is valid");
+    let mut config = dock_config::parse(config, "test config").expect("test config is valid");
+    if config.api.token_file.is_none() {
+        config.api.token_file = Some(temp_token_file());
+    }
+    let token_dir = config
+        .api
+        .token_file
+        .as_ref()
+        .and_then(|f| f.parent())
+        .filter(|d| d.starts_with(std::env::temp_dir()))
+        .map(|d| d.to_path_buf());
     let bound = Bound::bind(config).await.expect("bind");
+    let secret = std::fs::read_to_string(bound.token_file())
+        .expect("the daemon created its token file")
+        .trim()
+        .to_string();
     let api = bound.api_addr();
     let udp = bound.scanner_addrs();
     let reloader = bound.reloader();
@@ -89,7 +111,19 @@ pub async fn start(config: &str) -> Daemon {
         token,
         task,
         reloader,
+        secret,
+        token_dir,
     }
+}
+
+/// A token file path of its own for each daemon a test starts (the file does not exist yet, so
+/// the daemon creates it).
+pub fn temp_token_file() -> std::path::PathBuf {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("dockd-e2e-{}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir.join("token")
 }
 
 /// A scene from `fixtures/scenes/`.
@@ -215,6 +249,12 @@ impl Client {
         let v = self.response().await;
         assert_eq!(v["id"], json!(id), "answer to the right request: {v}");
         v
+    }
+
+    /// Authenticates the connection for the control methods (`reset`).
+    pub async fn auth(&mut self, secret: &str) {
+        let r = self.result("auth", json!({"token": secret})).await;
+        assert_eq!(r, json!({"authenticated": true}));
     }
 
     /// Calls `method` and returns its result, failing on an error.

@@ -11,6 +11,7 @@ use serde_json::Value;
 use crate::picture::ScanPicture;
 use crate::rpc::{ErrorData, RpcError, code};
 
+pub mod auth;
 pub mod markers;
 pub mod reset;
 pub mod scan;
@@ -31,6 +32,7 @@ pub const METHODS: &[&str] = &[
     "teach",
     "subscribe",
     "unsubscribe",
+    "auth",
 ];
 
 /// A parsed request: the method and its checked parameters.
@@ -54,6 +56,8 @@ pub enum Method {
     Subscribe(subscribe::Params),
     /// `unsubscribe`.
     Unsubscribe(subscribe::UnsubscribeParams),
+    /// `auth`.
+    Auth(auth::Params),
 }
 
 impl Method {
@@ -69,6 +73,7 @@ impl Method {
             "teach" => Method::Teach(params_of(method, params)?),
             "subscribe" => Method::Subscribe(params_of(method, params)?),
             "unsubscribe" => Method::Unsubscribe(params_of(method, params)?),
+            "auth" => Method::Auth(params_of(method, params)?),
             other => {
                 return Err(RpcError::new(
                     code::METHOD_NOT_FOUND,
@@ -84,6 +89,40 @@ impl Method {
     /// Whether the method waits for scans (and so runs beside the connection's other work).
     pub fn waits(&self) -> bool {
         matches!(self, Method::Verify(_) | Method::Teach(_))
+    }
+
+    /// Whether the method changes what the daemon computes, and so needs a connection that
+    /// passed `auth` first. A new control method is one more arm here; the read-only methods
+    /// (and `auth` itself) stay open to every client.
+    pub fn needs_auth(&self) -> bool {
+        match self {
+            Method::Reset(_) => true,
+            Method::Status(_)
+            | Method::Stations(_)
+            | Method::Markers(_)
+            | Method::Scan(_)
+            | Method::Verify(_)
+            | Method::Teach(_)
+            | Method::Subscribe(_)
+            | Method::Unsubscribe(_)
+            | Method::Auth(_) => false,
+        }
+    }
+
+    /// The method's name, as the request spelled it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Status(_) => "status",
+            Method::Stations(_) => "stations",
+            Method::Markers(_) => "markers",
+            Method::Scan(_) => "scan",
+            Method::Verify(_) => "verify",
+            Method::Reset(_) => "reset",
+            Method::Teach(_) => "teach",
+            Method::Subscribe(_) => "subscribe",
+            Method::Unsubscribe(_) => "unsubscribe",
+            Method::Auth(_) => "auth",
+        }
     }
 }
 
@@ -108,6 +147,8 @@ pub enum Reply {
     Teach(teach::Teach),
     /// `subscribe` and `unsubscribe`.
     Subscribed(subscribe::Subscribed),
+    /// `auth`.
+    Auth(auth::Auth),
 }
 
 fn params_of<T: DeserializeOwned>(method: &str, params: Option<Value>) -> Result<T, RpcError> {
@@ -145,4 +186,32 @@ pub fn unknown_station(names: &[String], station: &str) -> RpcError {
 /// Milliseconds as an integer, for `age_ms` fields.
 pub fn millis(d: std::time::Duration) -> u64 {
     u64::try_from(d.as_millis()).unwrap_or(u64::MAX)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reset_needs_auth_and_the_read_only_methods_do_not() {
+        let reset = Method::parse("reset", Some(serde_json::json!({"station": "AS1"}))).unwrap();
+        assert!(reset.needs_auth());
+        for name in ["status", "stations", "markers", "subscribe", "unsubscribe"] {
+            let params = (name == "subscribe").then(|| serde_json::json!({"topics": ["scans"]}));
+            let m = Method::parse(name, params).unwrap();
+            assert!(!m.needs_auth(), "{name}");
+            assert_eq!(m.name(), name);
+        }
+    }
+
+    #[test]
+    fn auth_takes_a_token_and_never_prints_it() {
+        let m = Method::parse("auth", Some(serde_json::json!({"token": "s3cret"}))).unwrap();
+        assert!(!m.needs_auth());
+        assert!(!format!("{m:?}").contains("s3cret"), "{m:?}");
+        let e = Method::parse("auth", None).unwrap_err();
+        assert_eq!(e.code, code::INVALID_PARAMS);
+        assert!(e.message.contains("token"), "{}", e.message);
+        assert!(METHODS.contains(&"auth"));
+    }
 }
