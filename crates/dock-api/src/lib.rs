@@ -20,6 +20,7 @@ pub mod method;
 pub mod picture;
 pub mod pipeline;
 pub mod rpc;
+pub mod source_lock;
 pub mod stats;
 
 pub use json::DetectLine;

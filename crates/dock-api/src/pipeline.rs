@@ -14,7 +14,7 @@
 //! station seen by the rear scanner alone is reported on the rear scanner's lines, not again on
 //! the front's, so its filter does not count the same faces twice.
 
-use std::net::IpAddr;
+use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -218,9 +218,10 @@ impl Pipeline {
 
     /// The scanner a datagram belongs to by its UDP destination port and source address, as
     /// `dockctl detect` assigns captured datagrams (the daemon has one socket per scanner
-    /// instead). A scanner whose `source` is set takes only datagrams from that address; among
-    /// several scanners on one port, one whose `source` matches wins over one without `source`.
-    pub fn scanner_for(&self, dst_port: u16, src: IpAddr) -> Option<usize> {
+    /// instead). A scanner whose `source` is set takes only datagrams from that address (and
+    /// port, when the `source` gives one); among several scanners on one port, one whose `source`
+    /// matches wins over one without `source`.
+    pub fn scanner_for(&self, dst_port: u16, src: SocketAddr) -> Option<usize> {
         scanner_for(self.scanners.iter().map(|s| &s.config), dst_port, src)
     }
 
@@ -374,7 +375,7 @@ fn station_json(
 pub fn scanner_for<'a>(
     scanners: impl IntoIterator<Item = &'a ScannerConfig>,
     dst_port: u16,
-    src: IpAddr,
+    src: SocketAddr,
 ) -> Option<usize> {
     let mut fallback = None;
     for (i, s) in scanners.into_iter().enumerate() {
@@ -382,7 +383,7 @@ pub fn scanner_for<'a>(
             continue;
         }
         match s.source {
-            Some(want) if want == src => return Some(i),
+            Some(want) if want.matches(src) => return Some(i),
             Some(_) => {}
             None => {
                 fallback.get_or_insert(i);

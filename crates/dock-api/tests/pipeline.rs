@@ -9,7 +9,7 @@
 mod synth;
 
 use std::f64::consts::FRAC_PI_2;
-use std::net::IpAddr;
+use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -365,7 +365,7 @@ fn datagrams_are_assigned_by_port_and_source() {
     );
     let cfg = dock_config::parse(&text, "t").unwrap();
     let p = Pipeline::new(&cfg).unwrap();
-    let ip = |s: &str| s.parse::<IpAddr>().unwrap();
+    let ip = |s: &str| SocketAddr::new(s.parse::<IpAddr>().unwrap(), 4000);
     assert_eq!(p.scanner_for(6060, ip("192.168.1.11")), Some(1));
     assert_eq!(p.scanner_for(6060, ip("192.168.1.10")), Some(0));
     assert_eq!(p.scanner_for(6061, ip("192.168.1.11")), None);
@@ -373,6 +373,20 @@ fn datagrams_are_assigned_by_port_and_source() {
     let p = Pipeline::new(&single).unwrap();
     assert_eq!(p.scanner_for(6060, ip("10.0.0.1")), Some(0));
     assert_eq!(p.scanner_for(2122, ip("10.0.0.1")), None);
+    // A source with a port takes only that port of the address.
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/dockd.toml"),
+    )
+    .unwrap()
+    .replacen(
+        "name = \"front\"",
+        "name = \"front\"\nsource = \"10.0.0.1:4000\"",
+        1,
+    );
+    let p = Pipeline::new(&dock_config::parse(&text, "t").unwrap()).unwrap();
+    assert_eq!(p.scanner_for(6060, ip("10.0.0.1")), Some(0));
+    let other_port = SocketAddr::new(ip("10.0.0.1").ip(), 4001);
+    assert_eq!(p.scanner_for(6060, other_port), None);
 }
 
 #[test]

@@ -82,6 +82,10 @@ pub mod defaults {
     pub const FUSION_WINDOW_MS: u64 = 60;
     /// `daemon.reassembly_timeout_ms`: three scan periods; a scan's datagrams come within one.
     pub const REASSEMBLY_TIMEOUT_MS: u64 = 100;
+    /// `scanner.source_release_ms`: 100 missed scans; a scanner that restarts is dark for
+    /// longer, an attacker waiting for the lock to drop must wait this long with the real
+    /// scanner silent.
+    pub const SOURCE_RELEASE_MS: u64 = 3000;
     /// `scanner.cola2.channel`: the first (on microScan3 the only) data-output channel.
     pub const CHANNEL: u64 = 0;
     /// `scanner.cola2.every_nth`: every scan.
@@ -155,12 +159,67 @@ pub struct ScannerConfig {
     pub name: String,
     /// UDP address the scanner sends its data output to (port 0: the OS picks one).
     pub listen: SocketAddr,
-    /// When set, datagrams from any other address are rejected (and counted).
-    pub source: Option<IpAddr>,
+    /// When set, datagrams from any other address (or port, when given) are rejected (and
+    /// counted); within it, the intake still locks onto one sender (see `source_release`).
+    pub source: Option<SourceFilter>,
+    /// The intake's lock on one sender is released once that sender has been silent this long
+    /// (default 3 s).
+    pub source_release: Duration,
     /// Scanner frame in base_link, and whether it is mounted head-down.
     pub mount: Mount,
     /// When set, the daemon configures the scanner's data output over CoLa2 at start.
     pub cola2: Option<Cola2Config>,
+}
+
+/// `[[scanner]] source`: the scanner's address, with or without its sending port.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SourceFilter {
+    /// The scanner's IP address.
+    pub ip: IpAddr,
+    /// The scanner's sending UDP port, when pinned too.
+    pub port: Option<u16>,
+}
+
+impl SourceFilter {
+    /// Whether a datagram from `from` passes (IPv4-mapped IPv6 addresses compare as IPv4).
+    pub fn matches(&self, from: SocketAddr) -> bool {
+        from.ip().to_canonical() == self.ip.to_canonical()
+            && self.port.is_none_or(|p| p == from.port())
+    }
+}
+
+impl std::fmt::Display for SourceFilter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.port {
+            Some(port) => SocketAddr::new(self.ip, port).fmt(f),
+            None => self.ip.fmt(f),
+        }
+    }
+}
+
+impl std::str::FromStr for SourceFilter {
+    type Err = String;
+
+    /// `"IP"`, `"IP:PORT"` or `"[IPv6]:PORT"`; port 0 is refused (no sender has it).
+    fn from_str(s: &str) -> Result<Self, String> {
+        if let Ok(ip) = s.parse::<IpAddr>() {
+            return Ok(SourceFilter { ip, port: None });
+        }
+        match s.parse::<SocketAddr>() {
+            Ok(a) if a.port() == 0 => Err(format!(
+                "source {s:?} has port 0, which no sender has; give the scanner's sending port \
+                 or only its address"
+            )),
+            Ok(a) => Ok(SourceFilter {
+                ip: a.ip(),
+                port: Some(a.port()),
+            }),
+            Err(_) => Err(format!(
+                "source {s:?} is neither an IP address (\"192.168.1.10\") nor an address with \
+                 a port (\"192.168.1.10:6060\", \"[fd00::10]:6060\")"
+            )),
+        }
+    }
 }
 
 /// `[scanner.cola2]`: configure the scanner's data output (ChangeCommSettings) at start and

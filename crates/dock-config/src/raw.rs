@@ -4,7 +4,7 @@
 //! (`Spanned`) so that the check can name the line. Optional keys are `Option` here; defaults
 //! are applied during validation, where they are documented.
 
-use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::net::{Ipv4Addr, SocketAddr};
 use std::ops::Range;
 
 use dock_detect::{DetectorParams, ReflectivityStatistic, ThresholdMode};
@@ -58,7 +58,8 @@ pub(crate) struct RawDaemon {
 pub(crate) struct RawScanner {
     pub name: Spanned<String>,
     pub listen: Spanned<SocketAddr>,
-    pub source: Option<IpAddr>,
+    pub source: Option<Spanned<String>>,
+    pub source_release_ms: Option<Spanned<u64>>,
     pub mount: Spanned<RawPose>,
     #[serde(default)]
     pub upside_down: bool,

@@ -21,7 +21,7 @@ use crate::{
     AMBIGUITY_TOLERANCE_M, ApiConfig, CORNER_TOLERANCE_M, Cola2Config, Config,
     DEFAULT_FILTER_WINDOW, DaemonConfig, MAX_BITS, MAX_FACES_PER_MARKER, MAX_FILTER_WINDOW,
     MAX_MARKERS_PER_STATION, MAX_SCANNERS, MAX_STATIONS, MIN_CORNER_TURN_DEG, MIN_FACE_LENGTH_M,
-    ScannerConfig, StationSet, defaults, locate,
+    ScannerConfig, SourceFilter, StationSet, defaults, locate,
 };
 
 type Result<T> = std::result::Result<T, ConfigError>;
@@ -482,10 +482,27 @@ fn scanners(ctx: &Ctx<'_>, raw: &[Spanned<RawScanner>]) -> Result<Vec<ScannerCon
             Some(c) => Some(cola2(ctx, c, &format!("{key}.cola2"))?),
             None => None,
         };
+        let source = match &s.source {
+            Some(v) => Some(v.get_ref().parse::<SourceFilter>().map_err(|m| {
+                ctx.err(
+                    Some(v.span()),
+                    format!("{key}.source"),
+                    ErrorKind::Inconsistent(m),
+                )
+            })?),
+            None => None,
+        };
+        let source_release = ctx.millis(
+            &s.source_release_ms,
+            &format!("{key}.source_release_ms"),
+            defaults::SOURCE_RELEASE_MS,
+            (100, 600_000),
+        )?;
         out.push(ScannerConfig {
             name,
             listen,
-            source: s.source,
+            source,
+            source_release,
             mount,
             cola2,
         });

@@ -427,6 +427,77 @@ fn defaults_fill_what_the_file_leaves_out() {
     );
     assert_eq!(c.daemon.fusion_window.as_millis(), 60);
     assert!(!c.scanners[0].mount.upside_down);
+    assert_eq!(c.scanners[0].source, None);
+    assert_eq!(c.scanners[0].source_release.as_millis(), 3000);
+}
+
+#[test]
+fn source_takes_an_address_with_or_without_its_port() {
+    let with = |line: &str| {
+        edited((
+            "listen = \"127.0.0.1:6060\"\n",
+            &format!("listen = \"127.0.0.1:6060\"\n{line}\n"),
+        ))
+    };
+    let ip: std::net::IpAddr = "192.168.1.10".parse().unwrap();
+    for (line, want) in [
+        ("source = \"192.168.1.10\"", (ip, None)),
+        ("source = \"192.168.1.10:6060\"", (ip, Some(6060))),
+        (
+            "source = \"[fd00::10]:7\"",
+            ("fd00::10".parse().unwrap(), Some(7)),
+        ),
+    ] {
+        let c = parse(&with(line), "t").unwrap();
+        let s = c.scanners[0].source.unwrap();
+        assert_eq!((s.ip, s.port), want, "{line}");
+    }
+    let c = parse(
+        &with("source = \"127.0.0.1:9\"\nsource_release_ms = 500"),
+        "t",
+    )
+    .unwrap();
+    let s = &c.scanners[0];
+    assert_eq!(s.source_release.as_millis(), 500);
+    let f = s.source.unwrap();
+    assert_eq!(f.to_string(), "127.0.0.1:9");
+    assert!(f.matches("127.0.0.1:9".parse().unwrap()));
+    assert!(!f.matches("127.0.0.1:10".parse().unwrap()));
+    assert!(f.matches("[::ffff:127.0.0.1]:9".parse().unwrap()));
+    let any_port = parse(&with("source = \"127.0.0.1\""), "t")
+        .unwrap()
+        .scanners[0]
+        .source
+        .unwrap();
+    assert!(any_port.matches("127.0.0.1:10".parse().unwrap()));
+    assert!(!any_port.matches("127.0.0.2:10".parse().unwrap()));
+    for (line, key, says) in [
+        (
+            "source = \"scanner.local\"",
+            "scanner[0].source",
+            "neither an IP address",
+        ),
+        ("source = \"10.0.0.1:0\"", "scanner[0].source", "port 0"),
+        (
+            "source = \"10.0.0.1:70000\"",
+            "scanner[0].source",
+            "neither",
+        ),
+        (
+            "source_release_ms = 50",
+            "scanner[0].source_release_ms",
+            "100 to 600000",
+        ),
+    ] {
+        let err = fail(&with(line));
+        assert_eq!(err.key, key, "{line}: {err}");
+        assert!(err.to_string().contains(says), "{line}: {err}");
+        assert_eq!(
+            err.location.as_ref().map(|l| l.line),
+            Some(7),
+            "{line}: {err}"
+        );
+    }
 }
 
 #[test]

@@ -12,13 +12,13 @@
 //!
 //! On stderr: warnings naming what was wrong (capped), then one summary line
 //! `summary: datagrams=… unassigned=… scans=… with_station=… incomplete=… malformed=…
-//! rejected=… duplicates=… invalid=… refused=… skipped=…` and one line per scanner.
+//! rejected=… duplicates=… evicted=… invalid=… refused=… skipped=…` and one line per scanner.
 
 use std::cell::RefCell;
 use std::collections::HashSet;
 use std::fmt;
 use std::io::{BufWriter, Read, Write};
-use std::net::IpAddr;
+use std::net::SocketAddr;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -59,6 +59,8 @@ pub struct Summary {
     pub rejected: u64,
     /// Duplicate datagrams ignored.
     pub duplicates: u64,
+    /// Partial scans dropped to make room for a new identification.
+    pub evicted: u64,
     /// Reassembled scans whose instance failed to parse.
     pub invalid: u64,
     /// Parsed scans the pipeline refused (missing blocks, inconsistent derived values).
@@ -72,7 +74,7 @@ impl fmt::Display for Summary {
         write!(
             f,
             "summary: datagrams={} unassigned={} scans={} with_station={} incomplete={} \
-             malformed={} rejected={} duplicates={} invalid={} refused={} skipped={}",
+             malformed={} rejected={} duplicates={} evicted={} invalid={} refused={} skipped={}",
             self.datagrams,
             self.unassigned,
             self.scans,
@@ -81,6 +83,7 @@ impl fmt::Display for Summary {
             self.malformed,
             self.rejected,
             self.duplicates,
+            self.evicted,
             self.invalid,
             self.refused,
             self.skipped.total()
@@ -164,7 +167,7 @@ pub fn detect<R: Read>(
             let key = (d.src, d.dst.port());
             let scanner = pipeline
                 .borrow()
-                .scanner_for(d.dst.port(), IpAddr::V4(*d.src.ip()));
+                .scanner_for(d.dst.port(), SocketAddr::V4(d.src));
             if scanner.is_none() {
                 s.unassigned += 1;
                 if unassigned_seen.len() < MAX_UNASSIGNED_NAMED && unassigned_seen.insert(key) {
@@ -208,6 +211,7 @@ pub fn detect<R: Read>(
     s.malformed = c.malformed;
     s.rejected = c.rejected;
     s.duplicates = c.duplicates;
+    s.evicted = c.evicted;
     s.invalid = c.invalid;
     s.skipped = c.skipped;
     Ok((s, read_error))

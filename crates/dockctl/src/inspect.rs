@@ -12,7 +12,7 @@
 //! counted as `invalid`.
 //!
 //! On stderr: warnings naming what was wrong (capped), then one summary line
-//! `summary: datagrams=… scans=… incomplete=… malformed=… rejected=… duplicates=… invalid=…
+//! `summary: datagrams=… scans=… incomplete=… malformed=… rejected=… duplicates=… evicted=… invalid=…
 //! skipped=…`. Datagrams are reassembled per (sender, destination port); incomplete scans expire
 //! by capture time with the reassembler's default timeout, and at the end of the file.
 
@@ -55,6 +55,8 @@ pub struct Summary {
     pub rejected: u64,
     /// Duplicate datagrams ignored.
     pub duplicates: u64,
+    /// Partial scans dropped to make room for a new identification.
+    pub evicted: u64,
     /// Reassembled scans whose instance failed to parse.
     pub invalid: u64,
     /// Frames that were not IPv4/UDP, by reason.
@@ -67,7 +69,7 @@ impl fmt::Display for Summary {
         write!(
             f,
             "summary: datagrams={} scans={} incomplete={} malformed={} rejected={} duplicates={} \
-             invalid={} skipped={} (not_ipv4={} not_udp={} ip_fragments={} truncated={} \
+             evicted={} invalid={} skipped={} (not_ipv4={} not_udp={} ip_fragments={} truncated={} \
              unsupported_link={})",
             self.datagrams,
             self.scans,
@@ -75,6 +77,7 @@ impl fmt::Display for Summary {
             self.malformed,
             self.rejected,
             self.duplicates,
+            self.evicted,
             self.invalid,
             s.total(),
             s.not_ipv4,
@@ -146,6 +149,7 @@ pub fn inspect<R: Read>(
         malformed: c.malformed,
         rejected: c.rejected,
         duplicates: c.duplicates,
+        evicted: c.evicted,
         invalid: c.invalid,
         skipped: c.skipped,
     };

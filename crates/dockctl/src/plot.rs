@@ -19,7 +19,7 @@
 //! scale bar, the key and the numbers.
 
 use std::cell::RefCell;
-use std::net::IpAddr;
+use std::net::SocketAddr;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -173,7 +173,7 @@ fn offline(
         |d, _| {
             Ok(pipeline
                 .borrow()
-                .scanner_for(d.dst.port(), IpAddr::V4(*d.src.ip())))
+                .scanner_for(d.dst.port(), SocketAddr::V4(d.src)))
         },
         |scanner, _, inst, now, _| {
             let mut pipeline = pipeline.borrow_mut();

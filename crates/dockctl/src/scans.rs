@@ -32,6 +32,8 @@ pub struct Counts {
     pub rejected: u64,
     /// Duplicate datagrams ignored.
     pub duplicates: u64,
+    /// Partial scans the reassembler dropped to make room for a new identification.
+    pub evicted: u64,
     /// Reassembled scans whose instance failed to parse.
     pub invalid: u64,
     /// Frames that were not IPv4/UDP, by reason.
@@ -122,6 +124,17 @@ pub fn for_each_scan<R: Read, W: Write, T>(
                 }
             },
             Outcome::Pending { .. } => {}
+            Outcome::Evicted {
+                identification,
+                evicted,
+                ..
+            } => {
+                c.evicted += 1;
+                warn.warn(format_args!(
+                    "{}->:{}: scan {} ({} bytes) evicted for scan {identification}",
+                    key.0, key.1, evicted.identification, evicted.received
+                ))?;
+            }
             Outcome::Duplicate { .. } => c.duplicates += 1,
             Outcome::Rejected {
                 identification,

@@ -279,7 +279,7 @@ fn inspect_prints_the_documented_fields_of_a_hand_made_nanoscan3_capture() {
         assert!(
             stderr.contains(
                 "summary: datagrams=5 scans=1 incomplete=0 malformed=0 rejected=0 duplicates=0 \
-                 invalid=0 skipped=0"
+                 evicted=0 invalid=0 skipped=0"
             ),
             "{name}: {stderr}"
         );

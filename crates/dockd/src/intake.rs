@@ -1,20 +1,26 @@
-//! UDP intake: one task per scanner reads its socket, drops datagrams from other sources,
-//! reassembles instances (expiry driven by a timer) and hands complete scans to the pipeline
+//! UDP intake: one task per scanner reads its socket, drops datagrams from other sources than
+//! the configured `source` or the sender it locked onto ([`dock_api::source_lock`]), refuses
+//! replayed scans, reassembles instances (expiry driven by a timer) and hands complete scans to the pipeline
 //! worker through a bounded queue. The task never waits for the worker: when the queue is full
 //! the scan is dropped and counted, so a slow pipeline can never stall the socket.
 
+use std::net::SocketAddr;
 use std::sync::Arc;
+use std::time::Duration;
 
 use bytes::Bytes;
+use dock_api::source_lock::{Admit, Locked, ScanStamp, SourceLock, Verdict};
+use dock_config::SourceFilter;
+use sick_proto::Instance;
 use sick_proto::reassembly::{Limits, Outcome, Reassembler};
 use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 use tokio::time::{Instant, MissedTickBehavior};
 use tokio_util::sync::CancellationToken;
-use tracing::{debug, warn};
+use tracing::{debug, info, warn};
 
 use crate::limits;
-use crate::state::{Repeats, ScannerCounters, Shared};
+use crate::state::{Repeats, ScannerCounters, ScannerState, Shared, lock};
 
 /// A complete scan on its way to the pipeline.
 #[derive(Debug)]
@@ -33,9 +39,22 @@ struct Logs {
     source: Repeats,
     malformed: Repeats,
     rejected: Repeats,
+    evicted: Repeats,
+    replayed: Repeats,
     incomplete: Repeats,
     dropped: Repeats,
     socket: Repeats,
+}
+
+/// One scanner's intake between datagrams: its reassembler, source lock and log limiters.
+struct Intake<'a> {
+    shared: &'a Shared,
+    scanner: usize,
+    me: &'a ScannerState,
+    reassembler: Reassembler<SocketAddr>,
+    lock: SourceLock,
+    logs: Logs,
+    jobs: mpsc::Sender<Job>,
 }
 
 /// Reads one scanner's socket until `shutdown`.
@@ -48,85 +67,192 @@ pub async fn run(
     shutdown: CancellationToken,
 ) {
     let me = &shared.scanners[scanner];
-    let c = &me.counters;
-    let mut reassembler = Reassembler::new(reassembly);
+    let config = shared.config();
+    let sc = &config.scanners[scanner];
+    // With [scanner.cola2] the scanner's address is known: its CoLa2 address.
+    let filter = sc.source.or_else(|| {
+        sc.cola2.as_ref().map(|c| SourceFilter {
+            ip: c.address.ip(),
+            port: None,
+        })
+    });
+    let mut intake = Intake {
+        shared: &shared,
+        scanner,
+        me,
+        reassembler: Reassembler::new(reassembly),
+        lock: SourceLock::new(filter, sc.source_release),
+        logs: Logs::default(),
+        jobs,
+    };
+    drop(config);
     let mut buf = vec![0u8; limits::MAX_DATAGRAM];
     let mut expiry = tokio::time::interval(limits::EXPIRE_PERIOD);
     expiry.set_missed_tick_behavior(MissedTickBehavior::Delay);
-    let mut logs = Logs::default();
-    let since_start = |t: Instant| t.saturating_duration_since(shared.started);
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => return,
-            _ = expiry.tick() => {
-                let now = Instant::now();
-                for e in reassembler.expire(since_start(now)) {
-                    ScannerCounters::bump(&c.incomplete);
-                    if let Some(suppressed) = logs.incomplete.check(now) {
-                        warn!(scanner = %me.name, identification = e.identification,
-                            received = e.received, total = e.total_length, suppressed,
-                            "incomplete scan dropped");
-                    }
-                }
-            }
+            _ = expiry.tick() => intake.expire(Instant::now()),
             r = socket.recv_from(&mut buf) => {
                 let now = Instant::now();
-                let (n, from) = match r {
-                    Ok(v) => v,
+                match r {
+                    Ok((n, from)) => intake.datagram(from, &buf[..n], now),
                     Err(e) => {
-                        if let Some(suppressed) = logs.socket.check(now) {
+                        if let Some(suppressed) = intake.logs.socket.check(now) {
                             warn!(scanner = %me.name, cause = %e, suppressed, "udp receive failed");
                         }
                         // Errors such as ECONNREFUSED from a stale ICMP are transient; a short
                         // pause keeps a persistent one from spinning.
                         tokio::time::sleep(std::time::Duration::from_millis(10)).await;
-                        continue;
                     }
-                };
-                ScannerCounters::bump(&c.datagrams);
-                if let Some(want) = me.source
-                    && from.ip().to_canonical() != want.to_canonical()
-                {
+                }
+            }
+        }
+    }
+}
+
+impl Intake<'_> {
+    fn since_start(&self, t: Instant) -> Duration {
+        t.saturating_duration_since(self.shared.started)
+    }
+
+    /// Drops stale partial scans and releases the lock on a sender silent for too long.
+    fn expire(&mut self, now: Instant) {
+        let (me, c) = (self.me, &self.me.counters);
+        for e in self.reassembler.expire(self.since_start(now)) {
+            ScannerCounters::bump(&c.incomplete);
+            if let Some(suppressed) = self.logs.incomplete.check(now) {
+                warn!(scanner = %me.name, identification = e.identification,
+                    received = e.received, total = e.total_length, suppressed,
+                    "incomplete scan dropped");
+            }
+        }
+        if let Some((gone, silent)) = self.lock.expire(self.since_start(now)) {
+            self.released(gone, silent);
+        }
+    }
+
+    fn released(&self, gone: Locked, silent: Duration) {
+        *lock(&self.me.locked) = None;
+        info!(scanner = %self.me.name, source = %gone.addr, serial = gone.serial,
+            silent_ms = silent.as_millis() as u64, "source lock released after silence");
+    }
+
+    /// One datagram from `from`: through the source lock, then the reassembler.
+    fn datagram(&mut self, from: SocketAddr, bytes: &[u8], now: Instant) {
+        let (me, c) = (self.me, &self.me.counters);
+        ScannerCounters::bump(&c.datagrams);
+        match self.lock.admit(from, self.since_start(now)) {
+            Admit::Accept => {}
+            Admit::Released { previous, silent } => self.released(previous, silent),
+            Admit::Reject { locked } => {
+                ScannerCounters::bump(&c.rejected_source);
+                if let Some(suppressed) = self.logs.source.check(now) {
+                    let expected = match (locked, self.lock.filter()) {
+                        (Some(l), _) => l.to_string(),
+                        (None, Some(f)) => f.to_string(),
+                        (None, None) => "?".to_string(),
+                    };
+                    warn!(scanner = %me.name, %from, %expected, suppressed,
+                        "datagram from unexpected source rejected");
+                }
+                return;
+            }
+        }
+        match self.reassembler.push(from, bytes, self.since_start(now)) {
+            Outcome::Complete(scan) => self.complete(from, scan.bytes, now),
+            Outcome::Pending { .. } => {}
+            Outcome::Evicted {
+                identification,
+                evicted,
+                ..
+            } => {
+                ScannerCounters::bump(&c.evicted);
+                if let Some(suppressed) = self.logs.evicted.check(now) {
+                    warn!(scanner = %me.name, %from, identification,
+                        evicted = evicted.identification, evicted_bytes = evicted.received,
+                        suppressed, "reassembly slots full, least promising scan evicted");
+                }
+            }
+            Outcome::Duplicate { identification, .. } => {
+                ScannerCounters::bump(&c.duplicates);
+                debug!(scanner = %me.name, identification, "duplicate fragment");
+            }
+            Outcome::Rejected {
+                identification,
+                reason,
+                ..
+            } => {
+                ScannerCounters::bump(&c.rejected);
+                if let Some(suppressed) = self.logs.rejected.check(now) {
+                    warn!(scanner = %me.name, %from, identification, cause = %reason,
+                        suppressed, "datagram rejected");
+                }
+            }
+            Outcome::Malformed { error, .. } => {
+                ScannerCounters::bump(&c.malformed);
+                if let Some(suppressed) = self.logs.malformed.check(now) {
+                    warn!(scanner = %me.name, %from, cause = %error, suppressed,
+                        "malformed datagram");
+                }
+            }
+        }
+    }
+
+    /// A complete scan: checked against the lock (an unparseable one goes on to the pipeline,
+    /// which counts it, but never takes the lock), then queued for the pipeline.
+    fn complete(&mut self, from: SocketAddr, bytes: Bytes, now: Instant) {
+        let (me, c) = (self.me, &self.me.counters);
+        if let Ok(instance) = Instance::parse(&bytes) {
+            let stamp = ScanStamp::of(instance.header());
+            match self.lock.on_scan(from, stamp, self.since_start(now)) {
+                Verdict::Accept => {}
+                Verdict::Locked(l) => {
+                    *lock(&me.locked) = Some(l);
+                    info!(scanner = %me.name, source = %l.addr, serial = l.serial,
+                        "locked onto source");
+                }
+                Verdict::Rebased => {
+                    info!(scanner = %me.name, source = %from, scan_number = stamp.scan_number,
+                        "source restarted its scan numbers");
+                }
+                Verdict::OtherSender { locked } => {
                     ScannerCounters::bump(&c.rejected_source);
-                    if let Some(suppressed) = logs.source.check(now) {
-                        warn!(scanner = %me.name, %from, expected = %want, suppressed,
-                            "datagram from unexpected source rejected");
+                    if let Some(suppressed) = self.logs.source.check(now) {
+                        warn!(scanner = %me.name, %from, expected = %locked, suppressed,
+                            "scan from unexpected source rejected");
                     }
-                    continue;
+                    return;
                 }
-                match reassembler.push(from, &buf[..n], since_start(now)) {
-                    Outcome::Complete(scan) => {
-                        ScannerCounters::bump(&c.scans);
-                        me.record_scan(now);
-                        let job = Job { scanner, bytes: scan.bytes, received: now };
-                        if jobs.try_send(job).is_err() {
-                            ScannerCounters::bump(&c.dropped);
-                            if let Some(suppressed) = logs.dropped.check(now) {
-                                warn!(scanner = %me.name, suppressed,
-                                    "pipeline behind, scan dropped");
-                            }
-                        }
+                Verdict::WrongSerial { expected, found } => {
+                    ScannerCounters::bump(&c.rejected_source);
+                    if let Some(suppressed) = self.logs.source.check(now) {
+                        warn!(scanner = %me.name, %from, expected, found, suppressed,
+                            "scan with another serial number rejected");
                     }
-                    Outcome::Pending { .. } => {}
-                    Outcome::Duplicate { identification, .. } => {
-                        ScannerCounters::bump(&c.duplicates);
-                        debug!(scanner = %me.name, identification, "duplicate fragment");
-                    }
-                    Outcome::Rejected { identification, reason, .. } => {
-                        ScannerCounters::bump(&c.rejected);
-                        if let Some(suppressed) = logs.rejected.check(now) {
-                            warn!(scanner = %me.name, %from, identification, cause = %reason,
-                                suppressed, "datagram rejected");
-                        }
-                    }
-                    Outcome::Malformed { error, .. } => {
-                        ScannerCounters::bump(&c.malformed);
-                        if let Some(suppressed) = logs.malformed.check(now) {
-                            warn!(scanner = %me.name, %from, cause = %error, suppressed,
-                                "malformed datagram");
-                        }
-                    }
+                    return;
                 }
+                Verdict::Replayed { newest, found } => {
+                    ScannerCounters::bump(&c.replayed);
+                    if let Some(suppressed) = self.logs.replayed.check(now) {
+                        warn!(scanner = %me.name, %from, newest, scan_number = found,
+                            suppressed, "replayed scan refused");
+                    }
+                    return;
+                }
+            }
+        }
+        ScannerCounters::bump(&c.scans);
+        me.record_scan(now);
+        let job = Job {
+            scanner: self.scanner,
+            bytes,
+            received: now,
+        };
+        if self.jobs.try_send(job).is_err() {
+            ScannerCounters::bump(&c.dropped);
+            if let Some(suppressed) = self.logs.dropped.check(now) {
+                warn!(scanner = %me.name, suppressed, "pipeline behind, scan dropped");
             }
         }
     }

@@ -5,13 +5,15 @@
 //! short `std::sync::Mutex` sections that never span an `.await`.
 
 use std::collections::{BTreeMap, VecDeque};
-use std::net::{IpAddr, SocketAddr};
+use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering::Relaxed};
 use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 use std::time::Duration;
 
 use bytes::Bytes;
 use dock_api::json::{DetectLine, StationJson};
+use dock_api::source_lock::Locked;
+use dock_config::SourceFilter;
 use tokio::sync::{Notify, broadcast, mpsc, oneshot};
 use tokio::time::Instant;
 
@@ -30,8 +32,13 @@ pub fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 pub struct ScannerCounters {
     /// UDP datagrams received on the scanner's socket (from any source).
     pub datagrams: AtomicU64,
-    /// Datagrams from an address other than the configured `source`.
+    /// Datagrams from an address other than the configured `source` or the sender locked onto,
+    /// and complete scans with another device's serial number.
     pub rejected_source: AtomicU64,
+    /// Complete scans refused as replays (scan number or time far behind the newest).
+    pub replayed: AtomicU64,
+    /// Partial scans the reassembler dropped to make room for a new identification.
+    pub evicted: AtomicU64,
     /// Datagrams the reassembler refused (bad header, inconsistent fragment, limits).
     pub rejected: AtomicU64,
     /// Datagrams the reassembler could not parse at all.
@@ -83,8 +90,11 @@ pub struct ScannerState {
     pub name: String,
     /// The bound UDP address (with the OS-chosen port when the configuration said 0).
     pub listen: SocketAddr,
-    /// Accept datagrams from this address only.
-    pub source: Option<IpAddr>,
+    /// Accept datagrams from this address (and port) only.
+    pub source: Option<SourceFilter>,
+    /// The sender the intake is locked onto (see [`dock_api::source_lock`]); the intake writes
+    /// it when the lock is taken or released.
+    pub locked: Mutex<Option<Locked>>,
     /// No scan for this long makes the scanner "silent".
     pub silence: Duration,
     /// Counters.
@@ -105,13 +115,14 @@ impl ScannerState {
     pub fn new(
         name: String,
         listen: SocketAddr,
-        source: Option<IpAddr>,
+        source: Option<SourceFilter>,
         silence: Duration,
     ) -> Self {
         ScannerState {
             name,
             listen,
             source,
+            locked: Mutex::new(None),
             silence,
             counters: ScannerCounters::default(),
             recent_scans: Mutex::new(VecDeque::with_capacity(limits::RATE_WINDOW)),

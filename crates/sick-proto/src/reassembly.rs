@@ -10,7 +10,16 @@
 //!   a rejected scan are rejected too until it times out;
 //! - incomplete scans leave only through [`Reassembler::expire`], which reports them (SICK's
 //!   driver keeps them forever);
-//! - scans in flight, bytes per scan and fragments per scan are capped by [`Limits`].
+//! - scans in flight, bytes per scan and fragments per scan are capped by [`Limits`];
+//! - when every in-flight slot is taken, a new identification does not get refused: the least
+//!   promising scan held makes room for it ([`Outcome::Evicted`]). Least promising is, in this
+//!   order, a rejected scan, then the partial scan with the fewest bytes, then the oldest; a scan
+//!   whose identification follows its source's last completed one (within [`EXPECTED_WINDOW`])
+//!   is never evicted, so stray first fragments with made-up identifications cannot crowd out a
+//!   scanner's real stream. Only when every held scan is such an expected one is the new
+//!   identification refused ([`RejectReason::TooManyInFlight`]);
+//! - a datagram that completes a scan on its own needs no slot and is never refused for lack of
+//!   one.
 //!
 //! The reassembler is sans-IO: the caller passes `now`, a monotonic time since any epoch of its
 //! choosing (the daemon's elapsed time, or capture timestamps), and should call `expire(now)`
@@ -38,11 +47,17 @@ pub const DEFAULT_TIMEOUT: Duration = Duration::from_millis(250);
 /// How many completed (source, identification) pairs are remembered so that a late duplicate is
 /// recognised as such instead of starting a new scan that would later expire.
 pub const RECENT_COMPLETED: usize = 64;
+/// A new identification counts as its source's expected next one when it lies 1..=8 after the
+/// last one completed from that source: a scanner numbers its instances consecutively, so a few
+/// lost scans still leave the next real one inside, while a made-up identification lands there
+/// with odds of 8 in 2³².
+pub const EXPECTED_WINDOW: u32 = 8;
 
 /// The reassembler's caps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Limits {
-    /// Scans (partial or rejected) held at once; a new identification beyond this is rejected.
+    /// Scans (partial or rejected) held at once; a new identification beyond this evicts the
+    /// least promising one (or is rejected when every held scan is an expected one).
     pub max_in_flight: usize,
     /// Largest total length accepted.
     pub max_scan_bytes: u32,
@@ -131,8 +146,9 @@ pub enum RejectReason {
         /// The limit.
         max: usize,
     },
-    /// A new scan while [`Limits::max_in_flight`] are already held.
-    #[error("{max} scans already in flight")]
+    /// A new scan while [`Limits::max_in_flight`] are already held, each of them its source's
+    /// expected next identification (so none may be evicted for it).
+    #[error("{max} scans already in flight, all expected ones")]
     TooManyInFlight {
         /// The limit.
         max: usize,
@@ -157,6 +173,20 @@ pub enum Outcome<K> {
         received: u32,
         /// Bytes the scan needs.
         total_length: u32,
+    },
+    /// Accepted as a new scan (still missing bytes) after the least promising scan in flight was
+    /// dropped to make room for it.
+    Evicted {
+        /// Where it came from.
+        source: K,
+        /// Its identification.
+        identification: u32,
+        /// Bytes present so far.
+        received: u32,
+        /// Bytes the scan needs.
+        total_length: u32,
+        /// The scan dropped for it.
+        evicted: Evicted<K>,
     },
     /// An exact repeat of a fragment already held (or of a recently completed scan); ignored.
     Duplicate {
@@ -196,6 +226,17 @@ pub struct Expired<K> {
     pub total_length: u32,
     /// Distinct datagrams that had arrived.
     pub datagrams: u32,
+}
+
+/// A scan in flight dropped to make room for a new identification (see [`Outcome::Evicted`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Evicted<K> {
+    /// Where it came from.
+    pub source: K,
+    /// Its identification.
+    pub identification: u32,
+    /// Bytes that had arrived (0 for a scan already rejected).
+    pub received: u32,
 }
 
 #[derive(Debug)]
@@ -307,10 +348,6 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
                     },
                 );
             }
-            if self.scans.len() >= self.limits.max_in_flight {
-                let max = self.limits.max_in_flight;
-                return reject(source, RejectReason::TooManyInFlight { max });
-            }
             let mut p = Partial {
                 total_length: h.total_length,
                 version: (h.major, h.minor),
@@ -322,6 +359,24 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             if p.received == p.total_length {
                 return self.complete((source, id), p, now);
             }
+            let evicted = if self.scans.len() >= self.limits.max_in_flight {
+                let Some(victim) = self.victim() else {
+                    let max = self.limits.max_in_flight;
+                    return reject(source, RejectReason::TooManyInFlight { max });
+                };
+                let ((source, identification), entry) = self.scans.swap_remove(victim);
+                let received = match entry.state {
+                    State::Partial(p) => p.received,
+                    State::Rejected => 0,
+                };
+                Some(Evicted {
+                    source,
+                    identification,
+                    received,
+                })
+            } else {
+                None
+            };
             let (received, total_length) = (p.received, p.total_length);
             self.scans.push((
                 (source.clone(), id),
@@ -330,11 +385,20 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
                     state: State::Partial(p),
                 },
             ));
-            return Outcome::Pending {
-                source,
-                identification: id,
-                received,
-                total_length,
+            return match evicted {
+                None => Outcome::Pending {
+                    source,
+                    identification: id,
+                    received,
+                    total_length,
+                },
+                Some(evicted) => Outcome::Evicted {
+                    source,
+                    identification: id,
+                    received,
+                    total_length,
+                    evicted,
+                },
             };
         };
 
@@ -390,6 +454,32 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             // Unreachable: a rejected entry returned above.
             State::Rejected => reject(source, RejectReason::AlreadyRejected),
         }
+    }
+
+    /// The least promising scan in flight (see the module rules), or `None` when every one is
+    /// its source's expected next identification.
+    fn victim(&self) -> Option<usize> {
+        let expected = |(k, id): &(K, u32)| {
+            self.recent
+                .iter()
+                .rev()
+                .find(|((rk, _), _, _)| rk == k)
+                .is_some_and(|((_, last), _, _)| {
+                    (1..=EXPECTED_WINDOW).contains(&id.wrapping_sub(*last))
+                })
+        };
+        self.scans
+            .iter()
+            .enumerate()
+            .filter(|(_, (key, _))| !expected(key))
+            .min_by_key(|(_, (_, e))| {
+                let received = match &e.state {
+                    State::Rejected => None,
+                    State::Partial(p) => Some(p.received),
+                };
+                (received, e.first_seen)
+            })
+            .map(|(i, _)| i)
     }
 
     fn complete(&mut self, key: (K, u32), p: Partial, first_seen: Duration) -> Outcome<K> {

@@ -352,6 +352,9 @@ fn count(file: &str) -> (Counts, Vec<Vec<u8>>) {
                 scans.push(s.bytes.to_vec());
             }
             Outcome::Pending { .. } => {}
+            Outcome::Evicted { evicted, .. } => {
+                panic!("a recorded stream needs no eviction, evicted {evicted:?}")
+            }
             Outcome::Duplicate { .. } => c.duplicates += 1,
             Outcome::Rejected { .. } => c.rejected += 1,
             Outcome::Malformed { .. } => c.malformed += 1,

@@ -7,7 +7,7 @@ use std::time::Duration;
 use proptest::prelude::*;
 use sick_proto::datagram::DatagramError;
 use sick_proto::encode::{Layout, fragment};
-use sick_proto::reassembly::{Expired, Limits, Outcome, Reassembler, RejectReason};
+use sick_proto::reassembly::{Evicted, Expired, Limits, Outcome, Reassembler, RejectReason};
 
 const MS: Duration = Duration::from_millis(1);
 
@@ -209,13 +209,21 @@ fn limits_cap_size_and_scans_in_flight() {
             Outcome::Pending { .. }
         ));
     }
+    // Full: the new identification evicts the least promising scan (equal bytes: the oldest,
+    // here the first one pushed) instead of being refused.
     assert!(matches!(
-        r.push(0u8, &fragment(&[0; 500], 9, 100)[0], MS),
-        Outcome::Rejected {
-            reason: RejectReason::TooManyInFlight { max: 2 },
+        r.push(0u8, &fragment(&[0; 500], 9, 100)[0], 2 * MS),
+        Outcome::Evicted {
+            identification: 9,
+            evicted: Evicted {
+                identification: 0,
+                received: 100,
+                ..
+            },
             ..
         }
     ));
+    assert_eq!(r.in_flight(), 2);
     let limits = Limits {
         max_fragments: 3,
         ..Limits::default()
@@ -329,4 +337,129 @@ proptest! {
         }
         prop_assert!(r.in_flight() <= 4);
     }
+}
+
+/// Pushes the first fragment of a made-up scan with identification `id` (1 of 5 fragments).
+fn stray(r: &mut Reassembler<u8>, source: u8, id: u32, now: Duration) -> Outcome<u8> {
+    r.push(source, &fragment(&[7; 500], id, 100)[0], now)
+}
+
+#[test]
+fn stray_first_fragments_evict_each_other_not_the_expected_next_scan() {
+    let limits = Limits {
+        max_in_flight: 4,
+        ..Limits::default()
+    };
+    let mut r = Reassembler::new(limits);
+    // The real stream completes scan 10, then its scan 11 is in flight (2 of 3 fragments).
+    for x in fragment(&scan(100, 10), 10, 300) {
+        r.push(1u8, &x, MS);
+    }
+    let next = fragment(&scan(100, 11), 11, 300);
+    assert_eq!(next.len(), 3);
+    r.push(1u8, &next[0], 2 * MS);
+    // A flood of strays from the same source: each evicts an older stray once the slots are
+    // full, never scan 11 (although a stray is younger and holds as few bytes as it once did).
+    let mut evicted = 0;
+    for (k, id) in (1000..1040u32).enumerate() {
+        match stray(&mut r, 1, id, (3 + k as u32) * MS) {
+            Outcome::Pending { .. } => {}
+            Outcome::Evicted { evicted: e, .. } => {
+                assert_ne!(e.identification, 11, "the expected scan was evicted");
+                assert!((1000..1040).contains(&e.identification));
+                evicted += 1;
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+        assert!(r.in_flight() <= 4);
+    }
+    assert_eq!(evicted, 40 - 3);
+    r.push(1u8, &next[1], 50 * MS);
+    let done = complete(r.push(1u8, &next[2], 51 * MS));
+    assert_eq!(done, scan(100, 11));
+}
+
+#[test]
+fn fewest_bytes_are_evicted_first_and_rejected_scans_before_any() {
+    let limits = Limits {
+        max_in_flight: 3,
+        ..Limits::default()
+    };
+    let mut r = Reassembler::new(limits);
+    let a = fragment(&[1; 500], 1, 100);
+    r.push(0u8, &a[0], MS);
+    r.push(0u8, &a[1], MS);
+    stray(&mut r, 0, 2, 2 * MS);
+    let c = fragment(&[3; 500], 3, 100);
+    r.push(0u8, &c[0], 3 * MS);
+    // Scan 3 gets rejected (different bytes for the same range): it goes first.
+    let mut bad = c[0].clone();
+    let last = bad.len() - 1;
+    bad[last] ^= 0xFF;
+    assert!(matches!(
+        r.push(0u8, &bad, 4 * MS),
+        Outcome::Rejected { .. }
+    ));
+    let o = stray(&mut r, 0, 4, 5 * MS);
+    assert!(
+        matches!(
+            &o,
+            Outcome::Evicted {
+                evicted: Evicted {
+                    identification: 3,
+                    received: 0,
+                    ..
+                },
+                ..
+            }
+        ),
+        "{o:?}"
+    );
+    // Then scan 2 (100 bytes) before scan 1 (200 bytes), although scan 1 is older.
+    let o = stray(&mut r, 0, 5, 6 * MS);
+    assert!(
+        matches!(
+            &o,
+            Outcome::Evicted {
+                evicted: Evicted {
+                    identification: 2,
+                    received: 100,
+                    ..
+                },
+                ..
+            }
+        ),
+        "{o:?}"
+    );
+}
+
+#[test]
+fn only_expected_scans_in_flight_refuse_a_stranger_and_a_single_datagram_needs_no_slot() {
+    let limits = Limits {
+        max_in_flight: 2,
+        ..Limits::default()
+    };
+    let mut r = Reassembler::new(limits);
+    // Sources 1 and 2 each completed a scan, and each has its next one in flight.
+    for src in [1u8, 2] {
+        for x in fragment(&scan(100, 5), 5, 300) {
+            r.push(src, &x, MS);
+        }
+        r.push(src, &fragment(&scan(100, 6), 6, 300)[0], 2 * MS);
+    }
+    assert!(matches!(
+        stray(&mut r, 3, 77, 3 * MS),
+        Outcome::Rejected {
+            reason: RejectReason::TooManyInFlight { max: 2 },
+            ..
+        }
+    ));
+    // A scan that fits one datagram completes without taking a slot.
+    let single = fragment(&scan(10, 9), 9, 1400);
+    assert_eq!(single.len(), 1);
+    assert!(matches!(
+        r.push(3u8, &single[0], 4 * MS),
+        Outcome::Complete(_)
+    ));
+    assert_eq!(r.in_flight(), 2);
 }

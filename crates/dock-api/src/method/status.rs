@@ -48,8 +48,16 @@ pub struct ScannerStatus {
     pub malformed: u64,
     /// Datagrams refused by the reassembler (inconsistent with their scan, over a limit).
     pub rejected: u64,
-    /// Datagrams from an address other than `source`.
+    /// Datagrams from an address other than `source` or the sender locked onto, and complete
+    /// scans with another device's serial number.
     pub rejected_source: u64,
+    /// Complete scans refused as replays (scan number or time far behind the newest).
+    pub replayed: u64,
+    /// Partial scans dropped to make room for a new identification (stray first fragments).
+    pub evicted: u64,
+    /// The sender the intake is locked onto; null until a scan completes (and again after the
+    /// sender was silent for `source_release_ms`).
+    pub source: Option<SourceStatus>,
     /// Duplicate fragments.
     pub duplicates: u64,
     /// Complete scans dropped because the pipeline was behind.
@@ -63,6 +71,19 @@ pub struct ScannerStatus {
     pub latency_us: Option<Latency>,
     /// CoLa2 start-up, when configured.
     pub cola2: Option<Cola2Report>,
+}
+
+/// The sender a scanner's intake is locked onto.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SourceStatus {
+    /// Its address and port.
+    pub addr: SocketAddr,
+    /// The device serial number in its scans' data header.
+    pub serial: u32,
+    /// Milliseconds since the lock was taken.
+    pub locked_ms: u64,
+    /// Milliseconds since its last datagram.
+    pub last_seen_ms: u64,
 }
 
 /// Percentiles of the in-daemon latency (µs).

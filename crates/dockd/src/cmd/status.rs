@@ -3,7 +3,9 @@
 use std::sync::atomic::Ordering::Relaxed;
 
 use dock_api::method::millis;
-use dock_api::method::status::{ApiStatus, Cola2Report, Latency, Params, ScannerStatus, Status};
+use dock_api::method::status::{
+    ApiStatus, Cola2Report, Latency, Params, ScannerStatus, SourceStatus, Status,
+};
 use tokio::time::Instant;
 
 use crate::state::{ScannerState, Shared, lock};
@@ -20,7 +22,11 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
         version: env!("CARGO_PKG_VERSION").to_string(),
         uptime_s: now.saturating_duration_since(shared.started).as_secs_f64(),
         stations: shared.station_names(),
-        scanners: shared.scanners.iter().map(|s| scanner(s, now)).collect(),
+        scanners: shared
+            .scanners
+            .iter()
+            .map(|s| scanner(s, shared.started, now))
+            .collect(),
         api: ApiStatus {
             clients: a.clients.load(Relaxed),
             accepted: a.accepted.load(Relaxed),
@@ -43,7 +49,7 @@ pub fn scanner_state(s: &ScannerState, now: Instant) -> &'static str {
     }
 }
 
-fn scanner(s: &ScannerState, now: Instant) -> ScannerStatus {
+fn scanner(s: &ScannerState, started: Instant, now: Instant) -> ScannerStatus {
     let c = &s.counters;
     let cola2 = lock(&s.cola2).as_ref().map(|c| Cola2Report {
         address: c.address,
@@ -66,6 +72,17 @@ fn scanner(s: &ScannerState, now: Instant) -> ScannerStatus {
         malformed: c.malformed.load(Relaxed),
         rejected: c.rejected.load(Relaxed),
         rejected_source: c.rejected_source.load(Relaxed),
+        replayed: c.replayed.load(Relaxed),
+        evicted: c.evicted.load(Relaxed),
+        source: lock(&s.locked).map(|l| {
+            let at = |d| started + d;
+            SourceStatus {
+                addr: l.addr,
+                serial: l.serial,
+                locked_ms: millis(now.saturating_duration_since(at(l.since))),
+                last_seen_ms: millis(now.saturating_duration_since(at(l.last_seen))),
+            }
+        }),
         duplicates: c.duplicates.load(Relaxed),
         dropped: c.dropped.load(Relaxed),
         pipeline_errors: c.pipeline_errors.load(Relaxed),
