@@ -23,9 +23,10 @@ use std::time::Duration;
 
 use dock_config::SourceFilter;
 
-/// A scan up to 4 scan numbers behind the newest is a late one the network reordered (it is
-/// at most ~120 ms old at 33 Hz, so it shows the real scene): taken, as before the lock.
-pub const REORDER_WINDOW: u32 = 4;
+/// A scan up to 8 scan numbers behind the newest is a late one (held up in a switch queue or
+/// reordered on the way; at most ~240 ms old at 33 Hz, so it still shows the real scene): taken,
+/// as before the lock. The tests' streams that cycle 8 rendered scans rely on it too.
+pub const REORDER_WINDOW: u32 = 8;
 /// A scan whose device time is up to 500 ms behind the newest is a late one, not a replay:
 /// well beyond any reordering a LAN does, well short of the seconds an old recording lags.
 pub const REORDER_TIME: Duration = Duration::from_millis(500);
