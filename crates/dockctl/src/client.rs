@@ -348,18 +348,30 @@ fn print_scanner(
         sc.name, sc.listen, sc.state, sc.scan_rate_hz, age
     ))?;
     out.line(&format!(
-        "  datagrams {}  scans {}  incomplete {}  malformed {}  rejected {}  rejected_source {}  duplicates {}  dropped {}  pipeline_errors {}  detections {}",
+        "  datagrams {}  scans {}  incomplete {}  malformed {}  rejected {}  rejected_source {}  replayed {}  evicted {}  duplicates {}  dropped {}  pipeline_errors {}  detections {}",
         sc.datagrams,
         sc.scans,
         sc.incomplete,
         sc.malformed,
         sc.rejected,
         sc.rejected_source,
+        sc.replayed,
+        sc.evicted,
         sc.duplicates,
         sc.dropped,
         sc.pipeline_errors,
         sc.detections
     ))?;
+    match &sc.source {
+        Some(l) => out.line(&format!(
+            "  source {}  serial {}  locked {:.1} s  last datagram {} ms ago",
+            l.addr,
+            l.serial,
+            l.locked_ms as f64 / 1000.0,
+            l.last_seen_ms
+        ))?,
+        None => out.line("  source not locked (no scan yet, or the last sender fell silent)")?,
+    }
     if let Some(l) = &sc.latency_us {
         out.line(&format!(
             "  latency datagram -> notification  p50 {} us  p99 {} us  max {} us",

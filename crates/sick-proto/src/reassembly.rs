@@ -32,7 +32,7 @@ use std::time::Duration;
 use bytes::Bytes;
 use thiserror::Error;
 
-use crate::datagram::{DatagramError, parse_datagram};
+use crate::datagram::{DatagramError, DatagramHeader, parse_datagram};
 
 /// Default cap on scans in flight: two scanners × four channels × two overlapping instances.
 pub const DEFAULT_MAX_IN_FLIGHT: usize = 16;
@@ -348,58 +348,7 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
                     },
                 );
             }
-            let mut p = Partial {
-                total_length: h.total_length,
-                version: (h.major, h.minor),
-                buf: Vec::with_capacity(h.total_length as usize),
-                ranges: Vec::with_capacity(16),
-                received: 0,
-            };
-            insert_range(&mut p, h.fragment_offset, payload);
-            if p.received == p.total_length {
-                return self.complete((source, id), p, now);
-            }
-            let evicted = if self.scans.len() >= self.limits.max_in_flight {
-                let Some(victim) = self.victim() else {
-                    let max = self.limits.max_in_flight;
-                    return reject(source, RejectReason::TooManyInFlight { max });
-                };
-                let ((source, identification), entry) = self.scans.swap_remove(victim);
-                let received = match entry.state {
-                    State::Partial(p) => p.received,
-                    State::Rejected => 0,
-                };
-                Some(Evicted {
-                    source,
-                    identification,
-                    received,
-                })
-            } else {
-                None
-            };
-            let (received, total_length) = (p.received, p.total_length);
-            self.scans.push((
-                (source.clone(), id),
-                Entry {
-                    first_seen: now,
-                    state: State::Partial(p),
-                },
-            ));
-            return match evicted {
-                None => Outcome::Pending {
-                    source,
-                    identification: id,
-                    received,
-                    total_length,
-                },
-                Some(evicted) => Outcome::Evicted {
-                    source,
-                    identification: id,
-                    received,
-                    total_length,
-                    evicted,
-                },
-            };
+            return self.start(source, &h, payload, now);
         };
 
         let entry = &mut self.scans[at].1;
@@ -453,6 +402,74 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             State::Partial(p) => self.complete(key, p, entry.first_seen),
             // Unreachable: a rejected entry returned above.
             State::Rejected => reject(source, RejectReason::AlreadyRejected),
+        }
+    }
+
+    /// A datagram of an identification not in flight: completes at once, or takes a slot
+    /// (evicting the least promising scan when they are all taken).
+    fn start(
+        &mut self,
+        source: K,
+        h: &DatagramHeader,
+        payload: &[u8],
+        now: Duration,
+    ) -> Outcome<K> {
+        let id = h.identification;
+        let mut p = Partial {
+            total_length: h.total_length,
+            version: (h.major, h.minor),
+            buf: Vec::with_capacity(h.total_length as usize),
+            ranges: Vec::with_capacity(16),
+            received: 0,
+        };
+        insert_range(&mut p, h.fragment_offset, payload);
+        if p.received == p.total_length {
+            return self.complete((source, id), p, now);
+        }
+        let evicted = if self.scans.len() >= self.limits.max_in_flight {
+            let Some(victim) = self.victim() else {
+                let max = self.limits.max_in_flight;
+                return Outcome::Rejected {
+                    source,
+                    identification: id,
+                    reason: RejectReason::TooManyInFlight { max },
+                };
+            };
+            let ((source, identification), entry) = self.scans.swap_remove(victim);
+            let received = match entry.state {
+                State::Partial(p) => p.received,
+                State::Rejected => 0,
+            };
+            Some(Evicted {
+                source,
+                identification,
+                received,
+            })
+        } else {
+            None
+        };
+        let (received, total_length) = (p.received, p.total_length);
+        self.scans.push((
+            (source.clone(), id),
+            Entry {
+                first_seen: now,
+                state: State::Partial(p),
+            },
+        ));
+        match evicted {
+            None => Outcome::Pending {
+                source,
+                identification: id,
+                received,
+                total_length,
+            },
+            Some(evicted) => Outcome::Evicted {
+                source,
+                identification: id,
+                received,
+                total_length,
+                evicted,
+            },
         }
     }
 
