@@ -138,9 +138,21 @@ pub fn cycled(frames: &[Frame], n: usize, first: u32) -> Vec<(usize, Vec<Vec<u8>
         .collect()
 }
 
-/// Sends scans (scanner index, datagrams) one every `period`.
+/// The one address and port every [`send_scans`] sends from, as a device does: the intake locks
+/// onto its scanner's sender (address and port) and refuses others until it falls silent.
+fn device_socket() -> UdpSocket {
+    static SOCKET: std::sync::OnceLock<std::net::UdpSocket> = std::sync::OnceLock::new();
+    let s = SOCKET.get_or_init(|| {
+        let s = std::net::UdpSocket::bind("127.0.0.1:0").expect("udp bind");
+        s.set_nonblocking(true).expect("non-blocking");
+        s
+    });
+    UdpSocket::from_std(s.try_clone().expect("udp clone")).expect("udp socket in this runtime")
+}
+
+/// Sends scans (scanner index, datagrams) one every `period`, always from the same sender.
 pub async fn send_scans(udp: &[SocketAddr], scans: &[(usize, Vec<Vec<u8>>)], period: Duration) {
-    let sock = UdpSocket::bind("127.0.0.1:0").await.expect("udp bind");
+    let sock = device_socket();
     let mut tick = tokio::time::interval(period);
     for (scanner, ds) in scans {
         tick.tick().await;
