@@ -422,7 +422,7 @@ mod tests {
         assert_eq!(l.on_scan(real, stamp(REBASE_RUN), MS), Verdict::Rebased);
         assert_eq!(l.on_scan(real, stamp(REBASE_RUN + 1), MS), Verdict::Accept);
         assert!(matches!(
-            l.on_scan(real, stamp(1), MS),
+            l.on_scan(real, stamp(0), MS),
             Verdict::Replayed { .. }
         ));
     }
