@@ -69,7 +69,7 @@ pub struct DetectLine {
 }
 
 /// A coded face found in the scan, in base_link (a detect line's `segments` entry: the
-/// contract calls them segments; every one is a face of a model's length with a model code).
+/// API calls them segments, see `docs/api.md`; every one is a face of a model's length with a model code).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FaceJson {
     /// The code read from `from` to `to` (most significant bit at `from`).
@@ -117,13 +117,13 @@ pub struct StationJson {
     /// What the vehicle must still move, from `dock_filtered`.
     pub correction: CorrectionJson,
     /// Names of the scanners whose scans the fit used (this one first). An addition to the
-    /// contract's station object; readers that do not know it may ignore it.
+    /// station object of docs/api.md; readers that do not know it may ignore it.
     #[serde(default)]
     pub scanners: Vec<String>,
     /// True when this scan's docking pose jumped from the filter's mean by more than its gate
     /// (`dock_detect::filter::GATE_M`, `GATE_RAD`) and waits for the next detection to confirm
     /// it: `dock_filtered` and `correction` are then still the mean before it, and `verify`
-    /// and `teach` skip the scan. Written only when true (an addition to the contract).
+    /// and `teach` skip the scan. Written only when true (an addition to the original station object).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub held: bool,
 }
@@ -139,7 +139,7 @@ pub struct PoseJson {
     pub yaw: f64,
 }
 
-/// The correction in the docking pose's axes (contract §2).
+/// The correction in the docking pose's axes (docs/concepts.md, "The correction, exactly").
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CorrectionJson {
     /// Along the docking pose's x axis (m).
@@ -288,7 +288,7 @@ mod tests {
     }
 
     #[test]
-    fn detect_line_serializes_with_the_contract_keys_in_order() {
+    fn detect_line_serializes_with_the_documented_keys_in_order() {
         let line = DetectLine {
             scanner: "front".into(),
             scan_number: 42,
@@ -345,7 +345,7 @@ mod tests {
         assert_eq!(text, expected);
         let back: DetectLine = serde_json::from_str(&text).unwrap();
         assert_eq!(back, line);
-        // A held pose says so; readers of the contract's object read it back as not held.
+        // A held pose says so; readers of the documented object read it back as not held.
         let mut held = line.clone();
         held.stations[0].held = true;
         let text = serde_json::to_string(&held).unwrap();

@@ -61,8 +61,9 @@ fn shipped_examples_send_nothing_beyond_loopback() {
     }
 }
 
-/// The example of the contract (§3), verbatim: a file written to the contract keeps loading.
-const CONTRACT_EXAMPLE: &str = r#"[api]
+/// The original example configuration (docs/configuration.md's keys), verbatim: a file written
+/// to it keeps loading.
+const ORIGINAL_EXAMPLE: &str = r#"[api]
 listen = "127.0.0.1:7070"          # TCP JSON API
 
 [[scanner]]
@@ -102,8 +103,8 @@ faces = [
 "#;
 
 #[test]
-fn the_contracts_example_loads_unchanged() {
-    let c = dock_config::parse(CONTRACT_EXAMPLE, "contract.md").unwrap();
+fn the_original_example_loads_unchanged() {
+    let c = dock_config::parse(ORIGINAL_EXAMPLE, "original-example.toml").unwrap();
     let s = &c.scanners[0];
     assert_eq!(s.listen, "0.0.0.0:6060".parse().unwrap());
     assert_eq!(s.source, Some("192.168.1.10".parse().unwrap()));

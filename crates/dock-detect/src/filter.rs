@@ -1,4 +1,4 @@
-//! The moving average of docking poses and the correction (contract §2).
+//! The moving average of docking poses and the correction (docs/concepts.md, "The correction, exactly").
 
 use std::collections::VecDeque;
 use std::time::Duration;

@@ -73,8 +73,8 @@ fn features(
 }
 
 #[test]
-fn contract_example_pose_gives_the_contract_dock_and_correction() {
-    // contract.md §4: station at (1.0, 0, −90°) in base_link → dock (0.45, 0, 0).
+fn documented_example_pose_gives_the_documented_dock_and_correction() {
+    // docs/concepts.md's example: station at (1.0, 0, −90°) in base_link → dock (0.45, 0, 0).
     let det = detector();
     let truth = pose(1.0, 0.0, -std::f64::consts::FRAC_PI_2);
     let sensor = Sensor::microscan3(Mount::default());

@@ -1,7 +1,7 @@
 //! The ground truth written beside a synthesized capture (`truth.jsonl`, one line per scan).
 //!
 //! All poses of a station are in base_link; the correction is computed from the exact docking
-//! pose D exactly as the contract (§2) computes it from the filtered one:
+//! pose D exactly as docs/concepts.md ("The correction, exactly") computes it from the filtered one:
 //! `(dx, dy) = R(D.yaw)^T (D.x, D.y)`, `dyaw = D.yaw`. Angles are radians in (−π, π].
 
 use dock_detect::Pose;
@@ -28,7 +28,7 @@ impl From<&Pose> for PoseJson {
     }
 }
 
-/// The correction still to drive (contract §2).
+/// The correction still to drive (docs/concepts.md, "The correction, exactly").
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Correction {
     /// Along the docking pose's x axis (m).

@@ -10,7 +10,7 @@
 //! - [`encode::OwnedInstance`] and [`encode::fragment`] for the other direction;
 //! - [`angle`] for SICK device angles; [`cola2`] for the TCP configuration protocol.
 //!
-//! The byte layouts follow `shared/docs/sick-protocol.md`; `docs/protocol.md` records our choices
+//! The byte layouts are given in `docs/protocol.md`, which also records our choices
 //! where the sources disagree.
 
 #![forbid(unsafe_code)]

@@ -124,7 +124,7 @@ impl Noise {
     }
 }
 
-/// The contract's example station: two legs, L of two 0.21 m faces, codes 7/5 and 7/2.
+/// The documented example station (docs/concepts.md, config/dockd.toml): two legs, L of two 0.21 m faces, codes 7/5 and 7/2.
 pub fn paper_station() -> StationModel {
     let f = |code, from: [f64; 2], to: [f64; 2]| FaceModel {
         code,
