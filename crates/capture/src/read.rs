@@ -62,6 +62,9 @@ impl SkipCounts {
 }
 
 /// Why a capture cannot be read.
+///
+/// Each message says the cause once, in its own text: no variant also reports its cause as
+/// `source()`, so `{}` and an error-chain printer (`{:#}` of anyhow) print the same single line.
 #[derive(Debug, Error)]
 pub enum CaptureError {
     /// The file does not start with a pcap or pcapng magic number.
@@ -70,12 +73,21 @@ pub enum CaptureError {
         /// Up to 8 leading bytes.
         first_bytes: Vec<u8>,
     },
-    /// Reading failed.
-    #[error("reading the capture failed: {0}")]
-    Io(#[from] std::io::Error),
+    /// Opening or reading the file failed.
+    #[error("cannot read the file: {}{}", .0, io_hint(.0))]
+    Io(std::io::Error),
+    /// The file ends inside its file header (it has a pcap or pcapng magic number, then stops).
+    #[error(
+        "the file ends inside its {format} file header: the capture was cut off at its start \
+         (record it again)"
+    )]
+    ShortHeader {
+        /// "pcap" or "pcapng".
+        format: &'static str,
+    },
     /// The file header is invalid.
-    #[error("invalid capture header: {0}")]
-    BadHeader(#[source] PcapError),
+    #[error("invalid capture header: {}", describe(.0))]
+    BadHeader(PcapError),
     /// The file ends in the middle of a record (e.g. a capture that was cut off).
     #[error("capture ends inside a record after {records} complete records")]
     Truncated {
@@ -83,13 +95,12 @@ pub enum CaptureError {
         records: u64,
     },
     /// A record is corrupt.
-    #[error("corrupt record after {records} records: {source}")]
+    #[error("corrupt record after {records} records: {}", describe(.error))]
     Corrupt {
         /// Records read before.
         records: u64,
         /// What pcap-file found.
-        #[source]
-        source: PcapError,
+        error: PcapError,
     },
     /// A pcapng packet names an interface that was never described.
     #[error("pcapng packet refers to undefined interface {interface}")]
@@ -97,6 +108,41 @@ pub enum CaptureError {
         /// The interface id.
         interface: u32,
     },
+}
+
+impl From<std::io::Error> for CaptureError {
+    fn from(e: std::io::Error) -> Self {
+        CaptureError::Io(e)
+    }
+}
+
+/// What to do about an I/O error, when there is something to say.
+fn io_hint(e: &std::io::Error) -> &'static str {
+    match e.kind() {
+        std::io::ErrorKind::NotFound => " (check the path)",
+        std::io::ErrorKind::PermissionDenied => " (check the file's permissions)",
+        _ => "",
+    }
+}
+
+/// A pcap-file error with its cause: pcap-file's own message for an I/O error is only
+/// "Error reading bytes", its cause hidden in `source()`.
+fn describe(e: &PcapError) -> String {
+    match e {
+        PcapError::IoError(io) => format!("reading failed: {io}"),
+        other => other.to_string(),
+    }
+}
+
+/// Maps a failure to read the file header: the file stopping early is a cut-off capture.
+fn header_error(format: &'static str) -> impl Fn(PcapError) -> CaptureError {
+    move |e| match e {
+        PcapError::IncompleteBuffer => CaptureError::ShortHeader { format },
+        PcapError::IoError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
+            CaptureError::ShortHeader { format }
+        }
+        other => CaptureError::BadHeader(other),
+    }
 }
 
 fn hex(b: &[u8]) -> String {
@@ -177,7 +223,7 @@ impl<R: BufRead> CaptureReader<R> {
         let magic: Option<[u8; 4]> = first.get(..4).map(|m| [m[0], m[1], m[2], m[3]]);
         let inner = match magic {
             Some(m) if PCAP_MAGICS.contains(&m) => {
-                let reader = PcapReader::new(reader).map_err(CaptureError::BadHeader)?;
+                let reader = PcapReader::new(reader).map_err(header_error("pcap"))?;
                 let link = LinkType::from_linktype(u32::from(reader.header().datalink));
                 let nanos = reader.header().ts_resolution == TsResolution::NanoSecond;
                 Inner::Pcap {
@@ -187,7 +233,7 @@ impl<R: BufRead> CaptureReader<R> {
                 }
             }
             Some(PCAPNG_MAGIC) => {
-                let reader = PcapNgReader::new(reader).map_err(CaptureError::BadHeader)?;
+                let reader = PcapNgReader::new(reader).map_err(header_error("pcapng"))?;
                 Inner::PcapNg {
                     reader,
                     interfaces: Vec::new(),
@@ -218,7 +264,7 @@ impl<R: Read> CaptureReader<R> {
                 PcapError::IoError(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
                     CaptureError::Truncated { records }
                 }
-                source => CaptureError::Corrupt { records, source },
+                error => CaptureError::Corrupt { records, error },
             };
             let (ts, link, data) = match &mut self.inner {
                 // Raw records: pcap-file's checked `next_packet` refuses any record whose

@@ -81,6 +81,42 @@ fn not_a_capture_names_the_first_bytes() {
     );
 }
 
+/// The message as an error-chain printer shows it (anyhow's `{:#}`: each cause after a colon).
+fn chain(err: &dyn std::error::Error) -> String {
+    let mut text = err.to_string();
+    let mut cause = err.source();
+    while let Some(c) = cause {
+        text = format!("{text}: {c}");
+        cause = c.source();
+    }
+    text
+}
+
+#[test]
+fn a_missing_file_is_said_once_with_what_to_check() {
+    let err = CaptureReader::open("/nonexistent/dir/capture.pcap").unwrap_err();
+    assert!(matches!(err, CaptureError::Io(_)), "{err:?}");
+    assert_eq!(
+        chain(&err),
+        "cannot read the file: No such file or directory (os error 2) (check the path)"
+    );
+    assert_eq!(chain(&err), err.to_string());
+}
+
+#[test]
+fn a_capture_cut_inside_its_file_header_is_said_once_as_cut_off() {
+    let w = PcapUdpWriter::new(Vec::new()).unwrap();
+    let header = w.into_inner();
+    let err = CaptureReader::new(Cursor::new(header[..10].to_vec())).unwrap_err();
+    let text = chain(&err);
+    assert_eq!(
+        text,
+        "the file ends inside its pcap file header: the capture was cut off at its start \
+         (record it again)"
+    );
+    assert_eq!(text.matches("header").count(), 1, "{text}");
+}
+
 #[test]
 fn truncated_capture_yields_its_records_then_a_truncation_error() {
     let mut w = PcapUdpWriter::new(Vec::new()).unwrap();

@@ -418,7 +418,7 @@ fn not_a_capture_and_empty_files_are_refused_with_the_bytes_found() {
             format!("not a pcap or pcapng file: first bytes {shown}")
         );
     }
-    // A pcap magic with a header cut short is a capture with a bad header, not a panic.
+    // A pcap magic with a header cut short is a capture cut off at its start, not a panic.
     let fmt = PcapFormat {
         big_endian: false,
         nanos: false,
@@ -426,7 +426,10 @@ fn not_a_capture_and_empty_files_are_refused_with_the_bytes_found() {
     };
     let file = pcap(fmt, 65_535, &[]);
     let err = CaptureReader::new(Cursor::new(file[..10].to_vec())).unwrap_err();
-    assert!(matches!(err, CaptureError::BadHeader(_)), "{err:?}");
+    assert!(
+        matches!(err, CaptureError::ShortHeader { format: "pcap" }),
+        "{err:?}"
+    );
     // A header alone is an empty capture.
     let (v, skipped, err) = read(&file);
     assert!(v.is_empty() && err.is_none() && skipped.frames == 0);

@@ -18,7 +18,8 @@ pub struct ConfigError {
     /// Dotted key such as `station[0].marker[1].faces[0].code`; empty for the whole file.
     pub key: String,
     /// What is wrong (boxed: the error travels up through many `?` and should stay small).
-    #[source]
+    /// Said in this error's message, so deliberately not its `source()`: an error-chain printer
+    /// (anyhow's `{:#}`) would say it twice.
     pub kind: Box<ErrorKind>,
 }
 
@@ -58,7 +59,7 @@ impl fmt::Display for DisplayKey<'_> {
 #[derive(Debug, thiserror::Error)]
 pub enum ErrorKind {
     /// The file could not be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read the file: {source}")]
     Read {
         /// The path that was opened.
         path: PathBuf,

@@ -62,6 +62,12 @@ impl Ctx<'_> {
             let key = span
                 .as_ref()
                 .map(|s| {
+                    // A broken table header names the table it was meant to open: the
+                    // recovered document holds no key there, and the last key before it is
+                    // the table above.
+                    if let Some(header) = table_header_at(self.text, s.start) {
+                        return header;
+                    }
                     let key = locate::key_at(doc.get_ref(), s.start);
                     if key.is_empty() {
                         locate::key_before(doc.get_ref(), s.start)
@@ -226,6 +232,18 @@ impl Ctx<'_> {
 }
 
 /// serde's message in words a person writing TOML knows, with a suggestion for a misspelt key.
+/// The name in the table header (`[codes`, `[[station.marker]`) on the line holding byte `at`,
+/// if that line is a header.
+fn table_header_at(text: &str, at: usize) -> Option<String> {
+    let at = at.min(text.len());
+    let start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let end = text[start..].find('\n').map_or(text.len(), |i| start + i);
+    let line = text[start..end].split('#').next()?.trim();
+    let name = line.strip_prefix('[')?;
+    let name = name.trim_start_matches('[').trim_end_matches(']').trim();
+    (!name.is_empty()).then(|| name.to_string())
+}
+
 fn explain(message: &str) -> String {
     // serde names Rust types; say what to write instead.
     let mut out = message
@@ -234,6 +252,13 @@ fn explain(message: &str) -> String {
         .replace("expected f64", "expected a number")
         .replace("expected a sequence", "expected an array")
         .replace("expected a boolean", "expected true or false");
+    if message.contains("invalid socket address syntax") || message.contains("invalid IP address")
+    {
+        out.push_str(
+            "; write \"IP:PORT\" such as \"127.0.0.1:6060\" (an IPv4 address, and a port \
+             0–65535)",
+        );
+    }
     if let Some(rest) = message.strip_prefix("unknown field `")
         && let Some((field, known)) = rest.split_once('`')
         && let Some(best) = closest(field, known.split('`').skip(1).step_by(2))
@@ -482,6 +507,9 @@ fn scanners(ctx: &Ctx<'_>, raw: &[Spanned<RawScanner>]) -> Result<Vec<ScannerCon
             Some(c) => Some(cola2(ctx, c, &format!("{key}.cola2"))?),
             None => None,
         };
+        if let Some(c) = &cola2 {
+            reachable(ctx, &s.listen, c, &key)?;
+        }
         out.push(ScannerConfig {
             name,
             listen,
@@ -491,6 +519,36 @@ fn scanners(ctx: &Ctx<'_>, raw: &[Spanned<RawScanner>]) -> Result<Vec<ScannerCon
         });
     }
     Ok(out)
+}
+
+/// The scanner sends to `cola2.host` at `listen`'s port; a socket bound to one address never
+/// receives datagrams sent to another, so a specific `listen` address must be `host`
+/// (`0.0.0.0` receives on every address of this machine).
+fn reachable(
+    ctx: &Ctx<'_>,
+    listen: &Spanned<SocketAddr>,
+    c: &Cola2Config,
+    key: &str,
+) -> Result<()> {
+    let addr = *listen.get_ref();
+    if addr.ip().is_unspecified() || addr.ip() == IpAddr::V4(c.host) {
+        return Ok(());
+    }
+    Err(ctx.err(
+        Some(listen.span()),
+        format!("{key}.listen"),
+        ErrorKind::Inconsistent(format!(
+            "the scanner is told ({key}.cola2.host) to send to {}:{}, but dockd listens on {addr}, \
+             which never receives datagrams sent to {}; set listen = \"{}:{}\" (or \
+             \"0.0.0.0:{}\"), or make cola2.host this listen address",
+            c.host,
+            addr.port(),
+            c.host,
+            c.host,
+            addr.port(),
+            addr.port()
+        )),
+    ))
 }
 
 fn cola2(ctx: &Ctx<'_>, raw: &Spanned<RawCola2>, key: &str) -> Result<Cola2Config> {

@@ -557,3 +557,79 @@ fn load_refuses_oversized_and_non_utf8_files_without_reading_them_whole() {
     assert!(err.to_string().contains("not UTF-8"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The message as an error-chain printer shows it (anyhow's `{:#}`: each cause after a colon).
+fn chain(err: &dyn std::error::Error) -> String {
+    let mut text = err.to_string();
+    let mut cause = err.source();
+    while let Some(c) = cause {
+        text = format!("{text}: {c}");
+        cause = c.source();
+    }
+    text
+}
+
+#[test]
+fn every_error_is_said_once_even_by_an_error_chain_printer() {
+    let err = fail(&edited(("bits = 3", "bitz = 3")));
+    let text = chain(&err);
+    assert_eq!(
+        text,
+        "test.toml:10:1: codes.bitz: unknown field `bitz`, expected `bits`; did you mean `bits`?"
+    );
+    let err = dock_config::load("/nonexistent/dockd.toml").unwrap_err();
+    let text = chain(&err);
+    assert_eq!(
+        text,
+        "/nonexistent/dockd.toml: cannot read the file: No such file or directory (os error 2)"
+    );
+}
+
+#[test]
+fn a_broken_table_header_is_blamed_on_its_own_table() {
+    let err = fail(&edited(("[codes]", "[codes")));
+    assert_eq!(err.key, "codes", "{err}");
+    assert_eq!(err.location.unwrap().line, 9, "{err}");
+    assert!(err.to_string().contains("unclosed table"), "{err}");
+    let err = fail(&edited(("[[station.marker]]\nname = \"right\"", "[[station.marker]\nname = \"right\"")));
+    assert_eq!(err.key, "station.marker", "{err}");
+}
+
+#[test]
+fn a_port_out_of_range_says_what_a_port_may_be_and_names_the_key() {
+    let err = fail(&edited(("listen = \"127.0.0.1:6060\"", "listen = \"127.0.0.1:66060\"")));
+    assert_eq!(err.key, "scanner[0].listen");
+    let text = err.to_string();
+    assert!(text.contains("test.toml:6:"), "{text}");
+    assert!(text.contains("a port 0–65535"), "{text}");
+    assert!(text.contains("\"127.0.0.1:6060\""), "{text}");
+}
+
+#[test]
+fn a_cola2_host_the_listen_address_never_receives_is_refused() {
+    let with = |listen: &str, host: &str| {
+        BASE.replace("listen = \"127.0.0.1:6060\"", &format!("listen = \"{listen}\""))
+            .replace(
+                "[codes]",
+                &format!(
+                    "[scanner.cola2]\naddress = \"192.168.1.10:2122\"\nhost = \"{host}\"\n[codes]"
+                ),
+            )
+    };
+    // Loopback listen, scanner on the network: it could never send to 127.0.0.1.
+    let err = fail(&with("127.0.0.1:6060", "192.168.1.100"));
+    assert_eq!(err.key, "scanner[0].listen");
+    assert_eq!(err.location.unwrap().line, 6);
+    let text = err.to_string();
+    assert!(
+        text.contains("send to 192.168.1.100:6060, but dockd listens on 127.0.0.1:6060"),
+        "{text}"
+    );
+    assert!(text.contains("set listen = \"192.168.1.100:6060\""), "{text}");
+    // Another address of the same network: also never received.
+    let err = fail(&with("192.168.1.101:6060", "192.168.1.100"));
+    assert_eq!(err.key, "scanner[0].listen");
+    // The same address, or every address, receives what the scanner sends.
+    parse(&with("192.168.1.100:6060", "192.168.1.100"), "t").unwrap();
+    parse(&with("0.0.0.0:6060", "192.168.1.100"), "t").unwrap();
+}

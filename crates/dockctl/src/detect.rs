@@ -28,7 +28,7 @@ use capture::{CaptureError, CaptureReader, SkipCounts};
 use dock_api::pipeline::Pipeline;
 use sick_proto::reassembly::Limits;
 
-use crate::scans::{Key, Warnings, for_each_scan};
+use crate::scans::{Channel, Key, Warnings, for_each_scan};
 
 /// Arguments of `dockctl detect`.
 #[derive(Debug, clap::Args)]
@@ -169,9 +169,10 @@ pub fn detect<R: Read>(
                 s.unassigned += 1;
                 if unassigned_seen.len() < MAX_UNASSIGNED_NAMED && unassigned_seen.insert(key) {
                     warn.warn(format_args!(
-                        "{}->:{}: no configured scanner listens on port {} for this sender; \
-                         its datagrams are ignored",
-                        key.0, key.1, key.1
+                        "{}: no configured scanner listens on port {} for this sender; its \
+                         datagrams are ignored",
+                        Channel(&key),
+                        key.1
                     ))?;
                 }
             }
@@ -197,7 +198,7 @@ pub fn detect<R: Read>(
                 }
                 Err(e) => {
                     s.refused += 1;
-                    warn.warn(format_args!("{}->:{}: {e}", scan.source.0, scan.source.1))?;
+                    warn.warn(format_args!("{}: {e}", Channel(&scan.source)))?;
                 }
             }
             Ok(ControlFlow::Continue(()))

@@ -311,6 +311,22 @@ mod tests {
     }
 
     #[test]
+    fn a_cut_off_capture_names_the_channel_of_its_last_scan_readably() {
+        let bytes = std::fs::read(fixture("nanoscan3-layout.pcap")).unwrap();
+        let reader = CaptureReader::new(std::io::Cursor::new(bytes[..3000].to_vec())).unwrap();
+        let (mut out, mut err) = (Vec::new(), Vec::new());
+        let (s, e) = inspect(reader, false, &mut out, &mut err).unwrap();
+        assert!(matches!(e, Some(CaptureError::Truncated { records: 1 })), "{e:?}");
+        assert_eq!((s.datagrams, s.scans, s.incomplete), (1, 0, 1));
+        let err = String::from_utf8(err).unwrap();
+        assert_eq!(
+            err,
+            "warning: 192.168.1.10:50000 to port 6060: scan 1000 incomplete at end of capture: \
+             1436 of 6812 bytes in 1 datagrams\n"
+        );
+    }
+
+    #[test]
     fn not_a_capture_is_a_clear_error() {
         let path = fixture("README.md");
         let err = run(Args {

@@ -19,6 +19,16 @@ const MAX_WARNINGS: u64 = 20;
 /// Reassembly key: the sender and the destination port (one scanner channel per port).
 pub type Key = (SocketAddrV4, u16);
 
+/// A reassembly key as warnings name it: `192.168.1.10:50000 to port 6060` (the sender's address
+/// and port, then the destination port; the capture's destination address is not part of it).
+pub struct Channel<'a>(pub &'a Key);
+
+impl Display for Channel<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} to port {}", self.0.0, self.0.1)
+    }
+}
+
 /// What reading and reassembling the capture counted.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct Counts {
@@ -98,8 +108,9 @@ pub fn for_each_scan<R: Read, W: Write, T>(
         for e in r.expire(d.timestamp) {
             c.incomplete += 1;
             warn.warn(format_args!(
-                "{}->:{}: scan {} incomplete: {} of {} bytes in {} datagrams",
-                e.source.0, e.source.1, e.identification, e.received, e.total_length, e.datagrams
+                "{}: scan {} incomplete: {} of {} bytes in {} datagrams",
+                Channel(&e.source),
+                e.identification, e.received, e.total_length, e.datagrams
             ))?;
         }
         let Some(tag) = accept(&d, warn)? else {
@@ -116,8 +127,9 @@ pub fn for_each_scan<R: Read, W: Write, T>(
                 Err(e) => {
                     c.invalid += 1;
                     warn.warn(format_args!(
-                        "{}->:{}: scan {}: {e}",
-                        key.0, key.1, scan.identification
+                        "{}: scan {}: {e}",
+                        Channel(&key),
+                        scan.identification
                     ))?;
                 }
             },
@@ -130,15 +142,15 @@ pub fn for_each_scan<R: Read, W: Write, T>(
             } => {
                 c.rejected += 1;
                 warn.warn(format_args!(
-                    "{}->:{}: scan {identification} rejected: {reason}",
-                    key.0, key.1
+                    "{}: scan {identification} rejected: {reason}",
+                    Channel(&key)
                 ))?;
             }
             Outcome::Malformed { error, .. } => {
                 c.malformed += 1;
                 warn.warn(format_args!(
-                    "{}->:{}: malformed datagram: {error}",
-                    key.0, key.1
+                    "{}: malformed datagram: {error}",
+                    Channel(&key)
                 ))?;
             }
         }
@@ -146,8 +158,9 @@ pub fn for_each_scan<R: Read, W: Write, T>(
     for e in r.expire(Duration::MAX) {
         c.incomplete += 1;
         warn.warn(format_args!(
-            "{}->:{}: scan {} incomplete at end of capture: {} of {} bytes in {} datagrams",
-            e.source.0, e.source.1, e.identification, e.received, e.total_length, e.datagrams
+            "{}: scan {} incomplete at end of capture: {} of {} bytes in {} datagrams",
+            Channel(&e.source),
+            e.identification, e.received, e.total_length, e.datagrams
         ))?;
     }
     c.skipped = *reader.skipped();

@@ -9,6 +9,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod check;
 pub mod cmd;
 pub mod codec;
 pub mod cola2;

@@ -12,23 +12,49 @@ use dockd::server::Bound;
 use dockd::shutdown::Signals;
 use dockd::systemd;
 use tokio_util::sync::CancellationToken;
-use tracing::error;
 
 /// dockd: finds coded markers on docking stations in SICK safety scanner data and serves the
 /// docking correction over a JSON-RPC TCP API.
 #[derive(Debug, Parser)]
-#[command(name = "dockd", version, about)]
+#[command(
+    name = "dockd",
+    version,
+    about,
+    after_help = "Exit status: 0 stopped by SIGTERM/SIGINT, or --check found the file good \
+                  (warnings about addresses not on this machine go to stderr); 1 cannot start \
+                  (a port taken, an address not on this machine); 2 the configuration is \
+                  invalid, or a usage error."
+)]
 struct Args {
     /// The configuration file (see docs/configuration.md).
     #[arg(long, short, value_name = "FILE")]
     config: PathBuf,
-    /// Check the configuration and exit.
+    /// Check the configuration and exit: validate it, and warn about addresses that are not
+    /// this machine's.
     #[arg(long)]
     check: bool,
 }
 
+/// Says why dockd cannot start, once, on stderr (the journal under systemd, where the log
+/// goes too: logging it as well would say it twice).
+fn fail(what: impl std::fmt::Display, code: u8) -> ExitCode {
+    eprintln!("dockd: {what}");
+    ExitCode::from(code)
+}
+
 fn main() -> ExitCode {
     let args = Args::parse();
+    let config = match dock_config::load(&args.config) {
+        Ok(c) => c,
+        Err(e) => return fail(e, 2),
+    };
+    if args.check {
+        for w in dockd::check::address_warnings(&config, dockd::check::is_local) {
+            eprintln!("dockd: warning: {}: {w}", args.config.display());
+        }
+        println!("{}: ok", args.config.display());
+        return ExitCode::SUCCESS;
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -39,40 +65,18 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
-    let config = match dock_config::load(&args.config) {
-        Ok(c) => c,
-        Err(e) => {
-            error!(cause = %e, "invalid configuration");
-            eprintln!("dockd: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    if args.check {
-        println!("{}: ok", args.config.display());
-        return ExitCode::SUCCESS;
-    }
     let runtime = match tokio::runtime::Runtime::new() {
         Ok(r) => r,
-        Err(e) => {
-            eprintln!("dockd: cannot start the runtime: {e}");
-            return ExitCode::FAILURE;
-        }
+        Err(e) => return fail(format_args!("cannot start the runtime: {e}"), 1),
     };
     runtime.block_on(async move {
         let signals = match Signals::register() {
             Ok(s) => s,
-            Err(e) => {
-                error!(cause = %e, "cannot install signal handlers");
-                return ExitCode::FAILURE;
-            }
+            Err(e) => return fail(format_args!("cannot install signal handlers: {e}"), 1),
         };
         let bound = match Bound::bind(config).await {
             Ok(b) => b,
-            Err(e) => {
-                error!(cause = %e, "cannot start");
-                eprintln!("dockd: {e}");
-                return ExitCode::FAILURE;
-            }
+            Err(e) => return fail(e, 1),
         };
         let ports: Vec<String> = bound
             .scanner_addrs()

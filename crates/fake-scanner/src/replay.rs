@@ -273,12 +273,12 @@ pub const MAX_CAPTURE_DATAGRAMS: usize = 2_000_000;
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
     /// The capture crate could not read the file.
-    #[error("{path}: {source}")]
+    #[error("{}: {error}", path.display())]
     Capture {
         /// The file.
         path: std::path::PathBuf,
-        /// What went wrong, with the record number.
-        source: capture::CaptureError,
+        /// What went wrong, with the record number (said in this message, so not a `source`).
+        error: capture::CaptureError,
     },
     /// More than [`MAX_CAPTURE_DATAGRAMS`] UDP datagrams.
     #[error("{path}: more than {MAX_CAPTURE_DATAGRAMS} UDP datagrams")]
@@ -291,9 +291,9 @@ pub enum LoadError {
 /// The UDP datagrams of a pcap/pcapng file, in file order, and how many frames were skipped
 /// (not IPv4/UDP, fragments, cut short).
 pub fn load_capture(path: &std::path::Path) -> Result<(Vec<Datagram>, u64), LoadError> {
-    let err = |source| LoadError::Capture {
+    let err = |error| LoadError::Capture {
         path: path.to_owned(),
-        source,
+        error,
     };
     let mut reader = capture::CaptureReader::open(path).map_err(err)?;
     let mut out = Vec::new();
