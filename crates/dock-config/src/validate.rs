@@ -252,8 +252,7 @@ fn explain(message: &str) -> String {
         .replace("expected f64", "expected a number")
         .replace("expected a sequence", "expected an array")
         .replace("expected a boolean", "expected true or false");
-    if message.contains("invalid socket address syntax") || message.contains("invalid IP address")
-    {
+    if message.contains("invalid socket address syntax") || message.contains("invalid IP address") {
         out.push_str(
             "; write \"IP:PORT\" such as \"127.0.0.1:6060\" (an IPv4 address, and a port \
              0–65535)",

@@ -591,13 +591,19 @@ fn a_broken_table_header_is_blamed_on_its_own_table() {
     assert_eq!(err.key, "codes", "{err}");
     assert_eq!(err.location.unwrap().line, 9, "{err}");
     assert!(err.to_string().contains("unclosed table"), "{err}");
-    let err = fail(&edited(("[[station.marker]]\nname = \"right\"", "[[station.marker]\nname = \"right\"")));
+    let err = fail(&edited((
+        "[[station.marker]]\nname = \"right\"",
+        "[[station.marker]\nname = \"right\"",
+    )));
     assert_eq!(err.key, "station.marker", "{err}");
 }
 
 #[test]
 fn a_port_out_of_range_says_what_a_port_may_be_and_names_the_key() {
-    let err = fail(&edited(("listen = \"127.0.0.1:6060\"", "listen = \"127.0.0.1:66060\"")));
+    let err = fail(&edited((
+        "listen = \"127.0.0.1:6060\"",
+        "listen = \"127.0.0.1:66060\"",
+    )));
     assert_eq!(err.key, "scanner[0].listen");
     let text = err.to_string();
     assert!(text.contains("test.toml:6:"), "{text}");
@@ -608,13 +614,16 @@ fn a_port_out_of_range_says_what_a_port_may_be_and_names_the_key() {
 #[test]
 fn a_cola2_host_the_listen_address_never_receives_is_refused() {
     let with = |listen: &str, host: &str| {
-        BASE.replace("listen = \"127.0.0.1:6060\"", &format!("listen = \"{listen}\""))
-            .replace(
-                "[codes]",
-                &format!(
-                    "[scanner.cola2]\naddress = \"192.168.1.10:2122\"\nhost = \"{host}\"\n[codes]"
-                ),
-            )
+        BASE.replace(
+            "listen = \"127.0.0.1:6060\"",
+            &format!("listen = \"{listen}\""),
+        )
+        .replace(
+            "[codes]",
+            &format!(
+                "[scanner.cola2]\naddress = \"192.168.1.10:2122\"\nhost = \"{host}\"\n[codes]"
+            ),
+        )
     };
     // Loopback listen, scanner on the network: it could never send to 127.0.0.1.
     let err = fail(&with("127.0.0.1:6060", "192.168.1.100"));
@@ -625,7 +634,10 @@ fn a_cola2_host_the_listen_address_never_receives_is_refused() {
         text.contains("send to 192.168.1.100:6060, but dockd listens on 127.0.0.1:6060"),
         "{text}"
     );
-    assert!(text.contains("set listen = \"192.168.1.100:6060\""), "{text}");
+    assert!(
+        text.contains("set listen = \"192.168.1.100:6060\""),
+        "{text}"
+    );
     // Another address of the same network: also never received.
     let err = fail(&with("192.168.1.101:6060", "192.168.1.100"));
     assert_eq!(err.key, "scanner[0].listen");

@@ -156,10 +156,32 @@ struct Envelope<'a> {
     params: Option<&'a RawValue>,
 }
 
-/// A daemon's answer that is an error: kept typed so callers can add the hint that fixes it.
+/// A daemon's answer that is an error: kept typed so callers can add the hint that fixes it,
+/// and so `main` can tell it (exit 3) from not reaching the daemon at all (exit 2).
 #[derive(Debug, thiserror::Error)]
 #[error("dockd: {} (error {})", .0.message, .0.code)]
 pub struct DaemonError(pub RpcError);
+
+/// A [`DaemonError`] said again as the dockctl flag that fixes it (the daemon's own wording
+/// names a JSON parameter).
+#[derive(Debug, thiserror::Error)]
+#[error("{hint}")]
+pub struct HintedDaemonError {
+    /// What to type instead.
+    pub hint: String,
+    /// The daemon's error (not a `source`: the hint replaces its wording).
+    pub error: RpcError,
+}
+
+/// The daemon's error answer in `err`'s chain, if the daemon refused the request (rather than
+/// dockctl failing to reach it or to read its answer).
+pub fn daemon_refusal(err: &anyhow::Error) -> Option<&RpcError> {
+    err.chain().find_map(|e| {
+        e.downcast_ref::<DaemonError>()
+            .map(|d| &d.0)
+            .or_else(|| e.downcast_ref::<HintedDaemonError>().map(|h| &h.error))
+    })
+}
 
 /// A connection to the daemon.
 struct Client {
@@ -507,12 +529,17 @@ fn scanner_hint(e: anyhow::Error) -> anyhow::Error {
     if err.code != code::INVALID_PARAMS || names.len() < 2 || err.message.contains("unknown") {
         return e;
     }
-    anyhow::anyhow!(
+    let hint = format!(
         "dockd has {} scanners ({}): name one with --scanner {}",
         names.len(),
         names.join(", "),
         names[0]
-    )
+    );
+    HintedDaemonError {
+        hint,
+        error: err.clone(),
+    }
+    .into()
 }
 
 /// `scan`: the latest scan of a scanner, as the daemon's `scan` method gives it.

@@ -316,7 +316,10 @@ mod tests {
         let reader = CaptureReader::new(std::io::Cursor::new(bytes[..3000].to_vec())).unwrap();
         let (mut out, mut err) = (Vec::new(), Vec::new());
         let (s, e) = inspect(reader, false, &mut out, &mut err).unwrap();
-        assert!(matches!(e, Some(CaptureError::Truncated { records: 1 })), "{e:?}");
+        assert!(
+            matches!(e, Some(CaptureError::Truncated { records: 1 })),
+            "{e:?}"
+        );
         assert_eq!((s.datagrams, s.scans, s.incomplete), (1, 0, 1));
         let err = String::from_utf8(err).unwrap();
         assert_eq!(

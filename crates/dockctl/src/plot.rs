@@ -62,7 +62,7 @@ pub struct Args {
     /// Live: which scanner (needed when the daemon has more than one).
     #[arg(long, value_name = "NAME", requires = "addr")]
     pub scanner: Option<String>,
-    /// The SVG file to write.
+    /// The SVG file to write; `-` writes it to standard output.
     #[arg(long, short = 'o', value_name = "FILE")]
     pub out: PathBuf,
     /// Length (m) of the vehicle outline drawn, along base_link x.
@@ -135,9 +135,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         margin: args.margin,
     };
     draw(&style, &picture)?;
+    let written = if to_stdout(&args.out) {
+        "standard output".to_string()
+    } else {
+        args.out.display().to_string()
+    };
     eprintln!(
-        "plot: wrote {} ({what}, scanner {}, scan {}, {} station(s))",
-        args.out.display(),
+        "plot: wrote {written} ({what}, scanner {}, scan {}, {} station(s))",
         picture.detect.scanner,
         picture.detect.scan_number,
         picture.detect.stations.len()
@@ -427,21 +431,37 @@ impl View {
     }
 }
 
-/// Draws `pic` as SVG into `style.out`.
+/// Whether `-o` names standard output (`-`).
+fn to_stdout(out: &Path) -> bool {
+    out.as_os_str() == "-"
+}
+
+/// Draws `pic` as SVG into `style.out` (standard output for `-`).
 pub fn draw(style: &Style<'_>, pic: &ScanPicture) -> anyhow::Result<()> {
-    render(style, pic, &View::of(style, pic))
-        .with_context(|| format!("plot: drawing {}", style.out.display()))
+    let mut svg = String::new();
+    render(style, pic, &View::of(style, pic), &mut svg)
+        .with_context(|| format!("plot: drawing {}", style.out.display()))?;
+    if to_stdout(style.out) {
+        // A closed pipe (`| head`) is an io::Error that `main` ends quietly.
+        return crate::out::Out::stdout().line(&svg);
+    }
+    std::fs::write(style.out, svg).with_context(|| format!("plot: writing {}", style.out.display()))
 }
 
 /// Every layer, bottom up: the vehicle outlines and segments, the bits beside the faces, the
 /// points, then what was fitted to them, then the labels, placed clear of all that.
-fn render(style: &Style<'_>, pic: &ScanPicture, view: &View) -> anyhow::Result<()> {
+fn render(
+    style: &Style<'_>,
+    pic: &ScanPicture,
+    view: &View,
+    svg: &mut String,
+) -> anyhow::Result<()> {
     let chart_w = Y_LABELS_PX + view.w + 2 * MARGIN_PX;
     let size = (
         chart_w + LEGEND_PX,
         TITLE_PX + view.h + X_LABELS_PX + 2 * MARGIN_PX,
     );
-    let root = SVGBackend::new(&style.out, size).into_drawing_area();
+    let root = SVGBackend::with_string(svg, size).into_drawing_area();
     root.fill(&WHITE).map_err(fail)?;
     let (plot_area, legend_area) = root.split_horizontally(chart_w);
     let mut chart = frame(&plot_area, view, &title(style, pic))?;

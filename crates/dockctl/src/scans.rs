@@ -110,7 +110,10 @@ pub fn for_each_scan<R: Read, W: Write, T>(
             warn.warn(format_args!(
                 "{}: scan {} incomplete: {} of {} bytes in {} datagrams",
                 Channel(&e.source),
-                e.identification, e.received, e.total_length, e.datagrams
+                e.identification,
+                e.received,
+                e.total_length,
+                e.datagrams
             ))?;
         }
         let Some(tag) = accept(&d, warn)? else {
@@ -160,7 +163,10 @@ pub fn for_each_scan<R: Read, W: Write, T>(
         warn.warn(format_args!(
             "{}: scan {} incomplete at end of capture: {} of {} bytes in {} datagrams",
             Channel(&e.source),
-            e.identification, e.received, e.total_length, e.datagrams
+            e.identification,
+            e.received,
+            e.total_length,
+            e.datagrams
         ))?;
     }
     c.skipped = *reader.skipped();

@@ -79,8 +79,14 @@ mod tests {
         let c = dock_config::parse(&text, "t").unwrap();
         let w = address_warnings(&c, is_local);
         assert_eq!(w.len(), 2, "{w:?}");
-        assert!(w[0].starts_with("api.listen 192.0.2.8:7070 is not an address"), "{w:?}");
-        assert!(w[1].starts_with("scanner[0].listen 192.0.2.7:6060 (scanner front)"), "{w:?}");
+        assert!(
+            w[0].starts_with("api.listen 192.0.2.8:7070 is not an address"),
+            "{w:?}"
+        );
+        assert!(
+            w[1].starts_with("scanner[0].listen 192.0.2.7:6060 (scanner front)"),
+            "{w:?}"
+        );
     }
 
     #[test]
@@ -95,7 +101,10 @@ mod tests {
         assert!(c.scanners[0].cola2.is_some());
         let w = address_warnings(&c, is_local);
         assert_eq!(w.len(), 1, "{w:?}");
-        assert!(w[0].starts_with("scanner[0].cola2.host 192.0.2.100 (scanner front)"), "{w:?}");
+        assert!(
+            w[0].starts_with("scanner[0].cola2.host 192.0.2.100 (scanner front)"),
+            "{w:?}"
+        );
         // On a machine that has the address, nothing to say.
         assert!(address_warnings(&c, |_| true).is_empty());
     }

@@ -45,7 +45,10 @@ fn an_invalid_configuration_is_said_once_with_status_2() {
         assert_eq!(out.status.code(), Some(2), "{stderr}");
         assert_eq!(stderr.lines().count(), 1, "{stderr}");
         assert!(stderr.starts_with("dockd: "), "{stderr}");
-        assert!(stderr.contains("scanner[0].listen: invalid socket address syntax"), "{stderr}");
+        assert!(
+            stderr.contains("scanner[0].listen: invalid socket address syntax"),
+            "{stderr}"
+        );
         assert!(stderr.contains("a port 0–65535"), "{stderr}");
     }
 }
