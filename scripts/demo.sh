@@ -24,8 +24,31 @@ udp=127.0.0.1:6060      # [[scanner]] "front" listen in config/dockd.toml
 scene=fixtures/scenes/both-legs.toml
 capture=${CAPTURE:-fixtures/both-legs/capture.pcap}
 
-echo "== building dockd, dockctl, fake-scanner ($profile)"
-cargo build "${cargo_flags[@]}" --quiet -p dockd -p dockctl -p fake-scanner
+# The demo's daemon needs both ports to itself: if another program (an earlier dockd?) holds
+# them, the status check below would talk to it, or dockd could not bind. TCP is probed with
+# bash's /dev/tcp; UDP only where `ss` is installed (otherwise dockd's own bind error says it).
+port_taken() {
+  local proto=$1 addr=$2
+  if [[ $proto == tcp ]]; then
+    (exec 3<>"/dev/tcp/${addr%:*}/${addr##*:}") 2>/dev/null
+  elif command -v ss >/dev/null; then
+    ss -Hlun "src ${addr%:*}" "sport = :${addr##*:}" 2>/dev/null | grep -q .
+  else
+    return 1
+  fi
+}
+for p in "tcp $api" "udp $udp"; do
+  # shellcheck disable=SC2086
+  if port_taken $p; then
+    echo "demo: ${p#* } (${p%% *}) is already in use, and config/dockd.toml needs it." >&2
+    echo "      Stop what holds it (an earlier dockd? see: ss -ltnup | grep -E ':(7070|6060)')," >&2
+    echo "      then run the demo again." >&2
+    exit 1
+  fi
+done
+
+echo "== building dockd, dockctl, fake-scanner ($profile; the first build takes about 5 min on 2 cores)"
+cargo build "${cargo_flags[@]}" -p dockd -p dockctl -p fake-scanner
 bin="${CARGO_TARGET_DIR:-target}/$profile"
 
 if [[ ! -f "$capture" ]]; then
@@ -43,7 +66,10 @@ trap cleanup EXIT
 
 for _ in $(seq 100); do
   if "$bin/dockctl" status --addr "$api" >/dev/null 2>&1; then break; fi
-  if ! kill -0 "$pid" 2>/dev/null; then echo "dockd exited early" >&2; exit 1; fi
+  if ! kill -0 "$pid" 2>/dev/null; then
+    echo "demo: dockd exited early (its message is above); is $api (TCP) or $udp (UDP) taken?" >&2
+    exit 1
+  fi
   sleep 0.1
 done
 

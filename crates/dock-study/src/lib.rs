@@ -152,29 +152,16 @@ pub fn mix_seed(a: u64, b: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// The write flags both study binaries take: by default the documented run writes `docs/`, and
-/// a run of another size only prints.
+/// The write flags both study binaries take: a run only prints unless `--write` asks it to
+/// rewrite its section of `docs/accuracy.md` (a run made to look at a number must not change
+/// the committed docs).
 #[derive(clap::Args, Debug)]
 pub struct WriteFlags {
     /// The small size CI runs.
     #[arg(long)]
     pub quick: bool,
-    /// Write docs/ even with --quick (or another non-default sample).
+    /// Rewrite the study's section of docs/accuracy.md (and its figures in docs/img/); without
+    /// it the study only prints. Give it with the documented size (no --quick).
     #[arg(long)]
     pub write: bool,
-    /// Print only; do not touch docs/.
-    #[arg(long, conflicts_with = "write")]
-    pub no_write: bool,
-}
-
-impl WriteFlags {
-    /// Whether to write `docs/`: the documented sample (full size, `documented`) writes
-    /// unless `--no-write`; any other only with `--write`.
-    pub fn write(&self, documented: bool) -> bool {
-        if self.quick || !documented {
-            self.write
-        } else {
-            !self.no_write
-        }
-    }
 }

@@ -36,7 +36,9 @@ pub struct ScannerStatus {
     pub state: String,
     /// Milliseconds since the last complete scan, null before the first.
     pub last_scan_age_ms: Option<u64>,
-    /// Complete scans per second over the last ~second.
+    /// Complete scans per second over the last 33 scans (dockd's `limits::RATE_WINDOW`, about a
+    /// second at the scanner's 30 ms), counting only those at most 2 s older than the latest;
+    /// 0 when the scanner is silent.
     pub scan_rate_hz: f64,
     /// Datagrams received (from any source).
     pub datagrams: u64,
@@ -120,9 +122,11 @@ pub struct ApiStatus {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Cola2State {
-    /// Opening the TCP connection and the session.
+    /// An attempt starts (every CoLa2 request opens its own TCP connection and session, so
+    /// this state is left at once for `identifying`).
     Connecting,
-    /// Reading type code, serial number, firmware version.
+    /// Reading type code, serial number, firmware version (the first read also shows whether
+    /// the scanner can be reached).
     Identifying,
     /// Sending ChangeCommSettings.
     Configuring,

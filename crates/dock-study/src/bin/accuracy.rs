@@ -1,8 +1,7 @@
-//! The accuracy study: `cargo run --release -p dock-study --bin accuracy [-- --quick]`.
+//! The accuracy study: `cargo run --release -p dock-study --bin accuracy [-- --quick] [--write]`.
 //!
-//! Writes its tables into `docs/accuracy.md` (between its markers) and its figures into
-//! `docs/img/` unless `--no-write`; `--quick` runs the CI size and writes nothing unless
-//! `--write` is given too.
+//! Prints its tables; with `--write` it also writes them into `docs/accuracy.md` (between its
+//! markers) and its figures into `docs/img/`. `--quick` runs the CI size.
 
 use std::time::Instant;
 
@@ -52,7 +51,7 @@ fn main() -> anyhow::Result<()> {
         results.len(),
         results.iter().map(|r| r.scans).sum::<usize>()
     );
-    if args.out.write(true) {
+    if args.out.write {
         let root = workspace_root();
         let img = root.join("docs/img");
         std::fs::create_dir_all(&img).with_context(|| format!("creating {}", img.display()))?;

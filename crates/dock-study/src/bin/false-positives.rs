@@ -1,8 +1,8 @@
 //! The false-positive study: `cargo run --release -p dock-study --bin false-positives
 //! [-- --quick]`.
 //!
-//! Writes its counts into `docs/accuracy.md` (between its markers) unless `--no-write`;
-//! `--quick` and `--first-scene K` (K > 0) write nothing unless `--write` is given too. Exits
+//! Prints its counts; with `--write` it also writes them into `docs/accuracy.md` (between its
+//! markers), which should be done only for the documented sample (full size, scene 0). Exits
 //! with status 1 when it found a false marker, station or filtered pose, so a script can gate
 //! on it.
 
@@ -53,8 +53,8 @@ fn main() -> anyhow::Result<()> {
     let secs = t0.elapsed().as_secs_f64();
     let body = false_positives::markdown(&result, &size, secs, threads);
     println!("{body}");
-    // Only the documented sample (the full size from scene 0) writes by default.
-    if args.out.write(args.first_scene == 0) {
+    // Written only when asked: the documented sample is the full size from scene 0.
+    if args.out.write {
         let doc_path =
             accuracy::write_section("dock-study false-positives", "## False positives", &body)
                 .context("writing docs/accuracy.md")?;

@@ -219,6 +219,10 @@ pub async fn arm(
 ) -> Result<DeviceInfo, SessionError> {
     let mut c = Client { cfg, request_id: 0 };
     step(Cola2State::Connecting);
+    // Every request opens its own connection and session, so there is no separate connect
+    // step to wait for: the identification reads start at once (and a scanner that cannot be
+    // reached fails the first of them, the type code).
+    step(Cola2State::Identifying);
     // Identification is best effort: SICK's own drivers never read the serial number, so a
     // device may refuse it ('F','A'); that leaves the field unknown and the start-up goes on.
     // Only a device that cannot be reached or answers garbage fails the attempt here.
@@ -229,7 +233,6 @@ pub async fn arm(
         Some(VariableValue::TypeCode(t)) => Some(t),
         _ => None,
     };
-    step(Cola2State::Identifying);
     let serial = match c
         .read_optional("read serial number", VariableIndex::SERIAL_NUMBER)
         .await?
