@@ -542,6 +542,26 @@ fn scanner_hint(e: anyhow::Error) -> anyhow::Error {
     .into()
 }
 
+/// Turns the daemon's "raise "timeout_ms"" (a JSON parameter) into the flag that does it.
+fn timeout_hint(e: anyhow::Error) -> anyhow::Error {
+    let Some(DaemonError(err)) = e.downcast_ref::<DaemonError>() else {
+        return e;
+    };
+    if err.code != code::TIMEOUT || !err.message.contains("\"timeout_ms\"") {
+        return e;
+    }
+    let hint = format!(
+        "dockd: {} (error {})",
+        err.message.replace("\"timeout_ms\"", "--timeout-ms"),
+        err.code
+    );
+    HintedDaemonError {
+        hint,
+        error: err.clone(),
+    }
+    .into()
+}
+
 /// `scan`: the latest scan of a scanner, as the daemon's `scan` method gives it.
 pub fn scan(a: ScanArgs) -> anyhow::Result<ExitCode> {
     let mut out = Out::stdout();
@@ -638,7 +658,7 @@ pub fn verify(a: VerifyArgs) -> anyhow::Result<ExitCode> {
     let params = json!({"station": a.station, "scans": a.scans, "timeout_ms": a.timeout_ms});
     let wait = Duration::from_millis(a.timeout_ms);
     let mut out = Out::stdout();
-    let r: Verify = match ask(&a.conn, "verify", params, wait)? {
+    let r: Verify = match ask(&a.conn, "verify", params, wait).map_err(timeout_hint)? {
         Answer::Raw(raw) => return print_raw(&mut out, &raw, false),
         Answer::Typed(r) => r,
     };
@@ -666,7 +686,7 @@ pub fn teach(a: TeachArgs) -> anyhow::Result<ExitCode> {
     let params = json!({"station": a.station, "scans": a.scans, "timeout_ms": a.timeout_ms});
     let wait = Duration::from_millis(a.timeout_ms);
     let mut out = Out::stdout();
-    let t: Teach = match ask(&a.conn, "teach", params, wait)? {
+    let t: Teach = match ask(&a.conn, "teach", params, wait).map_err(timeout_hint)? {
         Answer::Raw(raw) => return print_raw(&mut out, &raw, false),
         Answer::Typed(t) => t,
     };

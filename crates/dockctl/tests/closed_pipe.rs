@@ -181,6 +181,11 @@ fn daemon_commands_end_quietly_when_the_reader_goes_away_and_exit_statuses_diffe
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(3), "{err}");
     assert!(err.contains("-32001"), "verify timed out: {err}");
+    assert!(
+        err.contains("raise --timeout-ms"),
+        "the flag, not the JSON key: {err}"
+    );
+    assert!(!err.contains("\"timeout_ms\""), "{err}");
     let o = dockctl(&["reset", "nowhere", "--addr", &api]);
     assert_eq!(o.status.code(), Some(3), "{o:?}");
     let closed = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
