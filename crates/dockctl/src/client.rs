@@ -162,10 +162,32 @@ struct Envelope<'a> {
     params: Option<&'a RawValue>,
 }
 
-/// A daemon's answer that is an error: kept typed so callers can add the hint that fixes it.
+/// A daemon's answer that is an error: kept typed so callers can add the hint that fixes it,
+/// and so `main` can tell it (exit 3) from not reaching the daemon at all (exit 2).
 #[derive(Debug, thiserror::Error)]
 #[error("dockd: {} (error {})", .0.message, .0.code)]
 pub struct DaemonError(pub RpcError);
+
+/// A [`DaemonError`] said again as the dockctl flag that fixes it (the daemon's own wording
+/// names a JSON parameter).
+#[derive(Debug, thiserror::Error)]
+#[error("{hint}")]
+pub struct HintedDaemonError {
+    /// What to type instead.
+    pub hint: String,
+    /// The daemon's error (not a `source`: the hint replaces its wording).
+    pub error: RpcError,
+}
+
+/// The daemon's error answer in `err`'s chain, if the daemon refused the request (rather than
+/// dockctl failing to reach it or to read its answer).
+pub fn daemon_refusal(err: &anyhow::Error) -> Option<&RpcError> {
+    err.chain().find_map(|e| {
+        e.downcast_ref::<DaemonError>()
+            .map(|d| &d.0)
+            .or_else(|| e.downcast_ref::<HintedDaemonError>().map(|h| &h.error))
+    })
+}
 
 /// A connection to the daemon.
 struct Client {
@@ -525,12 +547,37 @@ fn scanner_hint(e: anyhow::Error) -> anyhow::Error {
     if err.code != code::INVALID_PARAMS || names.len() < 2 || err.message.contains("unknown") {
         return e;
     }
-    anyhow::anyhow!(
+    let hint = format!(
         "dockd has {} scanners ({}): name one with --scanner {}",
         names.len(),
         names.join(", "),
         names[0]
-    )
+    );
+    HintedDaemonError {
+        hint,
+        error: err.clone(),
+    }
+    .into()
+}
+
+/// Turns the daemon's "raise "timeout_ms"" (a JSON parameter) into the flag that does it.
+fn timeout_hint(e: anyhow::Error) -> anyhow::Error {
+    let Some(DaemonError(err)) = e.downcast_ref::<DaemonError>() else {
+        return e;
+    };
+    if err.code != code::TIMEOUT || !err.message.contains("\"timeout_ms\"") {
+        return e;
+    }
+    let hint = format!(
+        "dockd: {} (error {})",
+        err.message.replace("\"timeout_ms\"", "--timeout-ms"),
+        err.code
+    );
+    HintedDaemonError {
+        hint,
+        error: err.clone(),
+    }
+    .into()
 }
 
 /// `scan`: the latest scan of a scanner, as the daemon's `scan` method gives it.
@@ -629,7 +676,7 @@ pub fn verify(a: VerifyArgs) -> anyhow::Result<ExitCode> {
     let params = json!({"station": a.station, "scans": a.scans, "timeout_ms": a.timeout_ms});
     let wait = Duration::from_millis(a.timeout_ms);
     let mut out = Out::stdout();
-    let r: Verify = match ask(&a.conn, "verify", params, wait)? {
+    let r: Verify = match ask(&a.conn, "verify", params, wait).map_err(timeout_hint)? {
         Answer::Raw(raw) => return print_raw(&mut out, &raw, false),
         Answer::Typed(r) => r,
     };
@@ -657,7 +704,7 @@ pub fn teach(a: TeachArgs) -> anyhow::Result<ExitCode> {
     let params = json!({"station": a.station, "scans": a.scans, "timeout_ms": a.timeout_ms});
     let wait = Duration::from_millis(a.timeout_ms);
     let mut out = Out::stdout();
-    let t: Teach = match ask(&a.conn, "teach", params, wait)? {
+    let t: Teach = match ask(&a.conn, "teach", params, wait).map_err(timeout_hint)? {
         Answer::Raw(raw) => return print_raw(&mut out, &raw, false),
         Answer::Typed(t) => t,
     };

@@ -10,6 +10,7 @@
 #![forbid(unsafe_code)]
 
 pub mod access;
+pub mod check;
 pub mod cmd;
 pub mod codec;
 pub mod cola2;
