@@ -78,6 +78,16 @@ pub mod defaults {
     pub const MAX_VERIFY_SCANS: u64 = 1000;
     /// `api.max_verify_timeout_ms`: a minute; longer belongs to a script, not one request.
     pub const MAX_VERIFY_TIMEOUT_MS: u64 = 60_000;
+    /// `http.max_clients`: a few technicians' laptops and a Prometheus scraper; each open page
+    /// holds one connection (its live stream), so 16 leaves room for reloads and tabs.
+    pub const HTTP_MAX_CLIENTS: u64 = 16;
+    /// `http.max_header_bytes`: a browser's request head is 0.5–2 KB; 16 KiB leaves room for
+    /// cookies of other services on the same host. hyper cannot go below 8 KiB.
+    pub const HTTP_MAX_HEADER_BYTES: u64 = 16_384;
+    /// `http.request_timeout_ms`: a request head must arrive, and a page or scrape be answered,
+    /// within this; a client slower than that on a vehicle's network is holding a slot, not
+    /// asking.
+    pub const HTTP_REQUEST_TIMEOUT_MS: u64 = 5_000;
     /// `daemon.fusion_window_ms`: two 30 ms scan periods, so unsynchronised scanners fuse.
     pub const FUSION_WINDOW_MS: u64 = 60;
     /// `daemon.reassembly_timeout_ms`: three scan periods; a scan's datagrams come within one.
@@ -101,6 +111,8 @@ pub mod defaults {
 pub struct Config {
     /// `[api]`: the TCP JSON-RPC API.
     pub api: ApiConfig,
+    /// `[http]`: the commissioning page and `/metrics`; `None` (no server) when absent.
+    pub http: Option<HttpConfig>,
     /// `[daemon]`: pipeline timing.
     pub daemon: DaemonConfig,
     /// `[[scanner]]`, in file order (at least one).
@@ -137,6 +149,20 @@ pub struct ApiConfig {
     pub max_verify_scans: usize,
     /// Largest `timeout_ms` a `verify` or `teach` request may ask for (default 60 s).
     pub max_verify_timeout: Duration,
+}
+
+/// `[http]`: where the HTTP server (commissioning page, `/metrics`) listens and its own caps,
+/// separate from the API's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HttpConfig {
+    /// TCP listen address (required in the table; e.g. `127.0.0.1:7080`).
+    pub listen: SocketAddr,
+    /// Most HTTP connections at once (default 16); more are answered 503 and closed.
+    pub max_clients: usize,
+    /// Largest request head in bytes (default 16 384, at least 8192); larger gets 431.
+    pub max_header_bytes: usize,
+    /// Time for a request head to arrive and for a non-streaming answer (default 5 s).
+    pub request_timeout: Duration,
 }
 
 /// `[daemon]`: timing of the pipeline.

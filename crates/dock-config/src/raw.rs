@@ -16,6 +16,7 @@ use toml::Spanned;
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawConfig {
     pub api: Option<RawApi>,
+    pub http: Option<RawHttp>,
     pub daemon: Option<RawDaemon>,
     #[serde(default)]
     pub scanner: Vec<Spanned<RawScanner>>,
@@ -44,6 +45,15 @@ pub(crate) struct RawApi {
     pub subscriber_queue: Option<Spanned<u64>>,
     pub max_verify_scans: Option<Spanned<u64>>,
     pub max_verify_timeout_ms: Option<Spanned<u64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawHttp {
+    pub listen: SocketAddr,
+    pub max_clients: Option<Spanned<u64>>,
+    pub max_header_bytes: Option<Spanned<u64>>,
+    pub request_timeout_ms: Option<Spanned<u64>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -14,14 +14,14 @@ use toml::de::DeTable;
 use crate::error::{ConfigError, ErrorKind};
 use crate::geometry::same_arrangement;
 use crate::raw::{
-    RawApi, RawCodes, RawCola2, RawConfig, RawDaemon, RawDetector, RawMarker, RawPose, RawScanner,
-    RawStation, RawStationsOnly,
+    RawApi, RawCodes, RawCola2, RawConfig, RawDaemon, RawDetector, RawHttp, RawMarker, RawPose,
+    RawScanner, RawStation, RawStationsOnly,
 };
 use crate::{
     AMBIGUITY_TOLERANCE_M, ApiConfig, CORNER_TOLERANCE_M, Cola2Config, Config,
-    DEFAULT_FILTER_WINDOW, DaemonConfig, MAX_BITS, MAX_FACES_PER_MARKER, MAX_FILTER_WINDOW,
-    MAX_MARKERS_PER_STATION, MAX_SCANNERS, MAX_STATIONS, MIN_CORNER_TURN_DEG, MIN_FACE_LENGTH_M,
-    ScannerConfig, StationSet, defaults, locate,
+    DEFAULT_FILTER_WINDOW, DaemonConfig, HttpConfig, MAX_BITS, MAX_FACES_PER_MARKER,
+    MAX_FILTER_WINDOW, MAX_MARKERS_PER_STATION, MAX_SCANNERS, MAX_STATIONS, MIN_CORNER_TURN_DEG,
+    MIN_FACE_LENGTH_M, ScannerConfig, StationSet, defaults, locate,
 };
 
 type Result<T> = std::result::Result<T, ConfigError>;
@@ -291,12 +291,14 @@ pub(crate) fn config(text: &str, origin: &str) -> Result<Config> {
     let ctx = Ctx { text, origin };
     let raw: RawConfig = ctx.deserialize()?;
     let api = api(&ctx, raw.api.as_ref())?;
+    let http = raw.http.as_ref().map(|h| http(&ctx, h)).transpose()?;
     let daemon = daemon(&ctx, raw.daemon.as_ref())?;
     let scanners = scanners(&ctx, &raw.scanner)?;
     let detector = detector(&ctx, raw.detector.as_ref())?;
     let set = stations(&ctx, raw.codes.as_ref(), &raw.station, &detector)?;
     Ok(Config {
         api,
+        http,
         daemon,
         scanners,
         bits: set.bits,
@@ -417,6 +419,32 @@ fn api(ctx: &Ctx<'_>, raw: Option<&RawApi>) -> Result<ApiConfig> {
             &raw.max_verify_timeout_ms,
             "api.max_verify_timeout_ms",
             defaults::MAX_VERIFY_TIMEOUT_MS,
+            (1, MAX_TIMEOUT_MS),
+        )?,
+    })
+}
+
+fn http(ctx: &Ctx<'_>, raw: &RawHttp) -> Result<HttpConfig> {
+    Ok(HttpConfig {
+        listen: raw.listen,
+        max_clients: ctx.int(
+            &raw.max_clients,
+            "http.max_clients",
+            defaults::HTTP_MAX_CLIENTS,
+            (1, 10_000),
+            "",
+        )? as usize,
+        max_header_bytes: ctx.int(
+            &raw.max_header_bytes,
+            "http.max_header_bytes",
+            defaults::HTTP_MAX_HEADER_BYTES,
+            (8192, 1 << 20),
+            " bytes",
+        )? as usize,
+        request_timeout: ctx.millis(
+            &raw.request_timeout_ms,
+            "http.request_timeout_ms",
+            defaults::HTTP_REQUEST_TIMEOUT_MS,
             (1, MAX_TIMEOUT_MS),
         )?,
     })

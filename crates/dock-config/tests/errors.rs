@@ -557,3 +557,28 @@ fn load_refuses_oversized_and_non_utf8_files_without_reading_them_whole() {
     assert!(err.to_string().contains("not UTF-8"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn http_is_off_when_absent_and_its_caps_default_or_are_checked() {
+    assert!(parse(BASE, "t").unwrap().http.is_none());
+    let with = |extra: &str| {
+        BASE.replacen(
+            "[[scanner]]",
+            &format!("[http]\nlisten = \"127.0.0.1:7080\"\n{extra}\n[[scanner]]"),
+            1,
+        )
+    };
+    let h = parse(&with(""), "t").unwrap().http.unwrap();
+    assert_eq!(h.listen, "127.0.0.1:7080".parse().unwrap());
+    assert_eq!(h.max_clients, 16);
+    assert_eq!(h.max_header_bytes, 16_384);
+    assert_eq!(h.request_timeout.as_millis(), 5000);
+    let err = fail(&with("max_header_bytes = 1000"));
+    assert_eq!(err.key, "http.max_header_bytes");
+    assert_eq!(err.location.map(|l| l.line), Some(6), "{err}");
+    assert!(err.to_string().contains("8192"), "{err}");
+    let err = fail(&with("max_clients = 0"));
+    assert_eq!(err.key, "http.max_clients");
+    let err = fail(&BASE.replacen("[[scanner]]", "[http]\nmax_clients = 3\n[[scanner]]", 1));
+    assert!(err.to_string().contains("listen"), "{err}");
+}
