@@ -16,6 +16,7 @@
 #![forbid(unsafe_code)]
 
 pub mod json;
+pub mod live;
 pub mod method;
 pub mod picture;
 pub mod pipeline;

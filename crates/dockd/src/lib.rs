@@ -5,7 +5,8 @@
 //! [`server`]
 //! (bind, run, accept), [`connection`] (one client), [`cmd`] (one file per API method),
 //! [`shutdown`] (signals), plus the UDP [`intake`], the pipeline [`worker`], the [`cola2`]
-//! start-up and re-arm, the status [`monitor`] and [`systemd`] notification.
+//! start-up and re-arm, the status [`monitor`], [`systemd`] notification and the [`http`] server (commissioning
+//! page, `/metrics`).
 
 #![forbid(unsafe_code)]
 
@@ -13,6 +14,7 @@ pub mod cmd;
 pub mod codec;
 pub mod cola2;
 pub mod connection;
+pub mod http;
 pub mod intake;
 pub mod limits;
 pub mod monitor;

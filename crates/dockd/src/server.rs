@@ -23,7 +23,9 @@ use tokio_util::task::TaskTracker;
 use tracing::{error, info, warn};
 
 use crate::connection::{self, Connection};
-use crate::state::{ApiCounters, Caps, Control, Latest, ScannerState, Shared, Topics};
+use crate::state::{
+    ApiCounters, Caps, Control, HttpCounters, Latest, ScannerState, Shared, Topics,
+};
 use crate::{cola2, intake, limits, monitor, systemd, worker};
 use dock_api::rpc::{self, RpcError, code};
 
@@ -58,6 +60,14 @@ pub enum BindError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// The HTTP server's TCP address.
+    #[error("cannot listen for HTTP on {addr}: {source} (check [http] listen)")]
+    Http {
+        /// Configured address.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
     /// A scanner's UDP address.
     #[error("scanner {name:?}: cannot bind UDP {addr}: {source} (check [[scanner]] listen)")]
     Scanner {
@@ -77,6 +87,7 @@ pub enum BindError {
 #[derive(Debug)]
 pub struct Bound {
     api: TcpListener,
+    http: Option<TcpListener>,
     sockets: Vec<UdpSocket>,
     shared: Arc<Shared>,
     control: mpsc::Receiver<Control>,
@@ -94,6 +105,18 @@ impl Bound {
                 addr: config.api.listen,
                 source,
             })?;
+        let http = match &config.http {
+            Some(h) => {
+                let fail = |source| BindError::Http {
+                    addr: h.listen,
+                    source,
+                };
+                let l = TcpListener::bind(h.listen).await.map_err(fail)?;
+                let addr = l.local_addr().map_err(fail)?;
+                Some((l, addr))
+            }
+            None => None,
+        };
         let mut sockets = Vec::with_capacity(config.scanners.len());
         let mut scanners = Vec::with_capacity(config.scanners.len());
         for s in &config.scanners {
@@ -131,10 +154,13 @@ impl Bound {
             control: control_tx,
             changed: Notify::new(),
             api: ApiCounters::default(),
+            http: HttpCounters::default(),
+            http_listen: http.as_ref().map(|(_, a)| *a),
             worker_heartbeat_ns: Default::default(),
         });
         Ok(Bound {
             api,
+            http: http.map(|(l, _)| l),
             sockets,
             shared,
             control,
@@ -147,6 +173,11 @@ impl Bound {
         self.api
             .local_addr()
             .unwrap_or_else(|_| self.shared.config().api.listen)
+    }
+
+    /// The HTTP server's bound address, when `[http]` is configured.
+    pub fn http_addr(&self) -> Option<SocketAddr> {
+        self.shared.http_listen
     }
 
     /// Each scanner's bound UDP address, in configuration order.
@@ -165,6 +196,7 @@ impl Bound {
     pub async fn run(self, shutdown: CancellationToken) {
         let Bound {
             api,
+            http,
             sockets,
             shared,
             control,
@@ -205,6 +237,18 @@ impl Bound {
             tracker.spawn(systemd::watchdog(
                 shared.clone(),
                 interval,
+                shutdown.clone(),
+            ));
+        }
+        if let (Some(listener), Some(h)) = (http, config.http.clone()) {
+            if let Some(addr) = shared.http_listen {
+                crate::http::announce(addr);
+            }
+            tracker.spawn(crate::http::run(
+                shared.clone(),
+                listener,
+                h,
+                tracker.clone(),
                 shutdown.clone(),
             ));
         }
@@ -287,7 +331,7 @@ async fn accept_loop(
 
 /// Sets [`CLIENT_SEND_BUFFER`] on an accepted socket (through a duplicate descriptor, since
 /// tokio's `TcpStream` has no setter; the option belongs to the socket, not the descriptor).
-fn limit_send_buffer(socket: TcpStream) -> std::io::Result<TcpStream> {
+pub(crate) fn limit_send_buffer(socket: TcpStream) -> std::io::Result<TcpStream> {
     let std = socket.into_std()?;
     tokio::net::TcpSocket::from_std_stream(std.try_clone()?)
         .set_send_buffer_size(CLIENT_SEND_BUFFER)?;

@@ -98,6 +98,55 @@ pub struct ScannerState {
     pub latency_us: Mutex<VecDeque<u32>>,
     /// The latest scan the pipeline used, for the `scan` method.
     pub latest_scan: Mutex<Option<Arc<ScanRecord>>>,
+    /// Every scan's in-daemon latency since start, bucketed (the `/metrics` histogram).
+    pub latency_histogram: LatencyHistogram,
+}
+
+/// Upper bounds (s) of the pipeline latency histogram's buckets: the detector takes about a
+/// millisecond, so the buckets resolve 0.25–5 ms finely and then reach the 30 ms scan period
+/// and beyond (a latency over a scan period means the pipeline is falling behind).
+pub const LATENCY_BUCKETS_S: [f64; 12] = [
+    0.000_25, 0.000_5, 0.001, 0.0015, 0.002, 0.003, 0.005, 0.01, 0.02, 0.03, 0.05, 0.1,
+];
+
+/// A cumulative latency histogram kept in atomics, written by the pipeline worker only.
+#[derive(Debug, Default)]
+pub struct LatencyHistogram {
+    /// Observations at or below each bound of [`LATENCY_BUCKETS_S`] (not cumulative).
+    buckets: [AtomicU64; LATENCY_BUCKETS_S.len()],
+    /// All observations (those above the last bound are only here).
+    count: AtomicU64,
+    /// Sum of the observations in nanoseconds.
+    sum_ns: AtomicU64,
+}
+
+impl LatencyHistogram {
+    /// Adds one observation.
+    pub fn observe(&self, latency: Duration) {
+        let s = latency.as_secs_f64();
+        if let Some(i) = LATENCY_BUCKETS_S.iter().position(|b| s <= *b) {
+            self.buckets[i].fetch_add(1, Relaxed);
+        }
+        self.count.fetch_add(1, Relaxed);
+        let ns = u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX);
+        self.sum_ns.fetch_add(ns, Relaxed);
+    }
+
+    /// (sum in s, count, buckets as (upper bound s, observations in that bucket alone)) as
+    /// prometheus-client's encoder takes them (it accumulates); the last bucket, bound
+    /// `f64::MAX`, is the encoder's `+Inf` and holds what is above the last bound.
+    pub fn snapshot(&self) -> (f64, u64, Vec<(f64, u64)>) {
+        let mut buckets: Vec<(f64, u64)> = LATENCY_BUCKETS_S
+            .iter()
+            .zip(&self.buckets)
+            .map(|(b, c)| (*b, c.load(Relaxed)))
+            .collect();
+        let within: u64 = buckets.iter().map(|b| b.1).sum();
+        let count = self.count.load(Relaxed).max(within);
+        buckets.push((f64::MAX, count - within));
+        let sum = self.sum_ns.load(Relaxed) as f64 * 1e-9;
+        (sum, count, buckets)
+    }
 }
 
 impl ScannerState {
@@ -118,11 +167,13 @@ impl ScannerState {
             cola2: Mutex::new(None),
             latency_us: Mutex::new(VecDeque::with_capacity(limits::LATENCY_WINDOW)),
             latest_scan: Mutex::new(None),
+            latency_histogram: LatencyHistogram::default(),
         }
     }
 
     /// Records one scan's in-daemon latency.
     pub fn record_latency(&self, latency: Duration) {
+        self.latency_histogram.observe(latency);
         let us = u32::try_from(latency.as_micros()).unwrap_or(u32::MAX);
         let mut q = lock(&self.latency_us);
         if q.len() == limits::LATENCY_WINDOW {
@@ -217,6 +268,8 @@ pub struct StationRecord {
     pub record: LineRecord,
     /// Index of the station's object in `line.stations`.
     pub index: usize,
+    /// Scans in which the station was found since start (or since the reload that added it).
+    pub detections: u64,
 }
 
 impl StationRecord {
@@ -286,6 +339,31 @@ pub struct ApiCounters {
     pub reloads: AtomicU64,
     /// Configuration reloads rejected (the old one was kept).
     pub reload_failures: AtomicU64,
+}
+
+/// HTTP-server counters (`[http]`).
+#[derive(Debug, Default)]
+pub struct HttpCounters {
+    /// Connections open now (a page holds one for its live stream).
+    pub clients: AtomicUsize,
+    /// Connections accepted since start.
+    pub accepted: AtomicU64,
+    /// Connections refused at `http.max_clients` (answered 503).
+    pub refused: AtomicU64,
+    /// Requests answered (any status).
+    pub requests: AtomicU64,
+    /// Requests answered with a 4xx or 5xx status by the router (unknown path, wrong method,
+    /// timeout); hyper's own refusals (431, malformed heads) close the connection uncounted
+    /// here but are in `connection_errors`.
+    pub errors: AtomicU64,
+    /// Connections that ended in a protocol error or a header timeout.
+    pub connection_errors: AtomicU64,
+    /// Live streams (`/events`) open now.
+    pub live_clients: AtomicUsize,
+    /// Live frames built (shared by every stream).
+    pub frames: AtomicU64,
+    /// Frames a slow stream skipped (it always gets the latest).
+    pub skipped_frames: AtomicU64,
 }
 
 /// The API caps in force (from `[api]`).
@@ -364,6 +442,10 @@ pub struct Shared {
     pub changed: Notify,
     /// API counters.
     pub api: ApiCounters,
+    /// HTTP-server counters (zero when `[http]` is absent).
+    pub http: HttpCounters,
+    /// The HTTP server's bound address, when `[http]` is configured.
+    pub http_listen: Option<SocketAddr>,
     /// Set while the pipeline worker is alive and keeping up (for the systemd watchdog):
     /// nanoseconds since start of its last heartbeat.
     pub worker_heartbeat_ns: AtomicU64,

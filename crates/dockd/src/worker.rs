@@ -142,12 +142,16 @@ fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (u
     {
         let mut latest = lock(&shared.latest);
         for (index, s) in line.stations.iter().enumerate() {
-            let station = StationRecord {
+            let mut station = StationRecord {
                 record: record.clone(),
                 index,
+                detections: 1,
             };
             match latest.stations.get_mut(&s.station) {
-                Some(r) => *r = station,
+                Some(r) => {
+                    station.detections = r.detections.saturating_add(1);
+                    *r = station;
+                }
                 None => {
                     latest.stations.insert(s.station.clone(), station);
                 }

@@ -23,6 +23,34 @@ pub struct Status {
     pub scanners: Vec<ScannerStatus>,
     /// The API server.
     pub api: ApiStatus,
+    /// The HTTP server (commissioning page, `/metrics`); absent when `[http]` is not configured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub http: Option<HttpStatus>,
+}
+
+/// The HTTP server in `status`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct HttpStatus {
+    /// The bound address.
+    pub listen: SocketAddr,
+    /// Connections open now.
+    pub clients: usize,
+    /// Connections accepted since start.
+    pub accepted: u64,
+    /// Connections refused at `http.max_clients`.
+    pub refused: u64,
+    /// Requests answered.
+    pub requests: u64,
+    /// Requests answered with an HTTP error status.
+    pub errors: u64,
+    /// Connections that ended in a protocol error (e.g. an oversized head) or a timeout.
+    pub connection_errors: u64,
+    /// Live streams open now.
+    pub live_clients: usize,
+    /// Live frames built since start (one per period while a stream is open, shared by all).
+    pub frames: u64,
+    /// Frames slow streams skipped.
+    pub skipped_frames: u64,
 }
 
 /// One scanner in `status`.

@@ -193,6 +193,8 @@ faces = [
             control: tokio::sync::mpsc::channel(1).0,
             changed: tokio::sync::Notify::new(),
             api: Default::default(),
+            http: Default::default(),
+            http_listen: None,
             worker_heartbeat_ns: Default::default(),
         }
     }

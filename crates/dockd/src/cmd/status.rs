@@ -3,7 +3,9 @@
 use std::sync::atomic::Ordering::Relaxed;
 
 use dock_api::method::millis;
-use dock_api::method::status::{ApiStatus, Cola2Report, Latency, Params, ScannerStatus, Status};
+use dock_api::method::status::{
+    ApiStatus, Cola2Report, HttpStatus, Latency, Params, ScannerStatus, Status,
+};
 use tokio::time::Instant;
 
 use crate::state::{ScannerState, Shared, lock};
@@ -31,7 +33,25 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
             reloads: a.reloads.load(Relaxed),
             reload_failures: a.reload_failures.load(Relaxed),
         },
+        http: http(shared),
     }
+}
+
+/// The HTTP server's part, when it runs.
+fn http(shared: &Shared) -> Option<HttpStatus> {
+    let h = &shared.http;
+    Some(HttpStatus {
+        listen: shared.http_listen?,
+        clients: h.clients.load(Relaxed),
+        accepted: h.accepted.load(Relaxed),
+        refused: h.refused.load(Relaxed),
+        requests: h.requests.load(Relaxed),
+        errors: h.errors.load(Relaxed),
+        connection_errors: h.connection_errors.load(Relaxed),
+        live_clients: h.live_clients.load(Relaxed),
+        frames: h.frames.load(Relaxed),
+        skipped_frames: h.skipped_frames.load(Relaxed),
+    })
 }
 
 /// The state word of a scanner.

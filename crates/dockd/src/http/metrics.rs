@@ -1,0 +1,421 @@
+//! `GET /metrics`: the OpenMetrics / Prometheus text exposition, written by `prometheus-client`
+//! from a collector that reads the daemon's state at scrape time. There is no second set of
+//! counters: every scanner and API number is taken from the same [`Status`] snapshot the
+//! `status` method returns, the station numbers from the same latest records as `stations`,
+//! and the latency histogram from the buckets the pipeline fills beside the `status` window.
+//!
+//! Names follow the Prometheus conventions: base units in the name (`_seconds`, `_meters`,
+//! `_radians`), counters end in `_total` (prometheus-client appends it), labels `scanner` and
+//! `station`.
+
+use std::sync::Arc;
+
+use axum::extract::State;
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use dock_api::method::status::Status;
+use prometheus_client::collector::Collector;
+use prometheus_client::encoding::{DescriptorEncoder, EncodeMetric};
+use prometheus_client::metrics::MetricType;
+use prometheus_client::metrics::counter::ConstCounter;
+use prometheus_client::metrics::gauge::ConstGauge;
+use prometheus_client::registry::Registry;
+use tokio::time::Instant;
+
+use super::App;
+use crate::cmd;
+use crate::state::{Shared, lock};
+
+/// The registry with the daemon's collector.
+#[derive(Debug)]
+pub struct Exposition {
+    registry: Registry,
+}
+
+impl Exposition {
+    /// The exposition of `shared`.
+    pub fn new(shared: Arc<Shared>) -> Exposition {
+        let mut registry = Registry::default();
+        registry.register_collector(Box::new(DaemonCollector { shared }));
+        Exposition { registry }
+    }
+
+    /// The text exposition now.
+    pub fn encode(&self) -> Result<String, std::fmt::Error> {
+        let mut out = String::with_capacity(8 * 1024);
+        prometheus_client::encoding::text::encode(&mut out, &self.registry)?;
+        Ok(out)
+    }
+}
+
+/// `GET /metrics`.
+pub(super) async fn handler(State(app): State<App>) -> Response {
+    match app.metrics.encode() {
+        Ok(text) => (
+            [(
+                header::CONTENT_TYPE,
+                "application/openmetrics-text; version=1.0.0; charset=utf-8",
+            )],
+            text,
+        )
+            .into_response(),
+        Err(_) => (
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "cannot encode the metrics\n",
+        )
+            .into_response(),
+    }
+}
+
+/// Reads the daemon's state at each scrape.
+#[derive(Debug)]
+struct DaemonCollector {
+    shared: Arc<Shared>,
+}
+
+/// One label set per value: `(label, value)`.
+type Labelled<'a, V> = Vec<([(&'static str, String); 1], V)>;
+
+/// Writes one counter family.
+fn counters(
+    encoder: &mut DescriptorEncoder<'_>,
+    name: &str,
+    help: &str,
+    values: Labelled<'_, u64>,
+) -> Result<(), std::fmt::Error> {
+    let mut family = encoder.encode_descriptor(name, help, None, MetricType::Counter)?;
+    for (labels, v) in values {
+        ConstCounter::new(v).encode(family.encode_family(&labels)?)?;
+    }
+    Ok(())
+}
+
+/// Writes one gauge family.
+fn gauges(
+    encoder: &mut DescriptorEncoder<'_>,
+    name: &str,
+    help: &str,
+    values: Labelled<'_, f64>,
+) -> Result<(), std::fmt::Error> {
+    let mut family = encoder.encode_descriptor(name, help, None, MetricType::Gauge)?;
+    for (labels, v) in values {
+        ConstGauge::new(v).encode(family.encode_family(&labels)?)?;
+    }
+    Ok(())
+}
+
+/// A counter or gauge without labels.
+fn single(
+    encoder: &mut DescriptorEncoder<'_>,
+    name: &str,
+    help: &str,
+    kind: MetricType,
+    v: f64,
+) -> Result<(), std::fmt::Error> {
+    let family = encoder.encode_descriptor(name, help, None, kind)?;
+    match kind {
+        MetricType::Counter => ConstCounter::new(v as u64).encode(family),
+        _ => ConstGauge::new(v).encode(family),
+    }
+}
+
+impl Collector for DaemonCollector {
+    fn encode(&self, mut encoder: DescriptorEncoder) -> Result<(), std::fmt::Error> {
+        let status = cmd::status::snapshot(&self.shared, Instant::now());
+        let mut info =
+            encoder.encode_descriptor("dockd_build", "dockd's version.", None, MetricType::Info)?;
+        info.encode_info(&[("version", status.version.clone())])?;
+        single(
+            &mut encoder,
+            "dockd_uptime_seconds",
+            "Seconds since dockd started.",
+            MetricType::Gauge,
+            status.uptime_s,
+        )?;
+        scanner_metrics(&mut encoder, &status)?;
+        self.latency(&mut encoder)?;
+        self.stations(&mut encoder)?;
+        api_metrics(&mut encoder, &status)
+    }
+}
+
+/// Per scanner, from `status`.
+fn scanner_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
+    let by = |f: &dyn Fn(&dock_api::method::status::ScannerStatus) -> u64| -> Labelled<'_, u64> {
+        status
+            .scanners
+            .iter()
+            .map(|s| ([("scanner", s.name.clone())], f(s)))
+            .collect()
+    };
+    let list: [(&str, &str, Labelled<'_, u64>); 10] = [
+        (
+            "dockd_datagrams",
+            "UDP datagrams received (from any source).",
+            by(&|s| s.datagrams),
+        ),
+        (
+            "dockd_scans",
+            "Scans reassembled completely.",
+            by(&|s| s.scans),
+        ),
+        (
+            "dockd_rejected_source_datagrams",
+            "Datagrams from an address other than the configured source.",
+            by(&|s| s.rejected_source),
+        ),
+        (
+            "dockd_malformed_datagrams",
+            "Datagrams that could not be parsed.",
+            by(&|s| s.malformed),
+        ),
+        (
+            "dockd_rejected_datagrams",
+            "Datagrams the reassembler refused (inconsistent, over a limit).",
+            by(&|s| s.rejected),
+        ),
+        (
+            "dockd_duplicate_datagrams",
+            "Fragments received twice.",
+            by(&|s| s.duplicates),
+        ),
+        (
+            "dockd_incomplete_scans",
+            "Scans dropped incomplete (a fragment never came).",
+            by(&|s| s.incomplete),
+        ),
+        (
+            "dockd_dropped_scans",
+            "Complete scans dropped because the pipeline was behind.",
+            by(&|s| s.dropped),
+        ),
+        (
+            "dockd_pipeline_errors",
+            "Complete scans the pipeline could not use.",
+            by(&|s| s.pipeline_errors),
+        ),
+        (
+            "dockd_scanner_detections",
+            "Scans of this scanner in which a station was found.",
+            by(&|s| s.detections),
+        ),
+    ];
+    for (name, help, values) in list {
+        counters(e, name, help, values)?;
+    }
+    let up = status
+        .scanners
+        .iter()
+        .map(|s| {
+            (
+                [("scanner", s.name.clone())],
+                f64::from(u8::from(s.state == "streaming")),
+            )
+        })
+        .collect();
+    gauges(
+        e,
+        "dockd_scanner_up",
+        "1 while the scanner streams, 0 when waiting or silent.",
+        up,
+    )?;
+    let rate = status
+        .scanners
+        .iter()
+        .map(|s| ([("scanner", s.name.clone())], s.scan_rate_hz))
+        .collect();
+    gauges(
+        e,
+        "dockd_scan_rate_hertz",
+        "Complete scans per second over the last second.",
+        rate,
+    )
+}
+
+/// The API and HTTP servers, from `status`.
+fn api_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
+    use MetricType::{Counter, Gauge};
+    let a = &status.api;
+    let list = [
+        (
+            "dockd_api_clients",
+            "API clients connected now.",
+            Gauge,
+            a.clients as f64,
+        ),
+        (
+            "dockd_api_connections",
+            "API clients accepted since start.",
+            Counter,
+            a.accepted as f64,
+        ),
+        (
+            "dockd_api_refused_connections",
+            "API connections refused at api.max_clients.",
+            Counter,
+            a.refused as f64,
+        ),
+        (
+            "dockd_api_requests",
+            "API requests answered.",
+            Counter,
+            a.requests as f64,
+        ),
+        (
+            "dockd_api_errors",
+            "API requests answered with an error.",
+            Counter,
+            a.errors as f64,
+        ),
+        (
+            "dockd_api_lost_notifications",
+            "Notifications slow API subscribers lost.",
+            Counter,
+            a.lost_notifications as f64,
+        ),
+        (
+            "dockd_reloads",
+            "Configuration reloads that succeeded.",
+            Counter,
+            a.reloads as f64,
+        ),
+        (
+            "dockd_reload_failures",
+            "Configuration reloads rejected.",
+            Counter,
+            a.reload_failures as f64,
+        ),
+    ];
+    for (name, help, kind, v) in list {
+        single(e, name, help, kind, v)?;
+    }
+    let Some(h) = &status.http else { return Ok(()) };
+    let list = [
+        (
+            "dockd_http_clients",
+            "HTTP connections open now.",
+            Gauge,
+            h.clients as f64,
+        ),
+        (
+            "dockd_http_live_clients",
+            "Commissioning-page live streams open now.",
+            Gauge,
+            h.live_clients as f64,
+        ),
+        (
+            "dockd_http_requests",
+            "HTTP requests answered.",
+            Counter,
+            h.requests as f64,
+        ),
+        (
+            "dockd_http_errors",
+            "HTTP requests answered with an error status.",
+            Counter,
+            h.errors as f64,
+        ),
+        (
+            "dockd_http_refused_connections",
+            "HTTP connections refused at http.max_clients.",
+            Counter,
+            h.refused as f64,
+        ),
+    ];
+    for (name, help, kind, v) in list {
+        single(e, name, help, kind, v)?;
+    }
+    Ok(())
+}
+
+impl DaemonCollector {
+    /// The pipeline latency histogram per scanner.
+    fn latency(&self, e: &mut DescriptorEncoder<'_>) -> Result<(), std::fmt::Error> {
+        let mut family = e.encode_descriptor(
+            "dockd_pipeline_latency_seconds",
+            "Last datagram of a scan in to its scan notification queued for every subscriber.",
+            None,
+            MetricType::Histogram,
+        )?;
+        for s in &self.shared.scanners {
+            let (sum, count, buckets) = s.latency_histogram.snapshot();
+            family
+                .encode_family(&[("scanner", s.name.clone())])?
+                .encode_histogram::<prometheus_client::encoding::NoLabelSet>(
+                sum, count, &buckets, None,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Per station, from the latest records (what `stations` returns).
+    fn stations(&self, e: &mut DescriptorEncoder<'_>) -> Result<(), std::fmt::Error> {
+        let now = Instant::now();
+        let rows: Vec<_> = lock(&self.shared.latest)
+            .stations
+            .values()
+            .filter_map(|r| {
+                let s = r.station()?;
+                let age = now.saturating_duration_since(r.record.at).as_secs_f64();
+                Some((s.station.clone(), r.detections, age, s.clone()))
+            })
+            .collect();
+        let label = |n: &String| [("station", n.clone())];
+        counters(
+            e,
+            "dockd_detections",
+            "Scans in which the station was found.",
+            rows.iter().map(|r| (label(&r.0), r.1)).collect(),
+        )?;
+        let gauge_list: [(&str, &str, fn(&dock_api::json::StationJson) -> f64); 7] = [
+            (
+                "dockd_correction_dx_meters",
+                "Correction along the docking pose's x axis.",
+                |s| s.correction.dx,
+            ),
+            (
+                "dockd_correction_dy_meters",
+                "Correction along the docking pose's y axis.",
+                |s| s.correction.dy,
+            ),
+            (
+                "dockd_correction_dyaw_radians",
+                "Rotation the vehicle must still make.",
+                |s| s.correction.dyaw,
+            ),
+            (
+                "dockd_station_rms_meters",
+                "RMS point-to-face distance of the latest fit.",
+                |s| s.rms,
+            ),
+            ("dockd_station_points", "Beams the latest fit used.", |s| {
+                s.points as f64
+            }),
+            (
+                "dockd_station_markers",
+                "Markers the latest fit used.",
+                |s| s.markers.len() as f64,
+            ),
+            (
+                "dockd_station_held",
+                "1 while the filter holds the latest pose back as a possible outlier.",
+                |s| f64::from(u8::from(s.held)),
+            ),
+        ];
+        gauges(
+            e,
+            "dockd_station_age_seconds",
+            "Seconds since the scan of the station's latest detection came in.",
+            rows.iter().map(|r| (label(&r.0), r.2)).collect(),
+        )?;
+        for (name, help, f) in gauge_list {
+            gauges(
+                e,
+                name,
+                help,
+                rows.iter().map(|r| (label(&r.0), f(&r.3))).collect(),
+            )?;
+        }
+        Ok(())
+    }
+}
