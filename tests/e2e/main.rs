@@ -6,6 +6,7 @@ mod daemon_api;
 mod daemon_clients;
 mod daemon_cola2;
 mod daemon_faults;
+mod daemon_http;
 mod daemon_reload;
 mod daemon_scan;
 mod workspace;

@@ -1,0 +1,195 @@
+//! The HTTP server (`[http]`) on loopback: the page, the live stream and `/metrics` answer;
+//! unknown paths, wrong methods, oversized heads, slow clients and clients over the cap get
+//! HTTP errors or are disconnected, and the JSON-RPC API is served throughout.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use dockd::{Bound, CancellationToken};
+use serde_json::{Value, json};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+
+use crate::daemon::{Client, PACE, PATIENCE, both_legs, cycled, loopback, send_scans};
+
+/// The AS1 configuration on loopback with an `[http]` table carrying `extra` keys.
+fn config(extra: &str) -> String {
+    let text = loopback(&both_legs().0.config_text);
+    let with = text.replacen(
+        "[codes]",
+        &format!("[http]\nlisten = \"127.0.0.1:0\"\n{extra}\n\n[codes]"),
+        1,
+    );
+    assert!(with.contains("[http]"), "the fixture has a [codes] table");
+    with
+}
+
+struct Http {
+    api: SocketAddr,
+    http: SocketAddr,
+    udp: Vec<SocketAddr>,
+    token: CancellationToken,
+    task: tokio::task::JoinHandle<()>,
+}
+
+async fn start(extra: &str) -> Http {
+    let config = dock_config::parse(&config(extra), "test").expect("valid");
+    let bound = Bound::bind(config).await.expect("bind");
+    let (api, udp) = (bound.api_addr(), bound.scanner_addrs());
+    let http = bound.http_addr().expect("[http] is configured");
+    let token = CancellationToken::new();
+    let task = tokio::spawn(bound.run(token.clone()));
+    Http {
+        api,
+        http,
+        udp,
+        token,
+        task,
+    }
+}
+
+impl Http {
+    async fn stop(self) {
+        self.token.cancel();
+        tokio::time::timeout(PATIENCE, self.task)
+            .await
+            .expect("the daemon stops with its HTTP connections open")
+            .unwrap();
+    }
+}
+
+/// Sends `request` as it is and reads until the server closes (or `PATIENCE`).
+async fn exchange(addr: SocketAddr, request: &[u8]) -> String {
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    s.write_all(request).await.unwrap();
+    read_to_close(&mut s).await
+}
+
+async fn read_to_close(s: &mut TcpStream) -> String {
+    let mut out = Vec::new();
+    let _ = tokio::time::timeout(PATIENCE, s.read_to_end(&mut out))
+        .await
+        .expect("the server answers and closes");
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+fn get(path: &str) -> Vec<u8> {
+    format!("GET {path} HTTP/1.1\r\nhost: dockd\r\nconnection: close\r\n\r\n").into_bytes()
+}
+
+fn status_line(answer: &str) -> &str {
+    answer.lines().next().unwrap_or("")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn page_metrics_and_errors_are_answered_and_counted() {
+    let d = start("").await;
+    let page = exchange(d.http, &get("/")).await;
+    assert_eq!(status_line(&page), "HTTP/1.1 200 OK", "{page:.200}");
+    assert!(page.contains("text/html"), "{page:.300}");
+    assert!(page.contains("data-station") && page.contains("EventSource"));
+    assert!(!page.contains("http://") && !page.contains("https://"), "self-contained");
+    let metrics = exchange(d.http, &get("/metrics")).await;
+    assert_eq!(status_line(&metrics), "HTTP/1.1 200 OK");
+    assert!(metrics.contains("dockd_build_info{version=\""), "{metrics}");
+    assert!(metrics.contains("dockd_datagrams_total{scanner=\"front\"} 0"), "{metrics}");
+    assert!(metrics.trim_end().ends_with("# EOF"), "{metrics}");
+    let missing = exchange(d.http, &get("/nope")).await;
+    assert_eq!(status_line(&missing), "HTTP/1.1 404 Not Found", "{missing}");
+    let post = exchange(
+        d.http,
+        b"POST /metrics HTTP/1.1\r\nhost: x\r\ncontent-length: 2\r\nconnection: close\r\n\r\n{}",
+    )
+    .await;
+    assert_eq!(status_line(&post), "HTTP/1.1 405 Method Not Allowed", "{post}");
+    // A request head over http.max_header_bytes (16 KiB by default).
+    let huge = format!(
+        "GET / HTTP/1.1\r\nhost: x\r\nx-big: {}\r\n\r\n",
+        "a".repeat(40_000)
+    );
+    let answer = exchange(d.http, huge.as_bytes()).await;
+    assert_eq!(
+        status_line(&answer),
+        "HTTP/1.1 431 Request Header Fields Too Large",
+        "{answer:.200}"
+    );
+    let garbage = exchange(d.http, b"\x16\x03\x01 not http at all\r\n\r\n").await;
+    assert!(status_line(&garbage).starts_with("HTTP/1.1 400"), "{garbage:?}");
+    // The API is served, and counts what the HTTP server saw.
+    let mut c = Client::connect(d.api).await;
+    let s = c.result("status", json!({})).await;
+    let h = &s["http"];
+    assert_eq!(h["listen"], json!(d.http.to_string()), "{s}");
+    assert_eq!(h["requests"], json!(4), "{h}");
+    assert_eq!(h["errors"], json!(2), "{h}");
+    assert!(h["connection_errors"].as_u64().unwrap() >= 2, "{h}");
+    assert_eq!(h["accepted"], json!(6), "{h}");
+    d.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_and_surplus_clients_are_cut_off_while_the_api_is_served() {
+    let d = start("max_clients = 2\nrequest_timeout_ms = 300").await;
+    // A client that sends half a head and waits: disconnected after the timeout.
+    let mut slow = TcpStream::connect(d.http).await.unwrap();
+    slow.write_all(b"GET / HTTP/1.1\r\nhost:").await.unwrap();
+    let mut idle = TcpStream::connect(d.http).await.unwrap();
+    // Both slots are taken now: a third connection is answered 503 at once.
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let refused = exchange(d.http, &get("/")).await;
+    assert!(
+        status_line(&refused).starts_with("HTTP/1.1 503"),
+        "{refused}"
+    );
+    let mut c = Client::connect(d.api).await;
+    assert_eq!(c.result("status", json!({})).await["http"]["refused"], json!(1));
+    let started = tokio::time::Instant::now();
+    let answer = read_to_close(&mut slow).await;
+    assert!(!answer.contains("200 OK"), "{answer}");
+    let _ = read_to_close(&mut idle).await;
+    assert!(started.elapsed() < PATIENCE);
+    // Their slots are free again.
+    let page = exchange(d.http, &get("/")).await;
+    assert_eq!(status_line(&page), "HTTP/1.1 200 OK");
+    d.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_live_stream_sends_frames_with_the_scan_and_stations() {
+    let d = start("").await;
+    let (_, frames) = both_legs();
+    let scans = cycled(frames, 20, 1);
+    send_scans(&d.udp, &scans, PACE).await;
+    let mut s = TcpStream::connect(d.http).await.unwrap();
+    s.write_all(b"GET /events HTTP/1.1\r\nhost: x\r\n\r\n")
+        .await
+        .unwrap();
+    let mut buf = Vec::new();
+    let mut chunk = vec![0u8; 64 * 1024];
+    let deadline = tokio::time::Instant::now() + PATIENCE;
+    let frame: Value = loop {
+        let n = tokio::time::timeout_at(deadline, s.read(&mut chunk))
+            .await
+            .expect("a frame within PATIENCE")
+            .unwrap();
+        assert!(n > 0, "stream closed early");
+        buf.extend_from_slice(&chunk[..n]);
+        let text = String::from_utf8_lossy(&buf);
+        // Chunked transfer: the event's JSON is one line starting with "data: ".
+        if let Some(line) = text.lines().find(|l| l.starts_with("data: ") && l.ends_with('}')) {
+            break serde_json::from_str(&line[6..]).expect("a JSON frame");
+        }
+    };
+    assert!(String::from_utf8_lossy(&buf).contains("text/event-stream"));
+    assert_eq!(frame["status"]["scanners"][0]["name"], "front", "{frame:.300}");
+    let scan = &frame["scans"][0];
+    assert!(scan["points"].as_array().unwrap().len() > 400, "{scan:.300}");
+    assert_eq!(scan["points"].as_array().unwrap().len() % 4, 0);
+    assert_eq!(frame["stations"][0]["station"], "AS1", "{frame:.300}");
+    let mut c = Client::connect(d.api).await;
+    let h = c.result("status", json!({})).await["http"].clone();
+    assert_eq!(h["live_clients"], json!(1), "{h}");
+    assert!(h["frames"].as_u64().unwrap() >= 1, "{h}");
+    drop(s);
+    d.stop().await;
+}
