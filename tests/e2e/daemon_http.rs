@@ -88,11 +88,17 @@ async fn page_metrics_and_errors_are_answered_and_counted() {
     assert_eq!(status_line(&page), "HTTP/1.1 200 OK", "{page:.200}");
     assert!(page.contains("text/html"), "{page:.300}");
     assert!(page.contains("data-station") && page.contains("EventSource"));
-    assert!(!page.contains("http://") && !page.contains("https://"), "self-contained");
+    assert!(
+        !page.contains("http://") && !page.contains("https://"),
+        "self-contained"
+    );
     let metrics = exchange(d.http, &get("/metrics")).await;
     assert_eq!(status_line(&metrics), "HTTP/1.1 200 OK");
     assert!(metrics.contains("dockd_build_info{version=\""), "{metrics}");
-    assert!(metrics.contains("dockd_datagrams_total{scanner=\"front\"} 0"), "{metrics}");
+    assert!(
+        metrics.contains("dockd_datagrams_total{scanner=\"front\"} 0"),
+        "{metrics}"
+    );
     assert!(metrics.trim_end().ends_with("# EOF"), "{metrics}");
     let missing = exchange(d.http, &get("/nope")).await;
     assert_eq!(status_line(&missing), "HTTP/1.1 404 Not Found", "{missing}");
@@ -101,7 +107,11 @@ async fn page_metrics_and_errors_are_answered_and_counted() {
         b"POST /metrics HTTP/1.1\r\nhost: x\r\ncontent-length: 2\r\nconnection: close\r\n\r\n{}",
     )
     .await;
-    assert_eq!(status_line(&post), "HTTP/1.1 405 Method Not Allowed", "{post}");
+    assert_eq!(
+        status_line(&post),
+        "HTTP/1.1 405 Method Not Allowed",
+        "{post}"
+    );
     // A request head over http.max_header_bytes (16 KiB by default).
     let huge = format!(
         "GET / HTTP/1.1\r\nhost: x\r\nx-big: {}\r\n\r\n",
@@ -114,7 +124,10 @@ async fn page_metrics_and_errors_are_answered_and_counted() {
         "{answer:.200}"
     );
     let garbage = exchange(d.http, b"\x16\x03\x01 not http at all\r\n\r\n").await;
-    assert!(status_line(&garbage).starts_with("HTTP/1.1 400"), "{garbage:?}");
+    assert!(
+        status_line(&garbage).starts_with("HTTP/1.1 400"),
+        "{garbage:?}"
+    );
     // The API is served, and counts what the HTTP server saw.
     let mut c = Client::connect(d.api).await;
     let s = c.result("status", json!({})).await;
@@ -142,7 +155,10 @@ async fn slow_and_surplus_clients_are_cut_off_while_the_api_is_served() {
         "{refused}"
     );
     let mut c = Client::connect(d.api).await;
-    assert_eq!(c.result("status", json!({})).await["http"]["refused"], json!(1));
+    assert_eq!(
+        c.result("status", json!({})).await["http"]["refused"],
+        json!(1)
+    );
     let started = tokio::time::Instant::now();
     let answer = read_to_close(&mut slow).await;
     assert!(!answer.contains("200 OK"), "{answer}");
@@ -176,14 +192,23 @@ async fn the_live_stream_sends_frames_with_the_scan_and_stations() {
         buf.extend_from_slice(&chunk[..n]);
         let text = String::from_utf8_lossy(&buf);
         // Chunked transfer: the event's JSON is one line starting with "data: ".
-        if let Some(line) = text.lines().find(|l| l.starts_with("data: ") && l.ends_with('}')) {
+        if let Some(line) = text
+            .lines()
+            .find(|l| l.starts_with("data: ") && l.ends_with('}'))
+        {
             break serde_json::from_str(&line[6..]).expect("a JSON frame");
         }
     };
     assert!(String::from_utf8_lossy(&buf).contains("text/event-stream"));
-    assert_eq!(frame["status"]["scanners"][0]["name"], "front", "{frame:.300}");
+    assert_eq!(
+        frame["status"]["scanners"][0]["name"], "front",
+        "{frame:.300}"
+    );
     let scan = &frame["scans"][0];
-    assert!(scan["points"].as_array().unwrap().len() > 400, "{scan:.300}");
+    assert!(
+        scan["points"].as_array().unwrap().len() > 400,
+        "{scan:.300}"
+    );
     assert_eq!(scan["points"].as_array().unwrap().len() % 4, 0);
     assert_eq!(frame["stations"][0]["station"], "AS1", "{frame:.300}");
     let mut c = Client::connect(d.api).await;

@@ -8,9 +8,14 @@
 //! subscriber, from `status`) and its CPU (user + system time from `/proc/PID/stat` over the
 //! wall time of the run).
 //!
+//! A round may add `:B` browsers (`1:poll:10`): B live streams of the commissioning page
+//! (`GET /events` on the daemon's `[http]` server, read and discarded by one thread each), to
+//! show what open pages cost the pipeline; every round's daemon has `[http]`, so rounds with
+//! and without browsers differ only in the streams.
+//!
 //! Each round gets a fresh daemon, so that the in-daemon window and the CPU time hold that
 //! round's scans only. The rounds (`DOCKD_BENCH_ROUNDS`, comma-separated, default
-//! `1:poll,100:poll,100:threads`) are a number of subscribers and how the bench reads them:
+//! `1:poll,1:poll:10,100:poll,100:threads`) are a number of subscribers and how the bench reads them:
 //! - `poll`: all subscribers from one thread (a current-thread tokio runtime on non-blocking
 //!   sockets), so the bench adds one runnable thread, not one per subscriber, and what is
 //!   measured is mostly the daemon;
@@ -44,12 +49,13 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-fn start_daemon() -> (Child, SocketAddr, SocketAddr) {
+fn start_daemon() -> (Child, SocketAddr, SocketAddr, SocketAddr) {
     let text = std::fs::read_to_string(root().join("fixtures/both-legs/dockd.toml"))
         .expect("fixture config");
     let text = loopback::loopback(&text)
         // Room for 100 subscribers and more, above the default cap of 64.
-        .replacen("[api]\n", "[api]\nmax_clients = 256\n", 1);
+        .replacen("[api]\n", "[api]\nmax_clients = 256\n", 1)
+        .replacen("[codes]", "[http]\nlisten = \"127.0.0.1:0\"\n\n[codes]", 1);
     assert!(
         text.contains("max_clients = 256"),
         "the fixture has an [api] table"
@@ -71,15 +77,16 @@ fn start_daemon() -> (Child, SocketAddr, SocketAddr) {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if line.contains("dockd running") {
+            if line.contains("dockd running") || line.contains("http=") {
                 let _ = tx.send(line);
             }
         }
     });
+    let http_line = rx.recv_timeout(Duration::from_secs(30)).expect("http");
     let line = rx
         .recv_timeout(Duration::from_secs(30))
         .expect("dockd running");
-    let field = |k: &str| {
+    let field = |line: &str, k: &str| {
         let at = line.find(&format!("{k}=")).unwrap() + k.len() + 1;
         line[at..]
             .split([' ', ','])
@@ -88,7 +95,12 @@ fn start_daemon() -> (Child, SocketAddr, SocketAddr) {
             .parse::<SocketAddr>()
             .unwrap()
     };
-    (child, field("api"), field("udp"))
+    (
+        child,
+        field(&line, "api"),
+        field(&line, "udp"),
+        field(&http_line, "http"),
+    )
 }
 
 fn stop_daemon(mut child: Child) {
@@ -267,8 +279,59 @@ fn subscribe_poll(api: SocketAddr, n: usize, tx: mpsc::Sender<Event>) -> Subscri
     }
 }
 
-fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers) {
-    let (child, api, udp) = start_daemon();
+/// `n` open commissioning pages: live streams read and discarded, one thread each, until the
+/// returned guard is dropped.
+fn browsers(http: SocketAddr, n: usize) -> impl Drop {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+    struct Browsers(
+        Arc<AtomicBool>,
+        Arc<AtomicU64>,
+        Vec<std::thread::JoinHandle<()>>,
+    );
+    impl Drop for Browsers {
+        fn drop(&mut self) {
+            self.0.store(true, Relaxed);
+            for t in self.2.drain(..) {
+                let _ = t.join();
+            }
+            if self.1.load(Relaxed) > 0 {
+                println!(
+                    "  (browsers read {} KB of live frames)",
+                    self.1.load(Relaxed) / 1024
+                );
+            }
+        }
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let bytes = Arc::new(AtomicU64::new(0));
+    let threads = (0..n)
+        .map(|_| {
+            let (stop, bytes) = (stop.clone(), bytes.clone());
+            let mut s = TcpStream::connect(http).expect("http connect");
+            s.write_all(b"GET /events HTTP/1.1\r\nhost: bench\r\n\r\n")
+                .unwrap();
+            s.set_read_timeout(Some(Duration::from_millis(100)))
+                .unwrap();
+            std::thread::spawn(move || {
+                let mut buf = vec![0u8; 64 * 1024];
+                while !stop.load(Relaxed) {
+                    if let Ok(n) = std::io::Read::read(&mut s, &mut buf) {
+                        if n == 0 {
+                            break;
+                        }
+                        bytes.fetch_add(n as u64, Relaxed);
+                    }
+                }
+            })
+        })
+        .collect();
+    Browsers(stop, bytes, threads)
+}
+
+fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: usize) {
+    let (child, api, udp, http) = start_daemon();
+    let pages_guard = browsers(http, pages);
     let pid = child.id();
     let (tx, rx) = mpsc::channel::<Event>();
     let subs = match readers {
@@ -319,7 +382,7 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers) {
             Err(_) => break,
         }
     }
-    let label = format!("{subscribers:>3} subscribers, {readers:?} readers");
+    let label = format!("{subscribers:>3} subscribers, {readers:?} readers, {pages:>2} browsers");
     if lat.is_empty() {
         println!("{label}: no notifications received");
     } else {
@@ -367,24 +430,32 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers) {
         per_scan_us(bench_cpu),
     );
     drop(subs);
+    drop(pages_guard);
     stop_daemon(child);
 }
 
-fn rounds() -> Vec<(usize, Readers)> {
+fn rounds() -> Vec<(usize, Readers, usize)> {
     let spec = std::env::var("DOCKD_BENCH_ROUNDS")
-        .unwrap_or_else(|_| "1:poll,100:poll,100:threads".into());
+        .unwrap_or_else(|_| "1:poll,1:poll:10,100:poll,100:threads".into());
     spec.split(',')
         .map(|r| {
-            let (n, how) = r.trim().split_once(':').unwrap_or((r.trim(), "poll"));
+            let mut parts = r.trim().splitn(3, ':');
+            let n = parts.next().unwrap_or("1");
+            let how = parts.next().unwrap_or("poll");
+            let pages: usize = parts.next().map_or(0, |b| {
+                b.parse().unwrap_or_else(|_| {
+                    panic!("DOCKD_BENCH_ROUNDS: {r:?}: {b:?} is not a number of browsers")
+                })
+            });
             let n = n.parse().unwrap_or_else(|_| {
-                panic!("DOCKD_BENCH_ROUNDS: {r:?} is not SUBSCRIBERS:poll|threads")
+                panic!("DOCKD_BENCH_ROUNDS: {r:?} is not SUBSCRIBERS:poll|threads[:BROWSERS]")
             });
             let how = match how {
                 "poll" => Readers::Poll,
                 "threads" => Readers::Threads,
                 _ => panic!("DOCKD_BENCH_ROUNDS: {how:?} is neither poll nor threads"),
             };
-            (n, how)
+            (n, how, pages)
         })
         .collect()
 }
@@ -409,7 +480,7 @@ fn main() {
         }
         frames.last_mut().unwrap().push(p);
     }
-    for (i, (subs, readers)) in rounds().into_iter().enumerate() {
+    for (i, (subs, readers, pages)) in rounds().into_iter().enumerate() {
         // Fresh identifications for every scan, so none is taken for a duplicate.
         let scans: Vec<Vec<Vec<u8>>> = (0..n)
             .map(|k| {
@@ -424,6 +495,6 @@ fn main() {
                     .collect()
             })
             .collect();
-        round(&scans, subs, readers);
+        round(&scans, subs, readers, pages);
     }
 }
