@@ -73,6 +73,13 @@ struct DaemonCollector {
     shared: Arc<Shared>,
 }
 
+/// A station gauge: name, help, and how to read it off the station object.
+type StationGauge = (
+    &'static str,
+    &'static str,
+    fn(&dock_api::json::StationJson) -> f64,
+);
+
 /// One label set per value: `(label, value)`.
 type Labelled<'a, V> = Vec<([(&'static str, String); 1], V)>;
 
@@ -367,7 +374,7 @@ impl DaemonCollector {
             "Scans in which the station was found.",
             rows.iter().map(|r| (label(&r.0), r.1)).collect(),
         )?;
-        let gauge_list: [(&str, &str, fn(&dock_api::json::StationJson) -> f64); 7] = [
+        let gauge_list: [StationGauge; 7] = [
             (
                 "dockd_correction_dx_meters",
                 "Correction along the docking pose's x axis.",
