@@ -8,6 +8,7 @@ mod daemon_clients;
 mod daemon_cola2;
 mod daemon_faults;
 mod daemon_hostile;
+mod daemon_http;
 mod daemon_reload;
 mod daemon_scan;
 mod workspace;

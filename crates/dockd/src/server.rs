@@ -24,7 +24,9 @@ use tracing::{error, info, warn};
 
 use crate::access::{self, AccessError};
 use crate::connection::{self, Connection};
-use crate::state::{ApiCounters, Caps, Control, Latest, ScannerState, Shared, Topics};
+use crate::state::{
+    ApiCounters, Caps, Control, HttpCounters, Latest, ScannerState, Shared, Topics,
+};
 use crate::{cola2, intake, limits, monitor, systemd, worker};
 use dock_api::rpc::{self, RpcError, code};
 
@@ -59,6 +61,14 @@ pub enum BindError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// The HTTP server's TCP address.
+    #[error("cannot listen for HTTP on {addr}: {source} (check [http] listen)")]
+    Http {
+        /// Configured address.
+        addr: SocketAddr,
+        /// The OS error.
+        source: std::io::Error,
+    },
     /// A scanner's UDP address.
     #[error("scanner {name:?}: cannot bind UDP {addr}: {source} (check [[scanner]] listen)")]
     Scanner {
@@ -81,6 +91,7 @@ pub enum BindError {
 #[derive(Debug)]
 pub struct Bound {
     api: TcpListener,
+    http: Option<TcpListener>,
     sockets: Vec<UdpSocket>,
     shared: Arc<Shared>,
     control: mpsc::Receiver<Control>,
@@ -101,6 +112,18 @@ impl Bound {
                 addr: config.api.listen,
                 source,
             })?;
+        let http = match &config.http {
+            Some(h) => {
+                let fail = |source| BindError::Http {
+                    addr: h.listen,
+                    source,
+                };
+                let l = TcpListener::bind(h.listen).await.map_err(fail)?;
+                let addr = l.local_addr().map_err(fail)?;
+                Some((l, addr))
+            }
+            None => None,
+        };
         let mut sockets = Vec::with_capacity(config.scanners.len());
         let mut scanners = Vec::with_capacity(config.scanners.len());
         for s in &config.scanners {
@@ -140,10 +163,13 @@ impl Bound {
             api: ApiCounters::default(),
             clients: Default::default(),
             token,
+            http: HttpCounters::default(),
+            http_listen: http.as_ref().map(|(_, a)| *a),
             worker_heartbeat_ns: Default::default(),
         });
         Ok(Bound {
             api,
+            http: http.map(|(l, _)| l),
             sockets,
             shared,
             control,
@@ -163,6 +189,11 @@ impl Bound {
         &self.shared.token.path
     }
 
+    /// The HTTP server's bound address, when `[http]` is configured.
+    pub fn http_addr(&self) -> Option<SocketAddr> {
+        self.shared.http_listen
+    }
+
     /// Each scanner's bound UDP address, in configuration order.
     pub fn scanner_addrs(&self) -> Vec<SocketAddr> {
         self.shared.scanners.iter().map(|s| s.listen).collect()
@@ -179,6 +210,7 @@ impl Bound {
     pub async fn run(self, shutdown: CancellationToken) {
         let Bound {
             api,
+            http,
             sockets,
             shared,
             control,
@@ -219,6 +251,18 @@ impl Bound {
             tracker.spawn(systemd::watchdog(
                 shared.clone(),
                 interval,
+                shutdown.clone(),
+            ));
+        }
+        if let (Some(listener), Some(h)) = (http, config.http.clone()) {
+            if let Some(addr) = shared.http_listen {
+                crate::http::announce(addr);
+            }
+            tracker.spawn(crate::http::run(
+                shared.clone(),
+                listener,
+                h,
+                tracker.clone(),
                 shutdown.clone(),
             ));
         }
@@ -305,7 +349,7 @@ async fn accept_loop(
 
 /// Sets [`CLIENT_SEND_BUFFER`] on an accepted socket (through a duplicate descriptor, since
 /// tokio's `TcpStream` has no setter; the option belongs to the socket, not the descriptor).
-fn limit_send_buffer(socket: TcpStream) -> std::io::Result<TcpStream> {
+pub(crate) fn limit_send_buffer(socket: TcpStream) -> std::io::Result<TcpStream> {
     let std = socket.into_std()?;
     tokio::net::TcpSocket::from_std_stream(std.try_clone()?)
         .set_send_buffer_size(CLIENT_SEND_BUFFER)?;

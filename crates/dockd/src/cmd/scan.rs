@@ -195,6 +195,8 @@ faces = [
             api: Default::default(),
             clients: Default::default(),
             token: crate::access::Token::new("test", "unused".into()),
+            http: Default::default(),
+            http_listen: None,
             worker_heartbeat_ns: Default::default(),
         }
     }

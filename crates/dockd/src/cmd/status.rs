@@ -4,7 +4,7 @@ use std::sync::atomic::Ordering::Relaxed;
 
 use dock_api::method::millis;
 use dock_api::method::status::{
-    ApiStatus, Cola2Report, Latency, Params, ScannerStatus, SourceStatus, Status,
+    ApiStatus, Cola2Report, HttpStatus, Latency, Params, ScannerStatus, SourceStatus, Status,
 };
 use tokio::time::Instant;
 
@@ -41,7 +41,25 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
             auth_failures: a.auth_failures.load(Relaxed),
             unauthenticated: a.unauthenticated.load(Relaxed),
         },
+        http: http(shared),
     }
+}
+
+/// The HTTP server's part, when it runs.
+fn http(shared: &Shared) -> Option<HttpStatus> {
+    let h = &shared.http;
+    Some(HttpStatus {
+        listen: shared.http_listen?,
+        clients: h.clients.load(Relaxed),
+        accepted: h.accepted.load(Relaxed),
+        refused: h.refused.load(Relaxed),
+        requests: h.requests.load(Relaxed),
+        errors: h.errors.load(Relaxed),
+        connection_errors: h.connection_errors.load(Relaxed),
+        live_clients: h.live_clients.load(Relaxed),
+        frames: h.frames.load(Relaxed),
+        skipped_frames: h.skipped_frames.load(Relaxed),
+    })
 }
 
 /// The state word of a scanner.
