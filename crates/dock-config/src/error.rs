@@ -211,6 +211,22 @@ pub enum ErrorKind {
     /// which also compare markers across stations).
     #[error("the detector refuses this: {0}")]
     Detector(dock_detect::ModelError),
+    /// `mqtt.broker` is not `HOST:PORT`.
+    #[error("{value:?} is not HOST:PORT ({reason})")]
+    BadBroker {
+        /// The value as written.
+        value: String,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+    /// A name that becomes an MQTT topic segment cannot be one.
+    #[error("{value:?} cannot be an MQTT topic segment: {reason}")]
+    BadTopicSegment {
+        /// The name as written.
+        value: String,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
     /// Two keys that must be given together (or be consistent) are not.
     #[error("{0}")]
     Inconsistent(String),

@@ -19,7 +19,7 @@ mod raw;
 mod validate;
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 pub use dock_detect::{DetectorParams, FaceModel, MarkerModel, Mount, Pose, StationModel};
@@ -94,7 +94,21 @@ pub mod defaults {
     pub const BACKOFF_INITIAL_MS: u64 = 250;
     /// `scanner.cola2.backoff_max_ms`: a scanner back from a restart is armed within 10 s.
     pub const BACKOFF_MAX_MS: u64 = 10_000;
+    /// `mqtt.rate_hz`: ten station messages a second per station, a third of the scan rate;
+    /// plenty for a dashboard or a fleet manager, and 33 vehicles cost the broker 3300 msg/s
+    /// at most, not 10 000.
+    pub const MQTT_RATE_HZ: u64 = 10;
+    /// `mqtt.keep_alive_s`: the broker declares a silent vehicle offline (its last will) after
+    /// 1.5 keep-alives, so about 22 s; shorter costs pings on a wireless link.
+    pub const MQTT_KEEP_ALIVE_S: u64 = 15;
 }
+
+/// Longest `mqtt.vehicle`: it is a topic segment and the MQTT client id, and MQTT 3.1.1
+/// brokers must accept client ids of 23 bytes; 64 leaves room for a fleet's naming scheme
+/// (mosquitto and EMQX accept it) while keeping topics short.
+pub const MAX_VEHICLE_LEN: usize = 64;
+/// Largest `mqtt.rate_hz`: above the scan rate (33 Hz) there is nothing new to send.
+pub const MAX_MQTT_RATE_HZ: u64 = 40;
 
 /// A validated configuration.
 #[derive(Clone, Debug)]
@@ -111,6 +125,61 @@ pub struct Config {
     pub stations: Vec<StationModel>,
     /// `[detector]`: tuning, every key defaulting to `DetectorParams::default()`.
     pub detector: DetectorParams,
+    /// `[mqtt]`: publish results to the fleet's MQTT broker; `None` when the table is absent.
+    pub mqtt: Option<MqttConfig>,
+}
+
+/// `[mqtt]`: where dockd publishes its results for the fleet (see `docs/fleet.md`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MqttConfig {
+    /// Broker host name or address (also the TLS server name).
+    pub host: String,
+    /// Broker TCP port.
+    pub port: u16,
+    /// This vehicle's name: the topic segment in `dockd/<vehicle>/…` and the MQTT client id.
+    /// Only ASCII letters, digits, `-`, `_` and `.`; at most [`MAX_VEHICLE_LEN`] characters.
+    pub vehicle: String,
+    /// When set, TLS (rustls) with this PEM file as the only trusted CA.
+    pub ca_file: Option<PathBuf>,
+    /// MQTT user name, if the broker wants one.
+    pub username: Option<String>,
+    /// A file holding the password (its first line); read at start, never logged.
+    pub password_file: Option<PathBuf>,
+    /// Most station messages per station and second (default 10).
+    pub rate_hz: u32,
+    /// MQTT keep-alive (default 15 s); the broker publishes the last will after 1.5 of them.
+    pub keep_alive: Duration,
+}
+
+impl MqttConfig {
+    /// `HOST:PORT`, as written in the file (IPv6 hosts in brackets).
+    pub fn broker(&self) -> String {
+        if self.host.contains(':') {
+            format!("[{}]:{}", self.host, self.port)
+        } else {
+            format!("{}:{}", self.host, self.port)
+        }
+    }
+}
+
+/// Whether `s` can be one MQTT topic segment as dockd uses them (`vehicle`, station names):
+/// non-empty, at most [`MAX_VEHICLE_LEN`] characters, only ASCII letters, digits, `-`, `_` and
+/// `.`. That excludes the separator `/`, the wildcards `+` and `#`, the `$` of broker topics,
+/// spaces and NUL, which would split, widen or hide a subscription.
+pub fn is_topic_segment(s: &str) -> Result<(), &'static str> {
+    if s.is_empty() {
+        return Err("it is empty");
+    }
+    if s.chars().count() > MAX_VEHICLE_LEN {
+        return Err("it is longer than 64 characters");
+    }
+    if s.chars()
+        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+    {
+        Ok(())
+    } else {
+        Err("only ASCII letters, digits, '-', '_' and '.' may appear in an MQTT topic segment")
+    }
 }
 
 /// The station part of a configuration: what [`parse_stations`] returns.

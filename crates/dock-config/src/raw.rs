@@ -23,6 +23,20 @@ pub(crate) struct RawConfig {
     #[serde(default)]
     pub station: Vec<Spanned<RawStation>>,
     pub detector: Option<RawDetector>,
+    pub mqtt: Option<Spanned<RawMqtt>>,
+}
+
+/// `[mqtt]`: the fleet bridge.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawMqtt {
+    pub broker: Spanned<String>,
+    pub vehicle: Spanned<String>,
+    pub ca_file: Option<Spanned<String>>,
+    pub username: Option<Spanned<String>>,
+    pub password_file: Option<Spanned<String>>,
+    pub rate_hz: Option<Spanned<u64>>,
+    pub keep_alive_s: Option<Spanned<u64>>,
 }
 
 /// Only the station part of a file; other top-level tables are ignored (for scene files that

@@ -3,6 +3,7 @@
 use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::ops::{Range, RangeInclusive};
+use std::path::PathBuf;
 use std::time::Duration;
 
 use dock_detect::{DetectorParams, FaceModel, MarkerModel, ModelError, Mount, Pose, StationModel};
@@ -14,14 +15,14 @@ use toml::de::DeTable;
 use crate::error::{ConfigError, ErrorKind};
 use crate::geometry::same_arrangement;
 use crate::raw::{
-    RawApi, RawCodes, RawCola2, RawConfig, RawDaemon, RawDetector, RawMarker, RawPose, RawScanner,
-    RawStation, RawStationsOnly,
+    RawApi, RawCodes, RawCola2, RawConfig, RawDaemon, RawDetector, RawMarker, RawMqtt, RawPose,
+    RawScanner, RawStation, RawStationsOnly,
 };
 use crate::{
     AMBIGUITY_TOLERANCE_M, ApiConfig, CORNER_TOLERANCE_M, Cola2Config, Config,
     DEFAULT_FILTER_WINDOW, DaemonConfig, MAX_BITS, MAX_FACES_PER_MARKER, MAX_FILTER_WINDOW,
-    MAX_MARKERS_PER_STATION, MAX_SCANNERS, MAX_STATIONS, MIN_CORNER_TURN_DEG, MIN_FACE_LENGTH_M,
-    ScannerConfig, StationSet, defaults, locate,
+    MAX_MARKERS_PER_STATION, MAX_MQTT_RATE_HZ, MAX_SCANNERS, MAX_STATIONS, MIN_CORNER_TURN_DEG,
+    MIN_FACE_LENGTH_M, MqttConfig, ScannerConfig, StationSet, defaults, is_topic_segment, locate,
 };
 
 type Result<T> = std::result::Result<T, ConfigError>;
@@ -295,6 +296,10 @@ pub(crate) fn config(text: &str, origin: &str) -> Result<Config> {
     let scanners = scanners(&ctx, &raw.scanner)?;
     let detector = detector(&ctx, raw.detector.as_ref())?;
     let set = stations(&ctx, raw.codes.as_ref(), &raw.station, &detector)?;
+    let mqtt = match &raw.mqtt {
+        Some(m) => Some(mqtt(&ctx, m, &raw.station)?),
+        None => None,
+    };
     Ok(Config {
         api,
         daemon,
@@ -302,6 +307,7 @@ pub(crate) fn config(text: &str, origin: &str) -> Result<Config> {
         bits: set.bits,
         stations: set.stations,
         detector,
+        mqtt,
     })
 }
 
@@ -378,6 +384,106 @@ impl Places<'_> {
             _ => None,
         }
     }
+}
+
+/// `[mqtt]`: the broker address, the vehicle name and, since they become topic segments, every
+/// station name checked; credentials and TLS files are only named here (dockd reads them at
+/// start, so that a missing file is reported in `status` like a broker that refuses).
+fn mqtt(
+    ctx: &Ctx<'_>,
+    raw: &Spanned<RawMqtt>,
+    stations: &[Spanned<RawStation>],
+) -> Result<MqttConfig> {
+    let m = raw.get_ref();
+    let (host, port) = broker(m.broker.get_ref()).map_err(|reason| {
+        ctx.err(
+            Some(m.broker.span()),
+            "mqtt.broker",
+            ErrorKind::BadBroker {
+                value: m.broker.get_ref().clone(),
+                reason,
+            },
+        )
+    })?;
+    let segment = |v: &Spanned<String>, key: String| {
+        is_topic_segment(v.get_ref()).map_err(|reason| {
+            ctx.err(
+                Some(v.span()),
+                key,
+                ErrorKind::BadTopicSegment {
+                    value: v.get_ref().clone(),
+                    reason,
+                },
+            )
+        })
+    };
+    segment(&m.vehicle, "mqtt.vehicle".into())?;
+    for (i, s) in stations.iter().enumerate() {
+        segment(&s.get_ref().name, format!("station[{i}].name"))?;
+    }
+    let path = |v: &Option<Spanned<String>>, key: &str| -> Result<Option<PathBuf>> {
+        match v {
+            Some(p) if p.get_ref().trim().is_empty() => {
+                Err(ctx.err(Some(p.span()), key, ErrorKind::EmptyName))
+            }
+            Some(p) => Ok(Some(PathBuf::from(p.get_ref()))),
+            None => Ok(None),
+        }
+    };
+    let password_file = path(&m.password_file, "mqtt.password_file")?;
+    if let (Some(p), None) = (&m.password_file, &m.username) {
+        return Err(ctx.err(
+            Some(p.span()),
+            "mqtt.password_file",
+            ErrorKind::Inconsistent(
+                "a password_file needs a username (MQTT sends no password without one)".into(),
+            ),
+        ));
+    }
+    Ok(MqttConfig {
+        host,
+        port,
+        vehicle: m.vehicle.get_ref().clone(),
+        ca_file: path(&m.ca_file, "mqtt.ca_file")?,
+        username: m.username.as_ref().map(|u| u.get_ref().clone()),
+        password_file,
+        rate_hz: ctx.int(
+            &m.rate_hz,
+            "mqtt.rate_hz",
+            defaults::MQTT_RATE_HZ,
+            (1, MAX_MQTT_RATE_HZ),
+            " Hz",
+        )? as u32,
+        keep_alive: Duration::from_secs(ctx.int(
+            &m.keep_alive_s,
+            "mqtt.keep_alive_s",
+            defaults::MQTT_KEEP_ALIVE_S,
+            (1, 65_535),
+            " s",
+        )?),
+    })
+}
+
+/// `HOST:PORT` (`[V6]:PORT` for IPv6) → host and non-zero port.
+fn broker(text: &str) -> std::result::Result<(String, u16), &'static str> {
+    let (host, port) = text.rsplit_once(':').ok_or("no ':PORT'")?;
+    let port: u16 = port
+        .parse()
+        .map_err(|_| "the port is not a number from 1 to 65535")?;
+    if port == 0 {
+        return Err("the port is not a number from 1 to 65535");
+    }
+    let host = match host.strip_prefix('[') {
+        Some(v6) => v6
+            .strip_suffix(']')
+            .ok_or("an IPv6 host needs its closing ']'")?,
+        None if host.contains(':') => return Err("an IPv6 host must be written in brackets"),
+        None => host,
+    };
+    if host.is_empty() || host.chars().any(|c| c.is_whitespace() || c == '/') {
+        return Err("the host is empty or has spaces or '/'");
+    }
+    Ok((host.to_string(), port))
 }
 
 fn api(ctx: &Ctx<'_>, raw: Option<&RawApi>) -> Result<ApiConfig> {

@@ -557,3 +557,154 @@ fn load_refuses_oversized_and_non_utf8_files_without_reading_them_whole() {
     assert!(err.to_string().contains("not UTF-8"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// BASE with an `[mqtt]` table of `body` appended; the table starts on line 33.
+fn with_mqtt(body: &str) -> String {
+    format!("{BASE}\n[mqtt]\n{body}")
+}
+
+#[test]
+fn mqtt_table_is_read_with_its_defaults() {
+    let c = parse(
+        &with_mqtt("broker = \"broker.local:1883\"\nvehicle = \"agv-17\"\n"),
+        "t.toml",
+    )
+    .unwrap();
+    let m = c.mqtt.expect("[mqtt] given");
+    assert_eq!((m.host.as_str(), m.port), ("broker.local", 1883));
+    assert_eq!(m.vehicle, "agv-17");
+    assert_eq!(m.rate_hz, 10);
+    assert_eq!(m.keep_alive, std::time::Duration::from_secs(15));
+    assert_eq!(
+        (&m.ca_file, &m.username, &m.password_file),
+        (&None, &None, &None)
+    );
+    assert_eq!(m.broker(), "broker.local:1883");
+    assert!(parse(BASE, "t.toml").unwrap().mqtt.is_none());
+    let v6 = parse(
+        &with_mqtt("broker = \"[::1]:8883\"\nvehicle = \"a\"\nca_file = \"/etc/ca.pem\"\n"),
+        "t.toml",
+    )
+    .unwrap()
+    .mqtt
+    .unwrap();
+    assert_eq!(
+        (v6.host.as_str(), v6.port, v6.broker()),
+        ("::1", 8883, "[::1]:8883".into())
+    );
+    assert_eq!(v6.ca_file.unwrap().to_str(), Some("/etc/ca.pem"));
+}
+
+#[test]
+fn mqtt_mistakes_name_key_line_and_reason() {
+    let cases: &[(&str, &str, usize, &str)] = &[
+        (
+            "broker = \"broker.local\"\nvehicle = \"a\"",
+            "mqtt.broker",
+            34,
+            "no ':PORT'",
+        ),
+        (
+            "broker = \"h:0\"\nvehicle = \"a\"",
+            "mqtt.broker",
+            34,
+            "1 to 65535",
+        ),
+        (
+            "broker = \"h:99999\"\nvehicle = \"a\"",
+            "mqtt.broker",
+            34,
+            "1 to 65535",
+        ),
+        (
+            "broker = \"::1:1883\"\nvehicle = \"a\"",
+            "mqtt.broker",
+            34,
+            "brackets",
+        ),
+        (
+            "broker = \":1883\"\nvehicle = \"a\"",
+            "mqtt.broker",
+            34,
+            "host is empty",
+        ),
+        (
+            "broker = \"h:1\"\nvehicle = \"agv/17\"",
+            "mqtt.vehicle",
+            35,
+            "topic segment",
+        ),
+        (
+            "broker = \"h:1\"\nvehicle = \"agv+\"",
+            "mqtt.vehicle",
+            35,
+            "topic segment",
+        ),
+        (
+            "broker = \"h:1\"\nvehicle = \"\"",
+            "mqtt.vehicle",
+            35,
+            "it is empty",
+        ),
+        (
+            "broker = \"h:1\"\nvehicle = \"a\"\nrate_hz = 0",
+            "mqtt.rate_hz",
+            36,
+            "1 to 40 Hz",
+        ),
+        (
+            "broker = \"h:1\"\nvehicle = \"a\"\nkeep_alive_s = 0",
+            "mqtt.keep_alive_s",
+            36,
+            "1 to 65535 s",
+        ),
+        (
+            "broker = \"h:1\"\nvehicle = \"a\"\npassword_file = \"/p\"",
+            "mqtt.password_file",
+            36,
+            "needs a username",
+        ),
+        (
+            "broker = \"h:1\"\nvehicle = \"a\"\nusername = \"u\"\npassword_file = \"\"",
+            "mqtt.password_file",
+            37,
+            "must not be empty",
+        ),
+        (
+            "broker = \"h:1\"\nvehicle = \"a\"\npassword = \"x\"",
+            "mqtt.password",
+            36,
+            "password_file",
+        ),
+        (
+            "vehicle = \"a\"",
+            "mqtt.broker",
+            33,
+            "missing field `broker`",
+        ),
+    ];
+    for (body, key, line, says) in cases {
+        let e = fail(&with_mqtt(body));
+        let shown = e.to_string();
+        assert_eq!(&e.key, key, "{body}: {shown}");
+        assert_eq!(e.location.map(|l| l.line), Some(*line), "{body}: {shown}");
+        assert!(shown.contains(says), "{body}: {shown} should say {says:?}");
+    }
+}
+
+#[test]
+fn station_names_must_be_topic_segments_only_when_mqtt_is_on() {
+    let text = BASE.replace("name = \"AS1\"", "name = \"AS 1/a\"");
+    assert!(parse(&text, "t.toml").is_ok(), "no [mqtt]: any name");
+    let e = fail(&format!(
+        "{text}\n[mqtt]\nbroker = \"h:1\"\nvehicle = \"a\"\n"
+    ));
+    assert_eq!(e.key, "station[0].name", "{e}");
+    assert_eq!(e.location.map(|l| l.line), Some(13), "{e}");
+    assert!(
+        e.to_string()
+            .contains("\"AS 1/a\" cannot be an MQTT topic segment"),
+        "{e}"
+    );
+    assert!(matches!(*e.kind, ErrorKind::BadTopicSegment { .. }));
+}

@@ -5,7 +5,8 @@
 //! [`server`]
 //! (bind, run, accept), [`connection`] (one client), [`cmd`] (one file per API method),
 //! [`shutdown`] (signals), plus the UDP [`intake`], the pipeline [`worker`], the [`cola2`]
-//! start-up and re-arm, the status [`monitor`] and [`systemd`] notification.
+//! start-up and re-arm, the status [`monitor`], the [`mqtt`] bridge to the fleet's broker and
+//! [`systemd`] notification.
 
 #![forbid(unsafe_code)]
 
@@ -16,6 +17,7 @@ pub mod connection;
 pub mod intake;
 pub mod limits;
 pub mod monitor;
+pub mod mqtt;
 pub mod server;
 pub mod shutdown;
 pub mod state;

@@ -42,3 +42,33 @@ pub const LATENCY_WINDOW: usize = 330;
 
 /// Scan arrival times kept per scanner for the scan rate in `status`.
 pub const RATE_WINDOW: usize = 33;
+
+/// Messages waiting in the MQTT client's request queue (rumqttc's bounded channel). The bridge
+/// sends one station message per station at `mqtt.rate_hz` and a status every few seconds, so
+/// 64 is several seconds of a slow link; beyond it messages are dropped and counted.
+pub const MQTT_QUEUE: usize = 64;
+
+/// Largest MQTT message dockd publishes (a `status` of 16 scanners with CoLa2 is about 12 kB;
+/// rumqttc's default of 10 kB would refuse it).
+pub const MQTT_MAX_PAYLOAD: usize = 256 * 1024;
+
+/// Largest MQTT packet accepted from the broker: dockd subscribes to nothing, so only
+/// acknowledgements and pings come back.
+pub const MQTT_MAX_INCOMING: usize = 16 * 1024;
+
+/// First wait before reconnecting to the broker after a failure; it doubles up to
+/// [`MQTT_BACKOFF_MAX`].
+pub const MQTT_BACKOFF_INITIAL: Duration = Duration::from_millis(100);
+
+/// Longest wait between reconnection attempts: a broker back from a restart has every vehicle
+/// again within 2 s (and a connection attempt costs the broker little).
+pub const MQTT_BACKOFF_MAX: Duration = Duration::from_secs(2);
+
+/// How often the retained `status` topic is refreshed when no scanner changed state.
+pub const MQTT_STATUS_PERIOD: Duration = Duration::from_secs(5);
+
+/// How long a stopping daemon gives the bridge to publish `online = false` and disconnect.
+pub const MQTT_GOODBYE: Duration = Duration::from_millis(500);
+
+/// Largest `mqtt.password_file` read: a password is a line, not a file.
+pub const MAX_PASSWORD_FILE: usize = 4096;

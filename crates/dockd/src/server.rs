@@ -23,8 +23,9 @@ use tokio_util::task::TaskTracker;
 use tracing::{error, info, warn};
 
 use crate::connection::{self, Connection};
+use crate::mqtt::MqttState;
 use crate::state::{ApiCounters, Caps, Control, Latest, ScannerState, Shared, Topics};
-use crate::{cola2, intake, limits, monitor, systemd, worker};
+use crate::{cola2, intake, limits, monitor, mqtt, systemd, worker};
 use dock_api::rpc::{self, RpcError, code};
 
 /// Capacity of the internal detection channel `verify` and `teach` listen on: a waiter that
@@ -33,6 +34,10 @@ const DETECTION_QUEUE: usize = 64;
 
 /// Control requests (reset, reload) queued for the worker; each is answered within one scan.
 const CONTROL_QUEUE: usize = 16;
+
+/// `verify` results waiting for the MQTT bridge: a few clients verifying at once; a result
+/// the bridge misses is counted as dropped.
+const VERIFIED_QUEUE: usize = 16;
 
 /// How long a refused client gets to receive the "too many clients" line.
 const REFUSE_WRITE_TIMEOUT: Duration = Duration::from_millis(100);
@@ -121,7 +126,6 @@ impl Bound {
                 scans: vec![None; scanners.len()],
             }),
             scanners,
-            config: RwLock::new(Arc::new(config)),
             topics: Topics {
                 scans: broadcast::channel(caps.subscriber_queue).0,
                 stations: broadcast::channel(caps.subscriber_queue).0,
@@ -132,6 +136,9 @@ impl Bound {
             changed: Notify::new(),
             api: ApiCounters::default(),
             worker_heartbeat_ns: Default::default(),
+            mqtt: config.mqtt.as_ref().map(MqttState::new),
+            verified: broadcast::channel(VERIFIED_QUEUE).0,
+            config: RwLock::new(Arc::new(config)),
         });
         Ok(Bound {
             api,
@@ -201,6 +208,9 @@ impl Bound {
             }
         }
         tracker.spawn(monitor::run(shared.clone(), shutdown.clone()));
+        if let Some(m) = &config.mqtt {
+            tracker.spawn(mqtt::run(shared.clone(), m.clone(), shutdown.clone()));
+        }
         if let Some(interval) = systemd::watchdog_interval() {
             tracker.spawn(systemd::watchdog(
                 shared.clone(),

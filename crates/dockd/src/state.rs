@@ -367,6 +367,10 @@ pub struct Shared {
     /// Set while the pipeline worker is alive and keeping up (for the systemd watchdog):
     /// nanoseconds since start of its last heartbeat.
     pub worker_heartbeat_ns: AtomicU64,
+    /// The MQTT bridge's state, when `[mqtt]` is configured.
+    pub mqtt: Option<crate::mqtt::MqttState>,
+    /// `verify` results, for the MQTT bridge (`verify/<station>`).
+    pub verified: broadcast::Sender<Arc<dock_api::method::verify::Verify>>,
 }
 
 impl Shared {

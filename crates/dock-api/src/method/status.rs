@@ -23,6 +23,29 @@ pub struct Status {
     pub scanners: Vec<ScannerStatus>,
     /// The API server.
     pub api: ApiStatus,
+    /// The MQTT bridge, when `[mqtt]` is configured (absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mqtt: Option<MqttStatus>,
+}
+
+/// The MQTT bridge in `status` (see `docs/fleet.md`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MqttStatus {
+    /// `mqtt.broker` as configured, `HOST:PORT`.
+    pub broker: String,
+    /// `mqtt.vehicle`: the topic segment and client id.
+    pub vehicle: String,
+    /// Whether the broker has accepted the connection (CONNACK) and it has not failed since.
+    pub connected: bool,
+    /// The last failure (cannot reach the broker, refused credentials, TLS), as a sentence;
+    /// kept after a reconnect so that a flapping link is visible.
+    pub last_error: Option<String>,
+    /// Messages handed to the broker connection (every topic).
+    pub published: u64,
+    /// Messages not sent: the bridge's queue was full or the broker was not connected.
+    pub dropped: u64,
+    /// Connections accepted after the first (each one republishes the retained topics).
+    pub reconnects: u64,
 }
 
 /// One scanner in `status`.

@@ -194,6 +194,8 @@ faces = [
             changed: tokio::sync::Notify::new(),
             api: Default::default(),
             worker_heartbeat_ns: Default::default(),
+            mqtt: None,
+            verified: tokio::sync::broadcast::channel(1).0,
         }
     }
 

@@ -31,6 +31,7 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
             reloads: a.reloads.load(Relaxed),
             reload_failures: a.reload_failures.load(Relaxed),
         },
+        mqtt: shared.mqtt.as_ref().map(crate::mqtt::MqttState::report),
     }
 }
 

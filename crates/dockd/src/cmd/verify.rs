@@ -86,5 +86,10 @@ pub async fn execute(p: Params, shared: &Shared) -> Result<Verify, RpcError> {
     }
     let started = Instant::now();
     let samples = collect(shared, &p.station, p.scans, timeout).await?;
-    Ok(Verify::from_samples(p.station, &samples, started.elapsed()))
+    let result = Verify::from_samples(p.station, &samples, started.elapsed());
+    if shared.mqtt.is_some() {
+        // For the bridge's `verify/<station>` topic; nobody listening is not an error.
+        let _ = shared.verified.send(std::sync::Arc::new(result.clone()));
+    }
+    Ok(result)
 }

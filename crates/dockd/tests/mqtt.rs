@@ -1,0 +1,497 @@
+//! The MQTT bridge against a real broker (mosquitto) on loopback, with real `dockd` processes
+//! fed the both-legs capture by fake-scanner's replay: two vehicles publish, their station
+//! messages are their APIs' entries, SIGKILL fires the last will, a broker restart neither
+//! stalls the pipeline nor loses the retained topics, and bad broker settings are reported in
+//! `status` and the log while the API keeps answering. Every wait is bounded.
+
+mod broker;
+mod loopback;
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::{Duration, Instant};
+
+use broker::{Broker, free_port, require_mosquitto};
+use fake_scanner::replay::{ReplayOptions, Speed, Targets, load_capture, replay_blocking};
+use rumqttc::{Client, Event, MqttOptions, Packet, QoS};
+use serde_json::{Value, json};
+
+/// Bound on a single wait (a loaded 2-core machine).
+const PATIENCE: Duration = Duration::from_secs(10);
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// A `dockd` process and what it logs.
+struct Vehicle {
+    child: Child,
+    api: SocketAddr,
+    udp: SocketAddr,
+    log: Arc<Mutex<Vec<String>>>,
+}
+
+impl Vehicle {
+    /// Starts `dockd` on the both-legs configuration with an `[mqtt]` table of `mqtt` lines.
+    fn start(tag: &str, mqtt: &str) -> Vehicle {
+        let text = std::fs::read_to_string(root().join("fixtures/both-legs/dockd.toml")).unwrap();
+        let text = format!("{}\n\n[mqtt]\n{mqtt}\n", loopback::loopback(&text));
+        let path =
+            std::env::temp_dir().join(format!("dockd-mqtt-{tag}-{}.toml", std::process::id()));
+        std::fs::write(&path, text).unwrap();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_dockd"))
+            .arg("--config")
+            .arg(&path)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("dockd starts");
+        let stderr = child.stderr.take().unwrap();
+        let log = Arc::new(Mutex::new(Vec::new()));
+        let (tx, rx) = mpsc::channel();
+        let sink = log.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if line.contains("dockd running") {
+                    let _ = tx.send(line.clone());
+                }
+                sink.lock().unwrap().push(line);
+            }
+        });
+        let line = rx.recv_timeout(PATIENCE).expect("dockd running");
+        let field = |k: &str| -> SocketAddr {
+            let at = line.find(&format!("{k}=")).unwrap() + k.len() + 1;
+            line[at..]
+                .split([' ', ','])
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap()
+        };
+        Vehicle {
+            api: field("api"),
+            udp: field("udp"),
+            child,
+            log,
+        }
+    }
+
+    /// One JSON-RPC call; the `result` (panics on an error reply).
+    fn call(&self, method: &str, params: Value) -> Value {
+        let mut s = TcpStream::connect(self.api).unwrap();
+        s.set_read_timeout(Some(PATIENCE)).unwrap();
+        let req = json!({"jsonrpc": "2.0", "method": method, "params": params, "id": 1});
+        s.write_all(format!("{req}\n").as_bytes()).unwrap();
+        let mut line = String::new();
+        BufReader::new(s).read_line(&mut line).unwrap();
+        let v: Value = serde_json::from_str(&line).unwrap();
+        assert!(v.get("error").is_none(), "{method}: {v}");
+        v["result"].clone()
+    }
+
+    fn status(&self) -> Value {
+        self.call("status", json!({}))
+    }
+
+    /// Polls `status` until `pred` holds; panics with the last status after [`PATIENCE`].
+    fn wait_status(&self, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
+        let deadline = Instant::now() + PATIENCE;
+        loop {
+            let s = self.status();
+            if pred(&s) {
+                return s;
+            }
+            assert!(Instant::now() < deadline, "{what}: {s}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    fn logged(&self, piece: &str) -> bool {
+        self.log.lock().unwrap().iter().any(|l| l.contains(piece))
+    }
+}
+
+impl Drop for Vehicle {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Sends the both-legs capture (20 scans at 33 Hz) to `to`, `loops` times, on a thread.
+fn feed(to: SocketAddr, loops: u32) -> std::thread::JoinHandle<()> {
+    let (datagrams, _) = load_capture(&root().join("fixtures/both-legs/capture.pcap")).unwrap();
+    std::thread::spawn(move || {
+        let opts = ReplayOptions {
+            speed: Speed::Factor(1.0),
+            loops,
+            targets: Targets {
+                default: Some(to),
+                ..Default::default()
+            },
+            faults: Default::default(),
+            seed: 0,
+        };
+        replay_blocking(&datagrams, &opts).unwrap();
+    })
+}
+
+/// Feeds the capture over and over until the flag is cleared (at most a minute).
+fn feed_until(to: SocketAddr, run: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while run.load(Ordering::Relaxed) && Instant::now() < deadline {
+            feed(to, 1).join().unwrap();
+        }
+    })
+}
+
+/// One received message.
+#[derive(Clone, Debug)]
+struct Msg {
+    topic: String,
+    payload: Vec<u8>,
+    retain: bool,
+}
+
+impl Msg {
+    fn json(&self) -> Value {
+        serde_json::from_slice(&self.payload).unwrap()
+    }
+}
+
+/// A subscriber to `dockd/#`: messages arrive on a channel from its own thread.
+struct Watcher {
+    rx: mpsc::Receiver<Msg>,
+    _client: Client,
+}
+
+impl Watcher {
+    fn new(broker: &Broker, id: &str) -> Watcher {
+        let mut o = MqttOptions::new(id, "127.0.0.1", broker.port);
+        o.set_keep_alive(Duration::from_secs(5));
+        let (client, mut connection) = Client::new(o, 64);
+        client.subscribe("dockd/#", QoS::AtLeastOnce).unwrap();
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for n in connection.iter().take(1_000_000) {
+                match n {
+                    Ok(Event::Incoming(Packet::Publish(p))) => {
+                        let m = Msg {
+                            topic: p.topic.clone(),
+                            payload: p.payload.to_vec(),
+                            retain: p.retain,
+                        };
+                        if tx.send(m).is_err() {
+                            return;
+                        }
+                    }
+                    Ok(_) => {}
+                    Err(rumqttc::ConnectionError::RequestsDone) => return,
+                    Err(_) => std::thread::sleep(Duration::from_millis(100)),
+                }
+            }
+        });
+        Watcher {
+            rx,
+            _client: client,
+        }
+    }
+
+    /// The first message (from now) that `pred` accepts, within `within`.
+    fn wait(&self, within: Duration, what: &str, pred: impl Fn(&Msg) -> bool) -> Msg {
+        let deadline = Instant::now() + within;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.rx.recv_timeout(left) {
+                Ok(m) if pred(&m) => return m,
+                Ok(_) => {}
+                Err(_) => panic!("no {what} within {within:?}"),
+            }
+        }
+    }
+
+    /// Everything received so far.
+    fn drain(&self) -> Vec<(Instant, Msg)> {
+        let mut out = Vec::new();
+        while let Ok(m) = self.rx.try_recv() {
+            out.push((Instant::now(), m));
+        }
+        out
+    }
+}
+
+fn mqtt_lines(broker: &Broker, vehicle: &str) -> String {
+    format!(
+        "broker = \"{}\"\nvehicle = \"{vehicle}\"\nkeep_alive_s = 1\nrate_hz = 10",
+        broker.addr()
+    )
+}
+
+fn connected(s: &Value) -> bool {
+    s["mqtt"]["connected"] == json!(true)
+}
+
+/// A station entry without its age (which differs between any two reads).
+fn ageless(mut v: Value) -> Value {
+    v.as_object_mut().unwrap().remove("age_ms");
+    v
+}
+
+#[test]
+fn two_vehicles_publish_what_their_apis_answer_and_sigkill_fires_the_last_will() {
+    let Some(bin) = require_mosquitto("two_vehicles") else {
+        return;
+    };
+    let broker = Broker::start(&bin, "two", "");
+    let a = Vehicle::start("agv-a", &mqtt_lines(&broker, "agv-a"));
+    let mut b = Vehicle::start("agv-b", &mqtt_lines(&broker, "agv-b"));
+    a.wait_status("agv-a connected", connected);
+    b.wait_status("agv-b connected", connected);
+
+    // A subscriber that comes later gets `online` retained, `true`, for both.
+    let late = Watcher::new(&broker, "late");
+    for v in ["agv-a", "agv-b"] {
+        let m = late.wait(PATIENCE, "retained online", |m| {
+            m.topic == format!("dockd/{v}/online")
+        });
+        assert!(m.retain, "{m:?}");
+        assert_eq!(m.payload, b"true");
+    }
+
+    // Both see AS1; each one's last station message is its API's entry, number for number.
+    let w = Watcher::new(&broker, "watcher");
+    late.wait(PATIENCE, "subscription settled", |m| {
+        m.topic.ends_with("/status")
+    });
+    let started = Instant::now();
+    let (fa, fb) = (feed(a.udp, 1), feed(b.udp, 1));
+    fa.join().unwrap();
+    fb.join().unwrap();
+    let fed_for = started.elapsed();
+    std::thread::sleep(Duration::from_millis(600));
+    let got = w.drain();
+    for v in [&a, &b] {
+        let name = if std::ptr::eq(v, &a) {
+            "agv-a"
+        } else {
+            "agv-b"
+        };
+        let topic = format!("dockd/{name}/stations/AS1");
+        let msgs: Vec<&Msg> = got
+            .iter()
+            .map(|(_, m)| m)
+            .filter(|m| m.topic == topic)
+            .collect();
+        assert!(!msgs.is_empty(), "no {topic} among {} messages", got.len());
+        // At most rate_hz (10) a second over the time scans came, plus the first and last.
+        let bound = (fed_for.as_secs_f64() * 10.0).ceil() as usize + 2;
+        assert!(
+            msgs.len() <= bound,
+            "{} messages on {topic} in {fed_for:?}",
+            msgs.len()
+        );
+        assert!(
+            msgs.iter().all(|m| !m.retain),
+            "station messages are not retained"
+        );
+        let api = v.call("stations", json!({"station": "AS1"}))["stations"][0].clone();
+        let last = msgs.last().unwrap().json();
+        assert_eq!(ageless(last), ageless(api.clone()), "{topic}");
+        assert!(api["correction"]["dx"].as_f64().unwrap() > 1.0, "{api}");
+    }
+
+    // A `verify` on the API is published on verify/AS1, the same result.
+    let feeding = feed(a.udp, 1);
+    let result = a.call(
+        "verify",
+        json!({"station": "AS1", "scans": 5, "timeout_ms": 5000}),
+    );
+    let m = w.wait(PATIENCE, "verify result", |m| {
+        m.topic == "dockd/agv-a/verify/AS1"
+    });
+    assert_eq!(m.json(), result);
+    feeding.join().unwrap();
+
+    // SIGKILL (no goodbye): the broker publishes agv-b's last will, retained `false`.
+    let killed = Instant::now();
+    b.child.kill().unwrap();
+    let m = w.wait(PATIENCE, "agv-b's last will", |m| {
+        m.topic == "dockd/agv-b/online"
+    });
+    assert_eq!(m.payload, b"false", "{m:?}");
+    assert!(
+        killed.elapsed() <= Duration::from_secs(10),
+        "{:?}",
+        killed.elapsed()
+    );
+    let after = Watcher::new(&broker, "after");
+    for (v, want) in [("agv-a", &b"true"[..]), ("agv-b", &b"false"[..])] {
+        let m = after.wait(PATIENCE, "retained online", |m| {
+            m.topic == format!("dockd/{v}/online")
+        });
+        assert_eq!((m.payload.as_slice(), m.retain), (want, true), "{v}");
+    }
+    assert!(a.logged("mqtt connected"));
+}
+
+#[test]
+fn a_broker_restart_never_stalls_the_pipeline_and_the_retained_topics_come_back() {
+    let Some(bin) = require_mosquitto("broker_restart") else {
+        return;
+    };
+    let mut broker = Broker::start(&bin, "restart", "");
+    let v = Vehicle::start("restart", &mqtt_lines(&broker, "agv-r"));
+    v.wait_status("connected", connected);
+    let run = Arc::new(AtomicBool::new(true));
+    let feeder = feed_until(v.udp, run.clone());
+    let w = Watcher::new(&broker, "w1");
+    w.wait(PATIENCE, "a station message", |m| {
+        m.topic == "dockd/agv-r/stations/AS1"
+    });
+
+    broker.stop();
+    let s = v.wait_status("broker gone", |s| {
+        !connected(s) && !s["mqtt"]["last_error"].is_null()
+    });
+    let before = s["scanners"][0]["scans"].as_u64().unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let s = v.status();
+    let during = s["scanners"][0]["scans"].as_u64().unwrap();
+    // 1.5 s at 33 Hz is about 50 scans; the pipeline must not wait for the broker.
+    assert!(
+        during >= before + 25,
+        "scans {before} → {during} while the broker was down"
+    );
+    assert!(s["mqtt"]["dropped"].as_u64().unwrap() > 0, "{s}");
+
+    broker.restart();
+    let restarted = Instant::now();
+    let w2 = Watcher::new(&broker, "w2");
+    w2.wait(
+        Duration::from_secs(5),
+        "a station message after the restart",
+        |m| m.topic == "dockd/agv-r/stations/AS1",
+    );
+    assert!(restarted.elapsed() <= Duration::from_secs(5));
+    let late = Watcher::new(&broker, "w3");
+    let online = late.wait(PATIENCE, "retained online", |m| {
+        m.topic == "dockd/agv-r/online"
+    });
+    assert_eq!(
+        (online.payload.as_slice(), online.retain),
+        (&b"true"[..], true)
+    );
+    let status = late.wait(PATIENCE, "retained status", |m| {
+        m.topic == "dockd/agv-r/status" && m.retain
+    });
+    assert_eq!(status.json()["mqtt"]["vehicle"], json!("agv-r"));
+    let s = v.wait_status("reconnected", |s| {
+        connected(s) && s["mqtt"]["reconnects"].as_u64() >= Some(1)
+    });
+    assert!(s["scanners"][0]["scans"].as_u64().unwrap() > during);
+    run.store(false, Ordering::Relaxed);
+    feeder.join().unwrap();
+}
+
+#[test]
+fn an_unreachable_broker_is_reported_and_the_api_keeps_serving() {
+    // No broker at all is needed here: nothing listens on the port.
+    let port = free_port();
+    let v = Vehicle::start(
+        "unreachable",
+        &format!("broker = \"127.0.0.1:{port}\"\nvehicle = \"agv-u\""),
+    );
+    let s = v.wait_status("the error in status", |s| {
+        !s["mqtt"]["last_error"].is_null()
+    });
+    let err = s["mqtt"]["last_error"].as_str().unwrap();
+    assert!(
+        err.contains(&format!("cannot reach broker 127.0.0.1:{port}")),
+        "{err}"
+    );
+    assert_eq!(s["mqtt"]["connected"], json!(false));
+    assert_eq!(s["mqtt"]["broker"], json!(format!("127.0.0.1:{port}")));
+    // The API answers, and the pipeline runs.
+    feed(v.udp, 1).join().unwrap();
+    v.wait_status("scans counted", |s| {
+        s["scanners"][0]["scans"].as_u64() >= Some(15)
+    });
+    assert_eq!(
+        v.call("stations", json!({}))["stations"][0]["station"],
+        json!("AS1")
+    );
+    assert!(
+        v.logged("cannot reach broker"),
+        "{:?}",
+        v.log.lock().unwrap()
+    );
+}
+
+#[test]
+fn bad_credentials_are_a_clear_error_and_good_ones_connect() {
+    let Some(bin) = require_mosquitto("bad_credentials") else {
+        return;
+    };
+    // The password file is made by mosquitto's own tool, in the broker's folder.
+    let dir = std::env::temp_dir().join(format!("dockd-mqtt-auth-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let passwd = dir.join("passwd");
+    let ok = Command::new("mosquitto_passwd")
+        .args(["-c", "-b"])
+        .arg(&passwd)
+        .args(["agv", "right-secret"])
+        .status()
+        .expect("mosquitto_passwd runs");
+    assert!(ok.success());
+    // Readable by the user mosquitto drops to when started as root.
+    std::fs::set_permissions(&passwd, std::os::unix::fs::PermissionsExt::from_mode(0o644)).unwrap();
+    let broker = Broker::start(
+        &bin,
+        "auth",
+        &format!(
+            "allow_anonymous false\npassword_file {}\n",
+            passwd.display()
+        ),
+    );
+    let secret = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let wrong = secret("wrong", "wrong-secret\n");
+    let right = secret("right", "right-secret\n");
+    let creds = |vehicle: &str, file: &PathBuf| {
+        format!(
+            "broker = \"{}\"\nvehicle = \"{vehicle}\"\nusername = \"agv\"\npassword_file = \"{}\"",
+            broker.addr(),
+            file.display()
+        )
+    };
+    let bad = Vehicle::start("bad-creds", &creds("agv-x", &wrong));
+    let s = bad.wait_status("refused", |s| !s["mqtt"]["last_error"].is_null());
+    let err = s["mqtt"]["last_error"].as_str().unwrap();
+    assert!(err.contains("refused the connection"), "{err}");
+    assert!(err.contains("mqtt.password_file"), "{err}");
+    assert_eq!(s["mqtt"]["connected"], json!(false));
+    assert!(bad.logged("refused the connection"));
+    assert_eq!(bad.call("stations", json!({})), json!({"stations": []}));
+
+    let good = Vehicle::start("good-creds", &creds("agv-y", &right));
+    good.wait_status("connected", connected);
+    let missing = Vehicle::start("no-file", &creds("agv-z", &dir.join("absent")));
+    let s = missing.wait_status("file error", |s| !s["mqtt"]["last_error"].is_null());
+    assert!(
+        s["mqtt"]["last_error"]
+            .as_str()
+            .unwrap()
+            .contains("cannot use mqtt.password_file"),
+        "{s}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
