@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 mod client;
 mod detect;
+mod fleet;
 mod inspect;
 mod out;
 mod plot;
@@ -48,6 +49,8 @@ enum Command {
     Reset(client::ResetArgs),
     /// Daemon: subscribe and print notifications (scans, stations, status).
     Watch(client::WatchArgs),
+    /// Fleet: every vehicle's dockd on an MQTT broker (runs dockctl-fleet).
+    Fleet(fleet::Args),
 }
 
 fn main() -> ExitCode {
@@ -64,6 +67,7 @@ fn main() -> ExitCode {
         Command::Teach(args) => client::teach(args),
         Command::Reset(args) => client::reset(args),
         Command::Watch(args) => client::watch(args),
+        Command::Fleet(args) => fleet::run(args),
     };
     match result {
         Ok(code) => code,

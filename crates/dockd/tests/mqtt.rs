@@ -266,9 +266,6 @@ fn two_vehicles_publish_what_their_apis_answer_and_sigkill_fires_the_last_will()
 
     // Both see AS1; each one's last station message is its API's entry, number for number.
     let w = Watcher::new(&broker, "watcher");
-    late.wait(PATIENCE, "subscription settled", |m| {
-        m.topic.ends_with("/status")
-    });
     let started = Instant::now();
     let (fa, fb) = (feed(a.udp, 1), feed(b.udp, 1));
     fa.join().unwrap();
@@ -304,6 +301,25 @@ fn two_vehicles_publish_what_their_apis_answer_and_sigkill_fires_the_last_will()
         let last = msgs.last().unwrap().json();
         assert_eq!(ageless(last), ageless(api.clone()), "{topic}");
         assert!(api["correction"]["dx"].as_f64().unwrap() > 1.0, "{api}");
+    }
+    // The fleet watcher's view of the same messages: both vehicles online, streaming, AS1 as
+    // their APIs say.
+    let mut fleet = dock_fleet::Fleet::default();
+    for (_, m) in &got {
+        fleet
+            .on_message(&m.topic, &m.payload, Duration::ZERO)
+            .unwrap();
+    }
+    let view = fleet.view(Duration::ZERO);
+    assert_eq!(view.refused, 0);
+    let names: Vec<&str> = view.vehicles.iter().map(|v| v.vehicle.as_str()).collect();
+    assert_eq!(names, ["agv-a", "agv-b"]);
+    for (vv, v) in view.vehicles.iter().zip([&a, &b]) {
+        assert_eq!(vv.online, Some(true), "{vv:?}");
+        assert_eq!(vv.scanners[0].name, "front");
+        let api = v.call("stations", json!({"station": "AS1"}))["stations"][0].clone();
+        let seen = serde_json::to_value(&vv.stations[0].entry).unwrap();
+        assert_eq!(ageless(seen), ageless(api));
     }
 
     // A `verify` on the API is published on verify/AS1, the same result.
