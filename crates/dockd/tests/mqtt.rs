@@ -249,7 +249,11 @@ fn two_vehicles_publish_what_their_apis_answer_and_sigkill_fires_the_last_will()
         return;
     };
     let broker = Broker::start(&bin, "two", "");
-    let a = Vehicle::start("agv-a", &mqtt_lines(&broker, "agv-a"));
+    // agv-a with a long keep-alive: its `online = false` at the end can only be its own goodbye.
+    let a = Vehicle::start(
+        "agv-a",
+        &mqtt_lines(&broker, "agv-a").replace("keep_alive_s = 1", "keep_alive_s = 60"),
+    );
     let mut b = Vehicle::start("agv-b", &mqtt_lines(&broker, "agv-b"));
     a.wait_status("agv-a connected", connected);
     b.wait_status("agv-b connected", connected);
@@ -346,6 +350,7 @@ fn two_vehicles_publish_what_their_apis_answer_and_sigkill_fires_the_last_will()
         "{:?}",
         killed.elapsed()
     );
+    eprintln!("last will after SIGKILL: {:?}", killed.elapsed());
     let after = Watcher::new(&broker, "after");
     for (v, want) in [("agv-a", &b"true"[..]), ("agv-b", &b"false"[..])] {
         let m = after.wait(PATIENCE, "retained online", |m| {
@@ -354,6 +359,25 @@ fn two_vehicles_publish_what_their_apis_answer_and_sigkill_fires_the_last_will()
         assert_eq!((m.payload.as_slice(), m.retain), (want, true), "{v}");
     }
     assert!(a.logged("mqtt connected"));
+
+    // SIGTERM: a clean stop publishes `online = false` itself (no last will on a clean
+    // disconnect), long before the 90 s after which the broker would give up on agv-a.
+    let stopping = Instant::now();
+    let term = Command::new("kill")
+        .arg("-TERM")
+        .arg(a.child.id().to_string())
+        .status();
+    assert!(term.unwrap().success());
+    let m = after.wait(PATIENCE, "agv-a's goodbye", |m| {
+        m.topic == "dockd/agv-a/online"
+    });
+    assert_eq!(m.payload, b"false", "{m:?}");
+    assert!(
+        stopping.elapsed() < Duration::from_secs(5),
+        "{:?}",
+        stopping.elapsed()
+    );
+    eprintln!("online = false after SIGTERM: {:?}", stopping.elapsed());
 }
 
 #[test]
@@ -384,6 +408,10 @@ fn a_broker_restart_never_stalls_the_pipeline_and_the_retained_topics_come_back(
         during >= before + 25,
         "scans {before} → {during} while the broker was down"
     );
+    eprintln!(
+        "scans while the broker was down for 1.5 s: {}",
+        during - before
+    );
     assert!(s["mqtt"]["dropped"].as_u64().unwrap() > 0, "{s}");
 
     broker.restart();
@@ -395,6 +423,10 @@ fn a_broker_restart_never_stalls_the_pipeline_and_the_retained_topics_come_back(
         |m| m.topic == "dockd/agv-r/stations/AS1",
     );
     assert!(restarted.elapsed() <= Duration::from_secs(5));
+    eprintln!(
+        "station messages again after the broker restart: {:?}",
+        restarted.elapsed()
+    );
     let late = Watcher::new(&broker, "w3");
     let online = late.wait(PATIENCE, "retained online", |m| {
         m.topic == "dockd/agv-r/online"
