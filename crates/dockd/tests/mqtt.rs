@@ -543,3 +543,153 @@ fn bad_credentials_are_a_clear_error_and_good_ones_connect() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Runs openssl with `args` in `dir`; panics with its stderr on failure.
+fn openssl(dir: &std::path::Path, args: &[&str]) {
+    let out = Command::new("openssl")
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("openssl runs");
+    assert!(
+        out.status.success(),
+        "openssl {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A CA (`NAME.pem`, `NAME.key`) made by openssl in `dir`.
+fn make_ca(dir: &std::path::Path, name: &str) {
+    let (key, pem) = (format!("{name}.key"), format!("{name}.pem"));
+    openssl(
+        dir,
+        &[
+            "req",
+            "-x509",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+            "-keyout",
+            &key,
+            "-out",
+            &pem,
+            "-days",
+            "2",
+            "-subj",
+            "/CN=dockd test CA",
+        ],
+    );
+}
+
+#[test]
+fn tls_with_the_right_ca_connects_and_a_wrong_ca_is_a_clear_error() {
+    let Some(bin) = require_mosquitto("tls") else {
+        return;
+    };
+    if Command::new("openssl").arg("version").output().is_err() {
+        let msg = "tls: openssl is not installed (apt-get install openssl; .ci/run does this)";
+        assert!(
+            std::env::var("CI").is_ok_and(|v| v != "true") || std::env::var("CI").is_err(),
+            "{msg}"
+        );
+        eprintln!("\n!!!!!!!! SKIPPED {msg} !!!!!!!!\n");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("dockd-mqtt-tls-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    make_ca(&dir, "ca");
+    make_ca(&dir, "other");
+    // The broker's certificate, signed by "ca", for the address dockd connects to.
+    std::fs::write(
+        dir.join("ext.cnf"),
+        "subjectAltName=IP:127.0.0.1\nbasicConstraints=CA:FALSE\nextendedKeyUsage=serverAuth\n",
+    )
+    .unwrap();
+    openssl(
+        &dir,
+        &[
+            "req",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:prime256v1",
+            "-nodes",
+            "-keyout",
+            "server.key",
+            "-out",
+            "server.csr",
+            "-subj",
+            "/CN=127.0.0.1",
+        ],
+    );
+    openssl(
+        &dir,
+        &[
+            "x509",
+            "-req",
+            "-in",
+            "server.csr",
+            "-CA",
+            "ca.pem",
+            "-CAkey",
+            "ca.key",
+            "-CAcreateserial",
+            "-out",
+            "server.pem",
+            "-days",
+            "2",
+            "-extfile",
+            "ext.cnf",
+        ],
+    );
+    for f in ["server.key", "server.pem", "ca.pem"] {
+        std::fs::set_permissions(
+            dir.join(f),
+            std::os::unix::fs::PermissionsExt::from_mode(0o644),
+        )
+        .unwrap();
+    }
+    let broker = Broker::start(
+        &bin,
+        "tls",
+        &format!(
+            "allow_anonymous true\ncafile {0}/ca.pem\ncertfile {0}/server.pem\nkeyfile {0}/server.key\n",
+            dir.display()
+        ),
+    );
+    let with_ca = |tag: &str, ca: &str| {
+        let lines = format!(
+            "{}\nca_file = \"{}\"",
+            mqtt_lines(&broker, tag),
+            dir.join(ca).display()
+        );
+        Vehicle::start(tag, &lines)
+    };
+    let good = with_ca("agv-tls", "ca.pem");
+    let t = Instant::now();
+    good.wait_status("connected over TLS", connected);
+    eprintln!("connected over TLS after {:?}", t.elapsed());
+
+    let t = Instant::now();
+    let wrong = with_ca("agv-other-ca", "other.pem");
+    let s = wrong.wait_status("TLS refused", |s| !s["mqtt"]["last_error"].is_null());
+    let err = s["mqtt"]["last_error"].as_str().unwrap();
+    assert!(err.contains("TLS with broker"), "{err}");
+    assert!(err.contains("mqtt.ca_file"), "{err}");
+    assert_eq!(s["mqtt"]["connected"], json!(false));
+    eprintln!("wrong CA reported after {:?}: {err}", t.elapsed());
+
+    std::fs::write(dir.join("empty.pem"), "").unwrap();
+    let empty = with_ca("agv-empty-ca", "empty.pem");
+    let s = empty.wait_status("no CA", |s| !s["mqtt"]["last_error"].is_null());
+    assert!(
+        s["mqtt"]["last_error"]
+            .as_str()
+            .unwrap()
+            .contains("holds no PEM certificate"),
+        "{s}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
