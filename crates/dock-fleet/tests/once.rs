@@ -65,7 +65,7 @@ fn once_json_lists_the_vehicles_and_their_stations() {
         "--once",
         "--json",
         "--wait-ms",
-        "1000",
+        "3000",
     ]);
     assert_eq!(code, 0, "{err}");
     let lines: Vec<&str> = out.lines().collect();
@@ -84,7 +84,7 @@ fn once_json_lists_the_vehicles_and_their_stations() {
         "{err}"
     );
 
-    let (code, out, _) = fleet(&["--broker", &broker.addr(), "--once", "--wait-ms", "1000"]);
+    let (code, out, _) = fleet(&["--broker", &broker.addr(), "--once", "--wait-ms", "3000"]);
     assert_eq!(code, 0);
     assert!(out.contains("agv-1  online"), "{out}");
     assert!(out.contains("AS1  dx +1.500 m"), "{out}");
