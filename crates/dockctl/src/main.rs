@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 mod client;
 mod detect;
+mod fleet;
 mod inspect;
 mod out;
 mod plot;
@@ -66,6 +67,8 @@ enum Command {
     /// Daemon: subscribe and print notifications (scans, stations, status).
     #[command(after_help = EXIT_STATUS)]
     Watch(client::WatchArgs),
+    /// Fleet: every vehicle's dockd on an MQTT broker (runs dockctl-fleet).
+    Fleet(fleet::Args),
 }
 
 fn main() -> ExitCode {
@@ -82,6 +85,7 @@ fn main() -> ExitCode {
         Command::Teach(args) => client::teach(args),
         Command::Reset(args) => client::reset(args),
         Command::Watch(args) => client::watch(args),
+        Command::Fleet(args) => fleet::run(args),
     };
     match result {
         Ok(code) => code,

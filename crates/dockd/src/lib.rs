@@ -5,8 +5,8 @@
 //! [`server`]
 //! (bind, run, accept), [`connection`] (one client), [`cmd`] (one file per API method),
 //! [`shutdown`] (signals), plus the UDP [`intake`], the pipeline [`worker`], the [`cola2`]
-//! start-up and re-arm, the status [`monitor`], [`systemd`] notification and the [`http`] server (commissioning
-//! page, `/metrics`).
+//! start-up and re-arm, the status [`monitor`], [`systemd`] notification, the [`http`] server
+//! (commissioning page, `/metrics`) and the [`mqtt`] bridge to the fleet's broker.
 
 #![forbid(unsafe_code)]
 
@@ -20,6 +20,7 @@ pub mod http;
 pub mod intake;
 pub mod limits;
 pub mod monitor;
+pub mod mqtt;
 pub mod server;
 pub mod shutdown;
 pub mod state;

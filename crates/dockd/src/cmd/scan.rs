@@ -198,6 +198,8 @@ faces = [
             http: Default::default(),
             http_listen: None,
             worker_heartbeat_ns: Default::default(),
+            mqtt: None,
+            verified: tokio::sync::broadcast::channel(1).0,
         }
     }
 

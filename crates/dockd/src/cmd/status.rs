@@ -42,6 +42,7 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
             unauthenticated: a.unauthenticated.load(Relaxed),
         },
         http: http(shared),
+        mqtt: shared.mqtt.as_ref().map(crate::mqtt::MqttState::report),
     }
 }
 
