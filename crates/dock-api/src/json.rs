@@ -66,6 +66,11 @@ pub struct DetectLine {
     pub markers: Vec<MarkerJson>,
     /// Stations fitted.
     pub stations: Vec<StationJson>,
+    /// When the scan's last datagram arrived, on the host's wall clock, as RFC 3339 UTC with
+    /// microseconds (see [`host_timestamp`]). Set by the daemon; absent offline (`dockctl
+    /// detect`), so offline lines stay as they were.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host_time: Option<String>,
 }
 
 /// A coded face found in the scan, in base_link (a detect line's `segments` entry: the
@@ -237,10 +242,34 @@ pub fn device_timestamp(date_days: u16, time_ms: u32) -> String {
         .unwrap_or_else(|| format!("1972-01-01+{date_days}d+{time_ms}ms"))
 }
 
+/// A host wall-clock instant as RFC 3339 UTC with microseconds, e.g.
+/// `2026-12-13T10:00:01.260123Z` (a detect line's `host_time`). Before 1970 (a clock set
+/// wrong) it writes the epoch rather than failing.
+pub fn host_timestamp(at: std::time::SystemTime) -> String {
+    use time::macros::format_description;
+    let format =
+        format_description!("[year]-[month]-[day]T[hour]:[minute]:[second].[subsecond digits:6]Z");
+    let since = at.duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+    time::OffsetDateTime::from_unix_timestamp_nanos(since.as_nanos() as i128)
+        .ok()
+        .and_then(|t| t.format(format).ok())
+        .unwrap_or_else(|| format!("1970-01-01+{}us", since.as_micros()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::f64::consts::PI;
+
+    #[test]
+    fn host_timestamp_has_microseconds() {
+        let at = std::time::UNIX_EPOCH + std::time::Duration::from_nanos(1_765_620_001_260_123_999);
+        assert_eq!(host_timestamp(at), "2025-12-13T10:00:01.260123Z");
+        assert_eq!(
+            host_timestamp(std::time::UNIX_EPOCH),
+            "1970-01-01T00:00:00.000000Z"
+        );
+    }
 
     #[test]
     fn angles_wrap_to_minus_pi_exclusive_pi_inclusive() {
@@ -331,6 +360,7 @@ mod tests {
                 scanners: vec!["front".into()],
                 held: false,
             }],
+            host_time: None,
         };
         let text = serde_json::to_string(&line).unwrap();
         let expected = concat!(
@@ -345,6 +375,14 @@ mod tests {
         assert_eq!(text, expected);
         let back: DetectLine = serde_json::from_str(&text).unwrap();
         assert_eq!(back, line);
+        // The daemon's host time comes last, and only when set.
+        let mut hosted = line.clone();
+        hosted.host_time = Some("2026-12-13T10:00:01.261234Z".into());
+        let text = serde_json::to_string(&hosted).unwrap();
+        assert!(
+            text.ends_with(r#""scanners":["front"]}],"host_time":"2026-12-13T10:00:01.261234Z"}"#),
+            "{text}"
+        );
         // A held pose says so; readers of the contract's object read it back as not held.
         let mut held = line.clone();
         held.stations[0].held = true;

@@ -340,6 +340,7 @@ impl Pipeline {
             segments,
             markers,
             stations: station_lines,
+            host_time: None,
         })
     }
 }

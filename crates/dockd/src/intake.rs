@@ -4,6 +4,7 @@
 //! the scan is dropped and counted, so a slow pipeline can never stall the socket.
 
 use std::sync::Arc;
+use std::time::SystemTime;
 
 use bytes::Bytes;
 use sick_proto::reassembly::{Limits, Outcome, Reassembler};
@@ -25,6 +26,8 @@ pub struct Job {
     pub bytes: Bytes,
     /// When its last datagram arrived (the latency benchmark measures from here).
     pub received: Instant,
+    /// The same moment on the host's wall clock (the detect line's `host_time`).
+    pub wall: SystemTime,
 }
 
 /// Per-kind log limiters, so that a flood of one kind of bad datagram logs once per period.
@@ -71,6 +74,7 @@ pub async fn run(
             }
             r = socket.recv_from(&mut buf) => {
                 let now = Instant::now();
+                let wall = SystemTime::now();
                 let (n, from) = match r {
                     Ok(v) => v,
                     Err(e) => {
@@ -98,7 +102,7 @@ pub async fn run(
                     Outcome::Complete(scan) => {
                         ScannerCounters::bump(&c.scans);
                         me.record_scan(now);
-                        let job = Job { scanner, bytes: scan.bytes, received: now };
+                        let job = Job { scanner, bytes: scan.bytes, received: now, wall };
                         if jobs.try_send(job).is_err() {
                             ScannerCounters::bump(&c.dropped);
                             if let Some(suppressed) = logs.dropped.check(now) {

@@ -122,11 +122,11 @@ fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (u
     let instance =
         sick_proto::Instance::parse(&job.bytes).map_err(|e| fail(format!("instance: {e}")))?;
     let now = job.received.saturating_duration_since(shared.started);
-    let line = Arc::new(
-        pipeline
-            .on_instance(job.scanner, &instance, now)
-            .map_err(|e| fail(e.to_string()))?,
-    );
+    let mut line = pipeline
+        .on_instance(job.scanner, &instance, now)
+        .map_err(|e| fail(e.to_string()))?;
+    line.host_time = Some(dock_api::json::host_timestamp(job.wall));
+    let line = Arc::new(line);
     // Scans go out first: they are the latency-critical notification. The line is serialized
     // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's
     // queue shares these bytes.
