@@ -1,0 +1,294 @@
+//! The dockd side: a JSON-RPC client over newline-delimited TCP that authenticates (when given
+//! a token), subscribes to `scans` while detection is on, hands each detect line to the ROS
+//! side as dock_api's own type, and forwards odometry. It reconnects with back-off, forever.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use dock_api::json::DetectLine;
+use futures::{SinkExt, StreamExt};
+use serde::{Deserialize, Serialize};
+use serde_json::value::RawValue;
+use tokio::net::TcpStream;
+use tokio::sync::{mpsc, watch};
+use tokio::time::Instant;
+use tokio_util::codec::{Framed, LinesCodec};
+use tokio_util::sync::CancellationToken;
+use tracing::{info, warn};
+
+use crate::limit::Every;
+
+/// The longest line accepted from dockd. A detect line with many stations and faces is a few
+/// kB; dockd's `scan` results (points of 2751 beams) stay under 1 MiB and are never asked for.
+pub const MAX_LINE: usize = 1 << 20;
+
+/// First wait before reconnecting; doubled after each failure up to [`BACKOFF_MAX`].
+pub const BACKOFF_MIN: Duration = Duration::from_millis(100);
+/// Longest wait between attempts: a restarted dockd is found within this.
+pub const BACKOFF_MAX: Duration = Duration::from_secs(2);
+
+/// How long `auth` and `subscribe` may take to answer before the connection is dropped.
+pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// The `odometry` method's params: the twist in base_link, SI units.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct OdometryParams {
+    /// m/s along x.
+    pub vx: f64,
+    /// m/s along y.
+    pub vy: f64,
+    /// rad/s about z.
+    pub wz: f64,
+    /// The odometry's stamp, RFC 3339.
+    pub time: String,
+}
+
+/// What the client needs to run.
+#[derive(Debug)]
+pub struct Client {
+    /// dockd's API.
+    pub addr: SocketAddr,
+    /// Sent with `auth` after connecting, when given.
+    pub token: Option<String>,
+    /// Detect lines go here; full means the ROS side is behind and the line is dropped.
+    pub lines: mpsc::Sender<DetectLine>,
+    /// Odometry to forward.
+    pub odometry: mpsc::Receiver<OdometryParams>,
+    /// Whether detection is on (subscribed to `scans`).
+    pub active: watch::Receiver<bool>,
+}
+
+/// Any message from dockd: a notification (`method`) or an answer (`id`).
+#[derive(Debug, Deserialize)]
+struct Incoming<'a> {
+    #[serde(borrow, default)]
+    method: Option<&'a str>,
+    #[serde(borrow, default)]
+    params: Option<&'a RawValue>,
+    #[serde(default)]
+    id: Option<u64>,
+    #[serde(default)]
+    error: Option<RpcError>,
+}
+
+#[derive(Debug, Deserialize)]
+struct RpcError {
+    code: i64,
+    message: String,
+}
+
+/// JSON-RPC's "method not found".
+const METHOD_NOT_FOUND: i64 = -32601;
+
+/// Why a connection ended.
+#[derive(Debug, thiserror::Error)]
+enum Ended {
+    #[error("connect to {addr}: {cause}")]
+    Connect {
+        addr: SocketAddr,
+        cause: std::io::Error,
+    },
+    #[error("connection lost: {0}")]
+    Io(#[from] tokio_util::codec::LinesCodecError),
+    #[error("dockd closed the connection")]
+    Closed,
+    #[error("dockd refused `{method}`: {message} (code {code})")]
+    Refused {
+        method: &'static str,
+        code: i64,
+        message: String,
+    },
+    #[error("no answer to `{0}` within {ANSWER_TIMEOUT:?}")]
+    Timeout(&'static str),
+    #[error("cancelled")]
+    Cancelled,
+}
+
+type Conn = Framed<TcpStream, LinesCodec>;
+
+/// Logs per kind of trouble, at most once per period each.
+#[derive(Debug)]
+struct Logs {
+    odometry_unknown: Every,
+    odometry_refused: Every,
+    malformed: Every,
+    behind: Every,
+}
+
+impl Client {
+    /// Runs until `shutdown`.
+    pub async fn run(mut self, shutdown: CancellationToken) {
+        let mut backoff = BACKOFF_MIN;
+        let mut logs = Logs {
+            odometry_unknown: Every::new(Duration::from_secs(60)),
+            odometry_refused: Every::new(Duration::from_secs(10)),
+            malformed: Every::new(Duration::from_secs(10)),
+            behind: Every::new(Duration::from_secs(10)),
+        };
+        let mut last_error = String::new();
+        loop {
+            let started = Instant::now();
+            match self.session(&shutdown, &mut logs).await {
+                Err(Ended::Cancelled) => return,
+                Err(e) => {
+                    let text = e.to_string();
+                    if text != last_error {
+                        warn!(dockd = %self.addr, cause = %text, "dockd: disconnected; retrying");
+                        last_error = text;
+                    }
+                }
+                Ok(()) => {}
+            }
+            if started.elapsed() > BACKOFF_MAX {
+                backoff = BACKOFF_MIN;
+            }
+            tokio::select! {
+                _ = shutdown.cancelled() => return,
+                _ = tokio::time::sleep(backoff) => {}
+            }
+            backoff = (backoff * 2).min(BACKOFF_MAX);
+        }
+    }
+
+    /// One connection, from connect to loss.
+    async fn session(
+        &mut self,
+        shutdown: &CancellationToken,
+        logs: &mut Logs,
+    ) -> Result<(), Ended> {
+        let addr = self.addr;
+        let stream = TcpStream::connect(addr)
+            .await
+            .map_err(|cause| Ended::Connect { addr, cause })?;
+        let _ = stream.set_nodelay(true);
+        let mut conn = Framed::new(stream, LinesCodec::new_with_max_length(MAX_LINE));
+        let mut next_id = 1u64;
+        if let Some(token) = self.token.clone() {
+            let params = serde_json::json!({ "token": token });
+            call(&mut conn, &mut next_id, "auth", Some(params)).await?;
+        }
+        let mut subscribed = false;
+        info!(dockd = %addr, "dockd: connected");
+        loop {
+            let want = *self.active.borrow_and_update();
+            if want != subscribed {
+                let method = if want { "subscribe" } else { "unsubscribe" };
+                let params = serde_json::json!({ "topics": ["scans"] });
+                call(&mut conn, &mut next_id, method, Some(params)).await?;
+                subscribed = want;
+                info!(dockd = %addr, subscribed, "dockd: scans {}", if want { "subscribed" } else { "unsubscribed" });
+            }
+            tokio::select! {
+                _ = shutdown.cancelled() => return Err(Ended::Cancelled),
+                changed = self.active.changed() => {
+                    if changed.is_err() { return Err(Ended::Cancelled); }
+                }
+                odo = self.odometry.recv() => {
+                    let Some(odo) = odo else { return Err(Ended::Cancelled) };
+                    send(&mut conn, &mut next_id, "odometry", Some(serde_json::to_value(odo).unwrap_or_default())).await?;
+                }
+                text = conn.next() => {
+                    let text = text.ok_or(Ended::Closed)??;
+                    self.on_line(&text, subscribed, logs);
+                }
+            }
+        }
+    }
+
+    /// One line from dockd outside `call`: a notification or an answer to `odometry`.
+    fn on_line(&self, text: &str, subscribed: bool, logs: &mut Logs) {
+        let now = Instant::now();
+        let msg: Incoming<'_> = match serde_json::from_str(text) {
+            Ok(m) => m,
+            Err(e) => {
+                if let Some(suppressed) = logs.malformed.check(now) {
+                    warn!(cause = %e, suppressed, "dockd: unreadable line ignored");
+                }
+                return;
+            }
+        };
+        match (msg.method, msg.params, msg.error) {
+            (Some("scan"), Some(params), _) if subscribed => {
+                match serde_json::from_str::<DetectLine>(params.get()) {
+                    Ok(line) => {
+                        if self.lines.try_send(line).is_err()
+                            && let Some(suppressed) = logs.behind.check(now)
+                        {
+                            warn!(suppressed, "ROS side behind: detect line dropped");
+                        }
+                    }
+                    Err(e) => {
+                        if let Some(suppressed) = logs.malformed.check(now) {
+                            warn!(cause = %e, suppressed, "dockd: scan notification not a detect line");
+                        }
+                    }
+                }
+            }
+            (Some("lost"), Some(params), _) => {
+                warn!(params = %params.get(), "dockd: notifications lost (bridge too slow)");
+            }
+            (None, _, Some(e)) if e.code == METHOD_NOT_FOUND => {
+                if let Some(suppressed) = logs.odometry_unknown.check(now) {
+                    warn!(code = e.code, message = %e.message, suppressed,
+                        "dockd has no `odometry` method; odometry not forwarded (still trying)");
+                }
+            }
+            (None, _, Some(e)) => {
+                if let Some(suppressed) = logs.odometry_refused.check(now) {
+                    warn!(code = e.code, message = %e.message, id = ?msg.id, suppressed,
+                        "dockd refused odometry");
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Sends a request and returns its id.
+async fn send(
+    conn: &mut Conn,
+    next_id: &mut u64,
+    method: &'static str,
+    params: Option<serde_json::Value>,
+) -> Result<u64, Ended> {
+    let id = *next_id;
+    *next_id += 1;
+    let mut req = serde_json::json!({ "jsonrpc": "2.0", "method": method, "id": id });
+    if let Some(p) = params {
+        req["params"] = p;
+    }
+    conn.send(req.to_string()).await?;
+    Ok(id)
+}
+
+/// Sends a request and waits for its answer, skipping notifications meanwhile (only used
+/// before subscribing or for subscription changes, where losing a few scans is harmless).
+async fn call(
+    conn: &mut Conn,
+    next_id: &mut u64,
+    method: &'static str,
+    params: Option<serde_json::Value>,
+) -> Result<(), Ended> {
+    let id = send(conn, next_id, method, params).await?;
+    let deadline = Instant::now() + ANSWER_TIMEOUT;
+    loop {
+        let text = tokio::time::timeout_at(deadline, conn.next())
+            .await
+            .map_err(|_| Ended::Timeout(method))?
+            .ok_or(Ended::Closed)??;
+        let Ok(msg) = serde_json::from_str::<Incoming<'_>>(&text) else {
+            continue;
+        };
+        if msg.id != Some(id) {
+            continue;
+        }
+        return match msg.error {
+            Some(e) => Err(Ended::Refused {
+                method,
+                code: e.code,
+                message: e.message,
+            }),
+            None => Ok(()),
+        };
+    }
+}

@@ -1,0 +1,145 @@
+//! `dockd-ros2`: publishes dockd's docking pose to ROS 2 for Nav2's docking server, and
+//! forwards wheel odometry to dockd. See docs/ros2.md.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use clap::Parser;
+use tokio::sync::{mpsc, watch};
+use tokio_util::sync::CancellationToken;
+use tracing::{error, info};
+
+mod bridge;
+mod client;
+mod convert;
+mod limit;
+mod msg;
+
+/// Detect lines waiting for the ROS side: a few scans (30 ms each); older ones are dropped
+/// rather than published late.
+const LINE_QUEUE: usize = 8;
+
+/// Odometry messages waiting for dockd (odometry comes at 20–100 Hz; a second's worth).
+const ODOMETRY_QUEUE: usize = 64;
+
+/// Log filter without RUST_LOG: RustDDS narrates discovery at info level; its warnings stay.
+const DEFAULT_LOG: &str = "info,rustdds=warn,ros2_client=warn";
+
+/// The longest token file read (a token is a line of a few dozen characters).
+const MAX_TOKEN_FILE: u64 = 4096;
+
+/// Publishes dockd's docking pose on ROS 2 (`detected_dock_pose` for Nav2's docking server).
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    /// dockd's JSON-RPC API.
+    #[arg(long, default_value = "127.0.0.1:7070", value_name = "HOST:PORT")]
+    dockd: SocketAddr,
+    /// File holding the token sent with `auth` after connecting (first line).
+    #[arg(long, value_name = "FILE")]
+    token_file: Option<PathBuf>,
+    /// ROS domain id (ROS_DOMAIN_ID).
+    #[arg(long, default_value_t = 0)]
+    domain_id: u16,
+    /// Node namespace; topics and services are relative to it.
+    #[arg(long, default_value = "/")]
+    namespace: String,
+    /// Node name.
+    #[arg(long, default_value = "dockd_ros2")]
+    node_name: String,
+    /// Frame of `detected_dock_pose` and the markers (dockd's base_link).
+    #[arg(long, default_value = "base_link")]
+    frame_id: String,
+    /// Station published on `detected_dock_pose` (default: the only one, or the most
+    /// recently seen).
+    #[arg(long, value_name = "NAME")]
+    station: Option<String>,
+    /// This scan's docking pose (`dock`) or dockd's filtered one (`dock_filtered`).
+    #[arg(long, value_enum, default_value_t = convert::PoseKind::Dock)]
+    pose: convert::PoseKind,
+    /// Start with detection stopped (until the start service is called).
+    #[arg(long)]
+    stopped: bool,
+}
+
+fn read_token(path: &std::path::Path) -> anyhow::Result<String> {
+    use std::io::Read;
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_TOKEN_FILE).read_to_string(&mut text))
+        .with_context(|| format!("token file {}", path.display()))?;
+    let token = text.lines().next().unwrap_or("").trim().to_owned();
+    anyhow::ensure!(!token.is_empty(), "token file {} is empty", path.display());
+    Ok(token)
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| DEFAULT_LOG.into()),
+        )
+        .init();
+    let args = Args::parse();
+    match run(args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            error!("{e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let token = args.token_file.as_deref().map(read_token).transpose()?;
+    let rt = tokio::runtime::Runtime::new().context("tokio runtime")?;
+    rt.block_on(async move {
+        let shutdown = CancellationToken::new();
+        let (lines_tx, lines_rx) = mpsc::channel(LINE_QUEUE);
+        let (odo_tx, odo_rx) = mpsc::channel(ODOMETRY_QUEUE);
+        let (active_tx, active_rx) = watch::channel(!args.stopped);
+        let client = client::Client {
+            addr: args.dockd,
+            token,
+            lines: lines_tx,
+            odometry: odo_rx,
+            active: active_rx,
+        };
+        let c = tokio::spawn(client.run(shutdown.clone()));
+        let namespace = format!("/{}", args.namespace.trim_start_matches('/'));
+        let opts = bridge::Options {
+            domain: args.domain_id,
+            namespace,
+            node: args.node_name,
+            frame: args.frame_id,
+            station: args.station,
+            pose: args.pose,
+        };
+        let links = bridge::Links {
+            lines: lines_rx,
+            odometry: odo_tx,
+            active: active_tx,
+        };
+        let s = shutdown.clone();
+        tokio::spawn(async move {
+            let mut term =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+            let terminated = async {
+                match term.as_mut() {
+                    Some(t) => t.recv().await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => info!("SIGINT; stopping"),
+                _ = terminated => info!("SIGTERM; stopping"),
+            }
+            s.cancel();
+        });
+        let r = bridge::run(opts, links, shutdown.clone()).await;
+        shutdown.cancel();
+        let _ = c.await;
+        r
+    })
+}
