@@ -62,7 +62,7 @@ pub struct Links {
 /// with (reliable, volatile, keep last 10).
 pub fn publish_qos() -> QosProfile {
     QosProfile::publisher_default()
-        .reliability_reliable(WhenFull::Wait(PUBLISH_WAIT.into()))
+        .reliability_reliable(WhenFull::Wait(PUBLISH_WAIT))
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth: 10 })
 }
