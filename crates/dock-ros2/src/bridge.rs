@@ -45,6 +45,8 @@ pub struct Options {
     pub station: Option<String>,
     /// Raw or filtered pose.
     pub pose: PoseKind,
+    /// How the start/stop services map onto DDS (the robot's RMW's way).
+    pub services: ServiceMapping,
 }
 
 /// Channels to the dockd client.
@@ -173,7 +175,7 @@ pub async fn run(
     let trigger = ServiceTypeName::new("std_srvs", "Trigger");
     let service = |node: &mut Node, n: &str| {
         node.create_server::<TriggerRequest, TriggerResponse>(
-            ServiceMapping::Enhanced,
+            opts.services,
             &name(node.namespace(), n)?,
             &trigger,
             publish_qos(),

@@ -58,9 +58,34 @@ struct Args {
     /// This scan's docking pose (`dock`) or dockd's filtered one (`dock_filtered`).
     #[arg(long, value_enum, default_value_t = convert::PoseKind::Dock)]
     pose: convert::PoseKind,
+    /// How services map onto DDS: as the robot's RMW does (`enhanced`: rmw_fastrtps, the
+    /// default RMW; `cyclone`: rmw_cyclonedds).
+    #[arg(long, value_enum, default_value_t = Mapping::Enhanced)]
+    service_mapping: Mapping,
     /// Start with detection stopped (until the start service is called).
     #[arg(long)]
     stopped: bool,
+}
+
+/// The service mappings ROS 2's RMWs use.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Mapping {
+    /// rmw_fastrtps (and rmw_connextdds with the extended mapping).
+    Enhanced,
+    /// rmw_cyclonedds.
+    Cyclone,
+    /// The DDS-RPC basic mapping.
+    Basic,
+}
+
+impl From<Mapping> for ros2_client::ServiceMapping {
+    fn from(m: Mapping) -> Self {
+        match m {
+            Mapping::Enhanced => ros2_client::ServiceMapping::Enhanced,
+            Mapping::Cyclone => ros2_client::ServiceMapping::Cyclone,
+            Mapping::Basic => ros2_client::ServiceMapping::Basic,
+        }
+    }
 }
 
 fn read_token(path: &std::path::Path) -> anyhow::Result<String> {
@@ -115,6 +140,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             frame: args.frame_id,
             station: args.station,
             pose: args.pose,
+            services: args.service_mapping.into(),
         };
         let links = bridge::Links {
             lines: lines_rx,

@@ -68,7 +68,7 @@ def setup_loopback():
 
 def idl_types():
     from cyclonedds.idl import IdlStruct
-    from cyclonedds.idl.types import array, float64, int32, uint32
+    from cyclonedds.idl.types import array, float64, int32, int64, uint8, uint32, uint64
 
     @dataclass
     class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
@@ -130,6 +130,21 @@ def idl_types():
         child_frame_id: str
         pose: PoseWithCovariance
         twist: TwistWithCovariance
+
+    # rmw_cyclonedds's service wire format: a request header (the client's id and a sequence
+    # number) before the request or response members.
+    @dataclass
+    class TriggerRequest(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Request_"):
+        guid: uint64
+        seq: int64
+        structure_needs_at_least_one_member: uint8
+
+    @dataclass
+    class TriggerResponse(IdlStruct, typename="std_srvs::srv::dds_::Trigger_Response_"):
+        guid: uint64
+        seq: int64
+        success: bool
+        message: str
 
     @dataclass
     class WrongOdometry(IdlStruct, typename="std_msgs::msg::dds_::String_"):
@@ -205,7 +220,7 @@ def main():
     logs = {n: open(os.path.join(logdir, n + ".log"), "w") for n in ("dockd", "dockd-ros2", "replay")}
     procs = []
     try:
-        bridge = spawn("dockd-ros2", ["--dockd", "%s:%d" % API], logs["dockd-ros2"])
+        bridge = spawn("dockd-ros2", ["--dockd", "%s:%d" % API, "--service-mapping", "cyclone"], logs["dockd-ros2"])
         procs.append(bridge)
         qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
                   Policy.History.KeepLast(10))
@@ -241,6 +256,7 @@ def main():
         check("bad odometry: still publishing", len(got) >= 10, f"{len(got)} messages")
         text = open(logs["dockd-ros2"].name).read()
         check("bad odometry: logged", "odom message refused" in text and "not finite" in text)
+        services(dp, T, qos, reader, api)
         check("bridge never exited", bridge.poll() is None)
     finally:
         for p in procs:
@@ -304,6 +320,42 @@ def verify(got, api, what, least):
             bad.append(problems)
     check(f"{what}: every pose is dockd's, base_link, unit quaternion, fresh, monotonic",
           not bad and got, f"{len(bad)} bad of {len(got)}; worst |receipt - stamp| {worst_age * 1000:.1f} ms; first: {bad[:1]}")
+
+
+def call(dp, T, qos, name, seq):
+    """Calls a std_srvs/Trigger service the way rmw_cyclonedds does; the response or None."""
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+
+    rq = DataWriter(dp, Topic(dp, f"rq/{name}Request", T["TriggerRequest"]), qos=qos)
+    rr = DataReader(dp, Topic(dp, f"rr/{name}Reply", T["TriggerResponse"]), qos=qos)
+    guid = 0x0102030405060708
+    end = time.monotonic() + 10.0
+    sent = 0.0
+    while time.monotonic() < end:
+        if time.monotonic() - sent > 1.0:  # until discovery has matched both ends
+            rq.write(T["TriggerRequest"](guid, seq, 0))
+            sent = time.monotonic()
+        for r in rr.take(N=10):
+            if r.seq == seq:
+                return r
+        time.sleep(0.01)
+    return None
+
+
+def services(dp, T, qos, reader, api):
+    """stop_detection stops publishing; start_detection resumes it."""
+    r = call(dp, T, qos, "dockd/stop_detection", 1)
+    check("stop service answers", r is not None and r.success, repr(r))
+    time.sleep(0.5)
+    reader.take(N=1000)
+    time.sleep(1.0)
+    check("stopped: nothing published", len(reader.take(N=1000)) == 0)
+    r = call(dp, T, qos, "dockd/start_detection", 2)
+    check("start service answers", r is not None and r.success, repr(r))
+    got = receive(reader, 10, api)
+    check("started: publishing again", len(got) >= 10, f"{len(got)} messages")
 
 
 def bad_odometry(dp, T, qos):
