@@ -6,7 +6,7 @@
 
 use std::net::SocketAddr;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, SystemTime};
 
 use bytes::Bytes;
 use dock_api::source_lock::{Admit, Locked, ScanStamp, SourceLock, Verdict};
@@ -31,6 +31,8 @@ pub struct Job {
     pub bytes: Bytes,
     /// When its last datagram arrived (the latency benchmark measures from here).
     pub received: Instant,
+    /// The same moment on the host's wall clock (the detect line's `host_time`).
+    pub wall: SystemTime,
 }
 
 /// Per-kind log limiters, so that a flood of one kind of bad datagram logs once per period.
@@ -95,8 +97,9 @@ pub async fn run(
             _ = expiry.tick() => intake.expire(Instant::now()),
             r = socket.recv_from(&mut buf) => {
                 let now = Instant::now();
+                let wall = SystemTime::now();
                 match r {
-                    Ok((n, from)) => intake.datagram(from, &buf[..n], now),
+                    Ok((n, from)) => intake.datagram(from, &buf[..n], now, wall),
                     Err(e) => {
                         if let Some(suppressed) = intake.logs.socket.check(now) {
                             warn!(scanner = %me.name, cause = %e, suppressed, "udp receive failed");
@@ -139,7 +142,7 @@ impl Intake<'_> {
     }
 
     /// One datagram from `from`: through the source lock, then the reassembler.
-    fn datagram(&mut self, from: SocketAddr, bytes: &[u8], now: Instant) {
+    fn datagram(&mut self, from: SocketAddr, bytes: &[u8], now: Instant, wall: SystemTime) {
         let (me, c) = (self.me, &self.me.counters);
         ScannerCounters::bump(&c.datagrams);
         match self.lock.admit(from, self.since_start(now)) {
@@ -160,7 +163,7 @@ impl Intake<'_> {
             }
         }
         match self.reassembler.push(from, bytes, self.since_start(now)) {
-            Outcome::Complete(scan) => self.complete(from, scan.bytes, now),
+            Outcome::Complete(scan) => self.complete(from, scan.bytes, now, wall),
             Outcome::Pending { .. } => {}
             Outcome::Evicted {
                 identification,
@@ -201,7 +204,7 @@ impl Intake<'_> {
 
     /// A complete scan: checked against the lock (an unparseable one goes on to the pipeline,
     /// which counts it, but never takes the lock), then queued for the pipeline.
-    fn complete(&mut self, from: SocketAddr, bytes: Bytes, now: Instant) {
+    fn complete(&mut self, from: SocketAddr, bytes: Bytes, now: Instant, wall: SystemTime) {
         let (me, c) = (self.me, &self.me.counters);
         if let Ok(instance) = Instance::parse(&bytes) {
             let stamp = ScanStamp::of(instance.header());
@@ -248,6 +251,7 @@ impl Intake<'_> {
             scanner: self.scanner,
             bytes,
             received: now,
+            wall,
         };
         if self.jobs.try_send(job).is_err() {
             ScannerCounters::bump(&c.dropped);
