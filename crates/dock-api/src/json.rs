@@ -66,6 +66,12 @@ pub struct DetectLine {
     pub markers: Vec<MarkerJson>,
     /// Stations fitted.
     pub stations: Vec<StationJson>,
+    /// The poses of this line refer to the instant `timestamp + pose_offset_s` (s, scanner
+    /// clock): the scan's last beam, `(beams − 1) × interbeam period` after its first
+    /// (`timestamp`). Every beam was moved to that instant with the vehicle's twist
+    /// (`StationJson::motion`). An addition to the contract (written last).
+    #[serde(default)]
+    pub pose_offset_s: f64,
 }
 
 /// A coded face found in the scan, in base_link (a detect line's `segments` entry: the
@@ -126,6 +132,49 @@ pub struct StationJson {
     /// and `teach` skip the scan. Written only when true (an addition to the contract).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub held: bool,
+    /// Where the twist the scan was compensated with came from. An addition to the contract.
+    #[serde(default)]
+    pub motion: MotionSource,
+    /// The twist the scan's beams were moved to the line's instant with, and the filter's
+    /// window carried with (base_link, m/s and rad/s). An addition to the contract.
+    #[serde(default)]
+    pub twist: TwistJson,
+}
+
+/// Where a scan's twist came from, in order of preference.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MotionSource {
+    /// Odometry pushed by the vehicle (the `odometry` method), fresh.
+    Odometry,
+    /// dockd's own estimate from consecutive fitted poses of a station.
+    Track,
+    /// Neither: the vehicle is taken to stand still.
+    #[default]
+    None,
+}
+
+/// A twist in base_link as written in JSON: m/s (rounded to [`LENGTH_QUANTUM_M`] per second)
+/// and rad/s (to [`ANGLE_QUANTUM_RAD`] per second).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TwistJson {
+    /// Forward speed (m/s).
+    pub vx: f64,
+    /// Leftward speed (m/s).
+    pub vy: f64,
+    /// Turn rate (rad/s).
+    pub wz: f64,
+}
+
+impl TwistJson {
+    /// From the detector's twist, rounded.
+    pub fn from_twist(t: &dock_detect::Twist) -> TwistJson {
+        TwistJson {
+            vx: length(t.vx),
+            vy: length(t.vy),
+            wz: round_to(t.wz, ANGLE_QUANTUM_RAD),
+        }
+    }
 }
 
 /// A pose: translation (m) and yaw (rad, (−π, π]).
@@ -330,7 +379,14 @@ mod tests {
                 correction: CorrectionJson::new(0.45, 0.0, 0.0),
                 scanners: vec!["front".into()],
                 held: false,
+                motion: MotionSource::Track,
+                twist: TwistJson {
+                    vx: 0.5,
+                    vy: 0.0,
+                    wz: -0.01,
+                },
             }],
+            pose_offset_s: 0.022,
         };
         let text = serde_json::to_string(&line).unwrap();
         let expected = concat!(
@@ -340,7 +396,8 @@ mod tests {
             r#""stations":[{"station":"AS1","markers":["left","right"],"#,
             r#""pose":{"x":1.0,"y":0.0,"yaw":-1.25},"rms":0.0021,"points":240,"#,
             r#""dock":{"x":0.45,"y":0.0,"yaw":0.0},"dock_filtered":{"x":0.45,"y":0.0,"yaw":0.0},"#,
-            r#""correction":{"dx":0.45,"dy":0.0,"dyaw":0.0},"scanners":["front"]}]}"#
+            r#""correction":{"dx":0.45,"dy":0.0,"dyaw":0.0},"scanners":["front"],"#,
+            r#""motion":"track","twist":{"vx":0.5,"vy":0.0,"wz":-0.01}}],"pose_offset_s":0.022}"#
         );
         assert_eq!(text, expected);
         let back: DetectLine = serde_json::from_str(&text).unwrap();
@@ -350,7 +407,7 @@ mod tests {
         held.stations[0].held = true;
         let text = serde_json::to_string(&held).unwrap();
         assert!(
-            text.contains(r#""scanners":["front"],"held":true}"#),
+            text.contains(r#""scanners":["front"],"held":true,"motion""#),
             "{text}"
         );
         assert_eq!(serde_json::from_str::<DetectLine>(&text).unwrap(), held);

@@ -10,22 +10,164 @@
 //! detect` the capture timestamps), so the daemon and `dockctl detect` run exactly this code
 //! and a capture replays to the same lines every time.
 //!
+//! Motion: every scan's beams are moved to its reference instant, the last beam
+//! (`DetectLine::pose_offset_s` after the first), with the vehicle's twist before segmentation
+//! (`Detector::scan_features_moving`), and each station's filter carries its window with the
+//! same twist. The twist is dockd's own estimate from the station track ([`Track`]: the fitted
+//! station poses of the last [`TRACK_WINDOW`] scans, in time) when one is fresh, else zero; the
+//! station objects say which (`motion`, `twist`). Standing still the estimate is zero to the
+//! noise and the lines are the ones a static detector gives.
+//!
 //! A station appears in a scanner's line only when that scan contributed faces to its fit: a
 //! station seen by the rear scanner alone is reported on the rear scanner's lines, not again on
 //! the front's, so its filter does not count the same faces twice.
 
+use std::collections::VecDeque;
 use std::net::IpAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
 use dock_config::{Config, ScannerConfig};
 use dock_detect::{
-    Beam, Detector, DockFilter, ModelError, Pose, Scan, ScanFeatures, StationFit, correction,
+    Beam, Detector, DockFilter, ModelError, Pose, Scan, ScanFeatures, StationFit, SweepTiming,
+    Twist, correction,
 };
 use sick_proto::Instance;
 use sick_proto::angle::{UNITS_PER_DEGREE, sick_to_rad};
 
-use crate::json::{self, CorrectionJson, DetectLine, FaceJson, MarkerJson, PoseJson, StationJson};
+use crate::json::{
+    self, CorrectionJson, DetectLine, FaceJson, MarkerJson, MotionSource, PoseJson, StationJson,
+    TwistJson,
+};
+
+/// Station poses a track estimates the twist from: the last 10 scans (270 ms at 30 ms a
+/// scan), by least squares (the slope of the motion from each pose to the newest against
+/// time). With a fitted-pose noise σ, the slope's noise is σ / (30 ms · √82.5) ≈ 3.7 σ per
+/// second: 1.1 mm/s for σ = 0.3 mm. Carried over the filter window's mean age (60 ms for a
+/// window of 5) that adds 0.07 mm to the filtered pose, against the 0.13 mm its own mean of 5
+/// has; 5 poses (60 ms span) would add 0.3 mm. A longer window lags a change of speed more.
+pub const TRACK_WINDOW: usize = 10;
+
+/// A track needs this many poses before it estimates a twist: from two, the speed noise is
+/// σ·√2 / 30 ms ≈ 14 mm/s, enough to smear the filter by half a millimetre.
+pub const TRACK_MIN_POSES: usize = 3;
+
+/// A track slower than this (m/s) and turning slower than [`TRACK_STILL_RAD_S`] says the
+/// vehicle stands still: the twist is then exactly zero, and the lines are bit for bit those of
+/// a static detector. 10 mm/s is about 9 σ of the estimate's noise (1.1 mm/s, see
+/// [`TRACK_WINDOW`]); a vehicle creeping below it smears its scan by at most 10 mm/s × 22 ms
+/// = 0.2 mm at the sweep's start, 0.1 mm on average.
+pub const TRACK_STILL_M_S: f64 = 0.01;
+
+/// See [`TRACK_STILL_M_S`]: 0.5°/s, about 5 σ of the turn-rate noise (fitted yaw σ ≈ 0.025°).
+pub const TRACK_STILL_RAD_S: f64 = 0.5 * std::f64::consts::PI / 180.0;
+
+/// A track whose latest pose is older than this is stale: its estimate is not used and the
+/// next pose starts it afresh (three microScan3 cycles: one lost scan may pass).
+pub const TRACK_MAX_AGE: Duration = Duration::from_millis(100);
+
+/// The fitted poses of one station in time, and the vehicle twist they imply (a station is
+/// fixed to the ground, so its apparent motion in base_link is the vehicle's, reversed).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Track {
+    poses: VecDeque<(Duration, Pose)>,
+    /// The station's latest scan was compensated with a nonzero twist.
+    moving: bool,
+    /// The twist the track had when motion started: its poses until then were not
+    /// compensated, so they are dropped, and this stands in until there are enough new ones.
+    seed: Option<Twist>,
+}
+
+impl Track {
+    /// Adds a fitted station pose (in base_link at its scan's reference instant) seen at `now`;
+    /// a pose after a gap longer than [`TRACK_MAX_AGE`] starts the track afresh.
+    pub fn push(&mut self, pose: Pose, now: Duration) {
+        if self
+            .poses
+            .back()
+            .is_some_and(|(at, _)| now.abs_diff(*at) > TRACK_MAX_AGE || now <= *at)
+        {
+            self.poses.clear();
+            self.seed = None;
+        }
+        if self.poses.len() == TRACK_WINDOW {
+            self.poses.pop_front();
+        }
+        self.poses.push_back((now, pose));
+    }
+
+    /// The vehicle's twist by least squares over the track, when it holds at least
+    /// [`TRACK_MIN_POSES`] and its newest is at most [`TRACK_MAX_AGE`] before `now`; exactly
+    /// zero below [`TRACK_STILL_M_S`] and [`TRACK_STILL_RAD_S`].
+    pub fn twist(&self, now: Duration) -> Option<Twist> {
+        let &(tn, sn) = self.poses.back()?;
+        if now.abs_diff(tn) > TRACK_MAX_AGE {
+            return None;
+        }
+        if self.poses.len() < TRACK_MIN_POSES {
+            return self.seed;
+        }
+        let sn_inv = sn.inverse();
+        // S = V⁻¹·W for the fixed station W, so Sⱼ·Sₙ⁻¹ = Vⱼ⁻¹·Vₙ: the vehicle's motion from
+        // scan j to the newest, whose logarithm grows linearly with the time between.
+        let samples: Vec<(f64, Twist)> = self
+            .poses
+            .iter()
+            .map(|&(t, s)| {
+                let tau = (tn - t).as_secs_f64();
+                let log = Twist::from_motion(&(s * sn_inv), 1.0).unwrap_or(Twist::ZERO);
+                (tau, log)
+            })
+            .collect();
+        let n = samples.len() as f64;
+        let mean = |f: &dyn Fn(&(f64, Twist)) -> f64| samples.iter().map(f).sum::<f64>() / n;
+        let tau_m = mean(&|s| s.0);
+        let den: f64 = samples.iter().map(|s| (s.0 - tau_m).powi(2)).sum();
+        if den <= 0.0 {
+            return None;
+        }
+        let slope = |f: &dyn Fn(&Twist) -> f64| {
+            let m = mean(&|s| f(&s.1));
+            samples
+                .iter()
+                .map(|s| (s.0 - tau_m) * (f(&s.1) - m))
+                .sum::<f64>()
+                / den
+        };
+        let t = Twist {
+            vx: slope(&|t| t.vx),
+            vy: slope(&|t| t.vy),
+            wz: slope(&|t| t.wz),
+        };
+        let still = t.vx.hypot(t.vy) < TRACK_STILL_M_S && t.wz.abs() < TRACK_STILL_RAD_S;
+        Some(if still { Twist::ZERO } else { t })
+    }
+
+    /// Forgets the poses.
+    pub fn clear(&mut self) {
+        self.poses.clear();
+        self.moving = false;
+        self.seed = None;
+    }
+
+    /// Motion starts with `twist`: the poses so far (taken as standing still) are dropped,
+    /// `twist` stands in until [`TRACK_MIN_POSES`] compensated ones are in.
+    fn start_moving(&mut self, twist: Twist) {
+        self.poses.clear();
+        self.seed = Some(twist);
+        self.moving = true;
+    }
+
+    /// Poses held.
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    /// Whether no pose is held.
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+}
 
 /// Why a pipeline could not be built or a scan not be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -133,6 +275,8 @@ pub struct Pipeline {
     detector: Arc<Detector>,
     scanners: Vec<Slot>,
     filters: Vec<DockFilter>,
+    /// Per station, its recent fitted poses (the track estimate of the twist).
+    tracks: Vec<Track>,
     fusion_window: Duration,
 }
 
@@ -144,13 +288,15 @@ impl Pipeline {
             config.bits,
             config.stations.clone(),
         )?;
-        let filters = config
+        let filters: Vec<DockFilter> = config
             .stations
             .iter()
             .map(|s| DockFilter::new(s.filter_window))
             .collect();
+        let tracks = vec![Track::default(); filters.len()];
         Ok(Pipeline {
             detector: Arc::new(detector),
+            tracks,
             scanners: config
                 .scanners
                 .iter()
@@ -183,6 +329,7 @@ impl Pipeline {
         for (i, model) in next.detector.stations().iter().enumerate() {
             if let Some(j) = old_stations.iter().position(|o| o == model) {
                 next.filters[i] = self.filters[j].clone();
+                next.tracks[i] = self.tracks[j].clone();
             }
         }
         for slot in &mut next.scanners {
@@ -230,6 +377,7 @@ impl Pipeline {
             return false;
         };
         self.filters[i].reset();
+        self.tracks[i].clear();
         true
     }
 
@@ -250,7 +398,7 @@ impl Pipeline {
                 index: scanner,
                 count,
             })?;
-        let scan = match to_scan(&slot.config.name, instance) {
+        let (scan, timing) = match to_scan_timed(&slot.config.name, instance) {
             Ok(scan) => scan,
             Err(e) => {
                 match e {
@@ -261,7 +409,10 @@ impl Pipeline {
                 return Err(e);
             }
         };
-        let features = self.detector.scan_features(&slot.config.mount, &scan);
+        let (source, twist) = vehicle_twist(&self.tracks, now);
+        let features =
+            self.detector
+                .scan_features_moving(&slot.config.mount, &scan, &twist, &timing);
         slot.latest = Some((features, now));
 
         // This scan first, then every other scanner's features that are fresh.
@@ -314,8 +465,21 @@ impl Pipeline {
             let Some(model) = stations.get(fit.station) else {
                 continue;
             };
-            let filtered = self.filters[fit.station].push(fit.dock, now);
+            let track = &mut self.tracks[fit.station];
+            // The window's poses were taken as if standing still: carried with the new twist
+            // they would be off by the smear they were never corrected for. Start afresh.
+            let starting = !twist.is_zero() && !track.moving;
+            if starting {
+                self.filters[fit.station].reset();
+                track.start_moving(twist);
+            }
+            track.moving = !twist.is_zero();
+            let filtered = self.filters[fit.station].push_moving(fit.dock, now, &twist);
             let held = self.filters[fit.station].holding();
+            // The filter holds the first pose after its reset back; the track takes it.
+            if !held || starting {
+                self.tracks[fit.station].push(fit.pose, now);
+            }
             let scanners = fit
                 .scans
                 .iter()
@@ -324,6 +488,8 @@ impl Pipeline {
                 .collect();
             let mut line = station_json(model, fit, &filtered, scanners);
             line.held = held;
+            line.motion = source;
+            line.twist = TwistJson::from_twist(&twist);
             station_lines.push(line);
         }
 
@@ -340,8 +506,24 @@ impl Pipeline {
             segments,
             markers,
             stations: station_lines,
+            pose_offset_s: json::round_to(timing.reference_s, POSE_OFFSET_QUANTUM_S),
         })
     }
+}
+
+/// `pose_offset_s` is written to the microsecond, the resolution of the interbeam period.
+pub const POSE_OFFSET_QUANTUM_S: f64 = 1e-6;
+
+/// The vehicle's twist for a scan at `now`: the track estimate of the station seen most
+/// recently (the longest track among equals), else standing still.
+fn vehicle_twist(tracks: &[Track], now: Duration) -> (MotionSource, Twist) {
+    tracks
+        .iter()
+        .filter_map(|t| Some((t.poses.back()?.0, t.len(), t.twist(now)?)))
+        .max_by_key(|&(at, len, _)| (at, len))
+        .map_or((MotionSource::None, Twist::ZERO), |(_, _, tw)| {
+            (MotionSource::Track, tw)
+        })
 }
 
 /// The station object of a detect line.
@@ -367,6 +549,8 @@ fn station_json(
         correction: CorrectionJson::new(c.dx, c.dy, c.dyaw),
         scanners,
         held: false,
+        motion: MotionSource::None,
+        twist: TwistJson::default(),
     }
 }
 
@@ -390,6 +574,19 @@ pub fn scanner_for<'a>(
         }
     }
     fallback
+}
+
+/// [`to_scan`] plus when its beams were taken: the derived values' interbeam period, and the
+/// reference instant at the last beam.
+pub fn to_scan_timed(
+    scanner: &str,
+    instance: &Instance<'_>,
+) -> Result<(Scan, SweepTiming), PipelineError> {
+    let scan = to_scan(scanner, instance)?;
+    // to_scan refuses an instance without derived values, so this is the period it used.
+    let interbeam_us = instance.derived().map_or(0, |d| d.interbeam_period_us);
+    let timing = SweepTiming::last_beam(scan.beams.len(), f64::from(interbeam_us) * 1e-6);
+    Ok((scan, timing))
 }
 
 /// Decodes the beams of an instance into the detector's scan (scanner frame).

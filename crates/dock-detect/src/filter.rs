@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use crate::geometry::{circular_mean, pose, wrap_angle, yaw_of};
 use crate::model::Pose;
+use crate::motion::{Twist, carry};
 
 /// Most detections a filter window may hold: the paper averages 5; at 40 scans/s, 1024 is
 /// 25 s, longer than any sensible docking average, and bounds the filter's memory.
@@ -35,10 +36,18 @@ pub const CONFIRM_WITHIN: Duration = Duration::from_millis(100);
 /// window (at start, after [`DockFilter::reset`]) is held back the same way: it starts from two
 /// agreeing detections. One wrong fit therefore never enters the average, at the price of one
 /// scan's delay after a real jump and before the first output.
+///
+/// While the vehicle moves ([`DockFilter::push_moving`]) the window is an average in a frame
+/// fixed to the ground: before each new detection, every stored pose (and a waiting one) is
+/// carried to the new detection's instant with the vehicle's twist over the time between, so
+/// that the mean describes the station as seen now rather than two scans ago. With a zero
+/// twist nothing is carried and the filter is exactly the paper's mean of N.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DockFilter {
     window: usize,
     poses: VecDeque<Pose>,
+    /// When the stored poses were last carried (the latest push).
+    at: Option<Duration>,
     /// A pose outside the gate and when it was seen, waiting for the next detection to
     /// confirm it.
     candidate: Option<(Pose, Duration)>,
@@ -61,6 +70,7 @@ impl DockFilter {
         DockFilter {
             window,
             poses: VecDeque::with_capacity(window),
+            at: None,
             candidate: None,
             outliers: 0,
             restarts: 0,
@@ -71,6 +81,26 @@ impl DockFilter {
     /// a jump waits for confirmation, `dock` itself while an empty window does
     /// ([`DockFilter::holding`] tells).
     pub fn push(&mut self, dock: Pose, now: Duration) -> Pose {
+        self.push_moving(dock, now, &Twist::ZERO)
+    }
+
+    /// [`DockFilter::push`] for a vehicle driving `twist` since the previous push: the stored
+    /// poses are first carried to `now` (see the type's documentation).
+    pub fn push_moving(&mut self, dock: Pose, now: Duration, twist: &Twist) -> Pose {
+        if let Some(at) = self.at {
+            let dt = if now >= at {
+                (now - at).as_secs_f64()
+            } else {
+                -(at - now).as_secs_f64()
+            };
+            for p in &mut self.poses {
+                *p = carry(p, twist, dt);
+            }
+            if let Some((c, _)) = &mut self.candidate {
+                *c = carry(c, twist, dt);
+            }
+        }
+        self.at = Some(now);
         // A waiting pose the new detection confirms (in time and in place), or `None`; one it
         // does not confirm is dropped as an outlier.
         let confirmed = match self.candidate.take() {
@@ -141,6 +171,7 @@ impl DockFilter {
     /// Forgets all detections (the counters stay).
     pub fn reset(&mut self) {
         self.poses.clear();
+        self.at = None;
         self.candidate = None;
     }
 
@@ -340,6 +371,46 @@ mod tests {
             assert_eq!(f.holding(), k == 0, "scan {k}");
         }
         assert_eq!((f.outliers(), f.restarts()), (0, 0));
+    }
+
+    #[test]
+    fn driving_towards_a_station_the_mean_does_not_lag() {
+        // 0.5 m/s straight at a station 1.5 m ahead, one exact detection per 30 ms cycle: the
+        // carried mean equals the latest detection (to rounding), where the plain mean of 5
+        // lags two scans (30 mm) behind.
+        let twist = Twist {
+            vx: 0.5,
+            vy: 0.0,
+            wz: 0.2,
+        };
+        let station = pose(1.5, 0.1, 0.3);
+        let mut moving = DockFilter::new(5);
+        let mut plain = DockFilter::new(5);
+        let mut vehicle = Pose::identity();
+        for k in 0..10u32 {
+            let now = CYCLE * k;
+            if k > 0 {
+                vehicle *= twist.integrate(CYCLE.as_secs_f64());
+            }
+            let seen = vehicle.inverse() * station;
+            let m = moving.push_moving(seen, now, &twist);
+            let p = plain.push(seen, now);
+            if k >= 5 {
+                assert!((m.translation.vector - seen.translation.vector).norm() < 1e-12);
+                assert!((yaw_of(&m) - yaw_of(&seen)).abs() < 1e-12);
+                assert!((p.translation.vector - seen.translation.vector).norm() > 0.025);
+            }
+        }
+        // A zero twist is the paper's mean, bit for bit.
+        let mut a = DockFilter::new(5);
+        let mut b = DockFilter::new(5);
+        for k in 0..8u32 {
+            let d = pose(1.0 + 1e-3 * f64::from(k), 0.01, 0.02);
+            assert_eq!(
+                a.push(d, CYCLE * k),
+                b.push_moving(d, CYCLE * k, &Twist::ZERO)
+            );
+        }
     }
 
     #[test]

@@ -25,6 +25,7 @@ pub mod fit;
 pub mod geometry;
 pub mod marker;
 pub mod model;
+pub mod motion;
 pub mod params;
 pub mod points;
 pub mod segment;
@@ -38,6 +39,7 @@ pub use fit::{FitRejection, FitReport, StationFit};
 pub use geometry::{Line, wrap_angle};
 pub use marker::{MarkerObservation, ObservedFace};
 pub use model::{Beam, FaceModel, MarkerModel, Mount, Pose, Scan, StationModel};
+pub use motion::{SweepTiming, Twist};
 pub use params::{DetectorParams, ReflectivityStatistic, ThresholdMode};
 pub use points::ScanPoint;
 pub use segment::Segment;
@@ -159,9 +161,24 @@ impl Detector {
 
     /// Points, segments, coded faces and markers of one scan from a scanner at `mount`.
     pub fn scan_features(&self, mount: &Mount, scan: &Scan) -> ScanFeatures {
+        self.scan_features_moving(mount, scan, &Twist::ZERO, &SweepTiming::last_beam(0, 0.0))
+    }
+
+    /// [`Detector::scan_features`] of a scan taken while the vehicle drove `twist`: every point
+    /// is first moved to base_link at the reference instant of `timing`
+    /// ([`motion::compensate`]), so segments, faces, markers and fits all refer to that
+    /// instant. A zero twist is exactly [`Detector::scan_features`].
+    pub fn scan_features_moving(
+        &self,
+        mount: &Mount,
+        scan: &Scan,
+        twist: &Twist,
+        timing: &SweepTiming,
+    ) -> ScanFeatures {
         let p = &self.params;
         let mut points = Vec::with_capacity(scan.beams.len());
         let bc = points::scan_points(p, mount, scan, &mut points);
+        motion::compensate(&mut points, twist, timing);
         let mut segments = Vec::new();
         let res = if scan.resolution.is_finite() {
             scan.resolution

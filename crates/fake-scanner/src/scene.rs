@@ -194,6 +194,16 @@ pub enum Vehicle {
     Static(Pose),
     /// Driving along waypoints at the given speeds, then standing at the last one.
     Path(Vec<Waypoint>),
+    /// Driving a constant twist (in base_link) from `start` (base_link in the world at the
+    /// scene's start), during the sweeps and between them: every beam is cast from the pose at
+    /// its own instant (see `synth`). Static and path scenes keep the older timing, in which
+    /// the vehicle stands still during a sweep, so their committed fixtures stay byte-identical.
+    Twist {
+        /// base_link in the world at time 0.
+        start: Pose,
+        /// The vehicle's velocity in its own frame.
+        twist: dock_detect::Twist,
+    },
 }
 
 /// One point of a path.
@@ -413,7 +423,25 @@ fn default_device() -> String {
 struct VehicleFile {
     pose: Option<PoseFile>,
     path: Option<Vec<WaypointFile>>,
+    twist: Option<TwistFile>,
 }
+
+/// `[vehicle] twist = { vx, vy, wz_deg }`: m/s and degrees per second, in base_link.
+#[derive(Deserialize, Clone, Copy)]
+#[serde(deny_unknown_fields)]
+struct TwistFile {
+    #[serde(default)]
+    vx: f64,
+    #[serde(default)]
+    vy: f64,
+    #[serde(default)]
+    wz_deg: f64,
+}
+
+/// Fastest scene twist: 10 m/s and 360°/s, far beyond an AGV, so that a typo is caught.
+pub const MAX_SCENE_SPEED: f64 = 10.0;
+/// See [`MAX_SCENE_SPEED`] (degrees per second).
+pub const MAX_SCENE_TURN_DEG: f64 = 360.0;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -805,6 +833,35 @@ fn parse_vehicle(
     vehicle: VehicleFile,
     stations: &[PlacedStation],
 ) -> Result<Vehicle, SceneError> {
+    if let Some(t) = vehicle.twist {
+        let Some(p) = vehicle.pose.filter(|_| vehicle.path.is_none()) else {
+            return Err(at.invalid(
+                "vehicle.twist",
+                "needs pose = { x, y, yaw_deg } (the start) and no path".into(),
+            ));
+        };
+        let speed_ok = |v: f64| v.is_finite() && v.abs() <= MAX_SCENE_SPEED;
+        if !(speed_ok(t.vx) && speed_ok(t.vy))
+            || !(t.wz_deg.is_finite() && t.wz_deg.abs() <= MAX_SCENE_TURN_DEG)
+        {
+            return Err(at.invalid(
+                "vehicle.twist",
+                format!(
+                    "vx, vy must be within ±{MAX_SCENE_SPEED} m/s and wz_deg within \
+                     ±{MAX_SCENE_TURN_DEG}°/s, found ({}, {}, {})",
+                    t.vx, t.vy, t.wz_deg
+                ),
+            ));
+        }
+        return Ok(Vehicle::Twist {
+            start: p.pose(),
+            twist: dock_detect::Twist {
+                vx: t.vx,
+                vy: t.vy,
+                wz: t.wz_deg.to_radians(),
+            },
+        });
+    }
     match (vehicle.pose, vehicle.path) {
         (Some(p), None) => Ok(Vehicle::Static(p.pose())),
         (None, Some(path)) => {

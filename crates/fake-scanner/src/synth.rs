@@ -1,8 +1,14 @@
 //! Rendering a scene: ray-cast every beam of every scan, apply the sensor model, encode with
 //! `sick_proto`, fragment into datagrams, and compute the ground truth.
 //!
-//! The vehicle stands still during one scan (its pose at the scan's start); at docking speeds
-//! of 0.3 m/s the sweep of 23 ms moves it 7 mm, which the truth would otherwise have to smear.
+//! Two timings. Static and path scenes (every committed fixture before moving ones existed):
+//! the vehicle stands still during one scan (its pose at the scan's start), the device
+//! timestamp is the end of the sweep and the datagrams leave [`SEND_DELAY`] after it. Twist
+//! scenes (`Vehicle::Twist`), as a real scanner on a moving vehicle: the data header's time is
+//! the first beam (the scan's start), beam i is cast from the vehicle's pose at
+//! `start + interbeam × i`, the datagrams leave [`SEND_DELAY`] after the sweep ends, and the
+//! truth is the vehicle's pose at the scan's reference instant, its last beam
+//! (`ScanTruth::reference_s`), the instant dockd's poses refer to (`pose_offset_s`).
 
 use std::time::Duration;
 
@@ -135,6 +141,7 @@ pub fn vehicle_pose(vehicle: &Vehicle, t: Duration) -> Pose {
     match vehicle {
         Vehicle::Static(p) => *p,
         Vehicle::Path(wps) => path_pose(wps, t.as_secs_f64()),
+        Vehicle::Twist { start, twist } => start * twist.integrate(t.as_secs_f64()),
     }
 }
 
@@ -193,24 +200,64 @@ fn trace(
     })
 }
 
+/// When a scan happens: the device stamp, the first datagram, the vehicle pose of each beam
+/// and of the truth (see the module doc for the two timings).
+struct ScanTiming {
+    /// Device timestamp (Unix time).
+    created: Duration,
+    /// When the first datagram leaves (Unix time).
+    first_send: Duration,
+    /// The instant of the truth, from the scene's start (`None`: the scan's start, old timing).
+    reference: Option<Duration>,
+    /// Beam 0's instant from the scene's start, and the interbeam period, when the vehicle
+    /// moves during the sweep.
+    per_beam: Option<(Duration, Duration)>,
+}
+
+fn scan_timing(scene: &Scene, sc: &SceneScanner, t_scan: Duration) -> ScanTiming {
+    let dev = &sc.device;
+    if matches!(scene.vehicle, Vehicle::Twist { .. }) {
+        let interbeam = Duration::from_micros(u64::from(dev.interbeam_us));
+        let created = scene.start_unix + t_scan;
+        ScanTiming {
+            created,
+            first_send: created + dev.sweep() + SEND_DELAY,
+            reference: Some(t_scan + interbeam * u32::from(dev.beams.saturating_sub(1))),
+            per_beam: Some((t_scan, interbeam)),
+        }
+    } else {
+        // The instance is created when the sweep ends; that is the device's timestamp.
+        let created = scene.start_unix + t_scan + dev.sweep();
+        ScanTiming {
+            created,
+            first_send: created + SEND_DELAY,
+            reference: None,
+            per_beam: None,
+        }
+    }
+}
+
 fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k: usize) -> Frame {
     let sc = &scene.scanners[si];
     let t_scan = scan_start(sc, k);
-    let vehicle = vehicle_pose(&scene.vehicle, t_scan);
+    let timing = scan_timing(scene, sc, t_scan);
+    let vehicle = vehicle_pose(&scene.vehicle, timing.reference.unwrap_or(t_scan));
+    let at_start = vehicle_pose(&scene.vehicle, t_scan);
     let mut face_hits = no_face_hits(scene);
-    let beams = sweep(
-        scene,
-        world,
-        sc,
-        vehicle * sc.mount.pose,
-        &mut st.rng,
-        &mut face_hits,
-    );
+    let scanner_pose = |i: usize| match timing.per_beam {
+        Some((t0, gap)) => {
+            vehicle_pose(
+                &scene.vehicle,
+                t0 + gap * u32::try_from(i).unwrap_or(u32::MAX),
+            ) * sc.mount.pose
+        }
+        None => at_start * sc.mount.pose,
+    };
+    let beams = sweep(scene, world, sc, &scanner_pose, &mut st.rng, &mut face_hits);
 
-    // The instance is created when the sweep ends; that is the device's timestamp.
-    let created = scene.start_unix + t_scan + sc.device.sweep();
+    let created = timing.created;
     let bytes = encode_scan(sc, st, created, beams.clone());
-    let datagrams = send_datagrams(sc, st.identification, &bytes, created + SEND_DELAY);
+    let datagrams = send_datagrams(sc, st.identification, &bytes, timing.first_send);
     let truth = ScanTruth {
         scanner: sc.name.clone(),
         scan_number: st.scan_number,
@@ -218,6 +265,7 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
         identification: st.identification,
         time_s: t_scan.as_secs_f64(),
         timestamp: rfc3339_ms(created),
+        reference_s: timing.reference.map(|r| r.as_secs_f64()),
         vehicle: PoseJson::from(&vehicle),
         stations: station_truths(scene, &vehicle, &face_hits),
     };
@@ -276,32 +324,37 @@ impl BeamDraws {
     }
 }
 
-/// Ray-casts every beam of one scan of `sc` from `scanner_pose` (in the world) and applies the
-/// sensor model; counts in `face_hits` the beams whose echo comes from each face.
+/// Ray-casts every beam `i` of one scan of `sc` from `scanner_pose(i)` (in the world) and
+/// applies the sensor model; counts in `face_hits` the beams whose echo comes from each face.
 fn sweep(
     scene: &Scene,
     world: &World,
     sc: &SceneScanner,
-    scanner_pose: Pose,
+    scanner_pose: &dyn Fn(usize) -> Pose,
     rng: &mut ChaCha8Rng,
     face_hits: &mut [Vec<Vec<u32>>],
 ) -> Vec<BeamRecord> {
     let dev = &sc.device;
-    let origin = Point2::from(scanner_pose.translation.vector);
-    let heading = scanner_pose.rotation.angle();
     let mirror = if sc.mount.upside_down { -1.0 } else { 1.0 };
     let half = dev.resolution_rad() / 2.0;
     let noise = &scene.noise;
 
     let n = usize::from(dev.beams);
-    let world_angle = |a: f64| heading + mirror * a;
+    // Where beam i starts and the world angle of a scanner-frame angle `a` at beam i.
+    let poses: Vec<(Point2<f64>, f64)> = (0..n)
+        .map(|i| {
+            let p = scanner_pose(i);
+            (Point2::from(p.translation.vector), p.rotation.angle())
+        })
+        .collect();
+    let world_angle = |i: usize, a: f64| poses[i].1 + mirror * a;
     let centres: Vec<Option<Echo>> = (0..n)
         .map(|i| {
             trace(
                 scene,
                 world,
-                origin,
-                world_angle(dev.beam_angle(i)),
+                poses[i].0,
+                world_angle(i, dev.beam_angle(i)),
                 dev.range_max,
             )
         })
@@ -320,9 +373,22 @@ fn sweep(
         let near_edge = (i > 0 && differs(centres[i - 1], centre))
             || (i + 1 < n && differs(centres[i + 1], centre));
         let (left, right) = if near_edge {
+            let origin = poses[i].0;
             (
-                trace(scene, world, origin, world_angle(a - half), dev.range_max),
-                trace(scene, world, origin, world_angle(a + half), dev.range_max),
+                trace(
+                    scene,
+                    world,
+                    origin,
+                    world_angle(i, a - half),
+                    dev.range_max,
+                ),
+                trace(
+                    scene,
+                    world,
+                    origin,
+                    world_angle(i, a + half),
+                    dev.range_max,
+                ),
             )
         } else {
             (centre, centre)

@@ -105,7 +105,14 @@ pub struct ScanTruth {
     pub time_s: f64,
     /// Device timestamp (when the instance was created), RFC 3339 with milliseconds.
     pub timestamp: String,
-    /// base_link in the world at the start of the scan.
+    /// The instant `vehicle` and `stations` refer to, seconds from the start of the capture:
+    /// the scan's last beam, the instant of dockd's poses (`timestamp + pose_offset_s`, with
+    /// `timestamp` the first beam). Written only for scenes in which the vehicle moves during
+    /// the sweep (a twist); otherwise the vehicle stands still during the scan and the truth
+    /// holds at its start, `time_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_s: Option<f64>,
+    /// base_link in the world at `reference_s`, or at the start of the scan without it.
     pub vehicle: PoseJson,
     /// Every placed station.
     pub stations: Vec<StationTruth>,

@@ -15,7 +15,7 @@ use sick_proto::Instance;
 use sick_proto::reassembly::{Limits, Outcome, Reassembler};
 
 /// The fixtures this crate makes (folder under fixtures/, scene under fixtures/scenes/).
-const FIXTURES: [&str; 8] = [
+const FIXTURES: [&str; 11] = [
     "both-legs",
     "one-leg",
     "far-oblique",
@@ -24,6 +24,9 @@ const FIXTURES: [&str; 8] = [
     "approach",
     "two-scanners",
     "faulted",
+    "moving-slow",
+    "moving-turn",
+    "moving-fast",
 ];
 
 fn root() -> PathBuf {

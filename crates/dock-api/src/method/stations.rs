@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::json::{CorrectionJson, PoseJson, StationJson};
+use crate::json::{CorrectionJson, MotionSource, PoseJson, StationJson, TwistJson};
 
 /// `stations` optionally narrows to one station.
 #[derive(Debug, Default, Deserialize)]
@@ -40,6 +40,9 @@ pub struct StationEntry {
     pub held: bool,
     /// Names of the markers used.
     pub markers: Vec<String>,
+    /// Where the scan's twist came from ([`StationJson::motion`]).
+    #[serde(default)]
+    pub motion: MotionSource,
     /// Beams used by the fit.
     pub points: usize,
     /// The station frame in base_link.
@@ -50,6 +53,9 @@ pub struct StationEntry {
     pub scanners: Vec<String>,
     /// Station name.
     pub station: String,
+    /// The scan's twist ([`StationJson::twist`]).
+    #[serde(default)]
+    pub twist: TwistJson,
 }
 
 impl StationEntry {
@@ -62,11 +68,13 @@ impl StationEntry {
             dock_filtered: s.dock_filtered,
             held: s.held,
             markers: s.markers.clone(),
+            motion: s.motion,
             points: s.points,
             pose: s.pose,
             rms: s.rms,
             scanners: s.scanners.clone(),
             station: s.station.clone(),
+            twist: s.twist,
         }
     }
 }
@@ -106,6 +114,8 @@ mod tests {
             correction: CorrectionJson::new(1.5, 0.05, -0.035),
             scanners: vec!["front".into(), "rear".into()],
             held: false,
+            motion: MotionSource::None,
+            twist: TwistJson::default(),
         };
         for held in [false, true] {
             s.held = held;

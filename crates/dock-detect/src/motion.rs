@@ -1,0 +1,266 @@
+//! The vehicle's motion during a sweep: a constant twist in base_link, its exponential (the
+//! pose change over a time), its logarithm (the twist from two poses), and per-beam motion
+//! compensation of a scan's points.
+//!
+//! A sweep of a microScan3 takes 22–28 ms; at 0.5 m/s the vehicle moves 11–14 mm meanwhile.
+//! Every beam i is taken at `interbeam × i` after beam 0; [`compensate`] moves each point from
+//! base_link at its own instant into base_link at one reference instant, so that the whole scan
+//! looks as if it had been taken from one vehicle pose.
+
+use nalgebra::{Point2, Vector2};
+
+use crate::model::Pose;
+use crate::points::ScanPoint;
+
+/// The vehicle's velocity in its own frame (base_link): m/s and rad/s.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Twist {
+    /// Forward speed (m/s).
+    pub vx: f64,
+    /// Leftward speed (m/s).
+    pub vy: f64,
+    /// Turn rate, counter-clockwise (rad/s).
+    pub wz: f64,
+}
+
+/// Below this turn angle (rad) [`Twist::integrate`] uses the Taylor series of sin and cos; at
+/// 0.05 rad the first term left out is below 2e-13 of the result, and a sweep at 90°/s turns
+/// only 0.04 rad, so the per-beam path never calls `sin_cos`.
+const SERIES_MAX_RAD: f64 = 0.05;
+
+impl Twist {
+    /// Standing still.
+    pub const ZERO: Twist = Twist {
+        vx: 0.0,
+        vy: 0.0,
+        wz: 0.0,
+    };
+
+    /// Whether all three components are exactly zero (then nothing is moved: the standing-
+    /// still code path runs unchanged, bit for bit).
+    pub fn is_zero(&self) -> bool {
+        self.vx == 0.0 && self.vy == 0.0 && self.wz == 0.0
+    }
+
+    /// Whether all three components are finite.
+    pub fn is_finite(&self) -> bool {
+        self.vx.is_finite() && self.vy.is_finite() && self.wz.is_finite()
+    }
+
+    /// The pose of base_link `dt` seconds later, in base_link now, when driving this twist
+    /// the whole time (the exponential map of SE(2)); `dt` may be negative.
+    pub fn integrate(&self, dt: f64) -> Pose {
+        let th = self.wz * dt;
+        let (s, c, a, b) = if th.abs() < SERIES_MAX_RAD {
+            // sin θ, cos θ, sin θ / θ, (1 − cos θ) / θ.
+            let t2 = th * th;
+            let s = th * (1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0)));
+            let c = 1.0 - t2 / 2.0 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0));
+            let a = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0));
+            let b = th / 2.0 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0 * (1.0 - t2 / 56.0)));
+            (s, c, a, b)
+        } else {
+            let (s, c) = th.sin_cos();
+            (s, c, s / th, (1.0 - c) / th)
+        };
+        let (ux, uy) = (self.vx * dt, self.vy * dt);
+        let t = Vector2::new(a * ux - b * uy, b * ux + a * uy);
+        Pose::from_parts(
+            t.into(),
+            nalgebra::UnitComplex::from_cos_sin_unchecked(c, s),
+        )
+    }
+
+    /// The constant twist that moves base_link by `delta` (the later pose in the earlier
+    /// frame) in `dt` seconds (the logarithm of SE(2)); `None` for `dt` ≤ 0 or not finite.
+    pub fn from_motion(delta: &Pose, dt: f64) -> Option<Twist> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return None;
+        }
+        let th = delta.rotation.angle();
+        let (a, b) = if th.abs() < 1e-9 {
+            (1.0, th / 2.0)
+        } else {
+            (th.sin() / th, (1.0 - th.cos()) / th)
+        };
+        // Invert [[a, −b], [b, a]]: its determinant a² + b² is near 1 for any turn below π.
+        let det = a * a + b * b;
+        let (x, y) = (delta.translation.x, delta.translation.y);
+        let ux = (a * x + b * y) / det;
+        let uy = (-b * x + a * y) / det;
+        let t = Twist {
+            vx: ux / dt,
+            vy: uy / dt,
+            wz: th / dt,
+        };
+        t.is_finite().then_some(t)
+    }
+}
+
+/// When each beam of a scan was taken, relative to the scan's reference instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SweepTiming {
+    /// Time between two beams (s): the derived values' interbeam period.
+    pub interbeam_s: f64,
+    /// The reference instant, seconds after beam 0 (the pose offset of the detect line).
+    pub reference_s: f64,
+}
+
+impl SweepTiming {
+    /// The reference instant of a sweep of `beams` beams: its last beam. That is the latest
+    /// instant the scan describes and the one closest to the moment its data arrive, so a
+    /// controller extrapolates least from it.
+    pub fn last_beam(beams: usize, interbeam_s: f64) -> SweepTiming {
+        SweepTiming {
+            interbeam_s,
+            reference_s: beams.saturating_sub(1) as f64 * interbeam_s,
+        }
+    }
+
+    /// Time of beam `i` relative to the reference instant (s, negative before it).
+    pub fn beam_offset(&self, i: u32) -> f64 {
+        f64::from(i) * self.interbeam_s - self.reference_s
+    }
+}
+
+/// Moves every point from base_link at its beam's instant into base_link at the reference
+/// instant of `timing`, with the vehicle driving `twist`. A zero twist moves nothing.
+pub fn compensate(points: &mut [ScanPoint], twist: &Twist, timing: &SweepTiming) {
+    if twist.is_zero() {
+        return;
+    }
+    for p in points {
+        let motion = twist.integrate(timing.beam_offset(p.beam));
+        p.position = motion * p.position;
+    }
+}
+
+/// `p` seen from base_link after driving `twist` for `dt` seconds: the pose of something fixed
+/// to the ground, carried from then to now. A zero twist or `dt` returns `p` unchanged.
+pub fn carry(p: &Pose, twist: &Twist, dt: f64) -> Pose {
+    if twist.is_zero() || dt == 0.0 {
+        return *p;
+    }
+    twist.integrate(dt).inverse() * p
+}
+
+/// The point `q` in base_link `dt` seconds later (see [`carry`]).
+pub fn carry_point(q: &Point2<f64>, twist: &Twist, dt: f64) -> Point2<f64> {
+    if twist.is_zero() || dt == 0.0 {
+        return *q;
+    }
+    twist.integrate(dt).inverse_transform_point(q)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::pose;
+
+    /// Integrates the twist by 100 000 small Euler steps.
+    fn euler(t: &Twist, dt: f64) -> Pose {
+        let n = 100_000;
+        let h = dt / f64::from(n);
+        let (mut x, mut y, mut yaw) = (0.0f64, 0.0f64, 0.0f64);
+        for _ in 0..n {
+            let m = yaw + t.wz * h / 2.0;
+            x += (t.vx * m.cos() - t.vy * m.sin()) * h;
+            y += (t.vx * m.sin() + t.vy * m.cos()) * h;
+            yaw += t.wz * h;
+        }
+        pose(x, y, yaw)
+    }
+
+    #[test]
+    fn integrate_matches_a_fine_euler_integration_on_both_branches() {
+        for t in [
+            Twist {
+                vx: 0.5,
+                vy: 0.0,
+                wz: 0.0,
+            },
+            Twist {
+                vx: 0.25,
+                vy: -0.1,
+                wz: 5f64.to_radians(),
+            },
+            Twist {
+                vx: 0.1,
+                vy: 0.0,
+                wz: 3.0,
+            },
+        ] {
+            for dt in [-0.03, 0.0123, 0.5] {
+                let a = t.integrate(dt);
+                let b = euler(&t, dt);
+                assert!(
+                    (a.translation.vector - b.translation.vector).norm() < 1e-9,
+                    "{t:?} {dt}"
+                );
+                assert!((a.rotation.angle() - b.rotation.angle()).abs() < 1e-10);
+            }
+        }
+    }
+
+    #[test]
+    fn from_motion_inverts_integrate() {
+        let t = Twist {
+            vx: 0.3,
+            vy: 0.05,
+            wz: -0.7,
+        };
+        for dt in [0.001, 0.03, 1.0] {
+            let back = Twist::from_motion(&t.integrate(dt), dt).unwrap();
+            assert!((back.vx - t.vx).abs() < 1e-9 && (back.vy - t.vy).abs() < 1e-9);
+            assert!((back.wz - t.wz).abs() < 1e-9);
+        }
+        assert!(Twist::from_motion(&Pose::identity(), 0.0).is_none());
+    }
+
+    #[test]
+    fn compensation_puts_a_smeared_wall_back_in_place() {
+        // Driving at 0.5 m/s towards a wall 2 m ahead: beam i, 10 µs apart, sees it nearer.
+        let twist = Twist {
+            vx: 0.5,
+            vy: 0.0,
+            wz: 0.0,
+        };
+        let timing = SweepTiming::last_beam(1000, 10e-6);
+        let mut pts: Vec<ScanPoint> = (0..1000u32)
+            .map(|i| {
+                let travelled = 0.5 * f64::from(i) * 10e-6;
+                ScanPoint {
+                    beam: i,
+                    position: Point2::new(2.0 - travelled, f64::from(i) * 1e-3),
+                    range: 2.0,
+                    reflectivity: 0,
+                    reflector: false,
+                }
+            })
+            .collect();
+        compensate(&mut pts, &twist, &timing);
+        let at_end = 2.0 - 0.5 * 999.0 * 10e-6;
+        for p in &pts {
+            assert!((p.position.x - at_end).abs() < 1e-12, "{p:?}");
+        }
+        // Standing still nothing moves, bit for bit.
+        let before = pts.clone();
+        compensate(&mut pts, &Twist::ZERO, &timing);
+        assert_eq!(pts, before);
+    }
+
+    #[test]
+    fn carrying_a_ground_fixed_pose_follows_the_vehicle() {
+        let station = pose(1.0, 0.2, 0.1);
+        let t = Twist {
+            vx: 0.5,
+            vy: 0.0,
+            wz: 0.0,
+        };
+        let later = carry(&station, &t, 0.1);
+        assert!((later.translation.x - 0.95).abs() < 1e-12);
+        assert_eq!(carry(&station, &Twist::ZERO, 0.1), station);
+        let q = carry_point(&Point2::new(1.0, 0.0), &t, 0.1);
+        assert!((q.x - 0.95).abs() < 1e-12);
+    }
+}
