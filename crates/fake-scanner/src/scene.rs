@@ -841,9 +841,8 @@ fn parse_vehicle(
             ));
         };
         let speed_ok = |v: f64| v.is_finite() && v.abs() <= MAX_SCENE_SPEED;
-        if !(speed_ok(t.vx) && speed_ok(t.vy))
-            || !(t.wz_deg.is_finite() && t.wz_deg.abs() <= MAX_SCENE_TURN_DEG)
-        {
+        let turn_ok = t.wz_deg.is_finite() && t.wz_deg.abs() <= MAX_SCENE_TURN_DEG;
+        if !(speed_ok(t.vx) && speed_ok(t.vy) && turn_ok) {
             return Err(at.invalid(
                 "vehicle.twist",
                 format!(
