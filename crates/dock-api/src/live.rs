@@ -104,6 +104,8 @@ mod tests {
                 segments: vec![],
                 markers: vec![],
                 stations: vec![],
+                pose_offset_s: 0.0,
+                host_time: None,
             },
             age_ms: Some(3),
             scanner_origin: [0.4, 0.0],
