@@ -126,6 +126,14 @@ pub struct StationJson {
     /// and `teach` skip the scan. Written only when true (an addition to the contract).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub held: bool,
+    /// The tape range bias the fit subtracted from this scan's tape points, along their beams
+    /// (m): self-calibrated from the mixed-code faces (0 until enough faces were seen), or the
+    /// configured `tape_range_correction_m`. See `docs/markers.md`.
+    #[serde(default)]
+    pub tape_bias: f64,
+    /// Standard error of `tape_bias` (m); null when it is configured or not yet measured.
+    #[serde(default)]
+    pub tape_bias_std: Option<f64>,
 }
 
 /// A pose: translation (m) and yaw (rad, (−π, π]).
@@ -330,6 +338,8 @@ mod tests {
                 correction: CorrectionJson::new(0.45, 0.0, 0.0),
                 scanners: vec!["front".into()],
                 held: false,
+                tape_bias: 0.003,
+                tape_bias_std: Some(0.0001),
             }],
         };
         let text = serde_json::to_string(&line).unwrap();
@@ -340,7 +350,8 @@ mod tests {
             r#""stations":[{"station":"AS1","markers":["left","right"],"#,
             r#""pose":{"x":1.0,"y":0.0,"yaw":-1.25},"rms":0.0021,"points":240,"#,
             r#""dock":{"x":0.45,"y":0.0,"yaw":0.0},"dock_filtered":{"x":0.45,"y":0.0,"yaw":0.0},"#,
-            r#""correction":{"dx":0.45,"dy":0.0,"dyaw":0.0},"scanners":["front"]}]}"#
+            r#""correction":{"dx":0.45,"dy":0.0,"dyaw":0.0},"scanners":["front"],"#,
+            r#""tape_bias":0.003,"tape_bias_std":0.0001}]}"#
         );
         assert_eq!(text, expected);
         let back: DetectLine = serde_json::from_str(&text).unwrap();
@@ -350,7 +361,7 @@ mod tests {
         held.stations[0].held = true;
         let text = serde_json::to_string(&held).unwrap();
         assert!(
-            text.contains(r#""scanners":["front"],"held":true}"#),
+            text.contains(r#""scanners":["front"],"held":true,"tape_bias""#),
             "{text}"
         );
         assert_eq!(serde_json::from_str::<DetectLine>(&text).unwrap(), held);

@@ -20,7 +20,8 @@ use std::time::Duration;
 
 use dock_config::{Config, ScannerConfig};
 use dock_detect::{
-    Beam, Detector, DockFilter, ModelError, Pose, Scan, ScanFeatures, StationFit, correction,
+    Beam, Detector, DockFilter, ModelError, Pose, Scan, ScanFeatures, StationFit,
+    TapeBiasEstimator, TapeReport, correction,
 };
 use sick_proto::Instance;
 use sick_proto::angle::{UNITS_PER_DEGREE, sick_to_rad};
@@ -94,6 +95,15 @@ pub enum PipelineError {
     },
 }
 
+/// Where a scanner's tape correction comes from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TapeStatus {
+    /// `tape_range_correction_m` (m), as configured (0 = none).
+    Configured(f64),
+    /// Measured from the mixed-code faces.
+    SelfCalibrated(TapeReport),
+}
+
 /// Per-scanner counts of what the pipeline did with its scans.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PipelineCounters {
@@ -121,6 +131,9 @@ struct Slot {
     config: ScannerConfig,
     latest: Option<(ScanFeatures, Duration)>,
     counters: PipelineCounters,
+    /// The scanner's tape bias, from its mixed-code faces (when self-calibration is on).
+    tape: TapeBiasEstimator,
+    tape_report: TapeReport,
 }
 
 /// The detector, one moving average per station, and the latest features of every scanner.
@@ -158,6 +171,8 @@ impl Pipeline {
                     config: c.clone(),
                     latest: None,
                     counters: PipelineCounters::default(),
+                    tape: TapeBiasEstimator::default(),
+                    tape_report: TapeReport::default(),
                 })
                 .collect(),
             filters,
@@ -188,6 +203,8 @@ impl Pipeline {
         for slot in &mut next.scanners {
             if let Some(old) = self.scanners.iter().find(|o| o.config == slot.config) {
                 slot.latest = old.latest.clone();
+                slot.tape = old.tape.clone();
+                slot.tape_report = old.tape_report;
                 slot.counters = old.counters;
             }
         }
@@ -199,6 +216,18 @@ impl Pipeline {
     /// keeps the one that processed its scan.
     pub fn detector(&self) -> &Arc<Detector> {
         &self.detector
+    }
+
+    /// The tape bias of scanner `index`: where the fit's correction comes from and, when
+    /// self-calibrated, what the estimator knows.
+    pub fn tape(&self, index: usize) -> Option<TapeStatus> {
+        let slot = self.scanners.get(index)?;
+        let p = self.detector.params();
+        Some(if p.tape_self_calibration {
+            TapeStatus::SelfCalibrated(slot.tape_report)
+        } else {
+            TapeStatus::Configured(p.tape_range_correction_m)
+        })
     }
 
     /// The mount of scanner `index`, as its scans are processed.
@@ -261,7 +290,22 @@ impl Pipeline {
                 return Err(e);
             }
         };
-        let features = self.detector.scan_features(&slot.config.mount, &scan);
+        let mut features = self.detector.scan_features(&slot.config.mount, &scan);
+        let tape = if self.detector.params().tape_self_calibration {
+            slot.tape.push(&self.detector.tape_samples(&features));
+            slot.tape_report = slot.tape.report();
+            features.tape = slot.tape.correction(&slot.tape_report);
+            let o = &slot.tape_report.overall;
+            TapeInUse {
+                bias: if o.significant() { o.bias } else { 0.0 },
+                std: o.usable().then_some(o.std),
+            }
+        } else {
+            TapeInUse {
+                bias: self.detector.params().tape_range_correction_m,
+                std: None,
+            }
+        };
         slot.latest = Some((features, now));
 
         // This scan first, then every other scanner's features that are fresh.
@@ -324,6 +368,8 @@ impl Pipeline {
                 .collect();
             let mut line = station_json(model, fit, &filtered, scanners);
             line.held = held;
+            line.tape_bias = json::length(tape.bias);
+            line.tape_bias_std = tape.std.map(json::length);
             station_lines.push(line);
         }
 
@@ -367,7 +413,15 @@ fn station_json(
         correction: CorrectionJson::new(c.dx, c.dy, c.dyaw),
         scanners,
         held: false,
+        tape_bias: 0.0,
+        tape_bias_std: None,
     }
+}
+
+/// The tape correction a scan's fit used, as its station objects report it.
+struct TapeInUse {
+    bias: f64,
+    std: Option<f64>,
 }
 
 /// See [`Pipeline::scanner_for`]; usable on a configuration alone.

@@ -195,6 +195,7 @@ detector_table! {
     noise_sigma_per_m: f64,
     tape_bias_m: f64,
     tape_range_correction_m: f64,
+    tape_self_calibration: bool,
     break_lambda_deg: f64,
     break_sigma_k: f64,
     max_gap_beams: usize,

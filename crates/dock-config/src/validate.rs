@@ -315,7 +315,12 @@ pub(crate) fn stations_only(text: &str, origin: &str) -> Result<StationSet> {
 
 /// `[detector]`: the defaults with the given keys applied, checked by the detector's own rules.
 fn detector(ctx: &Ctx<'_>, raw: Option<&RawDetector>) -> Result<DetectorParams> {
-    let (params, given) = raw.map(RawDetector::apply).unwrap_or_default();
+    let (mut params, given) = raw.map(RawDetector::apply).unwrap_or_default();
+    // A measured tape correction wins over the self-calibration, unless both are asked for.
+    let is_given = |k: &str| given.iter().any(|(g, _)| *g == k);
+    if is_given("tape_range_correction_m") && !is_given("tape_self_calibration") {
+        params.tape_self_calibration = false;
+    }
     if let Err(e) = dock_detect::validate::validate_params(&params) {
         let (key, span) = match &e {
             ModelError::Param { name, .. } => (

@@ -10,7 +10,6 @@
 use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector3};
 
 use crate::ScanFeatures;
-use crate::code::Threshold;
 use crate::geometry::{Line, direction, pose, procrustes, wrap_angle, yaw_of};
 use crate::marker::{MarkerObservation, face_misfit_tol};
 use crate::model::{Pose, StationModel};
@@ -135,7 +134,7 @@ pub const RAY_MARGIN_M: f64 = 0.01;
 pub const MIN_COS_WEIGHT: f64 = 0.25;
 
 /// Adds the points of coded face `fi` of scan `k` (not yet taken) as belonging to marker `m`,
-/// tape points moved back along their beam by `tape_range_correction_m`.
+/// tape points moved back along their beam by the scan's tape correction at their incidence.
 #[allow(clippy::too_many_arguments)] // Private helper with two call sites.
 fn add_face_points(
     p: &DetectorParams,
@@ -153,13 +152,12 @@ fn add_face_points(
             continue;
         }
         let q = &feat.points[i];
-        let on_tape = match feat.threshold {
-            Some(Threshold::Value { value, .. }) => q.reflectivity as f64 > value,
-            Some(Threshold::ReflectorBit) => q.reflector,
-            None => false,
-        };
+        let on_tape = crate::tape::on_tape(feat.threshold, q.reflectivity, q.reflector);
         let position = match direction(q.position - feat.scanner) {
-            Some(u) if on_tape => q.position - u.into_inner() * p.tape_range_correction_m,
+            Some(u) if on_tape => {
+                let incidence = face.line.normal().dot(&u).abs().min(1.0).acos();
+                q.position - u.into_inner() * feat.tape.at(incidence)
+            }
             _ => q.position,
         };
         points.push(Obs {

@@ -28,6 +28,7 @@ pub mod model;
 pub mod params;
 pub mod points;
 pub mod segment;
+pub mod tape;
 pub mod validate;
 
 use nalgebra::Point2;
@@ -41,6 +42,7 @@ pub use model::{Beam, FaceModel, MarkerModel, Mount, Pose, Scan, StationModel};
 pub use params::{DetectorParams, ReflectivityStatistic, ThresholdMode};
 pub use points::ScanPoint;
 pub use segment::Segment;
+pub use tape::{TapeBiasEstimator, TapeCorrection, TapeEstimate, TapeReport, TapeSample};
 pub use validate::{MAX_BITS, ModelError};
 
 /// What was dropped, and why, at each stage of one scan.
@@ -91,6 +93,10 @@ pub struct ScanFeatures {
     pub threshold: Option<Threshold>,
     /// What was dropped.
     pub counts: DropCounts,
+    /// What the station fit subtracts from tape points along their beams: the configured
+    /// `tape_range_correction_m` unless the caller (the pipeline, with a
+    /// [`tape::TapeBiasEstimator`]) sets a self-calibrated one.
+    pub tape: TapeCorrection,
 }
 
 /// The detector: validated station models plus tuning.
@@ -252,7 +258,13 @@ impl Detector {
             markers,
             threshold,
             counts,
+            tape: TapeCorrection::Fixed(p.tape_range_correction_m),
         }
+    }
+
+    /// The tape-bias samples of this scan's paired mixed-code faces (see [`tape`]).
+    pub fn tape_samples(&self, features: &ScanFeatures) -> Vec<tape::TapeSample> {
+        tape::scan_samples(features, self.bits)
     }
 
     /// One least-squares station pose per station seen in `features` (scans of several

@@ -46,6 +46,10 @@ pub struct DetectorParams {
     /// tape point used in the station fit. 0 = no correction. Measure it once per device and
     /// tape (see `docs/markers.md`); the fit cannot see this offset by itself.
     pub tape_range_correction_m: f64,
+    /// Measure the tape bias from the mixed-code faces (codes with both 0 and 1 bits) and
+    /// subtract it from tape points in the station fit (see `tape`). The configuration turns
+    /// it off when `tape_range_correction_m` is given: a measured value wins.
+    pub tape_self_calibration: bool,
     /// Breakpoint detector: the smallest surface-to-beam angle still seen as one surface
     /// (deg, Borges & Aldon's λ). Larger breaks more eagerly.
     pub break_lambda_deg: f64,
@@ -119,6 +123,7 @@ impl Default for DetectorParams {
             noise_sigma_per_m: 0.0005,
             tape_bias_m: 0.006,
             tape_range_correction_m: 0.0,
+            tape_self_calibration: true,
             break_lambda_deg: 10.0,
             break_sigma_k: 3.0,
             max_gap_beams: 4,

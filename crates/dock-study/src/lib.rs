@@ -20,6 +20,7 @@ pub mod crb;
 pub mod false_positives;
 pub mod par;
 pub mod stats;
+pub mod tape;
 
 use std::path::{Path, PathBuf};
 

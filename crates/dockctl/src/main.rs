@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod calibrate;
 mod client;
 mod detect;
 mod inspect;
@@ -29,6 +30,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Run the daemon's detection pipeline over a capture: one detect line per completed scan.
     Detect(detect::Args),
+    /// Measure from a capture what dockd will calibrate itself: `calibrate tape`.
+    Calibrate(calibrate::Args),
     /// Draw one scan (of a capture, or a daemon's latest) as SVG: points, segments, bits,
     /// markers, station, docking pose.
     Plot(plot::Args),
@@ -56,6 +59,7 @@ fn main() -> ExitCode {
         Command::Inspect(args) => inspect::run(args),
         Command::Detect(args) => detect::run(args),
         Command::Plot(args) => plot::run(args),
+        Command::Calibrate(args) => calibrate::run(args),
         Command::Status(args) => client::status(args),
         Command::Stations(args) => client::stations(args),
         Command::Markers(args) => client::markers(args),

@@ -98,6 +98,8 @@ pub struct ScannerState {
     pub latency_us: Mutex<VecDeque<u32>>,
     /// The latest scan the pipeline used, for the `scan` method.
     pub latest_scan: Mutex<Option<Arc<ScanRecord>>>,
+    /// The pipeline's tape bias of this scanner after its latest scan.
+    pub tape: Mutex<Option<dock_api::pipeline::TapeStatus>>,
 }
 
 impl ScannerState {
@@ -118,6 +120,7 @@ impl ScannerState {
             cola2: Mutex::new(None),
             latency_us: Mutex::new(VecDeque::with_capacity(limits::LATENCY_WINDOW)),
             latest_scan: Mutex::new(None),
+            tape: Mutex::new(None),
         }
     }
 

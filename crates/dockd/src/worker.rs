@@ -134,6 +134,7 @@ fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (u
         let _ = shared.topics.scans.send(rpc::notification("scan", &*line));
     }
     me.record_latency(job.received.elapsed());
+    *lock(&me.tape) = pipeline.tape(job.scanner);
     let at = job.received;
     let record = LineRecord {
         line: line.clone(),

@@ -214,6 +214,9 @@ pub struct Noise {
     pub sigma1: f64,
     /// Range added on retro-reflective tape, metres (real scanners read tape a few mm long).
     pub tape_bias: f64,
+    /// Extra tape range at grazing incidence, metres: the tape adds
+    /// `tape_bias + tape_bias_grazing · (1 − cos θ)` at incidence θ (0 = the same everywhere).
+    pub tape_bias_grazing: f64,
     /// Probability that a beam straddling a depth edge returns a blend of both surfaces.
     pub mixed_pixel_probability: f64,
     /// Range jump across one beam's footprint that counts as a depth edge, metres.
@@ -228,6 +231,7 @@ impl Default for Noise {
             sigma0: 0.0025,
             sigma1: 0.0005,
             tape_bias: 0.003,
+            tape_bias_grazing: 0.0,
             mixed_pixel_probability: 0.5,
             edge_jump: 0.05,
             dropout_probability: 0.0005,
@@ -320,6 +324,7 @@ struct NoiseFile {
     sigma0_mm: Option<f64>,
     sigma1_mm_per_m: Option<f64>,
     tape_bias_mm: Option<f64>,
+    tape_bias_grazing_mm: Option<f64>,
     mixed_pixel_probability: Option<f64>,
     edge_jump_m: Option<f64>,
     dropout_probability: Option<f64>,
@@ -881,6 +886,9 @@ fn parse_noise(at: Origin<'_>, nf: &NoiseFile) -> Result<Noise, SceneError> {
         sigma0: nf.sigma0_mm.map_or(d.sigma0, |v| v / 1000.0),
         sigma1: nf.sigma1_mm_per_m.map_or(d.sigma1, |v| v / 1000.0),
         tape_bias: nf.tape_bias_mm.map_or(d.tape_bias, |v| v / 1000.0),
+        tape_bias_grazing: nf
+            .tape_bias_grazing_mm
+            .map_or(d.tape_bias_grazing, |v| v / 1000.0),
         mixed_pixel_probability: nf
             .mixed_pixel_probability
             .unwrap_or(d.mixed_pixel_probability),
@@ -907,14 +915,13 @@ fn parse_noise(at: Origin<'_>, nf: &NoiseFile) -> Result<Noise, SceneError> {
             return Err(at.invalid(k, format!("must be a probability 0..=1, found {v}")));
         }
     }
-    if !(-1.0..=1.0).contains(&noise.tape_bias) {
-        return Err(at.invalid(
-            "noise.tape_bias_mm",
-            format!(
-                "must be within ±1000 mm, found {}",
-                noise.tape_bias * 1000.0
-            ),
-        ));
+    for (k, v) in [
+        ("noise.tape_bias_mm", noise.tape_bias),
+        ("noise.tape_bias_grazing_mm", noise.tape_bias_grazing),
+    ] {
+        if !(-1.0..=1.0).contains(&v) {
+            return Err(at.invalid(k, format!("must be within ±1000 mm, found {}", v * 1000.0)));
+        }
     }
     Ok(noise)
 }

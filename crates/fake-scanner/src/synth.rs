@@ -162,6 +162,8 @@ struct Echo {
     strength: f64,
     /// Tape range bias applies.
     biased: bool,
+    /// Angle between the ray and the surface normal (rad).
+    incidence: f64,
     tag: Option<FaceTag>,
 }
 
@@ -189,6 +191,7 @@ fn trace(
         range: hit.range,
         strength,
         biased: mat.biased,
+        incidence: hit.incidence,
         tag: panel.tag,
     })
 }
@@ -339,6 +342,7 @@ fn sweep(
                     range: w * l.range + (1.0 - w) * r.range,
                     strength: w * l.strength + (1.0 - w) * r.strength,
                     biased: false,
+                    incidence: 0.0,
                     tag: None,
                 })
             }
@@ -362,7 +366,11 @@ fn beam_record(
     let refl = &scene.reflectivity;
     match echo {
         Some(e) if draws.u_drop >= noise.dropout_probability => {
-            let bias = if e.biased { noise.tape_bias } else { 0.0 };
+            let bias = match (e.biased, noise.tape_bias_grazing) {
+                (false, _) => 0.0,
+                (true, 0.0) => noise.tape_bias,
+                (true, g) => noise.tape_bias + g * (1.0 - e.incidence.cos()),
+            };
             let r = e.range + bias + draws.n_range * noise.sigma(e.range);
             let mm = (r * 1000.0).round();
             if !(1.0..f64::from(u16::MAX)).contains(&mm) || r > dev.range_max {

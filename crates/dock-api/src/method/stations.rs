@@ -50,6 +50,12 @@ pub struct StationEntry {
     pub scanners: Vec<String>,
     /// Station name.
     pub station: String,
+    /// The tape range bias the fit removed (m), [`StationJson::tape_bias`].
+    #[serde(default)]
+    pub tape_bias: f64,
+    /// Its standard error (m), null when configured or not yet measured.
+    #[serde(default)]
+    pub tape_bias_std: Option<f64>,
 }
 
 impl StationEntry {
@@ -67,6 +73,8 @@ impl StationEntry {
             rms: s.rms,
             scanners: s.scanners.clone(),
             station: s.station.clone(),
+            tape_bias: s.tape_bias,
+            tape_bias_std: s.tape_bias_std,
         }
     }
 }
@@ -106,6 +114,8 @@ mod tests {
             correction: CorrectionJson::new(1.5, 0.05, -0.035),
             scanners: vec!["front".into(), "rear".into()],
             held: false,
+            tape_bias: 0.003,
+            tape_bias_std: Some(0.0001),
         };
         for held in [false, true] {
             s.held = held;

@@ -63,6 +63,81 @@ pub struct ScannerStatus {
     pub latency_us: Option<Latency>,
     /// CoLa2 start-up, when configured.
     pub cola2: Option<Cola2Report>,
+    /// The tape range bias the station fit removes, and where it comes from. Null before the
+    /// first scan.
+    #[serde(default)]
+    pub tape: Option<TapeStatusJson>,
+}
+
+/// A scanner's tape bias in `status`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TapeStatusJson {
+    /// "self" (measured from the mixed-code faces) or "configured"
+    /// (`[detector] tape_range_correction_m`, or self-calibration switched off).
+    pub source: String,
+    /// The estimate (self) or the configured value (m).
+    pub bias_m: f64,
+    /// Standard error of the estimate (m); null when configured or too few faces.
+    pub std_m: Option<f64>,
+    /// Faces that fed the estimate (0 when configured).
+    pub faces: usize,
+    /// Whether the fit subtracts it now (self: once it is told apart from zero).
+    pub applied: bool,
+    /// Whether the estimate is precise (standard error ≤ 0.3 mm from enough faces).
+    pub converged: bool,
+    /// Per incidence bin (self only).
+    pub bins: Vec<TapeBinJson>,
+}
+
+/// One incidence bin of the tape estimate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TapeBinJson {
+    /// Incidence range, degrees from the face normal: [from, to).
+    pub incidence_deg: [f64; 2],
+    /// The bin's estimate (m).
+    pub bias_m: f64,
+    /// Its standard error (m); null with fewer than two faces.
+    pub std_m: Option<f64>,
+    /// Faces in the bin.
+    pub faces: usize,
+}
+
+impl From<crate::pipeline::TapeStatus> for TapeStatusJson {
+    fn from(t: crate::pipeline::TapeStatus) -> TapeStatusJson {
+        use crate::json::length;
+        use dock_detect::tape::INCIDENCE_BINS_DEG;
+        let std = |e: &dock_detect::TapeEstimate| e.std.is_finite().then(|| length(e.std));
+        match t {
+            crate::pipeline::TapeStatus::Configured(v) => TapeStatusJson {
+                source: "configured".into(),
+                bias_m: length(v),
+                std_m: None,
+                faces: 0,
+                applied: v != 0.0,
+                converged: false,
+                bins: Vec::new(),
+            },
+            crate::pipeline::TapeStatus::SelfCalibrated(r) => TapeStatusJson {
+                source: "self".into(),
+                bias_m: length(r.overall.bias),
+                std_m: std(&r.overall),
+                faces: r.overall.faces,
+                applied: r.overall.significant(),
+                converged: r.overall.converged(),
+                bins: r
+                    .bins
+                    .iter()
+                    .enumerate()
+                    .map(|(i, e)| TapeBinJson {
+                        incidence_deg: [INCIDENCE_BINS_DEG[i], INCIDENCE_BINS_DEG[i + 1]],
+                        bias_m: length(e.bias),
+                        std_m: std(e),
+                        faces: e.faces,
+                    })
+                    .collect(),
+            },
+        }
+    }
 }
 
 /// Percentiles of the in-daemon latency (µs).

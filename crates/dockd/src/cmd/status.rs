@@ -74,5 +74,6 @@ fn scanner(s: &ScannerState, now: Instant) -> ScannerStatus {
             .latency_percentiles()
             .map(|(p50, p99, max)| Latency { p50, p99, max }),
         cola2,
+        tape: lock(&s.tape).map(Into::into),
     }
 }
