@@ -144,6 +144,14 @@ pub struct StationJson {
     /// window carried with (base_link, m/s and rad/s). An addition to the contract.
     #[serde(default)]
     pub twist: TwistJson,
+    /// The tape range bias the fit subtracted from this scan's tape points, along their beams
+    /// (m): self-calibrated from the mixed-code faces (0 until enough faces were seen), or the
+    /// configured `tape_range_correction_m`. See `docs/markers.md`.
+    #[serde(default)]
+    pub tape_bias: f64,
+    /// Standard error of `tape_bias` (m); null when it is configured or not yet measured.
+    #[serde(default)]
+    pub tape_bias_std: Option<f64>,
 }
 
 /// Where a scan's twist came from, in order of preference.
@@ -414,6 +422,8 @@ mod tests {
                     vy: 0.0,
                     wz: -0.01,
                 },
+                tape_bias: 0.003,
+                tape_bias_std: Some(0.0001),
             }],
             pose_offset_s: 0.022,
             host_time: None,
@@ -427,7 +437,8 @@ mod tests {
             r#""pose":{"x":1.0,"y":0.0,"yaw":-1.25},"rms":0.0021,"points":240,"#,
             r#""dock":{"x":0.45,"y":0.0,"yaw":0.0},"dock_filtered":{"x":0.45,"y":0.0,"yaw":0.0},"#,
             r#""correction":{"dx":0.45,"dy":0.0,"dyaw":0.0},"scanners":["front"],"#,
-            r#""motion":"track","twist":{"vx":0.5,"vy":0.0,"wz":-0.01}}],"pose_offset_s":0.022}"#
+            r#""motion":"track","twist":{"vx":0.5,"vy":0.0,"wz":-0.01},"#,
+            r#""tape_bias":0.003,"tape_bias_std":0.0001}],"pose_offset_s":0.022}"#
         );
         assert_eq!(text, expected);
         let back: DetectLine = serde_json::from_str(&text).unwrap();
@@ -440,7 +451,7 @@ mod tests {
             text.ends_with(r#"],"pose_offset_s":0.022,"host_time":"2026-12-13T10:00:01.261234Z"}"#),
             "{text}"
         );
-        // A held pose says so; readers of the documented's object read it back as not held.
+        // A held pose says so; readers of the documented object read it back as not held.
         let mut held = line.clone();
         held.stations[0].held = true;
         let text = serde_json::to_string(&held).unwrap();

@@ -15,8 +15,8 @@ use toml::de::DeTable;
 use crate::error::{ConfigError, ErrorKind};
 use crate::geometry::same_arrangement;
 use crate::raw::{
-    RawApi, RawCodes, RawCola2, RawConfig, RawDaemon, RawDetector, RawHttp, RawMarker, RawMqtt, RawPose,
-    RawScanner, RawStation, RawStationsOnly,
+    RawApi, RawCodes, RawCola2, RawConfig, RawDaemon, RawDetector, RawHttp, RawMarker, RawMqtt,
+    RawPose, RawScanner, RawStation, RawStationsOnly,
 };
 use crate::{
     AMBIGUITY_TOLERANCE_M, ApiConfig, CORNER_TOLERANCE_M, Cola2Config, Config,
@@ -348,7 +348,12 @@ pub(crate) fn stations_only(text: &str, origin: &str) -> Result<StationSet> {
 
 /// `[detector]`: the defaults with the given keys applied, checked by the detector's own rules.
 fn detector(ctx: &Ctx<'_>, raw: Option<&RawDetector>) -> Result<DetectorParams> {
-    let (params, given) = raw.map(RawDetector::apply).unwrap_or_default();
+    let (mut params, given) = raw.map(RawDetector::apply).unwrap_or_default();
+    // A measured tape correction wins over the self-calibration, unless both are asked for.
+    let is_given = |k: &str| given.iter().any(|(g, _)| *g == k);
+    if is_given("tape_range_correction_m") && !is_given("tape_self_calibration") {
+        params.tape_self_calibration = false;
+    }
     if let Err(e) = dock_detect::validate::validate_params(&params) {
         let (key, span) = match &e {
             ModelError::Param { name, .. } => (

@@ -110,6 +110,8 @@ pub struct ScannerState {
     pub latest_scan: Mutex<Option<Arc<ScanRecord>>>,
     /// Every scan's in-daemon latency since start, bucketed (the `/metrics` histogram).
     pub latency_histogram: LatencyHistogram,
+    /// The pipeline's tape bias of this scanner after its latest scan.
+    pub tape: Mutex<Option<dock_api::pipeline::TapeStatus>>,
 }
 
 /// Upper bounds (s) of the pipeline latency histogram's buckets: the detector takes about a
@@ -179,6 +181,7 @@ impl ScannerState {
             latency_us: Mutex::new(VecDeque::with_capacity(limits::LATENCY_WINDOW)),
             latest_scan: Mutex::new(None),
             latency_histogram: LatencyHistogram::default(),
+            tape: Mutex::new(None),
         }
     }
 

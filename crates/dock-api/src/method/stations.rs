@@ -53,6 +53,12 @@ pub struct StationEntry {
     pub scanners: Vec<String>,
     /// Station name.
     pub station: String,
+    /// The tape range bias the fit removed (m), [`StationJson::tape_bias`].
+    #[serde(default)]
+    pub tape_bias: f64,
+    /// Its standard error (m), null when configured or not yet measured.
+    #[serde(default)]
+    pub tape_bias_std: Option<f64>,
     /// The scan's twist ([`StationJson::twist`]).
     #[serde(default)]
     pub twist: TwistJson,
@@ -74,6 +80,8 @@ impl StationEntry {
             rms: s.rms,
             scanners: s.scanners.clone(),
             station: s.station.clone(),
+            tape_bias: s.tape_bias,
+            tape_bias_std: s.tape_bias_std,
             twist: s.twist,
         }
     }
@@ -116,6 +124,8 @@ mod tests {
             held: false,
             motion: MotionSource::None,
             twist: TwistJson::default(),
+            tape_bias: 0.003,
+            tape_bias_std: Some(0.0001),
         };
         for held in [false, true] {
             s.held = held;

@@ -114,5 +114,6 @@ fn scanner(s: &ScannerState, started: Instant, now: Instant) -> ScannerStatus {
             .latency_percentiles()
             .map(|(p50, p99, max)| Latency { p50, p99, max }),
         cola2,
+        tape: lock(&s.tape).map(Into::into),
     }
 }
