@@ -773,7 +773,7 @@ pub fn reset(a: ResetArgs) -> anyhow::Result<ExitCode> {
 enum Note {
     Scan(DetectLine),
     Stations(Stations),
-    Status(Status),
+    Status(Box<Status>),
     Lost(Lost),
     Other,
 }

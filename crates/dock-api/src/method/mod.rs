@@ -132,7 +132,7 @@ impl Method {
 #[serde(untagged)]
 pub enum Reply {
     /// `status`.
-    Status(status::Status),
+    Status(Box<status::Status>),
     /// `stations`.
     Stations(stations::Stations),
     /// `markers`.

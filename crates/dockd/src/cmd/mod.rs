@@ -19,7 +19,7 @@ pub mod verify;
 /// Runs a method that does not touch the connection (everything but (un)subscribe).
 pub async fn execute(method: Method, shared: &Shared) -> Result<Reply, RpcError> {
     Ok(match method {
-        Method::Status(p) => Reply::Status(status::execute(p, shared)),
+        Method::Status(p) => Reply::Status(Box::new(status::execute(p, shared))),
         Method::Stations(p) => Reply::Stations(stations::execute(p, shared)?),
         Method::Markers(p) => Reply::Markers(markers::execute(p, shared)),
         Method::Scan(p) => Reply::Scan(Box::new(scan::execute(p, shared).await?)),
