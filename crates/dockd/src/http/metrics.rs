@@ -142,7 +142,8 @@ impl Collector for DaemonCollector {
         scanner_metrics(&mut encoder, &status)?;
         self.latency(&mut encoder)?;
         self.stations(&mut encoder)?;
-        api_metrics(&mut encoder, &status)
+        api_metrics(&mut encoder, &status)?;
+        mqtt_metrics(&mut encoder, &status)
     }
 }
 
@@ -327,6 +328,42 @@ fn api_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std
             "HTTP connections refused at http.max_clients.",
             Counter,
             h.refused as f64,
+        ),
+    ];
+    for (name, help, kind, v) in list {
+        single(e, name, help, kind, v)?;
+    }
+    Ok(())
+}
+
+/// The MQTT bridge, from `status.mqtt` (only with `[mqtt]`).
+fn mqtt_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
+    use MetricType::{Counter, Gauge};
+    let Some(m) = &status.mqtt else { return Ok(()) };
+    let list = [
+        (
+            "dockd_mqtt_connected",
+            "1 while the MQTT broker has accepted the bridge's connection.",
+            Gauge,
+            f64::from(u8::from(m.connected)),
+        ),
+        (
+            "dockd_mqtt_published_messages",
+            "Messages the MQTT bridge handed to the broker connection.",
+            Counter,
+            m.published as f64,
+        ),
+        (
+            "dockd_mqtt_dropped_messages",
+            "Messages the MQTT bridge dropped (queue full or broker not connected).",
+            Counter,
+            m.dropped as f64,
+        ),
+        (
+            "dockd_mqtt_reconnects",
+            "MQTT connections accepted after the first.",
+            Counter,
+            m.reconnects as f64,
         ),
     ];
     for (name, help, kind, v) in list {
