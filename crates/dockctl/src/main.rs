@@ -24,6 +24,11 @@ const EXIT_STATUS: &str = "Exit status: 0 done (also when the reader of the outp
      3 dockd answered with an error (e.g. verify/teach timed out waiting for detections, \
      unknown station or scanner).";
 
+/// The exit status of `dockctl fleet` (that of `dockctl-fleet`, which it runs).
+const FLEET_EXIT_STATUS: &str = "Exit status: 0 done (also when the reader of the output went \
+     away); 2 error: bad usage, the broker not reachable or refusing the connection, or \
+     dockctl-fleet not found beside dockctl or on PATH.";
+
 /// Command line for dockctl.
 #[derive(Debug, Parser)]
 #[command(name = "dockctl", version, about, after_help = EXIT_STATUS)]
@@ -41,6 +46,7 @@ enum Command {
     #[command(after_help = EXIT_STATUS)]
     Detect(detect::Args),
     /// Measure from a capture what dockd will calibrate itself: `calibrate tape`.
+    #[command(after_help = EXIT_STATUS)]
     Calibrate(calibrate::Args),
     /// Draw one scan (of a capture, or a daemon's latest) as SVG: points, segments, bits,
     /// markers, station, docking pose.
@@ -71,6 +77,7 @@ enum Command {
     #[command(after_help = EXIT_STATUS)]
     Watch(client::WatchArgs),
     /// Fleet: every vehicle's dockd on an MQTT broker (runs dockctl-fleet).
+    #[command(after_help = FLEET_EXIT_STATUS)]
     Fleet(fleet::Args),
 }
 
@@ -122,10 +129,14 @@ mod tests {
             .map(|c| c.get_name().to_string())
             .filter(|n| n != "help")
             .collect();
-        assert_eq!(names.len(), 11, "{names:?}");
+        assert_eq!(names.len(), 13, "{names:?}");
         for name in names {
             let sub = cli.find_subcommand_mut(&name).unwrap();
             let help = sub.render_long_help().to_string();
+            if name == "fleet" {
+                assert!(help.contains("Exit status: 0 done"), "{name}: {help}");
+                continue;
+            }
             assert!(
                 help.contains("3 dockd answered with an error"),
                 "{name}: {help}"
