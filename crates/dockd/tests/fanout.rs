@@ -129,7 +129,12 @@ async fn every_subscriber_gets_the_same_detect_line_and_shutdown_ends_them_all()
         }
         got.push(mine);
     }
-    assert_eq!(got[0][0], expected, "the first scan's notification");
+    // The daemon adds the host's receipt time, which the offline pipeline cannot know.
+    assert_eq!(
+        without_host_time(&got[0][0]),
+        expected,
+        "the first scan's notification"
+    );
     for (i, mine) in got.iter().enumerate() {
         assert_eq!(
             mine, &got[0],
@@ -165,4 +170,17 @@ async fn every_subscriber_gets_the_same_detect_line_and_shutdown_ends_them_all()
             "the daemon closed the connection: {end:?}"
         );
     }
+}
+
+/// `line` without its `"host_time":"…"` member (the last of a detect line when present).
+fn without_host_time(line: &str) -> String {
+    const KEY: &str = ",\"host_time\":\"";
+    let Some(at) = line.find(KEY) else {
+        return line.to_string();
+    };
+    let rest = &line[at + KEY.len()..];
+    let end = rest
+        .find('"')
+        .map_or(line.len(), |j| at + KEY.len() + j + 1);
+    format!("{}{}", &line[..at], &line[end..])
 }
