@@ -39,7 +39,14 @@ impl Vehicle {
     /// Starts `dockd` on the both-legs configuration with an `[mqtt]` table of `mqtt` lines.
     fn start(tag: &str, mqtt: &str) -> Vehicle {
         let text = std::fs::read_to_string(root().join("fixtures/both-legs/dockd.toml")).unwrap();
-        let text = format!("{}\n\n[mqtt]\n{mqtt}\n", loopback::loopback(&text));
+        // The feeders replay the capture from a fresh socket each round, as a scanner that
+        // restarts would: the shortest source release lets each new round's sender take over.
+        let text = loopback::loopback(&text).replacen(
+            "[[scanner]]",
+            "[[scanner]]\nsource_release_ms = 100",
+            1,
+        );
+        let text = format!("{text}\n\n[mqtt]\n{mqtt}\n");
         let path =
             std::env::temp_dir().join(format!("dockd-mqtt-{tag}-{}.toml", std::process::id()));
         std::fs::write(&path, text).unwrap();
