@@ -218,3 +218,46 @@ async fn the_live_stream_sends_frames_with_the_scan_and_stations() {
     drop(s);
     d.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_live_stream_that_stops_reading_is_closed_and_counted() {
+    // The stall bound is `request_timeout_ms`; short here so that the test is quick.
+    let d = start("request_timeout_ms = 400").await;
+    let (_, frames) = both_legs();
+    let scans = cycled(frames, 150, 1);
+    let udp = d.udp.clone();
+    let feeder = tokio::spawn(async move { send_scans(&udp, &scans, PACE).await });
+    // A small receive window, never read: the frames (tens of KB each) fill it and the
+    // daemon's send buffer within a few periods.
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let mut s = socket.connect(d.http).await.unwrap();
+    s.write_all(b"GET /events HTTP/1.1\r\nhost: x\r\n\r\n")
+        .await
+        .unwrap();
+    let mut c = Client::connect(d.api).await;
+    let deadline = tokio::time::Instant::now() + PATIENCE;
+    let h = loop {
+        let h = c.result("status", json!({})).await["http"].clone();
+        if h["stalled"].as_u64().unwrap() >= 1 {
+            break h;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the stalled stream is still open after {PATIENCE:?}: {h}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    assert_eq!(h["live_clients"], json!(0), "{h}");
+    assert_eq!(h["clients"], json!(0), "{h}");
+    // The daemon went on: a new page is served and the scans still come through.
+    let answer = exchange(d.http, &get("/metrics")).await;
+    assert_eq!(status_line(&answer), "HTTP/1.1 200 OK", "{answer:.200}");
+    assert!(
+        answer.contains("dockd_http_stalled_connections_total 1"),
+        "{answer:.2000}"
+    );
+    feeder.abort();
+    drop(s);
+    d.stop().await;
+}

@@ -452,6 +452,9 @@ pub struct HttpCounters {
     pub errors: AtomicU64,
     /// Connections that ended in a protocol error or a header timeout.
     pub connection_errors: AtomicU64,
+    /// Of those, connections closed because the client stopped reading (a write made no
+    /// progress for `http.request_timeout_ms`).
+    pub stalled: AtomicU64,
     /// Live streams (`/events`) open now.
     pub live_clients: AtomicUsize,
     /// Live frames built (shared by every stream).

@@ -48,6 +48,10 @@ pub struct HttpStatus {
     pub errors: u64,
     /// Connections that ended in a protocol error (e.g. an oversized head) or a timeout.
     pub connection_errors: u64,
+    /// Of those, connections closed because the client stopped reading for
+    /// `http.request_timeout_ms` (absent from an older daemon's answer: 0).
+    #[serde(default)]
+    pub stalled: u64,
     /// Live streams open now.
     pub live_clients: usize,
     /// Live frames built since start (one per period while a stream is open, shared by all).

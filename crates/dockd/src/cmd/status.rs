@@ -57,6 +57,7 @@ fn http(shared: &Shared) -> Option<HttpStatus> {
         requests: h.requests.load(Relaxed),
         errors: h.errors.load(Relaxed),
         connection_errors: h.connection_errors.load(Relaxed),
+        stalled: h.stalled.load(Relaxed),
         live_clients: h.live_clients.load(Relaxed),
         frames: h.frames.load(Relaxed),
         skipped_frames: h.skipped_frames.load(Relaxed),

@@ -324,6 +324,12 @@ fn api_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std
             h.errors as f64,
         ),
         (
+            "dockd_http_stalled_connections",
+            "HTTP connections closed because the client stopped reading.",
+            Counter,
+            h.stalled as f64,
+        ),
+        (
             "dockd_http_refused_connections",
             "HTTP connections refused at http.max_clients.",
             Counter,

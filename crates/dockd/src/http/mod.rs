@@ -8,7 +8,9 @@
 //! - `http.max_header_bytes` of request head (hyper answers 431 beyond it) and at most
 //!   [`MAX_HEADERS`] header lines;
 //! - `http.request_timeout_ms` for the head to arrive (a slow or idle client is disconnected)
-//!   and for a page or scrape to be answered (408);
+//!   and for a page or scrape to be answered (408); and on every connection, the live stream
+//!   included, for a write to make progress: a client that stops reading is disconnected once
+//!   its socket buffer has been full that long (counted as `stalled`);
 //! - request bodies are never read (every route is a GET);
 //! - each connection's kernel send buffer is [`crate::server::CLIENT_SEND_BUFFER`], and a
 //!   live stream holds one frame at a time, never a queue.
@@ -36,6 +38,7 @@ use hyper_util::service::TowerToHyperService;
 use tokio::io::AsyncWriteExt;
 use tokio::net::{TcpListener, TcpStream};
 use tokio::time::Instant;
+use tokio_io_timeout::TimeoutStream;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 use tower_http::timeout::TimeoutLayer;
@@ -188,15 +191,35 @@ async fn serve(
         .header_read_timeout(config.request_timeout)
         .max_buf_size(config.max_header_bytes)
         .max_headers(MAX_HEADERS);
-    let conn = builder.serve_connection(TokioIo::new(socket), TowerToHyperService::new(router));
+    // A write that cannot go on for `request_timeout` (the client stopped reading, its
+    // receive window and our send buffer are full) fails the connection.
+    let mut socket = TimeoutStream::new(socket);
+    socket.set_write_timeout(Some(config.request_timeout));
+    let io = TokioIo::new(Box::pin(socket));
+    let conn = builder.serve_connection(io, TowerToHyperService::new(router));
     tokio::select! {
         r = conn => if let Err(e) = r {
             shared.http.connection_errors.fetch_add(1, Relaxed);
+            if stalled(&e) {
+                shared.http.stalled.fetch_add(1, Relaxed);
+            }
             debug!(%peer, cause = %e, "http connection ended with an error");
         },
         // Dropping the connection closes it; a live stream has nothing to finish.
         _ = token.cancelled() => {}
     }
+}
+
+/// Whether hyper's error is the write timeout of [`TimeoutStream`]: the client stopped reading.
+fn stalled(e: &hyper::Error) -> bool {
+    let mut source = std::error::Error::source(e);
+    while let Some(s) = source {
+        if let Some(io) = s.downcast_ref::<std::io::Error>() {
+            return io.kind() == std::io::ErrorKind::TimedOut;
+        }
+        source = s.source();
+    }
+    false
 }
 
 /// A 503 to a client over the cap, written without waiting for its request.
