@@ -35,6 +35,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use sick_proto::wire::data_header::field;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt};
 
 /// Byte range of the identification in the datagram header (sick-protocol.md §1).
@@ -460,6 +461,35 @@ fn rounds() -> Vec<(usize, Readers, usize)> {
         .collect()
 }
 
+/// Where the data header's fields are in a first fragment's datagram.
+fn header_field(field: usize) -> std::ops::Range<usize> {
+    let at = sick_proto::datagram::HEADER_LEN + field;
+    at..at + 4
+}
+
+/// Whether `d` is a scan's first fragment (the one that holds the data header).
+fn first_fragment(d: &[u8]) -> bool {
+    d.get(sick_proto::datagram::field::FRAGMENT_OFFSET) == Some(&[0u8; 4][..])
+}
+
+/// The time of day (ms) in the data header of a scan's datagrams.
+fn first_time_ms(scan: &[Vec<u8>]) -> u32 {
+    let d = scan
+        .iter()
+        .find(|d| first_fragment(d))
+        .expect("a first fragment");
+    u32::from_le_bytes(d[header_field(field::TIME_MS)].try_into().unwrap())
+}
+
+/// Gives a first fragment the sequence and scan number `number` and the time `time_ms`.
+fn restamp(d: &mut [u8], number: u32, time_ms: u32) {
+    if first_fragment(d) {
+        d[header_field(field::SEQUENCE)].copy_from_slice(&number.to_le_bytes());
+        d[header_field(field::SCAN_NUMBER)].copy_from_slice(&number.to_le_bytes());
+        d[header_field(field::TIME_MS)].copy_from_slice(&time_ms.to_le_bytes());
+    }
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; `cargo test --benches` would pass nothing: run either way.
     let n: usize = std::env::var("DOCKD_BENCH_SCANS")
@@ -481,7 +511,10 @@ fn main() {
         frames.last_mut().unwrap().push(p);
     }
     for (i, (subs, readers, pages)) in rounds().into_iter().enumerate() {
-        // Fresh identifications for every scan, so none is taken for a duplicate.
+        // Fresh identifications for every scan, so none is taken for a duplicate, and scan
+        // numbers and times that go on as a device's do: the source lock refuses a stream
+        // whose numbers jump back (a replay), as the cycled capture's would every 20 scans.
+        let t0 = first_time_ms(&frames[0]);
         let scans: Vec<Vec<Vec<u8>>> = (0..n)
             .map(|k| {
                 let id = (100_000 * (i as u32 + 1) + k as u32).to_le_bytes();
@@ -490,6 +523,7 @@ fn main() {
                     .map(|d| {
                         let mut d = d.clone();
                         d[IDENTIFICATION].copy_from_slice(&id);
+                        restamp(&mut d, 1_000 + k as u32, t0 + 30 * k as u32);
                         d
                     })
                     .collect()
