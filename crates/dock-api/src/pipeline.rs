@@ -381,6 +381,12 @@ impl Pipeline {
         self.scanners.get(index).map(|s| &s.config.mount)
     }
 
+    /// The features of scanner `index`'s latest accepted scan (what the next fusion uses), at
+    /// the detector's full precision.
+    pub fn features(&self, index: usize) -> Option<&ScanFeatures> {
+        self.scanners.get(index)?.latest.as_ref().map(|(f, _)| f)
+    }
+
     /// Configured scanner names, by index.
     pub fn scanner_names(&self) -> impl ExactSizeIterator<Item = &str> {
         self.scanners.iter().map(|s| s.config.name.as_str())
