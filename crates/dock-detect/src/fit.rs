@@ -14,6 +14,7 @@ use crate::geometry::{Line, direction, pose, procrustes, wrap_angle, yaw_of};
 use crate::marker::{MarkerObservation, face_misfit_tol};
 use crate::model::{Pose, StationModel};
 use crate::params::DetectorParams;
+use crate::tape::TapeCorrection;
 use crate::validate::MAX_FACES_PER_MARKER;
 
 /// Smallest eigenvalue of the correlation-scaled normal matrix for a well-posed fit. It is
@@ -147,23 +148,31 @@ fn add_face_points(
     mask: u8,
 ) {
     let face = &feat.faces[fi];
+    points.reserve(face.point_range.len());
     for i in face.point_range.clone() {
         if std::mem::replace(&mut taken[k][i], true) {
             continue;
         }
         let q = &feat.points[i];
         let on_tape = crate::tape::on_tape(feat.threshold, q.reflectivity, q.reflector);
-        let position = match direction(q.position - feat.scanner) {
+        let beam = direction(q.position - feat.scanner);
+        let position = match beam {
             Some(u) if on_tape => {
-                let incidence = face.line.normal().dot(&u).abs().min(1.0).acos();
-                q.position - u.into_inner() * feat.tape.at(incidence)
+                // A fixed correction does not depend on the incidence: no acos for it.
+                let correction = match feat.tape {
+                    TapeCorrection::Fixed(v) => v,
+                    _ => feat
+                        .tape
+                        .at(face.line.normal().dot(&u).abs().min(1.0).acos()),
+                };
+                q.position - u.into_inner() * correction
             }
             _ => q.position,
         };
         points.push(Obs {
             p: position,
             o: feat.scanner,
-            beam: direction(q.position - feat.scanner),
+            beam,
             sigma_r: p.sigma_at(q.range),
             marker,
             mask,
@@ -439,16 +448,27 @@ impl GaussNewton<'_> {
         assign: &mut [u8],
         last: &mut Normal,
     ) -> Result<(), FitRejection> {
+        // The residual and σ buffers of the iteration being built; swapped with `last`'s.
+        let (mut res, mut sig) = (Vec::new(), Vec::new());
         for it in 0..iterations {
             let refresh = it < ASSOC_ITERATIONS;
-            let (h, g, res, sig) =
-                normal_equations(self.points, self.keep, self.lines, x, assign, refresh);
+            let (h, g) = normal_equations(
+                self.points,
+                self.keep,
+                self.lines,
+                x,
+                assign,
+                refresh,
+                (&mut res, &mut sig),
+            );
             let Some(chol) = h.cholesky() else {
                 return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
             };
             let step = -chol.solve(&g);
             *x += step;
-            *last = (h, res, sig);
+            last.0 = h;
+            std::mem::swap(&mut last.1, &mut res);
+            std::mem::swap(&mut last.2, &mut sig);
             if step.x.hypot(step.y) < STEP_EPS && step.z.abs() < STEP_EPS {
                 break;
             }
@@ -597,7 +617,9 @@ fn accept(
 /// falling back to the nearest face; choosing the nearest face instead would hand the
 /// points next to a corner to the wrong face, always on the same side, and bias the fit.
 /// Each residual is weighted by its perpendicular noise σ(range)·|cos incidence|.
-/// Returns (H, g, residuals, perpendicular σ of every point).
+/// Returns (H, g) and fills `res` and `sig` with the residual and perpendicular σ of every
+/// point.
+#[allow(clippy::too_many_arguments)] // Private, one caller; the buffers are reused per step.
 fn normal_equations(
     points: &[Obs],
     keep: &[bool],
@@ -605,14 +627,19 @@ fn normal_equations(
     x: &Vector3<f64>,
     assign: &mut [u8],
     refresh: bool,
-) -> (Matrix3<f64>, Vector3<f64>, Vec<f64>, Vec<f64>) {
+    (res, sig): (&mut Vec<f64>, &mut Vec<f64>),
+) -> (Matrix3<f64>, Vector3<f64>) {
     let (s, c) = x.z.sin_cos();
     let to_model =
         |v: nalgebra::Vector2<f64>| nalgebra::Vector2::new(c * v.x + s * v.y, -s * v.x + c * v.y);
+    // JᵀWJ is symmetric: only its upper triangle is summed (h[(a, b)] and h[(b, a)] would add
+    // the same products j_a·j_b·w), and mirrored at the end.
     let mut h = Matrix3::zeros();
     let mut g = Vector3::zeros();
-    let mut res = Vec::with_capacity(points.len());
-    let mut sig = Vec::with_capacity(points.len());
+    res.clear();
+    sig.clear();
+    res.reserve(points.len());
+    sig.reserve(points.len());
     for (i, (o, &k)) in points.iter().zip(keep).enumerate() {
         // Model-frame position q = Rᵀ (p − t) and beam direction.
         let v = o.p.coords - x.xy();
@@ -621,8 +648,8 @@ fn normal_equations(
         let beam = o
             .beam
             .map(|b| nalgebra::Unit::new_unchecked(to_model(b.into_inner())));
-        let origin = Point2::from(to_model(o.o.coords - x.xy()));
         if refresh {
+            let origin = Point2::from(to_model(o.o.coords - x.xy()));
             let mut hit: Option<(u8, f64, usize)> = None;
             let mut near: Option<(f64, usize)> = None;
             for (fi, face) in lines[o.marker].iter().enumerate() {
@@ -679,8 +706,17 @@ fn normal_equations(
         let rn = nalgebra::Vector2::new(c * n.x - s * n.y, s * n.x + c * n.y);
         let dq = nalgebra::Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y);
         let j = Vector3::new(-rn.x, -rn.y, n.dot(&dq));
-        h += j * j.transpose() * w;
+        for a in 0..3 {
+            for b in a..3 {
+                h[(a, b)] += j[a] * j[b] * w;
+            }
+        }
         g += j * (w * r);
     }
-    (h, g, res, sig)
+    for a in 0..3 {
+        for b in 0..a {
+            h[(a, b)] = h[(b, a)];
+        }
+    }
+    (h, g)
 }

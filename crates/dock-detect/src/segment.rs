@@ -90,8 +90,12 @@ pub fn segment(
         })
         .collect();
     let mut start = 0;
+    // Buffers shared by all clusters of the scan: one allocation each, not one per cluster.
     let mut pieces: Vec<(usize, usize)> = Vec::new();
+    let mut spare: Vec<(usize, usize)> = Vec::new();
+    let mut stack: Vec<(usize, usize)> = Vec::new();
     let mut prefix = Prefix::default();
+    prefix.sums.reserve(points.len() + 1);
     for k in 1..=points.len() {
         let brk = if k == points.len() {
             true
@@ -112,9 +116,9 @@ pub fn segment(
             if k - start >= p.min_segment_points {
                 pieces.clear();
                 prefix.build(points, start, k);
-                iepf(p, points, start, k - 1, &mut pieces);
+                iepf(p, points, start, k - 1, &mut stack, &mut pieces);
                 merge(p, points, &prefix, &mut pieces);
-                if peel_ends(p, points, &prefix, &mut pieces) {
+                if peel_ends(p, points, &prefix, &mut pieces, &mut spare) {
                     merge(p, points, &prefix, &mut pieces);
                 }
                 refine_boundaries(points, &prefix, &mut pieces);
@@ -140,9 +144,17 @@ pub fn segment(
 }
 
 /// Iterative end-point fit of the inclusive run `s..=e`, without recursion (an outsider's
-/// scan cannot overflow the stack). Pieces come out in scan order.
-fn iepf(p: &DetectorParams, pts: &[ScanPoint], s: usize, e: usize, out: &mut Vec<(usize, usize)>) {
-    let mut stack = vec![(s, e)];
+/// scan cannot overflow the stack). Pieces come out in scan order; `stack` is a work buffer.
+fn iepf(
+    p: &DetectorParams,
+    pts: &[ScanPoint],
+    s: usize,
+    e: usize,
+    stack: &mut Vec<(usize, usize)>,
+    out: &mut Vec<(usize, usize)>,
+) {
+    stack.clear();
+    stack.push((s, e));
     while let Some((s, e)) = stack.pop() {
         if e < s + 2 {
             if e >= s {
@@ -223,6 +235,7 @@ impl Prefix {
         self.start = start;
         self.origin = pts[start].position;
         self.sums.clear();
+        // `segment` reserves for the whole scan once: no reallocation per cluster.
         self.sums.reserve(end - start + 1);
         let mut m = Moments::default();
         self.sums.push(m);
@@ -267,18 +280,22 @@ fn merge(p: &DetectorParams, pts: &[ScanPoint], prefix: &Prefix, pieces: &mut Ve
         // Each point against the threshold at its own range; stops at the first point off.
         let ok = e2 >= s2 + 2 && (s2..=e2).all(on);
         if ok {
-            let mut merged = Vec::with_capacity(3);
+            let mut merged = [(s2, e2); 3];
+            let mut n = 0;
             if s2 > s {
-                merged.push((s, s2 - 1));
+                merged[n] = (s, s2 - 1);
+                n += 1;
             }
-            merged.push((s2, e2));
+            merged[n] = (s2, e2);
+            n += 1;
             if e2 < e {
-                merged.push((e2 + 1, e));
+                merged[n] = (e2 + 1, e);
+                n += 1;
             }
             // Continue with the merged piece; past a split-off tail, which must not be
             // merged back in (that would split it off again, for ever).
             let at = i + usize::from(s2 > s) + usize::from(e2 < e);
-            pieces.splice(i..i + 2, merged);
+            pieces.splice(i..i + 2, merged[..n].iter().copied());
             i = at;
         } else {
             i += 1;
@@ -289,13 +306,15 @@ fn merge(p: &DetectorParams, pts: &[ScanPoint], prefix: &Prefix, pieces: &mut Ve
 /// Splits off the end points of each piece that lie off its TLS line: a few beams on a
 /// grazing surface next to a face (a leg's plain side) can end up in a piece of the face, and
 /// keep that piece from merging with the rest of the face. Returns whether anything moved.
+/// `out` is a work buffer (it ends up holding the old pieces).
 fn peel_ends(
     p: &DetectorParams,
     pts: &[ScanPoint],
     prefix: &Prefix,
     pieces: &mut Vec<(usize, usize)>,
+    out: &mut Vec<(usize, usize)>,
 ) -> bool {
-    let mut out = Vec::with_capacity(pieces.len() + 2);
+    out.clear();
     let mut moved = false;
     for &(s0, e0) in pieces.iter() {
         let (mut s, mut e) = (s0, e0);
@@ -328,7 +347,7 @@ fn peel_ends(
             moved = true;
         }
     }
-    *pieces = out;
+    std::mem::swap(pieces, out);
     moved
 }
 
