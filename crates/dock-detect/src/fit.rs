@@ -650,37 +650,7 @@ fn normal_equations(
             .map(|b| nalgebra::Unit::new_unchecked(to_model(b.into_inner())));
         if refresh {
             let origin = Point2::from(to_model(o.o.coords - x.xy()));
-            let mut hit: Option<(u8, f64, usize)> = None;
-            let mut near: Option<(f64, usize)> = None;
-            for (fi, face) in lines[o.marker].iter().enumerate() {
-                let Some((l, len)) = face else { continue };
-                if fi >= MAX_FACES_PER_MARKER || o.mask & (1u8 << fi) == 0 {
-                    continue;
-                }
-                let t = l.along(&q).clamp(0.0, *len);
-                let dist = (q - l.at(t)).norm();
-                if near.is_none_or(|b| dist < b.0) {
-                    near = Some((dist, fi));
-                }
-                let Some(b) = beam else { continue };
-                let ray = Line {
-                    point: origin,
-                    direction: b,
-                };
-                if let Some(xp) = ray.intersect(l) {
-                    let along = l.along(&xp);
-                    let range = ray.along(&xp);
-                    // A hit inside the face beats one in the margin: at a corner the beam
-                    // that just misses one face's end does hit the other face.
-                    let inside = along >= 0.0 && along <= *len;
-                    let in_margin = along >= -RAY_MARGIN_M && along <= len + RAY_MARGIN_M;
-                    let rank = if inside { 0 } else { 1 };
-                    if range > 0.0 && in_margin && hit.is_none_or(|h| (rank, range) < (h.0, h.1)) {
-                        hit = Some((rank, range, fi));
-                    }
-                }
-            }
-            if let Some(fi) = hit.map(|h| h.2).or(near.map(|n| n.1)) {
+            if let Some(fi) = correspondence(&lines[o.marker], o.mask, &q, beam, &origin) {
                 assign[i] = fi as u8;
             }
         }
@@ -706,17 +676,65 @@ fn normal_equations(
         let rn = nalgebra::Vector2::new(c * n.x - s * n.y, s * n.x + c * n.y);
         let dq = nalgebra::Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y);
         let j = Vector3::new(-rn.x, -rn.y, n.dot(&dq));
-        for a in 0..3 {
-            for b in a..3 {
-                h[(a, b)] += j[a] * j[b] * w;
-            }
-        }
+        h[(0, 0)] += j[0] * j[0] * w;
+        h[(0, 1)] += j[0] * j[1] * w;
+        h[(0, 2)] += j[0] * j[2] * w;
+        h[(1, 1)] += j[1] * j[1] * w;
+        h[(1, 2)] += j[1] * j[2] * w;
+        h[(2, 2)] += j[2] * j[2] * w;
         g += j * (w * r);
     }
-    for a in 0..3 {
-        for b in 0..a {
-            h[(a, b)] = h[(b, a)];
+    h[(1, 0)] = h[(0, 1)];
+    h[(2, 0)] = h[(0, 2)];
+    h[(2, 1)] = h[(1, 2)];
+    (h, g)
+}
+
+/// The face (of one marker's `faces`, those in `mask`) that a point's beam hits first under
+/// the current pose, in the model frame: point `q`, beam `beam` from `origin`. Without a hit,
+/// the face nearest to `q`, computed only then.
+fn correspondence(
+    faces: &[Option<(Line, f64)>],
+    mask: u8,
+    q: &Point2<f64>,
+    beam: Option<nalgebra::Unit<nalgebra::Vector2<f64>>>,
+    origin: &Point2<f64>,
+) -> Option<usize> {
+    let usable = faces
+        .iter()
+        .enumerate()
+        .filter(|&(fi, _)| fi < MAX_FACES_PER_MARKER && mask & (1u8 << fi) != 0)
+        .filter_map(|(fi, face)| face.as_ref().map(|(l, len)| (fi, l, *len)));
+    if let Some(b) = beam {
+        let ray = Line {
+            point: *origin,
+            direction: b,
+        };
+        let mut hit: Option<(u8, f64, usize)> = None;
+        for (fi, l, len) in usable.clone() {
+            let Some(xp) = ray.intersect(l) else { continue };
+            let along = l.along(&xp);
+            let range = ray.along(&xp);
+            // A hit inside the face beats one in the margin: at a corner the beam that just
+            // misses one face's end does hit the other face.
+            let inside = along >= 0.0 && along <= len;
+            let in_margin = along >= -RAY_MARGIN_M && along <= len + RAY_MARGIN_M;
+            let rank = if inside { 0 } else { 1 };
+            if range > 0.0 && in_margin && hit.is_none_or(|h| (rank, range) < (h.0, h.1)) {
+                hit = Some((rank, range, fi));
+            }
+        }
+        if let Some(h) = hit {
+            return Some(h.2);
         }
     }
-    (h, g)
+    let mut near: Option<(f64, usize)> = None;
+    for (fi, l, len) in usable {
+        let t = l.along(q).clamp(0.0, len);
+        let dist = (q - l.at(t)).norm();
+        if near.is_none_or(|b| dist < b.0) {
+            near = Some((dist, fi));
+        }
+    }
+    near.map(|n| n.1)
 }
