@@ -142,6 +142,11 @@ pub fn otsu(hist: &[u32; 256]) -> Option<Otsu> {
     let (mut w0, mut s0) = (0.0, 0.0);
     let mut best: Option<(f64, usize, f64, f64)> = None;
     for (v, &c) in hist.iter().enumerate().take(255) {
+        // An empty bin leaves w0 and s0, and so the separation, as at the bin before, which
+        // cannot beat the best so far (strict `>`): skipping it saves its three divisions.
+        if c == 0 {
+            continue;
+        }
         w0 += c as f64;
         s0 += v as f64 * c as f64;
         let w1 = total - w0;
