@@ -13,10 +13,12 @@
 //! Motion: every scan's beams are moved to its reference instant, the last beam
 //! (`DetectLine::pose_offset_s` after the first), with the vehicle's twist before segmentation
 //! (`Detector::scan_features_moving`), and each station's filter carries its window with the
-//! same twist. The twist is dockd's own estimate from the station track ([`Track`]: the fitted
-//! station poses of the last [`TRACK_WINDOW`] scans, in time) when one is fresh, else zero; the
-//! station objects say which (`motion`, `twist`). Standing still the estimate is zero to the
-//! noise and the lines are the ones a static detector gives.
+//! same twist. The twist is, in this order: odometry pushed by the vehicle
+//! ([`Pipeline::on_odometry`]; the newest sample within [`ODOMETRY_FRESH`] of the scan), dockd's
+//! own estimate from the station track ([`Track`]: the fitted station poses of the last
+//! [`TRACK_WINDOW`] scans, in time) when one is fresh and `[detector] motion_track` is on, else
+//! zero; the station objects say which (`motion`, `twist`). Standing still the estimate is zero
+//! to the noise and the lines are the ones a static detector gives.
 //!
 //! A station appears in a scanner's line only when that scan contributed faces to its fit: a
 //! station seen by the rear scanner alone is reported on the rear scanner's lines, not again on
@@ -65,6 +67,18 @@ pub const TRACK_STILL_RAD_S: f64 = 0.5 * std::f64::consts::PI / 180.0;
 /// A track whose latest pose is older than this is stale: its estimate is not used and the
 /// next pose starts it afresh (three microScan3 cycles: one lost scan may pass).
 pub const TRACK_MAX_AGE: Duration = Duration::from_millis(100);
+
+/// An odometry sample is used for a scan when its instant is within this of the scan's `now`
+/// (either side); the newest such sample wins, and without one the track estimate (or zero)
+/// stands in. 100 ms is five samples at the 50 Hz odometry of a typical AGV controller, so a
+/// few lost ones pass; a twist that old is off by at most 50 mm/s under a braking of
+/// 0.5 m/s², which moves the station's beams (on average 11 ms before the scan's reference
+/// instant) by 0.55 mm. The track estimate, averaging 270 ms, lags more.
+pub const ODOMETRY_FRESH: Duration = Duration::from_millis(100);
+
+/// Odometry samples the pipeline keeps, newest last (at 50 Hz, 320 ms: more than
+/// [`ODOMETRY_FRESH`] on either side of a scan).
+pub const ODOMETRY_SAMPLES: usize = 16;
 
 /// The fitted poses of one station in time, and the vehicle twist they imply (a station is
 /// fixed to the ground, so its apparent motion in base_link is the vehicle's, reversed).
@@ -289,6 +303,8 @@ pub struct Pipeline {
     filters: Vec<DockFilter>,
     /// Per station, its recent fitted poses (the track estimate of the twist).
     tracks: Vec<Track>,
+    /// Accepted odometry (instant on the pipeline's clock, twist), in time order.
+    odometry: VecDeque<(Duration, Twist)>,
     fusion_window: Duration,
 }
 
@@ -321,6 +337,7 @@ impl Pipeline {
                 })
                 .collect(),
             filters,
+            odometry: VecDeque::with_capacity(ODOMETRY_SAMPLES),
             fusion_window: config.daemon.fusion_window,
         })
     }
@@ -333,6 +350,7 @@ impl Pipeline {
     /// refuses the new configuration) nothing changes.
     pub fn reload(&mut self, config: &Config) -> Result<(), PipelineError> {
         let mut next = Pipeline::new(config)?;
+        next.odometry = std::mem::take(&mut self.odometry);
         if self.detector.params() != next.detector.params()
             || self.detector.bits() != next.detector.bits()
         {
@@ -400,6 +418,20 @@ impl Pipeline {
         scanner_for(self.scanners.iter().map(|s| &s.config), dst_port, src)
     }
 
+    /// Takes an odometry sample: the vehicle's `twist` (base_link) measured at `at` on the
+    /// pipeline's clock (the `now` of [`Pipeline::on_instance`]). The caller checks it
+    /// (`method::odometry`); a sample older than the newest held is ignored, and at most
+    /// [`ODOMETRY_SAMPLES`] are kept.
+    pub fn on_odometry(&mut self, twist: Twist, at: Duration) {
+        if !twist.is_finite() || self.odometry.back().is_some_and(|(t, _)| at < *t) {
+            return;
+        }
+        if self.odometry.len() == ODOMETRY_SAMPLES {
+            self.odometry.pop_front();
+        }
+        self.odometry.push_back((at, twist));
+    }
+
     /// Clears station `name`'s moving average; false if there is no such station.
     pub fn reset(&mut self, name: &str) -> bool {
         let Some(i) = self.detector.stations().iter().position(|s| s.name == name) else {
@@ -438,7 +470,8 @@ impl Pipeline {
                 return Err(e);
             }
         };
-        let (source, twist) = vehicle_twist(&self.tracks, now);
+        let track = self.detector.params().motion_track;
+        let (source, twist) = vehicle_twist(&self.odometry, track.then_some(&self.tracks[..]), now);
         let mut features =
             self.detector
                 .scan_features_moving(&slot.config.mount, &scan, &twist, &timing);
@@ -561,10 +594,24 @@ impl Pipeline {
 /// `pose_offset_s` is written to the microsecond, the resolution of the interbeam period.
 pub const POSE_OFFSET_QUANTUM_S: f64 = 1e-6;
 
-/// The vehicle's twist for a scan at `now`: the track estimate of the station seen most
-/// recently (the longest track among equals), else standing still.
-fn vehicle_twist(tracks: &[Track], now: Duration) -> (MotionSource, Twist) {
+/// The vehicle's twist for a scan at `now`: the newest odometry sample within
+/// [`ODOMETRY_FRESH`] of it, else the track estimate of the station seen most recently (the
+/// longest track among equals; `tracks` is `None` when the track estimate is off), else
+/// standing still.
+fn vehicle_twist(
+    odometry: &VecDeque<(Duration, Twist)>,
+    tracks: Option<&[Track]>,
+    now: Duration,
+) -> (MotionSource, Twist) {
+    if let Some((_, tw)) = odometry
+        .iter()
+        .rev()
+        .find(|(at, _)| at.abs_diff(now) <= ODOMETRY_FRESH)
+    {
+        return (MotionSource::Odometry, *tw);
+    }
     tracks
+        .unwrap_or_default()
         .iter()
         .filter_map(|t| Some((t.poses.back()?.0, t.len(), t.twist(now)?)))
         .max_by_key(|&(at, len, _)| (at, len))
@@ -706,4 +753,54 @@ pub fn to_scan(scanner: &str, instance: &Instance<'_>) -> Result<Scan, PipelineE
         resolution: (f64::from(derived.angular_resolution) / UNITS_PER_DEGREE).to_radians(),
         beams,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A track of a station 2 m ahead, coming closer at 0.3 m/s: the vehicle drives 0.3 m/s.
+    fn approaching_track(until: Duration) -> Track {
+        let mut t = Track::default();
+        for k in (0..5u32).rev() {
+            let at = until - Duration::from_millis(30) * k;
+            let x = 2.0 - 0.3 * at.as_secs_f64();
+            t.push(Pose::translation(x, 0.0), at);
+        }
+        t
+    }
+
+    #[test]
+    fn fresh_odometry_wins_then_the_track_then_nothing() {
+        let now = Duration::from_secs(10);
+        let tracks = vec![approaching_track(now)];
+        let odo_twist = Twist {
+            vx: 0.31,
+            vy: 0.0,
+            wz: 0.02,
+        };
+        let mut odo = VecDeque::new();
+        odo.push_back((now - Duration::from_millis(300), Twist::ZERO));
+        odo.push_back((now - Duration::from_millis(20), odo_twist));
+        assert_eq!(
+            vehicle_twist(&odo, Some(&tracks), now),
+            (MotionSource::Odometry, odo_twist)
+        );
+        // Stale odometry: the track estimate, 0.3 m/s forward.
+        let later = now + ODOMETRY_FRESH + Duration::from_millis(1);
+        let tracks = vec![approaching_track(later)];
+        let (source, tw) = vehicle_twist(&odo, Some(&tracks), later);
+        assert_eq!(source, MotionSource::Track);
+        assert!((tw.vx - 0.3).abs() < 1e-9 && tw.vy.abs() < 1e-9, "{tw:?}");
+        // The track estimate switched off: nothing.
+        assert_eq!(
+            vehicle_twist(&odo, None, later),
+            (MotionSource::None, Twist::ZERO)
+        );
+        // At the window's edge the sample still counts.
+        assert_eq!(
+            vehicle_twist(&odo, None, now - Duration::from_millis(20) + ODOMETRY_FRESH).0,
+            MotionSource::Odometry
+        );
+    }
 }

@@ -37,6 +37,9 @@ pub mod code {
     pub const AUTH_REQUIRED: i64 = -32006;
     /// `auth` with a token that is not the daemon's.
     pub const AUTH_FAILED: i64 = -32007;
+    /// `odometry`: the sample was refused (not finite, too fast, stale, ahead, out of order);
+    /// `data` names the field, its value and the limit.
+    pub const ODOMETRY_REJECTED: i64 = -32008;
 }
 
 /// An error as sent to the client: a code from [`code`] and a message a person can act on.
@@ -75,6 +78,19 @@ pub enum ErrorData {
     Scanner {
         /// Its name.
         scanner: String,
+    },
+    /// Why an `odometry` sample was refused: the field, its value and the limit it broke (in
+    /// the check's units: m/s, rad/s, or seconds of age / lead; for `out_of_order`, `value` is
+    /// the sample's time and `limit` the previous accepted one's).
+    Odometry {
+        /// What was wrong.
+        reason: crate::method::odometry::Reason,
+        /// `vx`, `vy`, `wz` or `time`.
+        field: String,
+        /// The value checked (null for a value that is not finite).
+        value: Option<f64>,
+        /// The limit it broke.
+        limit: Option<f64>,
     },
     /// Anything else (from a newer daemon): kept as it came.
     Other(Value),

@@ -247,6 +247,7 @@ detector_table! {
     outlier_sigma_k: f64,
     max_rms_m: f64,
     min_fit_points: usize,
+    motion_track: bool,
 }
 
 #[cfg(test)]

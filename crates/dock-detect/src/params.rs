@@ -112,6 +112,10 @@ pub struct DetectorParams {
     pub max_rms_m: f64,
     /// Station fit: a fit with fewer points is rejected.
     pub min_fit_points: usize,
+    /// Motion: estimate the vehicle's twist from the station track (consecutive fitted poses)
+    /// when no fresh odometry is pushed. Off, only odometry moves the beams (else none); the
+    /// pipeline (`dock-api`) reads it, the detector does not.
+    pub motion_track: bool,
 }
 
 impl Default for DetectorParams {
@@ -148,6 +152,7 @@ impl Default for DetectorParams {
             outlier_sigma_k: 4.0,
             max_rms_m: 0.01,
             min_fit_points: 12,
+            motion_track: true,
         }
     }
 }

@@ -348,6 +348,9 @@ impl Connection {
 
     fn unauthenticated(&self, method: &Method) -> RpcError {
         self.shared.api.unauthenticated.fetch_add(1, Relaxed);
+        if matches!(method, Method::Odometry(_)) {
+            crate::state::lock(&self.shared.odometry).unauthenticated();
+        }
         if let Some(suppressed) = log_now(&self.shared.clients.log_unauthenticated, Instant::now())
         {
             info!(peer = %self.peer, method = method.name(), suppressed,

@@ -172,6 +172,7 @@ impl Bound {
             worker_heartbeat_ns: Default::default(),
             mqtt: config.mqtt.as_ref().map(MqttState::new),
             verified: broadcast::channel(VERIFIED_QUEUE).0,
+            odometry: Default::default(),
             config: RwLock::new(Arc::new(config)),
         });
         Ok(Bound {

@@ -554,6 +554,8 @@ pub struct Shared {
     pub mqtt: Option<crate::mqtt::MqttState>,
     /// `verify` results, for the MQTT bridge (`verify/<station>`).
     pub verified: broadcast::Sender<Arc<dock_api::method::verify::Verify>>,
+    /// Pushed odometry: its checks and the samples waiting for the pipeline worker.
+    pub odometry: Mutex<crate::cmd::odometry::Intake>,
 }
 
 impl Shared {

@@ -125,6 +125,7 @@ fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (u
     let instance =
         sick_proto::Instance::parse(&job.bytes).map_err(|e| fail(format!("instance: {e}")))?;
     let now = job.received.saturating_duration_since(shared.started);
+    lock(&shared.odometry).drain_into(pipeline);
     let mut line = pipeline
         .on_instance(job.scanner, &instance, now)
         .map_err(|e| fail(e.to_string()))?;

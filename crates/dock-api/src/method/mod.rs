@@ -13,6 +13,7 @@ use crate::rpc::{ErrorData, RpcError, code};
 
 pub mod auth;
 pub mod markers;
+pub mod odometry;
 pub mod reset;
 pub mod scan;
 pub mod stations;
@@ -33,6 +34,7 @@ pub const METHODS: &[&str] = &[
     "subscribe",
     "unsubscribe",
     "auth",
+    "odometry",
 ];
 
 /// A parsed request: the method and its checked parameters.
@@ -58,6 +60,8 @@ pub enum Method {
     Unsubscribe(subscribe::UnsubscribeParams),
     /// `auth`.
     Auth(auth::Params),
+    /// `odometry`.
+    Odometry(odometry::Params),
 }
 
 impl Method {
@@ -74,6 +78,7 @@ impl Method {
             "subscribe" => Method::Subscribe(params_of(method, params)?),
             "unsubscribe" => Method::Unsubscribe(params_of(method, params)?),
             "auth" => Method::Auth(params_of(method, params)?),
+            "odometry" => Method::Odometry(params_of(method, params)?),
             other => {
                 return Err(RpcError::new(
                     code::METHOD_NOT_FOUND,
@@ -96,7 +101,7 @@ impl Method {
     /// (and `auth` itself) stay open to every client.
     pub fn needs_auth(&self) -> bool {
         match self {
-            Method::Reset(_) => true,
+            Method::Reset(_) | Method::Odometry(_) => true,
             Method::Status(_)
             | Method::Stations(_)
             | Method::Markers(_)
@@ -122,6 +127,7 @@ impl Method {
             Method::Subscribe(_) => "subscribe",
             Method::Unsubscribe(_) => "unsubscribe",
             Method::Auth(_) => "auth",
+            Method::Odometry(_) => "odometry",
         }
     }
 }
@@ -149,6 +155,8 @@ pub enum Reply {
     Subscribed(subscribe::Subscribed),
     /// `auth`.
     Auth(auth::Auth),
+    /// `odometry`.
+    Odometry(odometry::Accepted),
 }
 
 fn params_of<T: DeserializeOwned>(method: &str, params: Option<Value>) -> Result<T, RpcError> {
@@ -196,6 +204,10 @@ mod tests {
     fn reset_needs_auth_and_the_read_only_methods_do_not() {
         let reset = Method::parse("reset", Some(serde_json::json!({"station": "AS1"}))).unwrap();
         assert!(reset.needs_auth());
+        let odometry = serde_json::json!({"vx": 0.1, "vy": 0.0, "wz": 0.0, "time": 1.0e9});
+        let odometry = Method::parse("odometry", Some(odometry)).unwrap();
+        assert!(odometry.needs_auth());
+        assert_eq!(odometry.name(), "odometry");
         for name in ["status", "stations", "markers", "subscribe", "unsubscribe"] {
             let params = (name == "subscribe").then(|| serde_json::json!({"topics": ["scans"]}));
             let m = Method::parse(name, params).unwrap();

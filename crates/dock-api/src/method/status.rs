@@ -29,6 +29,9 @@ pub struct Status {
     /// The MQTT bridge, when `[mqtt]` is configured (absent otherwise).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mqtt: Option<MqttStatus>,
+    /// Odometry pushed with the `odometry` method: accepted, refused per reason, the newest.
+    #[serde(default)]
+    pub odometry: super::odometry::OdometryStatus,
 }
 
 /// The HTTP server in `status`.

@@ -9,6 +9,7 @@ use dock_api::rpc::{RpcError, code};
 use crate::state::Shared;
 
 pub mod markers;
+pub mod odometry;
 pub mod reset;
 pub mod scan;
 pub mod stations;
@@ -26,6 +27,7 @@ pub async fn execute(method: Method, shared: &Shared) -> Result<Reply, RpcError>
         Method::Verify(p) => Reply::Verify(verify::execute(p, shared).await?),
         Method::Reset(p) => Reply::Reset(reset::execute(p, shared).await?),
         Method::Teach(p) => Reply::Teach(teach::execute(p, shared).await?),
+        Method::Odometry(p) => Reply::Odometry(odometry::execute(p, shared)?),
         Method::Subscribe(_) | Method::Unsubscribe(_) | Method::Auth(_) => {
             return Err(RpcError::new(
                 code::INTERNAL_ERROR,

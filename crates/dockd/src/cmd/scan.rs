@@ -200,6 +200,7 @@ faces = [
             worker_heartbeat_ns: Default::default(),
             mqtt: None,
             verified: tokio::sync::broadcast::channel(1).0,
+            odometry: Default::default(),
         }
     }
 

@@ -43,6 +43,7 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
         },
         http: http(shared),
         mqtt: shared.mqtt.as_ref().map(crate::mqtt::MqttState::report),
+        odometry: lock(&shared.odometry).status(std::time::SystemTime::now()),
     }
 }
 

@@ -143,6 +143,7 @@ impl Collector for DaemonCollector {
         self.latency(&mut encoder)?;
         self.stations(&mut encoder)?;
         api_metrics(&mut encoder, &status)?;
+        odometry_metrics(&mut encoder, &status)?;
         mqtt_metrics(&mut encoder, &status)
     }
 }
@@ -332,6 +333,46 @@ fn api_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std
     ];
     for (name, help, kind, v) in list {
         single(e, name, help, kind, v)?;
+    }
+    Ok(())
+}
+
+/// Pushed odometry, from `status.odometry`.
+fn odometry_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
+    let o = &status.odometry;
+    single(
+        e,
+        "dockd_odometry_accepted_samples",
+        "Odometry samples (the `odometry` method) accepted.",
+        MetricType::Counter,
+        o.accepted as f64,
+    )?;
+    let r = &o.rejected_by;
+    let reasons: Labelled<'_, u64> = [
+        ("not_finite", r.not_finite),
+        ("too_fast", r.too_fast),
+        ("stale", r.stale),
+        ("future", r.future),
+        ("out_of_order", r.out_of_order),
+        ("unauthenticated", r.unauthenticated),
+    ]
+    .into_iter()
+    .map(|(reason, v)| ([("reason", reason.to_string())], v))
+    .collect();
+    counters(
+        e,
+        "dockd_odometry_rejected_samples",
+        "Odometry samples refused, by reason.",
+        reasons,
+    )?;
+    if let Some(age) = o.last_age_s {
+        single(
+            e,
+            "dockd_odometry_last_age_seconds",
+            "Age of the newest accepted odometry sample's time.",
+            MetricType::Gauge,
+            age,
+        )?;
     }
     Ok(())
 }
