@@ -58,6 +58,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         reader,
         &mut pipeline,
         limits,
+        &[],
         &mut std::io::sink(),
         &mut err,
     )?;

@@ -10,6 +10,10 @@
 //! `unassigned`. They are reassembled per (sender, destination port) with the configuration's
 //! `daemon.reassembly_timeout_ms`, measured in capture time.
 //!
+//! With `--odometry FILE` (see `crate::odometry`), recorded odometry moves the beams as pushed
+//! odometry does in the daemon: before each scan the pipeline gets every sample up to the
+//! scan's timestamp.
+//!
 //! On stderr: warnings naming what was wrong (capped), then one summary line
 //! `summary: datagrams=… unassigned=… scans=… with_station=… incomplete=… malformed=…
 //! rejected=… duplicates=… evicted=… invalid=… refused=… skipped=…` and one line per scanner.
@@ -22,10 +26,12 @@ use std::net::SocketAddr;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::Context;
 use capture::{CaptureError, CaptureReader, SkipCounts};
 use dock_api::pipeline::Pipeline;
+use dock_detect::Twist;
 use sick_proto::reassembly::Limits;
 
 use crate::scans::{Channel, Key, Warnings, for_each_scan};
@@ -38,6 +44,12 @@ pub struct Args {
     pub config: PathBuf,
     /// The capture file (pcap or pcapng) of the scanners' data output.
     pub capture: PathBuf,
+    /// Recorded odometry (NDJSON, one `{"time", "vx", "vy", "wz"}` a line: Unix seconds on
+    /// the capture's clock, base_link m/s and rad/s), used for motion compensation as the
+    /// daemon uses pushed odometry: a scan takes the newest sample up to its own timestamp
+    /// (within 100 ms; else the track estimate).
+    #[arg(long, value_name = "FILE")]
+    pub odometry: Option<PathBuf>,
 }
 
 /// What the capture held and what the pipeline made of it.
@@ -94,6 +106,10 @@ impl fmt::Display for Summary {
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let config = dock_config::load(&args.config)?;
+    let odometry = match &args.odometry {
+        Some(path) => crate::odometry::load(path)?,
+        None => Vec::new(),
+    };
     let mut pipeline = Pipeline::new(&config)
         .with_context(|| format!("detect: configuration {}", args.config.display()))?;
     let path = args.capture.display().to_string();
@@ -112,7 +128,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             s.name
         )?;
     }
-    let (summary, read_error) = detect(reader, &mut pipeline, limits, &mut out, &mut err)?;
+    let (summary, read_error) =
+        detect(reader, &mut pipeline, limits, &odometry, &mut out, &mut err)?;
     match out.flush() {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => return Err(e.into()),
         _ => {}
@@ -145,11 +162,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 }
 
 /// Runs every datagram of `reader` through reassembly and `pipeline`, writing detect lines to
-/// `out` and warnings to `warn`. Returns the counts and the error that ended reading early.
+/// `out` and warnings to `warn`; `odometry` (in time order, since the Unix epoch) goes to the
+/// pipeline as the scans' timestamps pass it. Returns the counts and the error that ended
+/// reading early.
 pub fn detect<R: Read>(
     reader: CaptureReader<R>,
     pipeline: &mut Pipeline,
     limits: Limits,
+    odometry: &[(Duration, Twist)],
     out: &mut impl Write,
     warn: &mut impl Write,
 ) -> anyhow::Result<(Summary, Option<CaptureError>)> {
@@ -157,6 +177,7 @@ pub fn detect<R: Read>(
     // Each (sender, port) no scanner takes is named once; the rest are counted.
     let mut unassigned_seen: HashSet<Key> = HashSet::new();
     let mut out_open = true;
+    let mut fed = 0;
     // Assignment reads the pipeline and detection changes it, one after the other.
     let pipeline = RefCell::new(pipeline);
     let (c, read_error) = for_each_scan(
@@ -182,6 +203,12 @@ pub fn detect<R: Read>(
             Ok(scanner)
         },
         |scanner, scan, inst, now, warn| {
+            // The samples taken by the time this scan was complete, as the daemon has them.
+            let due = odometry[fed..].partition_point(|(at, _)| *at <= now);
+            for &(at, twist) in &odometry[fed..fed + due] {
+                pipeline.borrow_mut().on_odometry(twist, at);
+            }
+            fed += due;
             match pipeline.borrow_mut().on_instance(scanner, inst, now) {
                 Ok(line) => {
                     s.scans += 1;

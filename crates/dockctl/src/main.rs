@@ -13,6 +13,7 @@ mod client;
 mod detect;
 mod fleet;
 mod inspect;
+mod odometry;
 mod out;
 mod plot;
 mod scans;

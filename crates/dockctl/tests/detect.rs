@@ -427,6 +427,17 @@ fn datagrams_for_unconfigured_ports_are_counted_not_detected() {
 /// x and y in m, yaw in rad.
 fn moving_stats(fixture: &str, key: &str) -> ([f64; 3], [f64; 3]) {
     let (lines, _) = detect(fixture);
+    bias_and_spread(fixture, &lines, key, "track")
+}
+
+/// (bias, spread) of `key` in `lines` against the truth of `fixture` after the first 5 scans;
+/// every station object must say `motion`.
+fn bias_and_spread(
+    fixture: &str,
+    lines: &[Value],
+    key: &str,
+    motion: &str,
+) -> ([f64; 3], [f64; 3]) {
     let truth = truth(fixture);
     let mut errs: Vec<[f64; 3]> = Vec::new();
     for line in lines.iter().skip(5) {
@@ -437,7 +448,7 @@ fn moving_stats(fixture: &str, key: &str) -> ([f64; 3], [f64; 3]) {
             .unwrap();
         let td = &t["stations"][0]["dock"];
         let s = &line["stations"][0];
-        assert_eq!(s["motion"], "track", "{fixture} scan {sn}: {s}");
+        assert_eq!(s["motion"], motion, "{fixture} scan {sn}: {s}");
         let d = &s[key];
         errs.push([
             f(d, "x") - f(td, "x"),
@@ -481,4 +492,110 @@ fn moving_fixtures_without_odometry_have_no_bias_from_the_motion() {
         // so this asserts the raw bound until the twist estimate is quieter.
         assert!(spread[0] <= 0.45e-3 && spread[1] <= 0.45e-3, "{msg}");
     }
+}
+
+/// The true twist of a moving fixture, from its scene.
+fn scene_twist(fixture: &str) -> dock_detect::Twist {
+    let path = repo().join(format!("fixtures/scenes/{fixture}.toml"));
+    let scene = fake_scanner::scene::Scene::load(&path).unwrap();
+    match scene.vehicle {
+        fake_scanner::scene::Vehicle::Twist { twist, .. } => twist,
+        other => panic!("{fixture} does not drive a twist: {other:?}"),
+    }
+}
+
+/// An odometry file for `fixture`: its true twist at 50 Hz on the capture's clock, from 0.2 s
+/// before its first datagram to its last.
+fn odometry_file(fixture: &str, dir: &Path) -> PathBuf {
+    let capture = repo().join(format!("fixtures/{fixture}/capture.pcap"));
+    let reader = capture::CaptureReader::open(&capture).unwrap();
+    let stamps: Vec<f64> = reader.map(|d| d.unwrap().timestamp.as_secs_f64()).collect();
+    let (first, last) = (stamps[0], stamps[stamps.len() - 1]);
+    let tw = scene_twist(fixture);
+    let mut text = String::new();
+    let mut t = first - 0.2;
+    while t <= last {
+        text.push_str(&format!(
+            "{{\"time\": {t:.6}, \"vx\": {}, \"vy\": {}, \"wz\": {}}}\n",
+            tw.vx, tw.vy, tw.wz
+        ));
+        t += 0.02;
+    }
+    let path = dir.join(format!("{fixture}.odometry.ndjson"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// With recorded odometry of the true twist (`--odometry`), every station object says
+/// `motion: "odometry"` from the first scan, and after the first 5 scans the docking poses meet
+/// the bounds the track estimate is held to (see the test above for why they are fair; with the
+/// exact twist the compensation adds no noise at all, so the raw spread is the static one).
+#[test]
+fn recorded_odometry_drives_the_compensation_offline() {
+    let dir = std::env::temp_dir().join(format!("dockctl-odometry-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for fixture in ["moving-slow", "moving-turn", "moving-fast"] {
+        let odo = odometry_file(fixture, &dir);
+        let d = format!("fixtures/{fixture}");
+        let out = dockctl(&[
+            "detect",
+            "--config",
+            &format!("{d}/dockd.toml"),
+            "--odometry",
+            odo.to_str().unwrap(),
+            &format!("{d}/capture.pcap"),
+        ]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{fixture}: {stderr}");
+        let lines: Vec<Value> = String::from_utf8(out.stdout)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        let tw = scene_twist(fixture);
+        let first = &lines[0]["stations"][0];
+        assert_eq!(first["motion"], "odometry", "{fixture}: {first}");
+        assert!((f(&first["twist"], "vx") - tw.vx).abs() < 1e-6, "{first}");
+        assert!((f(&first["twist"], "wz") - tw.wz).abs() < 1e-6, "{first}");
+        for key in ["dock", "dock_filtered"] {
+            let (bias, spread) = bias_and_spread(fixture, &lines, key, "odometry");
+            let msg = format!("{fixture} {key} with odometry: bias {bias:?} spread {spread:?}");
+            assert!(bias[0].abs() <= 0.5e-3 && bias[1].abs() <= 0.5e-3, "{msg}");
+            assert!(bias[2].abs() <= 0.03f64.to_radians(), "{msg}");
+            // The issue's bounds: 0.45 mm raw, 0.3 mm filtered (the mean of 5 carried with
+            // the exact twist: σ/√5 ≈ 0.13 mm of the raw spread).
+            let bound = if key == "dock" { 0.45e-3 } else { 0.3e-3 };
+            assert!(spread[0] <= bound && spread[1] <= bound, "{msg}");
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_bad_odometry_file_is_refused_naming_the_line_and_the_field() {
+    let dir = std::env::temp_dir().join(format!("dockctl-bad-odometry-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bad.ndjson");
+    std::fs::write(
+        &path,
+        "{\"time\": 1797156000.0, \"vx\": 0.1, \"vy\": 0.0, \"wz\": 0.0}\n\
+         {\"time\": 1797156000.02, \"vx\": 0.1, \"vy\": 12.0, \"wz\": 0.0}\n",
+    )
+    .unwrap();
+    let out = dockctl(&[
+        "detect",
+        "--config",
+        "fixtures/moving-fast/dockd.toml",
+        "--odometry",
+        path.to_str().unwrap(),
+        "fixtures/moving-fast/capture.pcap",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("bad.ndjson line 2") && stderr.contains("|vy| = 12 m/s"),
+        "{stderr}"
+    );
+    assert!(out.stdout.is_empty());
+    std::fs::remove_dir_all(&dir).ok();
 }
