@@ -9,6 +9,7 @@ mod daemon_cola2;
 mod daemon_faults;
 mod daemon_hostile;
 mod daemon_http;
+mod daemon_odometry;
 mod daemon_reload;
 mod daemon_scan;
 mod workspace;
