@@ -47,6 +47,9 @@ pub struct Options {
     pub pose: PoseKind,
     /// How the start/stop services map onto DDS (the robot's RMW's way).
     pub services: ServiceMapping,
+    /// The odometry topic whose twists go to dockd (relative to the namespace, e.g. `odom`);
+    /// `None`: no subscription, nothing forwarded.
+    pub odom_topic: Option<String>,
 }
 
 /// Channels to the dockd client.
@@ -126,6 +129,9 @@ struct State {
     last_stamp: Option<crate::msg::Time>,
     logs: Logs,
     published: u64,
+    /// Odometry messages handed to the dockd client, and skipped as malformed, since start.
+    odom_forwarded: u64,
+    odom_skipped: u64,
 }
 
 struct Logs {
@@ -162,16 +168,22 @@ pub async fn run(
         )?,
         corrections: HashMap::new(),
     };
-    let odom_topic = node
-        .create_topic(
-            &name(node.namespace(), "odom")?,
-            MessageTypeName::new("nav_msgs", "Odometry"),
-            &odom_qos(),
-        )
-        .map_err(|e| anyhow::anyhow!("topic odom: {e:?}"))?;
-    let odom = node
-        .create_subscription::<Odometry>(&odom_topic, None)
-        .map_err(|e| anyhow::anyhow!("subscription odom: {e:?}"))?;
+    let odom = match &opts.odom_topic {
+        Some(topic) => {
+            let t = node
+                .create_topic(
+                    &name(node.namespace(), topic)?,
+                    MessageTypeName::new("nav_msgs", "Odometry"),
+                    &odom_qos(),
+                )
+                .map_err(|e| anyhow::anyhow!("topic {topic}: {e:?}"))?;
+            let sub = node
+                .create_subscription::<Odometry>(&t, None)
+                .map_err(|e| anyhow::anyhow!("subscription {topic}: {e:?}"))?;
+            Some(sub)
+        }
+        None => None,
+    };
     let trigger = ServiceTypeName::new("std_srvs", "Trigger");
     let service = |node: &mut Node, n: &str| {
         node.create_server::<TriggerRequest, TriggerResponse>(
@@ -186,7 +198,8 @@ pub async fn run(
     let start = service(&mut node, "dockd/start_detection")?;
     let stop = service(&mut node, "dockd/stop_detection")?;
     info!(domain = opts.domain, namespace = %opts.namespace, frame = %opts.frame,
-        station = opts.station.as_deref().unwrap_or("(any)"), pose = ?opts.pose, "ROS node up");
+        station = opts.station.as_deref().unwrap_or("(any)"), pose = ?opts.pose,
+        odom = opts.odom_topic.as_deref().unwrap_or("(not forwarded)"), "ROS node up");
     let every = |s| Every::new(Duration::from_secs(s));
     let mut st = State {
         node,
@@ -202,8 +215,13 @@ pub async fn run(
             missing: every(10),
         },
         published: 0,
+        odom_forwarded: 0,
+        odom_skipped: 0,
     };
-    let mut odom_stream = std::pin::pin!(odom.async_stream());
+    let mut odom_stream = match &odom {
+        Some(sub) => sub.async_stream().boxed(),
+        None => futures::stream::pending().boxed(),
+    };
     let mut start_stream = std::pin::pin!(start.receive_request_stream());
     let mut stop_stream = std::pin::pin!(stop.receive_request_stream());
     let mut graph = match st.node.status_receiver() {
@@ -372,36 +390,93 @@ impl State {
         }
     }
 
-    /// Checks and forwards one odometry message.
+    /// Checks and forwards one odometry message: its twist (`twist.twist`, base_link) and
+    /// header stamp. A malformed one (not finite, a stamp before 1970, undecodable) is
+    /// counted, logged (rate-limited) and skipped; dockd checks the rest.
     fn on_odometry(&mut self, odo: Result<Odometry, String>, to: &mpsc::Sender<OdometryParams>) {
         let now = Instant::now();
-        let params = odo.and_then(|o| {
-            let t = &o.twist.twist;
-            let (vx, vy, wz) = (t.linear.x, t.linear.y, t.angular.z);
-            if !(vx.is_finite() && vy.is_finite() && wz.is_finite()) {
-                return Err(format!("twist not finite (vx {vx}, vy {vy}, wz {wz})"));
-            }
-            let time = convert::rfc3339(o.header.stamp)
-                .ok_or_else(|| format!("stamp {:?} out of range", o.header.stamp))?;
-            Ok(OdometryParams { vx, vy, wz, time })
-        });
-        match params {
+        match odo.and_then(|o| odometry_params(&o)) {
             Ok(p) => {
+                self.odom_forwarded += 1;
                 // Full: dockd is away or slow; odometry is only useful fresh.
                 let _ = to.try_send(p);
             }
             Err(cause) => {
+                self.odom_skipped += 1;
                 if let Some(suppressed) = self.logs.odom.check(now) {
-                    warn!(%cause, suppressed, "odom message refused");
+                    warn!(%cause, suppressed, skipped = self.odom_skipped,
+                        forwarded = self.odom_forwarded, "odom message refused");
                 }
             }
         }
     }
 }
 
+/// The `odometry` params of an `Odometry` message, or why it cannot be forwarded.
+pub fn odometry_params(o: &Odometry) -> Result<OdometryParams, String> {
+    let t = &o.twist.twist;
+    let (vx, vy, wz) = (t.linear.x, t.linear.y, t.angular.z);
+    if !(vx.is_finite() && vy.is_finite() && wz.is_finite()) {
+        return Err(format!("twist not finite (vx {vx}, vy {vy}, wz {wz})"));
+    }
+    let stamp = o.header.stamp;
+    if stamp.sec < 0 || stamp.nanosec >= 1_000_000_000 {
+        return Err(format!("stamp {stamp:?} is not a time since 1970"));
+    }
+    Ok(OdometryParams {
+        vx,
+        vy,
+        wz,
+        time: convert::unix_seconds(stamp),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn odom(vx: f64, wz: f64, sec: i32, nanosec: u32) -> Odometry {
+        use crate::msg::{Header, Pose, Time, Twist, TwistWithCovariance, Vector3};
+        Odometry {
+            header: Header {
+                stamp: Time { sec, nanosec },
+                frame_id: "odom".into(),
+            },
+            child_frame_id: "base_link".into(),
+            pose: crate::msg::PoseWithCovariance {
+                pose: Pose::planar(0.0, 0.0, 0.0),
+                covariance: [[0.0; 6]; 6],
+            },
+            twist: TwistWithCovariance {
+                twist: Twist {
+                    linear: Vector3 {
+                        x: vx,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    angular: Vector3 {
+                        x: 0.0,
+                        y: 0.0,
+                        z: wz,
+                    },
+                },
+                covariance: [[0.0; 6]; 6],
+            },
+        }
+    }
+
+    #[test]
+    fn odometry_forwards_the_twist_with_the_stamp_as_unix_seconds() {
+        let p = odometry_params(&odom(0.25, 0.0873, 1_797_156_000, 512_000_000)).unwrap();
+        assert_eq!((p.vx, p.vy, p.wz), (0.25, 0.0, 0.0873));
+        assert!((p.time - 1_797_156_000.512).abs() < 1e-6, "{p:?}");
+        let e = odometry_params(&odom(f64::NAN, 0.0, 1, 0)).unwrap_err();
+        assert!(e.contains("not finite"), "{e}");
+        let e = odometry_params(&odom(0.1, f64::INFINITY, 1, 0)).unwrap_err();
+        assert!(e.contains("not finite"), "{e}");
+        let e = odometry_params(&odom(0.1, 0.0, -5, 0)).unwrap_err();
+        assert!(e.contains("not a time"), "{e}");
+    }
 
     #[test]
     fn names_resolve_into_the_namespace_without_double_slashes() {

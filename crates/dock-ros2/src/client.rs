@@ -1,8 +1,11 @@
-//! The dockd side: a JSON-RPC client over newline-delimited TCP that authenticates (when given
-//! a token), subscribes to `scans` while detection is on, hands each detect line to the ROS
-//! side as dock_api's own type, and forwards odometry. It reconnects with back-off, forever.
+//! The dockd side: a JSON-RPC client over newline-delimited TCP that authenticates (with the
+//! token it reads from the token file at each connection, so a dockd started later or restarted
+//! with a new token is found), subscribes to `scans` while detection is on, hands each detect
+//! line to the ROS side as dock_api's own type, and forwards odometry (`odometry`, a control
+//! method). It reconnects with back-off, forever; dockd's refusals are logged, never fatal.
 
 use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use dock_api::json::DetectLine;
@@ -27,8 +30,15 @@ pub const BACKOFF_MIN: Duration = Duration::from_millis(100);
 /// Longest wait between attempts: a restarted dockd is found within this.
 pub const BACKOFF_MAX: Duration = Duration::from_secs(2);
 
+/// Without a readable token, the token file is tried again at most this often (while odometry
+/// comes), on the same connection.
+pub const REAUTH: Duration = Duration::from_secs(5);
+
 /// How long `auth` and `subscribe` may take to answer before the connection is dropped.
 pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// The longest token file read (a token is a line of a few dozen characters).
+const MAX_TOKEN_FILE: u64 = 4096;
 
 /// The `odometry` method's params: the twist in base_link, SI units.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -39,8 +49,8 @@ pub struct OdometryParams {
     pub vy: f64,
     /// rad/s about z.
     pub wz: f64,
-    /// The odometry's stamp, RFC 3339.
-    pub time: String,
+    /// The odometry's header stamp as Unix seconds (the host's clock, as dockd's).
+    pub time: f64,
 }
 
 /// What the client needs to run.
@@ -48,8 +58,8 @@ pub struct OdometryParams {
 pub struct Client {
     /// dockd's API.
     pub addr: SocketAddr,
-    /// Sent with `auth` after connecting, when given.
-    pub token: Option<String>,
+    /// The token file: read at each connection and sent with `auth` (odometry needs it).
+    pub token_file: Option<PathBuf>,
     /// Detect lines go here; full means the ROS side is behind and the line is dropped.
     pub lines: mpsc::Sender<DetectLine>,
     /// Odometry to forward.
@@ -113,6 +123,10 @@ struct Logs {
     odometry_refused: Every,
     malformed: Every,
     behind: Every,
+    token: Every,
+    /// Odometry samples sent to dockd, and refused by it, since start.
+    forwarded: u64,
+    refused: u64,
 }
 
 impl Client {
@@ -124,6 +138,9 @@ impl Client {
             odometry_refused: Every::new(Duration::from_secs(10)),
             malformed: Every::new(Duration::from_secs(10)),
             behind: Every::new(Duration::from_secs(10)),
+            token: Every::new(Duration::from_secs(60)),
+            forwarded: 0,
+            refused: 0,
         };
         let mut last_error = String::new();
         loop {
@@ -163,10 +180,10 @@ impl Client {
         let _ = stream.set_nodelay(true);
         let mut conn = Framed::new(stream, LinesCodec::new_with_max_length(MAX_LINE));
         let mut next_id = 1u64;
-        if let Some(token) = self.token.clone() {
-            let params = serde_json::json!({ "token": token });
-            call(&mut conn, &mut next_id, "auth", Some(params)).await?;
-        }
+        let mut authenticated = self.authenticate(&mut conn, &mut next_id, logs).await?;
+        let mut tried = Instant::now();
+        // Odometry queued while disconnected is too old to be of use.
+        while self.odometry.try_recv().is_ok() {}
         let mut subscribed = false;
         info!(dockd = %addr, "dockd: connected");
         loop {
@@ -185,7 +202,14 @@ impl Client {
                 }
                 odo = self.odometry.recv() => {
                     let Some(odo) = odo else { return Err(Ended::Cancelled) };
-                    send(&mut conn, &mut next_id, "odometry", Some(serde_json::to_value(odo).unwrap_or_default())).await?;
+                    // The token file may appear later (dockd creates it at start).
+                    if !authenticated && tried.elapsed() >= REAUTH {
+                        authenticated = self.authenticate(&mut conn, &mut next_id, logs).await?;
+                        tried = Instant::now();
+                    }
+                    let params = serde_json::json!({"vx": odo.vx, "vy": odo.vy, "wz": odo.wz, "time": odo.time});
+                    send(&mut conn, &mut next_id, "odometry", Some(params)).await?;
+                    logs.forwarded += 1;
                 }
                 text = conn.next() => {
                     let text = text.ok_or(Ended::Closed)??;
@@ -195,8 +219,36 @@ impl Client {
         }
     }
 
+    /// Reads the token file and sends `auth`: true once authenticated, false without a
+    /// readable token (logged); a token dockd refuses ends the session.
+    async fn authenticate(
+        &self,
+        conn: &mut Conn,
+        next_id: &mut u64,
+        logs: &mut Logs,
+    ) -> Result<bool, Ended> {
+        let Some(path) = self.token_file.as_deref() else {
+            return Ok(false);
+        };
+        match read_token(path) {
+            Ok(token) => {
+                let params = serde_json::json!({ "token": token });
+                call(conn, next_id, "auth", Some(params)).await?;
+                Ok(true)
+            }
+            Err(e) => {
+                if let Some(suppressed) = logs.token.check(Instant::now()) {
+                    warn!(cause = %format!("{e:#}"), suppressed,
+                        "dockd: no token, not authenticated: odometry will be refused");
+                }
+                Ok(false)
+            }
+        }
+    }
+
     /// One line from dockd outside `call`: a notification or an answer to `odometry`.
     fn on_line(&self, text: &str, subscribed: bool, logs: &mut Logs) {
+        // Answers to `odometry` are the only answers read here; their results say nothing new.
         let now = Instant::now();
         let msg: Incoming<'_> = match serde_json::from_str(text) {
             Ok(m) => m,
@@ -234,8 +286,10 @@ impl Client {
                 }
             }
             (None, _, Some(e)) => {
+                logs.refused += 1;
                 if let Some(suppressed) = logs.odometry_refused.check(now) {
                     warn!(code = e.code, message = %e.message, id = ?msg.id, suppressed,
+                        forwarded = logs.forwarded, refused = logs.refused,
                         "dockd refused odometry");
                 }
             }
@@ -291,4 +345,17 @@ async fn call(
             None => Ok(()),
         };
     }
+}
+
+/// The token in the first line of `path`.
+pub fn read_token(path: &Path) -> anyhow::Result<String> {
+    use anyhow::Context as _;
+    use std::io::Read;
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_TOKEN_FILE).read_to_string(&mut text))
+        .with_context(|| format!("token file {}", path.display()))?;
+    let token = text.lines().next().unwrap_or("").trim().to_owned();
+    anyhow::ensure!(!token.is_empty(), "token file {} is empty", path.display());
+    Ok(token)
 }

@@ -71,14 +71,9 @@ pub fn stamp(line: &DetectLine) -> Result<Time, StampError> {
     })
 }
 
-/// A ROS time as RFC 3339 UTC with nanoseconds (the `time` of dockd's `odometry` params).
-pub fn rfc3339(t: Time) -> Option<String> {
-    let at = time::OffsetDateTime::from_unix_timestamp(i64::from(t.sec))
-        .ok()?
-        .replace_nanosecond(t.nanosec)
-        .ok()?;
-    at.format(&time::format_description::well_known::Rfc3339)
-        .ok()
+/// A ROS stamp as Unix seconds (what dockd's `odometry` method takes as `time`).
+pub fn unix_seconds(t: Time) -> f64 {
+    f64::from(t.sec) + f64::from(t.nanosec) * 1e-9
 }
 
 /// Picks the station to publish: `wanted` if given, else the one published last if this scan
@@ -220,7 +215,7 @@ mod tests {
         let t = stamp(&line(Some("2026-12-13T10:00:00.593127Z"))).unwrap();
         assert_eq!(t.sec, 1_797_156_000);
         assert_eq!(t.nanosec, 593_127_000);
-        assert_eq!(rfc3339(t).unwrap(), "2026-12-13T10:00:00.593127Z");
+        assert!((unix_seconds(t) - 1_797_156_000.593_127).abs() < 1e-6);
     }
 
     #[test]

@@ -26,9 +26,6 @@ const ODOMETRY_QUEUE: usize = 64;
 /// Log filter without RUST_LOG: RustDDS narrates discovery at info level; its warnings stay.
 const DEFAULT_LOG: &str = "info,rustdds=warn,ros2_client=warn";
 
-/// The longest token file read (a token is a line of a few dozen characters).
-const MAX_TOKEN_FILE: u64 = 4096;
-
 /// Publishes dockd's docking pose on ROS 2 (`detected_dock_pose` for Nav2's docking server).
 #[derive(Debug, Parser)]
 #[command(version)]
@@ -36,9 +33,18 @@ struct Args {
     /// dockd's JSON-RPC API.
     #[arg(long, default_value = "127.0.0.1:7070", value_name = "HOST:PORT")]
     dockd: SocketAddr,
-    /// File holding the token sent with `auth` after connecting (first line).
+    /// File holding dockd's API token, sent with `auth` after each connection (odometry
+    /// forwarding needs it). Default: `token` in $RUNTIME_DIRECTORY, else /run/dockd/token,
+    /// where dockd keeps it and dockctl reads it. Read at every connection.
     #[arg(long, value_name = "FILE")]
     token_file: Option<PathBuf>,
+    /// The odometry topic (`nav_msgs/msg/Odometry`, relative to the namespace) whose twists
+    /// are forwarded to dockd's `odometry` method.
+    #[arg(long, default_value = "odom", value_name = "TOPIC")]
+    odom_topic: String,
+    /// Do not subscribe to odometry nor forward it (dockd then estimates the motion itself).
+    #[arg(long)]
+    no_odometry: bool,
     /// ROS domain id (ROS_DOMAIN_ID).
     #[arg(long, default_value_t = 0)]
     domain_id: u16,
@@ -88,17 +94,6 @@ impl From<Mapping> for ros2_client::ServiceMapping {
     }
 }
 
-fn read_token(path: &std::path::Path) -> anyhow::Result<String> {
-    use std::io::Read;
-    let mut text = String::new();
-    std::fs::File::open(path)
-        .and_then(|f| f.take(MAX_TOKEN_FILE).read_to_string(&mut text))
-        .with_context(|| format!("token file {}", path.display()))?;
-    let token = text.lines().next().unwrap_or("").trim().to_owned();
-    anyhow::ensure!(!token.is_empty(), "token file {} is empty", path.display());
-    Ok(token)
-}
-
 fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -117,7 +112,9 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let token = args.token_file.as_deref().map(read_token).transpose()?;
+    let token_file = args.token_file.clone().unwrap_or_else(|| {
+        dock_config::defaults::token_file(std::env::var_os("RUNTIME_DIRECTORY").as_deref())
+    });
     let rt = tokio::runtime::Runtime::new().context("tokio runtime")?;
     rt.block_on(async move {
         let shutdown = CancellationToken::new();
@@ -126,7 +123,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         let (active_tx, active_rx) = watch::channel(!args.stopped);
         let client = client::Client {
             addr: args.dockd,
-            token,
+            token_file: Some(token_file),
             lines: lines_tx,
             odometry: odo_rx,
             active: active_rx,
@@ -141,6 +138,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             station: args.station,
             pose: args.pose,
             services: args.service_mapping.into(),
+            odom_topic: (!args.no_odometry).then(|| args.odom_topic.clone()),
         };
         let links = bridge::Links {
             lines: lines_rx,

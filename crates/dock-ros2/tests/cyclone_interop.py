@@ -12,8 +12,12 @@ fake-scanner's replay of fixtures/both-legs. Its own JSON-RPC client of dockd re
 docking pose of every scan by `host_time`. Every PoseStamped received must equal the docking
 pose dockd reported for the scan with that stamp (within 1e-6), in `base_link`, with a unit
 quaternion, stamped within 100 ms of receipt and never going backwards; at least 50 must come.
-Then it restarts dockd and checks publishing resumes, and publishes bad odometry (NaN, and a
-wrong type on `rt/odom`) and checks dockd-ros2 logs it and keeps publishing.
+Then it restarts dockd and checks publishing resumes; publishes `nav_msgs::msg::dds_::Odometry_`
+on `rt/odom` at 50 Hz stamped with the host's clock and checks through dockd's `status` that
+dockd-ros2 forwarded them (after `auth` with the token file dockd created in
+$RUNTIME_DIRECTORY) and dockd accepted them; publishes bad odometry (NaN, and a wrong type on
+`rt/odom`) and checks dockd-ros2 logs it, skips it (dockd never sees a NaN) and keeps
+publishing.
 Binaries come from $CARGO_TARGET_DIR (default target)/debug.
 """
 import json
@@ -31,6 +35,7 @@ TARGET = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
 BIN = os.path.join(TARGET, "debug")
 FIXTURE = os.path.join(ROOT, "fixtures", "both-legs")
 API = ("127.0.0.1", 7070)
+RUNTIME = os.path.join(TARGET, "ros2-interop", "run")
 MIN_MESSAGES = 50
 # Every wait is bounded: the whole test takes well under this.
 DEADLINE_S = 60.0
@@ -159,6 +164,7 @@ class Api(threading.Thread):
     def __init__(self):
         super().__init__(daemon=True)
         self.poses = {}
+        self.motions = {}
         self.lock = threading.Lock()
 
     def run(self):
@@ -183,6 +189,8 @@ class Api(threading.Thread):
         with self.lock:
             for st in line["stations"]:
                 self.poses.setdefault(line["host_time"], []).append(st["dock"])
+                m = st.get("motion")
+                self.motions[m] = self.motions.get(m, 0) + 1
 
     def lookup(self, host_time):
         with self.lock:
@@ -196,7 +204,21 @@ def stamp_text(t):
 
 
 def spawn(name, args, log):
-    return subprocess.Popen([os.path.join(BIN, name)] + args, stdout=log, stderr=subprocess.STDOUT)
+    # dockd creates its API token in $RUNTIME_DIRECTORY, where dockd-ros2 reads it by default.
+    env = dict(os.environ, RUNTIME_DIRECTORY=RUNTIME)
+    return subprocess.Popen([os.path.join(BIN, name)] + args, stdout=log, stderr=subprocess.STDOUT, env=env)
+
+
+def status():
+    """dockd's `status` result (a fresh connection)."""
+    with socket.create_connection(API, timeout=2.0) as s:
+        s.sendall(b'{"jsonrpc":"2.0","method":"status","id":1}\n')
+        f = s.makefile("r")
+        for text in f:
+            msg = json.loads(text)
+            if msg.get("id") == 1:
+                return msg["result"]
+    return {}
 
 
 def start_dockd(logs):
@@ -218,6 +240,10 @@ def main():
     logdir = os.path.join(TARGET, "ros2-interop")
     os.makedirs(logdir, exist_ok=True)
     logs = {n: open(os.path.join(logdir, n + ".log"), "w") for n in ("dockd", "dockd-ros2", "replay")}
+    os.makedirs(RUNTIME, exist_ok=True)
+    token = os.path.join(RUNTIME, "token")
+    if os.path.exists(token):
+        os.remove(token)
     procs = []
     try:
         bridge = spawn("dockd-ros2", ["--dockd", "%s:%d" % API, "--service-mapping", "cyclone"], logs["dockd-ros2"])
@@ -249,6 +275,10 @@ def main():
         procs.append(dockd)
         got = receive(reader, 20, api)
         verify(got, api, "after dockd restart", 20)
+        seen = dict(api.motions)
+        good_odometry(dp, T, qos)
+        used = api.motions.get("odometry", 0) - seen.get("odometry", 0)
+        check("odometry: station objects say motion \"odometry\"", used >= 20, f"{used} station objects")
         bad_odometry(dp, T, qos)
         time.sleep(1.0)
         reader.take(N=1000)
@@ -256,6 +286,9 @@ def main():
         check("bad odometry: still publishing", len(got) >= 10, f"{len(got)} messages")
         text = open(logs["dockd-ros2"].name).read()
         check("bad odometry: logged", "odom message refused" in text and "not finite" in text)
+        o = status().get("odometry", {})
+        check("bad odometry: skipped by the bridge, never sent to dockd",
+              o.get("rejected_by", {}).get("not_finite") == 0, json.dumps(o))
         services(dp, T, qos, reader, api)
         check("bridge never exited", bridge.poll() is None)
     finally:
@@ -358,13 +391,56 @@ def services(dp, T, qos, reader, api):
     check("started: publishing again", len(got) >= 10, f"{len(got)} messages")
 
 
+def odometry_msg(P, vx, wz, stamp):
+    zero = P["Vector3"](0.0, 0.0, 0.0)
+    pose = P["Pose"](P["Point"](0.0, 0.0, 0.0), P["Quaternion"](0.0, 0.0, 0.0, 1.0))
+    sec = int(stamp)
+    return P["Odometry"](
+        header=P["Header"](P["Time"](sec, int((stamp - sec) * 1e9)), "odom"), child_frame_id="base_link",
+        pose=P["PoseWithCovariance"](pose, [0.0] * 36),
+        twist=P["TwistWithCovariance"](P["Twist"](P["Vector3"](vx, 0.0, 0.0), P["Vector3"](0.0, 0.0, wz)), [0.0] * 36))
+
+
+def good_odometry(dp, T, qos):
+    """nav_msgs/Odometry on rt/odom at 50 Hz, stamped now: dockd must accept what the bridge forwards."""
+    odom = odom_writer(dp, T, qos)
+    before = status().get("odometry", {}).get("accepted", 0)
+    # The vehicle of both-legs stands still: its odometry says so. 3 s at 50 Hz, the first
+    # ones perhaps before discovery has matched the bridge's reader.
+    sent = 0
+    for _ in range(150):
+        odom.write(odometry_msg(T, 0.0, 0.0, time.time()))
+        sent += 1
+        time.sleep(0.02)
+    time.sleep(0.5)
+    o = status().get("odometry", {})
+    accepted = o.get("accepted", 0) - before
+    check("odometry: forwarded by the bridge and accepted by dockd", accepted >= 50,
+          f"{accepted} of {sent} accepted; status.odometry {json.dumps(o)}")
+    check("odometry: nothing refused", o.get("rejected", 1) == 0, json.dumps(o))
+    check("odometry: fresh at dockd", o.get("last_age_s") is not None and o["last_age_s"] < 1.0, json.dumps(o))
+
+
+WRITERS = {}
+
+
+def odom_writer(dp, T, qos):
+    """One writer of rt/odom (nav_msgs::msg::dds_::Odometry_) for the whole test."""
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    if "odom" not in WRITERS:
+        WRITERS["odom"] = DataWriter(dp, Topic(dp, "rt/odom", T["Odometry"]), qos=qos)
+    return WRITERS["odom"]
+
+
 def bad_odometry(dp, T, qos):
     """A NaN twist on odom, and a peer with the wrong type on rt/odom."""
     from cyclonedds.pub import DataWriter
     from cyclonedds.topic import Topic
 
     P = T
-    odom = DataWriter(dp, Topic(dp, "rt/odom", P["Odometry"]), qos=qos)
+    odom = odom_writer(dp, T, qos)
     zero = P["Vector3"](0.0, 0.0, 0.0)
     pose = P["Pose"](P["Point"](0.0, 0.0, 0.0), P["Quaternion"](0.0, 0.0, 0.0, 1.0))
     now = time.time()
