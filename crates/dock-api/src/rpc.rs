@@ -79,19 +79,9 @@ pub enum ErrorData {
         /// Its name.
         scanner: String,
     },
-    /// Why an `odometry` sample was refused: the field, its value and the limit it broke (in
-    /// the check's units: m/s, rad/s, or seconds of age / lead; for `out_of_order`, `value` is
-    /// the sample's time and `limit` the previous accepted one's).
-    Odometry {
-        /// What was wrong.
-        reason: crate::method::odometry::Reason,
-        /// `vx`, `vy`, `wz` or `time`.
-        field: String,
-        /// The value checked (null for a value that is not finite).
-        value: Option<f64>,
-        /// The limit it broke.
-        limit: Option<f64>,
-    },
+    /// Why an `odometry` sample was refused: the field, its value and the limit it broke
+    /// (boxed: the other variants are small).
+    Odometry(Box<crate::method::odometry::RefusedSample>),
     /// Anything else (from a newer daemon): kept as it came.
     Other(Value),
 }

@@ -87,6 +87,21 @@ pub enum Reason {
     OutOfOrder,
 }
 
+/// The `data` of a refused sample (`ErrorData::Odometry`): the field, its value and the limit
+/// it broke, in the check's units: m/s, rad/s, or seconds of age / lead; for `out_of_order`,
+/// `value` is the sample's time and `limit` the previous accepted one's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RefusedSample {
+    /// What was wrong.
+    pub reason: Reason,
+    /// `vx`, `vy`, `wz` or `time`.
+    pub field: String,
+    /// The value checked (null for a value that is not finite).
+    pub value: Option<f64>,
+    /// The limit it broke.
+    pub limit: Option<f64>,
+}
+
 /// A refused sample: which field, its value, the limit it broke.
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum OdometryError {
@@ -174,12 +189,14 @@ impl OdometryError {
             OdometryError::Future { ahead_s, limit_s } => ("time", Some(ahead_s), Some(limit_s)),
             OdometryError::OutOfOrder { time, previous } => ("time", Some(time), Some(previous)),
         };
-        RpcError::new(code::ODOMETRY_REJECTED, self.to_string()).with_data(ErrorData::Odometry {
-            reason: self.reason(),
-            field: field.to_string(),
-            value,
-            limit,
-        })
+        RpcError::new(code::ODOMETRY_REJECTED, self.to_string()).with_data(ErrorData::Odometry(
+            Box::new(RefusedSample {
+                reason: self.reason(),
+                field: field.to_string(),
+                value,
+                limit,
+            }),
+        ))
     }
 }
 
@@ -380,12 +397,12 @@ mod tests {
         assert_eq!(rpc.code, code::ODOMETRY_REJECTED);
         assert_eq!(
             rpc.data,
-            Some(ErrorData::Odometry {
+            Some(ErrorData::Odometry(Box::new(RefusedSample {
                 reason: Reason::TooFast,
                 field: "vx".into(),
                 value: Some(4.5),
                 limit: Some(MAX_SPEED_M_S),
-            })
+            })))
         );
         assert!(rpc.message.contains("|vx| = 4.5 m/s") && rpc.message.contains("limit 4"));
         let e = check(&p(0.0, -5.0, 0.0, NOW), NOW, None).unwrap_err();
@@ -428,7 +445,7 @@ mod tests {
         );
         let rpc = e.to_rpc();
         assert!(
-            matches!(&rpc.data, Some(ErrorData::Odometry { reason: Reason::OutOfOrder, field, .. }) if field == "time"),
+            matches!(&rpc.data, Some(ErrorData::Odometry(d)) if d.reason == Reason::OutOfOrder && d.field == "time"),
             "{rpc:?}"
         );
     }
