@@ -583,6 +583,19 @@ fn detector_table_sets_params_and_refuses_bad_values_by_key() {
     );
     let c = parse(BASE, "t").unwrap();
     assert_eq!(c.detector, dock_detect::DetectorParams::default());
+    assert!(
+        c.detector.motion_track,
+        "the track estimate is on by default"
+    );
+    let c = parse(
+        &with(
+            "motion_track = false
+",
+        ),
+        "t",
+    )
+    .unwrap();
+    assert!(!c.detector.motion_track);
 
     // The [detector] table starts on line 9, so its first key is on line 10.
     for (body, key, says) in [
@@ -607,6 +620,11 @@ fn detector_table_sets_params_and_refuses_bad_values_by_key() {
             "unknown field `lenght_tol_m`",
         ),
         ("min_fit_points = -3\n", "detector.min_fit_points", "-3"),
+        (
+            "motion_track = \"off\"\n",
+            "detector.motion_track",
+            "expected true or false",
+        ),
     ] {
         let err = fail(&with(body));
         assert_eq!(err.key, key, "{body}: {err}");
