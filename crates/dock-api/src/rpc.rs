@@ -37,6 +37,9 @@ pub mod code {
     pub const AUTH_REQUIRED: i64 = -32006;
     /// `auth` with a token that is not the daemon's.
     pub const AUTH_FAILED: i64 = -32007;
+    /// `odometry`: the sample was refused (not finite, too fast, stale, ahead, out of order);
+    /// `data` names the field, its value and the limit.
+    pub const ODOMETRY_REJECTED: i64 = -32008;
 }
 
 /// An error as sent to the client: a code from [`code`] and a message a person can act on.
@@ -76,6 +79,9 @@ pub enum ErrorData {
         /// Its name.
         scanner: String,
     },
+    /// Why an `odometry` sample was refused: the field, its value and the limit it broke
+    /// (boxed: the other variants are small).
+    Odometry(Box<crate::method::odometry::RefusedSample>),
     /// Anything else (from a newer daemon): kept as it came.
     Other(Value),
 }
