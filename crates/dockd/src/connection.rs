@@ -28,7 +28,10 @@ use serde_json::Value;
 use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
 use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
-use tokio::sync::broadcast::{self, error::RecvError};
+use tokio::sync::broadcast::{
+    self,
+    error::{RecvError, TryRecvError},
+};
 use tokio::time::{Instant, Sleep};
 use tokio_util::codec::FramedRead;
 use tokio_util::sync::CancellationToken;
@@ -64,6 +67,8 @@ pub struct Connection {
     stations: Option<broadcast::Receiver<Bytes>>,
     status: Option<broadcast::Receiver<Bytes>>,
     lost_total: u64,
+    /// Notifications taken from a queue at once, written in one vectored write (reused).
+    batch: Vec<Bytes>,
     pending: FuturesUnordered<Pending>,
     shutdown: CancellationToken,
     slot: Arc<ClientSlot>,
@@ -101,6 +106,7 @@ impl Connection {
             stations: None,
             status: None,
             lost_total: 0,
+            batch: Vec::with_capacity(limits::WRITE_BATCH),
             pending: FuturesUnordered::new(),
             shutdown,
             slot,
@@ -407,28 +413,88 @@ impl Connection {
         r: Result<Bytes, RecvError>,
     ) -> Result<(), ConnectionError> {
         match r {
-            Ok(line) => self.write(&line).await,
-            Err(RecvError::Lagged(n)) => {
-                self.lost_total += n;
-                self.shared.api.lost.fetch_add(n, Relaxed);
-                if self.lost_total == n {
-                    info!(peer = %self.peer, topic = t.name(), lost = n, "slow subscriber losing notifications");
-                }
-                let note = rpc::notification(
-                    "lost",
-                    &Lost {
-                        topic: t.name().to_string(),
-                        lost: n,
-                        lost_total: self.lost_total,
-                    },
-                );
-                self.write(&note).await
-            }
+            Ok(line) => self.forward_batch(t, line).await,
+            Err(RecvError::Lagged(n)) => self.lagged(t, n).await,
             Err(RecvError::Closed) => {
                 *self.slot(t) = None;
                 Ok(())
             }
         }
+    }
+
+    /// Writes `first` and whatever else the topic's queue already holds (at most
+    /// [`limits::WRITE_BATCH`] in all) with one vectored write; a loss found on the way is
+    /// reported after them.
+    async fn forward_batch(&mut self, t: Topic, first: Bytes) -> Result<(), ConnectionError> {
+        let mut batch = std::mem::take(&mut self.batch);
+        batch.push(first);
+        let mut lagged = None;
+        if let Some(rx) = self.slot(t) {
+            while batch.len() < limits::WRITE_BATCH {
+                match rx.try_recv() {
+                    Ok(line) => batch.push(line),
+                    Err(TryRecvError::Lagged(n)) => {
+                        lagged = Some(n);
+                        break;
+                    }
+                    Err(TryRecvError::Empty | TryRecvError::Closed) => break,
+                }
+            }
+        }
+        let r = self.write_all_lines(&batch).await;
+        batch.clear();
+        self.batch = batch;
+        r?;
+        match lagged {
+            Some(n) => self.lagged(t, n).await,
+            None => Ok(()),
+        }
+    }
+
+    /// Writes whole lines: one `writev` that usually takes them all; what it leaves goes out
+    /// through [`Connection::write`] (which waits, with its timer and the shutdown token).
+    async fn write_all_lines(&mut self, lines: &[Bytes]) -> Result<(), ConnectionError> {
+        if let [one] = lines {
+            return self.write(one).await;
+        }
+        let mut slices = [std::io::IoSlice::new(&[]); limits::WRITE_BATCH];
+        for (s, l) in slices.iter_mut().zip(lines) {
+            *s = std::io::IoSlice::new(l);
+        }
+        let n = lines.len().min(limits::WRITE_BATCH);
+        let mut done = match self.writer.try_write_vectored(&slices[..n]) {
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => 0,
+            Err(e) => return Err(e.into()),
+        };
+        for l in lines {
+            if done >= l.len() {
+                done -= l.len();
+                continue;
+            }
+            let rest = l.slice(done..);
+            done = 0;
+            self.write(&rest).await?;
+        }
+        Ok(())
+    }
+
+    /// A subscriber that fell behind by `n` notifications: counted, and told.
+    async fn lagged(&mut self, t: Topic, n: u64) -> Result<(), ConnectionError> {
+        self.lost_total += n;
+        self.shared.api.lost.fetch_add(n, Relaxed);
+        if self.lost_total == n {
+            info!(peer = %self.peer, topic = t.name(), lost = n, "slow subscriber losing notifications");
+        }
+        let note = rpc::notification(
+            "lost",
+            &Lost {
+                topic: t.name().to_string(),
+                lost: n,
+                lost_total: self.lost_total,
+            },
+        );
+        self.write(&note).await
     }
 }
 

@@ -1,7 +1,9 @@
 //! UDP intake: one task per scanner reads its socket, drops datagrams from other sources than
 //! the configured `source` or the sender it locked onto ([`dock_api::source_lock`]), refuses
 //! replayed scans, reassembles instances (expiry driven by a timer) and hands complete scans to the pipeline
-//! worker through a bounded queue. The task never waits for the worker: when the queue is full
+//! worker through a bounded queue. Each wake-up drains the socket (at most
+//! [`limits::DATAGRAMS_PER_WAKE`] datagrams into one reused buffer), so a scan's datagrams cost
+//! one wake-up rather than one each. The task never waits for the worker: when the queue is full
 //! the scan is dropped and counted, so a slow pipeline can never stall the socket.
 
 use std::net::SocketAddr;
@@ -91,22 +93,29 @@ pub async fn run(
     let mut buf = vec![0u8; limits::MAX_DATAGRAM];
     let mut expiry = tokio::time::interval(limits::EXPIRE_PERIOD);
     expiry.set_missed_tick_behavior(MissedTickBehavior::Delay);
+    // Made once: a fresh future per wake-up would register with the token every time.
+    let cancelled = shutdown.cancelled();
+    tokio::pin!(cancelled);
     loop {
         tokio::select! {
-            _ = shutdown.cancelled() => return,
+            _ = &mut cancelled => return,
             _ = expiry.tick() => intake.expire(Instant::now()),
-            r = socket.recv_from(&mut buf) => {
-                let now = Instant::now();
-                let wall = SystemTime::now();
-                match r {
-                    Ok((n, from)) => intake.datagram(from, &buf[..n], now, wall),
-                    Err(e) => {
-                        if let Some(suppressed) = intake.logs.socket.check(now) {
-                            warn!(scanner = %me.name, cause = %e, suppressed, "udp receive failed");
+            r = socket.readable() => {
+                if let Err(e) = r {
+                    intake.socket_error(&e).await;
+                    continue;
+                }
+                // Drain what the socket holds (bounded), one wake-up for the whole scan.
+                for _ in 0..limits::DATAGRAMS_PER_WAKE {
+                    match socket.try_recv_from(&mut buf) {
+                        Ok((n, from)) => {
+                            intake.datagram(from, &buf[..n], Instant::now(), SystemTime::now());
                         }
-                        // Errors such as ECONNREFUSED from a stale ICMP are transient; a short
-                        // pause keeps a persistent one from spinning.
-                        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                        Err(e) => {
+                            intake.socket_error(&e).await;
+                            break;
+                        }
                     }
                 }
             }
@@ -115,6 +124,15 @@ pub async fn run(
 }
 
 impl Intake<'_> {
+    /// A failed receive, logged (rate-limited). Errors such as ECONNREFUSED from a stale ICMP
+    /// are transient; a short pause keeps a persistent one from spinning.
+    async fn socket_error(&mut self, e: &std::io::Error) {
+        if let Some(suppressed) = self.logs.socket.check(Instant::now()) {
+            warn!(scanner = %self.me.name, cause = %e, suppressed, "udp receive failed");
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+
     fn since_start(&self, t: Instant) -> Duration {
         t.saturating_duration_since(self.shared.started)
     }

@@ -27,6 +27,15 @@ pub const SHUTDOWN_WRITE_GRACE: Duration = Duration::from_millis(100);
 /// Largest UDP payload the intake reads; a datagram cannot be larger.
 pub const MAX_DATAGRAM: usize = 65_535;
 
+/// Datagrams the intake reads from its socket per wake-up before it lets the runtime run
+/// other tasks: a whole microScan3 scan is 8 datagrams, so one wake-up usually takes a scan or
+/// more; the bound keeps a flood from holding a runtime thread (issue 17).
+pub const DATAGRAMS_PER_WAKE: usize = 64;
+
+/// Notifications of one topic a subscriber's task writes at once when its queue holds several
+/// (one vectored write); at most `api.subscriber_queue` are ever queued anyway.
+pub const WRITE_BATCH: usize = 16;
+
 /// How often the reassembler's expiry runs. Incomplete scans older than the reassembler's own
 /// timeout are dropped at the next tick, so this bounds how late that happens.
 pub const EXPIRE_PERIOD: Duration = Duration::from_millis(50);

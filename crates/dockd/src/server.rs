@@ -241,13 +241,18 @@ impl Bound {
             ));
         }
         drop(jobs_tx);
-        tracker.spawn(worker::run(
-            shared.clone(),
-            pipeline,
-            jobs_rx,
-            control,
-            shutdown.clone(),
-        ));
+        match worker::spawn(shared.clone(), pipeline, jobs_rx, control, shutdown.clone()) {
+            // Joined on the blocking pool, so that shutdown waits for the worker like a task.
+            Ok(worker) => {
+                tracker.spawn_blocking(move || {
+                    let _ = worker.join();
+                });
+            }
+            Err(e) => {
+                error!(cause = %e, "cannot start the pipeline thread");
+                shutdown.cancel();
+            }
+        }
         for (i, s) in config.scanners.iter().enumerate() {
             if let Some(c) = &s.cola2 {
                 tracker.spawn(cola2::run(shared.clone(), i, c.clone(), shutdown.clone()));

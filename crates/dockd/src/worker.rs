@@ -1,9 +1,16 @@
 //! The pipeline worker: owns the detector state (filter windows, fusion), runs the pipeline on
-//! each complete scan off the I/O tasks (on the blocking pool), records the results and
-//! publishes them to subscribers and waiters. It also carries out `reset` and reloads.
+//! each complete scan off the I/O tasks, records the results and publishes them to subscribers
+//! and waiters. It also carries out `reset` and reloads.
+//!
+//! It runs on one OS thread of its own ([`spawn`]: a current-thread runtime that only has the
+//! worker's task), so a scan costs one wake-up of that thread and the pipeline runs inline,
+//! rather than a hand-off to the blocking pool and back per scan (issue 17). The I/O tasks
+//! never run on that thread, so the detector never delays a socket; a panic in the detector
+//! is caught per scan and the state rebuilt.
 //!
 //! Results are serialized once per scan; every subscriber gets the same bytes.
 
+use std::panic::AssertUnwindSafe;
 use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
@@ -23,6 +30,23 @@ use crate::state::{
 
 /// How often the worker proves it is alive when no scans come (for the watchdog).
 pub const HEARTBEAT: Duration = Duration::from_millis(250);
+
+/// Runs the worker on a thread of its own, with a current-thread runtime for its timer and
+/// channels; the returned handle ends when the worker does.
+pub fn spawn(
+    shared: Arc<Shared>,
+    pipeline: Pipeline,
+    jobs: mpsc::Receiver<Job>,
+    control: mpsc::Receiver<Control>,
+    shutdown: CancellationToken,
+) -> std::io::Result<std::thread::JoinHandle<()>> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .build()?;
+    std::thread::Builder::new()
+        .name("dockd-pipeline".into())
+        .spawn(move || rt.block_on(run(shared, pipeline, jobs, control, shutdown)))
+}
 
 /// Runs until `shutdown` or until every intake task is gone.
 pub async fn run(
@@ -74,15 +98,12 @@ pub async fn run(
             },
             job = jobs.recv() => {
                 let Some(job) = job else { return };
-                let Some(p) = pipeline.take() else { return };
-                let s = shared.clone();
-                match tokio::task::spawn_blocking(move || {
-                    let mut p = p;
-                    let r = process(&s, &mut p, &job);
+                let Some(mut p) = pipeline.take() else { return };
+                // Inline: this thread is the pipeline's alone.
+                match std::panic::catch_unwind(AssertUnwindSafe(|| {
+                    let r = process(&shared, &mut p, &job);
                     (p, r)
-                })
-                .await
-                {
+                })) {
                     Ok((p, r)) => {
                         pipeline = Some(p);
                         if let Err((scanner, cause)) = r
@@ -92,9 +113,10 @@ pub async fn run(
                                 "scan not usable");
                         }
                     }
-                    Err(e) => {
+                    Err(panic) => {
                         // A panic in the detector is a bug; keep serving with fresh state.
-                        error!(cause = %e, "pipeline panicked, state rebuilt");
+                        let cause = panic_message(&panic);
+                        error!(%cause, "pipeline panicked, state rebuilt");
                         match Pipeline::new(&shared.config()) {
                             Ok(p) => pipeline = Some(p),
                             Err(e) => {
@@ -111,6 +133,15 @@ pub async fn run(
             .worker_heartbeat_ns
             .store(shared.since_start_ns(Instant::now()), Relaxed);
     }
+}
+
+/// What a caught panic said, for the log.
+fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".to_string())
 }
 
 /// Runs the pipeline on one scan and publishes the result, recording it with the detector and
