@@ -1,7 +1,8 @@
 //! Latency and CPU of the running daemon, end to end on loopback.
 //!
 //! Starts the real `dockd` binary on the both-legs fixture's configuration (every port chosen by
-//! the OS), connects subscribers to the `scans` topic, and sends the fixture's scans at the
+//! the OS), connects subscribers to the `scans` topic, and sends the fixture's scene (rendered
+//! by the fake scanner for as many scans as the round has) at the
 //! device's 33 Hz. For each scan it measures from just before the last datagram is sent to the
 //! moment each subscriber has read the complete `scan` notification, and reports p50 / p99 /
 //! max; then the daemon's own figure (last datagram in → notification queued for every
@@ -15,15 +16,22 @@
 //!
 //! Each round gets a fresh daemon, so that the in-daemon window and the CPU time hold that
 //! round's scans only. The rounds (`DOCKD_BENCH_ROUNDS`, comma-separated, default
-//! `1:poll,1:poll:10,100:poll,100:threads`) are a number of subscribers and how the bench reads them:
+//! `1:poll,100:poll,1000:poll,1:poll:10,100:threads`) are a number of subscribers and how the bench reads them:
 //! - `poll`: all subscribers from one thread (a current-thread tokio runtime on non-blocking
 //!   sockets), so the bench adds one runnable thread, not one per subscriber, and what is
 //!   measured is mostly the daemon;
 //! - `threads`: one blocking OS thread per subscriber, as a naive client fleet on the same
 //!   machine would; on 2 cores those threads compete with the daemon for the CPU.
 //!
-//! Run: `cargo bench -p dockd --bench latency` (`DOCKD_BENCH_SCANS` sets the scans per round,
-//! default 300; `DOCKD_BENCH_BIN` runs another `dockd` binary instead of this build's).
+//! Before the rounds it writes the same scans to a pcap and runs the release `dockctl detect` on
+//! it (the binary next to this build's `dockd`, or `DOCKD_BENCH_DOCKCTL`), and at the end
+//! prints each round's daemon CPU per scan, in-daemon p99, client p99, losses and RSS against
+//! that offline CPU per scan (issue 17's targets).
+//!
+//! Run: `cargo build --release -p dockctl && cargo bench -p dockd --bench latency`
+//! (`DOCKD_BENCH_SCANS` sets the scans per round, default 1000; `DOCKD_BENCH_BIN` runs another
+//! `dockd` binary instead of this build's; `DOCKD_BENCH_PERF=DIR` records a `perf` profile of
+//! the daemon per round into DIR).
 
 #[path = "../tests/loopback/mod.rs"]
 mod loopback;
@@ -37,8 +45,6 @@ use std::time::{Duration, Instant};
 
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt};
 
-/// Byte range of the identification in the datagram header (sick-protocol.md §1).
-const IDENTIFICATION: std::ops::Range<usize> = 12..16;
 /// The device's scan period.
 const PERIOD: Duration = Duration::from_micros(30_303);
 /// The subscribe request every subscriber sends.
@@ -53,11 +59,11 @@ fn start_daemon() -> (Child, SocketAddr, SocketAddr, SocketAddr) {
     let text = std::fs::read_to_string(root().join("fixtures/both-legs/dockd.toml"))
         .expect("fixture config");
     let text = loopback::loopback(&text)
-        // Room for 100 subscribers and more, above the default cap of 64.
-        .replacen("[api]\n", "[api]\nmax_clients = 256\n", 1)
+        // Room for 1000 subscribers and more, above the default cap of 64.
+        .replacen("[api]\n", "[api]\nmax_clients = 1100\n", 1)
         .replacen("[codes]", "[http]\nlisten = \"127.0.0.1:0\"\n\n[codes]", 1);
     assert!(
-        text.contains("max_clients = 256"),
+        text.contains("max_clients = 1100"),
         "the fixture has an [api] table"
     );
     let path = std::env::temp_dir().join(format!("dockd-bench-{}.toml", std::process::id()));
@@ -329,7 +335,92 @@ fn browsers(http: SocketAddr, n: usize) -> impl Drop {
     Browsers(stop, bytes, threads)
 }
 
-fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: usize) {
+/// What one round measured, for the summary against the offline pipeline.
+struct Measured {
+    label: String,
+    subscribers: usize,
+    pages: usize,
+    client_p99: Option<Duration>,
+    lost: usize,
+    in_daemon_p99_us: Option<f64>,
+    cpu_per_scan_us: f64,
+    rss_kb: Option<u64>,
+}
+
+/// With `DOCKD_BENCH_PERF=DIR`: `perf record -g` on the daemon for the round's sending, into
+/// `DIR/dockd-S-B.data` (S subscribers, B browsers); read it with `perf report -i FILE`.
+fn perf_record(pid: u32, subscribers: usize, pages: usize) -> Option<Child> {
+    let dir = PathBuf::from(std::env::var_os("DOCKD_BENCH_PERF")?);
+    let out = dir.join(format!("dockd-{subscribers}-{pages}.data"));
+    let child = Command::new("perf")
+        .args([
+            "record",
+            "-q",
+            "-F",
+            "1999",
+            "-g",
+            "-p",
+            &pid.to_string(),
+            "-o",
+        ])
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .map_err(|e| println!("DOCKD_BENCH_PERF: cannot start perf: {e}"))
+        .ok()?;
+    // perf needs a moment to attach before the first scan.
+    std::thread::sleep(Duration::from_millis(500));
+    Some(child)
+}
+
+/// Per thread of `pid`: (name, CPU seconds, context switches), from `/proc/PID/task`.
+fn threads(pid: u32) -> Vec<(String, f64, u64)> {
+    let Ok(dir) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return Vec::new();
+    };
+    dir.filter_map(Result::ok)
+        .filter_map(|t| {
+            let stat = std::fs::read_to_string(t.path().join("stat")).ok()?;
+            let name = stat.split_once('(')?.1.rsplit_once(')')?.0.to_string();
+            let f: Vec<&str> = stat.rsplit(')').next()?.split_whitespace().collect();
+            let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+            let status = std::fs::read_to_string(t.path().join("status")).ok()?;
+            let switches = status
+                .lines()
+                .filter(|l| l.contains("ctxt_switches"))
+                .filter_map(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+                .sum();
+            Some((name, ticks / 100.0, switches))
+        })
+        .collect()
+}
+
+/// (CPU seconds of the thread named `dockd-pipeline`, of all others, context switches of all)
+/// between two [`threads`] snapshots.
+fn thread_split(before: &[(String, f64, u64)], after: &[(String, f64, u64)]) -> (f64, f64, u64) {
+    let sum = |v: &[(String, f64, u64)], pipeline: bool| -> f64 {
+        v.iter()
+            .filter(|t| (t.0 == "dockd-pipeline") == pipeline)
+            .map(|t| t.1)
+            .sum()
+    };
+    let switches = |v: &[(String, f64, u64)]| -> u64 { v.iter().map(|t| t.2).sum() };
+    (
+        sum(after, true) - sum(before, true),
+        sum(after, false) - sum(before, false),
+        switches(after).saturating_sub(switches(before)),
+    )
+}
+
+/// A value of `/proc/PID/status` in kB (`VmRSS`, `VmHWM`).
+fn status_kb(pid: u32, key: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = text.lines().find(|l| l.starts_with(key))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: usize) -> Measured {
     let (child, api, udp, http) = start_daemon();
     let pages_guard = browsers(http, pages);
     let pid = child.id();
@@ -339,7 +430,9 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: us
         Readers::Threads => subscribe_threads(api, subscribers, tx),
     };
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let perf = perf_record(pid, subscribers, pages);
     let mut sent_at = Vec::with_capacity(scans.len());
+    let threads0 = threads(pid);
     let cpu0 = cpu_seconds(pid);
     let bench_cpu0 = cpu_seconds(std::process::id());
     let wall0 = Instant::now();
@@ -357,8 +450,16 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: us
         }
     }
     std::thread::sleep(Duration::from_millis(200));
+    if let Some(mut perf) = perf {
+        let _ = Command::new("kill")
+            .arg("-INT")
+            .arg(perf.id().to_string())
+            .status();
+        let _ = perf.wait();
+    }
     let wall = wall0.elapsed().as_secs_f64();
     let cpu = cpu_seconds(pid) - cpu0;
+    let (pipeline_cpu, other_cpu, switches) = thread_split(&threads0, &threads(pid));
     let bench_cpu = cpu_seconds(std::process::id()) - bench_cpu0;
     let mut lat = Vec::new();
     let mut per_scan_max = vec![Duration::ZERO; scans.len()];
@@ -382,7 +483,12 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: us
             Err(_) => break,
         }
     }
-    let label = format!("{subscribers:>3} subscribers, {readers:?} readers, {pages:>2} browsers");
+    let label = format!("{subscribers:>4} subscribers, {readers:?} readers, {pages:>2} browsers");
+    let client_p99 = (!lat.is_empty()).then(|| {
+        let mut l = lat.clone();
+        l.sort();
+        percentile(&l, 0.99)
+    });
     if lat.is_empty() {
         println!("{label}: no notifications received");
     } else {
@@ -421,6 +527,18 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: us
         l["max"],
         s["dropped"]
     );
+    println!(
+        "{label}: daemon threads: the pipeline thread {:.0} us per scan, the others {:.0} us (threads that exist at the end only; 0 for a build without a `dockd-pipeline` thread); {:.1} context switches per scan",
+        1e6 * pipeline_cpu / scans.len() as f64,
+        1e6 * other_cpu / scans.len() as f64,
+        switches as f64 / scans.len() as f64,
+    );
+    let rss_kb = status_kb(pid, "VmRSS:");
+    println!(
+        "{label}: daemon RSS {} kB, peak {} kB",
+        rss_kb.map_or("?".into(), |v| v.to_string()),
+        status_kb(pid, "VmHWM:").map_or("?".into(), |v| v.to_string()),
+    );
     // Per scan, so that the cost of each extra subscriber can be read off two rounds.
     let per_scan_us = |c: f64| 1e6 * c / scans.len() as f64;
     println!(
@@ -432,11 +550,127 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: us
     drop(subs);
     drop(pages_guard);
     stop_daemon(child);
+    Measured {
+        label,
+        subscribers,
+        pages,
+        client_p99,
+        lost,
+        in_daemon_p99_us: l["p99"].as_f64(),
+        cpu_per_scan_us: per_scan_us(cpu),
+        rss_kb,
+    }
+}
+
+/// CPU time (user + system) of this process's waited-for children so far, in seconds.
+fn children_cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let rest = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // cutime and cstime are the 16th and 17th fields, the 14th and 15th after the name.
+    let ticks: f64 = f.get(13).and_then(|v| v.parse().ok()).unwrap_or(0.0)
+        + f.get(14).and_then(|v| v.parse().ok()).unwrap_or(0.0);
+    ticks / 100.0
+}
+
+/// How many times `dockctl detect` runs over the capture (the least CPU counts).
+const OFFLINE_RUNS: usize = 5;
+
+/// `dockctl detect`'s CPU per scan on a capture of exactly `scans` (the scanner's addresses of
+/// the fixture, 100 µs between datagrams, a scan period between scans), least of
+/// [`OFFLINE_RUNS`] runs, start-up included; `None` without a release `dockctl`.
+fn offline_cpu_per_scan_us(scans: &[Vec<Vec<u8>>]) -> Option<f64> {
+    let bin = std::env::var_os("DOCKD_BENCH_DOCKCTL").map_or_else(
+        || PathBuf::from(env!("CARGO_BIN_EXE_dockd")).with_file_name("dockctl"),
+        PathBuf::from,
+    );
+    if !bin.exists() {
+        println!(
+            "offline: no {} (cargo build --release -p dockctl, or DOCKD_BENCH_DOCKCTL=path): no ratios",
+            bin.display()
+        );
+        return None;
+    }
+    let path = std::env::temp_dir().join(format!("dockd-bench-{}.pcap", std::process::id()));
+    let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+    let mut w = capture::PcapUdpWriter::new(file).unwrap();
+    let src = "192.168.1.10:6060".parse().unwrap();
+    let dst = "192.168.1.100:6060".parse().unwrap();
+    let t0 = Duration::from_secs(1_797_000_000);
+    for (k, ds) in scans.iter().enumerate() {
+        for (j, d) in ds.iter().enumerate() {
+            let t = t0 + PERIOD * k as u32 + Duration::from_micros(100 * j as u64);
+            w.write(t, src, dst, d).unwrap();
+        }
+    }
+    w.into_inner().flush().unwrap();
+    let config = root().join("fixtures/both-legs/dockd.toml");
+    let mut best = f64::MAX;
+    for _ in 0..OFFLINE_RUNS {
+        let c0 = children_cpu_seconds();
+        let out = Command::new(&bin)
+            .arg("detect")
+            .arg("--config")
+            .arg(&config)
+            .arg(&path)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .output()
+            .expect("dockctl runs");
+        assert!(out.status.success(), "dockctl detect failed: {out:?}");
+        let summary = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            summary.contains(&format!("scans={} ", scans.len())),
+            "dockctl detect saw every scan: {summary}"
+        );
+        best = best.min(children_cpu_seconds() - c0);
+    }
+    let _ = std::fs::remove_file(&path);
+    let per_scan = 1e6 * best / scans.len() as f64;
+    println!(
+        "offline: dockctl detect on the same {} scans: {per_scan:.0} us CPU per scan (least of {OFFLINE_RUNS} runs, start-up included; CPU in 10 ms ticks)",
+        scans.len()
+    );
+    Some(per_scan)
+}
+
+/// The issue-17 figures of every round against the offline pipeline's CPU per scan.
+fn summary(rounds: &[Measured], offline_us: f64) {
+    println!("summary against dockctl detect offline ({offline_us:.0} us CPU per scan):");
+    for m in rounds {
+        let cpu_target = match (m.subscribers, m.pages) {
+            (1, 0) => " (target <= 1.3)",
+            (100, 0) => " (target <= 2.5)",
+            _ => "",
+        };
+        let client_target = match m.subscribers {
+            100 => " (target <= 1 ms)",
+            1000 => " (target <= 2 ms, none lost)",
+            _ => "",
+        };
+        println!(
+            "  {}: daemon CPU per scan {:.2} x offline{cpu_target}; in-daemon p99 {} x offline per-scan CPU (target <= 1.5); client p99 {}{client_target}; lost {}; RSS {}{}",
+            m.label,
+            m.cpu_per_scan_us / offline_us,
+            m.in_daemon_p99_us
+                .map_or("?".into(), |p| format!("{:.2}", p / offline_us)),
+            m.client_p99
+                .map_or("-".into(), |d| format!("{:.3} ms", d.as_secs_f64() * 1e3)),
+            m.lost,
+            m.rss_kb
+                .map_or("?".into(), |k| format!("{:.1} MB", k as f64 / 1024.0)),
+            if m.subscribers == 100 {
+                " (target <= 20 MB)"
+            } else {
+                ""
+            },
+        );
+    }
 }
 
 fn rounds() -> Vec<(usize, Readers, usize)> {
     let spec = std::env::var("DOCKD_BENCH_ROUNDS")
-        .unwrap_or_else(|_| "1:poll,1:poll:10,100:poll,100:threads".into());
+        .unwrap_or_else(|_| "1:poll,100:poll,1000:poll,1:poll:10,100:threads".into());
     spec.split(',')
         .map(|r| {
             let mut parts = r.trim().splitn(3, ':');
@@ -465,36 +699,21 @@ fn main() {
     let n: usize = std::env::var("DOCKD_BENCH_SCANS")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(300);
-    let mut reader = capture::CaptureReader::open(root().join("fixtures/both-legs/capture.pcap"))
-        .expect("fixture capture");
-    // Group the capture's datagrams into scans by identification.
-    let mut frames: Vec<Vec<Vec<u8>>> = Vec::new();
-    let mut last_id = None;
-    while let Some(d) = reader.next_datagram() {
-        let p = d.expect("capture reads").payload;
-        let id = p.get(IDENTIFICATION).map(|b| b.to_vec());
-        if id != last_id {
-            frames.push(Vec::new());
-            last_id = id;
-        }
-        frames.last_mut().unwrap().push(p);
-    }
-    for (i, (subs, readers, pages)) in rounds().into_iter().enumerate() {
-        // Fresh identifications for every scan, so none is taken for a duplicate.
-        let scans: Vec<Vec<Vec<u8>>> = (0..n)
-            .map(|k| {
-                let id = (100_000 * (i as u32 + 1) + k as u32).to_le_bytes();
-                frames[k % frames.len()]
-                    .iter()
-                    .map(|d| {
-                        let mut d = d.clone();
-                        d[IDENTIFICATION].copy_from_slice(&id);
-                        d
-                    })
-                    .collect()
-            })
-            .collect();
-        round(&scans, subs, readers, pages);
+        .unwrap_or(1000);
+    // The both-legs fixture's scene, rendered for `n` scans: a capture of that length with the
+    // station in view whose scan numbers, identifications and device times all advance (the
+    // source lock refuses a scan number that jumps back, as a cycled 20-scan capture would).
+    let scene = fake_scanner::scene::Scene::load(&root().join("fixtures/scenes/both-legs.toml"))
+        .expect("scene loads");
+    let scans: Vec<Vec<Vec<u8>>> = fake_scanner::synth::render(&scene, scene.seed, n)
+        .map(|f| f.datagrams.into_iter().map(|d| d.payload).collect())
+        .collect();
+    let offline = offline_cpu_per_scan_us(&scans);
+    let measured: Vec<Measured> = rounds()
+        .into_iter()
+        .map(|(subs, readers, pages)| round(&scans, subs, readers, pages))
+        .collect();
+    if let Some(offline) = offline {
+        summary(&measured, offline);
     }
 }
