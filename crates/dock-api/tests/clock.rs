@@ -1,0 +1,171 @@
+//! The clock filter (`dock_api::clock`) on synthetic stamp sequences with a known offset and
+//! drift and seeded random delays: the host time of every scan's end lies within the bound
+//! the filter reports (in at least 99 % of the scans), the bound is tight enough to be of use,
+//! and a clock jump re-locks.
+//!
+//! The truth: the scanner's clock runs `ppm` fast against the host's. Scan k's first beam is
+//! at device time `F0 + k × cycle` (F0 with a fraction of a millisecond), the header stamp is
+//! that in whole milliseconds (truncated, as a device clock counting milliseconds does), the
+//! poses refer to `stamp + POSE_OFFSET`. Its last datagram arrives at the host time of the
+//! scan's end plus a delay: exponential (mean `mean_delay`), and in 5 % of the scans a stall
+//! of up to 20 ms (a busy host).
+
+use dock_api::clock::{BLOCK, ClockSync, LOCK_BLOCKS, Sample, Verdict};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Exp};
+
+/// 2751 beams 10 µs apart: the last beam is 27.5 ms after the first.
+const POSE_OFFSET_NS: i64 = 27_500_000;
+/// The host clock's reading at device time 0 (an unsynchronised scanner counts from power-on).
+const HOST_AT_ZERO_NS: i64 = 1_797_000_000_123_456_789;
+
+struct Run {
+    ppm: f64,
+    cycle_ns: i64,
+    mean_delay_ns: f64,
+    seed: u64,
+    scans: usize,
+}
+
+/// Per locked scan: (error of the mapped host time, bound), both in s.
+fn run(r: &Run, jump_at: Option<(usize, i64)>) -> (Vec<(f64, f64)>, ClockSync) {
+    let mut rng = ChaCha8Rng::seed_from_u64(r.seed);
+    let delay = Exp::new(1.0 / r.mean_delay_ns).unwrap();
+    let f0: i64 = 5_000_000_370_000; // device ns: ~58 days after power-on, +0.37 ms
+    let mut jump = 0i64;
+    let mut sync = ClockSync::new();
+    let mut out = Vec::new();
+    for k in 0..r.scans {
+        if let Some((at, by)) = jump_at
+            && k == at
+        {
+            jump = by;
+        }
+        // The physical first beam, on the device clock before and after its jump.
+        let physical = f0 + k as i64 * r.cycle_ns;
+        let end = physical + POSE_OFFSET_NS;
+        // Host time of a device instant (before the jump): the device runs ppm fast.
+        let host_of = |dev: i64| HOST_AT_ZERO_NS + (dev as f64 / (1.0 + r.ppm * 1e-6)) as i64;
+        let mut d = delay.sample(&mut rng);
+        if rng.random_bool(0.05) {
+            d += rng.random_range(0.0..20e6);
+        }
+        let receipt = host_of(end) + d as i64;
+        let stamp = (physical + jump).div_euclid(1_000_000) * 1_000_000;
+        let device_ns = stamp + POSE_OFFSET_NS;
+        let verdict = sync.push(Sample {
+            device_ns,
+            host_ns: receipt,
+        });
+        if verdict == Verdict::Accepted
+            && let Some(m) = sync.map(device_ns)
+        {
+            out.push(((m.host_ns - host_of(end)) as f64 * 1e-9, m.bound_s));
+        }
+    }
+    (out, sync)
+}
+
+/// The share of scans whose error lies within the bound, and the largest bound.
+fn coverage(errs: &[(f64, f64)]) -> (f64, f64) {
+    let inside = errs.iter().filter(|(e, b)| e.abs() <= *b).count();
+    let worst = errs.iter().map(|e| e.1).fold(0.0, f64::max);
+    (inside as f64 / errs.len() as f64, worst)
+}
+
+#[test]
+fn drifting_clock_is_tracked_within_an_honest_bound() {
+    for (ppm, mean_us, seed) in [
+        (80.0, 150.0, 1),
+        (-100.0, 50.0, 2),
+        (0.0, 300.0, 3),
+        (80.0, 20.0, 4),
+    ] {
+        let r = Run {
+            ppm,
+            cycle_ns: 30_000_000,
+            mean_delay_ns: mean_us * 1e3,
+            seed,
+            scans: 3000,
+        };
+        let (errs, sync) = run(&r, None);
+        // Locked after LOCK_BLOCKS blocks and never lost.
+        assert_eq!(
+            errs.len(),
+            r.scans - (LOCK_BLOCKS as usize * BLOCK - 1),
+            "{ppm} ppm"
+        );
+        let (inside, _) = coverage(&errs);
+        assert!(
+            inside >= 0.99,
+            "{ppm} ppm, {mean_us} µs: only {inside} inside the bound"
+        );
+        // After the first 5 s.
+        let (_, worst) = coverage(&errs[170..]);
+        // Of use: the bound is within a few block minima's spread of delays (the minimum of
+        // 8 exponential delays has a spread of mean / 8), never a millisecond.
+        assert!(
+            worst < 10.0 * mean_us * 1e-6 / 8.0 + 60e-6,
+            "{ppm} ppm: bound {worst} s"
+        );
+        let st = sync.state(HOST_AT_ZERO_NS + 200_000_000_000);
+        assert_eq!(st.relocks, 0);
+        // The drift is measured to a few ppm.
+        assert!(
+            (st.drift_ppm - ppm).abs() < 5.0,
+            "{ppm} ppm: measured {}",
+            st.drift_ppm
+        );
+    }
+}
+
+#[test]
+fn a_cycle_of_a_fraction_of_a_millisecond_widens_the_bound_by_the_stamp_resolution() {
+    // 30.4 ms: the truncated stamps are off the beams by a varying fraction of a millisecond.
+    let r = Run {
+        ppm: 80.0,
+        cycle_ns: 30_400_000,
+        mean_delay_ns: 100e3,
+        seed: 5,
+        scans: 2000,
+    };
+    let (errs, _) = run(&r, None);
+    let (inside, _) = coverage(&errs);
+    assert!(inside >= 0.99, "only {inside} inside the bound");
+    let (_, worst) = coverage(&errs[170..]);
+    assert!((1e-3..2e-3).contains(&worst), "bound {worst} s");
+}
+
+#[test]
+fn a_clock_jump_relocks_and_the_bound_holds_again() {
+    for (seed, by) in [
+        (6, 3_600_000_000_000i64),
+        (7, -4_000_000_000_000),
+        (8, 5_000_000),
+    ] {
+        let r = Run {
+            ppm: 80.0,
+            cycle_ns: 30_000_000,
+            mean_delay_ns: 100e3,
+            seed,
+            scans: 1500,
+        };
+        let (errs, sync) = run(&r, Some((700, by)));
+        let st = sync.state(i64::MAX);
+        assert_eq!(st.relocks, 1, "jump {by} ns");
+        // The mapping after the jump refers to the jumped device clock; the truth above is the
+        // clock before it, so compare the scans before the jump, and check the lock is back.
+        let before = 700 - (LOCK_BLOCKS as usize * BLOCK - 1);
+        let (inside, _) = coverage(&errs[..before]);
+        assert!(inside >= 0.99);
+        // Unmapped from the jump until LOCK_BLOCKS blocks are measured again (the held samples
+        // start the new lock).
+        let lost = LOCK_BLOCKS as usize * BLOCK - 1;
+        assert_eq!(
+            errs.len(),
+            r.scans - (LOCK_BLOCKS as usize * BLOCK - 1) - lost,
+            "jump {by} ns, {st:?}"
+        );
+    }
+}
