@@ -7,7 +7,8 @@
 //!
 //! A scanner sends a scan once it is complete, so the receipt of its last datagram is the
 //! device instant of the scan's end (its last beam, `timestamp + pose_offset_s`) mapped to the
-//! host clock, plus a delay `d ≥ 0` (the scanner's send delay, the datagrams' time on the wire,
+//! host clock, plus a delay: the datagrams' time on the scanner's 100 Mbit/s link, which
+//! [`stamp_line`] takes off ([`wire_time_ns`]), and a rest `d ≥ 0` (the scanner's send delay,
 //! the host's network stack and scheduling). Each pair gives an offset `o = host − device`
 //! that lies *above* the true offset by its delay. The filter therefore follows the lower
 //! envelope of the offsets:
@@ -460,21 +461,42 @@ pub fn line_device_ns(date_days: u16, time_ms: u32, pose_offset_s: f64) -> i64 {
         .saturating_add((pose_offset_s * 1e9).round() as i64)
 }
 
-/// Feeds one scan to `sync` (its line's device instant, its last datagram's receipt on the
-/// host clock, `receipt_ns`) and sets the line's `host_time`: the filter's mapping of
+/// The scanners' Ethernet port: 100 Mbit/s (nanoScan3, microScan3, outdoorScan3). No scan
+/// can arrive sooner after its end than its datagrams take at this rate.
+pub const LINK_BITS_PER_S: u64 = 100_000_000;
+
+/// Bytes each datagram takes on the wire besides its share of the instance: preamble and
+/// start delimiter 8, Ethernet header 14, frame check 4, interframe gap 12, IPv4 20, UDP 8,
+/// the data-output datagram header 24.
+pub const WIRE_OVERHEAD_BYTES: u64 = 90;
+
+/// The least time a reassembled instance of `instance_len` bytes takes on the scanner's link:
+/// fragmented into the fewest datagrams a device sends
+/// (`sick_proto::wire::datagram::MAX_FRAGMENT_PAYLOAD` each), at [`LINK_BITS_PER_S`]. Its last
+/// datagram arrives at least this long after the scan's end (0.93 ms for a 2751-beam scan).
+pub fn wire_time_ns(instance_len: usize) -> i64 {
+    let max = sick_proto::wire::datagram::MAX_FRAGMENT_PAYLOAD;
+    let n = instance_len.div_ceil(max).max(1) as u64;
+    let bits = (instance_len as u64 + n * WIRE_OVERHEAD_BYTES) * 8;
+    i64::try_from(bits * 1_000_000_000 / LINK_BITS_PER_S).unwrap_or(i64::MAX)
+}
+
+/// Feeds one scan to `sync` and sets its line's `host_time`: the filter's mapping of
 /// `timestamp + pose_offset_s`, absent while the filter is not locked and for a scan it held
-/// back.
+/// back. The sample is the line's device instant and the receipt of its last datagram on the
+/// host clock, `receipt_ns`, less the instance's [`wire_time_ns`] (`instance_len` bytes): the
+/// earliest the scan could have been complete by the datagrams' evidence.
 pub fn stamp_line(
     sync: &mut ClockSync,
     line: &mut crate::DetectLine,
-    date_days: u16,
-    time_ms: u32,
+    header: &sick_proto::DataHeader,
+    instance_len: usize,
     receipt_ns: i64,
 ) {
-    let device_ns = line_device_ns(date_days, time_ms, line.pose_offset_s);
+    let device_ns = line_device_ns(header.date_days, header.time_ms, line.pose_offset_s);
     let verdict = sync.push(Sample {
         device_ns,
-        host_ns: receipt_ns,
+        host_ns: receipt_ns.saturating_sub(wire_time_ns(instance_len)),
     });
     line.host_time = match verdict {
         Verdict::Accepted => sync.map(device_ns).map(|m| host_time_ns(m.host_ns)),

@@ -37,6 +37,9 @@ pub mod code {
     pub const AUTH_REQUIRED: i64 = -32006;
     /// `auth` with a token that is not the daemon's.
     pub const AUTH_FAILED: i64 = -32007;
+    /// `verify` saw the vehicle move (a twist beyond `method::verify::STILL_M_S` /
+    /// `STILL_RAD_S`); `data` has the twist and its source.
+    pub const VEHICLE_MOVING: i64 = -32010;
 }
 
 /// An error as sent to the client: a code from [`code`] and a message a person can act on.
@@ -75,6 +78,13 @@ pub enum ErrorData {
     Scanner {
         /// Its name.
         scanner: String,
+    },
+    /// The vehicle's motion (`verify` while moving).
+    Motion {
+        /// Where the twist came from.
+        motion: crate::json::MotionSource,
+        /// The twist (base_link, m/s and rad/s).
+        twist: crate::json::TwistJson,
     },
     /// Anything else (from a newer daemon): kept as it came.
     Other(Value),

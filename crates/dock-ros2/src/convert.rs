@@ -19,8 +19,13 @@ pub enum PoseKind {
 /// Why a detect line gave no stamp.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum StampError {
-    /// dockd sent no `host_time` (a dockd older than the bridge).
-    #[error("detect line of scan {scan_number} has no host_time (dockd too old?); not published")]
+    /// dockd sent no `host_time`: its clock filter for the scanner is not locked (the first
+    /// second after start or after a jump of the scanner's clock, `status` `clock.locked`), or
+    /// a dockd older than the bridge.
+    #[error(
+        "detect line of scan {scan_number} has no host_time (dockd's clock of this scanner not \
+         locked yet, see `dockctl status`, or dockd too old); not published"
+    )]
     Missing {
         /// The scan.
         scan_number: u32,

@@ -3,7 +3,10 @@
 //! Output (JSON Lines on stdout): one detect line (see `dockd::json`) per completed scan, in
 //! capture order, produced by the very `dock_api::pipeline::Pipeline` the daemon runs, with the
 //! capture timestamps as its clock (so fusion of several scanners sees the same timing the
-//! daemon saw when the capture was taken).
+//! daemon saw when the capture was taken). `host_time` is the capture's clock: each scanner's
+//! `dock_api::clock::ClockSync` takes the capture stamp of every scan's last datagram as its
+//! receipt, as the daemon's filter takes the wall clock, and the lines carry `host_time` once
+//! it is locked (from the 32nd scan of a scanner on).
 //!
 //! Datagrams are assigned to the configured scanners by UDP destination port and, when a
 //! scanner has `source`, by sender address; datagrams no scanner takes are counted as
@@ -25,6 +28,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use capture::{CaptureError, CaptureReader, SkipCounts};
+use dock_api::clock::{self, ClockSync};
 use dock_api::pipeline::Pipeline;
 use sick_proto::reassembly::Limits;
 
@@ -157,6 +161,8 @@ pub fn detect<R: Read>(
     // Each (sender, port) no scanner takes is named once; the rest are counted.
     let mut unassigned_seen: HashSet<Key> = HashSet::new();
     let mut out_open = true;
+    // One clock filter per scanner: host_time on the capture's clock.
+    let mut clocks = vec![ClockSync::new(); pipeline.scanner_names().len()];
     // Assignment reads the pipeline and detection changes it, one after the other.
     let pipeline = RefCell::new(pipeline);
     let (c, read_error) = for_each_scan(
@@ -183,7 +189,12 @@ pub fn detect<R: Read>(
         },
         |scanner, scan, inst, now, warn| {
             match pipeline.borrow_mut().on_instance(scanner, inst, now) {
-                Ok(line) => {
+                Ok(mut line) => {
+                    if let Some(sync) = clocks.get_mut(scanner) {
+                        let receipt = i64::try_from(now.as_nanos()).unwrap_or(i64::MAX);
+                        let len = inst.as_bytes().len();
+                        clock::stamp_line(sync, &mut line, inst.header(), len, receipt);
+                    }
                     s.scans += 1;
                     if !line.stations.is_empty() {
                         s.with_station += 1;

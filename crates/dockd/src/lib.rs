@@ -5,13 +5,15 @@
 //! [`server`]
 //! (bind, run, accept), [`connection`] (one client), [`cmd`] (one file per API method),
 //! [`shutdown`] (signals), plus the UDP [`intake`], the pipeline [`worker`], the [`cola2`]
-//! start-up and re-arm, the status [`monitor`], [`systemd`] notification, the [`http`] server
+//! start-up and re-arm, the scanners' [`clock`] filters (`host_time`), the status [`monitor`],
+//! [`systemd`] notification, the [`http`] server
 //! (commissioning page, `/metrics`) and the [`mqtt`] bridge to the fleet's broker.
 
 #![forbid(unsafe_code)]
 
 pub mod access;
 pub mod check;
+pub mod clock;
 pub mod cmd;
 pub mod codec;
 pub mod cola2;

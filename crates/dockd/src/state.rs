@@ -112,6 +112,8 @@ pub struct ScannerState {
     pub latency_histogram: LatencyHistogram,
     /// The pipeline's tape bias of this scanner after its latest scan.
     pub tape: Mutex<Option<dock_api::pipeline::TapeStatus>>,
+    /// The scanner's clock on the host's, fed by the worker with every scan (`crate::clock`).
+    pub clock: Mutex<dock_api::clock::ClockSync>,
 }
 
 /// Upper bounds (s) of the pipeline latency histogram's buckets: the detector takes about a
@@ -182,6 +184,7 @@ impl ScannerState {
             latest_scan: Mutex::new(None),
             latency_histogram: LatencyHistogram::default(),
             tape: Mutex::new(None),
+            clock: Mutex::new(dock_api::clock::ClockSync::new()),
         }
     }
 

@@ -128,7 +128,7 @@ fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (u
     let mut line = pipeline
         .on_instance(job.scanner, &instance, now)
         .map_err(|e| fail(e.to_string()))?;
-    line.host_time = Some(dock_api::json::host_timestamp(job.wall));
+    crate::clock::stamp(me, &mut line, &instance, job.wall);
     let line = Arc::new(line);
     // Scans go out first: they are the latency-critical notification. The line is serialized
     // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's

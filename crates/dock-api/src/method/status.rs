@@ -128,6 +128,42 @@ pub struct ScannerStatus {
     /// first scan.
     #[serde(default)]
     pub tape: Option<TapeStatusJson>,
+    /// The scanner's clock on the host's (`dock_api::clock`), what the detect lines'
+    /// `host_time` comes from. Null before the first scan. An addition to the contract.
+    #[serde(default)]
+    pub clock: Option<ClockStatus>,
+}
+
+/// A scanner's clock filter in `status` (see `docs/api.md`, `host_time`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ClockStatus {
+    /// Locked and fed in the last 2 s (`dock_api::clock::STALE_NS`): the detect lines carry
+    /// `host_time`.
+    pub locked: bool,
+    /// Host minus scanner time at the latest scan (s; an unsynchronised scanner counts from
+    /// power-on, so this may be decades).
+    pub offset_s: f64,
+    /// How much faster the scanner's clock runs than the host's (ppm).
+    pub drift_ppm: f64,
+    /// The error bound of `host_time` at the latest scan (µs); null while not locked.
+    pub error_bound_us: Option<f64>,
+    /// Scans the filter took in.
+    pub samples: u64,
+    /// Re-locks after a jump of the scanner's clock.
+    pub relocks: u64,
+}
+
+impl From<crate::clock::ClockState> for ClockStatus {
+    fn from(c: crate::clock::ClockState) -> ClockStatus {
+        ClockStatus {
+            locked: c.locked,
+            offset_s: crate::json::round_to(c.offset_s, 1e-6),
+            drift_ppm: crate::json::round_to(c.drift_ppm, 1e-3),
+            error_bound_us: c.bound_s.map(|b| crate::json::round_to(b * 1e6, 0.1)),
+            samples: c.samples,
+            relocks: c.relocks,
+        }
+    }
 }
 
 /// A scanner's tape bias in `status`.

@@ -11,8 +11,11 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use super::millis;
-use crate::json::{ANGLE_QUANTUM_RAD, CorrectionJson, LENGTH_QUANTUM_M, PoseJson, round_to};
-use crate::rpc::RpcError;
+use crate::json::{
+    ANGLE_QUANTUM_RAD, CorrectionJson, LENGTH_QUANTUM_M, MotionSource, PoseJson, TwistJson,
+    round_to,
+};
+use crate::rpc::{ErrorData, RpcError, code};
 use crate::stats::{circular_mean_std, mean_std};
 
 /// Default number of detections to wait for.
@@ -52,6 +55,92 @@ pub struct StationSample {
     pub pose: PoseJson,
     /// Docking pose in base_link, this scan (unfiltered).
     pub dock: PoseJson,
+    /// Where the scan's twist came from.
+    pub motion: MotionSource,
+    /// The vehicle's twist during the scan.
+    pub twist: TwistJson,
+}
+
+/// `verify` needs a vehicle standing still (the paper's verification phase): a scan whose twist
+/// is faster than this (m/s, either axis) fails it. The station track's own threshold
+/// ([`crate::pipeline::TRACK_STILL_M_S`], 10 mm/s, about 9 σ of its noise), below which the
+/// track says exactly zero; odometry standing still reads below it too.
+pub const STILL_M_S: f64 = crate::pipeline::TRACK_STILL_M_S;
+/// See [`STILL_M_S`]: 0.5°/s ([`crate::pipeline::TRACK_STILL_RAD_S`]).
+pub const STILL_RAD_S: f64 = crate::pipeline::TRACK_STILL_RAD_S;
+
+/// A `verify` that saw the vehicle move: the mean twist of the window's scans was beyond
+/// [`STILL_M_S`] / [`STILL_RAD_S`] in some axis.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error(
+    "the vehicle moved during `verify` of station {station:?}: its mean twist over the {count} \
+     scans was vx {vx} m/s, vy {vy} m/s, wz {wz} rad/s ({moving} of them moving, {source}); \
+     standing still is below {still_m_s} m/s and {still_rad_s:.5} rad/s. Stop the vehicle and \
+     verify again",
+    vx = twist.vx, vy = twist.vy, wz = twist.wz, source = motion_word(motion),
+    still_m_s = STILL_M_S, still_rad_s = STILL_RAD_S
+)]
+pub struct Moved {
+    /// The station.
+    pub station: String,
+    /// Scans in the window.
+    pub count: usize,
+    /// Of those, scans whose own twist was beyond the thresholds.
+    pub moving: usize,
+    /// Where the twist of the fastest scan came from.
+    pub motion: MotionSource,
+    /// The mean twist over the window (rounded like the detect lines).
+    pub twist: TwistJson,
+}
+
+fn motion_word(m: &MotionSource) -> &'static str {
+    match m {
+        MotionSource::Odometry => "from odometry",
+        MotionSource::Track => "from the station track",
+        MotionSource::None => "no motion source",
+    }
+}
+
+fn beyond(t: &TwistJson) -> bool {
+    t.vx.abs() > STILL_M_S || t.vy.abs() > STILL_M_S || t.wz.abs() > STILL_RAD_S
+}
+
+/// Whether the vehicle stood still while `samples` of `station` were taken: their mean twist
+/// is within [`STILL_M_S`] and [`STILL_RAD_S`]. The mean, not every scan: a vehicle that drives
+/// for part of the window moves it well past the thresholds, while one stray estimate of the
+/// station track (its noise is about 1 mm/s, more when scans arrive bunched) does not.
+pub fn check_still(station: &str, samples: &[StationSample]) -> Result<(), Moved> {
+    let n = samples.len().max(1) as f64;
+    let mean = |f: fn(&TwistJson) -> f64| samples.iter().map(|s| f(&s.twist)).sum::<f64>() / n;
+    let twist = TwistJson {
+        vx: round_to(mean(|t| t.vx), LENGTH_QUANTUM_M),
+        vy: round_to(mean(|t| t.vy), LENGTH_QUANTUM_M),
+        wz: round_to(mean(|t| t.wz), ANGLE_QUANTUM_RAD),
+    };
+    if !beyond(&twist) {
+        return Ok(());
+    }
+    let speed = |t: &TwistJson| t.vx.hypot(t.vy);
+    let fastest = samples
+        .iter()
+        .max_by(|a, b| speed(&a.twist).total_cmp(&speed(&b.twist)))
+        .map_or(MotionSource::None, |s| s.motion);
+    Err(Moved {
+        station: station.to_string(),
+        count: samples.len(),
+        moving: samples.iter().filter(|s| beyond(&s.twist)).count(),
+        motion: fastest,
+        twist,
+    })
+}
+
+impl From<Moved> for RpcError {
+    fn from(m: Moved) -> RpcError {
+        RpcError::new(code::VEHICLE_MOVING, m.to_string()).with_data(ErrorData::Motion {
+            motion: m.motion,
+            twist: m.twist,
+        })
+    }
 }
 
 impl CorrectionJson {
@@ -157,6 +246,66 @@ pub fn correction(x: f64, y: f64, yaw: f64) -> CorrectionJson {
 mod tests {
     use super::*;
     use std::f64::consts::FRAC_PI_2;
+
+    fn sample(vx: f64, wz: f64, motion: MotionSource) -> StationSample {
+        let pose = PoseJson {
+            x: 1.0,
+            y: 0.0,
+            yaw: 0.0,
+        };
+        StationSample {
+            scanner: "front".into(),
+            markers: vec!["left".into()],
+            pose,
+            dock: pose,
+            motion,
+            twist: TwistJson { vx, vy: 0.0, wz },
+        }
+    }
+
+    #[test]
+    fn standing_still_passes_even_with_one_stray_track_estimate() {
+        let mut w: Vec<_> = (0..10)
+            .map(|_| sample(0.0, 0.0, MotionSource::None))
+            .collect();
+        // One estimate of 40 mm/s among ten: a mean of 4 mm/s, below the 10 mm/s threshold.
+        w[4] = sample(0.04, 0.0, MotionSource::Track);
+        assert_eq!(check_still("AS1", &w), Ok(()));
+    }
+
+    #[test]
+    fn a_moving_window_fails_with_the_mean_twist_and_a_typed_error() {
+        let w: Vec<_> = (0..10)
+            .map(|k| {
+                let m = if k < 2 {
+                    MotionSource::None
+                } else {
+                    MotionSource::Track
+                };
+                let f = if k < 2 { 0.0 } else { 1.0 };
+                sample(0.1 * f, -0.035 * f, m)
+            })
+            .collect();
+        let e = check_still("AS1", &w).unwrap_err();
+        assert_eq!((e.count, e.moving, e.motion), (10, 8, MotionSource::Track));
+        assert!((e.twist.vx - 0.08).abs() < 1e-9 && (e.twist.wz + 0.028).abs() < 1e-9);
+        assert!(e.to_string().contains("the vehicle moved"), "{e}");
+        // Turning on the spot moves it too.
+        let turning: Vec<_> = (0..5)
+            .map(|_| sample(0.0, 0.02, MotionSource::Track))
+            .collect();
+        assert!(check_still("AS1", &turning).is_err());
+        // On the wire: the code and the twist, read back as the same typed data.
+        let rpc = RpcError::from(e);
+        assert_eq!(rpc.code, code::VEHICLE_MOVING);
+        let text = serde_json::to_string(&rpc).unwrap();
+        let back: RpcError = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, rpc, "{text}");
+        assert!(
+            matches!(back.data, Some(ErrorData::Motion { .. })),
+            "{text}"
+        );
+    }
 
     #[test]
     fn docked_reads_zero_and_axes_follow_the_dock_yaw() {

@@ -115,5 +115,6 @@ fn scanner(s: &ScannerState, started: Instant, now: Instant) -> ScannerStatus {
             .map(|(p50, p99, max)| Latency { p50, p99, max }),
         cola2,
         tape: lock(&s.tape).map(Into::into),
+        clock: crate::clock::status(s),
     }
 }

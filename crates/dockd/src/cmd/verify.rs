@@ -1,6 +1,8 @@
 //! `verify`: the paper's verification phase. Waits for `scans` fresh detections of the station
 //! and returns the mean correction, its standard deviation, the count and the markers used
-//! (computed by `dock_api::method::verify::Verify::from_samples`).
+//! (computed by `dock_api::method::verify::Verify::from_samples`). A window in which the
+//! vehicle moved (its mean twist beyond `dock_api::method::verify::STILL_M_S` /
+//! `STILL_RAD_S`, `check_still`) fails it with `VEHICLE_MOVING`.
 
 use std::time::Duration;
 
@@ -61,6 +63,8 @@ pub async fn collect(
                         markers: s.markers.clone(),
                         pose: s.pose,
                         dock: s.dock,
+                        motion: s.motion,
+                        twist: s.twist,
                     });
                 }
             }
@@ -86,6 +90,8 @@ pub async fn execute(p: Params, shared: &Shared) -> Result<Verify, RpcError> {
     }
     let started = Instant::now();
     let samples = collect(shared, &p.station, p.scans, timeout).await?;
+    // The paper's verification needs a vehicle standing still.
+    verify::check_still(&p.station, &samples)?;
     let result = Verify::from_samples(p.station, &samples, started.elapsed());
     if shared.mqtt.is_some() {
         // For the bridge's `verify/<station>` topic; nobody listening is not an error.

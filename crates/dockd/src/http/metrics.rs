@@ -140,6 +140,7 @@ impl Collector for DaemonCollector {
             status.uptime_s,
         )?;
         scanner_metrics(&mut encoder, &status)?;
+        clock_metrics(&mut encoder, &status)?;
         self.latency(&mut encoder)?;
         self.stations(&mut encoder)?;
         api_metrics(&mut encoder, &status)?;
@@ -237,6 +238,44 @@ fn scanner_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(),
         "dockd_scan_rate_hertz",
         "Complete scans per second over the last second.",
         rate,
+    )
+}
+
+/// Per scanner, its clock filter from `status.clock` (scanners that have sent a scan).
+fn clock_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
+    let clocks = || {
+        status
+            .scanners
+            .iter()
+            .filter_map(|s| Some(([("scanner", s.name.clone())], s.clock.as_ref()?)))
+    };
+    gauges(
+        e,
+        "dockd_clock_locked",
+        "1 while the scanner's clock filter is locked (detect lines carry host_time).",
+        clocks()
+            .map(|(l, c)| (l, f64::from(u8::from(c.locked))))
+            .collect(),
+    )?;
+    gauges(
+        e,
+        "dockd_clock_error_bound_seconds",
+        "The error bound of host_time at the latest scan (locked scanners only).",
+        clocks()
+            .filter_map(|(l, c)| Some((l, c.error_bound_us? * 1e-6)))
+            .collect(),
+    )?;
+    gauges(
+        e,
+        "dockd_clock_drift_ppm",
+        "How much faster the scanner's clock runs than the host's (ppm).",
+        clocks().map(|(l, c)| (l, c.drift_ppm)).collect(),
+    )?;
+    counters(
+        e,
+        "dockd_clock_relocks",
+        "Re-locks of the clock filter after a jump of the scanner's clock.",
+        clocks().map(|(l, c)| (l, c.relocks)).collect(),
     )
 }
 

@@ -1,0 +1,53 @@
+//! `verify` needs a vehicle standing still: replaying a moving fixture (the vehicle drives at
+//! 0.1 m/s turning −2°/s, `fixtures/moving-slow`), it fails with `VEHICLE_MOVING`, naming the
+//! twist, which the station track measured, at the fixture's speed.
+
+use dock_api::rpc::code;
+use serde_json::json;
+
+use crate::daemon::{Client, loopback, start};
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn verify_on_a_moving_vehicle_says_it_moved() {
+    use fake_scanner::replay::{ReplayOptions, Speed, Targets, load_capture, replay};
+    let dir = dockd_tests::fixture("moving-slow");
+    let config = std::fs::read_to_string(dir.join("dockd.toml")).unwrap();
+    let d = start(&loopback(&config)).await;
+    let (datagrams, _) = load_capture(&dir.join("capture.pcap")).expect("fixture capture");
+    let opts = ReplayOptions {
+        speed: Speed::Factor(1.0),
+        loops: 1,
+        targets: Targets {
+            default: Some(d.udp[0]),
+            ..Targets::default()
+        },
+        faults: Default::default(),
+        seed: 1,
+    };
+    let mut c = Client::connect(d.api).await;
+    // 10 of the fixture's 40 scans, asked for before the replay starts: the track has a twist
+    // from the third detection on.
+    let call = tokio::spawn(async move {
+        let v = c
+            .call(
+                "verify",
+                json!({"station": "AS1", "scans": 10, "timeout_ms": 5000}),
+            )
+            .await;
+        (c, v)
+    });
+    tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    replay(&datagrams, &opts).await.expect("replay");
+    let (_c, v) = call.await.expect("verify call");
+    let e = &v["error"];
+    assert_eq!(e["code"], json!(code::VEHICLE_MOVING), "{v}");
+    let msg = e["message"].as_str().unwrap();
+    assert!(msg.contains("the vehicle moved"), "{msg}");
+    assert_eq!(e["data"]["motion"], "track", "{v}");
+    // The fixture's twist: 0.1 m/s forward, turning −2°/s. The window's mean of the track's
+    // estimates, which start from three poses (noise ~14 mm/s, `TRACK_MIN_POSES`), is within
+    // a third of it and far beyond the 10 mm/s of standing still.
+    let vx = e["data"]["twist"]["vx"].as_f64().unwrap();
+    assert!((vx - 0.1).abs() < 0.033, "{v}");
+    d.stop().await;
+}
