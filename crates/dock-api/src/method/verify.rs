@@ -69,8 +69,18 @@ pub const STILL_M_S: f64 = crate::pipeline::TRACK_STILL_M_S;
 /// See [`STILL_M_S`]: 0.5°/s ([`crate::pipeline::TRACK_STILL_RAD_S`]).
 pub const STILL_RAD_S: f64 = crate::pipeline::TRACK_STILL_RAD_S;
 
+/// The station's pose in base_link must also have moved by more than this (2 mm, about 6 σ of
+/// one scan's fitted position, `verify`'s typical `std` of 0.3 mm, times √2 for two scans)
+/// between the window's first and last scan for `verify` to say the vehicle moved: the station
+/// track's first estimates, from three poses, can read tens of mm/s on a vehicle standing
+/// still, and the poses themselves show it did not move.
+pub const STILL_DISPLACEMENT_M: f64 = 0.002;
+/// See [`STILL_DISPLACEMENT_M`]: 0.2° (the yaw of a fit is good to about 0.03°).
+pub const STILL_DISPLACEMENT_RAD: f64 = 0.2 * std::f64::consts::PI / 180.0;
+
 /// A `verify` that saw the vehicle move: the mean twist of the window's scans was beyond
-/// [`STILL_M_S`] / [`STILL_RAD_S`] in some axis.
+/// [`STILL_M_S`] / [`STILL_RAD_S`] in some axis, and the station's pose moved by more than
+/// [`STILL_DISPLACEMENT_M`] / [`STILL_DISPLACEMENT_RAD`] from the first scan to the last.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error(
     "the vehicle moved during `verify` of station {station:?}: its mean twist over the {count} \
@@ -101,14 +111,25 @@ fn motion_word(m: &MotionSource) -> &'static str {
     }
 }
 
+/// Whether the station's pose moved from the first sample to the last.
+fn displaced(samples: &[StationSample]) -> bool {
+    let (Some(a), Some(b)) = (samples.first(), samples.last()) else {
+        return false;
+    };
+    let d = (b.pose.x - a.pose.x).hypot(b.pose.y - a.pose.y);
+    let dyaw = crate::json::wrap_angle(b.pose.yaw - a.pose.yaw).abs();
+    d > STILL_DISPLACEMENT_M || dyaw > STILL_DISPLACEMENT_RAD
+}
+
 fn beyond(t: &TwistJson) -> bool {
     t.vx.abs() > STILL_M_S || t.vy.abs() > STILL_M_S || t.wz.abs() > STILL_RAD_S
 }
 
 /// Whether the vehicle stood still while `samples` of `station` were taken: their mean twist
-/// is within [`STILL_M_S`] and [`STILL_RAD_S`]. The mean, not every scan: a vehicle that drives
-/// for part of the window moves it well past the thresholds, while one stray estimate of the
-/// station track (its noise is about 1 mm/s, more when scans arrive bunched) does not.
+/// is within [`STILL_M_S`] and [`STILL_RAD_S`], or the station's pose did not move (within
+/// [`STILL_DISPLACEMENT_M`], [`STILL_DISPLACEMENT_RAD`]) from the first scan to the last. The
+/// mean, not every scan: a vehicle that drives for part of the window moves it well past the
+/// thresholds, while one stray estimate of the station track does not.
 pub fn check_still(station: &str, samples: &[StationSample]) -> Result<(), Moved> {
     let n = samples.len().max(1) as f64;
     let mean = |f: fn(&TwistJson) -> f64| samples.iter().map(|s| f(&s.twist)).sum::<f64>() / n;
@@ -117,7 +138,7 @@ pub fn check_still(station: &str, samples: &[StationSample]) -> Result<(), Moved
         vy: round_to(mean(|t| t.vy), LENGTH_QUANTUM_M),
         wz: round_to(mean(|t| t.wz), ANGLE_QUANTUM_RAD),
     };
-    if !beyond(&twist) {
+    if !beyond(&twist) || !displaced(samples) {
         return Ok(());
     }
     let speed = |t: &TwistJson| t.vx.hypot(t.vy);
@@ -248,8 +269,13 @@ mod tests {
     use std::f64::consts::FRAC_PI_2;
 
     fn sample(vx: f64, wz: f64, motion: MotionSource) -> StationSample {
+        moved_sample(vx, wz, motion, 0.0)
+    }
+
+    /// A sample whose station pose lies `by` metres nearer than at 1 m.
+    fn moved_sample(vx: f64, wz: f64, motion: MotionSource, by: f64) -> StationSample {
         let pose = PoseJson {
-            x: 1.0,
+            x: 1.0 - by,
             y: 0.0,
             yaw: 0.0,
         };
@@ -275,6 +301,7 @@ mod tests {
 
     #[test]
     fn a_moving_window_fails_with_the_mean_twist_and_a_typed_error() {
+        // 0.1 m/s for 8 of 10 scans 30 ms apart: the station comes 24 mm nearer.
         let w: Vec<_> = (0..10)
             .map(|k| {
                 let m = if k < 2 {
@@ -283,18 +310,26 @@ mod tests {
                     MotionSource::Track
                 };
                 let f = if k < 2 { 0.0 } else { 1.0 };
-                sample(0.1 * f, -0.035 * f, m)
+                let by = 0.1 * 0.03 * (k.max(1) - 1) as f64;
+                moved_sample(0.1 * f, -0.035 * f, m, by)
             })
             .collect();
         let e = check_still("AS1", &w).unwrap_err();
         assert_eq!((e.count, e.moving, e.motion), (10, 8, MotionSource::Track));
         assert!((e.twist.vx - 0.08).abs() < 1e-9 && (e.twist.wz + 0.028).abs() < 1e-9);
         assert!(e.to_string().contains("the vehicle moved"), "{e}");
-        // Turning on the spot moves it too.
-        let turning: Vec<_> = (0..5)
+        // Turning on the spot (1.15°/s for 0.3 s) moves it too.
+        let mut turning: Vec<_> = (0..5)
             .map(|_| sample(0.0, 0.02, MotionSource::Track))
             .collect();
+        turning[4].pose.yaw = 0.02 * 0.3;
         assert!(check_still("AS1", &turning).is_err());
+        // A track that reads motion while the station's pose stays put (its first estimates
+        // from three poses): standing still.
+        let noisy: Vec<_> = (0..3)
+            .map(|_| sample(0.05, 0.0, MotionSource::Track))
+            .collect();
+        assert_eq!(check_still("AS1", &noisy), Ok(()));
         // On the wire: the code and the twist, read back as the same typed data.
         let rpc = RpcError::from(e);
         assert_eq!(rpc.code, code::VEHICLE_MOVING);

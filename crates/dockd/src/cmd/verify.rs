@@ -2,7 +2,8 @@
 //! and returns the mean correction, its standard deviation, the count and the markers used
 //! (computed by `dock_api::method::verify::Verify::from_samples`). A window in which the
 //! vehicle moved (its mean twist beyond `dock_api::method::verify::STILL_M_S` /
-//! `STILL_RAD_S`, `check_still`) fails it with `VEHICLE_MOVING`.
+//! `STILL_RAD_S` and the station's pose displaced, `check_still`) fails it with
+//! `VEHICLE_MOVING`.
 
 use std::time::Duration;
 

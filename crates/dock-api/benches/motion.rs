@@ -1,0 +1,107 @@
+//! What motion compensation costs per scan against the detector it feeds (target: ≤ 10 % of
+//! it): one scan of `fixtures/scenes/moving-turn.toml` (microScan3, 2751 beams, the vehicle at
+//! 0.25 m/s turning 5°/s, each beam cast from its own pose), decoded as the pipeline does
+//! (`dock_api::to_scan_timed`), then
+//! - `compensate`: moving the 2751 points to the last beam with the scene's twist
+//!   (`dock_detect::motion::compensate`) alone;
+//! - `features + fit, compensated`: `Detector::scan_features_moving` with that twist, then the
+//!   station fit: what the pipeline runs on a moving scan;
+//! - `features + fit, not compensated`: the same scan with a zero twist
+//!   (`Detector::scan_features`, which skips the compensation), then the fit.
+//!
+//! `cargo bench -p dock-api --bench motion`. Like `dock-detect`'s bench, `cpu/…` is this
+//! thread's CPU time (the shared two-core machine's wall time mostly measures the others).
+
+use std::hint::black_box;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
+use dock_detect::{Twist, motion, points};
+use fake_scanner::scene::Scene;
+use sick_proto::Instance;
+
+/// CPU time of this thread in nanoseconds (Linux `/proc/thread-self/schedstat`; 0 where it
+/// does not exist), as in `dock-detect`'s bench.
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(0)
+}
+
+fn bench(c: &mut Criterion) {
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/scenes/moving-turn.toml");
+    let scene = Scene::load(&path).expect("the moving scene loads");
+    let config = dock_config::parse(&scene.config_text, "moving-turn").expect("its config");
+    let frame = fake_scanner::synth::render(&scene, scene.seed, 6)
+        .last()
+        .expect("six scans");
+    let inst = Instance::parse(&frame.instance).expect("parses");
+    let (scan, timing) = dock_api::to_scan_timed("front", &inst).expect("a usable scan");
+    assert_eq!(scan.beams.len(), 2751);
+    let pipeline = dock_api::Pipeline::new(&config).expect("a pipeline");
+    let det = pipeline.detector().clone();
+    let mount = config.scanners[0].mount.clone();
+    // The scene's twist (0.25 m/s, 5°/s), as odometry or the track would give it.
+    let twist = Twist {
+        vx: 0.25,
+        vy: 0.0,
+        wz: 5f64.to_radians(),
+    };
+    let detect = |t: &Twist| {
+        let f = det.scan_features_moving(black_box(&mount), black_box(&scan), t, &timing);
+        det.fit(&[&f]).len()
+    };
+    assert_eq!(
+        detect(&twist),
+        1,
+        "the station is found in the compensated scan"
+    );
+    let mut pts = Vec::with_capacity(scan.beams.len());
+    points::scan_points(det.params(), &mount, &scan, &mut pts);
+
+    let mut g = c.benchmark_group("cpu/motion");
+    g.sampling_mode(SamplingMode::Flat).sample_size(20);
+    let cpu = |f: &mut dyn FnMut()| {
+        move |iters: u64| {
+            let t0 = thread_cpu_ns();
+            for _ in 0..iters {
+                f();
+            }
+            Duration::from_nanos(thread_cpu_ns().saturating_sub(t0))
+        }
+    };
+    g.bench_function("compensate, 2751 points", |b| {
+        let mut work = pts.clone();
+        b.iter_custom(cpu(&mut || {
+            work.copy_from_slice(&pts);
+            motion::compensate(black_box(&mut work), black_box(&twist), &timing);
+        }))
+    });
+    g.bench_function(
+        "copy 2751 points (the compensate bench's own overhead)",
+        |b| {
+            let mut work = pts.clone();
+            b.iter_custom(cpu(&mut || {
+                work.copy_from_slice(black_box(&pts));
+                black_box(&work);
+            }))
+        },
+    );
+    g.bench_function("features + fit, compensated", |b| {
+        b.iter_custom(cpu(&mut || {
+            black_box(detect(&twist));
+        }))
+    });
+    g.bench_function("features + fit, not compensated", |b| {
+        b.iter_custom(cpu(&mut || {
+            black_box(detect(&Twist::ZERO));
+        }))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
