@@ -1,6 +1,6 @@
 //! `verify` needs a vehicle standing still: replaying a moving fixture (the vehicle drives at
 //! 0.1 m/s turning −2°/s, `fixtures/moving-slow`), it fails with `VEHICLE_MOVING`, naming the
-//! twist, which the station track measured, at the fixture's speed.
+//! window's mean twist, which the station track measured, near the fixture's speed.
 
 use dock_api::rpc::code;
 use serde_json::json;
@@ -44,10 +44,12 @@ async fn verify_on_a_moving_vehicle_says_it_moved() {
     let msg = e["message"].as_str().unwrap();
     assert!(msg.contains("the vehicle moved"), "{msg}");
     assert_eq!(e["data"]["motion"], "track", "{v}");
-    // The fixture's twist: 0.1 m/s forward, turning −2°/s. The window's mean of the track's
-    // estimates, which start from three poses (noise ~14 mm/s, `TRACK_MIN_POSES`), is within
-    // a third of it and far beyond the 10 mm/s of standing still.
+    // The fixture's twist: 0.1 m/s forward, turning −2°/s. The window's mean twist is below
+    // it by the share of scans before the track had three poses (zero twist: up to 3 of the
+    // 10 when the replay starts with the window) and scatters with the track's first
+    // estimates (noise ~14 mm/s from three poses, `TRACK_MIN_POSES`): between half of it and
+    // 30 % above, far beyond the 10 mm/s of standing still either way.
     let vx = e["data"]["twist"]["vx"].as_f64().unwrap();
-    assert!((vx - 0.1).abs() < 0.033, "{v}");
+    assert!((0.05..0.13).contains(&vx), "{v}");
     d.stop().await;
 }
