@@ -1,7 +1,7 @@
 //! What motion compensation costs per scan against the detector it feeds (target: ≤ 10 % of
 //! it): one scan of `fixtures/scenes/moving-turn.toml` (microScan3, 2751 beams, the vehicle at
 //! 0.25 m/s turning 5°/s, each beam cast from its own pose), decoded as the pipeline does
-//! (`dock_api::to_scan_timed`), then
+//! (`dock_api::pipeline::to_scan_timed`), then
 //! - `compensate`: moving the 2751 points to the last beam with the scene's twist
 //!   (`dock_detect::motion::compensate`) alone;
 //! - `features + fit, compensated`: `Detector::scan_features_moving` with that twist, then the
@@ -30,6 +30,15 @@ fn thread_cpu_ns() -> u64 {
         .unwrap_or(0)
 }
 
+/// Runs `f` `iters` times and returns the CPU time it took.
+fn cpu(iters: u64, f: &mut impl FnMut()) -> Duration {
+    let t0 = thread_cpu_ns();
+    for _ in 0..iters {
+        f();
+    }
+    Duration::from_nanos(thread_cpu_ns().saturating_sub(t0))
+}
+
 fn bench(c: &mut Criterion) {
     let path =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/scenes/moving-turn.toml");
@@ -39,7 +48,7 @@ fn bench(c: &mut Criterion) {
         .last()
         .expect("six scans");
     let inst = Instance::parse(&frame.instance).expect("parses");
-    let (scan, timing) = dock_api::to_scan_timed("front", &inst).expect("a usable scan");
+    let (scan, timing) = dock_api::pipeline::to_scan_timed("front", &inst).expect("a usable scan");
     assert_eq!(scan.beams.len(), 2751);
     let pipeline = dock_api::Pipeline::new(&config).expect("a pipeline");
     let det = pipeline.detector().clone();
@@ -64,41 +73,40 @@ fn bench(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("cpu/motion");
     g.sampling_mode(SamplingMode::Flat).sample_size(20);
-    let cpu = |f: &mut dyn FnMut()| {
-        move |iters: u64| {
-            let t0 = thread_cpu_ns();
-            for _ in 0..iters {
-                f();
-            }
-            Duration::from_nanos(thread_cpu_ns().saturating_sub(t0))
-        }
-    };
     g.bench_function("compensate, 2751 points", |b| {
         let mut work = pts.clone();
-        b.iter_custom(cpu(&mut || {
-            work.copy_from_slice(&pts);
-            motion::compensate(black_box(&mut work), black_box(&twist), &timing);
-        }))
+        b.iter_custom(|iters| {
+            cpu(iters, &mut || {
+                work.copy_from_slice(&pts);
+                motion::compensate(black_box(&mut work), black_box(&twist), &timing);
+            })
+        })
     });
     g.bench_function(
         "copy 2751 points (the compensate bench's own overhead)",
         |b| {
             let mut work = pts.clone();
-            b.iter_custom(cpu(&mut || {
-                work.copy_from_slice(black_box(&pts));
-                black_box(&work);
-            }))
+            b.iter_custom(|iters| {
+                cpu(iters, &mut || {
+                    work.copy_from_slice(black_box(&pts));
+                    black_box(&work);
+                })
+            })
         },
     );
     g.bench_function("features + fit, compensated", |b| {
-        b.iter_custom(cpu(&mut || {
-            black_box(detect(&twist));
-        }))
+        b.iter_custom(|iters| {
+            cpu(iters, &mut || {
+                black_box(detect(&twist));
+            })
+        })
     });
     g.bench_function("features + fit, not compensated", |b| {
-        b.iter_custom(cpu(&mut || {
-            black_box(detect(&Twist::ZERO));
-        }))
+        b.iter_custom(|iters| {
+            cpu(iters, &mut || {
+                black_box(detect(&Twist::ZERO));
+            })
+        })
     });
     g.finish();
 }
