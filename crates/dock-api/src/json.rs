@@ -72,9 +72,10 @@ pub struct DetectLine {
     /// (`StationJson::motion`). An addition to the contract (written last).
     #[serde(default)]
     pub pose_offset_s: f64,
-    /// When the scan's last datagram arrived, on the host's wall clock, as RFC 3339 UTC with
-    /// microseconds (see [`host_timestamp`]). Set by the daemon; absent offline (`dockctl
-    /// detect`), so offline lines stay as they were.
+    /// The instant `timestamp + pose_offset_s` on the host's clock, as RFC 3339 UTC with
+    /// microseconds (see [`host_timestamp`]): the scanner's clock filter's mapping
+    /// ([`crate::clock`]; the daemon's wall clock, `dockctl detect`'s capture stamps). Absent
+    /// until the filter is locked (the first 32 scans, after a jump of the scanner's clock).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub host_time: Option<String>,
 }
