@@ -40,6 +40,9 @@ pub mod code {
     /// `odometry`: the sample was refused (not finite, too fast, stale, ahead, out of order);
     /// `data` names the field, its value and the limit.
     pub const ODOMETRY_REJECTED: i64 = -32008;
+    /// `verify` saw the vehicle move (a twist beyond `method::verify::STILL_M_S` /
+    /// `STILL_RAD_S`); `data` has the twist and its source.
+    pub const VEHICLE_MOVING: i64 = -32010;
 }
 
 /// An error as sent to the client: a code from [`code`] and a message a person can act on.
@@ -82,6 +85,13 @@ pub enum ErrorData {
     /// Why an `odometry` sample was refused: the field, its value and the limit it broke
     /// (boxed: the other variants are small).
     Odometry(Box<crate::method::odometry::RefusedSample>),
+    /// The vehicle's motion (`verify` while moving).
+    Motion {
+        /// Where the twist came from.
+        motion: crate::json::MotionSource,
+        /// The twist (base_link, m/s and rad/s).
+        twist: crate::json::TwistJson,
+    },
     /// Anything else (from a newer daemon): kept as it came.
     Other(Value),
 }
