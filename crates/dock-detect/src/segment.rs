@@ -239,10 +239,12 @@ impl Prefix {
         self.sums.reserve(end - start + 1);
         let mut m = Moments::default();
         self.sums.push(m);
-        for q in &pts[start..end] {
-            m.push(&Point2::from(q.position - self.origin));
-            self.sums.push(m);
-        }
+        let origin = self.origin;
+        // `extend` of a mapped slice iterator writes without a capacity check per point.
+        self.sums.extend(pts[start..end].iter().map(|q| {
+            m.push(&Point2::from(q.position - origin));
+            m
+        }));
     }
 
     /// The TLS line and scatter of the inclusive run `s..=e` (indices into the points).
