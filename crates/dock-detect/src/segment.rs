@@ -89,58 +89,81 @@ pub fn segment(
             }
         })
         .collect();
-    let mut start = 0;
     // Buffers shared by all clusters of the scan: one allocation each, not one per cluster.
-    let mut pieces: Vec<(usize, usize)> = Vec::new();
-    let mut spare: Vec<(usize, usize)> = Vec::new();
-    let mut stack: Vec<(usize, usize)> = Vec::new();
-    let mut prefix = Prefix::default();
-    prefix.sums.reserve(points.len() + 1);
-    for k in 1..=points.len() {
-        let brk = if k == points.len() {
-            true
-        } else {
-            let (a, b) = (&points[k - 1], &points[k]);
-            let gap = b.beam.saturating_sub(a.beam) as usize;
-            match ratio.get(gap) {
-                Some(q) if q.is_finite() => {
-                    let r = a.range.min(b.range);
-                    let dmax = r * q + p.break_sigma_k * p.sigma_at(r) + p.tape_bias_m;
-                    (b.position - a.position).norm_squared() > dmax * dmax
-                }
-                _ => true,
+    let mut bufs = Buffers::default();
+    bufs.prefix.sums.reserve(points.len() + 1);
+    let (ks, tb) = (p.break_sigma_k, p.tape_bias_m);
+    let is_break = |a: &ScanPoint, b: &ScanPoint| {
+        let gap = b.beam.saturating_sub(a.beam) as usize;
+        match ratio.get(gap) {
+            Some(q) if q.is_finite() => {
+                let r = a.range.min(b.range);
+                let dmax = r * q + ks * p.sigma_at(r) + tb;
+                (b.position - a.position).norm_squared() > dmax * dmax
             }
-        };
-        if brk {
-            counts.clusters += 1;
-            if k - start >= p.min_segment_points {
-                pieces.clear();
-                prefix.build(points, start, k);
-                iepf(p, points, start, k - 1, &mut stack, &mut pieces);
-                merge(p, points, &prefix, &mut pieces);
-                if peel_ends(p, points, &prefix, &mut pieces, &mut spare) {
-                    merge(p, points, &prefix, &mut pieces);
-                }
-                refine_boundaries(points, &prefix, &mut pieces);
-                for &(s, e) in &pieces {
-                    if e + 1 - s < p.min_segment_points {
-                        counts.short += 1;
-                        continue;
-                    }
-                    if let Some(seg) = make_segment(points, &prefix, s, e) {
-                        out.push(seg);
-                    } else {
-                        counts.short += 1;
-                    }
-                }
-            } else {
-                counts.short += 1;
-            }
-            start = k;
+            _ => true,
+        }
+    };
+    let mut start = 0;
+    for (k, w) in points.windows(2).enumerate() {
+        if is_break(&w[0], &w[1]) {
+            cluster(p, points, start..k + 1, &mut bufs, &mut counts, out);
+            start = k + 1;
         }
     }
+    cluster(p, points, start..points.len(), &mut bufs, &mut counts, out);
     counts.segments = out.len();
     counts
+}
+
+/// Work buffers shared by the clusters of one scan.
+#[derive(Debug, Default)]
+struct Buffers {
+    pieces: Vec<(usize, usize)>,
+    spare: Vec<(usize, usize)>,
+    stack: Vec<(usize, usize)>,
+    prefix: Prefix,
+}
+
+/// The segments of one cluster (a run between breakpoints), appended to `out`.
+fn cluster(
+    p: &DetectorParams,
+    points: &[ScanPoint],
+    run: Range<usize>,
+    b: &mut Buffers,
+    counts: &mut SegmentCounts,
+    out: &mut Vec<Segment>,
+) {
+    counts.clusters += 1;
+    if run.len() < p.min_segment_points {
+        counts.short += 1;
+        return;
+    }
+    let Buffers {
+        pieces,
+        spare,
+        stack,
+        prefix,
+    } = b;
+    pieces.clear();
+    prefix.build(points, run.start, run.end);
+    iepf(p, points, run.start, run.end - 1, stack, pieces);
+    merge(p, points, prefix, pieces);
+    if peel_ends(p, points, prefix, pieces, spare) {
+        merge(p, points, prefix, pieces);
+    }
+    refine_boundaries(points, prefix, pieces);
+    for &(s, e) in pieces.iter() {
+        if e + 1 - s < p.min_segment_points {
+            counts.short += 1;
+            continue;
+        }
+        if let Some(seg) = make_segment(points, prefix, s, e) {
+            out.push(seg);
+        } else {
+            counts.short += 1;
+        }
+    }
 }
 
 /// Iterative end-point fit of the inclusive run `s..=e`, without recursion (an outsider's
