@@ -26,6 +26,15 @@ pub struct ScanPoint {
     pub reflector: bool,
 }
 
+/// What fills the point buffer before the beams are written into it.
+const UNSET: ScanPoint = ScanPoint {
+    beam: 0,
+    position: Point2::new(0.0, 0.0),
+    range: 0.0,
+    reflectivity: 0,
+    reflector: false,
+};
+
 /// Why beams were skipped.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct BeamCounts {
@@ -59,34 +68,43 @@ pub fn scan_points(
     }
     let mirror = if mount.upside_down { -1.0 } else { 1.0 };
     let (rs, rc) = (mirror * scan.resolution).sin_cos();
-    let mut dir = Vector2::new(1.0, 0.0);
-    for (i, b) in scan.beams.iter().enumerate() {
-        if i % TRIG_REFRESH == 0 {
-            let a = mirror * (scan.start_angle + i as f64 * scan.resolution);
-            let (s, c) = a.sin_cos();
-            dir = Vector2::new(c, s);
-        } else {
-            dir = Vector2::new(dir.x * rc - dir.y * rs, dir.x * rs + dir.y * rc);
+    // Every beam may become a point: the buffer is sized once and written by index (no
+    // capacity check per point), then cut to the points kept.
+    out.resize(scan.beams.len(), UNSET);
+    let mut n = 0;
+    for (c, chunk) in scan.beams.chunks(TRIG_REFRESH).enumerate() {
+        let i0 = c * TRIG_REFRESH;
+        let a = mirror * (scan.start_angle + i0 as f64 * scan.resolution);
+        let (s, co) = a.sin_cos();
+        let mut dir = Vector2::new(co, s);
+        for (j, b) in chunk.iter().enumerate() {
+            if j > 0 {
+                dir = Vector2::new(dir.x * rc - dir.y * rs, dir.x * rs + dir.y * rc);
+            }
+            if !b.valid || b.infinite || b.glare {
+                counts.status += 1;
+                continue;
+            }
+            if !(b.range.is_finite()
+                && b.range >= params.min_range_m
+                && b.range <= params.max_range_m)
+            {
+                counts.range += 1;
+                continue;
+            }
+            let local = Point2::from(dir * b.range);
+            out[n] = ScanPoint {
+                // Beyond u32::MAX beams (no scanner has them) indices saturate; gaps then break.
+                beam: u32::try_from(i0 + j).unwrap_or(u32::MAX),
+                position: mount.pose * local,
+                range: b.range,
+                reflectivity: b.reflectivity,
+                reflector: b.reflector,
+            };
+            n += 1;
         }
-        if !b.valid || b.infinite || b.glare {
-            counts.status += 1;
-            continue;
-        }
-        if !(b.range.is_finite() && b.range >= params.min_range_m && b.range <= params.max_range_m)
-        {
-            counts.range += 1;
-            continue;
-        }
-        let local = Point2::from(dir * b.range);
-        out.push(ScanPoint {
-            // Beyond u32::MAX beams (no scanner has them) indices saturate; gaps then break.
-            beam: u32::try_from(i).unwrap_or(u32::MAX),
-            position: mount.pose * local,
-            range: b.range,
-            reflectivity: b.reflectivity,
-            reflector: b.reflector,
-        });
     }
+    out.truncate(n);
     counts.points = out.len();
     counts
 }
