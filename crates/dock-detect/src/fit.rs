@@ -636,10 +636,11 @@ fn normal_equations(
     // the same products j_a·j_b·w), and mirrored at the end.
     let mut h = Matrix3::zeros();
     let mut g = Vector3::zeros();
+    // Sized once and written by index: no capacity check per point.
     res.clear();
     sig.clear();
-    res.reserve(points.len());
-    sig.reserve(points.len());
+    res.resize(points.len(), 0.0);
+    sig.resize(points.len(), 0.0);
     for (i, (o, &k)) in points.iter().zip(keep).enumerate() {
         // Model-frame position q = Rᵀ (p − t) and beam direction.
         let v = o.p.coords - x.xy();
@@ -658,16 +659,15 @@ fn normal_equations(
             .get(assign[i] as usize)
             .and_then(|f| f.as_ref())
         else {
-            res.push(0.0);
-            sig.push(o.sigma_r);
+            sig[i] = o.sigma_r;
             continue;
         };
         let n = l.normal();
         let r = n.dot(&(q - l.point));
         let cos = beam.map(|b| n.dot(&b).abs()).unwrap_or(1.0);
         let sigma = o.sigma_r * cos.clamp(MIN_COS_WEIGHT, 1.0);
-        res.push(r);
-        sig.push(sigma);
+        res[i] = r;
+        sig[i] = sigma;
         if !k {
             continue;
         }
