@@ -16,8 +16,9 @@ use sick_proto::wire::datagram::HEADER_LEN;
 
 use crate::daemon::{Client, PACE, PATIENCE, both_legs, loopback, start, wait_status};
 
-/// Scans sent: enough to lock ([`LOCK_BLOCKS`] × [`BLOCK`]) and some.
-const SCANS: usize = 64;
+/// Scans sent: enough to lock ([`LOCK_BLOCKS`] × [`BLOCK`]), then as many again for the filter
+/// to settle, then the scans checked against the bound it reports at the end.
+const SCANS: usize = 128;
 
 /// Byte range of the identification in the datagram header (sick-protocol.md §1).
 const IDENTIFICATION: std::ops::Range<usize> = 12..16;
@@ -121,12 +122,19 @@ async fn host_time_lies_within_the_reported_bound_of_the_datagrams_send_times() 
     assert!(bound_us < 3000.0, "{clock}");
     let bound_ns = (bound_us * 1e3) as i64;
     let lock = LOCK_BLOCKS as usize * BLOCK;
+    // `status` reports the bound now; lines stamped just after the lock had a wider one (their
+    // drift rested on a few blocks), so the check against this bound starts once the filter has
+    // seen as many blocks again.
+    let settled = 2 * lock;
     let mut checked = 0;
     for (n, host_time) in &lines {
         let Some(host_time) = host_time else {
             assert!(*n < lock + 2, "scan {n} has no host_time: {clock}");
             continue;
         };
+        if *n < settled {
+            continue;
+        }
         let (truth, last_sent) = sent[*n];
         // Same format and width: the strings order as the instants do.
         let (lo, hi) = (
@@ -140,6 +148,6 @@ async fn host_time_lies_within_the_reported_bound_of_the_datagrams_send_times() 
         );
         checked += 1;
     }
-    assert!(checked >= SCANS - lock - 4, "only {checked} lines checked");
+    assert!(checked >= SCANS - settled - 4, "only {checked} lines checked");
     d.stop().await;
 }
