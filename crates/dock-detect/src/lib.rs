@@ -281,7 +281,7 @@ impl Detector {
 
     /// The tape-bias samples of this scan's paired mixed-code faces (see [`tape`]).
     pub fn tape_samples(&self, features: &ScanFeatures) -> Vec<tape::TapeSample> {
-        tape::scan_samples(features, self.bits)
+        tape::scan_samples(features, self.bits, &|r| self.params.sigma_at(r))
     }
 
     /// One least-squares station pose per station seen in `features` (scans of several

@@ -26,32 +26,56 @@ pub const INCIDENCE_BINS_DEG: [f64; 5] = [0.0, 30.0, 50.0, 65.0, 90.0];
 /// Number of incidence bins.
 pub const BINS: usize = INCIDENCE_BINS_DEG.len() - 1;
 
-/// Face samples kept per bin: a few seconds of one scanner at 33 Hz with two mixed-code faces
-/// in view; older ones drop out, so the estimate follows a change of tape or device.
-pub const WINDOW: usize = 128;
+/// Face samples kept per bin: about 8 s of one scanner at 33 Hz with two mixed-code faces in
+/// view; older ones drop out, so the estimate follows a change of tape or device. A face's
+/// sample scatters by about 2 mm at 2 m, so the window bounds the estimate's standard error at
+/// about 0.09 mm (128 samples, as before, left 0.18 mm, the size of the pose noise).
+pub const WINDOW: usize = 512;
 
-/// Face samples a bin (or the whole estimate) needs before it is used.
-pub const MIN_FACES: usize = 6;
+/// Face samples a bin (or the whole estimate) needs before it is used: with fewer, the robust
+/// cut and the scatter-based error are themselves unreliable (at 3.5 m, with 6, one run in 8
+/// applied an estimate of tape that had no bias).
+pub const MIN_FACES: usize = 10;
 
 /// An estimate whose standard error is below this (m) with at least [`MIN_FACES`] faces is
 /// reported as converged: a tenth of the per-scan noise of the station pose.
 pub const CONVERGED_STD_M: f64 = 0.0003;
 
-/// Standard errors an estimate must lie from zero before it is applied: with tape that has no
-/// bias, the estimate's own noise then moves the fit in only about 5 % of scans.
-pub const SIGNIFICANCE: f64 = 2.0;
+/// Standard errors an estimate must lie from zero before it is applied. With tape that has no
+/// bias the estimate's own noise then moves the fit in only 0.3 % of scans, and a systematic
+/// error of the face samples (+0.1 mm on the fake scanner at 2 m, below) stays unapplied until
+/// the window's error is a third of it, which [`WINDOW`] does not reach. 2σ applied it in
+/// about half the runs at 2 m and moved the station by −0.16 ± 0.24 mm there.
+pub const SIGNIFICANCE: f64 = 3.0;
 
-/// Points of each kind (tape, paper) a face needs, away from sub-face boundaries.
-pub const MIN_POINTS_PER_KIND: usize = 3;
+/// Estimates smaller than this (m) are not applied, however precise: the face samples carry a
+/// systematic error of about +0.1 mm on the fake scanner at 2 m (whose cause was not found;
+/// 4 and 8 mm tape are found within it), which a window of 512 faces would otherwise make
+/// "significant" and subtract from tape that has no bias. Half a millimetre left uncorrected
+/// moves the station by less than that.
+pub const MIN_APPLIED_M: f64 = 0.0005;
 
-/// Points this close to a sub-face boundary or face end (m, plus half a beam spacing, the
-/// uncertainty of where the observed face ends) are left out: a beam whose footprint straddles
+/// Points of each kind (tape, paper) a face needs, away from sub-face boundaries: two, so a
+/// 7 cm sub-face at 3.5 m and 77° (2–3 beams) still counts; such a face's sample is noisy
+/// (3.4 mm) but its predicted variance weighs it accordingly.
+pub const MIN_POINTS_PER_KIND: usize = 2;
+
+/// Points this close to a sub-face boundary or face end (m, plus
+/// [`LAYOUT_MARGIN_SPACINGS`] beam spacings) are left out: a beam whose footprint straddles
 /// tape and paper returns a blend of both.
 pub const BOUNDARY_MARGIN_M: f64 = 0.002;
 
+/// Beam spacings added to [`BOUNDARY_MARGIN_M`]. Every point left out costs precision (at 2 m
+/// a face of 0.21 m seen at 73° has 19 beams, and the per-face error goes as
+/// √(1/paper + 1/tape)): half a spacing at boundaries and one and a half at the face ends kept
+/// 13 of them (per-face σ 2.1 mm on the fake scanner), a quarter everywhere keeps 16 (1.9 mm);
+/// the points' reflectivity already rejects those on the wrong side of a misplaced boundary.
+pub const LAYOUT_MARGIN_SPACINGS: f64 = 0.25;
+
 /// Faces seen more obliquely than this (deg) are not used: the footprint spreads along the
-/// face and the along-beam offset is poorly observed from the perpendicular one.
-pub const MAX_INCIDENCE_DEG: f64 = 75.0;
+/// face and the along-beam offset is poorly observed from the perpendicular one. 80° keeps the
+/// inner side faces of the example station up to 3.5 m (77° there).
+pub const MAX_INCIDENCE_DEG: f64 = 80.0;
 
 /// Samples beyond this (m) are not tape bias but a misread face; they are dropped.
 pub const MAX_PLAUSIBLE_BIAS_M: f64 = 0.05;
@@ -65,7 +89,9 @@ const ITERATIONS: usize = 3;
 pub struct TapeSample {
     /// Range the tape adds, along the beam (m; positive = reads long).
     pub bias: f64,
-    /// Its standard error from the fit's residuals (m).
+    /// Its standard error as the noise model predicts it (m; the detector's range σ at each
+    /// point, projected on the face normal), independent of this face's residuals so that
+    /// weighting by it does not favour faces whose noise happened to be small.
     pub std: f64,
     /// Mean incidence of the tape points (rad, 0 = head-on).
     pub incidence: f64,
@@ -81,17 +107,24 @@ struct FacePoint {
     u: Vector2<f64>,
     tape: bool,
     range: f64,
+    /// Range noise of the point (m, along the beam), from the detector's noise model.
+    sigma: f64,
 }
 
 /// The tape bias one coded face shows, if its code has both bits and enough points of each
 /// kind away from the sub-face boundaries. The sub-faces are those the code was read with: the
 /// model face's length laid centred on the observed extent, bit `bits-1` at `from`.
-pub fn face_sample(feat: &ScanFeatures, face: &CodedFace, bits: u32) -> Option<TapeSample> {
+pub fn face_sample(
+    feat: &ScanFeatures,
+    face: &CodedFace,
+    bits: u32,
+    sigma: &dyn Fn(f64) -> f64,
+) -> Option<TapeSample> {
     let all = (1u32 << bits) - 1;
     if bits == 0 || face.code == 0 || face.code == all {
         return None;
     }
-    let pts = face_points(feat, face, bits)?;
+    let pts = face_points(feat, face, bits, sigma)?;
     let (bias, std, normal, pts) = robust_fit(pts)?;
     let (pts, tape) = (pts.kept, pts.tape);
     let cos = pts
@@ -115,7 +148,12 @@ pub fn face_sample(feat: &ScanFeatures, face: &CodedFace, bits: u32) -> Option<T
 
 /// The face's points away from sub-face boundaries, each marked tape or paper by its
 /// sub-face's bit.
-fn face_points(feat: &ScanFeatures, face: &CodedFace, bits: u32) -> Option<Vec<FacePoint>> {
+fn face_points(
+    feat: &ScanFeatures,
+    face: &CodedFace,
+    bits: u32,
+    sigma: &dyn Fn(f64) -> f64,
+) -> Option<Vec<FacePoint>> {
     let mid = Point2::from(0.5 * (face.from.coords + face.to.coords));
     let dir = face.line.direction.into_inner();
     let len = face.model_length;
@@ -123,11 +161,10 @@ fn face_points(feat: &ScanFeatures, face: &CodedFace, bits: u32) -> Option<Vec<F
     if w.is_nan() || w <= 0.0 {
         return None;
     }
-    // Inner boundaries: the sub-face layout is uncertain by about half a beam spacing. The
-    // face's ends: a whole spacing more, since a beam there may be a mixed pixel (a blend of
-    // the face and what lies behind its edge) that still joined the segment.
-    let inner = BOUNDARY_MARGIN_M + 0.5 * face.spacing;
-    let outer = inner + face.spacing;
+    // The same margin at sub-face boundaries and at the face's ends: a point on the wrong side
+    // of a misplaced boundary is caught by its reflectivity below, and a mixed pixel at a face
+    // end (a blend of the face and what lies behind its edge) by the robust fit's residual cut.
+    let margin = BOUNDARY_MARGIN_M + LAYOUT_MARGIN_SPACINGS * face.spacing;
     let mut out = Vec::with_capacity(face.points);
     for q in feat.points.get(face.point_range.clone())? {
         // Position along the face from its `from` end of the laid-out model length.
@@ -137,13 +174,7 @@ fn face_points(feat: &ScanFeatures, face: &CodedFace, bits: u32) -> Option<Vec<F
             continue;
         }
         let into = s - k * w;
-        let before = if k == 0.0 { outer } else { inner };
-        let after = if k + 1.0 == f64::from(bits) {
-            outer
-        } else {
-            inner
-        };
-        if into < before || w - into < after {
+        if into < margin || w - into < margin {
             continue;
         }
         let Some(u) = direction(q.position - feat.scanner) else {
@@ -161,6 +192,7 @@ fn face_points(feat: &ScanFeatures, face: &CodedFace, bits: u32) -> Option<Vec<F
             u: u.into_inner(),
             tape,
             range: q.range,
+            sigma: sigma(q.range),
         });
     }
     Some(out)
@@ -240,24 +272,26 @@ fn joint_fit(pts: &[FacePoint]) -> Option<(f64, f64, Vector2<f64>)> {
             return None;
         }
         b = sdw / sww;
-        let mut ss = 0.0;
+        // The standard error the noise model predicts (each point's range noise projected on
+        // the normal), not the residuals': with a dozen points those scatter by a third, and
+        // weights taken from them favour the faces whose noise happened to be small.
+        let mut var = 0.0;
         for q in pts {
             let w = if q.tape { normal.dot(&q.u) } else { 0.0 } - mw;
-            let r = normal.dot(&q.p.coords) - md - b * w;
-            ss += r * r;
+            var += (w * q.sigma * normal.dot(&q.u)).powi(2);
         }
-        std = (ss / (n - 2.0).max(1.0) / sww).sqrt();
+        std = var.sqrt() / sww;
     }
     Some((b, std, normal))
 }
 
 /// The samples of every face of a scan that shows the bias: only faces paired with a model
 /// face (so bait and clutter never feed the estimate) whose code has both bits.
-pub fn scan_samples(feat: &ScanFeatures, bits: u32) -> Vec<TapeSample> {
+pub fn scan_samples(feat: &ScanFeatures, bits: u32, sigma: &dyn Fn(f64) -> f64) -> Vec<TapeSample> {
     feat.faces
         .iter()
         .filter(|f| f.assignment.is_some())
-        .filter_map(|f| face_sample(feat, f, bits))
+        .filter_map(|f| face_sample(feat, f, bits, sigma))
         .collect()
 }
 
@@ -278,10 +312,11 @@ impl TapeEstimate {
         self.faces >= MIN_FACES && self.std.is_finite()
     }
 
-    /// Usable and told apart from zero ([`SIGNIFICANCE`] standard errors): only then is it
-    /// subtracted, so tape without bias is not "corrected" by the estimate's own noise.
+    /// Usable, told apart from zero ([`SIGNIFICANCE`] standard errors) and at least
+    /// [`MIN_APPLIED_M`]: only then is it subtracted, so tape without bias is not "corrected"
+    /// by the estimate's own noise.
     pub fn significant(&self) -> bool {
-        self.usable() && self.bias.abs() > SIGNIFICANCE * self.std
+        self.usable() && self.bias.abs() > (SIGNIFICANCE * self.std).max(MIN_APPLIED_M)
     }
 
     /// Usable and precise ([`CONVERGED_STD_M`]).
@@ -291,9 +326,13 @@ impl TapeEstimate {
 }
 
 /// Robust combination: the median, then the mean of the samples within three robust σ of it
-/// (at least 1 mm), with its standard error.
+/// (at least 1 mm), each weighted by the inverse of its predicted variance; its standard error
+/// is the weighted mean's, scaled up when the samples scatter more than predicted.
 fn combine<'a>(samples: impl Iterator<Item = &'a TapeSample>) -> TapeEstimate {
-    let mut v: Vec<f64> = samples.map(|s| s.bias).collect();
+    let mut v: Vec<(f64, f64)> = samples
+        .filter(|s| s.std.is_finite() && s.std > 0.0)
+        .map(|s| (s.bias, s.std))
+        .collect();
     if v.is_empty() {
         return TapeEstimate {
             bias: 0.0,
@@ -301,27 +340,32 @@ fn combine<'a>(samples: impl Iterator<Item = &'a TapeSample>) -> TapeEstimate {
             faces: 0,
         };
     }
-    v.sort_by(f64::total_cmp);
-    let median = v[v.len() / 2];
-    let mut dev: Vec<f64> = v.iter().map(|x| (x - median).abs()).collect();
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let median = v[v.len() / 2].0;
+    let mut dev: Vec<f64> = v.iter().map(|x| (x.0 - median).abs()).collect();
     dev.sort_by(f64::total_cmp);
     let sigma = 1.4826 * dev[dev.len() / 2];
     let cut = (3.0 * sigma).max(0.001);
-    let kept: Vec<f64> = v
-        .into_iter()
-        .filter(|x| (x - median).abs() <= cut)
-        .collect();
-    let n = kept.len() as f64;
-    let mean = kept.iter().sum::<f64>() / n;
-    let std = if kept.len() < 2 {
+    v.retain(|x| (x.0 - median).abs() <= cut);
+    let (mut sw, mut swx) = (0.0, 0.0);
+    for &(x, s) in &v {
+        sw += 1.0 / (s * s);
+        swx += x / (s * s);
+    }
+    let mean = swx / sw;
+    let std = if v.len() < 2 {
         f64::INFINITY
     } else {
-        (kept.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
+        let chi2 = v
+            .iter()
+            .map(|&(x, s)| ((x - mean) / s).powi(2))
+            .sum::<f64>();
+        (1.0 / sw).sqrt() * (chi2 / (v.len() - 1) as f64).sqrt().max(1.0)
     };
     TapeEstimate {
         bias: mean,
         std,
-        faces: kept.len(),
+        faces: v.len(),
     }
 }
 
@@ -448,25 +492,60 @@ mod tests {
     #[test]
     fn bins_split_by_incidence_and_the_overall_needs_enough_faces() {
         let mut e = TapeBiasEstimator::default();
-        e.push(&[sample(0.004, 10.0); 3]);
+        e.push(&[sample(0.004, 10.0); MIN_FACES - 4]);
         let r = e.report();
-        assert_eq!(r.overall.faces, 3);
+        assert_eq!(r.overall.faces, MIN_FACES - 4);
         assert!(!r.overall.usable());
         assert_eq!(e.correction(&r), TapeCorrection::Fixed(0.0));
         e.push(&[
             sample(0.0041, 12.0),
             sample(0.0039, 20.0),
             sample(0.0040, 25.0),
+            sample(0.0040, 26.0),
             sample(0.006, 55.0),
             sample(0.0061, 56.0),
         ]);
         let r = e.report();
-        assert_eq!(r.bins[0].faces, 6);
+        assert_eq!(r.bins[0].faces, MIN_FACES);
         assert_eq!(r.bins[2].faces, 2);
         let c = e.correction(&r);
         // Bin 0 has enough faces, bin 2 not: it falls back to the overall.
         assert!((c.at(10f64.to_radians()) - r.bins[0].bias).abs() < 1e-12);
         assert!((c.at(55f64.to_radians()) - r.overall.bias).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_precise_estimate_below_the_floor_is_not_applied() {
+        let mut e = TapeBiasEstimator::default();
+        let precise = TapeSample {
+            std: 0.0002,
+            ..sample(0.0003, 10.0)
+        };
+        e.push(&[precise; 40]);
+        let r = e.report();
+        assert!(r.overall.converged() && r.overall.bias > SIGNIFICANCE * r.overall.std);
+        assert_eq!(e.correction(&r), TapeCorrection::Fixed(0.0));
+    }
+
+    #[test]
+    fn faces_are_weighted_by_their_predicted_error() {
+        let mut e = TapeBiasEstimator::default();
+        let precise = TapeSample {
+            std: 0.0005,
+            ..sample(0.004, 10.0)
+        };
+        let noisy = TapeSample {
+            std: 0.002,
+            ..sample(0.0048, 10.0)
+        };
+        e.push(&[precise; 8]);
+        e.push(&[noisy; 8]);
+        // Weights 16 : 1, so the mean is 0.004 + 0.0008 / 17.
+        let r = e.report();
+        assert!(
+            (r.overall.bias - (0.004 + 0.0008 / 17.0)).abs() < 1e-9,
+            "{r:?}"
+        );
     }
 
     #[test]

@@ -88,3 +88,67 @@ pub fn run_case(
         reported_std: last.1,
     })
 }
+
+/// A case run over several seeds (independent noise): the systematic part of the bias and how
+/// much one run's bias scatters about it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TapeSummary {
+    /// Seeds run.
+    pub seeds: usize,
+    /// Mean over the seeds of the pose x bias (m).
+    pub bias_x: f64,
+    /// Standard deviation over the seeds of a run's pose x bias (m).
+    pub bias_x_sd: f64,
+    /// Largest |pose x bias| of one run (m).
+    pub worst_x: f64,
+    /// Mean over the seeds of the pose y bias (m).
+    pub bias_y: f64,
+    /// Largest |pose y bias| of one run (m).
+    pub worst_y: f64,
+    /// Mean per-scan spread of x (m).
+    pub spread_x: f64,
+    /// Mean reported `tape_bias` (m).
+    pub reported: f64,
+    /// Largest |reported − true tape bias| of one run (m).
+    pub reported_worst: f64,
+    /// Mean reported standard error, over the runs that reported one (m).
+    pub reported_std: Option<f64>,
+}
+
+/// Runs `case` with each of `seeds` (see [`run_case`]) on `threads` threads and summarizes.
+pub fn run_seeds(
+    case: &TapeCase,
+    scans: usize,
+    warmup: usize,
+    seeds: &[u64],
+    threads: usize,
+) -> Result<TapeSummary, StudyError> {
+    let runs = crate::par::map(seeds.len(), threads, |i| {
+        run_case(case, scans, warmup, seeds[i])
+    })
+    .into_iter()
+    .collect::<Result<Vec<_>, _>>()?;
+    let n = runs.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&TapeResult) -> f64| runs.iter().map(f).sum::<f64>() / n;
+    let worst =
+        |f: &dyn Fn(&TapeResult) -> f64| runs.iter().map(|r| f(r).abs()).fold(0.0, f64::max);
+    let bias_x = mean(&|r| r.bias_x);
+    let var_x = runs
+        .iter()
+        .map(|r| (r.bias_x - bias_x).powi(2))
+        .sum::<f64>()
+        / (runs.len().max(2) - 1) as f64;
+    let stds: Vec<f64> = runs.iter().filter_map(|r| r.reported_std).collect();
+    Ok(TapeSummary {
+        seeds: runs.len(),
+        bias_x,
+        bias_x_sd: var_x.sqrt(),
+        worst_x: worst(&|r| r.bias_x),
+        bias_y: mean(&|r| r.bias_y),
+        worst_y: worst(&|r| r.bias_y),
+        spread_x: mean(&|r| r.spread_x),
+        reported: mean(&|r| r.reported),
+        reported_worst: worst(&|r| r.reported - case.tape_bias),
+        reported_std: (!stds.is_empty()).then(|| stds.iter().sum::<f64>() / stds.len() as f64),
+    })
+}
