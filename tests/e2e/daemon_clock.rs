@@ -148,6 +148,9 @@ async fn host_time_lies_within_the_reported_bound_of_the_datagrams_send_times() 
         );
         checked += 1;
     }
-    assert!(checked >= SCANS - settled - 4, "only {checked} lines checked");
+    assert!(
+        checked >= SCANS - settled - 4,
+        "only {checked} lines checked"
+    );
     d.stop().await;
 }
