@@ -10,6 +10,9 @@ use std::time::Duration;
 use std::net::UdpSocket;
 use std::time::Instant;
 
+use sick_proto::datagram;
+use sick_proto::wire::data_header;
+
 use crate::Datagram;
 use crate::faults::{FaultConfig, FaultCounts, FaultInjector};
 
@@ -19,6 +22,89 @@ pub const LOOP_GAP: Duration = Duration::from_millis(30);
 pub const MAX_SOURCES: usize = 64;
 /// Most loops a replay may run.
 pub const MAX_LOOPS: u32 = 1_000_000;
+
+/// How a looped capture goes on in its later loops: as a device that keeps running, not as a
+/// recording played again. Loop `l` shifts every scan's identification, sequence and scan
+/// number by `l` times the capture's span of them and its data-header time by the loop's
+/// offset in the schedule, so that a receiver sees numbers and a device clock that only go
+/// forward (dockd's source lock refuses scans whose numbers or time jump back as a replay,
+/// and its clock filter re-locks on a jumping device clock).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Continuation {
+    /// Distinct identifications a loop spans (max − min + 1).
+    identifications: u32,
+    /// Scan (and sequence) numbers a loop spans.
+    numbers: u32,
+}
+
+impl Continuation {
+    /// The spans of `datagrams` (a capture of one or more scanners).
+    pub fn of(datagrams: &[Datagram]) -> Continuation {
+        let span = |v: &mut dyn Iterator<Item = u32>| {
+            let (lo, hi) = v.fold((u32::MAX, 0), |(lo, hi), x| (lo.min(x), hi.max(x)));
+            if lo > hi { 0 } else { hi - lo + 1 }
+        };
+        let ids = &mut datagrams
+            .iter()
+            .filter_map(|d| field_u32(&d.payload, IDENTIFICATION));
+        let numbers = &mut datagrams
+            .iter()
+            .filter(|d| first_fragment(&d.payload))
+            .filter_map(|d| header_u32(&d.payload, data_header::field::SCAN_NUMBER));
+        Continuation {
+            identifications: span(ids),
+            numbers: span(numbers),
+        }
+    }
+
+    /// `d` as loop `l` sends it, `offset` after the first loop.
+    pub fn apply(&self, d: &Datagram, l: u32, offset: Duration) -> Datagram {
+        let mut out = d.clone();
+        let p = &mut out.payload;
+        add_u32(p, IDENTIFICATION, self.identifications.wrapping_mul(l));
+        if first_fragment(p) {
+            let shift = self.numbers.wrapping_mul(l);
+            let at = |f: usize| datagram::HEADER_LEN + f;
+            add_u32(p, at(data_header::field::SEQUENCE), shift);
+            add_u32(p, at(data_header::field::SCAN_NUMBER), shift);
+            let (days_at, ms_at) = (
+                at(data_header::field::DATE_DAYS),
+                at(data_header::field::TIME_MS),
+            );
+            if let (Some(days), Some(ms)) = (p.get(days_at..days_at + 2), field_u32(p, ms_at)) {
+                let days = u16::from_le_bytes([days[0], days[1]]);
+                let unix = sick_proto::stamp_to_unix_ms(days, ms)
+                    .saturating_add(u64::try_from(offset.as_millis()).unwrap_or(u64::MAX));
+                let (days, ms) = sick_proto::unix_ms_to_stamp(unix);
+                p[days_at..days_at + 2].copy_from_slice(&days.to_le_bytes());
+                p[ms_at..ms_at + 4].copy_from_slice(&ms.to_le_bytes());
+            }
+        }
+        out
+    }
+}
+
+/// Where the identification is in a datagram (sick-protocol.md §1).
+const IDENTIFICATION: usize = 12;
+
+fn field_u32(p: &[u8], at: usize) -> Option<u32> {
+    Some(u32::from_le_bytes(p.get(at..at + 4)?.try_into().ok()?))
+}
+
+fn header_u32(p: &[u8], field: usize) -> Option<u32> {
+    field_u32(p, datagram::HEADER_LEN + field)
+}
+
+fn add_u32(p: &mut [u8], at: usize, by: u32) {
+    if let Some(v) = field_u32(p, at) {
+        p[at..at + 4].copy_from_slice(&v.wrapping_add(by).to_le_bytes());
+    }
+}
+
+/// Whether the datagram is a scan's first fragment (offset 0: it holds the data header).
+fn first_fragment(p: &[u8]) -> bool {
+    field_u32(p, 16) == Some(0) && p.len() >= datagram::HEADER_LEN + data_header::DATA_HEADER_LEN
+}
 
 /// How fast to replay.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -191,9 +277,17 @@ pub fn replay_blocking(
         .then(|| FaultInjector::new(opts.faults.clone(), opts.seed));
     let start = Instant::now();
     let mut batch = Vec::new();
+    let continuation = Continuation::of(datagrams);
     for l in 0..opts.loops {
         let loop_offset = (span + LOOP_GAP) * l;
         for d in datagrams {
+            let later;
+            let d = if l == 0 {
+                d
+            } else {
+                later = continuation.apply(d, l, loop_offset);
+                &later
+            };
             // Relative schedule time; clamp times that go backwards in the capture.
             let at = loop_offset + d.time.saturating_sub(t0);
             // Only the injector needs its own copy of the datagram; otherwise send the

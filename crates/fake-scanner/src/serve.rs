@@ -741,9 +741,17 @@ async fn stream_capture(
         tokio::time::sleep_until(t).await;
     }
     let start = Instant::now();
+    let continuation = crate::replay::Continuation::of(datagrams);
     for l in 0u32.. {
         let offset = (span + crate::replay::LOOP_GAP) * l;
         for d in datagrams {
+            let later;
+            let d = if l == 0 {
+                d
+            } else {
+                later = continuation.apply(d, l, offset);
+                &later
+            };
             tokio::time::sleep_until(start + offset + d.time.saturating_sub(t0)).await;
             let (g, out, dark) = current(inner);
             if g != generation {

@@ -210,3 +210,47 @@ async fn injected_faults_are_counted_and_match_what_arrives() {
     let got = recv.await.unwrap();
     assert_eq!(got.len() as u64, f.datagrams_out);
 }
+
+/// Loop 1 of a capture goes on where loop 0 ended, as a running device would: identifications,
+/// scan and sequence numbers after the first loop's, the device clock later by the loop offset.
+#[test]
+fn a_later_loop_goes_on_with_later_numbers_and_time() {
+    let capture = datagrams("both-legs.toml", 3);
+    let c = replay::Continuation::of(&capture);
+    let first = |ds: &[Datagram]| {
+        ds.iter()
+            .find(|d| u32::from_le_bytes(d.payload[16..20].try_into().unwrap()) == 0)
+            .cloned()
+            .unwrap()
+    };
+    let d0 = first(&capture);
+    let offset = Duration::from_millis(120);
+    let d1 = c.apply(&d0, 1, offset);
+    let id = |d: &Datagram| u32::from_le_bytes(d.payload[12..16].try_into().unwrap());
+    let ids: Vec<u32> = capture.iter().map(id).collect();
+    let span = ids.iter().max().unwrap() - ids.iter().min().unwrap() + 1;
+    assert_eq!(id(&d1), id(&d0) + span);
+    // The data header follows the datagram header in the first fragment.
+    let header = |d: &Datagram| {
+        use sick_proto::wire::data_header::field;
+        let at = |f: usize| sick_proto::datagram::HEADER_LEN + f;
+        let u32_at = |f: usize| u32::from_le_bytes(d.payload[at(f)..at(f) + 4].try_into().unwrap());
+        let days = u16::from_le_bytes(
+            d.payload[at(field::DATE_DAYS)..at(field::DATE_DAYS) + 2]
+                .try_into()
+                .unwrap(),
+        );
+        (
+            u32_at(field::SCAN_NUMBER),
+            u32_at(field::SEQUENCE),
+            sick_proto::stamp_to_unix_ms(days, u32_at(field::TIME_MS)),
+        )
+    };
+    let (n0, s0, t0) = header(&d0);
+    let (n1, s1, t1) = header(&d1);
+    assert_eq!(n1, n0 + 3, "three scans a loop");
+    assert_eq!(s1, s0 + 3);
+    assert_eq!(t1, t0 + 120);
+    // Loop 0 is sent as recorded.
+    assert_eq!(c.apply(&d0, 0, Duration::ZERO).payload, d0.payload);
+}
