@@ -14,6 +14,54 @@ use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use tokio::net::{TcpStream, UdpSocket};
 use tokio::task::JoinHandle;
 
+/// A shipped fixture (`fixtures/NAME`): its daemon configuration and its capture's datagrams.
+pub struct Fixture {
+    /// `fixtures/NAME/dockd.toml`, as shipped (not yet on loopback).
+    pub config: String,
+    /// `fixtures/NAME/capture.pcap`'s datagrams.
+    pub datagrams: Vec<fake_scanner::Datagram>,
+    /// The fixture's folder (for `truth.jsonl` and the like).
+    pub dir: std::path::PathBuf,
+}
+
+/// Loads the shipped fixture `name`.
+pub fn fixture(name: &str) -> Fixture {
+    let dir = dockd_tests::fixture(name);
+    let config = std::fs::read_to_string(dir.join("dockd.toml")).expect("fixture config");
+    let (datagrams, _) =
+        fake_scanner::replay::load_capture(&dir.join("capture.pcap")).expect("fixture capture");
+    Fixture {
+        config,
+        datagrams,
+        dir,
+    }
+}
+
+/// Replays `datagrams` once at their recorded timing (30 ms per scan: an unoptimized pipeline
+/// keeps up) to `targets`, as the fake scanner's `replay` does.
+pub async fn replay_once(
+    datagrams: &[fake_scanner::Datagram],
+    targets: fake_scanner::replay::Targets,
+) -> fake_scanner::replay::ReplayStats {
+    use fake_scanner::replay::{ReplayOptions, Speed, replay};
+    let opts = ReplayOptions {
+        speed: Speed::Factor(1.0),
+        loops: 1,
+        targets,
+        faults: Default::default(),
+        seed: 1,
+    };
+    replay(datagrams, &opts).await.expect("replay")
+}
+
+/// Replay targets that send every datagram to `to`.
+pub fn to(to: SocketAddr) -> fake_scanner::replay::Targets {
+    fake_scanner::replay::Targets {
+        default: Some(to),
+        ..Default::default()
+    }
+}
+
 /// Generous bound on any single wait in these tests (a loaded 2-core CI machine).
 pub const PATIENCE: Duration = Duration::from_secs(10);
 
@@ -304,4 +352,31 @@ pub fn tolerances(scene: &fake_scanner::scene::Scene) -> (f64, f64) {
     let pos = 3.0 * (scene.noise.sigma(2.0) + scene.noise.tape_bias);
     let yaw = 2.0 * pos / 1.2;
     (pos + 0.55 * yaw, yaw)
+}
+
+/// Every station in the `scan` notifications received so far, checked against both-legs'
+/// truth (`what` names the failure); returns how many were checked, reading until the
+/// stream has been quiet for 300 ms.
+pub async fn check_stations(what: &str, watcher: &mut Client) -> usize {
+    let (sc, fr) = both_legs();
+    let truth = &fr[0].truth.stations[0];
+    let (pos_tol, yaw_tol) = tolerances(sc);
+    let mut checked = 0;
+    while let Ok(v) = tokio::time::timeout(Duration::from_millis(300), watcher.line()).await {
+        if v["method"] != "scan" {
+            continue;
+        }
+        for st in v["params"]["stations"].as_array().unwrap() {
+            let p = &st["pose"];
+            let dx = p["x"].as_f64().unwrap() - truth.pose.x;
+            let dy = p["y"].as_f64().unwrap() - truth.pose.y;
+            let dyaw = p["yaw"].as_f64().unwrap() - truth.pose.yaw;
+            assert!(
+                dx.abs() < pos_tol && dy.abs() < pos_tol && dyaw.abs() < yaw_tol,
+                "{what}: {st}"
+            );
+            checked += 1;
+        }
+    }
+    checked
 }

@@ -172,23 +172,10 @@ async fn teach_returns_the_dock_entry_of_the_current_pose() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_shipped_fixture_replayed_by_fake_scanner_matches_its_truth() {
-    use fake_scanner::replay::{ReplayOptions, Speed, Targets, load_capture, replay};
-    let dir = dockd_tests::fixture("both-legs");
-    let config = std::fs::read_to_string(dir.join("dockd.toml")).unwrap();
-    let d = start(&loopback(&config)).await;
-    let (datagrams, _) = load_capture(&dir.join("capture.pcap")).expect("fixture capture");
-    let opts = ReplayOptions {
-        // Recorded timing (30 ms per scan): an unoptimized pipeline keeps up with it.
-        speed: Speed::Factor(1.0),
-        loops: 1,
-        targets: Targets {
-            default: Some(d.udp[0]),
-            ..Targets::default()
-        },
-        faults: Default::default(),
-        seed: 1,
-    };
-    let stats = replay(&datagrams, &opts).await.expect("replay");
+    let f = crate::daemon::fixture("both-legs");
+    let (dir, datagrams) = (&f.dir, &f.datagrams);
+    let d = start(&loopback(&f.config)).await;
+    let stats = crate::daemon::replay_once(datagrams, crate::daemon::to(d.udp[0])).await;
     assert_eq!(stats.sent, datagrams.len() as u64);
     let truth: Vec<Value> = std::fs::read_to_string(dir.join("truth.jsonl"))
         .unwrap()
@@ -228,22 +215,15 @@ async fn the_shipped_fixture_replayed_by_fake_scanner_matches_its_truth() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_scanners_are_fed_by_port_and_the_station_names_its_scanner() {
-    use fake_scanner::replay::{ReplayOptions, Speed, Targets, load_capture, replay};
-    let dir = dockd_tests::fixture("two-scanners");
-    let config = std::fs::read_to_string(dir.join("dockd.toml")).unwrap();
-    let d = start(&loopback(&config)).await;
-    let (datagrams, _) = load_capture(&dir.join("capture.pcap")).expect("fixture capture");
-    let opts = ReplayOptions {
-        speed: Speed::Factor(1.0),
-        loops: 1,
-        targets: Targets {
-            by_port: [(6060, d.udp[0]), (6061, d.udp[1])].into_iter().collect(),
-            ..Targets::default()
-        },
-        faults: Default::default(),
-        seed: 1,
+    use fake_scanner::replay::Targets;
+    let f = crate::daemon::fixture("two-scanners");
+    let dir = &f.dir;
+    let d = start(&loopback(&f.config)).await;
+    let targets = Targets {
+        by_port: [(6060, d.udp[0]), (6061, d.udp[1])].into_iter().collect(),
+        ..Targets::default()
     };
-    replay(&datagrams, &opts).await.expect("replay");
+    crate::daemon::replay_once(&f.datagrams, targets).await;
     let mut c = Client::connect(d.api).await;
     // fixtures/README.md: 20 scans each; AS1 in the 20 front scans, the rear sees walls.
     let s = crate::daemon::wait_status(&mut c, "both scanners' scans", |s| {

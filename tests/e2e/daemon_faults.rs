@@ -2,14 +2,13 @@
 //! was injected.
 
 use std::net::{Ipv4Addr, SocketAddrV4};
-use std::time::Duration;
 
 use fake_scanner::Datagram;
 use fake_scanner::faults::{FaultConfig, apply};
 use serde_json::json;
 use tokio::net::UdpSocket;
 
-use crate::daemon::{Client, PACE, both_legs, cycled, loopback, start, tolerances, wait_status};
+use crate::daemon::{Client, PACE, both_legs, cycled, loopback, start, wait_status};
 
 /// AS1 with the front scanner accepting only 127.0.0.1 and the rear one only 192.0.2.1 (a
 /// documentation address: nothing is ever sent to it, it only filters), so that anything sent
@@ -84,7 +83,7 @@ async fn counters_match_the_faults_injected_one_by_one() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_randomly_faulted_stream_gives_no_wrong_station() {
-    let (sc, fr) = both_legs();
+    let (_, fr) = both_legs();
     let d = start(&config()).await;
     let mut c = Client::connect(d.api).await;
     let mut watcher = Client::connect(d.api).await;
@@ -148,25 +147,8 @@ async fn a_randomly_faulted_stream_gives_no_wrong_station() {
     assert!(n("scans") <= SCANS as u64, "no scan counted twice: {s}");
     assert!(n("duplicates") <= counts.duplicated, "{s} vs {counts:?}");
     // No wrong station: every station reported is where the truth says, within tolerance.
-    let truth = &fr[0].truth.stations[0];
-    let (pos_tol, yaw_tol) = tolerances(sc);
-    let mut checked = 0;
-    while let Ok(v) = tokio::time::timeout(Duration::from_millis(300), watcher.line()).await {
-        if v["method"] != "scan" {
-            continue;
-        }
-        for st in v["params"]["stations"].as_array().unwrap() {
-            let p = &st["pose"];
-            let dx = p["x"].as_f64().unwrap() - truth.pose.x;
-            let dy = p["y"].as_f64().unwrap() - truth.pose.y;
-            let dyaw = p["yaw"].as_f64().unwrap() - truth.pose.yaw;
-            assert!(
-                dx.abs() < pos_tol && dy.abs() < pos_tol && dyaw.abs() < yaw_tol,
-                "wrong station from a faulted stream: {st}"
-            );
-            checked += 1;
-        }
-    }
+    let checked =
+        crate::daemon::check_stations("wrong station from a faulted stream", &mut watcher).await;
     // Every detection was seen and checked (the watcher's queue holds them all), and the
     // stream, faulted as it is, still gave some.
     let s = c.result("status", json!({})).await;

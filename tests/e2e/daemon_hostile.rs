@@ -12,9 +12,7 @@ use sick_proto::wire::data_header::field::SCAN_NUMBER;
 use tokio::net::UdpSocket;
 use tokio::time::{Instant, sleep_until};
 
-use crate::daemon::{
-    Client, PACE, both_legs, cycled, frames, loopback, scene, start, tolerances, wait_status,
-};
+use crate::daemon::{Client, PACE, both_legs, cycled, frames, loopback, scene, start, wait_status};
 
 /// [`cycled`] with the scan number in each scan's data header rewritten to `first_scan + k`,
 /// so that the stream counts forward like a device's, however few frames were rendered.
@@ -46,32 +44,6 @@ fn count(s: &Value, key: &str) -> u64 {
     front(s)[key]
         .as_u64()
         .unwrap_or_else(|| panic!("{key} in {s}"))
-}
-
-/// Every station in the `scan` notifications received so far, checked against both-legs'
-/// truth; returns how many were checked.
-async fn check_stations(watcher: &mut Client) -> usize {
-    let (sc, fr) = both_legs();
-    let truth = &fr[0].truth.stations[0];
-    let (pos_tol, yaw_tol) = tolerances(sc);
-    let mut checked = 0;
-    while let Ok(v) = tokio::time::timeout(Duration::from_millis(300), watcher.line()).await {
-        if v["method"] != "scan" {
-            continue;
-        }
-        for st in v["params"]["stations"].as_array().unwrap() {
-            let p = &st["pose"];
-            let dx = p["x"].as_f64().unwrap() - truth.pose.x;
-            let dy = p["y"].as_f64().unwrap() - truth.pose.y;
-            let dyaw = p["yaw"].as_f64().unwrap() - truth.pose.yaw;
-            assert!(
-                dx.abs() < pos_tol && dy.abs() < pos_tol && dyaw.abs() < yaw_tol,
-                "a station from the injected scene: {st}"
-            );
-            checked += 1;
-        }
-    }
-    checked
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -126,7 +98,8 @@ async fn scans_injected_from_another_port_of_the_scanners_address_never_reach_a_
         "{s}"
     );
     assert_eq!(count(&s, "replayed"), 0, "{s}");
-    let checked = check_stations(&mut watcher).await;
+    let checked =
+        crate::daemon::check_stations("a station from the injected scene", &mut watcher).await;
     assert!(
         checked >= 5,
         "the real stream still gave stations ({checked})"

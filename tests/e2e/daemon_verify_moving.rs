@@ -9,21 +9,8 @@ use crate::daemon::{Client, loopback, start};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn verify_on_a_moving_vehicle_says_it_moved() {
-    use fake_scanner::replay::{ReplayOptions, Speed, Targets, load_capture, replay};
-    let dir = dockd_tests::fixture("moving-slow");
-    let config = std::fs::read_to_string(dir.join("dockd.toml")).unwrap();
-    let d = start(&loopback(&config)).await;
-    let (datagrams, _) = load_capture(&dir.join("capture.pcap")).expect("fixture capture");
-    let opts = ReplayOptions {
-        speed: Speed::Factor(1.0),
-        loops: 1,
-        targets: Targets {
-            default: Some(d.udp[0]),
-            ..Targets::default()
-        },
-        faults: Default::default(),
-        seed: 1,
-    };
+    let f = crate::daemon::fixture("moving-slow");
+    let d = start(&loopback(&f.config)).await;
     let mut c = Client::connect(d.api).await;
     // 10 of the fixture's 40 scans, asked for before the replay starts: the track has a twist
     // from the third detection on.
@@ -37,7 +24,7 @@ async fn verify_on_a_moving_vehicle_says_it_moved() {
         (c, v)
     });
     tokio::time::sleep(std::time::Duration::from_millis(100)).await;
-    replay(&datagrams, &opts).await.expect("replay");
+    crate::daemon::replay_once(&f.datagrams, crate::daemon::to(d.udp[0])).await;
     let (_c, v) = call.await.expect("verify call");
     let e = &v["error"];
     assert_eq!(e["code"], json!(code::VEHICLE_MOVING), "{v}");
