@@ -62,9 +62,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &mut std::io::sink(),
         &mut err,
     )?;
-    if let Some(e) = read_error {
-        eprintln!("warning: {path}: {e}");
-    }
+    crate::scans::read_outcome(read_error, "calibrate tape", &path, &mut err)?;
     let mut out = Out::stdout();
     let mut measured = false;
     for (i, name) in pipeline.scanner_names().enumerate() {

@@ -154,15 +154,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             )?;
         }
     }
-    match read_error {
-        // A capture cut off mid-record still decodes up to the cut.
-        Some(e @ CaptureError::Truncated { .. }) => {
-            writeln!(err, "warning: {path}: {e}")?;
-            Ok(ExitCode::SUCCESS)
-        }
-        Some(e) => Err(anyhow::Error::new(e).context(format!("detect {path}"))),
-        None => Ok(ExitCode::SUCCESS),
-    }
+    crate::scans::read_outcome(read_error, "detect", &path, &mut err)?;
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Runs every datagram of `reader` through reassembly and `pipeline`, writing detect lines to

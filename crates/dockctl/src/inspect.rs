@@ -101,15 +101,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         _ => {}
     }
     writeln!(err, "{summary}")?;
-    match read_error {
-        // A capture cut off mid-record (tcpdump killed) still decodes up to the cut.
-        Some(e @ CaptureError::Truncated { .. }) => {
-            writeln!(err, "warning: {path}: {e}")?;
-            Ok(ExitCode::SUCCESS)
-        }
-        Some(e) => Err(anyhow::Error::new(e).context(format!("inspect {path}"))),
-        None => Ok(ExitCode::SUCCESS),
-    }
+    crate::scans::read_outcome(read_error, "inspect", &path, &mut err)?;
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Decodes every datagram of `reader`, writing scan lines to `out` and warnings to `warn`.

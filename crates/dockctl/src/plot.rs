@@ -208,12 +208,7 @@ fn offline(
             Ok(ControlFlow::Continue(()))
         },
     )?;
-    match read_error {
-        // A capture cut off mid-record still plots up to the cut.
-        Some(e @ capture::CaptureError::Truncated { .. }) => eprintln!("warning: {path}: {e}"),
-        Some(e) => return Err(anyhow::Error::new(e).context(format!("plot {path}"))),
-        None => {}
-    }
+    crate::scans::read_outcome(read_error, "plot", &path, &mut std::io::stderr().lock())?;
     let Some((index, picture)) = chosen else {
         match scan {
             Some(n) => bail!("plot {path}: there is no detect line {n} (the capture has {index})"),

@@ -185,3 +185,22 @@ pub fn for_each_scan<R: Read, W: Write, T>(
     c.skipped = *reader.skipped();
     Ok((c, read_error))
 }
+
+/// What ended reading a capture early, as every subcommand treats it: a capture cut off
+/// mid-record (tcpdump killed) is a warning on `err`, and what came before the cut counts; any
+/// other read error fails the subcommand `what` on `path`.
+pub fn read_outcome(
+    read_error: Option<CaptureError>,
+    what: &str,
+    path: &str,
+    err: &mut impl Write,
+) -> anyhow::Result<()> {
+    match read_error {
+        Some(e @ CaptureError::Truncated { .. }) => {
+            writeln!(err, "warning: {path}: {e}")?;
+            Ok(())
+        }
+        Some(e) => Err(anyhow::Error::new(e).context(format!("{what} {path}"))),
+        None => Ok(()),
+    }
+}
