@@ -312,30 +312,15 @@ async fn accept_loop(
     tracker: &TaskTracker,
     shutdown: &CancellationToken,
 ) {
-    let mut last_refusal_log: Option<Instant> = None;
-    loop {
-        let (socket, peer) = tokio::select! {
-            _ = shutdown.cancelled() => return,
-            r = listener.accept() => match r {
-                Ok(v) => v,
-                Err(e) => {
-                    error!(cause = %e, "failed to accept");
-                    tokio::select! {
-                        _ = shutdown.cancelled() => return,
-                        _ = tokio::time::sleep(ACCEPT_BACKOFF) => continue,
-                    }
-                }
-            },
-        };
+    let mut refusals = crate::state::Repeats::default();
+    while let Some((socket, peer)) = accept_next(listener, shutdown, "api").await {
         let max = shared.caps.max_clients;
         // At the cap, the longest idle connection makes room; only when every connection is
         // subscribed or waiting for an answer is the new one refused.
         if shared.api.clients.load(Relaxed) >= max && !shared.clients.evict_longest_idle() {
             shared.api.refused.fetch_add(1, Relaxed);
-            let now = Instant::now();
-            if last_refusal_log.is_none_or(|t| now - t >= limits::LOG_REPEAT_PERIOD) {
-                last_refusal_log = Some(now);
-                warn!(%peer, max_clients = max, "client refused, too many clients");
+            if let Some(suppressed) = refusals.check(Instant::now()) {
+                warn!(%peer, max_clients = max, suppressed, "client refused, too many clients");
             }
             tracker.spawn(refuse(socket, max));
             continue;
@@ -360,6 +345,31 @@ async fn accept_loop(
             let r = conn.run().await;
             connection::log_end(&guard.0, peer, r);
         });
+    }
+}
+
+/// The next connection on `listener`; `None` once `shutdown` is cancelled. A failed accept
+/// (e.g. out of file descriptors) is logged, naming the `server`, and retried after
+/// [`ACCEPT_BACKOFF`], so that a full descriptor table does not spin the loop.
+pub(crate) async fn accept_next(
+    listener: &TcpListener,
+    shutdown: &CancellationToken,
+    server: &'static str,
+) -> Option<(TcpStream, std::net::SocketAddr)> {
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => return None,
+            r = listener.accept() => match r {
+                Ok(v) => return Some(v),
+                Err(e) => {
+                    error!(cause = %e, server, "failed to accept");
+                    tokio::select! {
+                        _ = shutdown.cancelled() => return None,
+                        _ = tokio::time::sleep(ACCEPT_BACKOFF) => {}
+                    }
+                }
+            },
+        }
     }
 }
 

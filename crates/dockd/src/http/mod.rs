@@ -42,9 +42,8 @@ use tokio_io_timeout::TimeoutStream;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 use tower_http::timeout::TimeoutLayer;
-use tracing::{debug, error, warn};
+use tracing::{debug, warn};
 
-use crate::limits;
 use crate::state::Shared;
 
 /// Most header lines in a request head; a browser sends about 15. More is answered 431.
@@ -52,9 +51,6 @@ pub const MAX_HEADERS: usize = 64;
 
 /// How long a refused client gets to receive its 503.
 const REFUSE_WRITE_TIMEOUT: Duration = Duration::from_millis(100);
-
-/// Pause after a failed `accept` before trying again.
-const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 
 /// The commissioning page, served as it is: one file, no external resources.
 pub const PAGE: &str = include_str!("page.html");
@@ -98,28 +94,14 @@ pub async fn run(
         live,
     };
     let router = router(app, config.request_timeout);
-    let mut last_refusal_log: Option<Instant> = None;
-    loop {
-        let (socket, peer) = tokio::select! {
-            _ = shutdown.cancelled() => return,
-            r = listener.accept() => match r {
-                Ok(v) => v,
-                Err(e) => {
-                    error!(cause = %e, "http: failed to accept");
-                    tokio::select! {
-                        _ = shutdown.cancelled() => return,
-                        _ = tokio::time::sleep(ACCEPT_BACKOFF) => continue,
-                    }
-                }
-            },
-        };
+    let mut refusals = crate::state::Repeats::default();
+    while let Some((socket, peer)) = crate::server::accept_next(&listener, &shutdown, "http").await
+    {
         let h = &shared.http;
         if h.clients.load(Relaxed) >= config.max_clients {
             h.refused.fetch_add(1, Relaxed);
-            let now = Instant::now();
-            if last_refusal_log.is_none_or(|t| now - t >= limits::LOG_REPEAT_PERIOD) {
-                last_refusal_log = Some(now);
-                warn!(%peer, max_clients = config.max_clients, "http client refused, too many clients");
+            if let Some(suppressed) = refusals.check(Instant::now()) {
+                warn!(%peer, max_clients = config.max_clients, suppressed, "http client refused, too many clients");
             }
             tracker.spawn(refuse(socket));
             continue;
