@@ -10,20 +10,17 @@
 
 use std::io::{BufRead, BufReader, Read};
 use std::net::{SocketAddr, UdpSocket};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::{dockctl, fixture, loopback_config};
+
 /// Generous bound on any wait here (a loaded 2-core CI machine).
 const PATIENCE: Duration = Duration::from_secs(30);
-
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(name)
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -114,22 +111,6 @@ fn offline_streams_end_quietly_when_the_reader_goes_away() {
     }
 }
 
-/// The fixture's configuration with every listen address on an OS-chosen loopback port.
-fn loopback_config() -> dock_config::Config {
-    let text = std::fs::read_to_string(fixture("both-legs/dockd.toml")).unwrap();
-    let text: Vec<String> = text
-        .lines()
-        .map(|l| {
-            if l.trim_start().starts_with("listen") {
-                "listen = \"127.0.0.1:0\"".to_string()
-            } else {
-                l.to_string()
-            }
-        })
-        .collect();
-    dock_config::parse(&text.join("\n"), "both-legs on loopback").unwrap()
-}
-
 /// Sends the capture's datagrams to `to` again and again, 30 ms between scans, until `stop`
 /// (or a bounded number of rounds).
 fn replay(to: SocketAddr, stop: Arc<AtomicBool>) {
@@ -150,13 +131,6 @@ fn replay(to: SocketAddr, stop: Arc<AtomicBool>) {
             std::thread::sleep(Duration::from_millis(30));
         }
     }
-}
-
-fn dockctl(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_dockctl"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 #[test]

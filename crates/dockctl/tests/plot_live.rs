@@ -5,45 +5,23 @@
 
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+mod common;
+use common::{dockctl, fixture};
+
 /// Generous bound on any wait here (a loaded 2-core CI machine).
 const PATIENCE: Duration = Duration::from_secs(20);
-
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(name)
-}
 
 fn out_path(name: &str) -> PathBuf {
     std::env::temp_dir().join(format!("dockctl-live-{}-{name}.svg", std::process::id()))
 }
 
-fn dockctl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dockctl"))
-        .args(args)
-        .output()
-        .expect("dockctl runs")
-}
-
-/// The fixture's configuration with every listen address on an OS-chosen loopback port.
+/// The both-legs configuration on loopback, with a token file of this test's own.
 fn loopback_config() -> dock_config::Config {
-    let text = std::fs::read_to_string(fixture("both-legs/dockd.toml")).unwrap();
-    let text: Vec<String> = text
-        .lines()
-        .map(|l| {
-            if l.trim_start().starts_with("listen") {
-                "listen = \"127.0.0.1:0\"".to_string()
-            } else {
-                l.to_string()
-            }
-        })
-        .collect();
-    let mut config = dock_config::parse(&text.join("\n"), "both-legs on loopback").unwrap();
+    let mut config = common::loopback_config();
     let dir = std::env::temp_dir().join(format!("dockctl-plot-{}", std::process::id()));
     config.api.token_file = Some(dir.join("token"));
     config
