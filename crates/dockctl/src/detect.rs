@@ -32,13 +32,13 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use capture::{CaptureError, CaptureReader, SkipCounts};
+use capture::{CaptureError, CaptureReader};
 use dock_api::clock::{self, ClockSync};
 use dock_api::pipeline::Pipeline;
 use dock_detect::Twist;
 use sick_proto::reassembly::Limits;
 
-use crate::scans::{Channel, Key, Warnings, for_each_scan};
+use crate::scans::{Channel, Counts, Key, Warnings, for_each_scan};
 
 /// Arguments of `dockctl detect`.
 #[derive(Debug, clap::Args)]
@@ -59,50 +59,37 @@ pub struct Args {
 /// What the capture held and what the pipeline made of it.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct Summary {
-    /// UDP datagrams read.
-    pub datagrams: u64,
     /// Datagrams no configured scanner takes (other port, or a `source` mismatch).
     pub unassigned: u64,
     /// Detect lines written (completed scans the pipeline accepted).
     pub scans: u64,
     /// Of those, lines with at least one station.
     pub with_station: u64,
-    /// Scans that expired with bytes missing.
-    pub incomplete: u64,
-    /// Datagrams that are not data-output datagrams.
-    pub malformed: u64,
-    /// Datagrams rejected by the reassembler.
-    pub rejected: u64,
-    /// Duplicate datagrams ignored.
-    pub duplicates: u64,
-    /// Partial scans dropped to make room for a new identification.
-    pub evicted: u64,
-    /// Reassembled scans whose instance failed to parse.
-    pub invalid: u64,
     /// Parsed scans the pipeline refused (missing blocks, inconsistent derived values).
     pub refused: u64,
-    /// Frames that were not IPv4/UDP.
-    pub skipped: SkipCounts,
+    /// What reading and reassembly counted.
+    pub read: Counts,
 }
 
 impl fmt::Display for Summary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let c = &self.read;
         write!(
             f,
             "summary: datagrams={} unassigned={} scans={} with_station={} incomplete={} \
              malformed={} rejected={} duplicates={} evicted={} invalid={} refused={} skipped={}",
-            self.datagrams,
+            c.datagrams,
             self.unassigned,
             self.scans,
             self.with_station,
-            self.incomplete,
-            self.malformed,
-            self.rejected,
-            self.duplicates,
-            self.evicted,
-            self.invalid,
+            c.incomplete,
+            c.malformed,
+            c.rejected,
+            c.duplicates,
+            c.evicted,
+            c.invalid,
             self.refused,
-            self.skipped.total()
+            c.skipped.total()
         )
     }
 }
@@ -238,14 +225,7 @@ pub fn detect<R: Read>(
             Ok(ControlFlow::Continue(()))
         },
     )?;
-    s.datagrams = c.datagrams;
-    s.incomplete = c.incomplete;
-    s.malformed = c.malformed;
-    s.rejected = c.rejected;
-    s.duplicates = c.duplicates;
-    s.evicted = c.evicted;
-    s.invalid = c.invalid;
-    s.skipped = c.skipped;
+    s.read = c;
     Ok((s, read_error))
 }
 

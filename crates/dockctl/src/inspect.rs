@@ -23,12 +23,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
-use capture::{CaptureError, CaptureReader, SkipCounts};
+use capture::{CaptureError, CaptureReader};
 use serde_json::{Value, json};
 use sick_proto::reassembly::{CompletedScan, Limits};
 use sick_proto::{BlockKind, Instance};
 
-use crate::scans::{Key, Warnings, for_each_scan};
+use crate::scans::{Counts, Key, Warnings, for_each_scan};
 
 /// Arguments of `dockctl inspect`.
 #[derive(Debug, clap::Args)]
@@ -43,42 +43,28 @@ pub struct Args {
 /// What the capture held, as counted while decoding it.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct Summary {
-    /// UDP datagrams read.
-    pub datagrams: u64,
     /// Scans reassembled and parsed.
     pub scans: u64,
-    /// Scans that expired with bytes missing.
-    pub incomplete: u64,
-    /// Datagrams that are not data-output datagrams.
-    pub malformed: u64,
-    /// Datagrams rejected by the reassembler (overlap, inconsistency, limits).
-    pub rejected: u64,
-    /// Duplicate datagrams ignored.
-    pub duplicates: u64,
-    /// Partial scans dropped to make room for a new identification.
-    pub evicted: u64,
-    /// Reassembled scans whose instance failed to parse.
-    pub invalid: u64,
-    /// Frames that were not IPv4/UDP, by reason.
-    pub skipped: SkipCounts,
+    /// What reading and reassembly counted.
+    pub read: Counts,
 }
 
 impl fmt::Display for Summary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let s = &self.skipped;
+        let (c, s) = (&self.read, &self.read.skipped);
         write!(
             f,
             "summary: datagrams={} scans={} incomplete={} malformed={} rejected={} duplicates={} \
              evicted={} invalid={} skipped={} (not_ipv4={} not_udp={} ip_fragments={} truncated={} \
              unsupported_link={})",
-            self.datagrams,
+            c.datagrams,
             self.scans,
-            self.incomplete,
-            self.malformed,
-            self.rejected,
-            self.duplicates,
-            self.evicted,
-            self.invalid,
+            c.incomplete,
+            c.malformed,
+            c.rejected,
+            c.duplicates,
+            c.evicted,
+            c.invalid,
             s.total(),
             s.not_ipv4,
             s.not_udp,
@@ -135,17 +121,7 @@ pub fn inspect<R: Read>(
             Ok(ControlFlow::Continue(()))
         },
     )?;
-    let summary = Summary {
-        datagrams: c.datagrams,
-        scans,
-        incomplete: c.incomplete,
-        malformed: c.malformed,
-        rejected: c.rejected,
-        duplicates: c.duplicates,
-        evicted: c.evicted,
-        invalid: c.invalid,
-        skipped: c.skipped,
-    };
+    let summary = Summary { scans, read: c };
     Ok((summary, read_error))
 }
 
@@ -257,7 +233,12 @@ mod tests {
     fn nanoscan3_fixture_prints_three_scans_with_header_and_counts() {
         let (s, lines, _) = run_on("nanoscan3-layout.pcap", false);
         assert_eq!(
-            (s.datagrams, s.scans, s.incomplete, s.malformed),
+            (
+                s.read.datagrams,
+                s.scans,
+                s.read.incomplete,
+                s.read.malformed
+            ),
             (15, 3, 0, 0)
         );
         assert_eq!(lines.len(), 3);
@@ -287,17 +268,17 @@ mod tests {
         let (s, lines, err) = run_on("faults.pcap", false);
         assert_eq!(
             (
-                s.datagrams,
+                s.read.datagrams,
                 s.scans,
-                s.incomplete,
-                s.malformed,
-                s.rejected,
-                s.duplicates,
-                s.invalid
+                s.read.incomplete,
+                s.read.malformed,
+                s.read.rejected,
+                s.read.duplicates,
+                s.read.invalid
             ),
             (46, 5, 2, 5, 4, 2, 0)
         );
-        assert_eq!(s.skipped.not_ipv4, 1);
+        assert_eq!(s.read.skipped.not_ipv4, 1);
         assert_eq!(lines.len(), 5);
         assert!(
             err.contains("bad datagram marker: expected 4D 53 33 20 (\"MS3 \"), found 4D 53 34 20"),
@@ -317,7 +298,7 @@ mod tests {
             matches!(e, Some(CaptureError::Truncated { records: 1 })),
             "{e:?}"
         );
-        assert_eq!((s.datagrams, s.scans, s.incomplete), (1, 0, 1));
+        assert_eq!((s.read.datagrams, s.scans, s.read.incomplete), (1, 0, 1));
         let err = String::from_utf8(err).unwrap();
         assert_eq!(
             err,
