@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use capture::{CaptureError, CaptureReader, SkipCounts, UdpDatagram};
 use sick_proto::Instance;
-use sick_proto::reassembly::{CompletedScan, Limits, Outcome, Reassembler};
+use sick_proto::reassembly::{CompletedScan, Expired, Limits, Outcome, Reassembler};
 
 /// Warnings printed to stderr before the rest are only counted; a capture full of garbage
 /// should not drown the summary.
@@ -108,15 +108,7 @@ pub fn for_each_scan<R: Read, W: Write, T>(
         };
         c.datagrams += 1;
         for e in r.expire(d.timestamp) {
-            c.incomplete += 1;
-            warn.warn(format_args!(
-                "{}: scan {} incomplete: {} of {} bytes in {} datagrams",
-                Channel(&e.source),
-                e.identification,
-                e.received,
-                e.total_length,
-                e.datagrams
-            ))?;
+            incomplete(&mut c, warn, &e, "")?;
         }
         let Some(tag) = accept(&d, warn)? else {
             continue;
@@ -172,18 +164,29 @@ pub fn for_each_scan<R: Read, W: Write, T>(
         }
     }
     for e in r.expire(Duration::MAX) {
-        c.incomplete += 1;
-        warn.warn(format_args!(
-            "{}: scan {} incomplete at end of capture: {} of {} bytes in {} datagrams",
-            Channel(&e.source),
-            e.identification,
-            e.received,
-            e.total_length,
-            e.datagrams
-        ))?;
+        incomplete(&mut c, warn, &e, " at end of capture")?;
     }
     c.skipped = *reader.skipped();
     Ok((c, read_error))
+}
+
+/// Counts and names a scan that expired with bytes missing (`when`: "" or " at end of
+/// capture").
+fn incomplete<W: Write>(
+    c: &mut Counts,
+    warn: &mut Warnings<'_, W>,
+    e: &Expired<Key>,
+    when: &str,
+) -> std::io::Result<()> {
+    c.incomplete += 1;
+    warn.warn(format_args!(
+        "{}: scan {} incomplete{when}: {} of {} bytes in {} datagrams",
+        Channel(&e.source),
+        e.identification,
+        e.received,
+        e.total_length,
+        e.datagrams
+    ))
 }
 
 /// What ended reading a capture early, as every subcommand treats it: a capture cut off
