@@ -32,7 +32,7 @@ use std::time::Duration;
 use dock_config::{Config, ScannerConfig};
 use dock_detect::{
     Beam, Detector, DockFilter, ModelError, Pose, Scan, ScanFeatures, StationFit, SweepTiming,
-    TapeBiasEstimator, TapeReport, Twist, correction,
+    TapeBiasEstimator, TapeReport, Twist, Workspace, correction,
 };
 use sick_proto::Instance;
 use sick_proto::angle::{UNITS_PER_DEGREE, sick_to_rad};
@@ -306,6 +306,9 @@ pub struct Pipeline {
     /// Accepted odometry (instant on the pipeline's clock, twist), in time order.
     odometry: VecDeque<(Duration, Twist)>,
     fusion_window: Duration,
+    /// The detector's buffers, reused by every scan (and refilled features replace a
+    /// scanner's latest in place), so that detecting allocates nothing in steady state.
+    workspace: Workspace,
 }
 
 impl Pipeline {
@@ -339,6 +342,7 @@ impl Pipeline {
             filters,
             odometry: VecDeque::with_capacity(ODOMETRY_SAMPLES),
             fusion_window: config.daemon.fusion_window,
+            workspace: Workspace::default(),
         })
     }
 
@@ -478,9 +482,9 @@ impl Pipeline {
         };
         let track = self.detector.params().motion_track;
         let (source, twist) = vehicle_twist(&self.odometry, track.then_some(&self.tracks[..]), now);
-        let mut features =
-            self.detector
-                .scan_features_moving(&slot.config.mount, &scan, &twist, &timing);
+        let mut features = slot.latest.take().map(|(f, _)| f).unwrap_or_default();
+        let (det, mount, ws) = (&self.detector, &slot.config.mount, &mut self.workspace);
+        det.scan_features_with(mount, &scan, &twist, &timing, ws, &mut features);
         let tape = if self.detector.params().tape_self_calibration {
             slot.tape.push(&self.detector.tape_samples(&features));
             slot.tape_report = slot.tape.report();
@@ -512,7 +516,8 @@ impl Pipeline {
             .iter()
             .filter_map(|&i| self.scanners[i].latest.as_ref().map(|(f, _)| f))
             .collect();
-        let fits = self.detector.fit(&refs);
+        let report = self.detector.fit_report_with(&refs, &mut self.workspace);
+        let fits = &report.fits;
         // Cannot be out of bounds: `used[0]` is this scanner, whose features were stored above.
         let own = refs[0];
 

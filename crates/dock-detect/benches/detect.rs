@@ -3,6 +3,10 @@
 //!
 //! Two clocks: `wall/…` is criterion's usual wall time; `cpu/…` is this thread's CPU time,
 //! because on the shared two-core machine wall time mostly measures the other processes.
+//!
+//! Each detection runs as the pipeline runs it, into one reused `Workspace` and
+//! `ScanFeatures` (no allocation in steady state); `…, allocating` calls `scan_features` and
+//! `fit`, which allocate theirs anew.
 
 #[path = "../tests/support/mod.rs"]
 mod support;
@@ -11,7 +15,9 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
-use dock_detect::{Detector, DetectorParams, Mount, Scan};
+use dock_detect::{
+    Detector, DetectorParams, Mount, Scan, ScanFeatures, SweepTiming, Twist, Workspace,
+};
 use nalgebra::Point2;
 use support::*;
 
@@ -25,10 +31,27 @@ fn thread_cpu_ns() -> u64 {
         .unwrap_or(0)
 }
 
-/// One detection: features of one scan and the station fit.
-fn detect(det: &Detector, mount: &Mount, scan: &Scan) -> usize {
-    let f = det.scan_features(black_box(mount), black_box(scan));
-    det.fit(&[&f]).len()
+/// The buffers one detection reuses from the last, as the pipeline keeps them.
+#[derive(Default)]
+struct Reused {
+    ws: Workspace,
+    features: ScanFeatures,
+}
+
+/// One detection as the pipeline runs it: features of one scan and the station fit, into the
+/// reused workspace and features.
+fn detect(det: &Detector, mount: &Mount, scan: &Scan, r: &mut Reused) -> usize {
+    let timing = SweepTiming::last_beam(0, 0.0);
+    let (mount, scan) = (black_box(mount), black_box(scan));
+    det.scan_features_with(
+        mount,
+        scan,
+        &Twist::ZERO,
+        &timing,
+        &mut r.ws,
+        &mut r.features,
+    );
+    det.fit_report_with(&[&r.features], &mut r.ws).fits.len()
 }
 
 fn bench(c: &mut Criterion) {
@@ -47,19 +70,39 @@ fn bench(c: &mut Criterion) {
     let scan = render(&edges, &sensor, &Noise::default(), &mut r);
     assert_eq!(scan.beams.len(), 2751);
     // The benchmark is only meaningful if the station is found.
-    assert_eq!(detect(&det, &sensor.mount, &scan), 1, "station not found");
+    let mut reused = Reused::default();
+    assert_eq!(
+        detect(&det, &sensor.mount, &scan, &mut reused),
+        1,
+        "station not found"
+    );
     let empty_room = render(&room(8.0), &sensor, &Noise::default(), &mut r);
 
     c.bench_function(
         "wall/scan_features + fit, 2751 beams, station in view",
-        |b| b.iter(|| detect(&det, &sensor.mount, &scan)),
+        |b| b.iter(|| detect(&det, &sensor.mount, &scan, &mut reused)),
     );
     c.bench_function("wall/scan_features only", |b| {
-        b.iter(|| black_box(det.scan_features(black_box(&sensor.mount), black_box(&scan))))
+        let timing = SweepTiming::last_beam(0, 0.0);
+        let Reused { ws, features } = &mut reused;
+        b.iter(|| {
+            let (mount, scan) = (black_box(&sensor.mount), black_box(&scan));
+            det.scan_features_with(mount, scan, &Twist::ZERO, &timing, ws, features);
+            black_box(features.markers.len())
+        })
     });
     c.bench_function("wall/scan_features + fit, 2751 beams, no station", |b| {
-        b.iter(|| detect(&det, &sensor.mount, &empty_room))
+        b.iter(|| detect(&det, &sensor.mount, &empty_room, &mut reused))
     });
+    c.bench_function(
+        "wall/scan_features + fit, 2751 beams, station in view, allocating",
+        |b| {
+            b.iter(|| {
+                let f = det.scan_features(black_box(&sensor.mount), black_box(&scan));
+                det.fit(&[&f]).len()
+            })
+        },
+    );
 
     let mut g = c.benchmark_group("cpu");
     g.sampling_mode(SamplingMode::Flat).sample_size(20);
@@ -68,7 +111,7 @@ fn bench(c: &mut Criterion) {
             b.iter_custom(|iters| {
                 let t0 = thread_cpu_ns();
                 for _ in 0..iters {
-                    black_box(detect(&det, &sensor.mount, s));
+                    black_box(detect(&det, &sensor.mount, s, &mut reused));
                 }
                 Duration::from_nanos(thread_cpu_ns().saturating_sub(t0))
             })

@@ -242,8 +242,8 @@ pub fn mode_mean(values: &[u8]) -> Option<f64> {
             }
         }
     }
-    let used: Vec<_> = top.iter().filter(|t| t.0 > 0).collect();
-    Some(used.iter().map(|t| t.1 as f64).sum::<f64>() / used.len() as f64)
+    let used = top.iter().filter(|t| t.0 > 0);
+    Some(used.clone().map(|t| t.1 as f64).sum::<f64>() / used.count() as f64)
 }
 
 /// The median (mean of the middle two for an even count).
@@ -315,13 +315,27 @@ pub fn read_code(
     bits: u32,
     threshold: Threshold,
 ) -> Option<Reading> {
+    let mut values = Vec::with_capacity(seg.points.len());
+    read_code_with(p, points, seg, model_length, bits, threshold, &mut values)
+}
+
+/// [`read_code`] with the sub-faces' values collected in `values`, a work buffer the caller
+/// keeps (its contents on entry do not matter).
+pub fn read_code_with(
+    p: &DetectorParams,
+    points: &[ScanPoint],
+    seg: &Segment,
+    model_length: f64,
+    bits: u32,
+    threshold: Threshold,
+    values: &mut Vec<u8>,
+) -> Option<Reading> {
     let mut code = 0u32;
     let mut margin = f64::INFINITY;
     let mut dimmest_one = f64::INFINITY;
     let mut brightest_zero = f64::NEG_INFINITY;
-    let mut values: Vec<u8> = Vec::with_capacity(seg.points.len());
     for k in 0..bits {
-        let reflectors = subface_values(p, points, seg, model_length, bits, k, &mut values);
+        let reflectors = subface_values(p, points, seg, model_length, bits, k, values);
         if values.len() < p.min_subface_points {
             return None;
         }
@@ -333,8 +347,8 @@ pub fn read_code(
             }
             Threshold::Value { value, .. } => {
                 let stat = match p.statistic {
-                    ReflectivityStatistic::Median => median(&mut values)?,
-                    ReflectivityStatistic::ModeMean => mode_mean(&values)?,
+                    ReflectivityStatistic::Median => median(values)?,
+                    ReflectivityStatistic::ModeMean => mode_mean(values)?,
                 };
                 (stat, value)
             }

@@ -98,6 +98,7 @@ pub struct FitReport {
 }
 
 /// A point with the marker it belongs to.
+#[derive(Debug)]
 struct Obs {
     /// The point (base_link).
     p: Point2<f64>,
@@ -136,11 +137,9 @@ pub const MIN_COS_WEIGHT: f64 = 0.25;
 
 /// Adds the points of coded face `fi` of scan `k` (not yet taken) as belonging to marker `m`,
 /// tape points moved back along their beam by the scan's tape correction at their incidence.
-#[allow(clippy::too_many_arguments)] // Private helper with two call sites.
 fn add_face_points(
     p: &DetectorParams,
-    points: &mut Vec<Obs>,
-    taken: &mut [Vec<bool>],
+    g: &mut Gathered,
     k: usize,
     feat: &ScanFeatures,
     fi: usize,
@@ -148,9 +147,10 @@ fn add_face_points(
     mask: u8,
 ) {
     let face = &feat.faces[fi];
-    points.reserve(face.point_range.len());
+    let taken = &mut g.taken[g.offsets[k]..g.offsets[k + 1]];
+    g.points.reserve(face.point_range.len());
     for i in face.point_range.clone() {
-        if std::mem::replace(&mut taken[k][i], true) {
+        if std::mem::replace(&mut taken[i], true) {
             continue;
         }
         let q = &feat.points[i];
@@ -169,7 +169,7 @@ fn add_face_points(
             }
             _ => q.position,
         };
-        points.push(Obs {
+        g.points.push(Obs {
             p: position,
             o: feat.scanner,
             beam,
@@ -178,6 +178,19 @@ fn add_face_points(
             mask,
         });
     }
+}
+
+/// Model face lines of every station's markers, `[station][marker][face]`: (line, length),
+/// `None` for a face of zero length. They depend on the models only, so the detector builds
+/// them once.
+pub(crate) type ModelLines = Vec<Vec<Vec<Option<(Line, f64)>>>>;
+
+/// See [`ModelLines`].
+pub(crate) fn model_lines(stations: &[StationModel]) -> ModelLines {
+    stations
+        .iter()
+        .map(|s| (0..s.markers.len()).map(|m| marker_lines(s, m)).collect())
+        .collect()
 }
 
 /// Model face lines of one marker (line, length).
@@ -222,73 +235,137 @@ fn consistent(
     (predicted - b.centre).norm() <= p.marker_spacing_tol_m + model_spacing * yaw_tol
 }
 
+/// Work buffers of the station fit and the report it fills, kept from scan to scan by the
+/// caller (see [`crate::Workspace`]): once they have grown to the largest fit seen, fitting
+/// allocates nothing.
+#[derive(Debug, Default)]
+pub struct FitScratch {
+    /// The latest report.
+    pub(crate) report: FitReport,
+    /// The observations of the station being fitted: (scan, marker observation in it).
+    obs: Vec<(usize, usize)>,
+    /// The consistent group being grown, and the largest so far (indices into `obs`).
+    group: Vec<usize>,
+    best: Vec<usize>,
+    gathered: Gathered,
+    keep: Vec<bool>,
+    assign: Vec<u8>,
+    /// The normal matrix, residuals and σ of the latest iteration.
+    last: Normal,
+    /// The residual and σ buffers of the iteration being built; swapped with `last`'s.
+    work: (Vec<f64>, Vec<f64>),
+    /// The vectors of earlier fits, for the next ones.
+    spare: Vec<FitVecs>,
+}
+
 /// Fits every station seen in `features`.
 pub fn fit(p: &DetectorParams, stations: &[StationModel], features: &[&ScanFeatures]) -> FitReport {
-    let mut report = FitReport::default();
+    let mut scratch = FitScratch::default();
+    fit_with(p, stations, &model_lines(stations), features, &mut scratch);
+    std::mem::take(&mut scratch.report)
+}
+
+/// [`fit`] with the model lines of `stations` built beforehand and its buffers in `scratch`;
+/// the report lives in `scratch` (its previous fits' vectors are reused).
+pub(crate) fn fit_with<'s>(
+    p: &DetectorParams,
+    stations: &[StationModel],
+    lines: &ModelLines,
+    features: &[&ScanFeatures],
+    scratch: &'s mut FitScratch,
+) -> &'s FitReport {
+    let sc = scratch;
+    sc.spare.extend(sc.report.fits.drain(..).map(|f| FitVecs {
+        markers: f.markers,
+        scans: f.scans,
+        faces: f.faces,
+    }));
+    sc.report.rejected.clear();
     for (si, s) in stations.iter().enumerate() {
-        let obs: Vec<(usize, &MarkerObservation)> = features
-            .iter()
-            .enumerate()
-            .flat_map(|(k, f)| {
+        sc.obs.clear();
+        sc.obs
+            .extend(features.iter().enumerate().flat_map(|(k, f)| {
                 f.markers
                     .iter()
-                    .filter(|m| m.station == si)
-                    .map(move |m| (k, m))
-            })
-            .collect();
-        if obs.is_empty() {
+                    .enumerate()
+                    .filter(|(_, m)| m.station == si)
+                    .map(move |(j, _)| (k, j))
+            }));
+        if sc.obs.is_empty() {
             continue;
         }
+        let obs = |i: usize| &features[sc.obs[i].0].markers[sc.obs[i].1];
         // The largest mutually consistent group, seeded from each observation in turn.
-        let mut best: Vec<usize> = Vec::new();
-        for seed in 0..obs.len() {
-            let mut group = vec![seed];
-            for j in 0..obs.len() {
-                if j != seed && group.iter().all(|&g| consistent(p, s, obs[g].1, obs[j].1)) {
-                    group.push(j);
+        sc.best.clear();
+        for seed in 0..sc.obs.len() {
+            sc.group.clear();
+            sc.group.push(seed);
+            for j in 0..sc.obs.len() {
+                if j != seed && sc.group.iter().all(|&g| consistent(p, s, obs(g), obs(j))) {
+                    sc.group.push(j);
                 }
             }
-            if group.len() > best.len() {
-                best = group;
+            if sc.group.len() > sc.best.len() {
+                std::mem::swap(&mut sc.best, &mut sc.group);
             }
         }
-        if obs.len() > 1 && best.len() * 2 <= obs.len() {
-            report.rejected.push((
+        let n_obs = sc.obs.len();
+        if n_obs > 1 && sc.best.len() * 2 <= n_obs {
+            sc.report.rejected.push((
                 si,
                 FitRejection::Inconsistent {
-                    observations: obs.len(),
-                    agreeing: best.len(),
+                    observations: n_obs,
+                    agreeing: sc.best.len(),
                 },
             ));
             continue;
         }
-        match fit_station(p, s, si, features, &obs, &best) {
-            Ok(f) => report.fits.push(f),
-            Err(r) => report.rejected.push((si, r)),
+        sc.gathered.out = sc.spare.pop().unwrap_or_default();
+        match fit_station(p, s, si, &lines[si], features, sc) {
+            Ok(f) => sc.report.fits.push(f),
+            Err(r) => {
+                sc.report.rejected.push((si, r));
+                sc.spare.push(std::mem::take(&mut sc.gathered.out));
+            }
         }
     }
-    report
+    &sc.report
 }
 
+/// Fits station `s` (index `si`, model lines `lines`) to the group `sc.best` of the
+/// observations `sc.obs`, with `sc.gathered.out` taken for the fit's vectors.
 fn fit_station(
     p: &DetectorParams,
     s: &StationModel,
     si: usize,
+    lines: &[Vec<Option<(Line, f64)>>],
     features: &[&ScanFeatures],
-    obs: &[(usize, &MarkerObservation)],
-    group: &[usize],
+    sc: &mut FitScratch,
 ) -> Result<StationFit, FitRejection> {
-    let mut gathered = gather(p, s, features, obs, group);
-    let lines: Vec<Vec<Option<(Line, f64)>>> =
-        (0..s.markers.len()).map(|m| marker_lines(s, m)).collect();
-    let init = procrustes(&gathered.pairs).unwrap_or(obs[group[0]].1.pose);
+    let FitScratch {
+        obs,
+        best: group,
+        gathered,
+        keep,
+        assign,
+        last,
+        work,
+        ..
+    } = sc;
+    gather(p, s, features, obs, group, gathered);
+    let (k0, j0) = obs[group[0]];
+    let init = procrustes(&gathered.pairs).unwrap_or(features[k0].markers[j0].pose);
     let mut x = Vector3::new(init.translation.x, init.translation.y, yaw_of(&init));
-    let mut keep = vec![true; gathered.points.len()];
-    let mut assign = vec![0u8; gathered.points.len()];
+    keep.clear();
+    keep.resize(gathered.points.len(), true);
+    assign.clear();
+    assign.resize(gathered.points.len(), 0);
     let mut trimmed = false;
     // Normal matrix, residuals and σ of the latest iteration: its step was below STEP_EPS,
     // so they stand for the converged pose without another pass over the points.
-    let mut last = (Matrix3::zeros(), Vec::new(), Vec::new());
+    last.0 = Matrix3::zeros();
+    last.1.clear();
+    last.2.clear();
     for round in 0..3 {
         if round == 2 && !trimmed {
             break;
@@ -302,21 +379,21 @@ fn fit_station(
         };
         let step = GaussNewton {
             points: &gathered.points,
-            keep: &keep,
-            lines: &lines,
+            keep,
+            lines,
         };
-        step.run(iterations, &mut x, &mut assign, &mut last)?;
+        step.run(iterations, &mut x, assign, last, work)?;
         if round == 0 {
-            grow_faces(p, s, features, &x, &last.0, &mut gathered)?;
+            grow_faces(p, s, features, &x, &last.0, gathered)?;
             keep.resize(gathered.points.len(), true);
             assign.resize(gathered.points.len(), 0);
         }
         if round == 1 {
-            trimmed = trim(p, &last, &mut keep);
+            trimmed = trim(p, last, keep);
         }
     }
-    gathered.scans.sort_unstable();
-    accept(p, s, si, &x, last, &keep, gathered)
+    gathered.out.scans.sort_unstable();
+    accept(p, s, si, &x, last, keep, gathered)
 }
 
 /// Normal matrix, residuals and perpendicular σ of one Gauss-Newton iteration.
@@ -325,52 +402,67 @@ type Normal = (Matrix3<f64>, Vec<f64>, Vec<f64>);
 /// Initial-guess correspondences (model point, observed point, weight).
 type Pairs = Vec<(Point2<f64>, Point2<f64>, f64)>;
 
-/// The points of a station fit and where they came from.
-struct Gathered {
-    /// The points, in the order they joined.
-    points: Vec<Obs>,
-    /// Points already in the fit, per scan: a corner point may belong to two coded faces.
-    taken: Vec<Vec<bool>>,
-    /// Coded faces used: (scan, face in the scan, marker, face in the marker).
-    used_faces: Vec<(usize, usize, usize, usize)>,
-    /// Correspondences for the initial pose.
-    pairs: Pairs,
+/// The vectors a [`StationFit`] keeps.
+#[derive(Debug, Default)]
+struct FitVecs {
     /// Markers that contributed (sorted, unique).
     markers: Vec<usize>,
     /// Scans that contributed (sorted, unique until faces are grown).
     scans: Vec<usize>,
+    /// Coded faces used: (scan, face in the scan, marker, face in the marker).
+    faces: Vec<(usize, usize, usize, usize)>,
+}
+
+/// The points of a station fit and where they came from.
+#[derive(Debug, Default)]
+struct Gathered {
+    /// The points, in the order they joined.
+    points: Vec<Obs>,
+    /// Points already in the fit, over all scans (scan k's point i at `offsets[k] + i`): a
+    /// corner point may belong to two coded faces.
+    taken: Vec<bool>,
+    /// Where each scan's points start in `taken`, and where the last ends.
+    offsets: Vec<usize>,
+    /// Correspondences for the initial pose.
+    pairs: Pairs,
+    /// What the fit keeps.
+    out: FitVecs,
     /// Coded faces in no marker that joined the fit.
     extra_faces: usize,
 }
 
 /// The points of the group's marker observations, with midpoint and corner correspondences
-/// for the initial pose.
+/// for the initial pose, into `g` (all but `g.out`, which the caller supplies empty or not).
 fn gather(
     p: &DetectorParams,
     s: &StationModel,
     features: &[&ScanFeatures],
-    obs: &[(usize, &MarkerObservation)],
+    obs: &[(usize, usize)],
     group: &[usize],
-) -> Gathered {
-    let mut g = Gathered {
-        points: Vec::new(),
-        used_faces: Vec::new(),
-        taken: features
-            .iter()
-            .map(|f| vec![false; f.points.len()])
-            .collect(),
-        pairs: Vec::new(),
-        markers: Vec::new(),
-        scans: Vec::new(),
-        extra_faces: 0,
-    };
+    g: &mut Gathered,
+) {
+    g.points.clear();
+    g.pairs.clear();
+    g.extra_faces = 0;
+    g.offsets.clear();
+    g.offsets.push(0);
+    let mut total = 0;
+    for f in features {
+        total += f.points.len();
+        g.offsets.push(total);
+    }
+    g.taken.clear();
+    g.taken.resize(total, false);
+    g.out.markers.clear();
+    g.out.scans.clear();
+    g.out.faces.clear();
     for &gi in group {
-        let (k, o) = obs[gi];
+        let (k, j) = obs[gi];
         let feat = features[k];
-        g.markers.push(o.marker);
-        g.scans.push(k);
+        let o = &feat.markers[j];
+        g.out.markers.push(o.marker);
+        g.out.scans.push(k);
         let model = &s.markers[o.marker];
-        let mut lines = Vec::new();
         for of in &o.faces {
             let face = &feat.faces[of.face];
             let mf = &model.faces[of.model_face];
@@ -380,38 +472,36 @@ fn gather(
                 nalgebra::center(&face.from, &face.to),
                 face.length,
             ));
-            lines.push((face.line, mf));
         }
-        corner_pairs(&lines, &mut g.pairs);
+        corner_pairs(feat, o, model, &mut g.pairs);
         let mask = o.faces.iter().fold(0u8, |m, of| {
             m | (1u8 << of.model_face.min(MAX_FACES_PER_MARKER - 1))
         });
         for of in &o.faces {
-            add_face_points(
-                p,
-                &mut g.points,
-                &mut g.taken,
-                k,
-                feat,
-                of.face,
-                o.marker,
-                mask,
-            );
-            g.used_faces.push((k, of.face, o.marker, of.model_face));
+            add_face_points(p, g, k, feat, of.face, o.marker, mask);
+            g.out.faces.push((k, of.face, o.marker, of.model_face));
         }
     }
-    g.markers.sort_unstable();
-    g.markers.dedup();
-    g.scans.sort_unstable();
-    g.scans.dedup();
-    g
+    g.out.markers.sort_unstable();
+    g.out.markers.dedup();
+    g.out.scans.sort_unstable();
+    g.out.scans.dedup();
 }
 
 /// Corners: observed line intersections against model line intersections, for every pair of
-/// (observed line, model face) of one marker observation.
-fn corner_pairs(lines: &[(Line, &crate::model::FaceModel)], pairs: &mut Pairs) {
-    for (a, (la, ma)) in lines.iter().enumerate() {
-        for (lb, mb) in &lines[a + 1..] {
+/// (observed line, model face) of marker observation `o` (of `feat`, marker model `model`).
+fn corner_pairs(
+    feat: &ScanFeatures,
+    o: &MarkerObservation,
+    model: &crate::model::MarkerModel,
+    pairs: &mut Pairs,
+) {
+    let line_of =
+        |of: &crate::marker::ObservedFace| (feat.faces[of.face].line, &model.faces[of.model_face]);
+    for (a, ofa) in o.faces.iter().enumerate() {
+        let (la, ma) = line_of(ofa);
+        for ofb in &o.faces[a + 1..] {
+            let (lb, mb) = line_of(ofb);
             let (Some(da), Some(db)) = (direction(ma.to - ma.from), direction(mb.to - mb.from))
             else {
                 continue;
@@ -424,7 +514,7 @@ fn corner_pairs(lines: &[(Line, &crate::model::FaceModel)], pairs: &mut Pairs) {
                 point: mb.from,
                 direction: db,
             };
-            if let (Some(xo), Some(xm)) = (la.intersect(lb), mla.intersect(&mlb)) {
+            if let (Some(xo), Some(xm)) = (la.intersect(&lb), mla.intersect(&mlb)) {
                 pairs.push((xm, xo, 0.5 * (ma.length() + mb.length())));
             }
         }
@@ -440,16 +530,16 @@ struct GaussNewton<'a> {
 
 impl GaussNewton<'_> {
     /// Up to `iterations` steps from `x`; `last` is the normal matrix, residuals and σ of the
-    /// latest iteration run (left alone if none is).
+    /// latest iteration run (left alone if none is); `work` holds the buffers of the
+    /// iteration being built.
     fn run(
         &self,
         iterations: usize,
         x: &mut Vector3<f64>,
         assign: &mut [u8],
         last: &mut Normal,
+        (res, sig): &mut (Vec<f64>, Vec<f64>),
     ) -> Result<(), FitRejection> {
-        // The residual and σ buffers of the iteration being built; swapped with `last`'s.
-        let (mut res, mut sig) = (Vec::new(), Vec::new());
         for it in 0..iterations {
             let refresh = it < ASSOC_ITERATIONS;
             let (h, g) = normal_equations(
@@ -459,7 +549,7 @@ impl GaussNewton<'_> {
                 x,
                 assign,
                 refresh,
-                (&mut res, &mut sig),
+                (res, sig),
             );
             let Some(chol) = h.cholesky() else {
                 return Err(FitRejection::Degenerate { eigenvalue: 0.0 });
@@ -467,8 +557,8 @@ impl GaussNewton<'_> {
             let step = -chol.solve(&g);
             *x += step;
             last.0 = h;
-            std::mem::swap(&mut last.1, &mut res);
-            std::mem::swap(&mut last.2, &mut sig);
+            std::mem::swap(&mut last.1, res);
+            std::mem::swap(&mut last.2, sig);
             if step.x.hypot(step.y) < STEP_EPS && step.z.abs() < STEP_EPS {
                 break;
             }
@@ -523,11 +613,11 @@ fn grow_faces(
             });
             if let Some((mi, fk)) = hit {
                 let mask = 1u8 << fk.min(MAX_FACES_PER_MARKER - 1);
-                add_face_points(p, &mut g.points, &mut g.taken, k, feat, fi, mi, mask);
-                g.used_faces.push((k, fi, mi, fk));
+                add_face_points(p, g, k, feat, fi, mi, mask);
+                g.out.faces.push((k, fi, mi, fk));
                 g.extra_faces += 1;
-                if !g.scans.contains(&k) {
-                    g.scans.push(k);
+                if !g.out.scans.contains(&k) {
+                    g.out.scans.push(k);
                 }
             }
         }
@@ -550,17 +640,19 @@ fn trim(p: &DetectorParams, last: &Normal, keep: &mut [bool]) -> bool {
 }
 
 /// The fit at the converged pose `x` (with its normal matrix and residuals `last`) if it has
-/// enough points, is well conditioned and its RMS residual is small enough.
+/// enough points, is well conditioned and its RMS residual is small enough; it takes
+/// `gathered.out`.
 fn accept(
     p: &DetectorParams,
     s: &StationModel,
     si: usize,
     x: &Vector3<f64>,
-    last: Normal,
+    last: &Normal,
     keep: &[bool],
-    gathered: Gathered,
+    gathered: &mut Gathered,
 ) -> Result<StationFit, FitRejection> {
     let (h, res, _) = last;
+    let h = *h;
     let n = keep.iter().filter(|k| **k).count();
     if n < p.min_fit_points {
         return Err(FitRejection::TooFewPoints {
@@ -598,17 +690,18 @@ fn accept(
         });
     }
     let station_pose = pose(x.x, x.y, wrap_angle(x.z));
+    let out = std::mem::take(&mut gathered.out);
     Ok(StationFit {
         station: si,
-        markers: gathered.markers,
+        markers: out.markers,
         pose: station_pose,
         rms,
         points: n,
         dock: station_pose * s.dock,
         covariance,
-        scans: gathered.scans,
+        scans: out.scans,
         extra_faces: gathered.extra_faces,
-        faces: gathered.used_faces,
+        faces: out.faces,
     })
 }
 

@@ -6,6 +6,7 @@
 //! ```text
 //! Detector::scan_features(mount, scan) ─► ScanFeatures (points, segments, faces, markers)
 //! Detector::fit(&[&front, &rear])      ─► StationFit (pose, rms, points, dock)
+//!   (`scan_features_with`, `fit_report_with`: the same into a caller's reused [`Workspace`])
 //! DockFilter::push(fit.dock)           ─► dock_filtered ─► correction()
 //! ```
 //!
@@ -79,7 +80,7 @@ pub struct DropCounts {
 }
 
 /// Everything one scan yields, in base_link.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct ScanFeatures {
     /// The scanner's origin in base_link.
     pub scanner: Point2<f64>,
@@ -109,6 +110,25 @@ pub struct Detector {
     stations: Vec<StationModel>,
     /// Distinct model face lengths, with the codes faces of that length carry.
     lengths: Vec<(f64, Vec<u32>)>,
+    /// The stations' model face lines, for the fit.
+    lines: fit::ModelLines,
+}
+
+/// The detector's work buffers, owned by its caller and reused from scan to scan: with one
+/// workspace (the pipeline keeps one), [`Detector::scan_features_with`] and
+/// [`Detector::fit_report_with`] allocate nothing once the buffers have grown to the largest
+/// scan and fit seen. What a workspace held before never changes a result; one workspace
+/// serves any detector and any scanner, one call at a time.
+#[derive(Debug, Default)]
+pub struct Workspace {
+    segment: segment::SegmentScratch,
+    /// Length-filter candidates: (segment, model length), and their beam spacing.
+    cands: Vec<(usize, f64)>,
+    spacing: Vec<f64>,
+    /// One sub-face's reflectivities.
+    values: Vec<u8>,
+    markers: marker::MarkerScratch,
+    fit: fit::FitScratch,
 }
 
 /// Model face lengths closer than this (m) are the same length class for matching.
@@ -145,6 +165,7 @@ impl Detector {
         Ok(Detector {
             params,
             bits,
+            lines: fit::model_lines(&stations),
             stations,
             lengths,
         })
@@ -181,17 +202,35 @@ impl Detector {
         twist: &Twist,
         timing: &SweepTiming,
     ) -> ScanFeatures {
+        let mut out = ScanFeatures::default();
+        let mut ws = Workspace::default();
+        self.scan_features_with(mount, scan, twist, timing, &mut ws, &mut out);
+        out
+    }
+
+    /// [`Detector::scan_features_moving`] into `out`, whose vectors are refilled (it holds
+    /// this scan's features afterwards, whatever it held before), with the work buffers in
+    /// `ws`: in steady state this allocates nothing.
+    pub fn scan_features_with(
+        &self,
+        mount: &Mount,
+        scan: &Scan,
+        twist: &Twist,
+        timing: &SweepTiming,
+        ws: &mut Workspace,
+        out: &mut ScanFeatures,
+    ) {
         let p = &self.params;
-        let mut points = Vec::with_capacity(scan.beams.len());
-        let bc = points::scan_points(p, mount, scan, &mut points);
-        motion::compensate(&mut points, twist, timing);
-        let mut segments = Vec::new();
+        let points = &mut out.points;
+        let bc = points::scan_points(p, mount, scan, points);
+        motion::compensate(points, twist, timing);
+        let segments = &mut out.segments;
         let res = if scan.resolution.is_finite() {
             scan.resolution
         } else {
             0.0
         };
-        let sc = segment::segment(p, &points, res, &mut segments);
+        let sc = segment::segment_with(p, points, res, segments, &mut ws.segment);
         let scanner = Point2::from(mount.pose.translation.vector);
         let mut counts = DropCounts {
             beams: bc.beams,
@@ -203,8 +242,9 @@ impl Detector {
         };
 
         // Length filter: (segment, model length, spacing).
-        let mut cands: Vec<(usize, f64)> = Vec::new();
-        let mut spacing = Vec::new();
+        let (cands, spacing) = (&mut ws.cands, &mut ws.spacing);
+        cands.clear();
+        spacing.clear();
         for (i, s) in segments.iter().enumerate() {
             let sp = code::beam_spacing(s, &scanner, res);
             let matched = self
@@ -229,12 +269,15 @@ impl Detector {
             }
         }
         let threshold =
-            (!cands.is_empty()).then(|| code::scan_threshold(p, &points, &cands, &segments));
-        let mut faces = Vec::new();
+            (!cands.is_empty()).then(|| code::scan_threshold(p, points, cands, segments));
+        let faces = &mut out.faces;
+        faces.clear();
         if let Some(th) = threshold {
-            for (&(si, l), &sp) in cands.iter().zip(&spacing) {
+            for (&(si, l), &sp) in cands.iter().zip(spacing.iter()) {
                 let seg = &segments[si];
-                let Some(reading) = code::read_code(p, &points, seg, l, self.bits, th) else {
+                let reading =
+                    code::read_code_with(p, points, seg, l, self.bits, th, &mut ws.values);
+                let Some(reading) = reading else {
                     counts.undecodable += 1;
                     continue;
                 };
@@ -264,19 +307,14 @@ impl Detector {
                 }
             }
         }
-        let (markers, mc) = marker::find_markers(p, &self.stations, &mut faces);
+        let mc =
+            marker::find_markers_with(p, &self.stations, faces, &mut ws.markers, &mut out.markers);
         counts.unpaired = mc.unpaired;
         counts.markers = mc.markers;
-        ScanFeatures {
-            scanner,
-            points,
-            segments,
-            faces,
-            markers,
-            threshold,
-            counts,
-            tape: TapeCorrection::Fixed(p.tape_range_correction_m),
-        }
+        out.scanner = scanner;
+        out.threshold = threshold;
+        out.counts = counts;
+        out.tape = TapeCorrection::Fixed(p.tape_range_correction_m);
     }
 
     /// The tape-bias samples of this scan's paired mixed-code faces (see [`tape`]).
@@ -292,6 +330,25 @@ impl Detector {
 
     /// [`Detector::fit`] plus the reasons stations seen were rejected.
     pub fn fit_report(&self, features: &[&ScanFeatures]) -> FitReport {
-        fit::fit(&self.params, &self.stations, features)
+        let mut ws = Workspace::default();
+        self.fit_report_with(features, &mut ws);
+        std::mem::take(&mut ws.fit.report)
+    }
+
+    /// [`Detector::fit_report`] with the work buffers in `ws`; the report lives in `ws` until
+    /// its next fit (which reuses the vectors of this one's fits): in steady state this
+    /// allocates nothing.
+    pub fn fit_report_with<'w>(
+        &self,
+        features: &[&ScanFeatures],
+        ws: &'w mut Workspace,
+    ) -> &'w FitReport {
+        fit::fit_with(
+            &self.params,
+            &self.stations,
+            &self.lines,
+            features,
+            &mut ws.fit,
+        )
     }
 }

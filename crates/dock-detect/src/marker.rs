@@ -8,6 +8,7 @@ use crate::code::{CodedFace, FaceAssignment};
 use crate::geometry::{Line, circular_mean, direction, wrap_angle, yaw_of};
 use crate::model::{FaceModel, Pose, StationModel};
 use crate::params::DetectorParams;
+use crate::validate::MAX_FACES_PER_MARKER;
 
 /// One observed face of a marker observation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -154,6 +155,36 @@ pub struct MarkerCounts {
     pub markers: usize,
 }
 
+/// A pairing candidate: a marker of a station and the faces that make it.
+#[derive(Clone, Copy, Debug)]
+struct Cand {
+    station: usize,
+    marker: usize,
+    pose: Pose,
+    /// (face index, flipped, model face); the first `n` are used.
+    faces: [(usize, bool, usize); MAX_FACES_PER_MARKER],
+    n: usize,
+    score: f64,
+    /// Position in the order the candidates were found: ties of `score` keep it.
+    order: usize,
+}
+
+impl Cand {
+    fn faces(&self) -> &[(usize, bool, usize)] {
+        &self.faces[..self.n]
+    }
+}
+
+/// Work buffers of [`find_markers_with`], kept from scan to scan by the caller.
+#[derive(Debug, Default)]
+pub struct MarkerScratch {
+    cands: Vec<Cand>,
+    used: Vec<bool>,
+    seen: Vec<(usize, usize)>,
+    /// Face lists of earlier observations, for the next ones.
+    spare: Vec<Vec<ObservedFace>>,
+}
+
 /// Pairs `faces` into marker observations and records each used face's assignment (and turns
 /// it to read from the model face's `from`).
 pub fn find_markers(
@@ -161,14 +192,28 @@ pub fn find_markers(
     stations: &[StationModel],
     faces: &mut [CodedFace],
 ) -> (Vec<MarkerObservation>, MarkerCounts) {
-    struct Cand {
-        station: usize,
-        marker: usize,
-        pose: Pose,
-        faces: Vec<(usize, bool, usize)>,
-        score: f64,
-    }
-    let mut cands: Vec<Cand> = Vec::new();
+    let mut out = Vec::new();
+    let counts = find_markers_with(p, stations, faces, &mut MarkerScratch::default(), &mut out);
+    (out, counts)
+}
+
+/// [`find_markers`] into `out` (replacing what it held, whose face lists are reused), with
+/// its work buffers in `scratch`.
+pub fn find_markers_with(
+    p: &DetectorParams,
+    stations: &[StationModel],
+    faces: &mut [CodedFace],
+    scratch: &mut MarkerScratch,
+    out: &mut Vec<MarkerObservation>,
+) -> MarkerCounts {
+    let MarkerScratch {
+        cands,
+        used,
+        seen,
+        spare,
+    } = scratch;
+    spare.extend(out.drain(..).map(|m| m.faces));
+    cands.clear();
     for (si, s) in stations.iter().enumerate() {
         for (mi, m) in s.markers.iter().enumerate() {
             for (ia, ma) in m.faces.iter().enumerate() {
@@ -192,12 +237,17 @@ pub fn find_markers(
                                     ) else {
                                         continue;
                                     };
+                                    let mut pair = [(0, false, 0); MAX_FACES_PER_MARKER];
+                                    pair[0] = (fi, oa, ia);
+                                    pair[1] = (fj, ob, ib);
                                     cands.push(Cand {
                                         station: si,
                                         marker: mi,
                                         pose,
-                                        faces: vec![(fi, oa, ia), (fj, ob, ib)],
+                                        faces: pair,
+                                        n: 2,
                                         score: ea + eb,
+                                        order: cands.len(),
                                     });
                                 }
                             }
@@ -207,23 +257,24 @@ pub fn find_markers(
             }
         }
     }
-    cands.sort_by(|a, b| a.score.total_cmp(&b.score));
-    let mut used = vec![false; faces.len()];
-    let mut seen: Vec<(usize, usize)> = Vec::new();
-    let mut out = Vec::new();
-    for mut c in cands {
-        if c.faces.iter().any(|f| used[f.0]) || seen.contains(&(c.station, c.marker)) {
+    // By score, ties in the order found (what a stable sort gives, without its buffer).
+    cands.sort_unstable_by(|a, b| a.score.total_cmp(&b.score).then(a.order.cmp(&b.order)));
+    used.clear();
+    used.resize(faces.len(), false);
+    seen.clear();
+    for c in cands.iter_mut() {
+        if c.faces().iter().any(|f| used[f.0]) || seen.contains(&(c.station, c.marker)) {
             continue;
         }
         let model = &stations[c.station].markers[c.marker];
         // Grow: further faces of the same marker that sit where this pose puts them.
         for (mk, mf) in model.faces.iter().enumerate() {
-            if c.faces.iter().any(|f| f.2 == mk) {
+            if c.faces().iter().any(|f| f.2 == mk) {
                 continue;
             }
             let mut best: Option<(usize, bool, f64)> = None;
             for (fk, f) in faces.iter().enumerate() {
-                if used[fk] || c.faces.iter().any(|x| x.0 == fk) {
+                if used[fk] || c.faces().iter().any(|x| x.0 == fk) {
                     continue;
                 }
                 if (f.model_length - mf.length()).abs() > 1e-9 {
@@ -237,12 +288,18 @@ pub fn find_markers(
                     }
                 }
             }
-            if let Some((fk, o, e)) = best {
-                c.faces.push((fk, o, mk));
+            // A model face joins at most once and a validated marker has at most
+            // MAX_FACES_PER_MARKER faces, so there is room; the check keeps an unvalidated
+            // model from indexing out of bounds.
+            if let Some((fk, o, e)) = best
+                && c.n < MAX_FACES_PER_MARKER
+            {
+                c.faces[c.n] = (fk, o, mk);
+                c.n += 1;
                 c.score += e;
             }
         }
-        for &(fi, flipped, mk) in &c.faces {
+        for &(fi, flipped, mk) in c.faces() {
             used[fi] = true;
             if flipped {
                 faces[fi].flip();
@@ -254,23 +311,25 @@ pub fn find_markers(
             });
         }
         seen.push((c.station, c.marker));
+        let mut observed = spare.pop().unwrap_or_default();
+        observed.clear();
+        observed.extend(
+            c.faces()
+                .iter()
+                .map(|&(face, _, model_face)| ObservedFace { face, model_face }),
+        );
         out.push(MarkerObservation {
             station: c.station,
             marker: c.marker,
             centre: c.pose * model.centre,
             yaw: yaw_of(&c.pose),
             pose: c.pose,
-            faces: c
-                .faces
-                .iter()
-                .map(|&(face, _, model_face)| ObservedFace { face, model_face })
-                .collect(),
+            faces: observed,
             score: c.score,
         });
     }
-    let counts = MarkerCounts {
+    MarkerCounts {
         unpaired: used.iter().filter(|u| !**u).count(),
         markers: out.len(),
-    };
-    (out, counts)
+    }
 }

@@ -64,12 +64,33 @@ fn split_threshold(p: &DetectorParams, r: f64) -> f64 {
         .max(p.split_sigma_k * p.sigma_at(r) + p.tape_bias_m)
 }
 
+/// Work buffers of [`segment_with`], kept from scan to scan by the caller: once they have
+/// grown to the largest scan seen, segmenting allocates nothing.
+#[derive(Debug, Default)]
+pub struct SegmentScratch {
+    /// sin Δφ / sin(λ − Δφ) per beam gap.
+    ratio: Vec<f64>,
+    bufs: Buffers,
+}
+
 /// Segments `points` (in scan order) taken with angular resolution `resolution` (rad).
 pub fn segment(
     p: &DetectorParams,
     points: &[ScanPoint],
     resolution: f64,
     out: &mut Vec<Segment>,
+) -> SegmentCounts {
+    segment_with(p, points, resolution, out, &mut SegmentScratch::default())
+}
+
+/// [`segment`] with its work buffers in `scratch` (the result does not depend on what they
+/// held before).
+pub fn segment_with(
+    p: &DetectorParams,
+    points: &[ScanPoint],
+    resolution: f64,
+    out: &mut Vec<Segment>,
+    scratch: &mut SegmentScratch,
 ) -> SegmentCounts {
     out.clear();
     let mut counts = SegmentCounts::default();
@@ -79,18 +100,18 @@ pub fn segment(
     let lambda = p.break_lambda_deg.to_radians();
     let res = resolution.abs();
     // sin Δφ / sin(λ − Δφ) per beam gap, computed once per scan rather than per point.
-    let ratio: Vec<f64> = (0..=p.max_gap_beams + 1)
-        .map(|g| {
-            let dphi = g as f64 * res;
-            if g == 0 || dphi >= lambda || !dphi.is_finite() {
-                f64::NAN
-            } else {
-                dphi.sin() / (lambda - dphi).sin()
-            }
-        })
-        .collect();
+    let SegmentScratch { ratio, bufs } = scratch;
+    ratio.clear();
+    ratio.extend((0..=p.max_gap_beams + 1).map(|g| {
+        let dphi = g as f64 * res;
+        if g == 0 || dphi >= lambda || !dphi.is_finite() {
+            f64::NAN
+        } else {
+            dphi.sin() / (lambda - dphi).sin()
+        }
+    }));
+    let ratio = &ratio[..];
     // Buffers shared by all clusters of the scan: one allocation each, not one per cluster.
-    let mut bufs = Buffers::default();
     bufs.prefix.sums.reserve(points.len() + 1);
     let (ks, tb) = (p.break_sigma_k, p.tape_bias_m);
     let is_break = |a: &ScanPoint, b: &ScanPoint| {
@@ -107,11 +128,11 @@ pub fn segment(
     let mut start = 0;
     for (k, w) in points.windows(2).enumerate() {
         if is_break(&w[0], &w[1]) {
-            cluster(p, points, start..k + 1, &mut bufs, &mut counts, out);
+            cluster(p, points, start..k + 1, bufs, &mut counts, out);
             start = k + 1;
         }
     }
-    cluster(p, points, start..points.len(), &mut bufs, &mut counts, out);
+    cluster(p, points, start..points.len(), bufs, &mut counts, out);
     counts.segments = out.len();
     counts
 }
