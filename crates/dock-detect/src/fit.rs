@@ -734,7 +734,17 @@ fn normal_equations(
     sig.clear();
     res.resize(points.len(), 0.0);
     sig.resize(points.len(), 0.0);
+    // What depends on the face and the pose only, for the face of the previous point (a face's
+    // points come one after another): (marker, face) and its terms, `None` without a line.
+    let mut face: Option<((usize, u8), Option<FaceTerms>)> = None;
+    // The previous point's scanner in the model frame (the points of a scan share it).
+    let mut origin: Option<(Point2<f64>, Point2<f64>)> = None;
     for (i, (o, &k)) in points.iter().zip(keep).enumerate() {
+        // A point left out (only after trimming) needs no correspondence, residual or σ: they
+        // are read for the kept points only.
+        if !k {
+            continue;
+        }
         // Model-frame position q = Rᵀ (p − t) and beam direction.
         let v = o.p.coords - x.xy();
         let q = Point2::from(to_model(v));
@@ -743,36 +753,48 @@ fn normal_equations(
             .beam
             .map(|b| nalgebra::Unit::new_unchecked(to_model(b.into_inner())));
         if refresh {
-            let origin = Point2::from(to_model(o.o.coords - x.xy()));
-            if let Some(fi) = correspondence(&lines[o.marker], o.mask, &q, beam, &origin) {
+            let from = match origin {
+                Some((at, m)) if at == o.o => m,
+                _ => {
+                    let m = Point2::from(to_model(o.o.coords - x.xy()));
+                    origin = Some((o.o, m));
+                    m
+                }
+            };
+            if let Some(fi) = correspondence(&lines[o.marker], o.mask, &q, beam, &from) {
                 assign[i] = fi as u8;
             }
         }
-        let Some((l, _)) = lines[o.marker]
-            .get(assign[i] as usize)
-            .and_then(|f| f.as_ref())
-        else {
+        let key = (o.marker, assign[i]);
+        let terms = match face {
+            Some((at, t)) if at == key => t,
+            _ => {
+                let t = lines[o.marker]
+                    .get(key.1 as usize)
+                    .and_then(|f| f.as_ref())
+                    .map(|(l, _)| FaceTerms::new(l, s, c));
+                face = Some((key, t));
+                t
+            }
+        };
+        let Some(t) = terms else {
             sig[i] = o.sigma_r;
             continue;
         };
-        let n = l.normal();
-        let r = n.dot(&(q - l.point));
+        let n = t.normal;
+        let r = n.dot(&(q - t.point));
         let cos = beam.map(|b| n.dot(&b).abs()).unwrap_or(1.0);
         let sigma = o.sigma_r * cos.clamp(MIN_COS_WEIGHT, 1.0);
         res[i] = r;
         sig[i] = sigma;
-        if !k {
-            continue;
-        }
         let w = 1.0 / (sigma * sigma);
-        // ∂r/∂t = −(R n)ᵀ; ∂r/∂θ = nᵀ (dRᵀ/dθ) v with dRᵀ/dθ = [[−s, c], [−c, −s]].
-        let rn = nalgebra::Vector2::new(c * n.x - s * n.y, s * n.x + c * n.y);
+        // ∂r/∂θ = nᵀ (dRᵀ/dθ) v with dRᵀ/dθ = [[−s, c], [−c, −s]].
         let dq = nalgebra::Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y);
-        let j = Vector3::new(-rn.x, -rn.y, n.dot(&dq));
-        h[(0, 0)] += j[0] * j[0] * w;
-        h[(0, 1)] += j[0] * j[1] * w;
+        let j = Vector3::new(t.j0, t.j1, n.dot(&dq));
+        h[(0, 0)] += t.j00 * w;
+        h[(0, 1)] += t.j01 * w;
         h[(0, 2)] += j[0] * j[2] * w;
-        h[(1, 1)] += j[1] * j[1] * w;
+        h[(1, 1)] += t.j11 * w;
         h[(1, 2)] += j[1] * j[2] * w;
         h[(2, 2)] += j[2] * j[2] * w;
         g += j * (w * r);
@@ -781,6 +803,39 @@ fn normal_equations(
     h[(2, 0)] = h[(0, 2)];
     h[(2, 1)] = h[(1, 2)];
     (h, g)
+}
+
+/// What a point's terms in the normal equations take from its face alone, at one pose.
+#[derive(Clone, Copy, Debug)]
+struct FaceTerms {
+    /// The face line's normal and point (model frame).
+    normal: nalgebra::Vector2<f64>,
+    point: Point2<f64>,
+    /// ∂r/∂t = −(R n)ᵀ, the translation part of the point's Jacobian row.
+    j0: f64,
+    j1: f64,
+    /// Its products j0·j0, j0·j1, j1·j1 (each point's term is this times its weight).
+    j00: f64,
+    j01: f64,
+    j11: f64,
+}
+
+impl FaceTerms {
+    /// The terms of face line `l` at a pose of yaw sin `s`, cos `c`.
+    fn new(l: &Line, s: f64, c: f64) -> FaceTerms {
+        let n = l.normal();
+        let rn = nalgebra::Vector2::new(c * n.x - s * n.y, s * n.x + c * n.y);
+        let (j0, j1) = (-rn.x, -rn.y);
+        FaceTerms {
+            normal: n,
+            point: l.point,
+            j0,
+            j1,
+            j00: j0 * j0,
+            j01: j0 * j1,
+            j11: j1 * j1,
+        }
+    }
 }
 
 /// The face (of one marker's `faces`, those in `mask`) that a point's beam hits first under
