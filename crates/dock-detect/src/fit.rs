@@ -739,7 +739,9 @@ fn normal_equations(
     let mut face: Option<((usize, u8), Option<FaceTerms>)> = None;
     // The previous point's scanner in the model frame (the points of a scan share it).
     let mut origin: Option<(Point2<f64>, Point2<f64>)> = None;
-    for (i, (o, &k)) in points.iter().zip(keep).enumerate() {
+    // Zipped rather than indexed: no bounds checks per point.
+    let outs = assign.iter_mut().zip(res.iter_mut().zip(sig.iter_mut()));
+    for ((o, &k), (a, (res_i, sig_i))) in points.iter().zip(keep).zip(outs) {
         // A point left out (only after trimming) needs no correspondence, residual or σ: they
         // are read for the kept points only.
         if !k {
@@ -762,10 +764,10 @@ fn normal_equations(
                 }
             };
             if let Some(fi) = correspondence(&lines[o.marker], o.mask, &q, beam, &from) {
-                assign[i] = fi as u8;
+                *a = fi as u8;
             }
         }
-        let key = (o.marker, assign[i]);
+        let key = (o.marker, *a);
         let terms = match face {
             Some((at, t)) if at == key => t,
             _ => {
@@ -778,15 +780,15 @@ fn normal_equations(
             }
         };
         let Some(t) = terms else {
-            sig[i] = o.sigma_r;
+            *sig_i = o.sigma_r;
             continue;
         };
         let n = t.normal;
         let r = n.dot(&(q - t.point));
         let cos = beam.map(|b| n.dot(&b).abs()).unwrap_or(1.0);
         let sigma = o.sigma_r * cos.clamp(MIN_COS_WEIGHT, 1.0);
-        res[i] = r;
-        sig[i] = sigma;
+        *res_i = r;
+        *sig_i = sigma;
         let w = 1.0 / (sigma * sigma);
         // ∂r/∂θ = nᵀ (dRᵀ/dθ) v with dRᵀ/dθ = [[−s, c], [−c, −s]].
         let dq = nalgebra::Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y);
