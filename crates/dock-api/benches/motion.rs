@@ -4,6 +4,9 @@
 //! (`dock_api::pipeline::to_scan_timed`), then
 //! - `compensate`: moving the 2751 points to the last beam with the scene's twist
 //!   (`dock_detect::motion::compensate`) alone;
+//! - `compensate exactly per beam`: the same with `Twist::integrate` of every beam's offset,
+//!   what `compensate` computed before it stepped the motion from beam to beam (the reference
+//!   its test holds it to);
 //! - `features + fit, compensated`: `Detector::scan_features_moving` with that twist, then the
 //!   station fit: what the pipeline runs on a moving scan;
 //! - `features + fit, not compensated`: the same scan with a zero twist
@@ -79,6 +82,17 @@ fn bench(c: &mut Criterion) {
             cpu(iters, &mut || {
                 work.copy_from_slice(&pts);
                 motion::compensate(black_box(&mut work), black_box(&twist), &timing);
+            })
+        })
+    });
+    g.bench_function("compensate exactly per beam (before the stepping), 2751 points", |b| {
+        let mut work = pts.clone();
+        b.iter_custom(|iters| {
+            cpu(iters, &mut || {
+                work.copy_from_slice(&pts);
+                for p in black_box(&mut work).iter_mut() {
+                    p.position = twist.integrate(timing.beam_offset(p.beam)) * p.position;
+                }
             })
         })
     });

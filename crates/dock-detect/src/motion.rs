@@ -123,15 +123,84 @@ impl SweepTiming {
     }
 }
 
+/// [`compensate`] evaluates the exact motion ([`Twist::integrate`]) at the first point and again
+/// whenever a point's beam is this many beams or more after the last exact one (or before it);
+/// in between it steps the motion from point to point. A constant twist's motions form a
+/// one-parameter group, `exp((k+d)·h) = exp(k·h)·exp(d·h)`, so each step is exact but for
+/// rounding: about 1e-16 of the rotation and 2e-16 m of the translation per step, and at most
+/// 63 steps between exact evaluations stay below 1e-14 rad, under 1e-12 m on a point 64 m
+/// away (the longest range of a microScan3), far below the micrometre the detect lines are
+/// written to.
+pub const STEP_REFRESH: u32 = 64;
+
+/// A rigid motion in the plane as plain numbers (cos, sin, translation): the per-beam loop of
+/// [`compensate`] without nalgebra's wrappers.
+#[derive(Clone, Copy, Debug)]
+struct Motion {
+    c: f64,
+    s: f64,
+    x: f64,
+    y: f64,
+}
+
+impl Motion {
+    fn of(p: &Pose) -> Motion {
+        Motion {
+            c: p.rotation.cos_angle(),
+            s: p.rotation.sin_angle(),
+            x: p.translation.x,
+            y: p.translation.y,
+        }
+    }
+
+    /// `self · step`: this motion followed by `step` (in the moved frame).
+    #[inline(always)]
+    fn then(&self, step: &Motion) -> Motion {
+        Motion {
+            c: self.c * step.c - self.s * step.s,
+            s: self.s * step.c + self.c * step.s,
+            x: self.x + self.c * step.x - self.s * step.y,
+            y: self.y + self.s * step.x + self.c * step.y,
+        }
+    }
+
+    #[inline(always)]
+    fn apply(&self, p: &mut Point2<f64>) {
+        let (x, y) = (p.x, p.y);
+        p.x = self.c * x - self.s * y + self.x;
+        p.y = self.s * x + self.c * y + self.y;
+    }
+}
+
 /// Moves every point from base_link at its beam's instant into base_link at the reference
 /// instant of `timing`, with the vehicle driving `twist`. A zero twist moves nothing.
+///
+/// The motion of beam `i` is `twist.integrate(timing.beam_offset(i))`; points come in beam
+/// order, so it is stepped from one beam to the next by the motion of one interbeam period
+/// (one complex multiply and a rotated add) and evaluated exactly every [`STEP_REFRESH`]
+/// beams, which keeps it equal to the exact formula within 1e-12 m (see [`STEP_REFRESH`]).
 pub fn compensate(points: &mut [ScanPoint], twist: &Twist, timing: &SweepTiming) {
     if twist.is_zero() {
         return;
     }
+    let step = Motion::of(&twist.integrate(timing.interbeam_s));
+    // The beam of the last exact evaluation, the beam `motion` is for, and its motion.
+    let mut at: Option<(u32, u32, Motion)> = None;
     for p in points {
-        let motion = twist.integrate(timing.beam_offset(p.beam));
-        p.position = motion * p.position;
+        let (exact, mut beam, mut motion) = match at {
+            Some((e, b, m)) if p.beam >= b && p.beam - e < STEP_REFRESH => (e, b, m),
+            _ => (
+                p.beam,
+                p.beam,
+                Motion::of(&twist.integrate(timing.beam_offset(p.beam))),
+            ),
+        };
+        while beam < p.beam {
+            motion = motion.then(&step);
+            beam += 1;
+        }
+        motion.apply(&mut p.position);
+        at = Some((exact, beam, motion));
     }
 }
 
@@ -247,6 +316,53 @@ mod tests {
         let before = pts.clone();
         compensate(&mut pts, &Twist::ZERO, &timing);
         assert_eq!(pts, before);
+    }
+
+    /// The stepped compensation against the exact motion of every beam
+    /// (`twist.integrate(beam_offset)`, what it replaced), over a full 2751-beam microScan3
+    /// sweep (10 µs a beam, reference at the last beam) with points out to 64 m, some beams
+    /// missing (runs of invalid beams up to 150 long, so both the stepping over gaps and the
+    /// exact refresh after a long gap run): within 1e-10 m, a hundred times the rounding bound
+    /// of [`STEP_REFRESH`] and ten thousand times below the micrometre the lines are written
+    /// to. Straight (wz = 0), the fixtures' turns, and 3 rad/s, whose far beams take the
+    /// `sin_cos` branch of `integrate`.
+    #[test]
+    fn stepped_compensation_equals_the_exact_motion_of_every_beam() {
+        let timing = SweepTiming::last_beam(2751, 10e-6);
+        let full: Vec<ScanPoint> = (0..2751u32)
+            // Gaps: beams 100..250 and every 7th beam of 1000..1400 are missing.
+            .filter(|i| !(100..250).contains(i) && !((1000..1400).contains(i) && i % 7 == 0))
+            .map(|i| {
+                let a = -2.4 + f64::from(i) * 4.8 / 2750.0;
+                let r = 0.5 + 63.5 * f64::from(i % 97) / 96.0;
+                ScanPoint {
+                    beam: i,
+                    position: Point2::new(r * a.cos(), r * a.sin()),
+                    range: r,
+                    reflectivity: 0,
+                    reflector: false,
+                }
+            })
+            .collect();
+        for t in [
+            Twist { vx: 0.5, vy: 0.0, wz: 0.0 },
+            Twist { vx: 0.25, vy: 0.0, wz: 5f64.to_radians() },
+            Twist { vx: 0.1, vy: 0.02, wz: -2f64.to_radians() },
+            Twist { vx: 1.5, vy: -0.3, wz: 3.0 },
+        ] {
+            let mut pts = full.clone();
+            compensate(&mut pts, &t, &timing);
+            for (p, q) in pts.iter().zip(&full) {
+                let exact = t.integrate(timing.beam_offset(q.beam)) * q.position;
+                assert!(
+                    (p.position - exact).norm() < 1e-10,
+                    "{t:?} beam {}: {} vs {}",
+                    q.beam,
+                    p.position,
+                    exact
+                );
+            }
+        }
     }
 
     #[test]

@@ -1,0 +1,70 @@
+//! The motion bench's scan (`benches/motion.rs`: one scan of `fixtures/scenes/moving-turn.toml`,
+//! 2751 beams, 0.25 m/s turning 5°/s) run N times through one stage, for an instruction count
+//! that load does not change:
+//!
+//! ```text
+//! cargo build --release -p dock-api --example motion_profile
+//! valgrind --tool=callgrind target/release/examples/motion_profile STAGE N
+//! ```
+//!
+//! STAGE is `compensate` (moving the 2751 points to the last beam, with a copy of them),
+//! `exact` (the same with the exact motion of every beam, `Twist::integrate` per point: what
+//! `compensate` computed before it stepped the motion beam by beam), `copy` (the copy alone),
+//! `detect` (features and fit of the scan with a zero twist: the detector without compensation)
+//! or `none` (the setup only). Instructions per scan of a stage: (its total − `none`'s) / N.
+
+use std::hint::black_box;
+use std::path::PathBuf;
+
+use dock_detect::{Twist, motion, points};
+use fake_scanner::scene::Scene;
+use sick_proto::Instance;
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let stage = args.next().unwrap_or_else(|| "none".into());
+    let n: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(100);
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/scenes/moving-turn.toml");
+    let scene = Scene::load(&path).expect("the moving scene loads");
+    let config = dock_config::parse(&scene.config_text, "moving-turn").expect("its config");
+    let frame = fake_scanner::synth::render(&scene, scene.seed, 6)
+        .last()
+        .expect("six scans");
+    let inst = Instance::parse(&frame.instance).expect("parses");
+    let (scan, timing) = dock_api::pipeline::to_scan_timed("front", &inst).expect("a usable scan");
+    let pipeline = dock_api::Pipeline::new(&config).expect("a pipeline");
+    let det = pipeline.detector().clone();
+    let mount = config.scanners[0].mount.clone();
+    let twist = Twist {
+        vx: 0.25,
+        vy: 0.0,
+        wz: 5f64.to_radians(),
+    };
+    let mut pts = Vec::with_capacity(scan.beams.len());
+    points::scan_points(det.params(), &mount, &scan, &mut pts);
+    let mut work = pts.clone();
+    let mut found = 0;
+    for _ in 0..n {
+        match stage.as_str() {
+            "compensate" => {
+                work.copy_from_slice(&pts);
+                motion::compensate(black_box(&mut work), black_box(&twist), &timing);
+            }
+            "exact" => {
+                work.copy_from_slice(&pts);
+                for p in black_box(&mut work).iter_mut() {
+                    p.position = twist.integrate(timing.beam_offset(p.beam)) * p.position;
+                }
+            }
+            "copy" => work.copy_from_slice(black_box(&pts)),
+            "detect" => {
+                let f = det.scan_features(black_box(&mount), black_box(&scan));
+                found += det.fit(&[&f]).len();
+            }
+            _ => {}
+        }
+        black_box(&work);
+    }
+    println!("{stage} × {n}: {} points, {found} stations found", pts.len());
+}
