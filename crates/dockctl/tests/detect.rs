@@ -475,22 +475,24 @@ fn bias_and_spread(
 /// reference instant, by σ_v × 11 ms ≈ 0.01 mm: the raw spread stays within 1.5× the static
 /// one (0.45 mm), and a bias beyond 0.5 mm (the smear at 0.1 m/s is 1.1 mm) or 0.03° means the
 /// compensation is wrong. The mean of 5, carried with that twist over its mean age of 60 ms,
-/// gains 0.07 mm of noise against the raw σ/√5 ≈ 0.13 mm.
+/// gains noise from the turn-rate estimate (0.1°/s over ten poses, at the lever arm between
+/// the station and the docking pose) against the raw σ/√5 ≈ 0.13 mm: up to 0.3 mm.
 #[test]
 fn moving_fixtures_without_odometry_have_no_bias_from_the_motion() {
     for fixture in ["moving-slow", "moving-turn", "moving-fast"] {
         let (bias, spread) = moving_stats(fixture, "dock");
         let msg = format!("{fixture} dock: bias {bias:?} spread {spread:?}");
+        eprintln!("{msg}");
         assert!(bias[0].abs() <= 0.5e-3 && bias[1].abs() <= 0.5e-3, "{msg}");
         assert!(bias[2].abs() <= 0.03f64.to_radians(), "{msg}");
         assert!(spread[0] <= 0.45e-3 && spread[1] <= 0.45e-3, "{msg}");
         let (bias, spread) = moving_stats(fixture, "dock_filtered");
         let msg = format!("{fixture} dock_filtered: bias {bias:?} spread {spread:?}");
+        eprintln!("{msg}");
         assert!(bias[0].abs() <= 0.5e-3 && bias[1].abs() <= 0.5e-3, "{msg}");
         assert!(bias[2].abs() <= 0.03f64.to_radians(), "{msg}");
-        // The issue asks for 0.3 mm; moving-slow's y reaches 0.36 mm today (see the report),
-        // so this asserts the raw bound until the twist estimate is quieter.
-        assert!(spread[0] <= 0.45e-3 && spread[1] <= 0.45e-3, "{msg}");
+        // The issue's bound (the largest today: moving-slow's y, 0.29 mm, docs/accuracy.md).
+        assert!(spread[0] <= 0.3e-3 && spread[1] <= 0.3e-3, "{msg}");
     }
 }
 
