@@ -10,7 +10,7 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use super::millis;
-use super::verify::{StationSample, markers_of};
+use super::verify::{MeasureDefaults, MeasureParams, StationSample, markers_of};
 use crate::json::{LENGTH_QUANTUM_M, round_to};
 use crate::stats::{circular_mean_std, mean_std};
 
@@ -22,26 +22,17 @@ pub const DEFAULT_SCANS: u32 = 30;
 /// Default time to wait for them, in milliseconds.
 pub const DEFAULT_TIMEOUT_MS: u64 = 5000;
 
-/// `teach` parameters.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Params {
-    /// The station.
-    pub station: String,
-    /// How many fresh detections to average (1 ..= `api.max_verify_scans`, default 30).
-    #[serde(default = "default_scans")]
-    pub scans: u32,
-    /// How long to wait for them, in ms (1 ..= `api.max_verify_timeout`, default 5000).
-    #[serde(default = "default_timeout")]
-    pub timeout_ms: u64,
+/// `teach`'s defaults ([`DEFAULT_SCANS`], [`DEFAULT_TIMEOUT_MS`]).
+#[derive(Debug)]
+pub struct TeachDefaults;
+
+impl MeasureDefaults for TeachDefaults {
+    const SCANS: u32 = DEFAULT_SCANS;
+    const TIMEOUT_MS: u64 = DEFAULT_TIMEOUT_MS;
 }
 
-fn default_scans() -> u32 {
-    DEFAULT_SCANS
-}
-fn default_timeout() -> u64 {
-    DEFAULT_TIMEOUT_MS
-}
+/// `teach` parameters: `verify`'s, with more scans and a longer timeout by default.
+pub type Params = MeasureParams<TeachDefaults>;
 
 /// A pose as the configuration writes it (degrees).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -23,25 +23,51 @@ pub const DEFAULT_SCANS: u32 = 10;
 /// Default time to wait for them, in milliseconds (10 scans at 33 Hz take 0.3 s).
 pub const DEFAULT_TIMEOUT_MS: u64 = 2000;
 
-/// `verify` parameters.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Params {
-    /// The station.
-    pub station: String,
-    /// How many fresh detections to average (1 ..= `api.max_verify_scans`, default 10).
-    #[serde(default = "default_scans")]
-    pub scans: u32,
-    /// How long to wait for them, in ms (1 ..= `api.max_verify_timeout`, default 2000).
-    #[serde(default = "default_timeout")]
-    pub timeout_ms: u64,
+/// The defaults of a measurement's parameters: `verify` and `teach` take the same parameters
+/// ([`MeasureParams`]) with their own defaults.
+pub trait MeasureDefaults {
+    /// Detections to average when `scans` is not given.
+    const SCANS: u32;
+    /// Time to wait for them (ms) when `timeout_ms` is not given.
+    const TIMEOUT_MS: u64;
 }
 
-fn default_scans() -> u32 {
-    DEFAULT_SCANS
+/// `verify`'s defaults ([`DEFAULT_SCANS`], [`DEFAULT_TIMEOUT_MS`]).
+#[derive(Debug)]
+pub struct VerifyDefaults;
+
+impl MeasureDefaults for VerifyDefaults {
+    const SCANS: u32 = DEFAULT_SCANS;
+    const TIMEOUT_MS: u64 = DEFAULT_TIMEOUT_MS;
 }
-fn default_timeout() -> u64 {
-    DEFAULT_TIMEOUT_MS
+
+/// The parameters of a measurement over fresh detections of one station (`verify`, `teach`),
+/// with the defaults of `D`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, bound = "")]
+pub struct MeasureParams<D: MeasureDefaults> {
+    /// The station.
+    pub station: String,
+    /// How many fresh detections to average (1 ..= `api.max_verify_scans`, default
+    /// `D::SCANS`).
+    #[serde(default = "default_scans::<D>")]
+    pub scans: u32,
+    /// How long to wait for them, in ms (1 ..= `api.max_verify_timeout`, default
+    /// `D::TIMEOUT_MS`).
+    #[serde(default = "default_timeout::<D>")]
+    pub timeout_ms: u64,
+    #[serde(skip)]
+    defaults: std::marker::PhantomData<D>,
+}
+
+/// `verify` parameters.
+pub type Params = MeasureParams<VerifyDefaults>;
+
+fn default_scans<D: MeasureDefaults>() -> u32 {
+    D::SCANS
+}
+fn default_timeout<D: MeasureDefaults>() -> u64 {
+    D::TIMEOUT_MS
 }
 
 /// One station in one detection, the numbers `verify` and `teach` average.
@@ -83,14 +109,16 @@ pub const STILL_DISPLACEMENT_RAD: f64 = 0.2 * std::f64::consts::PI / 180.0;
 /// [`STILL_DISPLACEMENT_M`] / [`STILL_DISPLACEMENT_RAD`] from the first scan to the last.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error(
-    "the vehicle moved during `verify` of station {station:?}: its mean twist over the {count} \
+    "the vehicle moved during `{method}` of station {station:?}: its mean twist over the {count} \
      scans was vx {vx} m/s, vy {vy} m/s, wz {wz} rad/s ({moving} of them moving, {source}); \
      standing still is below {still_m_s} m/s and {still_rad_s:.5} rad/s. Stop the vehicle and \
-     verify again",
+     {method} again",
     vx = twist.vx, vy = twist.vy, wz = twist.wz, source = motion_word(motion),
     still_m_s = STILL_M_S, still_rad_s = STILL_RAD_S
 )]
 pub struct Moved {
+    /// The measurement: `verify` or `teach`.
+    pub method: &'static str,
     /// The station.
     pub station: String,
     /// Scans in the window.
@@ -125,12 +153,17 @@ fn beyond(t: &TwistJson) -> bool {
     t.vx.abs() > STILL_M_S || t.vy.abs() > STILL_M_S || t.wz.abs() > STILL_RAD_S
 }
 
-/// Whether the vehicle stood still while `samples` of `station` were taken: their mean twist
+/// Whether the vehicle stood still while `samples` of `station` were taken for `method`
+/// (`verify` or `teach`, both need it): their mean twist
 /// is within [`STILL_M_S`] and [`STILL_RAD_S`], or the station's pose did not move (within
 /// [`STILL_DISPLACEMENT_M`], [`STILL_DISPLACEMENT_RAD`]) from the first scan to the last. The
 /// mean, not every scan: a vehicle that drives for part of the window moves it well past the
 /// thresholds, while one stray estimate of the station track does not.
-pub fn check_still(station: &str, samples: &[StationSample]) -> Result<(), Moved> {
+pub fn check_still(
+    method: &'static str,
+    station: &str,
+    samples: &[StationSample],
+) -> Result<(), Moved> {
     let n = samples.len().max(1) as f64;
     let mean = |f: fn(&TwistJson) -> f64| samples.iter().map(|s| f(&s.twist)).sum::<f64>() / n;
     let twist = TwistJson {
@@ -147,6 +180,7 @@ pub fn check_still(station: &str, samples: &[StationSample]) -> Result<(), Moved
         .max_by(|a, b| speed(&a.twist).total_cmp(&speed(&b.twist)))
         .map_or(MotionSource::None, |s| s.motion);
     Err(Moved {
+        method,
         station: station.to_string(),
         count: samples.len(),
         moving: samples.iter().filter(|s| beyond(&s.twist)).count(),
@@ -266,6 +300,7 @@ pub fn correction(x: f64, y: f64, yaw: f64) -> CorrectionJson {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::json;
     use std::f64::consts::FRAC_PI_2;
 
     fn sample(vx: f64, wz: f64, motion: MotionSource) -> StationSample {
@@ -296,7 +331,34 @@ mod tests {
             .collect();
         // One estimate of 40 mm/s among ten: a mean of 4 mm/s, below the 10 mm/s threshold.
         w[4] = sample(0.04, 0.0, MotionSource::Track);
-        assert_eq!(check_still("AS1", &w), Ok(()));
+        assert_eq!(check_still("verify", "AS1", &w), Ok(()));
+    }
+
+    #[test]
+    fn verify_and_teach_share_their_parameters_with_their_own_defaults() {
+        use crate::method::Method;
+        let p = json!({"station": "AS1"});
+        let Ok(Method::Verify(v)) = Method::parse("verify", Some(p.clone())) else {
+            panic!("verify parses");
+        };
+        let Ok(Method::Teach(t)) = Method::parse("teach", Some(p)) else {
+            panic!("teach parses");
+        };
+        assert_eq!((v.scans, v.timeout_ms), (DEFAULT_SCANS, DEFAULT_TIMEOUT_MS));
+        assert_eq!(
+            (t.scans, t.timeout_ms),
+            (
+                crate::method::teach::DEFAULT_SCANS,
+                crate::method::teach::DEFAULT_TIMEOUT_MS
+            )
+        );
+        let given = json!({"station": "AS1", "scans": 7, "timeout_ms": 900});
+        let Ok(Method::Teach(t)) = Method::parse("teach", Some(given)) else {
+            panic!("teach parses");
+        };
+        assert_eq!((t.station.as_str(), t.scans, t.timeout_ms), ("AS1", 7, 900));
+        let unknown = json!({"station": "AS1", "defaults": 1});
+        assert!(Method::parse("teach", Some(unknown)).is_err());
     }
 
     #[test]
@@ -314,22 +376,29 @@ mod tests {
                 moved_sample(0.1 * f, -0.035 * f, m, by)
             })
             .collect();
-        let e = check_still("AS1", &w).unwrap_err();
+        let e = check_still("verify", "AS1", &w).unwrap_err();
         assert_eq!((e.count, e.moving, e.motion), (10, 8, MotionSource::Track));
         assert!((e.twist.vx - 0.08).abs() < 1e-9 && (e.twist.wz + 0.028).abs() < 1e-9);
-        assert!(e.to_string().contains("the vehicle moved"), "{e}");
+        assert!(
+            e.to_string().contains("the vehicle moved during `verify`"),
+            "{e}"
+        );
+        // `teach` checks the same window the same way and says it was `teach`.
+        let t = check_still("teach", "AS1", &w).unwrap_err();
+        assert_eq!((t.count, t.moving, t.twist), (e.count, e.moving, e.twist));
+        assert!(t.to_string().contains("during `teach`"), "{t}");
         // Turning on the spot (1.15°/s for 0.3 s) moves it too.
         let mut turning: Vec<_> = (0..5)
             .map(|_| sample(0.0, 0.02, MotionSource::Track))
             .collect();
         turning[4].pose.yaw = 0.02 * 0.3;
-        assert!(check_still("AS1", &turning).is_err());
+        assert!(check_still("verify", "AS1", &turning).is_err());
         // A track that reads motion while the station's pose stays put (its first estimates
         // from three poses): standing still.
         let noisy: Vec<_> = (0..3)
             .map(|_| sample(0.05, 0.0, MotionSource::Track))
             .collect();
-        assert_eq!(check_still("AS1", &noisy), Ok(()));
+        assert_eq!(check_still("verify", "AS1", &noisy), Ok(()));
         // On the wire: the code and the twist, read back as the same typed data.
         let rpc = RpcError::from(e);
         assert_eq!(rpc.code, code::VEHICLE_MOVING);

@@ -92,7 +92,7 @@ pub async fn execute(p: Params, shared: &Shared) -> Result<Verify, RpcError> {
     let started = Instant::now();
     let samples = collect(shared, &p.station, p.scans, timeout).await?;
     // The paper's verification needs a vehicle standing still.
-    verify::check_still(&p.station, &samples)?;
+    verify::check_still("verify", &p.station, &samples)?;
     let result = Verify::from_samples(p.station, &samples, started.elapsed());
     if shared.mqtt.is_some() {
         // For the bridge's `verify/<station>` topic; nobody listening is not an error.
