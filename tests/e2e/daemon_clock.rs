@@ -8,7 +8,7 @@
 
 use std::time::{Duration, Instant, SystemTime};
 
-use dock_api::clock::{BLOCK, LOCK_BLOCKS, host_time_ns, unix_ns};
+use dock_api::clock::{BLOCK, LOCK_BLOCKS, UNLOCKED_MIN_BOUND_S, host_time_ns, unix_ns};
 use fake_scanner::synth::{DATAGRAM_GAP, SEND_DELAY};
 use serde_json::json;
 use sick_proto::wire::data_header::field;
@@ -127,11 +127,25 @@ async fn host_time_lies_within_the_reported_bound_of_the_datagrams_send_times() 
     // seen as many blocks again.
     let settled = 2 * lock;
     let mut checked = 0;
+    // Before the lock the lines carry host_time too (the ROS 2 bridge publishes from the first
+    // scan), within the larger bound of the estimate before the lock: at least
+    // UNLOCKED_MIN_BOUND_S, which is what is checked here.
+    let early_ns = (UNLOCKED_MIN_BOUND_S * 1e9) as i64;
     for (n, host_time) in &lines {
-        let Some(host_time) = host_time else {
-            assert!(*n < lock + 2, "scan {n} has no host_time: {clock}");
-            continue;
-        };
+        let host_time = host_time
+            .as_deref()
+            .unwrap_or_else(|| panic!("scan {n} has no host_time: {clock}"));
+        if *n < lock - 1 {
+            let (truth, last_sent) = sent[*n];
+            let (lo, hi) = (
+                host_time_ns(truth - early_ns),
+                host_time_ns(last_sent + early_ns),
+            );
+            assert!(
+                lo.as_str() <= host_time && host_time <= hi.as_str(),
+                "scan {n} before the lock: host_time {host_time} outside [{lo}, {hi}]"
+            );
+        }
         if *n < settled {
             continue;
         }
@@ -142,7 +156,7 @@ async fn host_time_lies_within_the_reported_bound_of_the_datagrams_send_times() 
             host_time_ns(last_sent + bound_ns),
         );
         assert!(
-            lo.as_str() <= host_time.as_str() && host_time.as_str() <= hi.as_str(),
+            lo.as_str() <= host_time && host_time <= hi.as_str(),
             "scan {n}: host_time {host_time} outside [{lo}, {hi}] (truth {}, bound {bound_us} µs)",
             host_time_ns(truth)
         );

@@ -26,7 +26,20 @@
 //!
 //! It is locked after [`LOCK_BLOCKS`] blocks ([`LOCK_BLOCKS`] × [`BLOCK`] scans, about 1 s at a
 //! 30 ms cycle). Before that [`ClockSync::map`] says nothing: a handful of receipts bounds
-//! neither the offset (one scan's delay may be anything) nor the drift.
+//! neither the offset (one scan's delay may be anything) nor the drift well.
+//!
+//! # Before the lock
+//!
+//! So that clients (the ROS 2 bridge) need not wait a second for their first stamp,
+//! [`ClockSync::estimate`] maps a device instant from the first scan on, with a larger bound
+//! while the filter is not locked: the host time is the device instant plus the lowest offset
+//! seen since the (re)lock (the envelope's best point so far, no drift), and its bound is
+//! `max(spread, UNLOCKED_MIN_BOUND_S) + SIGMAS · DRIFT_PRIOR · |t − t_low| + J`, where
+//! `spread` is the range of the offsets seen (the delays' spread: the lowest offset lies above
+//! the envelope by the smallest delay seen, which is within the spread of the delays unless
+//! every scan shares it, the constant no filter sees), [`UNLOCKED_MIN_BOUND_S`] stands in for
+//! it while few scans show little spread, and the drift term covers the drift the estimate
+//! leaves out from the lowest sample's instant `t_low` to `t`.
 //!
 //! # The error bound
 //!
@@ -94,6 +107,10 @@ pub const MIN_SCATTER_S: f64 = 2e-6;
 pub const FIRST_SCATTER_S: f64 = 1e-3;
 /// Standard deviations in the bound.
 pub const SIGMAS: f64 = 3.0;
+/// The least bound of an estimate before the lock (10 ms): a single scan's delay on a busy host
+/// (the synthetic tests' stalls reach 20 ms in 5 % of the scans, and from the second scan on
+/// the spread covers such a first scan). See the module documentation, "Before the lock".
+pub const UNLOCKED_MIN_BOUND_S: f64 = 10e-3;
 /// A filter whose latest sample is older than this (2 s) on the host clock is not locked.
 pub const STALE_NS: i64 = 2_000_000_000;
 
@@ -114,6 +131,8 @@ pub struct Mapped {
     pub host_ns: i64,
     /// The error bound (s): see the module documentation.
     pub bound_s: f64,
+    /// Mapped by the locked filter (else the estimate before the lock, with its larger bound).
+    pub locked: bool,
 }
 
 /// What `status` shows of a filter.
@@ -125,7 +144,8 @@ pub struct ClockState {
     pub offset_s: f64,
     /// How much faster the scanner's clock runs than the host's (ppm).
     pub drift_ppm: f64,
-    /// The error bound at the latest sample (s); `None` while not locked.
+    /// The error bound at the latest sample (s): the locked filter's, or before the lock the
+    /// larger one of [`ClockSync::estimate`]; `None` before the first sample and while stale.
     pub bound_s: Option<f64>,
     /// Samples taken in.
     pub samples: u64,
@@ -226,6 +246,10 @@ pub struct ClockSync {
     scatter: f64,
     /// The stamps' irregularity `J` (s).
     irregularity: f64,
+    /// Since the (re)lock: the sample with the lowest offset (t, offset) and the highest offset,
+    /// relative to the anchor (s): the estimate before the lock.
+    low: Option<(f64, f64)>,
+    high: Option<f64>,
 }
 
 impl ClockSync {
@@ -299,6 +323,10 @@ impl ClockSync {
         self.stamps.push_back(sample.device_ns);
         self.irregularity = irregularity(&self.stamps);
         let rel = self.relative(sample);
+        if self.low.is_none_or(|(_, o)| rel.1 < o) {
+            self.low = Some(rel);
+        }
+        self.high = Some(self.high.map_or(rel.1, |h| h.max(rel.1)));
         self.block.push(rel);
         if self.block.len() >= BLOCK {
             self.measure();
@@ -370,16 +398,55 @@ impl ClockSync {
         Some(Mapped {
             host_ns: i64::try_from(host).ok()?,
             bound_s: self.bound_at(t),
+            locked: true,
         })
+    }
+
+    /// `device_ns` on the host clock from the first scan on: [`ClockSync::map`] once locked,
+    /// before that the lowest offset seen with its larger bound (module documentation, "Before
+    /// the lock"); `None` before the first sample.
+    pub fn estimate(&self, device_ns: i64) -> Option<Mapped> {
+        if let Some(m) = self.map(device_ns) {
+            return Some(m);
+        }
+        let (a, (_, o_low)) = (self.anchor?, self.low?);
+        let t = (i128::from(device_ns) - i128::from(a.device_ns)) as f64 * 1e-9;
+        let host = i128::from(device_ns)
+            + i128::from(a.offset_ns)
+            + i128::from((o_low * 1e9).round() as i64);
+        Some(Mapped {
+            host_ns: i64::try_from(host).ok()?,
+            bound_s: self.unlocked_bound_at(t),
+            locked: false,
+        })
+    }
+
+    /// The bound of [`ClockSync::estimate`] before the lock at `t` (s relative to the anchor).
+    fn unlocked_bound_at(&self, t: f64) -> f64 {
+        let (Some((t_low, o_low)), Some(high)) = (self.low, self.high) else {
+            return f64::INFINITY;
+        };
+        (high - o_low).max(UNLOCKED_MIN_BOUND_S)
+            + SIGMAS * DRIFT_PRIOR * (t - t_low).abs()
+            + self.irregularity
     }
 
     /// What `status` shows, at host time `now_ns`.
     pub fn state(&self, now_ns: i64) -> ClockState {
+        let locked_now = self.locked();
         let (offset_s, bound_s) = match (self.anchor, self.kalman, self.last) {
-            (Some(a), Some(k), Some(last)) => {
+            (Some(a), Some(k), Some(last)) if locked_now => {
                 let t = self.relative(last).0;
                 let theta = k.predicted(t).theta;
                 (a.offset_ns as f64 * 1e-9 + theta, Some(self.bound_at(t)))
+            }
+            (Some(a), _, Some(last)) => {
+                let t = self.relative(last).0;
+                let low = self.low.map_or(0.0, |(_, o)| o);
+                (
+                    (a.offset_ns as f64 * 1e-9) + low,
+                    Some(self.unlocked_bound_at(t)),
+                )
             }
             (Some(a), _, _) => (a.offset_ns as f64 * 1e-9, None),
             _ => (0.0, None),
@@ -387,7 +454,7 @@ impl ClockSync {
         let fresh = self
             .last
             .is_some_and(|l| now_ns.saturating_sub(l.host_ns) <= STALE_NS);
-        let locked = self.locked() && fresh;
+        let locked = locked_now && fresh;
         // host = device·(1 + δ) + c, so the device runs 1/(1 + δ) − 1 faster.
         let drift_ppm = self
             .kalman
@@ -396,7 +463,7 @@ impl ClockSync {
             locked,
             offset_s,
             drift_ppm,
-            bound_s: bound_s.filter(|_| locked),
+            bound_s: bound_s.filter(|_| fresh),
             samples: self.samples,
             relocks: self.relocks,
             outliers: self.outliers,
@@ -482,8 +549,9 @@ pub fn wire_time_ns(instance_len: usize) -> i64 {
 }
 
 /// Feeds one scan to `sync` and sets its line's `host_time`: the filter's mapping of
-/// `timestamp + pose_offset_s`, absent while the filter is not locked and for a scan it held
-/// back. The sample is the line's device instant and the receipt of its last datagram on the
+/// `timestamp + pose_offset_s` ([`ClockSync::estimate`]: from the first scan on, with the
+/// larger bound of the estimate before the lock until the filter is locked), absent for a scan
+/// it held back. The sample is the line's device instant and the receipt of its last datagram on the
 /// host clock, `receipt_ns`, less the instance's [`wire_time_ns`] (`instance_len` bytes): the
 /// earliest the scan could have been complete by the datagrams' evidence.
 pub fn stamp_line(
@@ -499,7 +567,7 @@ pub fn stamp_line(
         host_ns: receipt_ns.saturating_sub(wire_time_ns(instance_len)),
     });
     line.host_time = match verdict {
-        Verdict::Accepted => sync.map(device_ns).map(|m| host_time_ns(m.host_ns)),
+        Verdict::Accepted => sync.estimate(device_ns).map(|m| host_time_ns(m.host_ns)),
         Verdict::Held | Verdict::Relocked => None,
     };
 }

@@ -10,7 +10,7 @@
 //! scan's end plus a delay: exponential (mean `mean_delay`), and in 5 % of the scans a stall
 //! of up to 20 ms (a busy host).
 
-use dock_api::clock::{BLOCK, ClockSync, LOCK_BLOCKS, Sample, Verdict};
+use dock_api::clock::{BLOCK, ClockSync, LOCK_BLOCKS, Sample, UNLOCKED_MIN_BOUND_S, Verdict};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Exp};
@@ -30,12 +30,20 @@ struct Run {
 
 /// Per locked scan: (error of the mapped host time, bound), both in s.
 fn run(r: &Run, jump_at: Option<(usize, i64)>) -> (Vec<(f64, f64)>, ClockSync) {
+    let (locked, sync, _) = run_all(r, jump_at);
+    (locked, sync)
+}
+
+/// [`run`], and per scan before the lock the error and bound of `ClockSync::estimate`.
+type Errors = Vec<(f64, f64)>;
+fn run_all(r: &Run, jump_at: Option<(usize, i64)>) -> (Errors, ClockSync, Errors) {
     let mut rng = ChaCha8Rng::seed_from_u64(r.seed);
     let delay = Exp::new(1.0 / r.mean_delay_ns).unwrap();
     let f0: i64 = 5_000_000_370_000; // device ns: ~58 days after power-on, +0.37 ms
     let mut jump = 0i64;
     let mut sync = ClockSync::new();
     let mut out = Vec::new();
+    let mut before = Vec::new();
     for k in 0..r.scans {
         if let Some((at, by)) = jump_at
             && k == at
@@ -63,8 +71,15 @@ fn run(r: &Run, jump_at: Option<(usize, i64)>) -> (Vec<(f64, f64)>, ClockSync) {
         {
             out.push(((m.host_ns - host_of(end)) as f64 * 1e-9, m.bound_s));
         }
+        if verdict == Verdict::Accepted
+            && jump == 0
+            && let Some(m) = sync.estimate(device_ns)
+            && !m.locked
+        {
+            before.push(((m.host_ns - host_of(end)) as f64 * 1e-9, m.bound_s));
+        }
     }
-    (out, sync)
+    (out, sync, before)
 }
 
 /// The share of scans whose error lies within the bound, and the largest bound.
@@ -118,6 +133,50 @@ fn drifting_clock_is_tracked_within_an_honest_bound() {
             st.drift_ppm
         );
     }
+}
+
+#[test]
+fn before_the_lock_every_scan_is_mapped_within_a_larger_honest_bound() {
+    let mut all = Vec::new();
+    for seed in 10..40 {
+        let r = Run {
+            ppm: [80.0, -100.0, 0.0][seed as usize % 3],
+            cycle_ns: 30_000_000,
+            mean_delay_ns: 150e3,
+            seed,
+            scans: LOCK_BLOCKS as usize * BLOCK + 5,
+        };
+        let (locked, sync, before) = run_all(&r, None);
+        // Every scan before the lock has a host time, the first one included.
+        assert_eq!(
+            before.len(),
+            LOCK_BLOCKS as usize * BLOCK - 1,
+            "seed {seed}"
+        );
+        assert_eq!(locked.len(), 6, "seed {seed}");
+        // The bound before the lock is the larger one, at least UNLOCKED_MIN_BOUND_S.
+        assert!(before.iter().all(|&(_, b)| b >= UNLOCKED_MIN_BOUND_S));
+        assert!(locked.iter().all(|&(_, b)| b < UNLOCKED_MIN_BOUND_S));
+        // `status` before the lock: not locked, with the larger bound.
+        let mut early = ClockSync::new();
+        early.push(Sample {
+            device_ns: 1_000_000_000,
+            host_ns: HOST_AT_ZERO_NS,
+        });
+        let st = early.state(HOST_AT_ZERO_NS + 1_000_000);
+        assert!(
+            !st.locked && st.bound_s == Some(UNLOCKED_MIN_BOUND_S),
+            "{st:?}"
+        );
+        assert!(sync.state(HOST_AT_ZERO_NS + 2_000_000_000).samples > 0);
+        all.extend(before);
+    }
+    // Honest: the error lies within the bound in every scan but a first one that stalled
+    // beyond it (5 % of the scans stall by up to 20 ms; from the second scan on the offsets'
+    // spread shows such a stall). 30 runs × 31 scans.
+    let (inside, worst) = coverage(&all);
+    assert!(inside >= 0.98, "only {inside} inside the bound");
+    assert!(worst < 0.03, "bound {worst} s");
 }
 
 #[test]

@@ -19,12 +19,12 @@ pub enum PoseKind {
 /// Why a detect line gave no stamp.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum StampError {
-    /// dockd sent no `host_time`: its clock filter for the scanner is not locked (the first
-    /// second after start or after a jump of the scanner's clock, `status` `clock.locked`), or
-    /// a dockd older than the bridge.
+    /// dockd sent no `host_time`: its clock filter held the scan back (the scanner's clock
+    /// jumped, `status` `clock`), or a dockd older than the bridge (before issue 10 lines had
+    /// no `host_time` until the filter locked, the first second).
     #[error(
-        "detect line of scan {scan_number} has no host_time (dockd's clock of this scanner not \
-         locked yet, see `dockctl status`, or dockd too old); not published"
+        "detect line of scan {scan_number} has no host_time (dockd's clock filter held it back: \
+         the scanner's clock jumped? see `dockctl status`; or dockd too old); not published"
     )]
     Missing {
         /// The scan.
@@ -221,6 +221,23 @@ mod tests {
         assert_eq!(t.sec, 1_797_156_000);
         assert_eq!(t.nanosec, 593_127_000);
         assert!((unix_seconds(t) - 1_797_156_000.593_127).abs() < 1e-6);
+    }
+
+    /// dockd stamps from a scanner's first scan on, before its clock filter locks (with the
+    /// larger bound of `ClockSync::estimate`): such a line is stamped and published, not
+    /// refused, so the bridge publishes from the start.
+    #[test]
+    fn the_first_scan_of_a_fresh_clock_filter_is_stamped() {
+        use dock_api::clock::{ClockSync, Sample, host_time_ns};
+        let mut sync = ClockSync::new();
+        let (device_ns, host_ns) = (5_000_000_027_500_000, 1_797_156_000_593_127_000);
+        sync.push(Sample { device_ns, host_ns });
+        let m = sync
+            .estimate(device_ns)
+            .expect("mapped from the first scan");
+        assert!(!m.locked);
+        let t = stamp(&line(Some(&host_time_ns(m.host_ns)))).unwrap();
+        assert_eq!((t.sec, t.nanosec), (1_797_156_000, 593_127_000));
     }
 
     #[test]

@@ -5,8 +5,9 @@
 //! capture timestamps as its clock (so fusion of several scanners sees the same timing the
 //! daemon saw when the capture was taken). `host_time` is the capture's clock: each scanner's
 //! `dock_api::clock::ClockSync` takes the capture stamp of every scan's last datagram as its
-//! receipt, as the daemon's filter takes the wall clock, and the lines carry `host_time` once
-//! it is locked (from the 32nd scan of a scanner on).
+//! receipt, as the daemon's filter takes the wall clock, and the lines carry `host_time` from
+//! a scanner's first scan on (until the filter is locked, from the 32nd scan, the estimate
+//! before the lock with its larger bound, `dock_api::clock::ClockSync::estimate`).
 //!
 //! Datagrams are assigned to the configured scanners by UDP destination port and, when a
 //! scanner has `source`, by sender address; datagrams no scanner takes are counted as

@@ -1,7 +1,8 @@
 //! Each scanner's clock on the host's: the worker feeds every scan to the scanner's
 //! [`dock_api::clock::ClockSync`] (its device instant, `timestamp + pose_offset_s`, and the
 //! wall-clock receipt of its last datagram) and writes the filter's mapping of that instant
-//! as the detect line's `host_time`, absent until the filter is locked. `status` and
+//! as the detect line's `host_time`, from the first scan on (before the lock with the larger
+//! bound of `ClockSync::estimate`; absent for a scan the filter held back). `status` and
 //! `/metrics` read the filter's state.
 
 use std::time::SystemTime;

@@ -263,6 +263,7 @@ fn clock_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), s
         "dockd_clock_error_bound_seconds",
         "The error bound of host_time at the latest scan (locked scanners only).",
         clocks()
+            .filter(|(_, c)| c.locked)
             .filter_map(|(l, c)| Some((l, c.error_bound_us? * 1e-6)))
             .collect(),
     )?;
