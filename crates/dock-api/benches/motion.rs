@@ -85,17 +85,20 @@ fn bench(c: &mut Criterion) {
             })
         })
     });
-    g.bench_function("compensate exactly per beam (before the stepping), 2751 points", |b| {
-        let mut work = pts.clone();
-        b.iter_custom(|iters| {
-            cpu(iters, &mut || {
-                work.copy_from_slice(&pts);
-                for p in black_box(&mut work).iter_mut() {
-                    p.position = twist.integrate(timing.beam_offset(p.beam)) * p.position;
-                }
+    g.bench_function(
+        "compensate exactly per beam (before the stepping), 2751 points",
+        |b| {
+            let mut work = pts.clone();
+            b.iter_custom(|iters| {
+                cpu(iters, &mut || {
+                    work.copy_from_slice(&pts);
+                    for p in black_box(&mut work).iter_mut() {
+                        p.position = twist.integrate(timing.beam_offset(p.beam)) * p.position;
+                    }
+                })
             })
-        })
-    });
+        },
+    );
     g.bench_function(
         "copy 2751 points (the compensate bench's own overhead)",
         |b| {

@@ -66,5 +66,8 @@ fn main() {
         }
         black_box(&work);
     }
-    println!("{stage} × {n}: {} points, {found} stations found", pts.len());
+    println!(
+        "{stage} × {n}: {} points, {found} stations found",
+        pts.len()
+    );
 }

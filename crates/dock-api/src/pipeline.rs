@@ -189,7 +189,10 @@ impl Track {
             .map(|tp| {
                 let tau = (newest.instant_ns - tp.instant_ns) as f64 * 1e-9;
                 let l = Twist::from_motion(&(tp.pose * sn_inv), 1.0).unwrap_or(Twist::ZERO);
-                (tau, [l.vx, l.vy, l.wz, l.vx - l.wz * p.y, l.vy + l.wz * p.x])
+                (
+                    tau,
+                    [l.vx, l.vy, l.wz, l.vx - l.wz * p.y, l.vy + l.wz * p.x],
+                )
             })
             .collect();
         if samples.len() < TRACK_MIN_POSES {
@@ -618,14 +621,8 @@ impl Pipeline {
             let Some(model) = stations.get(fit.station) else {
                 continue;
             };
-            let instant_ns = pose_instant_ns(
-                header,
-                &timing,
-                !twist.is_zero(),
-                &scan,
-                &self.scanners[scanner].config.mount,
-                &fit.pose,
-            );
+            let mount = &self.scanners[scanner].config.mount;
+            let instant = pose_instant_ns(header, &timing, !twist.is_zero(), &scan, mount, fit);
             let track = &mut self.tracks[fit.station];
             // The window's poses were taken as if standing still: carried with the new twist
             // they would be off by the smear they were never corrected for. Start afresh (the
@@ -639,7 +636,7 @@ impl Pipeline {
             let held = self.filters[fit.station].holding();
             // The filter holds the first pose after its reset back; the track takes it.
             if !held || starting {
-                self.tracks[fit.station].push(fit.pose, now, scanner, instant_ns);
+                self.tracks[fit.station].push(fit.pose, now, scanner, instant);
             }
             let scanners = fit
                 .scans
@@ -704,7 +701,7 @@ fn vehicle_twist(
         })
 }
 
-/// The instant a station's fitted pose `station` refers to, on the scanner's clock (ns since the
+/// The instant a station's fitted pose `fit.pose` refers to, on the scanner's clock (ns since the
 /// Unix epoch): the scan's reference instant when it was `compensated`, else the instant of the
 /// beam towards the station's origin, about the middle of the beams that saw it (a smeared
 /// station is fitted where it was then). Beam `i` was taken `i × interbeam` after the header's
@@ -716,15 +713,15 @@ fn pose_instant_ns(
     compensated: bool,
     scan: &Scan,
     mount: &dock_detect::Mount,
-    station: &Pose,
+    fit: &StationFit,
 ) -> i64 {
+    let station = &fit.pose;
     let offset_s = if compensated {
         timing.reference_s
     } else {
-        let q = mount
-            .pose
-            .rotation
-            .inverse_transform_vector(&(station.translation.vector - mount.pose.translation.vector));
+        let q = mount.pose.rotation.inverse_transform_vector(
+            &(station.translation.vector - mount.pose.translation.vector),
+        );
         let mirror = if mount.upside_down { -1.0 } else { 1.0 };
         let last = scan.beams.len().saturating_sub(1) as f64;
         let i = (mirror * q.y.atan2(q.x) - scan.start_angle).rem_euclid(std::f64::consts::TAU)
@@ -905,7 +902,10 @@ mod tests {
         let sigma_w = s_yaw * (12.0f64 / 60.0).sqrt() / 0.03;
         let sigma_u = s_pos * (12.0f64 / 60.0).sqrt() / 0.03;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(10);
-        let (np, ny) = (Normal::new(0.0, s_pos).unwrap(), Normal::new(0.0, s_yaw).unwrap());
+        let (np, ny) = (
+            Normal::new(0.0, s_pos).unwrap(),
+            Normal::new(0.0, s_yaw).unwrap(),
+        );
         let (mut estimates, mut zero) = (0, 0);
         for _ in 0..300 {
             let mut track = Track::default();
@@ -946,15 +946,26 @@ mod tests {
         let mut t = Track::default();
         for k in 0..8u32 {
             let now = Duration::from_millis(1000 + 15 * u64::from(k));
-            let (scanner, clock) = if k % 2 == 0 { (0, 0) } else { (1, 3 * 86_400_000_000_000) };
+            let (scanner, clock) = if k % 2 == 0 {
+                (0, 0)
+            } else {
+                (1, 3 * 86_400_000_000_000)
+            };
             let instant_ns = clock + i64::from(k / 2) * 30_000_000 + 1_797_000_000_000_000_000;
             let x = 2.0 - 0.3 * 0.03 * f64::from(k / 2);
             t.push(Pose::translation(x, 0.0), now, scanner, instant_ns);
         }
-        let tw = t.twist(Duration::from_millis(1110)).expect("four poses of each");
+        let tw = t
+            .twist(Duration::from_millis(1110))
+            .expect("four poses of each");
         assert!((tw.vx - 0.3).abs() < 1e-9 && tw.vy.abs() < 1e-9, "{tw:?}");
         // The scanner's clock jumping back starts its poses afresh.
-        t.push(Pose::translation(1.9, 0.0), Duration::from_millis(1120), 1, 5);
+        t.push(
+            Pose::translation(1.9, 0.0),
+            Duration::from_millis(1120),
+            1,
+            5,
+        );
         assert_eq!(t.twist(Duration::from_millis(1120)), None);
     }
 

@@ -331,7 +331,7 @@ mod tests {
         let timing = SweepTiming::last_beam(2751, 10e-6);
         let full: Vec<ScanPoint> = (0..2751u32)
             // Gaps: beams 100..250 and every 7th beam of 1000..1400 are missing.
-            .filter(|i| !(100..250).contains(i) && !((1000..1400).contains(i) && i % 7 == 0))
+            .filter(|i| !((100..250).contains(i) || (1000..1400).contains(i) && i % 7 == 0))
             .map(|i| {
                 let a = -2.4 + f64::from(i) * 4.8 / 2750.0;
                 let r = 0.5 + 63.5 * f64::from(i % 97) / 96.0;
@@ -345,10 +345,26 @@ mod tests {
             })
             .collect();
         for t in [
-            Twist { vx: 0.5, vy: 0.0, wz: 0.0 },
-            Twist { vx: 0.25, vy: 0.0, wz: 5f64.to_radians() },
-            Twist { vx: 0.1, vy: 0.02, wz: -2f64.to_radians() },
-            Twist { vx: 1.5, vy: -0.3, wz: 3.0 },
+            Twist {
+                vx: 0.5,
+                vy: 0.0,
+                wz: 0.0,
+            },
+            Twist {
+                vx: 0.25,
+                vy: 0.0,
+                wz: 5f64.to_radians(),
+            },
+            Twist {
+                vx: 0.1,
+                vy: 0.02,
+                wz: -2f64.to_radians(),
+            },
+            Twist {
+                vx: 1.5,
+                vy: -0.3,
+                wz: 3.0,
+            },
         ] {
             let mut pts = full.clone();
             compensate(&mut pts, &t, &timing);
