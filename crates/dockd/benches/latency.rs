@@ -1,13 +1,14 @@
 //! Latency and CPU of the running daemon, end to end on loopback.
 //!
 //! Starts the real `dockd` binary on the both-legs fixture's configuration (every port chosen by
-//! the OS), connects subscribers to the `scans` topic, and sends the fixture's scene (rendered
-//! by the fake scanner for as many scans as the round has) at the
-//! device's 33 Hz. For each scan it measures from just before the last datagram is sent to the
-//! moment each subscriber has read the complete `scan` notification, and reports p50 / p99 /
-//! max; then the daemon's own figure (last datagram in → notification queued for every
-//! subscriber, from `status`) and its CPU (user + system time from `/proc/PID/stat` over the
-//! wall time of the run).
+//! the OS), connects subscribers to the `stations` topic (issue 17's case; a round may take
+//! `scans` instead), and sends the fixture's scene (rendered by the fake scanner for as many
+//! scans as the round has) at the device's 33 Hz. For each scan it measures from just before
+//! the last datagram is sent to the moment each subscriber has read the complete notification
+//! about it, and reports p50 / p99 / max; then the daemon's own figure (last datagram in →
+//! `scan` notification queued, from `status`) and its CPU (user + system time from
+//! `/proc/PID/stat` over the wall time of the run). A `stations` notification carries no scan
+//! number: the k-th is paired with the k-th scan in which `dockctl detect` found a station.
 //!
 //! A round may add `:B` browsers (`1:poll:10`): B live streams of the commissioning page
 //! (`GET /events` on the daemon's `[http]` server, read and discarded by one thread each), to
@@ -15,8 +16,10 @@
 //! and without browsers differ only in the streams.
 //!
 //! Each round gets a fresh daemon, so that the in-daemon window and the CPU time hold that
-//! round's scans only. The rounds (`DOCKD_BENCH_ROUNDS`, comma-separated, default
-//! `1:poll,100:poll,1000:poll,1:poll:10,100:threads`) are a number of subscribers and how the bench reads them:
+//! round's scans only. The rounds (`DOCKD_BENCH_ROUNDS`, comma-separated,
+//! `SUBSCRIBERS:poll|threads[:BROWSERS[:stations|scans]]`, default
+//! `1:poll,100:poll,1000:poll,1:poll:0:scans,100:poll:0:scans,1:poll:10,100:threads`) are a
+//! number of subscribers, how the bench reads them, open pages and the topic:
 //! - `poll`: all subscribers from one thread (a current-thread tokio runtime on non-blocking
 //!   sockets), so the bench adds one runnable thread, not one per subscriber, and what is
 //!   measured is mostly the daemon;
@@ -31,7 +34,9 @@
 //! Run: `cargo build --release -p dockctl && cargo bench -p dockd --bench latency`
 //! (`DOCKD_BENCH_SCANS` sets the scans per round, default 1000; `DOCKD_BENCH_BIN` runs another
 //! `dockd` binary instead of this build's; `DOCKD_BENCH_PERF=DIR` records a `perf` profile of
-//! the daemon per round into DIR).
+//! the daemon per round into DIR; `DOCKD_BENCH_WRAP="valgrind --tool=callgrind
+//! --instr-atstart=no"` runs the daemon under that command, instrumenting the sending
+//! only, for instruction counts that the machine's load does not change).
 
 #[path = "../tests/loopback/mod.rs"]
 mod loopback;
@@ -47,9 +52,36 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt};
 
 /// The device's scan period.
 const PERIOD: Duration = Duration::from_micros(30_303);
-/// The subscribe request every subscriber sends.
-const SUBSCRIBE: &[u8] =
-    b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"scans\"]},\"id\":1}\n";
+/// The topic a round's subscribers subscribe to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Topic {
+    /// `stations`: one notification per scan in which a station was found (issue 17's case).
+    Stations,
+    /// `scans`: one notification per processed scan, the whole detect line.
+    Scans,
+}
+
+impl Topic {
+    /// The subscribe request every subscriber of this topic sends.
+    fn subscribe(self) -> &'static [u8] {
+        match self {
+            Topic::Stations => {
+                b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"stations\"]},\"id\":1}\n"
+            }
+            Topic::Scans => {
+                b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"scans\"]},\"id\":1}\n"
+            }
+        }
+    }
+
+    /// The fixed prefix of its notifications, as the daemon writes them.
+    fn prefix(self) -> &'static [u8] {
+        match self {
+            Topic::Stations => b"{\"jsonrpc\":\"2.0\",\"method\":\"stations\"",
+            Topic::Scans => b"{\"jsonrpc\":\"2.0\",\"method\":\"scan\"",
+        }
+    }
+}
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -71,7 +103,19 @@ fn start_daemon() -> (Child, SocketAddr, SocketAddr, SocketAddr) {
     // Another build of the daemon (e.g. an older commit's) can be measured with the same bench.
     let bin = std::env::var_os("DOCKD_BENCH_BIN")
         .map_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_dockd")), PathBuf::from);
-    let mut child = Command::new(bin)
+    // `DOCKD_BENCH_WRAP="valgrind --tool=callgrind ..."` (or heaptrack) runs the daemon under
+    // that command; with callgrind the bench switches instrumentation on for the sending only.
+    let wrap = std::env::var("DOCKD_BENCH_WRAP").unwrap_or_default();
+    let mut words = wrap.split_whitespace();
+    let mut command = match words.next() {
+        Some(program) => {
+            let mut c = Command::new(program);
+            c.args(words).arg(bin);
+            c
+        }
+        None => Command::new(bin),
+    };
+    let mut child = command
         .arg("--config")
         .arg(&path)
         .env("RUST_LOG", "warn,dockd=info")
@@ -142,8 +186,8 @@ enum Readers {
     Threads,
 }
 
-/// What a subscriber reports: a `scan` notification read (scan index, when), or a `lost`
-/// notification (how many).
+/// What a subscriber reports: a notification read (the index of the scan it is about, when),
+/// or a `lost` notification (how many).
 enum Event {
     Scan(usize, Instant),
     Lost(usize),
@@ -151,17 +195,30 @@ enum Event {
 
 /// Follows one subscriber's notifications: returns the event a line means, keeping the scan
 /// index aligned across `lost` notifications. Lines are matched by the daemon's fixed prefix,
-/// as bytes, so that the reader spends as little as it can per line.
-#[derive(Default)]
+/// as bytes, so that the reader spends as little as it can per line. A `stations` notification
+/// carries no scan number: the k-th is about the k-th scan in which `dockctl detect` found a
+/// station offline (`order`).
+#[derive(Clone)]
 struct Follow {
+    topic: Topic,
+    order: std::sync::Arc<Vec<usize>>,
     next: usize,
 }
 
 impl Follow {
+    fn new(topic: Topic, order: std::sync::Arc<Vec<usize>>) -> Self {
+        Follow {
+            topic,
+            order,
+            next: 0,
+        }
+    }
+
     fn line(&mut self, line: &[u8], at: Instant) -> Option<Event> {
-        if line.starts_with(b"{\"jsonrpc\":\"2.0\",\"method\":\"scan\"") {
+        if line.starts_with(self.topic.prefix()) {
             self.next += 1;
-            Some(Event::Scan(self.next - 1, at))
+            let k = self.order.get(self.next - 1).copied().unwrap_or(usize::MAX);
+            Some(Event::Scan(k, at))
         } else if line.starts_with(b"{\"jsonrpc\":\"2.0\",\"method\":\"lost\"") {
             let lost = std::str::from_utf8(line)
                 .ok()
@@ -191,20 +248,25 @@ impl Drop for Subscribers {
 
 /// Connects and subscribes `n` clients, read by one thread each; returns once all are
 /// subscribed.
-fn subscribe_threads(api: SocketAddr, n: usize, tx: mpsc::Sender<Event>) -> Subscribers {
+fn subscribe_threads(
+    api: SocketAddr,
+    n: usize,
+    follow: &Follow,
+    tx: mpsc::Sender<Event>,
+) -> Subscribers {
     let mut handles = Vec::new();
     let mut threads = Vec::new();
     for _ in 0..n {
         let mut s = TcpStream::connect(api).unwrap();
         s.set_nodelay(true).unwrap();
-        s.write_all(SUBSCRIBE).unwrap();
+        s.write_all(follow.topic.subscribe()).unwrap();
         handles.push(s.try_clone().unwrap());
         let mut r = BufReader::new(s);
         let mut first = String::new();
         r.read_line(&mut first).unwrap();
         let tx = tx.clone();
+        let mut follow = follow.clone();
         threads.push(std::thread::spawn(move || {
-            let mut follow = Follow::default();
             let mut line = Vec::new();
             loop {
                 line.clear();
@@ -235,7 +297,13 @@ fn subscribe_threads(api: SocketAddr, n: usize, tx: mpsc::Sender<Event>) -> Subs
 
 /// Connects and subscribes `n` clients, all read by one thread running a current-thread tokio
 /// runtime; returns once all are subscribed.
-fn subscribe_poll(api: SocketAddr, n: usize, tx: mpsc::Sender<Event>) -> Subscribers {
+fn subscribe_poll(
+    api: SocketAddr,
+    n: usize,
+    follow: &Follow,
+    tx: mpsc::Sender<Event>,
+) -> Subscribers {
+    let follow = follow.clone();
     let (ready_tx, ready_rx) = mpsc::channel::<()>();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let thread = std::thread::spawn(move || {
@@ -248,14 +316,14 @@ fn subscribe_poll(api: SocketAddr, n: usize, tx: mpsc::Sender<Event>) -> Subscri
             for _ in 0..n {
                 let mut s = tokio::net::TcpStream::connect(api).await.unwrap();
                 s.set_nodelay(true).unwrap();
-                s.write_all(SUBSCRIBE).await.unwrap();
+                s.write_all(follow.topic.subscribe()).await.unwrap();
                 let mut r = tokio::io::BufReader::new(s);
                 let mut line = Vec::new();
                 r.read_until(b'\n', &mut line).await.unwrap();
                 assert!(line.ends_with(b"\n"), "subscribe answered");
                 let tx = tx.clone();
+                let mut follow = follow.clone();
                 tasks.spawn(async move {
-                    let mut follow = Follow::default();
                     loop {
                         line.clear();
                         if !matches!(r.read_until(b'\n', &mut line).await, Ok(n) if n > 0) {
@@ -340,6 +408,7 @@ struct Measured {
     label: String,
     subscribers: usize,
     pages: usize,
+    topic: Topic,
     client_p99: Option<Duration>,
     lost: usize,
     in_daemon_p99_us: Option<f64>,
@@ -420,17 +489,35 @@ fn status_kb(pid: u32, key: &str) -> Option<u64> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
-fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: usize) -> Measured {
+/// With the daemon under callgrind (`DOCKD_BENCH_WRAP`), switches its collection on or off.
+fn callgrind(pid: u32, on: bool) {
+    if std::env::var("DOCKD_BENCH_WRAP").is_ok_and(|w| w.contains("callgrind")) {
+        let _ = Command::new("callgrind_control")
+            .args(["-i", if on { "on" } else { "off" }, &pid.to_string()])
+            .stdout(Stdio::null())
+            .status();
+    }
+}
+
+/// One round: `subscribers` on `topic` (`follow` pairs their notifications with the scans).
+fn round(scans: &[Vec<Vec<u8>>], spec: Round, follow: &Follow) -> Measured {
+    let Round {
+        subscribers,
+        readers,
+        pages,
+        topic,
+    } = spec;
     let (child, api, udp, http) = start_daemon();
     let pages_guard = browsers(http, pages);
     let pid = child.id();
     let (tx, rx) = mpsc::channel::<Event>();
     let subs = match readers {
-        Readers::Poll => subscribe_poll(api, subscribers, tx),
-        Readers::Threads => subscribe_threads(api, subscribers, tx),
+        Readers::Poll => subscribe_poll(api, subscribers, follow, tx),
+        Readers::Threads => subscribe_threads(api, subscribers, follow, tx),
     };
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let perf = perf_record(pid, subscribers, pages);
+    callgrind(pid, true);
     let mut sent_at = Vec::with_capacity(scans.len());
     let threads0 = threads(pid);
     let cpu0 = cpu_seconds(pid);
@@ -450,6 +537,7 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: us
         }
     }
     std::thread::sleep(Duration::from_millis(200));
+    callgrind(pid, false);
     if let Some(mut perf) = perf {
         let _ = Command::new("kill")
             .arg("-INT")
@@ -467,7 +555,7 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: us
     let mut received = 0usize;
     let mut lost = 0usize;
     // Readers on a loaded machine may lag: drain until everything came or 2 s pass quietly.
-    let expected = scans.len() * subscribers;
+    let expected = follow.order.len() * subscribers;
     while received + lost < expected {
         match rx.recv_timeout(Duration::from_secs(2)) {
             Ok(Event::Scan(k, at)) => {
@@ -483,7 +571,8 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: us
             Err(_) => break,
         }
     }
-    let label = format!("{subscribers:>4} subscribers, {readers:?} readers, {pages:>2} browsers");
+    let label =
+        format!("{subscribers:>4} {topic:?} subscribers, {readers:?} readers, {pages:>2} browsers");
     let client_p99 = (!lat.is_empty()).then(|| {
         let mut l = lat.clone();
         l.sort();
@@ -499,7 +588,8 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: us
         per_scan_min.sort();
         let ms = |d: Duration| d.as_secs_f64() * 1e3;
         println!(
-            "{label}: {received} notifications of {} scans ({lost} lost); client latency p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms; slowest subscriber per scan p50 {:.3} ms  p99 {:.3} ms; fastest per scan p50 {:.3} ms  p99 {:.3} ms",
+            "{label}: {received} notifications of {} ({} scans; {lost} lost); client latency p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms; slowest subscriber per scan p50 {:.3} ms  p99 {:.3} ms; fastest per scan p50 {:.3} ms  p99 {:.3} ms",
+            follow.order.len(),
             scans.len(),
             ms(percentile(&lat, 0.5)),
             ms(percentile(&lat, 0.99)),
@@ -554,6 +644,7 @@ fn round(scans: &[Vec<Vec<u8>>], subscribers: usize, readers: Readers, pages: us
         label,
         subscribers,
         pages,
+        topic,
         client_p99,
         lost,
         in_daemon_p99_us: l["p99"].as_f64(),
@@ -576,10 +667,19 @@ fn children_cpu_seconds() -> f64 {
 /// How many times `dockctl detect` runs over the capture (the least CPU counts).
 const OFFLINE_RUNS: usize = 5;
 
-/// `dockctl detect`'s CPU per scan on a capture of exactly `scans` (the scanner's addresses of
-/// the fixture, 100 µs between datagrams, a scan period between scans), least of
-/// [`OFFLINE_RUNS`] runs, start-up included; `None` without a release `dockctl`.
-fn offline_cpu_per_scan_us(scans: &[Vec<Vec<u8>>]) -> Option<f64> {
+/// What `dockctl detect` did offline on the bench's scans.
+struct Offline {
+    /// CPU per scan, least of [`OFFLINE_RUNS`] runs, start-up included.
+    cpu_per_scan_us: f64,
+    /// The indices of the scans in which it found a station (what `stations` subscribers get).
+    with_station: Vec<usize>,
+}
+
+/// `dockctl detect` on a capture of exactly `scans` (the scanner's addresses of the fixture,
+/// 100 µs between datagrams, a scan period between scans): one run for its lines (which scans
+/// have a station), then [`OFFLINE_RUNS`] timed runs with its output discarded; `None` without
+/// a release `dockctl`.
+fn offline(scans: &[Vec<Vec<u8>>]) -> Option<Offline> {
     let bin = std::env::var_os("DOCKD_BENCH_DOCKCTL").map_or_else(
         || PathBuf::from(env!("CARGO_BIN_EXE_dockd")).with_file_name("dockctl"),
         PathBuf::from,
@@ -605,6 +705,23 @@ fn offline_cpu_per_scan_us(scans: &[Vec<Vec<u8>>]) -> Option<f64> {
     }
     w.into_inner().flush().unwrap();
     let config = root().join("fixtures/both-legs/dockd.toml");
+    let lines = Command::new(&bin)
+        .arg("detect")
+        .arg("--config")
+        .arg(&config)
+        .arg(&path)
+        .stderr(Stdio::null())
+        .output()
+        .expect("dockctl runs");
+    let with_station: Vec<usize> = String::from_utf8_lossy(&lines.stdout)
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .is_ok_and(|v| v["stations"].as_array().is_some_and(|s| !s.is_empty()))
+        })
+        .map(|(k, _)| k)
+        .collect();
     let mut best = f64::MAX;
     for _ in 0..OFFLINE_RUNS {
         let c0 = children_cpu_seconds();
@@ -628,19 +745,23 @@ fn offline_cpu_per_scan_us(scans: &[Vec<Vec<u8>>]) -> Option<f64> {
     let _ = std::fs::remove_file(&path);
     let per_scan = 1e6 * best / scans.len() as f64;
     println!(
-        "offline: dockctl detect on the same {} scans: {per_scan:.0} us CPU per scan (least of {OFFLINE_RUNS} runs, start-up included; CPU in 10 ms ticks)",
-        scans.len()
+        "offline: dockctl detect on the same {} scans: {per_scan:.0} us CPU per scan (least of {OFFLINE_RUNS} runs, start-up included; CPU in 10 ms ticks); a station in {} of them",
+        scans.len(),
+        with_station.len()
     );
-    Some(per_scan)
+    Some(Offline {
+        cpu_per_scan_us: per_scan,
+        with_station,
+    })
 }
 
 /// The issue-17 figures of every round against the offline pipeline's CPU per scan.
 fn summary(rounds: &[Measured], offline_us: f64) {
     println!("summary against dockctl detect offline ({offline_us:.0} us CPU per scan):");
     for m in rounds {
-        let cpu_target = match (m.subscribers, m.pages) {
-            (1, 0) => " (target <= 1.3)",
-            (100, 0) => " (target <= 2.5)",
+        let cpu_target = match (m.subscribers, m.pages, m.topic) {
+            (1, 0, Topic::Stations) => " (target <= 1.3)",
+            (100, 0, Topic::Stations) => " (target <= 2.5)",
             _ => "",
         };
         let client_target = match m.subscribers {
@@ -668,12 +789,22 @@ fn summary(rounds: &[Measured], offline_us: f64) {
     }
 }
 
-fn rounds() -> Vec<(usize, Readers, usize)> {
-    let spec = std::env::var("DOCKD_BENCH_ROUNDS")
-        .unwrap_or_else(|_| "1:poll,100:poll,1000:poll,1:poll:10,100:threads".into());
+/// One round of `DOCKD_BENCH_ROUNDS`: `SUBSCRIBERS:poll|threads[:BROWSERS[:stations|scans]]`.
+#[derive(Clone, Copy, Debug)]
+struct Round {
+    subscribers: usize,
+    readers: Readers,
+    pages: usize,
+    topic: Topic,
+}
+
+fn rounds() -> Vec<Round> {
+    let spec = std::env::var("DOCKD_BENCH_ROUNDS").unwrap_or_else(|_| {
+        "1:poll,100:poll,1000:poll,1:poll:0:scans,100:poll:0:scans,1:poll:10,100:threads".into()
+    });
     spec.split(',')
         .map(|r| {
-            let mut parts = r.trim().splitn(3, ':');
+            let mut parts = r.trim().splitn(4, ':');
             let n = parts.next().unwrap_or("1");
             let how = parts.next().unwrap_or("poll");
             let pages: usize = parts.next().map_or(0, |b| {
@@ -689,7 +820,17 @@ fn rounds() -> Vec<(usize, Readers, usize)> {
                 "threads" => Readers::Threads,
                 _ => panic!("DOCKD_BENCH_ROUNDS: {how:?} is neither poll nor threads"),
             };
-            (n, how, pages)
+            let topic = match parts.next().unwrap_or("stations") {
+                "stations" => Topic::Stations,
+                "scans" => Topic::Scans,
+                t => panic!("DOCKD_BENCH_ROUNDS: {t:?} is neither stations nor scans"),
+            };
+            Round {
+                subscribers: n,
+                readers: how,
+                pages,
+                topic,
+            }
         })
         .collect()
 }
@@ -708,12 +849,30 @@ fn main() {
     let scans: Vec<Vec<Vec<u8>>> = fake_scanner::synth::render(&scene, scene.seed, n)
         .map(|f| f.datagrams.into_iter().map(|d| d.payload).collect())
         .collect();
-    let offline = offline_cpu_per_scan_us(&scans);
+    let offline = offline(&scans);
+    let every: Vec<usize> = (0..scans.len()).collect();
+    let with_station = match &offline {
+        Some(o) => o.with_station.clone(),
+        None => {
+            println!("stations rounds pair the k-th notification with the k-th scan (no dockctl)");
+            every.clone()
+        }
+    };
+    let (every, with_station) = (
+        std::sync::Arc::new(every),
+        std::sync::Arc::new(with_station),
+    );
     let measured: Vec<Measured> = rounds()
         .into_iter()
-        .map(|(subs, readers, pages)| round(&scans, subs, readers, pages))
+        .map(|spec| {
+            let order = match spec.topic {
+                Topic::Scans => every.clone(),
+                Topic::Stations => with_station.clone(),
+            };
+            round(&scans, spec, &Follow::new(spec.topic, order))
+        })
         .collect();
     if let Some(offline) = offline {
-        summary(&measured, offline);
+        summary(&measured, offline.cpu_per_scan_us);
     }
 }
