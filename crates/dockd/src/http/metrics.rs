@@ -73,57 +73,62 @@ struct DaemonCollector {
     shared: Arc<Shared>,
 }
 
-/// A station gauge: name, help, and how to read it off the station object.
-type StationGauge = (
-    &'static str,
-    &'static str,
-    fn(&dock_api::json::StationJson) -> f64,
-);
-
 /// One label set per value: `(label, value)`.
-type Labelled<'a, V> = Vec<([(&'static str, String); 1], V)>;
+type Labelled<V> = Vec<([(&'static str, String); 1], V)>;
 
-/// Writes one counter family.
-fn counters(
-    encoder: &mut DescriptorEncoder<'_>,
-    name: &str,
-    help: &str,
-    values: Labelled<'_, u64>,
-) -> Result<(), std::fmt::Error> {
-    let mut family = encoder.encode_descriptor(name, help, None, MetricType::Counter)?;
-    for (labels, v) in values {
-        ConstCounter::new(v).encode(family.encode_family(&labels)?)?;
-    }
-    Ok(())
+/// The values of one metric family.
+enum Values {
+    /// A counter per label set.
+    Counters(Labelled<u64>),
+    /// A gauge per label set.
+    Gauges(Labelled<f64>),
+    /// One counter or gauge without labels.
+    Single(MetricType, f64),
 }
 
-/// Writes one gauge family.
-fn gauges(
-    encoder: &mut DescriptorEncoder<'_>,
-    name: &str,
-    help: &str,
-    values: Labelled<'_, f64>,
-) -> Result<(), std::fmt::Error> {
-    let mut family = encoder.encode_descriptor(name, help, None, MetricType::Gauge)?;
-    for (labels, v) in values {
-        ConstGauge::new(v).encode(family.encode_family(&labels)?)?;
-    }
-    Ok(())
+/// A row of a metrics table: the family's name, its help and its values.
+type Family = (&'static str, &'static str, Values);
+
+/// A counter without labels.
+fn counter(name: &'static str, help: &'static str, v: u64) -> Family {
+    (name, help, Values::Single(MetricType::Counter, v as f64))
 }
 
-/// A counter or gauge without labels.
-fn single(
+/// A gauge without labels.
+fn gauge(name: &'static str, help: &'static str, v: f64) -> Family {
+    (name, help, Values::Single(MetricType::Gauge, v))
+}
+
+/// Writes a table of families, in its order: the one emitter of every section below.
+fn table(
     encoder: &mut DescriptorEncoder<'_>,
-    name: &str,
-    help: &str,
-    kind: MetricType,
-    v: f64,
+    families: impl IntoIterator<Item = Family>,
 ) -> Result<(), std::fmt::Error> {
-    let family = encoder.encode_descriptor(name, help, None, kind)?;
-    match kind {
-        MetricType::Counter => ConstCounter::new(v as u64).encode(family),
-        _ => ConstGauge::new(v).encode(family),
+    for (name, help, values) in families {
+        match values {
+            Values::Counters(values) => {
+                let mut family =
+                    encoder.encode_descriptor(name, help, None, MetricType::Counter)?;
+                for (labels, v) in values {
+                    ConstCounter::new(v).encode(family.encode_family(&labels)?)?;
+                }
+            }
+            Values::Gauges(values) => {
+                let mut family = encoder.encode_descriptor(name, help, None, MetricType::Gauge)?;
+                for (labels, v) in values {
+                    ConstGauge::new(v).encode(family.encode_family(&labels)?)?;
+                }
+            }
+            Values::Single(kind, v) => {
+                let family = encoder.encode_descriptor(name, help, None, kind)?;
+                match kind {
+                    MetricType::Counter => ConstCounter::new(v as u64).encode(family)?,
+                    _ => ConstGauge::new(v).encode(family)?,
+                }
+            }
+        }
     }
+    Ok(())
 }
 
 impl Collector for DaemonCollector {
@@ -132,33 +137,45 @@ impl Collector for DaemonCollector {
         let mut info =
             encoder.encode_descriptor("dockd_build", "dockd's version.", None, MetricType::Info)?;
         info.encode_info(&[("version", status.version.clone())])?;
-        single(
+        table(
             &mut encoder,
-            "dockd_uptime_seconds",
-            "Seconds since dockd started.",
-            MetricType::Gauge,
-            status.uptime_s,
+            [gauge(
+                "dockd_uptime_seconds",
+                "Seconds since dockd started.",
+                status.uptime_s,
+            )],
         )?;
-        scanner_metrics(&mut encoder, &status)?;
-        clock_metrics(&mut encoder, &status)?;
+        table(&mut encoder, scanner_metrics(&status))?;
+        table(&mut encoder, clock_metrics(&status))?;
         self.latency(&mut encoder)?;
-        self.stations(&mut encoder)?;
-        api_metrics(&mut encoder, &status)?;
-        odometry_metrics(&mut encoder, &status)?;
-        mqtt_metrics(&mut encoder, &status)
+        table(&mut encoder, self.stations())?;
+        table(&mut encoder, api_metrics(&status))?;
+        table(&mut encoder, odometry_metrics(&status))?;
+        table(&mut encoder, mqtt_metrics(&status))
     }
 }
 
 /// Per scanner, from `status`.
-fn scanner_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
-    let by = |f: &dyn Fn(&dock_api::method::status::ScannerStatus) -> u64| -> Labelled<'_, u64> {
-        status
-            .scanners
-            .iter()
-            .map(|s| ([("scanner", s.name.clone())], f(s)))
-            .collect()
+fn scanner_metrics(status: &Status) -> Vec<Family> {
+    let by = |f: &dyn Fn(&dock_api::method::status::ScannerStatus) -> u64| {
+        Values::Counters(
+            status
+                .scanners
+                .iter()
+                .map(|s| ([("scanner", s.name.clone())], f(s)))
+                .collect(),
+        )
     };
-    let list: [(&str, &str, Labelled<'_, u64>); 10] = [
+    let gauges = |f: &dyn Fn(&dock_api::method::status::ScannerStatus) -> f64| {
+        Values::Gauges(
+            status
+                .scanners
+                .iter()
+                .map(|s| ([("scanner", s.name.clone())], f(s)))
+                .collect(),
+        )
+    };
+    vec![
         (
             "dockd_datagrams",
             "UDP datagrams received (from any source).",
@@ -209,191 +226,138 @@ fn scanner_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(),
             "Scans of this scanner in which a station was found.",
             by(&|s| s.detections),
         ),
-    ];
-    for (name, help, values) in list {
-        counters(e, name, help, values)?;
-    }
-    let up = status
-        .scanners
-        .iter()
-        .map(|s| {
-            (
-                [("scanner", s.name.clone())],
-                f64::from(u8::from(s.state == "streaming")),
-            )
-        })
-        .collect();
-    gauges(
-        e,
-        "dockd_scanner_up",
-        "1 while the scanner streams, 0 when waiting or silent.",
-        up,
-    )?;
-    let rate = status
-        .scanners
-        .iter()
-        .map(|s| ([("scanner", s.name.clone())], s.scan_rate_hz))
-        .collect();
-    gauges(
-        e,
-        "dockd_scan_rate_hertz",
-        "Complete scans per second over the last second.",
-        rate,
-    )
+        (
+            "dockd_scanner_up",
+            "1 while the scanner streams, 0 when waiting or silent.",
+            gauges(&|s| f64::from(u8::from(s.state == "streaming"))),
+        ),
+        (
+            "dockd_scan_rate_hertz",
+            "Complete scans per second over the last second.",
+            gauges(&|s| s.scan_rate_hz),
+        ),
+    ]
 }
 
 /// Per scanner, its clock filter from `status.clock` (scanners that have sent a scan).
-fn clock_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
+fn clock_metrics(status: &Status) -> Vec<Family> {
     let clocks = || {
         status
             .scanners
             .iter()
             .filter_map(|s| Some(([("scanner", s.name.clone())], s.clock.as_ref()?)))
     };
-    gauges(
-        e,
-        "dockd_clock_locked",
-        "1 while the scanner's clock filter is locked (detect lines carry host_time).",
-        clocks()
-            .map(|(l, c)| (l, f64::from(u8::from(c.locked))))
-            .collect(),
-    )?;
-    gauges(
-        e,
-        "dockd_clock_error_bound_seconds",
-        "The error bound of host_time at the latest scan (locked scanners only).",
-        clocks()
-            .filter_map(|(l, c)| Some((l, c.error_bound_us? * 1e-6)))
-            .collect(),
-    )?;
-    gauges(
-        e,
-        "dockd_clock_drift_ppm",
-        "How much faster the scanner's clock runs than the host's (ppm).",
-        clocks().map(|(l, c)| (l, c.drift_ppm)).collect(),
-    )?;
-    counters(
-        e,
-        "dockd_clock_relocks",
-        "Re-locks of the clock filter after a jump of the scanner's clock.",
-        clocks().map(|(l, c)| (l, c.relocks)).collect(),
-    )
+    vec![
+        (
+            "dockd_clock_locked",
+            "1 while the scanner's clock filter is locked (detect lines carry host_time).",
+            Values::Gauges(
+                clocks()
+                    .map(|(l, c)| (l, f64::from(u8::from(c.locked))))
+                    .collect(),
+            ),
+        ),
+        (
+            "dockd_clock_error_bound_seconds",
+            "The error bound of host_time at the latest scan (locked scanners only).",
+            Values::Gauges(
+                clocks()
+                    .filter_map(|(l, c)| Some((l, c.error_bound_us? * 1e-6)))
+                    .collect(),
+            ),
+        ),
+        (
+            "dockd_clock_drift_ppm",
+            "How much faster the scanner's clock runs than the host's (ppm).",
+            Values::Gauges(clocks().map(|(l, c)| (l, c.drift_ppm)).collect()),
+        ),
+        (
+            "dockd_clock_relocks",
+            "Re-locks of the clock filter after a jump of the scanner's clock.",
+            Values::Counters(clocks().map(|(l, c)| (l, c.relocks)).collect()),
+        ),
+    ]
 }
 
 /// The API and HTTP servers, from `status`.
-fn api_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
-    use MetricType::{Counter, Gauge};
+fn api_metrics(status: &Status) -> Vec<Family> {
     let a = &status.api;
-    let list = [
-        (
+    let mut list = vec![
+        gauge(
             "dockd_api_clients",
             "API clients connected now.",
-            Gauge,
             a.clients as f64,
         ),
-        (
+        counter(
             "dockd_api_connections",
             "API clients accepted since start.",
-            Counter,
-            a.accepted as f64,
+            a.accepted,
         ),
-        (
+        counter(
             "dockd_api_refused_connections",
             "API connections refused at api.max_clients.",
-            Counter,
-            a.refused as f64,
+            a.refused,
         ),
-        (
-            "dockd_api_requests",
-            "API requests answered.",
-            Counter,
-            a.requests as f64,
-        ),
-        (
+        counter("dockd_api_requests", "API requests answered.", a.requests),
+        counter(
             "dockd_api_errors",
             "API requests answered with an error.",
-            Counter,
-            a.errors as f64,
+            a.errors,
         ),
-        (
+        counter(
             "dockd_api_lost_notifications",
             "Notifications slow API subscribers lost.",
-            Counter,
-            a.lost_notifications as f64,
+            a.lost_notifications,
         ),
-        (
+        counter(
             "dockd_reloads",
             "Configuration reloads that succeeded.",
-            Counter,
-            a.reloads as f64,
+            a.reloads,
         ),
-        (
+        counter(
             "dockd_reload_failures",
             "Configuration reloads rejected.",
-            Counter,
-            a.reload_failures as f64,
+            a.reload_failures,
         ),
     ];
-    for (name, help, kind, v) in list {
-        single(e, name, help, kind, v)?;
+    if let Some(h) = &status.http {
+        list.extend([
+            gauge(
+                "dockd_http_clients",
+                "HTTP connections open now.",
+                h.clients as f64,
+            ),
+            gauge(
+                "dockd_http_live_clients",
+                "Commissioning-page live streams open now.",
+                h.live_clients as f64,
+            ),
+            counter("dockd_http_requests", "HTTP requests answered.", h.requests),
+            counter(
+                "dockd_http_errors",
+                "HTTP requests answered with an error status.",
+                h.errors,
+            ),
+            counter(
+                "dockd_http_stalled_connections",
+                "HTTP connections closed because the client stopped reading.",
+                h.stalled,
+            ),
+            counter(
+                "dockd_http_refused_connections",
+                "HTTP connections refused at http.max_clients.",
+                h.refused,
+            ),
+        ]);
     }
-    let Some(h) = &status.http else { return Ok(()) };
-    let list = [
-        (
-            "dockd_http_clients",
-            "HTTP connections open now.",
-            Gauge,
-            h.clients as f64,
-        ),
-        (
-            "dockd_http_live_clients",
-            "Commissioning-page live streams open now.",
-            Gauge,
-            h.live_clients as f64,
-        ),
-        (
-            "dockd_http_requests",
-            "HTTP requests answered.",
-            Counter,
-            h.requests as f64,
-        ),
-        (
-            "dockd_http_errors",
-            "HTTP requests answered with an error status.",
-            Counter,
-            h.errors as f64,
-        ),
-        (
-            "dockd_http_stalled_connections",
-            "HTTP connections closed because the client stopped reading.",
-            Counter,
-            h.stalled as f64,
-        ),
-        (
-            "dockd_http_refused_connections",
-            "HTTP connections refused at http.max_clients.",
-            Counter,
-            h.refused as f64,
-        ),
-    ];
-    for (name, help, kind, v) in list {
-        single(e, name, help, kind, v)?;
-    }
-    Ok(())
+    list
 }
 
 /// Pushed odometry, from `status.odometry`.
-fn odometry_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
+fn odometry_metrics(status: &Status) -> Vec<Family> {
     let o = &status.odometry;
-    single(
-        e,
-        "dockd_odometry_accepted_samples",
-        "Odometry samples (the `odometry` method) accepted.",
-        MetricType::Counter,
-        o.accepted as f64,
-    )?;
     let r = &o.rejected_by;
-    let reasons: Labelled<'_, u64> = [
+    let reasons: Labelled<u64> = [
         ("not_finite", r.not_finite),
         ("too_fast", r.too_fast),
         ("stale", r.stale),
@@ -404,58 +368,55 @@ fn odometry_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<()
     .into_iter()
     .map(|(reason, v)| ([("reason", reason.to_string())], v))
     .collect();
-    counters(
-        e,
-        "dockd_odometry_rejected_samples",
-        "Odometry samples refused, by reason.",
-        reasons,
-    )?;
+    let mut list = vec![
+        counter(
+            "dockd_odometry_accepted_samples",
+            "Odometry samples (the `odometry` method) accepted.",
+            o.accepted,
+        ),
+        (
+            "dockd_odometry_rejected_samples",
+            "Odometry samples refused, by reason.",
+            Values::Counters(reasons),
+        ),
+    ];
     if let Some(age) = o.last_age_s {
-        single(
-            e,
+        list.push(gauge(
             "dockd_odometry_last_age_seconds",
             "Age of the newest accepted odometry sample's time.",
-            MetricType::Gauge,
             age,
-        )?;
+        ));
     }
-    Ok(())
+    list
 }
 
 /// The MQTT bridge, from `status.mqtt` (only with `[mqtt]`).
-fn mqtt_metrics(e: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
-    use MetricType::{Counter, Gauge};
-    let Some(m) = &status.mqtt else { return Ok(()) };
-    let list = [
-        (
+fn mqtt_metrics(status: &Status) -> Vec<Family> {
+    let Some(m) = &status.mqtt else {
+        return Vec::new();
+    };
+    vec![
+        gauge(
             "dockd_mqtt_connected",
             "1 while the MQTT broker has accepted the bridge's connection.",
-            Gauge,
             f64::from(u8::from(m.connected)),
         ),
-        (
+        counter(
             "dockd_mqtt_published_messages",
             "Messages the MQTT bridge handed to the broker connection.",
-            Counter,
-            m.published as f64,
+            m.published,
         ),
-        (
+        counter(
             "dockd_mqtt_dropped_messages",
             "Messages the MQTT bridge dropped (queue full or broker not connected).",
-            Counter,
-            m.dropped as f64,
+            m.dropped,
         ),
-        (
+        counter(
             "dockd_mqtt_reconnects",
             "MQTT connections accepted after the first.",
-            Counter,
-            m.reconnects as f64,
+            m.reconnects,
         ),
-    ];
-    for (name, help, kind, v) in list {
-        single(e, name, help, kind, v)?;
-    }
-    Ok(())
+    ]
 }
 
 impl DaemonCollector {
@@ -479,7 +440,7 @@ impl DaemonCollector {
     }
 
     /// Per station, from the latest records (what `stations` returns).
-    fn stations(&self, e: &mut DescriptorEncoder<'_>) -> Result<(), std::fmt::Error> {
+    fn stations(&self) -> Vec<Family> {
         let now = Instant::now();
         let rows: Vec<_> = lock(&self.shared.latest)
             .stations
@@ -491,61 +452,55 @@ impl DaemonCollector {
             })
             .collect();
         let label = |n: &String| [("station", n.clone())];
-        counters(
-            e,
-            "dockd_detections",
-            "Scans in which the station was found.",
-            rows.iter().map(|r| (label(&r.0), r.1)).collect(),
-        )?;
-        let gauge_list: [StationGauge; 7] = [
+        let gauges = |f: &dyn Fn(&dock_api::json::StationJson) -> f64| {
+            Values::Gauges(rows.iter().map(|r| (label(&r.0), f(&r.3))).collect())
+        };
+        vec![
+            (
+                "dockd_detections",
+                "Scans in which the station was found.",
+                Values::Counters(rows.iter().map(|r| (label(&r.0), r.1)).collect()),
+            ),
+            (
+                "dockd_station_age_seconds",
+                "Seconds since the scan of the station's latest detection came in.",
+                Values::Gauges(rows.iter().map(|r| (label(&r.0), r.2)).collect()),
+            ),
             (
                 "dockd_correction_dx_meters",
                 "Correction along the docking pose's x axis.",
-                |s| s.correction.dx,
+                gauges(&|s| s.correction.dx),
             ),
             (
                 "dockd_correction_dy_meters",
                 "Correction along the docking pose's y axis.",
-                |s| s.correction.dy,
+                gauges(&|s| s.correction.dy),
             ),
             (
                 "dockd_correction_dyaw_radians",
                 "Rotation the vehicle must still make.",
-                |s| s.correction.dyaw,
+                gauges(&|s| s.correction.dyaw),
             ),
             (
                 "dockd_station_rms_meters",
                 "RMS point-to-face distance of the latest fit.",
-                |s| s.rms,
+                gauges(&|s| s.rms),
             ),
-            ("dockd_station_points", "Beams the latest fit used.", |s| {
-                s.points as f64
-            }),
+            (
+                "dockd_station_points",
+                "Beams the latest fit used.",
+                gauges(&|s| s.points as f64),
+            ),
             (
                 "dockd_station_markers",
                 "Markers the latest fit used.",
-                |s| s.markers.len() as f64,
+                gauges(&|s| s.markers.len() as f64),
             ),
             (
                 "dockd_station_held",
                 "1 while the filter holds the latest pose back as a possible outlier.",
-                |s| f64::from(u8::from(s.held)),
+                gauges(&|s| f64::from(u8::from(s.held))),
             ),
-        ];
-        gauges(
-            e,
-            "dockd_station_age_seconds",
-            "Seconds since the scan of the station's latest detection came in.",
-            rows.iter().map(|r| (label(&r.0), r.2)).collect(),
-        )?;
-        for (name, help, f) in gauge_list {
-            gauges(
-                e,
-                name,
-                help,
-                rows.iter().map(|r| (label(&r.0), f(&r.3))).collect(),
-            )?;
-        }
-        Ok(())
+        ]
     }
 }
