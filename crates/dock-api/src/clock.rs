@@ -375,6 +375,12 @@ impl ClockSync {
 
     /// What `status` shows, at host time `now_ns`.
     pub fn state(&self, now_ns: i64) -> ClockState {
+        self.snapshot().at(now_ns)
+    }
+
+    /// The state as of the latest sample, to be read at a later host time with
+    /// [`ClockSnapshot::at`]: what the thread that feeds the filter publishes for others.
+    pub fn snapshot(&self) -> ClockSnapshot {
         let (offset_s, bound_s) = match (self.anchor, self.kalman, self.last) {
             (Some(a), Some(k), Some(last)) => {
                 let t = self.relative(last).0;
@@ -384,22 +390,46 @@ impl ClockSync {
             (Some(a), _, _) => (a.offset_ns as f64 * 1e-9, None),
             _ => (0.0, None),
         };
-        let fresh = self
-            .last
-            .is_some_and(|l| now_ns.saturating_sub(l.host_ns) <= STALE_NS);
-        let locked = self.locked() && fresh;
         // host = device·(1 + δ) + c, so the device runs 1/(1 + δ) − 1 faster.
         let drift_ppm = self
             .kalman
             .map_or(0.0, |k| (1.0 / (1.0 + k.delta) - 1.0) * 1e6);
+        ClockSnapshot {
+            state: ClockState {
+                locked: self.locked(),
+                offset_s,
+                drift_ppm,
+                bound_s,
+                samples: self.samples,
+                relocks: self.relocks,
+                outliers: self.outliers,
+            },
+            last_host_ns: self.last.map(|l| l.host_ns),
+        }
+    }
+}
+
+/// A filter's state as of its latest sample ([`ClockSync::snapshot`]), small and `Copy`, so
+/// that the thread feeding the filter can publish it and others read it at their own time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClockSnapshot {
+    /// `locked` and `bound_s` as if fed just now.
+    state: ClockState,
+    /// The latest sample's host instant (ns).
+    last_host_ns: Option<i64>,
+}
+
+impl ClockSnapshot {
+    /// What `status` shows at host time `now_ns`: locked only if fed within [`STALE_NS`].
+    pub fn at(&self, now_ns: i64) -> ClockState {
+        let fresh = self
+            .last_host_ns
+            .is_some_and(|l| now_ns.saturating_sub(l) <= STALE_NS);
+        let locked = self.state.locked && fresh;
         ClockState {
             locked,
-            offset_s,
-            drift_ppm,
-            bound_s: bound_s.filter(|_| locked),
-            samples: self.samples,
-            relocks: self.relocks,
-            outliers: self.outliers,
+            bound_s: self.state.bound_s.filter(|_| locked),
+            ..self.state
         }
     }
 }

@@ -250,21 +250,35 @@ pub fn error_response(id: &Id, error: &RpcError) -> Bytes {
 
 /// A notification line (`method` with `params`, no id), newline included.
 pub fn notification(method: &str, params: &impl Serialize) -> Bytes {
+    notification_sized(method, params, 256)
+}
+
+/// [`notification`] into a buffer of `capacity` bytes at first: a sender that knows about how
+/// long its notifications are (the last one's length) allocates once per line, not once per
+/// doubling.
+pub fn notification_sized(method: &str, params: &impl Serialize, capacity: usize) -> Bytes {
     #[derive(Serialize)]
     struct Note<'a, T> {
         jsonrpc: &'static str,
         method: &'a str,
         params: &'a T,
     }
-    line(&Note {
-        jsonrpc: "2.0",
-        method,
-        params,
-    })
+    line_sized(
+        &Note {
+            jsonrpc: "2.0",
+            method,
+            params,
+        },
+        capacity,
+    )
 }
 
 fn line(value: &impl Serialize) -> Bytes {
-    let mut buf = BytesMut::with_capacity(256).writer();
+    line_sized(value, 256)
+}
+
+fn line_sized(value: &impl Serialize, capacity: usize) -> Bytes {
+    let mut buf = BytesMut::with_capacity(capacity).writer();
     // Our DTOs have string keys and no maps with non-string keys, so this cannot fail; if it
     // ever does the client still gets a well-formed error line.
     if serde_json::to_writer(&mut buf, value).is_err() {

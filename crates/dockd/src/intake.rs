@@ -13,8 +13,8 @@ use std::time::{Duration, SystemTime};
 use bytes::Bytes;
 use dock_api::source_lock::{Admit, Locked, ScanStamp, SourceLock, Verdict};
 use dock_config::SourceFilter;
-use sick_proto::Instance;
 use sick_proto::reassembly::{Limits, Outcome, Reassembler};
+use sick_proto::{Instance, InstanceError, InstanceLayout};
 use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 use tokio::time::{Instant, MissedTickBehavior};
@@ -31,6 +31,9 @@ pub struct Job {
     pub scanner: usize,
     /// The reassembled instance.
     pub bytes: Bytes,
+    /// What the intake's parse of it found (for the source lock), so that the pipeline views
+    /// the bytes again without parsing them a second time; or why they are no instance.
+    pub layout: Result<InstanceLayout, InstanceError>,
     /// When its last datagram arrived (the latency benchmark measures from here).
     pub received: Instant,
     /// The same moment on the host's wall clock (the detect line's `host_time`).
@@ -224,8 +227,9 @@ impl Intake<'_> {
     /// which counts it, but never takes the lock), then queued for the pipeline.
     fn complete(&mut self, from: SocketAddr, bytes: Bytes, now: Instant, wall: SystemTime) {
         let (me, c) = (self.me, &self.me.counters);
-        if let Ok(instance) = Instance::parse(&bytes) {
-            let stamp = ScanStamp::of(instance.header());
+        let layout = Instance::parse(&bytes).map(|i| i.layout());
+        if let Ok(l) = &layout {
+            let stamp = ScanStamp::of(l.header());
             match self.lock.on_scan(from, stamp, self.since_start(now)) {
                 Verdict::Accept => {}
                 Verdict::Locked(l) => {
@@ -268,6 +272,7 @@ impl Intake<'_> {
         let job = Job {
             scanner: self.scanner,
             bytes,
+            layout,
             received: now,
             wall,
         };

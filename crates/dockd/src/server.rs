@@ -100,6 +100,7 @@ pub struct Bound {
     sockets: Vec<UdpSocket>,
     shared: Arc<Shared>,
     control: mpsc::Receiver<Control>,
+    odometry: mpsc::Receiver<crate::worker::OdometrySample>,
     pipeline: dock_api::Pipeline,
 }
 
@@ -148,6 +149,7 @@ impl Bound {
         }
         let caps = Caps::of(&config.api);
         let (control_tx, control) = mpsc::channel(CONTROL_QUEUE);
+        let (odometry_intake, odometry) = crate::cmd::odometry::Intake::channel();
         let shared = Arc::new(Shared {
             started: Instant::now(),
             caps,
@@ -172,7 +174,7 @@ impl Bound {
             worker_heartbeat_ns: Default::default(),
             mqtt: config.mqtt.as_ref().map(MqttState::new),
             verified: broadcast::channel(VERIFIED_QUEUE).0,
-            odometry: Default::default(),
+            odometry: Mutex::new(odometry_intake),
             config: RwLock::new(Arc::new(config)),
         });
         Ok(Bound {
@@ -181,6 +183,7 @@ impl Bound {
             sockets,
             shared,
             control,
+            odometry,
             pipeline,
         })
     }
@@ -222,6 +225,7 @@ impl Bound {
             sockets,
             shared,
             control,
+            odometry,
             pipeline,
         } = self;
         let config = shared.config();
@@ -242,7 +246,15 @@ impl Bound {
             ));
         }
         drop(jobs_tx);
-        match worker::spawn(shared.clone(), pipeline, jobs_rx, control, shutdown.clone()) {
+        let worker = worker::spawn(
+            shared.clone(),
+            pipeline,
+            jobs_rx,
+            control,
+            odometry,
+            shutdown.clone(),
+        );
+        match worker {
             // Joined on the blocking pool, so that shutdown waits for the worker like a task.
             Ok(worker) => {
                 tracker.spawn_blocking(move || {

@@ -110,10 +110,6 @@ pub struct ScannerState {
     pub latest_scan: Mutex<Option<Arc<ScanRecord>>>,
     /// Every scan's in-daemon latency since start, bucketed (the `/metrics` histogram).
     pub latency_histogram: LatencyHistogram,
-    /// The pipeline's tape bias of this scanner after its latest scan.
-    pub tape: Mutex<Option<dock_api::pipeline::TapeStatus>>,
-    /// The scanner's clock on the host's, fed by the worker with every scan (`crate::clock`).
-    pub clock: Mutex<dock_api::clock::ClockSync>,
 }
 
 /// Upper bounds (s) of the pipeline latency histogram's buckets: the detector takes about a
@@ -183,8 +179,6 @@ impl ScannerState {
             latency_us: Mutex::new(VecDeque::with_capacity(limits::LATENCY_WINDOW)),
             latest_scan: Mutex::new(None),
             latency_histogram: LatencyHistogram::default(),
-            tape: Mutex::new(None),
-            clock: Mutex::new(dock_api::clock::ClockSync::new()),
         }
     }
 
@@ -254,7 +248,8 @@ impl ScannerState {
 /// with the intake's buffer, not copied), its detect line (shared with [`Latest`]) and the
 /// detector and mount that processed it (shared). The `scan` method decodes it again and reruns
 /// the (pure) detector on it in the request's own time, so the pipeline never builds the big
-/// reply.
+/// reply. It also carries what `status` shows of the pipeline thread's state after the scan
+/// (the scanner's tape bias and clock filter), so that no lock of their own is taken per scan.
 #[derive(Debug)]
 pub struct ScanRecord {
     /// The reassembled data-output instance.
@@ -267,6 +262,10 @@ pub struct ScanRecord {
     pub mount: dock_detect::Mount,
     /// When its last datagram arrived.
     pub at: Instant,
+    /// The pipeline's tape bias of this scanner after this scan.
+    pub tape: Option<dock_api::pipeline::TapeStatus>,
+    /// The scanner's clock filter after this scan (`crate::clock`).
+    pub clock: dock_api::clock::ClockSnapshot,
 }
 
 /// A detect line and when its scan came in.

@@ -1,6 +1,9 @@
-//! The pipeline worker: owns the detector state (filter windows, fusion), runs the pipeline on
-//! each complete scan off the I/O tasks, records the results and publishes them to subscribers
-//! and waiters. It also carries out `reset` and reloads.
+//! The pipeline worker: owns the detector state (filter windows, fusion), each scanner's clock
+//! filter and the pushed odometry on its way to the pipeline; runs the pipeline on each complete
+//! scan off the I/O tasks, records the results and publishes them to subscribers and waiters.
+//! It also carries out `reset` and reloads. What `status` shows of its state (tape bias,
+//! clock filter) goes out with each scan's [`ScanRecord`], so a scan takes no lock of its own
+//! for it.
 //!
 //! It runs on one OS thread of its own ([`spawn`]: a current-thread runtime that only has the
 //! worker's task), so a scan costs one wake-up of that thread and the pipeline runs inline,
@@ -15,8 +18,10 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
+use bytes::Bytes;
 use dock_api::Pipeline;
-use dock_api::method::stations::{StationEntry, Stations};
+use dock_api::clock::ClockSync;
+use dock_api::method::stations::StationsOf;
 use dock_api::rpc;
 use tokio::sync::mpsc;
 use tokio::time::{Instant, MissedTickBehavior};
@@ -31,6 +36,41 @@ use crate::state::{
 /// How often the worker proves it is alive when no scans come (for the watchdog).
 pub const HEARTBEAT: Duration = Duration::from_millis(250);
 
+/// An accepted odometry sample on its way to the pipeline: its instant on the pipeline's clock
+/// and the twist (`cmd::odometry` queues it, the worker hands it over).
+pub type OdometrySample = (Duration, dock_detect::Twist);
+
+/// What the pipeline thread alone holds besides the pipeline, kept across a rebuilt pipeline.
+struct Own {
+    /// Each scanner's clock on the host's, in configuration order.
+    clocks: Vec<ClockSync>,
+    /// Accepted odometry samples, taken before each scan and at each heartbeat.
+    odometry: mpsc::Receiver<OdometrySample>,
+    /// The lengths of the last `scan` and `stations` notifications, so that the next is
+    /// serialized into one allocation of about its size.
+    note_len: [usize; 2],
+}
+
+/// Room beyond the last notification's length for the next one (a line grows by a marker or
+/// a station now and then).
+const NOTE_SLACK: usize = 256;
+
+impl Own {
+    /// A notification, serialized once into one buffer sized after the last of its `kind`.
+    fn note(&mut self, kind: usize, method: &str, params: &impl serde::Serialize) -> Bytes {
+        let note = rpc::notification_sized(method, params, self.note_len[kind] + NOTE_SLACK);
+        self.note_len[kind] = note.len();
+        note
+    }
+
+    /// Hands the waiting odometry samples to the pipeline.
+    fn drain_odometry(&mut self, pipeline: &mut Pipeline) {
+        while let Ok((at, twist)) = self.odometry.try_recv() {
+            pipeline.on_odometry(twist, at);
+        }
+    }
+}
+
 /// Runs the worker on a thread of its own, with a current-thread runtime for its timer and
 /// channels; the returned handle ends when the worker does.
 pub fn spawn(
@@ -38,6 +78,7 @@ pub fn spawn(
     pipeline: Pipeline,
     jobs: mpsc::Receiver<Job>,
     control: mpsc::Receiver<Control>,
+    odometry: mpsc::Receiver<OdometrySample>,
     shutdown: CancellationToken,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -45,7 +86,7 @@ pub fn spawn(
         .build()?;
     std::thread::Builder::new()
         .name("dockd-pipeline".into())
-        .spawn(move || rt.block_on(run(shared, pipeline, jobs, control, shutdown)))
+        .spawn(move || rt.block_on(run(shared, pipeline, jobs, control, odometry, shutdown)))
 }
 
 /// Runs until `shutdown` or until every intake task is gone.
@@ -54,8 +95,14 @@ pub async fn run(
     pipeline: Pipeline,
     mut jobs: mpsc::Receiver<Job>,
     mut control: mpsc::Receiver<Control>,
+    odometry: mpsc::Receiver<OdometrySample>,
     shutdown: CancellationToken,
 ) {
+    let mut own = Own {
+        clocks: vec![ClockSync::new(); shared.scanners.len()],
+        odometry,
+        note_len: [0; 2],
+    };
     let mut pipeline = Some(pipeline);
     let mut heartbeat = tokio::time::interval(HEARTBEAT);
     heartbeat.set_missed_tick_behavior(MissedTickBehavior::Delay);
@@ -101,7 +148,7 @@ pub async fn run(
                 let Some(mut p) = pipeline.take() else { return };
                 // Inline: this thread is the pipeline's alone.
                 match std::panic::catch_unwind(AssertUnwindSafe(|| {
-                    let r = process(&shared, &mut p, &job);
+                    let r = process(&shared, &mut p, &mut own, &job);
                     (p, r)
                 })) {
                     Ok((p, r)) => {
@@ -127,7 +174,12 @@ pub async fn run(
                     }
                 }
             }
-            _ = heartbeat.tick() => {}
+            _ = heartbeat.tick() => {
+                // So that samples pushed while no scans come never fill the queue.
+                if let Some(p) = pipeline.as_mut() {
+                    own.drain_odometry(p);
+                }
+            }
         }
         shared
             .worker_heartbeat_ns
@@ -147,29 +199,42 @@ fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
 /// Runs the pipeline on one scan and publishes the result, recording it with the detector and
 /// mount that processed it for the `scan` method. Errors carry the scanner index and a sentence
 /// for the log.
-fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (usize, String)> {
+fn process(
+    shared: &Shared,
+    pipeline: &mut Pipeline,
+    own: &mut Own,
+    job: &Job,
+) -> Result<(), (usize, String)> {
     let me = &shared.scanners[job.scanner];
     let fail = |cause: String| {
         ScannerCounters::bump(&me.counters.pipeline_errors);
         (job.scanner, cause)
     };
-    let instance =
-        sick_proto::Instance::parse(&job.bytes).map_err(|e| fail(format!("instance: {e}")))?;
+    // The intake parsed it already (for the source lock): its layout gives the view again.
+    let instance = match &job.layout {
+        Ok(layout) => sick_proto::Instance::with_layout(&job.bytes, layout),
+        Err(e) => Err(e.clone()),
+    }
+    .map_err(|e| fail(format!("instance: {e}")))?;
     let now = job.received.saturating_duration_since(shared.started);
-    lock(&shared.odometry).drain_into(pipeline);
+    own.drain_odometry(pipeline);
     let mut line = pipeline
         .on_instance(job.scanner, &instance, now)
         .map_err(|e| fail(e.to_string()))?;
-    crate::clock::stamp(me, &mut line, &instance, job.wall);
+    let clock = own
+        .clocks
+        .get_mut(job.scanner)
+        .ok_or_else(|| fail(format!("scanner {} has no clock filter", job.scanner)))?;
+    crate::clock::stamp(clock, &mut line, &instance, job.wall);
+    let clock = clock.snapshot();
     let line = Arc::new(line);
     // Scans go out first: they are the latency-critical notification. The line is serialized
     // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's
     // queue shares these bytes.
     if shared.topics.scans.receiver_count() > 0 {
-        let _ = shared.topics.scans.send(rpc::notification("scan", &*line));
+        let _ = shared.topics.scans.send(own.note(0, "scan", &*line));
     }
     me.record_latency(job.received.elapsed());
-    *lock(&me.tape) = pipeline.tape(job.scanner);
     let at = job.received;
     let record = LineRecord {
         line: line.clone(),
@@ -205,6 +270,8 @@ fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (u
             detector: pipeline.detector().clone(),
             mount: mount.clone(),
             at,
+            tape: pipeline.tape(job.scanner),
+            clock,
         });
         // The previous record is dropped after the lock is released.
         let previous = lock(&me.latest_scan).replace(scan);
@@ -212,19 +279,15 @@ fn process(shared: &Shared, pipeline: &mut Pipeline, job: &Job) -> Result<(), (u
     }
     if !line.stations.is_empty() {
         ScannerCounters::bump(&me.counters.detections);
-        // The `stations` topic's entries are built only when someone listens.
+        // Serialized only when someone listens, straight from the line's station objects.
         if shared.topics.stations.receiver_count() > 0 {
-            let stations = Stations {
-                stations: line
-                    .stations
-                    .iter()
-                    .map(|s| StationEntry::new(s, 0))
-                    .collect(),
+            let stations = StationsOf {
+                stations: &line.stations,
             };
             let _ = shared
                 .topics
                 .stations
-                .send(rpc::notification("stations", &stations));
+                .send(own.note(1, "stations", &stations));
         }
     }
     if shared.detections.receiver_count() > 0 {

@@ -76,6 +76,26 @@ pub enum InstanceError {
     },
 }
 
+/// What [`Instance::parse`] found in an instance, without borrowing its bytes: kept beside them
+/// (e.g. sent with them to another thread), it gives the same view again through
+/// [`Instance::with_layout`] without a second validation.
+#[derive(Debug, Clone, Copy)]
+pub struct InstanceLayout {
+    len: usize,
+    header: DataHeader,
+    derived: Option<DerivedValues>,
+    /// Bytes of beam records after the measurement block's count prefix.
+    measurement: Option<usize>,
+    system_state: Option<GeneralSystemState>,
+}
+
+impl InstanceLayout {
+    /// The data-output header, including the block table.
+    pub fn header(&self) -> &DataHeader {
+        &self.header
+    }
+}
+
 /// A validated, zero-copy view of one data-output instance.
 #[derive(Debug, Clone, Copy)]
 pub struct Instance<'a> {
@@ -187,6 +207,47 @@ impl<'a> Instance<'a> {
             derived,
             measurement,
             system_state,
+        })
+    }
+
+    /// What was found, to view the same bytes again with [`Instance::with_layout`].
+    pub fn layout(&self) -> InstanceLayout {
+        InstanceLayout {
+            len: self.bytes.len(),
+            header: self.header,
+            derived: self.derived,
+            measurement: self.measurement.map(|m| m.as_bytes().len()),
+            system_state: self.system_state,
+        }
+    }
+
+    /// The view of `bytes` that `layout` describes, when `layout` is the [`Instance::layout`]
+    /// of these same bytes. Bytes of another length than the instance it came from are parsed
+    /// afresh (so any bytes give a validated view, never a panic).
+    pub fn with_layout(
+        bytes: &'a [u8],
+        layout: &InstanceLayout,
+    ) -> Result<Instance<'a>, InstanceError> {
+        if bytes.len() != layout.len {
+            return Instance::parse(bytes);
+        }
+        let measurement = match layout.measurement {
+            None => None,
+            Some(n) => {
+                let start = usize::from(layout.header.blocks.measurement_data.offset)
+                    + measurement::COUNT_LEN;
+                match start.checked_add(n).and_then(|end| bytes.get(start..end)) {
+                    Some(beams) => Some(Measurement::from_records(beams)),
+                    None => return Instance::parse(bytes),
+                }
+            }
+        };
+        Ok(Instance {
+            bytes,
+            header: layout.header,
+            derived: layout.derived,
+            measurement,
+            system_state: layout.system_state,
         })
     }
 

@@ -27,7 +27,7 @@ pub mod datagram {
     pub use crate::wire::datagram::*;
 }
 
-pub use instance::{BeamRecord, BeamStatus, Instance, InstanceError};
+pub use instance::{BeamRecord, BeamStatus, Instance, InstanceError, InstanceLayout};
 pub use wire::data_header::{
     BlockKind, BlockRef, BlockTable, DATE_EPOCH_UNIX_SECS, DataHeader, stamp_to_unix_ms,
     unix_ms_to_stamp,

@@ -337,6 +337,22 @@ proptest! {
     }
 
     #[test]
+    fn a_layout_gives_the_same_view_again(o in arb_instance(), other in prop::collection::vec(any::<u8>(), 0..400)) {
+        let bytes = o.encode();
+        let inst = Instance::parse(&bytes).unwrap();
+        let layout = inst.layout();
+        let again = Instance::with_layout(&bytes, &layout).unwrap();
+        prop_assert_eq!(format!("{again:?}"), format!("{inst:?}"));
+        // Bytes of another length than the layout's are parsed afresh, as `parse` would.
+        if other.len() != bytes.len() {
+            prop_assert_eq!(
+                Instance::with_layout(&other, &layout).map(|i| format!("{i:?}")),
+                Instance::parse(&other).map(|i| format!("{i:?}"))
+            );
+        }
+    }
+
+    #[test]
     fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..400)) {
         let _ = parse_datagram(&bytes);
         if let Ok(inst) = Instance::parse(&bytes) {

@@ -87,6 +87,57 @@ impl StationEntry {
     }
 }
 
+/// The params of a `stations` notification about one detect line's stations, borrowed from
+/// it: writes the same bytes as the [`Stations`] of `StationEntry::new(s, 0)` for each of them,
+/// without copying a name (the daemon sends one per detection).
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct StationsOf<'a> {
+    /// The line's station objects.
+    #[serde(serialize_with = "entries_of")]
+    pub stations: &'a [StationJson],
+}
+
+/// [`StationEntry`]'s members, in its order, borrowed from the station object.
+#[derive(Serialize)]
+struct EntryOf<'a> {
+    age_ms: u64,
+    correction: &'a CorrectionJson,
+    dock: &'a PoseJson,
+    dock_filtered: &'a PoseJson,
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    held: bool,
+    markers: &'a [String],
+    motion: MotionSource,
+    points: usize,
+    pose: &'a PoseJson,
+    rms: f64,
+    scanners: &'a [String],
+    station: &'a str,
+    tape_bias: f64,
+    tape_bias_std: Option<f64>,
+    twist: &'a TwistJson,
+}
+
+fn entries_of<S: serde::Serializer>(stations: &&[StationJson], ser: S) -> Result<S::Ok, S::Error> {
+    ser.collect_seq(stations.iter().map(|s| EntryOf {
+        age_ms: 0,
+        correction: &s.correction,
+        dock: &s.dock,
+        dock_filtered: &s.dock_filtered,
+        held: s.held,
+        markers: &s.markers,
+        motion: s.motion,
+        points: s.points,
+        pose: &s.pose,
+        rms: s.rms,
+        scanners: &s.scanners,
+        station: &s.station,
+        tape_bias: s.tape_bias,
+        tape_bias_std: s.tape_bias_std,
+        twist: &s.twist,
+    }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -133,6 +184,48 @@ mod tests {
             assert_eq!(typed, as_map(&s, 17));
             let back: StationEntry = serde_json::from_str(&typed).unwrap();
             assert_eq!(back, StationEntry::new(&s, 17));
+        }
+    }
+
+    #[test]
+    fn borrowed_notification_params_write_the_same_bytes() {
+        let pose = PoseJson {
+            x: 2.0499,
+            y: -0.0216,
+            yaw: -1.6055,
+        };
+        let mut a = StationJson {
+            station: "AS1".into(),
+            markers: vec!["left".into(), "right".into()],
+            pose,
+            rms: 0.00285,
+            points: 162,
+            dock: pose,
+            dock_filtered: pose,
+            correction: CorrectionJson::new(1.4994, 0.0501, -0.035),
+            scanners: vec!["front".into()],
+            held: false,
+            motion: MotionSource::Track,
+            twist: TwistJson::default(),
+            tape_bias: 0.0,
+            tape_bias_std: None,
+        };
+        let mut b = a.clone();
+        b.station = "AS2".into();
+        b.held = true;
+        b.tape_bias_std = Some(0.0002);
+        a.markers.clear();
+        for stations in [vec![], vec![a.clone()], vec![a, b]] {
+            let owned = Stations {
+                stations: stations.iter().map(|s| StationEntry::new(s, 0)).collect(),
+            };
+            let borrowed = StationsOf {
+                stations: &stations,
+            };
+            assert_eq!(
+                serde_json::to_string(&borrowed).unwrap(),
+                serde_json::to_string(&owned).unwrap()
+            );
         }
     }
 }

@@ -200,7 +200,7 @@ faces = [
             worker_heartbeat_ns: Default::default(),
             mqtt: None,
             verified: tokio::sync::broadcast::channel(1).0,
-            odometry: Default::default(),
+            odometry: std::sync::Mutex::new(crate::cmd::odometry::Intake::channel().0),
         }
     }
 
@@ -260,6 +260,8 @@ faces = [
             detector: p.detector().clone(),
             mount: config.scanners[scanner].mount.clone(),
             at: Instant::now(),
+            tape: None,
+            clock: dock_api::clock::ClockSync::new().snapshot(),
         }
     }
 

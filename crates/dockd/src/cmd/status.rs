@@ -76,6 +76,8 @@ pub fn scanner_state(s: &ScannerState, now: Instant) -> &'static str {
 
 fn scanner(s: &ScannerState, started: Instant, now: Instant) -> ScannerStatus {
     let c = &s.counters;
+    // The pipeline thread's state after the scanner's latest scan comes with its record.
+    let record = lock(&s.latest_scan).clone();
     let cola2 = lock(&s.cola2).as_ref().map(|c| Cola2Report {
         address: c.address,
         state: c.state,
@@ -116,7 +118,7 @@ fn scanner(s: &ScannerState, started: Instant, now: Instant) -> ScannerStatus {
             .latency_percentiles()
             .map(|(p50, p99, max)| Latency { p50, p99, max }),
         cola2,
-        tape: lock(&s.tape).map(Into::into),
-        clock: crate::clock::status(s),
+        tape: record.as_ref().and_then(|r| r.tape).map(Into::into),
+        clock: record.as_ref().and_then(|r| crate::clock::status(&r.clock)),
     }
 }

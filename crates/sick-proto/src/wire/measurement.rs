@@ -124,6 +124,10 @@ pub(crate) fn parse_measurement(block: &[u8]) -> Result<Measurement<'_>, Measure
 }
 
 impl<'a> Measurement<'a> {
+    /// The view of records a validated block held (the caller cut them out of it before).
+    pub(crate) fn from_records(beams: &'a [u8]) -> Self {
+        Measurement { beams }
+    }
     /// Number of beams.
     pub fn len(&self) -> usize {
         self.beams.len() / BEAM_LEN
