@@ -46,23 +46,26 @@ struct Own {
     clocks: Vec<ClockSync>,
     /// Accepted odometry samples, taken before each scan and at each heartbeat.
     odometry: mpsc::Receiver<OdometrySample>,
-    /// The lengths of the last `scan` and `stations` notifications, so that the next is
-    /// serialized into one allocation of about its size.
-    note_len: [usize; 2],
+    /// The length of the last `scan` notification, so that the next is serialized into one
+    /// allocation of about its size.
+    scan_note_len: usize,
+    /// The same for `stations`.
+    stations_note_len: usize,
 }
 
 /// Room beyond the last notification's length for the next one (a line grows by a marker or
 /// a station now and then).
 const NOTE_SLACK: usize = 256;
 
-impl Own {
-    /// A notification, serialized once into one buffer sized after the last of its `kind`.
-    fn note(&mut self, kind: usize, method: &str, params: &impl serde::Serialize) -> Bytes {
-        let note = rpc::notification_sized(method, params, self.note_len[kind] + NOTE_SLACK);
-        self.note_len[kind] = note.len();
-        note
-    }
+/// A notification, serialized once into one buffer sized after the last of its topic
+/// (`last_len`, updated).
+fn note(last_len: &mut usize, method: &str, params: &impl serde::Serialize) -> Bytes {
+    let note = rpc::notification_sized(method, params, *last_len + NOTE_SLACK);
+    *last_len = note.len();
+    note
+}
 
+impl Own {
     /// Hands the waiting odometry samples to the pipeline.
     fn drain_odometry(&mut self, pipeline: &mut Pipeline) {
         while let Ok((at, twist)) = self.odometry.try_recv() {
@@ -101,7 +104,8 @@ pub async fn run(
     let mut own = Own {
         clocks: vec![ClockSync::new(); shared.scanners.len()],
         odometry,
-        note_len: [0; 2],
+        scan_note_len: 0,
+        stations_note_len: 0,
     };
     let mut pipeline = Some(pipeline);
     let mut heartbeat = tokio::time::interval(HEARTBEAT);
@@ -232,7 +236,10 @@ fn process(
     // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's
     // queue shares these bytes.
     if shared.topics.scans.receiver_count() > 0 {
-        let _ = shared.topics.scans.send(own.note(0, "scan", &*line));
+        let _ = shared
+            .topics
+            .scans
+            .send(note(&mut own.scan_note_len, "scan", &*line));
     }
     me.record_latency(job.received.elapsed());
     let at = job.received;
@@ -284,10 +291,11 @@ fn process(
             let stations = StationsOf {
                 stations: &line.stations,
             };
-            let _ = shared
-                .topics
-                .stations
-                .send(own.note(1, "stations", &stations));
+            let _ = shared.topics.stations.send(note(
+                &mut own.stations_note_len,
+                "stations",
+                &stations,
+            ));
         }
     }
     if shared.detections.receiver_count() > 0 {
