@@ -4,8 +4,9 @@
 //! incidence-dependent). A coded face whose code has both 0 and 1 bits (5 = 101 and 2 = 010 on
 //! the paper's station) holds the measurement: its tape and paper sub-faces lie on one plane,
 //! so the tape points' offset along their beams from the line through the paper points is the
-//! bias. [`face_sample`] measures it on one face (one joint least-squares fit: one line for all
-//! points, the tape points shifted back along their beams by the unknown bias); a
+//! bias. [`face_sample`] measures it on one face (the maximum-likelihood fit of the measured
+//! ranges: one line for all points, the tape points' ranges longer by the unknown bias; its
+//! error is this face's Cramér-Rao bound for a free line, σ·√(1/tape + 1/paper)); a
 //! [`TapeBiasEstimator`] combines the faces of many scans robustly, in bins of incidence, and
 //! gives the [`TapeCorrection`] the station fit subtracts from tape points.
 //!
@@ -16,7 +17,7 @@ use std::collections::VecDeque;
 use nalgebra::{Point2, Vector2};
 
 use crate::code::CodedFace;
-use crate::geometry::{Moments, direction};
+use crate::geometry::{Line, Moments, direction};
 use crate::{ScanFeatures, Threshold};
 
 /// Incidence bins (degrees between the beam and the face normal) the estimate is kept in: real
@@ -43,14 +44,16 @@ pub const CONVERGED_STD_M: f64 = 0.0003;
 
 /// Standard errors an estimate must lie from zero before it is applied. With tape that has no
 /// bias the estimate's own noise then moves the fit in only 0.3 % of scans, and a systematic
-/// error of the face samples (+0.1 mm on the fake scanner at 2 m, below) stays unapplied until
-/// the window's error is a third of it, which [`WINDOW`] does not reach. 2σ applied it in
-/// about half the runs at 2 m and moved the station by −0.16 ± 0.24 mm there.
+/// error of the face samples (below) stays unapplied until the window's error is a third of
+/// it. 2σ applied it in about half the runs at 2 m and moved the station by −0.16 ± 0.24 mm
+/// there.
 pub const SIGNIFICANCE: f64 = 3.0;
 
-/// Estimates smaller than this (m) are not applied, however precise: the face samples carry a
-/// systematic error of about +0.1 mm on the fake scanner at 2 m (whose cause was not found;
-/// 4 and 8 mm tape are found within it), which a window of 512 faces would otherwise make
+/// Estimates smaller than this (m) are not applied, however precise. The face samples of the
+/// fake scanner's example station carry small systematic errors: +0.09 ± 0.04 mm on the left
+/// leg's side face (code 5) at 2 m, +0.04 ± 0.02 mm at 1.3 m (40 seeds, `cargo run --release
+/// -p dock-study --example tape_faces -- 40`; not the mixed pixels, not the tape bias, not
+/// the beams' place on the face), which a window of 512 faces would otherwise make
 /// "significant" and subtract from tape that has no bias. Half a millimetre left uncorrected
 /// moves the station by less than that.
 pub const MIN_APPLIED_M: f64 = 0.0005;
@@ -109,6 +112,8 @@ struct FacePoint {
     range: f64,
     /// Range noise of the point (m, along the beam), from the detector's noise model.
     sigma: f64,
+    /// The measured range from the scanner along `u` (m).
+    rho: f64,
 }
 
 /// The tape bias one coded face shows, if its code has both bits and enough points of each
@@ -154,21 +159,56 @@ fn face_points(
     bits: u32,
     sigma: &dyn Fn(f64) -> f64,
 ) -> Option<Vec<FacePoint>> {
-    let mid = Point2::from(0.5 * (face.from.coords + face.to.coords));
-    let dir = face.line.direction.into_inner();
     let len = face.model_length;
     let w = len / f64::from(bits);
     if w.is_nan() || w <= 0.0 {
         return None;
     }
+    let pts = feat.points.get(face.point_range.clone())?;
+    // Where each beam crosses the face's line, along the line: a point's place on the face from
+    // its beam's direction alone. Its measured range moves it along the face by e·sin θ (at 73°
+    // nearly the whole range error e), so selecting points by their measured position (the
+    // margins and the sub-face test below) would select on the noise and on the tape bias
+    // itself: that left +0.1…+0.3 mm in the samples at 2–3.5 m and 53–77°.
+    let along: Vec<Option<(f64, Vector2<f64>)>> = pts
+        .iter()
+        .map(|q| {
+            let u = direction(q.position - feat.scanner)?;
+            let ray = Line {
+                point: feat.scanner,
+                direction: u,
+            };
+            let x = face.line.intersect(&ray)?;
+            Some((face.line.along(&x), u.into_inner()))
+        })
+        .collect();
+    let (lo, hi) = along
+        .iter()
+        .flatten()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &(t, _)| {
+            (lo.min(t), hi.max(t))
+        });
+    if lo > hi {
+        return None;
+    }
+    // The model length laid centred on the beams' extent, bit `bits-1` at the `from` end (the
+    // face line runs from `from` to `to`).
+    let start = 0.5 * (lo + hi) - 0.5 * len;
     // The same margin at sub-face boundaries and at the face's ends: a point on the wrong side
     // of a misplaced boundary is caught by its reflectivity below, and a mixed pixel at a face
     // end (a blend of the face and what lies behind its edge) by the robust fit's residual cut.
     let margin = BOUNDARY_MARGIN_M + LAYOUT_MARGIN_SPACINGS * face.spacing;
     let mut out = Vec::with_capacity(face.points);
-    for q in feat.points.get(face.point_range.clone())? {
-        // Position along the face from its `from` end of the laid-out model length.
-        let s = dir.dot(&(q.position - mid)) + 0.5 * len;
+    // The first and last beam of the face are left out whatever their place: whether the
+    // segmenter gave a beam next to a corner or an edge to this face or to its neighbour
+    // depends on that beam's noise (at the corner of the example's left leg, where tape meets
+    // tape, it kept the ones reading long: +0.11 mm on code 5 at 2 m).
+    let inner = 1..pts.len().saturating_sub(1);
+    for (q, a) in pts.iter().zip(&along).take(inner.end).skip(inner.start) {
+        let Some((t, u)) = *a else {
+            continue;
+        };
+        let s = t - start;
         let k = (s / w).floor();
         if !(0.0..f64::from(bits)).contains(&k) {
             continue;
@@ -177,9 +217,6 @@ fn face_points(
         if into < margin || w - into < margin {
             continue;
         }
-        let Some(u) = direction(q.position - feat.scanner) else {
-            continue;
-        };
         // The point's own reflectivity must agree with its sub-face's bit: where the laid-out
         // sub-faces are a little off the tape's real edges, the point is left out rather than
         // counted on the wrong side.
@@ -189,10 +226,11 @@ fn face_points(
         }
         out.push(FacePoint {
             p: q.position,
-            u: u.into_inner(),
+            u,
             tape,
             range: q.range,
             sigma: sigma(q.range),
+            rho: u.dot(&(q.position - feat.scanner)),
         });
     }
     Some(out)
@@ -235,8 +273,62 @@ fn robust_fit(mut pts: Vec<FacePoint>) -> Option<(f64, f64, Vector2<f64>, Kept)>
         keep
     });
     let tape = enough(&pts)?;
-    let (bias, std, normal) = joint_fit(&pts)?;
+    let (b, _, n) = joint_fit(&pts)?;
+    let (bias, std, normal) = range_fit(&pts, b, n)?;
     Some((bias, std, normal, Kept { kept: pts, tape }))
+}
+
+/// Gauss-Newton steps of [`range_fit`]: it starts from [`joint_fit`]'s answer, a few
+/// micrometres away; two steps leave nanometres.
+const RANGE_FIT_STEPS: usize = 3;
+
+/// The maximum-likelihood fit for range noise: the line `n·x = c` (x from the scanner) and `b`
+/// minimizing Σ ((ρᵢ − c / (n·uᵢ) − b·tapeᵢ) / σᵢ)², the measured ranges against the ranges the
+/// line and the bias predict along each beam. [`joint_fit`]'s total least squares measures
+/// perpendicular distances, whose noise σ·(n·u) depends on the normal itself: at 75° it
+/// tilts the line towards the beams (an errors-in-variables bias of about σ²·sin θ cos θ /
+/// (L²/12), 1 mrad for a 0.21 m face at 2 m), and that tilt, with the unequal point counts of
+/// the sub-faces, left +0.1…+0.2 mm in the samples at 2 m. Returns the bias, its standard
+/// error from the inverse of the normal matrix (the Cramér-Rao bound of this face for the
+/// detector's noise model) and the normal.
+fn range_fit(pts: &[FacePoint], b0: f64, n0: Vector2<f64>) -> Option<(f64, f64, Vector2<f64>)> {
+    use nalgebra::{Matrix3, Vector3};
+    let cos_of = |phi: f64, u: &Vector2<f64>| phi.cos() * u.x + phi.sin() * u.y;
+    // Orient the normal away from the scanner so that c > 0 and n·u > 0.
+    let n0 = if pts.iter().map(|q| n0.dot(&q.u)).sum::<f64>() < 0.0 {
+        -n0
+    } else {
+        n0
+    };
+    let mut phi = n0.y.atan2(n0.x);
+    let paper = pts.iter().filter(|q| !q.tape);
+    let (sc, k) = paper.fold((0.0, 0.0), |(s, k), q| (s + q.rho * n0.dot(&q.u), k + 1.0));
+    let (mut c, mut b) = (sc / k, b0);
+    let mut cov = Matrix3::zeros();
+    for _ in 0..RANGE_FIT_STEPS {
+        let (mut h, mut g) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+        for q in pts {
+            let nu = cos_of(phi, &q.u);
+            if nu < 1e-3 {
+                return None;
+            }
+            let tu = -phi.sin() * q.u.x + phi.cos() * q.u.y;
+            let t = if q.tape { 1.0 } else { 0.0 };
+            let r = q.rho - c / nu - b * t;
+            // d(model)/d(φ, c, b) of the predicted range c/(n·u) + b·tape.
+            let j = Vector3::new(-c * tu / (nu * nu), 1.0 / nu, t);
+            let w = 1.0 / (q.sigma * q.sigma);
+            h += j * j.transpose() * w;
+            g += j * (r * w);
+        }
+        cov = h.try_inverse()?;
+        let step = cov * g;
+        phi += step.x;
+        c += step.y;
+        b += step.z;
+    }
+    let std = cov[(2, 2)].max(0.0).sqrt();
+    (b.is_finite() && std.is_finite()).then_some((b, std, Vector2::new(phi.cos(), phi.sin())))
 }
 
 /// One line through all points with the tape points moved back along their beams by `b`,
@@ -560,6 +652,77 @@ mod tests {
         assert_eq!(r.overall.faces, 20, "the outlier is dropped");
         assert!((r.overall.bias - 0.00402).abs() < 1e-6, "{:?}", r.overall);
         assert!(r.overall.converged());
+    }
+
+    /// A 0.21 m face coded 101 at 2 m seen at 73°, one beam per 0.1°, tape reading `bias`
+    /// long, with range errors `noise(i)`: the points as `face_points` makes them.
+    fn oblique_face(bias: f64, noise: &dyn Fn(usize) -> f64) -> Vec<FacePoint> {
+        // The face on the line x = c, its centre seen at 73° and 2 m.
+        let c = 2.0 * 73f64.to_radians().cos();
+        let s0 = c * 73f64.to_radians().tan() - 0.105;
+        let mut out = Vec::new();
+        for i in 0..120 {
+            let a = (70.0 + 0.1 * i as f64).to_radians();
+            let u = Vector2::new(a.cos(), a.sin());
+            let rho = c / a.cos();
+            let s = rho * a.sin() - s0;
+            if !(0.0..0.21).contains(&s) {
+                continue;
+            }
+            let tape = !(0.07..0.14).contains(&s);
+            let rho = rho + if tape { bias } else { 0.0 } + noise(i);
+            out.push(FacePoint {
+                p: Point2::from(u * rho),
+                u,
+                tape,
+                range: rho,
+                sigma: 0.0035,
+                rho,
+            });
+        }
+        out
+    }
+
+    #[test]
+    fn the_range_fit_recovers_the_bias_of_an_oblique_face() {
+        let pts = oblique_face(0.004, &|_| 0.0);
+        assert!(pts.len() > 10, "{} points", pts.len());
+        let (b, _, n) = joint_fit(&pts).unwrap();
+        let (bias, std, _) = range_fit(&pts, b, n).unwrap();
+        assert!((bias - 0.004).abs() < 1e-9, "{bias}");
+        // Its error is the bound for a free line: σ √(1/tape + 1/paper) within the spread of
+        // the beams' incidences (a few %).
+        let tape = pts.iter().filter(|q| q.tape).count() as f64;
+        let paper = pts.len() as f64 - tape;
+        let bound = 0.0035 * (1.0 / tape + 1.0 / paper).sqrt();
+        assert!((std / bound - 1.0).abs() < 0.15, "{std} against {bound}");
+    }
+
+    #[test]
+    fn the_range_fit_is_unbiased_on_an_oblique_face() {
+        // Mean over many noisy copies of the face (deterministic pseudo-noise): the range fit's
+        // mean error stays within 3 of its standard errors of the mean.
+        const RUNS: usize = 400;
+        let (mut sum, mut var, runs) = (0.0, 0.0, RUNS as f64);
+        for r in 0..RUNS {
+            let noise = |i: usize| {
+                let x = ((i * 7919 + r * 104_729) % 1000) as f64 / 1000.0;
+                let y = ((i * 6271 + r * 15_485_863) % 997) as f64 / 997.0;
+                // Box–Muller from two uniform draws in (0, 1).
+                0.0035 * (-2.0 * (x + 5e-4).ln()).sqrt() * (std::f64::consts::TAU * y).cos()
+            };
+            let pts = oblique_face(0.004, &noise);
+            let (b, _, n) = joint_fit(&pts).unwrap();
+            let (bias, std, _) = range_fit(&pts, b, n).unwrap();
+            sum += bias - 0.004;
+            var += std * std;
+        }
+        let mean = sum / runs;
+        let sem = (var / runs).sqrt() / runs.sqrt();
+        assert!(
+            mean.abs() < 3.0 * sem + 2e-5,
+            "mean error {mean} (sem {sem})"
+        );
     }
 
     #[test]
