@@ -14,7 +14,7 @@
 //! scenes without the station).
 
 use dock_detect::geometry::{pose, wrap_angle, yaw_of};
-use dock_detect::{DockFilter, FaceModel, Pose};
+use dock_detect::{DockFilter, FaceModel, Pose, TapeBiasEstimator, TapeCorrection};
 use fake_scanner::scene::{Noise, Object, Scene, Vehicle};
 use fake_scanner::synth::render;
 use nalgebra::{Point2, Vector2};
@@ -156,6 +156,15 @@ pub struct FpResult {
     pub coded_faces: usize,
     /// Bait objects placed, per kind (in [`Bait::ALL`] order), over all scenes.
     pub placed: [usize; 8],
+    /// Tape-bias samples taken in scenes without the station (from faces a false marker
+    /// paired: the self-calibration feeds only on paired faces).
+    pub tape_faces_clutter: usize,
+    /// Scans without the station whose fit got a tape correction other than none.
+    pub tape_applied_clutter: usize,
+    /// Scans of station scenes that applied a self-calibrated tape correction.
+    pub tape_applied: usize,
+    /// Largest |estimate in use − true tape bias| over those scans (m).
+    pub tape_worst_error: f64,
     /// The first [`MAX_LISTED`] offending scans.
     pub offences: Vec<Offence>,
 }
@@ -171,6 +180,10 @@ impl FpResult {
         self.false_filtered += o.false_filtered;
         self.true_markers += o.true_markers;
         self.coded_faces += o.coded_faces;
+        self.tape_faces_clutter += o.tape_faces_clutter;
+        self.tape_applied_clutter += o.tape_applied_clutter;
+        self.tape_applied += o.tape_applied;
+        self.tape_worst_error = self.tape_worst_error.max(o.tape_worst_error);
         for (a, b) in self.placed.iter_mut().zip(o.placed) {
             *a += b;
         }
@@ -533,10 +546,33 @@ pub fn run_scene(setup: &Setup, index: usize, size: &FpSize) -> Result<FpResult,
         .iter()
         .map(|s| DockFilter::new(s.filter_window))
         .collect();
+    // The scanner's tape self-calibration, fed and applied as `dock_api::Pipeline` does for
+    // every scan (its `on_instance`: samples of this scan in, the correction out, then the fit).
+    let mut tape = TapeBiasEstimator::default();
+    let self_calibration = detector.params().tape_self_calibration;
     for (k, frame) in render(&bs.scene, seed, size.scans_per_scene).enumerate() {
         out.scans += 1;
         let now = std::time::Duration::from_secs_f64(frame.truth.time_s);
-        let features = crate::frame_features(detector, &mount, &frame, k)?;
+        let mut features = crate::frame_features(detector, &mount, &frame, k)?;
+        if self_calibration {
+            let samples = detector.tape_samples(&features);
+            tape.push(&samples);
+            let report = tape.report();
+            features.tape = tape.correction(&report);
+            if bs.truth.is_none() {
+                out.tape_faces_clutter += samples.len();
+            }
+            if features.tape != TapeCorrection::Fixed(0.0) {
+                if bs.truth.is_none() {
+                    out.tape_applied_clutter += 1;
+                    offend_tape(&mut out, index, k, report.overall.bias);
+                } else {
+                    out.tape_applied += 1;
+                    let err = (report.overall.bias - bs.scene.noise.tape_bias).abs();
+                    out.tape_worst_error = out.tape_worst_error.max(err);
+                }
+            }
+        }
         out.coded_faces += features.faces.len();
         let offend = |what: String, out: &mut FpResult| {
             if out.offences.len() < MAX_LISTED {
@@ -618,6 +654,17 @@ pub fn run_scene(setup: &Setup, index: usize, size: &FpSize) -> Result<FpResult,
     Ok(out)
 }
 
+/// Lists a scan without the station that got a tape correction.
+fn offend_tape(out: &mut FpResult, scene: usize, scan: usize, bias: f64) {
+    if out.offences.len() < MAX_LISTED {
+        out.offences.push(Offence {
+            scene,
+            scan,
+            what: format!("tape correction {:.2} mm without a station", bias * 1e3),
+        });
+    }
+}
+
 /// Runs the whole study on `threads` threads.
 pub fn run(setup: &Setup, size: &FpSize, threads: usize) -> Result<FpResult, StudyError> {
     let parts = crate::par::map(size.scenes, threads, |i| {
@@ -669,6 +716,18 @@ pub fn markdown(r: &FpResult, size: &FpSize, seconds: f64, threads: usize) -> St
         s,
         "| station found correctly / station scans | {} / {} |",
         r.station_found, r.station_scans
+    );
+    let _ = writeln!(
+        s,
+        "| **tape self-calibration: samples / corrected scans without the station** | **{} / {}** |",
+        r.tape_faces_clutter, r.tape_applied_clutter
+    );
+    let _ = writeln!(
+        s,
+        "| tape self-calibration: corrected station scans, worst estimate error (true {:.0} mm) | {} scans, {:.2} mm |",
+        Noise::default().tape_bias * 1e3,
+        r.tape_applied,
+        r.tape_worst_error * 1e3
     );
     let _ = writeln!(s, "\nBait placed (objects, over all scenes):\n");
     let _ = writeln!(s, "| bait | placed |");

@@ -71,6 +71,9 @@ fn quick_false_positive_study_finds_no_false_marker_or_station() {
     assert_eq!(r.false_markers, 0, "{:#?}", r.offences);
     assert_eq!(r.false_stations, 0, "{:#?}", r.offences);
     assert_eq!(r.false_filtered, 0, "{:#?}", r.offences);
+    // The tape self-calibration runs as in the daemon and never takes bait for tape to measure.
+    assert_eq!(r.tape_faces_clutter, 0, "{:#?}", r.offences);
+    assert_eq!(r.tape_applied_clutter, 0, "{:#?}", r.offences);
     // Half the scenes hold the station where the accuracy study detects it; bait placed at
     // random often hides a leg (the full study finds it in about 60 % of such scans), so this
     // only checks that bait does not hide it wholesale.

@@ -60,7 +60,12 @@ fn main() -> anyhow::Result<()> {
                 .context("writing docs/accuracy.md")?;
         eprintln!("wrote {}", doc_path.display());
     }
-    if result.false_markers + result.false_stations + result.false_filtered > 0 {
+    if result.false_markers
+        + result.false_stations
+        + result.false_filtered
+        + result.tape_applied_clutter
+        > 0
+    {
         std::process::exit(1);
     }
     Ok(())
