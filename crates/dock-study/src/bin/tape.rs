@@ -1,7 +1,8 @@
 //! The tape self-calibration table of `docs/accuracy.md`: static views of the example station
 //! with tape reading long by 0, 4 or 8 mm (and one with more at grazing incidence), no
 //! correction configured, 60 scans each, measured after 20, each case over 8 seeds.
-//! `cargo run --release -p dock-study --bin tape` prints the Markdown rows.
+//! `cargo run --release -p dock-study --bin tape` prints the Markdown rows; `-- N` runs each
+//! case over seeds 1..=N instead (the run-to-run scatter to ±1/√(2N)).
 
 use dock_study::tape::{TapeCase, run_seeds};
 
@@ -16,6 +17,10 @@ fn main() -> anyhow::Result<()> {
         ("3.5 m, 5° off axis", (0.3, -3.5, 85.0)),
         ("3.5 m, 25° off axis", (1.48, -3.17, 115.0)),
     ];
+    let seeds: Vec<u64> = match std::env::args().nth(1) {
+        Some(n) => (1..=n.parse::<u64>()?).collect(),
+        None => SEEDS.to_vec(),
+    };
     let threads = dock_study::par::threads();
     println!(
         "| view | tape bias mm | grazing mm | self-cal | reported mm | worst reported error mm | pose x bias mm (mean ± sd over runs) | worst x | pose y bias mm | worst y | x σ mm |"
@@ -31,7 +36,7 @@ fn main() -> anyhow::Result<()> {
                     mixed: 0.5,
                     self_calibration,
                 };
-                let r = run_seeds(&case, 60, 20, &SEEDS, threads)?;
+                let r = run_seeds(&case, 60, 20, &seeds, threads)?;
                 let reported = r
                     .reported_std
                     .map_or(format!("{:.2}", r.reported * 1e3), |s| {
