@@ -8,12 +8,14 @@ use std::process::Command;
 use std::time::Duration;
 
 use broker::{Broker, free_port, require_mosquitto};
-use rumqttc::{Client, Event, MqttOptions, Outgoing, QoS};
+use rumqttc::{Client, Event, MqttOptions, Outgoing, Packet, QoS};
 use serde_json::{Value, json};
 
 const ENTRY: &str = r#"{"age_ms":3,"correction":{"dx":1.5,"dy":0.05,"dyaw":-0.035},"dock":{"x":1.5,"y":0.05,"yaw":-0.035},"dock_filtered":{"x":1.5,"y":0.05,"yaw":-0.035},"markers":["left","right"],"points":160,"pose":{"x":1.5,"y":0.6,"yaw":1.5},"rms":0.002,"scanners":["front"],"station":"AS1"}"#;
 
-/// Publishes `(topic, payload)` retained, QoS 1, and waits until the last one is out.
+/// Publishes `messages` retained and returns once the broker has acknowledged every one (and
+/// so holds them): rumqttc reports a packet as outgoing when it is queued, not when it has left,
+/// so leaving at the `Disconnect` could drop publishes still in the write buffer.
 fn publish(broker: &Broker, messages: &[(&str, &[u8])]) {
     let (client, mut conn) = Client::new(MqttOptions::new("pub", "127.0.0.1", broker.port), 16);
     for (t, p) in messages {
@@ -21,15 +23,24 @@ fn publish(broker: &Broker, messages: &[(&str, &[u8])]) {
             .publish(*t, QoS::AtLeastOnce, true, p.to_vec())
             .unwrap();
     }
-    client.disconnect().unwrap();
+    let mut acked = 0;
     for e in conn.iter().take(1000) {
         match e {
+            Ok(Event::Incoming(Packet::PubAck(_))) => {
+                acked += 1;
+                if acked == messages.len() {
+                    client.disconnect().unwrap();
+                }
+            }
             Ok(Event::Outgoing(Outgoing::Disconnect)) => return,
             Ok(_) => {}
             Err(e) => panic!("publishing: {e}"),
         }
     }
-    panic!("publisher never disconnected");
+    panic!(
+        "publisher never disconnected ({acked} of {} acknowledged)",
+        messages.len()
+    );
 }
 
 fn fleet(args: &[&str]) -> (i32, String, String) {
