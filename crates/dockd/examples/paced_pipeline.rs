@@ -20,6 +20,10 @@ use std::time::{Duration, Instant};
 use sick_proto::Instance;
 use sick_proto::reassembly::{Outcome, Reassembler};
 
+/// A completed instance: its bytes, the receipt of its last datagram, its destination port and
+/// its sender.
+type Scan = (Vec<u8>, Duration, u16, std::net::SocketAddr);
+
 /// Most scans kept in memory (a capture of an hour would not fit; this is a bench).
 const MAX_SCANS: usize = 100_000;
 
@@ -48,7 +52,7 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The capture's completed instances (bytes, receipt time, destination port, sender).
+/// The capture's completed instances.
 fn load(
     path: &std::path::Path,
 ) -> anyhow::Result<Vec<(Vec<u8>, Duration, u16, std::net::SocketAddr)>> {
@@ -71,7 +75,7 @@ fn load(
 /// time per scan in µs.
 fn run(
     config: &dock_config::Config,
-    scans: &[(Vec<u8>, Duration, u16, std::net::SocketAddr)],
+    scans: &[Scan],
     pace: Option<Duration>,
 ) -> anyhow::Result<f64> {
     let mut pipeline = dock_api::Pipeline::new(config)?;
