@@ -53,9 +53,7 @@ fn main() -> anyhow::Result<()> {
 }
 
 /// The capture's completed instances.
-fn load(
-    path: &std::path::Path,
-) -> anyhow::Result<Vec<(Vec<u8>, Duration, u16, std::net::SocketAddr)>> {
+fn load(path: &std::path::Path) -> anyhow::Result<Vec<Scan>> {
     let mut reader = capture::CaptureReader::open(path)?;
     let mut r: Reassembler<(std::net::SocketAddrV4, u16)> = Reassembler::default();
     let mut out = Vec::new();
