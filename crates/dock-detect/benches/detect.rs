@@ -15,10 +15,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
-use dock_detect::{
-    Detector, DetectorParams, Mount, Scan, ScanFeatures, SweepTiming, Twist, Workspace,
-};
-use nalgebra::Point2;
+use dock_detect::{Detector, Mount, Scan, ScanFeatures, SweepTiming, Twist, Workspace};
 use support::*;
 
 /// CPU time of this thread in nanoseconds (Linux `/proc/thread-self/schedstat`; 0 where it
@@ -55,19 +52,7 @@ fn detect(det: &Detector, mount: &Mount, scan: &Scan, r: &mut Reused) -> usize {
 }
 
 fn bench(c: &mut Criterion) {
-    let det = Detector::new(DetectorParams::default(), 3, vec![paper_station()]).expect("model");
-    let truth = station_at(Point2::origin(), 1.5, 0.1, 0.3);
-    let mut edges = station_edges(&paper_station(), &truth, &[0, 1], 3);
-    let mut r = rng(1);
-    edges.extend(room(8.0));
-    edges.extend(clutter(
-        &mut r,
-        10,
-        6.0,
-        &[(Point2::from(truth.translation.vector), 1.4)],
-    ));
-    let sensor = Sensor::microscan3(Mount::default());
-    let scan = render(&edges, &sensor, &Noise::default(), &mut r);
+    let (det, sensor, scan, mut r) = bench_scene();
     assert_eq!(scan.beams.len(), 2751);
     // The benchmark is only meaningful if the station is found.
     let mut reused = Reused::default();

@@ -13,8 +13,7 @@ mod support;
 
 use std::hint::black_box;
 
-use dock_detect::{Detector, DetectorParams, Mount, ScanFeatures, SweepTiming, Twist, Workspace};
-use nalgebra::Point2;
+use dock_detect::{ScanFeatures, SweepTiming, Twist, Workspace};
 use support::*;
 
 fn main() {
@@ -22,19 +21,7 @@ fn main() {
         .nth(1)
         .and_then(|a| a.parse().ok())
         .unwrap_or(1000);
-    let det = Detector::new(DetectorParams::default(), 3, vec![paper_station()]).expect("model");
-    let truth = station_at(Point2::origin(), 1.5, 0.1, 0.3);
-    let mut edges = station_edges(&paper_station(), &truth, &[0, 1], 3);
-    let mut r = rng(1);
-    edges.extend(room(8.0));
-    edges.extend(clutter(
-        &mut r,
-        10,
-        6.0,
-        &[(Point2::from(truth.translation.vector), 1.4)],
-    ));
-    let sensor = Sensor::microscan3(Mount::default());
-    let scan = render(&edges, &sensor, &Noise::default(), &mut r);
+    let (det, sensor, scan, _) = bench_scene();
     let allocating = std::env::args().nth(2).is_some_and(|a| a == "allocating");
     let mut found = 0;
     let (mut ws, mut f) = (Workspace::default(), ScanFeatures::default());

@@ -11,8 +11,7 @@ mod support;
 
 use std::hint::black_box;
 
-use dock_detect::{Detector, DetectorParams, Mount, Scan, ScanFeatures, Workspace};
-use nalgebra::Point2;
+use dock_detect::{Scan, ScanFeatures, Workspace};
 use support::*;
 
 #[global_allocator]
@@ -34,20 +33,9 @@ fn blocks() -> u64 {
 #[test]
 fn steady_state_detection_allocates_nothing() {
     let _profiler = dhat::Profiler::builder().testing().build();
-    let det = Detector::new(DetectorParams::default(), 3, vec![paper_station()]).expect("model");
-    let truth = station_at(Point2::origin(), 1.5, 0.1, 0.3);
-    let mut edges = station_edges(&paper_station(), &truth, &[0, 1], 3);
-    let mut r = rng(1);
-    edges.extend(room(8.0));
-    edges.extend(clutter(
-        &mut r,
-        10,
-        6.0,
-        &[(Point2::from(truth.translation.vector), 1.4)],
-    ));
-    let sensor = Sensor::microscan3(Mount::default());
+    let (det, sensor, station, mut r) = bench_scene();
     let scans: [Scan; 2] = [
-        render(&edges, &sensor, &Noise::default(), &mut r),
+        station,
         render(&room(8.0), &sensor, &Noise::default(), &mut r),
     ];
     let mount = &sensor.mount;

@@ -381,3 +381,30 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
     use rand::SeedableRng;
     ChaCha8Rng::seed_from_u64(seed)
 }
+
+/// The detect bench's scene, which its profiling example and the allocation test use too: the
+/// paper's station (legs 0 and 1, 3 bits) at 1.5 m, 0.1 m aside, turned 0.3 rad, in an 8 m room
+/// with 10 clutter objects kept 1.4 m from it, seen by a microScan3 at the origin. Returns the
+/// detector for it, the sensor, the rendered scan and the generator as it is after the render
+/// (so that further renders continue its sequence).
+pub fn bench_scene() -> (dock_detect::Detector, Sensor, Scan, ChaCha8Rng) {
+    let det = dock_detect::Detector::new(
+        dock_detect::DetectorParams::default(),
+        3,
+        vec![paper_station()],
+    )
+    .expect("model");
+    let truth = station_at(Point2::origin(), 1.5, 0.1, 0.3);
+    let mut edges = station_edges(&paper_station(), &truth, &[0, 1], 3);
+    let mut r = rng(1);
+    edges.extend(room(8.0));
+    edges.extend(clutter(
+        &mut r,
+        10,
+        6.0,
+        &[(Point2::from(truth.translation.vector), 1.4)],
+    ));
+    let sensor = Sensor::microscan3(Mount::default());
+    let scan = render(&edges, &sensor, &Noise::default(), &mut r);
+    (det, sensor, scan, r)
+}
