@@ -15,14 +15,13 @@
 //! `cargo bench -p dock-api --bench motion`. Like `dock-detect`'s bench, `cpu/…` is this
 //! thread's CPU time (the shared two-core machine's wall time mostly measures the others).
 
+mod moving_scan;
+
 use std::hint::black_box;
-use std::path::PathBuf;
 use std::time::Duration;
 
 use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
-use dock_detect::{Twist, motion, points};
-use fake_scanner::scene::Scene;
-use sick_proto::Instance;
+use dock_detect::{Twist, motion};
 
 /// CPU time of this thread in nanoseconds (Linux `/proc/thread-self/schedstat`; 0 where it
 /// does not exist), as in `dock-detect`'s bench.
@@ -43,25 +42,15 @@ fn cpu(iters: u64, f: &mut impl FnMut()) -> Duration {
 }
 
 fn bench(c: &mut Criterion) {
-    let path =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/scenes/moving-turn.toml");
-    let scene = Scene::load(&path).expect("the moving scene loads");
-    let config = dock_config::parse(&scene.config_text, "moving-turn").expect("its config");
-    let frame = fake_scanner::synth::render(&scene, scene.seed, 6)
-        .last()
-        .expect("six scans");
-    let inst = Instance::parse(&frame.instance).expect("parses");
-    let (scan, timing) = dock_api::pipeline::to_scan_timed("front", &inst).expect("a usable scan");
+    let moving_scan::MovingScan {
+        scan,
+        timing,
+        det,
+        mount,
+        twist,
+        points: pts,
+    } = moving_scan::moving_turn();
     assert_eq!(scan.beams.len(), 2751);
-    let pipeline = dock_api::Pipeline::new(&config).expect("a pipeline");
-    let det = pipeline.detector().clone();
-    let mount = config.scanners[0].mount.clone();
-    // The scene's twist (0.25 m/s, 5°/s), as odometry or the track would give it.
-    let twist = Twist {
-        vx: 0.25,
-        vy: 0.0,
-        wz: 5f64.to_radians(),
-    };
     let detect = |t: &Twist| {
         let f = det.scan_features_moving(black_box(&mount), black_box(&scan), t, &timing);
         det.fit(&[&f]).len()
@@ -71,8 +60,6 @@ fn bench(c: &mut Criterion) {
         1,
         "the station is found in the compensated scan"
     );
-    let mut pts = Vec::with_capacity(scan.beams.len());
-    points::scan_points(det.params(), &mount, &scan, &mut pts);
 
     let mut g = c.benchmark_group("cpu/motion");
     g.sampling_mode(SamplingMode::Flat).sample_size(20);

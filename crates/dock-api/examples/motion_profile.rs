@@ -13,36 +13,25 @@
 //! `detect` (features and fit of the scan with a zero twist: the detector without compensation)
 //! or `none` (the setup only). Instructions per scan of a stage: (its total − `none`'s) / N.
 
-use std::hint::black_box;
-use std::path::PathBuf;
+#[path = "../benches/moving_scan/mod.rs"]
+mod moving_scan;
 
-use dock_detect::{Twist, motion, points};
-use fake_scanner::scene::Scene;
-use sick_proto::Instance;
+use std::hint::black_box;
+
+use dock_detect::motion;
 
 fn main() {
     let mut args = std::env::args().skip(1);
     let stage = args.next().unwrap_or_else(|| "none".into());
     let n: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(100);
-    let path =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/scenes/moving-turn.toml");
-    let scene = Scene::load(&path).expect("the moving scene loads");
-    let config = dock_config::parse(&scene.config_text, "moving-turn").expect("its config");
-    let frame = fake_scanner::synth::render(&scene, scene.seed, 6)
-        .last()
-        .expect("six scans");
-    let inst = Instance::parse(&frame.instance).expect("parses");
-    let (scan, timing) = dock_api::pipeline::to_scan_timed("front", &inst).expect("a usable scan");
-    let pipeline = dock_api::Pipeline::new(&config).expect("a pipeline");
-    let det = pipeline.detector().clone();
-    let mount = config.scanners[0].mount.clone();
-    let twist = Twist {
-        vx: 0.25,
-        vy: 0.0,
-        wz: 5f64.to_radians(),
-    };
-    let mut pts = Vec::with_capacity(scan.beams.len());
-    points::scan_points(det.params(), &mount, &scan, &mut pts);
+    let moving_scan::MovingScan {
+        scan,
+        timing,
+        det,
+        mount,
+        twist,
+        points: pts,
+    } = moving_scan::moving_turn();
     let mut work = pts.clone();
     let mut found = 0;
     for _ in 0..n {
