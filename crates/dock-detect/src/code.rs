@@ -306,22 +306,9 @@ pub fn subface_values(
 }
 
 /// Reads the `bits` sub-faces of `seg` in scan order (bit `bits-1` at `seg.from`, see
-/// [`subface_values`]); `None` when a sub-face has too few points.
+/// [`subface_values`]); `None` when a sub-face has too few points. `values` is a work buffer the
+/// caller keeps (its contents on entry do not matter), so that reading allocates nothing.
 pub fn read_code(
-    p: &DetectorParams,
-    points: &[ScanPoint],
-    seg: &Segment,
-    model_length: f64,
-    bits: u32,
-    threshold: Threshold,
-) -> Option<Reading> {
-    let mut values = Vec::with_capacity(seg.points.len());
-    read_code_with(p, points, seg, model_length, bits, threshold, &mut values)
-}
-
-/// [`read_code`] with the sub-faces' values collected in `values`, a work buffer the caller
-/// keeps (its contents on entry do not matter).
-pub fn read_code_with(
     p: &DetectorParams,
     points: &[ScanPoint],
     seg: &Segment,

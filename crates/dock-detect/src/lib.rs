@@ -275,8 +275,7 @@ impl Detector {
         if let Some(th) = threshold {
             for (&(si, l), &sp) in cands.iter().zip(spacing.iter()) {
                 let seg = &segments[si];
-                let reading =
-                    code::read_code_with(p, points, seg, l, self.bits, th, &mut ws.values);
+                let reading = code::read_code(p, points, seg, l, self.bits, th, &mut ws.values);
                 let Some(reading) = reading else {
                     counts.undecodable += 1;
                     continue;
