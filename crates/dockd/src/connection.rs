@@ -159,7 +159,6 @@ impl Connection {
                     return Ok(());
                 }
                 _ = &mut evicted => {
-                    self.shared.api.evicted.fetch_add(1, Relaxed);
                     self.log_idle("idle client closed to make room for a new one");
                     return Ok(());
                 }

@@ -329,7 +329,12 @@ async fn accept_loop(
         let max = shared.caps.max_clients;
         // At the cap, the longest idle connection makes room; only when every connection is
         // subscribed or waiting for an answer is the new one refused.
-        if shared.api.clients.load(Relaxed) >= max && !shared.clients.evict_longest_idle() {
+        // Counted here, when the room is made, so that the new client's first `status` already
+        // shows it (the evicted task notices its token a moment later).
+        let full = shared.api.clients.load(Relaxed) >= max;
+        if full && shared.clients.evict_longest_idle() {
+            shared.api.evicted.fetch_add(1, Relaxed);
+        } else if full {
             shared.api.refused.fetch_add(1, Relaxed);
             if let Some(suppressed) = refusals.check(Instant::now()) {
                 warn!(%peer, max_clients = max, suppressed, "client refused, too many clients");
