@@ -310,7 +310,13 @@ async fn bad_samples_are_refused(d: &Odo, twist: &dock_detect::Twist) {
         (-32008, &json!("out_of_order")),
         "{v}"
     );
-    assert_eq!(data["limit"], json!(now), "the previous sample's time: {v}");
+    // The previous sample's time, as the daemon holds it (converted to its own clock and back:
+    // equal within a microsecond, not to the last bit).
+    let limit = data["limit"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        (limit - now).abs() < 1e-6,
+        "the previous sample's time {now}: {v}"
+    );
     let s = c.result("status", json!({})).await;
     let o = &s["odometry"];
     assert_eq!(o["accepted"], json!(1), "{o}");
