@@ -129,6 +129,8 @@ pub struct Workspace {
     values: Vec<u8>,
     markers: marker::MarkerScratch,
     fit: fit::FitScratch,
+    /// The tape-bias samples of a scan and their combination.
+    tape: tape::TapeScratch,
 }
 
 /// Model face lengths closer than this (m) are the same length class for matching.
@@ -319,6 +321,22 @@ impl Detector {
     /// The tape-bias samples of this scan's paired mixed-code faces (see [`tape`]).
     pub fn tape_samples(&self, features: &ScanFeatures) -> Vec<tape::TapeSample> {
         tape::scan_samples(features, self.bits, &|r| self.params.sigma_at(r))
+    }
+
+    /// [`Detector::tape_samples`] with the work buffers of `ws`, where the samples stay until
+    /// its next use: in steady state this allocates nothing.
+    pub fn tape_samples_with<'w>(
+        &self,
+        features: &ScanFeatures,
+        ws: &'w mut Workspace,
+    ) -> &'w [tape::TapeSample] {
+        tape::scan_samples_with(
+            features,
+            self.bits,
+            &|r| self.params.sigma_at(r),
+            &mut ws.tape,
+        );
+        &ws.tape.samples
     }
 
     /// One least-squares station pose per station seen in `features` (scans of several

@@ -105,6 +105,7 @@ pub struct TapeSample {
 }
 
 /// A face point with its beam direction and kind.
+#[derive(Debug)]
 struct FacePoint {
     p: Point2<f64>,
     u: Vector2<f64>,
@@ -125,13 +126,50 @@ pub fn face_sample(
     bits: u32,
     sigma: &dyn Fn(f64) -> f64,
 ) -> Option<TapeSample> {
+    face_sample_with(feat, face, bits, sigma, &mut FaceScratch::default())
+}
+
+/// The work buffers of one face's sample ([`face_sample`]), reused face after face.
+#[derive(Debug, Default)]
+struct FaceScratch {
+    /// Where each beam crosses the face's line, and its direction.
+    along: Vec<Option<(f64, Vector2<f64>)>>,
+    /// The face's points, then those the robust fit kept.
+    points: Vec<FacePoint>,
+    /// The points' residuals about the first fit.
+    residuals: Vec<f64>,
+    /// Residuals, then their deviations, sorted for their medians.
+    sorted: Vec<f64>,
+}
+
+/// The work buffers of the tape-bias samples of a scan and of their combination
+/// ([`TapeBiasEstimator::report_with`]), kept in the detector's [`crate::Workspace`]: in
+/// steady state neither allocates. What they held before never changes a result.
+#[derive(Debug, Default)]
+pub struct TapeScratch {
+    face: FaceScratch,
+    /// The scan's samples ([`crate::Detector::tape_samples_with`]).
+    pub(crate) samples: Vec<TapeSample>,
+    /// [`combine`]'s samples (bias, std, order) and their deviations.
+    values: Vec<(f64, f64, usize)>,
+    deviations: Vec<f64>,
+}
+
+/// [`face_sample`] with its buffers in `ws`.
+fn face_sample_with(
+    feat: &ScanFeatures,
+    face: &CodedFace,
+    bits: u32,
+    sigma: &dyn Fn(f64) -> f64,
+    ws: &mut FaceScratch,
+) -> Option<TapeSample> {
     let all = (1u32 << bits) - 1;
     if bits == 0 || face.code == 0 || face.code == all {
         return None;
     }
-    let pts = face_points(feat, face, bits, sigma)?;
-    let (bias, std, normal, pts) = robust_fit(pts)?;
-    let (pts, tape) = (pts.kept, pts.tape);
+    face_points(feat, face, bits, sigma, &mut ws.along, &mut ws.points)?;
+    let (bias, std, normal, tape) = robust_fit(&mut ws.points, &mut ws.residuals, &mut ws.sorted)?;
+    let pts = &ws.points;
     let cos = pts
         .iter()
         .filter(|q| q.tape)
@@ -152,13 +190,16 @@ pub fn face_sample(
 }
 
 /// The face's points away from sub-face boundaries, each marked tape or paper by its
-/// sub-face's bit.
+/// sub-face's bit, into `out` (`along` is a work buffer).
 fn face_points(
     feat: &ScanFeatures,
     face: &CodedFace,
     bits: u32,
     sigma: &dyn Fn(f64) -> f64,
-) -> Option<Vec<FacePoint>> {
+    along: &mut Vec<Option<(f64, Vector2<f64>)>>,
+    out: &mut Vec<FacePoint>,
+) -> Option<()> {
+    out.clear();
     let len = face.model_length;
     let w = len / f64::from(bits);
     if w.is_nan() || w <= 0.0 {
@@ -170,18 +211,16 @@ fn face_points(
     // nearly the whole range error e), so selecting points by their measured position (the
     // margins and the sub-face test below) would select on the noise and on the tape bias
     // itself: that left +0.1…+0.3 mm in the samples at 2–3.5 m and 53–77°.
-    let along: Vec<Option<(f64, Vector2<f64>)>> = pts
-        .iter()
-        .map(|q| {
-            let u = direction(q.position - feat.scanner)?;
-            let ray = Line {
-                point: feat.scanner,
-                direction: u,
-            };
-            let x = face.line.intersect(&ray)?;
-            Some((face.line.along(&x), u.into_inner()))
-        })
-        .collect();
+    along.clear();
+    along.extend(pts.iter().map(|q| {
+        let u = direction(q.position - feat.scanner)?;
+        let ray = Line {
+            point: feat.scanner,
+            direction: u,
+        };
+        let x = face.line.intersect(&ray)?;
+        Some((face.line.along(&x), u.into_inner()))
+    }));
     let (lo, hi) = along
         .iter()
         .flatten()
@@ -198,13 +237,17 @@ fn face_points(
     // of a misplaced boundary is caught by its reflectivity below, and a mixed pixel at a face
     // end (a blend of the face and what lies behind its edge) by the robust fit's residual cut.
     let margin = BOUNDARY_MARGIN_M + LAYOUT_MARGIN_SPACINGS * face.spacing;
-    let mut out = Vec::with_capacity(face.points);
     // The first and last beam of the face are left out whatever their place: whether the
     // segmenter gave a beam next to a corner or an edge to this face or to its neighbour
     // depends on that beam's noise (at the corner of the example's left leg, where tape meets
     // tape, it kept the ones reading long: +0.11 mm on code 5 at 2 m).
     let inner = 1..pts.len().saturating_sub(1);
-    for (q, a) in pts.iter().zip(&along).take(inner.end).skip(inner.start) {
+    for (q, a) in pts
+        .iter()
+        .zip(along.iter())
+        .take(inner.end)
+        .skip(inner.start)
+    {
         let Some((t, u)) = *a else {
             continue;
         };
@@ -233,13 +276,7 @@ fn face_points(
             rho: u.dot(&(q.position - feat.scanner)),
         });
     }
-    Some(out)
-}
-
-/// The points a robust fit kept, and how many of them are tape.
-struct Kept {
-    kept: Vec<FacePoint>,
-    tape: usize,
+    Some(())
 }
 
 /// Enough points of each kind?
@@ -250,32 +287,41 @@ fn enough(pts: &[FacePoint]) -> Option<usize> {
 
 /// [`joint_fit`], then again without the points whose residual exceeds three robust σ (a
 /// mixed pixel that joined the face, a speckle): returns the bias, its standard error, the
-/// normal, and the points kept.
-fn robust_fit(mut pts: Vec<FacePoint>) -> Option<(f64, f64, Vector2<f64>, Kept)> {
-    enough(&pts)?;
-    let (b, _, n) = joint_fit(&pts)?;
+/// normal, and how many of the points kept (left in `pts`) are tape. `r` and `sorted` are work
+/// buffers.
+fn robust_fit(
+    pts: &mut Vec<FacePoint>,
+    r: &mut Vec<f64>,
+    sorted: &mut Vec<f64>,
+) -> Option<(f64, f64, Vector2<f64>, usize)> {
+    enough(pts)?;
+    let (b, _, n) = joint_fit(pts)?;
     let residual = |q: &FacePoint, c: f64| {
         let w = if q.tape { n.dot(&q.u) } else { 0.0 };
         n.dot(&q.p.coords) - c - b * w
     };
-    let mut r: Vec<f64> = pts.iter().map(|q| residual(q, 0.0)).collect();
-    let mut sorted = r.clone();
-    sorted.sort_by(f64::total_cmp);
+    r.clear();
+    r.extend(pts.iter().map(|q| residual(q, 0.0)));
+    // The medians: equal f64 are the same bits, so an unstable sort orders them as a stable one.
+    sorted.clear();
+    sorted.extend_from_slice(r);
+    sorted.sort_unstable_by(f64::total_cmp);
     let c = sorted[sorted.len() / 2];
     r.iter_mut().for_each(|x| *x -= c);
-    let mut dev: Vec<f64> = r.iter().map(|x| x.abs()).collect();
-    dev.sort_by(f64::total_cmp);
-    let cut = (3.0 * 1.4826 * dev[dev.len() / 2]).max(0.001);
+    sorted.clear();
+    sorted.extend(r.iter().map(|x| x.abs()));
+    sorted.sort_unstable_by(f64::total_cmp);
+    let cut = (3.0 * 1.4826 * sorted[sorted.len() / 2]).max(0.001);
     let mut k = 0;
     pts.retain(|_| {
         let keep = r[k].abs() <= cut;
         k += 1;
         keep
     });
-    let tape = enough(&pts)?;
-    let (b, _, n) = joint_fit(&pts)?;
-    let (bias, std, normal) = range_fit(&pts, b, n)?;
-    Some((bias, std, normal, Kept { kept: pts, tape }))
+    let tape = enough(pts)?;
+    let (b, _, n) = joint_fit(pts)?;
+    let (bias, std, normal) = range_fit(pts, b, n)?;
+    Some((bias, std, normal, tape))
 }
 
 /// Gauss-Newton steps of [`range_fit`]: it starts from [`joint_fit`]'s answer, a few
@@ -380,11 +426,24 @@ fn joint_fit(pts: &[FacePoint]) -> Option<(f64, f64, Vector2<f64>)> {
 /// The samples of every face of a scan that shows the bias: only faces paired with a model
 /// face (so bait and clutter never feed the estimate) whose code has both bits.
 pub fn scan_samples(feat: &ScanFeatures, bits: u32, sigma: &dyn Fn(f64) -> f64) -> Vec<TapeSample> {
-    feat.faces
-        .iter()
-        .filter(|f| f.assignment.is_some())
-        .filter_map(|f| face_sample(feat, f, bits, sigma))
-        .collect()
+    let mut ws = TapeScratch::default();
+    scan_samples_with(feat, bits, sigma, &mut ws);
+    ws.samples
+}
+
+/// [`scan_samples`] into `ws.samples`, with the buffers of `ws`.
+pub(crate) fn scan_samples_with(
+    feat: &ScanFeatures,
+    bits: u32,
+    sigma: &dyn Fn(f64) -> f64,
+    ws: &mut TapeScratch,
+) {
+    ws.samples.clear();
+    for f in feat.faces.iter().filter(|f| f.assignment.is_some()) {
+        if let Some(s) = face_sample_with(feat, f, bits, sigma, &mut ws.face) {
+            ws.samples.push(s);
+        }
+    }
 }
 
 /// A combined estimate of the tape bias.
@@ -419,12 +478,20 @@ impl TapeEstimate {
 
 /// Robust combination: the median, then the mean of the samples within three robust σ of it
 /// (at least 1 mm), each weighted by the inverse of its predicted variance; its standard error
-/// is the weighted mean's, scaled up when the samples scatter more than predicted.
-fn combine<'a>(samples: impl Iterator<Item = &'a TapeSample>) -> TapeEstimate {
-    let mut v: Vec<(f64, f64)> = samples
-        .filter(|s| s.std.is_finite() && s.std > 0.0)
-        .map(|s| (s.bias, s.std))
-        .collect();
+/// is the weighted mean's, scaled up when the samples scatter more than predicted. `v` and
+/// `dev` are work buffers.
+fn combine<'a>(
+    samples: impl Iterator<Item = &'a TapeSample>,
+    v: &mut Vec<(f64, f64, usize)>,
+    dev: &mut Vec<f64>,
+) -> TapeEstimate {
+    v.clear();
+    v.extend(
+        samples
+            .filter(|s| s.std.is_finite() && s.std > 0.0)
+            .enumerate()
+            .map(|(i, s)| (s.bias, s.std, i)),
+    );
     if v.is_empty() {
         return TapeEstimate {
             bias: 0.0,
@@ -432,15 +499,18 @@ fn combine<'a>(samples: impl Iterator<Item = &'a TapeSample>) -> TapeEstimate {
             faces: 0,
         };
     }
-    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // By bias, equal biases in the order they came (a stable sort's order, without its
+    // buffer: past a few hundred samples a stable sort allocates one).
+    v.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
     let median = v[v.len() / 2].0;
-    let mut dev: Vec<f64> = v.iter().map(|x| (x.0 - median).abs()).collect();
-    dev.sort_by(f64::total_cmp);
+    dev.clear();
+    dev.extend(v.iter().map(|x| (x.0 - median).abs()));
+    dev.sort_unstable_by(f64::total_cmp);
     let sigma = 1.4826 * dev[dev.len() / 2];
     let cut = (3.0 * sigma).max(0.001);
     v.retain(|x| (x.0 - median).abs() <= cut);
     let (mut sw, mut swx) = (0.0, 0.0);
-    for &(x, s) in &v {
+    for &(x, s, _) in v.iter() {
         sw += 1.0 / (s * s);
         swx += x / (s * s);
     }
@@ -450,7 +520,7 @@ fn combine<'a>(samples: impl Iterator<Item = &'a TapeSample>) -> TapeEstimate {
     } else {
         let chi2 = v
             .iter()
-            .map(|&(x, s)| ((x - mean) / s).powi(2))
+            .map(|&(x, s, _)| ((x - mean) / s).powi(2))
             .sum::<f64>();
         (1.0 / sw).sqrt() * (chi2 / (v.len() - 1) as f64).sqrt().max(1.0)
     };
@@ -517,11 +587,15 @@ pub struct TapeReport {
 }
 
 impl TapeBiasEstimator {
-    /// Adds the samples of one scan (each bin keeps its latest [`WINDOW`]).
+    /// Adds the samples of one scan (each bin keeps its latest [`WINDOW`]). A bin's window is
+    /// allocated whole with its first sample, so that it never grows scan by scan.
     pub fn push(&mut self, samples: &[TapeSample]) {
         for s in samples {
             if let Some(b) = bin_of(s.incidence) {
                 let q = &mut self.bins[b];
+                if q.is_empty() {
+                    q.reserve(WINDOW);
+                }
                 if q.len() == WINDOW {
                     q.pop_front();
                 }
@@ -532,9 +606,23 @@ impl TapeBiasEstimator {
 
     /// The estimate overall and per bin.
     pub fn report(&self) -> TapeReport {
+        self.report_with(&mut crate::Workspace::default())
+    }
+
+    /// [`TapeBiasEstimator::report`] with the work buffers of the detector's workspace `ws`:
+    /// in steady state it allocates nothing.
+    pub fn report_with(&self, ws: &mut crate::Workspace) -> TapeReport {
+        let TapeScratch {
+            values, deviations, ..
+        } = &mut ws.tape;
+        // Reserved whole for full windows on the first use, so they never grow scan by scan.
+        values.clear();
+        values.reserve(WINDOW * BINS);
+        deviations.clear();
+        deviations.reserve(WINDOW * BINS);
         TapeReport {
-            overall: combine(self.bins.iter().flatten()),
-            bins: std::array::from_fn(|b| combine(self.bins[b].iter())),
+            overall: combine(self.bins.iter().flatten(), values, deviations),
+            bins: std::array::from_fn(|b| combine(self.bins[b].iter(), values, deviations)),
         }
     }
 
