@@ -17,6 +17,7 @@ mod stream;
 
 use std::hint::black_box;
 
+use dock_api::DetectLine;
 use dock_api::clock::{self, ClockSync};
 use sick_proto::Instance;
 
@@ -32,12 +33,17 @@ fn main() {
     let (mut scans, mut stations) = (0, 0);
     for (s, reps) in streams.iter_mut().zip(&reps) {
         let mut clocks = vec![ClockSync::new(); s.pipeline.scanner_names().len()];
+        // One line reused, as dockd's worker does.
+        let mut line = DetectLine::default();
         for scan in reps.iter().flatten().filter(|_| run) {
             let inst = Instance::parse(black_box(&scan.bytes)).expect("parses");
             scans += 1;
-            let Ok(mut line) = s.pipeline.on_instance(scan.scanner, &inst, scan.at) else {
+            if s.pipeline
+                .on_instance_into(scan.scanner, &inst, scan.at, &mut line)
+                .is_err()
+            {
                 continue;
-            };
+            }
             let receipt = i64::try_from(scan.at.as_nanos()).unwrap_or(i64::MAX);
             let len = inst.as_bytes().len();
             let c = &mut clocks[scan.scanner];

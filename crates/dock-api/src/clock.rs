@@ -265,17 +265,30 @@ impl ClockSync {
             if self.held.len() < CONFIRM {
                 return Verdict::Held;
             }
-            let held = std::mem::take(&mut self.held);
+            let mut held = std::mem::take(&mut self.held);
             let (samples, relocks, outliers) = (self.samples, self.relocks, self.outliers);
+            // Afresh, but in the buffers of before (emptied): a re-lock allocates nothing.
+            let (mut block, mut minima, mut stamps) = (
+                std::mem::take(&mut self.block),
+                std::mem::take(&mut self.minima),
+                std::mem::take(&mut self.stamps),
+            );
+            block.clear();
+            minima.clear();
+            stamps.clear();
             *self = ClockSync {
                 samples,
                 relocks: relocks + 1,
                 outliers,
+                block,
+                minima,
+                stamps,
                 ..ClockSync::default()
             };
-            for s in held {
+            for s in held.drain(..) {
                 self.accept(s);
             }
+            self.held = held;
             return Verdict::Relocked;
         }
         self.outliers += self.held.len() as u64;
@@ -317,6 +330,12 @@ impl ClockSync {
         }
         self.samples += 1;
         self.last = Some(sample);
+        // The bounded windows allocated whole with their first sample: none grows scan by scan.
+        if self.stamps.is_empty() {
+            self.stamps.reserve(STAMPS_KEPT);
+            self.minima.reserve(MINIMA_KEPT);
+            self.block.reserve(BLOCK);
+        }
         if self.stamps.len() == STAMPS_KEPT {
             self.stamps.pop_front();
         }
@@ -597,18 +616,31 @@ pub fn stamp_line(
         device_ns,
         host_ns: receipt_ns.saturating_sub(wire_time_ns(instance_len)),
     });
-    line.host_time = match verdict {
-        Verdict::Accepted => sync.estimate(device_ns).map(|m| host_time_ns(m.host_ns)),
+    // Into the line's own buffer when it has one (a reused line): no allocation per scan.
+    let mapped = match verdict {
+        Verdict::Accepted => sync.estimate(device_ns),
         Verdict::Held | Verdict::Relocked => None,
     };
+    match (mapped, &mut line.host_time) {
+        (Some(m), Some(s)) => host_time_ns_into(s, m.host_ns),
+        (Some(m), none) => *none = Some(host_time_ns(m.host_ns)),
+        (None, t) => *t = None,
+    }
 }
 
 /// A host instant in ns since the Unix epoch as RFC 3339 with microseconds
 /// ([`crate::json::host_timestamp`]).
 pub fn host_time_ns(host_ns: i64) -> String {
+    let mut s = String::new();
+    host_time_ns_into(&mut s, host_ns);
+    s
+}
+
+/// [`host_time_ns`] into `out` (overwritten, its buffer kept).
+pub fn host_time_ns_into(out: &mut String, host_ns: i64) {
     let at = std::time::UNIX_EPOCH
         + std::time::Duration::from_nanos(u64::try_from(host_ns).unwrap_or(0));
-    crate::json::host_timestamp(at)
+    crate::json::host_timestamp_into(out, at);
 }
 
 /// A host wall-clock instant in ns since the Unix epoch (0 before it, the largest after 2262).

@@ -40,6 +40,8 @@
 //! [`ANGLE_QUANTUM_RAD`]), three orders of magnitude below the detector's accuracy, so lines
 //! stay short and diff well. Empty lists are written as `[]`, never left out.
 
+use std::fmt::Write as _;
+
 use serde::{Deserialize, Serialize};
 
 /// Lengths are rounded to this (1 µm), far below the detector's accuracy (~0.1 mm).
@@ -50,7 +52,8 @@ pub const ANGLE_QUANTUM_RAD: f64 = 1e-6;
 pub const RMS_QUANTUM_M: f64 = 1e-7;
 
 /// One detect line: everything found in one scan (plus fresh scans of other scanners).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// The default is an empty line, for `Pipeline::on_instance_into` to fill.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct DetectLine {
     /// Configured scanner name.
     pub scanner: String,
@@ -97,7 +100,7 @@ pub struct FaceJson {
 }
 
 /// A marker found in the scan.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct MarkerJson {
     /// Station name.
     pub station: String,
@@ -112,7 +115,7 @@ pub struct MarkerJson {
 }
 
 /// A station fitted to the faces found.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StationJson {
     /// Station name.
     pub station: String,
@@ -194,7 +197,7 @@ impl TwistJson {
 }
 
 /// A pose: translation (m) and yaw (rad, (−π, π]).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PoseJson {
     /// x (m).
     pub x: f64,
@@ -205,7 +208,7 @@ pub struct PoseJson {
 }
 
 /// The correction in the docking pose's axes (docs/concepts.md, "The correction, exactly").
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CorrectionJson {
     /// Along the docking pose's x axis (m).
     pub dx: f64,
@@ -290,30 +293,75 @@ pub fn point(x: f64, y: f64) -> [f64; 2] {
 /// data-output header. A `time_ms` past midnight (not sent by a healthy device) carries into
 /// the next day rather than being refused: the timestamp is information, not a check.
 pub fn device_timestamp(date_days: u16, time_ms: u32) -> String {
+    let mut s = String::new();
+    device_timestamp_into(&mut s, date_days, time_ms);
+    s
+}
+
+/// [`device_timestamp`] into `out` (overwritten, its buffer kept).
+pub fn device_timestamp_into(out: &mut String, date_days: u16, time_ms: u32) {
     use time::macros::format_description;
     let unix_ms = sick_proto::stamp_to_unix_ms(date_days, time_ms);
     let format =
         format_description!("[year]-[month]-[day]T[hour]:[minute]:[second].[subsecond digits:3]Z");
     // The range is 1972 to ~2151, always four-digit years, so neither step can fail; keep a
     // readable fallback anyway rather than a panic.
-    time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(unix_ms) * 1_000_000)
-        .ok()
-        .and_then(|at| at.format(format).ok())
-        .unwrap_or_else(|| format!("1972-01-01+{date_days}d+{time_ms}ms"))
+    let at = time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(unix_ms) * 1_000_000);
+    if !at.is_ok_and(|at| format_into(out, at, format)) {
+        out.clear();
+        let _ = write!(out, "1972-01-01+{date_days}d+{time_ms}ms");
+    }
+}
+
+/// Formats `at` into `out` (cleared first) with time's formatter; false if it failed.
+fn format_into(
+    out: &mut String,
+    at: time::OffsetDateTime,
+    format: &[time::format_description::BorrowedFormatItem<'_>],
+) -> bool {
+    out.clear();
+    // Room for the longest of our formats in one step (a fresh string would grow three times).
+    out.reserve(32);
+    at.format_into(&mut StringWriter(out), format).is_ok()
+}
+
+/// `io::Write` into a `String`, for time's `format_into` (which writes ASCII pieces): no
+/// `String` of its own per call, unlike `format`.
+struct StringWriter<'a>(&'a mut String);
+
+impl std::io::Write for StringWriter<'_> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let s = std::str::from_utf8(buf)
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))?;
+        self.0.push_str(s);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
 }
 
 /// A host wall-clock instant as RFC 3339 UTC with microseconds, e.g.
 /// `2026-12-13T10:00:01.260123Z` (a detect line's `host_time`). Before 1970 (a clock set
 /// wrong) it writes the epoch rather than failing.
 pub fn host_timestamp(at: std::time::SystemTime) -> String {
+    let mut s = String::new();
+    host_timestamp_into(&mut s, at);
+    s
+}
+
+/// [`host_timestamp`] into `out` (overwritten, its buffer kept).
+pub fn host_timestamp_into(out: &mut String, at: std::time::SystemTime) {
     use time::macros::format_description;
     let format =
         format_description!("[year]-[month]-[day]T[hour]:[minute]:[second].[subsecond digits:6]Z");
     let since = at.duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
-    time::OffsetDateTime::from_unix_timestamp_nanos(since.as_nanos() as i128)
-        .ok()
-        .and_then(|t| t.format(format).ok())
-        .unwrap_or_else(|| format!("1970-01-01+{}us", since.as_micros()))
+    let t = time::OffsetDateTime::from_unix_timestamp_nanos(since.as_nanos() as i128);
+    if !t.is_ok_and(|t| format_into(out, t, format)) {
+        out.clear();
+        let _ = write!(out, "1970-01-01+{}us", since.as_micros());
+    }
 }
 
 #[cfg(test)]

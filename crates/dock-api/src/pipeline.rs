@@ -29,7 +29,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use dock_config::{Config, ScannerConfig};
+use dock_config::{Config, MAX_SCANNERS, ScannerConfig};
 use dock_detect::{
     Beam, Detector, DockFilter, ModelError, Pose, Scan, ScanFeatures, StationFit, SweepTiming,
     TapeBiasEstimator, TapeReport, Twist, Workspace, correction,
@@ -181,24 +181,24 @@ impl Track {
         let p = newest.pose.translation.vector;
         // S = V⁻¹·W for the fixed station W, so Sⱼ·Sₙ⁻¹ = Vⱼ⁻¹·Vₙ: the vehicle's motion from
         // scan j to the newest, whose logarithm grows linearly with the time between. Per
-        // sample: τ, then vx, vy, wz and the station's apparent velocity (v + ω × p).
-        let samples: Vec<(f64, [f64; 5])> = self
-            .poses
-            .iter()
-            .filter(|tp| tp.scanner == newest.scanner)
-            .map(|tp| {
-                let tau = (newest.instant_ns - tp.instant_ns) as f64 * 1e-9;
-                let l = Twist::from_motion(&(tp.pose * sn_inv), 1.0).unwrap_or(Twist::ZERO);
-                (
-                    tau,
-                    [l.vx, l.vy, l.wz, l.vx - l.wz * p.y, l.vy + l.wz * p.x],
-                )
-            })
-            .collect();
-        if samples.len() < TRACK_MIN_POSES {
+        // sample: τ, then vx, vy, wz and the station's apparent velocity (v + ω × p). On the
+        // stack: a track holds at most TRACK_HELD poses.
+        let mut samples = [(0.0, [0.0; 5]); TRACK_HELD];
+        let mut n = 0;
+        let own = self.poses.iter().filter(|tp| tp.scanner == newest.scanner);
+        for (slot, tp) in samples.iter_mut().zip(own) {
+            let tau = (newest.instant_ns - tp.instant_ns) as f64 * 1e-9;
+            let l = Twist::from_motion(&(tp.pose * sn_inv), 1.0).unwrap_or(Twist::ZERO);
+            *slot = (
+                tau,
+                [l.vx, l.vy, l.wz, l.vx - l.wz * p.y, l.vy + l.wz * p.x],
+            );
+            n += 1;
+        }
+        if n < TRACK_MIN_POSES {
             return None;
         }
-        let fit = line_fits(&samples)?;
+        let fit = line_fits(&samples[..n])?;
         let [vx, vy, wz, ux, uy] = fit.map(|(slope, _)| slope);
         let significant = fit[2..]
             .iter()
@@ -382,6 +382,36 @@ pub struct Pipeline {
     /// The detector's buffers, reused by every scan (and refilled features replace a
     /// scanner's latest in place), so that detecting allocates nothing in steady state.
     workspace: Workspace,
+    /// The scan's beams, decoded into the same buffer every time.
+    scan: Scan,
+    /// The scanners whose features a fit uses (this scan's first), refilled every scan.
+    used: Vec<usize>,
+    /// Objects refilled lines no longer needed, for the next that needs more.
+    spare: Spare,
+}
+
+/// Objects of detect lines that a refilled line no longer needed, with their buffers, for the
+/// next line that needs more (a line reused for another scanner has more or fewer stations
+/// and markers): at most [`SPARE_OBJECTS`] of each kind, reserved up front.
+#[derive(Debug)]
+struct Spare {
+    stations: Vec<StationJson>,
+    markers: Vec<MarkerJson>,
+    /// Marker and scanner names of station objects.
+    names: Vec<String>,
+}
+
+/// Spare objects of each kind a pipeline keeps ([`Spare`]); those beyond are dropped.
+pub const SPARE_OBJECTS: usize = 64;
+
+impl Spare {
+    fn new() -> Spare {
+        Spare {
+            stations: Vec::with_capacity(SPARE_OBJECTS),
+            markers: Vec::with_capacity(SPARE_OBJECTS),
+            names: Vec::with_capacity(SPARE_OBJECTS),
+        }
+    }
 }
 
 impl Pipeline {
@@ -416,6 +446,13 @@ impl Pipeline {
             odometry: VecDeque::with_capacity(ODOMETRY_SAMPLES),
             fusion_window: config.daemon.fusion_window,
             workspace: Workspace::default(),
+            scan: Scan {
+                start_angle: 0.0,
+                resolution: 0.0,
+                beams: Vec::new(),
+            },
+            used: Vec::with_capacity(config.scanners.len()),
+            spare: Spare::new(),
         })
     }
 
@@ -428,6 +465,9 @@ impl Pipeline {
     pub fn reload(&mut self, config: &Config) -> Result<(), PipelineError> {
         let mut next = Pipeline::new(config)?;
         next.odometry = std::mem::take(&mut self.odometry);
+        // Buffers only: what they held never changes a result.
+        next.workspace = std::mem::take(&mut self.workspace);
+        next.scan.beams = std::mem::take(&mut self.scan.beams);
         if self.detector.params() != next.detector.params()
             || self.detector.bits() != next.detector.bits()
         {
@@ -534,6 +574,23 @@ impl Pipeline {
         instance: &Instance<'_>,
         now: Duration,
     ) -> Result<DetectLine, PipelineError> {
+        let mut line = DetectLine::default();
+        self.on_instance_into(scanner, instance, now, &mut line)?;
+        Ok(line)
+    }
+
+    /// [`Pipeline::on_instance`] into `line`, typically the previous line reused: its strings
+    /// and lists keep their buffers, so that in steady state processing a scan allocates
+    /// nothing. Every field is overwritten except `host_time`, which is not the pipeline's: it
+    /// is left as it was, for the clock filter's stamp (`clock::stamp_line`) to overwrite in
+    /// place (a fresh line has none). On error `line` is unchanged.
+    pub fn on_instance_into(
+        &mut self,
+        scanner: usize,
+        instance: &Instance<'_>,
+        now: Duration,
+        line: &mut DetectLine,
+    ) -> Result<(), PipelineError> {
         let count = self.scanners.len();
         let slot = self
             .scanners
@@ -542,8 +599,8 @@ impl Pipeline {
                 index: scanner,
                 count,
             })?;
-        let (scan, timing) = match to_scan_timed(&slot.config.name, instance) {
-            Ok(scan) => scan,
+        let timing = match to_scan_timed_into(&slot.config.name, instance, &mut self.scan) {
+            Ok(timing) => timing,
             Err(e) => {
                 match e {
                     PipelineError::NoDerivedValues { .. } => slot.counters.no_derived_values += 1,
@@ -557,10 +614,10 @@ impl Pipeline {
         let (source, twist) = vehicle_twist(&self.odometry, track.then_some(&self.tracks[..]), now);
         let mut features = slot.latest.take().map(|(f, _)| f).unwrap_or_default();
         let (det, mount, ws) = (&self.detector, &slot.config.mount, &mut self.workspace);
-        det.scan_features_with(mount, &scan, &twist, &timing, ws, &mut features);
-        let tape = if self.detector.params().tape_self_calibration {
-            slot.tape.push(&self.detector.tape_samples(&features));
-            slot.tape_report = slot.tape.report();
+        det.scan_features_with(mount, &self.scan, &twist, &timing, ws, &mut features);
+        let tape = if det.params().tape_self_calibration {
+            slot.tape.push(det.tape_samples_with(&features, ws));
+            slot.tape_report = slot.tape.report_with(ws);
             features.tape = slot.tape.correction(&slot.tape_report);
             let o = &slot.tape_report.overall;
             TapeInUse {
@@ -569,14 +626,15 @@ impl Pipeline {
             }
         } else {
             TapeInUse {
-                bias: self.detector.params().tape_range_correction_m,
+                bias: det.params().tape_range_correction_m,
                 std: None,
             }
         };
-        slot.latest = Some((features, now));
 
         // This scan first, then every other scanner's features that are fresh.
-        let mut used: Vec<usize> = vec![scanner];
+        let mut used = std::mem::take(&mut self.used);
+        used.clear();
+        used.push(scanner);
         for (i, s) in self.scanners.iter().enumerate() {
             if i != scanner
                 && let Some((_, at)) = &s.latest
@@ -585,58 +643,50 @@ impl Pipeline {
                 used.push(i);
             }
         }
-        let refs: Vec<&ScanFeatures> = used
+        // On the stack for any configuration the loader accepts (at most MAX_SCANNERS).
+        let mut on_stack = [&features; MAX_SCANNERS];
+        let mut spilled = Vec::new();
+        let others = used[1..]
             .iter()
-            .filter_map(|&i| self.scanners[i].latest.as_ref().map(|(f, _)| f))
-            .collect();
-        let report = self.detector.fit_report_with(&refs, &mut self.workspace);
-        let fits = &report.fits;
-        // Cannot be out of bounds: `used[0]` is this scanner, whose features were stored above.
-        let own = refs[0];
+            .filter_map(|&i| self.scanners[i].latest.as_ref().map(|(f, _)| f));
+        let refs: &[&ScanFeatures] = if used.len() <= MAX_SCANNERS {
+            let mut n = 1;
+            for (r, f) in on_stack[1..].iter_mut().zip(others) {
+                *r = f;
+                n += 1;
+            }
+            &on_stack[..n]
+        } else {
+            spilled.push(&features);
+            spilled.extend(others);
+            &spilled
+        };
+        let fits = &self
+            .detector
+            .fit_report_with(refs, &mut self.workspace)
+            .fits;
+        let own = &features;
 
         let header = instance.header();
         let stations = self.detector.stations();
-        let segments = own
-            .faces
-            .iter()
-            .map(|f| FaceJson {
-                code: f.code,
-                from: json::point(f.from.x, f.from.y),
-                to: json::point(f.to.x, f.to.y),
-                points: f.points,
-            })
-            .collect();
-        let markers: Vec<MarkerJson> = own
-            .markers
-            .iter()
-            .filter_map(|m| {
-                let station = stations.get(m.station)?;
-                Some(MarkerJson {
-                    station: station.name.clone(),
-                    marker: station.markers.get(m.marker)?.name.clone(),
-                    x: json::length(m.centre.x),
-                    y: json::length(m.centre.y),
-                    yaw: json::angle(m.yaw),
-                })
-            })
-            .collect();
-
-        let mut station_lines = Vec::new();
+        fill_faces_and_markers(line, own, stations, &mut self.spare.markers);
+        let mut n = 0;
         for fit in fits.iter().filter(|f| f.scans.contains(&0)) {
             let Some(model) = stations.get(fit.station) else {
                 continue;
             };
             let mount = &self.scanners[scanner].config.mount;
-            let instant = pose_instant_ns(header, &timing, !twist.is_zero(), &scan, mount, fit);
+            let compensated = !twist.is_zero();
+            let instant = pose_instant_ns(header, &timing, compensated, &self.scan, mount, fit);
             let track = &mut self.tracks[fit.station];
             // The window's poses were taken as if standing still: carried with the new twist
             // they would be off by the smear they were never corrected for. Start afresh (the
             // track keeps them: their instants are those of their smeared beams).
-            let starting = !twist.is_zero() && !track.moving;
+            let starting = compensated && !track.moving;
             if starting {
                 self.filters[fit.station].reset();
             }
-            track.moving = !twist.is_zero();
+            track.moving = compensated;
             let filtered = self.filters[fit.station].push_moving(fit.dock, now, &twist);
             let held = self.filters[fit.station].holding();
             // The filter holds the first pose after its reset back; the track takes it.
@@ -647,34 +697,71 @@ impl Pipeline {
                 .scans
                 .iter()
                 .filter_map(|&k| used.get(k))
-                .map(|&i| self.scanners[i].config.name.clone())
-                .collect();
-            let mut line = station_json(model, fit, &filtered, scanners);
-            line.held = held;
-            line.motion = source;
-            line.twist = TwistJson::from_twist(&twist);
-            line.tape_bias = json::length(tape.bias);
-            line.tape_bias_std = tape.std.map(json::length);
-            station_lines.push(line);
+                .map(|&i| self.scanners[i].config.name.as_str());
+            if n == line.stations.len() {
+                line.stations
+                    .push(self.spare.stations.pop().unwrap_or_default());
+            }
+            let Some(st) = line.stations.get_mut(n) else {
+                continue;
+            };
+            n += 1;
+            fill_station(st, model, fit, &filtered, scanners, &mut self.spare.names);
+            st.held = held;
+            st.motion = source;
+            st.twist = TwistJson::from_twist(&twist);
+            st.tape_bias = json::length(tape.bias);
+            st.tape_bias_std = tape.std.map(json::length);
         }
+        retire(&mut line.stations, n, &mut self.spare.stations);
+        self.used = used;
 
         let slot = &mut self.scanners[scanner];
+        slot.latest = Some((features, now));
         slot.counters.scans += 1;
-        if !station_lines.is_empty() {
+        if n > 0 {
             slot.counters.with_station += 1;
         }
-        Ok(DetectLine {
-            scanner: slot.config.name.clone(),
-            scan_number: header.scan_number,
-            sequence: header.sequence,
-            timestamp: json::device_timestamp(header.date_days, header.time_ms),
-            segments,
-            markers,
-            stations: station_lines,
-            pose_offset_s: json::round_to(timing.reference_s, POSE_OFFSET_QUANTUM_S),
-            host_time: None,
-        })
+        set(&mut line.scanner, &slot.config.name);
+        line.scan_number = header.scan_number;
+        line.sequence = header.sequence;
+        json::device_timestamp_into(&mut line.timestamp, header.date_days, header.time_ms);
+        line.pose_offset_s = json::round_to(timing.reference_s, POSE_OFFSET_QUANTUM_S);
+        Ok(())
     }
+}
+
+/// The coded faces and markers of a scan's own features, into `line` (its lists and their
+/// strings keep their buffers).
+fn fill_faces_and_markers(
+    line: &mut DetectLine,
+    own: &ScanFeatures,
+    stations: &[dock_detect::StationModel],
+    spare: &mut Vec<MarkerJson>,
+) {
+    line.segments.clear();
+    line.segments.extend(own.faces.iter().map(|f| FaceJson {
+        code: f.code,
+        from: json::point(f.from.x, f.from.y),
+        to: json::point(f.to.x, f.to.y),
+        points: f.points,
+    }));
+    let markers = own.markers.iter().filter_map(|m| {
+        let station = stations.get(m.station)?;
+        Some((station, station.markers.get(m.marker)?, m))
+    });
+    refill(
+        &mut line.markers,
+        spare,
+        markers,
+        |j, (station, model, m)| {
+            set(&mut j.station, &station.name);
+            set(&mut j.marker, &model.name);
+            j.x = json::length(m.centre.x);
+            j.y = json::length(m.centre.y);
+            j.yaw = json::angle(m.yaw);
+        },
+    );
 }
 
 /// `pose_offset_s` is written to the microsecond, the resolution of the interbeam period.
@@ -740,33 +827,70 @@ fn pose_instant_ns(
     crate::clock::line_device_ns(header.date_days, header.time_ms, offset_s)
 }
 
-/// The station object of a detect line.
-fn station_json(
+/// Fills the station object `st` of a detect line in place (its strings and lists keep their
+/// buffers): `held`, `motion`, `twist` and the tape fields are the caller's.
+fn fill_station<'a>(
+    st: &mut StationJson,
     model: &dock_detect::StationModel,
     fit: &StationFit,
     filtered: &Pose,
-    scanners: Vec<String>,
-) -> StationJson {
+    scanners: impl Iterator<Item = &'a str>,
+    spare: &mut Vec<String>,
+) {
     let c = correction(filtered);
-    StationJson {
-        station: model.name.clone(),
-        markers: fit
-            .markers
-            .iter()
-            .filter_map(|&m| model.markers.get(m).map(|m| m.name.clone()))
-            .collect(),
-        pose: PoseJson::from_pose(&fit.pose),
-        rms: json::rms(fit.rms),
-        points: fit.points,
-        dock: PoseJson::from_pose(&fit.dock),
-        dock_filtered: PoseJson::from_pose(filtered),
-        correction: CorrectionJson::new(c.dx, c.dy, c.dyaw),
-        scanners,
-        held: false,
-        motion: MotionSource::None,
-        twist: TwistJson::default(),
-        tape_bias: 0.0,
-        tape_bias_std: None,
+    set(&mut st.station, &model.name);
+    let markers = fit
+        .markers
+        .iter()
+        .filter_map(|&m| model.markers.get(m).map(|m| m.name.as_str()));
+    refill(&mut st.markers, spare, markers, |s, name| set(s, name));
+    st.pose = PoseJson::from_pose(&fit.pose);
+    st.rms = json::rms(fit.rms);
+    st.points = fit.points;
+    st.dock = PoseJson::from_pose(&fit.dock);
+    st.dock_filtered = PoseJson::from_pose(filtered);
+    st.correction = CorrectionJson::new(c.dx, c.dy, c.dyaw);
+    refill(&mut st.scanners, spare, scanners, |s, name| set(s, name));
+}
+
+/// Sets `s` to `v`, keeping its buffer.
+fn set(s: &mut String, v: &str) {
+    s.clear();
+    s.push_str(v);
+}
+
+/// Overwrites `v` with one element per item, each filled in place by `fill`: the elements
+/// already there are reused with their buffers, new ones come from `spare` (else the
+/// default), and those left over go to `spare` ([`retire`]).
+fn refill<T: Default, I>(
+    v: &mut Vec<T>,
+    spare: &mut Vec<T>,
+    items: impl IntoIterator<Item = I>,
+    mut fill: impl FnMut(&mut T, I),
+) {
+    let mut n = 0;
+    for item in items {
+        if n == v.len() {
+            v.push(spare.pop().unwrap_or_default());
+        }
+        if let Some(slot) = v.get_mut(n) {
+            fill(slot, item);
+        }
+        n += 1;
+    }
+    retire(v, n, spare);
+}
+
+/// Keeps the first `n` elements of `v`; the others go to `spare` while it holds fewer than
+/// [`SPARE_OBJECTS`] (within the capacity reserved for it), the rest are dropped.
+fn retire<T>(v: &mut Vec<T>, n: usize, spare: &mut Vec<T>) {
+    if n >= v.len() {
+        return;
+    }
+    for x in v.drain(n..) {
+        if spare.len() < SPARE_OBJECTS {
+            spare.push(x);
+        }
     }
 }
 
@@ -804,15 +928,47 @@ pub fn to_scan_timed(
     scanner: &str,
     instance: &Instance<'_>,
 ) -> Result<(Scan, SweepTiming), PipelineError> {
-    let scan = to_scan(scanner, instance)?;
+    let mut scan = Scan {
+        start_angle: 0.0,
+        resolution: 0.0,
+        beams: Vec::new(),
+    };
+    let timing = to_scan_timed_into(scanner, instance, &mut scan)?;
+    Ok((scan, timing))
+}
+
+/// [`to_scan_timed`] into `scan`, whose beams' buffer is reused; on error `scan` is unchanged.
+pub fn to_scan_timed_into(
+    scanner: &str,
+    instance: &Instance<'_>,
+    scan: &mut Scan,
+) -> Result<SweepTiming, PipelineError> {
+    to_scan_into(scanner, instance, scan)?;
     // to_scan refuses an instance without derived values, so this is the period it used.
     let interbeam_us = instance.derived().map_or(0, |d| d.interbeam_period_us);
-    let timing = SweepTiming::last_beam(scan.beams.len(), f64::from(interbeam_us) * 1e-6);
-    Ok((scan, timing))
+    Ok(SweepTiming::last_beam(
+        scan.beams.len(),
+        f64::from(interbeam_us) * 1e-6,
+    ))
 }
 
 /// Decodes the beams of an instance into the detector's scan (scanner frame).
 pub fn to_scan(scanner: &str, instance: &Instance<'_>) -> Result<Scan, PipelineError> {
+    let mut scan = Scan {
+        start_angle: 0.0,
+        resolution: 0.0,
+        beams: Vec::new(),
+    };
+    to_scan_into(scanner, instance, &mut scan)?;
+    Ok(scan)
+}
+
+/// [`to_scan`] into `scan`, whose beams' buffer is reused; on error `scan` is unchanged.
+pub fn to_scan_into(
+    scanner: &str,
+    instance: &Instance<'_>,
+    scan: &mut Scan,
+) -> Result<(), PipelineError> {
     let header = instance.header();
     let scan_number = header.scan_number;
     let derived = instance
@@ -857,22 +1013,18 @@ pub fn to_scan(scanner: &str, instance: &Instance<'_>) -> Result<Scan, PipelineE
         ));
     }
     let scale = f64::from(derived.multiplication_factor) * 1e-3;
-    let beams = measurement
-        .iter()
-        .map(|b| Beam {
-            range: f64::from(b.distance) * scale,
-            reflectivity: b.reflectivity,
-            valid: b.status.valid(),
-            infinite: b.status.infinite(),
-            glare: b.status.glare(),
-            reflector: b.status.reflector(),
-        })
-        .collect();
-    Ok(Scan {
-        start_angle: sick_to_rad(derived.start_angle),
-        resolution: (f64::from(derived.angular_resolution) / UNITS_PER_DEGREE).to_radians(),
-        beams,
-    })
+    scan.beams.clear();
+    scan.beams.extend(measurement.iter().map(|b| Beam {
+        range: f64::from(b.distance) * scale,
+        reflectivity: b.reflectivity,
+        valid: b.status.valid(),
+        infinite: b.status.infinite(),
+        glare: b.status.glare(),
+        reflector: b.status.reflector(),
+    }));
+    scan.start_angle = sick_to_rad(derived.start_angle);
+    scan.resolution = (f64::from(derived.angular_resolution) / UNITS_PER_DEGREE).to_radians();
+    Ok(())
 }
 
 #[cfg(test)]

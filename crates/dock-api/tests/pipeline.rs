@@ -6,6 +6,7 @@
 //! visible span; the station fit is at least as good as its best face. Hence position within
 //! 2q = 1 mm and yaw within 2q / 0.21 m ≈ 4.8 mrad (one 0.21 m face, the worst case).
 
+mod stream;
 mod synth;
 
 use std::f64::consts::FRAC_PI_2;
@@ -502,4 +503,37 @@ fn reload_keeps_unchanged_stations_and_restarts_changed_ones() {
         3,
         "the unchanged scanner keeps its counters"
     );
+}
+
+/// A line reused scan after scan (`on_instance_into`, as dockd's worker does) is the line
+/// `on_instance` makes afresh, field for field, also when the number of faces, markers and
+/// stations changes from one scan to the next: the two scanners' lines alternate between the
+/// station and none, and the fixtures run one after the other into the same line.
+#[test]
+fn a_reused_line_is_the_fresh_line() {
+    let mut reused = DetectLine::default();
+    for name in [
+        "two-scanners",
+        "moving-turn",
+        "clutter-bait",
+        "one-leg",
+        "far-oblique",
+    ] {
+        let mut fresh = stream::load(name);
+        let mut into = stream::load(name);
+        for scan in &fresh.scans {
+            let inst = Instance::parse(&scan.bytes).unwrap();
+            let want = fresh.pipeline.on_instance(scan.scanner, &inst, scan.at);
+            let got = into
+                .pipeline
+                .on_instance_into(scan.scanner, &inst, scan.at, &mut reused);
+            match want {
+                Ok(line) => {
+                    assert_eq!(got, Ok(()), "{name}");
+                    assert_eq!(reused, line, "{name}");
+                }
+                Err(e) => assert_eq!(got, Err(e), "{name}"),
+            }
+        }
+    }
 }

@@ -96,10 +96,15 @@ impl Stream {
                 let h = inst.header();
                 let unix = sick_proto::stamp_to_unix_ms(h.date_days, h.time_ms) + span_ms;
                 let (days, ms) = sick_proto::unix_ms_to_stamp(unix);
-                let put = |b: &mut [u8], at: usize, v: &[u8]| b[at..at + v.len()].copy_from_slice(v);
+                let put =
+                    |b: &mut [u8], at: usize, v: &[u8]| b[at..at + v.len()].copy_from_slice(v);
                 put(&mut b, field::DATE_DAYS, &days.to_le_bytes());
                 put(&mut b, field::TIME_MS, &ms.to_le_bytes());
-                put(&mut b, field::SCAN_NUMBER, &(h.scan_number + count).to_le_bytes());
+                put(
+                    &mut b,
+                    field::SCAN_NUMBER,
+                    &(h.scan_number + count).to_le_bytes(),
+                );
                 put(&mut b, field::SEQUENCE, &(h.sequence + count).to_le_bytes());
                 Scan {
                     scanner: s.scanner,
