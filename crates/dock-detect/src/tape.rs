@@ -302,16 +302,9 @@ fn robust_fit(
     };
     r.clear();
     r.extend(pts.iter().map(|q| residual(q, 0.0)));
-    // The medians: equal f64 are the same bits, so an unstable sort orders them as a stable one.
-    sorted.clear();
-    sorted.extend_from_slice(r);
-    sorted.sort_unstable_by(f64::total_cmp);
-    let c = sorted[sorted.len() / 2];
+    let c = median(sorted, r.iter().copied());
     r.iter_mut().for_each(|x| *x -= c);
-    sorted.clear();
-    sorted.extend(r.iter().map(|x| x.abs()));
-    sorted.sort_unstable_by(f64::total_cmp);
-    let cut = (3.0 * 1.4826 * sorted[sorted.len() / 2]).max(0.001);
+    let cut = (3.0 * 1.4826 * median(sorted, r.iter().map(|x| x.abs()))).max(0.001);
     let mut k = 0;
     pts.retain(|_| {
         let keep = r[k].abs() <= cut;
@@ -322,6 +315,16 @@ fn robust_fit(
     let (b, _, n) = joint_fit(pts)?;
     let (bias, std, normal) = range_fit(pts, b, n)?;
     Some((bias, std, normal, tape))
+}
+
+/// The element at `len / 2` of `values` sorted by `total_cmp` (the upper median), selected in
+/// `buf`: equal f64 have the same bits, so this is the very value a sort gives; `values` is
+/// not empty.
+fn median(buf: &mut Vec<f64>, values: impl Iterator<Item = f64>) -> f64 {
+    buf.clear();
+    buf.extend(values);
+    let mid = buf.len() / 2;
+    *buf.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
 /// Gauss-Newton steps of [`range_fit`]: it starts from [`joint_fit`]'s answer, a few
@@ -503,10 +506,7 @@ fn combine<'a>(
     // buffer: past a few hundred samples a stable sort allocates one).
     v.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
     let median = v[v.len() / 2].0;
-    dev.clear();
-    dev.extend(v.iter().map(|x| (x.0 - median).abs()));
-    dev.sort_unstable_by(f64::total_cmp);
-    let sigma = 1.4826 * dev[dev.len() / 2];
+    let sigma = 1.4826 * self::median(dev, v.iter().map(|x| (x.0 - median).abs()));
     let cut = (3.0 * sigma).max(0.001);
     v.retain(|x| (x.0 - median).abs() <= cut);
     let (mut sw, mut swx) = (0.0, 0.0);
