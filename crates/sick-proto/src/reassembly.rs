@@ -274,6 +274,9 @@ pub struct Reassembler<K: Eq + Hash + Clone> {
     /// Recently completed scans, oldest first: key, first-fragment time and bytes, to
     /// recognise late duplicates.
     recent: VecDeque<((K, u32), Duration, Bytes)>,
+    /// The fragment ranges' buffer of the last completed scan, emptied, for the next one (the
+    /// instance's own buffer leaves with its bytes).
+    spare_ranges: Vec<(u32, u32)>,
 }
 
 impl<K: Eq + Hash + Clone> Default for Reassembler<K> {
@@ -289,6 +292,7 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             limits,
             scans: Vec::with_capacity(limits.max_in_flight.min(64)),
             recent: VecDeque::with_capacity(RECENT_COMPLETED),
+            spare_ranges: Vec::new(),
         }
     }
 
@@ -415,11 +419,13 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
         now: Duration,
     ) -> Outcome<K> {
         let id = h.identification;
+        let mut ranges = std::mem::take(&mut self.spare_ranges);
+        ranges.reserve(16);
         let mut p = Partial {
             total_length: h.total_length,
             version: (h.major, h.minor),
             buf: Vec::with_capacity(h.total_length as usize),
-            ranges: Vec::with_capacity(16),
+            ranges,
             received: 0,
         };
         insert_range(&mut p, h.fragment_offset, payload);
@@ -505,6 +511,9 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
         }
         let bytes = Bytes::from(p.buf);
         let datagrams = p.ranges.len() as u32;
+        let mut ranges = p.ranges;
+        ranges.clear();
+        self.spare_ranges = ranges;
         self.recent
             .push_back((key.clone(), first_seen, bytes.clone()));
         Outcome::Complete(CompletedScan {
