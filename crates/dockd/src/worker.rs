@@ -11,7 +11,10 @@
 //! never run on that thread, so the detector never delays a socket; a panic in the detector
 //! is caught per scan and the state rebuilt.
 //!
-//! Results are serialized once per scan; every subscriber gets the same bytes.
+//! Results are serialized once per scan; every subscriber gets the same bytes. Those buffers
+//! are what a scan allocates here in steady state: the line is a past one refilled
+//! (`Pipeline::on_instance_into`) and the scan record the one it replaces, once nobody else
+//! holds them (docs/performance.md, "allocations outside the detector").
 
 use std::panic::AssertUnwindSafe;
 use std::sync::Arc;
@@ -19,10 +22,10 @@ use std::sync::atomic::Ordering::Relaxed;
 use std::time::Duration;
 
 use bytes::Bytes;
-use dock_api::Pipeline;
 use dock_api::clock::ClockSync;
 use dock_api::method::stations::StationsOf;
 use dock_api::rpc;
+use dock_api::{DetectLine, Pipeline};
 use tokio::sync::mpsc;
 use tokio::time::{Instant, MissedTickBehavior};
 use tokio_util::sync::CancellationToken;
@@ -51,7 +54,19 @@ struct Own {
     scan_note_len: usize,
     /// The same for `stations`.
     stations_note_len: usize,
+    /// Lines of past scans, newest last: one nobody else holds any more is refilled for the
+    /// next scan (`Pipeline::on_instance_into`), so that a line's strings and lists are not
+    /// allocated anew per scan.
+    lines: Vec<Arc<DetectLine>>,
+    /// The scan record the latest replaced, when nobody else held it: the next is written
+    /// into it.
+    spare_record: Option<Arc<ScanRecord>>,
 }
+
+/// Past lines the worker keeps for reuse: each scanner's latest and each station's are held by
+/// `state::Latest` (and the scan record) until replaced, so a few more than the scanners seen
+/// together always include a free one; when none is, a new line is made.
+const LINES_KEPT: usize = 8;
 
 /// Room beyond the last notification's length for the next one (a line grows by a marker or
 /// a station now and then).
@@ -66,6 +81,40 @@ fn note(last_len: &mut usize, method: &str, params: &impl serde::Serialize) -> B
 }
 
 impl Own {
+    /// A line to fill: a past one nobody else holds (its buffers reused), else a new one.
+    fn take_line(&mut self) -> Arc<DetectLine> {
+        match self
+            .lines
+            .iter_mut()
+            .position(|l| Arc::get_mut(l).is_some())
+        {
+            Some(i) => self.lines.remove(i),
+            None => Arc::default(),
+        }
+    }
+
+    /// Keeps `line` for reuse once its holders let go of it.
+    fn keep_line(&mut self, line: Arc<DetectLine>) {
+        if self.lines.len() >= LINES_KEPT {
+            self.lines.remove(0);
+        }
+        self.lines.push(line);
+    }
+
+    /// `record` in the spare record's allocation when there is one, else in a new one.
+    fn record(&mut self, record: ScanRecord) -> Arc<ScanRecord> {
+        match self.spare_record.take() {
+            Some(mut spare) => match Arc::get_mut(&mut spare) {
+                Some(r) => {
+                    *r = record;
+                    spare
+                }
+                None => Arc::new(record),
+            },
+            None => Arc::new(record),
+        }
+    }
+
     /// Hands the waiting odometry samples to the pipeline.
     fn drain_odometry(&mut self, pipeline: &mut Pipeline) {
         while let Ok((at, twist)) = self.odometry.try_recv() {
@@ -106,6 +155,8 @@ pub async fn run(
         odometry,
         scan_note_len: 0,
         stations_note_len: 0,
+        lines: Vec::with_capacity(LINES_KEPT),
+        spare_record: None,
     };
     let mut pipeline = Some(pipeline);
     let mut heartbeat = tokio::time::interval(HEARTBEAT);
@@ -222,16 +273,18 @@ fn process(
     .map_err(|e| fail(format!("instance: {e}")))?;
     let now = job.received.saturating_duration_since(shared.started);
     own.drain_odometry(pipeline);
-    let mut line = pipeline
-        .on_instance(job.scanner, &instance, now)
+    let mut line = own.take_line();
+    // Never a copy: a line from `take_line` is held by nobody else.
+    let fill = Arc::make_mut(&mut line);
+    pipeline
+        .on_instance_into(job.scanner, &instance, now, fill)
         .map_err(|e| fail(e.to_string()))?;
     let clock = own
         .clocks
         .get_mut(job.scanner)
         .ok_or_else(|| fail(format!("scanner {} has no clock filter", job.scanner)))?;
-    crate::clock::stamp(clock, &mut line, &instance, job.wall);
+    crate::clock::stamp(clock, fill, &instance, job.wall);
     let clock = clock.snapshot();
-    let line = Arc::new(line);
     // Scans go out first: they are the latency-critical notification. The line is serialized
     // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's
     // queue shares these bytes.
@@ -271,7 +324,7 @@ fn process(
     }
     // After `latest`: once `scan` shows this scan, `stations` and `markers` show it too.
     if let Some(mount) = pipeline.mount(job.scanner) {
-        let scan = Arc::new(ScanRecord {
+        let scan = own.record(ScanRecord {
             bytes: job.bytes.clone(),
             line: line.clone(),
             detector: pipeline.detector().clone(),
@@ -280,9 +333,9 @@ fn process(
             tape: pipeline.tape(job.scanner),
             clock,
         });
-        // The previous record is dropped after the lock is released.
+        // The previous record is dropped (or kept for the next) after the lock is released.
         let previous = lock(&me.latest_scan).replace(scan);
-        drop(previous);
+        own.spare_record = previous;
     }
     if !line.stations.is_empty() {
         ScannerCounters::bump(&me.counters.detections);
@@ -299,7 +352,8 @@ fn process(
         }
     }
     if shared.detections.receiver_count() > 0 {
-        let _ = shared.detections.send(line);
+        let _ = shared.detections.send(line.clone());
     }
+    own.keep_line(line);
     Ok(())
 }
