@@ -843,14 +843,14 @@ fn fill_station<'a>(
         .markers
         .iter()
         .filter_map(|&m| model.markers.get(m).map(|m| m.name.as_str()));
-    refill(&mut st.markers, spare, markers, |s, name| set(s, name));
+    refill(&mut st.markers, spare, markers, set);
     st.pose = PoseJson::from_pose(&fit.pose);
     st.rms = json::rms(fit.rms);
     st.points = fit.points;
     st.dock = PoseJson::from_pose(&fit.dock);
     st.dock_filtered = PoseJson::from_pose(filtered);
     st.correction = CorrectionJson::new(c.dx, c.dy, c.dyaw);
-    refill(&mut st.scanners, spare, scanners, |s, name| set(s, name));
+    refill(&mut st.scanners, spare, scanners, set);
 }
 
 /// Sets `s` to `v`, keeping its buffer.
