@@ -2,9 +2,10 @@
 //! to. Requests that wait for scans (`verify`, `teach`) run beside the loop, so a client keeps
 //! receiving notifications and quick answers meanwhile; answers carry the request's id.
 //!
-//! Nothing here can slow the pipeline: notifications come from broadcast channels whose
-//! senders never wait, and a client that falls behind loses its oldest notifications and gets
-//! a `lost` notification saying how many.
+//! Nothing here can slow the pipeline: notifications are written by the fan-out task
+//! ([`crate::fanout`]) straight to the socket when it takes them; only what the socket did not
+//! take is left in the connection's outlet for this task to write, and a client that falls
+//! behind loses its oldest notifications and gets a `lost` notification saying how many.
 //!
 //! Nothing here can hold a slot or the shutdown either: a connection with no subscription and
 //! no request in flight is closed after `api.idle_timeout_ms` (or earlier, when a new client
@@ -25,19 +26,15 @@ use dock_api::rpc::{self, Id, RpcError, code};
 use futures::stream::FuturesUnordered;
 use futures::{Future, FutureExt, StreamExt};
 use serde_json::Value;
-use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
 use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
-use tokio::sync::broadcast::{
-    self,
-    error::{RecvError, TryRecvError},
-};
 use tokio::time::{Instant, Sleep};
 use tokio_util::codec::FramedRead;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
 
 use crate::codec::{Frame, LineCodec};
+use crate::fanout::{Outlet, index};
 use crate::state::{BUSY, ClientSlot, Shared, log_now};
 use crate::{cmd, limits};
 
@@ -62,12 +59,12 @@ pub struct Connection {
     shared: Arc<Shared>,
     peer: SocketAddr,
     reader: FramedRead<OwnedReadHalf, LineCodec>,
-    writer: OwnedWriteHalf,
-    scans: Option<broadcast::Receiver<Bytes>>,
-    stations: Option<broadcast::Receiver<Bytes>>,
-    status: Option<broadcast::Receiver<Bytes>>,
+    /// The writing side, shared with the fan-out task: every line goes through it.
+    outlet: Arc<Outlet>,
+    /// Subscribed topics, by [`index`].
+    topics: [bool; 3],
     lost_total: u64,
-    /// Notifications taken from a queue at once, written in one vectored write (reused).
+    /// Lines taken from the outlet at once, written in one vectored write (reused).
     batch: Vec<Bytes>,
     pending: FuturesUnordered<Pending>,
     shutdown: CancellationToken,
@@ -98,19 +95,17 @@ impl Connection {
         let (r, w) = socket.into_split();
         let codec = LineCodec::new(shared.caps.max_line);
         Connection {
-            shared,
             peer,
             reader: FramedRead::new(r, codec),
-            writer: w,
-            scans: None,
-            stations: None,
-            status: None,
+            outlet: Outlet::new(w, shared.caps.subscriber_queue),
+            topics: [false; 3],
             lost_total: 0,
-            batch: Vec::with_capacity(limits::WRITE_BATCH),
+            batch: Vec::with_capacity(MAX_LINES),
             pending: FuturesUnordered::new(),
             shutdown,
             slot,
             authenticated: false,
+            shared,
         }
     }
 
@@ -128,21 +123,17 @@ impl Connection {
         let idle_timeout = self.shared.caps.idle_timeout;
         let idle = tokio::time::sleep(idle_timeout);
         tokio::pin!(idle);
+        let outlet = self.outlet.clone();
         loop {
             let busy = self.busy();
-            // In this order, so that a task woken for a `scan` notification polls one branch
-            // and writes: with 100 subscribers, polling every branch on every wake-up was a
-            // measurable part of the fan-out. Nothing starves: notifications come at most a
-            // queue's worth at a time, and shutdown is seen as soon as the rest is idle (and
-            // at once by a write that waits).
+            // Notifications reach this task only when the fan-out could not write them (the
+            // socket was full): then it writes what is left, waiting, before anything else.
             tokio::select! {
                 biased;
-                r = recv(&mut self.scans) => self.forward(Topic::Scans, r).await?,
-                r = recv(&mut self.stations) => self.forward(Topic::Stations, r).await?,
-                r = recv(&mut self.status) => self.forward(Topic::Status, r).await?,
+                _ = outlet.wake.notified() => self.drain().await?,
                 Some(answer) = self.pending.next(), if !self.pending.is_empty() => {
                     if let Some(answer) = answer {
-                        self.write(&answer).await?;
+                        self.write(answer).await?;
                     }
                     self.touch(&mut idle);
                 }
@@ -173,10 +164,7 @@ impl Connection {
 
     /// Whether the connection has a subscription or a request in flight (so is never idle).
     fn busy(&self) -> bool {
-        self.scans.is_some()
-            || self.stations.is_some()
-            || self.status.is_some()
-            || !self.pending.is_empty()
+        self.topics.contains(&true) || !self.pending.is_empty()
     }
 
     /// Restarts the idle clock after the client did something, and tells the accept loop.
@@ -206,30 +194,57 @@ impl Connection {
             let Some(Some(Some(answer))) = self.pending.next().now_or_never() else {
                 continue;
             };
-            let _ = tokio::time::timeout_at(deadline, self.writer.write_all(&answer)).await;
+            // Cut short, a line may be half written: nothing more may follow it.
+            if !self.outlet.answer(answer)
+                && !matches!(
+                    tokio::time::timeout_at(deadline, self.write_queued()).await,
+                    Ok(Ok(()))
+                )
+            {
+                return;
+            }
         }
     }
 
-    /// Writes one whole line. The usual case is one `write` syscall that takes it all; only
-    /// when the socket buffer is full does it wait (with a timer, and racing the shutdown
-    /// token) for the rest.
-    async fn write(&mut self, bytes: &[u8]) -> Result<(), ConnectionError> {
-        let done = match self.writer.try_write(bytes) {
-            Ok(n) => n,
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => 0,
-            Err(e) => return Err(e.into()),
-        };
-        let rest = &bytes[done..];
-        if rest.is_empty() {
+    /// Writes one whole answer. The usual case is one `write` syscall that takes it all; only
+    /// when the socket is full (or the outlet holds notifications the fan-out left) does it
+    /// wait, writing what is queued before it.
+    async fn write(&mut self, line: Bytes) -> Result<(), ConnectionError> {
+        if self.outlet.answer(line) {
             return Ok(());
         }
+        self.drain().await
+    }
+
+    /// Writes what the outlet holds until it is empty (and the fan-out writes again), with
+    /// [`limits::WRITE_TIMEOUT`] and racing the shutdown token.
+    async fn drain(&mut self) -> Result<(), ConnectionError> {
+        let shutdown = self.shutdown.clone();
         tokio::select! {
-            r = tokio::time::timeout(limits::WRITE_TIMEOUT, self.writer.write_all(rest)) => match r {
-                Ok(r) => Ok(r?),
-                Err(_) => Err(ConnectionError::WriteTimeout),
-            },
-            _ = self.shutdown.cancelled() => Err(ConnectionError::ShuttingDown),
+            r = self.write_queued() => r,
+            _ = shutdown.cancelled() => Err(ConnectionError::ShuttingDown),
         }
+    }
+
+    /// Takes the outlet's lines a batch at once, with a `lost` notification after them for
+    /// each topic that lost some, and writes them.
+    async fn write_queued(&mut self) -> Result<(), ConnectionError> {
+        let mut batch = std::mem::take(&mut self.batch);
+        let r = loop {
+            batch.clear();
+            let Some(taken) = self.outlet.take(&mut batch, limits::WRITE_BATCH) else {
+                break Ok(());
+            };
+            for (t, n) in taken.lost() {
+                batch.push(self.lost_note(t, n));
+            }
+            if let Err(e) = write_lines(self.outlet.writer(), &batch).await {
+                break Err(e);
+            }
+        };
+        batch.clear();
+        self.batch = batch;
+        r
     }
 
     async fn answer(
@@ -238,7 +253,7 @@ impl Connection {
         result: Result<Reply, RpcError>,
     ) -> Result<(), ConnectionError> {
         let line = answer_line(&self.shared, id, result);
-        self.write(&line).await
+        self.write(line).await
     }
 
     async fn on_frame(&mut self, frame: Frame) -> Result<(), ConnectionError> {
@@ -282,15 +297,10 @@ impl Connection {
         let result = match command {
             Method::Auth(p) => self.auth(&p.token),
             c if c.needs_auth() && !self.authenticated => Err(self.unauthenticated(&c)),
-            Method::Subscribe(p) => {
-                for t in p.topics {
-                    self.subscribe(t);
-                }
-                Ok(self.subscribed())
-            }
+            Method::Subscribe(p) => return self.subscribe(id, &p.topics).await,
             Method::Unsubscribe(p) => {
                 for t in p.topics.unwrap_or_else(|| Topic::ALL.to_vec()) {
-                    *self.slot(t) = None;
+                    self.unsubscribe(t);
                 }
                 Ok(self.subscribed())
             }
@@ -373,130 +383,125 @@ impl Connection {
         )
     }
 
-    fn slot(&mut self, t: Topic) -> &mut Option<broadcast::Receiver<Bytes>> {
-        match t {
-            Topic::Scans => &mut self.scans,
-            Topic::Stations => &mut self.stations,
-            Topic::Status => &mut self.status,
-        }
-    }
-
-    fn subscribe(&mut self, t: Topic) {
-        let topics = &self.shared.topics;
-        let sender = match t {
-            Topic::Scans => &topics.scans,
-            Topic::Stations => &topics.stations,
-            Topic::Status => &topics.status,
-        };
-        let rx = sender.subscribe();
-        let slot = self.slot(t);
-        if slot.is_none() {
-            *slot = Some(rx);
-        }
-    }
-
-    fn subscribed(&self) -> Reply {
-        let mut topics = Vec::new();
-        for (t, s) in [
-            (Topic::Scans, &self.scans),
-            (Topic::Stations, &self.stations),
-            (Topic::Status, &self.status),
-        ] {
-            if s.is_some() {
-                topics.push(t);
+    /// `subscribe`: answered first, then registered with the fan-out, so that the answer
+    /// precedes the topic's first notification on the wire.
+    async fn subscribe(&mut self, id: Option<Id>, topics: &[Topic]) -> Result<(), ConnectionError> {
+        let mut new = [false; 3];
+        for t in topics {
+            let i = index(*t);
+            if !self.topics[i] {
+                new[i] = true;
+                self.topics[i] = true;
             }
         }
-        Reply::Subscribed(Subscribed { subscribed: topics })
-    }
-
-    async fn forward(
-        &mut self,
-        t: Topic,
-        r: Result<Bytes, RecvError>,
-    ) -> Result<(), ConnectionError> {
-        match r {
-            Ok(line) => self.forward_batch(t, line).await,
-            Err(RecvError::Lagged(n)) => self.lagged(t, n).await,
-            Err(RecvError::Closed) => {
-                *self.slot(t) = None;
-                Ok(())
+        if let Some(id) = id {
+            let reply = self.subscribed();
+            self.answer(&id, Ok(reply)).await?;
+        }
+        for t in Topic::ALL {
+            if new[index(t)] {
+                self.outlet.set_subscribed(t, true);
+                self.shared.topics.get(t).add(&self.outlet);
             }
-        }
-    }
-
-    /// Writes `first` and whatever else the topic's queue already holds (at most
-    /// [`limits::WRITE_BATCH`] in all) with one vectored write; a loss found on the way is
-    /// reported after them.
-    async fn forward_batch(&mut self, t: Topic, first: Bytes) -> Result<(), ConnectionError> {
-        let mut batch = std::mem::take(&mut self.batch);
-        batch.push(first);
-        let mut lagged = None;
-        if let Some(rx) = self.slot(t) {
-            while batch.len() < limits::WRITE_BATCH {
-                match rx.try_recv() {
-                    Ok(line) => batch.push(line),
-                    Err(TryRecvError::Lagged(n)) => {
-                        lagged = Some(n);
-                        break;
-                    }
-                    Err(TryRecvError::Empty | TryRecvError::Closed) => break,
-                }
-            }
-        }
-        let r = self.write_all_lines(&batch).await;
-        batch.clear();
-        self.batch = batch;
-        r?;
-        match lagged {
-            Some(n) => self.lagged(t, n).await,
-            None => Ok(()),
-        }
-    }
-
-    /// Writes whole lines: one `writev` that usually takes them all; what it leaves goes out
-    /// through [`Connection::write`] (which waits, with its timer and the shutdown token).
-    async fn write_all_lines(&mut self, lines: &[Bytes]) -> Result<(), ConnectionError> {
-        if let [one] = lines {
-            return self.write(one).await;
-        }
-        let mut slices = [std::io::IoSlice::new(&[]); limits::WRITE_BATCH];
-        for (s, l) in slices.iter_mut().zip(lines) {
-            *s = std::io::IoSlice::new(l);
-        }
-        let n = lines.len().min(limits::WRITE_BATCH);
-        let mut done = match self.writer.try_write_vectored(&slices[..n]) {
-            Ok(n) => n,
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => 0,
-            Err(e) => return Err(e.into()),
-        };
-        for l in lines {
-            if done >= l.len() {
-                done -= l.len();
-                continue;
-            }
-            let rest = l.slice(done..);
-            done = 0;
-            self.write(&rest).await?;
         }
         Ok(())
     }
 
-    /// A subscriber that fell behind by `n` notifications: counted, and told.
-    async fn lagged(&mut self, t: Topic, n: u64) -> Result<(), ConnectionError> {
+    /// Stops the topic's notifications, before the answer says so: none follows it.
+    fn unsubscribe(&mut self, t: Topic) {
+        let i = index(t);
+        if self.topics[i] {
+            self.shared.topics.get(t).remove(&self.outlet);
+            self.outlet.set_subscribed(t, false);
+            self.topics[i] = false;
+        }
+    }
+
+    fn subscribed(&self) -> Reply {
+        let topics = Topic::ALL
+            .into_iter()
+            .filter(|t| self.topics[index(*t)])
+            .collect();
+        Reply::Subscribed(Subscribed { subscribed: topics })
+    }
+
+    /// A subscriber that fell behind by `n` notifications: counted, and told (the line is
+    /// written after the batch it came with).
+    fn lost_note(&mut self, t: Topic, n: u64) -> Bytes {
         self.lost_total += n;
         self.shared.api.lost.fetch_add(n, Relaxed);
         if self.lost_total == n {
             info!(peer = %self.peer, topic = t.name(), lost = n, "slow subscriber losing notifications");
         }
-        let note = rpc::notification(
+        rpc::notification(
             "lost",
             &Lost {
                 topic: t.name().to_string(),
                 lost: n,
                 lost_total: self.lost_total,
             },
-        );
-        self.write(&note).await
+        )
+    }
+}
+
+impl Drop for Connection {
+    /// A connection that ends leaves the fan-out's lists, so that its socket closes.
+    fn drop(&mut self) {
+        for t in Topic::ALL {
+            if self.topics[index(t)] {
+                self.shared.topics.get(t).remove(&self.outlet);
+            }
+        }
+    }
+}
+
+/// Most lines one vectored write of the connection task carries: a batch and a `lost`
+/// notification per topic.
+const MAX_LINES: usize = limits::WRITE_BATCH + Topic::ALL.len();
+
+/// Writes whole lines, waiting when the socket is full: `writev` as often as the socket takes
+/// bytes; a client that takes none for [`limits::WRITE_TIMEOUT`] is dropped.
+async fn write_lines(w: &OwnedWriteHalf, lines: &[Bytes]) -> Result<(), ConnectionError> {
+    let (mut line, mut off) = (0, 0);
+    let mut deadline = Instant::now() + limits::WRITE_TIMEOUT;
+    loop {
+        while line < lines.len() && off >= lines[line].len() {
+            line += 1;
+            off = 0;
+        }
+        if line == lines.len() {
+            return Ok(());
+        }
+        let mut slices = [std::io::IoSlice::new(&[]); MAX_LINES];
+        let mut k = 0;
+        for (s, l) in slices.iter_mut().zip(&lines[line..]) {
+            *s = std::io::IoSlice::new(if k == 0 { &l[off..] } else { l });
+            k += 1;
+        }
+        match w.try_write_vectored(&slices[..k]) {
+            Ok(0) => return Err(std::io::Error::from(std::io::ErrorKind::WriteZero).into()),
+            Ok(mut n) => {
+                deadline = Instant::now() + limits::WRITE_TIMEOUT;
+                while n > 0 {
+                    let left = lines[line].len() - off;
+                    if n >= left {
+                        n -= left;
+                        line += 1;
+                        off = 0;
+                    } else {
+                        off += n;
+                        n = 0;
+                    }
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                match tokio::time::timeout_at(deadline, w.writable()).await {
+                    Ok(r) => r?,
+                    Err(_) => return Err(ConnectionError::WriteTimeout),
+                }
+            }
+            Err(e) => return Err(e.into()),
+        }
     }
 }
 
@@ -508,13 +513,6 @@ fn answer_line(shared: &Shared, id: &Id, result: Result<Reply, RpcError>) -> Byt
             shared.api.errors.fetch_add(1, Relaxed);
             rpc::error_response(id, &e)
         }
-    }
-}
-
-async fn recv(rx: &mut Option<broadcast::Receiver<Bytes>>) -> Result<Bytes, RecvError> {
-    match rx {
-        Some(rx) => rx.recv().await,
-        None => std::future::pending().await,
     }
 }
 

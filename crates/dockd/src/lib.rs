@@ -3,7 +3,7 @@
 //! The pure pipeline, the API's types and the JSON-RPC envelope are `dock_api`'s (which is what
 //! `dockctl detect` runs offline); this crate is the I/O around them, laid out like mini-redis:
 //! [`server`]
-//! (bind, run, accept), [`connection`] (one client), [`cmd`] (one file per API method),
+//! (bind, run, accept), [`connection`] (one client), [`fanout`] (one writer of notifications for all clients), [`cmd`] (one file per API method),
 //! [`shutdown`] (signals), plus the UDP [`intake`], the pipeline [`worker`], the [`cola2`]
 //! start-up and re-arm, the scanners' [`clock`] filters (`host_time`), the status [`monitor`],
 //! [`systemd`] notification, the [`http`] server
@@ -18,6 +18,7 @@ pub mod cmd;
 pub mod codec;
 pub mod cola2;
 pub mod connection;
+pub mod fanout;
 pub mod http;
 pub mod intake;
 pub mod limits;

@@ -28,7 +28,7 @@ use crate::mqtt::MqttState;
 use crate::state::{
     ApiCounters, Caps, Control, HttpCounters, Latest, ScannerState, Shared, Topics,
 };
-use crate::{cola2, intake, limits, monitor, mqtt, systemd, worker};
+use crate::{cola2, fanout, intake, limits, monitor, mqtt, systemd, worker};
 use dock_api::rpc::{self, RpcError, code};
 
 /// Capacity of the internal detection channel `verify` and `teach` listen on: a waiter that
@@ -158,11 +158,7 @@ impl Bound {
                 scans: vec![None; scanners.len()],
             }),
             scanners,
-            topics: Topics {
-                scans: broadcast::channel(caps.subscriber_queue).0,
-                stations: broadcast::channel(caps.subscriber_queue).0,
-                status: broadcast::channel(caps.subscriber_queue).0,
-            },
+            topics: Topics::new(caps.subscriber_queue),
             detections: broadcast::channel(DETECTION_QUEUE).0,
             control: control_tx,
             changed: Notify::new(),
@@ -272,6 +268,7 @@ impl Bound {
             }
         }
         tracker.spawn(monitor::run(shared.clone(), shutdown.clone()));
+        tracker.spawn(fanout::run(shared.clone(), shutdown.clone()));
         if let Some(m) = &config.mqtt {
             tracker.spawn(mqtt::run(shared.clone(), m.clone(), shutdown.clone()));
         }

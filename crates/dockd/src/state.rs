@@ -12,6 +12,7 @@ use std::time::Duration;
 
 use bytes::Bytes;
 use dock_api::json::{DetectLine, StationJson};
+use dock_api::method::subscribe::Topic;
 use dock_api::source_lock::Locked;
 use dock_config::SourceFilter;
 use tokio::sync::{Notify, broadcast, mpsc, oneshot};
@@ -19,6 +20,7 @@ use tokio::time::Instant;
 
 pub use dock_api::method::status::{Cola2State, DeviceInfo};
 
+use crate::fanout::TopicChannel;
 use crate::limits;
 
 /// Locks a mutex, carrying on with the data if a panicking holder poisoned it: every section
@@ -103,8 +105,8 @@ pub struct ScannerState {
     pub recent_scans: Mutex<VecDeque<Instant>>,
     /// CoLa2 state, when `[scanner.cola2]` is configured.
     pub cola2: Mutex<Option<Cola2Status>>,
-    /// Time from a scan's last datagram to its `scan` notification being queued for every
-    /// subscriber, in microseconds, for the last [`limits::LATENCY_WINDOW`] scans.
+    /// Time from a scan's last datagram to its `scan` notification being handed to the fan-out
+    /// ([`crate::fanout`]) for every subscriber, in microseconds, for the last [`limits::LATENCY_WINDOW`] scans.
     pub latency_us: Mutex<VecDeque<u32>>,
     /// The latest scan the pipeline used, for the `scan` method.
     pub latest_scan: Mutex<Option<Arc<ScanRecord>>>,
@@ -305,16 +307,37 @@ pub struct Latest {
     pub scans: Vec<Option<LineRecord>>,
 }
 
-/// The notification topics. Each subscriber holds its own receiver, so the pipeline never waits
-/// for one and a slow one only loses its own oldest notifications.
+/// The notification topics. Publishers never wait: the fan-out task
+/// ([`crate::fanout`]) writes each notification to every subscriber's socket without waiting,
+/// and a slow subscriber only loses its own oldest notifications.
 #[derive(Debug)]
 pub struct Topics {
     /// Every processed scan (`scan` notifications, a detect line each).
-    pub scans: broadcast::Sender<Bytes>,
+    pub scans: TopicChannel,
     /// Stations as they are detected (`stations` notifications).
-    pub stations: broadcast::Sender<Bytes>,
+    pub stations: TopicChannel,
     /// Daemon status, on change and periodically (`status` notifications).
-    pub status: broadcast::Sender<Bytes>,
+    pub status: TopicChannel,
+}
+
+impl Topics {
+    /// The three topics, each channel holding `queue` notifications for the fan-out.
+    pub fn new(queue: usize) -> Self {
+        Topics {
+            scans: TopicChannel::new(queue),
+            stations: TopicChannel::new(queue),
+            status: TopicChannel::new(queue),
+        }
+    }
+
+    /// One topic.
+    pub fn get(&self, t: Topic) -> &TopicChannel {
+        match t {
+            Topic::Scans => &self.scans,
+            Topic::Stations => &self.stations,
+            Topic::Status => &self.status,
+        }
+    }
 }
 
 /// A request to the pipeline worker, which owns the detector state.

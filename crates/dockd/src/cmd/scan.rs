@@ -184,11 +184,7 @@ faces = [
             }),
             scanners,
             config: std::sync::RwLock::new(Arc::new(config.clone())),
-            topics: crate::state::Topics {
-                scans: tokio::sync::broadcast::channel(1).0,
-                stations: tokio::sync::broadcast::channel(1).0,
-                status: tokio::sync::broadcast::channel(1).0,
-            },
+            topics: crate::state::Topics::new(1),
             detections: tokio::sync::broadcast::channel(1).0,
             control: tokio::sync::mpsc::channel(1).0,
             changed: tokio::sync::Notify::new(),

@@ -1,0 +1,333 @@
+//! One writer for all subscribers (issue 17): when a notification is published, the fan-out
+//! task walks the topic's subscribers and writes the shared line to each socket with one
+//! non-blocking `try_write`. Only a subscriber whose socket does not take the whole line falls
+//! back to its own connection task, which writes the queued rest (and every later line) with
+//! the waiting write of [`crate::connection`].
+//!
+//! Each connection has one [`Outlet`]: its write half and, behind one short mutex, its backlog.
+//! Everything written to the socket goes through it, so lines never interleave: the fan-out
+//! writes only while the backlog is empty and nobody else is writing (`busy` false), and
+//! queues otherwise. The mutex is held for non-blocking work only (a `try_write`, queue
+//! operations), never across an `.await`, so the fan-out never waits for a client: a full
+//! socket costs it one `EAGAIN`, and a client that does not read loses its oldest
+//! notifications (at most `api.subscriber_queue` per topic stay queued), counted and told with
+//! a `lost` notification by its connection task.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
+use std::sync::{Arc, Mutex};
+
+use bytes::Bytes;
+use dock_api::method::subscribe::Topic;
+use tokio::net::tcp::OwnedWriteHalf;
+use tokio::sync::Notify;
+use tokio::sync::broadcast::{self, error::RecvError};
+use tokio_util::sync::CancellationToken;
+
+use crate::state::{Shared, lock};
+
+/// Index of a topic in the per-topic arrays.
+pub fn index(t: Topic) -> usize {
+    match t {
+        Topic::Scans => 0,
+        Topic::Stations => 1,
+        Topic::Status => 2,
+    }
+}
+
+/// A line waiting for the connection task.
+#[derive(Debug)]
+struct Queued {
+    /// The topic of a whole notification not yet started, which may be dropped when the topic
+    /// is over its queue; `None` for an answer or the rest of a partly written line, which are
+    /// never dropped.
+    topic: Option<Topic>,
+    line: Bytes,
+}
+
+/// An outlet's state behind its mutex.
+#[derive(Debug)]
+struct Backlog {
+    /// Topics whose notifications the connection takes.
+    subscribed: [bool; 3],
+    /// The connection task owns the socket: it has lines to write or is writing them. While
+    /// set, the fan-out only queues.
+    busy: bool,
+    /// Lines for the connection task, oldest first; a partly written line is first.
+    queue: VecDeque<Queued>,
+    /// Notifications of each topic in `queue`.
+    queued: [usize; 3],
+    /// Notifications of each topic dropped since the connection task last took the count.
+    lost: [u64; 3],
+}
+
+/// What [`Outlet::take`] found besides the lines.
+#[derive(Debug, Default)]
+pub struct Taken {
+    lost: [u64; 3],
+}
+
+impl Taken {
+    /// Notifications of each topic lost since the last take (none of those with 0), to be
+    /// told in `lost` notifications.
+    pub fn lost(&self) -> impl Iterator<Item = (Topic, u64)> + '_ {
+        Topic::ALL
+            .into_iter()
+            .map(|t| (t, self.lost[index(t)]))
+            .filter(|(_, n)| *n > 0)
+    }
+}
+
+/// One connection's writing side, shared by its task and the fan-out.
+#[derive(Debug)]
+pub struct Outlet {
+    writer: OwnedWriteHalf,
+    state: Mutex<Backlog>,
+    /// Notifications of one topic kept queued at most (`api.subscriber_queue`).
+    cap: usize,
+    /// Woken when the fan-out left lines (or a loss) for the connection task.
+    pub wake: Notify,
+}
+
+impl Outlet {
+    /// The outlet of a connection's write half; `cap` is `api.subscriber_queue`.
+    pub fn new(writer: OwnedWriteHalf, cap: usize) -> Arc<Self> {
+        Arc::new(Outlet {
+            writer,
+            state: Mutex::new(Backlog {
+                subscribed: [false; 3],
+                busy: false,
+                queue: VecDeque::new(),
+                queued: [0; 3],
+                lost: [0; 3],
+            }),
+            cap: cap.max(1),
+            wake: Notify::new(),
+        })
+    }
+
+    /// The write half, for the connection task's waiting writes (only while it owns the socket,
+    /// i.e. after [`Outlet::take`] gave it lines).
+    pub fn writer(&self) -> &OwnedWriteHalf {
+        &self.writer
+    }
+
+    /// Starts or stops taking notifications of `t`. Stopping forgets those still queued and the
+    /// losses not yet told, as dropping a queue of them did before.
+    pub fn set_subscribed(&self, t: Topic, on: bool) {
+        let i = index(t);
+        let mut b = lock(&self.state);
+        b.subscribed[i] = on;
+        if !on {
+            b.queue.retain(|q| q.topic != Some(t));
+            b.queued[i] = 0;
+            b.lost[i] = 0;
+        }
+    }
+
+    /// The fan-out's write of one notification: straight to the socket when it is free and
+    /// takes the whole line, queued for the connection task otherwise. Never waits.
+    fn offer(&self, t: Topic, line: &Bytes) {
+        let i = index(t);
+        let mut b = lock(&self.state);
+        if !b.subscribed[i] {
+            return;
+        }
+        if b.busy {
+            self.push_notification(&mut b, t, line.clone());
+            return;
+        }
+        match self.writer.try_write(line) {
+            Ok(n) if n == line.len() => return,
+            // Started: the rest must follow before anything else.
+            Ok(n) => b.queue.push_back(Queued {
+                topic: None,
+                line: line.slice(n..),
+            }),
+            // A full socket, or a failed one: the connection task's own write finds the
+            // error again and ends the connection.
+            Err(_) => self.push_notification(&mut b, t, line.clone()),
+        }
+        b.busy = true;
+        drop(b);
+        self.wake.notify_one();
+    }
+
+    /// Queues a notification behind the connection task's lines, dropping the topic's oldest
+    /// queued one beyond the cap (counted in `lost`).
+    fn push_notification(&self, b: &mut Backlog, t: Topic, line: Bytes) {
+        let i = index(t);
+        if b.queued[i] >= self.cap {
+            if let Some(at) = b.queue.iter().position(|q| q.topic == Some(t)) {
+                b.queue.remove(at);
+                b.queued[i] -= 1;
+                b.lost[i] += 1;
+            }
+        }
+        b.queue.push_back(Queued {
+            topic: Some(t),
+            line,
+        });
+        b.queued[i] += 1;
+    }
+
+    /// `n` notifications of `t` the fan-out itself missed (it fell behind its channel): a loss
+    /// for this subscriber, told by its connection task.
+    fn lose(&self, t: Topic, n: u64) {
+        let i = index(t);
+        let mut b = lock(&self.state);
+        if !b.subscribed[i] {
+            return;
+        }
+        b.lost[i] += n;
+        b.busy = true;
+        drop(b);
+        self.wake.notify_one();
+    }
+
+    /// The connection task's write of an answer: straight to the socket when it is free (true
+    /// once it took the whole line); otherwise queued, and the caller must
+    /// [`take`](Outlet::take) and write what is queued.
+    pub fn answer(&self, line: Bytes) -> bool {
+        let mut b = lock(&self.state);
+        if !b.busy {
+            match self.writer.try_write(&line) {
+                Ok(n) if n == line.len() => return true,
+                Ok(n) => b.queue.push_back(Queued {
+                    topic: None,
+                    line: line.slice(n..),
+                }),
+                Err(_) => b.queue.push_back(Queued { topic: None, line }),
+            }
+            b.busy = true;
+            return false;
+        }
+        b.queue.push_back(Queued { topic: None, line });
+        false
+    }
+
+    /// Moves up to `max` queued lines into `batch` for the connection task to write, with the
+    /// losses to tell; `None` when nothing is left, which hands the socket back to the
+    /// fan-out.
+    pub fn take(&self, batch: &mut Vec<Bytes>, max: usize) -> Option<Taken> {
+        let mut b = lock(&self.state);
+        if b.queue.is_empty() && b.lost == [0; 3] {
+            b.busy = false;
+            return None;
+        }
+        b.busy = true;
+        while batch.len() < max {
+            let Some(q) = b.queue.pop_front() else { break };
+            if let Some(t) = q.topic {
+                b.queued[index(t)] -= 1;
+            }
+            batch.push(q.line);
+        }
+        Some(Taken {
+            lost: std::mem::take(&mut b.lost),
+        })
+    }
+}
+
+/// A notification topic: the channel the publishers send on (it never waits) and the
+/// subscribers the fan-out writes to.
+#[derive(Debug)]
+pub struct TopicChannel {
+    tx: broadcast::Sender<Bytes>,
+    /// Copied on change, so that the fan-out takes the list with one `Arc` clone and walks it
+    /// without a lock.
+    subscribers: Mutex<Arc<Vec<Arc<Outlet>>>>,
+    count: AtomicUsize,
+}
+
+impl TopicChannel {
+    /// A topic whose channel holds `queue` notifications for the fan-out.
+    pub fn new(queue: usize) -> Self {
+        TopicChannel {
+            tx: broadcast::channel(queue.max(1)).0,
+            subscribers: Mutex::new(Arc::new(Vec::new())),
+            count: AtomicUsize::new(0),
+        }
+    }
+
+    /// Subscribers now, so that a publisher serializes only when someone listens.
+    pub fn receiver_count(&self) -> usize {
+        self.count.load(Relaxed)
+    }
+
+    /// Publishes a line to the topic's subscribers (through the fan-out task); never waits.
+    pub fn send(&self, line: Bytes) -> Result<usize, broadcast::error::SendError<Bytes>> {
+        self.tx.send(line)
+    }
+
+    /// Adds a subscriber (once).
+    pub fn add(&self, o: &Arc<Outlet>) {
+        let mut list = lock(&self.subscribers);
+        if list.iter().any(|x| Arc::ptr_eq(x, o)) {
+            return;
+        }
+        let mut next = Vec::with_capacity(list.len() + 1);
+        next.extend(list.iter().cloned());
+        next.push(o.clone());
+        self.count.store(next.len(), Relaxed);
+        *list = Arc::new(next);
+    }
+
+    /// Removes a subscriber, if it is one.
+    pub fn remove(&self, o: &Arc<Outlet>) {
+        let mut list = lock(&self.subscribers);
+        if !list.iter().any(|x| Arc::ptr_eq(x, o)) {
+            return;
+        }
+        let next: Vec<Arc<Outlet>> = list
+            .iter()
+            .filter(|x| !Arc::ptr_eq(x, o))
+            .cloned()
+            .collect();
+        self.count.store(next.len(), Relaxed);
+        *list = Arc::new(next);
+    }
+
+    fn snapshot(&self) -> Arc<Vec<Arc<Outlet>>> {
+        lock(&self.subscribers).clone()
+    }
+}
+
+/// The fan-out task: writes every published notification to its topic's subscribers until
+/// `shutdown`. Its receivers are taken at once (before the task first runs), so that nothing
+/// published after the call is missed. The snapshot of a topic's subscribers is dropped after
+/// each walk, so a connection that ended is not kept open by it.
+pub fn run(shared: Arc<Shared>, shutdown: CancellationToken) -> impl Future<Output = ()> {
+    let topics = &shared.topics;
+    let mut scans = topics.scans.tx.subscribe();
+    let mut stations = topics.stations.tx.subscribe();
+    let mut status = topics.status.tx.subscribe();
+    async move {
+        let cancelled = shutdown.cancelled();
+        tokio::pin!(cancelled);
+        loop {
+            // Scans first: they are the latency-critical notification.
+            let (t, r) = tokio::select! {
+                biased;
+                r = scans.recv() => (Topic::Scans, r),
+                r = stations.recv() => (Topic::Stations, r),
+                r = status.recv() => (Topic::Status, r),
+                _ = &mut cancelled => return,
+            };
+            let channel = shared.topics.get(t);
+            match r {
+                Ok(line) => {
+                    for o in channel.snapshot().iter() {
+                        o.offer(t, &line);
+                    }
+                }
+                Err(RecvError::Lagged(n)) => {
+                    for o in channel.snapshot().iter() {
+                        o.lose(t, n);
+                    }
+                }
+                Err(RecvError::Closed) => return,
+            }
+        }
+    }
+}
