@@ -331,3 +331,84 @@ pub fn run(shared: Arc<Shared>, shutdown: CancellationToken) -> impl Future<Outp
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tokio::io::AsyncReadExt;
+    use tokio::net::{TcpListener, TcpStream};
+
+    /// A loopback connection: the daemon's write half and the client's stream.
+    async fn pair() -> (OwnedWriteHalf, TcpStream) {
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let client = TcpStream::connect(listener.local_addr().unwrap())
+            .await
+            .unwrap();
+        let (server, _) = listener.accept().await.unwrap();
+        (server.into_split().1, client)
+    }
+
+    #[tokio::test]
+    async fn a_free_socket_takes_the_line_from_the_fan_out_directly() {
+        let (w, mut client) = pair().await;
+        let o = Outlet::new(w, 4);
+        let line = Bytes::from_static(b"{\"method\":\"scan\"}\n");
+        o.offer(Topic::Scans, &line);
+        o.set_subscribed(Topic::Scans, true);
+        o.offer(Topic::Scans, &line);
+        assert!(!lock(&o.state).busy);
+        let mut got = vec![0; line.len()];
+        client.read_exact(&mut got).await.unwrap();
+        assert_eq!(got, line, "one line, the unsubscribed offer not written");
+    }
+
+    #[tokio::test]
+    async fn a_full_socket_queues_keeps_the_newest_and_counts_the_dropped() {
+        const CAP: usize = 3;
+        let (w, _client) = pair().await;
+        let o = Outlet::new(w, CAP);
+        o.set_subscribed(Topic::Scans, true);
+        o.set_subscribed(Topic::Status, true);
+        let line = Bytes::from(vec![b'x'; 64 * 1024]);
+        // The client never reads: within a few MB the socket is full.
+        let mut offered = 0;
+        while !lock(&o.state).busy && offered < 10_000 {
+            o.offer(Topic::Scans, &line);
+            offered += 1;
+        }
+        let before = lock(&o.state).queued[0];
+        assert!(lock(&o.state).busy && before <= 1, "queued {before}");
+        const MORE: usize = 10;
+        for k in 0..MORE {
+            let numbered = Bytes::from(format!("{k}\n"));
+            o.offer(Topic::Scans, &numbered);
+        }
+        o.offer(Topic::Status, &Bytes::from_static(b"s\n"));
+        assert!(!o.answer(Bytes::from_static(b"answer\n")), "queued behind");
+        let dropped = (before + MORE - CAP) as u64;
+        let mut batch = Vec::new();
+        let taken = o.take(&mut batch, 16).unwrap();
+        assert_eq!(taken.lost().collect::<Vec<_>>(), [(Topic::Scans, dropped)]);
+        let tail: Vec<&[u8]> = batch
+            .iter()
+            .rev()
+            .take(CAP + 2)
+            .rev()
+            .map(|b| &b[..])
+            .collect();
+        let newest: Vec<Vec<u8>> = (MORE - CAP..MORE)
+            .map(|k| format!("{k}\n").into_bytes())
+            .collect();
+        assert_eq!(
+            tail[..CAP],
+            newest.iter().map(|v| &v[..]).collect::<Vec<_>>()[..]
+        );
+        assert_eq!(tail[CAP..], [&b"s\n"[..], &b"answer\n"[..]]);
+        // Unsubscribing forgets what is queued of the topic; an empty outlet is handed back.
+        batch.clear();
+        o.offer(Topic::Scans, &line);
+        o.set_subscribed(Topic::Scans, false);
+        assert!(o.take(&mut batch, 16).is_none() && batch.is_empty());
+        assert!(!lock(&o.state).busy);
+    }
+}
