@@ -157,12 +157,12 @@ impl Outlet {
     /// queued one beyond the cap (counted in `lost`).
     fn push_notification(&self, b: &mut Backlog, t: Topic, line: Bytes) {
         let i = index(t);
-        if b.queued[i] >= self.cap {
-            if let Some(at) = b.queue.iter().position(|q| q.topic == Some(t)) {
-                b.queue.remove(at);
-                b.queued[i] -= 1;
-                b.lost[i] += 1;
-            }
+        if b.queued[i] >= self.cap
+            && let Some(at) = b.queue.iter().position(|q| q.topic == Some(t))
+        {
+            b.queue.remove(at);
+            b.queued[i] -= 1;
+            b.lost[i] += 1;
         }
         b.queue.push_back(Queued {
             topic: Some(t),
