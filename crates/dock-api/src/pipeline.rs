@@ -401,7 +401,7 @@ struct Spare {
     names: Vec<String>,
 }
 
-/// Spare objects of each kind a pipeline keeps ([`Spare`]); those beyond are dropped.
+/// Spare objects of each kind a pipeline keeps for refilled lines; those beyond are dropped.
 pub const SPARE_OBJECTS: usize = 64;
 
 impl Spare {
