@@ -150,8 +150,8 @@ pub struct TapeScratch {
     face: FaceScratch,
     /// The scan's samples ([`crate::Detector::tape_samples_with`]).
     pub(crate) samples: Vec<TapeSample>,
-    /// [`combine`]'s samples (bias, std, order) and their deviations.
-    values: Vec<(f64, f64, usize)>,
+    /// [`combine`]'s samples (bias, std) and their deviations.
+    values: Vec<(f64, f64)>,
     deviations: Vec<f64>,
 }
 
@@ -485,15 +485,14 @@ impl TapeEstimate {
 /// `dev` are work buffers.
 fn combine<'a>(
     samples: impl Iterator<Item = &'a TapeSample>,
-    v: &mut Vec<(f64, f64, usize)>,
+    v: &mut Vec<(f64, f64)>,
     dev: &mut Vec<f64>,
 ) -> TapeEstimate {
     v.clear();
     v.extend(
         samples
             .filter(|s| s.std.is_finite() && s.std > 0.0)
-            .enumerate()
-            .map(|(i, s)| (s.bias, s.std, i)),
+            .map(|s| (s.bias, s.std)),
     );
     if v.is_empty() {
         return TapeEstimate {
@@ -502,15 +501,14 @@ fn combine<'a>(
             faces: 0,
         };
     }
-    // By bias, equal biases in the order they came (a stable sort's order, without its
-    // buffer: past a few hundred samples a stable sort allocates one).
-    v.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
-    let median = v[v.len() / 2].0;
+    // Selected, not sorted (O(n) on up to BINS × WINDOW samples a scan); the samples keep the
+    // order they came in for the sums below.
+    let median = self::median(dev, v.iter().map(|x| x.0));
     let sigma = 1.4826 * self::median(dev, v.iter().map(|x| (x.0 - median).abs()));
     let cut = (3.0 * sigma).max(0.001);
     v.retain(|x| (x.0 - median).abs() <= cut);
     let (mut sw, mut swx) = (0.0, 0.0);
-    for &(x, s, _) in v.iter() {
+    for &(x, s) in v.iter() {
         sw += 1.0 / (s * s);
         swx += x / (s * s);
     }
@@ -520,7 +518,7 @@ fn combine<'a>(
     } else {
         let chi2 = v
             .iter()
-            .map(|&(x, s, _)| ((x - mean) / s).powi(2))
+            .map(|&(x, s)| ((x - mean) / s).powi(2))
             .sum::<f64>();
         (1.0 / sw).sqrt() * (chi2 / (v.len() - 1) as f64).sqrt().max(1.0)
     };
