@@ -114,7 +114,8 @@ async fn host_time_lies_within_the_reported_bound_of_the_datagrams_send_times() 
         .expect("a bound when locked");
     assert_eq!(clock["relocks"], json!(0), "{clock}");
     assert!(
-        clock["samples"].as_u64().unwrap() >= (SCANS - 2) as u64,
+        clock["samples"].as_u64().unwrap() + clock["outliers"].as_u64().unwrap()
+            >= (SCANS - 2) as u64,
         "{clock}"
     );
     // Of use: a few milliseconds at worst, even with the sender's and the daemon's wake-ups
@@ -131,10 +132,17 @@ async fn host_time_lies_within_the_reported_bound_of_the_datagrams_send_times() 
     // scan), within the larger bound of the estimate before the lock: at least
     // UNLOCKED_MIN_BOUND_S, which is what is checked here.
     let early_ns = (UNLOCKED_MIN_BOUND_S * 1e9) as i64;
+    // A scan held back by the filter has no host_time: on a loaded machine the sender (or the
+    // daemon) may stall past MAX_DELAY_NS, and the scans late by more than that are outliers,
+    // counted; none may be missing otherwise.
+    let outliers = clock["outliers"].as_u64().expect("outliers");
+    let mut missing = 0;
     for (n, host_time) in &lines {
-        let host_time = host_time
-            .as_deref()
-            .unwrap_or_else(|| panic!("scan {n} has no host_time: {clock}"));
+        let Some(host_time) = host_time.as_deref() else {
+            missing += 1;
+            assert!(missing <= outliers, "scan {n} has no host_time: {clock}");
+            continue;
+        };
         if *n < lock - 1 {
             let (truth, last_sent) = sent[*n];
             let (lo, hi) = (
@@ -163,8 +171,8 @@ async fn host_time_lies_within_the_reported_bound_of_the_datagrams_send_times() 
         checked += 1;
     }
     assert!(
-        checked >= SCANS - settled - 4,
-        "only {checked} lines checked"
+        checked + missing as usize >= SCANS - settled - 4,
+        "only {checked} lines checked, {missing} without host_time"
     );
     d.stop().await;
 }

@@ -69,8 +69,13 @@
 //! offset at once. A sample whose offset lies below the envelope by more than its bound plus
 //! [`BELOW_MARGIN_NS`] (impossible with a delay ≥ 0), or above it by more than
 //! [`MAX_DELAY_NS`], or whose device time does not advance, is held back; [`CONFIRM`] such
-//! samples in a row are a jump: the filter starts afresh from them (re-lock, counted in
-//! [`ClockState::relocks`]). Fewer are outliers (counted) and change nothing.
+//! samples in a row whose offsets agree within [`JUMP_AGREE_NS`] are a jump: the filter starts
+//! afresh from them (re-lock, counted in [`ClockState::relocks`]). Fewer are outliers (counted)
+//! and change nothing. So are held samples that do not agree: after a stall of the host (or of
+//! the sender) longer than `MAX_DELAY_NS`, the scans that queued meanwhile are read one right
+//! after the other, each a scan period less late than the one before, and their offsets fall by
+//! about a scan period per scan; the oldest held sample is then dropped (an outlier) and the
+//! filter stays locked, where a jumped clock gives offsets that agree to within the delays.
 //!
 //! # Memory
 //!
@@ -90,8 +95,12 @@ pub const LOCK_BLOCKS: u32 = 4;
 /// Inconsistent samples in a row that are a clock jump.
 pub const CONFIRM: usize = 4;
 /// A sample this far above the envelope (50 ms) is inconsistent: no scan is that late unless
-/// the scanner's clock stepped back.
+/// the scanner's clock stepped back (or the host stalled: see [`JUMP_AGREE_NS`]).
 pub const MAX_DELAY_NS: i64 = 50_000_000;
+/// The [`CONFIRM`] held samples of a clock jump have offsets within this (20 ms) of each other:
+/// a busy host's spread of delays (the synthetic tests' stalls reach 20 ms). A backlog read
+/// after a longer stall has offsets a scan period apart per scan and is not taken for a jump.
+pub const JUMP_AGREE_NS: i64 = 20_000_000;
 /// A sample below the envelope by more than its bound plus this (0.5 ms) is inconsistent.
 pub const BELOW_MARGIN_NS: i64 = 500_000;
 /// The drift's starting uncertainty (1 σ): 200 ppm.
@@ -163,8 +172,8 @@ pub enum Verdict {
     /// It does not fit (below the envelope, far above it, or not later than the last): held
     /// back; its instant is not mapped.
     Held,
-    /// It was the [`CONFIRM`]th inconsistent sample in a row: the clock jumped and the filter
-    /// started afresh from the held samples (not locked yet).
+    /// It was the [`CONFIRM`]th inconsistent sample in a row, all with one new offset: the
+    /// clock jumped and the filter started afresh from the held samples (not locked yet).
     Relocked,
 }
 
@@ -252,6 +261,16 @@ pub struct ClockSync {
     high: Option<f64>,
 }
 
+/// Whether the held samples' offsets (host − device) lie within [`JUMP_AGREE_NS`] of each
+/// other: one new offset, as after a jump of the device clock.
+fn agree(held: &[Sample]) -> bool {
+    let offsets = held
+        .iter()
+        .map(|s| i128::from(s.host_ns) - i128::from(s.device_ns));
+    let (lo, hi) = offsets.fold((i128::MAX, i128::MIN), |(lo, hi), o| (lo.min(o), hi.max(o)));
+    hi - lo <= i128::from(JUMP_AGREE_NS)
+}
+
 impl ClockSync {
     /// A filter that has seen nothing.
     pub fn new() -> ClockSync {
@@ -262,6 +281,11 @@ impl ClockSync {
     pub fn push(&mut self, sample: Sample) -> Verdict {
         if self.anchor.is_some() && !self.consistent(sample) {
             self.held.push(sample);
+            if self.held.len() == CONFIRM && !agree(&self.held) {
+                // Not one new offset: the oldest was an outlier (a backlog after a stall).
+                self.held.remove(0);
+                self.outliers += 1;
+            }
             if self.held.len() < CONFIRM {
                 return Verdict::Held;
             }

@@ -26,6 +26,9 @@ struct Run {
     mean_delay_ns: f64,
     seed: u64,
     scans: usize,
+    /// A host stall (scan index, length in ns): the scans whose datagrams arrive meanwhile
+    /// queue and are read at its end, 50 µs apart.
+    stall: Option<(usize, i64)>,
 }
 
 /// Per locked scan: (error of the mapped host time, bound), both in s.
@@ -59,7 +62,13 @@ fn run_all(r: &Run, jump_at: Option<(usize, i64)>) -> (Errors, ClockSync, Errors
         if rng.random_bool(0.05) {
             d += rng.random_range(0.0..20e6);
         }
-        let receipt = host_of(end) + d as i64;
+        let mut receipt = host_of(end) + d as i64;
+        if let Some((at, len)) = r.stall {
+            let until = host_of(f0 + at as i64 * r.cycle_ns + POSE_OFFSET_NS) + len;
+            if k >= at && receipt < until {
+                receipt = until + (k - at) as i64 * 50_000;
+            }
+        }
         let stamp = (physical + jump).div_euclid(1_000_000) * 1_000_000;
         let device_ns = stamp + POSE_OFFSET_NS;
         let verdict = sync.push(Sample {
@@ -103,6 +112,7 @@ fn drifting_clock_is_tracked_within_an_honest_bound() {
             mean_delay_ns: mean_us * 1e3,
             seed,
             scans: 3000,
+            stall: None,
         };
         let (errs, sync) = run(&r, None);
         // Locked after LOCK_BLOCKS blocks and never lost.
@@ -145,6 +155,7 @@ fn before_the_lock_every_scan_is_mapped_within_a_larger_honest_bound() {
             mean_delay_ns: 150e3,
             seed,
             scans: LOCK_BLOCKS as usize * BLOCK + 5,
+            stall: None,
         };
         let (locked, sync, before) = run_all(&r, None);
         // Every scan before the lock has a host time, the first one included.
@@ -188,6 +199,7 @@ fn a_cycle_of_a_fraction_of_a_millisecond_widens_the_bound_by_the_stamp_resoluti
         mean_delay_ns: 100e3,
         seed: 5,
         scans: 2000,
+        stall: None,
     };
     let (errs, _) = run(&r, None);
     let (inside, _) = coverage(&errs);
@@ -209,6 +221,7 @@ fn a_clock_jump_relocks_and_the_bound_holds_again() {
             mean_delay_ns: 100e3,
             seed,
             scans: 1500,
+            stall: None,
         };
         let (errs, sync) = run(&r, Some((700, by)));
         let st = sync.state(i64::MAX);
@@ -225,6 +238,46 @@ fn a_clock_jump_relocks_and_the_bound_holds_again() {
             errs.len(),
             r.scans - (LOCK_BLOCKS as usize * BLOCK - 1) - lost,
             "jump {by} ns, {st:?}"
+        );
+    }
+}
+
+#[test]
+fn a_stalled_host_reading_its_backlog_is_not_a_clock_jump() {
+    // Before JUMP_AGREE_NS a stall longer than MAX_DELAY_NS plus CONFIRM scan periods
+    // relocked: the first CONFIRM queued scans are each far above the envelope.
+    for (seed, stall_ms) in [(9, 200), (10, 400), (11, 1000)] {
+        let r = Run {
+            ppm: 80.0,
+            cycle_ns: 30_000_000,
+            mean_delay_ns: 100e3,
+            seed,
+            scans: 1500,
+            stall: Some((700, stall_ms * 1_000_000)),
+        };
+        let (errs, sync) = run(&r, None);
+        let st = sync.state(i64::MAX);
+        assert_eq!(st.relocks, 0, "stall {stall_ms} ms: {st:?}");
+        // The queued scans that arrived more than MAX_DELAY_NS late are outliers, unmapped;
+        // every other scan is mapped within its bound as without the stall.
+        let late = (stall_ms as usize - 50) / 30;
+        assert!(
+            st.outliers as usize >= late - 1 && st.outliers as usize <= late + 1,
+            "stall {stall_ms} ms: {} outliers, {late} expected",
+            st.outliers
+        );
+        assert!(
+            errs.len() + late + 1 >= r.scans - (LOCK_BLOCKS as usize * BLOCK - 1),
+            "stall {stall_ms} ms: {} mapped",
+            errs.len()
+        );
+        // Within the bound as often as the same run without the stall (less 3 scans in 1460;
+        // the seeded delays alone leave some runs at 98.9 %).
+        let (inside, _) = coverage(&errs);
+        let (calm, _) = coverage(&run(&Run { stall: None, ..r }, None).0);
+        assert!(
+            inside >= calm - 0.002 && inside >= 0.98,
+            "stall {stall_ms} ms: {inside} inside, {calm} without the stall"
         );
     }
 }

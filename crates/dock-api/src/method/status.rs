@@ -158,6 +158,10 @@ pub struct ClockStatus {
     pub samples: u64,
     /// Re-locks after a jump of the scanner's clock.
     pub relocks: u64,
+    /// Scans held back as off the clocks and then found not to be a jump (late after a stall
+    /// of the host, or a stray stamp): not mapped, nothing changed.
+    #[serde(default)]
+    pub outliers: u64,
 }
 
 impl From<crate::clock::ClockState> for ClockStatus {
@@ -169,6 +173,7 @@ impl From<crate::clock::ClockState> for ClockStatus {
             error_bound_us: c.bound_s.map(|b| crate::json::round_to(b * 1e6, 0.1)),
             samples: c.samples,
             relocks: c.relocks,
+            outliers: c.outliers,
         }
     }
 }

@@ -277,6 +277,11 @@ fn clock_metrics(status: &Status) -> Vec<Family> {
             "Re-locks of the clock filter after a jump of the scanner's clock.",
             Values::Counters(clocks().map(|(l, c)| (l, c.relocks)).collect()),
         ),
+        (
+            "dockd_clock_outliers",
+            "Scans off the scanner's clock filter that were not a jump (late after a stall of the host), not mapped.",
+            Values::Counters(clocks().map(|(l, c)| (l, c.outliers)).collect()),
+        ),
     ]
 }
 
