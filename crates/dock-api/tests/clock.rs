@@ -208,6 +208,18 @@ fn a_cycle_of_a_fraction_of_a_millisecond_widens_the_bound_by_the_stamp_resoluti
     assert!((1e-3..2e-3).contains(&worst), "bound {worst} s");
 }
 
+/// 1500 scans of a clock 80 ppm fast, 30 ms apart, 100 µs mean delay; `stall` as in [`Run`].
+fn at_80_ppm(seed: u64, stall: Option<(usize, i64)>) -> Run {
+    Run {
+        ppm: 80.0,
+        cycle_ns: 30_000_000,
+        mean_delay_ns: 100e3,
+        seed,
+        scans: 1500,
+        stall,
+    }
+}
+
 #[test]
 fn a_clock_jump_relocks_and_the_bound_holds_again() {
     for (seed, by) in [
@@ -215,14 +227,7 @@ fn a_clock_jump_relocks_and_the_bound_holds_again() {
         (7, -4_000_000_000_000),
         (8, 5_000_000),
     ] {
-        let r = Run {
-            ppm: 80.0,
-            cycle_ns: 30_000_000,
-            mean_delay_ns: 100e3,
-            seed,
-            scans: 1500,
-            stall: None,
-        };
+        let r = at_80_ppm(seed, None);
         let (errs, sync) = run(&r, Some((700, by)));
         let st = sync.state(i64::MAX);
         assert_eq!(st.relocks, 1, "jump {by} ns");
@@ -247,14 +252,7 @@ fn a_stalled_host_reading_its_backlog_is_not_a_clock_jump() {
     // Before JUMP_AGREE_NS a stall longer than MAX_DELAY_NS plus CONFIRM scan periods
     // relocked: the first CONFIRM queued scans are each far above the envelope.
     for (seed, stall_ms) in [(9, 200), (10, 400), (11, 1000)] {
-        let r = Run {
-            ppm: 80.0,
-            cycle_ns: 30_000_000,
-            mean_delay_ns: 100e3,
-            seed,
-            scans: 1500,
-            stall: Some((700, stall_ms * 1_000_000)),
-        };
+        let r = at_80_ppm(seed, Some((700, stall_ms * 1_000_000)));
         let (errs, sync) = run(&r, None);
         let st = sync.state(i64::MAX);
         assert_eq!(st.relocks, 0, "stall {stall_ms} ms: {st:?}");
