@@ -256,6 +256,10 @@ fn two_vehicles_publish_what_their_apis_answer_and_sigkill_fires_the_last_will()
         return;
     };
     let broker = Broker::start(&bin, "two", "");
+    // Sees each vehicle's `online` reach the broker: `connected` is set at the CONNACK, and the
+    // retained `online` is published just after it, so a subscriber that came right after
+    // `connected` could get it live (retain flag clear) rather than as the retained message.
+    let first = Watcher::new(&broker, "first");
     // agv-a with a long keep-alive: its `online = false` at the end can only be its own goodbye.
     let a = Vehicle::start(
         "agv-a",
@@ -264,6 +268,12 @@ fn two_vehicles_publish_what_their_apis_answer_and_sigkill_fires_the_last_will()
     let mut b = Vehicle::start("agv-b", &mqtt_lines(&broker, "agv-b"));
     a.wait_status("agv-a connected", connected);
     b.wait_status("agv-b connected", connected);
+    for v in ["agv-a", "agv-b"] {
+        let m = first.wait(PATIENCE, "online", |m| {
+            m.topic == format!("dockd/{v}/online")
+        });
+        assert_eq!(m.payload, b"true");
+    }
 
     // A subscriber that comes later gets `online` retained, `true`, for both.
     let late = Watcher::new(&broker, "late");
