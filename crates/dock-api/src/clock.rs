@@ -133,6 +133,13 @@ pub struct Sample {
     pub host_ns: i64,
 }
 
+impl Sample {
+    /// Host minus device time (ns), in a type that cannot overflow.
+    fn offset_ns(&self) -> i128 {
+        i128::from(self.host_ns) - i128::from(self.device_ns)
+    }
+}
+
 /// A device instant on the host clock.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Mapped {
@@ -264,11 +271,11 @@ pub struct ClockSync {
 /// Whether the held samples' offsets (host − device) lie within [`JUMP_AGREE_NS`] of each
 /// other: one new offset, as after a jump of the device clock.
 fn agree(held: &[Sample]) -> bool {
-    let offsets = held
-        .iter()
-        .map(|s| i128::from(s.host_ns) - i128::from(s.device_ns));
-    let (lo, hi) = offsets.fold((i128::MAX, i128::MIN), |(lo, hi), o| (lo.min(o), hi.max(o)));
-    hi - lo <= i128::from(JUMP_AGREE_NS)
+    let offsets = || held.iter().map(Sample::offset_ns);
+    match (offsets().min(), offsets().max()) {
+        (Some(lo), Some(hi)) => hi - lo <= i128::from(JUMP_AGREE_NS),
+        _ => true,
+    }
 }
 
 impl ClockSync {
@@ -339,14 +346,14 @@ impl ClockSync {
             device_ns: sample.device_ns,
             offset_ns: 0,
         });
-        let off = i128::from(sample.host_ns) - i128::from(sample.device_ns);
+        let off = sample.offset_ns();
         let t = (i128::from(sample.device_ns) - i128::from(a.device_ns)) as f64 * 1e-9;
         (t, (off - i128::from(a.offset_ns)) as f64 * 1e-9)
     }
 
     fn accept(&mut self, sample: Sample) {
         if self.anchor.is_none() {
-            let off = i128::from(sample.host_ns) - i128::from(sample.device_ns);
+            let off = sample.offset_ns();
             self.anchor = Some(Anchor {
                 device_ns: sample.device_ns,
                 offset_ns: i64::try_from(off).unwrap_or(if off < 0 { i64::MIN } else { i64::MAX }),

@@ -10,7 +10,9 @@
 //! scan's end plus a delay: exponential (mean `mean_delay`), and in 5 % of the scans a stall
 //! of up to 20 ms (a busy host).
 
-use dock_api::clock::{BLOCK, ClockSync, LOCK_BLOCKS, Sample, UNLOCKED_MIN_BOUND_S, Verdict};
+use dock_api::clock::{
+    BLOCK, ClockSync, LOCK_BLOCKS, MAX_DELAY_NS, Sample, UNLOCKED_MIN_BOUND_S, Verdict,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Exp};
@@ -47,6 +49,15 @@ fn run_all(r: &Run, jump_at: Option<(usize, i64)>) -> (Errors, ClockSync, Errors
     let mut sync = ClockSync::new();
     let mut out = Vec::new();
     let mut before = Vec::new();
+    // Host time of a device instant (before the jump): the device runs ppm fast.
+    let host_of = |dev: i64| HOST_AT_ZERO_NS + (dev as f64 / (1.0 + r.ppm * 1e-6)) as i64;
+    // The end of the stall on the host clock, and the scan it starts at.
+    let stall = r.stall.map(|(at, len)| {
+        (
+            at,
+            host_of(f0 + at as i64 * r.cycle_ns + POSE_OFFSET_NS) + len,
+        )
+    });
     for k in 0..r.scans {
         if let Some((at, by)) = jump_at
             && k == at
@@ -56,18 +67,16 @@ fn run_all(r: &Run, jump_at: Option<(usize, i64)>) -> (Errors, ClockSync, Errors
         // The physical first beam, on the device clock before and after its jump.
         let physical = f0 + k as i64 * r.cycle_ns;
         let end = physical + POSE_OFFSET_NS;
-        // Host time of a device instant (before the jump): the device runs ppm fast.
-        let host_of = |dev: i64| HOST_AT_ZERO_NS + (dev as f64 / (1.0 + r.ppm * 1e-6)) as i64;
         let mut d = delay.sample(&mut rng);
         if rng.random_bool(0.05) {
             d += rng.random_range(0.0..20e6);
         }
         let mut receipt = host_of(end) + d as i64;
-        if let Some((at, len)) = r.stall {
-            let until = host_of(f0 + at as i64 * r.cycle_ns + POSE_OFFSET_NS) + len;
-            if k >= at && receipt < until {
-                receipt = until + (k - at) as i64 * 50_000;
-            }
+        if let Some((at, until)) = stall
+            && k >= at
+            && receipt < until
+        {
+            receipt = until + (k - at) as i64 * 50_000;
         }
         let stamp = (physical + jump).div_euclid(1_000_000) * 1_000_000;
         let device_ns = stamp + POSE_OFFSET_NS;
@@ -258,7 +267,7 @@ fn a_stalled_host_reading_its_backlog_is_not_a_clock_jump() {
         assert_eq!(st.relocks, 0, "stall {stall_ms} ms: {st:?}");
         // The queued scans that arrived more than MAX_DELAY_NS late are outliers, unmapped;
         // every other scan is mapped within its bound as without the stall.
-        let late = (stall_ms as usize - 50) / 30;
+        let late = ((stall_ms * 1_000_000 - MAX_DELAY_NS) / r.cycle_ns) as usize;
         assert!(
             st.outliers as usize >= late - 1 && st.outliers as usize <= late + 1,
             "stall {stall_ms} ms: {} outliers, {late} expected",
