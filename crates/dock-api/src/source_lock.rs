@@ -191,6 +191,13 @@ impl SourceLock {
         }
     }
 
+    /// When [`expire`](SourceLock::expire) would release the lock if its sender stays silent:
+    /// its last datagram plus the release time; `None` while nothing is locked.
+    pub fn release_at(&self) -> Option<Duration> {
+        self.locked
+            .map(|l| l.last_seen.saturating_add(self.release))
+    }
+
     /// Releases the lock when its sender has been silent for the release time; returns the
     /// released sender and how long it had been silent. Call it regularly (e.g. with the
     /// reassembler's expiry) so that the release is seen without waiting for a new sender.
@@ -330,10 +337,17 @@ mod tests {
     fn expire_releases_without_a_new_sender() {
         let mut l = SourceLock::new(None, RELEASE);
         let real = a("10.0.0.5:4000");
+        assert_eq!(l.release_at(), None, "nothing locked");
         l.on_scan(real, stamp(1), MS);
+        assert_eq!(l.release_at(), Some(RELEASE + MS));
         assert_eq!(l.expire(RELEASE), None);
-        let (gone, silent) = l.expire(RELEASE + MS).unwrap();
+        // Each datagram of the sender moves the instant on.
+        assert_eq!(l.admit(real, 2 * MS), Admit::Accept);
+        assert_eq!(l.release_at(), Some(RELEASE + 2 * MS));
+        assert_eq!(l.expire(RELEASE + MS), None);
+        let (gone, silent) = l.expire(RELEASE + 2 * MS).unwrap();
         assert_eq!((gone.addr, silent), (real, RELEASE));
+        assert_eq!(l.release_at(), None);
         assert_eq!(l.expire(RELEASE * 2), None);
     }
 

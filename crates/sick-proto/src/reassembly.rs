@@ -313,6 +313,16 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             Err(error) => return Outcome::Malformed { source, error },
         };
         let id = h.identification;
+        // Completed scans older than the timeout are no longer repeats to recognise, whether
+        // or not `expire` ran since.
+        let timeout = self.limits.timeout;
+        while self
+            .recent
+            .front()
+            .is_some_and(|(_, first, _)| now.saturating_sub(*first) >= timeout)
+        {
+            self.recent.pop_front();
+        }
         let reject = |source: K, reason| Outcome::Rejected {
             source,
             identification: id,
@@ -523,6 +533,15 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             first_seen,
             bytes,
         })
+    }
+
+    /// When [`expire`](Reassembler::expire) next has a scan in flight to drop: the first
+    /// fragment of the oldest plus the timeout; `None` with nothing in flight. Recently
+    /// completed scans need no call: [`push`](Reassembler::push) forgets those older than the
+    /// timeout itself, so a caller may sleep until this instant instead of ticking.
+    pub fn next_expiry(&self) -> Option<Duration> {
+        let oldest = self.scans.iter().map(|(_, e)| e.first_seen).min()?;
+        Some(oldest.saturating_add(self.limits.timeout))
     }
 
     /// Drops every scan whose first fragment is at least `timeout` older than `now`, returning

@@ -102,6 +102,38 @@ fn lost_fragment_expires_and_frees_its_slot() {
     assert_eq!(r.in_flight(), 0);
 }
 
+/// A caller may sleep until `next_expiry` instead of ticking: it names the instant the oldest
+/// scan in flight is due, nothing once none is, and a repeat of a completed scan is recognised
+/// only within the timeout even if `expire` never ran.
+#[test]
+fn next_expiry_is_the_oldest_scan_in_flight_plus_the_timeout() {
+    let timeout = Limits::default().timeout;
+    let a = fragment(&scan(1651, 1), 5, 1436);
+    let b = fragment(&scan(1651, 2), 6, 1436);
+    let mut r = Reassembler::default();
+    assert_eq!(r.next_expiry(), None);
+    r.push(0u8, &a[0], 3 * MS);
+    r.push(0u8, &b[0], 7 * MS);
+    assert_eq!(r.next_expiry(), Some(3 * MS + timeout));
+    assert_eq!(r.expire(3 * MS + timeout).len(), 1);
+    assert_eq!(r.next_expiry(), Some(7 * MS + timeout));
+    for x in &b[1..] {
+        r.push(0u8, x, 8 * MS);
+    }
+    assert_eq!(r.next_expiry(), None, "completed: nothing in flight");
+    // Within the timeout of its first fragment a repeat is a duplicate; after it, the start
+    // of a new scan, though `expire` was not called in between.
+    assert!(matches!(
+        r.push(0u8, &b[1], 7 * MS + timeout - MS),
+        Outcome::Duplicate { .. }
+    ));
+    assert!(matches!(
+        r.push(0u8, &b[1], 7 * MS + timeout),
+        Outcome::Pending { .. }
+    ));
+    assert_eq!(r.next_expiry(), Some(7 * MS + 2 * timeout));
+}
+
 #[test]
 fn same_identification_from_two_sources_is_two_scans() {
     let a = scan(100, 1);
