@@ -2,7 +2,7 @@
 //! to. Requests that wait for scans (`verify`, `teach`) run beside the loop, so a client keeps
 //! receiving notifications and quick answers meanwhile; answers carry the request's id.
 //!
-//! Nothing here can slow the pipeline: notifications are written by the fan-out task
+//! Nothing here can slow the pipeline: notifications are written by their publisher
 //! ([`crate::fanout`]) straight to the socket when it takes them; only what the socket did not
 //! take is left in the connection's outlet for this task to write, and a client that falls
 //! behind loses its oldest notifications and gets a `lost` notification saying how many.
@@ -59,7 +59,7 @@ pub struct Connection {
     shared: Arc<Shared>,
     peer: SocketAddr,
     reader: FramedRead<OwnedReadHalf, LineCodec>,
-    /// The writing side, shared with the fan-out task: every line goes through it.
+    /// The writing side, shared with the publishers: every line goes through it.
     outlet: Arc<Outlet>,
     /// Subscribed topics, by [`index`].
     topics: [bool; 3],

@@ -1,14 +1,15 @@
-//! One writer for all subscribers (issue 17): when a notification is published, the fan-out
-//! task walks the topic's subscribers and writes the shared line to each socket with one
-//! non-blocking `try_write`. Only a subscriber whose socket does not take the whole line falls
-//! back to its own connection task, which writes the queued rest (and every later line) with
-//! the waiting write of [`crate::connection`].
+//! One writer for all subscribers (issue 17): publishing a notification walks the topic's
+//! subscribers in the publisher's own thread and writes the shared line to each socket with one
+//! non-blocking `try_write`, so a scan's notification costs no wake-up of another thread (the
+//! pipeline thread publishes `scan` and `stations`, the monitor `status`). Only a subscriber whose
+//! socket does not take the whole line falls back to its own connection task, which writes the
+//! queued rest (and every later line) with the waiting write of [`crate::connection`].
 //!
 //! Each connection has one [`Outlet`]: its write half and, behind one short mutex, its backlog.
-//! Everything written to the socket goes through it, so lines never interleave: the fan-out
+//! Everything written to the socket goes through it, so lines never interleave: a publisher
 //! writes only while the backlog is empty and nobody else is writing (`busy` false), and
 //! queues otherwise. The mutex is held for non-blocking work only (a `try_write`, queue
-//! operations), never across an `.await`, so the fan-out never waits for a client: a full
+//! operations), never across an `.await`, so a publisher never waits for a client: a full
 //! socket costs it one `EAGAIN`, and a client that does not read loses its oldest
 //! notifications (at most `api.subscriber_queue` per topic stay queued), counted and told with
 //! a `lost` notification by its connection task.
@@ -21,10 +22,8 @@ use bytes::Bytes;
 use dock_api::method::subscribe::Topic;
 use tokio::net::tcp::OwnedWriteHalf;
 use tokio::sync::Notify;
-use tokio::sync::broadcast::{self, error::RecvError};
-use tokio_util::sync::CancellationToken;
 
-use crate::state::{Shared, lock};
+use crate::state::lock;
 
 /// Index of a topic in the per-topic arrays.
 pub fn index(t: Topic) -> usize {
@@ -171,20 +170,6 @@ impl Outlet {
         b.queued[i] += 1;
     }
 
-    /// `n` notifications of `t` the fan-out itself missed (it fell behind its channel): a loss
-    /// for this subscriber, told by its connection task.
-    fn lose(&self, t: Topic, n: u64) {
-        let i = index(t);
-        let mut b = lock(&self.state);
-        if !b.subscribed[i] {
-            return;
-        }
-        b.lost[i] += n;
-        b.busy = true;
-        drop(b);
-        self.wake.notify_one();
-    }
-
     /// The connection task's write of an answer: straight to the socket when it is free (true
     /// once it took the whole line); otherwise queued, and the caller must
     /// [`take`](Outlet::take) and write what is queued.
@@ -229,35 +214,29 @@ impl Outlet {
     }
 }
 
-/// A notification topic: the channel the publishers send on (it never waits) and the
-/// subscribers the fan-out writes to.
-#[derive(Debug)]
+/// A notification topic: the subscribers a publisher writes to.
+#[derive(Debug, Default)]
 pub struct TopicChannel {
-    tx: broadcast::Sender<Bytes>,
-    /// Copied on change, so that the fan-out takes the list with one `Arc` clone and walks it
+    /// Copied on change, so that a publisher takes the list with one `Arc` clone and walks it
     /// without a lock.
     subscribers: Mutex<Arc<Vec<Arc<Outlet>>>>,
     count: AtomicUsize,
 }
 
 impl TopicChannel {
-    /// A topic whose channel holds `queue` notifications for the fan-out.
-    pub fn new(queue: usize) -> Self {
-        TopicChannel {
-            tx: broadcast::channel(queue.max(1)).0,
-            subscribers: Mutex::new(Arc::new(Vec::new())),
-            count: AtomicUsize::new(0),
-        }
-    }
-
     /// Subscribers now, so that a publisher serializes only when someone listens.
     pub fn receiver_count(&self) -> usize {
         self.count.load(Relaxed)
     }
 
-    /// Publishes a line to the topic's subscribers (through the fan-out task); never waits.
-    pub fn send(&self, line: Bytes) -> Result<usize, broadcast::error::SendError<Bytes>> {
-        self.tx.send(line)
+    /// Publishes a line of topic `t` to its subscribers: written to each free socket here, in
+    /// the caller's thread, queued for the others' connection tasks; never waits. The snapshot
+    /// of the subscribers is dropped at the end, so a connection that ended is not kept open by
+    /// it.
+    pub fn publish(&self, t: Topic, line: &Bytes) {
+        for o in self.snapshot().iter() {
+            o.offer(t, line);
+        }
     }
 
     /// Adds a subscriber (once).
@@ -290,45 +269,6 @@ impl TopicChannel {
 
     fn snapshot(&self) -> Arc<Vec<Arc<Outlet>>> {
         lock(&self.subscribers).clone()
-    }
-}
-
-/// The fan-out task: writes every published notification to its topic's subscribers until
-/// `shutdown`. Its receivers are taken at once (before the task first runs), so that nothing
-/// published after the call is missed. The snapshot of a topic's subscribers is dropped after
-/// each walk, so a connection that ended is not kept open by it.
-pub fn run(shared: Arc<Shared>, shutdown: CancellationToken) -> impl Future<Output = ()> {
-    let topics = &shared.topics;
-    let mut scans = topics.scans.tx.subscribe();
-    let mut stations = topics.stations.tx.subscribe();
-    let mut status = topics.status.tx.subscribe();
-    async move {
-        let cancelled = shutdown.cancelled();
-        tokio::pin!(cancelled);
-        loop {
-            // Scans first: they are the latency-critical notification.
-            let (t, r) = tokio::select! {
-                biased;
-                r = scans.recv() => (Topic::Scans, r),
-                r = stations.recv() => (Topic::Stations, r),
-                r = status.recv() => (Topic::Status, r),
-                _ = &mut cancelled => return,
-            };
-            let channel = shared.topics.get(t);
-            match r {
-                Ok(line) => {
-                    for o in channel.snapshot().iter() {
-                        o.offer(t, &line);
-                    }
-                }
-                Err(RecvError::Lagged(n)) => {
-                    for o in channel.snapshot().iter() {
-                        o.lose(t, n);
-                    }
-                }
-                Err(RecvError::Closed) => return,
-            }
-        }
     }
 }
 

@@ -1,10 +1,13 @@
 //! UDP intake: one task per scanner reads its socket, drops datagrams from other sources than
 //! the configured `source` or the sender it locked onto ([`dock_api::source_lock`]), refuses
-//! replayed scans, reassembles instances (expiry driven by a timer) and hands complete scans to the pipeline
+//! replayed scans, reassembles instances (expiry driven by a timer armed for the first instant
+//! something can expire) and hands complete scans to the pipeline
 //! worker through a bounded queue. Each wake-up drains the socket (at most
 //! [`limits::DATAGRAMS_PER_WAKE`] datagrams into one reused buffer), so a scan's datagrams cost
 //! one wake-up rather than one each. The task never waits for the worker: when the queue is full
-//! the scan is dropped and counted, so a slow pipeline can never stall the socket.
+//! the scan is dropped and counted. The intake tasks run on the pipeline thread, beside the
+//! worker ([`crate::worker::spawn`]), so handing a scan over wakes no other thread; while the
+//! pipeline runs, the next datagrams wait in the socket's receive buffer.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -17,12 +20,15 @@ use sick_proto::reassembly::{Limits, Outcome, Reassembler};
 use sick_proto::{Instance, InstanceError, InstanceLayout};
 use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
-use tokio::time::{Instant, MissedTickBehavior};
+use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::{debug, info, warn};
 
 use crate::limits;
 use crate::state::{Repeats, ScannerCounters, ScannerState, Shared, lock};
+
+/// The shortest wait the expiry timer is armed for.
+const MIN_EXPIRY_WAIT: Duration = Duration::from_millis(1);
 
 /// A complete scan on its way to the pipeline.
 #[derive(Debug)]
@@ -94,15 +100,33 @@ pub async fn run(
     };
     drop(config);
     let mut buf = vec![0u8; limits::MAX_DATAGRAM];
-    let mut expiry = tokio::time::interval(limits::EXPIRE_PERIOD);
-    expiry.set_missed_tick_behavior(MissedTickBehavior::Delay);
+    // Armed only while something can expire (a scan in flight, a locked sender), for the
+    // first instant it can: no wake-ups of its own while a scanner streams complete scans.
+    let expiry = tokio::time::sleep_until(Instant::now());
+    tokio::pin!(expiry);
+    let mut due = None;
     // Made once: a fresh future per wake-up would register with the token every time.
     let cancelled = shutdown.cancelled();
     tokio::pin!(cancelled);
     loop {
+        let next = intake.next_expiry();
+        if let Some(at) = next
+            && due != next
+        {
+            // Never in the past after a pass of `expire` (which drops what was due by then),
+            // so that a deadline that did not move cannot spin.
+            expiry
+                .as_mut()
+                .reset(at.max(Instant::now() + MIN_EXPIRY_WAIT));
+        }
+        due = next;
         tokio::select! {
             _ = &mut cancelled => return,
-            _ = expiry.tick() => intake.expire(Instant::now()),
+            _ = &mut expiry, if due.is_some() => {
+                intake.expire(Instant::now());
+                // Fired: re-armed at the next pass whatever the next deadline is.
+                due = None;
+            }
             r = socket.readable() => {
                 if let Err(e) = r {
                     intake.socket_error(&e).await;
@@ -138,6 +162,16 @@ impl Intake<'_> {
 
     fn since_start(&self, t: Instant) -> Duration {
         t.saturating_duration_since(self.shared.started)
+    }
+
+    /// The first instant at which [`Intake::expire`] has something to do: a scan in flight
+    /// timing out, or the locked sender's silence reaching the release time.
+    fn next_expiry(&self) -> Option<Instant> {
+        let at = match (self.reassembler.next_expiry(), self.lock.release_at()) {
+            (Some(a), Some(b)) => a.min(b),
+            (a, b) => a.or(b)?,
+        };
+        Some(self.shared.started + at)
     }
 
     /// Drops stale partial scans and releases the lock on a sender silent for too long.

@@ -36,10 +36,6 @@ pub const DATAGRAMS_PER_WAKE: usize = 64;
 /// (one vectored write); at most `api.subscriber_queue` are ever queued anyway.
 pub const WRITE_BATCH: usize = 16;
 
-/// How often the reassembler's expiry runs. Incomplete scans older than the reassembler's own
-/// timeout are dropped at the next tick, so this bounds how late that happens.
-pub const EXPIRE_PERIOD: Duration = Duration::from_millis(50);
-
 /// How often a `status` notification goes out to subscribers when nothing changed.
 pub const STATUS_PERIOD: Duration = Duration::from_secs(1);
 

@@ -10,6 +10,7 @@ use tracing::{info, warn};
 use crate::cmd::status::{scanner_state, snapshot};
 use crate::limits;
 use crate::state::Shared;
+use dock_api::method::subscribe::Topic;
 use dock_api::rpc;
 
 /// Runs until `shutdown`.
@@ -43,7 +44,7 @@ pub async fn run(shared: Arc<Shared>, shutdown: CancellationToken) {
             if shared.topics.status.receiver_count() > 0 {
                 let line = rpc::notification("status", &snapshot(&shared, now));
                 // No receivers is not an error: nobody subscribed.
-                let _ = shared.topics.status.send(line);
+                shared.topics.publish(Topic::Status, &line);
             }
         }
     }

@@ -28,7 +28,7 @@ use crate::mqtt::MqttState;
 use crate::state::{
     ApiCounters, Caps, Control, HttpCounters, Latest, ScannerState, Shared, Topics,
 };
-use crate::{cola2, fanout, intake, limits, monitor, mqtt, systemd, worker};
+use crate::{cola2, monitor, mqtt, systemd, worker};
 use dock_api::rpc::{self, RpcError, code};
 
 /// Capacity of the internal detection channel `verify` and `teach` listen on: a waiter that
@@ -158,7 +158,7 @@ impl Bound {
                 scans: vec![None; scanners.len()],
             }),
             scanners,
-            topics: Topics::new(caps.subscriber_queue),
+            topics: Topics::new(),
             detections: broadcast::channel(DETECTION_QUEUE).0,
             control: control_tx,
             changed: Notify::new(),
@@ -226,26 +226,25 @@ impl Bound {
         } = self;
         let config = shared.config();
         let tracker = TaskTracker::new();
-        let (jobs_tx, jobs_rx) = mpsc::channel(limits::PIPELINE_QUEUE);
-        let reassembly = sick_proto::reassembly::Limits {
-            timeout: config.daemon.reassembly_timeout,
-            ..Default::default()
+        let intakes = worker::Intakes {
+            // Each scanner's socket moves to the pipeline thread's runtime.
+            sockets: match sockets.into_iter().map(|s| s.into_std()).collect() {
+                Ok(sockets) => sockets,
+                Err(e) => {
+                    error!(cause = %e, "cannot hand the scanners' sockets to the pipeline thread");
+                    shutdown.cancel();
+                    Vec::new()
+                }
+            },
+            reassembly: sick_proto::reassembly::Limits {
+                timeout: config.daemon.reassembly_timeout,
+                ..Default::default()
+            },
         };
-        for (i, socket) in sockets.into_iter().enumerate() {
-            tracker.spawn(intake::run(
-                shared.clone(),
-                i,
-                socket,
-                reassembly,
-                jobs_tx.clone(),
-                shutdown.clone(),
-            ));
-        }
-        drop(jobs_tx);
         let worker = worker::spawn(
             shared.clone(),
             pipeline,
-            jobs_rx,
+            intakes,
             control,
             odometry,
             shutdown.clone(),
@@ -268,7 +267,6 @@ impl Bound {
             }
         }
         tracker.spawn(monitor::run(shared.clone(), shutdown.clone()));
-        tracker.spawn(fanout::run(shared.clone(), shutdown.clone()));
         if let Some(m) = &config.mqtt {
             tracker.spawn(mqtt::run(shared.clone(), m.clone(), shutdown.clone()));
         }

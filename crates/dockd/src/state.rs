@@ -105,8 +105,9 @@ pub struct ScannerState {
     pub recent_scans: Mutex<VecDeque<Instant>>,
     /// CoLa2 state, when `[scanner.cola2]` is configured.
     pub cola2: Mutex<Option<Cola2Status>>,
-    /// Time from a scan's last datagram to its `scan` notification being handed to the fan-out
-    /// ([`crate::fanout`]) for every subscriber, in microseconds, for the last [`limits::LATENCY_WINDOW`] scans.
+    /// Time from a scan's last datagram to its `scan` notification being serialized, ready for
+    /// the fan-out ([`crate::fanout`]) to every subscriber that follows in the same thread, in
+    /// microseconds, for the last [`limits::LATENCY_WINDOW`] scans.
     pub latency_us: Mutex<VecDeque<u32>>,
     /// The latest scan the pipeline used, for the `scan` method.
     pub latest_scan: Mutex<Option<Arc<ScanRecord>>>,
@@ -307,10 +308,10 @@ pub struct Latest {
     pub scans: Vec<Option<LineRecord>>,
 }
 
-/// The notification topics. Publishers never wait: the fan-out task
-/// ([`crate::fanout`]) writes each notification to every subscriber's socket without waiting,
-/// and a slow subscriber only loses its own oldest notifications.
-#[derive(Debug)]
+/// The notification topics. Publishers never wait: publishing ([`crate::fanout`]) writes each
+/// notification to every subscriber's socket without waiting, and a slow subscriber only loses
+/// its own oldest notifications.
+#[derive(Debug, Default)]
 pub struct Topics {
     /// Every processed scan (`scan` notifications, a detect line each).
     pub scans: TopicChannel,
@@ -321,13 +322,14 @@ pub struct Topics {
 }
 
 impl Topics {
-    /// The three topics, each channel holding `queue` notifications for the fan-out.
-    pub fn new(queue: usize) -> Self {
-        Topics {
-            scans: TopicChannel::new(queue),
-            stations: TopicChannel::new(queue),
-            status: TopicChannel::new(queue),
-        }
+    /// The three topics, without subscribers.
+    pub fn new() -> Self {
+        Topics::default()
+    }
+
+    /// Publishes `line` to topic `t`'s subscribers ([`TopicChannel::publish`]).
+    pub fn publish(&self, t: Topic, line: &Bytes) {
+        self.get(t).publish(t, line);
     }
 
     /// One topic.

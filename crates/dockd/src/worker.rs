@@ -5,11 +5,13 @@
 //! clock filter) goes out with each scan's [`ScanRecord`], so a scan takes no lock of its own
 //! for it.
 //!
-//! It runs on one OS thread of its own ([`spawn`]: a current-thread runtime that only has the
-//! worker's task), so a scan costs one wake-up of that thread and the pipeline runs inline,
-//! rather than a hand-off to the blocking pool and back per scan (issue 17). The I/O tasks
-//! never run on that thread, so the detector never delays a socket; a panic in the detector
-//! is caught per scan and the state rebuilt.
+//! It runs on one OS thread of its own ([`spawn`]: a current-thread runtime that has the
+//! worker's task and the scanners' intake tasks and nothing else), so a scan costs one
+//! wake-up of that thread: its datagrams are read, the pipeline runs inline and its
+//! notifications are written to the subscribers' sockets ([`crate::fanout`]) before the thread
+//! sleeps again, with no hand-off between threads (issue 17). The API's tasks never run on
+//! that thread, so no request delays a scan; a panic in the detector is caught per scan and the
+//! state rebuilt.
 //!
 //! Results are serialized once per scan; every subscriber gets the same bytes. Those buffers
 //! are what a scan allocates here in steady state: the line is a past one refilled
@@ -24,6 +26,7 @@ use std::time::Duration;
 use bytes::Bytes;
 use dock_api::clock::ClockSync;
 use dock_api::method::stations::StationsOf;
+use dock_api::method::subscribe::Topic;
 use dock_api::rpc;
 use dock_api::{DetectLine, Pipeline};
 use tokio::sync::mpsc;
@@ -123,22 +126,59 @@ impl Own {
     }
 }
 
-/// Runs the worker on a thread of its own, with a current-thread runtime for its timer and
-/// channels; the returned handle ends when the worker does.
+/// What the pipeline thread reads: each scanner's socket, in configuration order, and the
+/// reassembly limits of its intake.
+#[derive(Debug)]
+pub struct Intakes {
+    /// The scanners' bound sockets (non-blocking).
+    pub sockets: Vec<std::net::UdpSocket>,
+    /// The reassembler's limits.
+    pub reassembly: sick_proto::reassembly::Limits,
+}
+
+/// Runs the worker and every scanner's intake on one thread of its own, with a current-thread
+/// runtime for their sockets, timers and channels (issue 17): a scan's datagrams, its pipeline
+/// run and its notifications cost one wake-up of one thread, and no hand-off between threads.
+/// The returned handle ends when the worker does.
 pub fn spawn(
     shared: Arc<Shared>,
     pipeline: Pipeline,
-    jobs: mpsc::Receiver<Job>,
+    intakes: Intakes,
     control: mpsc::Receiver<Control>,
     odometry: mpsc::Receiver<OdometrySample>,
     shutdown: CancellationToken,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
     let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_time()
+        .enable_all()
         .build()?;
     std::thread::Builder::new()
         .name("dockd-pipeline".into())
-        .spawn(move || rt.block_on(run(shared, pipeline, jobs, control, odometry, shutdown)))
+        .spawn(move || {
+            rt.block_on(async move {
+                let (jobs_tx, jobs) = mpsc::channel(crate::limits::PIPELINE_QUEUE);
+                for (i, socket) in intakes.sockets.into_iter().enumerate() {
+                    match tokio::net::UdpSocket::from_std(socket) {
+                        Ok(socket) => {
+                            tokio::spawn(crate::intake::run(
+                                shared.clone(),
+                                i,
+                                socket,
+                                intakes.reassembly,
+                                jobs_tx.clone(),
+                                shutdown.clone(),
+                            ));
+                        }
+                        Err(e) => {
+                            error!(scanner = %shared.scanners[i].name, cause = %e,
+                                "cannot read the scanner's socket");
+                            shutdown.cancel();
+                        }
+                    }
+                }
+                drop(jobs_tx);
+                run(shared, pipeline, jobs, control, odometry, shutdown).await;
+            });
+        })
 }
 
 /// Runs until `shutdown` or until every intake task is gone.
@@ -288,13 +328,14 @@ fn process(
     // Scans go out first: they are the latency-critical notification. The line is serialized
     // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's
     // queue shares these bytes.
-    if shared.topics.scans.receiver_count() > 0 {
-        let _ = shared
-            .topics
-            .scans
-            .send(note(&mut own.scan_note_len, "scan", &*line));
-    }
+    let scan_note = (shared.topics.scans.receiver_count() > 0)
+        .then(|| note(&mut own.scan_note_len, "scan", &*line));
+    // Measured up to the notification being ready for the fan-out, as before the fan-out ran
+    // in this thread: its walk of the subscribers follows.
     me.record_latency(job.received.elapsed());
+    if let Some(n) = scan_note {
+        shared.topics.publish(Topic::Scans, &n);
+    }
     let at = job.received;
     let record = LineRecord {
         line: line.clone(),
@@ -344,11 +385,8 @@ fn process(
             let stations = StationsOf {
                 stations: &line.stations,
             };
-            let _ = shared.topics.stations.send(note(
-                &mut own.stations_note_len,
-                "stations",
-                &stations,
-            ));
+            let note = note(&mut own.stations_note_len, "stations", &stations);
+            shared.topics.publish(Topic::Stations, &note);
         }
     }
     if shared.detections.receiver_count() > 0 {
