@@ -31,7 +31,12 @@
 //! prints each round's daemon CPU per scan, in-daemon p99, client p99, losses and RSS against
 //! that offline CPU per scan (issue 17's targets).
 //!
-//! Run: `cargo build --release -p dockctl && cargo bench -p dockd --bench latency`
+//! With the `paced_pipeline` example built too, it also runs that on the same capture (the
+//! pipeline alone, one scan per period in one thread) and gives each round's daemon CPU against
+//! it: what the daemon adds to the work at the same pace.
+//!
+//! Run: `cargo build --release -p dockctl && cargo build --release -p dockd --example
+//! paced_pipeline && cargo bench -p dockd --bench latency`
 //! (`DOCKD_BENCH_SCANS` sets the scans per round, default 1000; `DOCKD_BENCH_BIN` runs another
 //! `dockd` binary instead of this build's; `DOCKD_BENCH_PERF=DIR` records a `perf` profile of
 //! the daemon per round into DIR; `DOCKD_BENCH_WRAP="valgrind --tool=callgrind
@@ -673,6 +678,9 @@ struct Offline {
     cpu_per_scan_us: f64,
     /// The indices of the scans in which it found a station (what `stations` subscribers get).
     with_station: Vec<usize>,
+    /// The same pipeline run in one thread at the scanner's pace (the `paced_pipeline`
+    /// example): its CPU per scan, µs, when that example is built.
+    paced_us: Option<f64>,
 }
 
 /// `dockctl detect` on a capture of exactly `scans` (the scanner's addresses of the fixture,
@@ -742,6 +750,7 @@ fn offline(scans: &[Vec<Vec<u8>>]) -> Option<Offline> {
         );
         best = best.min(children_cpu_seconds() - c0);
     }
+    let paced_us = paced(&config, &path);
     let _ = std::fs::remove_file(&path);
     let per_scan = 1e6 * best / scans.len() as f64;
     println!(
@@ -752,12 +761,50 @@ fn offline(scans: &[Vec<Vec<u8>>]) -> Option<Offline> {
     Some(Offline {
         cpu_per_scan_us: per_scan,
         with_station,
+        paced_us,
     })
 }
 
-/// The issue-17 figures of every round against the offline pipeline's CPU per scan.
-fn summary(rounds: &[Measured], offline_us: f64) {
+/// The `paced_pipeline` example (next to this build's `dockd`, built by `cargo build --release
+/// -p dockd --example paced_pipeline`) on the bench's capture: the pipeline's CPU per scan
+/// in one thread, one scan per scan period, with no sockets or runtime; what the daemon's
+/// pipeline thread could cost at best on this machine. `None` without the example.
+fn paced(config: &std::path::Path, capture: &std::path::Path) -> Option<f64> {
+    let bin = PathBuf::from(env!("CARGO_BIN_EXE_dockd"))
+        .with_file_name("examples")
+        .join("paced_pipeline");
+    if !bin.exists() {
+        println!(
+            "paced: no {} (cargo build --release -p dockd --example paced_pipeline): no paced reference",
+            bin.display()
+        );
+        return None;
+    }
+    let out = Command::new(&bin)
+        .arg(config)
+        .arg(capture)
+        .stderr(Stdio::null())
+        .output()
+        .expect("paced_pipeline runs");
+    assert!(out.status.success(), "paced_pipeline failed: {out:?}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    // "... paced every 30303 us 290.0 us CPU per scan (3.02x)"
+    let us = text
+        .split("paced every ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().nth(2))
+        .and_then(|v| v.parse().ok());
+    println!("paced: {}", text.trim());
+    us
+}
+
+/// The issue-17 figures of every round against the offline pipeline's CPU per scan (and,
+/// when measured, the daemon's CPU against the same pipeline paced in one thread).
+fn summary(rounds: &[Measured], offline_us: f64, paced_us: Option<f64>) {
     println!("summary against dockctl detect offline ({offline_us:.0} us CPU per scan):");
+    if let Some(p) = paced_us {
+        println!("  (the same pipeline paced at 33 Hz in one thread: {p:.0} us CPU per scan)");
+    }
     for m in rounds {
         let cpu_target = match (m.subscribers, m.pages, m.topic) {
             (1, 0, Topic::Stations) => " (target <= 1.3)",
@@ -786,6 +833,13 @@ fn summary(rounds: &[Measured], offline_us: f64) {
                 ""
             },
         );
+        if let Some(p) = paced_us {
+            println!(
+                "  {}: daemon CPU per scan {:.2} x the paced pipeline",
+                m.label,
+                m.cpu_per_scan_us / p
+            );
+        }
     }
 }
 
@@ -873,6 +927,6 @@ fn main() {
         })
         .collect();
     if let Some(offline) = offline {
-        summary(&measured, offline.cpu_per_scan_us);
+        summary(&measured, offline.cpu_per_scan_us, offline.paced_us);
     }
 }

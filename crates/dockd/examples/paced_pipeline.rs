@@ -10,6 +10,12 @@
 //! account), so the difference is what sleeping between scans costs the same instructions:
 //! cold caches and branch predictors, and on a virtual machine the wake-up of an idle vCPU.
 //!
+//! Two variants tell those apart (docs/performance.md, "the paced penalty"):
+//! - `--spin` waits for each scan's turn by spinning instead of sleeping, so the thread never
+//!   sleeps; it reports the work's own wall time, since spinning is CPU too;
+//! - `--evict-mb N` runs back to back but writes N MB through between scans (not counted), so
+//!   every scan meets caches that hold none of its data or code.
+//!
 //! ```sh
 //! cargo run --release -p fake-scanner -- synth fixtures/scenes/both-legs.toml --scans 1000 --out /tmp/bl1000
 //! cargo run --release -p dockd --example paced_pipeline -- /tmp/bl1000/dockd.toml /tmp/bl1000/capture.pcap
@@ -30,7 +36,9 @@ const MAX_SCANS: usize = 100_000;
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (Some(config), Some(capture)) = (args.first(), args.get(1)) else {
-        anyhow::bail!("usage: paced_pipeline CONFIG CAPTURE [--period-us N]");
+        anyhow::bail!(
+            "usage: paced_pipeline CONFIG CAPTURE [--period-us N] [--spin] [--evict-mb N]"
+        );
     };
     let period = match args.iter().position(|a| a == "--period-us") {
         Some(i) => Duration::from_micros(args.get(i + 1).map_or(Ok(30_303), |v| v.parse())?),
@@ -39,8 +47,22 @@ fn main() -> anyhow::Result<()> {
     let config = dock_config::load(std::path::Path::new(config))?;
     let scans = load(std::path::Path::new(capture))?;
     anyhow::ensure!(!scans.is_empty(), "{capture}: no complete scan");
-    let hot = run(&config, &scans, None)?;
-    let paced = run(&config, &scans, Some(period))?;
+    let spin = args.iter().any(|a| a == "--spin");
+    let evict_mb = match args.iter().position(|a| a == "--evict-mb") {
+        Some(i) => args.get(i + 1).map_or(Ok(0), |v| v.parse())?,
+        None => 0usize,
+    };
+    if evict_mb > 0 {
+        let mut junk = vec![0u8; evict_mb << 20];
+        let hot = run_evicting(&config, &scans, &mut junk)?;
+        println!(
+            "{} scans back to back, {evict_mb} MB written between them: {hot:.1} us CPU per scan",
+            scans.len()
+        );
+        return Ok(());
+    }
+    let hot = run(&config, &scans, None, false)?;
+    let paced = run(&config, &scans, Some(period), spin)?;
     println!(
         "{} scans: hot loop {:.1} us CPU per scan; paced every {} us {:.1} us CPU per scan ({:.2}x)",
         scans.len(),
@@ -75,18 +97,25 @@ fn run(
     config: &dock_config::Config,
     scans: &[Scan],
     pace: Option<Duration>,
+    spin: bool,
 ) -> anyhow::Result<f64> {
     let mut pipeline = dock_api::Pipeline::new(config)?;
     let mut buf = Vec::with_capacity(8192);
     let start = Instant::now();
+    let mut busy = Duration::ZERO;
     let cpu0 = thread_cpu_ns()?;
     for (k, (bytes, at, port, src)) in scans.iter().enumerate() {
         if let Some(p) = pace {
             let due = start + p * u32::try_from(k)?;
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            if spin {
+                while Instant::now() < due {
+                    std::hint::spin_loop();
+                }
+            } else if let Some(wait) = due.checked_duration_since(Instant::now()) {
                 std::thread::sleep(wait);
             }
         }
+        let t0 = Instant::now();
         let inst = Instance::parse(bytes)?;
         let Some(scanner) = pipeline.scanner_for(*port, *src) else {
             continue;
@@ -95,9 +124,26 @@ fn run(
         buf.clear();
         serde_json::to_writer(&mut buf, &line)?;
         std::hint::black_box(&buf);
+        busy += t0.elapsed();
     }
     let cpu = thread_cpu_ns()? - cpu0;
-    Ok(cpu as f64 * 1e-3 / scans.len() as f64)
+    let n = scans.len() as f64;
+    eprintln!(
+        "  {}: CPU {:.1} us/scan, wall time of the work {:.1} us/scan",
+        match (pace, spin) {
+            (None, _) => "hot",
+            (Some(_), false) => "paced, sleeping",
+            (Some(_), true) => "paced, spinning",
+        },
+        cpu as f64 * 1e-3 / n,
+        busy.as_secs_f64() * 1e6 / n
+    );
+    // Spinning counts as CPU: then the work's own wall time is its cost.
+    Ok(if spin {
+        busy.as_secs_f64() * 1e6 / n
+    } else {
+        cpu as f64 * 1e-3 / n
+    })
 }
 
 /// This thread's CPU time so far (ns), the first field of `/proc/thread-self/schedstat`.
@@ -105,4 +151,33 @@ fn thread_cpu_ns() -> anyhow::Result<u64> {
     let text = std::fs::read_to_string("/proc/thread-self/schedstat")?;
     let first = text.split_whitespace().next().unwrap_or("");
     Ok(first.parse()?)
+}
+
+/// Back to back, but writing `junk` through between scans (not counted), so that every scan
+/// meets caches that hold none of the pipeline's data or code: the work's wall time per scan.
+fn run_evicting(
+    config: &dock_config::Config,
+    scans: &[Scan],
+    junk: &mut [u8],
+) -> anyhow::Result<f64> {
+    let mut pipeline = dock_api::Pipeline::new(config)?;
+    let mut buf = Vec::with_capacity(8192);
+    let mut busy = Duration::ZERO;
+    for (k, (bytes, at, port, src)) in scans.iter().enumerate() {
+        for line in junk.chunks_mut(64) {
+            line[0] = line[0].wrapping_add(k as u8);
+        }
+        std::hint::black_box(&junk);
+        let t0 = Instant::now();
+        let inst = Instance::parse(bytes)?;
+        let Some(scanner) = pipeline.scanner_for(*port, *src) else {
+            continue;
+        };
+        let line = pipeline.on_instance(scanner, &inst, *at)?;
+        buf.clear();
+        serde_json::to_writer(&mut buf, &line)?;
+        std::hint::black_box(&buf);
+        busy += t0.elapsed();
+    }
+    Ok(busy.as_secs_f64() * 1e6 / scans.len() as f64)
 }
