@@ -104,7 +104,7 @@ fn run(
     let start = Instant::now();
     let mut busy = Duration::ZERO;
     let cpu0 = thread_cpu_ns()?;
-    for (k, (bytes, at, port, src)) in scans.iter().enumerate() {
+    for (k, scan) in scans.iter().enumerate() {
         if let Some(p) = pace {
             let due = start + p * u32::try_from(k)?;
             if spin {
@@ -116,14 +116,7 @@ fn run(
             }
         }
         let t0 = Instant::now();
-        let inst = Instance::parse(bytes)?;
-        let Some(scanner) = pipeline.scanner_for(*port, *src) else {
-            continue;
-        };
-        let line = pipeline.on_instance(scanner, &inst, *at)?;
-        buf.clear();
-        serde_json::to_writer(&mut buf, &line)?;
-        std::hint::black_box(&buf);
+        one(&mut pipeline, &mut buf, scan)?;
         busy += t0.elapsed();
     }
     let cpu = thread_cpu_ns()? - cpu0;
@@ -146,6 +139,21 @@ fn run(
     })
 }
 
+/// What the daemon's pipeline thread does with one scan: parse, run the pipeline, serialize
+/// the line.
+fn one(pipeline: &mut dock_api::Pipeline, buf: &mut Vec<u8>, scan: &Scan) -> anyhow::Result<()> {
+    let (bytes, at, port, src) = scan;
+    let inst = Instance::parse(bytes)?;
+    let Some(scanner) = pipeline.scanner_for(*port, *src) else {
+        return Ok(());
+    };
+    let line = pipeline.on_instance(scanner, &inst, *at)?;
+    buf.clear();
+    serde_json::to_writer(&mut *buf, &line)?;
+    std::hint::black_box(&buf);
+    Ok(())
+}
+
 /// This thread's CPU time so far (ns), the first field of `/proc/thread-self/schedstat`.
 fn thread_cpu_ns() -> anyhow::Result<u64> {
     let text = std::fs::read_to_string("/proc/thread-self/schedstat")?;
@@ -163,20 +171,13 @@ fn run_evicting(
     let mut pipeline = dock_api::Pipeline::new(config)?;
     let mut buf = Vec::with_capacity(8192);
     let mut busy = Duration::ZERO;
-    for (k, (bytes, at, port, src)) in scans.iter().enumerate() {
+    for (k, scan) in scans.iter().enumerate() {
         for line in junk.chunks_mut(64) {
             line[0] = line[0].wrapping_add(k as u8);
         }
         std::hint::black_box(&junk);
         let t0 = Instant::now();
-        let inst = Instance::parse(bytes)?;
-        let Some(scanner) = pipeline.scanner_for(*port, *src) else {
-            continue;
-        };
-        let line = pipeline.on_instance(scanner, &inst, *at)?;
-        buf.clear();
-        serde_json::to_writer(&mut buf, &line)?;
-        std::hint::black_box(&buf);
+        one(&mut pipeline, &mut buf, scan)?;
         busy += t0.elapsed();
     }
     Ok(busy.as_secs_f64() * 1e6 / scans.len() as f64)
