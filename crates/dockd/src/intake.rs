@@ -167,10 +167,12 @@ impl Intake<'_> {
     /// The first instant at which [`Intake::expire`] has something to do: a scan in flight
     /// timing out, or the locked sender's silence reaching the release time.
     fn next_expiry(&self) -> Option<Instant> {
-        let at = match (self.reassembler.next_expiry(), self.lock.release_at()) {
-            (Some(a), Some(b)) => a.min(b),
-            (a, b) => a.or(b)?,
-        };
+        let at = self
+            .reassembler
+            .next_expiry()
+            .into_iter()
+            .chain(self.lock.release_at())
+            .min()?;
         Some(self.shared.started + at)
     }
 

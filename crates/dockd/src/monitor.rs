@@ -43,7 +43,6 @@ pub async fn run(shared: Arc<Shared>, shutdown: CancellationToken) {
             last_publish = now;
             if shared.topics.status.receiver_count() > 0 {
                 let line = rpc::notification("status", &snapshot(&shared, now));
-                // No receivers is not an error: nobody subscribed.
                 shared.topics.publish(Topic::Status, &line);
             }
         }

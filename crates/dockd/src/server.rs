@@ -158,7 +158,7 @@ impl Bound {
                 scans: vec![None; scanners.len()],
             }),
             scanners,
-            topics: Topics::new(),
+            topics: Topics::default(),
             detections: broadcast::channel(DETECTION_QUEUE).0,
             control: control_tx,
             changed: Notify::new(),

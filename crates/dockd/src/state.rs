@@ -322,11 +322,6 @@ pub struct Topics {
 }
 
 impl Topics {
-    /// The three topics, without subscribers.
-    pub fn new() -> Self {
-        Topics::default()
-    }
-
     /// Publishes `line` to topic `t`'s subscribers ([`TopicChannel::publish`]).
     pub fn publish(&self, t: Topic, line: &Bytes) {
         self.get(t).publish(t, line);

@@ -155,30 +155,40 @@ pub fn spawn(
         .name("dockd-pipeline".into())
         .spawn(move || {
             rt.block_on(async move {
-                let (jobs_tx, jobs) = mpsc::channel(crate::limits::PIPELINE_QUEUE);
-                for (i, socket) in intakes.sockets.into_iter().enumerate() {
-                    match tokio::net::UdpSocket::from_std(socket) {
-                        Ok(socket) => {
-                            tokio::spawn(crate::intake::run(
-                                shared.clone(),
-                                i,
-                                socket,
-                                intakes.reassembly,
-                                jobs_tx.clone(),
-                                shutdown.clone(),
-                            ));
-                        }
-                        Err(e) => {
-                            error!(scanner = %shared.scanners[i].name, cause = %e,
-                                "cannot read the scanner's socket");
-                            shutdown.cancel();
-                        }
-                    }
-                }
-                drop(jobs_tx);
+                let jobs = start_intakes(&shared, intakes, &shutdown);
                 run(shared, pipeline, jobs, control, odometry, shutdown).await;
             });
         })
+}
+
+/// Spawns each scanner's intake task on the current runtime (the pipeline thread's), all
+/// feeding the returned queue; a socket the runtime cannot take cancels `shutdown`.
+fn start_intakes(
+    shared: &Arc<Shared>,
+    intakes: Intakes,
+    shutdown: &CancellationToken,
+) -> mpsc::Receiver<Job> {
+    let (jobs_tx, jobs) = mpsc::channel(crate::limits::PIPELINE_QUEUE);
+    for (i, socket) in intakes.sockets.into_iter().enumerate() {
+        match tokio::net::UdpSocket::from_std(socket) {
+            Ok(socket) => {
+                tokio::spawn(crate::intake::run(
+                    shared.clone(),
+                    i,
+                    socket,
+                    intakes.reassembly,
+                    jobs_tx.clone(),
+                    shutdown.clone(),
+                ));
+            }
+            Err(e) => {
+                error!(scanner = %shared.scanners[i].name, cause = %e,
+                    "cannot read the scanner's socket");
+                shutdown.cancel();
+            }
+        }
+    }
+    jobs
 }
 
 /// Runs until `shutdown` or until every intake task is gone.

@@ -315,14 +315,7 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
         let id = h.identification;
         // Completed scans older than the timeout are no longer repeats to recognise, whether
         // or not `expire` ran since.
-        let timeout = self.limits.timeout;
-        while self
-            .recent
-            .front()
-            .is_some_and(|(_, first, _)| now.saturating_sub(*first) >= timeout)
-        {
-            self.recent.pop_front();
-        }
+        self.forget_recent(now);
         let reject = |source: K, reason| Outcome::Rejected {
             source,
             identification: id,
@@ -567,10 +560,21 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
                 });
             }
         }
-        while self.recent.front().is_some_and(|(_, first, _)| old(*first)) {
+        self.forget_recent(now);
+        out
+    }
+
+    /// Forgets the recently completed scans whose first fragment is at least `timeout` older
+    /// than `now` (oldest first, so only the front).
+    fn forget_recent(&mut self, now: Duration) {
+        let timeout = self.limits.timeout;
+        while self
+            .recent
+            .front()
+            .is_some_and(|(_, first, _)| now.saturating_sub(*first) >= timeout)
+        {
             self.recent.pop_front();
         }
-        out
     }
 }
 

@@ -184,7 +184,7 @@ faces = [
             }),
             scanners,
             config: std::sync::RwLock::new(Arc::new(config.clone())),
-            topics: crate::state::Topics::new(),
+            topics: crate::state::Topics::default(),
             detections: tokio::sync::broadcast::channel(1).0,
             control: tokio::sync::mpsc::channel(1).0,
             changed: tokio::sync::Notify::new(),
