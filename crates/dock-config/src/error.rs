@@ -231,6 +231,14 @@ pub enum ErrorKind {
         /// What is wrong with it.
         reason: &'static str,
     },
+    /// `api.socket` cannot be a Unix socket's path.
+    #[error("{value:?} cannot be a Unix socket's path: {reason}")]
+    BadSocketPath {
+        /// The value as written.
+        value: String,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// Two keys that must be given together (or be consistent) are not.
     #[error("{0}")]
     Inconsistent(String),

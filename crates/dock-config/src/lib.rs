@@ -253,7 +253,13 @@ pub struct ApiConfig {
     /// Where the token that control methods (`reset`, ...) need is read from, created with a
     /// random token when absent. `None`: [`defaults::token_file`] of `$RUNTIME_DIRECTORY`.
     pub token_file: Option<std::path::PathBuf>,
+    /// `api.socket`: a Unix socket the same API is also served on, for clients on this
+    /// host (an absolute path of at most [`MAX_SOCKET_PATH`] bytes); `None`: TCP only.
+    pub socket: Option<std::path::PathBuf>,
 }
+
+/// Longest `api.socket` path in bytes: a Unix socket address holds 108 bytes, the last a NUL.
+pub const MAX_SOCKET_PATH: usize = 107;
 
 /// `[http]`: where the HTTP server (commissioning page, `/metrics`) listens and its own caps,
 /// separate from the API's.

@@ -61,6 +61,7 @@ pub(crate) struct RawApi {
     pub max_verify_timeout_ms: Option<Spanned<u64>>,
     pub idle_timeout_ms: Option<Spanned<u64>>,
     pub token_file: Option<Spanned<String>>,
+    pub socket: Option<Spanned<String>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -570,7 +570,41 @@ fn api(ctx: &Ctx<'_>, raw: Option<&RawApi>) -> Result<ApiConfig> {
             }
             Some(v) => Some(std::path::PathBuf::from(v.get_ref())),
         },
+        socket: match &raw.socket {
+            None => None,
+            Some(v) => Some(socket_path(v.get_ref()).map_err(|reason| {
+                ctx.err(
+                    Some(v.span()),
+                    "api.socket",
+                    ErrorKind::BadSocketPath {
+                        value: v.get_ref().clone(),
+                        reason,
+                    },
+                )
+            })?),
+        },
     })
+}
+
+/// `api.socket` as a path, or why it cannot be one.
+fn socket_path(v: &str) -> std::result::Result<std::path::PathBuf, String> {
+    if !v.starts_with('/') {
+        return Err("it must be absolute (e.g. \"/run/dockd/api.sock\")".into());
+    }
+    if v.ends_with('/') {
+        return Err("it names a directory, not a file".into());
+    }
+    if v.len() > crate::MAX_SOCKET_PATH {
+        return Err(format!(
+            "it has {} bytes, more than the {} a Unix socket address holds",
+            v.len(),
+            crate::MAX_SOCKET_PATH
+        ));
+    }
+    if v.contains('\0') {
+        return Err("it contains a NUL byte".into());
+    }
+    Ok(std::path::PathBuf::from(v))
 }
 
 fn http(ctx: &Ctx<'_>, raw: &RawHttp) -> Result<HttpConfig> {

@@ -443,6 +443,7 @@ fn defaults_fill_what_the_file_leaves_out() {
     assert_eq!(c.api.max_clients, 64);
     assert_eq!(c.api.idle_timeout.as_secs(), 60);
     assert_eq!(c.api.token_file, None);
+    assert_eq!(c.api.socket, None, "TCP only unless asked for");
     assert_eq!(
         c.stations[0].filter_window,
         dock_config::DEFAULT_FILTER_WINDOW
@@ -692,6 +693,35 @@ fn token_file_is_read_and_defaults_under_the_runtime_directory() {
         token_file(Some(OsStr::new(""))),
         std::path::Path::new("/run/dockd/token")
     );
+}
+
+#[test]
+fn api_socket_is_an_absolute_path_that_fits_a_unix_address() {
+    let with = |v: &str| {
+        BASE.replace(
+            "listen = \"127.0.0.1:7070\"",
+            &format!("listen = \"127.0.0.1:7070\"\nsocket = {v:?}"),
+        )
+    };
+    let c = parse(&with("/run/dockd/api.sock"), "t").unwrap();
+    assert_eq!(
+        c.api.socket.as_deref(),
+        Some(std::path::Path::new("/run/dockd/api.sock"))
+    );
+    let longest = format!("/{}", "s".repeat(dock_config::MAX_SOCKET_PATH - 1));
+    assert!(parse(&with(&longest), "t").is_ok(), "107 bytes fit");
+    for (v, says) in [
+        ("api.sock", "absolute"),
+        ("", "absolute"),
+        ("/run/dockd/", "directory"),
+        (&format!("{longest}x"), "108 bytes"),
+    ] {
+        let err = fail(&with(v));
+        assert_eq!(err.key, "api.socket", "{v:?}: {err}");
+        let line = err.location.map(|l| l.line);
+        assert!(line.is_some(), "{v:?}: the line is named: {err}");
+        assert!(err.to_string().contains(says), "{v:?}: {err}");
+    }
 }
 
 /// The message as an error-chain printer shows it (anyhow's `{:#}`: each cause after a colon).
