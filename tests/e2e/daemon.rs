@@ -9,9 +9,8 @@ use dockd::{Bound, CancellationToken, Reloader};
 use fake_scanner::scene::Scene;
 use fake_scanner::synth::{Frame, render};
 use serde_json::{Value, json};
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
-use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
-use tokio::net::{TcpStream, UdpSocket};
+use tokio::io::{AsyncBufReadExt, AsyncRead, AsyncWrite, AsyncWriteExt, BufReader};
+use tokio::net::{TcpStream, UdpSocket, UnixStream};
 use tokio::task::JoinHandle;
 
 /// A shipped fixture (`fixtures/NAME`): its daemon configuration and its capture's datagrams.
@@ -248,10 +247,10 @@ pub async fn send_scans(udp: &[SocketAddr], scans: &[(usize, Vec<Vec<u8>>)], per
 /// (it needs about 25 ms per microScan3 scan; the device's own period is 30 ms).
 pub const PACE: Duration = Duration::from_millis(40);
 
-/// A JSON-RPC client.
+/// A JSON-RPC client, over TCP or the daemon's Unix socket.
 pub struct Client {
-    reader: BufReader<OwnedReadHalf>,
-    writer: OwnedWriteHalf,
+    reader: BufReader<Box<dyn AsyncRead + Unpin + Send>>,
+    writer: Box<dyn AsyncWrite + Unpin + Send>,
     next_id: u64,
 }
 
@@ -261,9 +260,25 @@ impl Client {
         Client::from_stream(TcpStream::connect(addr).await.expect("connect"))
     }
 
+    /// Connects to the daemon's Unix socket (`[api] socket`).
+    pub async fn connect_unix(path: &Path) -> Client {
+        let (r, w) = UnixStream::connect(path)
+            .await
+            .expect("connect to the socket")
+            .into_split();
+        Client::from_halves(Box::new(r), Box::new(w))
+    }
+
     /// Wraps a connected socket.
     pub fn from_stream(s: TcpStream) -> Client {
         let (r, w) = s.into_split();
+        Client::from_halves(Box::new(r), Box::new(w))
+    }
+
+    fn from_halves(
+        r: Box<dyn AsyncRead + Unpin + Send>,
+        w: Box<dyn AsyncWrite + Unpin + Send>,
+    ) -> Client {
         Client {
             reader: BufReader::new(r),
             writer: w,

@@ -13,5 +13,6 @@ mod daemon_http;
 mod daemon_odometry;
 mod daemon_reload;
 mod daemon_scan;
+mod daemon_socket;
 mod daemon_verify_moving;
 mod workspace;

@@ -13,7 +13,6 @@
 //! client that does not read cannot delay SIGTERM. Control methods
 //! ([`Method::needs_auth`]) need `auth` with the daemon's token first.
 
-use std::net::SocketAddr;
 use std::pin::Pin;
 use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
@@ -26,8 +25,6 @@ use dock_api::rpc::{self, Id, RpcError, code};
 use futures::stream::FuturesUnordered;
 use futures::{Future, FutureExt, StreamExt};
 use serde_json::Value;
-use tokio::net::TcpStream;
-use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use tokio::time::{Instant, Sleep};
 use tokio_util::codec::FramedRead;
 use tokio_util::sync::CancellationToken;
@@ -36,6 +33,7 @@ use tracing::{debug, info, warn};
 use crate::codec::{Frame, LineCodec};
 use crate::fanout::{Outlet, index};
 use crate::state::{BUSY, ClientSlot, Shared, log_now};
+use crate::stream::{Peer, ReadHalf, Stream, WriteHalf};
 use crate::{cmd, limits};
 
 type Pending = Pin<Box<dyn Future<Output = Option<Bytes>> + Send>>;
@@ -57,8 +55,8 @@ pub enum ConnectionError {
 /// A client connection and its subscriptions.
 pub struct Connection {
     shared: Arc<Shared>,
-    peer: SocketAddr,
-    reader: FramedRead<OwnedReadHalf, LineCodec>,
+    peer: Peer,
+    reader: FramedRead<ReadHalf, LineCodec>,
     /// The writing side, shared with the publishers: every line goes through it.
     outlet: Arc<Outlet>,
     /// Subscribed topics, by [`index`].
@@ -85,13 +83,11 @@ impl Connection {
     /// entry in [`Shared::clients`](crate::state::Shared::clients).
     pub fn new(
         shared: Arc<Shared>,
-        socket: TcpStream,
-        peer: SocketAddr,
+        socket: Stream,
+        peer: Peer,
         shutdown: CancellationToken,
         slot: Arc<ClientSlot>,
     ) -> Self {
-        // Small answers should leave at once rather than wait for more bytes.
-        let _ = socket.set_nodelay(true);
         let (r, w) = socket.into_split();
         let codec = LineCodec::new(shared.caps.max_line);
         Connection {
@@ -461,7 +457,7 @@ const MAX_LINES: usize = limits::WRITE_BATCH + Topic::ALL.len();
 
 /// Writes whole lines, waiting when the socket is full: `writev` as often as the socket takes
 /// bytes; a client that takes none for [`limits::WRITE_TIMEOUT`] is dropped.
-async fn write_lines(w: &OwnedWriteHalf, lines: &[Bytes]) -> Result<(), ConnectionError> {
+async fn write_lines(w: &WriteHalf, lines: &[Bytes]) -> Result<(), ConnectionError> {
     let (mut line, mut off) = (0, 0);
     let mut deadline = Instant::now() + limits::WRITE_TIMEOUT;
     loop {
@@ -518,7 +514,7 @@ fn answer_line(shared: &Shared, id: &Id, result: Result<Reply, RpcError>) -> Byt
 
 /// Logs how a connection ended: a hang-up or a shutdown is normal; the rest is a warning,
 /// rate-limited like every line a client can cause.
-pub fn log_end(shared: &Shared, peer: SocketAddr, r: Result<(), ConnectionError>) {
+pub fn log_end(shared: &Shared, peer: Peer, r: Result<(), ConnectionError>) {
     let now = Instant::now();
     match r {
         Ok(()) | Err(ConnectionError::ShuttingDown) => {

@@ -20,10 +20,10 @@ use std::sync::{Arc, Mutex};
 
 use bytes::Bytes;
 use dock_api::method::subscribe::Topic;
-use tokio::net::tcp::OwnedWriteHalf;
 use tokio::sync::Notify;
 
 use crate::state::lock;
+use crate::stream::WriteHalf;
 
 /// Index of a topic in the per-topic arrays.
 pub fn index(t: Topic) -> usize {
@@ -80,7 +80,7 @@ impl Taken {
 /// One connection's writing side, shared by its task and the fan-out.
 #[derive(Debug)]
 pub struct Outlet {
-    writer: OwnedWriteHalf,
+    writer: WriteHalf,
     state: Mutex<Backlog>,
     /// Notifications of one topic kept queued at most (`api.subscriber_queue`).
     cap: usize,
@@ -90,7 +90,7 @@ pub struct Outlet {
 
 impl Outlet {
     /// The outlet of a connection's write half; `cap` is `api.subscriber_queue`.
-    pub fn new(writer: OwnedWriteHalf, cap: usize) -> Arc<Self> {
+    pub fn new(writer: WriteHalf, cap: usize) -> Arc<Self> {
         Arc::new(Outlet {
             writer,
             state: Mutex::new(Backlog {
@@ -107,7 +107,7 @@ impl Outlet {
 
     /// The write half, for the connection task's waiting writes (only while it owns the socket,
     /// i.e. after [`Outlet::take`] gave it lines).
-    pub fn writer(&self) -> &OwnedWriteHalf {
+    pub fn writer(&self) -> &WriteHalf {
         &self.writer
     }
 
@@ -279,13 +279,13 @@ mod tests {
     use tokio::net::{TcpListener, TcpStream};
 
     /// A loopback connection: the daemon's write half and the client's stream.
-    async fn pair() -> (OwnedWriteHalf, TcpStream) {
+    async fn pair() -> (WriteHalf, TcpStream) {
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let client = TcpStream::connect(listener.local_addr().unwrap())
             .await
             .unwrap();
         let (server, _) = listener.accept().await.unwrap();
-        (server.into_split().1, client)
+        (WriteHalf::Tcp(server.into_split().1), client)
     }
 
     #[tokio::test]

@@ -27,6 +27,7 @@ pub mod mqtt;
 pub mod server;
 pub mod shutdown;
 pub mod state;
+pub mod stream;
 pub mod systemd;
 pub mod worker;
 

@@ -16,6 +16,8 @@ use std::time::Duration;
 use dock_config::{Config, ConfigError};
 use tokio::io::AsyncWriteExt;
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
+
+use crate::stream::{Listener, Peer, Stream, UnixEndpoint};
 use tokio::sync::{Notify, broadcast, mpsc, oneshot};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
@@ -84,6 +86,9 @@ pub enum BindError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// The API's Unix socket (`[api] socket`).
+    #[error("cannot listen for the API on the Unix socket {0} (check [api] socket)")]
+    Socket(#[source] crate::stream::SocketError),
     /// The detector rejected the configuration.
     #[error("cannot build the pipeline: {0}")]
     Pipeline(String),
@@ -96,6 +101,8 @@ pub enum BindError {
 #[derive(Debug)]
 pub struct Bound {
     api: TcpListener,
+    /// `[api] socket`, when configured.
+    unix: Option<UnixEndpoint>,
     http: Option<TcpListener>,
     sockets: Vec<UdpSocket>,
     shared: Arc<Shared>,
@@ -118,6 +125,10 @@ impl Bound {
                 addr: config.api.listen,
                 source,
             })?;
+        let unix = match &config.api.socket {
+            Some(path) => Some(UnixEndpoint::bind(path).map_err(BindError::Socket)?),
+            None => None,
+        };
         let http = match &config.http {
             Some(h) => {
                 let fail = |source| BindError::Http {
@@ -175,6 +186,7 @@ impl Bound {
         });
         Ok(Bound {
             api,
+            unix,
             http: http.map(|(l, _)| l),
             sockets,
             shared,
@@ -189,6 +201,11 @@ impl Bound {
         self.api
             .local_addr()
             .unwrap_or_else(|_| self.shared.config().api.listen)
+    }
+
+    /// The API's Unix socket, when `[api] socket` is configured.
+    pub fn socket_path(&self) -> Option<&Path> {
+        self.unix.as_ref().map(|u| u.path())
     }
 
     /// The file the API token was read from (or created in).
@@ -217,6 +234,7 @@ impl Bound {
     pub async fn run(self, shutdown: CancellationToken) {
         let Bound {
             api,
+            unix,
             http,
             sockets,
             shared,
@@ -294,10 +312,20 @@ impl Bound {
             .iter()
             .map(|s| s.listen.to_string())
             .collect();
+        let socket = unix.as_ref().map(|u| u.path().display().to_string());
         info!(api = %api.local_addr().map_or(config.api.listen, |a| a), udp = %udp.join(","),
+            socket = socket.as_deref().unwrap_or("-"),
             stations = config.stations.len(), "dockd running");
-        accept_loop(&shared, &api, &tracker, &shutdown).await;
-        drop(api);
+        let tcp = Listener::Tcp(api);
+        let unix = unix.map(Listener::Unix);
+        let unix_loop = async {
+            if let Some(u) = &unix {
+                accept_loop(&shared, u, &tracker, &shutdown).await;
+            }
+        };
+        tokio::join!(accept_loop(&shared, &tcp, &tracker, &shutdown), unix_loop);
+        // The socket file goes with the listener, before the last clients are waited for.
+        drop((tcp, unix));
         tracker.close();
         tracker.wait().await;
         info!("dockd stopped");
@@ -313,14 +341,15 @@ pub async fn run(config: Config, shutdown: CancellationToken) -> Result<(), Bind
     Ok(())
 }
 
+/// Serves one of the API's listeners (TCP or the Unix socket); both share `api.max_clients`.
 async fn accept_loop(
     shared: &Arc<Shared>,
-    listener: &TcpListener,
+    listener: &Listener,
     tracker: &TaskTracker,
     shutdown: &CancellationToken,
 ) {
     let mut refusals = crate::state::Repeats::default();
-    while let Some((socket, peer)) = accept_next(listener, shutdown, "api").await {
+    while let Some((socket, peer)) = accept_api(listener, shutdown).await {
         let max = shared.caps.max_clients;
         // At the cap, the longest idle connection makes room; only when every connection is
         // subscribed or waiting for an answer is the new one refused.
@@ -337,13 +366,10 @@ async fn accept_loop(
             tracker.spawn(refuse(socket, max));
             continue;
         }
-        let socket = match limit_send_buffer(socket) {
-            Ok(s) => s,
-            Err(e) => {
-                warn!(%peer, cause = %e, "cannot set up client socket");
-                continue;
-            }
-        };
+        if let Err(e) = socket.set_send_buffer(CLIENT_SEND_BUFFER) {
+            warn!(%peer, cause = %e, "cannot set up client socket");
+            continue;
+        }
         shared.api.clients.fetch_add(1, Relaxed);
         shared.api.accepted.fetch_add(1, Relaxed);
         let (id, slot) = shared
@@ -357,6 +383,26 @@ async fn accept_loop(
             let r = conn.run().await;
             connection::log_end(&guard.0, peer, r);
         });
+    }
+}
+
+/// The next API connection on `listener`; `None` once `shutdown` is cancelled. A failed
+/// accept is logged and retried after [`ACCEPT_BACKOFF`], as in [`accept_next`].
+async fn accept_api(listener: &Listener, shutdown: &CancellationToken) -> Option<(Stream, Peer)> {
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => return None,
+            r = listener.accept() => match r {
+                Ok(v) => return Some(v),
+                Err(e) => {
+                    error!(cause = %e, server = "api", "failed to accept");
+                    tokio::select! {
+                        _ = shutdown.cancelled() => return None,
+                        _ = tokio::time::sleep(ACCEPT_BACKOFF) => {}
+                    }
+                }
+            },
+        }
     }
 }
 
@@ -404,13 +450,19 @@ impl Drop for ClientGuard {
     }
 }
 
-async fn refuse(mut socket: TcpStream, max: usize) {
+async fn refuse(socket: Stream, max: usize) {
     let err = RpcError::new(
         code::TOO_MANY_CLIENTS,
         format!("too many clients (api.max_clients = {max}); try again later"),
     );
     let line = rpc::error_response(&serde_json::Value::Null, &err);
-    let _ = tokio::time::timeout(REFUSE_WRITE_TIMEOUT, socket.write_all(&line)).await;
+    let write = async {
+        match socket {
+            Stream::Tcp(mut s) => s.write_all(&line).await,
+            Stream::Unix(mut s) => s.write_all(&line).await,
+        }
+    };
+    let _ = tokio::time::timeout(REFUSE_WRITE_TIMEOUT, write).await;
 }
 
 /// Why a reload was refused.

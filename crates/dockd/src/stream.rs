@@ -1,0 +1,327 @@
+//! The API's two transports behind one type: a TCP connection (`[api] listen`) or a Unix
+//! socket connection (`[api] socket`, for clients on this host). A connection and the fan-out
+//! use only what both have: split halves, non-blocking writes and readiness.
+//!
+//! The Unix socket is a file: [`UnixEndpoint::bind`] replaces a stale one left by a daemon
+//! that did not stop cleanly, refuses one another process still answers on, and makes the new
+//! one readable and writable by its owner and group only ([`SOCKET_MODE`]). Dropping the
+//! endpoint removes the file again, if it is still the one this daemon made.
+
+use std::io::{self, IoSlice};
+use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::pin::Pin;
+use std::task::{Context, Poll};
+
+use tokio::io::{AsyncRead, ReadBuf};
+use tokio::net::{TcpListener, TcpStream, UnixListener, UnixStream, tcp, unix};
+
+/// The Unix socket's permissions: owner and group may connect, nobody else.
+pub const SOCKET_MODE: u32 = 0o660;
+
+/// Who is on the other end of a connection, for the logs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Peer {
+    /// A TCP client's address.
+    Tcp(std::net::SocketAddr),
+    /// A client of the Unix socket: its process and user, when the kernel tells.
+    Unix {
+        /// The client's process id (`SO_PEERCRED`).
+        pid: Option<i32>,
+        /// The client's user id.
+        uid: Option<u32>,
+    },
+}
+
+impl std::fmt::Display for Peer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Peer::Tcp(a) => write!(f, "{a}"),
+            Peer::Unix { pid, uid } => {
+                write!(f, "unix")?;
+                if let Some(p) = pid {
+                    write!(f, " pid {p}")?;
+                }
+                if let Some(u) = uid {
+                    write!(f, " uid {u}")?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// An accepted API connection.
+#[derive(Debug)]
+pub enum Stream {
+    /// Over TCP.
+    Tcp(TcpStream),
+    /// Over the Unix socket.
+    Unix(UnixStream),
+}
+
+impl Stream {
+    /// Splits it into the halves a connection reads and the fan-out writes.
+    pub fn into_split(self) -> (ReadHalf, WriteHalf) {
+        match self {
+            Stream::Tcp(s) => {
+                // Small answers should leave at once rather than wait for more bytes.
+                let _ = s.set_nodelay(true);
+                let (r, w) = s.into_split();
+                (ReadHalf::Tcp(r), WriteHalf::Tcp(w))
+            }
+            Stream::Unix(s) => {
+                let (r, w) = s.into_split();
+                (ReadHalf::Unix(r), WriteHalf::Unix(w))
+            }
+        }
+    }
+
+    /// Sets the kernel send buffer to `bytes` (Linux doubles it for bookkeeping).
+    pub fn set_send_buffer(&self, bytes: u32) -> io::Result<()> {
+        let fd = match self {
+            Stream::Tcp(s) => rustix::fd::AsFd::as_fd(s),
+            Stream::Unix(s) => rustix::fd::AsFd::as_fd(s),
+        };
+        rustix::net::sockopt::set_socket_send_buffer_size(fd, bytes as usize)?;
+        Ok(())
+    }
+}
+
+/// The reading half of a [`Stream`].
+#[derive(Debug)]
+pub enum ReadHalf {
+    /// Over TCP.
+    Tcp(tcp::OwnedReadHalf),
+    /// Over the Unix socket.
+    Unix(unix::OwnedReadHalf),
+}
+
+impl AsyncRead for ReadHalf {
+    fn poll_read(
+        self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<io::Result<()>> {
+        match self.get_mut() {
+            ReadHalf::Tcp(r) => Pin::new(r).poll_read(cx, buf),
+            ReadHalf::Unix(r) => Pin::new(r).poll_read(cx, buf),
+        }
+    }
+}
+
+/// The writing half of a [`Stream`]: only non-blocking writes and readiness, which is all the
+/// fan-out and a connection's own waiting writes use.
+#[derive(Debug)]
+pub enum WriteHalf {
+    /// Over TCP.
+    Tcp(tcp::OwnedWriteHalf),
+    /// Over the Unix socket.
+    Unix(unix::OwnedWriteHalf),
+}
+
+impl WriteHalf {
+    /// Writes what the socket takes now, without waiting.
+    pub fn try_write(&self, buf: &[u8]) -> io::Result<usize> {
+        match self {
+            WriteHalf::Tcp(w) => w.try_write(buf),
+            WriteHalf::Unix(w) => w.try_write(buf),
+        }
+    }
+
+    /// Writes what the socket takes now of several buffers, in one system call.
+    pub fn try_write_vectored(&self, bufs: &[IoSlice<'_>]) -> io::Result<usize> {
+        match self {
+            WriteHalf::Tcp(w) => w.try_write_vectored(bufs),
+            WriteHalf::Unix(w) => w.try_write_vectored(bufs),
+        }
+    }
+
+    /// Waits until the socket may take bytes again.
+    pub async fn writable(&self) -> io::Result<()> {
+        match self {
+            WriteHalf::Tcp(w) => w.writable().await,
+            WriteHalf::Unix(w) => w.writable().await,
+        }
+    }
+}
+
+/// Where the API accepts connections.
+#[derive(Debug)]
+pub enum Listener {
+    /// `[api] listen`.
+    Tcp(TcpListener),
+    /// `[api] socket`.
+    Unix(UnixEndpoint),
+}
+
+impl Listener {
+    /// The next connection and who made it.
+    pub async fn accept(&self) -> io::Result<(Stream, Peer)> {
+        match self {
+            Listener::Tcp(l) => {
+                let (s, a) = l.accept().await?;
+                Ok((Stream::Tcp(s), Peer::Tcp(a)))
+            }
+            Listener::Unix(u) => {
+                let (s, _) = u.listener.accept().await?;
+                let cred = s.peer_cred().ok();
+                let peer = Peer::Unix {
+                    pid: cred.as_ref().and_then(|c| c.pid()),
+                    uid: cred.map(|c| c.uid()),
+                };
+                Ok((Stream::Unix(s), peer))
+            }
+        }
+    }
+}
+
+/// Why the Unix socket could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum SocketError {
+    /// Another process accepts connections on the path.
+    #[error("{path}: another process is listening on it (is another dockd running?)")]
+    InUse {
+        /// `api.socket`.
+        path: PathBuf,
+    },
+    /// The path is taken by something that is not a socket.
+    #[error("{path}: exists and is not a socket; dockd replaces only a stale socket")]
+    NotASocket {
+        /// `api.socket`.
+        path: PathBuf,
+    },
+    /// The OS refused a step.
+    #[error("{path}: cannot {step}: {source}")]
+    Io {
+        /// `api.socket`.
+        path: PathBuf,
+        /// What was being done.
+        step: &'static str,
+        /// The OS error.
+        source: io::Error,
+    },
+}
+
+/// The bound Unix socket, removed from the file system when dropped.
+#[derive(Debug)]
+pub struct UnixEndpoint {
+    listener: UnixListener,
+    path: PathBuf,
+    /// The socket file's device and inode, so that only this daemon's file is removed.
+    id: (u64, u64),
+}
+
+impl UnixEndpoint {
+    /// Binds `path` (replacing a stale socket there) with [`SOCKET_MODE`]. Needs a runtime.
+    pub fn bind(path: &Path) -> Result<UnixEndpoint, SocketError> {
+        let fail = |step| {
+            let path = path.to_path_buf();
+            move |source| SocketError::Io { path, step, source }
+        };
+        match std::fs::symlink_metadata(path) {
+            Ok(m) if !m.file_type().is_socket() => {
+                return Err(SocketError::NotASocket { path: path.into() });
+            }
+            Ok(_) => match std::os::unix::net::UnixStream::connect(path) {
+                Ok(_) => return Err(SocketError::InUse { path: path.into() }),
+                // Nobody answers: a socket left by a daemon that did not stop cleanly.
+                Err(_) => std::fs::remove_file(path).map_err(fail("remove the stale socket"))?,
+            },
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+            Err(e) => return Err(fail("look at the path")(e)),
+        }
+        let listener = UnixListener::bind(path).map_err(fail("bind"))?;
+        let made = || -> io::Result<(u64, u64)> {
+            std::fs::set_permissions(path, std::fs::Permissions::from_mode(SOCKET_MODE))?;
+            let m = std::fs::symlink_metadata(path)?;
+            Ok((m.dev(), m.ino()))
+        };
+        match made() {
+            Ok(id) => Ok(UnixEndpoint {
+                listener,
+                path: path.into(),
+                id,
+            }),
+            Err(e) => {
+                let _ = std::fs::remove_file(path);
+                Err(fail("set the socket's permissions")(e))
+            }
+        }
+    }
+
+    /// The socket's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for UnixEndpoint {
+    fn drop(&mut self) {
+        let ours =
+            std::fs::symlink_metadata(&self.path).is_ok_and(|m| (m.dev(), m.ino()) == self.id);
+        if ours {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("dockd-stream-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[tokio::test]
+    async fn the_socket_is_owner_and_group_only_and_removed_when_dropped() {
+        let d = dir("mode");
+        let path = d.join("api.sock");
+        let e = UnixEndpoint::bind(&path).unwrap();
+        let m = std::fs::metadata(&path).unwrap();
+        assert!(m.file_type().is_socket());
+        assert_eq!(m.permissions().mode() & 0o777, SOCKET_MODE);
+        drop(e);
+        assert!(!path.exists(), "removed on drop");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[tokio::test]
+    async fn a_stale_socket_is_replaced_a_live_one_and_a_file_are_refused() {
+        let d = dir("stale");
+        let path = d.join("api.sock");
+        // A socket nobody listens on any more: what a killed daemon leaves.
+        drop(std::os::unix::net::UnixListener::bind(&path).unwrap());
+        assert!(path.exists());
+        let first = UnixEndpoint::bind(&path).unwrap();
+        let err = UnixEndpoint::bind(&path).unwrap_err();
+        assert!(matches!(err, SocketError::InUse { .. }), "{err}");
+        assert!(err.to_string().contains("another dockd"), "{err}");
+        drop(first);
+        std::fs::write(&path, b"not a socket").unwrap();
+        let err = UnixEndpoint::bind(&path).unwrap_err();
+        assert!(matches!(err, SocketError::NotASocket { .. }), "{err}");
+        assert_eq!(std::fs::read(&path).unwrap(), b"not a socket", "left alone");
+        let err = UnixEndpoint::bind(&d.join("missing/api.sock")).unwrap_err();
+        assert!(err.to_string().contains("cannot bind"), "{err}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[tokio::test]
+    async fn a_socket_replaced_by_another_daemon_is_not_removed() {
+        let d = dir("replaced");
+        let path = d.join("api.sock");
+        let first = UnixEndpoint::bind(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        let second = UnixEndpoint::bind(&path).unwrap();
+        drop(first);
+        assert!(path.exists(), "the second daemon's socket stays");
+        drop(second);
+        assert!(!path.exists());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

@@ -1,0 +1,144 @@
+//! The API on a Unix socket (`[api] socket`): the same methods, notifications, token rule and
+//! client cap as over TCP; the socket file is owner-and-group only and goes when the daemon
+//! stops.
+
+use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+use std::path::PathBuf;
+
+use serde_json::{Value, json};
+
+use crate::daemon::{Client, both_legs, cycled, loopback, send_scans, start, wait_status};
+
+/// A directory of its own for each test's socket (a Unix socket path holds 107 bytes).
+fn socket_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dockd-sock-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The AS1 configuration on loopback, its API also on `socket`, with more `[api]` keys.
+fn config(socket: &std::path::Path, api_keys: &str) -> String {
+    loopback(&both_legs().0.config_text).replace(
+        "[api]\n",
+        &format!(
+            "[api]\nsocket = {:?}\n{api_keys}\n",
+            socket.display().to_string()
+        ),
+    )
+}
+
+fn code(v: &Value) -> i64 {
+    v["error"]["code"]
+        .as_i64()
+        .unwrap_or_else(|| panic!("not an error: {v}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_socket_client_gets_what_a_tcp_client_gets_under_the_same_rules() {
+    let dir = socket_dir("same");
+    let path = dir.join("api.sock");
+    let d = start(&config(&path, "")).await;
+    let m = std::fs::metadata(&path).expect("the daemon made its socket");
+    assert!(m.file_type().is_socket());
+    assert_eq!(
+        m.permissions().mode() & 0o777,
+        0o660,
+        "owner and group only"
+    );
+
+    let mut unix = Client::connect_unix(&path).await;
+    let mut tcp = Client::connect(d.api).await;
+    for c in [&mut unix, &mut tcp] {
+        let r = c.result("subscribe", json!({"topics": ["stations"]})).await;
+        assert_eq!(r["subscribed"], json!(["stations"]), "{r}");
+    }
+    let (_, frames) = both_legs();
+    send_scans(
+        &d.udp,
+        &cycled(frames, 5, 1),
+        std::time::Duration::from_millis(40),
+    )
+    .await;
+    let (a, b) = (unix.line().await, tcp.line().await);
+    assert_eq!(a["method"], json!("stations"), "{a}");
+    assert_eq!(
+        a["params"], b["params"],
+        "the same notification on both transports"
+    );
+
+    // Control methods need the token on the socket too.
+    let r = unix.call("reset", json!({"station": "AS1"})).await;
+    assert_eq!(code(&r), dock_api::rpc::code::AUTH_REQUIRED, "{r}");
+    unix.auth(&d.secret).await;
+    let r = unix.result("reset", json!({"station": "AS1"})).await;
+    assert!(r.is_object(), "{r}");
+    let s = wait_status(&mut tcp, "two clients", |s| s["api"]["clients"] == json!(2)).await;
+    assert_eq!(s["api"]["unauthenticated"], json!(1), "{s}");
+
+    d.stop().await;
+    assert!(!path.exists(), "the socket file is removed at shutdown");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_client_cap_counts_both_transports_and_a_stale_socket_is_replaced() {
+    let dir = socket_dir("cap");
+    let path = dir.join("api.sock");
+    // What a daemon that was killed leaves behind: a socket file nobody listens on.
+    drop(std::os::unix::net::UnixListener::bind(&path).unwrap());
+    let d = start(&config(&path, "max_clients = 2")).await;
+    // Two subscribed clients (one per transport) cannot be evicted as idle.
+    let mut tcp = Client::connect(d.api).await;
+    let mut unix = Client::connect_unix(&path).await;
+    for c in [&mut tcp, &mut unix] {
+        c.result("subscribe", json!({"topics": ["status"]})).await;
+    }
+    let mut third = Client::connect_unix(&path).await;
+    let refused = third.line().await;
+    assert_eq!(
+        code(&refused),
+        dock_api::rpc::code::TOO_MANY_CLIENTS,
+        "{refused}"
+    );
+    assert!(
+        refused["error"]["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("max_clients = 2")),
+        "{refused}"
+    );
+    let s = tcp.result("status", json!({})).await;
+    assert_eq!(s["api"]["refused"], json!(1), "{s}");
+    assert_eq!(s["api"]["clients"], json!(2), "{s}");
+    d.stop().await;
+    assert!(!path.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[tokio::test]
+async fn a_socket_another_daemon_answers_on_is_not_taken() {
+    let dir = socket_dir("taken");
+    let path = dir.join("api.sock");
+    let first = start(&config(&path, "")).await;
+    let text = config(&path, "");
+    let mut c = dock_config::parse(&text, "second").unwrap();
+    c.api.token_file = Some(crate::daemon::temp_token_file());
+    let err = dockd::Bound::bind(c).await.expect_err("the path is in use");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("[api] socket") && msg.contains(&path.display().to_string()),
+        "{msg}"
+    );
+    let cause = std::error::Error::source(&err).map(|e| e.to_string());
+    assert!(
+        cause
+            .as_deref()
+            .is_some_and(|c| c.contains("another dockd")),
+        "{cause:?}"
+    );
+    assert!(path.exists(), "the first daemon's socket stays");
+    let mut c = Client::connect_unix(&path).await;
+    c.result("status", json!({})).await;
+    first.stop().await;
+    let _ = std::fs::remove_dir_all(&dir);
+}
