@@ -1,5 +1,6 @@
 //! `dockctl status | stations | markers | scan | verify | teach | reset | watch`: talk to a running
-//! dockd over its JSON-RPC API (one JSON object per line on TCP). Human-readable by default,
+//! dockd over its JSON-RPC API (one JSON object per line on TCP, or on the daemon's Unix socket
+//! when `--addr` is a path). Human-readable by default,
 //! `--json` prints the daemon's result (or each notification) exactly as the daemon sent it, as
 //! one JSON line for scripts. The text output reads the results into `dock_api`'s own types, the
 //! ones the daemon serializes.
@@ -8,6 +9,7 @@
 
 use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
 use std::net::{TcpStream, ToSocketAddrs};
+use std::os::unix::net::UnixStream;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -50,8 +52,9 @@ const WATCH_SILENCE: Duration = Duration::from_secs(10);
 /// Where the daemon is and how to print.
 #[derive(Debug, clap::Args)]
 pub struct Conn {
-    /// The daemon's API address.
-    #[arg(long, default_value = "127.0.0.1:7070", value_name = "HOST:PORT")]
+    /// The daemon's API address: HOST:PORT, or the path of its Unix socket (`[api] socket`,
+    /// e.g. /run/dockd/api.sock; a path starts with '/' or '.').
+    #[arg(long, default_value = "127.0.0.1:7070", value_name = "HOST:PORT|PATH")]
     pub addr: String,
     /// Print the daemon's JSON instead of text.
     #[arg(long)]
@@ -189,27 +192,92 @@ pub fn daemon_refusal(err: &anyhow::Error) -> Option<&RpcError> {
     })
 }
 
-/// A connection to the daemon.
-struct Client {
-    reader: BufReader<TcpStream>,
-    writer: TcpStream,
-    next_id: u64,
-    buf: String,
+/// A connection to the daemon, over TCP or its Unix socket.
+enum Socket {
+    Tcp(TcpStream),
+    Unix(UnixStream),
 }
 
-impl Client {
-    fn connect(addr: &str, reply_timeout: Duration) -> anyhow::Result<Client> {
+/// Whether `--addr` names a Unix socket (a path) rather than HOST:PORT.
+fn is_socket_path(addr: &str) -> bool {
+    addr.starts_with('/') || addr.starts_with('.')
+}
+
+impl Socket {
+    fn connect(addr: &str) -> anyhow::Result<Socket> {
+        if is_socket_path(addr) {
+            let s = UnixStream::connect(addr).with_context(|| {
+                format!(
+                    "cannot connect to dockd's Unix socket {addr} (is it running with [api] socket = {addr:?}? may this user open it? see --addr)"
+                )
+            })?;
+            return Ok(Socket::Unix(s));
+        }
         let target = addr
             .to_socket_addrs()
-            .with_context(|| format!("bad --addr {addr:?} (expected HOST:PORT)"))?
+            .with_context(|| format!("bad --addr {addr:?} (expected HOST:PORT or a socket path)"))?
             .next()
             .with_context(|| format!("--addr {addr:?} resolves to no address"))?;
         let stream =
             TcpStream::connect_timeout(&target, Duration::from_secs(3)).with_context(|| {
                 format!("cannot connect to dockd at {addr} (is it running? see --addr)")
             })?;
-        stream.set_read_timeout(Some(reply_timeout))?;
         stream.set_nodelay(true)?;
+        Ok(Socket::Tcp(stream))
+    }
+
+    fn set_read_timeout(&self, t: Duration) -> std::io::Result<()> {
+        match self {
+            Socket::Tcp(s) => s.set_read_timeout(Some(t)),
+            Socket::Unix(s) => s.set_read_timeout(Some(t)),
+        }
+    }
+
+    fn try_clone(&self) -> std::io::Result<Socket> {
+        Ok(match self {
+            Socket::Tcp(s) => Socket::Tcp(s.try_clone()?),
+            Socket::Unix(s) => Socket::Unix(s.try_clone()?),
+        })
+    }
+}
+
+impl Read for Socket {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        match self {
+            Socket::Tcp(s) => s.read(buf),
+            Socket::Unix(s) => s.read(buf),
+        }
+    }
+}
+
+impl Write for Socket {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match self {
+            Socket::Tcp(s) => s.write(buf),
+            Socket::Unix(s) => s.write(buf),
+        }
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        match self {
+            Socket::Tcp(s) => s.flush(),
+            Socket::Unix(s) => s.flush(),
+        }
+    }
+}
+
+/// A connection to the daemon.
+struct Client {
+    reader: BufReader<Socket>,
+    writer: Socket,
+    next_id: u64,
+    buf: String,
+}
+
+impl Client {
+    fn connect(addr: &str, reply_timeout: Duration) -> anyhow::Result<Client> {
+        let stream = Socket::connect(addr)?;
+        stream.set_read_timeout(reply_timeout)?;
         Ok(Client {
             reader: BufReader::new(stream.try_clone()?),
             writer: stream,

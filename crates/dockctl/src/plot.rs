@@ -50,11 +50,11 @@ pub struct Args {
     /// last one with a station, else the last one.
     #[arg(long, value_name = "N", conflicts_with = "addr")]
     pub scan: Option<usize>,
-    /// Live: a running dockd's API address (`--addr` alone: 127.0.0.1:7070, the API's
-    /// default); draws the latest scan of `--scanner`.
+    /// Live: a running dockd's API address, HOST:PORT or its Unix socket's path (`--addr`
+    /// alone: 127.0.0.1:7070, the API's default); draws the latest scan of `--scanner`.
     #[arg(
         long,
-        value_name = "HOST:PORT",
+        value_name = "HOST:PORT|PATH",
         num_args = 0..=1,
         default_missing_value = "127.0.0.1:7070"
     )]
