@@ -17,9 +17,11 @@
 //!
 //! Each round gets a fresh daemon, so that the in-daemon window and the CPU time hold that
 //! round's scans only. The rounds (`DOCKD_BENCH_ROUNDS`, comma-separated,
-//! `SUBSCRIBERS:poll|threads[:BROWSERS[:stations|scans]]`, default
-//! `1:poll,100:poll,1000:poll,1:poll:0:scans,100:poll:0:scans,1:poll:10,100:threads`) are a
-//! number of subscribers, how the bench reads them, open pages and the topic:
+//! `SUBSCRIBERS:poll|threads[:BROWSERS[:stations|scans[:tcp|unix]]]`, default
+//! `1:poll,100:poll,1000:poll,100:poll:0:stations:unix,1:poll:0:scans,100:poll:0:scans,1:poll:10,100:threads`) are a
+//! number of subscribers, how the bench reads them, open pages, the topic and the transport
+//! (`tcp`, the default: `[api] listen`; `unix`: the daemon's `[api] socket`, poll readers
+//! only):
 //! - `poll`: all subscribers from one thread (a current-thread tokio runtime on non-blocking
 //!   sockets), so the bench adds one runnable thread, not one per subscriber, and what is
 //!   measured is mostly the daemon;
@@ -92,12 +94,23 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// The daemon's Unix socket in a bench run (`[api] socket`), for `unix` rounds.
+fn socket_path() -> PathBuf {
+    std::env::temp_dir().join(format!("dockd-bench-{}.sock", std::process::id()))
+}
+
 fn start_daemon() -> (Child, SocketAddr, SocketAddr, SocketAddr) {
     let text = std::fs::read_to_string(root().join("fixtures/both-legs/dockd.toml"))
         .expect("fixture config");
+    let socket = format!("socket = {:?}\n", socket_path().display().to_string());
     let text = loopback::loopback(&text)
-        // Room for 1000 subscribers and more, above the default cap of 64.
-        .replacen("[api]\n", "[api]\nmax_clients = 1100\n", 1)
+        // Room for 1000 subscribers and more, above the default cap of 64; the API on a Unix
+        // socket too.
+        .replacen(
+            "[api]\n",
+            &format!("[api]\nmax_clients = 1100\n{socket}"),
+            1,
+        )
         .replacen("[codes]", "[http]\nlisten = \"127.0.0.1:0\"\n\n[codes]", 1);
     assert!(
         text.contains("max_clients = 1100"),
@@ -300,10 +313,31 @@ fn subscribe_threads(
     }
 }
 
+/// A subscriber's connection, over either transport.
+trait Conn: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send {}
+impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Conn for T {}
+
+/// Connects to the daemon's API over `transport`.
+async fn connect(api: SocketAddr, transport: Transport) -> Box<dyn Conn> {
+    match transport {
+        Transport::Tcp => {
+            let s = tokio::net::TcpStream::connect(api).await.unwrap();
+            s.set_nodelay(true).unwrap();
+            Box::new(s)
+        }
+        Transport::Unix => Box::new(
+            tokio::net::UnixStream::connect(socket_path())
+                .await
+                .expect("the daemon's Unix socket"),
+        ),
+    }
+}
+
 /// Connects and subscribes `n` clients, all read by one thread running a current-thread tokio
 /// runtime; returns once all are subscribed.
 fn subscribe_poll(
     api: SocketAddr,
+    transport: Transport,
     n: usize,
     follow: &Follow,
     tx: mpsc::Sender<Event>,
@@ -319,8 +353,7 @@ fn subscribe_poll(
         rt.block_on(async move {
             let mut tasks = tokio::task::JoinSet::new();
             for _ in 0..n {
-                let mut s = tokio::net::TcpStream::connect(api).await.unwrap();
-                s.set_nodelay(true).unwrap();
+                let mut s = connect(api, transport).await;
                 s.write_all(follow.topic.subscribe()).await.unwrap();
                 let mut r = tokio::io::BufReader::new(s);
                 let mut line = Vec::new();
@@ -511,13 +544,14 @@ fn round(scans: &[Vec<Vec<u8>>], spec: Round, follow: &Follow) -> Measured {
         readers,
         pages,
         topic,
+        transport,
     } = spec;
     let (child, api, udp, http) = start_daemon();
     let pages_guard = browsers(http, pages);
     let pid = child.id();
     let (tx, rx) = mpsc::channel::<Event>();
     let subs = match readers {
-        Readers::Poll => subscribe_poll(api, subscribers, follow, tx),
+        Readers::Poll => subscribe_poll(api, transport, subscribers, follow, tx),
         Readers::Threads => subscribe_threads(api, subscribers, follow, tx),
     };
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -576,8 +610,13 @@ fn round(scans: &[Vec<Vec<u8>>], spec: Round, follow: &Follow) -> Measured {
             Err(_) => break,
         }
     }
-    let label =
-        format!("{subscribers:>4} {topic:?} subscribers, {readers:?} readers, {pages:>2} browsers");
+    let label = format!(
+        "{subscribers:>4} {topic:?} subscribers, {readers:?} readers, {pages:>2} browsers{}",
+        match transport {
+            Transport::Tcp => "",
+            Transport::Unix => ", Unix socket",
+        }
+    );
     let client_p99 = (!lat.is_empty()).then(|| {
         let mut l = lat.clone();
         l.sort();
@@ -843,22 +882,33 @@ fn summary(rounds: &[Measured], offline_us: f64, paced_us: Option<f64>) {
     }
 }
 
-/// One round of `DOCKD_BENCH_ROUNDS`: `SUBSCRIBERS:poll|threads[:BROWSERS[:stations|scans]]`.
+/// How a round's subscribers reach the daemon.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Transport {
+    /// `[api] listen`, loopback TCP.
+    Tcp,
+    /// `[api] socket` (poll readers only).
+    Unix,
+}
+
+/// One round of `DOCKD_BENCH_ROUNDS`:
+/// `SUBSCRIBERS:poll|threads[:BROWSERS[:stations|scans[:tcp|unix]]]`.
 #[derive(Clone, Copy, Debug)]
 struct Round {
     subscribers: usize,
     readers: Readers,
     pages: usize,
     topic: Topic,
+    transport: Transport,
 }
 
 fn rounds() -> Vec<Round> {
     let spec = std::env::var("DOCKD_BENCH_ROUNDS").unwrap_or_else(|_| {
-        "1:poll,100:poll,1000:poll,1:poll:0:scans,100:poll:0:scans,1:poll:10,100:threads".into()
+        "1:poll,100:poll,1000:poll,100:poll:0:stations:unix,1:poll:0:scans,100:poll:0:scans,1:poll:10,100:threads".into()
     });
     spec.split(',')
         .map(|r| {
-            let mut parts = r.trim().splitn(4, ':');
+            let mut parts = r.trim().splitn(5, ':');
             let n = parts.next().unwrap_or("1");
             let how = parts.next().unwrap_or("poll");
             let pages: usize = parts.next().map_or(0, |b| {
@@ -879,11 +929,18 @@ fn rounds() -> Vec<Round> {
                 "scans" => Topic::Scans,
                 t => panic!("DOCKD_BENCH_ROUNDS: {t:?} is neither stations nor scans"),
             };
+            let transport = match parts.next().unwrap_or("tcp") {
+                "tcp" => Transport::Tcp,
+                "unix" if how == Readers::Poll => Transport::Unix,
+                "unix" => panic!("DOCKD_BENCH_ROUNDS: {r:?}: unix rounds use poll readers"),
+                t => panic!("DOCKD_BENCH_ROUNDS: {t:?} is neither tcp nor unix"),
+            };
             Round {
                 subscribers: n,
                 readers: how,
                 pages,
                 topic,
+                transport,
             }
         })
         .collect()
