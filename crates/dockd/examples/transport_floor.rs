@@ -1,0 +1,587 @@
+//! The floor under the latency bench (`benches/latency.rs`): what loopback transport and a
+//! one-thread reader cost on their own, with a publisher that does nothing but write.
+//!
+//! Opens `--subscribers` connected pairs, over TCP on 127.0.0.1 (the server side non-blocking,
+//! `TCP_NODELAY`, and a 16 KiB send buffer, as the daemon sets on accepted sockets) or over
+//! Unix socket pairs. One reader thread reads every client side as the bench's `poll` rounds
+//! do (`subscribe_poll`): a current-thread tokio runtime, one task per subscriber looping on
+//! `BufReader::read_until(b'\n')`, the time taken right after each line. Every `--period-us`
+//! (default 30 303 µs, the microScan3's 33 Hz) the main thread writes the same `--bytes`-byte
+//! line to every subscriber, one non-blocking `write` each, and nothing else; then it waits
+//! until all of that scan's lines have been read.
+//!
+//! It prints, on one line: the publisher's CPU time for the walk over the subscribers (per
+//! write and per scan), the latency from just before the walk to each subscriber's complete
+//! line (p50 / p99 / max over all lines), the slowest and the fastest subscriber of each scan
+//! (p50 / p99 over scans), the reader thread's CPU time per line, and the writes that did not
+//! take the whole line and the lines that never arrived (both should be 0). What the bench
+//! measures beyond these figures is the daemon's.
+//!
+//! CPU time comes from `/proc/thread-self/schedstat` (ns; the workspace builds rustix without
+//! its `time` feature, so `clock_gettime(CLOCK_THREAD_CPUTIME_ID)` is not at hand). The kernel
+//! brings that figure up to date only at scheduler events (a tick, a switch), so a read in the
+//! middle of a time slice can be milliseconds stale: each read yields first (`sched_yield`
+//! accounts the running time), and the cost of a yield and a read, measured before the scans
+//! in the same rhythm (after a sleep of one period), is subtracted from the walk's figure.
+//!
+//! ```sh
+//! cargo build --release -p dockd --example transport_floor
+//! target/release/examples/transport_floor --transport unix --subscribers 1000
+//! ```
+
+use std::fs::File;
+use std::io::{ErrorKind, Write};
+use std::net::{Shutdown, TcpListener};
+use std::os::unix::fs::FileExt;
+use std::os::unix::net::UnixStream;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, PoisonError, mpsc};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Parser;
+use tokio::io::{AsyncBufReadExt, AsyncRead};
+
+/// The send buffer the daemon sets on accepted API sockets (`server::CLIENT_SEND_BUFFER`).
+const SEND_BUFFER: u32 = 16 * 1024;
+/// How every line starts; the scan index follows, in [`DIGITS`] decimal digits.
+const PREFIX: &[u8] = b"{\"scan\":";
+/// Digits of the scan index in a line.
+const DIGITS: usize = 10;
+/// What follows the index, before the padding.
+const PAD: &[u8] = b",\"pad\":\"";
+/// How every line ends.
+const END: &[u8] = b"\"}\n";
+/// The shortest line: prefix, index, padding key and end.
+const MIN_BYTES: usize = PREFIX.len() + DIGITS + PAD.len() + END.len();
+/// Most subscribers.
+const MAX_SUBSCRIBERS: usize = 10_000;
+/// Most scans.
+const MAX_SCANS: usize = 1_000_000;
+/// Most lines kept (subscribers × scans; 24 bytes each).
+const MAX_LINES: usize = 20_000_000;
+/// Rounds of the measurement of a CPU-time read's own cost.
+const CALIBRATION_ROUNDS: usize = 100;
+/// The main thread's sleep between two looks at the reader's line count.
+const POLL: Duration = Duration::from_micros(500);
+/// How long a scan's lines may make no progress before the run gives up.
+const STALL: Duration = Duration::from_secs(2);
+/// Most looks at the line count for one scan (bounds the wait even if lines trickle in).
+const MAX_POLLS: usize = 20_000;
+/// How long the reader thread may take to set up its runtime and sockets.
+const READY_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long the reader's tasks may take to see end of file once the sockets are shut down.
+const STOP_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// The floor that loopback transport and a one-thread reader put under the latency bench.
+#[derive(Parser, Debug)]
+#[command(name = "transport_floor")]
+struct Args {
+    /// Loopback transport between publisher and subscribers.
+    #[arg(long, value_enum, default_value_t = Transport::Tcp)]
+    transport: Transport,
+    /// Connected subscribers, all read by one thread.
+    #[arg(long, default_value_t = 100)]
+    subscribers: usize,
+    /// Scans (lines written to every subscriber).
+    #[arg(long, default_value_t = 1000)]
+    scans: usize,
+    /// Bytes per line, the final newline included.
+    #[arg(long, default_value_t = 600)]
+    bytes: usize,
+    /// Time between two scans, in µs (default: the microScan3's 33 Hz).
+    #[arg(long, default_value_t = 30_303)]
+    period_us: u64,
+}
+
+/// A loopback transport.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Transport {
+    /// TCP on 127.0.0.1, as the daemon's API.
+    Tcp,
+    /// Unix stream socket pairs.
+    Unix,
+}
+
+/// The publisher's end of a pair: non-blocking.
+#[derive(Debug)]
+enum Server {
+    /// An accepted TCP connection.
+    Tcp(std::net::TcpStream),
+    /// One end of a Unix socket pair.
+    Unix(UnixStream),
+}
+
+impl Server {
+    /// One `write` of `line`: how much of it the socket took.
+    fn write(&mut self, line: &[u8]) -> std::io::Result<usize> {
+        match self {
+            Server::Tcp(s) => s.write(line),
+            Server::Unix(s) => s.write(line),
+        }
+    }
+
+    /// Ends the stream (the subscriber reads end of file).
+    fn shutdown(&self) -> std::io::Result<()> {
+        match self {
+            Server::Tcp(s) => s.shutdown(Shutdown::Write),
+            Server::Unix(s) => s.shutdown(Shutdown::Write),
+        }
+    }
+}
+
+/// A subscriber's end of a pair, handed to the reader thread (blocking until it is there).
+#[derive(Debug)]
+enum Client {
+    /// The connecting side of a TCP connection.
+    Tcp(std::net::TcpStream),
+    /// The other end of a Unix socket pair.
+    Unix(UnixStream),
+}
+
+/// This thread's CPU time, from `/proc/thread-self/schedstat` (so it must be opened by the
+/// thread it measures).
+#[derive(Debug)]
+struct CpuClock(File);
+
+impl CpuClock {
+    /// Opens the calling thread's schedstat.
+    fn open() -> anyhow::Result<Self> {
+        let path = "/proc/thread-self/schedstat";
+        Ok(CpuClock(
+            File::open(path).with_context(|| format!("open {path}"))?,
+        ))
+    }
+
+    /// The thread's CPU time so far (ns), made current by a yield first (see the module doc).
+    fn now(&mut self) -> anyhow::Result<u64> {
+        std::thread::yield_now();
+        let mut buf = [0u8; 128];
+        let n = self.0.read_at(&mut buf, 0).context("read schedstat")?;
+        let text = std::str::from_utf8(&buf[..n]).context("schedstat is not text")?;
+        let first = text.split_whitespace().next().unwrap_or("");
+        first
+            .parse()
+            .with_context(|| format!("schedstat: {text:?}"))
+    }
+}
+
+/// The reader thread and what it records.
+#[derive(Debug)]
+struct Reader {
+    /// Every complete line: its scan index and when its subscriber had read it.
+    records: Arc<Mutex<Vec<(u32, Instant)>>>,
+    /// Lines recorded so far.
+    count: Arc<AtomicUsize>,
+    /// Tells the thread that the sockets have been shut down (so is dropping it).
+    stop: tokio::sync::oneshot::Sender<()>,
+    /// The thread; it returns once every subscriber has read end of file.
+    thread: JoinHandle<anyhow::Result<ReaderReport>>,
+}
+
+/// What the reader thread hands back when it stops.
+#[derive(Debug)]
+struct ReaderReport {
+    /// Its CPU time from the moment all subscribers were being read to the end (ns).
+    cpu_ns: u64,
+    /// Tasks that had not seen end of file in time and were aborted.
+    aborted: usize,
+}
+
+/// What the publisher did.
+#[derive(Debug)]
+struct Published {
+    /// Per scan: the instant just before the walk.
+    t0: Vec<Instant>,
+    /// Per scan: the walk's CPU time, the read of the clock included (ns).
+    cpu_ns: Vec<u64>,
+    /// Writes attempted, over all scans.
+    attempted: usize,
+    /// Lines written whole, over all scans.
+    sent: usize,
+    /// Writes that did not take the whole line.
+    short: usize,
+    /// The scan whose lines stopped arriving, if any (the run ends there).
+    stalled: Option<usize>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    anyhow::ensure!(
+        (1..=MAX_SUBSCRIBERS).contains(&args.subscribers),
+        "--subscribers must be 1 to {MAX_SUBSCRIBERS}"
+    );
+    anyhow::ensure!(
+        (1..=MAX_SCANS).contains(&args.scans),
+        "--scans must be 1 to {MAX_SCANS}"
+    );
+    anyhow::ensure!(
+        args.subscribers * args.scans <= MAX_LINES,
+        "--subscribers × --scans must be at most {MAX_LINES}"
+    );
+    anyhow::ensure!(
+        args.bytes >= MIN_BYTES,
+        "--bytes must be at least {MIN_BYTES}"
+    );
+    anyhow::ensure!(args.period_us > 0, "--period-us must be positive");
+    let (mut servers, clients) = connect(args.transport, args.subscribers)?;
+    let reader = spawn_reader(clients, args.subscribers * args.scans)?;
+    let mut clock = CpuClock::open()?;
+    let period = Duration::from_micros(args.period_us);
+    let read_cost = read_cost(&mut clock, period, CALIBRATION_ROUNDS.min(args.scans))?;
+    let published = publish(&mut servers, &args, &mut clock, &reader.count)?;
+    for s in &servers {
+        s.shutdown().context("shut down a subscriber's socket")?;
+    }
+    let _ = reader.stop.send(());
+    let report = match reader.thread.join() {
+        Ok(r) => r?,
+        Err(_) => anyhow::bail!("the reader thread panicked"),
+    };
+    let records = std::mem::take(
+        &mut *reader
+            .records
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner),
+    );
+    drop(servers);
+    print_summary(&args, read_cost, &published, &report, &records);
+    Ok(())
+}
+
+/// `n` connected pairs over `transport`: the publisher's ends and the subscribers' ends.
+fn connect(transport: Transport, n: usize) -> anyhow::Result<(Vec<Server>, Vec<Client>)> {
+    let mut servers = Vec::with_capacity(n);
+    let mut clients = Vec::with_capacity(n);
+    match transport {
+        Transport::Tcp => {
+            let listener = TcpListener::bind("127.0.0.1:0").context("listen on 127.0.0.1")?;
+            let addr = listener.local_addr().context("listener address")?;
+            for i in 0..n {
+                let c = std::net::TcpStream::connect(addr)
+                    .with_context(|| format!("connect subscriber {i} to {addr}"))?;
+                // The connection is complete, so it waits in the backlog: accept returns at once.
+                let (s, _) = listener.accept().context("accept a subscriber")?;
+                s.set_nonblocking(true).context("non-blocking socket")?;
+                s.set_nodelay(true).context("TCP_NODELAY")?;
+                // As the daemon's `limit_send_buffer`: the option belongs to the socket, so it
+                // is set through a duplicate descriptor.
+                tokio::net::TcpSocket::from_std_stream(s.try_clone().context("dup socket")?)
+                    .set_send_buffer_size(SEND_BUFFER)
+                    .context("SO_SNDBUF")?;
+                servers.push(Server::Tcp(s));
+                clients.push(Client::Tcp(c));
+            }
+        }
+        Transport::Unix => {
+            for _ in 0..n {
+                let (s, c) = UnixStream::pair().context("Unix socket pair")?;
+                s.set_nonblocking(true).context("non-blocking socket")?;
+                servers.push(Server::Unix(s));
+                clients.push(Client::Unix(c));
+            }
+        }
+    }
+    Ok((servers, clients))
+}
+
+/// Starts the reader thread on `clients` (room for `capacity` lines); returns once it reads
+/// them all.
+fn spawn_reader(clients: Vec<Client>, capacity: usize) -> anyhow::Result<Reader> {
+    let records = Arc::new(Mutex::new(Vec::with_capacity(capacity)));
+    let count = Arc::new(AtomicUsize::new(0));
+    let (ready_tx, ready_rx) = mpsc::channel::<()>();
+    let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let thread = std::thread::Builder::new()
+        .name("reader".into())
+        .spawn({
+            let (records, count) = (records.clone(), count.clone());
+            move || read_all(clients, records, count, ready_tx, stop_rx)
+        })
+        .context("spawn the reader thread")?;
+    match ready_rx.recv_timeout(READY_TIMEOUT) {
+        Ok(()) => Ok(Reader {
+            records,
+            count,
+            stop,
+            thread,
+        }),
+        Err(mpsc::RecvTimeoutError::Disconnected) => Err(match thread.join() {
+            Ok(Err(e)) => e.context("reader thread"),
+            Ok(Ok(_)) => anyhow::anyhow!("the reader thread stopped before it was ready"),
+            Err(_) => anyhow::anyhow!("the reader thread panicked"),
+        }),
+        Err(mpsc::RecvTimeoutError::Timeout) => {
+            anyhow::bail!("the reader thread not ready after {READY_TIMEOUT:?}")
+        }
+    }
+}
+
+/// The reader thread: a current-thread runtime with one task per subscriber, as the bench's
+/// `subscribe_poll`; tells `ready` once all are being read and, once told to `stop`, returns
+/// when all have read end of file (or aborts them after [`STOP_TIMEOUT`]).
+fn read_all(
+    clients: Vec<Client>,
+    records: Arc<Mutex<Vec<(u32, Instant)>>>,
+    count: Arc<AtomicUsize>,
+    ready: mpsc::Sender<()>,
+    stop: tokio::sync::oneshot::Receiver<()>,
+) -> anyhow::Result<ReaderReport> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("reader runtime")?;
+    rt.block_on(async move {
+        let mut tasks = tokio::task::JoinSet::new();
+        for c in clients {
+            let (records, count) = (records.clone(), count.clone());
+            match c {
+                Client::Tcp(s) => {
+                    s.set_nonblocking(true).context("non-blocking socket")?;
+                    let s = tokio::net::TcpStream::from_std(s).context("register socket")?;
+                    s.set_nodelay(true).context("TCP_NODELAY")?;
+                    tasks.spawn(follow(s, records, count));
+                }
+                Client::Unix(s) => {
+                    s.set_nonblocking(true).context("non-blocking socket")?;
+                    let s = tokio::net::UnixStream::from_std(s).context("register socket")?;
+                    tasks.spawn(follow(s, records, count));
+                }
+            }
+        }
+        let mut clock = CpuClock::open()?;
+        let cpu0 = clock.now()?;
+        let _ = ready.send(());
+        // Sent, or dropped, once the publisher's side is shut down (or gone).
+        let _ = stop.await;
+        let drained = tokio::time::timeout(STOP_TIMEOUT, async {
+            while tasks.join_next().await.is_some() {}
+        })
+        .await
+        .is_ok();
+        let aborted = if drained { 0 } else { tasks.len() };
+        tasks.abort_all();
+        while tasks.join_next().await.is_some() {}
+        let cpu_ns = clock.now()?.saturating_sub(cpu0);
+        Ok(ReaderReport { cpu_ns, aborted })
+    })
+}
+
+/// One subscriber: reads lines as the bench's `subscribe_poll` does, the time taken right
+/// after each, until end of file or an error.
+async fn follow<S: AsyncRead + Unpin>(
+    s: S,
+    records: Arc<Mutex<Vec<(u32, Instant)>>>,
+    count: Arc<AtomicUsize>,
+) {
+    let mut r = tokio::io::BufReader::new(s);
+    let mut line = Vec::new();
+    loop {
+        line.clear();
+        if !matches!(r.read_until(b'\n', &mut line).await, Ok(n) if n > 0) {
+            return;
+        }
+        let at = Instant::now();
+        if let Some(k) = scan_of(&line) {
+            records
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .push((k, at));
+            count.fetch_add(1, Ordering::Release);
+        }
+    }
+}
+
+/// The scan index of a complete line; `None` for anything else.
+fn scan_of(line: &[u8]) -> Option<u32> {
+    if !line.ends_with(b"\n") {
+        return None;
+    }
+    let digits = line.strip_prefix(PREFIX)?.get(..DIGITS)?;
+    digits.iter().try_fold(0u32, |k, &d| {
+        d.is_ascii_digit()
+            .then(|| k.checked_mul(10)?.checked_add(u32::from(d - b'0')))
+            .flatten()
+    })
+}
+
+/// A line of `bytes` bytes for scan 0 ([`stamp`] sets the index).
+fn template(bytes: usize) -> Vec<u8> {
+    let mut line = Vec::with_capacity(bytes);
+    line.extend_from_slice(PREFIX);
+    line.resize(PREFIX.len() + DIGITS, b'0');
+    line.extend_from_slice(PAD);
+    line.resize(bytes - END.len(), b'x');
+    line.extend_from_slice(END);
+    line
+}
+
+/// Writes scan index `k` into `line`.
+fn stamp(line: &mut [u8], k: usize) -> anyhow::Result<()> {
+    let mut at = &mut line[PREFIX.len()..PREFIX.len() + DIGITS];
+    write!(at, "{k:0width$}", width = DIGITS).context("scan index too long")?;
+    anyhow::ensure!(at.is_empty(), "scan index too short");
+    Ok(())
+}
+
+/// The mean CPU cost of one clock read as the walk pays it (ns): `rounds` times, sleep one
+/// period and read twice.
+fn read_cost(clock: &mut CpuClock, period: Duration, rounds: usize) -> anyhow::Result<f64> {
+    let mut total = 0u64;
+    for _ in 0..rounds {
+        std::thread::sleep(period);
+        let a = clock.now()?;
+        let b = clock.now()?;
+        total += b.saturating_sub(a);
+    }
+    Ok(total as f64 / rounds.max(1) as f64)
+}
+
+/// The scans: each period, one write of the scan's line to every subscriber, then a wait for
+/// all of them to have read it.
+fn publish(
+    servers: &mut [Server],
+    args: &Args,
+    clock: &mut CpuClock,
+    count: &AtomicUsize,
+) -> anyhow::Result<Published> {
+    let period = Duration::from_micros(args.period_us);
+    let mut line = template(args.bytes);
+    // A subscriber that got part of a line has a broken stream: it gets no more.
+    let mut whole = vec![true; servers.len()];
+    let mut out = Published {
+        t0: Vec::with_capacity(args.scans),
+        cpu_ns: Vec::with_capacity(args.scans),
+        attempted: 0,
+        sent: 0,
+        short: 0,
+        stalled: None,
+    };
+    let mut next = Instant::now();
+    for k in 0..args.scans {
+        next += period;
+        if let Some(wait) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        stamp(&mut line, k)?;
+        let cpu0 = clock.now()?;
+        let t0 = Instant::now();
+        for (s, ok) in servers.iter_mut().zip(whole.iter_mut()) {
+            if !*ok {
+                continue;
+            }
+            out.attempted += 1;
+            match s.write(&line) {
+                Ok(n) if n == line.len() => out.sent += 1,
+                Ok(_) => {
+                    out.short += 1;
+                    *ok = false;
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => out.short += 1,
+                Err(e) => return Err(e).with_context(|| format!("write scan {k}")),
+            }
+        }
+        let cpu1 = clock.now()?;
+        out.t0.push(t0);
+        out.cpu_ns.push(cpu1.saturating_sub(cpu0));
+        if !wait_for(count, out.sent) {
+            out.stalled = Some(k);
+            break;
+        }
+    }
+    Ok(out)
+}
+
+/// Waits until `count` reaches `expected`, looking every [`POLL`]; false if it made no
+/// progress for [`STALL`] (or after [`MAX_POLLS`] looks).
+fn wait_for(count: &AtomicUsize, expected: usize) -> bool {
+    let mut seen = count.load(Ordering::Acquire);
+    let mut since = Instant::now();
+    for _ in 0..MAX_POLLS {
+        if seen >= expected {
+            return true;
+        }
+        std::thread::sleep(POLL);
+        let now = count.load(Ordering::Acquire);
+        if now != seen {
+            seen = now;
+            since = Instant::now();
+        } else if since.elapsed() > STALL {
+            return false;
+        }
+    }
+    count.load(Ordering::Acquire) >= expected
+}
+
+/// The `q` quantile of sorted durations, in ms (NaN if there are none).
+fn ms(sorted: &[Duration], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i.min(sorted.len() - 1)].as_secs_f64() * 1e3
+}
+
+/// Prints the run's one line (then, on stderr, the clock's own cost and how the run ended).
+fn print_summary(
+    args: &Args,
+    read_cost: f64,
+    p: &Published,
+    reader: &ReaderReport,
+    records: &[(u32, Instant)],
+) {
+    let scans = p.t0.len();
+    let mut all = Vec::with_capacity(records.len());
+    let mut slowest = vec![None::<Duration>; scans];
+    let mut fastest = vec![None::<Duration>; scans];
+    for &(k, at) in records {
+        let Some(t0) = p.t0.get(k as usize) else {
+            continue;
+        };
+        let d = at.saturating_duration_since(*t0);
+        all.push(d);
+        let (s, f) = (&mut slowest[k as usize], &mut fastest[k as usize]);
+        *s = Some(s.map_or(d, |s| s.max(d)));
+        *f = Some(f.map_or(d, |f| f.min(d)));
+    }
+    all.sort_unstable();
+    let mut slowest: Vec<Duration> = slowest.into_iter().flatten().collect();
+    let mut fastest: Vec<Duration> = fastest.into_iter().flatten().collect();
+    slowest.sort_unstable();
+    fastest.sort_unstable();
+    let walk_ns = p.cpu_ns.iter().sum::<u64>() as f64 / scans.max(1) as f64 - read_cost;
+    let per_write = walk_ns * scans as f64 / p.attempted.max(1) as f64;
+    let missing = p.sent.saturating_sub(all.len());
+    println!(
+        "transport_floor: {}, {} subscribers, {scans} scans of {} B every {} us: publisher CPU \
+         {:.2} us per write ({:.1} us per scan); client latency p50 {:.3} ms p99 {:.3} ms max \
+         {:.3} ms; slowest subscriber per scan p50 {:.3} ms p99 {:.3} ms; fastest per scan p50 \
+         {:.3} ms; reader CPU {:.2} us per line; {} short writes, {missing} missing",
+        match args.transport {
+            Transport::Tcp => "tcp",
+            Transport::Unix => "unix",
+        },
+        args.subscribers,
+        args.bytes,
+        args.period_us,
+        per_write * 1e-3,
+        walk_ns * 1e-3,
+        ms(&all, 0.5),
+        ms(&all, 0.99),
+        ms(&all, 1.0),
+        ms(&slowest, 0.5),
+        ms(&slowest, 0.99),
+        ms(&fastest, 0.5),
+        reader.cpu_ns as f64 * 1e-3 / all.len().max(1) as f64,
+        p.short,
+    );
+    eprintln!(
+        "  (a CPU-time read costs {:.1} us, subtracted; reader tasks aborted at the end: {}{})",
+        read_cost * 1e-3,
+        reader.aborted,
+        p.stalled
+            .map(|k| format!("; lines stopped arriving at scan {k}, run cut short"))
+            .unwrap_or_default()
+    );
+}
