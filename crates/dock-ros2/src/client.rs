@@ -1,4 +1,5 @@
-//! The dockd side: a JSON-RPC client over newline-delimited TCP that authenticates (with the
+//! The dockd side: a JSON-RPC client over newline-delimited TCP (or dockd's Unix socket, `[api]
+//! socket`, when `--dockd` is a path) that authenticates (with the
 //! token it reads from the token file at each connection, so a dockd started later or restarted
 //! with a new token is found), subscribes to `scans` while detection is on, hands each detect
 //! line to the ROS side as dock_api's own type, and forwards odometry (`odometry`, a control
@@ -12,7 +13,8 @@ use dock_api::json::DetectLine;
 use futures::{SinkExt, StreamExt};
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;
-use tokio::net::TcpStream;
+use tokio::io::{AsyncRead, AsyncWrite};
+use tokio::net::{TcpStream, UnixStream};
 use tokio::sync::{mpsc, watch};
 use tokio::time::Instant;
 use tokio_util::codec::{Framed, LinesCodec};
@@ -53,11 +55,60 @@ pub struct OdometryParams {
     pub time: f64,
 }
 
+/// Where dockd's API is: `[api] listen` or `[api] socket`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Endpoint {
+    /// HOST:PORT over TCP.
+    Tcp(SocketAddr),
+    /// The path of dockd's Unix socket.
+    Unix(PathBuf),
+}
+
+impl std::str::FromStr for Endpoint {
+    type Err = String;
+
+    /// A path (it starts with `/` or `.`) is the Unix socket; anything else must be IP:PORT.
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s.starts_with('/') || s.starts_with('.') {
+            return Ok(Endpoint::Unix(PathBuf::from(s)));
+        }
+        s.parse().map(Endpoint::Tcp).map_err(|_| {
+            format!("{s:?} is neither IP:PORT (e.g. 127.0.0.1:7070) nor the path of dockd's socket")
+        })
+    }
+}
+
+impl std::fmt::Display for Endpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Endpoint::Tcp(a) => write!(f, "{a}"),
+            Endpoint::Unix(p) => write!(f, "{}", p.display()),
+        }
+    }
+}
+
+/// A connection to dockd over either transport.
+trait Io: AsyncRead + AsyncWrite + Unpin + Send {}
+impl<T: AsyncRead + AsyncWrite + Unpin + Send> Io for T {}
+
+impl Endpoint {
+    async fn connect(&self) -> std::io::Result<Box<dyn Io>> {
+        match self {
+            Endpoint::Tcp(a) => {
+                let s = TcpStream::connect(a).await?;
+                let _ = s.set_nodelay(true);
+                Ok(Box::new(s))
+            }
+            Endpoint::Unix(p) => Ok(Box::new(UnixStream::connect(p).await?)),
+        }
+    }
+}
+
 /// What the client needs to run.
 #[derive(Debug)]
 pub struct Client {
     /// dockd's API.
-    pub addr: SocketAddr,
+    pub addr: Endpoint,
     /// The token file: read at each connection and sent with `auth` (odometry needs it).
     pub token_file: Option<PathBuf>,
     /// Detect lines go here; full means the ROS side is behind and the line is dropped.
@@ -95,7 +146,7 @@ const METHOD_NOT_FOUND: i64 = -32601;
 enum Ended {
     #[error("connect to {addr}: {cause}")]
     Connect {
-        addr: SocketAddr,
+        addr: Endpoint,
         cause: std::io::Error,
     },
     #[error("connection lost: {0}")]
@@ -114,7 +165,7 @@ enum Ended {
     Cancelled,
 }
 
-type Conn = Framed<TcpStream, LinesCodec>;
+type Conn = Framed<Box<dyn Io>, LinesCodec>;
 
 /// Logs per kind of trouble, at most once per period each.
 #[derive(Debug)]
@@ -173,11 +224,11 @@ impl Client {
         shutdown: &CancellationToken,
         logs: &mut Logs,
     ) -> Result<(), Ended> {
-        let addr = self.addr;
-        let stream = TcpStream::connect(addr)
-            .await
-            .map_err(|cause| Ended::Connect { addr, cause })?;
-        let _ = stream.set_nodelay(true);
+        let addr = self.addr.clone();
+        let stream = addr.connect().await.map_err(|cause| Ended::Connect {
+            addr: addr.clone(),
+            cause,
+        })?;
         let mut conn = Framed::new(stream, LinesCodec::new_with_max_length(MAX_LINE));
         let mut next_id = 1u64;
         let mut authenticated = self.authenticate(&mut conn, &mut next_id, logs).await?;
@@ -358,4 +409,27 @@ pub fn read_token(path: &Path) -> anyhow::Result<String> {
     let token = text.lines().next().unwrap_or("").trim().to_owned();
     anyhow::ensure!(!token.is_empty(), "token file {} is empty", path.display());
     Ok(token)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Endpoint;
+
+    #[test]
+    fn a_path_is_the_unix_socket_anything_else_must_be_ip_and_port() {
+        assert_eq!(
+            "127.0.0.1:7070".parse::<Endpoint>(),
+            Ok(Endpoint::Tcp("127.0.0.1:7070".parse().unwrap()))
+        );
+        assert_eq!(
+            "/run/dockd/api.sock".parse::<Endpoint>(),
+            Ok(Endpoint::Unix("/run/dockd/api.sock".into()))
+        );
+        assert_eq!(
+            "./api.sock".parse::<Endpoint>(),
+            Ok(Endpoint::Unix("./api.sock".into()))
+        );
+        let err = "localhost".parse::<Endpoint>().unwrap_err();
+        assert!(err.contains("IP:PORT") && err.contains("socket"), "{err}");
+    }
 }

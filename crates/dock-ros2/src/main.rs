@@ -1,7 +1,6 @@
 //! `dockd-ros2`: publishes dockd's docking pose to ROS 2 for Nav2's docking server, and
 //! forwards wheel odometry to dockd. See docs/ros2.md.
 
-use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use anyhow::Context as _;
@@ -30,9 +29,10 @@ const DEFAULT_LOG: &str = "info,rustdds=warn,ros2_client=warn";
 #[derive(Debug, Parser)]
 #[command(version)]
 struct Args {
-    /// dockd's JSON-RPC API.
-    #[arg(long, default_value = "127.0.0.1:7070", value_name = "HOST:PORT")]
-    dockd: SocketAddr,
+    /// dockd's JSON-RPC API: IP:PORT (`[api] listen`), or the path of its Unix socket
+    /// (`[api] socket`, e.g. /run/dockd/api.sock; a path starts with '/' or '.').
+    #[arg(long, default_value = "127.0.0.1:7070", value_name = "HOST:PORT|PATH")]
+    dockd: client::Endpoint,
     /// File holding dockd's API token, sent with `auth` after each connection (odometry
     /// forwarding needs it). Default: `token` in $RUNTIME_DIRECTORY, else /run/dockd/token,
     /// where dockd keeps it and dockctl reads it. Read at every connection.

@@ -19,6 +19,10 @@ $RUNTIME_DIRECTORY) and dockd accepted them; publishes bad odometry (NaN, and a 
 `rt/odom`) and checks dockd-ros2 logs it, skips it (dockd never sees a NaN) and keeps
 publishing.
 Binaries come from $CARGO_TARGET_DIR (default target)/debug.
+
+With `--unix` the bridge reaches dockd over its Unix socket instead of TCP: dockd runs on a copy
+of the fixture's configuration with `[api] socket` in the runtime directory, and the bridge gets
+`--dockd PATH` (dockd removes the socket when it stops and makes it again at the restart).
 """
 import json
 import math
@@ -36,6 +40,9 @@ BIN = os.path.join(TARGET, "debug")
 FIXTURE = os.path.join(ROOT, "fixtures", "both-legs")
 API = ("127.0.0.1", 7070)
 RUNTIME = os.path.join(TARGET, "ros2-interop", "run")
+# `--unix`: the bridge uses dockd's Unix socket (`[api] socket`); the test's own client stays on TCP.
+UNIX = "--unix" in sys.argv[1:]
+SOCKET = os.path.join(RUNTIME, "api.sock")
 MIN_MESSAGES = 50
 # Every wait is bounded: the whole test takes well under this.
 DEADLINE_S = 60.0
@@ -58,7 +65,7 @@ def in_namespace():
     if os.environ.get("DOCKD_ROS2_NETNS") == "1":
         return
     env = dict(os.environ, DOCKD_ROS2_NETNS="1")
-    r = subprocess.run(["unshare", "-n", sys.executable, os.path.abspath(__file__)], env=env)
+    r = subprocess.run(["unshare", "-n", sys.executable, os.path.abspath(__file__)] + sys.argv[1:], env=env)
     sys.exit(r.returncode)
 
 
@@ -222,7 +229,18 @@ def status():
 
 
 def start_dockd(logs):
-    return spawn("dockd", ["--config", os.path.join(FIXTURE, "dockd.toml")], logs["dockd"])
+    config = os.path.join(FIXTURE, "dockd.toml")
+    if UNIX:
+        text = open(config).read().replace("[api]\n", "[api]\nsocket = %s\n" % json.dumps(SOCKET), 1)
+        config = os.path.join(TARGET, "ros2-interop", "dockd-unix.toml")
+        with open(config, "w") as f:
+            f.write(text)
+    return spawn("dockd", ["--config", config], logs["dockd"])
+
+
+def bridge_target():
+    """What the bridge's --dockd says: the TCP address, or with --unix dockd's socket."""
+    return SOCKET if UNIX else "%s:%d" % API
 
 
 def main():
@@ -246,7 +264,8 @@ def main():
         os.remove(token)
     procs = []
     try:
-        bridge = spawn("dockd-ros2", ["--dockd", "%s:%d" % API, "--service-mapping", "cyclone"], logs["dockd-ros2"])
+        print("bridge reaches dockd at " + bridge_target(), flush=True)
+        bridge = spawn("dockd-ros2", ["--dockd", bridge_target(), "--service-mapping", "cyclone"], logs["dockd-ros2"])
         procs.append(bridge)
         qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
                   Policy.History.KeepLast(10))

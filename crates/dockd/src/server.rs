@@ -314,7 +314,7 @@ impl Bound {
             .collect();
         let socket = unix.as_ref().map(|u| u.path().display().to_string());
         info!(api = %api.local_addr().map_or(config.api.listen, |a| a), udp = %udp.join(","),
-            socket = socket.as_deref().unwrap_or("-"),
+            socket = %socket.as_deref().unwrap_or("-"),
             stations = config.stations.len(), "dockd running");
         let tcp = Listener::Tcp(api);
         let unix = unix.map(Listener::Unix);
