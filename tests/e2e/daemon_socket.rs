@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use serde_json::{Value, json};
 
-use crate::daemon::{Client, both_legs, cycled, loopback, send_scans, start, wait_status};
+use crate::daemon::{Client, PACE, both_legs, cycled, loopback, send_scans, start, wait_status};
 
 /// A directory of its own for each test's socket (a Unix socket path holds 107 bytes).
 fn socket_dir(name: &str) -> PathBuf {
@@ -140,5 +140,51 @@ async fn a_socket_another_daemon_answers_on_is_not_taken() {
     let mut c = Client::connect_unix(&path).await;
     c.result("status", json!({})).await;
     first.stop().await;
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_socket_subscriber_that_stops_reading_catches_up_and_is_told_its_losses() {
+    let dir = socket_dir("lazy");
+    let path = dir.join("api.sock");
+    let d = start(&config(&path, "subscriber_queue = 4")).await;
+    let mut lazy = Client::connect_unix(&path).await;
+    let r = lazy
+        .result(
+            "subscribe",
+            json!({"topics": ["scans", "stations", "status"]}),
+        )
+        .await;
+    assert_eq!(r["subscribed"].as_array().map(Vec::len), Some(3), "{r}");
+    let mut good = Client::connect(d.api).await;
+    // Far more than the socket's buffer holds: the daemon's writes to it block soon, and its
+    // connection task then waits for the socket to take bytes again.
+    const SCANS: u64 = 100;
+    send_scans(&d.udp, &cycled(&both_legs().1, SCANS as usize, 3000), PACE).await;
+    wait_status(&mut good, "all scans processed", |s| {
+        let f = &s["scanners"][0];
+        f["detections"]
+            .as_u64()
+            .zip(f["dropped"].as_u64())
+            .map(|(a, b)| a + b)
+            == Some(SCANS)
+    })
+    .await;
+    // Reading again, it gets what the socket held, then what its task writes once the socket
+    // takes bytes (the wait for write readiness), with the count of what it lost.
+    let mut told = false;
+    for _ in 0..10_000 {
+        let v = lazy.line().await;
+        if v["method"] == "lost" {
+            assert!(v["params"]["lost"].as_u64().unwrap() > 0, "{v}");
+            told = true;
+            break;
+        }
+    }
+    assert!(told, "the lazy subscriber was told of its losses");
+    // Caught up, it is an ordinary client again.
+    let s = lazy.result("status", json!({})).await;
+    assert!(s["api"]["lost_notifications"].as_u64() > Some(0), "{s}");
+    d.stop().await;
     let _ = std::fs::remove_dir_all(&dir);
 }

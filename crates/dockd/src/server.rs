@@ -456,13 +456,15 @@ async fn refuse(socket: Stream, max: usize) {
         format!("too many clients (api.max_clients = {max}); try again later"),
     );
     let line = rpc::error_response(&serde_json::Value::Null, &err);
-    let write = async {
-        match socket {
-            Stream::Tcp(mut s) => s.write_all(&line).await,
-            Stream::Unix(mut s) => s.write_all(&line).await,
+    match socket {
+        Stream::Tcp(mut s) => {
+            let _ = tokio::time::timeout(REFUSE_WRITE_TIMEOUT, s.write_all(&line)).await;
         }
-    };
-    let _ = tokio::time::timeout(REFUSE_WRITE_TIMEOUT, write).await;
+        // A fresh socket's buffer takes the one line at once.
+        Stream::Unix(s) => {
+            let _ = crate::stream::WriteHalf::Unix(s).try_write(&line);
+        }
+    }
 }
 
 /// Why a reload was refused.

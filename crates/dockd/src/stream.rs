@@ -2,19 +2,28 @@
 //! socket connection (`[api] socket`, for clients on this host). A connection and the fan-out
 //! use only what both have: split halves, non-blocking writes and readiness.
 //!
+//! A Unix socket connection waits for read readiness only ([`UnixConn`]): the kernel signals a
+//! Unix socket writable each time its peer reads, so a socket that also waited for write
+//! readiness would wake the runtime once per notification a client reads (with 100
+//! subscribers, 80 context switches per scan and 430 µs of CPU in the runtime's threads,
+//! measured in docs/performance.md). Only a write that finds the socket full waits for write
+//! readiness, on a registration of its own made for that wait.
+//!
 //! The Unix socket is a file: [`UnixEndpoint::bind`] replaces a stale one left by a daemon
 //! that did not stop cleanly, refuses one another process still answers on, and makes the new
 //! one readable and writable by its owner and group only ([`SOCKET_MODE`]). Dropping the
 //! endpoint removes the file again, if it is still the one this daemon made.
 
-use std::io::{self, IoSlice};
+use std::io::{self, IoSlice, Read, Write};
 use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::pin::Pin;
-use std::task::{Context, Poll};
+use std::sync::Arc;
+use std::task::{Context, Poll, ready};
 
-use tokio::io::{AsyncRead, ReadBuf};
-use tokio::net::{TcpListener, TcpStream, UnixListener, UnixStream, tcp, unix};
+use tokio::io::unix::AsyncFd;
+use tokio::io::{AsyncRead, Interest, ReadBuf};
+use tokio::net::{TcpListener, TcpStream, UnixListener, tcp};
 
 /// The Unix socket's permissions: owner and group may connect, nobody else.
 pub const SOCKET_MODE: u32 = 0o660;
@@ -57,7 +66,46 @@ pub enum Stream {
     /// Over TCP.
     Tcp(TcpStream),
     /// Over the Unix socket.
-    Unix(UnixStream),
+    Unix(UnixConn),
+}
+
+/// A Unix socket connection, registered with the runtime for read readiness only (see the
+/// module's documentation); shared by its two halves.
+#[derive(Debug, Clone)]
+pub struct UnixConn(Arc<AsyncFd<std::os::unix::net::UnixStream>>);
+
+/// Registers `s` with the runtime for `interest` only. Tokio's sockets always register for
+/// both, and its safe constructor with an interest is deprecated (tokio#8587) because an
+/// `AsRawFd` type may close its descriptor while registered; a `UnixStream` owns its descriptor
+/// and keeps it open until it is dropped, which `AsyncFd` does only after deregistering it, so
+/// that concern does not apply (and `unsafe` is forbidden in this workspace).
+#[allow(deprecated)]
+fn register(
+    s: std::os::unix::net::UnixStream,
+    interest: Interest,
+) -> io::Result<AsyncFd<std::os::unix::net::UnixStream>> {
+    AsyncFd::with_interest(s, interest)
+}
+
+impl UnixConn {
+    /// Takes over an accepted connection.
+    fn new(s: tokio::net::UnixStream) -> io::Result<UnixConn> {
+        let std = s.into_std()?;
+        std.set_nonblocking(true)?;
+        Ok(UnixConn(Arc::new(register(std, Interest::READABLE)?)))
+    }
+
+    fn socket(&self) -> &std::os::unix::net::UnixStream {
+        self.0.get_ref()
+    }
+
+    /// Waits until the socket may take bytes: a registration for write readiness of its own (on
+    /// a duplicate descriptor of the same socket), made for this wait and dropped after it.
+    async fn writable(&self) -> io::Result<()> {
+        let dup = register(self.socket().try_clone()?, Interest::WRITABLE)?;
+        let _ready = dup.writable().await?;
+        Ok(())
+    }
 }
 
 impl Stream {
@@ -70,10 +118,7 @@ impl Stream {
                 let (r, w) = s.into_split();
                 (ReadHalf::Tcp(r), WriteHalf::Tcp(w))
             }
-            Stream::Unix(s) => {
-                let (r, w) = s.into_split();
-                (ReadHalf::Unix(r), WriteHalf::Unix(w))
-            }
+            Stream::Unix(s) => (ReadHalf::Unix(s.clone()), WriteHalf::Unix(s)),
         }
     }
 
@@ -81,7 +126,7 @@ impl Stream {
     pub fn set_send_buffer(&self, bytes: u32) -> io::Result<()> {
         let fd = match self {
             Stream::Tcp(s) => rustix::fd::AsFd::as_fd(s),
-            Stream::Unix(s) => rustix::fd::AsFd::as_fd(s),
+            Stream::Unix(s) => rustix::fd::AsFd::as_fd(s.socket()),
         };
         rustix::net::sockopt::set_socket_send_buffer_size(fd, bytes as usize)?;
         Ok(())
@@ -94,7 +139,7 @@ pub enum ReadHalf {
     /// Over TCP.
     Tcp(tcp::OwnedReadHalf),
     /// Over the Unix socket.
-    Unix(unix::OwnedReadHalf),
+    Unix(UnixConn),
 }
 
 impl AsyncRead for ReadHalf {
@@ -105,7 +150,19 @@ impl AsyncRead for ReadHalf {
     ) -> Poll<io::Result<()>> {
         match self.get_mut() {
             ReadHalf::Tcp(r) => Pin::new(r).poll_read(cx, buf),
-            ReadHalf::Unix(r) => Pin::new(r).poll_read(cx, buf),
+            ReadHalf::Unix(r) => loop {
+                let mut guard = ready!(r.0.poll_read_ready(cx))?;
+                let unfilled = buf.initialize_unfilled();
+                match guard.try_io(|fd| fd.get_ref().read(unfilled)) {
+                    Ok(Ok(n)) => {
+                        buf.advance(n);
+                        return Poll::Ready(Ok(()));
+                    }
+                    Ok(Err(e)) => return Poll::Ready(Err(e)),
+                    // Read readiness cleared: wait for the next.
+                    Err(_would_block) => continue,
+                }
+            },
         }
     }
 }
@@ -117,7 +174,7 @@ pub enum WriteHalf {
     /// Over TCP.
     Tcp(tcp::OwnedWriteHalf),
     /// Over the Unix socket.
-    Unix(unix::OwnedWriteHalf),
+    Unix(UnixConn),
 }
 
 impl WriteHalf {
@@ -125,7 +182,7 @@ impl WriteHalf {
     pub fn try_write(&self, buf: &[u8]) -> io::Result<usize> {
         match self {
             WriteHalf::Tcp(w) => w.try_write(buf),
-            WriteHalf::Unix(w) => w.try_write(buf),
+            WriteHalf::Unix(w) => w.socket().write(buf),
         }
     }
 
@@ -133,11 +190,11 @@ impl WriteHalf {
     pub fn try_write_vectored(&self, bufs: &[IoSlice<'_>]) -> io::Result<usize> {
         match self {
             WriteHalf::Tcp(w) => w.try_write_vectored(bufs),
-            WriteHalf::Unix(w) => w.try_write_vectored(bufs),
+            WriteHalf::Unix(w) => w.socket().write_vectored(bufs),
         }
     }
 
-    /// Waits until the socket may take bytes again.
+    /// Waits until the socket may take bytes again (after a write found it full).
     pub async fn writable(&self) -> io::Result<()> {
         match self {
             WriteHalf::Tcp(w) => w.writable().await,
@@ -170,7 +227,7 @@ impl Listener {
                     pid: cred.as_ref().and_then(|c| c.pid()),
                     uid: cred.map(|c| c.uid()),
                 };
-                Ok((Stream::Unix(s), peer))
+                Ok((Stream::Unix(UnixConn::new(s)?), peer))
             }
         }
     }
@@ -269,6 +326,7 @@ impl Drop for UnixEndpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Duration;
 
     fn dir(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("dockd-stream-{}-{name}", std::process::id()));
@@ -309,6 +367,71 @@ mod tests {
         let err = UnixEndpoint::bind(&d.join("missing/api.sock")).unwrap_err();
         assert!(err.to_string().contains("cannot bind"), "{err}");
         let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// Context switches so far of this process's threads named `name`.
+    fn switches(name: &str) -> u64 {
+        let mut total = 0;
+        for t in std::fs::read_dir("/proc/self/task").unwrap() {
+            let p = t.unwrap().path();
+            let comm = std::fs::read_to_string(p.join("comm")).unwrap_or_default();
+            if comm.trim() != name {
+                continue;
+            }
+            let status = std::fs::read_to_string(p.join("status")).unwrap_or_default();
+            total += status
+                .lines()
+                .filter(|l| l.contains("ctxt_switches"))
+                .filter_map(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+                .sum::<u64>();
+        }
+        total
+    }
+
+    #[test]
+    fn a_client_reading_its_notifications_does_not_wake_the_runtime() {
+        const THREADS: &str = "stream-wake";
+        const READS: u64 = 200;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .thread_name(THREADS)
+            .enable_all()
+            .build()
+            .unwrap();
+        let (ours, mut client) = std::os::unix::net::UnixStream::pair().unwrap();
+        ours.set_nonblocking(true).unwrap();
+        let conn = rt.block_on(async {
+            UnixConn::new(tokio::net::UnixStream::from_std(ours).unwrap()).unwrap()
+        });
+        let (mut r, w) = Stream::Unix(conn).into_split();
+        // The connection task: waiting for a request, as every subscriber's does.
+        rt.spawn(async move {
+            use tokio::io::AsyncReadExt;
+            let mut buf = [0u8; 64];
+            let _ = r.read(&mut buf).await;
+        });
+        std::thread::sleep(Duration::from_millis(100));
+        let before = switches(THREADS);
+        let line = [b'x'; 600];
+        let mut buf = [0u8; 4096];
+        for _ in 0..READS {
+            // The publisher's write, then the client's read of it.
+            assert_eq!(w.try_write(&line).unwrap(), line.len());
+            let mut got = 0;
+            while got < line.len() {
+                got += client.read(&mut buf).unwrap();
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let woken = switches(THREADS) - before;
+        // Registered for write readiness too, the runtime is woken by about every read.
+        assert!(
+            woken < READS / 10,
+            "{woken} context switches for {READS} reads"
+        );
+        // The request still reaches the connection task.
+        client.write_all(b"x").unwrap();
+        drop(rt);
     }
 
     #[tokio::test]
