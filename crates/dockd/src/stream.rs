@@ -4,10 +4,11 @@
 //!
 //! A Unix socket connection waits for read readiness only ([`UnixConn`]): the kernel signals a
 //! Unix socket writable each time its peer reads, so a socket that also waited for write
-//! readiness would wake the runtime once per notification a client reads (with 100
-//! subscribers, 80 context switches per scan and 430 µs of CPU in the runtime's threads,
-//! measured in docs/performance.md). Only a write that finds the socket full waits for write
-//! readiness, on a registration of its own made for that wait.
+//! readiness would wake the runtime once per notification a client reads (200 wake-ups for
+//! 200 reads in `a_client_reading_its_notifications_does_not_wake_the_runtime`, 80 context
+//! switches per scan with 100 subscribers in one bench run, docs/performance.md). Only a write
+//! that finds the socket full waits for write readiness, on a registration of its own made for
+//! that wait. TCP needs none of this: it signals writable only after a write found it full.
 //!
 //! The Unix socket is a file: [`UnixEndpoint::bind`] replaces a stale one left by a daemon
 //! that did not stop cleanly, refuses one another process still answers on, and makes the new
