@@ -340,6 +340,40 @@ impl Client {
     }
 }
 
+/// Waits until the first scanner has processed `scans` scans (detected or dropped); returns
+/// that `status`.
+pub async fn wait_processed(c: &mut Client, scans: u64) -> Value {
+    wait_status(c, "all scans processed", |s| {
+        let f = &s["scanners"][0];
+        f["detections"]
+            .as_u64()
+            .zip(f["dropped"].as_u64())
+            .map(|(a, b)| a + b)
+            == Some(scans)
+    })
+    .await
+}
+
+/// The code of a JSON-RPC error answer; panics when `v` is not one.
+pub fn code(v: &Value) -> i64 {
+    v["error"]["code"]
+        .as_i64()
+        .unwrap_or_else(|| panic!("not an error: {v}"))
+}
+
+/// Reads a subscriber that fell behind until its `lost` notification, checking that it counts
+/// at least one loss; false when none came in 10 000 lines.
+pub async fn read_until_lost(c: &mut Client) -> bool {
+    for _ in 0..10_000 {
+        let v = c.line().await;
+        if v["method"] == "lost" {
+            assert!(v["params"]["lost"].as_u64().unwrap() > 0, "{v}");
+            return true;
+        }
+    }
+    false
+}
+
 /// Waits until `status` shows `pred` true (polling), or panics with the last status.
 pub async fn wait_status(c: &mut Client, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
     let deadline = tokio::time::Instant::now() + PATIENCE;

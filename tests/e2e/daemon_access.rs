@@ -3,10 +3,11 @@
 
 use std::time::{Duration, Instant};
 
-use serde_json::{Value, json};
+use serde_json::json;
 use tokio::io::AsyncReadExt;
 use tokio::net::TcpStream;
 
+use crate::daemon::code;
 use crate::daemon::{
     Client, PATIENCE, both_legs, cycled, loopback, send_scans, start, wait_status,
 };
@@ -14,12 +15,6 @@ use crate::daemon::{
 /// The AS1 configuration on loopback with `[api]` keys added.
 fn config(api_keys: &str) -> String {
     loopback(&both_legs().0.config_text).replace("[api]\n", &format!("[api]\n{api_keys}\n"))
-}
-
-fn code(v: &Value) -> i64 {
-    v["error"]["code"]
-        .as_i64()
-        .unwrap_or_else(|| panic!("not an error: {v}"))
 }
 
 /// Reads until the daemon closes `s` (true) or `within` passes (false).

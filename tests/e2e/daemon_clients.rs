@@ -7,8 +7,10 @@ use serde_json::{Value, json};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpSocket, TcpStream};
 
+use crate::daemon::code;
 use crate::daemon::{
-    Client, PACE, PATIENCE, both_legs, cycled, loopback, send_scans, start, wait_status,
+    Client, PACE, PATIENCE, both_legs, cycled, loopback, read_until_lost, send_scans, start,
+    wait_processed, wait_status,
 };
 
 /// The AS1 configuration on loopback with small API caps, so that the caps are reached fast.
@@ -20,12 +22,6 @@ fn config(max_clients: usize, max_line: usize, queue: usize) -> String {
             "[api]\nmax_clients = {max_clients}\nmax_line_bytes = {max_line}\nsubscriber_queue = {queue}\n"
         ),
     )
-}
-
-fn code(v: &Value) -> i64 {
-    v["error"]["code"]
-        .as_i64()
-        .unwrap_or_else(|| panic!("not an error: {v}"))
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -168,15 +164,7 @@ async fn a_subscriber_that_never_reads_loses_notifications_not_the_pipeline() {
     }
     sender.await.unwrap();
     assert!(worst < Duration::from_secs(2), "slowest answer {worst:?}");
-    let s = wait_status(&mut good, "all scans processed", |s| {
-        let f = &s["scanners"][0];
-        f["detections"]
-            .as_u64()
-            .zip(f["dropped"].as_u64())
-            .map(|(a, b)| a + b)
-            == Some(SCANS)
-    })
-    .await;
+    let s = wait_processed(&mut good, SCANS).await;
     // Had the pipeline waited for the subscriber, it would have stalled after the few dozen
     // notifications the socket holds and dropped the rest. A loaded machine may drop a few
     // scans on its own (an unoptimized pipeline is close to the scan rate), never most.
@@ -184,16 +172,10 @@ async fn a_subscriber_that_never_reads_loses_notifications_not_the_pipeline() {
     assert!(detections >= SCANS * 9 / 10, "the pipeline kept going: {s}");
     // When it finally reads, it is told how many it lost.
     let mut lazy = Client::from_stream(lazy);
-    let mut told = false;
-    for _ in 0..10_000 {
-        let v = lazy.line().await;
-        if v["method"] == "lost" {
-            assert!(v["params"]["lost"].as_u64().unwrap() > 0, "{v}");
-            told = true;
-            break;
-        }
-    }
-    assert!(told, "the lazy subscriber was told of its losses");
+    assert!(
+        read_until_lost(&mut lazy).await,
+        "the lazy subscriber was told of its losses"
+    );
     // The loss is found when its task next takes from its queue, i.e. as it catches up.
     wait_status(&mut good, "lost notifications counted", |s| {
         s["api"]["lost_notifications"].as_u64() > Some(0)

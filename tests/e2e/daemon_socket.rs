@@ -5,9 +5,13 @@
 use std::os::unix::fs::{FileTypeExt, PermissionsExt};
 use std::path::PathBuf;
 
-use serde_json::{Value, json};
+use serde_json::json;
 
-use crate::daemon::{Client, PACE, both_legs, cycled, loopback, send_scans, start, wait_status};
+use crate::daemon::code;
+use crate::daemon::{
+    Client, PACE, both_legs, cycled, loopback, read_until_lost, send_scans, start, wait_processed,
+    wait_status,
+};
 
 /// A directory of its own for each test's socket (a Unix socket path holds 107 bytes).
 fn socket_dir(name: &str) -> PathBuf {
@@ -26,12 +30,6 @@ fn config(socket: &std::path::Path, api_keys: &str) -> String {
             socket.display().to_string()
         ),
     )
-}
-
-fn code(v: &Value) -> i64 {
-    v["error"]["code"]
-        .as_i64()
-        .unwrap_or_else(|| panic!("not an error: {v}"))
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -161,27 +159,13 @@ async fn a_socket_subscriber_that_stops_reading_catches_up_and_is_told_its_losse
     // connection task then waits for the socket to take bytes again.
     const SCANS: u64 = 100;
     send_scans(&d.udp, &cycled(&both_legs().1, SCANS as usize, 3000), PACE).await;
-    wait_status(&mut good, "all scans processed", |s| {
-        let f = &s["scanners"][0];
-        f["detections"]
-            .as_u64()
-            .zip(f["dropped"].as_u64())
-            .map(|(a, b)| a + b)
-            == Some(SCANS)
-    })
-    .await;
+    wait_processed(&mut good, SCANS).await;
     // Reading again, it gets what the socket held, then what its task writes once the socket
     // takes bytes (the wait for write readiness), with the count of what it lost.
-    let mut told = false;
-    for _ in 0..10_000 {
-        let v = lazy.line().await;
-        if v["method"] == "lost" {
-            assert!(v["params"]["lost"].as_u64().unwrap() > 0, "{v}");
-            told = true;
-            break;
-        }
-    }
-    assert!(told, "the lazy subscriber was told of its losses");
+    assert!(
+        read_until_lost(&mut lazy).await,
+        "the lazy subscriber was told of its losses"
+    );
     // Caught up, it is an ordinary client again.
     let s = lazy.result("status", json!({})).await;
     assert!(s["api"]["lost_notifications"].as_u64() > Some(0), "{s}");

@@ -2,30 +2,15 @@
 //! the default path (under `$RUNTIME_DIRECTORY`, as the systemd unit sets it) or from
 //! `--token-file`, calls `auth` and then `reset`; a wrong token is the daemon's -32007.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(name)
-}
-
-fn dockctl(args: &[&str], runtime_dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dockctl"))
-        .args(args)
-        .env("RUNTIME_DIRECTORY", runtime_dir)
-        .output()
-        .expect("dockctl runs")
-}
+use common::{dockctl_in as dockctl, loopback_config};
 
 #[test]
 fn reset_authenticates_with_the_default_token_file_and_refuses_a_wrong_one() {
     let dir = std::env::temp_dir().join(format!("dockctl-reset-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let text = std::fs::read_to_string(fixture("both-legs/dockd.toml")).unwrap();
-    let text = text.replace("listen = \"127.0.0.1:7070\"", "listen = \"127.0.0.1:0\"");
-    let mut config = dock_config::parse(&text, "both-legs on loopback").unwrap();
+    let mut config = loopback_config();
     // Where the daemon under systemd puts it: `token` in its runtime directory.
     config.api.token_file = Some(dir.join("token"));
     let rt = tokio::runtime::Runtime::new().unwrap();

@@ -1,22 +1,9 @@
 //! `dockctl --addr PATH` talks to a dockd's Unix socket (`[api] socket`): the same commands as
 //! over TCP, the control ones with the token; a path nobody listens on is said plainly.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(name)
-}
-
-fn dockctl(args: &[&str], runtime_dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dockctl"))
-        .args(args)
-        .env("RUNTIME_DIRECTORY", runtime_dir)
-        .output()
-        .expect("dockctl runs")
-}
+use common::{dockctl_in as dockctl, loopback_config};
 
 #[test]
 fn status_and_reset_over_the_unix_socket() {
@@ -24,14 +11,8 @@ fn status_and_reset_over_the_unix_socket() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let socket = dir.join("api.sock");
-    let text = std::fs::read_to_string(fixture("both-legs/dockd.toml")).unwrap();
-    let text = text
-        .replace("listen = \"127.0.0.1:7070\"", "listen = \"127.0.0.1:0\"")
-        .replace(
-            "[api]\n",
-            &format!("[api]\nsocket = {:?}\n", socket.display().to_string()),
-        );
-    let mut config = dock_config::parse(&text, "both-legs with a socket").unwrap();
+    let mut config = loopback_config();
+    config.api.socket = Some(socket.clone());
     config.api.token_file = Some(dir.join("token"));
     let rt = tokio::runtime::Runtime::new().unwrap();
     let bound = rt.block_on(dockd::Bound::bind(config)).expect("bind");

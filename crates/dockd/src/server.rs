@@ -386,24 +386,9 @@ async fn accept_loop(
     }
 }
 
-/// The next API connection on `listener`; `None` once `shutdown` is cancelled. A failed
-/// accept is logged and retried after [`ACCEPT_BACKOFF`], as in [`accept_next`].
+/// The next API connection on `listener` (TCP or the Unix socket), as [`accept_next`].
 async fn accept_api(listener: &Listener, shutdown: &CancellationToken) -> Option<(Stream, Peer)> {
-    loop {
-        tokio::select! {
-            _ = shutdown.cancelled() => return None,
-            r = listener.accept() => match r {
-                Ok(v) => return Some(v),
-                Err(e) => {
-                    error!(cause = %e, server = "api", "failed to accept");
-                    tokio::select! {
-                        _ = shutdown.cancelled() => return None,
-                        _ = tokio::time::sleep(ACCEPT_BACKOFF) => {}
-                    }
-                }
-            },
-        }
-    }
+    accept_retrying(|| listener.accept(), shutdown, "api").await
 }
 
 /// The next connection on `listener`; `None` once `shutdown` is cancelled. A failed accept
@@ -414,10 +399,19 @@ pub(crate) async fn accept_next(
     shutdown: &CancellationToken,
     server: &'static str,
 ) -> Option<(TcpStream, std::net::SocketAddr)> {
+    accept_retrying(|| listener.accept(), shutdown, server).await
+}
+
+/// `accept()` until it gives a connection or `shutdown` is cancelled, as [`accept_next`] says.
+async fn accept_retrying<T, F: Future<Output = std::io::Result<T>>>(
+    accept: impl Fn() -> F,
+    shutdown: &CancellationToken,
+    server: &'static str,
+) -> Option<T> {
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => return None,
-            r = listener.accept() => match r {
+            r = accept() => match r {
                 Ok(v) => return Some(v),
                 Err(e) => {
                     error!(cause = %e, server, "failed to accept");

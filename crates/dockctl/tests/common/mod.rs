@@ -21,6 +21,16 @@ pub fn dockctl(args: &[&str]) -> Output {
         .expect("dockctl runs")
 }
 
+/// Runs this build's `dockctl` with `args` and `$RUNTIME_DIRECTORY` set to `runtime_dir`
+/// (where it looks for the daemon's token by default, as under systemd).
+pub fn dockctl_in(args: &[&str], runtime_dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dockctl"))
+        .args(args)
+        .env("RUNTIME_DIRECTORY", runtime_dir)
+        .output()
+        .expect("dockctl runs")
+}
+
 /// `fixtures/both-legs/dockd.toml` with every listen address on an OS-chosen loopback port.
 pub fn loopback_config() -> dock_config::Config {
     let text = std::fs::read_to_string(fixture("both-legs/dockd.toml")).expect("fixture config");
