@@ -35,7 +35,8 @@ import time
 from dataclasses import dataclass
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
-TARGET = os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target"))
+# Absolute: dockd refuses a relative `[api] socket`, and the bridge reads a relative one as HOST:PORT.
+TARGET = os.path.abspath(os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target")))
 BIN = os.path.join(TARGET, "debug")
 FIXTURE = os.path.join(ROOT, "fixtures", "both-legs")
 API = ("127.0.0.1", 7070)
