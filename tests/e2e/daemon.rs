@@ -80,6 +80,18 @@ pub struct Daemon {
     pub secret: String,
     /// The token file's directory, removed at `stop`.
     token_dir: Option<std::path::PathBuf>,
+    /// Stops the daemon when a test panics before `stop`: otherwise its pipeline thread keeps
+    /// the test's runtime from shutting down, and the failing test hangs instead of failing.
+    _stop_on_drop: StopOnDrop,
+}
+
+/// Cancels its token when dropped.
+struct StopOnDrop(CancellationToken);
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        self.0.cancel();
+    }
 }
 
 impl Daemon {
@@ -155,6 +167,7 @@ pub async fn start(config: &str) -> Daemon {
     Daemon {
         api,
         udp,
+        _stop_on_drop: StopOnDrop(token.clone()),
         token,
         task,
         reloader,
