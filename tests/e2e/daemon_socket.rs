@@ -74,6 +74,20 @@ async fn a_socket_client_gets_what_a_tcp_client_gets_under_the_same_rules() {
     let s = wait_status(&mut tcp, "two clients", |s| s["api"]["clients"] == json!(2)).await;
     assert_eq!(s["api"]["unauthenticated"], json!(1), "{s}");
 
+    // A socket subscriber that goes away while notifications keep coming is forgotten; the
+    // TCP one goes on receiving.
+    drop(unix);
+    send_scans(&d.udp, &cycled(frames, 5, 100), PACE).await;
+    wait_status(&mut tcp, "one client", |s| s["api"]["clients"] == json!(1)).await;
+    let mut more = false;
+    for _ in 0..1000 {
+        if tcp.line().await["method"] == json!("stations") {
+            more = true;
+            break;
+        }
+    }
+    assert!(more, "the TCP subscriber still gets stations");
+
     d.stop().await;
     assert!(!path.exists(), "the socket file is removed at shutdown");
     let _ = std::fs::remove_dir_all(&dir);
@@ -127,12 +141,10 @@ async fn a_socket_another_daemon_answers_on_is_not_taken() {
         msg.contains("[api] socket") && msg.contains(&path.display().to_string()),
         "{msg}"
     );
-    let cause = std::error::Error::source(&err).map(|e| e.to_string());
+    assert!(msg.contains("another dockd"), "{msg}");
     assert!(
-        cause
-            .as_deref()
-            .is_some_and(|c| c.contains("another dockd")),
-        "{cause:?}"
+        std::error::Error::source(&err).is_none(),
+        "said once, also by an error-chain printer"
     );
     assert!(path.exists(), "the first daemon's socket stays");
     let mut c = Client::connect_unix(&path).await;

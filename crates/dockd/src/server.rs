@@ -16,8 +16,6 @@ use std::time::Duration;
 use dock_config::{Config, ConfigError};
 use tokio::io::AsyncWriteExt;
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
-
-use crate::stream::{Listener, Peer, Stream, UnixEndpoint};
 use tokio::sync::{Notify, broadcast, mpsc, oneshot};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
@@ -30,6 +28,7 @@ use crate::mqtt::MqttState;
 use crate::state::{
     ApiCounters, Caps, Control, HttpCounters, Latest, ScannerState, Shared, Topics,
 };
+use crate::stream::{Listener, Peer, Stream, UnixEndpoint};
 use crate::{cola2, monitor, mqtt, systemd, worker};
 use dock_api::rpc::{self, RpcError, code};
 
@@ -86,9 +85,9 @@ pub enum BindError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// The API's Unix socket (`[api] socket`).
+    /// The API's Unix socket (`[api] socket`). Not a `source`: the message says it already.
     #[error("cannot listen for the API on the Unix socket {0} (check [api] socket)")]
-    Socket(#[source] crate::stream::SocketError),
+    Socket(crate::stream::SocketError),
     /// The detector rejected the configuration.
     #[error("cannot build the pipeline: {0}")]
     Pipeline(String),

@@ -15,7 +15,7 @@
 //! one readable and writable by its owner and group only ([`SOCKET_MODE`]). Dropping the
 //! endpoint removes the file again, if it is still the one this daemon made.
 
-use std::io::{self, IoSlice, Read, Write};
+use std::io::{self, IoSlice, Read};
 use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::pin::Pin;
@@ -183,7 +183,14 @@ impl WriteHalf {
     pub fn try_write(&self, buf: &[u8]) -> io::Result<usize> {
         match self {
             WriteHalf::Tcp(w) => w.try_write(buf),
-            WriteHalf::Unix(w) => w.socket().write(buf),
+            WriteHalf::Unix(w) => {
+                // MSG_NOSIGNAL: a client gone is an EPIPE error, never a SIGPIPE.
+                Ok(rustix::net::send(
+                    w.socket(),
+                    buf,
+                    rustix::net::SendFlags::NOSIGNAL,
+                )?)
+            }
         }
     }
 
@@ -191,7 +198,12 @@ impl WriteHalf {
     pub fn try_write_vectored(&self, bufs: &[IoSlice<'_>]) -> io::Result<usize> {
         match self {
             WriteHalf::Tcp(w) => w.try_write_vectored(bufs),
-            WriteHalf::Unix(w) => w.socket().write_vectored(bufs),
+            WriteHalf::Unix(w) => Ok(rustix::net::sendmsg(
+                w.socket(),
+                bufs,
+                &mut Default::default(),
+                rustix::net::SendFlags::NOSIGNAL,
+            )?),
         }
     }
 
@@ -327,6 +339,7 @@ impl Drop for UnixEndpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::io::Write;
     use std::time::Duration;
 
     fn dir(name: &str) -> PathBuf {
