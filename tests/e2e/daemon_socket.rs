@@ -79,6 +79,8 @@ async fn a_socket_client_gets_what_a_tcp_client_gets_under_the_same_rules() {
     drop(unix);
     send_scans(&d.udp, &cycled(frames, 5, 100), PACE).await;
     wait_status(&mut tcp, "one client", |s| s["api"]["clients"] == json!(1)).await;
+    // `wait_status` skipped the notifications so far: these scans' come after it.
+    send_scans(&d.udp, &cycled(frames, 5, 200), PACE).await;
     let mut more = false;
     for _ in 0..1000 {
         if tcp.line().await["method"] == json!("stations") {
