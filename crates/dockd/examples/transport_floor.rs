@@ -17,22 +17,15 @@
 //! take the whole line and the lines that never arrived (both should be 0). What the bench
 //! measures beyond these figures is the daemon's.
 //!
-//! CPU time comes from `/proc/thread-self/schedstat` (ns; the workspace builds rustix without
-//! its `time` feature, so `clock_gettime(CLOCK_THREAD_CPUTIME_ID)` is not at hand). The kernel
-//! brings that figure up to date only at scheduler events (a tick, a switch), so a read in the
-//! middle of a time slice can be milliseconds stale: each read yields first (`sched_yield`
-//! accounts the running time), and the cost of a yield and a read, measured before the scans
-//! in the same rhythm (after a sleep of one period), is subtracted from the walk's figure.
+//! CPU time is the thread's own clock (`clock_gettime(CLOCK_THREAD_CPUTIME_ID)`, ns).
 //!
 //! ```sh
 //! cargo build --release -p dockd --example transport_floor
 //! target/release/examples/transport_floor --transport unix --subscribers 1000
 //! ```
 
-use std::fs::File;
 use std::io::{ErrorKind, Write};
 use std::net::{Shutdown, TcpListener};
-use std::os::unix::fs::FileExt;
 use std::os::unix::net::UnixStream;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, PoisonError, mpsc};
@@ -61,8 +54,6 @@ const MAX_SUBSCRIBERS: usize = 10_000;
 const MAX_SCANS: usize = 1_000_000;
 /// Most lines kept (subscribers × scans; 24 bytes each).
 const MAX_LINES: usize = 20_000_000;
-/// Rounds of the measurement of a CPU-time read's own cost.
-const CALIBRATION_ROUNDS: usize = 100;
 /// The main thread's sleep between two looks at the reader's line count.
 const POLL: Duration = Duration::from_micros(500);
 /// How long a scan's lines may make no progress before the run gives up.
@@ -140,31 +131,10 @@ enum Client {
     Unix(UnixStream),
 }
 
-/// This thread's CPU time, from `/proc/thread-self/schedstat` (so it must be opened by the
-/// thread it measures).
-#[derive(Debug)]
-struct CpuClock(File);
-
-impl CpuClock {
-    /// Opens the calling thread's schedstat.
-    fn open() -> anyhow::Result<Self> {
-        let path = "/proc/thread-self/schedstat";
-        Ok(CpuClock(
-            File::open(path).with_context(|| format!("open {path}"))?,
-        ))
-    }
-
-    /// The thread's CPU time so far (ns), made current by a yield first (see the module doc).
-    fn now(&mut self) -> anyhow::Result<u64> {
-        std::thread::yield_now();
-        let mut buf = [0u8; 128];
-        let n = self.0.read_at(&mut buf, 0).context("read schedstat")?;
-        let text = std::str::from_utf8(&buf[..n]).context("schedstat is not text")?;
-        let first = text.split_whitespace().next().unwrap_or("");
-        first
-            .parse()
-            .with_context(|| format!("schedstat: {text:?}"))
-    }
+/// The calling thread's CPU time so far (ns).
+fn thread_cpu_ns() -> u64 {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
 }
 
 /// The reader thread and what it records.
@@ -194,7 +164,7 @@ struct ReaderReport {
 struct Published {
     /// Per scan: the instant just before the walk.
     t0: Vec<Instant>,
-    /// Per scan: the walk's CPU time, the read of the clock included (ns).
+    /// Per scan: the walk's CPU time (ns).
     cpu_ns: Vec<u64>,
     /// Writes attempted, over all scans.
     attempted: usize,
@@ -227,10 +197,7 @@ fn main() -> anyhow::Result<()> {
     anyhow::ensure!(args.period_us > 0, "--period-us must be positive");
     let (mut servers, clients) = connect(args.transport, args.subscribers)?;
     let reader = spawn_reader(clients, args.subscribers * args.scans)?;
-    let mut clock = CpuClock::open()?;
-    let period = Duration::from_micros(args.period_us);
-    let read_cost = read_cost(&mut clock, period, CALIBRATION_ROUNDS.min(args.scans))?;
-    let published = publish(&mut servers, &args, &mut clock, &reader.count)?;
+    let published = publish(&mut servers, &args, &reader.count)?;
     for s in &servers {
         s.shutdown().context("shut down a subscriber's socket")?;
     }
@@ -246,7 +213,7 @@ fn main() -> anyhow::Result<()> {
             .unwrap_or_else(PoisonError::into_inner),
     );
     drop(servers);
-    print_summary(&args, read_cost, &published, &report, &records);
+    print_summary(&args, &published, &report, &records);
     Ok(())
 }
 
@@ -350,8 +317,7 @@ fn read_all(
                 }
             }
         }
-        let mut clock = CpuClock::open()?;
-        let cpu0 = clock.now()?;
+        let cpu0 = thread_cpu_ns();
         let _ = ready.send(());
         // Sent, or dropped, once the publisher's side is shut down (or gone).
         let _ = stop.await;
@@ -363,7 +329,7 @@ fn read_all(
         let aborted = if drained { 0 } else { tasks.len() };
         tasks.abort_all();
         while tasks.join_next().await.is_some() {}
-        let cpu_ns = clock.now()?.saturating_sub(cpu0);
+        let cpu_ns = thread_cpu_ns().saturating_sub(cpu0);
         Ok(ReaderReport { cpu_ns, aborted })
     })
 }
@@ -425,27 +391,9 @@ fn stamp(line: &mut [u8], k: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The mean CPU cost of one clock read as the walk pays it (ns): `rounds` times, sleep one
-/// period and read twice.
-fn read_cost(clock: &mut CpuClock, period: Duration, rounds: usize) -> anyhow::Result<f64> {
-    let mut total = 0u64;
-    for _ in 0..rounds {
-        std::thread::sleep(period);
-        let a = clock.now()?;
-        let b = clock.now()?;
-        total += b.saturating_sub(a);
-    }
-    Ok(total as f64 / rounds.max(1) as f64)
-}
-
 /// The scans: each period, one write of the scan's line to every subscriber, then a wait for
 /// all of them to have read it.
-fn publish(
-    servers: &mut [Server],
-    args: &Args,
-    clock: &mut CpuClock,
-    count: &AtomicUsize,
-) -> anyhow::Result<Published> {
+fn publish(servers: &mut [Server], args: &Args, count: &AtomicUsize) -> anyhow::Result<Published> {
     let period = Duration::from_micros(args.period_us);
     let mut line = template(args.bytes);
     // A subscriber that got part of a line has a broken stream: it gets no more.
@@ -465,7 +413,7 @@ fn publish(
             std::thread::sleep(wait);
         }
         stamp(&mut line, k)?;
-        let cpu0 = clock.now()?;
+        let cpu0 = thread_cpu_ns();
         let t0 = Instant::now();
         for (s, ok) in servers.iter_mut().zip(whole.iter_mut()) {
             if !*ok {
@@ -482,7 +430,7 @@ fn publish(
                 Err(e) => return Err(e).with_context(|| format!("write scan {k}")),
             }
         }
-        let cpu1 = clock.now()?;
+        let cpu1 = thread_cpu_ns();
         out.t0.push(t0);
         out.cpu_ns.push(cpu1.saturating_sub(cpu0));
         if !wait_for(count, out.sent) {
@@ -523,14 +471,8 @@ fn ms(sorted: &[Duration], q: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)].as_secs_f64() * 1e3
 }
 
-/// Prints the run's one line (then, on stderr, the clock's own cost and how the run ended).
-fn print_summary(
-    args: &Args,
-    read_cost: f64,
-    p: &Published,
-    reader: &ReaderReport,
-    records: &[(u32, Instant)],
-) {
+/// Prints the run's one line (then, on stderr, how the run ended).
+fn print_summary(args: &Args, p: &Published, reader: &ReaderReport, records: &[(u32, Instant)]) {
     let scans = p.t0.len();
     let mut all = Vec::with_capacity(records.len());
     let mut slowest = vec![None::<Duration>; scans];
@@ -550,7 +492,7 @@ fn print_summary(
     let mut fastest: Vec<Duration> = fastest.into_iter().flatten().collect();
     slowest.sort_unstable();
     fastest.sort_unstable();
-    let walk_ns = p.cpu_ns.iter().sum::<u64>() as f64 / scans.max(1) as f64 - read_cost;
+    let walk_ns = p.cpu_ns.iter().sum::<u64>() as f64 / scans.max(1) as f64;
     let per_write = walk_ns * scans as f64 / p.attempted.max(1) as f64;
     let missing = p.sent.saturating_sub(all.len());
     println!(
@@ -577,8 +519,7 @@ fn print_summary(
         p.short,
     );
     eprintln!(
-        "  (a CPU-time read costs {:.1} us, subtracted; reader tasks aborted at the end: {}{})",
-        read_cost * 1e-3,
+        "  (reader tasks aborted at the end: {}{})",
         reader.aborted,
         p.stalled
             .map(|k| format!("; lines stopped arriving at scan {k}, run cut short"))
