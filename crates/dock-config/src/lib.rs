@@ -261,6 +261,13 @@ pub struct ApiConfig {
 /// Longest `api.socket` path in bytes: a Unix socket address holds 108 bytes, the last a NUL.
 pub const MAX_SOCKET_PATH: usize = 107;
 
+/// Whether a client's address of the API (`dockctl --addr`, `dockd-ros2 --dockd`) names the
+/// daemon's Unix socket, `api.socket`, rather than HOST:PORT: a path, which starts with `/`
+/// or `.`.
+pub fn is_socket_path(addr: &str) -> bool {
+    addr.starts_with('/') || addr.starts_with('.')
+}
+
 /// `[http]`: where the HTTP server (commissioning page, `/metrics`) listens and its own caps,
 /// separate from the API's.
 #[derive(Clone, Debug, PartialEq)]

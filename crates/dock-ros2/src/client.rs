@@ -69,7 +69,7 @@ impl std::str::FromStr for Endpoint {
 
     /// A path (it starts with `/` or `.`) is the Unix socket; anything else must be IP:PORT.
     fn from_str(s: &str) -> Result<Self, String> {
-        if s.starts_with('/') || s.starts_with('.') {
+        if dock_config::is_socket_path(s) {
             return Ok(Endpoint::Unix(PathBuf::from(s)));
         }
         s.parse().map(Endpoint::Tcp).map_err(|_| {

@@ -198,14 +198,9 @@ enum Socket {
     Unix(UnixStream),
 }
 
-/// Whether `--addr` names a Unix socket (a path) rather than HOST:PORT.
-fn is_socket_path(addr: &str) -> bool {
-    addr.starts_with('/') || addr.starts_with('.')
-}
-
 impl Socket {
     fn connect(addr: &str) -> anyhow::Result<Socket> {
-        if is_socket_path(addr) {
+        if dock_config::is_socket_path(addr) {
             let s = UnixStream::connect(addr).with_context(|| {
                 format!(
                     "cannot connect to dockd's Unix socket {addr} (is it running with [api] socket = {addr:?}? may this user open it? see --addr)"

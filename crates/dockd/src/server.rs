@@ -365,7 +365,7 @@ async fn accept_loop(
             tracker.spawn(refuse(socket, max));
             continue;
         }
-        if let Err(e) = socket.set_send_buffer(CLIENT_SEND_BUFFER) {
+        if let Err(e) = limit_send_buffer(&socket) {
             warn!(%peer, cause = %e, "cannot set up client socket");
             continue;
         }
@@ -424,13 +424,11 @@ async fn accept_retrying<T, F: Future<Output = std::io::Result<T>>>(
     }
 }
 
-/// Sets [`CLIENT_SEND_BUFFER`] on an accepted socket (through a duplicate descriptor, since
-/// tokio's `TcpStream` has no setter; the option belongs to the socket, not the descriptor).
-pub(crate) fn limit_send_buffer(socket: TcpStream) -> std::io::Result<TcpStream> {
-    let std = socket.into_std()?;
-    tokio::net::TcpSocket::from_std_stream(std.try_clone()?)
-        .set_send_buffer_size(CLIENT_SEND_BUFFER)?;
-    TcpStream::from_std(std)
+/// Sets [`CLIENT_SEND_BUFFER`] on an accepted socket (an API client's, over either transport,
+/// or an HTTP client's).
+pub(crate) fn limit_send_buffer(socket: &impl std::os::fd::AsFd) -> std::io::Result<()> {
+    rustix::net::sockopt::set_socket_send_buffer_size(socket, CLIENT_SEND_BUFFER as usize)?;
+    Ok(())
 }
 
 /// Decrements the client count and forgets the connection however its task ends.

@@ -122,15 +122,14 @@ impl Stream {
             Stream::Unix(s) => (ReadHalf::Unix(s.clone()), WriteHalf::Unix(s)),
         }
     }
+}
 
-    /// Sets the kernel send buffer to `bytes` (Linux doubles it for bookkeeping).
-    pub fn set_send_buffer(&self, bytes: u32) -> io::Result<()> {
-        let fd = match self {
-            Stream::Tcp(s) => rustix::fd::AsFd::as_fd(s),
-            Stream::Unix(s) => rustix::fd::AsFd::as_fd(s.socket()),
-        };
-        rustix::net::sockopt::set_socket_send_buffer_size(fd, bytes as usize)?;
-        Ok(())
+impl std::os::fd::AsFd for Stream {
+    fn as_fd(&self) -> std::os::fd::BorrowedFd<'_> {
+        match self {
+            Stream::Tcp(s) => s.as_fd(),
+            Stream::Unix(s) => s.socket().as_fd(),
+        }
     }
 }
 

@@ -106,13 +106,10 @@ pub async fn run(
             tracker.spawn(refuse(socket));
             continue;
         }
-        let socket = match crate::server::limit_send_buffer(socket) {
-            Ok(s) => s,
-            Err(e) => {
-                warn!(%peer, cause = %e, "http: cannot set up client socket");
-                continue;
-            }
-        };
+        if let Err(e) = crate::server::limit_send_buffer(&socket) {
+            warn!(%peer, cause = %e, "http: cannot set up client socket");
+            continue;
+        }
         h.clients.fetch_add(1, Relaxed);
         h.accepted.fetch_add(1, Relaxed);
         let guard = ClientGuard(shared.clone());
