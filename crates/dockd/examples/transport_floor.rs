@@ -3,12 +3,17 @@
 //!
 //! Opens `--subscribers` connected pairs, over TCP on 127.0.0.1 (the server side non-blocking,
 //! `TCP_NODELAY`, and a 16 KiB send buffer, as the daemon sets on accepted sockets) or over
-//! Unix socket pairs. One reader thread reads every client side as the bench's `poll` rounds
-//! do (`subscribe_poll`): a current-thread tokio runtime, one task per subscriber looping on
-//! `BufReader::read_until(b'\n')`, the time taken right after each line. Every `--period-us`
-//! (default 30 303 µs, the microScan3's 33 Hz) the main thread writes the same `--bytes`-byte
-//! line to every subscriber, one non-blocking `write` each, and nothing else; then it waits
-//! until all of that scan's lines have been read.
+//! Unix socket pairs; or (`--transport multicast`) one sending UDP socket and `--subscribers`
+//! UDP sockets that have joined one multicast group on 127.0.0.1, to show what one datagram per
+//! notification for all subscribers would cost instead of one stream each. One reader thread
+//! reads every client side. By default (`--reader tokio`) it does so as the bench's `poll`
+//! rounds do (`subscribe_poll`): a current-thread tokio runtime, one task per subscriber
+//! looping on `BufReader::read_until(b'\n')`, the time taken right after each line;
+//! `--reader epoll` reads them from one level-triggered epoll set instead, one `read` per
+//! readiness, to show what the runtime adds to the reading. Every `--period-us` (default
+//! 30 303 µs, the microScan3's 33 Hz) the main thread writes the same `--bytes`-byte line to
+//! every subscriber, one non-blocking `write` each (one `send` to the group for multicast), and
+//! nothing else; then it waits until all of that scan's lines have been read.
 //!
 //! It prints, on one line: the publisher's CPU time for the walk over the subscribers (per
 //! write and per scan), the latency from just before the walk to each subscriber's complete
@@ -22,10 +27,11 @@
 //! ```sh
 //! cargo build --release -p dockd --example transport_floor
 //! target/release/examples/transport_floor --transport unix --subscribers 1000
+//! target/release/examples/transport_floor --transport multicast --reader epoll --subscribers 100
 //! ```
 
 use std::io::{ErrorKind, Write};
-use std::net::{Shutdown, TcpListener};
+use std::net::{Ipv4Addr, Shutdown, SocketAddrV4, TcpListener, UdpSocket};
 use std::os::unix::net::UnixStream;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, PoisonError, mpsc};
@@ -84,6 +90,20 @@ struct Args {
     /// Time between two scans, in µs (default: the microScan3's 33 Hz).
     #[arg(long, default_value_t = 30_303)]
     period_us: u64,
+    /// How the reader thread reads the subscribers.
+    #[arg(long, value_enum, default_value_t = ReaderKind::Tokio)]
+    reader: ReaderKind,
+}
+
+/// How the one reader thread reads.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum ReaderKind {
+    /// As the bench's `poll` rounds: a current-thread tokio runtime, a task per subscriber
+    /// on `read_until` (edge-triggered: every line costs a second read that finds nothing).
+    Tokio,
+    /// One level-triggered `epoll` set: one `read` per readiness, into a buffer per
+    /// subscriber.
+    Epoll,
 }
 
 /// A loopback transport.
@@ -93,6 +113,9 @@ enum Transport {
     Tcp,
     /// Unix stream socket pairs.
     Unix,
+    /// One UDP datagram per scan to a multicast group on 127.0.0.1 that every subscriber's
+    /// socket has joined (the `[feed]` transport).
+    Multicast,
 }
 
 /// The publisher's end of a pair: non-blocking.
@@ -102,6 +125,8 @@ enum Server {
     Tcp(std::net::TcpStream),
     /// One end of a Unix socket pair.
     Unix(UnixStream),
+    /// The sending socket and the group; one server stands for all subscribers.
+    Multicast(UdpSocket, SocketAddrV4),
 }
 
 impl Server {
@@ -110,14 +135,17 @@ impl Server {
         match self {
             Server::Tcp(s) => s.write(line),
             Server::Unix(s) => s.write(line),
+            Server::Multicast(s, group) => s.send_to(line, *group),
         }
     }
 
-    /// Ends the stream (the subscriber reads end of file).
+    /// Ends the stream (the subscriber reads end of file; a multicast subscriber an empty
+    /// datagram).
     fn shutdown(&self) -> std::io::Result<()> {
         match self {
             Server::Tcp(s) => s.shutdown(Shutdown::Write),
             Server::Unix(s) => s.shutdown(Shutdown::Write),
+            Server::Multicast(s, group) => s.send_to(&[], *group).map(drop),
         }
     }
 }
@@ -129,6 +157,8 @@ enum Client {
     Tcp(std::net::TcpStream),
     /// The other end of a Unix socket pair.
     Unix(UnixStream),
+    /// A socket bound to the group's port that has joined the group on 127.0.0.1.
+    Multicast(UdpSocket),
 }
 
 /// The calling thread's CPU time so far (ns).
@@ -196,7 +226,7 @@ fn main() -> anyhow::Result<()> {
     );
     anyhow::ensure!(args.period_us > 0, "--period-us must be positive");
     let (mut servers, clients) = connect(args.transport, args.subscribers)?;
-    let reader = spawn_reader(clients, args.subscribers * args.scans)?;
+    let reader = spawn_reader(clients, args.reader, args.subscribers * args.scans)?;
     let published = publish(&mut servers, &args, &reader.count)?;
     for s in &servers {
         s.shutdown().context("shut down a subscriber's socket")?;
@@ -241,6 +271,20 @@ fn connect(transport: Transport, n: usize) -> anyhow::Result<(Vec<Server>, Vec<C
                 clients.push(Client::Tcp(c));
             }
         }
+        Transport::Multicast => {
+            let group = SocketAddrV4::new(GROUP, multicast_port()?);
+            for i in 0..n {
+                clients.push(Client::Multicast(
+                    join(group).with_context(|| format!("subscriber {i} joins {group}"))?,
+                ));
+            }
+            let s = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0)).context("bind the sender")?;
+            rustix::net::sockopt::set_ip_multicast_if(&s, &Ipv4Addr::LOCALHOST)
+                .context("IP_MULTICAST_IF")?;
+            rustix::net::sockopt::set_ip_multicast_ttl(&s, 0).context("IP_MULTICAST_TTL")?;
+            s.set_nonblocking(true).context("non-blocking socket")?;
+            servers.push(Server::Multicast(s, group));
+        }
         Transport::Unix => {
             for _ in 0..n {
                 let (s, c) = UnixStream::pair().context("Unix socket pair")?;
@@ -253,9 +297,29 @@ fn connect(transport: Transport, n: usize) -> anyhow::Result<(Vec<Server>, Vec<C
     Ok((servers, clients))
 }
 
+/// The multicast group of the `multicast` transport.
+const GROUP: Ipv4Addr = Ipv4Addr::new(239, 255, 76, 1);
+
+/// A UDP port free on 127.0.0.1 right now, for the group.
+fn multicast_port() -> anyhow::Result<u16> {
+    let s = UdpSocket::bind((Ipv4Addr::LOCALHOST, 0)).context("find a free port")?;
+    Ok(s.local_addr().context("free port")?.port())
+}
+
+/// A socket bound to `group`'s address and port (shared with the other subscribers) that has
+/// joined the group on 127.0.0.1, with a receive buffer for a few lines.
+fn join(group: SocketAddrV4) -> anyhow::Result<UdpSocket> {
+    use rustix::net::{AddressFamily, SocketType, sockopt};
+    let fd = rustix::net::socket(AddressFamily::INET, SocketType::DGRAM, None)?;
+    sockopt::set_socket_reuseaddr(&fd, true)?;
+    rustix::net::bind(&fd, &std::net::SocketAddr::V4(group))?;
+    sockopt::set_ip_add_membership(&fd, group.ip(), &Ipv4Addr::LOCALHOST)?;
+    Ok(UdpSocket::from(fd))
+}
+
 /// Starts the reader thread on `clients` (room for `capacity` lines); returns once it reads
 /// them all.
-fn spawn_reader(clients: Vec<Client>, capacity: usize) -> anyhow::Result<Reader> {
+fn spawn_reader(clients: Vec<Client>, kind: ReaderKind, capacity: usize) -> anyhow::Result<Reader> {
     let records = Arc::new(Mutex::new(Vec::with_capacity(capacity)));
     let count = Arc::new(AtomicUsize::new(0));
     let (ready_tx, ready_rx) = mpsc::channel::<()>();
@@ -264,7 +328,10 @@ fn spawn_reader(clients: Vec<Client>, capacity: usize) -> anyhow::Result<Reader>
         .name("reader".into())
         .spawn({
             let (records, count) = (records.clone(), count.clone());
-            move || read_all(clients, records, count, ready_tx, stop_rx)
+            move || match kind {
+                ReaderKind::Tokio => read_all(clients, records, count, ready_tx, stop_rx),
+                ReaderKind::Epoll => read_epoll(clients, records, count, ready_tx, stop_rx),
+            }
         })
         .context("spawn the reader thread")?;
     match ready_rx.recv_timeout(READY_TIMEOUT) {
@@ -315,6 +382,11 @@ fn read_all(
                     let s = tokio::net::UnixStream::from_std(s).context("register socket")?;
                     tasks.spawn(follow(s, records, count));
                 }
+                Client::Multicast(s) => {
+                    s.set_nonblocking(true).context("non-blocking socket")?;
+                    let s = tokio::net::UdpSocket::from_std(s).context("register socket")?;
+                    tasks.spawn(follow_datagrams(s, records, count));
+                }
             }
         }
         let cpu0 = thread_cpu_ns();
@@ -334,6 +406,92 @@ fn read_all(
     })
 }
 
+/// The `epoll` reader: all subscribers in one level-triggered set, one `read` (or `recv`) per
+/// readiness; a stream's bytes collect in its own buffer until a newline, a datagram is a line.
+/// Tells `ready` once all are registered; returns when every subscriber has read end of file
+/// (an empty datagram), or [`STOP_TIMEOUT`] after `stop`.
+fn read_epoll(
+    clients: Vec<Client>,
+    records: Arc<Mutex<Vec<(u32, Instant)>>>,
+    count: Arc<AtomicUsize>,
+    ready: mpsc::Sender<()>,
+    mut stop: tokio::sync::oneshot::Receiver<()>,
+) -> anyhow::Result<ReaderReport> {
+    use rustix::event::epoll;
+    let ep = epoll::create(epoll::CreateFlags::CLOEXEC).context("epoll_create")?;
+    let fds: Vec<std::os::fd::OwnedFd> = clients
+        .into_iter()
+        .map(|c| match c {
+            Client::Tcp(s) => s.into(),
+            Client::Unix(s) => s.into(),
+            Client::Multicast(s) => s.into(),
+        })
+        .collect();
+    for (i, fd) in fds.iter().enumerate() {
+        epoll::add(
+            &ep,
+            fd,
+            epoll::EventData::new_u64(i as u64),
+            epoll::EventFlags::IN,
+        )
+        .context("epoll_ctl")?;
+    }
+    let mut pending: Vec<Vec<u8>> = vec![Vec::new(); fds.len()];
+    let mut open = fds.len();
+    let mut buf = vec![0u8; 65_536];
+    let mut events = Vec::with_capacity(fds.len().min(1024));
+    let tick = rustix::time::Timespec {
+        tv_sec: 0,
+        tv_nsec: 100_000_000,
+    };
+    let cpu0 = thread_cpu_ns();
+    let _ = ready.send(());
+    let mut stopped_at = None::<Instant>;
+    while open > 0 && stopped_at.is_none_or(|t| t.elapsed() < STOP_TIMEOUT) {
+        if stopped_at.is_none()
+            && !matches!(
+                stop.try_recv(),
+                Err(tokio::sync::oneshot::error::TryRecvError::Empty)
+            )
+        {
+            stopped_at = Some(Instant::now());
+        }
+        events.clear();
+        epoll::wait(
+            &ep,
+            rustix::buffer::spare_capacity(&mut events),
+            Some(&tick),
+        )
+        .context("epoll_wait")?;
+        for e in &events {
+            let i = e.data.u64() as usize;
+            let n = rustix::io::read(&fds[i], &mut buf[..]).unwrap_or(0);
+            let at = Instant::now();
+            if n == 0 {
+                epoll::delete(&ep, &fds[i]).context("epoll_ctl delete")?;
+                open -= 1;
+                continue;
+            }
+            let lines = &mut pending[i];
+            lines.extend_from_slice(&buf[..n]);
+            while let Some(end) = lines.iter().position(|&b| b == b'\n') {
+                if let Some(k) = scan_of(&lines[..=end]) {
+                    records
+                        .lock()
+                        .unwrap_or_else(PoisonError::into_inner)
+                        .push((k, at));
+                    count.fetch_add(1, Ordering::Release);
+                }
+                lines.drain(..=end);
+            }
+        }
+    }
+    Ok(ReaderReport {
+        cpu_ns: thread_cpu_ns().saturating_sub(cpu0),
+        aborted: open,
+    })
+}
+
 /// One subscriber: reads lines as the bench's `subscribe_poll` does, the time taken right
 /// after each, until end of file or an error.
 async fn follow<S: AsyncRead + Unpin>(
@@ -350,6 +508,29 @@ async fn follow<S: AsyncRead + Unpin>(
         }
         let at = Instant::now();
         if let Some(k) = scan_of(&line) {
+            records
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .push((k, at));
+            count.fetch_add(1, Ordering::Release);
+        }
+    }
+}
+
+/// One multicast subscriber: one datagram per line, until an empty one or an error.
+async fn follow_datagrams(
+    s: tokio::net::UdpSocket,
+    records: Arc<Mutex<Vec<(u32, Instant)>>>,
+    count: Arc<AtomicUsize>,
+) {
+    let mut buf = vec![0u8; 65_536];
+    loop {
+        let n = match s.recv(&mut buf).await {
+            Ok(n) if n > 0 => n,
+            _ => return,
+        };
+        let at = Instant::now();
+        if let Some(k) = scan_of(&buf[..n]) {
             records
                 .lock()
                 .unwrap_or_else(PoisonError::into_inner)
@@ -406,6 +587,11 @@ fn publish(servers: &mut [Server], args: &Args, count: &AtomicUsize) -> anyhow::
         short: 0,
         stalled: None,
     };
+    // Lines one whole write delivers: a multicast datagram reaches every subscriber.
+    let fan = match args.transport {
+        Transport::Multicast => args.subscribers,
+        Transport::Tcp | Transport::Unix => 1,
+    };
     let mut next = Instant::now();
     for k in 0..args.scans {
         next += period;
@@ -421,7 +607,7 @@ fn publish(servers: &mut [Server], args: &Args, count: &AtomicUsize) -> anyhow::
             }
             out.attempted += 1;
             match s.write(&line) {
-                Ok(n) if n == line.len() => out.sent += 1,
+                Ok(n) if n == line.len() => out.sent += fan,
                 Ok(_) => {
                     out.short += 1;
                     *ok = false;
@@ -503,6 +689,7 @@ fn print_summary(args: &Args, p: &Published, reader: &ReaderReport, records: &[(
         match args.transport {
             Transport::Tcp => "tcp",
             Transport::Unix => "unix",
+            Transport::Multicast => "multicast",
         },
         args.subscribers,
         args.bytes,
