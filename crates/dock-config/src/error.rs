@@ -239,6 +239,14 @@ pub enum ErrorKind {
         /// What is wrong with it.
         reason: String,
     },
+    /// `api.socket_group` is neither a group name nor a numeric GID.
+    #[error("{value:?} is not a group: {reason}")]
+    BadGroup {
+        /// The value as written.
+        value: String,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
     /// Two keys that must be given together (or be consistent) are not.
     #[error("{0}")]
     Inconsistent(String),

@@ -256,7 +256,33 @@ pub struct ApiConfig {
     /// `api.socket`: a Unix socket the same API is also served on, for clients on this
     /// host (an absolute path of at most [`MAX_SOCKET_PATH`] bytes); `None`: TCP only.
     pub socket: Option<std::path::PathBuf>,
+    /// `api.socket_group`: the group the socket file is given to (a name, or a numeric
+    /// GID), so that its members may connect; `None`: the daemon's own group. Only with
+    /// `socket`.
+    pub socket_group: Option<SocketGroup>,
 }
+
+/// `api.socket_group` as written: a group's name, looked up when the daemon makes the
+/// socket, or a numeric GID, used as it is.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum SocketGroup {
+    /// A group name (looked up in the host's group database at start).
+    Name(String),
+    /// A numeric group ID.
+    Gid(u32),
+}
+
+impl std::fmt::Display for SocketGroup {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SocketGroup::Name(n) => write!(f, "{n:?}"),
+            SocketGroup::Gid(g) => write!(f, "GID {g}"),
+        }
+    }
+}
+
+/// Longest `api.socket_group` name in bytes (the limit of `groupadd` and systemd).
+pub const MAX_GROUP_NAME: usize = 32;
 
 /// Longest `api.socket` path in bytes: a Unix socket address holds 108 bytes, the last a NUL.
 pub const MAX_SOCKET_PATH: usize = 107;

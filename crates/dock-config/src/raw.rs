@@ -62,6 +62,7 @@ pub(crate) struct RawApi {
     pub idle_timeout_ms: Option<Spanned<u64>>,
     pub token_file: Option<Spanned<String>>,
     pub socket: Option<Spanned<String>>,
+    pub socket_group: Option<Spanned<String>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -22,8 +22,8 @@ use crate::{
     AMBIGUITY_TOLERANCE_M, ApiConfig, CORNER_TOLERANCE_M, Cola2Config, Config,
     DEFAULT_FILTER_WINDOW, DaemonConfig, HttpConfig, MAX_BITS, MAX_FACES_PER_MARKER,
     MAX_FILTER_WINDOW, MAX_MARKERS_PER_STATION, MAX_MQTT_RATE_HZ, MAX_SCANNERS, MAX_STATIONS,
-    MIN_CORNER_TURN_DEG, MIN_FACE_LENGTH_M, MqttConfig, ScannerConfig, SourceFilter, StationSet,
-    defaults, is_topic_segment, locate,
+    MIN_CORNER_TURN_DEG, MIN_FACE_LENGTH_M, MqttConfig, ScannerConfig, SocketGroup, SourceFilter,
+    StationSet, defaults, is_topic_segment, locate,
 };
 
 type Result<T> = std::result::Result<T, ConfigError>;
@@ -583,7 +583,63 @@ fn api(ctx: &Ctx<'_>, raw: Option<&RawApi>) -> Result<ApiConfig> {
                 )
             })?),
         },
+        socket_group: socket_group(ctx, raw)?,
     })
+}
+
+/// `api.socket_group`, checked: only with `api.socket`, and a group name or a numeric GID.
+fn socket_group(ctx: &Ctx<'_>, raw: &RawApi) -> Result<Option<SocketGroup>> {
+    let Some(v) = &raw.socket_group else {
+        return Ok(None);
+    };
+    if raw.socket.is_none() {
+        return Err(ctx.err(
+            Some(v.span()),
+            "api.socket_group",
+            ErrorKind::Inconsistent(
+                "a socket_group needs a socket (api.socket) to give to the group".into(),
+            ),
+        ));
+    }
+    group(v.get_ref()).map(Some).map_err(|reason| {
+        ctx.err(
+            Some(v.span()),
+            "api.socket_group",
+            ErrorKind::BadGroup {
+                value: v.get_ref().clone(),
+                reason,
+            },
+        )
+    })
+}
+
+/// A group name or numeric GID, or why it is neither. Names follow the portable rule that
+/// `groupadd` and systemd share: letters, digits, `_`, `-` and `.`, not starting with a digit
+/// or `-`, at most [`MAX_GROUP_NAME`](crate::MAX_GROUP_NAME) bytes.
+fn group(v: &str) -> std::result::Result<SocketGroup, &'static str> {
+    if v.is_empty() {
+        return Err("it is empty");
+    }
+    if v.bytes().all(|b| b.is_ascii_digit()) {
+        return match v.parse::<u32>() {
+            // 2^32 - 1 is (gid_t) -1, which chown reads as "leave the group as it is".
+            Ok(g) if g != u32::MAX => Ok(SocketGroup::Gid(g)),
+            _ => Err("as a GID it is out of range (0 to 4294967294)"),
+        };
+    }
+    if v.len() > crate::MAX_GROUP_NAME {
+        return Err("a group name has at most 32 bytes");
+    }
+    if v.starts_with(|c: char| c.is_ascii_digit() || c == '-') {
+        return Err("a group name does not start with a digit or '-'");
+    }
+    if !v
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.'))
+    {
+        return Err("a group name has only letters, digits, '_', '-' and '.'");
+    }
+    Ok(SocketGroup::Name(v.to_string()))
 }
 
 /// `api.socket` as a path, or why it cannot be one.

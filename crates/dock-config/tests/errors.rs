@@ -724,6 +724,52 @@ fn api_socket_is_an_absolute_path_that_fits_a_unix_address() {
     }
 }
 
+#[test]
+fn api_socket_group_is_a_group_name_or_gid_and_needs_the_socket() {
+    let with = |v: &str| {
+        BASE.replace(
+            "listen = \"127.0.0.1:7070\"",
+            &format!("listen = \"127.0.0.1:7070\"\nsocket = \"/run/dockd/api.sock\"\nsocket_group = {v:?}"),
+        )
+    };
+    use dock_config::SocketGroup;
+    for (v, group) in [
+        ("dockd-api", SocketGroup::Name("dockd-api".into())),
+        ("_fleet.tools", SocketGroup::Name("_fleet.tools".into())),
+        ("4242", SocketGroup::Gid(4242)),
+        ("0", SocketGroup::Gid(0)),
+    ] {
+        let c = parse(&with(v), "t").unwrap_or_else(|e| panic!("{v:?}: {e}"));
+        assert_eq!(c.api.socket_group, Some(group), "{v:?}");
+    }
+    let longest = "g".repeat(dock_config::MAX_GROUP_NAME);
+    assert!(parse(&with(&longest), "t").is_ok(), "32 bytes fit");
+    for (v, says) in [
+        ("", "empty"),
+        ("4294967295", "out of range"),
+        ("99999999999", "out of range"),
+        ("1abc", "digit"),
+        ("-abc", "digit or '-'"),
+        ("dockd api", "only letters"),
+        ("dockd/api", "only letters"),
+        (&format!("{longest}g"), "32 bytes"),
+    ] {
+        let err = fail(&with(v));
+        assert_eq!(err.key, "api.socket_group", "{v:?}: {err}");
+        assert!(err.location.is_some(), "{v:?}: the line is named: {err}");
+        assert!(err.to_string().contains(says), "{v:?}: {err}");
+    }
+    // Without a socket there is nothing to give to the group: said, not ignored.
+    let err = fail(&BASE.replace(
+        "listen = \"127.0.0.1:7070\"",
+        "listen = \"127.0.0.1:7070\"\nsocket_group = \"dockd-api\"",
+    ));
+    assert_eq!(err.key, "api.socket_group", "{err}");
+    assert!(err.to_string().contains("needs a socket"), "{err}");
+    let c = parse(BASE, "t").unwrap();
+    assert_eq!(c.api.socket_group, None, "off by default");
+}
+
 /// The message as an error-chain printer shows it (anyhow's `{:#}`: each cause after a colon).
 fn chain(err: &dyn std::error::Error) -> String {
     let mut text = err.to_string();
