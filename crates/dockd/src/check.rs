@@ -51,6 +51,24 @@ pub fn address_warnings(config: &Config, local: impl Fn(IpAddr) -> bool) -> Vec<
     out
 }
 
+/// A warning when `api.socket_group` names a group this machine's group database does not
+/// have (now): dockd would refuse to start. A numeric GID needs no lookup.
+pub fn group_warning(config: &Config) -> Option<String> {
+    let Some(dock_config::SocketGroup::Name(name)) = &config.api.socket_group else {
+        return None;
+    };
+    match nix::unistd::Group::from_name(name) {
+        Ok(Some(_)) => None,
+        Ok(None) => Some(format!(
+            "api.socket_group {name:?} is not a group on this machine (now): dockd cannot \
+             start until it exists (groupadd --system {name})"
+        )),
+        Err(e) => Some(format!(
+            "api.socket_group {name:?}: cannot look it up on this machine: {e}"
+        )),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -69,6 +87,26 @@ mod tests {
     fn the_shipped_example_has_no_warnings_here() {
         let c = dock_config::parse(BASE, "dockd.toml").unwrap();
         assert!(address_warnings(&c, is_local).is_empty());
+    }
+
+    #[test]
+    fn a_socket_group_this_machine_lacks_is_a_warning() {
+        let with = |group: &str| {
+            let text = BASE.replace(
+                "[api]\n",
+                &format!("[api]\nsocket = \"/run/dockd/api.sock\"\nsocket_group = {group:?}\n"),
+            );
+            dock_config::parse(&text, "t").unwrap()
+        };
+        let w = group_warning(&with("dockd-no-such-group")).unwrap();
+        assert!(
+            w.starts_with("api.socket_group \"dockd-no-such-group\" is not a group"),
+            "{w}"
+        );
+        // Every machine has group 0 by name, and a GID needs no lookup.
+        assert_eq!(group_warning(&with("root")), None);
+        assert_eq!(group_warning(&with("4242")), None);
+        assert_eq!(group_warning(&dock_config::parse(BASE, "t").unwrap()), None);
     }
 
     #[test]

@@ -49,7 +49,11 @@ fn main() -> ExitCode {
         Err(e) => return fail(e, 2),
     };
     if args.check {
-        for w in dockd::check::address_warnings(&config, dockd::check::is_local) {
+        let group = dockd::check::group_warning(&config);
+        for w in dockd::check::address_warnings(&config, dockd::check::is_local)
+            .into_iter()
+            .chain(group)
+        {
             eprintln!("dockd: warning: {}: {w}", args.config.display());
         }
         println!("{}: ok", args.config.display());

@@ -125,7 +125,10 @@ impl Bound {
                 source,
             })?;
         let unix = match &config.api.socket {
-            Some(path) => Some(UnixEndpoint::bind(path).map_err(BindError::Socket)?),
+            Some(path) => Some(
+                UnixEndpoint::bind(path, config.api.socket_group.as_ref())
+                    .map_err(BindError::Socket)?,
+            ),
             None => None,
         };
         let http = match &config.http {

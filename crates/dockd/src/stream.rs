@@ -12,8 +12,9 @@
 //!
 //! The Unix socket is a file: [`UnixEndpoint::bind`] replaces a stale one left by a daemon
 //! that did not stop cleanly, refuses one another process still answers on, and makes the new
-//! one readable and writable by its owner and group only ([`SOCKET_MODE`]). Dropping the
-//! endpoint removes the file again, if it is still the one this daemon made.
+//! one readable and writable by its owner and group only ([`SOCKET_MODE`]), the group being
+//! `[api] socket_group` when it is set. Dropping the endpoint removes the file again, if it is
+//! still the one this daemon made.
 
 use std::io::{self, IoSlice, Read};
 use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
@@ -260,6 +261,30 @@ pub enum SocketError {
         /// `api.socket`.
         path: PathBuf,
     },
+    /// `api.socket_group` names a group the host does not know.
+    #[error("{path}: api.socket_group {group}: no such group on this host")]
+    UnknownGroup {
+        /// `api.socket`.
+        path: PathBuf,
+        /// `api.socket_group`.
+        group: dock_config::SocketGroup,
+    },
+    /// The socket could not be given to `api.socket_group`.
+    #[error(
+        "{path}: cannot give the socket to api.socket_group {group} (GID {gid}): {source}; \
+         dockd must run as root or be a member of the group (under systemd: the drop-in \
+         socket-group.conf, deployment.md \"The API on a Unix socket\")"
+    )]
+    Group {
+        /// `api.socket`.
+        path: PathBuf,
+        /// `api.socket_group`.
+        group: dock_config::SocketGroup,
+        /// Its GID.
+        gid: u32,
+        /// The OS error.
+        source: io::Error,
+    },
     /// The OS refused a step.
     #[error("{path}: cannot {step}: {source}")]
     Io {
@@ -282,8 +307,12 @@ pub struct UnixEndpoint {
 }
 
 impl UnixEndpoint {
-    /// Binds `path` (replacing a stale socket there) with [`SOCKET_MODE`]. Needs a runtime.
-    pub fn bind(path: &Path) -> Result<UnixEndpoint, SocketError> {
+    /// Binds `path` (replacing a stale socket there) with [`SOCKET_MODE`], given to `group`
+    /// when there is one. Needs a runtime.
+    pub fn bind(
+        path: &Path,
+        group: Option<&dock_config::SocketGroup>,
+    ) -> Result<UnixEndpoint, SocketError> {
         let fail = |step| {
             let path = path.to_path_buf();
             move |source| SocketError::Io { path, step, source }
@@ -300,10 +329,23 @@ impl UnixEndpoint {
             Err(e) if e.kind() == io::ErrorKind::NotFound => {}
             Err(e) => return Err(fail("look at the path")(e)),
         }
+        // Looked up before the file exists, so that an unknown group leaves nothing behind.
+        let gid = group.map(|g| gid_of(path, g)).transpose()?;
         let listener = UnixListener::bind(path).map_err(fail("bind"))?;
-        let made = || -> io::Result<(u64, u64)> {
-            std::fs::set_permissions(path, std::fs::Permissions::from_mode(SOCKET_MODE))?;
-            let m = std::fs::symlink_metadata(path)?;
+        let made = || -> Result<(u64, u64), SocketError> {
+            if let (Some(group), Some(gid)) = (group, gid) {
+                std::os::unix::fs::chown(path, None, Some(gid)).map_err(|source| {
+                    SocketError::Group {
+                        path: path.into(),
+                        group: group.clone(),
+                        gid,
+                        source,
+                    }
+                })?;
+            }
+            std::fs::set_permissions(path, std::fs::Permissions::from_mode(SOCKET_MODE))
+                .map_err(fail("set the socket's permissions"))?;
+            let m = std::fs::symlink_metadata(path).map_err(fail("look at the socket"))?;
             Ok((m.dev(), m.ino()))
         };
         match made() {
@@ -314,7 +356,7 @@ impl UnixEndpoint {
             }),
             Err(e) => {
                 let _ = std::fs::remove_file(path);
-                Err(fail("set the socket's permissions")(e))
+                Err(e)
             }
         }
     }
@@ -322,6 +364,26 @@ impl UnixEndpoint {
     /// The socket's path.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+}
+
+/// `group`'s GID: a numeric one as it is, a name through the host's group database (NSS, so
+/// groups from LDAP or systemd's userdb count too).
+fn gid_of(path: &Path, group: &dock_config::SocketGroup) -> Result<u32, SocketError> {
+    match group {
+        dock_config::SocketGroup::Gid(g) => Ok(*g),
+        dock_config::SocketGroup::Name(name) => match nix::unistd::Group::from_name(name) {
+            Ok(Some(g)) => Ok(g.gid.as_raw()),
+            Ok(None) => Err(SocketError::UnknownGroup {
+                path: path.into(),
+                group: group.clone(),
+            }),
+            Err(errno) => Err(SocketError::Io {
+                path: path.into(),
+                step: "look up api.socket_group",
+                source: errno.into(),
+            }),
+        },
     }
 }
 
@@ -352,12 +414,51 @@ mod tests {
     async fn the_socket_is_owner_and_group_only_and_removed_when_dropped() {
         let d = dir("mode");
         let path = d.join("api.sock");
-        let e = UnixEndpoint::bind(&path).unwrap();
+        let e = UnixEndpoint::bind(&path, None).unwrap();
         let m = std::fs::metadata(&path).unwrap();
         assert!(m.file_type().is_socket());
         assert_eq!(m.permissions().mode() & 0o777, SOCKET_MODE);
         drop(e);
         assert!(!path.exists(), "removed on drop");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[tokio::test]
+    async fn the_socket_is_given_to_socket_group_by_name_or_gid() {
+        use dock_config::SocketGroup;
+        let d = dir("group");
+        let path = d.join("api.sock");
+        // By name: this process's own group, which any user may give its files to.
+        let egid = nix::unistd::getegid();
+        let own = nix::unistd::Group::from_gid(egid).unwrap().unwrap().name;
+        let e = UnixEndpoint::bind(&path, Some(&SocketGroup::Name(own))).unwrap();
+        let m = std::fs::metadata(&path).unwrap();
+        assert_eq!(m.gid(), egid.as_raw());
+        assert_eq!(m.permissions().mode() & 0o777, SOCKET_MODE);
+        drop(e);
+        // A name the host does not know: refused with both named, and no file left behind.
+        let unknown = SocketGroup::Name("dockd-no-such-group".into());
+        let err = UnixEndpoint::bind(&path, Some(&unknown)).unwrap_err();
+        assert!(matches!(err, SocketError::UnknownGroup { .. }), "{err}");
+        assert!(err.to_string().contains("\"dockd-no-such-group\""), "{err}");
+        assert!(err.to_string().contains("api.sock"), "{err}");
+        assert!(!path.exists(), "nothing left behind");
+        // A numeric GID, in no group database: root may give the file to it; anyone else
+        // is refused (EPERM) with the reason, and the file is gone.
+        let gid = SocketGroup::Gid(4242);
+        match UnixEndpoint::bind(&path, Some(&gid)) {
+            Ok(e) => {
+                assert!(nix::unistd::geteuid().is_root(), "only root may");
+                assert_eq!(std::fs::metadata(&path).unwrap().gid(), 4242);
+                drop(e);
+            }
+            Err(err) => {
+                assert!(!nix::unistd::geteuid().is_root(), "root may: {err}");
+                assert!(matches!(err, SocketError::Group { gid: 4242, .. }), "{err}");
+                assert!(err.to_string().contains("socket-group.conf"), "{err}");
+                assert!(!path.exists(), "nothing left behind");
+            }
+        }
         let _ = std::fs::remove_dir_all(&d);
     }
 
@@ -368,16 +469,16 @@ mod tests {
         // A socket nobody listens on any more: what a killed daemon leaves.
         drop(std::os::unix::net::UnixListener::bind(&path).unwrap());
         assert!(path.exists());
-        let first = UnixEndpoint::bind(&path).unwrap();
-        let err = UnixEndpoint::bind(&path).unwrap_err();
+        let first = UnixEndpoint::bind(&path, None).unwrap();
+        let err = UnixEndpoint::bind(&path, None).unwrap_err();
         assert!(matches!(err, SocketError::InUse { .. }), "{err}");
         assert!(err.to_string().contains("another dockd"), "{err}");
         drop(first);
         std::fs::write(&path, b"not a socket").unwrap();
-        let err = UnixEndpoint::bind(&path).unwrap_err();
+        let err = UnixEndpoint::bind(&path, None).unwrap_err();
         assert!(matches!(err, SocketError::NotASocket { .. }), "{err}");
         assert_eq!(std::fs::read(&path).unwrap(), b"not a socket", "left alone");
-        let err = UnixEndpoint::bind(&d.join("missing/api.sock")).unwrap_err();
+        let err = UnixEndpoint::bind(&d.join("missing/api.sock"), None).unwrap_err();
         assert!(err.to_string().contains("cannot bind"), "{err}");
         let _ = std::fs::remove_dir_all(&d);
     }
@@ -451,9 +552,9 @@ mod tests {
     async fn a_socket_replaced_by_another_daemon_is_not_removed() {
         let d = dir("replaced");
         let path = d.join("api.sock");
-        let first = UnixEndpoint::bind(&path).unwrap();
+        let first = UnixEndpoint::bind(&path, None).unwrap();
         std::fs::remove_file(&path).unwrap();
-        let second = UnixEndpoint::bind(&path).unwrap();
+        let second = UnixEndpoint::bind(&path, None).unwrap();
         drop(first);
         assert!(path.exists(), "the second daemon's socket stays");
         drop(second);
