@@ -86,7 +86,7 @@ pub enum BindError {
         source: std::io::Error,
     },
     /// The API's Unix socket (`[api] socket`). Not a `source`: the message says it already.
-    #[error("cannot listen for the API on the Unix socket {0} (check [api] socket)")]
+    #[error("cannot listen for the API on the Unix socket {0} (check [api] {key})", key = .0.key())]
     Socket(crate::stream::SocketError),
     /// The detector rejected the configuration.
     #[error("cannot build the pipeline: {0}")]

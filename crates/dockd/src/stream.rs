@@ -269,11 +269,22 @@ pub enum SocketError {
         /// `api.socket_group`.
         group: dock_config::SocketGroup,
     },
+    /// The host's group database could not be asked about `api.socket_group`.
+    #[error("{path}: cannot look up api.socket_group {group}: {source}")]
+    GroupLookup {
+        /// `api.socket`.
+        path: PathBuf,
+        /// `api.socket_group`.
+        group: dock_config::SocketGroup,
+        /// The OS error.
+        source: io::Error,
+    },
     /// The socket could not be given to `api.socket_group`.
     #[error(
-        "{path}: cannot give the socket to api.socket_group {group} (GID {gid}): {source}; \
+        "{path}: cannot give the socket to api.socket_group {group}{named}: {source}; \
          dockd must run as root or be a member of the group (under systemd: the drop-in \
-         socket-group.conf, deployment.md \"The API on a Unix socket\")"
+         socket-group.conf, deployment.md \"The API on a Unix socket\")",
+        named = gid_of_name(group, *gid)
     )]
     Group {
         /// `api.socket`.
@@ -295,6 +306,20 @@ pub enum SocketError {
         /// The OS error.
         source: io::Error,
     },
+}
+
+impl SocketError {
+    /// The `[api]` key to look at: `socket_group` for the group's errors, else `socket`.
+    pub fn key(&self) -> &'static str {
+        match self {
+            SocketError::UnknownGroup { .. }
+            | SocketError::GroupLookup { .. }
+            | SocketError::Group { .. } => "socket_group",
+            SocketError::InUse { .. } | SocketError::NotASocket { .. } | SocketError::Io { .. } => {
+                "socket"
+            }
+        }
+    }
 }
 
 /// The bound Unix socket, removed from the file system when dropped.
@@ -367,6 +392,14 @@ impl UnixEndpoint {
     }
 }
 
+/// ` (GID n)` after a group's name, nothing after a GID (which says it already).
+fn gid_of_name(group: &dock_config::SocketGroup, gid: u32) -> String {
+    match group {
+        dock_config::SocketGroup::Name(_) => format!(" (GID {gid})"),
+        dock_config::SocketGroup::Gid(_) => String::new(),
+    }
+}
+
 /// `group`'s GID: a numeric one as it is, a name through the host's group database (NSS, so
 /// groups from LDAP or systemd's userdb count too).
 fn gid_of(path: &Path, group: &dock_config::SocketGroup) -> Result<u32, SocketError> {
@@ -378,9 +411,9 @@ fn gid_of(path: &Path, group: &dock_config::SocketGroup) -> Result<u32, SocketEr
                 path: path.into(),
                 group: group.clone(),
             }),
-            Err(errno) => Err(SocketError::Io {
+            Err(errno) => Err(SocketError::GroupLookup {
                 path: path.into(),
-                step: "look up api.socket_group",
+                group: group.clone(),
                 source: errno.into(),
             }),
         },
@@ -442,6 +475,7 @@ mod tests {
         assert!(matches!(err, SocketError::UnknownGroup { .. }), "{err}");
         assert!(err.to_string().contains("\"dockd-no-such-group\""), "{err}");
         assert!(err.to_string().contains("api.sock"), "{err}");
+        assert_eq!(err.key(), "socket_group");
         assert!(!path.exists(), "nothing left behind");
         // A numeric GID, in no group database: root may give the file to it; anyone else
         // is refused (EPERM) with the reason, and the file is gone.
