@@ -201,10 +201,17 @@ enum Socket {
 impl Socket {
     fn connect(addr: &str) -> anyhow::Result<Socket> {
         if dock_config::is_socket_path(addr) {
-            let s = UnixStream::connect(addr).with_context(|| {
-                format!(
-                    "cannot connect to dockd's Unix socket {addr} (is it running with [api] socket = {addr:?}? may this user open it? see --addr)"
-                )
+            let s = UnixStream::connect(addr).map_err(|e| {
+                let hint = if e.kind() == std::io::ErrorKind::PermissionDenied {
+                    "this user may not open it: the socket is for dockd's user and group, and \
+                     [api] socket_group's members (deployment.md, \"The API on a Unix socket\")"
+                        .to_string()
+                } else {
+                    format!("is it running with [api] socket = {addr:?}? see --addr")
+                };
+                anyhow::Error::new(e).context(format!(
+                    "cannot connect to dockd's Unix socket {addr} ({hint})"
+                ))
             })?;
             return Ok(Socket::Unix(s));
         }

@@ -122,6 +122,7 @@ fn a_member_of_socket_group_connects_and_other_users_cannot() {
         err.contains("Permission denied") && err.contains(path),
         "{err}"
     );
+    assert!(err.contains("socket_group"), "the way in is named: {err}");
     stop.cancel();
     rt.block_on(task).unwrap();
     std::fs::remove_dir_all(&dir).ok();
