@@ -82,16 +82,7 @@ pub struct Daemon {
     token_dir: Option<std::path::PathBuf>,
     /// Stops the daemon when a test panics before `stop`: otherwise its pipeline thread keeps
     /// the test's runtime from shutting down, and the failing test hangs instead of failing.
-    _stop_on_drop: StopOnDrop,
-}
-
-/// Cancels its token when dropped.
-struct StopOnDrop(CancellationToken);
-
-impl Drop for StopOnDrop {
-    fn drop(&mut self) {
-        self.0.cancel();
-    }
+    _stop_on_drop: tokio_util::sync::DropGuard,
 }
 
 impl Daemon {
@@ -167,7 +158,7 @@ pub async fn start(config: &str) -> Daemon {
     Daemon {
         api,
         udp,
-        _stop_on_drop: StopOnDrop(token.clone()),
+        _stop_on_drop: token.clone().drop_guard(),
         token,
         task,
         reloader,

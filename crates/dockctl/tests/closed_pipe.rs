@@ -17,7 +17,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{StopOnDrop, dockctl, fixture, loopback_config};
+use common::{dockctl, fixture, loopback_config};
 
 /// Generous bound on any wait here (a loaded 2-core CI machine).
 const PATIENCE: Duration = Duration::from_secs(30);
@@ -143,7 +143,8 @@ fn daemon_commands_end_quietly_when_the_reader_goes_away_and_exit_statuses_diffe
     let udp = bound.scanner_addrs()[0];
     let token = dockd::CancellationToken::new();
     let task = rt.spawn(bound.run(token.clone()));
-    let _stop_on_drop = StopOnDrop(token.clone());
+    // A panic before the end cancels the daemon, so the test fails instead of hanging.
+    let _stop_on_drop = token.clone().drop_guard();
 
     // Before any scan: nothing to show (1), dockd refuses (3), dockd not there (2).
     let o = dockctl(&["stations", "--addr", &api]);

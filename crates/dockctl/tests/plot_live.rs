@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 
 mod common;
-use common::{StopOnDrop, dockctl, fixture};
+use common::{dockctl, fixture};
 
 /// Generous bound on any wait here (a loaded 2-core CI machine).
 const PATIENCE: Duration = Duration::from_secs(20);
@@ -63,7 +63,8 @@ fn live_plot_names_station_and_markers_and_matches_the_offline_plot() {
     let udp = bound.scanner_addrs()[0];
     let token = dockd::CancellationToken::new();
     let task = rt.spawn(bound.run(token.clone()));
-    let _stop_on_drop = StopOnDrop(token.clone());
+    // A panic before the end cancels the daemon, so the test fails instead of hanging.
+    let _stop_on_drop = token.clone().drop_guard();
 
     // No scan yet: both commands fail with the daemon's reason.
     let o = dockctl(&["scan", "--addr", &api]);

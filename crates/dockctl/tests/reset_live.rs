@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{StopOnDrop, dockctl_in as dockctl, loopback_config};
+use common::{dockctl_in as dockctl, loopback_config};
 
 #[test]
 fn reset_authenticates_with_the_default_token_file_and_refuses_a_wrong_one() {
@@ -18,7 +18,8 @@ fn reset_authenticates_with_the_default_token_file_and_refuses_a_wrong_one() {
     let api = bound.api_addr().to_string();
     let stop = dockd::CancellationToken::new();
     let task = rt.spawn(bound.run(stop.clone()));
-    let _stop_on_drop = StopOnDrop(stop.clone());
+    // A panic before the end cancels the daemon, so the test fails instead of hanging.
+    let _stop_on_drop = stop.clone().drop_guard();
 
     let o = dockctl(&["reset", "--addr", &api, "AS1"], &dir);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

@@ -3,22 +3,32 @@
 
 mod common;
 
-use common::{StopOnDrop, dockctl_in as dockctl, loopback_config};
+use std::path::PathBuf;
 
-#[test]
-fn status_and_reset_over_the_unix_socket() {
-    let dir = std::env::temp_dir().join(format!("dockctl-sock-{}", std::process::id()));
+use common::{dockctl_in as dockctl, loopback_config};
+
+/// A fresh directory of the test's own (`name`), and the both-legs configuration on loopback
+/// with its API also on the socket `api.sock` there and its token file there.
+fn with_socket(name: &str) -> (PathBuf, PathBuf, dock_config::Config) {
+    let dir = std::env::temp_dir().join(format!("dockctl-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let socket = dir.join("api.sock");
     let mut config = loopback_config();
     config.api.socket = Some(socket.clone());
     config.api.token_file = Some(dir.join("token"));
+    (dir, socket, config)
+}
+
+#[test]
+fn status_and_reset_over_the_unix_socket() {
+    let (dir, socket, config) = with_socket("sock");
     let rt = tokio::runtime::Runtime::new().unwrap();
     let bound = rt.block_on(dockd::Bound::bind(config)).expect("bind");
     let stop = dockd::CancellationToken::new();
     let task = rt.spawn(bound.run(stop.clone()));
-    let _stop_on_drop = StopOnDrop(stop.clone());
+    // A panic before the end cancels the daemon, so the test fails instead of hanging.
+    let _stop_on_drop = stop.clone().drop_guard();
     let path = socket.to_str().unwrap();
 
     let o = dockctl(&["status", "--json", "--addr", path], &dir);
@@ -65,14 +75,8 @@ fn a_member_of_socket_group_connects_and_other_users_cannot() {
     // groups include it may then connect.
     const GROUP: u32 = 4242;
     const NOBODY: u32 = 65534;
-    let dir = std::env::temp_dir().join(format!("dockctl-group-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let socket = dir.join("api.sock");
-    let mut config = loopback_config();
-    config.api.socket = Some(socket.clone());
+    let (dir, socket, mut config) = with_socket("group");
     config.api.socket_group = Some(dock_config::SocketGroup::Gid(GROUP));
-    config.api.token_file = Some(dir.join("token"));
     let rt = tokio::runtime::Runtime::new().unwrap();
     let bound = rt.block_on(dockd::Bound::bind(config));
     if !is_root() {
@@ -92,7 +96,8 @@ fn a_member_of_socket_group_connects_and_other_users_cannot() {
     let bound = bound.expect("bind");
     let stop = dockd::CancellationToken::new();
     let task = rt.spawn(bound.run(stop.clone()));
-    let _stop_on_drop = StopOnDrop(stop.clone());
+    // A panic before the end cancels the daemon, so the test fails instead of hanging.
+    let _stop_on_drop = stop.clone().drop_guard();
     let m = std::fs::metadata(&socket).unwrap();
     assert_eq!(std::os::unix::fs::MetadataExt::gid(&m), GROUP);
     // The client is not root: the directory lets it through (as `RuntimeDirectoryMode=0711`),

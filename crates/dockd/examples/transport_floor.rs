@@ -170,14 +170,34 @@ fn thread_cpu_ns() -> u64 {
 /// The reader thread and what it records.
 #[derive(Debug)]
 struct Reader {
-    /// Every complete line: its scan index and when its subscriber had read it.
-    records: Arc<Mutex<Vec<(u32, Instant)>>>,
-    /// Lines recorded so far.
-    count: Arc<AtomicUsize>,
+    /// What it has read.
+    lines: Lines,
     /// Tells the thread that the sockets have been shut down (so is dropping it).
     stop: tokio::sync::oneshot::Sender<()>,
     /// The thread; it returns once every subscriber has read end of file.
     thread: JoinHandle<anyhow::Result<ReaderReport>>,
+}
+
+/// The lines the reader has read, shared by its subscribers' tasks and the main thread.
+#[derive(Clone, Debug)]
+struct Lines {
+    /// Every complete line: its scan index and when its subscriber had read it.
+    records: Arc<Mutex<Vec<(u32, Instant)>>>,
+    /// Lines recorded so far.
+    count: Arc<AtomicUsize>,
+}
+
+impl Lines {
+    /// Records `line`, read by a subscriber `at`, if it is a complete line of a scan.
+    fn record(&self, line: &[u8], at: Instant) {
+        if let Some(k) = scan_of(line) {
+            self.records
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .push((k, at));
+            self.count.fetch_add(1, Ordering::Release);
+        }
+    }
 }
 
 /// What the reader thread hands back when it stops.
@@ -227,7 +247,7 @@ fn main() -> anyhow::Result<()> {
     anyhow::ensure!(args.period_us > 0, "--period-us must be positive");
     let (mut servers, clients) = connect(args.transport, args.subscribers)?;
     let reader = spawn_reader(clients, args.reader, args.subscribers * args.scans)?;
-    let published = publish(&mut servers, &args, &reader.count)?;
+    let published = publish(&mut servers, &args, &reader.lines.count)?;
     for s in &servers {
         s.shutdown().context("shut down a subscriber's socket")?;
     }
@@ -238,6 +258,7 @@ fn main() -> anyhow::Result<()> {
     };
     let records = std::mem::take(
         &mut *reader
+            .lines
             .records
             .lock()
             .unwrap_or_else(PoisonError::into_inner),
@@ -320,24 +341,25 @@ fn join(group: SocketAddrV4) -> anyhow::Result<UdpSocket> {
 /// Starts the reader thread on `clients` (room for `capacity` lines); returns once it reads
 /// them all.
 fn spawn_reader(clients: Vec<Client>, kind: ReaderKind, capacity: usize) -> anyhow::Result<Reader> {
-    let records = Arc::new(Mutex::new(Vec::with_capacity(capacity)));
-    let count = Arc::new(AtomicUsize::new(0));
+    let lines = Lines {
+        records: Arc::new(Mutex::new(Vec::with_capacity(capacity))),
+        count: Arc::new(AtomicUsize::new(0)),
+    };
     let (ready_tx, ready_rx) = mpsc::channel::<()>();
     let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let thread = std::thread::Builder::new()
         .name("reader".into())
         .spawn({
-            let (records, count) = (records.clone(), count.clone());
+            let lines = lines.clone();
             move || match kind {
-                ReaderKind::Tokio => read_all(clients, records, count, ready_tx, stop_rx),
-                ReaderKind::Epoll => read_epoll(clients, records, count, ready_tx, stop_rx),
+                ReaderKind::Tokio => read_all(clients, lines, ready_tx, stop_rx),
+                ReaderKind::Epoll => read_epoll(clients, lines, ready_tx, stop_rx),
             }
         })
         .context("spawn the reader thread")?;
     match ready_rx.recv_timeout(READY_TIMEOUT) {
         Ok(()) => Ok(Reader {
-            records,
-            count,
+            lines,
             stop,
             thread,
         }),
@@ -357,8 +379,7 @@ fn spawn_reader(clients: Vec<Client>, kind: ReaderKind, capacity: usize) -> anyh
 /// when all have read end of file (or aborts them after [`STOP_TIMEOUT`]).
 fn read_all(
     clients: Vec<Client>,
-    records: Arc<Mutex<Vec<(u32, Instant)>>>,
-    count: Arc<AtomicUsize>,
+    lines: Lines,
     ready: mpsc::Sender<()>,
     stop: tokio::sync::oneshot::Receiver<()>,
 ) -> anyhow::Result<ReaderReport> {
@@ -369,23 +390,23 @@ fn read_all(
     rt.block_on(async move {
         let mut tasks = tokio::task::JoinSet::new();
         for c in clients {
-            let (records, count) = (records.clone(), count.clone());
+            let lines = lines.clone();
             match c {
                 Client::Tcp(s) => {
                     s.set_nonblocking(true).context("non-blocking socket")?;
                     let s = tokio::net::TcpStream::from_std(s).context("register socket")?;
                     s.set_nodelay(true).context("TCP_NODELAY")?;
-                    tasks.spawn(follow(s, records, count));
+                    tasks.spawn(follow(s, lines));
                 }
                 Client::Unix(s) => {
                     s.set_nonblocking(true).context("non-blocking socket")?;
                     let s = tokio::net::UnixStream::from_std(s).context("register socket")?;
-                    tasks.spawn(follow(s, records, count));
+                    tasks.spawn(follow(s, lines));
                 }
                 Client::Multicast(s) => {
                     s.set_nonblocking(true).context("non-blocking socket")?;
                     let s = tokio::net::UdpSocket::from_std(s).context("register socket")?;
-                    tasks.spawn(follow_datagrams(s, records, count));
+                    tasks.spawn(follow_datagrams(s, lines));
                 }
             }
         }
@@ -412,8 +433,7 @@ fn read_all(
 /// (an empty datagram), or [`STOP_TIMEOUT`] after `stop`.
 fn read_epoll(
     clients: Vec<Client>,
-    records: Arc<Mutex<Vec<(u32, Instant)>>>,
-    count: Arc<AtomicUsize>,
+    lines: Lines,
     ready: mpsc::Sender<()>,
     mut stop: tokio::sync::oneshot::Receiver<()>,
 ) -> anyhow::Result<ReaderReport> {
@@ -472,17 +492,11 @@ fn read_epoll(
                 open -= 1;
                 continue;
             }
-            let lines = &mut pending[i];
-            lines.extend_from_slice(&buf[..n]);
-            while let Some(end) = lines.iter().position(|&b| b == b'\n') {
-                if let Some(k) = scan_of(&lines[..=end]) {
-                    records
-                        .lock()
-                        .unwrap_or_else(PoisonError::into_inner)
-                        .push((k, at));
-                    count.fetch_add(1, Ordering::Release);
-                }
-                lines.drain(..=end);
+            let bytes = &mut pending[i];
+            bytes.extend_from_slice(&buf[..n]);
+            while let Some(end) = bytes.iter().position(|&b| b == b'\n') {
+                lines.record(&bytes[..=end], at);
+                bytes.drain(..=end);
             }
         }
     }
@@ -494,11 +508,7 @@ fn read_epoll(
 
 /// One subscriber: reads lines as the bench's `subscribe_poll` does, the time taken right
 /// after each, until end of file or an error.
-async fn follow<S: AsyncRead + Unpin>(
-    s: S,
-    records: Arc<Mutex<Vec<(u32, Instant)>>>,
-    count: Arc<AtomicUsize>,
-) {
+async fn follow<S: AsyncRead + Unpin>(s: S, lines: Lines) {
     let mut r = tokio::io::BufReader::new(s);
     let mut line = Vec::new();
     loop {
@@ -506,37 +516,19 @@ async fn follow<S: AsyncRead + Unpin>(
         if !matches!(r.read_until(b'\n', &mut line).await, Ok(n) if n > 0) {
             return;
         }
-        let at = Instant::now();
-        if let Some(k) = scan_of(&line) {
-            records
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner)
-                .push((k, at));
-            count.fetch_add(1, Ordering::Release);
-        }
+        lines.record(&line, Instant::now());
     }
 }
 
 /// One multicast subscriber: one datagram per line, until an empty one or an error.
-async fn follow_datagrams(
-    s: tokio::net::UdpSocket,
-    records: Arc<Mutex<Vec<(u32, Instant)>>>,
-    count: Arc<AtomicUsize>,
-) {
+async fn follow_datagrams(s: tokio::net::UdpSocket, lines: Lines) {
     let mut buf = vec![0u8; 65_536];
     loop {
         let n = match s.recv(&mut buf).await {
             Ok(n) if n > 0 => n,
             _ => return,
         };
-        let at = Instant::now();
-        if let Some(k) = scan_of(&buf[..n]) {
-            records
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner)
-                .push((k, at));
-            count.fetch_add(1, Ordering::Release);
-        }
+        lines.record(&buf[..n], Instant::now());
     }
 }
 

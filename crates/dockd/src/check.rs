@@ -57,7 +57,7 @@ pub fn group_warning(config: &Config) -> Option<String> {
     let Some(dock_config::SocketGroup::Name(name)) = &config.api.socket_group else {
         return None;
     };
-    match nix::unistd::Group::from_name(name) {
+    match crate::stream::lookup_group(name) {
         Ok(Some(_)) => None,
         Ok(None) => Some(format!(
             "api.socket_group {name:?} is not a group on this machine (now): dockd cannot \

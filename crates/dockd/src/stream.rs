@@ -355,10 +355,12 @@ impl UnixEndpoint {
             Err(e) => return Err(fail("look at the path")(e)),
         }
         // Looked up before the file exists, so that an unknown group leaves nothing behind.
-        let gid = group.map(|g| gid_of(path, g)).transpose()?;
+        let owner = group
+            .map(|g| gid_of(path, g).map(|gid| (g, gid)))
+            .transpose()?;
         let listener = UnixListener::bind(path).map_err(fail("bind"))?;
         let made = || -> Result<(u64, u64), SocketError> {
-            if let (Some(group), Some(gid)) = (group, gid) {
+            if let Some((group, gid)) = owner {
                 std::os::unix::fs::chown(path, None, Some(gid)).map_err(|source| {
                     SocketError::Group {
                         path: path.into(),
@@ -400,13 +402,18 @@ fn gid_of_name(group: &dock_config::SocketGroup, gid: u32) -> String {
     }
 }
 
+/// The GID of the group named `name` in the host's group database; `None`: it has none.
+pub fn lookup_group(name: &str) -> nix::Result<Option<u32>> {
+    Ok(nix::unistd::Group::from_name(name)?.map(|g| g.gid.as_raw()))
+}
+
 /// `group`'s GID: a numeric one as it is, a name through the host's group database (NSS, so
 /// groups from LDAP or systemd's userdb count too).
 fn gid_of(path: &Path, group: &dock_config::SocketGroup) -> Result<u32, SocketError> {
     match group {
         dock_config::SocketGroup::Gid(g) => Ok(*g),
-        dock_config::SocketGroup::Name(name) => match nix::unistd::Group::from_name(name) {
-            Ok(Some(g)) => Ok(g.gid.as_raw()),
+        dock_config::SocketGroup::Name(name) => match lookup_group(name) {
+            Ok(Some(gid)) => Ok(gid),
             Ok(None) => Err(SocketError::UnknownGroup {
                 path: path.into(),
                 group: group.clone(),

@@ -46,13 +46,3 @@ pub fn loopback_config() -> dock_config::Config {
         .collect();
     dock_config::parse(&text.join("\n"), "both-legs on loopback").expect("fixture config parses")
 }
-
-/// Cancels a daemon's token when dropped, so that a test that panics while the daemon runs
-/// fails instead of waiting for the daemon's threads forever.
-pub struct StopOnDrop(pub dockd::CancellationToken);
-
-impl Drop for StopOnDrop {
-    fn drop(&mut self) {
-        self.0.cancel();
-    }
-}
