@@ -449,8 +449,9 @@ pub(crate) fn scan_samples_with(
     }
 }
 
-/// A combined estimate of the tape bias.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// A combined estimate of the tape bias. The default is the estimate of no faces (standard
+/// error infinite), as combining none gives.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TapeEstimate {
     /// Range the tape adds (m).
     pub bias: f64,
@@ -458,6 +459,16 @@ pub struct TapeEstimate {
     pub std: f64,
     /// Face samples that fed it.
     pub faces: usize,
+}
+
+impl Default for TapeEstimate {
+    fn default() -> Self {
+        TapeEstimate {
+            bias: 0.0,
+            std: f64::INFINITY,
+            faces: 0,
+        }
+    }
 }
 
 impl TapeEstimate {
@@ -495,11 +506,7 @@ fn combine<'a>(
             .map(|s| (s.bias, s.std)),
     );
     if v.is_empty() {
-        return TapeEstimate {
-            bias: 0.0,
-            std: f64::INFINITY,
-            faces: 0,
-        };
+        return TapeEstimate::default();
     }
     // Selected, not sorted (O(n) on up to BINS × WINDOW samples a scan); the samples keep the
     // order they came in for the sums below.
@@ -569,10 +576,31 @@ fn bin_of(incidence: f64) -> Option<usize> {
         .position(|w| deg >= w[0] && deg < w[1])
 }
 
+/// A part of [`TapeBiasEstimator::refresh_with`]'s report (the overall estimate, or one bin's)
+/// is recomputed once at least this fraction (1/`REFRESH_DIVISOR`) of the samples it combines
+/// came in since it was last computed: with full windows, after 4 new samples of a bin and 16
+/// overall. Until a part combines this many samples every new one counts, so the estimate
+/// follows each scan while it converges. Once full, a part lags the estimate of the whole
+/// window by 0.08 of its standard error (rms; 0.47 at worst in 10 000 scans, 0.06 mm), and
+/// the robust combination (O(window) per part) runs on about one scan in eight instead of on
+/// every scan (issue 17: it was a tenth of the pipeline's CPU).
+pub const REFRESH_DIVISOR: usize = 128;
+
 /// The tape bias of one scanner, combined over the faces of its recent scans.
 #[derive(Clone, Debug, Default)]
 pub struct TapeBiasEstimator {
     bins: [VecDeque<TapeSample>; BINS],
+    /// Samples pushed into each bin since its estimate in `report` was computed.
+    fresh: [usize; BINS],
+    /// Samples pushed into any bin since the overall estimate in `report` was computed.
+    fresh_overall: usize,
+    /// The latest report of [`TapeBiasEstimator::refresh_with`].
+    report: TapeReport,
+}
+
+/// Whether a part combining `len` samples, `fresh` of them new since it was computed, is due.
+fn due(fresh: usize, len: usize) -> bool {
+    fresh > 0 && fresh.saturating_mul(REFRESH_DIVISOR) >= len
 }
 
 /// What an estimator knows, for status reports.
@@ -598,11 +626,13 @@ impl TapeBiasEstimator {
                     q.pop_front();
                 }
                 q.push_back(*s);
+                self.fresh[b] += 1;
+                self.fresh_overall += 1;
             }
         }
     }
 
-    /// The estimate overall and per bin.
+    /// The estimate overall and per bin, computed from every sample in the windows now.
     pub fn report(&self) -> TapeReport {
         self.report_with(&mut crate::Workspace::default())
     }
@@ -624,6 +654,30 @@ impl TapeBiasEstimator {
         }
     }
 
+    /// The report the pipeline uses after each scan: the last one, with each part
+    /// recomputed (as [`TapeBiasEstimator::report_with`] does) whose window has changed by
+    /// at least 1/[`REFRESH_DIVISOR`] since. It equals `report_with` whenever every part was
+    /// due; in steady state it costs a few comparisons on most scans.
+    pub fn refresh_with(&mut self, ws: &mut crate::Workspace) -> TapeReport {
+        let TapeScratch {
+            values, deviations, ..
+        } = &mut ws.tape;
+        values.reserve(WINDOW * BINS);
+        deviations.reserve(WINDOW * BINS);
+        let total = self.bins.iter().map(VecDeque::len).sum();
+        if due(self.fresh_overall, total) {
+            self.report.overall = combine(self.bins.iter().flatten(), values, deviations);
+            self.fresh_overall = 0;
+        }
+        for (b, q) in self.bins.iter().enumerate() {
+            if due(self.fresh[b], q.len()) {
+                self.report.bins[b] = combine(q.iter(), values, deviations);
+                self.fresh[b] = 0;
+            }
+        }
+        self.report
+    }
+
     /// The correction to apply: none until the overall estimate is significant.
     pub fn correction(&self, report: &TapeReport) -> TapeCorrection {
         if !report.overall.significant() {
@@ -641,6 +695,9 @@ impl TapeBiasEstimator {
     /// Forgets every sample.
     pub fn clear(&mut self) {
         self.bins.iter_mut().for_each(VecDeque::clear);
+        self.fresh = [0; BINS];
+        self.fresh_overall = 0;
+        self.report = TapeReport::default();
     }
 }
 
@@ -808,6 +865,91 @@ mod tests {
         assert!(
             mean.abs() < 3.0 * sem + 2e-5,
             "mean error {mean} (sem {sem})"
+        );
+    }
+
+    #[test]
+    fn refresh_follows_each_sample_until_the_window_fills_then_each_128th() {
+        let mut e = TapeBiasEstimator::default();
+        let mut ws = crate::Workspace::default();
+        // Filling: every pushed sample shows in the refreshed report at once, and it is the
+        // full report.
+        for i in 0..REFRESH_DIVISOR {
+            e.push(&[sample(0.003 + 1e-6 * i as f64, 40.0)]);
+            assert_eq!(e.refresh_with(&mut ws), e.report(), "sample {i}");
+        }
+        // A full bin (and so the overall, all in one bin) moves only once 1/128 of it is new.
+        for _ in 0..WINDOW {
+            e.push(&[sample(0.003, 40.0)]);
+        }
+        let full = e.refresh_with(&mut ws);
+        assert_eq!(full, e.report());
+        let step = WINDOW / REFRESH_DIVISOR;
+        for k in 1..step {
+            e.push(&[sample(0.004, 40.0)]);
+            assert_eq!(e.refresh_with(&mut ws), full, "{k} new of {WINDOW}");
+            assert_ne!(e.report(), full);
+        }
+        e.push(&[sample(0.004, 40.0)]);
+        let moved = e.refresh_with(&mut ws);
+        assert_eq!(moved, e.report());
+        assert!(moved.bins[1].bias > full.bins[1].bias);
+        // A sample in another bin refreshes that (empty) bin at once; the overall waits.
+        e.push(&[sample(0.002, 10.0)]);
+        let r = e.refresh_with(&mut ws);
+        assert_eq!(r.bins[0], e.report().bins[0]);
+        assert_eq!(r.bins[0].faces, 1);
+        assert_eq!(r.overall, moved.overall);
+        e.clear();
+        assert_eq!(e.refresh_with(&mut ws), TapeReport::default());
+    }
+
+    #[test]
+    fn the_refreshed_estimate_lags_the_full_one_by_a_fraction_of_its_error() {
+        // Two faces a scan for 20 windows' worth, scattered by 2 mm (as at 2 m), the bias
+        // drifting by 1 mm over the run and the incidence sweeping through all bins.
+        let (mut e, mut ws) = (TapeBiasEstimator::default(), crate::Workspace::default());
+        let mut state: u64 = 0x2545_f491_4f6c_dd1d;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1);
+            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let scans = 10 * WINDOW * BINS / 2;
+        let (mut worst, mut worst_m, mut sum2, mut n): (f64, f64, f64, f64) = (0.0, 0.0, 0.0, 0.0);
+        for k in 0..scans {
+            let drift = 0.003 + 0.001 * k as f64 / scans as f64;
+            let faces: Vec<TapeSample> = (0..2)
+                .map(|_| {
+                    let (u1, u2) = (uniform(), uniform());
+                    let gauss = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                    TapeSample {
+                        std: 0.002,
+                        ..sample(drift + 0.002 * gauss, 85.0 * uniform())
+                    }
+                })
+                .collect();
+            e.push(&faces);
+            let (cached, full) = (e.refresh_with(&mut ws), e.report());
+            for (c, f) in std::iter::once((&cached.overall, &full.overall))
+                .chain(cached.bins.iter().zip(&full.bins))
+                .filter(|(_, f)| f.usable())
+            {
+                worst = worst.max((c.bias - f.bias).abs() / f.std);
+                worst_m = worst_m.max((c.bias - f.bias).abs());
+                sum2 += ((c.bias - f.bias) / f.std).powi(2);
+                n += 1.0;
+            }
+        }
+        // Over 10 000 scans: rms 0.08 standard errors, the worst 0.47 (0.06 mm, in a bin of a
+        // few hundred faces); with a refresh at every 32nd of the window instead, the worst is
+        // 0.93. A tenth of a millimetre is half of one scan's station-pose noise at 1.3 m
+        // (0.18 mm, docs/accuracy.md).
+        let rms = (sum2 / n).sqrt();
+        assert!(
+            rms < 0.15 && worst < 0.6 && worst_m < 1e-4,
+            "lag rms {rms} and worst {worst} standard errors, worst {worst_m} m"
         );
     }
 
