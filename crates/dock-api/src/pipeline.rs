@@ -617,7 +617,7 @@ impl Pipeline {
         det.scan_features_with(mount, &self.scan, &twist, &timing, ws, &mut features);
         let tape = if det.params().tape_self_calibration {
             slot.tape.push(det.tape_samples_with(&features, ws));
-            slot.tape_report = slot.tape.refresh_with(ws);
+            slot.tape_report = slot.tape.report();
             features.tape = slot.tape.correction(&slot.tape_report);
             let o = &slot.tape_report.overall;
             TapeInUse {

@@ -142,17 +142,14 @@ struct FaceScratch {
     sorted: Vec<f64>,
 }
 
-/// The work buffers of the tape-bias samples of a scan and of their combination
-/// ([`TapeBiasEstimator::report_with`]), kept in the detector's [`crate::Workspace`]: in
+/// The work buffers of the tape-bias samples of a scan
+/// ([`crate::Detector::tape_samples_with`]), kept in the detector's [`crate::Workspace`]: in
 /// steady state neither allocates. What they held before never changes a result.
 #[derive(Debug, Default)]
 pub struct TapeScratch {
     face: FaceScratch,
     /// The scan's samples ([`crate::Detector::tape_samples_with`]).
     pub(crate) samples: Vec<TapeSample>,
-    /// [`combine`]'s samples (bias, std) and their deviations.
-    values: Vec<(f64, f64)>,
-    deviations: Vec<f64>,
 }
 
 /// [`face_sample`] with its buffers in `ws`.
@@ -490,49 +487,96 @@ impl TapeEstimate {
     }
 }
 
-/// Robust combination: the median, then the mean of the samples within three robust σ of it
-/// (at least 1 mm), each weighted by the inverse of its predicted variance; its standard error
-/// is the weighted mean's, scaled up when the samples scatter more than predicted. `v` and
-/// `dev` are work buffers.
-fn combine<'a>(
-    samples: impl Iterator<Item = &'a TapeSample>,
-    v: &mut Vec<(f64, f64)>,
-    dev: &mut Vec<f64>,
-) -> TapeEstimate {
-    v.clear();
-    v.extend(
-        samples
-            .filter(|s| s.std.is_finite() && s.std > 0.0)
-            .map(|s| (s.bias, s.std)),
-    );
-    if v.is_empty() {
-        return TapeEstimate::default();
+/// Whether a sample can be combined: a finite bias with a finite, positive standard error.
+fn combinable(s: &TapeSample) -> bool {
+    s.bias.is_finite() && s.std.is_finite() && s.std > 0.0
+}
+
+/// The combinable samples of one window (a bin's, or all bins' together) as (bias, weight =
+/// 1/std²), kept sorted by bias (then weight) as samples come and go, so that the robust
+/// combination needs no selection: the median is the middle entry, the median deviation a walk
+/// out from it, the samples kept a range. That makes a report O(window) in additions only,
+/// where selecting medians anew took a tenth of the pipeline's CPU (issue 17).
+#[derive(Clone, Debug, Default)]
+struct SortedWindow {
+    v: Vec<(f64, f64)>,
+}
+
+/// The total order of a [`SortedWindow`]'s entries.
+fn order(a: &(f64, f64), b: &(f64, f64)) -> std::cmp::Ordering {
+    a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1))
+}
+
+impl SortedWindow {
+    fn entry(s: &TapeSample) -> (f64, f64) {
+        (s.bias, 1.0 / (s.std * s.std))
     }
-    // Selected, not sorted (O(n) on up to BINS × WINDOW samples a scan); the samples keep the
-    // order they came in for the sums below.
-    let median = self::median(dev, v.iter().map(|x| x.0));
-    let sigma = 1.4826 * self::median(dev, v.iter().map(|x| (x.0 - median).abs()));
-    let cut = (3.0 * sigma).max(0.001);
-    v.retain(|x| (x.0 - median).abs() <= cut);
-    let (mut sw, mut swx) = (0.0, 0.0);
-    for &(x, s) in v.iter() {
-        sw += 1.0 / (s * s);
-        swx += x / (s * s);
+
+    fn insert(&mut self, s: &TapeSample) {
+        let e = Self::entry(s);
+        let i = self.v.partition_point(|x| order(x, &e).is_lt());
+        self.v.insert(i, e);
     }
-    let mean = swx / sw;
-    let std = if v.len() < 2 {
-        f64::INFINITY
-    } else {
-        let chi2 = v
-            .iter()
-            .map(|&(x, s)| ((x - mean) / s).powi(2))
-            .sum::<f64>();
-        (1.0 / sw).sqrt() * (chi2 / (v.len() - 1) as f64).sqrt().max(1.0)
-    };
-    TapeEstimate {
-        bias: mean,
-        std,
-        faces: v.len(),
+
+    /// Removes the entry of `s` (one of equal ones), inserted before.
+    fn remove(&mut self, s: &TapeSample) {
+        let e = Self::entry(s);
+        if let Ok(i) = self.v.binary_search_by(|x| order(x, &e)) {
+            self.v.remove(i);
+        }
+    }
+
+    /// Robust combination: the median, then the mean of the samples within three robust σ of
+    /// it (at least 1 mm), each weighted by the inverse of its predicted variance; its
+    /// standard error is the weighted mean's, scaled up when the samples scatter more than
+    /// predicted. The medians are the upper ones (the entry at `len / 2`).
+    fn combine(&self) -> TapeEstimate {
+        let v = &self.v;
+        let n = v.len();
+        if n == 0 {
+            return TapeEstimate::default();
+        }
+        let mid = n / 2;
+        let median = v[mid].0;
+        // The deviations |x − median| are two sorted runs, leftwards from `mid − 1` and
+        // rightwards from `mid`: their element at rank `mid` is the median deviation.
+        let (mut l, mut r) = (mid, mid);
+        let mut mad = 0.0;
+        for _ in 0..=mid {
+            let dl = (l > 0).then(|| median - v[l - 1].0);
+            let dr = (r < n).then(|| v[r].0 - median);
+            match (dl, dr) {
+                (Some(a), Some(b)) if a < b => (mad, l) = (a, l - 1),
+                (_, Some(b)) => (mad, r) = (b, r + 1),
+                (Some(a), None) => (mad, l) = (a, l - 1),
+                (None, None) => break,
+            }
+        }
+        let cut = (3.0 * 1.4826 * mad).max(0.001);
+        // |x − median| grows away from the middle on either side: the kept ones are a range.
+        let lo = v[..mid].partition_point(|x| (x.0 - median).abs() > cut);
+        let hi = mid + v[mid..].partition_point(|x| (x.0 - median).abs() <= cut);
+        let kept = &v[lo..hi];
+        let (mut sw, mut swx) = (0.0, 0.0);
+        for &(x, w) in kept {
+            sw += w;
+            swx += x * w;
+        }
+        let mean = swx / sw;
+        let std = if kept.len() < 2 {
+            f64::INFINITY
+        } else {
+            let chi2 = kept
+                .iter()
+                .map(|&(x, w)| (x - mean) * (x - mean) * w)
+                .sum::<f64>();
+            (1.0 / sw).sqrt() * (chi2 / (kept.len() - 1) as f64).sqrt().max(1.0)
+        };
+        TapeEstimate {
+            bias: mean,
+            std,
+            faces: kept.len(),
+        }
     }
 }
 
@@ -576,31 +620,15 @@ fn bin_of(incidence: f64) -> Option<usize> {
         .position(|w| deg >= w[0] && deg < w[1])
 }
 
-/// A part of [`TapeBiasEstimator::refresh_with`]'s report (the overall estimate, or one bin's)
-/// is recomputed once at least this fraction (1/`REFRESH_DIVISOR`) of the samples it combines
-/// came in since it was last computed: with full windows, after 4 new samples of a bin and 16
-/// overall. Until a part combines this many samples every new one counts, so the estimate
-/// follows each scan while it converges. Once full, a part lags the estimate of the whole
-/// window by 0.08 of its standard error (rms; 0.47 at worst in 10 000 scans, 0.06 mm), and
-/// the robust combination (O(window) per part) runs on about one scan in eight instead of on
-/// every scan (issue 17: it was a tenth of the pipeline's CPU).
-pub const REFRESH_DIVISOR: usize = 128;
-
 /// The tape bias of one scanner, combined over the faces of its recent scans.
 #[derive(Clone, Debug, Default)]
 pub struct TapeBiasEstimator {
+    /// Each bin's samples in the order they came (the oldest leaves first).
     bins: [VecDeque<TapeSample>; BINS],
-    /// Samples pushed into each bin since its estimate in `report` was computed.
-    fresh: [usize; BINS],
-    /// Samples pushed into any bin since the overall estimate in `report` was computed.
-    fresh_overall: usize,
-    /// The latest report of [`TapeBiasEstimator::refresh_with`].
-    report: TapeReport,
-}
-
-/// Whether a part combining `len` samples, `fresh` of them new since it was computed, is due.
-fn due(fresh: usize, len: usize) -> bool {
-    fresh > 0 && fresh.saturating_mul(REFRESH_DIVISOR) >= len
+    /// Each bin's combinable samples, sorted.
+    sorted: [SortedWindow; BINS],
+    /// Every bin's combinable samples together, sorted.
+    overall: SortedWindow,
 }
 
 /// What an estimator knows, for status reports.
@@ -613,69 +641,42 @@ pub struct TapeReport {
 }
 
 impl TapeBiasEstimator {
-    /// Adds the samples of one scan (each bin keeps its latest [`WINDOW`]). A bin's window is
-    /// allocated whole with its first sample, so that it never grows scan by scan.
+    /// Adds the samples of one scan (each bin keeps its latest [`WINDOW`]). A bin's windows are
+    /// allocated whole with its first sample, so that they never grow scan by scan.
     pub fn push(&mut self, samples: &[TapeSample]) {
         for s in samples {
-            if let Some(b) = bin_of(s.incidence) {
-                let q = &mut self.bins[b];
-                if q.is_empty() {
-                    q.reserve(WINDOW);
-                }
-                if q.len() == WINDOW {
-                    q.pop_front();
-                }
-                q.push_back(*s);
-                self.fresh[b] += 1;
-                self.fresh_overall += 1;
+            let Some(b) = bin_of(s.incidence) else {
+                continue;
+            };
+            let q = &mut self.bins[b];
+            if q.is_empty() {
+                q.reserve(WINDOW);
+                self.sorted[b].v.reserve(WINDOW);
+                let all = &mut self.overall.v;
+                all.reserve(WINDOW * BINS - all.len());
+            }
+            if q.len() == WINDOW
+                && let Some(old) = q.pop_front()
+                && combinable(&old)
+            {
+                self.sorted[b].remove(&old);
+                self.overall.remove(&old);
+            }
+            q.push_back(*s);
+            if combinable(s) {
+                self.sorted[b].insert(s);
+                self.overall.insert(s);
             }
         }
     }
 
-    /// The estimate overall and per bin, computed from every sample in the windows now.
+    /// The estimate overall and per bin, from every sample in the windows now. It adds up
+    /// each window once and allocates nothing.
     pub fn report(&self) -> TapeReport {
-        self.report_with(&mut crate::Workspace::default())
-    }
-
-    /// [`TapeBiasEstimator::report`] with the work buffers of the detector's workspace `ws`:
-    /// in steady state it allocates nothing.
-    pub fn report_with(&self, ws: &mut crate::Workspace) -> TapeReport {
-        let TapeScratch {
-            values, deviations, ..
-        } = &mut ws.tape;
-        // Reserved whole for full windows on the first use, so they never grow scan by scan.
-        values.clear();
-        values.reserve(WINDOW * BINS);
-        deviations.clear();
-        deviations.reserve(WINDOW * BINS);
         TapeReport {
-            overall: combine(self.bins.iter().flatten(), values, deviations),
-            bins: std::array::from_fn(|b| combine(self.bins[b].iter(), values, deviations)),
+            overall: self.overall.combine(),
+            bins: std::array::from_fn(|b| self.sorted[b].combine()),
         }
-    }
-
-    /// The report the pipeline uses after each scan: the last one, with each part
-    /// recomputed (as [`TapeBiasEstimator::report_with`] does) whose window has changed by
-    /// at least 1/[`REFRESH_DIVISOR`] since. It equals `report_with` whenever every part was
-    /// due; in steady state it costs a few comparisons on most scans.
-    pub fn refresh_with(&mut self, ws: &mut crate::Workspace) -> TapeReport {
-        let TapeScratch {
-            values, deviations, ..
-        } = &mut ws.tape;
-        values.reserve(WINDOW * BINS);
-        deviations.reserve(WINDOW * BINS);
-        let total = self.bins.iter().map(VecDeque::len).sum();
-        if due(self.fresh_overall, total) {
-            self.report.overall = combine(self.bins.iter().flatten(), values, deviations);
-            self.fresh_overall = 0;
-        }
-        for (b, q) in self.bins.iter().enumerate() {
-            if due(self.fresh[b], q.len()) {
-                self.report.bins[b] = combine(q.iter(), values, deviations);
-                self.fresh[b] = 0;
-            }
-        }
-        self.report
     }
 
     /// The correction to apply: none until the overall estimate is significant.
@@ -695,9 +696,8 @@ impl TapeBiasEstimator {
     /// Forgets every sample.
     pub fn clear(&mut self) {
         self.bins.iter_mut().for_each(VecDeque::clear);
-        self.fresh = [0; BINS];
-        self.fresh_overall = 0;
-        self.report = TapeReport::default();
+        self.sorted.iter_mut().for_each(|s| s.v.clear());
+        self.overall.v.clear();
     }
 }
 
@@ -868,47 +868,51 @@ mod tests {
         );
     }
 
-    #[test]
-    fn refresh_follows_each_sample_until_the_window_fills_then_each_128th() {
-        let mut e = TapeBiasEstimator::default();
-        let mut ws = crate::Workspace::default();
-        // Filling: every pushed sample shows in the refreshed report at once, and it is the
-        // full report.
-        for i in 0..REFRESH_DIVISOR {
-            e.push(&[sample(0.003 + 1e-6 * i as f64, 40.0)]);
-            assert_eq!(e.refresh_with(&mut ws), e.report(), "sample {i}");
+    /// The combination from scratch, as it was computed before the windows were kept sorted:
+    /// medians selected, sums in the order the samples came.
+    fn from_scratch<'a>(samples: impl Iterator<Item = &'a TapeSample>) -> TapeEstimate {
+        let mut v: Vec<(f64, f64)> = samples
+            .filter(|s| combinable(s))
+            .map(|s| (s.bias, s.std))
+            .collect();
+        if v.is_empty() {
+            return TapeEstimate::default();
         }
-        // A full bin (and so the overall, all in one bin) moves only once 1/128 of it is new.
-        for _ in 0..WINDOW {
-            e.push(&[sample(0.003, 40.0)]);
+        let mut buf = Vec::new();
+        let m = median(&mut buf, v.iter().map(|x| x.0));
+        let mad = median(&mut buf, v.iter().map(|x| (x.0 - m).abs()));
+        let cut = (3.0 * 1.4826 * mad).max(0.001);
+        v.retain(|x| (x.0 - m).abs() <= cut);
+        let sw: f64 = v.iter().map(|&(_, s)| 1.0 / (s * s)).sum();
+        let mean = v.iter().map(|&(x, s)| x / (s * s)).sum::<f64>() / sw;
+        let std = if v.len() < 2 {
+            f64::INFINITY
+        } else {
+            let chi2: f64 = v.iter().map(|&(x, s)| ((x - mean) / s).powi(2)).sum();
+            (1.0 / sw).sqrt() * (chi2 / (v.len() - 1) as f64).sqrt().max(1.0)
+        };
+        TapeEstimate {
+            bias: mean,
+            std,
+            faces: v.len(),
         }
-        let full = e.refresh_with(&mut ws);
-        assert_eq!(full, e.report());
-        let step = WINDOW / REFRESH_DIVISOR;
-        for k in 1..step {
-            e.push(&[sample(0.004, 40.0)]);
-            assert_eq!(e.refresh_with(&mut ws), full, "{k} new of {WINDOW}");
-            assert_ne!(e.report(), full);
-        }
-        e.push(&[sample(0.004, 40.0)]);
-        let moved = e.refresh_with(&mut ws);
-        assert_eq!(moved, e.report());
-        assert!(moved.bins[1].bias > full.bins[1].bias);
-        // A sample in another bin refreshes that (empty) bin at once; the overall waits.
-        e.push(&[sample(0.002, 10.0)]);
-        let r = e.refresh_with(&mut ws);
-        assert_eq!(r.bins[0], e.report().bins[0]);
-        assert_eq!(r.bins[0].faces, 1);
-        assert_eq!(r.overall, moved.overall);
-        e.clear();
-        assert_eq!(e.refresh_with(&mut ws), TapeReport::default());
+    }
+
+    /// Same faces, and bias and error equal but for the order of the sums.
+    fn assert_same(got: &TapeEstimate, want: &TapeEstimate, what: &str) {
+        let close = |a: f64, b: f64| a == b || (a - b).abs() <= 1e-12 * a.abs().max(b.abs());
+        assert!(
+            got.faces == want.faces && close(got.bias, want.bias) && close(got.std, want.std),
+            "{what}: {got:?} against {want:?}"
+        );
     }
 
     #[test]
-    fn the_refreshed_estimate_lags_the_full_one_by_a_fraction_of_its_error() {
-        // Two faces a scan for 20 windows' worth, scattered by 2 mm (as at 2 m), the bias
-        // drifting by 1 mm over the run and the incidence sweeping through all bins.
-        let (mut e, mut ws) = (TapeBiasEstimator::default(), crate::Workspace::default());
+    fn the_sorted_windows_give_the_combination_from_scratch_scan_by_scan() {
+        // Two faces a scan for ten windows' worth (so every bin's window fills and turns over
+        // many times), scattered by 2 mm with now and then an outlier, a repeated value and an
+        // unusable sample, the bias drifting by 1 mm and the incidence sweeping all bins.
+        let mut e = TapeBiasEstimator::default();
         let mut state: u64 = 0x2545_f491_4f6c_dd1d;
         let mut uniform = move || {
             state = state
@@ -917,40 +921,58 @@ mod tests {
             ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
         };
         let scans = 10 * WINDOW * BINS / 2;
-        let (mut worst, mut worst_m, mut sum2, mut n): (f64, f64, f64, f64) = (0.0, 0.0, 0.0, 0.0);
         for k in 0..scans {
             let drift = 0.003 + 0.001 * k as f64 / scans as f64;
             let faces: Vec<TapeSample> = (0..2)
-                .map(|_| {
+                .map(|i| {
                     let (u1, u2) = (uniform(), uniform());
                     let gauss = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                    let bias = match (k + i) % 97 {
+                        0 => 0.05,
+                        1 => 0.003,
+                        _ => drift + 0.002 * gauss,
+                    };
+                    let std = match (k + i) % 211 {
+                        0 => f64::INFINITY,
+                        1 => 0.0,
+                        _ => 0.0015 + 0.001 * uniform(),
+                    };
                     TapeSample {
-                        std: 0.002,
-                        ..sample(drift + 0.002 * gauss, 85.0 * uniform())
+                        std,
+                        ..sample(bias, 85.0 * uniform())
                     }
                 })
                 .collect();
             e.push(&faces);
-            let (cached, full) = (e.refresh_with(&mut ws), e.report());
-            for (c, f) in std::iter::once((&cached.overall, &full.overall))
-                .chain(cached.bins.iter().zip(&full.bins))
-                .filter(|(_, f)| f.usable())
-            {
-                worst = worst.max((c.bias - f.bias).abs() / f.std);
-                worst_m = worst_m.max((c.bias - f.bias).abs());
-                sum2 += ((c.bias - f.bias) / f.std).powi(2);
-                n += 1.0;
+            if k % 7 != 0 && k > 200 {
+                continue;
+            }
+            let r = e.report();
+            assert_same(
+                &r.overall,
+                &from_scratch(e.bins.iter().flatten()),
+                "overall",
+            );
+            for b in 0..BINS {
+                assert_same(&r.bins[b], &from_scratch(e.bins[b].iter()), "bin");
             }
         }
-        // Over 10 000 scans: rms 0.08 standard errors, the worst 0.47 (0.06 mm, in a bin of a
-        // few hundred faces); with a refresh at every 32nd of the window instead, the worst is
-        // 0.93. A tenth of a millimetre is half of one scan's station-pose noise at 1.3 m
-        // (0.18 mm, docs/accuracy.md).
-        let rms = (sum2 / n).sqrt();
-        assert!(
-            rms < 0.15 && worst < 0.6 && worst_m < 1e-4,
-            "lag rms {rms} and worst {worst} standard errors, worst {worst_m} m"
-        );
+        assert!(e.bins.iter().all(|q| q.len() == WINDOW));
+        e.clear();
+        assert_eq!(e.report(), TapeReport::default());
+        assert!(e.sorted.iter().all(|s| s.v.is_empty()) && e.overall.v.is_empty());
+    }
+
+    #[test]
+    fn an_odd_and_an_even_window_take_the_upper_median() {
+        let mut e = TapeBiasEstimator::default();
+        for b in [0.001, 0.002, 0.010, 0.003, 0.0025] {
+            e.push(&[sample(b, 40.0)]);
+            assert_same(&e.report().bins[1], &from_scratch(e.bins[1].iter()), "step");
+        }
+        // 1, 2, 2.5, 3, 10 mm: median 2.5, deviations 0, 0.5, 0.5, 1.5, 7.5 (median 0.5),
+        // cut max(2.2, 1) mm: 10 mm is left out.
+        assert_eq!(e.report().bins[1].faces, 4);
     }
 
     #[test]
