@@ -158,12 +158,11 @@ fn add_face_points(
         let beam = direction(q.position - feat.scanner);
         let position = match beam {
             Some(u) if on_tape => {
-                // A fixed correction does not depend on the incidence: no acos for it.
+                // A fixed correction does not depend on the incidence; bins are told apart
+                // by the incidence's cosine.
                 let correction = match feat.tape {
                     TapeCorrection::Fixed(v) => v,
-                    _ => feat
-                        .tape
-                        .at(face.line.normal().dot(&u).abs().min(1.0).acos()),
+                    _ => feat.tape.at_cos(face.line.normal().dot(&u).abs().min(1.0)),
                 };
                 q.position - u.into_inner() * correction
             }

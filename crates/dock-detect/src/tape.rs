@@ -612,6 +612,35 @@ impl TapeCorrection {
     }
 }
 
+impl TapeCorrection {
+    /// [`TapeCorrection::at`] for a tape point whose beam meets the face at cosine
+    /// `cos_incidence` (|n·u|, in [0, 1]): the same bins, told apart by their bounds' cosines,
+    /// so that the fit needs no `acos` per tape point.
+    pub fn at_cos(&self, cos_incidence: f64) -> f64 {
+        match self {
+            TapeCorrection::Fixed(v) => *v,
+            TapeCorrection::Bins { overall, bins } => bin_of_cos(cos_incidence)
+                .and_then(|b| bins[b])
+                .unwrap_or(*overall),
+        }
+    }
+}
+
+/// The cosines of [`INCIDENCE_BINS_DEG`] (decreasing); a test checks them.
+const COS_BOUNDS: [f64; BINS + 1] = [
+    1.0,
+    0.866_025_403_784_438_7,
+    0.642_787_609_686_539_4,
+    0.422_618_261_740_699_44,
+    6.123_233_995_736_766e-17,
+];
+
+/// The bin of an incidence given by its cosine: incidence in [from, to) is cosine in
+/// (cos to, cos from].
+fn bin_of_cos(c: f64) -> Option<usize> {
+    COS_BOUNDS.windows(2).position(|w| c <= w[0] && c > w[1])
+}
+
 /// The bin of an incidence (rad).
 fn bin_of(incidence: f64) -> Option<usize> {
     let deg = incidence.to_degrees();
@@ -973,6 +1002,34 @@ mod tests {
         // 1, 2, 2.5, 3, 10 mm: median 2.5, deviations 0, 0.5, 0.5, 1.5, 7.5 (median 0.5),
         // cut max(2.2, 1) mm: 10 mm is left out.
         assert_eq!(e.report().bins[1].faces, 4);
+    }
+
+    #[test]
+    fn the_bins_by_cosine_are_the_bins_by_angle() {
+        for (c, deg) in COS_BOUNDS.iter().zip(INCIDENCE_BINS_DEG) {
+            assert_eq!(*c, deg.to_radians().cos(), "{deg}°");
+        }
+        let bins = TapeCorrection::Bins {
+            overall: 9.0,
+            bins: [Some(1.0), Some(2.0), None, Some(4.0)],
+        };
+        // Every 0.01° from 0 to 90°, and a hair either side of each bound.
+        let angles = (0..=9000)
+            .map(|i| f64::from(i) / 100.0)
+            .chain(INCIDENCE_BINS_DEG.iter().flat_map(|d| [d - 1e-9, d + 1e-9]));
+        // At a bound itself the two may differ by the rounding of degrees to radians and back
+        // (`at` sees 30° as 29.999999999999996°): there `at_cos` takes the upper bin, as the
+        // bins' [from, to) say.
+        let at_bound = |d: f64| INCIDENCE_BINS_DEG.iter().any(|b| (d - b).abs() < 1e-12);
+        for deg in angles.filter(|d| (0.0..=90.0).contains(d) && !at_bound(*d)) {
+            let t = deg.to_radians();
+            assert_eq!(bins.at_cos(t.cos()), bins.at(t), "{deg}°");
+        }
+        assert_eq!(bins.at_cos(30f64.to_radians().cos()), 2.0);
+        assert_eq!(bins.at_cos(65f64.to_radians().cos()), 4.0);
+        assert_eq!(bins.at_cos(1.0), 1.0);
+        assert_eq!(bins.at_cos(0.0), 9.0);
+        assert_eq!(TapeCorrection::Fixed(0.5).at_cos(0.3), 0.5);
     }
 
     #[test]
