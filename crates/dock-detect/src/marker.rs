@@ -5,7 +5,7 @@
 use nalgebra::{Point2, Vector2};
 
 use crate::code::{CodedFace, FaceAssignment};
-use crate::geometry::{Line, circular_mean, direction, wrap_angle, yaw_of};
+use crate::geometry::{Line, direction, yaw_of};
 use crate::model::{FaceModel, Pose, StationModel};
 use crate::params::DetectorParams;
 use crate::validate::MAX_FACES_PER_MARKER;
@@ -99,9 +99,11 @@ pub(crate) fn face_misfit_tol(
 ) -> Option<f64> {
     let (from, to, line) = oriented(f, flipped);
     let (ml, len) = model_line(m)?;
-    let angle = (yaw_of(t) + ml.direction.y.atan2(ml.direction.x))
-        - line.direction.y.atan2(line.direction.x);
-    if wrap_angle(angle).abs() > angle_tol {
+    // The model face's direction under `t` against the observed one's (both unit): the angle
+    // between them is within `angle_tol` when its cosine is at least `angle_tol`'s, with no
+    // atan2 for either direction.
+    let cos = (t.rotation * ml.direction.into_inner()).dot(&line.direction);
+    if angle_tol < std::f64::consts::PI && cos < angle_tol.cos() {
         return None;
     }
     let inv = t.inverse();
@@ -129,11 +131,21 @@ fn pair_pose(
     let (bfrom, bto, bl) = oriented(fb.0, fb.1);
     let (mla, _) = model_line(ma)?;
     let (mlb, _) = model_line(mb)?;
-    let ang = |l: &Line| l.direction.y.atan2(l.direction.x);
-    let ya = ang(&al) - ang(&mla);
-    let yb = ang(&bl) - ang(&mlb);
-    let yaw = circular_mean([(ya, fa.0.length), (yb, fb.0.length)])?;
-    let rot = nalgebra::Rotation2::new(yaw);
+    // Each face's turn from model to observed as a unit complex (cos, sin), their resultant
+    // weighted by length: the circular mean of the two yaws (`geometry::circular_mean`,
+    // undefined when they cancel out) without an atan2, sine or cosine per face.
+    let turn = |o: &Line, m: &Line| {
+        let (o, m) = (o.direction.into_inner(), m.direction.into_inner());
+        (m.dot(&o), m.perp(&o))
+    };
+    let ((ca, sa), (cb, sb)) = (turn(&al, &mla), turn(&bl, &mlb));
+    let (wa, wb) = (fa.0.length, fb.0.length);
+    let (c, s) = (wa * ca + wb * cb, wa * sa + wb * sb);
+    let w = wa + wb;
+    if w <= 0.0 || s.hypot(c) < crate::geometry::CIRCULAR_EPS * w {
+        return None;
+    }
+    let rot = nalgebra::UnitComplex::new_normalize(nalgebra::Complex::new(c, s));
     let t: Vector2<f64> = match (al.intersect(&bl), mla.intersect(&mlb)) {
         (Some(xo), Some(xm)) => xo.coords - rot * xm.coords,
         // Parallel faces: the midpoints fix the translation.
@@ -143,7 +155,7 @@ fn pair_pose(
             mo - rot * mm
         }
     };
-    Some(crate::geometry::pose(t.x, t.y, yaw))
+    Some(Pose::from_parts(t.into(), rot))
 }
 
 /// Pairing counts.
@@ -331,5 +343,94 @@ pub fn find_markers_with(
     MarkerCounts {
         unpaired: used.iter().filter(|u| !**u).count(),
         markers: out.len(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::pose;
+
+    /// Model face `from` → `to` seen under station pose `t`, as the segmenter would give it.
+    fn seen(t: &Pose, m: &FaceModel) -> CodedFace {
+        let (from, to) = (t * m.from, t * m.to);
+        CodedFace {
+            segment: 0,
+            code: m.code,
+            reversed_code: m.code,
+            from,
+            to,
+            points: 50,
+            point_range: 0..50,
+            length: (to - from).norm(),
+            model_length: m.length(),
+            line: Line {
+                point: nalgebra::center(&from, &to),
+                direction: direction(to - from).unwrap(),
+            },
+            spacing: 0.002,
+            margin: 100.0,
+            assignment: None,
+        }
+    }
+
+    fn face(code: u32, from: (f64, f64), to: (f64, f64)) -> FaceModel {
+        FaceModel {
+            code,
+            from: Point2::new(from.0, from.1),
+            to: Point2::new(to.0, to.1),
+        }
+    }
+
+    #[test]
+    fn a_pair_of_faces_gives_the_station_pose_and_fits_it() {
+        // An L: a front face and a side face meeting at the origin.
+        let (front, side) = (
+            face(5, (0.0, 0.2), (0.0, 0.0)),
+            face(3, (0.0, 0.0), (-0.1, 0.0)),
+        );
+        for yaw in [-3.0, -1.6, -0.3, 0.0, 0.7, 2.9] {
+            let t = pose(1.2, -0.4, yaw);
+            let (a, b) = (seen(&t, &front), seen(&t, &side));
+            let got = pair_pose((&a, false), (&b, false), &front, &side).unwrap();
+            assert!((got.translation.vector - t.translation.vector).norm() < 1e-12);
+            assert!(wrap(yaw_of(&got) - yaw).abs() < 1e-12, "yaw {yaw}: {got:?}");
+            let p = DetectorParams::default();
+            assert!(face_misfit(&p, &got, &a, false, &front).is_some_and(|m| m < 1e-20));
+            // Turned by more than the angle tolerance, the face no longer fits.
+            let turned = pose(1.2, -0.4, yaw + 2.0 * p.angle_tol_deg.to_radians());
+            assert_eq!(face_misfit(&p, &turned, &a, false, &front), None);
+            // With the tolerance at π, any angle fits (the ends then decide).
+            let mut flipped = a.clone();
+            flipped.line.direction = -flipped.line.direction;
+            let f = face_misfit_tol(&t, &flipped, false, &front, 0.01, std::f64::consts::PI);
+            assert!(f.is_some_and(|m| m < 1e-20));
+            assert_eq!(face_misfit(&p, &t, &flipped, false, &front), None);
+            // Ends in place, the line turned by twice the tolerance: only the angle is wrong.
+            let mut askew = a.clone();
+            let turn = nalgebra::UnitComplex::new(2.0 * p.angle_tol_deg.to_radians());
+            askew.line.direction = turn * askew.line.direction;
+            assert_eq!(face_misfit(&p, &t, &askew, false, &front), None);
+            askew.line.direction = turn.inverse() * a.line.direction;
+            assert_eq!(face_misfit(&p, &t, &askew, false, &front), None);
+            let within = nalgebra::UnitComplex::new(0.5 * p.angle_tol_deg.to_radians());
+            askew.line.direction = within * a.line.direction;
+            assert!(face_misfit(&p, &t, &askew, false, &front).is_some());
+        }
+    }
+
+    #[test]
+    fn turns_that_cancel_give_no_pose() {
+        // The same face seen once as modelled and once reversed (turned by π), equal lengths.
+        let m = face(5, (0.0, 0.2), (0.0, 0.0));
+        let t = pose(1.0, 0.0, 0.3);
+        let a = seen(&t, &m);
+        let mut b = a.clone();
+        b.line.direction = -b.line.direction;
+        assert_eq!(pair_pose((&a, false), (&b, false), &m, &m), None);
+    }
+
+    fn wrap(a: f64) -> f64 {
+        crate::geometry::wrap_angle(a)
     }
 }
