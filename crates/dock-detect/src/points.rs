@@ -72,11 +72,15 @@ pub fn scan_points(
     // capacity check per point), then cut to the points kept.
     out.resize(scan.beams.len(), UNSET);
     let mut n = 0;
+    // Rotations in the plane commute: the mount's rotation is applied to each chunk's first
+    // direction, and each beam's point is the mount's position plus its direction times its
+    // range (no rotation per beam).
+    let (mount_rot, origin) = (mount.pose.rotation, mount.pose.translation.vector);
     for (c, chunk) in scan.beams.chunks(TRIG_REFRESH).enumerate() {
         let i0 = c * TRIG_REFRESH;
         let a = mirror * (scan.start_angle + i0 as f64 * scan.resolution);
         let (s, co) = a.sin_cos();
-        let mut dir = Vector2::new(co, s);
+        let mut dir = mount_rot * Vector2::new(co, s);
         for (j, b) in chunk.iter().enumerate() {
             if j > 0 {
                 dir = Vector2::new(dir.x * rc - dir.y * rs, dir.x * rs + dir.y * rc);
@@ -92,11 +96,10 @@ pub fn scan_points(
                 counts.range += 1;
                 continue;
             }
-            let local = Point2::from(dir * b.range);
             out[n] = ScanPoint {
                 // Beyond u32::MAX beams (no scanner has them) indices saturate; gaps then break.
                 beam: u32::try_from(i0 + j).unwrap_or(u32::MAX),
-                position: mount.pose * local,
+                position: Point2::from(origin + dir * b.range),
                 range: b.range,
                 reflectivity: b.reflectivity,
                 reflector: b.reflector,

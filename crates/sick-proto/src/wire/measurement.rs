@@ -143,7 +143,13 @@ impl<'a> Measurement<'a> {
     }
     /// All beams in index order.
     pub fn iter(&self) -> impl ExactSizeIterator<Item = BeamRecord> + 'a {
-        self.beams.chunks_exact(BEAM_LEN).map(record)
+        // Arrays, not slices: no length check per record.
+        let (records, _) = self.beams.as_chunks::<BEAM_LEN>();
+        records.iter().map(|r| BeamRecord {
+            distance: u16::from_le_bytes([r[0], r[1]]),
+            reflectivity: r[2],
+            status: BeamStatus(r[3]),
+        })
     }
     /// The raw beam records (4 bytes each), without the count prefix.
     pub fn as_bytes(&self) -> &'a [u8] {
