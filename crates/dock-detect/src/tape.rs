@@ -610,9 +610,7 @@ impl TapeCorrection {
             }
         }
     }
-}
 
-impl TapeCorrection {
     /// [`TapeCorrection::at`] for a tape point whose beam meets the face at cosine
     /// `cos_incidence` (|n·u|, in [0, 1]): the same bins, told apart by their bounds' cosines,
     /// so that the fit needs no `acos` per tape point.
