@@ -259,16 +259,24 @@ pub fn procrustes(pairs: &[(Point2<f64>, Point2<f64>, f64)]) -> Option<Pose> {
 
 /// Circular mean of angles with weights; `None` when they cancel out (e.g. 0 and π).
 pub fn circular_mean(angles: impl IntoIterator<Item = (f64, f64)>) -> Option<f64> {
+    let (c, s) = resultant(angles.into_iter().map(|(a, wt)| ((a.cos(), a.sin()), wt)))?;
+    Some(wrap_angle(s.atan2(c)))
+}
+
+/// The weighted sum (cos, sin) of unit directions given as ((cos, sin), weight): the
+/// direction of their circular mean, not normalised; `None` when they cancel out (below
+/// [`CIRCULAR_EPS`] of the total weight) or the weights do not add up to more than zero.
+pub fn resultant(turns: impl IntoIterator<Item = ((f64, f64), f64)>) -> Option<(f64, f64)> {
     let (mut s, mut c, mut w) = (0.0, 0.0, 0.0);
-    for (a, wt) in angles {
-        s += wt * a.sin();
-        c += wt * a.cos();
+    for ((tc, ts), wt) in turns {
+        s += wt * ts;
+        c += wt * tc;
         w += wt;
     }
     if w <= 0.0 || s.hypot(c) < CIRCULAR_EPS * w {
         return None;
     }
-    Some(wrap_angle(s.atan2(c)))
+    Some((c, s))
 }
 
 /// Below this resultant length (relative to the total weight) a circular mean is undefined:

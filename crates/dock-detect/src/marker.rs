@@ -138,13 +138,10 @@ fn pair_pose(
         let (o, m) = (o.direction.into_inner(), m.direction.into_inner());
         (m.dot(&o), m.perp(&o))
     };
-    let ((ca, sa), (cb, sb)) = (turn(&al, &mla), turn(&bl, &mlb));
-    let (wa, wb) = (fa.0.length, fb.0.length);
-    let (c, s) = (wa * ca + wb * cb, wa * sa + wb * sb);
-    let w = wa + wb;
-    if w <= 0.0 || s.hypot(c) < crate::geometry::CIRCULAR_EPS * w {
-        return None;
-    }
+    let (c, s) = crate::geometry::resultant([
+        (turn(&al, &mla), fa.0.length),
+        (turn(&bl, &mlb), fb.0.length),
+    ])?;
     let rot = nalgebra::UnitComplex::new_normalize(nalgebra::Complex::new(c, s));
     let t: Vector2<f64> = match (al.intersect(&bl), mla.intersect(&mlb)) {
         (Some(xo), Some(xm)) => xo.coords - rot * xm.coords,

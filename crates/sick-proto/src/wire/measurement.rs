@@ -98,8 +98,8 @@ pub(crate) enum MeasurementProblem {
     Short { beams: u32, needed: usize },
 }
 
-/// Decodes one `BEAM_LEN`-byte record (the caller has cut it to that length).
-fn record(rec: &[u8]) -> BeamRecord {
+/// Decodes one `BEAM_LEN`-byte record.
+fn record(rec: &[u8; BEAM_LEN]) -> BeamRecord {
     BeamRecord {
         distance: u16::from_le_bytes([rec[0], rec[1]]),
         reflectivity: rec[2],
@@ -139,17 +139,12 @@ impl<'a> Measurement<'a> {
     /// Beam `i`, or `None` past the end.
     pub fn get(&self, i: usize) -> Option<BeamRecord> {
         let at = i.checked_mul(BEAM_LEN)?;
-        self.beams.get(at..at.checked_add(BEAM_LEN)?).map(record)
+        self.beams.get(at..)?.first_chunk::<BEAM_LEN>().map(record)
     }
     /// All beams in index order.
     pub fn iter(&self) -> impl ExactSizeIterator<Item = BeamRecord> + 'a {
         // Arrays, not slices: no length check per record.
-        let (records, _) = self.beams.as_chunks::<BEAM_LEN>();
-        records.iter().map(|r| BeamRecord {
-            distance: u16::from_le_bytes([r[0], r[1]]),
-            reflectivity: r[2],
-            status: BeamStatus(r[3]),
-        })
+        self.beams.as_chunks::<BEAM_LEN>().0.iter().map(record)
     }
     /// The raw beam records (4 bytes each), without the count prefix.
     pub fn as_bytes(&self) -> &'a [u8] {
