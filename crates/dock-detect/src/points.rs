@@ -60,17 +60,21 @@ pub fn scan_points(
         beams: scan.beams.len(),
         ..BeamCounts::default()
     };
-    out.clear();
     if !(scan.start_angle.is_finite() && scan.resolution.is_finite()) {
+        out.clear();
         counts.status = 0;
         counts.range = scan.beams.len();
         return counts;
     }
     let mirror = if mount.upside_down { -1.0 } else { 1.0 };
     let (rs, rc) = (mirror * scan.resolution).sin_cos();
-    // Every beam may become a point: the buffer is sized once and written by index (no
-    // capacity check per point), then cut to the points kept.
-    out.resize(scan.beams.len(), UNSET);
+    // Every beam may become a point: the buffer holds at least one slot per beam and is
+    // written by index (no capacity check per point), then cut to the points kept. Slots
+    // left from the previous scan are overwritten, not cleared first: only a buffer shorter
+    // than this scan is filled up.
+    if out.len() < scan.beams.len() {
+        out.resize(scan.beams.len(), UNSET);
+    }
     let mut n = 0;
     // Rotations in the plane commute: the mount's rotation is applied to each chunk's first
     // direction, and each beam's point is the mount's position plus its direction times its
@@ -194,6 +198,36 @@ mod tests {
             }
         );
         assert_eq!(out[0].beam, 5);
+    }
+
+    /// The buffer keeps its slots from scan to scan: a scan after a longer or a shorter one,
+    /// or after one whose beams were mostly skipped, gives what a fresh buffer gives.
+    #[test]
+    fn a_reused_buffer_gives_what_a_fresh_one_gives() {
+        let scan = |n: usize, skip_every: usize| Scan {
+            start_angle: -1.0,
+            resolution: 0.01,
+            beams: (0..n)
+                .map(|i| Beam {
+                    valid: i % skip_every != 0,
+                    ..beam(1.0 + i as f64 * 0.01)
+                })
+                .collect(),
+        };
+        let (p, m) = (DetectorParams::default(), Mount::default());
+        let mut reused = Vec::new();
+        for s in [
+            scan(300, 7),
+            scan(100, 2),
+            scan(500, 3),
+            scan(0, 1),
+            scan(200, 1000),
+        ] {
+            let mut fresh = Vec::new();
+            let want = scan_points(&p, &m, &s, &mut fresh);
+            assert_eq!(scan_points(&p, &m, &s, &mut reused), want);
+            assert_eq!(reused, fresh);
+        }
     }
 
     #[test]
