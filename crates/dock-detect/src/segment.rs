@@ -104,25 +104,32 @@ pub fn segment_with(
     ratio.clear();
     ratio.extend((0..=p.max_gap_beams + 1).map(|g| {
         let dphi = g as f64 * res;
-        if g == 0 || dphi >= lambda || !dphi.is_finite() {
+        let q = dphi.sin() / (lambda - dphi).sin();
+        // NaN marks a gap that always breaks (see `is_break`).
+        if g == 0 || dphi >= lambda || !q.is_finite() {
             f64::NAN
         } else {
-            dphi.sin() / (lambda - dphi).sin()
+            q
         }
     }));
     let ratio = &ratio[..];
     // Buffers shared by all clusters of the scan: one allocation each, not one per cluster.
     bufs.prefix.sums.reserve(points.len() + 1);
     let (ks, tb) = (p.break_sigma_k, p.tape_bias_m);
+    // Beams in reverse order wrap to a gap beyond the table: a break. A repeated beam (gap
+    // 0) and a gap too wide for λ have a NaN ratio, which no distance passes: a break too.
     let is_break = |a: &ScanPoint, b: &ScanPoint| {
-        let gap = b.beam.saturating_sub(a.beam) as usize;
+        let gap = b.beam.wrapping_sub(a.beam) as usize;
         match ratio.get(gap) {
-            Some(q) if q.is_finite() => {
-                let r = a.range.min(b.range);
+            Some(&q) => {
+                // A scan's points have finite ranges: the plain comparison is `f64::min`.
+                let r = if b.range < a.range { b.range } else { a.range };
                 let dmax = r * q + ks * p.sigma_at(r) + tb;
-                (b.position - a.position).norm_squared() > dmax * dmax
+                // With a NaN ratio `<=` is false: no gap is bridged.
+                let bridged = (b.position - a.position).norm_squared() <= dmax * dmax;
+                !bridged
             }
-            _ => true,
+            None => true,
         }
     };
     let mut start = 0;
@@ -441,11 +448,19 @@ fn make_segment(pts: &[ScanPoint], prefix: &Prefix, s: usize, e: usize) -> Optio
     }
     let (mut tmin, mut tmax) = (f64::INFINITY, f64::NEG_INFINITY);
     let (mut ss, mut rsum) = (0.0, 0.0);
+    let (u, n) = (line.direction.into_inner(), line.normal());
     for q in run {
-        let t = line.along(&q.position);
-        tmin = tmin.min(t);
-        tmax = tmax.max(t);
-        let d = line.signed_distance(&q.position);
+        let v = q.position - line.point;
+        // Points are finite (finite ranges, a validated mount), so plain comparisons give
+        // what `f64::min`/`max` give, without their NaN handling.
+        let t = u.dot(&v);
+        if t < tmin {
+            tmin = t;
+        }
+        if t > tmax {
+            tmax = t;
+        }
+        let d = n.dot(&v);
         ss += d * d;
         rsum += q.range;
     }
@@ -555,6 +570,30 @@ mod tests {
         segment(&DetectorParams::default(), &pts, 0.00175, &mut out);
         assert_eq!(out.len(), 2, "{out:?}");
         assert_eq!(out[1].points.len(), 17, "{out:?}");
+    }
+
+    /// Points whose beam indices repeat or run backwards (`segment` takes any points) break
+    /// the run there, as a gap too wide to bridge does.
+    #[test]
+    fn repeated_or_reversed_beams_break() {
+        let p = DetectorParams::default();
+        let line = |beams: &[u32]| -> Vec<ScanPoint> {
+            let mut v: Vec<_> = (0..40).map(|i| pt(i, 1.0, i as f64 * 0.002)).collect();
+            v.extend(
+                beams
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &b)| pt(b, 1.0, (40 + k) as f64 * 0.002)),
+            );
+            v
+        };
+        let mut out = Vec::new();
+        let next: Vec<u32> = (40..80).collect();
+        assert_eq!(segment(&p, &line(&next), 0.002, &mut out).clusters, 1);
+        let repeated: Vec<u32> = (39..79).collect();
+        assert_eq!(segment(&p, &line(&repeated), 0.002, &mut out).clusters, 2);
+        let backwards: Vec<u32> = (0..40).collect();
+        assert_eq!(segment(&p, &line(&backwards), 0.002, &mut out).clusters, 2);
     }
 
     #[test]
