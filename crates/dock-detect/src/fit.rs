@@ -10,7 +10,7 @@
 use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector3};
 
 use crate::ScanFeatures;
-use crate::geometry::{Line, direction, pose, procrustes, wrap_angle, yaw_of};
+use crate::geometry::{Line, PARALLEL_EPS, direction, pose, procrustes, wrap_angle, yaw_of};
 use crate::marker::{MarkerObservation, face_misfit_tol};
 use crate::model::{Pose, StationModel};
 use crate::params::DetectorParams;
@@ -855,21 +855,29 @@ fn correspondence(
         .filter(|&(fi, _)| fi < MAX_FACES_PER_MARKER && mask & (1u8 << fi) != 0)
         .filter_map(|(fi, face)| face.as_ref().map(|(l, len)| (fi, l, *len)));
     if let Some(b) = beam {
-        let ray = Line {
-            point: *origin,
-            direction: b,
-        };
+        let b = b.into_inner();
         let mut hit: Option<(u8, f64, usize)> = None;
         for (fi, l, len) in usable.clone() {
-            let Some(xp) = ray.intersect(l) else { continue };
-            let along = l.along(&xp);
-            let range = ray.along(&xp);
+            // The ray origin + t·b meets the face's line l.point + u·d where t = (w × d) / c
+            // and u = (w × b) / c, with w = l.point − origin and c = b × d (the
+            // `Line::intersect` of the ray and the face, solved for both coordinates). Both
+            // are tested scaled by |c|, so only a face the ray hits costs a division.
+            let d = l.direction.into_inner();
+            let c = b.perp(&d);
+            if c.abs() < PARALLEL_EPS {
+                continue;
+            }
+            let (w, ac) = (l.point - origin, c.abs());
+            let (su, st) = (w.perp(&b) * c.signum(), w.perp(&d) * c.signum());
+            // In front of the scanner, and within the margin of the face's extent.
+            if !(st > 0.0 && su >= -RAY_MARGIN_M * ac && su <= (len + RAY_MARGIN_M) * ac) {
+                continue;
+            }
             // A hit inside the face beats one in the margin: at a corner the beam that just
             // misses one face's end does hit the other face.
-            let inside = along >= 0.0 && along <= len;
-            let in_margin = along >= -RAY_MARGIN_M && along <= len + RAY_MARGIN_M;
-            let rank = if inside { 0 } else { 1 };
-            if range > 0.0 && in_margin && hit.is_none_or(|h| (rank, range) < (h.0, h.1)) {
+            let rank = if su >= 0.0 && su <= len * ac { 0 } else { 1 };
+            let range = st / ac;
+            if hit.is_none_or(|h| (rank, range) < (h.0, h.1)) {
                 hit = Some((rank, range, fi));
             }
         }
@@ -886,4 +894,84 @@ fn correspondence(
         }
     }
     near.map(|n| n.1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The correspondence as it was decided before its division-free form: through
+    /// `Line::intersect` of the beam's ray with each face, then the hit's coordinates.
+    fn by_intersection(
+        faces: &[Option<(Line, f64)>],
+        b: nalgebra::Unit<nalgebra::Vector2<f64>>,
+        origin: &Point2<f64>,
+    ) -> (Option<usize>, f64) {
+        let ray = Line {
+            point: *origin,
+            direction: b,
+        };
+        let mut hit: Option<(u8, f64, usize)> = None;
+        // How near any decision of this case is to its boundary (m).
+        let mut margin = f64::INFINITY;
+        for (fi, (l, len)) in faces
+            .iter()
+            .enumerate()
+            .filter_map(|(i, f)| Some((i, f.as_ref()?)))
+        {
+            let Some(xp) = ray.intersect(l) else { continue };
+            let (along, range) = (l.along(&xp), ray.along(&xp));
+            for edge in [0.0, *len, -RAY_MARGIN_M, len + RAY_MARGIN_M] {
+                margin = margin.min((along - edge).abs());
+            }
+            margin = margin.min(range.abs());
+            let inside = along >= 0.0 && along <= *len;
+            let in_margin = along >= -RAY_MARGIN_M && along <= len + RAY_MARGIN_M;
+            let rank = if inside { 0 } else { 1 };
+            if range > 0.0 && in_margin {
+                if let Some(h) = hit.filter(|h| h.0 == rank) {
+                    margin = margin.min((range - h.1).abs());
+                }
+                if hit.is_none_or(|h| (rank, range) < (h.0, h.1)) {
+                    hit = Some((rank, range, fi));
+                }
+            }
+        }
+        (hit.map(|h| h.2), margin)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        /// The division-free test picks the face the intersection picks, for beams aimed at
+        /// a random point near a random face of an L, except within 1e-9 m of a decision's
+        /// edge (where rounding may decide either way).
+        #[test]
+        fn the_hit_face_is_the_one_the_intersection_gives(
+            corner in (-1.0f64..1.0, -1.0f64..1.0),
+            yaw in -3.2f64..3.2,
+            opening in 1.2f64..2.0,
+            lens in (0.05f64..0.4, 0.05f64..0.4),
+            from in (-4.0f64..4.0, -4.0f64..4.0),
+            aim in (0usize..2, -0.1f64..1.1, -0.05f64..0.05),
+        ) {
+            let c = Point2::new(corner.0, corner.1);
+            let face = |a: f64, len: f64| {
+                let d = nalgebra::Unit::new_normalize(nalgebra::Vector2::new(a.cos(), a.sin()));
+                Some((Line { point: c, direction: d }, len))
+            };
+            let faces = vec![face(yaw, lens.0), face(yaw + opening, lens.1)];
+            let (l, len) = faces[aim.0].unwrap();
+            let target = l.at(aim.1 * len) + l.normal() * aim.2;
+            let origin = Point2::new(from.0, from.1);
+            let Some(b) = direction(target - origin) else { return Ok(()) };
+            let (want, margin) = by_intersection(&faces, b, &origin);
+            prop_assume!(margin > 1e-9);
+            let got = correspondence(&faces, 0b11, &target, Some(b), &origin);
+            // Without a hit both fall back to the nearest face.
+            let want = want.or_else(|| correspondence(&faces, 0b11, &target, None, &origin));
+            prop_assert_eq!(got, want);
+        }
+    }
 }
