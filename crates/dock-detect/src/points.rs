@@ -80,15 +80,18 @@ pub fn scan_points(
     // direction, and each beam's point is the mount's position plus its direction times its
     // range (no rotation per beam).
     let (mount_rot, origin) = (mount.pose.rotation, mount.pose.translation.vector);
+    // The beam's index. Beyond u32::MAX beams (no scanner has them) indices saturate; gaps
+    // then break.
+    let mut beam = 0u32;
     for (c, chunk) in scan.beams.chunks(TRIG_REFRESH).enumerate() {
-        let i0 = c * TRIG_REFRESH;
-        let a = mirror * (scan.start_angle + i0 as f64 * scan.resolution);
+        let a = mirror * (scan.start_angle + (c * TRIG_REFRESH) as f64 * scan.resolution);
         let (s, co) = a.sin_cos();
         let mut dir = mount_rot * Vector2::new(co, s);
-        for (j, b) in chunk.iter().enumerate() {
-            if j > 0 {
-                dir = Vector2::new(dir.x * rc - dir.y * rs, dir.x * rs + dir.y * rc);
-            }
+        for b in chunk {
+            let (this, this_dir) = (beam, dir);
+            // The next beam's: one rotation past the chunk's last beam is computed and unused.
+            beam = beam.saturating_add(1);
+            dir = Vector2::new(dir.x * rc - dir.y * rs, dir.x * rs + dir.y * rc);
             if !b.valid || b.infinite || b.glare {
                 counts.status += 1;
                 continue;
@@ -101,9 +104,8 @@ pub fn scan_points(
                 continue;
             }
             out[n] = ScanPoint {
-                // Beyond u32::MAX beams (no scanner has them) indices saturate; gaps then break.
-                beam: u32::try_from(i0 + j).unwrap_or(u32::MAX),
-                position: Point2::from(origin + dir * b.range),
+                beam: this,
+                position: Point2::from(origin + this_dir * b.range),
                 range: b.range,
                 reflectivity: b.reflectivity,
                 reflector: b.reflector,
