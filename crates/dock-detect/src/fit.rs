@@ -792,10 +792,10 @@ fn normal_equations(
         // ∂r/∂θ = nᵀ (dRᵀ/dθ) v with dRᵀ/dθ = [[−s, c], [−c, −s]].
         let dq = nalgebra::Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y);
         let j = Vector3::new(t.j0, t.j1, n.dot(&dq));
-        h[(0, 0)] += t.j00 * w;
-        h[(0, 1)] += t.j01 * w;
+        h[(0, 0)] += t.j0 * t.j0 * w;
+        h[(0, 1)] += t.j0 * t.j1 * w;
         h[(0, 2)] += j[0] * j[2] * w;
-        h[(1, 1)] += t.j11 * w;
+        h[(1, 1)] += t.j1 * t.j1 * w;
         h[(1, 2)] += j[1] * j[2] * w;
         h[(2, 2)] += j[2] * j[2] * w;
         g += j * (w * r);
@@ -815,10 +815,6 @@ struct FaceTerms {
     /// ∂r/∂t = −(R n)ᵀ, the translation part of the point's Jacobian row.
     j0: f64,
     j1: f64,
-    /// Its products j0·j0, j0·j1, j1·j1 (each point's term is this times its weight).
-    j00: f64,
-    j01: f64,
-    j11: f64,
 }
 
 impl FaceTerms {
@@ -832,9 +828,6 @@ impl FaceTerms {
             point: l.point,
             j0,
             j1,
-            j00: j0 * j0,
-            j01: j0 * j1,
-            j11: j1 * j1,
         }
     }
 }
