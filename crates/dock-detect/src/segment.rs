@@ -219,14 +219,7 @@ fn iepf(
         let mut best = (s, -1.0);
         let inner = &pts[s + 1..e];
         match dir {
-            Some(u) => {
-                for (k, q) in inner.iter().enumerate() {
-                    let d = (q.position - a).perp(&u).abs();
-                    if d > best.1 {
-                        best = (s + 1 + k, d);
-                    }
-                }
-            }
+            Some(u) => best = farthest_from_line(inner, s + 1, &a, &u).unwrap_or(best),
             // Coincident end points: distance from the start instead.
             None => {
                 for (k, q) in inner.iter().enumerate() {
@@ -268,6 +261,45 @@ fn iepf(
             out.push((s, e));
         }
     }
+}
+
+/// The first of `pts` farthest from the line through `a` along unit `u`, as (its index plus
+/// `offset`, its distance); `None` for no points. Two running maxima, over the points at even
+/// and at odd positions, are merged at the end (the larger, the earlier on a tie): the same
+/// point as one running maximum gives, with half the chain of comparisons.
+fn farthest_from_line(
+    pts: &[ScanPoint],
+    offset: usize,
+    a: &Point2<f64>,
+    u: &nalgebra::Vector2<f64>,
+) -> Option<(usize, f64)> {
+    let dist = |q: &ScanPoint| (q.position - a).perp(u).abs();
+    let (mut even, mut odd) = ((0, -1.0), (1, -1.0));
+    let (pairs, rest) = pts.as_chunks::<2>();
+    for (k, [p0, p1]) in pairs.iter().enumerate() {
+        let (d0, d1) = (dist(p0), dist(p1));
+        if d0 > even.1 {
+            even = (2 * k, d0);
+        }
+        if d1 > odd.1 {
+            odd = (2 * k + 1, d1);
+        }
+    }
+    if let [last] = rest {
+        let d = dist(last);
+        if d > even.1 {
+            even = (pts.len() - 1, d);
+        }
+    }
+    if pts.is_empty() {
+        return None;
+    }
+    let best = if odd.1 > even.1 || (odd.1 == even.1 && odd.0 < even.0) {
+        odd
+    } else {
+        even
+    };
+    Some((best.0 + offset, best.1))
 }
 
 /// Prefix sums of point moments over one cluster, relative to its first point (small
@@ -594,6 +626,30 @@ mod tests {
         assert_eq!(segment(&p, &line(&repeated), 0.002, &mut out).clusters, 2);
         let backwards: Vec<u32> = (0..40).collect();
         assert_eq!(segment(&p, &line(&backwards), 0.002, &mut out).clusters, 2);
+    }
+
+    proptest::proptest! {
+        /// The two running maxima pick what one running maximum picks: the first of the
+        /// farthest points, also among ties (coordinates on a coarse grid make many).
+        #[test]
+        fn the_farthest_point_is_the_first_of_the_farthest(
+            ys in proptest::collection::vec(-4i32..=4, 0..40),
+        ) {
+            let pts: Vec<_> = ys
+                .iter()
+                .enumerate()
+                .map(|(i, &y)| pt(i as u32, i as f64 * 0.01, f64::from(y) * 0.001))
+                .collect();
+            let (a, u) = (Point2::new(0.0, 0.0), nalgebra::Vector2::new(1.0, 0.0));
+            let mut want: Option<(usize, f64)> = None;
+            for (k, q) in pts.iter().enumerate() {
+                let d = (q.position - a).perp(&u).abs();
+                if want.is_none_or(|w| d > w.1) {
+                    want = Some((k + 7, d));
+                }
+            }
+            proptest::prop_assert_eq!(farthest_from_line(&pts, 7, &a, &u), want);
+        }
     }
 
     #[test]
