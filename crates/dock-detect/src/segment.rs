@@ -483,8 +483,8 @@ fn make_segment(pts: &[ScanPoint], prefix: &Prefix, s: usize, e: usize) -> Optio
     let (u, n) = (line.direction.into_inner(), line.normal());
     for q in run {
         let v = q.position - line.point;
-        // Points are finite (finite ranges, a validated mount), so plain comparisons give
-        // what `f64::min`/`max` give, without their NaN handling.
+        // Plain comparisons give what `f64::min`/`max` give from these starting values (a
+        // NaN never replaces the running extent), without their NaN handling.
         let t = u.dot(&v);
         if t < tmin {
             tmin = t;
