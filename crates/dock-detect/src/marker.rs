@@ -346,7 +346,7 @@ pub fn find_markers_with(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::pose;
+    use crate::geometry::{pose, wrap_angle};
 
     /// Model face `from` → `to` seen under station pose `t`, as the segmenter would give it.
     fn seen(t: &Pose, m: &FaceModel) -> CodedFace {
@@ -391,7 +391,10 @@ mod tests {
             let (a, b) = (seen(&t, &front), seen(&t, &side));
             let got = pair_pose((&a, false), (&b, false), &front, &side).unwrap();
             assert!((got.translation.vector - t.translation.vector).norm() < 1e-12);
-            assert!(wrap(yaw_of(&got) - yaw).abs() < 1e-12, "yaw {yaw}: {got:?}");
+            assert!(
+                wrap_angle(yaw_of(&got) - yaw).abs() < 1e-12,
+                "yaw {yaw}: {got:?}"
+            );
             let p = DetectorParams::default();
             assert!(face_misfit(&p, &got, &a, false, &front).is_some_and(|m| m < 1e-20));
             // Turned by more than the angle tolerance, the face no longer fits.
@@ -425,9 +428,5 @@ mod tests {
         let mut b = a.clone();
         b.line.direction = -b.line.direction;
         assert_eq!(pair_pose((&a, false), (&b, false), &m, &m), None);
-    }
-
-    fn wrap(a: f64) -> f64 {
-        crate::geometry::wrap_angle(a)
     }
 }

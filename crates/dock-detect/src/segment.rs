@@ -216,21 +216,13 @@ fn iepf(
         let a = pts[s].position;
         let b = pts[e].position;
         let dir = direction(b - a);
-        let mut best = (s, -1.0);
         let inner = &pts[s + 1..e];
-        match dir {
-            Some(u) => best = farthest_from_line(inner, s + 1, &a, &u).unwrap_or(best),
+        let best = match dir {
+            Some(u) => farthest(inner, s + 1, |q| (q.position - a).perp(&u).abs()),
             // Coincident end points: distance from the start instead.
-            None => {
-                for (k, q) in inner.iter().enumerate() {
-                    let d = (q.position - a).norm();
-                    if d > best.1 {
-                        best = (s + 1 + k, d);
-                    }
-                }
-            }
-        }
-        let (k, d) = best;
+            None => farthest(inner, s + 1, |q| (q.position - a).norm()),
+        };
+        let (k, d) = best.unwrap_or((s, -1.0));
         if d > split_threshold(p, pts[k].range) {
             // The split point goes to the side whose chord it lies closer to: it is the point
             // nearest the corner, but on one of the two surfaces only.
@@ -263,17 +255,18 @@ fn iepf(
     }
 }
 
-/// The first of `pts` farthest from the line through `a` along unit `u`, as (its index plus
-/// `offset`, its distance); `None` for no points. Two running maxima, over the points at even
-/// and at odd positions, are merged at the end (the larger, the earlier on a tie): the same
-/// point as one running maximum gives, with half the chain of comparisons.
-fn farthest_from_line(
+/// The first of `pts` with the largest `dist`, as (its index plus `offset`, its distance);
+/// `None` for no points. Two running maxima, over the points at even and at odd positions,
+/// are merged at the end (the larger, the earlier on a tie): the same point as one running
+/// maximum gives, with half the chain of comparisons.
+fn farthest(
     pts: &[ScanPoint],
     offset: usize,
-    a: &Point2<f64>,
-    u: &nalgebra::Vector2<f64>,
+    dist: impl Fn(&ScanPoint) -> f64,
 ) -> Option<(usize, f64)> {
-    let dist = |q: &ScanPoint| (q.position - a).perp(u).abs();
+    if pts.is_empty() {
+        return None;
+    }
     let (mut even, mut odd) = ((0, -1.0), (1, -1.0));
     let (pairs, rest) = pts.as_chunks::<2>();
     for (k, [p0, p1]) in pairs.iter().enumerate() {
@@ -290,9 +283,6 @@ fn farthest_from_line(
         if d > even.1 {
             even = (pts.len() - 1, d);
         }
-    }
-    if pts.is_empty() {
-        return None;
     }
     let best = if odd.1 > even.1 || (odd.1 == even.1 && odd.0 < even.0) {
         odd
@@ -648,7 +638,8 @@ mod tests {
                     want = Some((k + 7, d));
                 }
             }
-            proptest::prop_assert_eq!(farthest_from_line(&pts, 7, &a, &u), want);
+            let dist = |q: &ScanPoint| (q.position - a).perp(&u).abs();
+            proptest::prop_assert_eq!(farthest(&pts, 7, dist), want);
         }
     }
 
