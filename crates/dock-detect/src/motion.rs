@@ -123,15 +123,15 @@ impl SweepTiming {
     }
 }
 
-/// [`compensate`] evaluates the exact motion ([`Twist::integrate`]) at the first point and again
-/// whenever a point's beam is this many beams or more after the last exact one (or before it);
-/// in between it steps the motion from point to point. A constant twist's motions form a
-/// one-parameter group, `exp((k+d)·h) = exp(k·h)·exp(d·h)`, so each step is exact but for
-/// rounding: about 1e-16 of the rotation and 2e-16 m of the translation per step, and at most
-/// 63 steps between exact evaluations stay below 1e-14 rad, under 1e-12 m on a point 64 m
-/// away (the longest range of a microScan3), far below the micrometre the detect lines are
-/// written to.
-pub const STEP_REFRESH: u32 = 64;
+/// [`compensate`] splits a sweep into blocks of this many beams, from beam 0 on, and moves a
+/// point by the exact motion ([`Twist::integrate`]) of its block's first beam composed with the
+/// motion of the beams after it within the block, `exp((k+d)·h) = exp(k·h)·exp(d·h)` (a
+/// constant twist's motions form a one-parameter group). The in-block motions, d = 0..63 beams,
+/// are made once per scan by stepping from the identity: about 1e-16 of the rotation and
+/// 2e-16 m of the translation per step, and at most 63 steps stay below 1e-14 rad, under
+/// 1e-12 m on a point 64 m away (the longest range of a microScan3), far below the micrometre
+/// the detect lines are written to.
+pub const BLOCK_BEAMS: u32 = 64;
 
 /// A rigid motion in the plane as plain numbers (cos, sin, translation): the per-beam loop of
 /// [`compensate`] without nalgebra's wrappers.
@@ -144,6 +144,13 @@ struct Motion {
 }
 
 impl Motion {
+    const IDENTITY: Motion = Motion {
+        c: 1.0,
+        s: 0.0,
+        x: 0.0,
+        y: 0.0,
+    };
+
     fn of(p: &Pose) -> Motion {
         Motion {
             c: p.rotation.cos_angle(),
@@ -163,44 +170,68 @@ impl Motion {
             y: self.y + self.s * step.x + self.c * step.y,
         }
     }
+}
+
+/// A [`Motion`] as the images of the two axes and of the origin, the form one applies to a
+/// point with paired multiplies: `p' = x·[c, s] + y·[−s, c] + [x, y]` (the same products and
+/// sums as `c·x − s·y + x`, the negation being exact).
+#[derive(Clone, Copy, Debug)]
+struct Columns {
+    x_axis: [f64; 2],
+    y_axis: [f64; 2],
+    origin: [f64; 2],
+}
+
+impl Columns {
+    fn of(m: &Motion) -> Columns {
+        Columns {
+            x_axis: [m.c, m.s],
+            y_axis: [-m.s, m.c],
+            origin: [m.x, m.y],
+        }
+    }
 
     #[inline(always)]
     fn apply(&self, p: &mut Point2<f64>) {
         let (x, y) = (p.x, p.y);
-        p.x = self.c * x - self.s * y + self.x;
-        p.y = self.s * x + self.c * y + self.y;
+        p.x = self.x_axis[0] * x + self.y_axis[0] * y + self.origin[0];
+        p.y = self.x_axis[1] * x + self.y_axis[1] * y + self.origin[1];
     }
 }
 
 /// Moves every point from base_link at its beam's instant into base_link at the reference
 /// instant of `timing`, with the vehicle driving `twist`. A zero twist moves nothing.
 ///
-/// The motion of beam `i` is `twist.integrate(timing.beam_offset(i))`; points come in beam
-/// order, so it is stepped from one beam to the next by the motion of one interbeam period
-/// (one complex multiply and a rotated add) and evaluated exactly every [`STEP_REFRESH`]
-/// beams, which keeps it equal to the exact formula within 1e-12 m (see [`STEP_REFRESH`]).
+/// The motion of beam `i` is `twist.integrate(timing.beam_offset(i))`, taken as the exact
+/// motion of the first beam of `i`'s block of [`BLOCK_BEAMS`] beams followed by that of the
+/// `i mod 64` beams after it, stepped once per scan: equal to the exact formula within
+/// 1e-12 m (see [`BLOCK_BEAMS`]). Each point's motion depends on its beam only, not on which
+/// other beams gave points.
 pub fn compensate(points: &mut [ScanPoint], twist: &Twist, timing: &SweepTiming) {
     if twist.is_zero() {
         return;
     }
     let step = Motion::of(&twist.integrate(timing.interbeam_s));
-    // The beam of the last exact evaluation, the beam `motion` is for, and its motion.
-    let mut at: Option<(u32, u32, Motion)> = None;
+    let mut within = [Columns::of(&Motion::IDENTITY); BLOCK_BEAMS as usize];
+    let mut m = Motion::IDENTITY;
+    for w in within.iter_mut().skip(1) {
+        m = m.then(&step);
+        *w = Columns::of(&m);
+    }
+    // The block the last point was in (none yet: a beam's block is at most u32::MAX / 64) and the
+    // exact motion of its first beam.
+    let mut block = u32::MAX;
+    let mut first = Columns::of(&Motion::IDENTITY);
     for p in points {
-        let (exact, mut beam, mut motion) = match at {
-            Some((e, b, m)) if p.beam >= b && p.beam - e < STEP_REFRESH => (e, b, m),
-            _ => (
-                p.beam,
-                p.beam,
-                Motion::of(&twist.integrate(timing.beam_offset(p.beam))),
-            ),
-        };
-        while beam < p.beam {
-            motion = motion.then(&step);
-            beam += 1;
+        let b = p.beam / BLOCK_BEAMS;
+        if b != block {
+            block = b;
+            first = Columns::of(&Motion::of(
+                &twist.integrate(timing.beam_offset(b * BLOCK_BEAMS)),
+            ));
         }
-        motion.apply(&mut p.position);
-        at = Some((exact, beam, motion));
+        within[(p.beam % BLOCK_BEAMS) as usize].apply(&mut p.position);
+        first.apply(&mut p.position);
     }
 }
 
@@ -318,16 +349,15 @@ mod tests {
         assert_eq!(pts, before);
     }
 
-    /// The stepped compensation against the exact motion of every beam
-    /// (`twist.integrate(beam_offset)`, what it replaced), over a full 2751-beam microScan3
-    /// sweep (10 µs a beam, reference at the last beam) with points out to 64 m, some beams
-    /// missing (runs of invalid beams up to 150 long, so both the stepping over gaps and the
-    /// exact refresh after a long gap run): within 1e-10 m, a hundred times the rounding bound
-    /// of [`STEP_REFRESH`] and ten thousand times below the micrometre the lines are written
+    /// The block-wise compensation against the exact motion of every beam
+    /// (`twist.integrate(beam_offset)`), over a full 2751-beam microScan3 sweep (10 µs a beam,
+    /// reference at the last beam) with points out to 64 m, some beams missing (a run of 150
+    /// invalid beams, so whole blocks without a point, and every 7th beam of 400): within 1e-10 m, a hundred times the rounding bound
+    /// of [`BLOCK_BEAMS`] and ten thousand times below the micrometre the lines are written
     /// to. Straight (wz = 0), the fixtures' turns, and 3 rad/s, whose far beams take the
     /// `sin_cos` branch of `integrate`.
     #[test]
-    fn stepped_compensation_equals_the_exact_motion_of_every_beam() {
+    fn compensation_equals_the_exact_motion_of_every_beam_whichever_beams_gave_points() {
         let timing = SweepTiming::last_beam(2751, 10e-6);
         let full: Vec<ScanPoint> = (0..2751u32)
             // Gaps: beams 100..250 and every 7th beam of 1000..1400 are missing.
@@ -377,6 +407,22 @@ mod tests {
                     p.position,
                     exact
                 );
+            }
+            // A point is moved by its beam's motion, whichever other beams gave points: every
+            // third point alone, or the points from beam 70 on, move exactly as in the full scan.
+            for part in [
+                full.iter().step_by(3).copied().collect::<Vec<_>>(),
+                full.iter().filter(|q| q.beam >= 70).copied().collect(),
+            ] {
+                let mut moved = part.clone();
+                compensate(&mut moved, &t, &timing);
+                for (m, q) in moved.iter().zip(&part) {
+                    let whole = pts
+                        .iter()
+                        .find(|p| p.beam == q.beam)
+                        .expect("in the full scan");
+                    assert_eq!(m.position, whole.position, "{t:?} beam {}", q.beam);
+                }
             }
         }
     }
