@@ -133,8 +133,8 @@ impl SweepTiming {
 /// the detect lines are written to.
 pub const BLOCK_BEAMS: u32 = 64;
 
-/// A rigid motion in the plane as plain numbers (cos, sin, translation): the per-beam loop of
-/// [`compensate`] without nalgebra's wrappers.
+/// A rigid motion in the plane as plain numbers (cos, sin, translation), for [`compensate`]'s
+/// table without nalgebra's wrappers.
 #[derive(Clone, Copy, Debug)]
 struct Motion {
     c: f64,
@@ -173,8 +173,8 @@ impl Motion {
 }
 
 /// A [`Motion`] as the images of the two axes and of the origin, the form one applies to a
-/// point with paired multiplies: `p' = x·[c, s] + y·[−s, c] + [x, y]` (the same products and
-/// sums as `c·x − s·y + x`, the negation being exact).
+/// point with paired multiplies: `p' = x·[c, s] + y·[−s, c] + [t_x, t_y]` (the same products
+/// and sums as `c·x − s·y + t_x`, the negation being exact).
 #[derive(Clone, Copy, Debug)]
 struct Columns {
     x_axis: [f64; 2],
@@ -204,7 +204,7 @@ impl Columns {
 ///
 /// The motion of beam `i` is `twist.integrate(timing.beam_offset(i))`, taken as the exact
 /// motion of the first beam of `i`'s block of [`BLOCK_BEAMS`] beams followed by that of the
-/// `i mod 64` beams after it, stepped once per scan: equal to the exact formula within
+/// `i mod BLOCK_BEAMS` beams after it, stepped once per scan: equal to the exact formula within
 /// 1e-12 m (see [`BLOCK_BEAMS`]). Each point's motion depends on its beam only, not on which
 /// other beams gave points.
 pub fn compensate(points: &mut [ScanPoint], twist: &Twist, timing: &SweepTiming) {
