@@ -1,6 +1,7 @@
 //! The daemon's per-scan work off the socket: `Pipeline::on_instance` on a 2751-beam
 //! microScan3 instance of the example station (decode + features + fit + filter + detect-line
-//! DTO), and serializing that line; and what one `scan` request costs (re-decode, rerun the
+//! DTO), the same on a scan without the station once the tape self-calibration has learnt
+//! from 300 scans of it, and serializing that line; and what one `scan` request costs (re-decode, rerun the
 //! detector, build and serialize the picture). `cargo bench -p dock-api --bench pipeline`.
 
 #[path = "../tests/synth/mod.rs"]
@@ -45,6 +46,39 @@ fn bench(c: &mut Criterion) {
             black_box(p.on_instance(0, &inst, now).expect("accepted"))
         })
     });
+    // Away from the station, after a docking: the tape windows hold the samples of 300 scans
+    // of it, and this scan (the station 60 m off, out of range) adds none to them.
+    let away = synth::instance(
+        &cfg.stations[0],
+        cfg.bits,
+        &pose(60.0, 0.0, 0.0),
+        &cfg.scanners[0].mount,
+        2,
+    );
+    let mut q = Pipeline::new(&cfg).expect("the example builds a pipeline");
+    let mut t = Duration::ZERO;
+    let inst = Instance::parse(&bytes).expect("parses");
+    for _ in 0..300 {
+        t += Duration::from_millis(30);
+        q.on_instance(0, &inst, t).expect("accepted");
+    }
+    let away_line = q
+        .on_instance(0, &Instance::parse(&away).expect("parses"), t)
+        .expect("accepted");
+    assert!(
+        away_line.stations.is_empty(),
+        "the away scan must not show the station"
+    );
+    g.bench_function(
+        "parse_and_on_instance_2751_beams_station_away_tape_learnt",
+        |b| {
+            b.iter(|| {
+                t += Duration::from_millis(30);
+                let inst = Instance::parse(black_box(&away)).expect("parses");
+                black_box(q.on_instance(0, &inst, t).expect("accepted"))
+            })
+        },
+    );
     g.bench_function("serialize_detect_line", |b| {
         b.iter(|| serde_json::to_string(black_box(&line)).expect("serializes"))
     });

@@ -616,8 +616,12 @@ impl Pipeline {
         let (det, mount, ws) = (&self.detector, &slot.config.mount, &mut self.workspace);
         det.scan_features_with(mount, &self.scan, &twist, &timing, ws, &mut features);
         let tape = if det.params().tape_self_calibration {
-            slot.tape.push(det.tape_samples_with(&features, ws));
-            slot.tape_report = slot.tape.report();
+            // The windows change with this scan's samples only: a scan without tape faces (most
+            // scans away from a station) keeps the report, instead of adding up the windows
+            // again for the same result.
+            if slot.tape.push(det.tape_samples_with(&features, ws)) {
+                slot.tape_report = slot.tape.report();
+            }
             features.tape = slot.tape.correction(&slot.tape_report);
             let o = &slot.tape_report.overall;
             TapeInUse {

@@ -669,8 +669,11 @@ pub struct TapeReport {
 
 impl TapeBiasEstimator {
     /// Adds the samples of one scan (each bin keeps its latest [`WINDOW`]). A bin's windows are
-    /// allocated whole with its first sample, so that they never grow scan by scan.
-    pub fn push(&mut self, samples: &[TapeSample]) {
+    /// allocated whole with its first sample, so that they never grow scan by scan. Returns
+    /// whether a window changed: if not (no sample, or none in a bin), [`Self::report`] gives
+    /// what it gave before, and a caller that keeps the report need not add it up again.
+    pub fn push(&mut self, samples: &[TapeSample]) -> bool {
+        let mut changed = false;
         for s in samples {
             let Some(b) = bin_of(s.incidence) else {
                 continue;
@@ -690,11 +693,13 @@ impl TapeBiasEstimator {
                 self.overall.remove(&old);
             }
             q.push_back(*s);
+            changed = true;
             if combinable(s) {
                 self.sorted[b].insert(s);
                 self.overall.insert(s);
             }
         }
+        changed
     }
 
     /// The estimate overall and per bin, from every sample in the windows now. It adds up
@@ -1037,5 +1042,35 @@ mod tests {
             e.push(&[sample(0.003, 40.0)]);
         }
         assert_eq!(e.report().bins[1].faces, WINDOW);
+    }
+
+    /// What lets a caller keep the report between scans (the pipeline does): an estimator
+    /// without samples reports the default, and a push that changes no window says so and
+    /// leaves the report as it was.
+    #[test]
+    fn a_push_that_changes_nothing_says_so() {
+        let mut e = TapeBiasEstimator::default();
+        assert_eq!(e.report(), TapeReport::default());
+        assert!(!e.push(&[]));
+        // 95° lies in no incidence bin: the sample is not taken.
+        assert!(!e.push(&[sample(0.004, 95.0)]));
+        assert_eq!(e.report(), TapeReport::default());
+        let mut biases = (0..3 * (WINDOW + 10)).map(|i| 0.002 + 1e-5 * (i % 37) as f64);
+        for _ in 0..WINDOW + 10 {
+            let scan: Vec<TapeSample> = [10.0, 40.0, 55.0]
+                .iter()
+                .map(|&a| sample(biases.next().unwrap_or(0.0), a))
+                .collect();
+            assert!(e.push(&scan));
+            let kept = e.report();
+            assert!(!e.push(&[]));
+            assert!(!e.push(&[sample(0.5, 95.0)]));
+            assert_eq!(e.report(), kept);
+        }
+        // A full window still changes with each sample: the oldest (0.00201 m) leaves.
+        let before = e.report();
+        assert_eq!(before.bins[1].faces, WINDOW);
+        assert!(e.push(&[sample(0.0025, 40.0)]));
+        assert_ne!(e.report().bins[1], before.bins[1]);
     }
 }
