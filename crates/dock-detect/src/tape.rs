@@ -494,8 +494,8 @@ fn combinable(s: &TapeSample) -> bool {
 
 /// The combinable samples of one window (a bin's, or all bins' together) as (bias, weight =
 /// 1/std²), kept sorted by bias (then weight) as samples come and go, so that the robust
-/// combination needs no selection: the median is the middle entry, the median deviation a walk
-/// out from it, the samples kept a range. That makes a report O(window) in additions only,
+/// combination needs no selection: the median is the middle entry, the median deviation a
+/// bisection of the two sorted runs out from it, the samples kept a range. That makes a report O(window) in additions only,
 /// where selecting medians anew took a tenth of the pipeline's CPU (issue 17).
 #[derive(Clone, Debug, Default)]
 struct SortedWindow {
@@ -538,20 +538,7 @@ impl SortedWindow {
         }
         let mid = n / 2;
         let median = v[mid].0;
-        // The deviations |x − median| are two sorted runs, leftwards from `mid − 1` and
-        // rightwards from `mid`: their element at rank `mid` is the median deviation.
-        let (mut l, mut r) = (mid, mid);
-        let mut mad = 0.0;
-        for _ in 0..=mid {
-            let dl = (l > 0).then(|| median - v[l - 1].0);
-            let dr = (r < n).then(|| v[r].0 - median);
-            match (dl, dr) {
-                (Some(a), Some(b)) if a < b => (mad, l) = (a, l - 1),
-                (_, Some(b)) => (mad, r) = (b, r + 1),
-                (Some(a), None) => (mad, l) = (a, l - 1),
-                (None, None) => break,
-            }
-        }
+        let mad = median_deviation(v, mid);
         let cut = (3.0 * 1.4826 * mad).max(0.001);
         // |x − median| grows away from the middle on either side: the kept ones are a range.
         let lo = v[..mid].partition_point(|x| (x.0 - median).abs() > cut);
@@ -578,6 +565,42 @@ impl SortedWindow {
             faces: kept.len(),
         }
     }
+}
+
+/// The median deviation of the sorted entries `v` from their upper median `v[mid].0` (`mid` =
+/// `v.len() / 2`, `v` not empty). The deviations |x − median| are two sorted runs, leftwards
+/// from `mid − 1` (median − x) and rightwards from `mid` (x − median); the median deviation is
+/// their element at rank `mid`, the largest of the `mid + 1` smallest. How many of those come
+/// from the left run is bisected, O(log n) where walking out from the middle took `mid` steps;
+/// the deviations are the same differences, so the result is the walk's to the bit.
+fn median_deviation(v: &[(f64, f64)], mid: usize) -> f64 {
+    let median = v[mid].0;
+    let left = |i: usize| median - v[mid - 1 - i].0;
+    let right = |j: usize| v[mid + j].0 - median;
+    let want = mid + 1;
+    // i taken from the left run and want − i from the right: the least i whose next left
+    // deviation is not below the last right one taken (all taken ≤ all left over).
+    let (mut lo, mut hi) = (want.saturating_sub(v.len() - mid), want.min(mid));
+    while lo < hi {
+        let i = lo + (hi - lo) / 2;
+        if left(i) < right(want - i - 1) {
+            lo = i + 1;
+        } else {
+            hi = i;
+        }
+    }
+    let (i, j) = (lo, want - lo);
+    let last_left = if i > 0 {
+        left(i - 1)
+    } else {
+        f64::NEG_INFINITY
+    };
+    let last_right = if j > 0 {
+        right(j - 1)
+    } else {
+        f64::NEG_INFINITY
+    };
+    last_left.max(last_right)
 }
 
 /// What the station fit subtracts, along the beam, from each tape point.
@@ -1042,6 +1065,47 @@ mod tests {
             e.push(&[sample(0.003, 40.0)]);
         }
         assert_eq!(e.report().bins[1].faces, WINDOW);
+    }
+
+    /// The median deviation as it was found before its bisection: walking out from the
+    /// middle, the smaller of the next left and right deviations each step.
+    fn median_deviation_by_walk(v: &[(f64, f64)], mid: usize) -> f64 {
+        let (n, median) = (v.len(), v[mid].0);
+        let (mut l, mut r) = (mid, mid);
+        let mut mad = 0.0;
+        for _ in 0..=mid {
+            let dl = (l > 0).then(|| median - v[l - 1].0);
+            let dr = (r < n).then(|| v[r].0 - median);
+            match (dl, dr) {
+                (Some(a), Some(b)) if a < b => (mad, l) = (a, l - 1),
+                (_, Some(b)) => (mad, r) = (b, r + 1),
+                (Some(a), None) => (mad, l) = (a, l - 1),
+                (None, None) => break,
+            }
+        }
+        mad
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2000))]
+        /// On sorted windows of 1 to 600 entries drawn from a coarse grid (many equal values,
+        /// lopsided runs), the bisection gives the walk's median deviation bit for bit.
+        #[test]
+        fn the_bisected_median_deviation_is_the_walks(
+            mut xs in proptest::collection::vec(-40i32..40, 1..600),
+            skew in 0.0f64..3.0,
+        ) {
+            xs.sort_unstable();
+            let v: Vec<(f64, f64)> = xs
+                .iter()
+                .map(|&x| (1e-4 * f64::from(x) * (1.0 + skew * f64::from(x.max(0))), 1.0))
+                .collect();
+            let mid = v.len() / 2;
+            proptest::prop_assert_eq!(
+                median_deviation(&v, mid).to_bits(),
+                median_deviation_by_walk(&v, mid).to_bits()
+            );
+        }
     }
 
     /// What lets a caller keep the report between scans (the pipeline does): an estimator
