@@ -292,7 +292,7 @@ fn robust_fit(
     sorted: &mut Vec<f64>,
 ) -> Option<(f64, f64, Vector2<f64>, usize)> {
     enough(pts)?;
-    let (b, _, n) = joint_fit(pts)?;
+    let (b, n) = joint_fit(pts)?;
     let residual = |q: &FacePoint, c: f64| {
         let w = if q.tape { n.dot(&q.u) } else { 0.0 };
         n.dot(&q.p.coords) - c - b * w
@@ -309,7 +309,7 @@ fn robust_fit(
         keep
     });
     let tape = enough(pts)?;
-    let (b, _, n) = joint_fit(pts)?;
+    let (b, n) = joint_fit(pts)?;
     let (bias, std, normal) = range_fit(pts, b, n)?;
     Some((bias, std, normal, tape))
 }
@@ -380,10 +380,10 @@ fn range_fit(pts: &[FacePoint], b0: f64, n0: Vector2<f64>) -> Option<(f64, f64, 
 /// One line through all points with the tape points moved back along their beams by `b`,
 /// and `b` itself: alternately the TLS line of the corrected points, then the least-squares
 /// `b` of the perpendicular offsets `n·p = c + b (n·u)` (tape points; 0 for paper) about it.
-/// Returns the bias, its standard error and the line's normal.
-fn joint_fit(pts: &[FacePoint]) -> Option<(f64, f64, Vector2<f64>)> {
+/// Returns the bias and the line's normal: [`range_fit`] starts from them and gives the
+/// standard error.
+fn joint_fit(pts: &[FacePoint]) -> Option<(f64, Vector2<f64>)> {
     let mut b = 0.0;
-    let mut std = f64::INFINITY;
     let mut normal = Vector2::zeros();
     for _ in 0..ITERATIONS {
         let mut m = Moments::default();
@@ -410,17 +410,8 @@ fn joint_fit(pts: &[FacePoint]) -> Option<(f64, f64, Vector2<f64>)> {
             return None;
         }
         b = sdw / sww;
-        // The standard error the noise model predicts (each point's range noise projected on
-        // the normal), not the residuals': with a dozen points those scatter by a third, and
-        // weights taken from them favour the faces whose noise happened to be small.
-        let mut var = 0.0;
-        for q in pts {
-            let w = if q.tape { normal.dot(&q.u) } else { 0.0 } - mw;
-            var += (w * q.sigma * normal.dot(&q.u)).powi(2);
-        }
-        std = var.sqrt() / sww;
     }
-    Some((b, std, normal))
+    Some((b, normal))
 }
 
 /// The samples of every face of a scan that shows the bias: only faces paired with a model
@@ -885,7 +876,7 @@ mod tests {
     fn the_range_fit_recovers_the_bias_of_an_oblique_face() {
         let pts = oblique_face(0.004, &|_| 0.0);
         assert!(pts.len() > 10, "{} points", pts.len());
-        let (b, _, n) = joint_fit(&pts).unwrap();
+        let (b, n) = joint_fit(&pts).unwrap();
         let (bias, std, _) = range_fit(&pts, b, n).unwrap();
         assert!((bias - 0.004).abs() < 1e-9, "{bias}");
         // Its error is the bound for a free line: σ √(1/tape + 1/paper) within the spread of
@@ -910,7 +901,7 @@ mod tests {
                 0.0035 * (-2.0 * (x + 5e-4).ln()).sqrt() * (std::f64::consts::TAU * y).cos()
             };
             let pts = oblique_face(0.004, &noise);
-            let (b, _, n) = joint_fit(&pts).unwrap();
+            let (b, n) = joint_fit(&pts).unwrap();
             let (bias, std, _) = range_fit(&pts, b, n).unwrap();
             sum += bias - 0.004;
             var += std * std;
