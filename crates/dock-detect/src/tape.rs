@@ -111,8 +111,9 @@ struct FacePoint {
     u: Vector2<f64>,
     tape: bool,
     range: f64,
-    /// Range noise of the point (m, along the beam), from the detector's noise model.
-    sigma: f64,
+    /// The point's weight in [`range_fit`], 1/σ² of its range noise (σ in m, along the beam,
+    /// from the detector's noise model).
+    weight: f64,
     /// The measured range from the scanner along `u` (m).
     rho: f64,
 }
@@ -269,7 +270,10 @@ fn face_points(
             u,
             tape,
             range: q.range,
-            sigma: sigma(q.range),
+            weight: {
+                let s = sigma(q.range);
+                1.0 / (s * s)
+            },
             rho: u.dot(&(q.position - feat.scanner)),
         });
     }
@@ -363,9 +367,20 @@ fn range_fit(pts: &[FacePoint], b0: f64, n0: Vector2<f64>) -> Option<(f64, f64, 
             let r = q.rho - c / nu - b * t;
             // d(model)/d(φ, c, b) of the predicted range c/(n·u) + b·tape.
             let j = Vector3::new(-c * tu / (nu * nu), 1.0 / nu, t);
-            let w = 1.0 / (q.sigma * q.sigma);
-            h += j * j.transpose() * w;
+            let w = q.weight;
+            // JᵀWJ is symmetric: its upper triangle is summed (the same products j_a·j_b·w
+            // as the lower's) and mirrored after the points.
+            for a in 0..3 {
+                for b in a..3 {
+                    h[(a, b)] += j[a] * j[b] * w;
+                }
+            }
             g += j * (r * w);
+        }
+        for a in 1..3 {
+            for b in 0..a {
+                h[(a, b)] = h[(b, a)];
+            }
         }
         cov = h.try_inverse()?;
         let step = cov * g;
@@ -865,7 +880,7 @@ mod tests {
                 u,
                 tape,
                 range: rho,
-                sigma: 0.0035,
+                weight: 1.0 / (0.0035 * 0.0035),
                 rho,
             });
         }
