@@ -1,8 +1,9 @@
 //! The daemon's per-scan work off the socket: `Pipeline::on_instance` on a 2751-beam
 //! microScan3 instance of the example station (decode + features + fit + filter + detect-line
 //! DTO), the same on a scan without the station once the tape self-calibration has learnt
-//! from 300 scans of it, and serializing that line; and what one `scan` request costs (re-decode, rerun the
-//! detector, build and serialize the picture). `cargo bench -p dock-api --bench pipeline`.
+//! from 300 scans of it, and serializing that line; and what one `scan` request costs
+//! (re-decode, rerun the detector, build and serialize the picture).
+//! `cargo bench -p dock-api --bench pipeline`.
 
 #[path = "../tests/synth/mod.rs"]
 mod synth;

@@ -352,10 +352,11 @@ mod tests {
     /// The block-wise compensation against the exact motion of every beam
     /// (`twist.integrate(beam_offset)`), over a full 2751-beam microScan3 sweep (10 µs a beam,
     /// reference at the last beam) with points out to 64 m, some beams missing (a run of 150
-    /// invalid beams, so whole blocks without a point, and every 7th beam of 400): within 1e-10 m, a hundred times the rounding bound
-    /// of [`BLOCK_BEAMS`] and ten thousand times below the micrometre the lines are written
-    /// to. Straight (wz = 0), the fixtures' turns, and 3 rad/s, whose far beams take the
-    /// `sin_cos` branch of `integrate`.
+    /// invalid beams, so whole blocks without a point, and every 7th beam of 400): within
+    /// 1e-10 m, a hundred times the rounding bound of [`BLOCK_BEAMS`] and ten thousand times
+    /// below the micrometre the lines are written to. Straight (wz = 0), the fixtures' turns,
+    /// and 3 rad/s, whose far beams take the `sin_cos` branch of `integrate`. And a point's
+    /// result is the same, to the bit, whichever other beams gave points.
     #[test]
     fn compensation_equals_the_exact_motion_of_every_beam_whichever_beams_gave_points() {
         let timing = SweepTiming::last_beam(2751, 10e-6);
