@@ -48,11 +48,12 @@ fn bench(c: &mut Criterion) {
         })
     });
     // Away from the station, after a docking: the tape windows hold the samples of 300 scans
-    // of it, and this scan (the station 60 m off, out of range) adds none to them.
+    // of it, and this scan adds none to them. It sees a plain wall 2 m ahead, 10 m wide (the
+    // synthetic station's wall, turned to stand in front of the station and hide it).
     let away = synth::instance(
         &cfg.stations[0],
         cfg.bits,
-        &pose(60.0, 0.0, 0.0),
+        &pose(3.0, 0.0, std::f64::consts::FRAC_PI_2),
         &cfg.scanners[0].mount,
         2,
     );
@@ -70,6 +71,20 @@ fn bench(c: &mut Criterion) {
         away_line.stations.is_empty(),
         "the away scan must not show the station"
     );
+    let away_points = q
+        .detector()
+        .scan_features(
+            &cfg.scanners[0].mount,
+            &dock_api::pipeline::to_scan("front", &Instance::parse(&away).expect("parses"))
+                .expect("a scan"),
+        )
+        .points
+        .len();
+    assert!(
+        away_points > 1000,
+        "the away scan shows the wall: {away_points} points"
+    );
+    eprintln!("away scan: {away_points} points in range");
     g.bench_function(
         "parse_and_on_instance_2751_beams_station_away_tape_learnt",
         |b| {
