@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use dock_api::{Pipeline, ScanPicture};
+use dock_api::{DetectLine, Pipeline, ScanPicture};
 use dock_detect::geometry::pose;
 use sick_proto::Instance;
 
@@ -41,11 +41,7 @@ fn bench(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("pipeline");
     g.bench_function("parse_and_on_instance_2751_beams", |b| {
-        b.iter(|| {
-            now += Duration::from_millis(30);
-            let inst = Instance::parse(black_box(&bytes)).expect("parses");
-            black_box(p.on_instance(0, &inst, now).expect("accepted"))
-        })
+        b.iter(|| black_box(next_scan(&mut p, &bytes, &mut now)))
     });
     // Away from the station, after a docking: the tape windows hold the samples of 300 scans
     // of it, and this scan adds none to them. It sees a plain wall 2 m ahead, 10 m wide (the
@@ -59,14 +55,10 @@ fn bench(c: &mut Criterion) {
     );
     let mut q = Pipeline::new(&cfg).expect("the example builds a pipeline");
     let mut t = Duration::ZERO;
-    let inst = Instance::parse(&bytes).expect("parses");
     for _ in 0..300 {
-        t += Duration::from_millis(30);
-        q.on_instance(0, &inst, t).expect("accepted");
+        next_scan(&mut q, &bytes, &mut t);
     }
-    let away_line = q
-        .on_instance(0, &Instance::parse(&away).expect("parses"), t)
-        .expect("accepted");
+    let away_line = next_scan(&mut q, &away, &mut t);
     assert!(
         away_line.stations.is_empty(),
         "the away scan must not show the station"
@@ -87,13 +79,7 @@ fn bench(c: &mut Criterion) {
     eprintln!("away scan: {away_points} points in range");
     g.bench_function(
         "parse_and_on_instance_2751_beams_station_away_tape_learnt",
-        |b| {
-            b.iter(|| {
-                t += Duration::from_millis(30);
-                let inst = Instance::parse(black_box(&away)).expect("parses");
-                black_box(q.on_instance(0, &inst, t).expect("accepted"))
-            })
-        },
+        |b| b.iter(|| black_box(next_scan(&mut q, &away, &mut t))),
     );
     g.bench_function("serialize_detect_line", |b| {
         b.iter(|| serde_json::to_string(black_box(&line)).expect("serializes"))
@@ -115,6 +101,14 @@ fn bench(c: &mut Criterion) {
         })
     });
     g.finish();
+}
+
+/// The scan `bytes` 30 ms after the last one (`now`) through `p`, parsed as the daemon
+/// parses each: what one scan off the socket costs.
+fn next_scan(p: &mut Pipeline, bytes: &[u8], now: &mut Duration) -> DetectLine {
+    *now += Duration::from_millis(30);
+    let inst = Instance::parse(black_box(bytes)).expect("parses");
+    p.on_instance(0, &inst, *now).expect("accepted")
 }
 
 criterion_group! {

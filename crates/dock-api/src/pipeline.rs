@@ -361,7 +361,6 @@ struct Slot {
     counters: PipelineCounters,
     /// The scanner's tape bias, from its mixed-code faces (when self-calibration is on).
     tape: TapeBiasEstimator,
-    tape_report: TapeReport,
 }
 
 /// The detector, one moving average per station, and the latest features of every scanner.
@@ -439,7 +438,6 @@ impl Pipeline {
                     latest: None,
                     counters: PipelineCounters::default(),
                     tape: TapeBiasEstimator::default(),
-                    tape_report: TapeReport::default(),
                 })
                 .collect(),
             filters,
@@ -485,7 +483,6 @@ impl Pipeline {
             if let Some(old) = self.scanners.iter().find(|o| o.config == slot.config) {
                 slot.latest = old.latest.clone();
                 slot.tape = old.tape.clone();
-                slot.tape_report = old.tape_report;
                 slot.counters = old.counters;
             }
         }
@@ -505,7 +502,7 @@ impl Pipeline {
         let slot = self.scanners.get(index)?;
         let p = self.detector.params();
         Some(if p.tape_self_calibration {
-            TapeStatus::SelfCalibrated(slot.tape_report)
+            TapeStatus::SelfCalibrated(slot.tape.report())
         } else {
             TapeStatus::Configured(p.tape_range_correction_m)
         })
@@ -616,14 +613,10 @@ impl Pipeline {
         let (det, mount, ws) = (&self.detector, &slot.config.mount, &mut self.workspace);
         det.scan_features_with(mount, &self.scan, &twist, &timing, ws, &mut features);
         let tape = if det.params().tape_self_calibration {
-            // The windows change with this scan's samples only: a scan without tape faces (most
-            // scans away from a station) keeps the report, instead of adding up the windows
-            // again for the same result.
-            if slot.tape.push(det.tape_samples_with(&features, ws)) {
-                slot.tape_report = slot.tape.report();
-            }
-            features.tape = slot.tape.correction(&slot.tape_report);
-            let o = &slot.tape_report.overall;
+            slot.tape.push(det.tape_samples_with(&features, ws));
+            let report = slot.tape.report();
+            features.tape = slot.tape.correction(&report);
+            let o = &report.overall;
             TapeInUse {
                 bias: if o.significant() { o.bias } else { 0.0 },
                 std: o.usable().then_some(o.std),

@@ -686,6 +686,8 @@ pub struct TapeBiasEstimator {
     sorted: [SortedWindow; BINS],
     /// Every bin's combinable samples together, sorted.
     overall: SortedWindow,
+    /// The windows combined, made again whenever a push changes one of them.
+    report: TapeReport,
 }
 
 /// What an estimator knows, for status reports.
@@ -700,8 +702,8 @@ pub struct TapeReport {
 impl TapeBiasEstimator {
     /// Adds the samples of one scan (each bin keeps its latest [`WINDOW`]). A bin's windows are
     /// allocated whole with its first sample, so that they never grow scan by scan. Returns
-    /// whether a window changed: if not (no sample, or none in a bin), [`Self::report`] gives
-    /// what it gave before, and a caller that keeps the report need not add it up again.
+    /// whether a window changed; only then is the report made again (a scan without tape
+    /// faces, most scans away from a station, adds nothing up).
     pub fn push(&mut self, samples: &[TapeSample]) -> bool {
         let mut changed = false;
         for s in samples {
@@ -729,12 +731,20 @@ impl TapeBiasEstimator {
                 self.overall.insert(s);
             }
         }
+        if changed {
+            self.report = self.combine();
+        }
         changed
     }
 
-    /// The estimate overall and per bin, from every sample in the windows now. It adds up
-    /// each window once and allocates nothing.
+    /// The estimate overall and per bin, from every sample in the windows now (made by the
+    /// push that last changed them).
     pub fn report(&self) -> TapeReport {
+        self.report
+    }
+
+    /// The windows combined: each added up once, nothing allocated.
+    fn combine(&self) -> TapeReport {
         TapeReport {
             overall: self.overall.combine(),
             bins: std::array::from_fn(|b| self.sorted[b].combine()),
@@ -760,6 +770,7 @@ impl TapeBiasEstimator {
         self.bins.iter_mut().for_each(VecDeque::clear);
         self.sorted.iter_mut().for_each(|s| s.v.clear());
         self.overall.v.clear();
+        self.report = TapeReport::default();
     }
 }
 
