@@ -121,6 +121,8 @@ pub struct Detector {
 /// serves any detector and any scanner, one call at a time.
 #[derive(Debug, Default)]
 pub struct Workspace {
+    /// The beams' directions, kept while the scanner's geometry and mount stay the same.
+    directions: points::Directions,
     segment: segment::SegmentScratch,
     /// Length-filter candidates: (segment, model length), and their beam spacing.
     cands: Vec<(usize, f64)>,
@@ -224,7 +226,7 @@ impl Detector {
     ) {
         let p = &self.params;
         let points = &mut out.points;
-        let bc = points::scan_points(p, mount, scan, points);
+        let bc = points::scan_points(p, mount, scan, &mut ws.directions, points);
         motion::compensate(points, twist, timing);
         let segments = &mut out.segments;
         let res = if scan.resolution.is_finite() {

@@ -48,74 +48,132 @@ pub struct BeamCounts {
     pub range: usize,
 }
 
+/// The beams' directions in base_link (unit vectors: the mount's rotation applied to each
+/// beam's angle), kept from scan to scan: a scanner's start angle, resolution, beam count and
+/// mount stay the same, so the directions are made once and each scan only reads them. They
+/// are made again, with the same arithmetic, whenever any of those changes (compared bit for
+/// bit), so what the table held before never changes a point.
+#[derive(Clone, Debug, Default)]
+pub struct Directions {
+    key: Option<DirectionKey>,
+    dirs: Vec<Vector2<f64>>,
+}
+
+/// What the directions are made from, as bits (a NaN never matches, so it is never reused).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct DirectionKey {
+    start_angle: u64,
+    resolution: u64,
+    upside_down: bool,
+    rotation: [u64; 2],
+    beams: usize,
+}
+
+impl Directions {
+    /// The directions of the beams of `scan` seen through `mount`; made again only when the
+    /// scan's geometry or the mount differs from the last call's. The table has one entry per
+    /// beam of the scan, so it is capped by the scan's own beam count.
+    fn of(&mut self, mount: &Mount, scan: &Scan) -> &[Vector2<f64>] {
+        let rot = mount.pose.rotation;
+        let key = DirectionKey {
+            start_angle: scan.start_angle.to_bits(),
+            resolution: scan.resolution.to_bits(),
+            upside_down: mount.upside_down,
+            rotation: [rot.re.to_bits(), rot.im.to_bits()],
+            beams: scan.beams.len(),
+        };
+        if self.key != Some(key) {
+            self.make(mount, scan);
+            self.key = Some(key);
+        }
+        &self.dirs
+    }
+
+    /// Every [`TRIG_REFRESH`] beams the exact sin/cos of the beam's angle, rotated by the
+    /// mount; between, each direction is the last one rotated by the resolution (rotations
+    /// in the plane commute, so the mount's rotation is applied once per chunk).
+    fn make(&mut self, mount: &Mount, scan: &Scan) {
+        let mirror = if mount.upside_down { -1.0 } else { 1.0 };
+        let (rs, rc) = (mirror * scan.resolution).sin_cos();
+        let mount_rot = mount.pose.rotation;
+        self.dirs.clear();
+        self.dirs.reserve(scan.beams.len());
+        for c in 0..scan.beams.len().div_ceil(TRIG_REFRESH) {
+            let a = mirror * (scan.start_angle + (c * TRIG_REFRESH) as f64 * scan.resolution);
+            let (s, co) = a.sin_cos();
+            let mut dir = mount_rot * Vector2::new(co, s);
+            let beams = TRIG_REFRESH.min(scan.beams.len() - c * TRIG_REFRESH);
+            for _ in 0..beams {
+                self.dirs.push(dir);
+                dir = Vector2::new(dir.x * rc - dir.y * rs, dir.x * rs + dir.y * rc);
+            }
+        }
+    }
+}
+
 /// Converts the valid beams of `scan` into points in base_link; the scanner sits at
-/// `mount.pose`, with its angles mirrored when mounted upside down.
+/// `mount.pose`, with its angles mirrored when mounted upside down. The beams' directions
+/// come from `dirs`, made again there when the scan's geometry or the mount changed.
 pub fn scan_points(
     params: &DetectorParams,
     mount: &Mount,
     scan: &Scan,
+    dirs: &mut Directions,
     out: &mut Vec<ScanPoint>,
 ) -> BeamCounts {
-    let mut counts = BeamCounts {
-        beams: scan.beams.len(),
-        ..BeamCounts::default()
-    };
+    let beams = scan.beams.len();
     if !(scan.start_angle.is_finite() && scan.resolution.is_finite()) {
         out.clear();
-        counts.status = 0;
-        counts.range = scan.beams.len();
-        return counts;
+        return BeamCounts {
+            beams,
+            range: beams,
+            ..BeamCounts::default()
+        };
     }
-    let mirror = if mount.upside_down { -1.0 } else { 1.0 };
-    let (rs, rc) = (mirror * scan.resolution).sin_cos();
     // Every beam may become a point: the buffer holds at least one slot per beam and is
-    // written by index (no capacity check per point), then cut to the points kept. Slots
-    // left from the previous scan are overwritten, not cleared first: only a buffer shorter
-    // than this scan is filled up.
-    if out.len() < scan.beams.len() {
-        out.resize(scan.beams.len(), UNSET);
+    // written by index, then cut to the points kept. Slots left from the previous scan are
+    // overwritten, not cleared first: only a buffer shorter than this scan is filled up.
+    if out.len() < beams {
+        out.resize(beams, UNSET);
     }
-    let mut n = 0;
-    // Rotations in the plane commute: the mount's rotation is applied to each chunk's first
-    // direction, and each beam's point is the mount's position plus its direction times its
-    // range (no rotation per beam).
-    let (mount_rot, origin) = (mount.pose.rotation, mount.pose.translation.vector);
-    // The beam's index. Beyond u32::MAX beams (no scanner has them) indices saturate; gaps
-    // then break.
-    let mut beam = 0u32;
-    for (c, chunk) in scan.beams.chunks(TRIG_REFRESH).enumerate() {
-        let a = mirror * (scan.start_angle + (c * TRIG_REFRESH) as f64 * scan.resolution);
-        let (s, co) = a.sin_cos();
-        let mut dir = mount_rot * Vector2::new(co, s);
-        for b in chunk {
-            let (this, this_dir) = (beam, dir);
-            // The next beam's: one rotation past the chunk's last beam is computed and unused.
-            beam = beam.saturating_add(1);
-            dir = Vector2::new(dir.x * rc - dir.y * rs, dir.x * rs + dir.y * rc);
-            if !b.valid || b.infinite || b.glare {
-                counts.status += 1;
-                continue;
-            }
-            if !(b.range.is_finite()
-                && b.range >= params.min_range_m
-                && b.range <= params.max_range_m)
-            {
-                counts.range += 1;
-                continue;
-            }
-            out[n] = ScanPoint {
-                beam: this,
-                position: Point2::from(origin + this_dir * b.range),
-                range: b.range,
-                reflectivity: b.reflectivity,
-                reflector: b.reflector,
-            };
-            n += 1;
+    let origin = mount.pose.translation.vector;
+    // The bounds of the ranges kept, made finite (a range in them is then finite too, no test
+    // of its own per beam); a NaN bound keeps no range, as comparing with it would.
+    let (min, max) = (params.min_range_m, params.max_range_m);
+    let (lo, hi) = if min.is_nan() || max.is_nan() {
+        (f64::INFINITY, f64::NEG_INFINITY)
+    } else {
+        (min.max(f64::MIN), max.min(f64::MAX))
+    };
+    let (mut n, mut status) = (0, 0);
+    let slots = &mut out[..];
+    for (i, (b, dir)) in scan.beams.iter().zip(dirs.of(mount, scan)).enumerate() {
+        // `|` rather than `||`: the three bits are tested together, without a branch each.
+        if !b.valid | b.infinite | b.glare {
+            status += 1;
+            continue;
         }
+        if !(b.range >= lo && b.range <= hi) {
+            continue;
+        }
+        slots[n] = ScanPoint {
+            // Beyond u32::MAX beams (no scanner has them) indices saturate; gaps then break.
+            beam: u32::try_from(i).unwrap_or(u32::MAX),
+            position: Point2::from(origin + dir * b.range),
+            range: b.range,
+            reflectivity: b.reflectivity,
+            reflector: b.reflector,
+        };
+        n += 1;
     }
     out.truncate(n);
-    counts.points = out.len();
-    counts
+    BeamCounts {
+        beams,
+        points: n,
+        status,
+        // The beams neither kept nor skipped for their status were skipped for their range.
+        range: beams - n - status,
+    }
 }
 
 #[cfg(test)]
@@ -145,8 +203,9 @@ mod tests {
             beams: vec![beam(1.0); 3],
         };
         let p = DetectorParams::default();
-        let mut out = Vec::new();
-        scan_points(&p, &Mount::default(), &scan, &mut out);
+        // One table for the three mounts: each call finds the mount changed.
+        let (mut dirs, mut out) = (Directions::default(), Vec::new());
+        scan_points(&p, &Mount::default(), &scan, &mut dirs, &mut out);
         let expect = [(0.0, -1.0), (1.0, 0.0), (0.0, 1.0)];
         for (q, e) in out.iter().zip(expect) {
             assert!((q.position - Point2::new(e.0, e.1)).norm() < 1e-12, "{q:?}");
@@ -156,7 +215,7 @@ mod tests {
             pose: pose(0.0, 0.0, 0.0),
             upside_down: true,
         };
-        scan_points(&p, &m, &scan, &mut out);
+        scan_points(&p, &m, &scan, &mut dirs, &mut out);
         for (q, e) in out.iter().zip(expect) {
             assert!((q.position - Point2::new(e.0, -e.1)).norm() < 1e-12);
         }
@@ -165,7 +224,7 @@ mod tests {
             pose: pose(-0.4, 0.0, std::f64::consts::PI),
             upside_down: false,
         };
-        scan_points(&p, &m, &scan, &mut out);
+        scan_points(&p, &m, &scan, &mut dirs, &mut out);
         assert!((out[1].position - Point2::new(-1.4, 0.0)).norm() < 1e-12);
         assert!((out[0].position - Point2::new(-0.4, 1.0)).norm() < 1e-12);
     }
@@ -188,6 +247,7 @@ mod tests {
             &DetectorParams::default(),
             &Mount::default(),
             &scan,
+            &mut Directions::default(),
             &mut out,
         );
         assert_eq!(
@@ -200,6 +260,35 @@ mod tests {
             }
         );
         assert_eq!(out[0].beam, 5);
+    }
+
+    /// Only finite ranges become points, whatever the bounds (the detector validates them,
+    /// this function takes them as given): unbounded bounds keep every finite range and no
+    /// infinite or NaN one, a NaN bound keeps none.
+    #[test]
+    fn only_finite_ranges_are_kept_whatever_the_bounds() {
+        let ranges = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -3.0, 0.0, 1e300];
+        let scan = Scan {
+            start_angle: 0.0,
+            resolution: 0.01,
+            beams: ranges.iter().map(|&r| beam(r)).collect(),
+        };
+        let kept = |min_range_m: f64, max_range_m: f64| {
+            let p = DetectorParams {
+                min_range_m,
+                max_range_m,
+                ..DetectorParams::default()
+            };
+            let (mut dirs, mut out) = (Directions::default(), Vec::new());
+            let c = scan_points(&p, &Mount::default(), &scan, &mut dirs, &mut out);
+            assert_eq!(c.points + c.range, ranges.len());
+            out.iter().map(|q| q.beam).collect::<Vec<_>>()
+        };
+        assert_eq!(kept(f64::NEG_INFINITY, f64::INFINITY), [3, 4, 5]);
+        assert_eq!(kept(0.0, f64::INFINITY), [4, 5]);
+        assert_eq!(kept(f64::NEG_INFINITY, 0.0), [3, 4]);
+        assert_eq!(kept(f64::NAN, 10.0), [0u32; 0]);
+        assert_eq!(kept(0.0, f64::NAN), [0u32; 0]);
     }
 
     /// The buffer keeps its slots from scan to scan: a scan after a longer or a shorter one,
@@ -217,7 +306,7 @@ mod tests {
                 .collect(),
         };
         let (p, m) = (DetectorParams::default(), Mount::default());
-        let mut reused = Vec::new();
+        let (mut dirs, mut reused) = (Directions::default(), Vec::new());
         for s in [
             scan(300, 7),
             scan(100, 2),
@@ -226,9 +315,58 @@ mod tests {
             scan(200, 1000),
         ] {
             let mut fresh = Vec::new();
-            let want = scan_points(&p, &m, &s, &mut fresh);
-            assert_eq!(scan_points(&p, &m, &s, &mut reused), want);
+            let want = scan_points(&p, &m, &s, &mut Directions::default(), &mut fresh);
+            assert_eq!(scan_points(&p, &m, &s, &mut dirs, &mut reused), want);
             assert_eq!(reused, fresh);
+        }
+    }
+
+    /// The directions kept from the last scan are made again when the start angle, the
+    /// resolution, the beam count or the mount changes: a table carried through changing
+    /// geometry gives, bit for bit, what a fresh table gives, and so does the same geometry
+    /// again after others.
+    #[test]
+    fn kept_directions_give_what_fresh_ones_give_whatever_changed() {
+        let scan = |start_angle: f64, resolution: f64, n: usize| Scan {
+            start_angle,
+            resolution,
+            beams: vec![beam(2.0); n],
+        };
+        let mount = |x: f64, yaw: f64, upside_down: bool| Mount {
+            pose: pose(x, 0.0, yaw),
+            upside_down,
+        };
+        let p = DetectorParams::default();
+        let (a, m) = (scan(-1.0, 0.01, 150), mount(0.3, 0.0, false));
+        // Each case differs from the one before it in one thing only.
+        let cases = [
+            (a.clone(), m.clone()),
+            (a.clone(), m.clone()),
+            (scan(-0.5, 0.01, 150), m.clone()),
+            (a.clone(), m.clone()),
+            (scan(-1.0, 0.02, 150), m.clone()),
+            (a.clone(), m.clone()),
+            (scan(-1.0, 0.01, 149), m.clone()),
+            (scan(-1.0, 0.01, 149), mount(0.3, 0.5, false)),
+            // A longer scan after a table made for a shorter one.
+            (a.clone(), mount(0.3, 0.5, false)),
+            (a.clone(), m.clone()),
+            (a.clone(), mount(0.3, 0.0, true)),
+            (a.clone(), m.clone()),
+            // Only the translation differs: the directions stay, the points move.
+            (a.clone(), mount(-0.2, 0.0, false)),
+            (a, m),
+        ];
+        let (mut dirs, mut kept) = (Directions::default(), Vec::new());
+        for (s, m) in &cases {
+            let mut fresh = Vec::new();
+            let want = scan_points(&p, m, s, &mut Directions::default(), &mut fresh);
+            assert_eq!(scan_points(&p, m, s, &mut dirs, &mut kept), want);
+            assert_eq!(
+                kept, fresh,
+                "start {} res {} mount {m:?}",
+                s.start_angle, s.resolution
+            );
         }
     }
 
@@ -245,6 +383,7 @@ mod tests {
             &DetectorParams::default(),
             &Mount::default(),
             &scan,
+            &mut Directions::default(),
             &mut out,
         );
         for q in &out {

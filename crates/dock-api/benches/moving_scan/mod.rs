@@ -36,7 +36,13 @@ pub fn moving_turn() -> MovingScan {
     let det = pipeline.detector().clone();
     let mount = config.scanners[0].mount.clone();
     let mut pts = Vec::with_capacity(scan.beams.len());
-    points::scan_points(det.params(), &mount, &scan, &mut pts);
+    points::scan_points(
+        det.params(),
+        &mount,
+        &scan,
+        &mut points::Directions::default(),
+        &mut pts,
+    );
     MovingScan {
         scan,
         timing,
