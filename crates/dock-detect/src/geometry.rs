@@ -178,7 +178,10 @@ impl Moments {
         // the eigenvector of the larger eigenvalue λ, from whichever row of (C − λI) is
         // better conditioned.
         let half = 0.5 * (cxx - cyy);
-        let lambda = 0.5 * (cxx + cyy) + half.hypot(cxy);
+        // The square root of the sum of squares rather than `hypot`: both terms are squares of
+        // scatters of points within the scanner's range (no overflow or underflow to guard
+        // against), and the libm call cost more than the rest of the fit of a short run.
+        let lambda = 0.5 * (cxx + cyy) + (half * half + cxy * cxy).sqrt();
         let v1 = Vector2::new(cxy, lambda - cxx);
         let v2 = Vector2::new(lambda - cyy, cxy);
         let v = if v1.norm_squared() >= v2.norm_squared() {
