@@ -469,9 +469,11 @@ fn make_segment(pts: &[ScanPoint], prefix: &Prefix, s: usize, e: usize) -> Optio
         line.direction = -line.direction;
     }
     let (mut tmin, mut tmax) = (f64::INFINITY, f64::NEG_INFINITY);
-    let (mut ss, mut rsum) = (0.0, 0.0);
+    // Two partial sums each, of the even and the odd points: each addition waits for the one
+    // before it, and two chains run side by side.
+    let (mut ss, mut rsum) = ([0.0; 2], [0.0; 2]);
     let (u, n) = (line.direction.into_inner(), line.normal());
-    for q in run {
+    let mut add = |q: &ScanPoint, k: usize| {
         let v = q.position - line.point;
         // Plain comparisons give what `f64::min`/`max` give from these starting values (a
         // NaN never replaces the running extent), without their NaN handling.
@@ -483,9 +485,19 @@ fn make_segment(pts: &[ScanPoint], prefix: &Prefix, s: usize, e: usize) -> Optio
             tmax = t;
         }
         let d = n.dot(&v);
-        ss += d * d;
-        rsum += q.range;
+        ss[k] += d * d;
+        rsum[k] += q.range;
+    };
+    let pairs = run.chunks_exact(2);
+    let last = pairs.remainder();
+    for pair in pairs {
+        add(&pair[0], 0);
+        add(&pair[1], 1);
     }
+    if let [q] = last {
+        add(q, 0);
+    }
+    let (ss, rsum) = (ss[0] + ss[1], rsum[0] + rsum[1]);
     let n = run.len() as f64;
     Some(Segment {
         points: s..e + 1,
