@@ -130,7 +130,7 @@ impl Moments {
         self.sxy += p.x * p.y;
     }
 
-    /// The moments of the points in `self` but not in `earlier` (prefix sums).
+    /// The moments of the points in `self` but not in `earlier`.
     pub fn minus(&self, earlier: &Moments) -> Moments {
         Moments {
             n: self.n - earlier.n,
@@ -198,6 +198,41 @@ impl Moments {
             },
             cov,
         ))
+    }
+}
+
+/// The running sums of [`Moments`] without the count: prefix sums over a run of points,
+/// where the count of any stretch is the difference of its two indices (the same value as a
+/// counted `n`, which is an integer in an `f64`). One sum less to add and to store per point.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunSums {
+    sx: f64,
+    sy: f64,
+    sxx: f64,
+    syy: f64,
+    sxy: f64,
+}
+
+impl RunSums {
+    /// Adds one point.
+    pub fn push(&mut self, p: &Point2<f64>) {
+        self.sx += p.x;
+        self.sy += p.y;
+        self.sxx += p.x * p.x;
+        self.syy += p.y * p.y;
+        self.sxy += p.x * p.y;
+    }
+
+    /// The moments of the `n` points summed in `self` but not in `earlier`.
+    pub fn since(&self, earlier: &RunSums, n: usize) -> Moments {
+        Moments {
+            n: n as f64,
+            sx: self.sx - earlier.sx,
+            sy: self.sy - earlier.sy,
+            sxx: self.sxx - earlier.sxx,
+            syy: self.syy - earlier.syy,
+            sxy: self.sxy - earlier.sxy,
+        }
     }
 }
 

@@ -9,7 +9,7 @@ use std::ops::Range;
 
 use nalgebra::{Matrix2, Point2};
 
-use crate::geometry::{Line, Moments, direction};
+use crate::geometry::{Line, RunSums, direction};
 use crate::params::DetectorParams;
 use crate::points::ScanPoint;
 
@@ -299,7 +299,7 @@ fn farthest(
 struct Prefix {
     start: usize,
     origin: Point2<f64>,
-    sums: Vec<Moments>,
+    sums: Vec<RunSums>,
 }
 
 impl Prefix {
@@ -310,7 +310,7 @@ impl Prefix {
         self.sums.clear();
         // `segment` reserves for the whole scan once: no reallocation per cluster.
         self.sums.reserve(end - start + 1);
-        let mut m = Moments::default();
+        let mut m = RunSums::default();
         self.sums.push(m);
         let origin = self.origin;
         // `extend` of a mapped slice iterator writes without a capacity check per point.
@@ -322,7 +322,7 @@ impl Prefix {
 
     /// The TLS line and scatter of the inclusive run `s..=e` (indices into the points).
     fn line(&self, s: usize, e: usize) -> Option<(Line, Matrix2<f64>)> {
-        let m = self.sums[e + 1 - self.start].minus(&self.sums[s - self.start]);
+        let m = self.sums[e + 1 - self.start].since(&self.sums[s - self.start], e + 1 - s);
         let (mut line, cov) = m.line()?;
         line.point += self.origin.coords;
         Some((line, cov))
