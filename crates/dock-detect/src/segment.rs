@@ -115,7 +115,10 @@ pub fn segment_with(
     let ratio = &ratio[..];
     // Buffers shared by all clusters of the scan: one allocation each, not one per cluster.
     bufs.prefix.sums.reserve(points.len() + 1);
-    let (ks, tb) = (p.break_sigma_k, p.tape_bias_m);
+    // The allowance k·σ(r) + tape bias, with σ(r) = σ0 + σ1·max(r, 0) (`sigma_at`), as one
+    // constant and one slope, made once per scan.
+    let ks = p.break_sigma_k;
+    let (c0, c1) = (ks * p.noise_sigma_m + p.tape_bias_m, ks * p.noise_sigma_per_m);
     // Beams in reverse order wrap to a gap beyond the table: a break. A repeated beam (gap
     // 0) and a gap too wide for λ have a NaN ratio, which no distance passes: a break too.
     let is_break = |a: &ScanPoint, b: &ScanPoint| {
@@ -124,7 +127,7 @@ pub fn segment_with(
             Some(&q) => {
                 // A scan's points have finite ranges: the plain comparison is `f64::min`.
                 let r = if b.range < a.range { b.range } else { a.range };
-                let dmax = r * q + ks * p.sigma_at(r) + tb;
+                let dmax = r * q + c1 * r.max(0.0) + c0;
                 // With a NaN ratio `<=` is false: no gap is bridged.
                 let bridged = (b.position - a.position).norm_squared() <= dmax * dmax;
                 !bridged
