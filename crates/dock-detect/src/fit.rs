@@ -789,8 +789,9 @@ fn normal_equations(
         *res_i = r;
         *sig_i = sigma;
         let w = 1.0 / (sigma * sigma);
-        // ∂r/∂θ = nᵀ (dRᵀ/dθ) v with dRᵀ/dθ = [[−s, c], [−c, −s]].
-        let dq = nalgebra::Vector2::new(-s * v.x + c * v.y, -c * v.x - s * v.y);
+        // ∂r/∂θ = nᵀ (dRᵀ/dθ) v with dRᵀ/dθ = [[−s, c], [−c, −s]], which is (q.y, −q.x): the
+        // same products as q's, so the same bits (negation is exact).
+        let dq = nalgebra::Vector2::new(q.y, -q.x);
         let j = Vector3::new(t.j0, t.j1, n.dot(&dq));
         h[(0, 0)] += t.j0 * t.j0 * w;
         h[(0, 1)] += t.j0 * t.j1 * w;
