@@ -736,8 +736,9 @@ fn normal_equations(
     // What depends on the face and the pose only, for the face of the previous point (a face's
     // points come one after another): (marker, face) and its terms, `None` without a line.
     let mut face: Option<((usize, u8), Option<FaceTerms>)> = None;
-    // The previous point's scanner in the model frame (the points of a scan share it).
-    let mut origin: Option<(Point2<f64>, Point2<f64>)> = None;
+    // The usable faces of the previous point's marker as seen from its scanner (the points
+    // of a face, and of a scan, come one after another): marker, face mask, scanner.
+    let mut rays = RayFaces::default();
     // Zipped rather than indexed: no bounds checks per point.
     let outs = assign.iter_mut().zip(res.iter_mut().zip(sig.iter_mut()));
     for ((o, &k), (a, (res_i, sig_i))) in points.iter().zip(keep).zip(outs) {
@@ -754,15 +755,12 @@ fn normal_equations(
             .beam
             .map(|b| nalgebra::Unit::new_unchecked(to_model(b.into_inner())));
         if refresh {
-            let from = match origin {
-                Some((at, m)) if at == o.o => m,
-                _ => {
-                    let m = Point2::from(to_model(o.o.coords - x.xy()));
-                    origin = Some((o.o, m));
-                    m
-                }
-            };
-            if let Some(fi) = correspondence(&lines[o.marker], o.mask, &q, beam, &from) {
+            if rays.key != Some((o.marker, o.mask, o.o)) {
+                let from = Point2::from(to_model(o.o.coords - x.xy()));
+                rays.set(&lines[o.marker], o.mask, &from);
+                rays.key = Some((o.marker, o.mask, o.o));
+            }
+            if let Some(fi) = correspondence(rays.faces(), &q, beam) {
                 *a = fi as u8;
             }
         }
@@ -833,36 +831,80 @@ impl FaceTerms {
     }
 }
 
-/// The face (of one marker's `faces`, those in `mask`) that a point's beam hits first under
-/// the current pose, in the model frame: point `q`, beam `beam` from `origin`. Without a hit,
-/// the face nearest to `q`, computed only then.
-fn correspondence(
-    faces: &[Option<(Line, f64)>],
-    mask: u8,
+/// A usable face of a marker (its bit is in the point's mask and it has a model line) with
+/// what the ray test needs of it that depends on the scanner only, not on the point.
+#[derive(Clone, Copy, Debug)]
+struct FaceRay {
+    /// Its index among the marker's faces.
+    fi: usize,
+    line: Line,
+    len: f64,
+    /// w = line.point − origin, and w × d.
+    w: nalgebra::Vector2<f64>,
+    w_cross_d: f64,
+}
+
+/// The usable faces of one marker seen from one scanner (model frame), made again when the
+/// marker, the face mask or the scanner changes from one point to the next.
+#[derive(Debug, Default)]
+struct RayFaces {
+    /// (marker, mask, scanner in base_link) they were made for.
+    key: Option<(usize, u8, Point2<f64>)>,
+    faces: [Option<FaceRay>; MAX_FACES_PER_MARKER],
+    len: usize,
+}
+
+impl RayFaces {
+    /// The faces of `faces` whose bit is in `mask`, seen from `origin`.
+    fn set(&mut self, faces: &[Option<(Line, f64)>], mask: u8, origin: &Point2<f64>) {
+        self.len = 0;
+        let usable = faces
+            .iter()
+            .enumerate()
+            .filter(|&(fi, _)| fi < MAX_FACES_PER_MARKER && mask & (1u8 << fi) != 0)
+            .filter_map(|(fi, face)| face.as_ref().map(|(l, len)| (fi, l, *len)));
+        for (fi, l, len) in usable {
+            let w = l.point - origin;
+            self.faces[self.len] = Some(FaceRay {
+                fi,
+                line: *l,
+                len,
+                w,
+                w_cross_d: w.perp(&l.direction),
+            });
+            self.len += 1;
+        }
+    }
+
+    fn faces(&self) -> impl Iterator<Item = &FaceRay> + Clone {
+        self.faces[..self.len].iter().flatten()
+    }
+}
+
+/// The face (of one marker's usable `faces`, seen from the point's scanner) that a point's
+/// beam hits first under the current pose, in the model frame: point `q`, beam `beam`.
+/// Without a hit, the face nearest to `q`, computed only then.
+fn correspondence<'a>(
+    faces: impl Iterator<Item = &'a FaceRay> + Clone,
     q: &Point2<f64>,
     beam: Option<nalgebra::Unit<nalgebra::Vector2<f64>>>,
-    origin: &Point2<f64>,
 ) -> Option<usize> {
-    let usable = faces
-        .iter()
-        .enumerate()
-        .filter(|&(fi, _)| fi < MAX_FACES_PER_MARKER && mask & (1u8 << fi) != 0)
-        .filter_map(|(fi, face)| face.as_ref().map(|(l, len)| (fi, l, *len)));
     if let Some(b) = beam {
         let b = b.into_inner();
         let mut hit: Option<(u8, f64, usize)> = None;
-        for (fi, l, len) in usable.clone() {
+        for f in faces.clone() {
             // The ray origin + t·b meets the face's line l.point + u·d where t = (w × d) / c
             // and u = (w × b) / c, with w = l.point − origin and c = b × d (the
             // `Line::intersect` of the ray and the face, solved for both coordinates). Both
             // are tested scaled by |c|, so only a face the ray hits costs a division.
-            let d = l.direction.into_inner();
+            let d = f.line.direction.into_inner();
             let c = b.perp(&d);
             if c.abs() < PARALLEL_EPS {
                 continue;
             }
-            let (w, ac) = (l.point - origin, c.abs());
-            let (su, st) = (w.perp(&b) * c.signum(), w.perp(&d) * c.signum());
+            let ac = c.abs();
+            let (su, st) = (f.w.perp(&b) * c.signum(), f.w_cross_d * c.signum());
+            let len = f.len;
             // In front of the scanner, and within the margin of the face's extent.
             if !(st > 0.0 && su >= -RAY_MARGIN_M * ac && su <= (len + RAY_MARGIN_M) * ac) {
                 continue;
@@ -872,7 +914,7 @@ fn correspondence(
             let rank = if su >= 0.0 && su <= len * ac { 0 } else { 1 };
             let range = st / ac;
             if hit.is_none_or(|h| (rank, range) < (h.0, h.1)) {
-                hit = Some((rank, range, fi));
+                hit = Some((rank, range, f.fi));
             }
         }
         if let Some(h) = hit {
@@ -880,11 +922,11 @@ fn correspondence(
         }
     }
     let mut near: Option<(f64, usize)> = None;
-    for (fi, l, len) in usable {
-        let t = l.along(q).clamp(0.0, len);
-        let dist = (q - l.at(t)).norm();
+    for f in faces {
+        let t = f.line.along(q).clamp(0.0, f.len);
+        let dist = (q - f.line.at(t)).norm();
         if near.is_none_or(|b| dist < b.0) {
-            near = Some((dist, fi));
+            near = Some((dist, f.fi));
         }
     }
     near.map(|n| n.1)
@@ -962,9 +1004,11 @@ mod tests {
             let Some(b) = direction(target - origin) else { return Ok(()) };
             let (want, margin) = by_intersection(&faces, b, &origin);
             prop_assume!(margin > 1e-9);
-            let got = correspondence(&faces, 0b11, &target, Some(b), &origin);
+            let mut rays = RayFaces::default();
+            rays.set(&faces, 0b11, &origin);
+            let got = correspondence(rays.faces(), &target, Some(b));
             // Without a hit both fall back to the nearest face.
-            let want = want.or_else(|| correspondence(&faces, 0b11, &target, None, &origin));
+            let want = want.or_else(|| correspondence(rays.faces(), &target, None));
             prop_assert_eq!(got, want);
         }
     }

@@ -118,7 +118,10 @@ pub fn segment_with(
     // The allowance k·σ(r) + tape bias, with σ(r) = σ0 + σ1·max(r, 0) (`sigma_at`), as one
     // constant and one slope, made once per scan.
     let ks = p.break_sigma_k;
-    let (c0, c1) = (ks * p.noise_sigma_m + p.tape_bias_m, ks * p.noise_sigma_per_m);
+    let (c0, c1) = (
+        ks * p.noise_sigma_m + p.tape_bias_m,
+        ks * p.noise_sigma_per_m,
+    );
     // Beams in reverse order wrap to a gap beyond the table: a break. A repeated beam (gap
     // 0) and a gap too wide for λ have a NaN ratio, which no distance passes: a break too.
     let is_break = |a: &ScanPoint, b: &ScanPoint| {
