@@ -7,10 +7,11 @@
 //! - `compensate exactly per beam`: the same with `Twist::integrate` of every beam's offset,
 //!   what `compensate` computed before it stepped the motion from beam to beam (the reference
 //!   its test holds it to);
-//! - `features + fit, compensated`: `Detector::scan_features_moving` with that twist, then the
-//!   station fit: what the pipeline runs on a moving scan;
-//! - `features + fit, not compensated`: the same scan with a zero twist
-//!   (`Detector::scan_features`, which skips the compensation), then the fit.
+//! - `features + fit, compensated`: `Detector::scan_features_with` with that twist, then the
+//!   station fit (`Detector::fit_report_with`), with one reused `Workspace` and `ScanFeatures`:
+//!   what the pipeline runs on a moving scan;
+//! - `features + fit, not compensated`: the same scan with a zero twist (which skips the
+//!   compensation), then the fit.
 //!
 //! `cargo bench -p dock-api --bench motion`. Like `dock-detect`'s bench, `cpu/…` is this
 //! thread's CPU time (the shared two-core machine's wall time mostly measures the others).
@@ -21,7 +22,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
-use dock_detect::{Twist, motion};
+use dock_detect::{ScanFeatures, Twist, Workspace, motion};
 
 /// CPU time of this thread in nanoseconds (Linux `/proc/thread-self/schedstat`; 0 where it
 /// does not exist), as in `dock-detect`'s bench.
@@ -51,9 +52,12 @@ fn bench(c: &mut Criterion) {
         points: pts,
     } = moving_scan::moving_turn();
     assert_eq!(scan.beams.len(), 2751);
-    let detect = |t: &Twist| {
-        let f = det.scan_features_moving(black_box(&mount), black_box(&scan), t, &timing);
-        det.fit(&[&f]).len()
+    // As the pipeline runs it: one workspace and one features buffer for every scan.
+    let (mut ws, mut f) = (Workspace::default(), ScanFeatures::default());
+    let mut detect = |t: &Twist| {
+        let (mount, scan) = (black_box(&mount), black_box(&scan));
+        det.scan_features_with(mount, scan, t, &timing, &mut ws, &mut f);
+        det.fit_report_with(&[&f], &mut ws).fits.len()
     };
     assert_eq!(
         detect(&twist),

@@ -10,15 +10,16 @@
 //! STAGE is `compensate` (moving the 2751 points to the last beam, with a copy of them),
 //! `exact` (the same with the exact motion of every beam, `Twist::integrate` per point: what
 //! `compensate` computed before it stepped the motion beam by beam), `copy` (the copy alone),
-//! `detect` (features and fit of the scan with a zero twist: the detector without compensation)
-//! or `none` (the setup only). Instructions per scan of a stage: (its total − `none`'s) / N.
+//! `detect` (features and fit of the scan with a zero twist, with one reused `Workspace` and
+//! `ScanFeatures` as the pipeline runs them: the detector without compensation) or `none` (the
+//! setup only). Instructions per scan of a stage: (its total − `none`'s) / N.
 
 #[path = "../benches/moving_scan/mod.rs"]
 mod moving_scan;
 
 use std::hint::black_box;
 
-use dock_detect::motion;
+use dock_detect::{ScanFeatures, SweepTiming, Twist, Workspace, motion};
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -34,6 +35,8 @@ fn main() {
     } = moving_scan::moving_turn();
     let mut work = pts.clone();
     let mut found = 0;
+    let (mut ws, mut f) = (Workspace::default(), ScanFeatures::default());
+    let still = SweepTiming::last_beam(0, 0.0);
     for _ in 0..n {
         match stage.as_str() {
             "compensate" => {
@@ -48,8 +51,9 @@ fn main() {
             }
             "copy" => work.copy_from_slice(black_box(&pts)),
             "detect" => {
-                let f = det.scan_features(black_box(&mount), black_box(&scan));
-                found += det.fit(&[&f]).len();
+                let (mount, scan) = (black_box(&mount), black_box(&scan));
+                det.scan_features_with(mount, scan, &Twist::ZERO, &still, &mut ws, &mut f);
+                found += det.fit_report_with(&[&f], &mut ws).fits.len();
             }
             _ => {}
         }

@@ -103,10 +103,12 @@ impl Directions {
             let (s, co) = a.sin_cos();
             let mut dir = mount_rot * Vector2::new(co, s);
             let beams = TRIG_REFRESH.min(scan.beams.len() - c * TRIG_REFRESH);
-            for _ in 0..beams {
-                self.dirs.push(dir);
+            // `extend` of a mapped range writes without a capacity check per beam.
+            self.dirs.extend((0..beams).map(|_| {
+                let this = dir;
                 dir = Vector2::new(dir.x * rc - dir.y * rs, dir.x * rs + dir.y * rc);
-            }
+                this
+            }));
         }
     }
 }
