@@ -48,18 +48,24 @@ pub struct BeamCounts {
     pub range: usize,
 }
 
+/// How many direction tables a [`Directions`] keeps: one per scanner of a vehicle (a
+/// configuration has at most 16), whose scans take turns through one detector workspace.
+pub const MAX_DIRECTION_TABLES: usize = 16;
+
 /// The beams' directions in base_link (unit vectors: the mount's rotation applied to each
 /// beam's angle), kept from scan to scan: a scanner's start angle, resolution, beam count and
-/// mount stay the same, so the directions are made once and each scan only reads them. They
-/// are made again, with the same arithmetic, whenever any of those changes (compared bit for
-/// bit), so what the table held before never changes a point.
+/// mount stay the same, so its directions are made once and each of its scans only reads
+/// them. A table is kept per such geometry, up to [`MAX_DIRECTION_TABLES`] (then the oldest
+/// made is replaced), and made with the same arithmetic for a geometry not kept, so what the
+/// tables held before never changes a point.
 #[derive(Clone, Debug, Default)]
 pub struct Directions {
-    key: Option<DirectionKey>,
-    dirs: Vec<Vector2<f64>>,
+    tables: Vec<(DirectionKey, Vec<Vector2<f64>>)>,
+    /// The table a new geometry replaces once all are in use (they are replaced in turn).
+    next: usize,
 }
 
-/// What the directions are made from, as bits (a NaN never matches, so it is never reused).
+/// What a table is made from, as bits: the same bits make the same table.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct DirectionKey {
     start_angle: u64,
@@ -70,9 +76,8 @@ struct DirectionKey {
 }
 
 impl Directions {
-    /// The directions of the beams of `scan` seen through `mount`; made again only when the
-    /// scan's geometry or the mount differs from the last call's. The table has one entry per
-    /// beam of the scan, so it is capped by the scan's own beam count.
+    /// The directions of the beams of `scan` seen through `mount`, made unless a table for
+    /// this geometry is kept. A table has one entry per beam of its scan.
     fn of(&mut self, mount: &Mount, scan: &Scan) -> &[Vector2<f64>] {
         let rot = mount.pose.rotation;
         let key = DirectionKey {
@@ -82,40 +87,53 @@ impl Directions {
             rotation: [rot.re.to_bits(), rot.im.to_bits()],
             beams: scan.beams.len(),
         };
-        if self.key != Some(key) {
-            self.make(mount, scan);
-            self.key = Some(key);
-        }
-        &self.dirs
+        let i = match self.tables.iter().position(|(k, _)| *k == key) {
+            Some(i) => i,
+            None => {
+                let i = if self.tables.len() < MAX_DIRECTION_TABLES {
+                    self.tables.push((key, Vec::new()));
+                    self.tables.len() - 1
+                } else {
+                    let i = self.next;
+                    self.next = (i + 1) % MAX_DIRECTION_TABLES;
+                    i
+                };
+                let (k, dirs) = &mut self.tables[i];
+                *k = key;
+                make_directions(mount, scan, dirs);
+                i
+            }
+        };
+        &self.tables[i].1
     }
+}
 
-    /// Every [`TRIG_REFRESH`] beams the exact sin/cos of the beam's angle, rotated by the
-    /// mount; between, each direction is the last one rotated by the resolution (rotations
-    /// in the plane commute, so the mount's rotation is applied once per chunk).
-    fn make(&mut self, mount: &Mount, scan: &Scan) {
-        let mirror = if mount.upside_down { -1.0 } else { 1.0 };
-        let (rs, rc) = (mirror * scan.resolution).sin_cos();
-        let mount_rot = mount.pose.rotation;
-        self.dirs.clear();
-        self.dirs.reserve(scan.beams.len());
-        for c in 0..scan.beams.len().div_ceil(TRIG_REFRESH) {
-            let a = mirror * (scan.start_angle + (c * TRIG_REFRESH) as f64 * scan.resolution);
-            let (s, co) = a.sin_cos();
-            let mut dir = mount_rot * Vector2::new(co, s);
-            let beams = TRIG_REFRESH.min(scan.beams.len() - c * TRIG_REFRESH);
-            // `extend` of a mapped range writes without a capacity check per beam.
-            self.dirs.extend((0..beams).map(|_| {
-                let this = dir;
-                dir = Vector2::new(dir.x * rc - dir.y * rs, dir.x * rs + dir.y * rc);
-                this
-            }));
-        }
+/// Every [`TRIG_REFRESH`] beams the exact sin/cos of the beam's angle, rotated by the mount;
+/// between, each direction is the last one rotated by the resolution (rotations in the plane
+/// commute, so the mount's rotation is applied once per chunk).
+fn make_directions(mount: &Mount, scan: &Scan, dirs: &mut Vec<Vector2<f64>>) {
+    let mirror = if mount.upside_down { -1.0 } else { 1.0 };
+    let (rs, rc) = (mirror * scan.resolution).sin_cos();
+    let mount_rot = mount.pose.rotation;
+    dirs.clear();
+    dirs.reserve(scan.beams.len());
+    for c in 0..scan.beams.len().div_ceil(TRIG_REFRESH) {
+        let a = mirror * (scan.start_angle + (c * TRIG_REFRESH) as f64 * scan.resolution);
+        let (s, co) = a.sin_cos();
+        let mut dir = mount_rot * Vector2::new(co, s);
+        let beams = TRIG_REFRESH.min(scan.beams.len() - c * TRIG_REFRESH);
+        // `extend` of a mapped range writes without a capacity check per beam.
+        dirs.extend((0..beams).map(|_| {
+            let this = dir;
+            dir = Vector2::new(dir.x * rc - dir.y * rs, dir.x * rs + dir.y * rc);
+            this
+        }));
     }
 }
 
 /// Converts the valid beams of `scan` into points in base_link; the scanner sits at
 /// `mount.pose`, with its angles mirrored when mounted upside down. The beams' directions
-/// come from `dirs`, made again there when the scan's geometry or the mount changed.
+/// come from `dirs`, which makes them for a geometry (scan and mount) it does not keep.
 pub fn scan_points(
     params: &DetectorParams,
     mount: &Mount,
@@ -369,6 +387,40 @@ mod tests {
                 "start {} res {} mount {m:?}",
                 s.start_angle, s.resolution
             );
+        }
+    }
+
+    /// Scanners taking turns through one table set, more of them than it keeps: each scan
+    /// gives what a fresh table gives, in the first round, in the second (tables kept for the
+    /// first MAX_DIRECTION_TABLES geometries were replaced in turn) and alternating two.
+    #[test]
+    fn more_scanners_than_tables_give_what_fresh_tables_give() {
+        let p = DetectorParams::default();
+        let scanners: Vec<(Scan, Mount)> = (0..MAX_DIRECTION_TABLES + 3)
+            .map(|k| {
+                let scan = Scan {
+                    start_angle: -1.0 + 0.01 * k as f64,
+                    resolution: 0.01,
+                    beams: vec![beam(1.5); 70 + k],
+                };
+                let mount = Mount {
+                    pose: pose(0.1 * k as f64, 0.0, 0.3 * k as f64),
+                    upside_down: k % 2 == 1,
+                };
+                (scan, mount)
+            })
+            .collect();
+        let order = (0..scanners.len())
+            .chain(0..scanners.len())
+            .chain([0, 5, 0, 5, 1, 0]);
+        let (mut dirs, mut kept) = (Directions::default(), Vec::new());
+        for k in order {
+            let (s, m) = &scanners[k];
+            let mut fresh = Vec::new();
+            let want = scan_points(&p, m, s, &mut Directions::default(), &mut fresh);
+            assert_eq!(scan_points(&p, m, s, &mut dirs, &mut kept), want);
+            assert_eq!(kept, fresh, "scanner {k}");
+            assert!(dirs.tables.len() <= MAX_DIRECTION_TABLES);
         }
     }
 
