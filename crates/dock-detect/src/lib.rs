@@ -121,7 +121,8 @@ pub struct Detector {
 /// serves any detector and any scanner, one call at a time.
 #[derive(Debug, Default)]
 pub struct Workspace {
-    /// The beams' directions, kept while the scanner's geometry and mount stay the same.
+    /// The beams' directions, a table per scanner geometry (start angle, resolution, beams,
+    /// mount) kept from scan to scan.
     directions: points::Directions,
     segment: segment::SegmentScratch,
     /// Length-filter candidates: (segment, model length), and their beam spacing.

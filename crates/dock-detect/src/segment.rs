@@ -494,13 +494,12 @@ fn make_segment(pts: &[ScanPoint], prefix: &Prefix, s: usize, e: usize) -> Optio
         ss[k] += d * d;
         rsum[k] += q.range;
     };
-    let pairs = run.chunks_exact(2);
-    let last = pairs.remainder();
-    for pair in pairs {
-        add(&pair[0], 0);
-        add(&pair[1], 1);
+    let (pairs, rest) = run.as_chunks::<2>();
+    for [q0, q1] in pairs {
+        add(q0, 0);
+        add(q1, 1);
     }
-    if let [q] = last {
+    if let [q] = rest {
         add(q, 0);
     }
     let (ss, rsum) = (ss[0] + ss[1], rsum[0] + rsum[1]);
