@@ -755,12 +755,8 @@ fn normal_equations(
             .beam
             .map(|b| nalgebra::Unit::new_unchecked(to_model(b.into_inner())));
         if refresh {
-            if rays.key != Some((o.marker, o.mask, o.o)) {
-                let from = Point2::from(to_model(o.o.coords - x.xy()));
-                rays.set(&lines[o.marker], o.mask, &from);
-                rays.key = Some((o.marker, o.mask, o.o));
-            }
-            if let Some(fi) = correspondence(rays.faces(), &q, beam) {
+            let faces = rays.for_obs(lines, o, || Point2::from(to_model(o.o.coords - x.xy())));
+            if let Some(fi) = correspondence(faces, &q, beam) {
                 *a = fi as u8;
             }
         }
@@ -855,6 +851,22 @@ struct RayFaces {
 }
 
 impl RayFaces {
+    /// The usable faces of `o`'s marker seen from its scanner, `from()` in the model frame;
+    /// made again unless the last call was for the same marker, mask and scanner.
+    fn for_obs(
+        &mut self,
+        lines: &[Vec<Option<(Line, f64)>>],
+        o: &Obs,
+        from: impl FnOnce() -> Point2<f64>,
+    ) -> impl Iterator<Item = &FaceRay> + Clone {
+        let key = (o.marker, o.mask, o.o);
+        if self.key != Some(key) {
+            self.set(&lines[o.marker], o.mask, &from());
+            self.key = Some(key);
+        }
+        self.faces()
+    }
+
     /// The faces of `faces` whose bit is in `mask`, seen from `origin`.
     fn set(&mut self, faces: &[Option<(Line, f64)>], mask: u8, origin: &Point2<f64>) {
         self.len = 0;

@@ -108,38 +108,19 @@ pub struct LineFit {
     pub max_residual: f64,
 }
 
-/// Running sums for a TLS fit, so that fits of unions are O(1).
+/// Running sums for a TLS fit, so that fits of unions are O(1): the count and the
+/// [`RunSums`] of the points.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Moments {
     n: f64,
-    sx: f64,
-    sy: f64,
-    sxx: f64,
-    syy: f64,
-    sxy: f64,
+    s: RunSums,
 }
 
 impl Moments {
     /// Adds one point.
     pub fn push(&mut self, p: &Point2<f64>) {
         self.n += 1.0;
-        self.sx += p.x;
-        self.sy += p.y;
-        self.sxx += p.x * p.x;
-        self.syy += p.y * p.y;
-        self.sxy += p.x * p.y;
-    }
-
-    /// The moments of the points in `self` but not in `earlier`.
-    pub fn minus(&self, earlier: &Moments) -> Moments {
-        Moments {
-            n: self.n - earlier.n,
-            sx: self.sx - earlier.sx,
-            sy: self.sy - earlier.sy,
-            sxx: self.sxx - earlier.sxx,
-            syy: self.syy - earlier.syy,
-            sxy: self.sxy - earlier.sxy,
-        }
+        self.s.push(p);
     }
 
     /// The moments of a set of points.
@@ -156,11 +137,12 @@ impl Moments {
         if self.n < 1.0 {
             return None;
         }
-        let cx = self.sx / self.n;
-        let cy = self.sy / self.n;
-        let cxx = (self.sxx / self.n - cx * cx).max(0.0);
-        let cyy = (self.syy / self.n - cy * cy).max(0.0);
-        let cxy = self.sxy / self.n - cx * cy;
+        let (n, s) = (self.n, &self.s);
+        let cx = s.sx / n;
+        let cy = s.sy / n;
+        let cxx = (s.sxx / n - cx * cx).max(0.0);
+        let cyy = (s.syy / n - cy * cy).max(0.0);
+        let cxy = s.sxy / n - cx * cy;
         Some((Point2::new(cx, cy), Matrix2::new(cxx, cxy, cxy, cyy)))
     }
 
@@ -201,9 +183,10 @@ impl Moments {
     }
 }
 
-/// The running sums of [`Moments`] without the count: prefix sums over a run of points,
-/// where the count of any stretch is the difference of its two indices (the same value as a
-/// counted `n`, which is an integer in an `f64`). One sum less to add and to store per point.
+/// The sums of the coordinates and their products, [`Moments`] without the count: on their
+/// own the prefix sums over a run of points, where the count of any stretch is the difference
+/// of its two indices (the same value as a counted `n`, an integer in an `f64`), one sum less
+/// to add and to store per point.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RunSums {
     sx: f64,
@@ -227,11 +210,13 @@ impl RunSums {
     pub fn since(&self, earlier: &RunSums, n: usize) -> Moments {
         Moments {
             n: n as f64,
-            sx: self.sx - earlier.sx,
-            sy: self.sy - earlier.sy,
-            sxx: self.sxx - earlier.sxx,
-            syy: self.syy - earlier.syy,
-            sxy: self.sxy - earlier.sxy,
+            s: RunSums {
+                sx: self.sx - earlier.sx,
+                sy: self.sy - earlier.sy,
+                sxx: self.sxx - earlier.sxx,
+                syy: self.syy - earlier.syy,
+                sxy: self.sxy - earlier.sxy,
+            },
         }
     }
 }
