@@ -1,4 +1,4 @@
-//! Hostile clients (issue 15): idle connections cannot lock others out, control methods need
+//! Hostile clients: idle connections cannot lock others out, control methods need
 //! the token, and a flood of unauthenticated `reset`s changes nothing the pipeline computes.
 
 use std::time::{Duration, Instant};

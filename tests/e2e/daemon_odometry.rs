@@ -1,6 +1,6 @@
-//! Odometry pushed over the API (issue 10): at 50 Hz, authenticated, with the true twist of a
+//! Odometry pushed over the API: at 50 Hz, authenticated, with the true twist of a
 //! moving fixture and the track estimate switched off, the daemon's raw docking poses meet the
-//! issue's bounds with `motion: "odometry"`; bad odometry is refused with the right error,
+//! odometry bounds with `motion: "odometry"`; bad odometry is refused with the right error,
 //! counted in `status` and `/metrics`, and the daemon falls back to the track estimate.
 
 use std::net::SocketAddr;
@@ -199,7 +199,7 @@ fn dock_stats(fixture: &str, lines: &[(Instant, Value)]) -> ([f64; 3], [f64; 3])
 }
 
 /// moving-turn (0.25 m/s, +5°/s; no tape bias, so any bias is the motion's), odometry pushed
-/// at 50 Hz, `motion_track = false`. The bounds are issue 10's, fair for the reasons
+/// at 50 Hz, `motion_track = false`. The bounds are the odometry targets, fair for the reasons
 /// `dockctl`'s moving-fixture test gives (standing still the raw docking pose spreads 0.2–0.3 mm
 /// per axis at 1.7 m; with the exact twist the compensation adds no noise, so the raw spread
 /// stays within 1.5× that, and a bias beyond 0.5 mm or 0.03° would be the compensation's). The

@@ -502,8 +502,8 @@ fn combinable(s: &TapeSample) -> bool {
 /// 1/std²), kept sorted by bias (then weight) as samples come and go, so that the robust
 /// combination needs no selection: the median is the middle entry, the median deviation a
 /// bisection of the two sorted runs out from it, the samples kept a range. That makes a report
-/// O(window) in additions only, where selecting medians anew took a tenth of the pipeline's CPU
-/// (issue 17).
+/// O(window) in additions only, where selecting medians anew took a tenth of the pipeline's
+/// CPU.
 #[derive(Clone, Debug, Default)]
 struct SortedWindow {
     v: Vec<(f64, f64)>,

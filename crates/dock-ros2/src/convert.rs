@@ -20,8 +20,8 @@ pub enum PoseKind {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum StampError {
     /// dockd sent no `host_time`: its clock filter held the scan back (the scanner's clock
-    /// jumped, `status` `clock`), or a dockd older than the bridge (before issue 10 lines had
-    /// no `host_time` until the filter locked, the first second).
+    /// jumped, `status` `clock`), or an older dockd (which sent lines without `host_time` until the
+    /// filter locked, the first second).
     #[error(
         "detect line of scan {scan_number} has no host_time (dockd's clock filter held it back: \
          the scanner's clock jumped? see `dockctl status`; or dockd too old); not published"

@@ -7,7 +7,7 @@
 //! 0.94 × (the front faces, all tape, are seen at ≤ 25°), and over the measured scans 20–60
 //! the estimate in use has on average 1.3 × the error of the last one (√(60 / 35)); the mean
 //! of n per-scan pose errors of spread σ_x adds σ_x / √n. Three of those σ bound the pose
-//! bias. The 0.3 mm target of issue 13 is tighter than this at 2 m and beyond: see
+//! bias. The ≤ 0.3 mm tape-bias target is tighter than this at 2 m and beyond: see
 //! `docs/accuracy.md` ("Tape range bias, self-calibrated") for what the faces can give.
 
 use dock_study::tape::{TapeCase, TapeResult, run_case};
@@ -54,7 +54,7 @@ fn tape_reading_4_or_8_mm_long_is_found_and_removed_at_2_m() {
         for seed in [3, 7] {
             let c = case(bias, AT_2M, mixed);
             check_found_and_removed(&c, seed, 35);
-            // Issue 13's bound on the reported value holds here with room (σ_b ≈ 0.17 mm).
+            // The ≤ 0.3 mm bound on the reported value holds here with room (σ_b ≈ 0.17 mm).
             let r = run_case(&c, SCANS, WARMUP, seed).unwrap();
             assert!((r.reported - bias).abs() <= 0.0005, "{c:?}: {r:?}");
         }

@@ -1,7 +1,7 @@
 //! Latency and CPU of the running daemon, end to end on loopback.
 //!
 //! Starts the real `dockd` binary on the both-legs fixture's configuration (every port chosen by
-//! the OS), connects subscribers to the `stations` topic (issue 17's case; a round may take
+//! the OS), connects subscribers to the `stations` topic (the latency target's case; a round may take
 //! `scans` instead), and sends the fixture's scene (rendered by the fake scanner for as many
 //! scans as the round has) at the device's 33 Hz. For each scan it measures from just before
 //! the last datagram is sent to the moment each subscriber has read the complete notification
@@ -31,7 +31,7 @@
 //! Before the rounds it writes the same scans to a pcap and runs the release `dockctl detect` on
 //! it (the binary next to this build's `dockd`, or `DOCKD_BENCH_DOCKCTL`), and at the end
 //! prints each round's daemon CPU per scan, in-daemon p99, client p99, losses and RSS against
-//! that offline CPU per scan (issue 17's targets).
+//! that offline CPU per scan (the daemon's per-scan CPU and latency targets).
 //!
 //! With the `paced_pipeline` example built too, it also runs that on the same capture (the
 //! pipeline alone, one scan per period in one thread) and gives each round's daemon CPU against
@@ -62,7 +62,7 @@ const PERIOD: Duration = Duration::from_micros(30_303);
 /// The topic a round's subscribers subscribe to.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Topic {
-    /// `stations`: one notification per scan in which a station was found (issue 17's case).
+    /// `stations`: one notification per scan in which a station was found (the latency target's case).
     Stations,
     /// `scans`: one notification per processed scan, the whole detect line.
     Scans,
@@ -837,7 +837,7 @@ fn paced(config: &std::path::Path, capture: &std::path::Path) -> Option<f64> {
     us
 }
 
-/// The issue-17 figures of every round against the offline pipeline's CPU per scan (and,
+/// The daemon's per-scan CPU and latency figures of every round against the offline pipeline's CPU per scan (and,
 /// when measured, the daemon's CPU against the same pipeline paced in one thread).
 fn summary(rounds: &[Measured], offline_us: f64, paced_us: Option<f64>) {
     println!("summary against dockctl detect offline ({offline_us:.0} us CPU per scan):");

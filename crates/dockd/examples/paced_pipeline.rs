@@ -1,5 +1,5 @@
-//! What the same pipeline costs in a hot loop and at the scanner's pace: the question behind
-//! issue 17's "daemon CPU per scan against `dockctl detect` offline".
+//! What the same pipeline costs in a hot loop and at the scanner's pace: the reference for
+//! the daemon's CPU per scan against `dockctl detect` offline.
 //!
 //! Reads a capture, reassembles it and keeps the completed instances in memory; then runs every
 //! scan through one `dock_api::Pipeline` and serializes its detect line, as the daemon's

@@ -1,4 +1,4 @@
-//! One writer for all subscribers (issue 17): publishing a notification walks the topic's
+//! One writer for all subscribers: publishing a notification walks the topic's
 //! subscribers in the publisher's own thread and writes the shared line to each socket with one
 //! non-blocking `try_write`, so a scan's notification costs no wake-up of another thread (the
 //! pipeline thread publishes `scan` and `stations`, the monitor `status`). Only a subscriber whose

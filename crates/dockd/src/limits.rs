@@ -29,7 +29,7 @@ pub const MAX_DATAGRAM: usize = 65_535;
 
 /// Datagrams the intake reads from its socket per wake-up before it lets the runtime run
 /// other tasks: a whole microScan3 scan is 8 datagrams, so one wake-up usually takes a scan or
-/// more; the bound keeps a flood from holding a runtime thread (issue 17).
+/// more; the bound keeps a flood from holding a runtime thread.
 pub const DATAGRAMS_PER_WAKE: usize = 64;
 
 /// Notifications of one topic a subscriber's task writes at once when its queue holds several

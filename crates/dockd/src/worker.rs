@@ -9,7 +9,7 @@
 //! worker's task and the scanners' intake tasks and nothing else), so a scan costs one
 //! wake-up of that thread: its datagrams are read, the pipeline runs inline and its
 //! notifications are written to the subscribers' sockets ([`crate::fanout`]) before the thread
-//! sleeps again, with no hand-off between threads (issue 17). The API's tasks never run on
+//! sleeps again, with no hand-off between threads. The API's tasks never run on
 //! that thread, so no request delays a scan; a panic in the detector is caught per scan and the
 //! state rebuilt.
 //!
@@ -137,7 +137,7 @@ pub struct Intakes {
 }
 
 /// Runs the worker and every scanner's intake on one thread of its own, with a current-thread
-/// runtime for their sockets, timers and channels (issue 17): a scan's datagrams, its pipeline
+/// runtime for their sockets, timers and channels: a scan's datagrams, its pipeline
 /// run and its notifications cost one wake-up of one thread, and no hand-off between threads.
 /// The returned handle ends when the worker does.
 pub fn spawn(
