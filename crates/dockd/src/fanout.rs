@@ -22,8 +22,8 @@ use bytes::Bytes;
 use dock_api::method::subscribe::Topic;
 use tokio::sync::Notify;
 
-use crate::state::lock;
 use crate::stream::WriteHalf;
+use crate::util::lock;
 
 /// Index of a topic in the per-topic arrays.
 pub fn index(t: Topic) -> usize {

@@ -11,6 +11,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod accept;
 pub mod access;
 pub mod check;
 pub mod clock;
@@ -24,11 +25,13 @@ pub mod intake;
 pub mod limits;
 pub mod monitor;
 pub mod mqtt;
+pub mod odometry;
 pub mod server;
 pub mod shutdown;
 pub mod state;
 pub mod stream;
 pub mod systemd;
+pub mod util;
 pub mod worker;
 
 pub use server::{BindError, Bound, Reloader, run};

@@ -15,13 +15,15 @@ use std::time::Duration;
 
 use dock_config::{Config, ConfigError};
 use tokio::io::AsyncWriteExt;
-use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio::net::{TcpListener, UdpSocket};
 use tokio::sync::{Notify, broadcast, mpsc, oneshot};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 use tracing::{error, info, warn};
 
+pub use crate::accept::CLIENT_SEND_BUFFER;
+use crate::accept::{accept_retrying, limit_send_buffer};
 use crate::access::{self, AccessError};
 use crate::connection::{self, Connection};
 use crate::mqtt::MqttState;
@@ -45,16 +47,6 @@ const VERIFIED_QUEUE: usize = 16;
 
 /// How long a refused client gets to receive the "too many clients" line.
 const REFUSE_WRITE_TIMEOUT: Duration = Duration::from_millis(100);
-
-/// Kernel send buffer per API client (Linux doubles it for bookkeeping). Explicit, because
-/// autotuning grows it to megabytes on loopback: this bounds the kernel memory a client that
-/// stops reading can pin to a few dozen notifications, so that the daemon's own per-subscriber
-/// queue (`api.subscriber_queue`, counted and reported when it overflows) is what holds the
-/// backlog rather than minutes of invisible kernel buffering.
-pub const CLIENT_SEND_BUFFER: u32 = 16 * 1024;
-
-/// Pause after a failed `accept` (e.g. out of file descriptors) before trying again.
-const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 
 /// Why the daemon could not start.
 #[derive(Debug, thiserror::Error)]
@@ -162,7 +154,7 @@ impl Bound {
         }
         let caps = Caps::of(&config.api);
         let (control_tx, control) = mpsc::channel(CONTROL_QUEUE);
-        let (odometry_intake, odometry) = crate::cmd::odometry::Intake::channel();
+        let (odometry_intake, odometry) = crate::odometry::OdometryInbox::channel();
         let shared = Arc::new(Shared {
             started: Instant::now(),
             caps,
@@ -391,47 +383,6 @@ async fn accept_loop(
 /// The next API connection on `listener` (TCP or the Unix socket), as [`accept_next`].
 async fn accept_api(listener: &Listener, shutdown: &CancellationToken) -> Option<(Stream, Peer)> {
     accept_retrying(|| listener.accept(), shutdown, "api").await
-}
-
-/// The next connection on `listener`; `None` once `shutdown` is cancelled. A failed accept
-/// (e.g. out of file descriptors) is logged, naming the `server`, and retried after
-/// [`ACCEPT_BACKOFF`], so that a full descriptor table does not spin the loop.
-pub(crate) async fn accept_next(
-    listener: &TcpListener,
-    shutdown: &CancellationToken,
-    server: &'static str,
-) -> Option<(TcpStream, std::net::SocketAddr)> {
-    accept_retrying(|| listener.accept(), shutdown, server).await
-}
-
-/// `accept()` until it gives a connection or `shutdown` is cancelled, as [`accept_next`] says.
-async fn accept_retrying<T, F: Future<Output = std::io::Result<T>>>(
-    accept: impl Fn() -> F,
-    shutdown: &CancellationToken,
-    server: &'static str,
-) -> Option<T> {
-    loop {
-        tokio::select! {
-            _ = shutdown.cancelled() => return None,
-            r = accept() => match r {
-                Ok(v) => return Some(v),
-                Err(e) => {
-                    error!(cause = %e, server, "failed to accept");
-                    tokio::select! {
-                        _ = shutdown.cancelled() => return None,
-                        _ = tokio::time::sleep(ACCEPT_BACKOFF) => {}
-                    }
-                }
-            },
-        }
-    }
-}
-
-/// Sets [`CLIENT_SEND_BUFFER`] on an accepted socket (an API client's, over either transport,
-/// or an HTTP client's).
-pub(crate) fn limit_send_buffer(socket: &impl std::os::fd::AsFd) -> std::io::Result<()> {
-    rustix::net::sockopt::set_socket_send_buffer_size(socket, CLIENT_SEND_BUFFER as usize)?;
-    Ok(())
 }
 
 /// Decrements the client count and forgets the connection however its task ends.

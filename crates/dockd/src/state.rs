@@ -7,7 +7,7 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering::Relaxed};
-use std::sync::{Arc, Mutex, MutexGuard, RwLock};
+use std::sync::{Arc, Mutex, RwLock};
 use std::time::Duration;
 
 use bytes::Bytes;
@@ -22,12 +22,7 @@ pub use dock_api::method::status::{Cola2State, DeviceInfo};
 
 use crate::fanout::TopicChannel;
 use crate::limits;
-
-/// Locks a mutex, carrying on with the data if a panicking holder poisoned it: every section
-/// leaves the data consistent, so poison only means another task died.
-pub fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
-}
+pub use crate::util::{Repeats, lock, log_now};
 
 /// Per-scanner counters, written by the intake and the pipeline worker.
 #[derive(Debug, Default)]
@@ -452,11 +447,6 @@ impl Clients {
     }
 }
 
-/// Whether to log now under `repeats` (see [`Repeats::check`]).
-pub fn log_now(repeats: &Mutex<Repeats>, now: Instant) -> Option<u64> {
-    lock(repeats).check(now)
-}
-
 /// HTTP-server counters (`[http]`).
 #[derive(Debug, Default)]
 pub struct HttpCounters {
@@ -516,30 +506,6 @@ impl Caps {
     }
 }
 
-/// A little log hygiene: the first event of a kind is logged, repeats at most once per
-/// [`limits::LOG_REPEAT_PERIOD`] with the number suppressed in between.
-#[derive(Debug, Default)]
-pub struct Repeats {
-    last: Option<Instant>,
-    suppressed: u64,
-}
-
-impl Repeats {
-    /// Whether to log this event now; `Some(n)` carries the number of events not logged since.
-    pub fn check(&mut self, now: Instant) -> Option<u64> {
-        match self.last {
-            Some(t) if now.saturating_duration_since(t) < limits::LOG_REPEAT_PERIOD => {
-                self.suppressed += 1;
-                None
-            }
-            _ => {
-                self.last = Some(now);
-                Some(std::mem::take(&mut self.suppressed))
-            }
-        }
-    }
-}
-
 /// Everything the tasks share.
 #[derive(Debug)]
 pub struct Shared {
@@ -576,11 +542,11 @@ pub struct Shared {
     /// nanoseconds since start of its last heartbeat.
     pub worker_heartbeat_ns: AtomicU64,
     /// The MQTT bridge's state, when `[mqtt]` is configured.
-    pub mqtt: Option<crate::mqtt::MqttState>,
+    pub mqtt: Option<crate::mqtt::state::MqttState>,
     /// `verify` results, for the MQTT bridge (`verify/<station>`).
     pub verified: broadcast::Sender<Arc<dock_api::method::verify::Verify>>,
     /// Pushed odometry: its checks and the samples waiting for the pipeline worker.
-    pub odometry: Mutex<crate::cmd::odometry::Intake>,
+    pub odometry: Mutex<crate::odometry::OdometryInbox>,
 }
 
 impl Shared {

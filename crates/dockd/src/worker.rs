@@ -42,9 +42,7 @@ use crate::state::{
 /// How often the worker proves it is alive when no scans come (for the watchdog).
 pub const HEARTBEAT: Duration = Duration::from_millis(250);
 
-/// An accepted odometry sample on its way to the pipeline: its instant on the pipeline's clock
-/// and the twist (`cmd::odometry` queues it, the worker hands it over).
-pub type OdometrySample = (Duration, dock_detect::Twist);
+pub use crate::odometry::OdometrySample;
 
 /// What the pipeline thread alone holds besides the pipeline, kept across a rebuilt pipeline.
 struct Own {

@@ -1,4 +1,4 @@
-//! `odometry`: checks a pushed twist ([`dock_api::method::odometry::Gate`]) and queues it for
+//! `odometry`: checks a pushed twist ([`crate::odometry::OdometryInbox`]) and queues it for
 //! the pipeline worker, which hands the queue to the pipeline before each scan (and at each of
 //! its heartbeats, so that the queue does not fill while no scans come).
 //!
@@ -7,63 +7,17 @@
 //! since start minus the sample's age at receipt on the wall clock. So a wall-clock step since
 //! start does not shift samples against scans.
 
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, SystemTime};
 
-use dock_api::method::odometry::{Accepted, Gate, OdometryStatus, Params};
+use dock_api::method::odometry::{Accepted, Params};
 use dock_api::rpc::RpcError;
-use tokio::sync::mpsc;
 use tokio::time::Instant;
 use tracing::warn;
 
-use crate::state::{Repeats, Shared, lock};
-use crate::worker::OdometrySample;
-
-/// Accepted samples waiting for the pipeline thread: a second at 50 Hz. It takes them at
-/// least every [`crate::worker::HEARTBEAT`], so the queue is full only when that thread is
-/// stuck; a sample that finds it full is dropped (the pipeline uses only the newest anyway).
-pub const ODOMETRY_QUEUE: usize = 64;
-
-/// The odometry checks, the queue to the pipeline thread, and the rate limit of the refusal
-/// log line.
-#[derive(Debug)]
-pub struct Intake {
-    gate: Gate,
-    queue: mpsc::Sender<OdometrySample>,
-    log: Repeats,
-}
-
-impl Intake {
-    /// The checks, queueing accepted samples on `queue` (the worker holds its receiver).
-    pub fn new(queue: mpsc::Sender<OdometrySample>) -> Self {
-        Intake {
-            gate: Gate::default(),
-            queue,
-            log: Repeats::default(),
-        }
-    }
-
-    /// The queue and its receiver for the worker, [`ODOMETRY_QUEUE`] deep.
-    pub fn channel() -> (Self, mpsc::Receiver<OdometrySample>) {
-        let (tx, rx) = mpsc::channel(ODOMETRY_QUEUE);
-        (Intake::new(tx), rx)
-    }
-
-    /// Counts a sample refused for a connection without `auth`.
-    pub fn unauthenticated(&mut self) {
-        self.gate.unauthenticated();
-    }
-
-    /// For `status`, at `now` on the wall clock.
-    pub fn status(&self, now: SystemTime) -> OdometryStatus {
-        self.gate.status(unix(now))
-    }
-}
-
-fn unix(t: SystemTime) -> f64 {
-    t.duration_since(UNIX_EPOCH)
-        .unwrap_or_default()
-        .as_secs_f64()
-}
+use crate::odometry::unix;
+pub use crate::odometry::{ODOMETRY_QUEUE, OdometryInbox};
+use crate::state::Shared;
+use crate::util::lock;
 
 /// Checks the sample and queues it.
 pub fn execute(p: Params, shared: &Shared) -> Result<Accepted, RpcError> {

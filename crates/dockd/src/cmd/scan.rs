@@ -196,7 +196,7 @@ faces = [
             worker_heartbeat_ns: Default::default(),
             mqtt: None,
             verified: tokio::sync::broadcast::channel(1).0,
-            odometry: std::sync::Mutex::new(crate::cmd::odometry::Intake::channel().0),
+            odometry: std::sync::Mutex::new(crate::odometry::OdometryInbox::channel().0),
         }
     }
 

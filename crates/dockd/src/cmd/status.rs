@@ -42,7 +42,10 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
             unauthenticated: a.unauthenticated.load(Relaxed),
         },
         http: http(shared),
-        mqtt: shared.mqtt.as_ref().map(crate::mqtt::MqttState::report),
+        mqtt: shared
+            .mqtt
+            .as_ref()
+            .map(crate::mqtt::state::MqttState::report),
         odometry: lock(&shared.odometry).status(std::time::SystemTime::now()),
     }
 }

@@ -12,7 +12,7 @@
 //!   included, for a write to make progress: a client that stops reading is disconnected once
 //!   its socket buffer has been full that long (counted as `stalled`);
 //! - request bodies are never read (every route is a GET);
-//! - each connection's kernel send buffer is [`crate::server::CLIENT_SEND_BUFFER`], and a
+//! - each connection's kernel send buffer is [`crate::accept::CLIENT_SEND_BUFFER`], and a
 //!   live stream holds one frame at a time, never a queue.
 //!
 //! Nothing here runs on the pipeline's task: the live frames are built by [`live`]'s own task
@@ -95,7 +95,7 @@ pub async fn run(
     };
     let router = router(app, config.request_timeout);
     let mut refusals = crate::state::Repeats::default();
-    while let Some((socket, peer)) = crate::server::accept_next(&listener, &shutdown, "http").await
+    while let Some((socket, peer)) = crate::accept::accept_next(&listener, &shutdown, "http").await
     {
         let h = &shared.http;
         if h.clients.load(Relaxed) >= config.max_clients {
@@ -106,7 +106,7 @@ pub async fn run(
             tracker.spawn(refuse(socket));
             continue;
         }
-        if let Err(e) = crate::server::limit_send_buffer(&socket) {
+        if let Err(e) = crate::accept::limit_send_buffer(&socket) {
             warn!(%peer, cause = %e, "http: cannot set up client socket");
             continue;
         }
