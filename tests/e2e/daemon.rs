@@ -320,10 +320,7 @@ impl Client {
     pub async fn call(&mut self, method: &str, params: Value) -> Value {
         let id = self.next_id;
         self.next_id += 1;
-        let mut line =
-            serde_json::to_vec(&json!({"jsonrpc":"2.0","method":method,"params":params,"id":id}))
-                .unwrap();
-        line.push(b'\n');
+        let line = dock_api::rpc::request_line(id, method, Some(&params)).unwrap();
         self.send_raw(&line).await;
         let v = self.response().await;
         assert_eq!(v["id"], json!(id), "answer to the right request: {v}");

@@ -13,6 +13,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use dock_api::prelude::ScanPictureExt;
 use dock_api::{DetectLine, Pipeline, ScanPicture};
 use dock_detect::geometry::pose;
 use sick_proto::Instance;

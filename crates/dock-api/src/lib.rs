@@ -3,12 +3,11 @@
 //! - [`pipeline`]: a reassembled data-output instance → the detector → a [`json::DetectLine`]
 //!   (with [`pipeline::to_scan`], the beams as the detector sees them). `now` is an argument.
 //! - [`clock`]: the scanner clock on the host clock (a software PLL, pure).
-//! - [`json`]: the detect line's DTOs and the rounding of every number written.
-//! - [`picture`]: [`picture::ScanPicture`], the `scan` method's reply and `dockctl plot`'s input.
-//! - [`method`]: every API method's parameters and typed result; [`method::Method`] parses a
-//!   request, [`method::Reply`] is what is written back.
-//! - [`rpc`]: the JSON-RPC 2.0 envelope (requests, responses, notifications, error codes).
-//! - [`stats`]: the means and spreads of `verify` and `teach`.
+//! - [`json`], [`picture`], [`live`], [`method`], [`rpc`]: the API contract
+//!   (`dock-contract`), re-exported under these paths, with what makes its values from the
+//!   detector's types beside it ([`prelude`] brings those extension traits into scope).
+//! - [`method`]'s `odometry`, `verify` and `teach` modules hold the checks and measurements
+//!   behind those methods; [`stats`] the means and spreads of `verify` and `teach`.
 //!
 //! Like quinn-proto beside quinn, this crate has no networking code, no runtime and no clock: it
 //! depends on neither tokio nor the daemon, so `dockctl` and `dock-study` run the daemon's very
@@ -17,14 +16,49 @@
 #![forbid(unsafe_code)]
 
 pub mod clock;
-pub mod json;
-pub mod live;
+mod json_ext;
 pub mod method;
-pub mod picture;
+mod picture_build;
 pub mod pipeline;
-pub mod rpc;
+mod rpc_lines;
 pub mod source_lock;
 pub mod stats;
+mod status_build;
+
+/// The detect line's DTOs ([`dock_contract::json`]), the detector's types made into them, and
+/// the timestamps.
+pub mod json {
+    pub use crate::json_ext::*;
+    pub use dock_contract::json::*;
+}
+
+/// The `scan` method's picture ([`dock_contract::picture`]) and its builder.
+pub mod picture {
+    pub use crate::picture_build::{PictureError, ScanPictureExt};
+    pub use dock_contract::picture::*;
+}
+
+/// The commissioning page's live frames ([`dock_contract::live`]).
+pub mod live {
+    pub use dock_contract::live::*;
+}
+
+/// The JSON-RPC envelope ([`dock_contract::rpc`]) and the lines the daemon writes.
+pub mod rpc {
+    pub use crate::rpc_lines::*;
+    pub use dock_contract::rpc::*;
+}
+
+/// The extension traits that make the contract's values from the detector's and the
+/// pipeline's types: `use dock_api::prelude::*` and `PoseJson::from_pose(..)`,
+/// `ScanPicture::rebuild(..)`, `Verify::from_samples(..)` read as before.
+pub mod prelude {
+    pub use crate::json_ext::{PoseJsonExt, TwistJsonExt};
+    pub use crate::method::teach::TeachExt;
+    pub use crate::method::verify::VerifyExt;
+    pub use crate::picture_build::ScanPictureExt;
+    pub use crate::status_build::{ClockStatusExt, TapeStatusJsonExt};
+}
 
 pub use json::DetectLine;
 pub use picture::ScanPicture;

@@ -41,6 +41,7 @@ use crate::json::{
     self, CorrectionJson, DetectLine, FaceJson, MarkerJson, MotionSource, PoseJson, StationJson,
     TwistJson,
 };
+use crate::prelude::{PoseJsonExt, TwistJsonExt};
 
 /// Station poses a track estimates the twist from: the last 10 scans (270 ms at 30 ms a
 /// scan), by least squares (the slope of the motion from each pose to the newest against

@@ -82,27 +82,7 @@ pub mod defaults {
     /// few seconds at most; one silent for a minute with nothing subscribed and nothing in
     /// flight is holding a slot for nothing.
     pub const IDLE_TIMEOUT_MS: u64 = 60_000;
-    /// The token file's name inside the service's runtime directory.
-    pub const TOKEN_FILE_NAME: &str = "token";
-    /// The runtime directory when `$RUNTIME_DIRECTORY` is not set: what systemd's
-    /// `RuntimeDirectory=dockd` makes, so that `dockctl` run from a shell (which has no
-    /// `$RUNTIME_DIRECTORY`) finds the token of the service.
-    pub const RUNTIME_DIRECTORY: &str = "/run/dockd";
-
-    /// `api.token_file` when the file does not set it: `token` in `runtime_directory` (the
-    /// value of `$RUNTIME_DIRECTORY`, which systemd sets from `RuntimeDirectory=`; the first
-    /// entry when it lists several), else in [`RUNTIME_DIRECTORY`]. Pure: the caller reads the
-    /// environment.
-    pub fn token_file(runtime_directory: Option<&std::ffi::OsStr>) -> std::path::PathBuf {
-        let first = runtime_directory
-            .and_then(|v| {
-                v.to_str()
-                    .map(|s| s.split(':').next().unwrap_or("").to_string())
-            })
-            .filter(|s| !s.is_empty());
-        let dir = first.unwrap_or_else(|| RUNTIME_DIRECTORY.to_string());
-        std::path::Path::new(&dir).join(TOKEN_FILE_NAME)
-    }
+    pub use dock_contract::endpoint::{RUNTIME_DIRECTORY, TOKEN_FILE_NAME, token_file};
     /// `http.max_clients`: a few technicians' laptops and a Prometheus scraper; each open page
     /// holds one connection (its live stream), so 16 leaves room for reloads and tabs.
     pub const HTTP_MAX_CLIENTS: u64 = 16;
@@ -287,12 +267,7 @@ pub const MAX_GROUP_NAME: usize = 32;
 /// Longest `api.socket` path in bytes: a Unix socket address holds 108 bytes, the last a NUL.
 pub const MAX_SOCKET_PATH: usize = 107;
 
-/// Whether a client's address of the API (`dockctl --addr`, `dockd-ros2 --dockd`) names the
-/// daemon's Unix socket, `api.socket`, rather than HOST:PORT: a path, which starts with `/`
-/// or `.`.
-pub fn is_socket_path(addr: &str) -> bool {
-    addr.starts_with('/') || addr.starts_with('.')
-}
+pub use dock_contract::endpoint::is_socket_path;
 
 /// `[http]`: where the HTTP server (commissioning page, `/metrics`) listens and its own caps,
 /// separate from the API's.

@@ -40,8 +40,6 @@
 //! [`ANGLE_QUANTUM_RAD`]), three orders of magnitude below the detector's accuracy, so lines
 //! stay short and diff well. Empty lists are written as `[]`, never left out.
 
-use std::fmt::Write as _;
-
 use serde::{Deserialize, Serialize};
 
 /// Lengths are rounded to this (1 µm), far below the detector's accuracy (~0.1 mm).
@@ -185,17 +183,6 @@ pub struct TwistJson {
     pub wz: f64,
 }
 
-impl TwistJson {
-    /// From the detector's twist, rounded.
-    pub fn from_twist(t: &dock_detect::Twist) -> TwistJson {
-        TwistJson {
-            vx: length(t.vx),
-            vy: length(t.vy),
-            wz: round_to(t.wz, ANGLE_QUANTUM_RAD),
-        }
-    }
-}
-
 /// A pose: translation (m) and yaw (rad, (−π, π]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PoseJson {
@@ -218,17 +205,6 @@ pub struct CorrectionJson {
     pub dyaw: f64,
 }
 
-impl PoseJson {
-    /// From a pose, wrapped and rounded.
-    pub fn from_pose(pose: &dock_detect::Pose) -> PoseJson {
-        PoseJson {
-            x: length(pose.translation.x),
-            y: length(pose.translation.y),
-            yaw: angle(pose.rotation.angle()),
-        }
-    }
-}
-
 impl CorrectionJson {
     /// From the components, wrapped and rounded.
     pub fn new(dx: f64, dy: f64, dyaw: f64) -> CorrectionJson {
@@ -248,7 +224,20 @@ pub fn bit_string(code: u32, bits: u32) -> String {
         .collect()
 }
 
-pub use dock_detect::wrap_angle;
+/// An angle wrapped to (−π, π]; not finite stays as it is. The same arithmetic as the
+/// detector's `dock_detect::wrap_angle` (`dock-api` tests that the two agree bit for bit), so
+/// that this crate needs no detector.
+pub fn wrap_angle(a: f64) -> f64 {
+    if !a.is_finite() {
+        return a;
+    }
+    let two_pi = std::f64::consts::TAU;
+    let mut w = a.rem_euclid(two_pi); // [0, 2π)
+    if w > std::f64::consts::PI {
+        w -= two_pi;
+    }
+    w
+}
 
 /// Rounds `v` to a multiple of `quantum` (a power of ten), never to −0.
 pub fn round_to(v: f64, quantum: f64) -> f64 {
@@ -287,97 +276,10 @@ pub fn point(x: f64, y: f64) -> [f64; 2] {
     [length(x), length(y)]
 }
 
-/// The device's date and time as RFC 3339 UTC with milliseconds.
-///
-/// `date_days` counts days since 1972-01-01 and `time_ms` milliseconds since midnight, as in the
-/// data-output header. A `time_ms` past midnight (not sent by a healthy device) carries into
-/// the next day rather than being refused: the timestamp is information, not a check.
-pub fn device_timestamp(date_days: u16, time_ms: u32) -> String {
-    let mut s = String::new();
-    device_timestamp_into(&mut s, date_days, time_ms);
-    s
-}
-
-/// [`device_timestamp`] into `out` (overwritten, its buffer kept).
-pub fn device_timestamp_into(out: &mut String, date_days: u16, time_ms: u32) {
-    use time::macros::format_description;
-    let unix_ms = sick_proto::stamp_to_unix_ms(date_days, time_ms);
-    let format =
-        format_description!("[year]-[month]-[day]T[hour]:[minute]:[second].[subsecond digits:3]Z");
-    // The range is 1972 to ~2151, always four-digit years, so neither step can fail; keep a
-    // readable fallback anyway rather than a panic.
-    let at = time::OffsetDateTime::from_unix_timestamp_nanos(i128::from(unix_ms) * 1_000_000);
-    if !at.is_ok_and(|at| format_into(out, at, format)) {
-        out.clear();
-        let _ = write!(out, "1972-01-01+{date_days}d+{time_ms}ms");
-    }
-}
-
-/// Formats `at` into `out` (cleared first) with time's formatter; false if it failed.
-fn format_into(
-    out: &mut String,
-    at: time::OffsetDateTime,
-    format: &[time::format_description::BorrowedFormatItem<'_>],
-) -> bool {
-    out.clear();
-    // Room for the longest of our formats in one step (a fresh string would grow three times).
-    out.reserve(32);
-    at.format_into(&mut StringWriter(out), format).is_ok()
-}
-
-/// `io::Write` into a `String`, for time's `format_into` (which writes ASCII pieces): no
-/// `String` of its own per call, unlike `format`.
-struct StringWriter<'a>(&'a mut String);
-
-impl std::io::Write for StringWriter<'_> {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let s = std::str::from_utf8(buf)
-            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))?;
-        self.0.push_str(s);
-        Ok(buf.len())
-    }
-
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
-
-/// A host wall-clock instant as RFC 3339 UTC with microseconds, e.g.
-/// `2026-12-13T10:00:01.260123Z` (a detect line's `host_time`). Before 1970 (a clock set
-/// wrong) it writes the epoch rather than failing.
-pub fn host_timestamp(at: std::time::SystemTime) -> String {
-    let mut s = String::new();
-    host_timestamp_into(&mut s, at);
-    s
-}
-
-/// [`host_timestamp`] into `out` (overwritten, its buffer kept).
-pub fn host_timestamp_into(out: &mut String, at: std::time::SystemTime) {
-    use time::macros::format_description;
-    let format =
-        format_description!("[year]-[month]-[day]T[hour]:[minute]:[second].[subsecond digits:6]Z");
-    let since = at.duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
-    let t = time::OffsetDateTime::from_unix_timestamp_nanos(since.as_nanos() as i128);
-    if !t.is_ok_and(|t| format_into(out, t, format)) {
-        out.clear();
-        let _ = write!(out, "1970-01-01+{}us", since.as_micros());
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::f64::consts::PI;
-
-    #[test]
-    fn host_timestamp_has_microseconds() {
-        let at = std::time::UNIX_EPOCH + std::time::Duration::from_nanos(1_765_620_001_260_123_999);
-        assert_eq!(host_timestamp(at), "2025-12-13T10:00:01.260123Z");
-        assert_eq!(
-            host_timestamp(std::time::UNIX_EPOCH),
-            "1970-01-01T00:00:00.000000Z"
-        );
-    }
 
     #[test]
     fn angles_wrap_to_minus_pi_exclusive_pi_inclusive() {
@@ -410,27 +312,12 @@ mod tests {
     }
 
     #[test]
-    fn timestamp_counts_from_1972_in_utc_with_milliseconds() {
-        assert_eq!(device_timestamp(0, 0), "1972-01-01T00:00:00.000Z");
-        // 2026-12-13 is 20 070 days after 1972-01-01.
-        assert_eq!(
-            device_timestamp(20_070, 36_001_260),
-            "2026-12-13T10:00:01.260Z"
-        );
-        assert_eq!(
-            device_timestamp(0, 86_400_000 + 1),
-            "1972-01-02T00:00:00.001Z"
-        );
-        assert!(device_timestamp(u16::MAX, u32::MAX).starts_with("21"));
-    }
-
-    #[test]
     fn detect_line_serializes_with_the_documented_keys_in_order() {
         let line = DetectLine {
             scanner: "front".into(),
             scan_number: 42,
             sequence: 42,
-            timestamp: device_timestamp(20_070, 36_001_260),
+            timestamp: "2026-12-13T10:00:01.260Z".into(),
             segments: vec![FaceJson {
                 code: 7,
                 from: [1.0, 0.75],

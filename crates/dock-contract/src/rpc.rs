@@ -5,7 +5,6 @@
 //! steps: the line must be JSON (else -32700), then a request object (else -32600); the method's
 //! own parameters are checked by its command (-32601, -32602).
 
-use bytes::{BufMut, Bytes, BytesMut};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -46,8 +45,7 @@ pub mod code {
 }
 
 /// An error as sent to the client: a code from [`code`] and a message a person can act on.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, thiserror::Error)]
-#[error("{message} (code {code})")]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RpcError {
     /// One of the [`code`] constants.
     pub code: i64,
@@ -96,6 +94,14 @@ pub enum ErrorData {
     Other(Value),
 }
 
+impl std::fmt::Display for RpcError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} (code {})", self.message, self.code)
+    }
+}
+
+impl std::error::Error for RpcError {}
+
 impl RpcError {
     /// An error without data.
     pub fn new(code: i64, message: impl Into<String>) -> Self {
@@ -119,6 +125,39 @@ impl RpcError {
             format!("invalid params for `{method}`: {detail} (see docs/api.md)"),
         )
     }
+}
+
+/// A request as a client writes it: the envelope around a method's `params` (left out when
+/// `None`), with the client's `id`. Every client of the API (`dockctl`, `dockd-ros2`, the
+/// end-to-end tests) writes its requests through [`request_line`].
+#[derive(Debug, Serialize)]
+pub struct OutgoingRequest<'a, P> {
+    /// Always "2.0".
+    pub jsonrpc: &'static str,
+    /// The method name.
+    pub method: &'a str,
+    /// By-name parameters, or none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub params: Option<&'a P>,
+    /// The request id, echoed in the response.
+    pub id: u64,
+}
+
+/// One request line, newline included: `{"jsonrpc":"2.0","method":…,"params":…,"id":…}`.
+/// Fails only if `params` cannot be serialized (a map with non-string keys).
+pub fn request_line<P: Serialize>(
+    id: u64,
+    method: &str,
+    params: Option<&P>,
+) -> Result<Vec<u8>, serde_json::Error> {
+    let mut line = serde_json::to_vec(&OutgoingRequest {
+        jsonrpc: "2.0",
+        method,
+        params,
+        id,
+    })?;
+    line.push(b'\n');
+    Ok(line)
 }
 
 /// A request id: a number, a string or null, echoed in the response.
@@ -218,82 +257,26 @@ pub fn parse_request(line: &str) -> Result<Request, (RpcError, Id)> {
     Ok(request)
 }
 
-/// A success response line, newline included.
-pub fn response(id: &Id, result: &impl Serialize) -> Bytes {
-    #[derive(Serialize)]
-    struct Ok<'a, T> {
-        jsonrpc: &'static str,
-        result: &'a T,
-        id: &'a Id,
-    }
-    line(&Ok {
-        jsonrpc: "2.0",
-        result,
-        id,
-    })
-}
-
-/// An error response line, newline included.
-pub fn error_response(id: &Id, error: &RpcError) -> Bytes {
-    #[derive(Serialize)]
-    struct Err<'a> {
-        jsonrpc: &'static str,
-        error: &'a RpcError,
-        id: &'a Id,
-    }
-    line(&Err {
-        jsonrpc: "2.0",
-        error,
-        id,
-    })
-}
-
-/// A notification line (`method` with `params`, no id), newline included.
-pub fn notification(method: &str, params: &impl Serialize) -> Bytes {
-    notification_sized(method, params, 256)
-}
-
-/// [`notification`] into a buffer of `capacity` bytes at first: a sender that knows about how
-/// long its notifications are (the last one's length) allocates once per line, not once per
-/// doubling.
-pub fn notification_sized(method: &str, params: &impl Serialize, capacity: usize) -> Bytes {
-    #[derive(Serialize)]
-    struct Note<'a, T> {
-        jsonrpc: &'static str,
-        method: &'a str,
-        params: &'a T,
-    }
-    line_sized(
-        &Note {
-            jsonrpc: "2.0",
-            method,
-            params,
-        },
-        capacity,
-    )
-}
-
-fn line(value: &impl Serialize) -> Bytes {
-    line_sized(value, 256)
-}
-
-fn line_sized(value: &impl Serialize, capacity: usize) -> Bytes {
-    let mut buf = BytesMut::with_capacity(capacity).writer();
-    // Our DTOs have string keys and no maps with non-string keys, so this cannot fail; if it
-    // ever does the client still gets a well-formed error line.
-    if serde_json::to_writer(&mut buf, value).is_err() {
-        return Bytes::from_static(
-            b"{\"jsonrpc\":\"2.0\",\"error\":{\"code\":-32603,\"message\":\"internal error: response not serializable\"},\"id\":null}\n",
-        );
-    }
-    let mut buf = buf.into_inner();
-    buf.put_u8(b'\n');
-    buf.freeze()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_request_line_is_the_envelope_the_daemon_parses() {
+        let line = request_line(7, "verify", Some(&serde_json::json!({"station": "AS1"}))).unwrap();
+        assert_eq!(
+            line,
+            b"{\"jsonrpc\":\"2.0\",\"method\":\"verify\",\"params\":{\"station\":\"AS1\"},\"id\":7}\n"
+        );
+        let text = std::str::from_utf8(&line).unwrap();
+        let r = parse_request(text.trim_end()).unwrap();
+        assert_eq!((r.method.as_str(), r.id), ("verify", Some(Value::from(7))));
+        let bare = request_line::<Value>(1, "status", None).unwrap();
+        assert_eq!(
+            bare,
+            b"{\"jsonrpc\":\"2.0\",\"method\":\"status\",\"id\":1}\n"
+        );
+    }
 
     #[test]
     fn garbage_is_a_parse_error_with_null_id() {
@@ -333,16 +316,5 @@ mod tests {
         assert_eq!(n.id, None);
         let r = parse_request(r#"{"jsonrpc":"2.0","method":"status","id":null}"#).unwrap();
         assert_eq!(r.id, Some(Value::Null));
-    }
-
-    #[test]
-    fn responses_end_in_one_newline() {
-        let r = response(&Value::from(1), &serde_json::json!({"a": 1}));
-        assert_eq!(
-            &r[..],
-            b"{\"jsonrpc\":\"2.0\",\"result\":{\"a\":1},\"id\":1}\n"
-        );
-        let e = error_response(&Value::Null, &RpcError::new(code::PARSE_ERROR, "x"));
-        assert!(e.ends_with(b"}\n"));
     }
 }

@@ -4,7 +4,7 @@
 //! [`Fleet`] is pure: it takes each message with the time it came (`now`, from the caller's
 //! clock) and never touches a socket, so that the binary (`dockctl-fleet`, run as
 //! `dockctl fleet`) and tests share it. Payloads are the API's JSON, read back into the API's
-//! own types (`dock_api`); a message that does not parse is counted and otherwise ignored.
+//! own types (`dock_contract`); a message that does not parse is counted and otherwise ignored.
 
 #![forbid(unsafe_code)]
 
@@ -12,9 +12,9 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::time::Duration;
 
-use dock_api::method::stations::StationEntry;
-use dock_api::method::status::Status;
-use dock_api::method::verify::Verify;
+use dock_contract::method::stations::StationEntry;
+use dock_contract::method::status::Status;
+use dock_contract::method::verify::Verify;
 use serde::Serialize;
 
 /// The topic filters that cover everything dockd publishes.

@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 use std::time::Duration;
 
-use dock_api::json::DetectLine;
+use dock_contract::json::DetectLine;
 use futures::StreamExt;
 use ros2_client::{
     Context, GraphEvent, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
@@ -354,7 +354,7 @@ impl State {
 
     async fn publish_correction(
         &mut self,
-        s: &dock_api::json::StationJson,
+        s: &dock_contract::json::StationJson,
         at: crate::msg::Time,
         now: Instant,
     ) {

@@ -2,14 +2,14 @@
 //! socket`, when `--dockd` is a path) that authenticates (with the
 //! token it reads from the token file at each connection, so a dockd started later or restarted
 //! with a new token is found), subscribes to `scans` while detection is on, hands each detect
-//! line to the ROS side as dock_api's own type, and forwards odometry (`odometry`, a control
+//! line to the ROS side as the contract's own type (`dock_contract`), and forwards odometry (`odometry`, a control
 //! method). It reconnects with back-off, forever; dockd's refusals are logged, never fatal.
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use dock_api::json::DetectLine;
+use dock_contract::json::DetectLine;
 use futures::{SinkExt, StreamExt};
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;
@@ -69,7 +69,7 @@ impl std::str::FromStr for Endpoint {
 
     /// A path (it starts with `/` or `.`) is the Unix socket; anything else must be IP:PORT.
     fn from_str(s: &str) -> Result<Self, String> {
-        if dock_config::is_socket_path(s) {
+        if dock_contract::endpoint::is_socket_path(s) {
             return Ok(Endpoint::Unix(PathBuf::from(s)));
         }
         s.parse().map(Endpoint::Tcp).map_err(|_| {
@@ -163,6 +163,11 @@ enum Ended {
     Timeout(&'static str),
     #[error("cancelled")]
     Cancelled,
+    #[error("cannot encode the `{method}` request: {cause}")]
+    Encode {
+        method: &'static str,
+        cause: serde_json::Error,
+    },
 }
 
 type Conn = Framed<Box<dyn Io>, LinesCodec>;
@@ -358,11 +363,11 @@ async fn send(
 ) -> Result<u64, Ended> {
     let id = *next_id;
     *next_id += 1;
-    let mut req = serde_json::json!({ "jsonrpc": "2.0", "method": method, "id": id });
-    if let Some(p) = params {
-        req["params"] = p;
-    }
-    conn.send(req.to_string()).await?;
+    let mut line = dock_contract::rpc::request_line(id, method, params.as_ref())
+        .map_err(|cause| Ended::Encode { method, cause })?;
+    line.pop(); // the connection adds the newline
+    conn.send(String::from_utf8_lossy(&line).into_owned())
+        .await?;
     Ok(id)
 }
 

@@ -1,7 +1,7 @@
 //! Detect lines to ROS messages: pure, no I/O. The stamp is always the line's `host_time`, the
 //! moment the scan arrived on the host; a line without one is refused, never stamped "now".
 
-use dock_api::json::{DetectLine, PoseJson, StationJson};
+use dock_contract::json::{DetectLine, PoseJson, StationJson};
 
 use crate::msg::{
     ColorRgba, Duration, Header, Marker, MarkerArray, Pose, PoseStamped, Time, Vector3,

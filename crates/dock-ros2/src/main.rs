@@ -113,7 +113,7 @@ fn main() -> std::process::ExitCode {
 
 fn run(args: Args) -> anyhow::Result<()> {
     let token_file = args.token_file.clone().unwrap_or_else(|| {
-        dock_config::defaults::token_file(std::env::var_os("RUNTIME_DIRECTORY").as_deref())
+        dock_contract::endpoint::token_file(std::env::var_os("RUNTIME_DIRECTORY").as_deref())
     });
     let rt = tokio::runtime::Runtime::new().context("tokio runtime")?;
     rt.block_on(async move {

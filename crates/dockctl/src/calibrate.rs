@@ -10,6 +10,7 @@ use anyhow::Context;
 use capture::CaptureReader;
 use dock_api::Pipeline;
 use dock_api::method::status::TapeStatusJson;
+use dock_api::prelude::TapeStatusJsonExt;
 use sick_proto::reassembly::Limits;
 
 use crate::out::Out;
@@ -66,7 +67,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut out = Out::stdout();
     let mut measured = false;
     for (i, name) in pipeline.scanner_names().enumerate() {
-        let Some(t) = pipeline.tape(i).map(TapeStatusJson::from) else {
+        let Some(t) = pipeline.tape(i).map(TapeStatusJson::from_tape) else {
             continue;
         };
         measured |= t.source == "configured" || t.faces > 0;

@@ -331,9 +331,7 @@ impl Client {
     fn call_raw(&mut self, method: &str, params: serde_json::Value) -> anyhow::Result<String> {
         let id = self.next_id;
         self.next_id += 1;
-        let mut line =
-            serde_json::to_vec(&json!({"jsonrpc":"2.0","method":method,"params":params,"id":id}))?;
-        line.push(b'\n');
+        let line = dock_api::rpc::request_line(id, method, Some(&params))?;
         self.writer
             .write_all(&line)
             .context("cannot send to dockd")?;

@@ -27,6 +27,7 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use capture::CaptureReader;
 use dock_api::ScanPicture;
+use dock_api::prelude::ScanPictureExt;
 use dock_api::{Pipeline, to_scan};
 use dock_detect::Pose;
 use nalgebra::{Isometry2, Point2, Vector2};

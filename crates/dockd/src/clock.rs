@@ -11,6 +11,7 @@ use std::time::SystemTime;
 use dock_api::DetectLine;
 use dock_api::clock::{self, ClockSnapshot, ClockState, ClockSync};
 use dock_api::method::status::ClockStatus;
+use dock_api::prelude::ClockStatusExt;
 use sick_proto::Instance;
 
 /// Feeds the scan of `line` (its instance, its last datagram's receipt `wall`) to the
@@ -39,5 +40,5 @@ pub fn state(snapshot: &ClockSnapshot) -> Option<ClockState> {
 
 /// The filter in `status`; `None` before the first scan.
 pub fn status(snapshot: &ClockSnapshot) -> Option<ClockStatus> {
-    state(snapshot).map(Into::into)
+    state(snapshot).map(ClockStatus::from_clock)
 }

@@ -7,66 +7,24 @@
 
 use std::time::Duration;
 
-use serde::{Deserialize, Serialize};
+use dock_contract::json::{LENGTH_QUANTUM_M, round_to};
+use dock_contract::method::millis;
+pub use dock_contract::method::teach::*;
 
-use super::millis;
-use super::verify::{MeasureDefaults, MeasureParams, StationSample, markers_of};
-use crate::json::{LENGTH_QUANTUM_M, round_to};
+use super::verify::{StationSample, markers_of};
 use crate::stats::{circular_mean_std, mean_std};
 
 /// Degrees are written to this (a microradian is 0.00006 degrees).
 const DEGREE_QUANTUM: f64 = 1e-4;
 
-/// Default number of detections to average: more than `verify`, since the result is kept.
-pub const DEFAULT_SCANS: u32 = 30;
-/// Default time to wait for them, in milliseconds.
-pub const DEFAULT_TIMEOUT_MS: u64 = 5000;
-
-/// `teach`'s defaults ([`DEFAULT_SCANS`], [`DEFAULT_TIMEOUT_MS`]).
-#[derive(Debug)]
-pub struct TeachDefaults;
-
-impl MeasureDefaults for TeachDefaults {
-    const SCANS: u32 = DEFAULT_SCANS;
-    const TIMEOUT_MS: u64 = DEFAULT_TIMEOUT_MS;
-}
-
-/// `teach` parameters: `verify`'s, with more scans and a longer timeout by default.
-pub type Params = MeasureParams<TeachDefaults>;
-
-/// A pose as the configuration writes it (degrees).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct DockEntry {
-    /// Metres, station frame.
-    pub x: f64,
-    /// Metres, station frame.
-    pub y: f64,
-    /// Degrees, counter-clockwise.
-    pub yaw_deg: f64,
-}
-
-/// The `teach` result.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct Teach {
-    /// The station.
-    pub station: String,
-    /// Detections averaged.
-    pub count: u32,
-    /// The measured `dock` entry.
-    pub dock: DockEntry,
-    /// Sample standard deviation of each field.
-    pub std: DockEntry,
-    /// The line to paste into the station's `[[station]]` table.
-    pub toml: String,
-    /// Markers seen in any of the detections.
-    pub markers: Vec<String>,
-    /// How long the measurement took.
-    pub elapsed_ms: u64,
-}
-
-impl Teach {
+/// [`Teach`] from the samples of a measurement (`use dock_api::prelude::*`).
+pub trait TeachExt {
     /// The result of a measurement of `station` from its samples, which took `elapsed`.
-    pub fn from_samples(station: String, samples: &[StationSample], elapsed: Duration) -> Teach {
+    fn from_samples(station: String, samples: &[StationSample], elapsed: Duration) -> Teach;
+}
+
+impl TeachExt for Teach {
+    fn from_samples(station: String, samples: &[StationSample], elapsed: Duration) -> Teach {
         let inv: Vec<(f64, f64, f64)> = samples
             .iter()
             .map(|s| {

@@ -8,67 +8,14 @@
 use std::collections::BTreeSet;
 use std::time::Duration;
 
-use serde::{Deserialize, Serialize};
-
-use super::millis;
-use crate::json::{
+use crate::stats::{circular_mean_std, mean_std};
+use dock_contract::json::{
     ANGLE_QUANTUM_RAD, CorrectionJson, LENGTH_QUANTUM_M, MotionSource, PoseJson, TwistJson,
     round_to,
 };
-use crate::rpc::{ErrorData, RpcError, code};
-use crate::stats::{circular_mean_std, mean_std};
-
-/// Default number of detections to wait for.
-pub const DEFAULT_SCANS: u32 = 10;
-/// Default time to wait for them, in milliseconds (10 scans at 33 Hz take 0.3 s).
-pub const DEFAULT_TIMEOUT_MS: u64 = 2000;
-
-/// The defaults of a measurement's parameters: `verify` and `teach` take the same parameters
-/// ([`MeasureParams`]) with their own defaults.
-pub trait MeasureDefaults {
-    /// Detections to average when `scans` is not given.
-    const SCANS: u32;
-    /// Time to wait for them (ms) when `timeout_ms` is not given.
-    const TIMEOUT_MS: u64;
-}
-
-/// `verify`'s defaults ([`DEFAULT_SCANS`], [`DEFAULT_TIMEOUT_MS`]).
-#[derive(Debug)]
-pub struct VerifyDefaults;
-
-impl MeasureDefaults for VerifyDefaults {
-    const SCANS: u32 = DEFAULT_SCANS;
-    const TIMEOUT_MS: u64 = DEFAULT_TIMEOUT_MS;
-}
-
-/// The parameters of a measurement over fresh detections of one station (`verify`, `teach`),
-/// with the defaults of `D`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, bound = "")]
-pub struct MeasureParams<D: MeasureDefaults> {
-    /// The station.
-    pub station: String,
-    /// How many fresh detections to average (1 ..= `api.max_verify_scans`, default
-    /// `D::SCANS`).
-    #[serde(default = "default_scans::<D>")]
-    pub scans: u32,
-    /// How long to wait for them, in ms (1 ..= `api.max_verify_timeout`, default
-    /// `D::TIMEOUT_MS`).
-    #[serde(default = "default_timeout::<D>")]
-    pub timeout_ms: u64,
-    #[serde(skip)]
-    defaults: std::marker::PhantomData<D>,
-}
-
-/// `verify` parameters.
-pub type Params = MeasureParams<VerifyDefaults>;
-
-fn default_scans<D: MeasureDefaults>() -> u32 {
-    D::SCANS
-}
-fn default_timeout<D: MeasureDefaults>() -> u64 {
-    D::TIMEOUT_MS
-}
+use dock_contract::method::millis;
+pub use dock_contract::method::verify::*;
+use dock_contract::rpc::{ErrorData, RpcError, code};
 
 /// One station in one detection, the numbers `verify` and `teach` average.
 #[derive(Clone, Debug, PartialEq)]
@@ -145,7 +92,7 @@ fn displaced(samples: &[StationSample]) -> bool {
         return false;
     };
     let d = (b.pose.x - a.pose.x).hypot(b.pose.y - a.pose.y);
-    let dyaw = crate::json::wrap_angle(b.pose.yaw - a.pose.yaw).abs();
+    let dyaw = dock_contract::json::wrap_angle(b.pose.yaw - a.pose.yaw).abs();
     d > STILL_DISPLACEMENT_M || dyaw > STILL_DISPLACEMENT_RAD
 }
 
@@ -198,40 +145,14 @@ impl From<Moved> for RpcError {
     }
 }
 
-impl CorrectionJson {
-    /// Rounded like the detect lines (micrometres and microradians), without wrapping: for
-    /// means and spreads, which are already in range.
-    pub fn rounded(dx: f64, dy: f64, dyaw: f64) -> Self {
-        CorrectionJson {
-            dx: round_to(dx, LENGTH_QUANTUM_M),
-            dy: round_to(dy, LENGTH_QUANTUM_M),
-            dyaw: round_to(dyaw, ANGLE_QUANTUM_RAD),
-        }
-    }
-}
-
-/// The `verify` result.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Verify {
-    /// The station.
-    pub station: String,
-    /// Detections averaged (= the `scans` asked for).
-    pub count: u32,
-    /// Mean correction.
-    pub mean: CorrectionJson,
-    /// Sample standard deviation of the per-scan corrections.
-    pub std: CorrectionJson,
-    /// Markers seen in any of the detections.
-    pub markers: Vec<String>,
-    /// Scanners whose scans contributed.
-    pub scanners: Vec<String>,
-    /// How long the measurement took.
-    pub elapsed_ms: u64,
-}
-
-impl Verify {
+/// [`Verify`] from the samples of a measurement (`use dock_api::prelude::*`).
+pub trait VerifyExt {
     /// The result of a measurement of `station` from its samples, which took `elapsed`.
-    pub fn from_samples(station: String, samples: &[StationSample], elapsed: Duration) -> Verify {
+    fn from_samples(station: String, samples: &[StationSample], elapsed: Duration) -> Verify;
+}
+
+impl VerifyExt for Verify {
+    fn from_samples(station: String, samples: &[StationSample], elapsed: Duration) -> Verify {
         let cs: Vec<CorrectionJson> = samples
             .iter()
             .map(|s| correction(s.dock.x, s.dock.y, s.dock.yaw))

@@ -144,7 +144,7 @@ pub struct ScannerStatus {
 /// A scanner's clock filter in `status` (see `docs/api.md`, `host_time`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ClockStatus {
-    /// Locked and fed in the last 2 s (`dock_api::clock::STALE_NS`): the detect lines carry
+    /// Locked and fed in the last 2 s (the clock filter's `STALE_NS`): the detect lines carry
     /// `host_time`.
     pub locked: bool,
     /// Host minus scanner time at the latest scan (s; an unsynchronised scanner counts from
@@ -162,20 +162,6 @@ pub struct ClockStatus {
     /// of the host, or a stray stamp): not mapped, nothing changed.
     #[serde(default)]
     pub outliers: u64,
-}
-
-impl From<crate::clock::ClockState> for ClockStatus {
-    fn from(c: crate::clock::ClockState) -> ClockStatus {
-        ClockStatus {
-            locked: c.locked,
-            offset_s: crate::json::round_to(c.offset_s, 1e-6),
-            drift_ppm: crate::json::round_to(c.drift_ppm, 1e-3),
-            error_bound_us: c.bound_s.map(|b| crate::json::round_to(b * 1e6, 0.1)),
-            samples: c.samples,
-            relocks: c.relocks,
-            outliers: c.outliers,
-        }
-    }
 }
 
 /// A scanner's tape bias in `status`.
@@ -209,44 +195,6 @@ pub struct TapeBinJson {
     pub std_m: Option<f64>,
     /// Faces in the bin.
     pub faces: usize,
-}
-
-impl From<crate::pipeline::TapeStatus> for TapeStatusJson {
-    fn from(t: crate::pipeline::TapeStatus) -> TapeStatusJson {
-        use crate::json::length;
-        use dock_detect::tape::INCIDENCE_BINS_DEG;
-        let std = |e: &dock_detect::TapeEstimate| e.std.is_finite().then(|| length(e.std));
-        match t {
-            crate::pipeline::TapeStatus::Configured(v) => TapeStatusJson {
-                source: "configured".into(),
-                bias_m: length(v),
-                std_m: None,
-                faces: 0,
-                applied: v != 0.0,
-                converged: false,
-                bins: Vec::new(),
-            },
-            crate::pipeline::TapeStatus::SelfCalibrated(r) => TapeStatusJson {
-                source: "self".into(),
-                bias_m: length(r.overall.bias),
-                std_m: std(&r.overall),
-                faces: r.overall.faces,
-                applied: r.overall.significant(),
-                converged: r.overall.converged(),
-                bins: r
-                    .bins
-                    .iter()
-                    .enumerate()
-                    .map(|(i, e)| TapeBinJson {
-                        incidence_deg: [INCIDENCE_BINS_DEG[i], INCIDENCE_BINS_DEG[i + 1]],
-                        bias_m: length(e.bias),
-                        std_m: std(e),
-                        faces: e.faces,
-                    })
-                    .collect(),
-            },
-        }
-    }
 }
 
 /// The sender a scanner's intake is locked onto.

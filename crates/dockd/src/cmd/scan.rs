@@ -9,6 +9,7 @@
 
 use dock_api::method::millis;
 use dock_api::method::scan::Params;
+use dock_api::prelude::ScanPictureExt;
 use dock_api::rpc::{ErrorData, RpcError, code};
 use dock_api::{DetectLine, ScanPicture};
 use tokio::sync::Semaphore;

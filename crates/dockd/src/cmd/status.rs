@@ -5,7 +5,9 @@ use std::sync::atomic::Ordering::Relaxed;
 use dock_api::method::millis;
 use dock_api::method::status::{
     ApiStatus, Cola2Report, HttpStatus, Latency, Params, ScannerStatus, SourceStatus, Status,
+    TapeStatusJson,
 };
+use dock_api::prelude::TapeStatusJsonExt;
 use tokio::time::Instant;
 
 use crate::state::{ScannerState, Shared, lock};
@@ -121,7 +123,10 @@ fn scanner(s: &ScannerState, started: Instant, now: Instant) -> ScannerStatus {
             .latency_percentiles()
             .map(|(p50, p99, max)| Latency { p50, p99, max }),
         cola2,
-        tape: record.as_ref().and_then(|r| r.tape).map(Into::into),
+        tape: record
+            .as_ref()
+            .and_then(|r| r.tape)
+            .map(TapeStatusJson::from_tape),
         clock: record.as_ref().and_then(|r| crate::clock::status(&r.clock)),
     }
 }

@@ -6,6 +6,7 @@
 
 use dock_api::method::teach::{Params, Teach};
 use dock_api::method::verify;
+use dock_api::prelude::TeachExt;
 use dock_api::rpc::RpcError;
 use tokio::time::Instant;
 

@@ -8,6 +8,7 @@
 use std::time::Duration;
 
 use dock_api::method::verify::{self, Params, StationSample, Verify};
+use dock_api::prelude::VerifyExt;
 use dock_api::rpc::{ErrorData, RpcError, code};
 use tokio::sync::broadcast::error::RecvError;
 use tokio::time::Instant;
