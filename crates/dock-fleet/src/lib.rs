@@ -170,7 +170,7 @@ impl Fleet {
                             .iter()
                             .map(|sc| ScannerView {
                                 name: sc.name.clone(),
-                                state: sc.state.clone(),
+                                state: sc.state,
                                 scan_rate_hz: sc.scan_rate_hz,
                             })
                             .collect()
@@ -240,7 +240,7 @@ pub struct ScannerView {
     /// Name.
     pub name: String,
     /// "waiting", "streaming" or "silent".
-    pub state: String,
+    pub state: dock_contract::method::status::StreamState,
     /// Scans per second.
     pub scan_rate_hz: f64,
 }

@@ -10,6 +10,7 @@ use tracing::{info, warn};
 use crate::cmd::status::{scanner_state, snapshot};
 use crate::limits;
 use crate::state::Shared;
+use dock_api::method::status::StreamState;
 use dock_api::method::subscribe::Topic;
 use dock_api::rpc;
 
@@ -17,7 +18,7 @@ use dock_api::rpc;
 pub async fn run(shared: Arc<Shared>, shutdown: CancellationToken) {
     let mut tick = tokio::time::interval(limits::STATUS_PERIOD / 4);
     tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
-    let mut states: Vec<&'static str> = vec!["waiting"; shared.scanners.len()];
+    let mut states = vec![StreamState::Waiting; shared.scanners.len()];
     let mut last_publish = Instant::now();
     loop {
         let mut changed = tokio::select! {
@@ -30,10 +31,10 @@ pub async fn run(shared: Arc<Shared>, shutdown: CancellationToken) {
             let new = scanner_state(s, now);
             if new != *old {
                 match new {
-                    "silent" => {
+                    StreamState::Silent => {
                         warn!(scanner = %s.name, after_ms = s.silence.as_millis() as u64, "scanner silent")
                     }
-                    _ => info!(scanner = %s.name, state = new, "scanner state"),
+                    _ => info!(scanner = %s.name, state = new.as_str(), "scanner state"),
                 }
                 *old = new;
                 changed = true;

@@ -352,7 +352,8 @@ impl Bridge<'_> {
         tick.set_missed_tick_behavior(MissedTickBehavior::Delay);
         let mut verified = self.shared.verified.subscribe();
         let mut sent = HashMap::new();
-        let mut states: Vec<&'static str> = vec!["waiting"; self.shared.scanners.len()];
+        let mut states =
+            vec![dock_api::method::status::StreamState::Waiting; self.shared.scanners.len()];
         let mut last_status = Instant::now();
         loop {
             tokio::select! {

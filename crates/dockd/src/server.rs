@@ -82,7 +82,7 @@ pub enum BindError {
     Socket(crate::stream::SocketError),
     /// The detector rejected the configuration.
     #[error("cannot build the pipeline: {0}")]
-    Pipeline(String),
+    Pipeline(#[source] dock_api::PipelineError),
     /// The token file, or too few file descriptors for `api.max_clients`.
     #[error(transparent)]
     Access(#[from] AccessError),
@@ -105,8 +105,7 @@ pub struct Bound {
 impl Bound {
     /// Binds the API listener and one UDP socket per scanner.
     pub async fn bind(config: Config) -> Result<Bound, BindError> {
-        let pipeline =
-            dock_api::Pipeline::new(&config).map_err(|e| BindError::Pipeline(e.to_string()))?;
+        let pipeline = dock_api::Pipeline::new(&config).map_err(BindError::Pipeline)?;
         access::check_fd_limit(config.api.max_clients, config.scanners.len())?;
         let token = access::load_or_create_token(&access::token_path(&config.api))?;
         access::warn_if_exposed(config.api.listen);
@@ -420,7 +419,7 @@ pub enum ReloadError {
     Config(#[from] ConfigError),
     /// The pipeline rejected the new models.
     #[error("cannot build the pipeline: {0}")]
-    Pipeline(String),
+    Pipeline(#[source] dock_api::PipelineError),
     /// The daemon is stopping.
     #[error("the daemon is shutting down")]
     ShuttingDown,

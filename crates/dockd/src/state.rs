@@ -347,7 +347,7 @@ pub enum Control {
         /// The new configuration.
         config: Box<dock_config::Config>,
         /// Answer: the pipeline's error, if it rejected the configuration.
-        reply: oneshot::Sender<Result<(), String>>,
+        reply: oneshot::Sender<Result<(), dock_api::PipelineError>>,
     },
 }
 

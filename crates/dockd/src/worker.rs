@@ -241,7 +241,7 @@ pub async fn run(
                             let _ = reply.send(Ok(()));
                         }
                         Err(e) => {
-                            let _ = reply.send(Err(e.to_string()));
+                            let _ = reply.send(Err(e));
                         }
                     }
                 }
@@ -256,11 +256,12 @@ pub async fn run(
                 })) {
                     Ok((p, r)) => {
                         pipeline = Some(p);
-                        if let Err((scanner, cause)) = r
-                            && let Some(suppressed) = errors.check(Instant::now())
-                        {
-                            warn!(scanner = %shared.scanners[scanner].name, %cause, suppressed,
-                                "scan not usable");
+                        if let Err(cause) = r {
+                            ScannerCounters::bump(&shared.scanners[job.scanner].counters.pipeline_errors);
+                            if let Some(suppressed) = errors.check(Instant::now()) {
+                                warn!(scanner = %shared.scanners[job.scanner].name, %cause, suppressed,
+                                    "scan not usable");
+                            }
                         }
                     }
                     Err(panic) => {
@@ -299,38 +300,46 @@ fn panic_message(panic: &(dyn std::any::Any + Send)) -> String {
         .unwrap_or_else(|| "a panic without a message".to_string())
 }
 
+/// Why a complete scan could not be used (counted in the scanner's `pipeline_errors`, logged
+/// with its scanner's name).
+#[derive(Debug, thiserror::Error)]
+pub enum ScanError {
+    /// The bytes are not a data-output instance (the intake's layout, or a view of it).
+    #[error("instance: {0}")]
+    Instance(#[source] sick_proto::InstanceError),
+    /// The pipeline refused the instance (no derived values, a missing block, ...).
+    #[error(transparent)]
+    Pipeline(#[from] dock_api::PipelineError),
+    /// The pipeline thread holds no clock filter for the scanner (a bug).
+    #[error("scanner {0} has no clock filter")]
+    NoClockFilter(usize),
+}
+
 /// Runs the pipeline on one scan and publishes the result, recording it with the detector and
-/// mount that processed it for the `scan` method. Errors carry the scanner index and a sentence
-/// for the log.
+/// mount that processed it for the `scan` method.
 fn process(
     shared: &Shared,
     pipeline: &mut Pipeline,
     own: &mut Own,
     job: &Job,
-) -> Result<(), (usize, String)> {
+) -> Result<(), ScanError> {
     let me = &shared.scanners[job.scanner];
-    let fail = |cause: String| {
-        ScannerCounters::bump(&me.counters.pipeline_errors);
-        (job.scanner, cause)
-    };
     // The intake parsed it already (for the source lock): its layout gives the view again.
     let instance = match &job.layout {
         Ok(layout) => sick_proto::Instance::with_layout(&job.bytes, layout),
         Err(e) => Err(e.clone()),
     }
-    .map_err(|e| fail(format!("instance: {e}")))?;
+    .map_err(ScanError::Instance)?;
     let now = job.received.saturating_duration_since(shared.started);
     own.drain_odometry(pipeline);
     let mut line = own.take_line();
     // Never a copy: a line from `take_line` is held by nobody else.
     let fill = Arc::make_mut(&mut line);
-    pipeline
-        .on_instance_into(job.scanner, &instance, now, fill)
-        .map_err(|e| fail(e.to_string()))?;
+    pipeline.on_instance_into(job.scanner, &instance, now, fill)?;
     let clock = own
         .clocks
         .get_mut(job.scanner)
-        .ok_or_else(|| fail(format!("scanner {} has no clock filter", job.scanner)))?;
+        .ok_or(ScanError::NoClockFilter(job.scanner))?;
     crate::clock::stamp(clock, fill, &instance, job.wall);
     let clock = clock.snapshot();
     // Scans go out first: they are the latency-critical notification. The line is serialized

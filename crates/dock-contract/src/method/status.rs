@@ -91,7 +91,7 @@ pub struct ScannerStatus {
     /// The bound UDP address (the real port when the configuration said 0).
     pub listen: SocketAddr,
     /// "waiting" (nothing yet), "streaming", or "silent" (no scan for the silence timeout).
-    pub state: String,
+    pub state: StreamState,
     /// Milliseconds since the last complete scan, null before the first.
     pub last_scan_age_ms: Option<u64>,
     /// Complete scans per second over the last 33 scans (dockd's `limits::RATE_WINDOW`, about a
@@ -139,6 +139,35 @@ pub struct ScannerStatus {
     /// `host_time` comes from. Null before the first scan. An addition to the contract.
     #[serde(default)]
     pub clock: Option<ClockStatus>,
+}
+
+/// Whether a scanner's scans arrive, as `status` says it (`state`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StreamState {
+    /// No complete scan yet.
+    Waiting,
+    /// Scans arrive (the last within the scanner's silence timeout).
+    Streaming,
+    /// No scan for the silence timeout.
+    Silent,
+}
+
+impl StreamState {
+    /// The word on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StreamState::Waiting => "waiting",
+            StreamState::Streaming => "streaming",
+            StreamState::Silent => "silent",
+        }
+    }
+}
+
+impl std::fmt::Display for StreamState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 /// A scanner's clock filter in `status` (see `docs/api.md`, `host_time`).

@@ -5,7 +5,7 @@ use std::sync::atomic::Ordering::Relaxed;
 use dock_api::method::millis;
 use dock_api::method::status::{
     ApiStatus, Cola2Report, HttpStatus, Latency, Params, ScannerStatus, SourceStatus, Status,
-    TapeStatusJson,
+    StreamState, TapeStatusJson,
 };
 use dock_api::prelude::TapeStatusJsonExt;
 use tokio::time::Instant;
@@ -70,12 +70,12 @@ fn http(shared: &Shared) -> Option<HttpStatus> {
     })
 }
 
-/// The state word of a scanner.
-pub fn scanner_state(s: &ScannerState, now: Instant) -> &'static str {
+/// Whether a scanner's scans arrive.
+pub fn scanner_state(s: &ScannerState, now: Instant) -> StreamState {
     match s.last_scan_age(now) {
-        None => "waiting",
-        Some(age) if age > s.silence => "silent",
-        Some(_) => "streaming",
+        None => StreamState::Waiting,
+        Some(age) if age > s.silence => StreamState::Silent,
+        Some(_) => StreamState::Streaming,
     }
 }
 
@@ -95,7 +95,7 @@ fn scanner(s: &ScannerState, started: Instant, now: Instant) -> ScannerStatus {
     ScannerStatus {
         name: s.name.clone(),
         listen: s.listen,
-        state: scanner_state(s, now).to_string(),
+        state: scanner_state(s, now),
         last_scan_age_ms: s.last_scan_age(now).map(millis),
         scan_rate_hz: (s.scan_rate(now) * 10.0).round() / 10.0,
         datagrams: c.datagrams.load(Relaxed),

@@ -13,7 +13,7 @@ use std::sync::Arc;
 use axum::extract::State;
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use dock_api::method::status::Status;
+use dock_api::method::status::{Status, StreamState};
 use prometheus_client::collector::Collector;
 use prometheus_client::encoding::{DescriptorEncoder, EncodeMetric};
 use prometheus_client::metrics::MetricType;
@@ -229,7 +229,7 @@ fn scanner_metrics(status: &Status) -> Vec<Family> {
         (
             "dockd_scanner_up",
             "1 while the scanner streams, 0 when waiting or silent.",
-            gauges(&|s| f64::from(u8::from(s.state == "streaming"))),
+            gauges(&|s| f64::from(u8::from(s.state == StreamState::Streaming))),
         ),
         (
             "dockd_scan_rate_hertz",
