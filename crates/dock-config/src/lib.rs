@@ -17,6 +17,7 @@ mod geometry;
 mod locate;
 mod raw;
 mod validate;
+mod vehicle;
 
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::{Path, PathBuf};
@@ -24,6 +25,10 @@ use std::time::Duration;
 
 pub use dock_detect::{DetectorParams, FaceModel, MarkerModel, Mount, Pose, StationModel};
 pub use error::{ConfigError, ErrorKind, Location};
+pub use vehicle::{
+    MAX_ACCEL_LIMIT_M_S2, MAX_ANGULAR_ACCEL_LIMIT_DEG_S2, MAX_SPEED_LIMIT_M_S,
+    MAX_TURN_RATE_LIMIT_DEG_S, VehicleConfig, vehicle_defaults,
+};
 
 /// Largest configuration file read, in bytes: a real file is a few kilobytes; this keeps a
 /// mistaken path (a capture, a log) from being read whole into memory.
@@ -168,6 +173,8 @@ pub struct Config {
     pub detector: DetectorParams,
     /// `[mqtt]`: publish results to the fleet's MQTT broker; `None` when the table is absent.
     pub mqtt: Option<MqttConfig>,
+    /// `[vehicle]`: the vehicle's physical limits (defaults when the table is absent).
+    pub vehicle: VehicleConfig,
 }
 
 /// `[mqtt]`: where dockd publishes its results for the fleet (see `docs/fleet.md`).

@@ -25,6 +25,7 @@ pub(crate) struct RawConfig {
     pub station: Vec<Spanned<RawStation>>,
     pub detector: Option<RawDetector>,
     pub mqtt: Option<Spanned<RawMqtt>>,
+    pub vehicle: Option<crate::vehicle::RawVehicle>,
 }
 
 /// `[mqtt]`: the fleet bridge.

@@ -326,6 +326,7 @@ pub(crate) fn config(text: &str, origin: &str) -> Result<Config> {
         Some(m) => Some(mqtt(&ctx, m, &raw.station)?),
         None => None,
     };
+    let vehicle = crate::vehicle::vehicle(text, origin, raw.vehicle.as_ref())?;
     Ok(Config {
         api,
         http,
@@ -335,6 +336,7 @@ pub(crate) fn config(text: &str, origin: &str) -> Result<Config> {
         stations: set.stations,
         detector,
         mqtt,
+        vehicle,
     })
 }
 

@@ -1033,3 +1033,61 @@ fn station_names_must_be_topic_segments_only_when_mqtt_is_on() {
     );
     assert!(matches!(*e.kind, ErrorKind::BadTopicSegment { .. }));
 }
+
+#[test]
+fn vehicle_limits_default_and_are_checked() {
+    let c = parse(BASE, "t").unwrap();
+    let d = dock_config::VehicleConfig::default();
+    assert_eq!(c.vehicle, d);
+    assert_eq!(d.max_speed, 2.0);
+    assert!((d.max_turn_rate - 120f64.to_radians()).abs() < 1e-12);
+    let with = |table: &str| BASE.replacen("[codes]", &format!("{table}\n\n[codes]"), 1);
+    let c = parse(
+        &with("[vehicle]\nmax_speed_m_s = 1.2\nmax_turn_rate_deg_s = 90\nmax_accel_m_s2 = 0.8"),
+        "t",
+    )
+    .unwrap();
+    assert_eq!(c.vehicle.max_speed, 1.2);
+    assert!((c.vehicle.max_turn_rate - 90f64.to_radians()).abs() < 1e-12);
+    assert_eq!(c.vehicle.max_accel, 0.8);
+    assert_eq!(c.vehicle.max_angular_accel, d.max_angular_accel);
+    // Line 10 is the key's line: `[vehicle]` opens line 9 of the edited file.
+    for (table, key, says) in [
+        (
+            "[vehicle]\nmax_speed_m_s = 0.0",
+            "vehicle.max_speed_m_s",
+            "above 0 and at most 20 m/s",
+        ),
+        (
+            "[vehicle]\nmax_speed_m_s = 25.0",
+            "vehicle.max_speed_m_s",
+            "25 is out of range",
+        ),
+        (
+            "[vehicle]\nmax_turn_rate_deg_s = -5.0",
+            "vehicle.max_turn_rate_deg_s",
+            "at most 720°/s",
+        ),
+        (
+            "[vehicle]\nmax_accel_m_s2 = nan",
+            "vehicle.max_accel_m_s2",
+            "not a finite number",
+        ),
+        (
+            "[vehicle]\nmax_angular_accel_deg_s2 = 1e9",
+            "vehicle.max_angular_accel_deg_s2",
+            "at most 3600°/s²",
+        ),
+        (
+            "[vehicle]\nmax_speed = 1.0",
+            "vehicle.max_speed",
+            "unknown field `max_speed`",
+        ),
+    ] {
+        let err = fail(&with(table));
+        let shown = err.to_string();
+        assert_eq!(err.key, key, "{shown}");
+        assert_eq!(err.location.map(|l| l.line), Some(10), "{shown}");
+        assert!(shown.contains(says), "{shown} should say {says:?}");
+    }
+}
