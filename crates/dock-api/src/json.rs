@@ -158,6 +158,58 @@ pub struct StationJson {
     /// Standard error of `tape_bias` (m); null when it is configured or not yet measured.
     #[serde(default)]
     pub tape_bias_std: Option<f64>,
+    /// Why `motion` is what it is for this station: which estimate was used, or why none was.
+    /// An addition to the contract.
+    #[serde(default)]
+    pub motion_state: MotionState,
+    /// While `motion_state` is `restarted`: what restarted this station's track. An addition
+    /// to the contract.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion_restart_reason: Option<RestartReason>,
+    /// Restarts of this station's track so far (all reasons). An addition to the contract.
+    #[serde(default)]
+    pub motion_restarts: u64,
+    /// Fresh odometry is in use, and this station's poses show a different motion for several
+    /// scans (e.g. odometry says 0.3 m/s while the station stands still). The odometry is
+    /// still used; this says it is in doubt. An addition to the contract.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub motion_disagrees: bool,
+}
+
+/// Why a station object's motion is what it is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MotionState {
+    /// Fresh odometry moved the beams.
+    Odometry,
+    /// The station track's twist moved the beams: it is significant and within the vehicle's
+    /// limits, and the newest poses fit it.
+    Track,
+    /// The track has enough poses and they show no significant motion: the vehicle stands.
+    Standing,
+    /// Too few poses yet (a new track, or one after a gap): no motion is used.
+    #[default]
+    NotSignificant,
+    /// The track restarted (see `motion_restart_reason`) and is not significant again yet: no
+    /// motion is used until it is.
+    Restarted,
+    /// The track estimate is off (`[detector] motion_track = false`) and no odometry is fresh.
+    Off,
+}
+
+/// What restarted a station track.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RestartReason {
+    /// The pose moved farther from the prediction than the vehicle can drive in the time
+    /// between (at `vehicle.max_speed_m_s` and `max_turn_rate_deg_s`): a pose jump, e.g. a
+    /// relocated vehicle or a capture of several approaches.
+    Jump,
+    /// The pose is off the prediction by more than the fit's noise and the vehicle's
+    /// acceleration limits allow: the motion changed (a stop, a start, a change of turn rate).
+    Change,
+    /// The track's twist is beyond the vehicle's limits.
+    Limits,
 }
 
 /// Where a scan's twist came from, in order of preference.
@@ -475,6 +527,7 @@ mod tests {
                 },
                 tape_bias: 0.003,
                 tape_bias_std: Some(0.0001),
+                ..Default::default()
             }],
             pose_offset_s: 0.022,
             host_time: None,
@@ -489,7 +542,8 @@ mod tests {
             r#""dock":{"x":0.45,"y":0.0,"yaw":0.0},"dock_filtered":{"x":0.45,"y":0.0,"yaw":0.0},"#,
             r#""correction":{"dx":0.45,"dy":0.0,"dyaw":0.0},"scanners":["front"],"#,
             r#""motion":"track","twist":{"vx":0.5,"vy":0.0,"wz":-0.01},"#,
-            r#""tape_bias":0.003,"tape_bias_std":0.0001}],"pose_offset_s":0.022}"#
+            r#""tape_bias":0.003,"tape_bias_std":0.0001,"motion_state":"not_significant","#,
+            r#""motion_restarts":0}],"pose_offset_s":0.022}"#
         );
         assert_eq!(text, expected);
         let back: DetectLine = serde_json::from_str(&text).unwrap();

@@ -143,9 +143,13 @@ fn a_docked_vehicle_reads_zero_correction() {
     );
 }
 
+/// The filter alone: poses 10 cm apart scan after scan are no vehicle's motion (with the
+/// track estimate on, each would restart the track and wait for confirmation; see
+/// `tests/motion.rs`), so the track estimate is off here.
 #[test]
 fn the_filter_averages_the_window_and_reset_clears_it() {
-    let cfg = config("dockd.toml");
+    let mut cfg = config("dockd.toml");
+    cfg.detector.motion_track = false;
     let window = cfg.stations[0].filter_window;
     let mut p = Pipeline::new(&cfg).unwrap();
     let near = pose(1.20, 0.0, -FRAC_PI_2);

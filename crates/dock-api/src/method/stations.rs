@@ -3,7 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::json::{CorrectionJson, MotionSource, PoseJson, StationJson, TwistJson};
+use crate::json::{
+    CorrectionJson, MotionSource, MotionState, PoseJson, RestartReason, StationJson, TwistJson,
+};
 
 /// `stations` optionally narrows to one station.
 #[derive(Debug, Default, Deserialize)]
@@ -43,6 +45,18 @@ pub struct StationEntry {
     /// Where the scan's twist came from ([`StationJson::motion`]).
     #[serde(default)]
     pub motion: MotionSource,
+    /// Odometry and the station's poses disagree ([`StationJson::motion_disagrees`]).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub motion_disagrees: bool,
+    /// What restarted the track ([`StationJson::motion_restart_reason`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion_restart_reason: Option<RestartReason>,
+    /// The track's restarts so far ([`StationJson::motion_restarts`]).
+    #[serde(default)]
+    pub motion_restarts: u64,
+    /// Why the motion is what it is ([`StationJson::motion_state`]).
+    #[serde(default)]
+    pub motion_state: MotionState,
     /// Beams used by the fit.
     pub points: usize,
     /// The station frame in base_link.
@@ -75,6 +89,10 @@ impl StationEntry {
             held: s.held,
             markers: s.markers.clone(),
             motion: s.motion,
+            motion_disagrees: s.motion_disagrees,
+            motion_restart_reason: s.motion_restart_reason,
+            motion_restarts: s.motion_restarts,
+            motion_state: s.motion_state,
             points: s.points,
             pose: s.pose,
             rms: s.rms,
@@ -108,6 +126,12 @@ struct EntryOf<'a> {
     held: bool,
     markers: &'a [String],
     motion: MotionSource,
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    motion_disagrees: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    motion_restart_reason: Option<RestartReason>,
+    motion_restarts: u64,
+    motion_state: MotionState,
     points: usize,
     pose: &'a PoseJson,
     rms: f64,
@@ -127,6 +151,10 @@ fn entries_of<S: serde::Serializer>(stations: &&[StationJson], ser: S) -> Result
         held: s.held,
         markers: &s.markers,
         motion: s.motion,
+        motion_disagrees: s.motion_disagrees,
+        motion_restart_reason: s.motion_restart_reason,
+        motion_restarts: s.motion_restarts,
+        motion_state: s.motion_state,
         points: s.points,
         pose: &s.pose,
         rms: s.rms,
@@ -177,6 +205,7 @@ mod tests {
             twist: TwistJson::default(),
             tape_bias: 0.003,
             tape_bias_std: Some(0.0001),
+            ..Default::default()
         };
         for held in [false, true] {
             s.held = held;
@@ -209,6 +238,7 @@ mod tests {
             twist: TwistJson::default(),
             tape_bias: 0.0,
             tape_bias_std: None,
+            ..Default::default()
         };
         let mut b = a.clone();
         b.station = "AS2".into();

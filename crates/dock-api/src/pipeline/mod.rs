@@ -33,8 +33,10 @@ pub use decode::{
 };
 pub use fill::SPARE_OBJECTS;
 pub use track::{
-    ODOMETRY_FRESH, ODOMETRY_SAMPLES, TRACK_MAX_AGE, TRACK_MIN_POSES, TRACK_SIGNIFICANCE,
-    TRACK_STILL_M_S, TRACK_STILL_RAD_S, TRACK_WINDOW, Track,
+    DISAGREE_M_S, DISAGREE_MIN_POSES, DISAGREE_RAD_S, ODOMETRY_FRESH, ODOMETRY_SAMPLES, PoseSigma,
+    RestartCounts, SIGMA_FLOOR_M, SIGMA_FLOOR_RAD, TRACK_CHECK_POSES, TRACK_GATE_SIGMAS,
+    TRACK_MAX_AGE, TRACK_MIN_POSES, TRACK_SIGNIFICANCE, TRACK_STILL_M_S, TRACK_STILL_RAD_S,
+    TRACK_TAPE_CHANGE_M, TRACK_WINDOW, Track, TrackFit, within_limits,
 };
 
 use std::collections::VecDeque;
@@ -42,13 +44,15 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
+use dock_config::VehicleConfig;
 use dock_config::{Config, MAX_SCANNERS, ScannerConfig};
 use dock_detect::{
-    Detector, DockFilter, Scan, ScanFeatures, TapeBiasEstimator, TapeReport, Twist, Workspace,
+    Detector, DockFilter, Scan, ScanFeatures, StationFit, SweepTiming, TapeBiasEstimator,
+    TapeReport, Twist, Workspace,
 };
 use sick_proto::Instance;
 
-use crate::json::{self, DetectLine, TwistJson};
+use crate::json::{self, DetectLine, MotionSource, MotionState, RestartReason, TwistJson};
 use fill::{Spare, fill_faces_and_markers, fill_station, retire, set};
 use track::{pose_instant_ns, vehicle_twist};
 
@@ -116,6 +120,8 @@ pub struct Pipeline {
     used: Vec<usize>,
     /// Objects refilled lines no longer needed, for the next that needs more.
     spare: Spare,
+    /// The vehicle's limits: no motion beyond them is used.
+    vehicle: VehicleConfig,
 }
 
 impl Pipeline {
@@ -156,6 +162,7 @@ impl Pipeline {
             },
             used: Vec::with_capacity(config.scanners.len()),
             spare: Spare::new(),
+            vehicle: config.vehicle,
         })
     }
 
@@ -257,6 +264,16 @@ impl Pipeline {
         self.odometry.push_back((at, twist));
     }
 
+    /// Station `index`'s track restarts so far, per reason, and the times fresh odometry
+    /// began to disagree with its poses.
+    pub fn motion_counters(&self, index: usize) -> Option<MotionCounters> {
+        let t = self.tracks.get(index)?;
+        Some(MotionCounters {
+            restarts: t.restarts(),
+            disagreements: t.disagreements(),
+        })
+    }
+
     /// Clears station `name`'s moving average; false if there is no such station.
     pub fn reset(&mut self, name: &str) -> bool {
         let Some(i) = self.detector.stations().iter().position(|s| s.name == name) else {
@@ -293,131 +310,46 @@ impl Pipeline {
         now: Duration,
         line: &mut DetectLine,
     ) -> Result<(), PipelineError> {
-        let count = self.scanners.len();
-        let slot = self
-            .scanners
-            .get_mut(scanner)
-            .ok_or(PipelineError::UnknownScanner {
-                index: scanner,
-                count,
-            })?;
-        let timing = match to_scan_timed_into(&slot.config.name, instance, &mut self.scan) {
-            Ok(timing) => timing,
-            Err(e) => {
-                match e {
-                    PipelineError::NoDerivedValues { .. } => slot.counters.no_derived_values += 1,
-                    PipelineError::NoMeasurement { .. } => slot.counters.no_measurement += 1,
-                    _ => slot.counters.bad_derived_values += 1,
-                }
-                return Err(e);
-            }
-        };
-        let track = self.detector.params().motion_track;
-        let (source, twist) = vehicle_twist(&self.odometry, track.then_some(&self.tracks[..]), now);
-        let mut features = slot.latest.take().map(|(f, _)| f).unwrap_or_default();
-        let (det, mount, ws) = (&self.detector, &slot.config.mount, &mut self.workspace);
-        det.scan_features_with(mount, &self.scan, &twist, &timing, ws, &mut features);
-        let tape = if det.params().tape_self_calibration {
-            slot.tape.push(det.tape_samples_with(&features, ws));
-            let report = slot.tape.report();
-            features.tape = slot.tape.correction(&report);
-            let o = &report.overall;
-            TapeInUse {
-                bias: if o.significant() { o.bias } else { 0.0 },
-                std: o.usable().then_some(o.std),
-            }
-        } else {
-            TapeInUse {
-                bias: det.params().tape_range_correction_m,
-                std: None,
-            }
-        };
-
-        // This scan first, then every other scanner's features that are fresh.
-        let mut used = std::mem::take(&mut self.used);
-        used.clear();
-        used.push(scanner);
-        for (i, s) in self.scanners.iter().enumerate() {
-            if i != scanner
-                && let Some((_, at)) = &s.latest
-                && at.abs_diff(now) <= self.fusion_window
-            {
-                used.push(i);
-            }
-        }
-        // On the stack for any configuration the loader accepts (at most MAX_SCANNERS).
-        let mut on_stack = [&features; MAX_SCANNERS];
-        let mut spilled = Vec::new();
-        let others = used[1..]
-            .iter()
-            .filter_map(|&i| self.scanners[i].latest.as_ref().map(|(f, _)| f));
-        let refs: &[&ScanFeatures] = if used.len() <= MAX_SCANNERS {
-            let mut n = 1;
-            for (r, f) in on_stack[1..].iter_mut().zip(others) {
-                *r = f;
-                n += 1;
-            }
-            &on_stack[..n]
-        } else {
-            spilled.push(&features);
-            spilled.extend(others);
-            &spilled
-        };
-        let fits = &self
-            .detector
-            .fit_report_with(refs, &mut self.workspace)
-            .fits;
-        let own = &features;
-
+        let timing = self.decode(scanner, instance)?;
+        let track_on = self.detector.params().motion_track;
+        let limits = self.vehicle;
+        let tracks = track_on.then_some(&mut self.tracks[..]);
+        let (source, mut twist) = vehicle_twist(&self.odometry, tracks, now, &limits);
+        let mut features = self.scanners[scanner]
+            .latest
+            .take()
+            .map(|(f, _)| f)
+            .unwrap_or_default();
         let header = instance.header();
-        let stations = self.detector.stations();
-        fill_faces_and_markers(line, own, stations, &mut self.spare.markers);
-        let mut n = 0;
-        for fit in fits.iter().filter(|f| f.scans.contains(&0)) {
-            let Some(model) = stations.get(fit.station) else {
-                continue;
-            };
-            let mount = &self.scanners[scanner].config.mount;
-            let compensated = !twist.is_zero();
-            let instant = pose_instant_ns(header, &timing, compensated, &self.scan, mount, fit);
-            let track = &mut self.tracks[fit.station];
-            // The window's poses were taken as if standing still: carried with the new twist
-            // they would be off by the smear they were never corrected for. Start afresh (the
-            // track keeps them: their instants are those of their smeared beams).
-            let starting = compensated && !track.moving;
-            if starting {
-                self.filters[fit.station].reset();
+        let mut tape = self.detect(scanner, &twist, &timing, &mut features);
+        let mut rejected = 0;
+        self.fuse(scanner, now);
+        if source == MotionSource::Track && !twist.is_zero() {
+            // A twist whose own scan the check rejects is not kept alive: the scan is detected
+            // again standing still, and only that version feeds the track and the tape.
+            rejected = self.rejected(scanner, &features, header, &timing, tape.bias);
+            if rejected != 0 {
+                twist = Twist::ZERO;
+                tape = self.detect(scanner, &twist, &timing, &mut features);
             }
-            track.moving = compensated;
-            let filtered = self.filters[fit.station].push_moving(fit.dock, now, &twist);
-            let held = self.filters[fit.station].holding();
-            // The filter holds the first pose after its reset back; the track takes it.
-            if !held || starting {
-                self.tracks[fit.station].push(fit.pose, now, scanner, instant);
-            }
-            let scanners = fit
-                .scans
-                .iter()
-                .filter_map(|&k| used.get(k))
-                .map(|&i| self.scanners[i].config.name.as_str());
-            if n == line.stations.len() {
-                line.stations
-                    .push(self.spare.stations.pop().unwrap_or_default());
-            }
-            let Some(st) = line.stations.get_mut(n) else {
-                continue;
-            };
-            n += 1;
-            fill_station(st, model, fit, &filtered, scanners, &mut self.spare.names);
-            st.held = held;
-            st.motion = source;
-            st.twist = TwistJson::from_twist(&twist);
-            st.tape_bias = json::length(tape.bias);
-            st.tape_bias_std = tape.std.map(json::length);
         }
-        retire(&mut line.stations, n, &mut self.spare.stations);
-        self.used = used;
-
+        if !twist.is_zero() {
+            let slot = &mut self.scanners[scanner];
+            if self.detector.params().tape_self_calibration {
+                let ws = &mut self.workspace;
+                slot.tape
+                    .push(self.detector.tape_samples_with(&features, ws));
+            }
+        }
+        let motion = ScanMotion {
+            source,
+            twist,
+            rejected,
+            track_on,
+        };
+        let n = self.stations_into(
+            scanner, &features, header, &timing, &motion, &tape, now, line,
+        );
         let slot = &mut self.scanners[scanner];
         slot.latest = Some((features, now));
         slot.counters.scans += 1;
@@ -431,6 +363,332 @@ impl Pipeline {
         line.pose_offset_s = json::round_to(timing.reference_s, POSE_OFFSET_QUANTUM_S);
         Ok(())
     }
+
+    /// Decodes scanner `scanner`'s instance into the pipeline's scan buffer, counting a
+    /// refusal.
+    fn decode(
+        &mut self,
+        scanner: usize,
+        instance: &Instance<'_>,
+    ) -> Result<SweepTiming, PipelineError> {
+        let count = self.scanners.len();
+        let slot = self
+            .scanners
+            .get_mut(scanner)
+            .ok_or(PipelineError::UnknownScanner {
+                index: scanner,
+                count,
+            })?;
+        to_scan_timed_into(&slot.config.name, instance, &mut self.scan).inspect_err(|e| match e {
+            PipelineError::NoDerivedValues { .. } => slot.counters.no_derived_values += 1,
+            PipelineError::NoMeasurement { .. } => slot.counters.no_measurement += 1,
+            _ => slot.counters.bad_derived_values += 1,
+        })
+    }
+
+    /// The decoded scan's features with `twist`, into `features`, and the tape correction
+    /// they take. Standing still the scan's tape samples join the estimator first (the
+    /// correction includes them); moving, the correction is the estimator's before this scan
+    /// and the caller adds the samples once the scan's version is settled.
+    fn detect(
+        &mut self,
+        scanner: usize,
+        twist: &Twist,
+        timing: &SweepTiming,
+        features: &mut ScanFeatures,
+    ) -> TapeInUse {
+        let slot = &mut self.scanners[scanner];
+        let (det, ws) = (&self.detector, &mut self.workspace);
+        det.scan_features_with(&slot.config.mount, &self.scan, twist, timing, ws, features);
+        if !det.params().tape_self_calibration {
+            return TapeInUse {
+                bias: det.params().tape_range_correction_m,
+                std: None,
+            };
+        }
+        if twist.is_zero() {
+            slot.tape.push(det.tape_samples_with(features, ws));
+        }
+        let report = slot.tape.report();
+        features.tape = slot.tape.correction(&report);
+        let o = &report.overall;
+        TapeInUse {
+            bias: if o.significant() { o.bias } else { 0.0 },
+            std: o.usable().then_some(o.std),
+        }
+    }
+
+    /// Fits the stations in `features` (scanner `scanner`'s) fused with every other
+    /// scanner's fresh features (`self.used` names them, this scan's first).
+    fn fit<'w>(
+        detector: &Detector,
+        ws: &'w mut Workspace,
+        scanners: &[Slot],
+        used: &[usize],
+        features: &ScanFeatures,
+    ) -> &'w [StationFit] {
+        // On the stack for any configuration the loader accepts (at most MAX_SCANNERS).
+        let mut on_stack = [features; MAX_SCANNERS];
+        let mut spilled = Vec::new();
+        let others = used[1..]
+            .iter()
+            .filter_map(|&i| scanners[i].latest.as_ref().map(|(f, _)| f));
+        let refs: &[&ScanFeatures] = if used.len() <= MAX_SCANNERS {
+            let mut n = 1;
+            for (r, f) in on_stack[1..].iter_mut().zip(others) {
+                *r = f;
+                n += 1;
+            }
+            &on_stack[..n]
+        } else {
+            spilled.push(features);
+            spilled.extend(others);
+            &spilled
+        };
+        &detector.fit_report_with(refs, ws).fits
+    }
+
+    /// Sets `self.used` to scanner `scanner` and every other scanner whose features are
+    /// fresh at `now`.
+    fn fuse(&mut self, scanner: usize, now: Duration) {
+        self.used.clear();
+        self.used.push(scanner);
+        for (i, s) in self.scanners.iter().enumerate() {
+            if i != scanner
+                && let Some((_, at)) = &s.latest
+                && at.abs_diff(now) <= self.fusion_window
+            {
+                self.used.push(i);
+            }
+        }
+    }
+
+    /// The stations (a bit per station index, below 64) whose track's check rejects this
+    /// scan's fitted pose (of the scan compensated, with tape correction `tape`).
+    fn rejected(
+        &mut self,
+        scanner: usize,
+        features: &ScanFeatures,
+        header: &sick_proto::DataHeader,
+        timing: &SweepTiming,
+        tape: f64,
+    ) -> u64 {
+        let fits = Self::fit(
+            &self.detector,
+            &mut self.workspace,
+            &self.scanners,
+            &self.used,
+            features,
+        );
+        let mount = &self.scanners[scanner].config.mount;
+        let mut rejected = 0u64;
+        for fit in fits
+            .iter()
+            .filter(|f| f.scans.contains(&0) && f.station < 64)
+        {
+            let instant = pose_instant_ns(header, timing, true, &self.scan, mount, fit);
+            let own = TrackFit {
+                pose: fit.pose,
+                sigma: PoseSigma::of(fit),
+                tape,
+            };
+            let track = &self.tracks[fit.station];
+            if track.check(&own, scanner, instant, &self.vehicle).is_some() {
+                rejected |= 1 << fit.station;
+            }
+        }
+        rejected
+    }
+
+    /// Fits this scan's stations, checks each against its track (restarting it on a pose it
+    /// cannot explain), pushes it into the track and the filter, and fills the line's station
+    /// objects and faces; returns the number of stations.
+    #[allow(clippy::too_many_arguments)]
+    fn stations_into(
+        &mut self,
+        scanner: usize,
+        features: &ScanFeatures,
+        header: &sick_proto::DataHeader,
+        timing: &SweepTiming,
+        motion: &ScanMotion,
+        tape: &TapeInUse,
+        now: Duration,
+        line: &mut DetectLine,
+    ) -> usize {
+        self.fuse(scanner, now);
+        let fits = Self::fit(
+            &self.detector,
+            &mut self.workspace,
+            &self.scanners,
+            &self.used,
+            features,
+        );
+        let stations = self.detector.stations();
+        fill_faces_and_markers(line, features, stations, &mut self.spare.markers);
+        let twist = motion.twist;
+        let compensated = !twist.is_zero();
+        let mut n = 0;
+        for fit in fits.iter().filter(|f| f.scans.contains(&0)) {
+            let Some(model) = stations.get(fit.station) else {
+                continue;
+            };
+            let mount = &self.scanners[scanner].config.mount;
+            let instant = pose_instant_ns(header, timing, compensated, &self.scan, mount, fit);
+            let own = TrackFit {
+                pose: fit.pose,
+                sigma: PoseSigma::of(fit),
+                tape: tape.bias,
+            };
+            let at = (now, scanner, instant);
+            let forced = fit.station < 64 && motion.rejected & (1 << fit.station) != 0;
+            let pair = (
+                &mut self.tracks[fit.station],
+                &mut self.filters[fit.station],
+            );
+            let m = follow(pair, &self.vehicle, &own, fit.dock, at, motion, forced);
+            let filtered = if m.smoothed {
+                m.filtered * model.dock
+            } else {
+                m.filtered
+            };
+            let scanners = fit
+                .scans
+                .iter()
+                .filter_map(|&k| self.used.get(k))
+                .map(|&i| self.scanners[i].config.name.as_str());
+            if n == line.stations.len() {
+                line.stations
+                    .push(self.spare.stations.pop().unwrap_or_default());
+            }
+            let Some(st) = line.stations.get_mut(n) else {
+                continue;
+            };
+            n += 1;
+            fill_station(st, model, fit, &filtered, scanners, &mut self.spare.names);
+            st.held = m.held;
+            st.motion = motion.source;
+            st.twist = TwistJson::from_twist(&twist);
+            st.tape_bias = json::length(tape.bias);
+            st.tape_bias_std = tape.std.map(json::length);
+            st.motion_state = m.state;
+            st.motion_restart_reason = m.reason.filter(|_| m.state == MotionState::Restarted);
+            st.motion_restarts = m.restarts;
+            st.motion_disagrees = m.disagrees;
+        }
+        retire(&mut line.stations, n, &mut self.spare.stations);
+        n
+    }
+}
+
+/// A station's new fit `own` (docking pose `dock`) of a scan at `at` (`now`, scanner, the
+/// pose's instant) detected with `motion`: checks it against the station's track (restarting
+/// the track and the filter on a pose it cannot explain, or when `forced`: the scan's first
+/// version was rejected), pushes it into the track and the filter, and says what the station
+/// reports.
+fn follow(
+    (track, filter): (&mut Track, &mut DockFilter),
+    limits: &VehicleConfig,
+    own: &TrackFit,
+    dock: dock_detect::Pose,
+    (now, scanner, instant): (Duration, usize, i64),
+    motion: &ScanMotion,
+    forced: bool,
+) -> StationMotion {
+    let compensated = !motion.twist.is_zero();
+    let state = track.state(now, motion.source, motion.track_on);
+    track.forget_other_tape(own.tape);
+    let checked = motion.track_on || motion.source == MotionSource::Odometry;
+    let verdict = checked
+        .then(|| track.check(own, scanner, instant, limits))
+        .flatten()
+        .or(forced.then_some(RestartReason::Change));
+    let pending = track.replace_pending(None);
+    match (verdict, pending) {
+        // Back on the track from before a restart: the pose that restarted it was a single
+        // wrong fit, and never entered the filter.
+        (Some(_), Some(_)) if !forced && track.restore_if_fits(own, scanner, instant, limits) => {}
+        (Some(reason), _) => {
+            // The track restarts from this pose; the filter keeps its window until the next
+            // scan confirms the change, and reports its mean meanwhile (held).
+            track.restart(reason);
+            track.replace_pending(Some((dock, now)));
+            track.push_fit(own, now, scanner, instant);
+            return StationMotion {
+                filtered: filter.mean().unwrap_or(dock),
+                smoothed: false,
+                held: true,
+                state: MotionState::Restarted,
+                reason: Some(reason),
+                restarts: track.restarts().total(),
+                disagrees: false,
+            };
+        }
+        // Confirmed: the filter restarts from the two poses after the change.
+        (None, Some((first, at))) => {
+            filter.reset();
+            filter.push_moving(first, at, &Twist::ZERO);
+        }
+        (None, None) => {}
+    }
+    // The window's poses were taken as if standing still: carried with the new twist
+    // they would be off by the smear they were never corrected for. Start afresh (the
+    // track keeps them: their instants are those of their smeared beams).
+    let starting = compensated && !track.moving;
+    if starting {
+        filter.reset();
+    }
+    track.moving = compensated;
+    let filtered = filter.push_moving(dock, now, &motion.twist);
+    let held = filter.holding();
+    // The filter holds the first pose after its reset back; the track takes it.
+    if !held || starting {
+        track.push_fit(own, now, scanner, instant);
+    }
+    // Moving by the track's own twist, the filtered pose is the track's constant-velocity
+    // estimate of the station at this scan's instant.
+    let smoothed = (motion.source == MotionSource::Track && compensated && !held)
+        .then(|| track.smoothed(now))
+        .flatten();
+    StationMotion {
+        filtered: smoothed.unwrap_or(filtered),
+        smoothed: smoothed.is_some(),
+        held,
+        state,
+        reason: track.restart_reason(now),
+        restarts: track.restarts().total(),
+        disagrees: motion.source == MotionSource::Odometry
+            && track.disagrees_with(&motion.twist, limits),
+    }
+}
+
+/// What [`follow`] says about a station.
+struct StationMotion {
+    /// The filtered docking pose, or (`smoothed`) the track's station pose.
+    filtered: dock_detect::Pose,
+    smoothed: bool,
+    held: bool,
+    state: MotionState,
+    reason: Option<RestartReason>,
+    restarts: u64,
+    disagrees: bool,
+}
+
+/// What a station's track did (see [`Pipeline::motion_counters`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MotionCounters {
+    /// Restarts, per reason.
+    pub restarts: RestartCounts,
+    /// Times fresh odometry began to disagree with the station's poses.
+    pub disagreements: u64,
+}
+
+/// The motion a scan was detected with.
+struct ScanMotion {
+    source: MotionSource,
+    twist: Twist,
+    /// Stations whose check rejected the scan's first, compensated version (a bit each).
+    rejected: u64,
+    track_on: bool,
 }
 
 /// `pose_offset_s` is written to the microsecond, the resolution of the interbeam period.

@@ -4,9 +4,11 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
+use dock_config::VehicleConfig;
+use dock_detect::geometry::{wrap_angle, yaw_of};
 use dock_detect::{Pose, Scan, StationFit, SweepTiming, Twist};
 
-use crate::json::MotionSource;
+use crate::json::{MotionSource, MotionState, RestartReason};
 
 /// Station poses a track estimates the twist from: the last 10 scans (270 ms at 30 ms a
 /// scan), by least squares (the slope of the motion from each pose to the newest against
@@ -18,18 +20,18 @@ pub const TRACK_WINDOW: usize = 10;
 
 /// A track needs this many poses of one scanner before it estimates a twist, and the motion
 /// they show must be significant ([`TRACK_SIGNIFICANCE`]). From three, the turn-rate noise is
-/// σ_yaw / (30 ms · √2) ≈ 0.6°/s (σ_yaw ≈ 0.025°) and the vehicle's sideways speed, taken at
-/// the station 1.7 m away, that times the distance, 19 mm/s: a standing vehicle read 13–58 mm/s
-/// in its first scans. From four the turn-rate noise is 0.38°/s, and the significance test
-/// keeps a standing vehicle at zero. Four, not more: the track takes the poses the filter
-/// accepts, from the second scan on, so a vehicle that drives from the first scan is
-/// compensated from its sixth.
-pub const TRACK_MIN_POSES: usize = 4;
+/// σ_yaw / (30 ms · √2) ≈ 0.6°/s (σ_yaw ≈ 0.025°) and the station's apparent speed
+/// σ_pos / (30 ms · √2) ≈ 7 mm/s (σ_pos ≈ 0.3 mm): the significance test, with standard
+/// errors never below those the fits' own covariance predicts ([`PoseSigma`]), keeps a
+/// standing vehicle at zero, and a vehicle driving 0.1 m/s shows 14 σ. Three, not more: after
+/// a restart the third scan's pose makes the track significant, so the fourth scan after a
+/// change is compensated again.
+pub const TRACK_MIN_POSES: usize = 3;
 
 /// A track's motion counts only when at least one of its rates (the station's apparent speed
 /// along x or y, the turn rate) is this many standard errors from zero, the errors measured
-/// from the poses' own scatter about the fitted line: poses consistent with standing still
-/// give exactly zero. A rate of a standing vehicle passes 5 σ in about 4 % of the windows of
+/// from the poses' own scatter about the fitted line and never below what the fits'
+/// covariance predicts: poses consistent with standing still give exactly zero. A rate of a standing vehicle passes 5 σ in about 4 % of the windows of
 /// four poses (Student's t, 2 degrees of freedom), 1.5 % of five, 0.2 % of ten, and then the
 /// absolute thresholds ([`TRACK_STILL_M_S`], [`TRACK_STILL_RAD_S`]) must be passed too; a
 /// vehicle driving at 0.1 m/s shows 30 σ.
@@ -74,6 +76,10 @@ struct TrackPose {
     /// beams were taken (see [`Track::push`]).
     instant_ns: i64,
     pose: Pose,
+    /// The fit's own noise of `pose`.
+    sigma: PoseSigma,
+    /// The tape range correction the fit used (m).
+    tape: f64,
 }
 
 /// Poses a track holds across scanners (each scanner's own are at most [`TRACK_WINDOW`]).
@@ -85,11 +91,42 @@ const TRACK_HELD: usize = 4 * TRACK_WINDOW;
 /// Its time base is the scanner's clock (the data header's stamp and the beams' offsets), not
 /// the receipt: scans that a busy host takes in bunches are still 30 ms apart on the scanner,
 /// and its stamps are whole milliseconds of a cycle that is a whole number of them.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Track {
     poses: VecDeque<TrackPose>,
     /// The station's latest scan was compensated with a nonzero twist.
     pub(super) moving: bool,
+    /// What restarted the track last, until it gives a twist again.
+    restarted: Option<RestartReason>,
+    /// Restarts so far, per reason.
+    restarts: RestartCounts,
+    /// Fresh odometry and this track disagree (see [`Track::disagrees_with`]).
+    disagrees: bool,
+    /// Times the disagreement began.
+    disagreements: u64,
+    /// The poses before the latest restart, while the pose that restarted it waits for the
+    /// next to confirm it (a single wrong fit must not end a good track).
+    backup: VecDeque<TrackPose>,
+    /// The docking pose that restarted the track and when, until the next scan confirms it
+    /// (then the filter restarts from it) or returns to the backup.
+    pending: Option<(Pose, Duration)>,
+}
+
+impl Default for Track {
+    /// An empty track whose pose buffer is reserved whole ([`TRACK_HELD`]), so that pushing
+    /// never allocates.
+    fn default() -> Track {
+        Track {
+            poses: VecDeque::with_capacity(TRACK_HELD),
+            moving: false,
+            restarted: None,
+            restarts: RestartCounts::default(),
+            disagrees: false,
+            disagreements: 0,
+            backup: VecDeque::with_capacity(TRACK_HELD),
+            pending: None,
+        }
+    }
 }
 
 impl Track {
@@ -104,6 +141,17 @@ impl Track {
     /// instant to give here (the pipeline does), so that poses from before the motion was
     /// known stay in the track consistently with the compensated ones.
     pub fn push(&mut self, pose: Pose, now: Duration, scanner: usize, instant_ns: i64) {
+        let fit = TrackFit {
+            pose,
+            sigma: PoseSigma::FLOOR,
+            tape: 0.0,
+        };
+        self.push_fit(&fit, now, scanner, instant_ns);
+    }
+
+    /// [`Track::push`] of a pose with its fit's noise and tape correction.
+    pub fn push_fit(&mut self, fit: &TrackFit, now: Duration, scanner: usize, instant_ns: i64) {
+        let TrackFit { pose, sigma, tape } = *fit;
         if self
             .poses
             .back()
@@ -131,7 +179,23 @@ impl Track {
             scanner,
             instant_ns,
             pose,
+            sigma,
+            tape,
         });
+    }
+
+    /// Forgets the poses, quietly (no restart is counted or reported), when a fit with tape
+    /// correction `tape` would not compare with them: a pose's correction differs from it by
+    /// more than [`TRACK_TAPE_CHANGE_M`]. Returns whether it did.
+    pub fn forget_other_tape(&mut self, tape: f64) -> bool {
+        let other = self
+            .poses
+            .iter()
+            .any(|p| (p.tape - tape).abs() > TRACK_TAPE_CHANGE_M);
+        if other {
+            self.poses.clear();
+        }
+        other
     }
 
     /// The vehicle's twist by least squares over the newest pose's scanner's poses, against
@@ -139,36 +203,18 @@ impl Track {
     /// [`TRACK_MAX_AGE`] before `now`; exactly zero when the motion is not significant
     /// ([`TRACK_SIGNIFICANCE`]) or below [`TRACK_STILL_M_S`] and [`TRACK_STILL_RAD_S`].
     pub fn twist(&self, now: Duration) -> Option<Twist> {
-        let newest = *self.poses.back()?;
+        let newest = self.poses.back()?;
         if now.abs_diff(newest.now) > TRACK_MAX_AGE {
             return None;
         }
-        let sn_inv = newest.pose.inverse();
-        let p = newest.pose.translation.vector;
-        // S = V⁻¹·W for the fixed station W, so Sⱼ·Sₙ⁻¹ = Vⱼ⁻¹·Vₙ: the vehicle's motion from
-        // scan j to the newest, whose logarithm grows linearly with the time between. Per
-        // sample: τ, then vx, vy, wz and the station's apparent velocity (v + ω × p). On the
-        // stack: a track holds at most TRACK_HELD poses.
-        let mut samples = [(0.0, [0.0; 5]); TRACK_HELD];
-        let mut n = 0;
-        let own = self.poses.iter().filter(|tp| tp.scanner == newest.scanner);
-        for (slot, tp) in samples.iter_mut().zip(own) {
-            let tau = (newest.instant_ns - tp.instant_ns) as f64 * 1e-9;
-            let l = Twist::from_motion(&(tp.pose * sn_inv), 1.0).unwrap_or(Twist::ZERO);
-            *slot = (
-                tau,
-                [l.vx, l.vy, l.wz, l.vx - l.wz * p.y, l.vy + l.wz * p.x],
-            );
-            n += 1;
-        }
-        if n < TRACK_MIN_POSES {
+        let line = self.line(TRACK_WINDOW)?;
+        if line.n < TRACK_MIN_POSES {
             return None;
         }
-        let fit = line_fits(&samples[..n])?;
-        let [vx, vy, wz, ux, uy] = fit.map(|(slope, _)| slope);
-        let significant = fit[2..]
+        let [vx, vy, wz, ux, uy] = line.slopes();
+        let significant = line.fit[2..]
             .iter()
-            .any(|&(slope, se)| slope.abs() > TRACK_SIGNIFICANCE * se);
+            .any(|f| f.slope.abs() > TRACK_SIGNIFICANCE * f.se);
         let still = ux.hypot(uy) < TRACK_STILL_M_S && wz.abs() < TRACK_STILL_RAD_S;
         Some(if still || !significant {
             Twist::ZERO
@@ -177,10 +223,123 @@ impl Track {
         })
     }
 
-    /// Forgets the poses.
+    /// The least-squares line through the newest pose's scanner's newest `max_poses` poses
+    /// (at least two): per quantity its slope against time, its value at the newest instant
+    /// and the slope's standard error (from the residuals, never below the fits' noise).
+    fn line(&self, max_poses: usize) -> Option<Line> {
+        let newest = *self.poses.back()?;
+        let sn_inv = newest.pose.inverse();
+        let p = newest.pose.translation.vector;
+        // S = V⁻¹·W for the fixed station W, so Sⱼ·Sₙ⁻¹ = Vⱼ⁻¹·Vₙ: the vehicle's motion from
+        // scan j to the newest, whose logarithm grows linearly with the time between. Per
+        // sample: τ, then vx, vy, wz and the station's apparent velocity (v + ω × p). On the
+        // stack: a track holds at most TRACK_HELD poses.
+        let mut samples = [(0.0, [0.0; 5]); TRACK_HELD];
+        let (mut n, mut s_xy, mut s_yaw) = (0, 0.0, 0.0);
+        let own = self
+            .poses
+            .iter()
+            .rev()
+            .filter(|tp| tp.scanner == newest.scanner);
+        for (slot, tp) in samples.iter_mut().zip(own.take(max_poses)) {
+            let tau = (newest.instant_ns - tp.instant_ns) as f64 * 1e-9;
+            let l = Twist::from_motion(&(tp.pose * sn_inv), 1.0).unwrap_or(Twist::ZERO);
+            *slot = (
+                tau,
+                [l.vx, l.vy, l.wz, l.vx - l.wz * p.y, l.vy + l.wz * p.x],
+            );
+            s_xy += tp.sigma.xy;
+            s_yaw += tp.sigma.yaw;
+            n += 1;
+        }
+        let fits = line_fits(&samples[..n])?;
+        let sigma = PoseSigma {
+            xy: s_xy / n as f64,
+            yaw: s_yaw / n as f64,
+        };
+        let floor = [sigma.xy, sigma.xy, sigma.yaw, sigma.xy, sigma.xy];
+        let fit = std::array::from_fn(|k| {
+            let f = fits.per[k];
+            LineFit {
+                se: f.se.max(floor[k] / fits.den.sqrt()),
+                ..f
+            }
+        });
+        Some(Line {
+            n,
+            newest,
+            fit,
+            tau_mean: fits.tau_mean,
+            den: fits.den,
+            sigma,
+        })
+    }
+
+    /// Forgets the poses (the counts stay).
     pub fn clear(&mut self) {
         self.poses.clear();
+        self.backup.clear();
+        self.pending = None;
         self.moving = false;
+        self.restarted = None;
+        self.disagrees = false;
+    }
+
+    /// Forgets the poses because the newest could not be explained, and counts it; the
+    /// station reports `reason` until the track gives a twist again. The poses before are kept
+    /// aside until the next restart or [`Track::restore_if_fits`] (when a restart is already
+    /// waiting for confirmation, the poses aside stay those before it).
+    pub fn restart(&mut self, reason: RestartReason) {
+        if self.pending.is_none() {
+            self.backup.clone_from(&self.poses);
+        }
+        self.poses.clear();
+        self.restarted = Some(reason);
+        self.disagrees = false;
+        self.restarts.add(reason);
+    }
+
+    /// While a restart waits for confirmation: when `fit` agrees with the poses from before
+    /// it ([`Track::check`]), they are the track again (the pose that restarted it was a
+    /// single wrong fit) and this returns true.
+    pub(super) fn restore_if_fits(
+        &mut self,
+        fit: &TrackFit,
+        scanner: usize,
+        instant_ns: i64,
+        limits: &VehicleConfig,
+    ) -> bool {
+        if self.backup.is_empty() {
+            return false;
+        }
+        std::mem::swap(&mut self.poses, &mut self.backup);
+        let fits = self.check(fit, scanner, instant_ns, limits).is_none()
+            && self.poses.back().is_some_and(|b| b.scanner == scanner);
+        if fits {
+            self.restarted = None;
+            self.backup.clear();
+        } else {
+            std::mem::swap(&mut self.poses, &mut self.backup);
+        }
+        fits
+    }
+
+    /// Sets (or with `None` takes) the docking pose that restarted the track.
+    pub(super) fn replace_pending(
+        &mut self,
+        pending: Option<(Pose, Duration)>,
+    ) -> Option<(Pose, Duration)> {
+        std::mem::replace(&mut self.pending, pending)
+    }
+
+    /// Restarts so far, per reason.
+    pub fn restarts(&self) -> RestartCounts {
+        self.restarts
+    }
+
+    /// Times fresh odometry and this track began to disagree.
+    pub fn disagreements(&self) -> u64 {
+        self.disagreements
     }
 
     /// Poses held.
@@ -194,11 +353,31 @@ impl Track {
     }
 }
 
-/// Per quantity, the least-squares slope of `samples`' values against their τ and its
-/// standard error (from the residuals, n − 2 degrees of freedom); `None` with fewer than
-/// three samples or all at one τ.
-fn line_fits<const K: usize>(samples: &[(f64, [f64; K])]) -> Option<[(f64, f64); K]> {
-    if samples.len() < 3 {
+/// One quantity's least-squares line against τ.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct LineFit {
+    /// Change per second of τ.
+    slope: f64,
+    /// Value at τ = 0 (the newest instant).
+    at_zero: f64,
+    /// Standard error of the slope.
+    se: f64,
+}
+
+/// [`line_fits`]' result: per quantity its line, and the samples' τ spread.
+struct LineFits<const K: usize> {
+    per: [LineFit; K],
+    /// Mean τ.
+    tau_mean: f64,
+    /// Σ (τ − mean τ)².
+    den: f64,
+}
+
+/// Per quantity, the least-squares line of `samples`' values against their τ, with the
+/// slope's standard error from the residuals (n − 2 degrees of freedom; 0 with two samples);
+/// `None` with fewer than two samples or all at one τ.
+fn line_fits<const K: usize>(samples: &[(f64, [f64; K])]) -> Option<LineFits<K>> {
+    if samples.len() < 2 {
         return None;
     }
     let n = samples.len() as f64;
@@ -207,7 +386,7 @@ fn line_fits<const K: usize>(samples: &[(f64, [f64; K])]) -> Option<[(f64, f64);
     if den <= 0.0 {
         return None;
     }
-    Some(std::array::from_fn(|k| {
+    let per = std::array::from_fn(|k| {
         let m = samples.iter().map(|s| s.1[k]).sum::<f64>() / n;
         let slope = samples
             .iter()
@@ -218,34 +397,59 @@ fn line_fits<const K: usize>(samples: &[(f64, [f64; K])]) -> Option<[(f64, f64);
             .iter()
             .map(|s| (s.1[k] - m - slope * (s.0 - tau_m)).powi(2))
             .sum();
-        (slope, (ss / (n - 2.0) / den).sqrt())
-    }))
+        let se = if samples.len() > 2 {
+            (ss / (n - 2.0) / den).sqrt()
+        } else {
+            0.0
+        };
+        LineFit {
+            slope,
+            at_zero: m - slope * tau_m,
+            se,
+        }
+    });
+    Some(LineFits {
+        per,
+        tau_mean: tau_m,
+        den,
+    })
 }
 
 /// The vehicle's twist for a scan at `now`: the newest odometry sample within
-/// [`ODOMETRY_FRESH`] of it, else the track estimate of the station seen most recently (the
-/// longest track among equals; `tracks` is `None` when the track estimate is off), else
-/// standing still.
+/// [`ODOMETRY_FRESH`] of it that is within the vehicle's `limits`, else the track estimate of
+/// the station seen most recently (the longest track among equals; `tracks` is `None` when the
+/// track estimate is off), else standing still. A track whose twist is beyond the limits is
+/// restarted ([`RestartReason::Limits`]) and gives none.
 pub(super) fn vehicle_twist(
     odometry: &VecDeque<(Duration, Twist)>,
-    tracks: Option<&[Track]>,
+    tracks: Option<&mut [Track]>,
     now: Duration,
+    limits: &VehicleConfig,
 ) -> (MotionSource, Twist) {
     if let Some((_, tw)) = odometry
         .iter()
         .rev()
-        .find(|(at, _)| at.abs_diff(now) <= ODOMETRY_FRESH)
+        .find(|(at, tw)| at.abs_diff(now) <= ODOMETRY_FRESH && within_limits(tw, limits))
     {
         return (MotionSource::Odometry, *tw);
     }
-    tracks
-        .unwrap_or_default()
-        .iter()
-        .filter_map(|t| Some((t.poses.back()?.now, t.len(), t.twist(now)?)))
-        .max_by_key(|&(at, len, _)| (at, len))
-        .map_or((MotionSource::None, Twist::ZERO), |(_, _, tw)| {
-            (MotionSource::Track, tw)
-        })
+    let mut best: Option<(Duration, usize, Twist)> = None;
+    for t in tracks.unwrap_or_default() {
+        let (Some(back), Some(tw)) = (t.poses.back(), t.twist(now)) else {
+            continue;
+        };
+        if !within_limits(&tw, limits) {
+            t.restart(RestartReason::Limits);
+            continue;
+        }
+        let key = (back.now, t.len());
+        if best.is_none_or(|(at, len, _)| key >= (at, len)) {
+            best = Some((key.0, key.1, tw));
+        }
+    }
+    best.map_or((MotionSource::None, Twist::ZERO), |(_, _, tw)| {
+        (MotionSource::Track, tw)
+    })
 }
 
 /// The instant a station's fitted pose `fit.pose` refers to, on the scanner's clock (ns since the
@@ -282,6 +486,283 @@ pub(super) fn pose_instant_ns(
     crate::clock::line_device_ns(header.date_days, header.time_ms, offset_s)
 }
 
+/// A pose the track's prediction misses by more than this many standard errors (of the new
+/// fit and of the prediction together), beyond what the vehicle's acceleration limits allow,
+/// restarts the track. 6 σ: a standing or steadily driving vehicle passes it in all but
+/// about 2·10⁻⁸ of its scans (the norm of two Gaussian components beyond 6 σ, e^−18), so the
+/// filter of a standing vehicle is never restarted by the noise; a stop at 0.3 m/s misses the
+/// prediction by 9 mm in its first scan, against a gate of about 5 mm.
+pub const TRACK_GATE_SIGMAS: f64 = 6.0;
+
+/// Poses of the newest scanner the check's prediction is made from: the line through the last
+/// three lags a constant acceleration a by at most ½·a·D² (D: 60 ms from their mean instant to
+/// the next scan, 1.8 mm at 1 m/s²), and extrapolates the poses' noise σ by 1.5 σ; ten, the
+/// twist's window, would lag 13.6 mm at 1 m/s², more than a stop at 0.3 m/s moves in a scan.
+pub const TRACK_CHECK_POSES: usize = 3;
+
+/// The least noise a fitted pose's position is taken to have (m), whatever the fit's
+/// covariance says: the model of the station (faces drawn to 0.1 mm) and the wire's
+/// millimetre ranges are not in the covariance.
+pub const SIGMA_FLOOR_M: f64 = 1e-4;
+
+/// As [`SIGMA_FLOOR_M`] for yaw (rad): 0.01°.
+pub const SIGMA_FLOOR_RAD: f64 = 0.01 * std::f64::consts::PI / 180.0;
+
+/// Fresh odometry disagrees with a station track when their station velocities differ by
+/// more than this (m/s) beyond the track's noise and lag: 50 mm/s moves a station's beams by
+/// 0.6 mm over a sweep, twice the fit's noise.
+pub const DISAGREE_M_S: f64 = 0.05;
+
+/// As [`DISAGREE_M_S`] for the turn rate (rad/s): 3°/s.
+pub const DISAGREE_RAD_S: f64 = 3.0 * std::f64::consts::PI / 180.0;
+
+/// Poses a track needs before it can disagree with odometry: five scans (150 ms) of the
+/// station's own motion.
+pub const DISAGREE_MIN_POSES: usize = 5;
+
+/// A track's poses compare only when their fits took tape corrections within this (m) of each
+/// other: the correction moves the fitted station along the beams by about its own change,
+/// so a self-calibration that converges (0 to 2–3 mm within the first scans of a station) is
+/// a step in the poses that no motion made, and a line through it shows a phantom speed.
+/// 0.2 mm is below one fit's noise (0.3 mm); across a window of ten poses it is at most
+/// 0.7 mm/s.
+pub const TRACK_TAPE_CHANGE_M: f64 = 2e-4;
+
+/// A fitted station pose as a track takes it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackFit {
+    /// The station frame in base_link.
+    pub pose: Pose,
+    /// The fit's noise.
+    pub sigma: PoseSigma,
+    /// The tape range correction the fit used (m).
+    pub tape: f64,
+}
+
+/// The noise (1 σ) of a fitted station pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseSigma {
+    /// Position (m): the larger of x's and y's.
+    pub xy: f64,
+    /// Yaw (rad).
+    pub yaw: f64,
+}
+
+impl PoseSigma {
+    /// The floors ([`SIGMA_FLOOR_M`], [`SIGMA_FLOOR_RAD`]).
+    pub const FLOOR: PoseSigma = PoseSigma {
+        xy: SIGMA_FLOOR_M,
+        yaw: SIGMA_FLOOR_RAD,
+    };
+
+    /// From a fit's Cramér–Rao covariance, never below the floors.
+    pub fn of(fit: &StationFit) -> PoseSigma {
+        let c = &fit.covariance;
+        let v = |x: f64| {
+            if x.is_finite() {
+                x.max(0.0).sqrt()
+            } else {
+                f64::INFINITY
+            }
+        };
+        PoseSigma {
+            xy: v(c[(0, 0)].max(c[(1, 1)])).max(SIGMA_FLOOR_M),
+            yaw: v(c[(2, 2)]).max(SIGMA_FLOOR_RAD),
+        }
+    }
+}
+
+/// A track's restarts, per reason.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RestartCounts {
+    /// [`RestartReason::Jump`].
+    pub jump: u64,
+    /// [`RestartReason::Change`].
+    pub change: u64,
+    /// [`RestartReason::Limits`].
+    pub limits: u64,
+}
+
+impl RestartCounts {
+    fn add(&mut self, reason: RestartReason) {
+        match reason {
+            RestartReason::Jump => self.jump += 1,
+            RestartReason::Change => self.change += 1,
+            RestartReason::Limits => self.limits += 1,
+        }
+    }
+
+    /// All reasons together.
+    pub fn total(&self) -> u64 {
+        self.jump + self.change + self.limits
+    }
+
+    /// `other` added.
+    pub fn plus(&self, other: &RestartCounts) -> RestartCounts {
+        RestartCounts {
+            jump: self.jump + other.jump,
+            change: self.change + other.change,
+            limits: self.limits + other.limits,
+        }
+    }
+}
+
+/// A least-squares line through a track's poses (see [`Track::line`]).
+struct Line {
+    n: usize,
+    newest: TrackPose,
+    /// vx, vy, wz of the vehicle's motion to the newest pose, then the station's apparent
+    /// velocity (x, y).
+    fit: [LineFit; 5],
+    tau_mean: f64,
+    den: f64,
+    /// The poses' mean noise.
+    sigma: PoseSigma,
+}
+
+impl Line {
+    fn slopes(&self) -> [f64; 5] {
+        self.fit.map(|f| f.slope)
+    }
+
+    /// The station pose the line gives at `tau` (seconds before the newest instant; negative
+    /// after it).
+    fn pose_at(&self, tau: f64) -> Pose {
+        let l = |k: usize| self.fit[k].at_zero + self.fit[k].slope * tau;
+        let motion = Twist {
+            vx: l(0),
+            vy: l(1),
+            wz: l(2),
+        };
+        motion.integrate(1.0) * self.newest.pose
+    }
+
+    /// How far a pose at `tau` may be from [`Line::pose_at`] by the poses' noise alone, as a
+    /// multiple of that noise: √(1/n + (τ − mean τ)² / Σ(τ − mean τ)²).
+    fn spread_at(&self, tau: f64) -> f64 {
+        (1.0 / self.n as f64 + (tau - self.tau_mean).powi(2) / self.den).sqrt()
+    }
+}
+
+/// `tw` within the vehicle's speed and turn-rate limits.
+pub fn within_limits(tw: &Twist, limits: &VehicleConfig) -> bool {
+    tw.is_finite() && tw.vx.hypot(tw.vy) <= limits.max_speed && tw.wz.abs() <= limits.max_turn_rate
+}
+
+impl Track {
+    /// Whether a new pose `fit` of scanner `scanner` at `instant_ns` is what
+    /// the track predicts, within the poses' noise ([`TRACK_GATE_SIGMAS`]) plus what the
+    /// vehicle's acceleration limits let the motion change meanwhile (and lag the line of the
+    /// last [`TRACK_CHECK_POSES`] poses). `None` when the pose fits, or when there is nothing
+    /// to check it against (no pose of that scanner, or one [`Track::push`] would start afresh
+    /// from); else why it does not: [`RestartReason::Jump`] when even the vehicle's speed
+    /// limits cannot take the newest pose to it, [`RestartReason::Change`] otherwise.
+    pub fn check(
+        &self,
+        fit: &TrackFit,
+        scanner: usize,
+        instant_ns: i64,
+        limits: &VehicleConfig,
+    ) -> Option<RestartReason> {
+        let (pose, sigma) = (&fit.pose, fit.sigma);
+        let last = self.poses.back().filter(|b| b.scanner == scanner)?;
+        let max_gap = i64::try_from(TRACK_MAX_AGE.as_nanos()).unwrap_or(i64::MAX);
+        if instant_ns <= last.instant_ns || instant_ns - last.instant_ns > max_gap {
+            return None;
+        }
+        let dt = (instant_ns - last.instant_ns) as f64 * 1e-9;
+        let r = pose.translation.vector.norm();
+        let miss = |a: &Pose| {
+            let d = (pose.translation.vector - a.translation.vector).norm();
+            (d, wrap_angle(yaw_of(pose) - yaw_of(a)).abs())
+        };
+        // Against the newest pose alone: what the vehicle could drive at its limits.
+        let (d, dyaw) = miss(&last.pose);
+        let gate = |own: f64, track: f64, spread: f64| {
+            TRACK_GATE_SIGMAS * (own * own + (track * spread).powi(2)).sqrt()
+        };
+        let reach = limits.max_speed + limits.max_turn_rate * r;
+        if d > gate(sigma.xy, last.sigma.xy, 1.0) + reach * dt
+            || dyaw > gate(sigma.yaw, last.sigma.yaw, 1.0) + limits.max_turn_rate * dt
+        {
+            return Some(RestartReason::Jump);
+        }
+        let line = self.line(TRACK_CHECK_POSES)?;
+        let tau = -dt;
+        let (d, dyaw) = miss(&line.pose_at(tau));
+        let spread = line.spread_at(tau);
+        // A constant acceleration since the poses' mean instant opens at most ½·a·D² from the
+        // line through them; the station's apparent acceleration adds α·r of the turn.
+        let lag = 0.5 * (line.tau_mean - tau).powi(2);
+        let accel = limits.max_accel + limits.max_angular_accel * r;
+        let fits = d <= gate(sigma.xy, line.sigma.xy, spread) + accel * lag
+            && dyaw <= gate(sigma.yaw, line.sigma.yaw, spread) + limits.max_angular_accel * lag;
+        (!fits).then_some(RestartReason::Change)
+    }
+
+    /// The station pose at the newest pose's instant, by the least-squares line through the
+    /// track's poses (a constant-velocity estimate: each pose's noise averaged over the
+    /// window, none of a carried pose's lag), when the track gives a nonzero twist at `now`.
+    pub fn smoothed(&self, now: Duration) -> Option<Pose> {
+        if self.twist(now).is_none_or(|t| t.is_zero()) {
+            return None;
+        }
+        Some(self.line(TRACK_WINDOW)?.pose_at(0.0))
+    }
+
+    /// Why this station's motion is what it is, for a scan at `now` compensated with
+    /// `source`'s twist (`track_on`: the track estimate is on).
+    pub fn state(&self, now: Duration, source: MotionSource, track_on: bool) -> MotionState {
+        match (source, self.twist(now)) {
+            (MotionSource::Odometry, _) => MotionState::Odometry,
+            (_, _) if !track_on => MotionState::Off,
+            (_, None) if self.restarted.is_some() => MotionState::Restarted,
+            (_, None) => MotionState::NotSignificant,
+            (MotionSource::Track, Some(t)) if !t.is_zero() => MotionState::Track,
+            (_, Some(_)) => MotionState::Standing,
+        }
+    }
+
+    /// The reason of the latest restart while the track has not given a twist since.
+    pub fn restart_reason(&self, now: Duration) -> Option<RestartReason> {
+        self.restarted.filter(|_| self.twist(now).is_none())
+    }
+
+    /// Compares the track's motion with fresh odometry's `odometry` twist and remembers
+    /// whether they disagree: the station's apparent velocity and the turn rate differ by
+    /// more than [`TRACK_SIGNIFICANCE`] standard errors, the lag a ramp at the vehicle's
+    /// limits gives the track's line, and [`DISAGREE_M_S`] or [`DISAGREE_RAD_S`]; it needs
+    /// [`DISAGREE_MIN_POSES`] poses. Returns whether they disagree now.
+    pub fn disagrees_with(&mut self, odometry: &Twist, limits: &VehicleConfig) -> bool {
+        let Some(line) = self
+            .line(TRACK_WINDOW)
+            .filter(|l| l.n >= DISAGREE_MIN_POSES)
+        else {
+            self.disagrees = false;
+            return false;
+        };
+        let [vx, vy, wz, _, _] = line.slopes();
+        let p = line.newest.pose.translation.vector;
+        let (dvx, dvy, dwz) = (vx - odometry.vx, vy - odometry.vy, wz - odometry.wz);
+        let du = (dvx - dwz * p.y).hypot(dvy + dwz * p.x);
+        let se_u = line.fit[3].se.hypot(line.fit[4].se);
+        let lag = line.tau_mean;
+        let r = p.norm();
+        let off = du
+            > TRACK_SIGNIFICANCE * se_u
+                + (limits.max_accel + limits.max_angular_accel * r) * lag
+                + DISAGREE_M_S
+            || dwz.abs()
+                > TRACK_SIGNIFICANCE * line.fit[2].se
+                    + limits.max_angular_accel * lag
+                    + DISAGREE_RAD_S;
+        if off && !self.disagrees {
+            self.disagreements += 1;
+        }
+        self.disagrees = off;
+        off
+    }
+}
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -302,17 +783,17 @@ mod tests {
     /// real fit (0.3 mm, 0.025°, both-legs' raw spread), the scans 30 ms apart on the scanner's
     /// clock but taken in by a busy host in bunches (receipts alternately 2 ms and 58 ms
     /// apart). Over 300 vehicles' first 12 scans the track says exactly zero in at least 97 %
-    /// of the estimates, and none reads more than 6 σ of its own noise (a 4-pose estimate:
-    /// turn rate σ_yaw·√(12/60)/30 ms = 0.37°/s, the station's speed σ_pos·√(12/60)/30 ms
-    /// = 4.5 mm/s). Before issue 10's follow-up, three poses against receipt times read
+    /// of the estimates, and none reads more than 6 σ of its own noise (a 3-pose estimate:
+    /// turn rate σ_yaw·√(1/2)/30 ms = 0.59°/s, the station's speed σ_pos·√(1/2)/30 ms
+    /// = 7.1 mm/s). Three poses against receipt times instead of the scanner's clock read
     /// 13–58 mm/s here.
     #[test]
     fn a_standing_vehicle_s_first_scans_give_a_zero_track_twist() {
         use rand::SeedableRng;
         use rand_distr::{Distribution, Normal};
         let (s_pos, s_yaw) = (0.3e-3, 0.025f64.to_radians());
-        let sigma_w = s_yaw * (12.0f64 / 60.0).sqrt() / 0.03;
-        let sigma_u = s_pos * (12.0f64 / 60.0).sqrt() / 0.03;
+        let sigma_w = s_yaw * 0.5f64.sqrt() / 0.03;
+        let sigma_u = s_pos * 0.5f64.sqrt() / 0.03;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(10);
         let (np, ny) = (
             Normal::new(0.0, s_pos).unwrap(),
@@ -330,7 +811,16 @@ mod tests {
                     0.1 + np.sample(&mut rng),
                     0.05 + ny.sample(&mut rng),
                 );
-                track.push(pose, now, 0, instant_ns);
+                let sigma = PoseSigma {
+                    xy: s_pos,
+                    yaw: s_yaw,
+                };
+                let fit = TrackFit {
+                    pose,
+                    sigma,
+                    tape: 0.0,
+                };
+                track.push_fit(&fit, now, 0, instant_ns);
                 let Some(t) = track.twist(now) else { continue };
                 estimates += 1;
                 if t.is_zero() {
@@ -344,7 +834,7 @@ mod tests {
                 );
             }
         }
-        assert_eq!(estimates, 300 * 9, "an estimate from the fourth pose on");
+        assert_eq!(estimates, 300 * 10, "an estimate from the third pose on");
         assert!(
             f64::from(zero) >= 0.97 * f64::from(estimates),
             "{zero} of {estimates} zero"
@@ -384,7 +874,8 @@ mod tests {
     #[test]
     fn fresh_odometry_wins_then_the_track_then_nothing() {
         let now = Duration::from_secs(10);
-        let tracks = vec![approaching_track(now)];
+        let mut tracks = vec![approaching_track(now)];
+        let limits = VehicleConfig::default();
         let odo_twist = Twist {
             vx: 0.31,
             vy: 0.0,
@@ -394,23 +885,29 @@ mod tests {
         odo.push_back((now - Duration::from_millis(300), Twist::ZERO));
         odo.push_back((now - Duration::from_millis(20), odo_twist));
         assert_eq!(
-            vehicle_twist(&odo, Some(&tracks), now),
+            vehicle_twist(&odo, Some(&mut tracks), now, &limits),
             (MotionSource::Odometry, odo_twist)
         );
         // Stale odometry: the track estimate, 0.3 m/s forward.
         let later = now + ODOMETRY_FRESH + Duration::from_millis(1);
-        let tracks = vec![approaching_track(later)];
-        let (source, tw) = vehicle_twist(&odo, Some(&tracks), later);
+        let mut tracks = vec![approaching_track(later)];
+        let (source, tw) = vehicle_twist(&odo, Some(&mut tracks), later, &limits);
         assert_eq!(source, MotionSource::Track);
         assert!((tw.vx - 0.3).abs() < 1e-9 && tw.vy.abs() < 1e-9, "{tw:?}");
         // The track estimate switched off: nothing.
         assert_eq!(
-            vehicle_twist(&odo, None, later),
+            vehicle_twist(&odo, None, later, &limits),
             (MotionSource::None, Twist::ZERO)
         );
         // At the window's edge the sample still counts.
         assert_eq!(
-            vehicle_twist(&odo, None, now - Duration::from_millis(20) + ODOMETRY_FRESH).0,
+            vehicle_twist(
+                &odo,
+                None,
+                now - Duration::from_millis(20) + ODOMETRY_FRESH,
+                &limits
+            )
+            .0,
             MotionSource::Odometry
         );
     }
