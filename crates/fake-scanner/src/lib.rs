@@ -3,6 +3,7 @@
 //! - [`scene`] + [`synth`]: ray-cast a scene of stations, walls and bait into scans with a
 //!   documented noise and reflectivity model, encode them with `sick_proto`, and compute the
 //!   ground truth ([`truth`]).
+//! - [`profile`]: motion profiles (stops, starts, ramps, turn-rate changes, jumps).
 //! - [`output`]: write `capture.pcap`, `truth.jsonl`, `faults.json` and a matching `dockd.toml`.
 //! - [`replay`]: send a capture's datagrams with their recorded timing.
 //! - [`serve`]: a CoLa2 TCP server that streams data output where ChangeCommSettings says.
@@ -19,6 +20,7 @@ pub mod device;
 pub mod faults;
 pub mod material;
 pub mod output;
+pub mod profile;
 pub mod replay;
 pub mod scene;
 #[cfg(feature = "net")]

@@ -204,6 +204,9 @@ pub enum Vehicle {
         /// The vehicle's velocity in its own frame.
         twist: dock_detect::Twist,
     },
+    /// A motion profile from a start pose: constant twists, ramps between them, changes at
+    /// once and jumps to new poses ([`crate::profile`]), with the moving timing of `Twist`.
+    Profile(crate::profile::Profile),
 }
 
 /// One point of a path.
@@ -313,9 +316,9 @@ struct SceneFile {
     vehicle: VehicleFile,
 }
 
-#[derive(Deserialize, Clone, Copy)]
+#[derive(Deserialize, Clone, Copy, Debug)]
 #[serde(deny_unknown_fields)]
-struct PoseFile {
+pub(crate) struct PoseFile {
     x: f64,
     y: f64,
     #[serde(default)]
@@ -323,7 +326,7 @@ struct PoseFile {
 }
 
 impl PoseFile {
-    fn pose(self) -> Pose {
+    pub(crate) fn pose(self) -> Pose {
         Pose::new(Vector2::new(self.x, self.y), self.yaw_deg.to_radians())
     }
 }
@@ -429,18 +432,39 @@ struct VehicleFile {
     pose: Option<PoseFile>,
     path: Option<Vec<WaypointFile>>,
     twist: Option<TwistFile>,
+    segment: Option<Vec<crate::profile::SegmentFile>>,
 }
 
 /// `[vehicle] twist = { vx, vy, wz_deg }`: m/s and degrees per second, in base_link.
-#[derive(Deserialize, Clone, Copy)]
+#[derive(Deserialize, Clone, Copy, Debug)]
 #[serde(deny_unknown_fields)]
-struct TwistFile {
+pub(crate) struct TwistFile {
     #[serde(default)]
     vx: f64,
     #[serde(default)]
     vy: f64,
     #[serde(default)]
     wz_deg: f64,
+}
+
+impl TwistFile {
+    /// The twist (rad/s), when within [`MAX_SCENE_SPEED`] and [`MAX_SCENE_TURN_DEG`].
+    pub(crate) fn twist(self) -> Result<dock_detect::Twist, String> {
+        let speed_ok = |v: f64| v.is_finite() && v.abs() <= MAX_SCENE_SPEED;
+        let turn_ok = self.wz_deg.is_finite() && self.wz_deg.abs() <= MAX_SCENE_TURN_DEG;
+        if !(speed_ok(self.vx) && speed_ok(self.vy) && turn_ok) {
+            return Err(format!(
+                "vx, vy must be within ±{MAX_SCENE_SPEED} m/s and wz_deg within \
+                 ±{MAX_SCENE_TURN_DEG}°/s, found ({}, {}, {})",
+                self.vx, self.vy, self.wz_deg
+            ));
+        }
+        Ok(dock_detect::Twist {
+            vx: self.vx,
+            vy: self.vy,
+            wz: self.wz_deg.to_radians(),
+        })
+    }
 }
 
 /// Fastest scene twist: 10 m/s and 360°/s, far beyond an AGV, so that a typo is caught.
@@ -503,7 +527,11 @@ impl Scene {
         let materials = parse_materials(at, file.materials)?;
         let objects = parse_objects(at, file.object, &materials, bits)?;
         let scanners = parse_scanners(at, &file.scanner, &config, &config_path)?;
-        let vehicle = parse_vehicle(at, file.vehicle, &stations)?;
+        // Profile segments count scans of the first scanner (there is at least one).
+        let cycle = scanners
+            .first()
+            .map_or(Duration::from_millis(30), |s| s.device.cycle());
+        let vehicle = parse_vehicle(at, file.vehicle, &stations, cycle)?;
         let noise = parse_noise(at, &file.noise)?;
         let reflectivity = parse_reflectivity(at, &file.reflectivity)?;
         file.faults
@@ -832,12 +860,23 @@ fn parse_scanner(
     })
 }
 
-/// `[vehicle]`: a pose or a path of waypoints (a waypoint may be a placed station's dock).
+/// `[vehicle]`: a pose, a path of waypoints (a waypoint may be a placed station's dock), a
+/// pose and a twist, or a pose and `[[vehicle.segment]]`s (`cycle`: the unit of their `scans`).
 fn parse_vehicle(
     at: Origin<'_>,
     vehicle: VehicleFile,
     stations: &[PlacedStation],
+    cycle: Duration,
 ) -> Result<Vehicle, SceneError> {
+    if let Some(segments) = vehicle.segment {
+        return parse_profile(
+            at,
+            vehicle.pose,
+            vehicle.path.is_some() || vehicle.twist.is_some(),
+            &segments,
+            cycle,
+        );
+    }
     if let Some(t) = vehicle.twist {
         let Some(p) = vehicle.pose.filter(|_| vehicle.path.is_none()) else {
             return Err(at.invalid(
@@ -845,25 +884,10 @@ fn parse_vehicle(
                 "needs pose = { x, y, yaw_deg } (the start) and no path".into(),
             ));
         };
-        let speed_ok = |v: f64| v.is_finite() && v.abs() <= MAX_SCENE_SPEED;
-        let turn_ok = t.wz_deg.is_finite() && t.wz_deg.abs() <= MAX_SCENE_TURN_DEG;
-        if !(speed_ok(t.vx) && speed_ok(t.vy) && turn_ok) {
-            return Err(at.invalid(
-                "vehicle.twist",
-                format!(
-                    "vx, vy must be within ±{MAX_SCENE_SPEED} m/s and wz_deg within \
-                     ±{MAX_SCENE_TURN_DEG}°/s, found ({}, {}, {})",
-                    t.vx, t.vy, t.wz_deg
-                ),
-            ));
-        }
+        let twist = t.twist().map_err(|m| at.invalid("vehicle.twist", m))?;
         return Ok(Vehicle::Twist {
             start: p.pose(),
-            twist: dock_detect::Twist {
-                vx: t.vx,
-                vy: t.vy,
-                wz: t.wz_deg.to_radians(),
-            },
+            twist,
         });
     }
     match (vehicle.pose, vehicle.path) {
@@ -891,6 +915,45 @@ fn parse_vehicle(
             "give exactly one of pose = { x, y, yaw_deg } or path = [...]".into(),
         )),
     }
+}
+
+/// `[[vehicle.segment]]`: a motion profile from `pose` (`other`: a path or twist given too).
+fn parse_profile(
+    at: Origin<'_>,
+    pose: Option<PoseFile>,
+    other: bool,
+    segments: &[crate::profile::SegmentFile],
+    cycle: Duration,
+) -> Result<Vehicle, SceneError> {
+    use crate::profile::{MAX_PROFILE_S, MAX_SEGMENTS, Profile};
+    let Some(start) = pose.filter(|_| !other) else {
+        return Err(at.invalid(
+            "vehicle.segment",
+            "needs pose = { x, y, yaw_deg } (the start) and neither path nor twist".into(),
+        ));
+    };
+    if segments.is_empty() || segments.len() > MAX_SEGMENTS {
+        return Err(at.invalid(
+            "vehicle.segment",
+            format!("{} segments, need 1..={MAX_SEGMENTS}", segments.len()),
+        ));
+    }
+    let mut out = Vec::with_capacity(segments.len());
+    let mut total = 0.0;
+    for (i, f) in segments.iter().enumerate() {
+        let seg = f
+            .segment(cycle)
+            .map_err(|(k, m)| at.invalid(&format!("vehicle.segment[{i}].{k}"), m))?;
+        total += seg.duration.as_secs_f64();
+        if total > MAX_PROFILE_S {
+            return Err(at.invalid(
+                &format!("vehicle.segment[{i}]"),
+                format!("the profile lasts more than {MAX_PROFILE_S} s"),
+            ));
+        }
+        out.push(seg);
+    }
+    Ok(Vehicle::Profile(Profile::new(start.pose(), out)))
 }
 
 /// One waypoint (`key`) of the vehicle's path.

@@ -4,7 +4,7 @@
 //! Two timings. Static and path scenes (every committed fixture before moving ones existed):
 //! the vehicle stands still during one scan (its pose at the scan's start), the device
 //! timestamp is the end of the sweep and the datagrams leave [`SEND_DELAY`] after it. Twist
-//! scenes (`Vehicle::Twist`), as a real scanner on a moving vehicle: the data header's time is
+//! and profile scenes (`Vehicle::Twist`, `Vehicle::Profile`), as a real scanner on a moving vehicle: the data header's time is
 //! the first beam (the scan's start), beam i is cast from the vehicle's pose at
 //! `start + interbeam × i`, the datagrams leave [`SEND_DELAY`] after the sweep ends, and the
 //! truth is the vehicle's pose at the scan's reference instant, its last beam
@@ -26,7 +26,9 @@ use sick_proto::wire::system_state::GeneralSystemState;
 use crate::Datagram;
 use crate::device::Device;
 use crate::scene::{Scene, SceneScanner, Vehicle, Waypoint};
-use crate::truth::{Correction, FaceTruth, MarkerTruth, PoseJson, ScanTruth, StationTruth};
+use crate::truth::{
+    Correction, FaceTruth, MarkerTruth, MotionTruth, PoseJson, ScanTruth, StationTruth,
+};
 use crate::world::{FaceTag, World};
 
 /// Largest fragment payload after the 24-byte datagram header, as on real devices
@@ -142,6 +144,7 @@ pub fn vehicle_pose(vehicle: &Vehicle, t: Duration) -> Pose {
         Vehicle::Static(p) => *p,
         Vehicle::Path(wps) => path_pose(wps, t.as_secs_f64()),
         Vehicle::Twist { start, twist } => start * twist.integrate(t.as_secs_f64()),
+        Vehicle::Profile(p) => p.pose(t),
     }
 }
 
@@ -219,7 +222,7 @@ struct ScanTiming {
 
 fn scan_timing(scene: &Scene, sc: &SceneScanner, t_scan: Duration) -> ScanTiming {
     let dev = &sc.device;
-    if matches!(scene.vehicle, Vehicle::Twist { .. }) {
+    if matches!(scene.vehicle, Vehicle::Twist { .. } | Vehicle::Profile(_)) {
         let interbeam = Duration::from_micros(u64::from(dev.interbeam_us));
         let created = scene.start_unix + t_scan;
         ScanTiming {
@@ -271,6 +274,7 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
         reference_s: timing.reference.map(|r| r.as_secs_f64()),
         vehicle: PoseJson::from(&vehicle),
         stations: station_truths(scene, &vehicle, &face_hits),
+        motion: motion_truth(&scene.vehicle, timing.reference.unwrap_or(t_scan)),
     };
     st.identification = st.identification.wrapping_add(1);
     st.sequence = st.sequence.wrapping_add(1);
@@ -282,6 +286,21 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
         datagrams,
         truth,
     }
+}
+
+/// The segment, last change and twist of a profile at `t` (`None` for other vehicles).
+fn motion_truth(vehicle: &Vehicle, t: Duration) -> Option<MotionTruth> {
+    let Vehicle::Profile(p) = vehicle else {
+        return None;
+    };
+    let m = p.motion(t);
+    Some(MotionTruth {
+        segment: m.segment,
+        change_s: m.change.as_secs_f64(),
+        vx: m.twist.vx,
+        vy: m.twist.vy,
+        wz: m.twist.wz,
+    })
 }
 
 /// Beams hitting each face, per station and marker: all zero.

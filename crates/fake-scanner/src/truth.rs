@@ -116,6 +116,26 @@ pub struct ScanTruth {
     pub vehicle: PoseJson,
     /// Every placed station.
     pub stations: Vec<StationTruth>,
+    /// The motion profile at `reference_s` (profile scenes only, written last).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion: Option<MotionTruth>,
+}
+
+/// Where a motion profile is at a scan's reference instant: the segment, when its motion
+/// began (the last change: a stop, a start, a ramp's start or end, a new turn rate, a jump),
+/// and the twist (base_link) at that instant.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MotionTruth {
+    /// Index of the segment (`[[vehicle.segment]]`, from 0).
+    pub segment: usize,
+    /// Start of that segment, seconds from the start of the capture.
+    pub change_s: f64,
+    /// Forward speed (m/s).
+    pub vx: f64,
+    /// Leftward speed (m/s).
+    pub vy: f64,
+    /// Turn rate (rad/s).
+    pub wz: f64,
 }
 
 /// Wraps an angle to (−π, π]: the detector's own wrap, so truth and detect lines agree on

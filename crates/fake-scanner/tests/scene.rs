@@ -120,6 +120,31 @@ const BAD: &[(&str, &str, &str)] = &[
         "pose = { x = 0.0, y = -2.0, yaw = 90.0 }",
         "yaw",
     ),
+    (
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }",
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }\n[[vehicle.segment]]\nscans = 5\n[[vehicle.segment]]\nscans = 0",
+        "vehicle.segment[1].scans",
+    ),
+    (
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }",
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }\n[[vehicle.segment]]\nscans = 5\nseconds = 0.2",
+        "vehicle.segment[0].scans",
+    ),
+    (
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }",
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }\n[[vehicle.segment]]\nscans = 5\ntwist = { vx = 40.0 }",
+        "vehicle.segment[0].twist",
+    ),
+    (
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }",
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }\ntwist = { vx = 0.3 }\n[[vehicle.segment]]\nscans = 5",
+        "vehicle.segment",
+    ),
+    (
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }",
+        "pose = { x = 0.0, y = -2.0, yaw_deg = 90.0 }\n[[vehicle.segment]]\nseconds = 700.0",
+        "vehicle.segment[0].scans",
+    ),
 ];
 
 #[test]
@@ -184,4 +209,33 @@ fn upside_down_mount_mirrors_the_beam_angles() {
     // Read with the mirror, the beams land on the wall; read without it, they would not.
     assert!(on_wall(&world_points(&s, &f, true)) > 200);
     assert!(on_wall(&world_points(&s, &f, false)) < 20);
+}
+
+#[test]
+fn a_profile_stops_dead_and_jumps_between_scans_with_the_change_in_the_truth() {
+    let stop = Scene::load(&scenes().join("stop-dead.toml")).unwrap();
+    let truths: Vec<_> = synth::render(&stop, 1, 40).map(|f| f.truth).collect();
+    let m: Vec<_> = truths.iter().map(|t| t.motion.unwrap()).collect();
+    // Segment 0 drives 20 scans of 30 ms at 0.3 m/s; from scan 20 on the vehicle stands.
+    assert!(m[..20].iter().all(|m| m.segment == 0 && m.vx == 0.3));
+    assert!(m[20..].iter().all(|m| m.segment == 1 && m.vx == 0.0));
+    assert!((m[25].change_s - 0.6).abs() < 1e-9, "{}", m[25].change_s);
+    let y = |k: usize| truths[k].vehicle.y;
+    // Driving +y (yaw 91°): 9 mm per scan, then not a micrometre.
+    assert!(((y(10) - y(9)) - 0.3 * 0.03 * 91f64.to_radians().sin()).abs() < 1e-9);
+    assert_eq!(y(39), y(21));
+    // The last moving scan's truth is its last beam: 0.6 s − 30 ms + sweep, short of the stop.
+    assert!(y(20) > y(19) && y(21) == y(20));
+
+    let jumps = Scene::load(&scenes().join("jumps.toml")).unwrap();
+    let truths: Vec<_> = synth::render(&jumps, 1, 20).map(|f| f.truth).collect();
+    assert_eq!(truths[4].vehicle, truths[0].vehicle);
+    assert!(
+        (truths[5].vehicle.x + 0.35).abs() < 1e-12 && (truths[5].vehicle.y + 1.9).abs() < 1e-12
+    );
+    assert_eq!(truths[5].motion.unwrap().segment, 1);
+    assert!((truths[19].vehicle.y + 1.7).abs() < 1e-12);
+    // Truth lines of scenes without a profile carry no motion (their files stay as they were).
+    let still = Scene::load(&scenes().join("both-legs.toml")).unwrap();
+    assert!(synth::render(&still, 1, 1).all(|f| f.truth.motion.is_none()));
 }
