@@ -5,6 +5,8 @@
 //!   moving average, against the Cramér-Rao bound of [`crb`].
 //! - [`false_positives`]: clutter and bait scenes (lone coded strips, wrong codes, wrong angles,
 //!   wrong lengths, shiny walls, random boxes); counts false markers and false stations.
+//! - [`motion`]: stops, starts, ramps, turn-rate changes and pose jumps through the whole
+//!   pipeline; errors against scans since the change.
 //! - [`charts`]: the SVG figures of `docs/accuracy.md`.
 //!
 //! Scans are synthesized in-process with `fake_scanner::synth::render` (ray-cast, noise,
@@ -18,6 +20,7 @@ pub mod accuracy;
 pub mod charts;
 pub mod crb;
 pub mod false_positives;
+pub mod motion;
 pub mod par;
 pub mod stats;
 pub mod tape;
