@@ -7,6 +7,11 @@
 //! no marker has, Ls with model codes at 60° or 120°, with faces of 0.15 or 0.30 m, with a gap
 //! at the corner, and mirror images of the model markers. Half of the scenes also hold the
 //! real station in front of the vehicle, so bait must not disturb a real detection either.
+//! Half of each half moves ([`moving`]: forward at up to 0.3 m/s, turning up to 5°/s, every
+//! beam cast from the vehicle's pose at its own instant). Every scan goes through the whole
+//! pipeline the daemon runs (`dock_api::Pipeline::on_instance`: detector, tape
+//! self-calibration, station track and filter, the scene's configuration, no odometry), and
+//! the detect line's markers and station objects are judged against the scan's truth.
 //!
 //! A false marker is a marker observation that is not within `IDENTITY_TOL_M` of the true
 //! centre of the marker it claims to be (every observation, in scenes without the station);
@@ -14,9 +19,12 @@
 //! scenes without the station).
 
 use dock_detect::geometry::{pose, wrap_angle, yaw_of};
-use dock_detect::{DockFilter, FaceModel, Pose, TapeBiasEstimator, TapeCorrection};
+use std::time::Duration;
+
+use dock_detect::{FaceModel, Pose};
 use fake_scanner::scene::{Noise, Object, Scene, Vehicle};
 use fake_scanner::synth::render;
+use fake_scanner::truth::ScanTruth;
 use nalgebra::{Point2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -138,6 +146,8 @@ pub struct FpResult {
     pub scenes: usize,
     /// Scans run.
     pub scans: usize,
+    /// Scans of scenes in which the vehicle moves.
+    pub moving_scans: usize,
     /// Scans of scenes holding the real station.
     pub station_scans: usize,
     /// Of those, scans in which the station was found (correctly).
@@ -156,8 +166,8 @@ pub struct FpResult {
     pub coded_faces: usize,
     /// Bait objects placed, per kind (in [`Bait::ALL`] order), over all scenes.
     pub placed: [usize; 8],
-    /// Tape-bias samples taken in scenes without the station (from faces a false marker
-    /// paired: the self-calibration feeds only on paired faces).
+    /// Most face samples the tape self-calibration held in one scene without the station
+    /// (from faces a false marker paired: it feeds only on paired faces).
     pub tape_faces_clutter: usize,
     /// Scans without the station whose fit got a tape correction other than none.
     pub tape_applied_clutter: usize,
@@ -173,6 +183,7 @@ impl FpResult {
     fn merge(&mut self, o: FpResult) {
         self.scenes += o.scenes;
         self.scans += o.scans;
+        self.moving_scans += o.moving_scans;
         self.station_scans += o.station_scans;
         self.station_found += o.station_found;
         self.false_markers += o.false_markers;
@@ -519,11 +530,43 @@ fn add_shiny_walls(
     }
 }
 
-/// Runs scene `index`.
+/// Largest speed of a moving scene (m/s): a vehicle creeping up to a station.
+pub const MOVING_MAX_M_S: f64 = 0.3;
+/// Largest turn rate of a moving scene (deg/s).
+pub const MOVING_MAX_DEG_S: f64 = 5.0;
+
+/// Scene `index` moves (a constant twist, every beam cast at its own instant) when its index
+/// is 2 or 3 modulo 4: half of the station scenes and half of the others.
+pub fn moving(index: usize) -> bool {
+    index % 4 >= 2
+}
+
+/// The scene of `index` as run: [`bait_scene`], driving forward at up to [`MOVING_MAX_M_S`]
+/// and ±[`MOVING_MAX_DEG_S`] from the same start pose when [`moving`].
+pub fn run_scene_of(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> {
+    let mut bs = bait_scene(setup, index)?;
+    if let (true, Vehicle::Static(start)) = (moving(index), &bs.scene.vehicle) {
+        let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(SEED ^ 0x0707, index as u64));
+        let twist = dock_detect::Twist {
+            vx: rng.random_range(0.05..=MOVING_MAX_M_S),
+            vy: 0.0,
+            wz: rng
+                .random_range(-MOVING_MAX_DEG_S..=MOVING_MAX_DEG_S)
+                .to_radians(),
+        };
+        bs.scene.vehicle = Vehicle::Twist {
+            start: *start,
+            twist,
+        };
+    }
+    Ok(bs)
+}
+
+/// Runs scene `index` through the whole pipeline the daemon runs (`dock_api::Pipeline`: the
+/// detector, the tape self-calibration, the station track, the filter), fresh per scene; the
+/// truth of each scan from the fake scanner (at its last beam when the vehicle moves).
 pub fn run_scene(setup: &Setup, index: usize, size: &FpSize) -> Result<FpResult, StudyError> {
-    let bs = bait_scene(setup, index)?;
-    let detector = &setup.detector;
-    let mount = setup.mount("front")?;
+    let bs = run_scene_of(setup, index)?;
     let mut out = FpResult {
         scenes: 1,
         ..FpResult::default()
@@ -533,125 +576,127 @@ pub fn run_scene(setup: &Setup, index: usize, size: &FpSize) -> Result<FpResult,
             out.placed[k] += 1;
         }
     }
-    let names: Vec<&str> = bs
-        .scene
-        .stations
-        .iter()
-        .map(|s| s.model.name.as_str())
-        .collect();
+    let mut pipeline = dock_api::Pipeline::new(&setup.config)?;
+    let scanner = pipeline
+        .scanner_names()
+        .position(|n| n == "front")
+        .ok_or_else(|| StudyError::NoScanner {
+            scene: bs.scene.origin.clone(),
+            name: "front".into(),
+        })?;
     let seed = mix_seed(SEED ^ 0x5eed, index as u64);
-    // The daemon's filter per station, fed every fit in scan order, as the pipeline does.
-    let mut filters: Vec<DockFilter> = detector
-        .stations()
-        .iter()
-        .map(|s| DockFilter::new(s.filter_window))
-        .collect();
-    // The scanner's tape self-calibration, fed and applied as `dock_api::Pipeline` does for
-    // every scan (its `on_instance`: samples of this scan in, the correction out, then the fit).
-    let mut tape = TapeBiasEstimator::default();
-    let self_calibration = detector.params().tape_self_calibration;
+    let mut line = dock_api::json::DetectLine::default();
     for (k, frame) in render(&bs.scene, seed, size.scans_per_scene).enumerate() {
         out.scans += 1;
-        let now = std::time::Duration::from_secs_f64(frame.truth.time_s);
-        let mut features = crate::frame_features(detector, &mount, &frame, k)?;
-        if self_calibration {
-            let samples = detector.tape_samples(&features);
-            tape.push(&samples);
-            let report = tape.report();
-            features.tape = tape.correction(&report);
-            if bs.truth.is_none() {
-                out.tape_faces_clutter += samples.len();
-            }
-            if features.tape != TapeCorrection::Fixed(0.0) {
-                if bs.truth.is_none() {
-                    out.tape_applied_clutter += 1;
-                    offend_tape(&mut out, index, k, report.overall.bias);
-                } else {
-                    out.tape_applied += 1;
-                    let err = (report.overall.bias - bs.scene.noise.tape_bias).abs();
-                    out.tape_worst_error = out.tape_worst_error.max(err);
-                }
-            }
-        }
-        out.coded_faces += features.faces.len();
-        let offend = |what: String, out: &mut FpResult| {
-            if out.offences.len() < MAX_LISTED {
-                out.offences.push(Offence {
-                    scene: index,
-                    scan: k,
-                    what,
-                });
-            }
-        };
-        for m in &features.markers {
-            let model = &detector.stations()[m.station];
-            let claimed = &model.markers[m.marker];
-            let ok = bs.truth.as_ref().is_some_and(|t| {
-                names.contains(&model.name.as_str())
-                    && (m.centre - t * claimed.centre).norm() <= IDENTITY_TOL_M
-            });
-            if ok {
-                out.true_markers += 1;
-            } else {
-                out.false_markers += 1;
-                offend(
-                    format!(
-                        "false marker {}/{} at ({:.3}, {:.3})",
-                        model.name, claimed.name, m.centre.x, m.centre.y
-                    ),
-                    &mut out,
-                );
-            }
-        }
-        if bs.truth.is_some() {
-            out.station_scans += 1;
-        }
-        for fit in detector.fit(&[&features]) {
-            let model = &detector.stations()[fit.station];
-            let near = |got: &Pose, want: &Pose| {
-                let d = got.translation.vector - want.translation.vector;
-                names.contains(&model.name.as_str())
-                    && d.norm() <= GROSS_M
-                    && wrap_angle(yaw_of(got) - yaw_of(want)).abs() <= GROSS_DEG.to_radians()
-            };
-            let good = bs.truth.as_ref().is_some_and(|t| near(&fit.pose, t));
-            let filter = &mut filters[fit.station];
-            let filtered = filter.push(fit.dock, now);
-            if !filter.holding() {
-                let ok = bs
-                    .truth
-                    .as_ref()
-                    .is_some_and(|t| near(&filtered, &(t * model.dock)));
-                if !ok {
-                    out.false_filtered += 1;
-                    offend(
-                        format!(
-                            "false dock_filtered {} at ({:.3}, {:.3})",
-                            model.name, filtered.translation.x, filtered.translation.y
-                        ),
-                        &mut out,
-                    );
-                }
-            }
-            if good {
-                out.station_found += 1;
-            } else {
-                out.false_stations += 1;
-                offend(
-                    format!(
-                        "false station {} at ({:.3}, {:.3}, {:.1}°) from markers {:?}",
-                        model.name,
-                        fit.pose.translation.x,
-                        fit.pose.translation.y,
-                        yaw_of(&fit.pose).to_degrees(),
-                        fit.markers
-                    ),
-                    &mut out,
-                );
-            }
-        }
+        out.moving_scans += usize::from(moving(index));
+        let instance = sick_proto::Instance::parse(&frame.instance)
+            .map_err(|source| StudyError::Instance { scan: k, source })?;
+        let now = frame.datagrams.last().map_or(Duration::ZERO, |d| d.time);
+        pipeline.on_instance_into(scanner, &instance, now, &mut line)?;
+        out.coded_faces += line.segments.len();
+        let tape = pipeline.tape(scanner);
+        count_tape(&mut out, &bs, tape.as_ref(), index, k);
+        count_line(&mut out, &frame.truth, &line, index, k);
     }
     Ok(out)
+}
+
+/// Counts what the scanner's tape self-calibration holds after scan `k` of scene `index`: any
+/// correction in a scene without the station is an offence.
+fn count_tape(
+    out: &mut FpResult,
+    bs: &BaitScene,
+    tape: Option<&dock_api::pipeline::TapeStatus>,
+    index: usize,
+    k: usize,
+) {
+    let Some(dock_api::pipeline::TapeStatus::SelfCalibrated(report)) = tape else {
+        return;
+    };
+    let o = &report.overall;
+    if bs.truth.is_none() {
+        out.tape_faces_clutter = out.tape_faces_clutter.max(o.faces);
+    }
+    if !o.significant() {
+        return;
+    }
+    if bs.truth.is_none() {
+        out.tape_applied_clutter += 1;
+        offend_tape(out, index, k, o.bias);
+    } else {
+        out.tape_applied += 1;
+        let err = (o.bias - bs.scene.noise.tape_bias).abs();
+        out.tape_worst_error = out.tape_worst_error.max(err);
+    }
+}
+
+fn offend(out: &mut FpResult, scene: usize, scan: usize, what: String) {
+    if out.offences.len() < MAX_LISTED {
+        out.offences.push(Offence { scene, scan, what });
+    }
+}
+
+/// Counts the markers and stations of one detect line against its scan's truth.
+fn count_line(
+    out: &mut FpResult,
+    truth: &ScanTruth,
+    line: &dock_api::json::DetectLine,
+    index: usize,
+    k: usize,
+) {
+    for m in &line.markers {
+        let ok = truth.stations.iter().any(|s| {
+            s.station == m.station
+                && s.markers
+                    .iter()
+                    .any(|t| t.marker == m.marker && (t.x - m.x).hypot(t.y - m.y) <= IDENTITY_TOL_M)
+        });
+        if ok {
+            out.true_markers += 1;
+        } else {
+            out.false_markers += 1;
+            let what = format!(
+                "false marker {}/{} at ({:.3}, {:.3})",
+                m.station, m.marker, m.x, m.y
+            );
+            offend(out, index, k, what);
+        }
+    }
+    if !truth.stations.is_empty() {
+        out.station_scans += 1;
+    }
+    for s in &line.stations {
+        let t = truth.stations.iter().find(|t| t.station == s.station);
+        let near = |got: &dock_api::json::PoseJson, want: &fake_scanner::truth::PoseJson| {
+            (got.x - want.x).hypot(got.y - want.y) <= GROSS_M
+                && wrap_angle(got.yaw - want.yaw).abs() <= GROSS_DEG.to_radians()
+        };
+        if !s.held && !t.is_some_and(|t| near(&s.dock_filtered, &t.dock)) {
+            out.false_filtered += 1;
+            let (x, y) = (s.dock_filtered.x, s.dock_filtered.y);
+            offend(
+                out,
+                index,
+                k,
+                format!("false dock_filtered {} at ({x:.3}, {y:.3})", s.station),
+            );
+        }
+        if t.is_some_and(|t| near(&s.pose, &t.pose)) {
+            out.station_found += 1;
+        } else {
+            out.false_stations += 1;
+            let p = &s.pose;
+            let what = format!(
+                "false station {} at ({:.3}, {:.3}, {:.1}°) from markers {:?}",
+                s.station,
+                p.x,
+                p.y,
+                p.yaw.to_degrees(),
+                s.markers
+            );
+            offend(out, index, k, what);
+        }
+    }
 }
 
 /// Lists a scan without the station that got a tape correction.
@@ -684,12 +729,14 @@ pub fn markdown(r: &FpResult, size: &FpSize, seconds: f64, threads: usize) -> St
     let _ = writeln!(
         s,
         "{} scenes (from index {}) × {} scans = **{} scans** of 2751 beams (microScan3, \
-         σ = {} mm + {} mm/m, tape bias and mixed pixels on), seed {SEED:#x}, {seconds:.0} s on \
-         {threads} threads.\n",
+         σ = {} mm + {} mm/m, tape bias and mixed pixels on), {} of them moving, through the \
+         whole pipeline (`dock_api::Pipeline`: detector, tape self-calibration, station track, \
+         filter), seed {SEED:#x}, {seconds:.0} s on {threads} threads.\n",
         r.scenes,
         size.first,
         size.scans_per_scene,
         r.scans,
+        r.moving_scans,
         SIGMA0_M * 1e3,
         SIGMA1_M_PER_M * 1e3
     );
@@ -719,7 +766,7 @@ pub fn markdown(r: &FpResult, size: &FpSize, seconds: f64, threads: usize) -> St
     );
     let _ = writeln!(
         s,
-        "| **tape self-calibration: samples / corrected scans without the station** | **{} / {}** |",
+        "| **tape self-calibration: samples held / corrected scans without the station** | **{} / {}** |",
         r.tape_faces_clutter, r.tape_applied_clutter
     );
     let _ = writeln!(

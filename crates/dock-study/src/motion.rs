@@ -179,7 +179,13 @@ pub fn profiles() -> Vec<MotionProfile> {
         steady("steady 0.5 m/s", twist(0.5, 0.0)),
         steady("steady 0.25 m/s, 5°/s", twist(0.25, 5.0)),
         steady("steady 0.1 m/s, 2°/s", twist(0.1, 2.0)),
-        steady("standing", z),
+        MotionProfile {
+            kind: Kind::Steady {
+                twist: z,
+                scans: 100,
+            },
+            ..steady("standing", z)
+        },
     ];
     v.push(MotionProfile {
         tape_bias: Some(0.008),
@@ -699,6 +705,61 @@ pub fn profile_markdown(p: &MotionProfile, records: &[ScanRecord]) -> String {
                 m.moving,
             );
         }
+    }
+    s
+}
+
+/// Captures per profile of the documented study: 50 of each 5-scan jump profile (10 000
+/// scans, the count the jumps must hold in), 10 of every other profile.
+pub fn full_captures(p: &MotionProfile) -> usize {
+    match p.kind {
+        Kind::Jumps { per_pose: 5, .. } => 50,
+        _ => 10,
+    }
+}
+
+/// Runs every profile of [`profiles`] with `captures(p)` captures on `threads` threads.
+pub fn run_all(
+    setups: &Setups,
+    captures: &dyn Fn(&MotionProfile) -> usize,
+    threads: usize,
+) -> Result<Vec<(MotionProfile, Vec<ScanRecord>)>, StudyError> {
+    let mut out = Vec::new();
+    for (i, mut p) in profiles().into_iter().enumerate() {
+        p.captures = captures(&p);
+        let records = run_profile(setups, &p, i, threads)?;
+        out.push((p, records));
+    }
+    Ok(out)
+}
+
+/// The generated part of the document: how the tables were made, then one per profile.
+pub fn markdown(
+    results: &[(MotionProfile, Vec<ScanRecord>)],
+    seconds: f64,
+    threads: usize,
+) -> String {
+    use std::fmt::Write;
+    let scans: usize = results.iter().map(|(_, r)| r.len()).sum();
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} profiles, {scans} scans (microScan3, the scenes' default noise: σ = 2.5 mm + \
+         0.5 mm/m, tape 3 mm long, mixed pixels), seed {SEED:#x}, {seconds:.0} s on {threads} \
+         threads. Each capture runs through a fresh `dock_api::Pipeline` built from \
+         `fixtures/scenes/as1.dockd.toml` as it is (no odometry). Errors are the station \
+         objects' `dock` and `dock_filtered` minus the truth at the scan's last beam, in \
+         base_link; \"scans since\" counts from the first scan whose last beam is at or after \
+         the change (1 = that scan); `moving` counts station objects whose motion is not \
+         `none` with a twist that is not zero. Changes come after 30 scans (0.9 s) of the \
+         motion before; ramps last 1 s; steady captures last 60 scans (standing 100) from a \
+         start 2.3 m (standing 1.6 m) from the station; jump poses are 1.2–2.2 m from it, up to \
+         25° off its normal.\n",
+        results.len()
+    );
+    for (p, records) in results {
+        s.push_str(&profile_markdown(p, records));
+        s.push('\n');
     }
     s
 }

@@ -27,9 +27,11 @@ const STEADY_BIAS_DEG: f64 = 0.03;
 const STEADY_FILTERED_SIGMA_M: f64 = 0.0003;
 /// Largest spread of `dock_filtered` standing still, per axis (m), after [`STANDING_AFTER`].
 const STANDING_FILTERED_SIGMA_M: f64 = 0.0002;
-/// Standing still is judged after this many scans: the tape self-calibration settles in the
-/// first ones (its first scans read the tape's full 3 mm) and the mean of 5 carries them.
-const STANDING_AFTER: usize = motion::TAPE_SETTLE_SCANS;
+/// Standing still is judged after this many scans (of 100): the bound is the filter's, and
+/// over its first 30-odd scans at a pose the tape self-calibration's estimate still moves the
+/// raw pose by about 0.5 mm (its first scans read the tape's full 3 mm), which the mean of 5
+/// carries; the tape's own bound is checked by `tape_self_calibration_holds_across_pose_jumps`.
+const STANDING_AFTER: usize = 40;
 /// Largest |station pose bias| with tape 8 mm long, after 20 scans at each pose (m).
 const TAPE_BIAS_M: f64 = 0.0003;
 /// The default vehicle limits: no twist beyond them may be reported (m/s, deg/s).

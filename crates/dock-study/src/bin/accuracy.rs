@@ -1,4 +1,5 @@
-//! The accuracy study: `cargo run --release -p dock-study --bin accuracy [-- --quick] [--write]`.
+//! The accuracy study: `cargo run --release -p dock-study --bin accuracy [-- --quick] [--write]`;
+//! with `--motion` the motion profiles instead (`-- --motion [--quick] [--write]`).
 //!
 //! Prints its tables; with `--write` it also writes them into `docs/accuracy.md` (between its
 //! markers) and its figures into `docs/img/`. `--quick` runs the CI size.
@@ -24,10 +25,44 @@ struct Args {
     /// Worker threads (default: the machine's cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Run the motion profiles (stops, starts, ramps, turn-rate changes, pose jumps) through
+    /// the whole pipeline instead of the Monte-Carlo cells.
+    #[arg(long)]
+    motion: bool,
+}
+
+/// The motion study: `--motion [--quick] [--write]`.
+fn motion(args: &Args) -> anyhow::Result<()> {
+    use dock_study::motion;
+    let setups = motion::Setups::load().context("loading the both-legs and clutter-bait scenes")?;
+    let threads = args.threads.unwrap_or_else(par::threads);
+    let quick = args.out.quick;
+    let t0 = Instant::now();
+    let results = motion::run_all(
+        &setups,
+        &|p| if quick { 1 } else { motion::full_captures(p) },
+        threads,
+    )?;
+    let secs = t0.elapsed().as_secs_f64();
+    let body = motion::markdown(&results, secs, threads);
+    println!("{body}");
+    if args.out.write {
+        let doc_path = accuracy::write_section(
+            "dock-study motion",
+            "## Motion profiles through the whole pipeline",
+            &body,
+        )
+        .context("writing docs/accuracy.md")?;
+        eprintln!("wrote {}", doc_path.display());
+    }
+    Ok(())
 }
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
+    if args.motion {
+        return motion(&args);
+    }
     let mut size = if args.out.quick {
         Size::quick()
     } else {
