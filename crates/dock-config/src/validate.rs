@@ -28,6 +28,7 @@ pub(crate) fn config(text: &str, origin: &str) -> Result<Config> {
         Some(m) => Some(mqtt(&ctx, m, &raw.station)?),
         None => None,
     };
+    let vehicle = crate::vehicle::vehicle(text, origin, raw.vehicle.as_ref())?;
     Ok(Config {
         api,
         http,
@@ -37,6 +38,7 @@ pub(crate) fn config(text: &str, origin: &str) -> Result<Config> {
         stations: set.stations,
         detector,
         mqtt,
+        vehicle,
     })
 }
 
