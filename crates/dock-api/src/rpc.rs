@@ -43,6 +43,9 @@ pub mod code {
     /// `verify` saw the vehicle move (a twist beyond `method::verify::STILL_M_S` /
     /// `STILL_RAD_S`); `data` has the twist and its source.
     pub const VEHICLE_MOVING: i64 = -32010;
+    /// `odometry` from a connection while another one owns the odometry (it sent a sample
+    /// less than a second ago and is still connected).
+    pub const ODOMETRY_OWNED: i64 = -32011;
 }
 
 /// An error as sent to the client: a code from [`code`] and a message a person can act on.
@@ -160,6 +163,22 @@ pub fn parse_request(line: &str) -> Result<Request, (RpcError, Id)> {
             Value::Null,
         )
     })?;
+    if let Some(member) = duplicate_member(line) {
+        let id = match value.get("id") {
+            Some(id @ (Value::Number(_) | Value::String(_))) => id.clone(),
+            _ => Value::Null,
+        };
+        return Err((
+            RpcError::new(
+                code::INVALID_REQUEST,
+                format!(
+                    "duplicate member \"{member}\": each member may appear once in a request \
+                     (which one would count is not defined)"
+                ),
+            ),
+            id,
+        ));
+    }
     let id = match &value {
         Value::Object(map) => match map.get("id") {
             Some(id @ (Value::Number(_) | Value::String(_))) => id.clone(),
@@ -216,6 +235,94 @@ pub fn parse_request(line: &str) -> Result<Request, (RpcError, Id)> {
         ));
     }
     Ok(request)
+}
+
+/// The dotted path (`params.vx`, `params.topics[1].x`) of the first member name that appears
+/// twice in one object of `line`, at any depth; `None` when every object's names are unique.
+/// serde_json keeps the last of two equal names, so `{"method":"status","method":"reset"}`
+/// would run `reset` while a reader (a log, a proxy) sees `status`: a request with a
+/// duplicate is refused instead. `line` is already known to be JSON.
+pub fn duplicate_member(line: &str) -> Option<String> {
+    use serde::de::DeserializeSeed;
+    let found = std::cell::RefCell::new(None);
+    let mut de = serde_json::Deserializer::from_str(line);
+    let _ = Unique {
+        path: "",
+        found: &found,
+    }
+    .deserialize(&mut de);
+    found.into_inner()
+}
+
+/// Walks a JSON value, noting the first repeated member name in `found`.
+struct Unique<'a> {
+    path: &'a str,
+    found: &'a std::cell::RefCell<Option<String>>,
+}
+
+impl<'de> serde::de::DeserializeSeed<'de> for Unique<'_> {
+    type Value = ();
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for Unique<'_> {
+    type Value = ();
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a JSON value")
+    }
+    fn visit_bool<E>(self, _: bool) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_i64<E>(self, _: i64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_u64<E>(self, _: u64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_f64<E>(self, _: f64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_str<E>(self, _: &str) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_unit<E>(self) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+        let mut i = 0usize;
+        loop {
+            let path = format!("{}[{i}]", self.path);
+            let next = Unique {
+                path: &path,
+                found: self.found,
+            };
+            if seq.next_element_seed(next)?.is_none() {
+                return Ok(());
+            }
+            i += 1;
+        }
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
+        let mut seen = std::collections::HashSet::new();
+        while let Some(name) = map.next_key::<String>()? {
+            let path = if self.path.is_empty() {
+                name.clone()
+            } else {
+                format!("{}.{name}", self.path)
+            };
+            if !seen.insert(name) {
+                *self.found.borrow_mut() = Some(path);
+                return Err(serde::de::Error::custom("duplicate member"));
+            }
+            map.next_value_seed(Unique {
+                path: &path,
+                found: self.found,
+            })?;
+        }
+        Ok(())
+    }
 }
 
 /// A success response line, newline included.
@@ -309,6 +416,35 @@ mod tests {
         assert_eq!(err.code, code::INVALID_REQUEST);
         assert!(err.message.contains("unknown field `x`"), "{}", err.message);
         assert_eq!(id, Value::from(7));
+    }
+
+    #[test]
+    fn a_duplicate_member_is_invalid_request_naming_it() {
+        let (err, id) =
+            parse_request(r#"{"jsonrpc":"2.0","method":"status","method":"reset","id":3}"#)
+                .unwrap_err();
+        assert_eq!(err.code, code::INVALID_REQUEST);
+        assert!(
+            err.message.contains("duplicate member \"method\""),
+            "{}",
+            err.message
+        );
+        assert_eq!(id, Value::from(3));
+        let (err, _) = parse_request(
+            r#"{"jsonrpc":"2.0","method":"odometry","params":{"vx":0,"vx":1,"vy":0},"id":1}"#,
+        )
+        .unwrap_err();
+        assert!(err.message.contains("\"params.vx\""), "{}", err.message);
+        assert_eq!(
+            duplicate_member(r#"{"a":[{"b":1},{"b":2,"c":{"d":1,"d":2}}]}"#).as_deref(),
+            Some("a[1].c.d")
+        );
+        // The same name in two objects is no duplicate.
+        assert_eq!(
+            duplicate_member(r#"{"a":{"x":1},"b":{"x":1},"x":[1,1]}"#),
+            None
+        );
+        parse_request(r#"{"jsonrpc":"2.0","method":"status","params":{},"id":1}"#).unwrap();
     }
 
     #[test]

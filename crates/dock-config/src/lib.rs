@@ -140,6 +140,9 @@ pub mod defaults {
     /// `mqtt.keep_alive_s`: the broker declares a silent vehicle offline (its last will) after
     /// 1.5 keep-alives, so about 22 s; shorter costs pings on a wireless link.
     pub const MQTT_KEEP_ALIVE_S: u64 = 15;
+    /// `mqtt.max_age_ms`: five scan periods (30 ms each) — a station message older than this
+    /// when its turn to be sent comes describes a moment the vehicle has left, and is dropped.
+    pub const MQTT_MAX_AGE_MS: u64 = 150;
 }
 
 /// Longest `mqtt.vehicle`: it is a topic segment and the MQTT client id, and MQTT 3.1.1
@@ -190,6 +193,9 @@ pub struct MqttConfig {
     pub rate_hz: u32,
     /// MQTT keep-alive (default 15 s); the broker publishes the last will after 1.5 of them.
     pub keep_alive: Duration,
+    /// A message older than this (since the instant it describes) when its turn to be sent
+    /// comes is dropped and counted, never sent late (default 150 ms).
+    pub max_age: Duration,
 }
 
 impl MqttConfig {
@@ -306,6 +312,10 @@ pub struct HttpConfig {
     pub max_header_bytes: usize,
     /// Time for a request head to arrive and for a non-streaming answer (default 5 s).
     pub request_timeout: Duration,
+    /// Host names (and `name:port`) the server answers besides its listen address,
+    /// `localhost`, `127.0.0.1` and `[::1]`; any other `Host` is refused (421), so that a page
+    /// from another site cannot read the server through a rebound DNS name. Lowercase.
+    pub allowed_hosts: Vec<String>,
 }
 
 /// `[daemon]`: timing of the pipeline.

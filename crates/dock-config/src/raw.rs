@@ -38,6 +38,7 @@ pub(crate) struct RawMqtt {
     pub password_file: Option<Spanned<String>>,
     pub rate_hz: Option<Spanned<u64>>,
     pub keep_alive_s: Option<Spanned<u64>>,
+    pub max_age_ms: Option<Spanned<u64>>,
 }
 
 /// Only the station part of a file; other top-level tables are ignored (for scene files that
@@ -72,6 +73,7 @@ pub(crate) struct RawHttp {
     pub max_clients: Option<Spanned<u64>>,
     pub max_header_bytes: Option<Spanned<u64>>,
     pub request_timeout_ms: Option<Spanned<u64>>,
+    pub allowed_hosts: Option<Vec<Spanned<String>>>,
 }
 
 #[derive(Debug, Deserialize)]

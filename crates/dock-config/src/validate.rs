@@ -493,6 +493,12 @@ fn mqtt(
             (1, 65_535),
             " s",
         )?),
+        max_age: ctx.millis(
+            &m.max_age_ms,
+            "mqtt.max_age_ms",
+            defaults::MQTT_MAX_AGE_MS,
+            (1, 60_000),
+        )?,
     })
 }
 
@@ -686,7 +692,48 @@ fn http(ctx: &Ctx<'_>, raw: &RawHttp) -> Result<HttpConfig> {
             defaults::HTTP_REQUEST_TIMEOUT_MS,
             (1, MAX_TIMEOUT_MS),
         )?,
+        allowed_hosts: allowed_hosts(ctx, raw.allowed_hosts.as_deref().unwrap_or_default())?,
     })
+}
+
+/// Most `http.allowed_hosts` entries: a host has a few names; more is a mistake.
+pub const MAX_ALLOWED_HOSTS: usize = 32;
+
+/// `http.allowed_hosts`: each a host name or address as a `Host` header carries it (`name`,
+/// `name:port`, `[v6]:port`): no spaces, `/`, `@` or wildcard; kept lowercase.
+fn allowed_hosts(ctx: &Ctx<'_>, raw: &[Spanned<String>]) -> Result<Vec<String>> {
+    if let Some(extra) = raw.get(MAX_ALLOWED_HOSTS) {
+        return Err(ctx.err(
+            Some(extra.span()),
+            "http.allowed_hosts",
+            ErrorKind::OutOfRange {
+                value: raw.len().to_string(),
+                expected: format!("at most {MAX_ALLOWED_HOSTS} host names"),
+            },
+        ));
+    }
+    raw.iter()
+        .enumerate()
+        .map(|(i, h)| {
+            let v = h.get_ref().trim();
+            let bad = v.is_empty()
+                || v.len() > 255
+                || !v
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-._:[]".contains(c));
+            if bad {
+                return Err(ctx.err(
+                    Some(h.span()),
+                    format!("http.allowed_hosts[{i}]"),
+                    ErrorKind::Inconsistent(format!(
+                        "{v:?} is not a host name: letters, digits, `-`, `.`, an optional \
+                         `:port`, or an address (`[::1]:7080`)"
+                    )),
+                ));
+            }
+            Ok(v.to_ascii_lowercase())
+        })
+        .collect()
 }
 
 fn daemon(ctx: &Ctx<'_>, raw: Option<&RawDaemon>) -> Result<DaemonConfig> {

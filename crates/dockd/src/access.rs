@@ -1,13 +1,13 @@
 //! Who may do what, checked at start: the token that control methods need (read from
 //! `[api] token_file`, created with a random token when absent), the file-descriptor limit
-//! against `api.max_clients`, and a warning when the API listens beyond loopback.
+//! against every listener's cap (`api.max_clients`, `http.max_clients`, ...), and a warning when the API listens beyond loopback.
 
 use std::io::Write;
 use std::net::SocketAddr;
 use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
-use rand::Rng;
+use rand::TryRngCore;
 use rustix::process::{Resource, Rlimit, getrlimit, setrlimit};
 use tracing::{info, warn};
 
@@ -16,6 +16,11 @@ const TOKEN_BYTES: usize = 32;
 
 /// Longest token file read: a token is a line; anything longer is not a token file.
 const MAX_TOKEN_FILE: u64 = 4096;
+
+/// Shortest token accepted from a file: 32 characters (128 bits as hex, or more as text), so
+/// that a token cannot be guessed at any rate an attacker can reach over the API. A created
+/// token has 64.
+pub const MIN_TOKEN_CHARS: usize = 32;
 
 /// File descriptors the daemon needs besides one per client: stdio, the API listener, the
 /// runtime's epoll and wake-up descriptors, a CoLa2 connection per scanner, the systemd
@@ -33,6 +38,10 @@ pub enum AccessError {
         /// What was wrong.
         cause: String,
     },
+    /// A secret file (`api.token_file`, `mqtt.password_file`) breaks the secret-file rule
+    /// (`crate::secret`); dockd refuses to start.
+    #[error("refusing {0} (see docs/deployment.md \"Secret files\")")]
+    Secret(#[from] crate::secret::SecretError),
     /// The token file was absent and could not be created.
     #[error(
         "cannot create the API token file {path}: {source} (set [api] token_file to a \
@@ -44,15 +53,14 @@ pub enum AccessError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// Too few file descriptors for `max_clients`.
+    /// Too few file descriptors for every listener's cap.
     #[error(
-        "api.max_clients = {max_clients} needs {needed} file descriptors but the process may \
-         open only {limit} (hard limit {hard}); raise LimitNOFILE= in the unit (or ulimit -n) \
-         or lower api.max_clients"
+        "{caps} need {needed} file descriptors but the process may open only {limit} (hard \
+         limit {hard}); raise LimitNOFILE= in the unit (or ulimit -n) or lower the caps"
     )]
     FdLimit {
-        /// Configured.
-        max_clients: usize,
+        /// The caps counted, in words (`api.max_clients = 64 + http.max_clients = 16 + …`).
+        caps: String,
         /// Clients + scanner sockets + margin.
         needed: u64,
         /// The soft limit in force.
@@ -103,20 +111,23 @@ pub fn token_path(api: &dock_config::ApiConfig) -> PathBuf {
     })
 }
 
-/// Reads the token at `path`, creating the file (mode 0600, directory 0700 if missing) with a
-/// random token when it does not exist.
+/// Reads the token at `path` under the secret-file rule ([`crate::secret`]), creating the file
+/// (mode 0640 less the umask, directory 0700 if missing) with a random token when it does not
+/// exist.
 pub fn load_or_create_token(path: &Path) -> Result<Token, AccessError> {
     match read_token(path) {
         Ok(t) => return Ok(t),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-        Err(e) => {
-            return Err(AccessError::ReadToken {
-                path: path.to_path_buf(),
-                cause: e.to_string(),
-            });
-        }
+        Err(AccessError::Secret(e)) if e.kind == Some(std::io::ErrorKind::NotFound) => {}
+        Err(e) => return Err(e),
     }
-    let bytes: [u8; TOKEN_BYTES] = rand::rng().random();
+    // The operating system's CSPRNG (getrandom), not a seeded generator.
+    let mut bytes = [0u8; TOKEN_BYTES];
+    rand::rngs::OsRng
+        .try_fill_bytes(&mut bytes)
+        .map_err(|e| AccessError::CreateToken {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(e.to_string()),
+        })?;
     let secret: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
     let create = |source| AccessError::CreateToken {
         path: path.to_path_buf(),
@@ -129,13 +140,19 @@ pub fn load_or_create_token(path: &Path) -> Result<Token, AccessError> {
         std::fs::create_dir_all(dir).map_err(create)?;
         std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700)).map_err(create)?;
     }
+    crate::secret::directory(path).map_err(|rule| crate::secret::SecretError {
+        key: "api.token_file",
+        path: path.to_path_buf(),
+        rule,
+        kind: None,
+    })?;
     // Written under a temporary name and linked into place, so that a reader (dockctl, a
     // second daemon) never sees a half-written file and a token created meanwhile wins.
     let tmp = path.with_extension(format!("tmp{}", std::process::id()));
     let written = std::fs::OpenOptions::new()
         .write(true)
         .create_new(true)
-        .mode(0o600)
+        .mode(0o640)
         .open(&tmp)
         .and_then(|mut f| f.write_all(format!("{secret}\n").as_bytes()));
     let linked = written.and_then(|()| std::fs::hard_link(&tmp, path));
@@ -145,41 +162,90 @@ pub fn load_or_create_token(path: &Path) -> Result<Token, AccessError> {
             info!(path = %path.display(), "api token created");
             Ok(Token::new(secret, path.to_path_buf()))
         }
-        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-            read_token(path).map_err(|e| AccessError::ReadToken {
-                path: path.to_path_buf(),
-                cause: e.to_string(),
-            })
-        }
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => read_token(path),
         Err(e) => Err(create(e)),
     }
 }
 
-fn read_token(path: &Path) -> std::io::Result<Token> {
-    use std::io::Read;
-    let mut text = String::new();
-    std::fs::File::open(path)?
-        .take(MAX_TOKEN_FILE)
-        .read_to_string(&mut text)?;
+fn read_token(path: &Path) -> Result<Token, AccessError> {
+    let text = crate::secret::read("api.token_file", path, MAX_TOKEN_FILE)?;
     let secret = text.trim();
+    let fail = |cause: String| AccessError::ReadToken {
+        path: path.to_path_buf(),
+        cause,
+    };
     if secret.is_empty() {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            "the file is empty (delete it and restart to get a new token)",
+        return Err(fail(
+            "the file is empty (delete it and restart to get a new token)".into(),
         ));
     }
-    let mode = std::fs::metadata(path)?.permissions().mode();
-    if mode & 0o077 != 0 {
-        warn!(path = %path.display(), mode = format!("{:o}", mode & 0o777),
-            "api token file is readable by others; chmod 600 it");
+    let chars = secret.chars().count();
+    if chars < MIN_TOKEN_CHARS {
+        return Err(AccessError::Secret(crate::secret::SecretError {
+            key: "api.token_file",
+            path: path.to_path_buf(),
+            rule: format!(
+                "the token has {chars} characters, fewer than the {MIN_TOKEN_CHARS} a token \
+                 needs (delete the file and restart to get a new one)"
+            ),
+            kind: None,
+        }));
     }
     Ok(Token::new(secret, path.to_path_buf()))
 }
 
-/// Checks that the process may open `max_clients` connections besides its own sockets,
-/// raising the soft limit towards the hard one when that is enough.
-pub fn check_fd_limit(max_clients: usize, scanners: usize) -> Result<(), AccessError> {
-    let needed = max_clients as u64 + 2 * scanners as u64 + FD_MARGIN;
+/// What the configuration may hold open at once: every listener's cap and the daemon's own
+/// sockets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Descriptors {
+    /// `api.max_clients` (TCP and the Unix socket share it).
+    pub api: usize,
+    /// `http.max_clients`, when `[http]` is configured.
+    pub http: Option<usize>,
+    /// Scanners (a UDP socket and a CoLa2 connection each).
+    pub scanners: usize,
+    /// Whether `[mqtt]` is configured (one broker connection).
+    pub mqtt: bool,
+}
+
+impl Descriptors {
+    /// The caps of `config`.
+    pub fn of(config: &dock_config::Config) -> Descriptors {
+        Descriptors {
+            api: config.api.max_clients,
+            http: config.http.as_ref().map(|h| h.max_clients),
+            scanners: config.scanners.len(),
+            mqtt: config.mqtt.is_some(),
+        }
+    }
+
+    /// Descriptors needed: the caps, two per scanner, the broker's, the HTTP listener and
+    /// [`FD_MARGIN`].
+    pub fn needed(&self) -> u64 {
+        self.api as u64
+            + self.http.map_or(0, |h| h as u64 + 1)
+            + 2 * self.scanners as u64
+            + u64::from(self.mqtt)
+            + FD_MARGIN
+    }
+
+    fn words(&self) -> String {
+        let mut w = format!("api.max_clients = {}", self.api);
+        if let Some(h) = self.http {
+            w += &format!(" + http.max_clients = {h}");
+        }
+        w += &format!(" + {} scanner(s)", self.scanners);
+        if self.mqtt {
+            w += " + the MQTT connection";
+        }
+        w
+    }
+}
+
+/// Checks that the process may open every listener's cap of connections besides its own
+/// sockets, raising the soft limit towards the hard one when that is enough.
+pub fn check_fd_limit(d: &Descriptors) -> Result<(), AccessError> {
+    let needed = d.needed();
     let limits = getrlimit(Resource::Nofile);
     let Some(lim) = limits.current else {
         return Ok(()); // unlimited
@@ -197,13 +263,14 @@ pub fn check_fd_limit(max_clients: usize, scanners: usize) -> Result<(), AccessE
             info!(
                 from = lim,
                 to = needed,
-                "raised the file-descriptor limit for api.max_clients"
+                caps = %d.words(),
+                "raised the file-descriptor limit for the client caps"
             );
             return Ok(());
         }
     }
     Err(AccessError::FdLimit {
-        max_clients,
+        caps: d.words(),
         needed,
         limit: lim,
         hard: hard.map_or("unlimited".to_string(), |h| h.to_string()),
@@ -235,7 +302,10 @@ mod tests {
         let path = dir.join("sub/token");
         let t = load_or_create_token(&path).unwrap();
         let meta = std::fs::metadata(&path).unwrap();
-        assert_eq!(meta.permissions().mode() & 0o777, 0o600);
+        assert_eq!(
+            meta.permissions().mode() & crate::secret::FORBIDDEN_FILE_MODE,
+            0
+        );
         assert_eq!(
             std::fs::metadata(path.parent().unwrap())
                 .unwrap()
@@ -269,11 +339,29 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("token");
         std::fs::write(&path, "\n").unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
         let e = load_or_create_token(&path).unwrap_err().to_string();
         assert!(
             e.contains(&path.display().to_string()) && e.contains("empty"),
             "{e}"
         );
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_short_token_is_refused_naming_the_rule() {
+        let dir = temp_dir("short");
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("token");
+        std::fs::write(&path, "0123456789\n").unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let e = load_or_create_token(&path).unwrap_err();
+        assert!(matches!(e, AccessError::Secret(_)), "{e}");
+        let e = e.to_string();
+        assert!(e.contains("10 characters, fewer than the 32"), "{e}");
+        assert!(e.contains(&path.display().to_string()), "{e}");
+        std::fs::write(&path, format!("{}\n", "k".repeat(MIN_TOKEN_CHARS))).unwrap();
+        load_or_create_token(&path).unwrap();
         std::fs::remove_dir_all(&dir).ok();
     }
 
@@ -284,10 +372,19 @@ mod tests {
             return; // an unlimited hard limit cannot be exceeded
         };
         let max = usize::try_from(hard).unwrap() + 1;
-        let e = check_fd_limit(max, 1).unwrap_err().to_string();
+        let d = |api, http| Descriptors {
+            api,
+            http,
+            scanners: 1,
+            mqtt: false,
+        };
+        let e = check_fd_limit(&d(max, None)).unwrap_err().to_string();
         assert!(e.contains(&format!("api.max_clients = {max}")), "{e}");
         assert!(e.contains(&(max as u64 + 2 + FD_MARGIN).to_string()), "{e}");
         assert!(e.contains("LimitNOFILE"), "{e}");
-        check_fd_limit(16, 1).unwrap();
+        check_fd_limit(&d(16, None)).unwrap();
+        // The HTTP cap counts too: 16 API clients fit, 16 + the hard limit in HTTP do not.
+        let e = check_fd_limit(&d(16, Some(max))).unwrap_err().to_string();
+        assert!(e.contains(&format!("http.max_clients = {max}")), "{e}");
     }
 }

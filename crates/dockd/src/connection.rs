@@ -68,6 +68,10 @@ pub struct Connection {
     shutdown: CancellationToken,
     slot: Arc<ClientSlot>,
     authenticated: bool,
+    /// This connection's identity as an odometry sender (`cmd::odometry::connection_id`).
+    odometry_id: u64,
+    /// After a wrong token, no `auth` is checked before this instant.
+    auth_pause_until: Option<Instant>,
 }
 
 impl std::fmt::Debug for Connection {
@@ -101,6 +105,8 @@ impl Connection {
             shutdown,
             slot,
             authenticated: false,
+            odometry_id: cmd::odometry::connection_id(),
+            auth_pause_until: None,
             shared,
         }
     }
@@ -293,6 +299,9 @@ impl Connection {
         let result = match command {
             Method::Auth(p) => self.auth(&p.token),
             c if c.needs_auth() && !self.authenticated => Err(self.unauthenticated(&c)),
+            Method::Odometry(p) => {
+                cmd::odometry::execute(p, &self.shared, self.odometry_id).map(Reply::Odometry)
+            }
             Method::Subscribe(p) => return self.subscribe(id, &p.topics).await,
             Method::Unsubscribe(p) => {
                 for t in p.topics.unwrap_or_else(|| Topic::ALL.to_vec()) {
@@ -335,14 +344,31 @@ impl Connection {
         }
     }
 
-    /// `auth`: a right token unlocks the control methods on this connection.
+    /// `auth`: a right token unlocks the control methods on this connection. After a wrong
+    /// one, the connection may try again only after [`limits::AUTH_RETRY_PAUSE`]: an attempt
+    /// earlier is refused without looking at the token (and counted as a failure too).
     fn auth(&mut self, offered: &str) -> Result<Reply, RpcError> {
+        let now = Instant::now();
+        if let Some(until) = self.auth_pause_until.filter(|u| now < *u) {
+            self.shared.api.auth_failures.fetch_add(1, Relaxed);
+            return Err(RpcError::new(
+                code::AUTH_FAILED,
+                format!(
+                    "auth refused without checking: the last try on this connection had a \
+                     wrong token; wait {} ms (one try per {} ms per connection)",
+                    until.saturating_duration_since(now).as_millis(),
+                    limits::AUTH_RETRY_PAUSE.as_millis()
+                ),
+            ));
+        }
         if self.shared.token.matches(offered) {
             self.authenticated = true;
+            self.auth_pause_until = None;
             return Ok(Reply::Auth(Auth {
                 authenticated: true,
             }));
         }
+        self.auth_pause_until = Some(now + limits::AUTH_RETRY_PAUSE);
         self.shared.api.auth_failures.fetch_add(1, Relaxed);
         if let Some(suppressed) = log_now(&self.shared.clients.log_auth_failed, Instant::now()) {
             warn!(peer = %self.peer, suppressed, "auth with a wrong token");
@@ -448,6 +474,7 @@ impl Drop for Connection {
                 self.shared.topics.get(t).remove(&self.outlet);
             }
         }
+        crate::state::lock(&self.shared.odometry).release(self.odometry_id);
     }
 }
 

@@ -24,6 +24,7 @@ pub mod intake;
 pub mod limits;
 pub mod monitor;
 pub mod mqtt;
+pub mod secret;
 pub mod server;
 pub mod shutdown;
 pub mod state;

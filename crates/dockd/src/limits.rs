@@ -6,6 +6,11 @@
 
 use std::time::Duration;
 
+/// After a wrong token, how long a connection must wait before its next `auth` is checked:
+/// one guess a second per connection, `api.max_clients` a second at most, against a token of
+/// at least 128 bits. A person who mistyped waits one second.
+pub const AUTH_RETRY_PAUSE: Duration = Duration::from_secs(1);
+
 /// Requests one client may have in flight at once (only `verify` and `teach` wait). A client that
 /// needs more is pipelining without reading its answers.
 pub const MAX_PENDING_PER_CLIENT: usize = 16;
@@ -53,10 +58,25 @@ pub const LATENCY_WINDOW: usize = 330;
 /// Scan arrival times kept per scanner for the scan rate in `status`.
 pub const RATE_WINDOW: usize = 33;
 
-/// Messages waiting in the MQTT client's request queue (rumqttc's bounded channel). The bridge
-/// sends one station message per station at `mqtt.rate_hz` and a status every few seconds, so
-/// 64 is several seconds of a slow link; beyond it messages are dropped and counted.
-pub const MQTT_QUEUE: usize = 64;
+/// Messages waiting in the MQTT client's request queue (rumqttc's bounded channel): one tick's
+/// worth (a message per station and a status). Anything that waits longer than a tick is old
+/// news: beyond it messages are dropped and counted, never queued for a broker that stalls.
+pub const MQTT_QUEUE: usize = 8;
+
+/// QoS 1 publishes written to the broker and not yet acknowledged. Every message written after
+/// a broker (or the link) stalls reaches subscribers late, when it resumes: with one in flight,
+/// at most one message per stall can, and its `host_time` says how old it is. On loopback or a
+/// LAN a round trip is well under a millisecond, so one in flight carries hundreds of messages
+/// a second; over a 20 ms link, 50.
+pub const MQTT_INFLIGHT: u16 = 1;
+
+/// A publish not acknowledged this long means the broker or the link has stalled: the
+/// connection is dropped and reported (`connected: false`), whatever `mqtt.keep_alive_s` says.
+/// Two seconds is a hundred round trips of a slow wireless link.
+pub const MQTT_ACK_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Largest `mqtt.ca_file` read: a PEM bundle of the public CAs is about 200 kB.
+pub const MAX_CA_FILE: u64 = 1024 * 1024;
 
 /// Largest MQTT message dockd publishes (a `status` of 16 scanners with CoLa2 is about 12 kB;
 /// rumqttc's default of 10 kB would refuse it).

@@ -23,7 +23,8 @@ use tokio_util::sync::CancellationToken;
     after_help = "Exit status: 0 stopped by SIGTERM/SIGINT, or --check found the file good \
                   (warnings about addresses not on this machine go to stderr); 1 cannot start \
                   (a port taken, an address not on this machine); 2 the configuration is \
-                  invalid, or a usage error."
+                  invalid (a key, a secret file that breaks the rule of docs/deployment.md, \
+                  more clients than file descriptors), or a usage error."
 )]
 struct Args {
     /// The configuration file (see docs/configuration.md).
@@ -80,7 +81,10 @@ fn main() -> ExitCode {
         };
         let bound = match Bound::bind(config).await {
             Ok(b) => b,
-            Err(e) => return fail(e, 1),
+            Err(e) => {
+                let code = e.exit_code();
+                return fail(e, code);
+            }
         };
         let ports: Vec<String> = bound
             .scanner_addrs()

@@ -11,14 +11,24 @@
 //!
 //! Messages are not queued while the broker is away: a station correction is only true for
 //! the moment it was measured, and a backlog flushed after a reconnect would show the fleet old
-//! positions as new ones.
+//! positions as new ones. So every JSON message carries `host_time`, the instant it describes
+//! (Unix seconds), and:
+//! - a message older than `mqtt.max_age_ms` when its turn comes is dropped (counted as
+//!   `expired` and `dropped`);
+//! - every message is published with QoS 1, at most [`limits::MQTT_INFLIGHT`] unacknowledged,
+//!   behind a request queue of [`limits::MQTT_QUEUE`]: a broker that stops acknowledging stops
+//!   the writes at once, and what the bridge produces meanwhile is dropped here rather than
+//!   queued in the client or the socket;
+//! - a publish not acknowledged within [`limits::MQTT_ACK_TIMEOUT`] ends the connection
+//!   (`connected: false`, the reason in `last_error`) and discards what rumqttc still holds;
+//!   the clean session on reconnect means nothing of the old one is sent again.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::path::Path;
 use std::sync::atomic::Ordering::Relaxed;
 use std::sync::atomic::{AtomicBool, AtomicU64};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use dock_api::method::millis;
 use dock_api::method::stations::StationEntry;
@@ -32,7 +42,7 @@ use tokio::sync::Notify;
 use tokio::sync::broadcast::error::RecvError;
 use tokio::time::{Instant, MissedTickBehavior};
 use tokio_util::sync::CancellationToken;
-use tracing::{error, info, warn};
+use tracing::{info, warn};
 
 use crate::cmd::status::{scanner_state, snapshot};
 use crate::limits;
@@ -60,8 +70,11 @@ pub struct MqttState {
     pub dropped: AtomicU64,
     /// CONNACKs after the first.
     pub reconnects: AtomicU64,
-    /// The last failure, as a sentence.
-    pub last_error: Mutex<Option<String>>,
+    /// Messages dropped because they were older than `mqtt.max_age_ms` when their turn came
+    /// (also counted in `dropped`).
+    pub expired: AtomicU64,
+    /// The last failure, as a sentence, and when it happened (wall clock and monotonic).
+    pub last_error: Mutex<Option<(String, SystemTime, Instant)>>,
 }
 
 impl MqttState {
@@ -74,26 +87,82 @@ impl MqttState {
             published: AtomicU64::new(0),
             dropped: AtomicU64::new(0),
             reconnects: AtomicU64::new(0),
+            expired: AtomicU64::new(0),
             last_error: Mutex::new(None),
         }
     }
 
     /// The `mqtt` block of `status`.
     pub fn report(&self) -> MqttStatus {
+        let last = lock(&self.last_error).clone();
         MqttStatus {
             broker: self.broker.clone(),
             vehicle: self.vehicle.clone(),
             connected: self.connected.load(Relaxed),
-            last_error: lock(&self.last_error).clone(),
+            last_error_at: last.as_ref().map(|(_, wall, _)| unix(*wall)),
+            last_error_age_ms: last.as_ref().map(|(_, _, at)| millis(at.elapsed())),
+            last_error: last.map(|(why, _, _)| why),
             published: self.published.load(Relaxed),
             dropped: self.dropped.load(Relaxed),
+            expired: self.expired.load(Relaxed),
             reconnects: self.reconnects.load(Relaxed),
         }
     }
 
     fn fail(&self, why: String) {
         self.connected.store(false, Relaxed);
-        *lock(&self.last_error) = Some(why);
+        *lock(&self.last_error) = Some((why, SystemTime::now(), Instant::now()));
+    }
+}
+
+/// Unix seconds, to the microsecond.
+fn unix(t: SystemTime) -> f64 {
+    let s = t
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_secs_f64();
+    (s * 1e6).round() / 1e6
+}
+
+/// The JSON of `value` with `host_time`: the wall-clock instant (Unix seconds) of `at`, the
+/// moment the message describes. `None` for a value that is not a JSON object.
+fn stamped(value: &impl serde::Serialize, at: Instant) -> Option<Vec<u8>> {
+    let mut v = serde_json::to_value(value).ok()?;
+    let age = Instant::now().saturating_duration_since(at);
+    let wall = SystemTime::now().checked_sub(age).unwrap_or(UNIX_EPOCH);
+    v.as_object_mut()?
+        .insert("host_time".into(), serde_json::json!(unix(wall)));
+    serde_json::to_vec(&v).ok()
+}
+
+/// What the bridge needs from files, read once at start (before the runtime serves anything)
+/// so that a file that blocks or breaks the secret-file rule stops the start instead.
+pub struct Secrets {
+    password: Option<String>,
+    tls: Option<Arc<rustls::ClientConfig>>,
+}
+
+impl std::fmt::Debug for Secrets {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Secrets")
+            .field("password", &self.password.as_ref().map(|_| "…"))
+            .field("tls", &self.tls.is_some())
+            .finish()
+    }
+}
+
+impl Secrets {
+    /// Reads `mqtt.password_file` (the secret-file rule, `crate::secret`) and `mqtt.ca_file`.
+    pub fn read(config: &MqttConfig) -> Result<Secrets, SetupError> {
+        let password = match (&config.username, &config.password_file) {
+            (Some(_), Some(p)) => Some(read_password(p)?),
+            _ => None,
+        };
+        let tls = match &config.ca_file {
+            Some(ca) => Some(Arc::new(tls_config(ca)?)),
+            None => None,
+        };
+        Ok(Secrets { password, tls })
     }
 }
 
@@ -105,14 +174,9 @@ pub fn topic(vehicle: &str, rest: &str) -> String {
 /// Why the bridge cannot start: a file named in `[mqtt]` cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum SetupError {
-    /// `mqtt.password_file` cannot be read, or is too long to be a password.
-    #[error("cannot use mqtt.password_file {path}: {why}")]
-    Password {
-        /// The path as configured.
-        path: String,
-        /// The reason.
-        why: String,
-    },
+    /// `mqtt.password_file` cannot be read or breaks the secret-file rule.
+    #[error("cannot use {0} (see docs/deployment.md \"Secret files\")")]
+    Password(#[from] crate::secret::SecretError),
     /// `mqtt.ca_file` cannot be read or holds no usable certificate.
     #[error("cannot use mqtt.ca_file {path}: {why}")]
     Ca {
@@ -125,18 +189,16 @@ pub enum SetupError {
 
 /// Runs the bridge until `shutdown`, then publishes `online = false` (a clean disconnect does
 /// not fire the last will) and disconnects, within [`limits::MQTT_GOODBYE`].
-pub async fn run(shared: Arc<Shared>, config: MqttConfig, shutdown: CancellationToken) {
+pub async fn run(
+    shared: Arc<Shared>,
+    config: MqttConfig,
+    secrets: Secrets,
+    shutdown: CancellationToken,
+) {
     let Some(state) = shared.mqtt.as_ref() else {
         return;
     };
-    let options = match options(&config) {
-        Ok(o) => o,
-        Err(e) => {
-            error!(cause = %e, "mqtt bridge not started");
-            state.fail(e.to_string());
-            return;
-        }
-    };
+    let options = options(&config, secrets);
     let (client, eventloop) = AsyncClient::new(options, limits::MQTT_QUEUE);
     let connected = Arc::new(Notify::new());
     let stop = CancellationToken::new();
@@ -150,12 +212,13 @@ pub async fn run(shared: Arc<Shared>, config: MqttConfig, shutdown: Cancellation
         shared: &shared,
         client: &client,
         vehicle: &config.vehicle,
+        max_age: config.max_age,
     };
     bridge
         .publish_loop(config.rate_hz, &connected, &shutdown)
         .await;
     if state.connected.load(Relaxed) {
-        bridge.send("online", QoS::AtLeastOnce, true, OFFLINE.to_vec());
+        bridge.send("online", true, OFFLINE.to_vec(), Instant::now());
         let _ = client.try_disconnect();
     }
     if tokio::time::timeout(limits::MQTT_GOODBYE, &mut driver)
@@ -169,10 +232,11 @@ pub async fn run(shared: Arc<Shared>, config: MqttConfig, shutdown: Cancellation
 
 /// The connection options: client id and topics from the vehicle name, the last will, keep
 /// alive, credentials and TLS.
-fn options(config: &MqttConfig) -> Result<MqttOptions, SetupError> {
+fn options(config: &MqttConfig, secrets: Secrets) -> MqttOptions {
     let mut o = MqttOptions::new(&config.vehicle, &config.host, config.port);
     o.set_keep_alive(config.keep_alive)
         .set_clean_session(true)
+        .set_inflight(limits::MQTT_INFLIGHT)
         .set_max_packet_size(limits::MQTT_MAX_INCOMING, limits::MQTT_MAX_PAYLOAD)
         .set_last_will(LastWill::new(
             topic(&config.vehicle, "online"),
@@ -180,35 +244,18 @@ fn options(config: &MqttConfig) -> Result<MqttOptions, SetupError> {
             QoS::AtLeastOnce,
             true,
         ));
-    if let (Some(user), password) = (&config.username, &config.password_file) {
-        let password = match password {
-            Some(p) => read_password(p)?,
-            None => String::new(),
-        };
-        o.set_credentials(user, password);
+    if let Some(user) = &config.username {
+        o.set_credentials(user, secrets.password.unwrap_or_default());
     }
-    if let Some(ca) = &config.ca_file {
-        let tls = tls_config(ca)?;
-        o.set_transport(Transport::Tls(TlsConfiguration::Rustls(Arc::new(tls))));
+    if let Some(tls) = secrets.tls {
+        o.set_transport(Transport::Tls(TlsConfiguration::Rustls(tls)));
     }
-    Ok(o)
+    o
 }
 
-/// The first line of the password file.
+/// The first line of the password file, read under the secret-file rule.
 fn read_password(path: &Path) -> Result<String, SetupError> {
-    let fail = |why: String| SetupError::Password {
-        path: path.display().to_string(),
-        why,
-    };
-    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
-    if bytes.len() > limits::MAX_PASSWORD_FILE {
-        return Err(fail(format!(
-            "{} bytes, more than the {} a password file may have",
-            bytes.len(),
-            limits::MAX_PASSWORD_FILE
-        )));
-    }
-    let text = String::from_utf8(bytes).map_err(|_| fail("not UTF-8".into()))?;
+    let text = crate::secret::read("mqtt.password_file", path, limits::MAX_PASSWORD_FILE as u64)?;
     Ok(text.lines().next().unwrap_or("").to_string())
 }
 
@@ -220,8 +267,9 @@ fn tls_config(ca: &Path) -> Result<rustls::ClientConfig, SetupError> {
         path: ca.display().to_string(),
         why,
     };
-    let certs = CertificateDer::pem_file_iter(ca)
-        .map_err(|e| fail(e.to_string()))?
+    let pem = crate::secret::read_public("mqtt.ca_file", ca, limits::MAX_CA_FILE)
+        .map_err(|e| fail(e.rule))?;
+    let certs = CertificateDer::pem_slice_iter(&pem)
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| fail(e.to_string()))?;
     if certs.is_empty() {
@@ -244,7 +292,9 @@ fn tls_config(ca: &Path) -> Result<rustls::ClientConfig, SetupError> {
 }
 
 /// Drives the connection: counts what is written, notes CONNACKs (and has the retained topics
-/// published again), and after a failure waits with back-off before rumqttc reconnects.
+/// published again), ends a connection whose publishes go unacknowledged for
+/// [`limits::MQTT_ACK_TIMEOUT`], and after a failure waits with back-off before rumqttc
+/// reconnects.
 async fn drive(
     shared: Arc<Shared>,
     mut eventloop: EventLoop,
@@ -257,13 +307,17 @@ async fn drive(
     let mut backoff = limits::MQTT_BACKOFF_INITIAL;
     let mut ever_connected = false;
     let mut last_logged: Option<(String, Instant)> = None;
+    // Publishes written and not acknowledged yet, oldest first (at most MQTT_INFLIGHT).
+    let mut unacked: VecDeque<(u16, Instant)> = VecDeque::new();
     loop {
+        let deadline = unacked.front().map(|(_, t)| *t + limits::MQTT_ACK_TIMEOUT);
         let event = tokio::select! {
             biased;
             _ = stop.cancelled() => return,
-            e = eventloop.poll() => e,
+            _ = until(deadline) => Err(Failure::Stalled),
+            e = eventloop.poll() => e.map_err(Failure::Connection),
         };
-        match event {
+        let failure = match event {
             Ok(Event::Incoming(Packet::ConnAck(_))) => {
                 state.connected.store(true, Relaxed);
                 if ever_connected {
@@ -272,33 +326,69 @@ async fn drive(
                 ever_connected = true;
                 backoff = limits::MQTT_BACKOFF_INITIAL;
                 last_logged = None;
+                unacked.clear();
                 info!(broker = %state.broker, vehicle = %state.vehicle, "mqtt connected");
                 connected.notify_one();
                 shared.changed.notify_one();
+                continue;
             }
-            Ok(Event::Outgoing(Outgoing::Publish(_))) => {
+            Ok(Event::Outgoing(Outgoing::Publish(pkid))) => {
                 state.published.fetch_add(1, Relaxed);
+                unacked.push_back((pkid, Instant::now()));
+                continue;
+            }
+            Ok(Event::Incoming(Packet::PubAck(ack))) => {
+                unacked.retain(|(p, _)| *p != ack.pkid);
+                continue;
             }
             Ok(Event::Outgoing(Outgoing::Disconnect)) => return,
-            Ok(_) => {}
-            Err(e) => {
-                let why = describe(&e, &state.broker);
-                let now = Instant::now();
-                let repeat = last_logged.as_ref().is_some_and(|(w, t)| {
-                    *w == why && now.saturating_duration_since(*t) < limits::LOG_REPEAT_PERIOD
-                });
-                if !repeat {
-                    warn!(cause = %why, retry_ms = backoff.as_millis() as u64, "mqtt");
-                    last_logged = Some((why.clone(), now));
-                }
-                state.fail(why);
-                tokio::select! {
-                    _ = stop.cancelled() => return,
-                    _ = tokio::time::sleep(backoff) => {}
-                }
-                backoff = (backoff * 2).min(limits::MQTT_BACKOFF_MAX);
-            }
+            Ok(_) => continue,
+            Err(f) => f,
+        };
+        let why = match failure {
+            Failure::Connection(e) => describe(&e, &state.broker),
+            Failure::Stalled => format!(
+                "broker {} acknowledged no publish for {} ms (a stalled broker or link): \
+                 connection dropped, messages dropped until it answers again",
+                state.broker,
+                limits::MQTT_ACK_TIMEOUT.as_millis()
+            ),
+        };
+        // Nothing of this connection is sent later: not the unacknowledged publishes rumqttc
+        // would send again, not the requests still in its queue.
+        eventloop.clean();
+        eventloop.pending.clear();
+        unacked.clear();
+        let now = Instant::now();
+        let repeat = last_logged.as_ref().is_some_and(|(w, t)| {
+            *w == why && now.saturating_duration_since(*t) < limits::LOG_REPEAT_PERIOD
+        });
+        if !repeat {
+            warn!(cause = %why, retry_ms = backoff.as_millis() as u64, "mqtt");
+            last_logged = Some((why.clone(), now));
         }
+        state.fail(why);
+        tokio::select! {
+            _ = stop.cancelled() => return,
+            _ = tokio::time::sleep(backoff) => {}
+        }
+        backoff = (backoff * 2).min(limits::MQTT_BACKOFF_MAX);
+    }
+}
+
+/// Why the connection ended.
+enum Failure {
+    /// rumqttc's error.
+    Connection(ConnectionError),
+    /// A publish went unacknowledged for [`limits::MQTT_ACK_TIMEOUT`].
+    Stalled,
+}
+
+/// Sleeps until `t`; forever without one.
+async fn until(t: Option<Instant>) {
+    match t {
+        Some(t) => tokio::time::sleep_until(t).await,
+        None => std::future::pending().await,
     }
 }
 
@@ -338,19 +428,27 @@ struct Bridge<'a> {
     shared: &'a Shared,
     client: &'a AsyncClient,
     vehicle: &'a str,
+    /// `mqtt.max_age_ms`.
+    max_age: Duration,
 }
 
 impl Bridge<'_> {
-    /// Queues one message without waiting; counts it as dropped when the broker is not
-    /// connected or the queue is full.
-    fn send(&self, rest: &str, qos: QoS, retain: bool, payload: Vec<u8>) {
+    /// Queues one message (QoS 1) without waiting; counts it as dropped when it describes an
+    /// instant `at` older than `mqtt.max_age_ms` (and as expired), when the broker is not
+    /// connected, or when the queue is full.
+    fn send(&self, rest: &str, retain: bool, payload: Vec<u8>, at: Instant) {
         let Some(state) = self.shared.mqtt.as_ref() else {
             return;
         };
+        if Instant::now().saturating_duration_since(at) > self.max_age {
+            state.expired.fetch_add(1, Relaxed);
+            state.dropped.fetch_add(1, Relaxed);
+            return;
+        }
         if !state.connected.load(Relaxed)
             || self
                 .client
-                .try_publish(topic(self.vehicle, rest), qos, retain, payload)
+                .try_publish(topic(self.vehicle, rest), QoS::AtLeastOnce, retain, payload)
                 .is_err()
         {
             state.dropped.fetch_add(1, Relaxed);
@@ -359,22 +457,23 @@ impl Bridge<'_> {
 
     /// The retained topics: `online` and the status now.
     fn retained(&self) {
-        self.send("online", QoS::AtLeastOnce, true, ONLINE.to_vec());
+        self.send("online", true, ONLINE.to_vec(), Instant::now());
         self.status();
     }
 
     fn status(&self) {
-        let status = snapshot(self.shared, Instant::now());
+        let now = Instant::now();
+        let status = snapshot(self.shared, now);
         // Serializing a tree of plain numbers and strings cannot fail.
-        if let Ok(bytes) = serde_json::to_vec(&status) {
-            self.send("status", QoS::AtLeastOnce, true, bytes);
+        if let Some(bytes) = stamped(&status, now) {
+            self.send("status", true, bytes, now);
         }
     }
 
     /// Every station whose latest detection came after the one last sent.
     fn stations(&self, sent: &mut HashMap<String, Instant>) {
         let now = Instant::now();
-        let mut fresh: Vec<(String, Vec<u8>)> = Vec::new();
+        let mut fresh: Vec<(String, Vec<u8>, Instant)> = Vec::new();
         {
             let latest = lock(&self.shared.latest);
             sent.retain(|name, _| latest.stations.contains_key(name));
@@ -385,13 +484,13 @@ impl Bridge<'_> {
                 let Some(station) = r.station() else { continue };
                 let age = millis(now.saturating_duration_since(r.record.at));
                 sent.insert(name.clone(), r.record.at);
-                if let Ok(bytes) = serde_json::to_vec(&StationEntry::new(station, age)) {
-                    fresh.push((name.clone(), bytes));
+                if let Some(bytes) = stamped(&StationEntry::new(station, age), r.record.at) {
+                    fresh.push((name.clone(), bytes, r.record.at));
                 }
             }
         }
-        for (name, bytes) in fresh {
-            self.send(&format!("stations/{name}"), QoS::AtMostOnce, false, bytes);
+        for (name, bytes, at) in fresh {
+            self.send(&format!("stations/{name}"), false, bytes, at);
         }
     }
 
@@ -415,8 +514,9 @@ impl Bridge<'_> {
                 }
                 r = verified.recv() => match r {
                     Ok(v) => {
-                        if let Ok(bytes) = serde_json::to_vec(&*v) {
-                            self.send(&format!("verify/{}", v.station), QoS::AtLeastOnce, false, bytes);
+                        let now = Instant::now();
+                        if let Some(bytes) = stamped(&*v, now) {
+                            self.send(&format!("verify/{}", v.station), false, bytes, now);
                         }
                     }
                     Err(RecvError::Lagged(n)) => {

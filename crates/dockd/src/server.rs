@@ -94,6 +94,22 @@ pub enum BindError {
     /// The token file, or too few file descriptors for `api.max_clients`.
     #[error(transparent)]
     Access(#[from] AccessError),
+    /// A file `[mqtt]` names cannot be used.
+    #[error(transparent)]
+    Mqtt(#[from] mqtt::SetupError),
+}
+
+impl BindError {
+    /// The exit status `dockd` ends with: 2 when the configuration cannot be used as it is
+    /// (a secret file that breaks the rule, more clients than descriptors), 1 when the host
+    /// refuses (a port taken, an address not on this machine).
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            BindError::Access(AccessError::Secret(_) | AccessError::FdLimit { .. }) => 2,
+            BindError::Mqtt(_) => 2,
+            _ => 1,
+        }
+    }
 }
 
 /// Every socket bound and the shared state built: ready to run.
@@ -108,6 +124,8 @@ pub struct Bound {
     control: mpsc::Receiver<Control>,
     odometry: mpsc::Receiver<crate::worker::OdometrySample>,
     pipeline: dock_api::Pipeline,
+    /// What the MQTT bridge reads from files, read before anything is served.
+    mqtt_secrets: Option<mqtt::Secrets>,
 }
 
 impl Bound {
@@ -115,8 +133,9 @@ impl Bound {
     pub async fn bind(config: Config) -> Result<Bound, BindError> {
         let pipeline =
             dock_api::Pipeline::new(&config).map_err(|e| BindError::Pipeline(e.to_string()))?;
-        access::check_fd_limit(config.api.max_clients, config.scanners.len())?;
+        access::check_fd_limit(&access::Descriptors::of(&config))?;
         let token = access::load_or_create_token(&access::token_path(&config.api))?;
+        let mqtt_secrets = config.mqtt.as_ref().map(mqtt::Secrets::read).transpose()?;
         access::warn_if_exposed(config.api.listen);
         let api = TcpListener::bind(config.api.listen)
             .await
@@ -195,6 +214,7 @@ impl Bound {
             control,
             odometry,
             pipeline,
+            mqtt_secrets,
         })
     }
 
@@ -243,6 +263,7 @@ impl Bound {
             control,
             odometry,
             pipeline,
+            mqtt_secrets,
         } = self;
         let config = shared.config();
         let tracker = TaskTracker::new();
@@ -287,8 +308,13 @@ impl Bound {
             }
         }
         tracker.spawn(monitor::run(shared.clone(), shutdown.clone()));
-        if let Some(m) = &config.mqtt {
-            tracker.spawn(mqtt::run(shared.clone(), m.clone(), shutdown.clone()));
+        if let (Some(m), Some(secrets)) = (&config.mqtt, mqtt_secrets) {
+            tracker.spawn(mqtt::run(
+                shared.clone(),
+                m.clone(),
+                secrets,
+                shutdown.clone(),
+            ));
         }
         if let Some(interval) = systemd::watchdog_interval() {
             tracker.spawn(systemd::watchdog(
@@ -351,7 +377,8 @@ async fn accept_loop(
     shutdown: &CancellationToken,
 ) {
     let mut refusals = crate::state::Repeats::default();
-    while let Some((socket, peer)) = accept_api(listener, shutdown).await {
+    let mut failures = crate::state::Repeats::default();
+    while let Some((socket, peer)) = accept_api(listener, shutdown, &mut failures).await {
         let max = shared.caps.max_clients;
         // At the cap, the longest idle connection makes room; only when every connection is
         // subscribed or waiting for an answer is the new one refused.
@@ -389,19 +416,26 @@ async fn accept_loop(
 }
 
 /// The next API connection on `listener` (TCP or the Unix socket), as [`accept_next`].
-async fn accept_api(listener: &Listener, shutdown: &CancellationToken) -> Option<(Stream, Peer)> {
-    accept_retrying(|| listener.accept(), shutdown, "api").await
+async fn accept_api(
+    listener: &Listener,
+    shutdown: &CancellationToken,
+    failures: &mut crate::state::Repeats,
+) -> Option<(Stream, Peer)> {
+    accept_retrying(|| listener.accept(), shutdown, "api", failures).await
 }
 
 /// The next connection on `listener`; `None` once `shutdown` is cancelled. A failed accept
-/// (e.g. out of file descriptors) is logged, naming the `server`, and retried after
-/// [`ACCEPT_BACKOFF`], so that a full descriptor table does not spin the loop.
+/// (e.g. out of file descriptors) is logged, naming the `server`, at most once per
+/// [`crate::limits::LOG_REPEAT_PERIOD`] per listener (`failures`, with the number not
+/// logged), and retried after [`ACCEPT_BACKOFF`], so that a full descriptor table neither
+/// spins the loop nor floods the journal.
 pub(crate) async fn accept_next(
     listener: &TcpListener,
     shutdown: &CancellationToken,
     server: &'static str,
+    failures: &mut crate::state::Repeats,
 ) -> Option<(TcpStream, std::net::SocketAddr)> {
-    accept_retrying(|| listener.accept(), shutdown, server).await
+    accept_retrying(|| listener.accept(), shutdown, server, failures).await
 }
 
 /// `accept()` until it gives a connection or `shutdown` is cancelled, as [`accept_next`] says.
@@ -409,6 +443,7 @@ async fn accept_retrying<T, F: Future<Output = std::io::Result<T>>>(
     accept: impl Fn() -> F,
     shutdown: &CancellationToken,
     server: &'static str,
+    failures: &mut crate::state::Repeats,
 ) -> Option<T> {
     loop {
         tokio::select! {
@@ -416,7 +451,9 @@ async fn accept_retrying<T, F: Future<Output = std::io::Result<T>>>(
             r = accept() => match r {
                 Ok(v) => return Some(v),
                 Err(e) => {
-                    error!(cause = %e, server, "failed to accept");
+                    if let Some(suppressed) = failures.check(Instant::now()) {
+                        error!(cause = %e, server, suppressed, "failed to accept");
+                    }
                     tokio::select! {
                         _ = shutdown.cancelled() => return None,
                         _ = tokio::time::sleep(ACCEPT_BACKOFF) => {}

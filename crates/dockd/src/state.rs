@@ -466,6 +466,10 @@ pub struct HttpCounters {
     pub accepted: AtomicU64,
     /// Connections refused at `http.max_clients` (answered 503).
     pub refused: AtomicU64,
+    /// Idle connections closed at `http.max_clients` to make room for a new one.
+    pub evicted: AtomicU64,
+    /// Requests refused (421) for a `Host` the server does not answer to.
+    pub misdirected: AtomicU64,
     /// Requests answered (any status).
     pub requests: AtomicU64,
     /// Requests answered with a 4xx or 5xx status by the router (unknown path, wrong method,

@@ -13,11 +13,14 @@
 //! The Unix socket is a file: [`UnixEndpoint::bind`] replaces a stale one left by a daemon
 //! that did not stop cleanly, refuses one another process still answers on, and makes the new
 //! one readable and writable by its owner and group only ([`SOCKET_MODE`]), the group being
-//! `[api] socket_group` when it is set. Dropping the endpoint removes the file again, if it is
-//! still the one this daemon made.
+//! `[api] socket_group` when it is set. It is bound inside a fresh directory only this process
+//! may enter, given its group and mode there through that directory's descriptor, and renamed
+//! into place: in a directory other users can write, a link swapped in for the socket is never
+//! followed (a rename replaces a link, it does not write through it). Dropping the endpoint
+//! removes the file again, if it is still the one this daemon made.
 
 use std::io::{self, IoSlice, Read};
-use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
+use std::os::unix::fs::{FileTypeExt, MetadataExt};
 use std::path::{Path, PathBuf};
 use std::pin::Pin;
 use std::sync::Arc;
@@ -358,39 +361,119 @@ impl UnixEndpoint {
         let owner = group
             .map(|g| gid_of(path, g).map(|gid| (g, gid)))
             .transpose()?;
-        let listener = UnixListener::bind(path).map_err(fail("bind"))?;
-        let made = || -> Result<(u64, u64), SocketError> {
-            if let Some((group, gid)) = owner {
-                std::os::unix::fs::chown(path, None, Some(gid)).map_err(|source| {
-                    SocketError::Group {
-                        path: path.into(),
-                        group: group.clone(),
-                        gid,
-                        source,
-                    }
-                })?;
-            }
-            std::fs::set_permissions(path, std::fs::Permissions::from_mode(SOCKET_MODE))
-                .map_err(fail("set the socket's permissions"))?;
-            let m = std::fs::symlink_metadata(path).map_err(fail("look at the socket"))?;
-            Ok((m.dev(), m.ino()))
-        };
-        match made() {
-            Ok(id) => Ok(UnixEndpoint {
-                listener,
-                path: path.into(),
-                id,
-            }),
-            Err(e) => {
-                let _ = std::fs::remove_file(path);
-                Err(e)
-            }
-        }
+        let private = Private::make(path).map_err(fail("make a private directory beside it"))?;
+        let r = private.bind(path, owner);
+        private.remove();
+        let (listener, id) = r?;
+        Ok(UnixEndpoint {
+            listener,
+            path: path.into(),
+            id,
+        })
     }
 
     /// The socket's path.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+}
+
+/// Name of the socket inside its private directory.
+const PRIVATE_NAME: &str = "s";
+
+/// A directory made beside the socket's path by this process, mode 0700, held open: what is
+/// inside cannot be changed by anyone else, whatever happens to the directory's name.
+struct Private {
+    path: PathBuf,
+    dir: std::os::fd::OwnedFd,
+}
+
+impl Private {
+    /// `.NAME.PID.RANDOM` beside `socket`.
+    fn make(socket: &Path) -> io::Result<Private> {
+        use rustix::fs::{Mode, OFlags};
+        let parent = match socket.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        let name = socket.file_name().unwrap_or_default().to_string_lossy();
+        let tag: u64 = rand::random();
+        let path = parent.join(format!(".{name}.{}.{tag:016x}", std::process::id()));
+        rustix::fs::mkdir(&path, Mode::from_raw_mode(0o700))?;
+        let flags = OFlags::DIRECTORY | OFlags::NOFOLLOW | OFlags::RDONLY | OFlags::CLOEXEC;
+        let dir = rustix::fs::open(&path, flags, Mode::empty()).map_err(io::Error::from);
+        let dir = dir.and_then(|d| {
+            let st = rustix::fs::fstat(&d)?;
+            // Made by this call, so ours; checked all the same (the name could have been
+            // swapped between mkdir and open).
+            let ours = st.st_uid == rustix::process::geteuid().as_raw() && st.st_mode & 0o077 == 0;
+            ours.then_some(d)
+                .ok_or_else(|| io::Error::other("the directory was replaced"))
+        });
+        match dir {
+            Ok(dir) => Ok(Private { path, dir }),
+            Err(e) => {
+                let _ = std::fs::remove_dir(&path);
+                Err(e)
+            }
+        }
+    }
+
+    /// Binds the socket inside, gives it its group and mode, and renames it to `path`.
+    fn bind(
+        &self,
+        path: &Path,
+        owner: Option<(&dock_config::SocketGroup, u32)>,
+    ) -> Result<(UnixListener, (u64, u64)), SocketError> {
+        use rustix::fs::{AtFlags, Mode};
+        use std::os::fd::AsRawFd;
+        let fail = |step| {
+            let path = path.to_path_buf();
+            move |source: io::Error| SocketError::Io { path, step, source }
+        };
+        // Through the descriptor: the directory itself, whatever its name is now.
+        let inner = format!("/proc/self/fd/{}/{PRIVATE_NAME}", self.dir.as_raw_fd());
+        let std = std::os::unix::net::UnixListener::bind(&inner).map_err(fail("bind"))?;
+        std.set_nonblocking(true).map_err(fail("bind"))?;
+        let listener = UnixListener::from_std(std).map_err(fail("bind"))?;
+        let made = || -> Result<(u64, u64), SocketError> {
+            if let Some((group, gid)) = owner {
+                let gid_ = rustix::fs::Gid::from_raw(gid);
+                rustix::fs::chownat(
+                    &self.dir,
+                    PRIVATE_NAME,
+                    None,
+                    Some(gid_),
+                    AtFlags::SYMLINK_NOFOLLOW,
+                )
+                .map_err(|e| SocketError::Group {
+                    path: path.into(),
+                    group: group.clone(),
+                    gid,
+                    source: e.into(),
+                })?;
+            }
+            let mode = Mode::from_raw_mode(SOCKET_MODE);
+            rustix::fs::chmodat(&self.dir, PRIVATE_NAME, mode, AtFlags::empty())
+                .map_err(|e| fail("set the socket's permissions")(e.into()))?;
+            let st = rustix::fs::statat(&self.dir, PRIVATE_NAME, AtFlags::SYMLINK_NOFOLLOW)
+                .map_err(|e| fail("look at the socket")(e.into()))?;
+            rustix::fs::renameat(&self.dir, PRIVATE_NAME, rustix::fs::CWD, path)
+                .map_err(|e| fail("move the socket into place")(e.into()))?;
+            Ok((st.st_dev, st.st_ino))
+        };
+        match made() {
+            Ok(id) => Ok((listener, id)),
+            Err(e) => {
+                let _ = rustix::fs::unlinkat(&self.dir, PRIVATE_NAME, AtFlags::empty());
+                Err(e)
+            }
+        }
+    }
+
+    /// Removes the (now empty) directory.
+    fn remove(self) {
+        let _ = std::fs::remove_dir(&self.path);
     }
 }
 
@@ -441,6 +524,7 @@ impl Drop for UnixEndpoint {
 mod tests {
     use super::*;
     use std::io::Write;
+    use std::os::unix::fs::PermissionsExt;
     use std::time::Duration;
 
     fn dir(name: &str) -> PathBuf {
@@ -587,6 +671,72 @@ mod tests {
         // The request still reaches the connection task.
         client.write_all(b"x").unwrap();
         drop(rt);
+    }
+
+    /// Another user's race, in a directory anyone may write: a thread swaps a link to a
+    /// root-owned 0600 file in for the socket's name as fast as it can while dockd binds, 100
+    /// times. The file's mode and group never change, and every bind ends with a socket.
+    #[tokio::test]
+    async fn a_link_swapped_in_for_the_socket_is_never_followed() {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let d = dir("race");
+        std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o1777)).unwrap();
+        let victim = d.join("victim");
+        std::fs::write(&victim, b"secret").unwrap();
+        std::fs::set_permissions(&victim, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let path = d.join("api.sock");
+        let stop = Arc::new(AtomicBool::new(false));
+        let swapper = {
+            let (d, path, victim, stop) = (d.clone(), path.clone(), victim.clone(), stop.clone());
+            std::thread::spawn(move || {
+                let tmp = d.join("link");
+                let mut swaps = 0u64;
+                let mut spins = 0u64;
+                while !stop.load(Ordering::Relaxed) && spins < 500_000_000 {
+                    spins += 1;
+                    // The moment a socket appears at the name, a link replaces it.
+                    let socket =
+                        std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_socket());
+                    if !socket {
+                        continue;
+                    }
+                    let _ = std::fs::remove_file(&tmp);
+                    let _ = std::os::unix::fs::symlink(&victim, &tmp);
+                    if std::fs::rename(&tmp, &path).is_ok() {
+                        swaps += 1;
+                    }
+                }
+                swaps
+            })
+        };
+        let mut wins = 0;
+        let mut bound = 0;
+        for _ in 0..100 {
+            // What the last round left at the name (the swapper's link) goes first.
+            let _ = std::fs::remove_file(&path);
+            if let Ok(e) = UnixEndpoint::bind(&path, None) {
+                bound += 1;
+                // Give the swapper its moment before the socket goes.
+                std::thread::sleep(Duration::from_millis(2));
+                drop(e);
+            }
+            let m = std::fs::metadata(&victim).unwrap();
+            if m.permissions().mode() & 0o777 != 0o600 {
+                wins += 1;
+                std::fs::set_permissions(&victim, std::fs::Permissions::from_mode(0o600)).unwrap();
+            }
+        }
+        stop.store(true, Ordering::Relaxed);
+        let swaps = swapper.join().unwrap();
+        assert!(
+            swaps >= 50,
+            "the swapper swapped {swaps} times in {bound} binds"
+        );
+        assert_eq!(
+            wins, 0,
+            "{wins} of 100 binds changed the linked file ({bound} bound)"
+        );
+        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[tokio::test]

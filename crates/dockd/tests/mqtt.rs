@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use broker::{Broker, free_port, require_mosquitto};
 use fake_scanner::replay::{ReplayOptions, Speed, Targets, load_capture, replay_blocking};
@@ -164,6 +164,8 @@ struct Msg {
     topic: String,
     payload: Vec<u8>,
     retain: bool,
+    /// When the watcher received it, Unix seconds.
+    received: f64,
 }
 
 impl Msg {
@@ -180,8 +182,12 @@ struct Watcher {
 
 impl Watcher {
     fn new(broker: &Broker, id: &str) -> Watcher {
+        Watcher::with_keep_alive(broker, id, Duration::from_secs(5))
+    }
+
+    fn with_keep_alive(broker: &Broker, id: &str, keep_alive: Duration) -> Watcher {
         let mut o = MqttOptions::new(id, "127.0.0.1", broker.port);
-        o.set_keep_alive(Duration::from_secs(5));
+        o.set_keep_alive(keep_alive);
         let (client, mut connection) = Client::new(o, 64);
         client.subscribe("dockd/#", QoS::AtLeastOnce).unwrap();
         let (tx, rx) = mpsc::channel();
@@ -193,6 +199,7 @@ impl Watcher {
                             topic: p.topic.clone(),
                             payload: p.payload.to_vec(),
                             retain: p.retain,
+                            received: unix_now(),
                         };
                         if tx.send(m).is_err() {
                             return;
@@ -244,10 +251,18 @@ fn connected(s: &Value) -> bool {
     s["mqtt"]["connected"] == json!(true)
 }
 
-/// A station entry without its age (which differs between any two reads).
+/// A station entry without its age and `host_time` (which differ between any two reads).
 fn ageless(mut v: Value) -> Value {
     v.as_object_mut().unwrap().remove("age_ms");
+    v.as_object_mut().unwrap().remove("host_time");
     v
+}
+
+fn unix_now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
 }
 
 #[test]
@@ -352,7 +367,10 @@ fn two_vehicles_publish_what_their_apis_answer_and_sigkill_fires_the_last_will()
     let m = w.wait(PATIENCE, "verify result", |m| {
         m.topic == "dockd/agv-a/verify/AS1"
     });
-    assert_eq!(m.json(), result);
+    let mut published = m.json();
+    assert!(published["host_time"].as_f64().unwrap() <= unix_now());
+    published.as_object_mut().unwrap().remove("host_time");
+    assert_eq!(published, result);
     feeding.join().unwrap();
 
     // SIGKILL (no goodbye): the broker publishes agv-b's last will, retained `false`.
@@ -464,6 +482,83 @@ fn a_broker_restart_never_stalls_the_pipeline_and_the_retained_topics_come_back(
     feeder.join().unwrap();
 }
 
+/// The broker frozen (SIGSTOP) for [`STALL`]: the bridge notices within 5 s although its
+/// keep-alive is a minute, says why and when, and after the broker resumes no station message
+/// older than `mqtt.max_age_ms` reaches a subscriber but the one that was in flight
+/// (`MQTT_INFLIGHT` = 1) when the broker froze, which its `host_time` shows as old.
+#[test]
+fn a_stalled_broker_is_noticed_and_no_old_message_arrives_as_new_after_it() {
+    const STALL: Duration = Duration::from_secs(4);
+    const MAX_AGE_MS: f64 = 150.0;
+    let Some(bin) = require_mosquitto("stall") else {
+        return;
+    };
+    let broker = Broker::start(&bin, "stall", "");
+    let v = Vehicle::start(
+        "stall",
+        &format!(
+            "broker = \"{}\"\nvehicle = \"agv-s\"\nkeep_alive_s = 60\nrate_hz = 10\n\
+             max_age_ms = {MAX_AGE_MS}",
+            broker.addr()
+        ),
+    );
+    v.wait_status("connected", connected);
+    let run = Arc::new(AtomicBool::new(true));
+    let feeder = feed_until(v.udp, run.clone());
+    // A subscriber whose own keep-alive outlasts the stall, so that it is still subscribed
+    // when the broker resumes and sees whatever the broker then delivers.
+    let w = Watcher::with_keep_alive(&broker, "stall-w", Duration::from_secs(60));
+    w.wait(PATIENCE, "a station message", |m| {
+        m.topic == "dockd/agv-s/stations/AS1"
+    });
+    let before = w.drain();
+    broker.signal("STOP");
+    let stopped = Instant::now();
+    let s = v.wait_status("the stall noticed", |s| !connected(s));
+    let noticed = stopped.elapsed();
+    eprintln!("stalled broker noticed after {noticed:?}: {}", s["mqtt"]);
+    assert!(noticed <= Duration::from_secs(5), "{noticed:?}");
+    let err = s["mqtt"]["last_error"].as_str().unwrap();
+    assert!(err.contains("acknowledged no publish"), "{err}");
+    assert!(
+        s["mqtt"]["last_error_age_ms"].as_u64().unwrap() < 5000,
+        "{s}"
+    );
+    assert!(
+        s["mqtt"]["last_error_at"].as_f64().unwrap() <= unix_now(),
+        "{s}"
+    );
+    std::thread::sleep(STALL.saturating_sub(stopped.elapsed()));
+    broker.signal("CONT");
+    let s = v.wait_status("reconnected", connected);
+    assert!(s["mqtt"]["dropped"].as_u64().unwrap() > 0, "{s}");
+    w.wait(PATIENCE, "a station message after the stall", |m| {
+        m.topic == "dockd/agv-s/stations/AS1"
+            && m.received - m.json()["host_time"].as_f64().unwrap() < 0.1
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    run.store(false, Ordering::Relaxed);
+    feeder.join().unwrap();
+    let after = w.drain();
+    let ages: Vec<f64> = after
+        .iter()
+        .map(|(_, m)| m)
+        .filter(|m| m.topic == "dockd/agv-s/stations/AS1")
+        .map(|m| (m.received - m.json()["host_time"].as_f64().unwrap()) * 1e3)
+        .collect();
+    let late: Vec<&f64> = ages.iter().filter(|a| **a > MAX_AGE_MS).collect();
+    eprintln!(
+        "{} station messages before the stall, {} after it; late ones (ms): {late:?}",
+        before.len(),
+        ages.len()
+    );
+    assert!(ages.len() >= 3, "{ages:?}");
+    assert!(
+        late.len() <= 1,
+        "messages older than {MAX_AGE_MS} ms: {late:?}"
+    );
+}
+
 #[test]
 fn an_unreachable_broker_is_reported_and_the_api_keeps_serving() {
     // No broker at all is needed here: nothing listens on the port.
@@ -527,6 +622,7 @@ fn bad_credentials_are_a_clear_error_and_good_ones_connect() {
     let secret = |name: &str, text: &str| {
         let p = dir.join(name);
         std::fs::write(&p, text).unwrap();
+        std::fs::set_permissions(&p, std::os::unix::fs::PermissionsExt::from_mode(0o600)).unwrap();
         p
     };
     let wrong = secret("wrong", "wrong-secret\n");
@@ -549,16 +645,69 @@ fn bad_credentials_are_a_clear_error_and_good_ones_connect() {
 
     let good = Vehicle::start("good-creds", &creds("agv-y", &right));
     good.wait_status("connected", connected);
-    let missing = Vehicle::start("no-file", &creds("agv-z", &dir.join("absent")));
-    let s = missing.wait_status("file error", |s| !s["mqtt"]["last_error"].is_null());
+    // A password file that is missing, a FIFO (no writer: it would block a read) or
+    // readable by others: dockd does not start, and says which file and why in one line.
+    let fifo = dir.join("fifo");
     assert!(
-        s["mqtt"]["last_error"]
-            .as_str()
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
             .unwrap()
-            .contains("cannot use mqtt.password_file"),
-        "{s}"
+            .success()
     );
+    std::fs::set_permissions(&fifo, std::os::unix::fs::PermissionsExt::from_mode(0o600)).unwrap();
+    let open = secret("open", "right-secret\n");
+    std::fs::set_permissions(&open, std::os::unix::fs::PermissionsExt::from_mode(0o644)).unwrap();
+    for (file, why) in [
+        (dir.join("absent"), "cannot open it"),
+        (fifo, "not a regular file (a FIFO)"),
+        (open, "mode 0644"),
+    ] {
+        let (code, stderr) = refused_start("bad-file", &creds("agv-z", &file));
+        assert_eq!(code, Some(2), "{stderr}");
+        let lines: Vec<&str> = stderr
+            .lines()
+            .filter(|l| l.starts_with("dockd: "))
+            .collect();
+        assert_eq!(lines.len(), 1, "{stderr}");
+        assert!(
+            lines[0].contains(&format!("mqtt.password_file {}: {why}", file.display())),
+            "{stderr}"
+        );
+    }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Runs `dockd` on the both-legs configuration with `mqtt` lines that must stop its start:
+/// its exit status and what it wrote, within [`PATIENCE`] (killed after).
+fn refused_start(tag: &str, mqtt: &str) -> (Option<i32>, String) {
+    let text = std::fs::read_to_string(root().join("fixtures/both-legs/dockd.toml")).unwrap();
+    let text = format!("{}\n\n[mqtt]\n{mqtt}\n", loopback::loopback(&text));
+    let path = std::env::temp_dir().join(format!("dockd-mqtt-{tag}-{}.toml", std::process::id()));
+    std::fs::write(&path, text).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--config")
+        .arg(&path)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("dockd starts");
+    let deadline = Instant::now() + PATIENCE;
+    let code = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status.code();
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("dockd did not refuse to start within {PATIENCE:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    (code, stderr)
 }
 
 /// Runs openssl with `args` in `dir`; panics with its stderr on failure.
@@ -698,15 +847,15 @@ fn tls_with_the_right_ca_connects_and_a_wrong_ca_is_a_clear_error() {
     assert_eq!(s["mqtt"]["connected"], json!(false));
     eprintln!("wrong CA reported after {:?}: {err}", t.elapsed());
 
+    // A CA file that cannot be used stops the start (exit 2), naming it.
     std::fs::write(dir.join("empty.pem"), "").unwrap();
-    let empty = with_ca("agv-empty-ca", "empty.pem");
-    let s = empty.wait_status("no CA", |s| !s["mqtt"]["last_error"].is_null());
-    assert!(
-        s["mqtt"]["last_error"]
-            .as_str()
-            .unwrap()
-            .contains("holds no PEM certificate"),
-        "{s}"
+    let lines = format!(
+        "{}\nca_file = \"{}\"",
+        mqtt_lines(&broker, "agv-empty-ca"),
+        dir.join("empty.pem").display()
     );
+    let (code, stderr) = refused_start("empty-ca", &lines);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("holds no PEM certificate"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -64,7 +64,9 @@ fn nullable<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
 /// The `odometry` result.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Accepted {
-    /// Always true (a refused sample is an error).
+    /// True when the sample passed every check and was queued for the pipeline; false when it
+    /// passed but the queue to the pipeline was full and it was dropped (counted as
+    /// `odometry.dropped`). A refused sample is an error.
     pub accepted: bool,
     /// The sample's age at receipt (s): the daemon's clock minus `time` (negative when `time`
     /// is slightly ahead).
@@ -269,6 +271,9 @@ pub struct RejectedBy {
     pub out_of_order: u64,
     /// Sent on a connection that had not passed `auth`.
     pub unauthenticated: u64,
+    /// Sent while another connection owns the odometry.
+    #[serde(default)]
+    pub not_owner: u64,
 }
 
 impl RejectedBy {
@@ -280,6 +285,7 @@ impl RejectedBy {
             + self.future
             + self.out_of_order
             + self.unauthenticated
+            + self.not_owner
     }
 }
 
@@ -288,6 +294,10 @@ impl RejectedBy {
 pub struct OdometryStatus {
     /// Samples accepted since start.
     pub accepted: u64,
+    /// Samples that passed the checks but found the queue to the pipeline full (answered
+    /// `accepted: false`).
+    #[serde(default)]
+    pub dropped: u64,
     /// Samples refused since start, all reasons together.
     pub rejected: u64,
     /// Refusals per reason.
@@ -302,18 +312,39 @@ pub struct OdometryStatus {
 /// The daemon's odometry checks over time: the previous accepted sample and the counters.
 #[derive(Clone, Debug, Default)]
 pub struct Gate {
-    last: Option<(f64, Twist)>,
+    /// The previous accepted sample: its `time`, its twist, and its instant on the daemon's
+    /// monotonic clock.
+    last: Option<(f64, Twist, f64)>,
     accepted: u64,
+    dropped: u64,
     rejected: RejectedBy,
 }
 
 impl Gate {
-    /// Checks a sample received at `received` (Unix seconds) and counts the outcome.
-    pub fn check(&mut self, p: &Params, received: f64) -> Result<Twist, OdometryError> {
-        let r = check(p, received, self.last.map(|l| l.0));
+    /// Checks a sample received at `received` (Unix seconds on the wall clock) and
+    /// `received_mono` (seconds on the daemon's monotonic clock), and counts the outcome.
+    ///
+    /// The sample's instant for the order check is `received_mono` minus its age on the wall
+    /// clock, so that a step of the host's clock between two samples (which moves the
+    /// sender's stamps and the receipt alike) neither refuses the samples after a step back
+    /// nor lets a sample from before a step forward pass as new.
+    pub fn check(
+        &mut self,
+        p: &Params,
+        received: f64,
+        received_mono: f64,
+    ) -> Result<Twist, OdometryError> {
+        let at = received_mono - (received - p.time);
+        let r = check(p, received, None).and_then(|twist| match self.last {
+            Some((previous, _, last_at)) if at < last_at => Err(OdometryError::OutOfOrder {
+                time: p.time,
+                previous,
+            }),
+            _ => Ok(twist),
+        });
         match &r {
             Ok(twist) => {
-                self.last = Some((p.time, *twist));
+                self.last = Some((p.time, *twist, at));
                 self.accepted += 1;
             }
             Err(e) => {
@@ -335,16 +366,31 @@ impl Gate {
         self.rejected.unauthenticated += 1;
     }
 
+    /// Counts a sample refused because another connection owns the odometry.
+    pub fn not_owner(&mut self) {
+        self.rejected.not_owner += 1;
+    }
+
+    /// The sample just accepted was dropped (the queue to the pipeline was full): counted as
+    /// dropped instead.
+    pub fn dropped(&mut self) {
+        self.accepted = self.accepted.saturating_sub(1);
+        self.dropped += 1;
+    }
+
     /// The counters, and the newest sample's age at `now` (Unix seconds).
     pub fn status(&self, now: f64) -> OdometryStatus {
         OdometryStatus {
             accepted: self.accepted,
+            dropped: self.dropped,
             rejected: self.rejected.total(),
             rejected_by: self.rejected,
-            last_age_s: self.last.map(|(t, _)| crate::json::round_to(now - t, 1e-6)),
+            last_age_s: self
+                .last
+                .map(|(t, ..)| crate::json::round_to(now - t, 1e-6)),
             last_twist: self
                 .last
-                .map(|(_, tw)| crate::json::TwistJson::from_twist(&tw)),
+                .map(|(_, tw, _)| crate::json::TwistJson::from_twist(&tw)),
         }
     }
 }
@@ -453,15 +499,19 @@ mod tests {
     #[test]
     fn the_gate_counts_each_reason_and_remembers_the_last_accepted() {
         let mut g = Gate::default();
-        g.check(&p(0.2, 0.0, 0.0, NOW - 0.01), NOW).unwrap();
-        g.check(&p(0.2, 0.0, 0.0, NOW - 0.02), NOW).unwrap_err(); // out of order
-        g.check(&p(f64::NAN, 0.0, 0.0, NOW), NOW).unwrap_err();
-        g.check(&p(9.0, 0.0, 0.0, NOW), NOW).unwrap_err();
-        g.check(&p(0.2, 0.0, 0.0, NOW - 2.0), NOW).unwrap_err();
-        g.check(&p(0.2, 0.0, 0.0, NOW + 1.0), NOW).unwrap_err();
+        const MONO: f64 = 100.0;
+        g.check(&p(0.2, 0.0, 0.0, NOW - 0.01), NOW, MONO).unwrap();
+        g.check(&p(0.2, 0.0, 0.0, NOW - 0.02), NOW, MONO)
+            .unwrap_err(); // out of order
+        g.check(&p(f64::NAN, 0.0, 0.0, NOW), NOW, MONO).unwrap_err();
+        g.check(&p(9.0, 0.0, 0.0, NOW), NOW, MONO).unwrap_err();
+        g.check(&p(0.2, 0.0, 0.0, NOW - 2.0), NOW, MONO)
+            .unwrap_err();
+        g.check(&p(0.2, 0.0, 0.0, NOW + 1.0), NOW, MONO)
+            .unwrap_err();
         g.unauthenticated();
         // A refused sample does not move the order check: this one is newer than the accepted.
-        g.check(&p(0.3, 0.0, 0.1, NOW - 0.005), NOW).unwrap();
+        g.check(&p(0.3, 0.0, 0.1, NOW - 0.005), NOW, MONO).unwrap();
         let s = g.status(NOW + 0.1);
         assert_eq!(s.accepted, 2);
         assert_eq!(s.rejected, 6);
@@ -474,10 +524,35 @@ mod tests {
                 future: 1,
                 out_of_order: 1,
                 unauthenticated: 1,
+                not_owner: 0,
             }
         );
         assert!((s.last_age_s.unwrap() - 0.105).abs() < 1e-5, "{s:?}");
         assert_eq!(s.last_twist.unwrap().wz, 0.1);
+    }
+
+    #[test]
+    fn the_order_check_follows_the_monotonic_clock_across_a_wall_clock_step() {
+        let mut g = Gate::default();
+        // 20 ms apart on both clocks.
+        g.check(&p(0.2, 0.0, 0.0, NOW - 0.005), NOW, 10.0).unwrap();
+        // The host's clock steps back 2 s: the sender's stamps and the receipt both move.
+        let stepped = NOW - 2.0 + 0.02;
+        g.check(&p(0.2, 0.0, 0.0, stepped - 0.005), stepped, 10.02)
+            .unwrap();
+        // After a step forward by 2 s, a sample whose stamp is 2 s ahead of the previous one but
+        // which is older than it on the monotonic clock is out of order.
+        let ahead = stepped + 2.0 + 0.02;
+        let e = g
+            .check(&p(0.2, 0.0, 0.0, ahead - 0.026), ahead, 10.04)
+            .unwrap_err();
+        assert_eq!(e.reason(), Reason::OutOfOrder, "{e}");
+        g.check(&p(0.2, 0.0, 0.0, ahead - 0.005), ahead, 10.04)
+            .unwrap();
+        assert_eq!(g.status(ahead).accepted, 3);
+        g.dropped();
+        let s = g.status(ahead);
+        assert_eq!((s.accepted, s.dropped), (2, 1));
     }
 
     #[test]

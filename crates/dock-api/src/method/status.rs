@@ -45,6 +45,12 @@ pub struct HttpStatus {
     pub accepted: u64,
     /// Connections refused at `http.max_clients`.
     pub refused: u64,
+    /// Idle connections closed at `http.max_clients` to make room for a new one.
+    #[serde(default)]
+    pub evicted: u64,
+    /// Requests refused (421) for a `Host` the server does not answer to.
+    #[serde(default)]
+    pub misdirected: u64,
     /// Requests answered.
     pub requests: u64,
     /// Requests answered with an HTTP error status.
@@ -75,10 +81,20 @@ pub struct MqttStatus {
     /// The last failure (cannot reach the broker, refused credentials, TLS), as a sentence;
     /// kept after a reconnect so that a flapping link is visible.
     pub last_error: Option<String>,
+    /// When `last_error` happened, Unix seconds on the daemon's clock; null without one.
+    #[serde(default)]
+    pub last_error_at: Option<f64>,
+    /// How long ago `last_error` happened (ms, the daemon's monotonic clock); null without one.
+    #[serde(default)]
+    pub last_error_age_ms: Option<u64>,
     /// Messages handed to the broker connection (every topic).
     pub published: u64,
-    /// Messages not sent: the bridge's queue was full or the broker was not connected.
+    /// Messages not sent: the bridge's queue was full, the broker was not connected, or the
+    /// message was older than `mqtt.max_age_ms` when its turn came.
     pub dropped: u64,
+    /// Of `dropped`, the messages older than `mqtt.max_age_ms` when their turn came.
+    #[serde(default)]
+    pub expired: u64,
     /// Connections accepted after the first (each one republishes the retained topics).
     pub reconnects: u64,
 }

@@ -27,11 +27,10 @@ pub async fn execute(method: Method, shared: &Shared) -> Result<Reply, RpcError>
         Method::Verify(p) => Reply::Verify(verify::execute(p, shared).await?),
         Method::Reset(p) => Reply::Reset(reset::execute(p, shared).await?),
         Method::Teach(p) => Reply::Teach(teach::execute(p, shared).await?),
-        Method::Odometry(p) => Reply::Odometry(odometry::execute(p, shared)?),
-        Method::Subscribe(_) | Method::Unsubscribe(_) | Method::Auth(_) => {
+        Method::Subscribe(_) | Method::Unsubscribe(_) | Method::Auth(_) | Method::Odometry(_) => {
             return Err(RpcError::new(
                 code::INTERNAL_ERROR,
-                "internal error: subscription and auth are handled by the connection",
+                "internal error: subscription, auth and odometry are handled by the connection",
             ));
         }
     })

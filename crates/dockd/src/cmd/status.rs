@@ -55,6 +55,8 @@ fn http(shared: &Shared) -> Option<HttpStatus> {
         clients: h.clients.load(Relaxed),
         accepted: h.accepted.load(Relaxed),
         refused: h.refused.load(Relaxed),
+        evicted: h.evicted.load(Relaxed),
+        misdirected: h.misdirected.load(Relaxed),
         requests: h.requests.load(Relaxed),
         errors: h.errors.load(Relaxed),
         connection_errors: h.connection_errors.load(Relaxed),

@@ -149,12 +149,17 @@ fn frame(shared: &Shared, cache: &mut Cache, number: u64) -> Bytes {
 }
 
 /// `GET /events`: the live stream, the latest frame at once and then each new one.
-pub(super) async fn events(State(app): State<App>) -> Response {
+pub(super) async fn events(
+    State(app): State<App>,
+    activity: Option<axum::Extension<Arc<super::Activity>>>,
+) -> Response {
     let mut rx = app.live.tx.subscribe();
     rx.mark_changed();
     let stream = Stream {
         shared: app.shared.clone(),
         last: None,
+        // The connection is busy while the stream is open: never evicted for a new one.
+        _busy: activity.map(|a| super::Busy::new(&a.0, app.shared.started)),
     };
     stream.shared.http.live_clients.fetch_add(1, Relaxed);
     let body = futures::stream::unfold((rx, stream), |(mut rx, mut stream)| async move {
@@ -190,6 +195,7 @@ pub(super) async fn events(State(app): State<App>) -> Response {
 /// One open stream: counted while it lives.
 struct Stream {
     shared: Arc<Shared>,
+    _busy: Option<super::Busy>,
     /// The last frame sent.
     last: Option<u64>,
 }

@@ -306,6 +306,11 @@ fn api_metrics(status: &Status) -> Vec<Family> {
         ),
         counter("dockd_api_requests", "API requests answered.", a.requests),
         counter(
+            "dockd_api_auth_failures",
+            "API auth requests refused (a wrong token, or too soon after one).",
+            a.auth_failures,
+        ),
+        counter(
             "dockd_api_errors",
             "API requests answered with an error.",
             a.errors,
@@ -353,6 +358,16 @@ fn api_metrics(status: &Status) -> Vec<Family> {
                 "dockd_http_refused_connections",
                 "HTTP connections refused at http.max_clients.",
                 h.refused,
+            ),
+            counter(
+                "dockd_http_evicted_connections",
+                "Idle HTTP connections closed at http.max_clients for a new one.",
+                h.evicted,
+            ),
+            counter(
+                "dockd_http_misdirected_requests",
+                "HTTP requests refused (421) for a Host not answered to.",
+                h.misdirected,
             ),
         ]);
     }

@@ -93,6 +93,18 @@ impl Broker {
         format!("127.0.0.1:{}", self.port)
     }
 
+    /// Sends the broker `signal` (`STOP` freezes it as a stalled host or link would, `CONT`
+    /// resumes it).
+    pub fn signal(&self, signal: &str) {
+        let pid = self.child.as_ref().expect("broker running").id();
+        let ok = Command::new("kill")
+            .arg(format!("-{signal}"))
+            .arg(pid.to_string())
+            .status()
+            .expect("kill runs");
+        assert!(ok.success(), "kill -{signal} {pid}");
+    }
+
     /// Kills the broker (SIGKILL: no goodbye to anyone) and waits for it.
     pub fn stop(&mut self) {
         if let Some(mut c) = self.child.take() {
