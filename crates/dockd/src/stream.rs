@@ -361,7 +361,8 @@ impl UnixEndpoint {
         let owner = group
             .map(|g| gid_of(path, g).map(|gid| (g, gid)))
             .transpose()?;
-        let private = Private::make(path).map_err(fail("make a private directory beside it"))?;
+        let private =
+            Private::make(path).map_err(fail("bind (in a private directory beside it)"))?;
         let r = private.bind(path, owner);
         private.remove();
         let (listener, id) = r?;
@@ -692,18 +693,22 @@ mod tests {
                 let tmp = d.join("link");
                 let mut swaps = 0u64;
                 let mut spins = 0u64;
-                while !stop.load(Ordering::Relaxed) && spins < 500_000_000 {
+                let _ = std::os::unix::fs::symlink(&victim, &tmp);
+                while !stop.load(Ordering::Relaxed) && spins < 2_000_000_000 {
                     spins += 1;
-                    // The moment a socket appears at the name, a link replaces it.
-                    let socket =
-                        std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_socket());
-                    if !socket {
-                        continue;
-                    }
-                    let _ = std::fs::remove_file(&tmp);
-                    let _ = std::os::unix::fs::symlink(&victim, &tmp);
-                    if std::fs::rename(&tmp, &path).is_ok() {
+                    // Atomically trades the link for whatever is at the socket's name; fails
+                    // while nothing is there, so it fires the moment a socket appears.
+                    let swapped = rustix::fs::renameat_with(
+                        rustix::fs::CWD,
+                        &tmp,
+                        rustix::fs::CWD,
+                        &path,
+                        rustix::fs::RenameFlags::EXCHANGE,
+                    );
+                    if swapped.is_ok() {
                         swaps += 1;
+                        let _ = std::fs::remove_file(&tmp);
+                        let _ = std::os::unix::fs::symlink(&victim, &tmp);
                     }
                 }
                 swaps
