@@ -5,8 +5,11 @@
 use std::time::Duration;
 
 use tokio::net::{TcpListener, TcpStream};
+use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tracing::error;
+
+use crate::util::Repeats;
 
 /// Kernel send buffer per API client (Linux doubles it for bookkeeping). Explicit, because
 /// autotuning grows it to megabytes on loopback: this bounds the kernel memory a client that
@@ -19,14 +22,17 @@ pub const CLIENT_SEND_BUFFER: u32 = 16 * 1024;
 const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 
 /// The next connection on `listener`; `None` once `shutdown` is cancelled. A failed accept
-/// (e.g. out of file descriptors) is logged, naming the `server`, and retried after
-/// [`ACCEPT_BACKOFF`], so that a full descriptor table does not spin the loop.
+/// (e.g. out of file descriptors) is logged, naming the `server`, at most once per
+/// [`crate::limits::LOG_REPEAT_PERIOD`] per listener (`failures`, with the number not
+/// logged), and retried after [`ACCEPT_BACKOFF`], so that a full descriptor table neither
+/// spins the loop nor floods the journal.
 pub(crate) async fn accept_next(
     listener: &TcpListener,
     shutdown: &CancellationToken,
     server: &'static str,
+    failures: &mut Repeats,
 ) -> Option<(TcpStream, std::net::SocketAddr)> {
-    accept_retrying(|| listener.accept(), shutdown, server).await
+    accept_retrying(|| listener.accept(), shutdown, server, failures).await
 }
 
 /// `accept()` until it gives a connection or `shutdown` is cancelled, as [`accept_next`] says.
@@ -34,6 +40,7 @@ pub(crate) async fn accept_retrying<T, F: Future<Output = std::io::Result<T>>>(
     accept: impl Fn() -> F,
     shutdown: &CancellationToken,
     server: &'static str,
+    failures: &mut Repeats,
 ) -> Option<T> {
     loop {
         tokio::select! {
@@ -41,7 +48,9 @@ pub(crate) async fn accept_retrying<T, F: Future<Output = std::io::Result<T>>>(
             r = accept() => match r {
                 Ok(v) => return Some(v),
                 Err(e) => {
-                    error!(cause = %e, server, "failed to accept");
+                    if let Some(suppressed) = failures.check(Instant::now()) {
+                        error!(cause = %e, server, suppressed, "failed to accept");
+                    }
                     tokio::select! {
                         _ = shutdown.cancelled() => return None,
                         _ = tokio::time::sleep(ACCEPT_BACKOFF) => {}

@@ -26,6 +26,7 @@ pub mod limits;
 pub mod monitor;
 pub mod mqtt;
 pub mod odometry;
+pub mod secret;
 pub mod server;
 pub mod shutdown;
 pub mod state;

@@ -86,6 +86,22 @@ pub enum BindError {
     /// The token file, or too few file descriptors for `api.max_clients`.
     #[error(transparent)]
     Access(#[from] AccessError),
+    /// A file `[mqtt]` names cannot be used.
+    #[error(transparent)]
+    Mqtt(#[from] mqtt::SetupError),
+}
+
+impl BindError {
+    /// The exit status `dockd` ends with: 2 when the configuration cannot be used as it is
+    /// (a secret file that breaks the rule, more clients than descriptors), 1 when the host
+    /// refuses (a port taken, an address not on this machine).
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            BindError::Access(AccessError::Secret(_) | AccessError::FdLimit { .. }) => 2,
+            BindError::Mqtt(_) => 2,
+            _ => 1,
+        }
+    }
 }
 
 /// Every socket bound and the shared state built: ready to run.
@@ -100,14 +116,17 @@ pub struct Bound {
     control: mpsc::Receiver<Control>,
     odometry: mpsc::Receiver<crate::worker::OdometrySample>,
     pipeline: dock_api::Pipeline,
+    /// What the MQTT bridge reads from files, read before anything is served.
+    mqtt_secrets: Option<mqtt::Secrets>,
 }
 
 impl Bound {
     /// Binds the API listener and one UDP socket per scanner.
     pub async fn bind(config: Config) -> Result<Bound, BindError> {
         let pipeline = dock_api::Pipeline::new(&config).map_err(BindError::Pipeline)?;
-        access::check_fd_limit(config.api.max_clients, config.scanners.len())?;
+        access::check_fd_limit(&access::Descriptors::of(&config))?;
         let token = access::load_or_create_token(&access::token_path(&config.api))?;
+        let mqtt_secrets = config.mqtt.as_ref().map(mqtt::Secrets::read).transpose()?;
         access::warn_if_exposed(config.api.listen);
         let api = TcpListener::bind(config.api.listen)
             .await
@@ -186,6 +205,7 @@ impl Bound {
             control,
             odometry,
             pipeline,
+            mqtt_secrets,
         })
     }
 
@@ -234,6 +254,7 @@ impl Bound {
             control,
             odometry,
             pipeline,
+            mqtt_secrets,
         } = self;
         let config = shared.config();
         let tracker = TaskTracker::new();
@@ -278,8 +299,13 @@ impl Bound {
             }
         }
         tracker.spawn(monitor::run(shared.clone(), shutdown.clone()));
-        if let Some(m) = &config.mqtt {
-            tracker.spawn(mqtt::run(shared.clone(), m.clone(), shutdown.clone()));
+        if let (Some(m), Some(secrets)) = (&config.mqtt, mqtt_secrets) {
+            tracker.spawn(mqtt::run(
+                shared.clone(),
+                m.clone(),
+                secrets,
+                shutdown.clone(),
+            ));
         }
         if let Some(interval) = systemd::watchdog_interval() {
             tracker.spawn(systemd::watchdog(
@@ -341,8 +367,9 @@ async fn accept_loop(
     tracker: &TaskTracker,
     shutdown: &CancellationToken,
 ) {
-    let mut refusals = crate::state::Repeats::default();
-    while let Some((socket, peer)) = accept_api(listener, shutdown).await {
+    let mut refusals = crate::util::Repeats::default();
+    let mut failures = crate::util::Repeats::default();
+    while let Some((socket, peer)) = accept_api(listener, shutdown, &mut failures).await {
         let max = shared.caps.max_clients;
         // At the cap, the longest idle connection makes room; only when every connection is
         // subscribed or waiting for an answer is the new one refused.
@@ -379,9 +406,13 @@ async fn accept_loop(
     }
 }
 
-/// The next API connection on `listener` (TCP or the Unix socket), as [`accept_next`].
-async fn accept_api(listener: &Listener, shutdown: &CancellationToken) -> Option<(Stream, Peer)> {
-    accept_retrying(|| listener.accept(), shutdown, "api").await
+/// The next API connection on `listener` (TCP or the Unix socket), as [`crate::accept::accept_next`].
+async fn accept_api(
+    listener: &Listener,
+    shutdown: &CancellationToken,
+    failures: &mut crate::util::Repeats,
+) -> Option<(Stream, Peer)> {
+    accept_retrying(|| listener.accept(), shutdown, "api", failures).await
 }
 
 /// Decrements the client count and forgets the connection however its task ends.

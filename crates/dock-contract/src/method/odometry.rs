@@ -52,7 +52,9 @@ fn nullable<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
 /// The `odometry` result.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Accepted {
-    /// Always true (a refused sample is an error).
+    /// True when the sample passed every check and was queued for the pipeline; false when it
+    /// passed but the queue to the pipeline was full and it was dropped (counted as
+    /// `odometry.dropped`). A refused sample is an error.
     pub accepted: bool,
     /// The sample's age at receipt (s): the daemon's clock minus `time` (negative when `time`
     /// is slightly ahead).
@@ -105,6 +107,9 @@ pub struct RejectedBy {
     pub out_of_order: u64,
     /// Sent on a connection that had not passed `auth`.
     pub unauthenticated: u64,
+    /// Sent while another connection owns the odometry.
+    #[serde(default)]
+    pub not_owner: u64,
 }
 
 impl RejectedBy {
@@ -116,6 +121,7 @@ impl RejectedBy {
             + self.future
             + self.out_of_order
             + self.unauthenticated
+            + self.not_owner
     }
 }
 
@@ -124,6 +130,10 @@ impl RejectedBy {
 pub struct OdometryStatus {
     /// Samples accepted since start.
     pub accepted: u64,
+    /// Samples that passed the checks but found the queue to the pipeline full (answered
+    /// `accepted: false`).
+    #[serde(default)]
+    pub dropped: u64,
     /// Samples refused since start, all reasons together.
     pub rejected: u64,
     /// Refusals per reason.
