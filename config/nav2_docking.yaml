@@ -1,5 +1,6 @@
 # Nav2's docking server (nav2_docking / opennav_docking) docking on dockd's pose, published by
 # dockd-ros2 on `detected_dock_pose` (see docs/ros2.md). Merge into your Nav2 parameter file.
+# One edit is required: each dock's `pose` in your map (below, marked EDIT BEFORE USE).
 # Only the keys that concern dockd are commented; the controller's gains are Nav2's defaults.
 docking_server:
   ros__parameters:
@@ -47,7 +48,12 @@ docking_server:
     station_AS1:
       type: "dockd_dock"
       frame: map
-      pose: [0.0, 0.0, 0.0]
+      # !!! EDIT BEFORE USE: the station's pose in YOUR map, [x, y, yaw] in m, m, rad (e.g. from
+      # RViz's "Publish Point" on the station, or `ros2 run tf2_ros tf2_echo map base_link`
+      # with the vehicle docked). There is no default: until this line is uncommented and set,
+      # the docking server refuses the dock ("has no pose") instead of sending the robot to
+      # stage at the map's origin.
+      # pose: [X, Y, YAW]
 
     controller:
       k_phi: 3.0

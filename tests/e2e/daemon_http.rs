@@ -261,3 +261,60 @@ async fn a_live_stream_that_stops_reading_is_closed_and_counted() {
     drop(s);
     d.stop().await;
 }
+
+/// Opens `/events` and reads its first frame.
+async fn first_frame(http: SocketAddr) -> (TcpStream, Value) {
+    let mut s = TcpStream::connect(http).await.unwrap();
+    s.write_all(b"GET /events HTTP/1.1\r\nhost: x\r\n\r\n")
+        .await
+        .unwrap();
+    let mut buf = Vec::new();
+    let mut chunk = vec![0u8; 64 * 1024];
+    let deadline = tokio::time::Instant::now() + PATIENCE;
+    loop {
+        let n = tokio::time::timeout_at(deadline, s.read(&mut chunk))
+            .await
+            .expect("a frame within PATIENCE")
+            .unwrap();
+        assert!(n > 0, "stream closed early");
+        buf.extend_from_slice(&chunk[..n]);
+        let text = String::from_utf8_lossy(&buf);
+        if let Some(line) = text
+            .lines()
+            .find(|l| l.starts_with("data: ") && l.ends_with('}'))
+        {
+            let frame = serde_json::from_str(&line[6..]).expect("a JSON frame");
+            return (s, frame);
+        }
+    }
+}
+
+/// Nothing is built while no page is open, so the frame the hub still holds from a page closed
+/// earlier is old: a new page's first frame is built after it connected, not that one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_new_live_stream_starts_with_a_current_frame() {
+    let d = start("").await;
+    let mut c = Client::connect(d.api).await;
+    let (first, old) = first_frame(d.http).await;
+    drop(first);
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let before = c.result("status", json!({})).await["uptime_s"]
+        .as_f64()
+        .unwrap();
+    let (second, frame) = first_frame(d.http).await;
+    let built = frame["status"]["uptime_s"].as_f64().unwrap();
+    assert!(
+        built >= before,
+        "first frame built at {built} s, before the page connected at {before} s (the previous \
+         page's first frame was {} at {} s)",
+        old["frame"],
+        old["status"]["uptime_s"]
+    );
+    assert!(
+        frame["frame"].as_u64() > old["frame"].as_u64(),
+        "{:.200}",
+        frame
+    );
+    drop(second);
+    d.stop().await;
+}

@@ -14,5 +14,6 @@ mod daemon_odometry;
 mod daemon_reload;
 mod daemon_scan;
 mod daemon_socket;
+mod daemon_status;
 mod daemon_verify_moving;
 mod workspace;

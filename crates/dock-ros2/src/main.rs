@@ -27,7 +27,7 @@ const DEFAULT_LOG: &str = "info,rustdds=warn,ros2_client=warn";
 
 /// Publishes dockd's docking pose on ROS 2 (`detected_dock_pose` for Nav2's docking server).
 #[derive(Debug, Parser)]
-#[command(version)]
+#[command(name = "dockd-ros2", version)]
 struct Args {
     /// dockd's JSON-RPC API: IP:PORT (`[api] listen`), or the path of its Unix socket
     /// (`[api] socket`, e.g. /run/dockd/api.sock; a path starts with '/' or '.').
@@ -45,8 +45,8 @@ struct Args {
     /// Do not subscribe to odometry nor forward it (dockd then estimates the motion itself).
     #[arg(long)]
     no_odometry: bool,
-    /// ROS domain id (ROS_DOMAIN_ID).
-    #[arg(long, default_value_t = 0)]
+    /// ROS domain id: the flag, else $ROS_DOMAIN_ID, else 0 (as ROS 2 nodes choose theirs).
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0, value_name = "N")]
     domain_id: u16,
     /// Node namespace; topics and services are relative to it.
     #[arg(long, default_value = "/")]
@@ -71,6 +71,10 @@ struct Args {
     /// Start with detection stopped (until the start service is called).
     #[arg(long)]
     stopped: bool,
+    /// Write the man page and the bash, zsh and fish completions into DIR and exit (for
+    /// packaging: scripts/package.sh).
+    #[arg(long, value_name = "DIR", hide = true, exclusive = true)]
+    generate_assets: Option<PathBuf>,
 }
 
 /// The service mappings ROS 2's RMWs use.
@@ -102,6 +106,15 @@ fn main() -> std::process::ExitCode {
         )
         .init();
     let args = Args::parse();
+    if let Some(dir) = &args.generate_assets {
+        return match cli_assets::write(<Args as clap::CommandFactory>::command(), dir) {
+            Ok(_) => std::process::ExitCode::SUCCESS,
+            Err(e) => {
+                error!("cannot write into {}: {e}", dir.display());
+                std::process::ExitCode::FAILURE
+            }
+        };
+    }
     match run(args) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

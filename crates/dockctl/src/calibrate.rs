@@ -60,7 +60,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         limits,
         &[],
         &mut std::io::sink(),
-        &mut err,
+        &mut crate::scans::Warnings::new(&mut err),
     )?;
     crate::scans::read_outcome(read_error, "calibrate tape", &path, &mut err)?;
     let mut out = Out::stdout();

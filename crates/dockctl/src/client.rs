@@ -431,7 +431,47 @@ pub fn status(a: StatusArgs) -> anyhow::Result<ExitCode> {
     for sc in &s.scanners {
         print_scanner(&mut out, sc)?;
     }
+    print_bridges(&mut out, &s)?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// The HTTP server's and the MQTT bridge's lines of `status` (each only when configured).
+fn print_bridges(out: &mut Out, s: &Status) -> anyhow::Result<()> {
+    match &s.http {
+        Some(h) => out.line(&format!(
+            "http {}  {} client(s)  {} live page(s)  {} requests  {} errors  {} refused  {} stalled",
+            h.listen, h.clients, h.live_clients, h.requests, h.errors, h.refused, h.stalled
+        ))?,
+        None => out.line("http off (no [http] table)")?,
+    }
+    let Some(m) = &s.mqtt else {
+        return Ok(out.line("mqtt off (no [mqtt] table)")?);
+    };
+    out.line(&format!(
+        "mqtt {}  vehicle {}  {}  published {}  dropped {}  reconnects {}",
+        m.broker,
+        m.vehicle,
+        if m.connected {
+            "connected"
+        } else {
+            "NOT CONNECTED"
+        },
+        m.published,
+        m.dropped,
+        m.reconnects
+    ))?;
+    if let Some(e) = &m.last_error {
+        let when = m.last_error_age_ms.map_or(String::new(), |ms| {
+            format!(" {:.1} s ago", ms as f64 / 1000.0)
+        });
+        let past = if m.connected {
+            ", before the current connection"
+        } else {
+            ""
+        };
+        out.line(&format!("  last mqtt error{when}{past}: {e}"))?;
+    }
+    Ok(())
 }
 
 fn print_scanner(

@@ -18,6 +18,10 @@
 //! odometry does in the daemon: before each scan the pipeline gets every sample up to the
 //! scan's timestamp.
 //!
+//! A capture that holds no scan of a configured scanner is said in at most three lines (the
+//! ports its datagrams went to and those the configuration expects, the summary, the first
+//! problem met), exit status 1 ("nothing to show"), instead of a warning per datagram.
+//!
 //! On stderr: warnings naming what was wrong (capped), then one summary line
 //! `summary: datagrams=… unassigned=… scans=… with_station=… incomplete=… malformed=…
 //! rejected=… duplicates=… evicted=… invalid=… refused=… skipped=…` and one line per scanner.
@@ -39,7 +43,7 @@ use dock_api::pipeline::Pipeline;
 use dock_detect::Twist;
 use sick_proto::reassembly::Limits;
 
-use crate::scans::{Channel, Counts, Key, Warnings, for_each_scan};
+use crate::scans::{Channel, Counts, Key, NoScans, Ports, Warnings, for_each_scan};
 
 /// Arguments of `dockctl detect`.
 #[derive(Debug, clap::Args)]
@@ -58,8 +62,10 @@ pub struct Args {
 }
 
 /// What the capture held and what the pipeline made of it.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
 pub struct Summary {
+    /// Where the capture's datagrams went (every datagram, assigned or not).
+    pub ports: Ports,
     /// Datagrams no configured scanner takes (other port, or a `source` mismatch).
     pub unassigned: u64,
     /// Detect lines written (completed scans the pipeline accepted).
@@ -120,12 +126,40 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             s.name
         )?;
     }
-    let (summary, read_error) =
-        detect(reader, &mut pipeline, limits, &odometry, &mut out, &mut err)?;
+    let mut warnings = Warnings::held(&mut err);
+    let (summary, read_error) = detect(
+        reader,
+        &mut pipeline,
+        limits,
+        &odometry,
+        &mut out,
+        &mut warnings,
+    )?;
     match out.flush() {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => return Err(e.into()),
         _ => {}
     }
+    if summary.scans == 0 && summary.refused == 0 {
+        let expected = config
+            .scanners
+            .iter()
+            .map(|s| format!("port {} (scanner {})", s.listen.port(), s.name))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let none = NoScans {
+            what: format!("detect {path}"),
+            ports: &summary.ports,
+            expected: Some(expected),
+        };
+        let mut lines = Vec::new();
+        let code = none.report(&warnings, &summary, &mut lines)?;
+        drop(warnings);
+        err.write_all(&lines)?;
+        crate::scans::read_outcome(read_error, "detect", &path, &mut err)?;
+        return Ok(code);
+    }
+    warnings.release()?;
+    drop(warnings);
     writeln!(err, "{summary}")?;
     for (i, name) in pipeline.scanner_names().enumerate() {
         if let Some(c) = pipeline.counters(i) {
@@ -150,13 +184,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// `out` and warnings to `warn`; `odometry` (in time order, since the Unix epoch) goes to the
 /// pipeline as the scans' timestamps pass it. Returns the counts and the error that ended
 /// reading early.
-pub fn detect<R: Read>(
+pub fn detect<R: Read, W: Write>(
     reader: CaptureReader<R>,
     pipeline: &mut Pipeline,
     limits: Limits,
     odometry: &[(Duration, Twist)],
     out: &mut impl Write,
-    warn: &mut impl Write,
+    warnings: &mut Warnings<'_, W>,
 ) -> anyhow::Result<(Summary, Option<CaptureError>)> {
     let mut s = Summary::default();
     // Each (sender, port) no scanner takes is named once; the rest are counted.
@@ -170,8 +204,9 @@ pub fn detect<R: Read>(
     let (c, read_error) = for_each_scan(
         reader,
         limits,
-        &mut Warnings::new(warn),
+        warnings,
         |d, warn| {
+            s.ports.add(d.dst.port());
             let key = (d.src, d.dst.port());
             let scanner = pipeline
                 .borrow()
@@ -198,6 +233,7 @@ pub fn detect<R: Read>(
             fed += due;
             match pipeline.borrow_mut().on_instance(scanner, inst, now) {
                 Ok(mut line) => {
+                    warn.release()?;
                     if let Some(sync) = clocks.get_mut(scanner) {
                         let receipt = i64::try_from(now.as_nanos()).unwrap_or(i64::MAX);
                         let len = inst.as_bytes().len();

@@ -11,6 +11,10 @@
 //! `reflectivity` and `status`. A scan whose instance does not parse is reported on stderr and
 //! counted as `invalid`.
 //!
+//! A capture that holds no scan is said in at most three lines (the ports its datagrams went
+//! to, the summary, the first problem met), exit status 1 ("nothing to show"), instead of a
+//! warning per datagram.
+//!
 //! On stderr: warnings naming what was wrong (capped), then one summary line
 //! `summary: datagrams=… scans=… incomplete=… malformed=… rejected=… duplicates=… evicted=… invalid=…
 //! skipped=…`. Datagrams are reassembled per (sender, destination port); incomplete scans expire
@@ -28,7 +32,7 @@ use serde_json::{Value, json};
 use sick_proto::reassembly::{CompletedScan, Limits};
 use sick_proto::{BlockKind, Instance};
 
-use crate::scans::{Counts, Key, Warnings, for_each_scan};
+use crate::scans::{Counts, Key, NoScans, Ports, Warnings, for_each_scan};
 
 /// Arguments of `dockctl inspect`.
 #[derive(Debug, clap::Args)]
@@ -41,8 +45,10 @@ pub struct Args {
 }
 
 /// What the capture held, as counted while decoding it.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
 pub struct Summary {
+    /// Where the capture's datagrams went.
+    pub ports: Ports,
     /// Scans reassembled and parsed.
     pub scans: u64,
     /// What reading and reassembly counted.
@@ -81,11 +87,27 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let reader = CaptureReader::open(&args.capture).with_context(|| format!("inspect {path}"))?;
     let mut out = BufWriter::new(std::io::stdout().lock());
     let mut err = std::io::stderr().lock();
-    let (summary, read_error) = inspect(reader, args.beams, &mut out, &mut err)?;
+    let mut warnings = Warnings::held(&mut err);
+    let (summary, read_error) = inspect(reader, args.beams, &mut out, &mut warnings)?;
     match out.flush() {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => return Err(e.into()),
         _ => {}
     }
+    if summary.scans == 0 {
+        let none = NoScans {
+            what: format!("inspect {path}"),
+            ports: &summary.ports,
+            expected: None,
+        };
+        let mut lines = Vec::new();
+        let code = none.report(&warnings, &summary, &mut lines)?;
+        drop(warnings);
+        err.write_all(&lines)?;
+        crate::scans::read_outcome(read_error, "inspect", &path, &mut err)?;
+        return Ok(code);
+    }
+    warnings.release()?;
+    drop(warnings);
     writeln!(err, "{summary}")?;
     crate::scans::read_outcome(read_error, "inspect", &path, &mut err)?;
     Ok(ExitCode::SUCCESS)
@@ -93,20 +115,25 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 /// Decodes every datagram of `reader`, writing scan lines to `out` and warnings to `warn`.
 /// Returns the counts and the error that ended reading early, if any.
-pub fn inspect<R: Read>(
+pub fn inspect<R: Read, W: Write>(
     reader: CaptureReader<R>,
     beams: bool,
     out: &mut impl Write,
-    warn: &mut impl Write,
+    warnings: &mut Warnings<'_, W>,
 ) -> anyhow::Result<(Summary, Option<CaptureError>)> {
     let mut scans = 0u64;
+    let mut ports = Ports::default();
     let mut out_open = true;
     let (c, read_error) = for_each_scan(
         reader,
         Limits::default(),
-        &mut Warnings::new(warn),
-        |_, _| Ok(Some(())),
-        |(), scan, inst, _, _| {
+        warnings,
+        |d, _| {
+            ports.add(d.dst.port());
+            Ok(Some(()))
+        },
+        |(), scan, inst, _, warn| {
+            warn.release()?;
             scans += 1;
             if out_open {
                 let line = scan_json(scan, inst, beams);
@@ -121,7 +148,11 @@ pub fn inspect<R: Read>(
             Ok(ControlFlow::Continue(()))
         },
     )?;
-    let summary = Summary { scans, read: c };
+    let summary = Summary {
+        ports,
+        scans,
+        read: c,
+    };
     Ok((summary, read_error))
 }
 

@@ -6,7 +6,7 @@
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 
 mod calibrate;
 mod client;
@@ -20,7 +20,8 @@ mod scans;
 
 /// The exit status every subcommand documents (`--help`; docs/api.md has the same table).
 const EXIT_STATUS: &str = "Exit status: 0 done (also when the reader of the output went away, \
-     e.g. `| head`); 1 nothing to show (no station or marker detected yet); 2 error: bad usage, \
+     e.g. `| head`); 1 nothing to show yet (no station, marker or scan yet; a capture with no \
+     scan of a configured scanner); 2 error: bad usage, \
      an unreadable file or configuration, dockd not reachable or its answer not understood; \
      3 dockd answered with an error (e.g. verify/teach timed out waiting for detections, \
      unknown station or scanner).";
@@ -35,7 +36,11 @@ const FLEET_EXIT_STATUS: &str = "Exit status: 0 done (also when the reader of th
 #[command(name = "dockctl", version, about, after_help = EXIT_STATUS)]
 struct Cli {
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
+    /// Write the man pages and the bash, zsh and fish completions into DIR and exit (for
+    /// packaging: scripts/package.sh).
+    #[arg(long, value_name = "DIR", hide = true, exclusive = true)]
+    generate_assets: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -84,7 +89,17 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
+    let command = match (cli.command, cli.generate_assets) {
+        (Some(c), _) => c,
+        (None, Some(dir)) => return generate_assets(&dir),
+        (None, None) => Cli::command()
+            .error(
+                clap::error::ErrorKind::MissingSubcommand,
+                "a subcommand is required (dockctl --help lists them)",
+            )
+            .exit(),
+    };
+    let result = match command {
         Command::Inspect(args) => inspect::run(args),
         Command::Detect(args) => detect::run(args),
         Command::Plot(args) => plot::run(args),
@@ -105,18 +120,30 @@ fn main() -> ExitCode {
         Err(err) if out::is_broken_pipe(&err) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("dockctl: {err:#}");
-            if client::daemon_refusal(&err).is_some() {
-                ExitCode::from(3)
-            } else {
-                ExitCode::from(2)
+            match client::daemon_refusal(&err) {
+                // `scan` (and `plot --addr`) before the scanner's first scan: nothing to show
+                // yet, as `stations` and `markers` say when nothing is detected.
+                Some(e) if e.code == dock_api::rpc::code::NO_SCAN => ExitCode::from(1),
+                Some(_) => ExitCode::from(3),
+                None => ExitCode::from(2),
             }
+        }
+    }
+}
+
+/// `--generate-assets DIR`: the man pages and completions, for the package.
+fn generate_assets(dir: &std::path::Path) -> ExitCode {
+    match cli_assets::write(Cli::command(), dir) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("dockctl: cannot write into {}: {e}", dir.display());
+            ExitCode::from(2)
         }
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use clap::CommandFactory;
 
     use super::*;
 

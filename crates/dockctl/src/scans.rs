@@ -51,27 +51,157 @@ pub struct Counts {
 }
 
 /// Warning lines on stderr: the first `MAX_WARNINGS` are printed, the rest only counted.
+///
+/// [`Warnings::held`] keeps them back until [`Warnings::release`] (the first scan that
+/// counts): a capture that holds no such scan at all gets one sentence saying so
+/// ([`NoScans`]) instead of a warning per datagram that all say the same.
 #[derive(Debug)]
 pub struct Warnings<'w, W: Write> {
     out: &'w mut W,
     count: u64,
+    /// Warnings kept back (at most `MAX_WARNINGS`), until released.
+    held: Option<Vec<String>>,
 }
 
 impl<'w, W: Write> Warnings<'w, W> {
     /// Warnings written to `out`.
     pub fn new(out: &'w mut W) -> Self {
-        Warnings { out, count: 0 }
+        Warnings {
+            out,
+            count: 0,
+            held: None,
+        }
+    }
+
+    /// Warnings kept back until [`Warnings::release`], then written to `out`.
+    pub fn held(out: &'w mut W) -> Self {
+        Warnings {
+            held: Some(Vec::new()),
+            ..Warnings::new(out)
+        }
     }
 
     /// Prints (or, past the cap, counts) one warning.
     pub fn warn(&mut self, msg: impl Display) -> std::io::Result<()> {
         self.count += 1;
+        if let Some(held) = &mut self.held {
+            if self.count <= MAX_WARNINGS {
+                held.push(msg.to_string());
+            }
+            return Ok(());
+        }
         if self.count <= MAX_WARNINGS {
             writeln!(self.out, "warning: {msg}")?;
         } else if self.count == MAX_WARNINGS + 1 {
             writeln!(self.out, "warning: further warnings are only counted")?;
         }
         Ok(())
+    }
+
+    /// Writes the warnings kept back and prints the rest as they come.
+    pub fn release(&mut self) -> std::io::Result<()> {
+        let Some(held) = self.held.take() else {
+            return Ok(());
+        };
+        for msg in &held {
+            writeln!(self.out, "warning: {msg}")?;
+        }
+        if self.count > MAX_WARNINGS {
+            writeln!(self.out, "warning: further warnings are only counted")?;
+        }
+        Ok(())
+    }
+
+    /// The first warning kept back and how many there were in all (`None` when nothing is
+    /// held).
+    pub fn first_held(&self) -> Option<(&str, u64)> {
+        let first = self.held.as_ref()?.first()?;
+        Some((first, self.count))
+    }
+}
+
+/// Distinct destination ports [`Ports`] names; a capture of a busy network has many, and the
+/// message about them stays one line.
+const MAX_PORTS_NAMED: usize = 8;
+
+/// The UDP destination ports a capture's datagrams went to, each with its datagram count (the
+/// first [`MAX_PORTS_NAMED`] distinct ones; datagrams to further ports are counted together).
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct Ports {
+    named: Vec<(u16, u64)>,
+    others: u64,
+}
+
+impl Ports {
+    /// Counts a datagram to `port`.
+    pub fn add(&mut self, port: u16) {
+        if let Some(p) = self.named.iter_mut().find(|p| p.0 == port) {
+            p.1 += 1;
+        } else if self.named.len() < MAX_PORTS_NAMED {
+            self.named.push((port, 1));
+        } else {
+            self.others += 1;
+        }
+    }
+}
+
+impl Display for Ports {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.named.is_empty() {
+            return write!(f, "no UDP datagram");
+        }
+        let mut named = self.named.clone();
+        named.sort_unstable();
+        for (i, (port, n)) in named.iter().enumerate() {
+            let sep = if i == 0 { "" } else { ", " };
+            write!(f, "{sep}port {port} ({n} datagram{})", plural(*n))?;
+        }
+        if self.others > 0 {
+            write!(f, ", {} to other ports", self.others)?;
+        }
+        Ok(())
+    }
+}
+
+fn plural(n: u64) -> &'static str {
+    if n == 1 { "" } else { "s" }
+}
+
+/// A capture that held no scan `dockctl` could use: said in at most three lines on stderr
+/// (what the capture holds against what was expected, the summary, the first problem met),
+/// and exit status 1, "nothing to show".
+#[derive(Debug)]
+pub struct NoScans<'a> {
+    /// The subcommand and the capture, e.g. `detect fixtures/x.pcap`.
+    pub what: String,
+    /// Where the capture's datagrams went.
+    pub ports: &'a Ports,
+    /// What the configuration expects, e.g. `port 6060 (scanner front)`; `None` without one.
+    pub expected: Option<String>,
+}
+
+impl NoScans<'_> {
+    /// Writes the lines (`summary` is the subcommand's summary line) and returns exit status 1.
+    pub fn report<W: Write>(
+        &self,
+        warnings: &Warnings<'_, W>,
+        summary: impl Display,
+        err: &mut impl Write,
+    ) -> std::io::Result<std::process::ExitCode> {
+        let expected = match &self.expected {
+            Some(e) => format!("; the configuration expects {e}"),
+            None => String::new(),
+        };
+        writeln!(
+            err,
+            "dockctl {}: no scan to show: the capture holds {}{expected}",
+            self.what, self.ports
+        )?;
+        writeln!(err, "{summary}")?;
+        if let Some((first, n)) = warnings.first_held() {
+            writeln!(err, "first problem of {n}: {first}")?;
+        }
+        Ok(std::process::ExitCode::from(1))
     }
 }
 

@@ -17,6 +17,11 @@ const TOKEN_BYTES: usize = 32;
 /// Longest token file read: a token is a line; anything longer is not a token file.
 const MAX_TOKEN_FILE: u64 = 4096;
 
+/// Mode of a token file dockd creates: its user reads and writes it, its group reads it (the
+/// shipped unit's group `dockd`, so that a bridge's user can be added to that group), others
+/// nothing. The directory (0700 when dockd makes it, 0750 from the unit) keeps others out too.
+pub const TOKEN_MODE: u32 = 0o640;
+
 /// File descriptors the daemon needs besides one per client: stdio, the API listener, the
 /// runtime's epoll and wake-up descriptors, a CoLa2 connection per scanner, the systemd
 /// socket, and room for a refused client being told so.
@@ -103,8 +108,8 @@ pub fn token_path(api: &dock_config::ApiConfig) -> PathBuf {
     })
 }
 
-/// Reads the token at `path`, creating the file (mode 0600, directory 0700 if missing) with a
-/// random token when it does not exist.
+/// Reads the token at `path`, creating the file (mode [`TOKEN_MODE`], directory 0700 if
+/// missing) with a random token when it does not exist.
 pub fn load_or_create_token(path: &Path) -> Result<Token, AccessError> {
     match read_token(path) {
         Ok(t) => return Ok(t),
@@ -135,9 +140,13 @@ pub fn load_or_create_token(path: &Path) -> Result<Token, AccessError> {
     let written = std::fs::OpenOptions::new()
         .write(true)
         .create_new(true)
-        .mode(0o600)
+        .mode(TOKEN_MODE)
         .open(&tmp)
-        .and_then(|mut f| f.write_all(format!("{secret}\n").as_bytes()));
+        .and_then(|mut f| {
+            // The umask (the unit's UMask=0077) may have taken the group's read away.
+            f.set_permissions(std::fs::Permissions::from_mode(TOKEN_MODE))?;
+            f.write_all(format!("{secret}\n").as_bytes())
+        });
     let linked = written.and_then(|()| std::fs::hard_link(&tmp, path));
     let _ = std::fs::remove_file(&tmp);
     match linked {
@@ -169,9 +178,9 @@ fn read_token(path: &Path) -> std::io::Result<Token> {
         ));
     }
     let mode = std::fs::metadata(path)?.permissions().mode();
-    if mode & 0o077 != 0 {
+    if mode & 0o037 != 0 {
         warn!(path = %path.display(), mode = format!("{:o}", mode & 0o777),
-            "api token file is readable by others; chmod 600 it");
+            "api token file is writable by its group or readable by others; chmod 640 it");
     }
     Ok(Token::new(secret, path.to_path_buf()))
 }
@@ -230,12 +239,12 @@ mod tests {
     }
 
     #[test]
-    fn an_absent_token_file_is_created_0600_with_a_random_token_and_then_kept() {
+    fn an_absent_token_file_is_created_0640_with_a_random_token_and_then_kept() {
         let dir = temp_dir("create");
         let path = dir.join("sub/token");
         let t = load_or_create_token(&path).unwrap();
         let meta = std::fs::metadata(&path).unwrap();
-        assert_eq!(meta.permissions().mode() & 0o777, 0o600);
+        assert_eq!(meta.permissions().mode() & 0o777, TOKEN_MODE);
         assert_eq!(
             std::fs::metadata(path.parent().unwrap())
                 .unwrap()

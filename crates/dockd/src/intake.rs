@@ -192,6 +192,14 @@ impl Intake<'_> {
         }
     }
 
+    /// A datagram was admitted: what `status` shows of the lock (`source.last_seen_ms`)
+    /// follows the locked sender's latest datagram, not the moment the lock was taken.
+    fn seen(&self) {
+        if let Some(l) = self.lock.locked() {
+            *lock(&self.me.locked) = Some(l);
+        }
+    }
+
     fn released(&self, gone: Locked, silent: Duration) {
         *lock(&self.me.locked) = None;
         info!(scanner = %self.me.name, source = %gone.addr, serial = gone.serial,
@@ -203,7 +211,7 @@ impl Intake<'_> {
         let (me, c) = (self.me, &self.me.counters);
         ScannerCounters::bump(&c.datagrams);
         match self.lock.admit(from, self.since_start(now)) {
-            Admit::Accept => {}
+            Admit::Accept => self.seen(),
             Admit::Released { previous, silent } => self.released(previous, silent),
             Admit::Reject { locked } => {
                 ScannerCounters::bump(&c.rejected_source);

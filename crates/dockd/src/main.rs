@@ -7,7 +7,7 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::Parser;
+use clap::{CommandFactory, Parser};
 use dockd::server::Bound;
 use dockd::shutdown::Signals;
 use dockd::systemd;
@@ -27,12 +27,19 @@ use tokio_util::sync::CancellationToken;
 )]
 struct Args {
     /// The configuration file (see docs/configuration.md).
-    #[arg(long, short, value_name = "FILE")]
-    config: PathBuf,
+    #[arg(long, short, value_name = "FILE", required_unless_present_any = ["file", "generate_assets"])]
+    config: Option<PathBuf>,
+    /// The configuration file, given without --config (`dockd --check FILE`).
+    #[arg(value_name = "FILE", conflicts_with = "config")]
+    file: Option<PathBuf>,
     /// Check the configuration and exit: validate it, and warn about addresses that are not
     /// this machine's.
     #[arg(long)]
     check: bool,
+    /// Write the man page and the bash, zsh and fish completions into DIR and exit (for
+    /// packaging: scripts/package.sh).
+    #[arg(long, value_name = "DIR", hide = true, exclusive = true)]
+    generate_assets: Option<PathBuf>,
 }
 
 /// Says why dockd cannot start, once, on stderr (the journal under systemd, where the log
@@ -44,7 +51,17 @@ fn fail(what: impl std::fmt::Display, code: u8) -> ExitCode {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let config = match dock_config::load(&args.config) {
+    if let Some(dir) = &args.generate_assets {
+        return match cli_assets::write(Args::command(), dir) {
+            Ok(_) => ExitCode::SUCCESS,
+            Err(e) => fail(format_args!("cannot write into {}: {e}", dir.display()), 2),
+        };
+    }
+    // clap requires one of the two (or --generate-assets, handled above).
+    let Some(path) = args.config.or(args.file) else {
+        return fail("no configuration file given (--config FILE)", 2);
+    };
+    let config = match dock_config::load(&path) {
         Ok(c) => c,
         Err(e) => return fail(e, 2),
     };
@@ -54,9 +71,9 @@ fn main() -> ExitCode {
             .into_iter()
             .chain(group)
         {
-            eprintln!("dockd: warning: {}: {w}", args.config.display());
+            eprintln!("dockd: warning: {}: {w}", path.display());
         }
-        println!("{}: ok", args.config.display());
+        println!("{}: ok", path.display());
         return ExitCode::SUCCESS;
     }
     tracing_subscriber::fmt()
@@ -88,7 +105,7 @@ fn main() -> ExitCode {
             .map(|a| a.to_string())
             .collect();
         let shutdown = CancellationToken::new();
-        tokio::spawn(signals.run(shutdown.clone(), bound.reloader(), args.config.clone()));
+        tokio::spawn(signals.run(shutdown.clone(), bound.reloader(), path.clone()));
         systemd::ready(&format!("api {} udp {}", bound.api_addr(), ports.join(",")));
         bound.run(shutdown).await;
         ExitCode::SUCCESS

@@ -60,8 +60,8 @@ pub struct MqttState {
     pub dropped: AtomicU64,
     /// CONNACKs after the first.
     pub reconnects: AtomicU64,
-    /// The last failure, as a sentence.
-    pub last_error: Mutex<Option<String>>,
+    /// The last failure, as a sentence, and when it happened.
+    pub last_error: Mutex<Option<(String, Instant)>>,
 }
 
 impl MqttState {
@@ -80,11 +80,13 @@ impl MqttState {
 
     /// The `mqtt` block of `status`.
     pub fn report(&self) -> MqttStatus {
+        let error = lock(&self.last_error).clone();
         MqttStatus {
             broker: self.broker.clone(),
             vehicle: self.vehicle.clone(),
             connected: self.connected.load(Relaxed),
-            last_error: lock(&self.last_error).clone(),
+            last_error: error.as_ref().map(|e| e.0.clone()),
+            last_error_age_ms: error.map(|e| millis(e.1.elapsed())),
             published: self.published.load(Relaxed),
             dropped: self.dropped.load(Relaxed),
             reconnects: self.reconnects.load(Relaxed),
@@ -93,7 +95,7 @@ impl MqttState {
 
     fn fail(&self, why: String) {
         self.connected.store(false, Relaxed);
-        *lock(&self.last_error) = Some(why);
+        *lock(&self.last_error) = Some((why, Instant::now()));
     }
 }
 

@@ -93,3 +93,84 @@ fn a_port_in_use_is_said_once_with_status_1() {
     assert_eq!(stderr.matches(&said).count(), 1, "{stderr}");
     assert!(stderr.contains("(check [api] listen)"), "{stderr}");
 }
+
+/// Every `dockd … --check …` command the documents show, as they show it (the configuration
+/// path replaced by the shipped example's): each one checks the file and exits 0.
+#[test]
+fn every_check_command_of_the_docs_works_as_written() {
+    let example = root().join("config/dockd.toml");
+    let example = example.to_str().unwrap();
+    let mut commands = Vec::new();
+    for entry in std::fs::read_dir(root().join("docs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "md") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        // Inline code spans (joined across line breaks) and the lines of code blocks.
+        let joined = text.split_whitespace().collect::<Vec<_>>().join(" ");
+        let spans = joined.split('`').skip(1).step_by(2).map(str::to_string);
+        let lines = text
+            .lines()
+            .map(|l| l.split(" #").next().unwrap().to_string());
+        for candidate in spans.chain(lines) {
+            let c = candidate.trim();
+            let c = c.strip_prefix("sudo ").unwrap_or(c);
+            // `dockd --check` alone names the option in a sentence; a command names the file.
+            if c.starts_with("dockd ") && c.contains("--check") && c != "dockd --check" {
+                commands.push((path.clone(), c.to_string()));
+            }
+        }
+    }
+    assert!(commands.len() >= 4, "{commands:?}");
+    assert!(
+        commands
+            .iter()
+            .any(|(_, c)| c.starts_with("dockd --check ")),
+        "the short form is documented: {commands:?}"
+    );
+    for (doc, command) in commands {
+        let args: Vec<String> = command
+            .split_whitespace()
+            .skip(1)
+            .map(|a| match a {
+                "/etc/dockd/dockd.toml" | "FILE" => example.to_string(),
+                a => a.to_string(),
+            })
+            .collect();
+        let out = Command::new(env!("CARGO_BIN_EXE_dockd"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "{}: `{command}`: {stderr}",
+            doc.display()
+        );
+        assert!(
+            String::from_utf8_lossy(&out.stdout).ends_with("dockd.toml: ok\n"),
+            "{command}"
+        );
+    }
+}
+
+#[test]
+fn the_configuration_is_given_once() {
+    let example = root().join("config/dockd.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--config")
+        .arg(&example)
+        .arg(&example)
+        .arg("--check")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = Command::new(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--check")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--config"));
+}

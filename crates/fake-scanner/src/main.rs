@@ -161,9 +161,12 @@ struct ReplayArgs {
     /// As fast as possible, ignoring the recorded timing.
     #[arg(long)]
     max: bool,
-    /// Number of passes over the capture.
+    /// Number of passes over the capture; 0: until stopped (Ctrl-C, SIGTERM), as --forever.
     #[arg(long = "loop", default_value_t = 1, value_name = "N")]
     loops: u32,
+    /// Replay the capture again and again until stopped (Ctrl-C, SIGTERM).
+    #[arg(long, conflicts_with = "loops")]
+    forever: bool,
     /// Seed of the fault injector.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -237,7 +240,7 @@ async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
         } else {
             replay::Speed::Factor(a.speed)
         },
-        loops: a.loops,
+        loops: if a.forever { replay::FOREVER } else { a.loops },
         targets: replay::Targets {
             by_source: a.map_source.into_iter().collect(),
             by_port: a.map.into_iter().collect(),

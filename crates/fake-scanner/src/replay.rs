@@ -20,8 +20,12 @@ use crate::faults::{FaultConfig, FaultCounts, FaultInjector};
 pub const LOOP_GAP: Duration = Duration::from_millis(30);
 /// Most distinct sources a replay opens sockets for (one local socket per recorded source).
 pub const MAX_SOURCES: usize = 64;
-/// Most loops a replay may run.
+/// Most loops a counted replay may run.
 pub const MAX_LOOPS: u32 = 1_000_000;
+/// [`ReplayOptions::loops`] that replays until the process is stopped (Ctrl-C, SIGTERM: the
+/// replay installs no handler, so either ends it at once). The loop counter runs to
+/// `u32::MAX`: at one 30 ms scan a loop at the least, over four years.
+pub const FOREVER: u32 = 0;
 
 /// How a looped capture goes on in its later loops: as a device that keeps running, not as a
 /// recording played again. Loop `l` shifts every scan's identification, sequence and scan
@@ -150,7 +154,7 @@ impl Targets {
 pub struct ReplayOptions {
     /// Timing.
     pub speed: Speed,
-    /// Number of passes over the capture (at least 1).
+    /// Number of passes over the capture, or [`FOREVER`].
     pub loops: u32,
     /// Where datagrams go.
     pub targets: Targets,
@@ -234,12 +238,16 @@ pub fn replay_blocking(
     opts: &ReplayOptions,
 ) -> Result<ReplayStats, ReplayError> {
     check_targets(&opts.targets)?;
-    if opts.loops == 0 || opts.loops > MAX_LOOPS {
+    if opts.loops > MAX_LOOPS {
         return Err(ReplayError::Options(format!(
-            "--loop {}: need 1..={MAX_LOOPS}",
+            "--loop {}: need 1..={MAX_LOOPS}, or 0 (--forever)",
             opts.loops
         )));
     }
+    let last_loop = match opts.loops {
+        FOREVER => u32::MAX,
+        n => n - 1,
+    };
     if let Speed::Factor(f) = opts.speed
         && !(f > 0.0 && f.is_finite())
     {
@@ -278,7 +286,7 @@ pub fn replay_blocking(
     let start = Instant::now();
     let mut batch = Vec::new();
     let continuation = Continuation::of(datagrams);
-    for l in 0..opts.loops {
+    for l in 0..=last_loop {
         let loop_offset = (span + LOOP_GAP) * l;
         for d in datagrams {
             let later;

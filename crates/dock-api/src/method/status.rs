@@ -75,6 +75,10 @@ pub struct MqttStatus {
     /// The last failure (cannot reach the broker, refused credentials, TLS), as a sentence;
     /// kept after a reconnect so that a flapping link is visible.
     pub last_error: Option<String>,
+    /// Milliseconds since `last_error` happened, at the time of the request (null with no
+    /// error): beside `connected: true` it tells an old failure from a current one.
+    #[serde(default)]
+    pub last_error_age_ms: Option<u64>,
     /// Messages handed to the broker connection (every topic).
     pub published: u64,
     /// Messages not sent: the bridge's queue was full or the broker was not connected.

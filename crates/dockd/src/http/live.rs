@@ -33,8 +33,9 @@ use crate::state::{ScanRecord, Shared, lock};
 /// to build, so this is under 0.5 % of a core however many pages are open.
 pub const FRAME_PERIOD: Duration = Duration::from_millis(150);
 
-/// A frame as it goes on the wire: its number and its `data:` event, shared by every stream.
-type Published = Option<(u64, Bytes)>;
+/// A frame as it goes on the wire: its number, when it was built, and its `data:` event,
+/// shared by every stream.
+type Published = Option<(u64, Instant, Bytes)>;
 
 /// Where the frames are published.
 #[derive(Clone, Debug)]
@@ -90,7 +91,7 @@ pub async fn produce(shared: Arc<Shared>, hub: Hub, shutdown: CancellationToken)
             Ok((c, bytes)) => {
                 cache = c;
                 shared.http.frames.fetch_add(1, Relaxed);
-                hub.tx.send_replace(Some((number, bytes)));
+                hub.tx.send_replace(Some((number, Instant::now(), bytes)));
             }
             Err(e) => {
                 error!(cause = %e, "building a live frame failed");
@@ -148,10 +149,20 @@ fn frame(shared: &Shared, cache: &mut Cache, number: u64) -> Bytes {
     Bytes::from(event)
 }
 
-/// `GET /events`: the live stream, the latest frame at once and then each new one.
+/// `GET /events`: the live stream, the latest frame at once when it is current (else the next,
+/// within a period) and then each new one.
 pub(super) async fn events(State(app): State<App>) -> Response {
     let mut rx = app.live.tx.subscribe();
-    rx.mark_changed();
+    // The frame the hub holds goes out at once only when it is current (built within the last
+    // period): one left from a page closed earlier is stale, since nothing is built while no
+    // page is open, so a new page waits for the next frame (at most one period).
+    if rx
+        .borrow()
+        .as_ref()
+        .is_some_and(|(_, built, _)| built.elapsed() <= FRAME_PERIOD)
+    {
+        rx.mark_changed();
+    }
     let stream = Stream {
         shared: app.shared.clone(),
         last: None,
@@ -161,8 +172,8 @@ pub(super) async fn events(State(app): State<App>) -> Response {
         // Before the first frame the channel holds none: wait for one.
         let (number, bytes) = loop {
             rx.changed().await.ok()?;
-            if let Some(v) = rx.borrow_and_update().clone() {
-                break v;
+            if let Some((n, _, b)) = rx.borrow_and_update().clone() {
+                break (n, b);
             }
         };
         if let Some(last) = stream.last
