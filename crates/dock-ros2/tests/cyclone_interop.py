@@ -211,9 +211,14 @@ def stamp_text(t):
     return f"{whole}.{t.nanosec // 1000:06d}Z"
 
 
+# The ROS domain of the run: the bridge takes it from ROS_DOMAIN_ID (no --domain-id), as a ROS 2
+# node does, and the Cyclone participants join it; a bridge on domain 0 is never seen.
+DOMAIN = 7
+
+
 def spawn(name, args, log):
     # dockd creates its API token in $RUNTIME_DIRECTORY, where dockd-ros2 reads it by default.
-    env = dict(os.environ, RUNTIME_DIRECTORY=RUNTIME)
+    env = dict(os.environ, RUNTIME_DIRECTORY=RUNTIME, ROS_DOMAIN_ID=str(DOMAIN))
     return subprocess.Popen([os.path.join(BIN, name)] + args, stdout=log, stderr=subprocess.STDOUT, env=env)
 
 
@@ -270,7 +275,7 @@ def main():
         procs.append(bridge)
         qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
                   Policy.History.KeepLast(10))
-        dp = DomainParticipant(0)
+        dp = DomainParticipant(DOMAIN)
         reader = DataReader(dp, Topic(dp, "rt/detected_dock_pose", T["PoseStamped"]), qos=qos)
         time.sleep(2.0)
         check("dockd absent: nothing published", len(reader.take(N=100)) == 0)
@@ -470,7 +475,7 @@ def bad_odometry(dp, T, qos):
         twist=P["TwistWithCovariance"](P["Twist"](P["Vector3"](float("nan"), 0.0, 0.0), zero), [0.0] * 36))
     # A second participant publishes a wrong type on the same topic name.
     from cyclonedds.domain import DomainParticipant
-    dp2 = DomainParticipant(0)
+    dp2 = DomainParticipant(DOMAIN)
     try:
         wrong = DataWriter(dp2, Topic(dp2, "rt/odom", P["WrongOdometry"]), qos=qos)
         for _ in range(20):
