@@ -146,6 +146,19 @@ def test_page_shows_the_apis_correction_live_and_draws_the_scan(daemon):
             page.goto(daemon["http"] + "/", timeout=DEADLINE_S * 1000)
             page.wait_for_selector('[data-station="AS1"][data-field="dx"]', timeout=DEADLINE_S * 1000)
 
+            # As soon as it draws, the state line says live (not "connecting…" until the
+            # frame rate is known, 2 s later).
+            conn = page.locator("#conn").inner_text()
+            assert conn.startswith("live: "), conn
+            assert "connecting" not in conn, conn
+
+            # The correction's numbers are labelled as the correction, with each sign's way.
+            label = page.locator('[data-station="AS1"][data-label="correction"]').inner_text()
+            assert "Correction" in label and "docking pose" in label, label
+            side = page.locator("#stations").inner_text()
+            for way in ("+ forward", "+ to the left", "+ counter-clockwise"):
+                assert way in side, (way, side)
+
             # The page's numbers are the API's (both move a little scan to scan; 2 mm / 2 mrad).
             shown = {k: field(page, k) for k in ("dx", "dy", "dyaw")}
             api = next(s for s in daemon["api"].call("stations")["stations"] if s["station"] == "AS1")
@@ -193,6 +206,35 @@ def test_page_shows_the_apis_correction_live_and_draws_the_scan(daemon):
         finally:
             browser.close()
     assert not errors, errors
+
+
+def first_frame(page):
+    """The first frame a new /events client gets."""
+    return page.evaluate("""() => new Promise(done => {
+        const es = new EventSource('events');
+        es.onmessage = ev => { es.close(); done(JSON.parse(ev.data)); };
+    })""")
+
+
+def test_a_new_page_gets_a_current_first_frame(daemon):
+    """Nothing is built while no page is open: a page opened later starts from a frame built
+    after it connected, not from the one a page closed earlier left behind."""
+    with sync_playwright() as p, tempfile.TemporaryDirectory(prefix="dockd-chromium-") as profile:
+        browser = launch(p, profile)
+        try:
+            page = browser.new_page()
+            # A document of the same origin that opens no stream of its own (/metrics), so that
+            # the only /events clients are the ones opened here.
+            page.goto(daemon["http"] + "/metrics", timeout=DEADLINE_S * 1000)
+            old = first_frame(page)
+            # Its stream is closed: nothing is built for a second.
+            time.sleep(1.0)
+            before = daemon["api"].call("status")["uptime_s"]
+            new = first_frame(page)
+            assert new["status"]["uptime_s"] >= before, (old["frame"], new["frame"], before)
+            assert new["frame"] > old["frame"], (old["frame"], new["frame"])
+        finally:
+            browser.close()
 
 
 def scrape(url):
