@@ -223,9 +223,9 @@ def test_a_new_page_gets_a_current_first_frame(daemon):
         browser = launch(p, profile)
         try:
             page = browser.new_page()
-            # A document of the same origin that opens no stream of its own (/metrics), so that
+            # A document of the same origin that opens no stream of its own (a 404), so that
             # the only /events clients are the ones opened here.
-            page.goto(daemon["http"] + "/metrics", timeout=DEADLINE_S * 1000)
+            page.goto(daemon["http"] + "/no-such-page", timeout=DEADLINE_S * 1000)
             old = first_frame(page)
             # Its stream is closed: nothing is built for a second.
             time.sleep(1.0)
