@@ -61,6 +61,7 @@ man -w dockctl-status >/dev/null 2>&1 || [ ! -x /usr/bin/man ] || fail "man dock
 
 echo "== the installed configuration as the service's user: token 0640 in a 0750 directory"
 run=$(mktemp -d)
+chmod 0755 "$run"
 install -d -m 0750 -o dockd -g dockd "$run/dockd"
 ( cd / && setpriv --reuid dockd --regid dockd --init-groups \
     env RUNTIME_DIRECTORY="$run/dockd" dockd --config /etc/dockd/dockd.toml ) &
