@@ -22,6 +22,11 @@ const MAX_TOKEN_FILE: u64 = 4096;
 /// token has 64.
 pub const MIN_TOKEN_CHARS: usize = 32;
 
+/// Mode of a token file dockd creates: its user reads and writes it, its group reads it (the
+/// shipped unit's group `dockd`, so that a bridge's user can be added to that group), others
+/// nothing. The directory (0700 when dockd makes it, 0750 from the unit) keeps others out too.
+pub const TOKEN_MODE: u32 = 0o640;
+
 /// File descriptors the daemon needs besides one per client: stdio, the API listener, the
 /// runtime's epoll and wake-up descriptors, a CoLa2 connection per scanner, the systemd
 /// socket, and room for a refused client being told so.
@@ -112,7 +117,7 @@ pub fn token_path(api: &dock_config::ApiConfig) -> PathBuf {
 }
 
 /// Reads the token at `path` under the secret-file rule ([`crate::secret`]), creating the file
-/// (mode 0640 less the umask, directory 0700 if missing) with a random token when it does not
+/// (mode [`TOKEN_MODE`], directory 0700 if missing) with a random token when it does not
 /// exist.
 pub fn load_or_create_token(path: &Path) -> Result<Token, AccessError> {
     match read_token(path) {
@@ -152,9 +157,13 @@ pub fn load_or_create_token(path: &Path) -> Result<Token, AccessError> {
     let written = std::fs::OpenOptions::new()
         .write(true)
         .create_new(true)
-        .mode(0o640)
+        .mode(TOKEN_MODE)
         .open(&tmp)
-        .and_then(|mut f| f.write_all(format!("{secret}\n").as_bytes()));
+        .and_then(|mut f| {
+            // The umask (the unit's UMask=0077) may have taken the group's read away.
+            f.set_permissions(std::fs::Permissions::from_mode(TOKEN_MODE))?;
+            f.write_all(format!("{secret}\n").as_bytes())
+        });
     let linked = written.and_then(|()| std::fs::hard_link(&tmp, path));
     let _ = std::fs::remove_file(&tmp);
     match linked {
@@ -297,15 +306,12 @@ mod tests {
     }
 
     #[test]
-    fn an_absent_token_file_is_created_0600_with_a_random_token_and_then_kept() {
+    fn an_absent_token_file_is_created_0640_with_a_random_token_and_then_kept() {
         let dir = temp_dir("create");
         let path = dir.join("sub/token");
         let t = load_or_create_token(&path).unwrap();
         let meta = std::fs::metadata(&path).unwrap();
-        assert_eq!(
-            meta.permissions().mode() & crate::secret::FORBIDDEN_FILE_MODE,
-            0
-        );
+        assert_eq!(meta.permissions().mode() & 0o777, TOKEN_MODE);
         assert_eq!(
             std::fs::metadata(path.parent().unwrap())
                 .unwrap()

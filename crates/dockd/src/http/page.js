@@ -187,9 +187,10 @@ function showStations() {
     const c = s.correction, scan = scanNumber[s.scanners[0]];
     const stale = s.age_ms > 1000;
     html += `<h2>${esc(s.station)} <span class="${stale ? "bad" : "ok"}">${stale ? "stale" : "live"}</span></h2>
-      <table class="big"><tr><td>dx</td>${cell(s.station, "dx", c.dx, (c.dx * 1000).toFixed(1))}<td>mm</td></tr>
-      <tr><td>dy</td>${cell(s.station, "dy", c.dy, (c.dy * 1000).toFixed(1))}<td>mm</td></tr>
-      <tr><td>dyaw</td>${cell(s.station, "dyaw", c.dyaw, (c.dyaw * 180 / Math.PI).toFixed(2))}<td>°</td></tr></table>
+      <div class="corr" data-station="${esc(s.station)}" data-label="correction">Correction: still to move, in the docking pose's axes (0 = docked)</div>
+      <table class="big"><tr><td>dx</td>${cell(s.station, "dx", c.dx, (c.dx * 1000).toFixed(1))}<td>mm</td><td class="dir">+ forward</td></tr>
+      <tr><td>dy</td>${cell(s.station, "dy", c.dy, (c.dy * 1000).toFixed(1))}<td>mm</td><td class="dir">+ to the left</td></tr>
+      <tr><td>dyaw</td>${cell(s.station, "dyaw", c.dyaw, (c.dyaw * 180 / Math.PI).toFixed(2))}<td>°</td><td class="dir">+ counter-clockwise</td></tr></table>
       <table><tr><td>rms</td>${cell(s.station, "rms", s.rms, (s.rms * 1000).toFixed(2))}<td>mm</td></tr>
       <tr><td>points</td>${cell(s.station, "points", s.points, s.points)}<td></td></tr>
       <tr><td>markers</td>${cell(s.station, "markers", s.markers.length, s.markers.join(", ") || "none")}<td></td></tr>
@@ -218,12 +219,15 @@ function showScanners() {
 function connect() {
   const es = new EventSource("events");
   const conn = document.getElementById("conn");
-  let frames = 0, since = performance.now();
+  // The state line from the first frame on: "live" as soon as something is drawn, the frame
+  // rate once 2 s of frames have been counted.
+  let frames = 0, since = performance.now(), rate = null;
   es.onmessage = ev => {
     frame = JSON.parse(ev.data);
     frames++;
     const dt = (performance.now() - since) / 1000;
-    if (dt >= 2) { conn.textContent = `live: ${(frames / dt).toFixed(1)} frames/s, frame ${frame.frame}, dockd ${frame.status.version}`; frames = 0; since = performance.now(); }
+    if (dt >= 2) { rate = frames / dt; frames = 0; since = performance.now(); }
+    conn.textContent = `live: ${rate === null ? "" : `${rate.toFixed(1)} frames/s, `}frame ${frame.frame}, dockd ${frame.status.version}`;
     showStations(); showScanners(); redraw();
   };
   // EventSource reconnects by itself; say so while it does.
