@@ -223,49 +223,7 @@ pub fn find_markers_with(
     } = scratch;
     spare.extend(out.drain(..).map(|m| m.faces));
     cands.clear();
-    for (si, s) in stations.iter().enumerate() {
-        for (mi, m) in s.markers.iter().enumerate() {
-            for (ia, ma) in m.faces.iter().enumerate() {
-                for (ib, mb) in m.faces.iter().enumerate().skip(ia + 1) {
-                    for (fi, fa) in faces.iter().enumerate() {
-                        if (fa.model_length - ma.length()).abs() > 1e-9 {
-                            continue;
-                        }
-                        for oa in orientations(fa, ma.code) {
-                            for (fj, fb) in faces.iter().enumerate() {
-                                if fj == fi || (fb.model_length - mb.length()).abs() > 1e-9 {
-                                    continue;
-                                }
-                                for ob in orientations(fb, mb.code) {
-                                    let Some(pose) = pair_pose((fa, oa), (fb, ob), ma, mb) else {
-                                        continue;
-                                    };
-                                    let (Some(ea), Some(eb)) = (
-                                        face_misfit(p, &pose, fa, oa, ma),
-                                        face_misfit(p, &pose, fb, ob, mb),
-                                    ) else {
-                                        continue;
-                                    };
-                                    let mut pair = [(0, false, 0); MAX_FACES_PER_MARKER];
-                                    pair[0] = (fi, oa, ia);
-                                    pair[1] = (fj, ob, ib);
-                                    cands.push(Cand {
-                                        station: si,
-                                        marker: mi,
-                                        pose,
-                                        faces: pair,
-                                        n: 2,
-                                        score: ea + eb,
-                                        order: cands.len(),
-                                    });
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
+    pair_candidates(p, stations, faces, cands);
     // By score, ties in the order found (what a stable sort gives, without its buffer).
     cands.sort_unstable_by(|a, b| a.score.total_cmp(&b.score).then(a.order.cmp(&b.order)));
     used.clear();
@@ -276,49 +234,8 @@ pub fn find_markers_with(
             continue;
         }
         let model = &stations[c.station].markers[c.marker];
-        // Grow: further faces of the same marker that sit where this pose puts them.
-        for (mk, mf) in model.faces.iter().enumerate() {
-            if c.faces().iter().any(|f| f.2 == mk) {
-                continue;
-            }
-            let mut best: Option<(usize, bool, f64)> = None;
-            for (fk, f) in faces.iter().enumerate() {
-                if used[fk] || c.faces().iter().any(|x| x.0 == fk) {
-                    continue;
-                }
-                if (f.model_length - mf.length()).abs() > 1e-9 {
-                    continue;
-                }
-                for o in orientations(f, mf.code) {
-                    if let Some(e) = face_misfit(p, &c.pose, f, o, mf)
-                        && best.is_none_or(|b| e < b.2)
-                    {
-                        best = Some((fk, o, e));
-                    }
-                }
-            }
-            // A model face joins at most once and a validated marker has at most
-            // MAX_FACES_PER_MARKER faces, so there is room; the check keeps an unvalidated
-            // model from indexing out of bounds.
-            if let Some((fk, o, e)) = best
-                && c.n < MAX_FACES_PER_MARKER
-            {
-                c.faces[c.n] = (fk, o, mk);
-                c.n += 1;
-                c.score += e;
-            }
-        }
-        for &(fi, flipped, mk) in c.faces() {
-            used[fi] = true;
-            if flipped {
-                faces[fi].flip();
-            }
-            faces[fi].assignment = Some(FaceAssignment {
-                station: c.station,
-                marker: c.marker,
-                face: mk,
-            });
-        }
+        grow(p, model, faces, used, c);
+        assign(faces, used, c);
         seen.push((c.station, c.marker));
         let mut observed = spare.pop().unwrap_or_default();
         observed.clear();
@@ -340,6 +257,135 @@ pub fn find_markers_with(
     MarkerCounts {
         unpaired: used.iter().filter(|u| !**u).count(),
         markers: out.len(),
+    }
+}
+
+/// Every pair of faces of one model marker, in model order: (station, marker, the first
+/// face's index and model, the second's).
+fn model_face_pairs(
+    stations: &[StationModel],
+) -> impl Iterator<Item = (usize, usize, usize, &FaceModel, usize, &FaceModel)> {
+    stations.iter().enumerate().flat_map(|(si, s)| {
+        s.markers.iter().enumerate().flat_map(move |(mi, m)| {
+            m.faces.iter().enumerate().flat_map(move |(ia, ma)| {
+                m.faces
+                    .iter()
+                    .enumerate()
+                    .skip(ia + 1)
+                    .map(move |(ib, mb)| (si, mi, ia, ma, ib, mb))
+            })
+        })
+    })
+}
+
+/// Whether a scan face's length is the model face's (a NaN length is not refused here: the
+/// pose checks refuse it).
+fn same_length(f: &CodedFace, m: &FaceModel) -> bool {
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    let same = !((f.model_length - m.length()).abs() > 1e-9);
+    same
+}
+
+/// The scan's faces that can be model face `m`, in scan order, each way round its code reads
+/// as `m`'s: (index, face, flipped).
+fn readings<'a>(
+    faces: &'a [CodedFace],
+    m: &'a FaceModel,
+) -> impl Iterator<Item = (usize, &'a CodedFace, bool)> + 'a {
+    faces
+        .iter()
+        .enumerate()
+        .filter(move |(_, f)| same_length(f, m))
+        .flat_map(move |(i, f)| orientations(f, m.code).map(move |o| (i, f, o)))
+}
+
+/// Every pair of scan faces that fits a pair of model faces of one marker, as a candidate
+/// marker with its pose and the two faces' misfit as its score, in the order found.
+fn pair_candidates(
+    p: &DetectorParams,
+    stations: &[StationModel],
+    faces: &[CodedFace],
+    cands: &mut Vec<Cand>,
+) {
+    for (si, mi, ia, ma, ib, mb) in model_face_pairs(stations) {
+        for (fi, fa, oa) in readings(faces, ma) {
+            for (fj, fb, ob) in readings(faces, mb).filter(|r| r.0 != fi) {
+                let Some(pose) = pair_pose((fa, oa), (fb, ob), ma, mb) else {
+                    continue;
+                };
+                let (Some(ea), Some(eb)) = (
+                    face_misfit(p, &pose, fa, oa, ma),
+                    face_misfit(p, &pose, fb, ob, mb),
+                ) else {
+                    continue;
+                };
+                let mut pair = [(0, false, 0); MAX_FACES_PER_MARKER];
+                pair[0] = (fi, oa, ia);
+                pair[1] = (fj, ob, ib);
+                cands.push(Cand {
+                    station: si,
+                    marker: mi,
+                    pose,
+                    faces: pair,
+                    n: 2,
+                    score: ea + eb,
+                    order: cands.len(),
+                });
+            }
+        }
+    }
+}
+
+/// Grows a candidate by the further faces of its marker that sit where its pose puts them:
+/// per model face not yet in it, the unused scan face with the least misfit.
+fn grow(
+    p: &DetectorParams,
+    model: &crate::model::MarkerModel,
+    faces: &[CodedFace],
+    used: &[bool],
+    c: &mut Cand,
+) {
+    for (mk, mf) in model.faces.iter().enumerate() {
+        if c.faces().iter().any(|f| f.2 == mk) {
+            continue;
+        }
+        let mut best: Option<(usize, bool, f64)> = None;
+        for (fk, f, o) in readings(faces, mf) {
+            if used[fk] || c.faces().iter().any(|x| x.0 == fk) {
+                continue;
+            }
+            if let Some(e) = face_misfit(p, &c.pose, f, o, mf)
+                && best.is_none_or(|b| e < b.2)
+            {
+                best = Some((fk, o, e));
+            }
+        }
+        // A model face joins at most once and a validated marker has at most
+        // MAX_FACES_PER_MARKER faces, so there is room; the check keeps an unvalidated
+        // model from indexing out of bounds.
+        if let Some((fk, o, e)) = best
+            && c.n < MAX_FACES_PER_MARKER
+        {
+            c.faces[c.n] = (fk, o, mk);
+            c.n += 1;
+            c.score += e;
+        }
+    }
+}
+
+/// Marks a kept candidate's faces used, turns each to read from its model face's `from`, and
+/// records its assignment.
+fn assign(faces: &mut [CodedFace], used: &mut [bool], c: &Cand) {
+    for &(fi, flipped, mk) in c.faces() {
+        used[fi] = true;
+        if flipped {
+            faces[fi].flip();
+        }
+        faces[fi].assignment = Some(FaceAssignment {
+            station: c.station,
+            marker: c.marker,
+            face: mk,
+        });
     }
 }
 
