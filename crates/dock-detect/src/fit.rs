@@ -118,7 +118,7 @@ struct Obs {
 // A marker's faces must all have a bit in `Obs::mask`.
 const _: () = assert!(MAX_FACES_PER_MARKER <= u8::BITS as usize);
 
-/// Gauss-Newton iterations of the first round: from the Procrustes start (about 0.5° and a
+/// Gauss-Newton iterations of the first fitting pass (round 0): from the Procrustes start (about 0.5° and a
 /// few mm off) two steps leave micrometres, far inside the face-adding allowance.
 pub const ROUND0_ITERATIONS: usize = 2;
 

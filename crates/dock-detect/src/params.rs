@@ -106,7 +106,7 @@ pub struct DetectorParams {
     /// Station fit: Gauss-Newton iterations at most (per round; two rounds).
     pub max_iterations: usize,
     /// Station fit: points farther than this many σ from their face are dropped after the
-    /// first round.
+    /// first fitting pass.
     pub outlier_sigma_k: f64,
     /// Station fit: a fit with RMS residual above this is rejected (m).
     pub max_rms_m: f64,

@@ -391,7 +391,7 @@ mod tests {
     }
 
     /// Scanners taking turns through one table set, more of them than it keeps: each scan
-    /// gives what a fresh table gives, in the first round, in the second (tables kept for the
+    /// gives what a fresh table gives, on the first pass over the scanners, on the second (tables kept for the
     /// first MAX_DIRECTION_TABLES geometries were replaced in turn) and alternating two.
     #[test]
     fn more_scanners_than_tables_give_what_fresh_tables_give() {
