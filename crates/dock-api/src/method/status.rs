@@ -32,6 +32,35 @@ pub struct Status {
     /// Odometry pushed with the `odometry` method: accepted, refused per reason, the newest.
     #[serde(default)]
     pub odometry: super::odometry::OdometryStatus,
+    /// Per station seen since start (or reload), by name: its motion estimate's state and
+    /// restarts, from its latest station object.
+    #[serde(default)]
+    pub motion: Vec<StationMotionStatus>,
+}
+
+/// A station's motion estimate in `status`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StationMotionStatus {
+    /// Station name.
+    pub station: String,
+    /// Why its latest motion was what it was (`motion_state` of the station object).
+    pub state: crate::json::MotionState,
+    /// Restarts of its track so far (`motion_restarts`).
+    pub restarts: u64,
+    /// Fresh odometry and its poses disagreed at its latest detection (`motion_disagrees`).
+    pub disagrees: bool,
+}
+
+impl StationMotionStatus {
+    /// From a station object.
+    pub fn of(s: &crate::json::StationJson) -> StationMotionStatus {
+        StationMotionStatus {
+            station: s.station.clone(),
+            state: s.motion_state,
+            restarts: s.motion_restarts,
+            disagrees: s.motion_disagrees,
+        }
+    }
 }
 
 /// The HTTP server in `status`.

@@ -321,7 +321,11 @@ impl Pipeline {
             .map(|(f, _)| f)
             .unwrap_or_default();
         let header = instance.header();
-        let mut tape = self.detect(scanner, &twist, &timing, &mut features);
+        // While a station's motion is unknown (its track restarted and is not significant
+        // again), its faces are smeared by a motion nobody knows: the tape self-calibration
+        // does not learn from them.
+        let known = !self.tracks.iter().any(|t| t.restart_reason(now).is_some());
+        let mut tape = self.detect(scanner, &twist, &timing, known, &mut features);
         let mut rejected = 0;
         self.fuse(scanner, now);
         if source == MotionSource::Track && !twist.is_zero() {
@@ -330,7 +334,7 @@ impl Pipeline {
             rejected = self.rejected(scanner, &features, header, &timing, tape.bias);
             if rejected != 0 {
                 twist = Twist::ZERO;
-                tape = self.detect(scanner, &twist, &timing, &mut features);
+                tape = self.detect(scanner, &twist, &timing, false, &mut features);
             }
         }
         if !twist.is_zero() {
@@ -387,14 +391,16 @@ impl Pipeline {
     }
 
     /// The decoded scan's features with `twist`, into `features`, and the tape correction
-    /// they take. Standing still the scan's tape samples join the estimator first (the
-    /// correction includes them); moving, the correction is the estimator's before this scan
-    /// and the caller adds the samples once the scan's version is settled.
+    /// they take. Standing still the scan's tape samples join the estimator first when it may
+    /// `learn` from them (the correction includes them); moving, the correction is the
+    /// estimator's before this scan and the caller adds the samples once the scan's version is
+    /// settled.
     fn detect(
         &mut self,
         scanner: usize,
         twist: &Twist,
         timing: &SweepTiming,
+        learn: bool,
         features: &mut ScanFeatures,
     ) -> TapeInUse {
         let slot = &mut self.scanners[scanner];
@@ -406,7 +412,7 @@ impl Pipeline {
                 std: None,
             };
         }
-        if twist.is_zero() {
+        if twist.is_zero() && learn {
             slot.tape.push(det.tape_samples_with(features, ws));
         }
         let report = slot.tape.report();
@@ -493,7 +499,10 @@ impl Pipeline {
                 tape,
             };
             let track = &self.tracks[fit.station];
-            if track.check(&own, scanner, instant, &self.vehicle).is_some() {
+            // Compensated poses are compared with compensated ones only (`Track::comparable`).
+            if track.comparable(true)
+                && track.check(&own, scanner, instant, &self.vehicle).is_some()
+            {
                 rejected |= 1 << fit.station;
             }
         }
@@ -597,7 +606,8 @@ fn follow(
     let compensated = !motion.twist.is_zero();
     let state = track.state(now, motion.source, motion.track_on);
     track.forget_other_tape(own.tape);
-    let checked = motion.track_on || motion.source == MotionSource::Odometry;
+    let checked = (motion.track_on || motion.source == MotionSource::Odometry)
+        && track.comparable(compensated);
     let verdict = checked
         .then(|| track.check(own, scanner, instant, limits))
         .flatten()
@@ -613,6 +623,7 @@ fn follow(
             track.restart(reason);
             track.replace_pending(Some((dock, now)));
             track.push_fit(own, now, scanner, instant);
+            track.note_compensated(compensated);
             return StationMotion {
                 filtered: filter.mean().unwrap_or(dock),
                 smoothed: false,
@@ -643,6 +654,7 @@ fn follow(
     // The filter holds the first pose after its reset back; the track takes it.
     if !held || starting {
         track.push_fit(own, now, scanner, instant);
+        track.note_compensated(compensated);
     }
     // Moving by the track's own twist, the filtered pose is the track's constant-velocity
     // estimate of the station at this scan's instant.

@@ -96,6 +96,8 @@ pub struct Track {
     poses: VecDeque<TrackPose>,
     /// The station's latest scan was compensated with a nonzero twist.
     pub(super) moving: bool,
+    /// Poses of compensated scans in a row at the end of the track.
+    compensated_run: usize,
     /// What restarted the track last, until it gives a twist again.
     restarted: Option<RestartReason>,
     /// Restarts so far, per reason.
@@ -119,6 +121,7 @@ impl Default for Track {
         Track {
             poses: VecDeque::with_capacity(TRACK_HELD),
             moving: false,
+            compensated_run: 0,
             restarted: None,
             restarts: RestartCounts::default(),
             disagrees: false,
@@ -185,8 +188,8 @@ impl Track {
     }
 
     /// Forgets the poses, quietly (no restart is counted or reported), when a fit with tape
-    /// correction `tape` would not compare with them: a pose's correction differs from it by
-    /// more than [`TRACK_TAPE_CHANGE_M`]. Returns whether it did.
+    /// correction `tape` would not compare with them: the newest pose's correction differs from
+    /// it by more than [`TRACK_TAPE_CHANGE_M`]. Returns whether it did.
     pub fn forget_other_tape(&mut self, tape: f64) -> bool {
         let other = self
             .poses
@@ -275,8 +278,27 @@ impl Track {
         })
     }
 
+    /// Whether a pose of a scan `compensated` or not is compared with the track: poses of
+    /// scans not compensated are smeared over their beams' times (the legs seen milliseconds
+    /// apart, a difference of a few millimetres that no change of motion made), so a
+    /// compensated pose is compared only with compensated ones, once the last
+    /// [`TRACK_CHECK_POSES`] are.
+    pub(super) fn comparable(&self, compensated: bool) -> bool {
+        !compensated || self.compensated_run >= TRACK_CHECK_POSES
+    }
+
+    /// Notes that the pose just pushed was of a scan `compensated` or not.
+    pub(super) fn note_compensated(&mut self, compensated: bool) {
+        self.compensated_run = if compensated {
+            self.compensated_run + 1
+        } else {
+            0
+        };
+    }
+
     /// Forgets the poses (the counts stay).
     pub fn clear(&mut self) {
+        self.compensated_run = 0;
         self.poses.clear();
         self.backup.clear();
         self.pending = None;
@@ -294,6 +316,7 @@ impl Track {
             self.backup.clone_from(&self.poses);
         }
         self.poses.clear();
+        self.compensated_run = 0;
         self.restarted = Some(reason);
         self.disagrees = false;
         self.restarts.add(reason);
@@ -524,8 +547,8 @@ pub const DISAGREE_MIN_POSES: usize = 5;
 /// other: the correction moves the fitted station along the beams by about its own change,
 /// so a self-calibration that converges (0 to 2–3 mm within the first scans of a station) is
 /// a step in the poses that no motion made, and a line through it shows a phantom speed.
-/// 0.2 mm is below one fit's noise (0.3 mm); across a window of ten poses it is at most
-/// 0.7 mm/s.
+/// 0.2 mm is below one fit's noise (0.3 mm); a drift below it from scan to scan (the estimate
+/// taking in faces) is at most 7 mm/s, below [`TRACK_STILL_M_S`].
 pub const TRACK_TAPE_CHANGE_M: f64 = 2e-4;
 
 /// A fitted station pose as a track takes it.
@@ -766,6 +789,255 @@ impl Track {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Fitted-pose noise of the synthetic tracks below: a real fit's (0.3 mm, 0.025°).
+    const NOISE: PoseSigma = PoseSigma {
+        xy: 0.3e-3,
+        yaw: 0.025 * std::f64::consts::PI / 180.0,
+    };
+
+    /// A vehicle in the world driving a twist that `profile` gives per second since the start,
+    /// integrated in 1 ms steps; a station 1.7 m ahead (0.1 m left, yawed 0.05 rad). Scans every
+    /// 30 ms; each is the station's pose in base_link with the fit's noise ([`NOISE`]).
+    struct Drive {
+        vehicle: Pose,
+        t_ms: u64,
+        station: Pose,
+        rng: rand_chacha::ChaCha8Rng,
+    }
+
+    impl Drive {
+        fn new(seed: u64) -> Drive {
+            use rand::SeedableRng;
+            Drive {
+                vehicle: Pose::identity(),
+                t_ms: 0,
+                station: dock_detect::geometry::pose(1.7, 0.1, 0.05),
+                rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+            }
+        }
+
+        /// Drives to the next scan and returns its noisy fit (and its time, ms).
+        fn scan(&mut self, profile: &dyn Fn(f64) -> Twist) -> (TrackFit, u64) {
+            use rand_distr::{Distribution, Normal};
+            for _ in 0..30 {
+                let tw = profile(self.t_ms as f64 * 1e-3);
+                self.vehicle *= tw.integrate(1e-3);
+                self.t_ms += 1;
+            }
+            let truth = self.vehicle.inverse() * self.station;
+            let (np, ny) = (
+                Normal::new(0.0, NOISE.xy).unwrap(),
+                Normal::new(0.0, NOISE.yaw).unwrap(),
+            );
+            let pose = dock_detect::geometry::pose(
+                truth.translation.x + np.sample(&mut self.rng),
+                truth.translation.y + np.sample(&mut self.rng),
+                yaw_of(&truth) + ny.sample(&mut self.rng),
+            );
+            let fit = TrackFit {
+                pose,
+                sigma: NOISE,
+                tape: 0.0,
+            };
+            (fit, self.t_ms)
+        }
+    }
+
+    /// Feeds `scans` scans of `profile` through the check and the track as the pipeline does
+    /// (restart on a rejection, then push); returns each scan's verdict.
+    fn follow(
+        seed: u64,
+        scans: usize,
+        profile: &dyn Fn(f64) -> Twist,
+    ) -> Vec<Option<RestartReason>> {
+        let limits = VehicleConfig::default();
+        let (mut drive, mut track) = (Drive::new(seed), Track::default());
+        (0..scans)
+            .map(|_| {
+                let (fit, ms) = drive.scan(profile);
+                let instant = 1_797_000_000_000_000_000 + i64::try_from(ms).unwrap() * 1_000_000;
+                let now = Duration::from_millis(ms);
+                let verdict = track.check(&fit, 0, instant, &limits);
+                if let Some(r) = verdict {
+                    track.restart(r);
+                }
+                track.push_fit(&fit, now, 0, instant);
+                verdict
+            })
+            .collect()
+    }
+
+    /// A twist per second since the start.
+    type Profile = dyn Fn(f64) -> Twist;
+
+    fn forward(v: f64, wz: f64) -> Twist {
+        Twist { vx: v, vy: 0.0, wz }
+    }
+
+    /// Standing, driving steadily and ramping within the default limits (0.5 m/s², from
+    /// 0.5 m/s to a stop and back, turning at 60°/s² to 30°/s) are what the track explains:
+    /// no restart in 100 vehicles × 60 scans of each (the gate is 6 σ of the noise above).
+    #[test]
+    fn standing_steady_and_ramps_within_the_limits_never_restart() {
+        let profiles: [(&str, &Profile); 5] = [
+            ("standing", &|_| Twist::ZERO),
+            ("steady 0.5 m/s", &|_| forward(0.5, 0.0)),
+            ("0.25 m/s, 5°/s", &|_| forward(0.25, 5f64.to_radians())),
+            ("braking 0.5 m/s²", &|t| {
+                forward((0.5 - 0.5 * t).max(0.0), 0.0)
+            }),
+            ("turning up at 60°/s²", &|t| {
+                forward(0.2, (60.0 * t).min(30.0).to_radians())
+            }),
+        ];
+        for (name, profile) in profiles {
+            for seed in 0..100 {
+                let restarts = follow(seed, 60, profile).iter().flatten().count();
+                assert_eq!(restarts, 0, "{name}, vehicle {seed}");
+            }
+        }
+    }
+
+    /// What the constant-velocity model does not cover restarts the track within two scans
+    /// of the change (the change after scan 20), with the reason: a stop dead from 0.3 m/s, a
+    /// start at once at 0.3 m/s, a stop from 0.3 m/s while turning at 6°/s, and a pose jump of
+    /// 0.5 m. (A turn of 6°/s alone that stops dead moves the station 1.7 m away by 5 mm a
+    /// scan, within what `max_angular_accel_deg_s2` = 60 lets a turn change: the track follows
+    /// it instead, as it follows a ramp.)
+    #[test]
+    fn stops_starts_turn_changes_and_jumps_restart_the_track() {
+        const AT: f64 = 0.6;
+        let cases: [(&str, &Profile, RestartReason); 4] = [
+            (
+                "stop dead",
+                &|t| forward(if t < AT { 0.3 } else { 0.0 }, 0.0),
+                RestartReason::Change,
+            ),
+            (
+                "start",
+                &|t| forward(if t < AT { 0.0 } else { 0.3 }, 0.0),
+                RestartReason::Change,
+            ),
+            (
+                "stop turning",
+                &|t| {
+                    if t < AT {
+                        forward(0.3, 6f64.to_radians())
+                    } else {
+                        Twist::ZERO
+                    }
+                },
+                RestartReason::Change,
+            ),
+            // 0.5 m within one millisecond.
+            (
+                "jump",
+                &|t| {
+                    forward(
+                        if (AT..AT + 0.001).contains(&t) {
+                            500.0
+                        } else {
+                            0.0
+                        },
+                        0.0,
+                    )
+                },
+                RestartReason::Jump,
+            ),
+        ];
+        for (name, profile, reason) in cases {
+            for seed in 0..20 {
+                let v = follow(seed, 30, profile);
+                assert!(v[..20].iter().all(Option::is_none), "{name} {seed}: {v:?}");
+                let first = v[20..].iter().position(Option::is_some);
+                assert!(first.is_some_and(|k| k < 2), "{name} {seed}: {v:?}");
+                assert_eq!(
+                    v[20..].iter().flatten().next(),
+                    Some(&reason),
+                    "{name} {seed}"
+                );
+            }
+        }
+    }
+
+    /// A track whose twist is beyond the vehicle's limits is never used: it restarts, and the
+    /// scan takes no motion.
+    #[test]
+    fn a_twist_beyond_the_vehicle_limits_restarts_the_track() {
+        let now = Duration::from_secs(10);
+        let mut t = Track::default();
+        for k in (0..5u32).rev() {
+            let at = now - Duration::from_millis(30) * k;
+            let x = 2.0 - 3.0 * at.as_secs_f64();
+            t.push(
+                Pose::translation(x, 0.0),
+                at,
+                0,
+                i64::try_from(at.as_nanos()).unwrap(),
+            );
+        }
+        let mut tracks = vec![t];
+        let limits = VehicleConfig::default();
+        let got = vehicle_twist(&VecDeque::new(), Some(&mut tracks), now, &limits);
+        assert_eq!(got, (MotionSource::None, Twist::ZERO));
+        assert_eq!(tracks[0].restarts().limits, 1);
+        assert!(tracks[0].is_empty());
+        assert_eq!(
+            tracks[0].state(now, MotionSource::None, true),
+            MotionState::Restarted
+        );
+        // Odometry beyond the limits is not used either.
+        let odo = VecDeque::from([(now, forward(2.5, 0.0))]);
+        assert_eq!(
+            vehicle_twist(&odo, None, now, &limits).0,
+            MotionSource::None
+        );
+    }
+
+    /// Driving steadily at 0.5 m/s, the track's constant-velocity estimate of the station at
+    /// the newest instant scatters less than a single fit: √(1/10 + 4.5²/82.5) ≈ 0.59 of it,
+    /// within 0.75 over 2000 scans.
+    #[test]
+    fn the_smoothed_pose_is_better_than_the_raw_one_while_driving() {
+        let (mut drive, mut track) = (Drive::new(7), Track::default());
+        let limits = VehicleConfig::default();
+        let (mut raw, mut smooth, mut n) = (0.0, 0.0, 0.0);
+        let station = drive.station;
+        for _ in 0..2000 {
+            let (fit, ms) = drive.scan(&|_| forward(0.5, 0.0));
+            let instant = i64::try_from(ms).unwrap() * 1_000_000;
+            let now = Duration::from_millis(ms);
+            assert_eq!(track.check(&fit, 0, instant, &limits), None);
+            track.push_fit(&fit, now, 0, instant);
+            let truth = drive.vehicle.inverse() * station;
+            if let Some(s) = track.smoothed(now) {
+                raw += (fit.pose.translation.vector - truth.translation.vector).norm_squared();
+                smooth += (s.translation.vector - truth.translation.vector).norm_squared();
+                n += 1.0;
+            }
+        }
+        assert!(n > 1990.0, "a twist from the third scan on");
+        let ratio = (smooth / raw).sqrt();
+        assert!(ratio < 0.75, "smoothed / raw spread {ratio}");
+    }
+
+    /// Odometry saying 0.3 m/s while the station stands still is reported, once per episode;
+    /// odometry that agrees is not.
+    #[test]
+    fn odometry_that_the_poses_contradict_is_reported() {
+        let limits = VehicleConfig::default();
+        let mut t = Track::default();
+        let mut said = Vec::new();
+        for k in 0..8i64 {
+            let now = Duration::from_millis(30 * u64::try_from(k).unwrap());
+            t.push(Pose::translation(1.7, 0.1), now, 0, k * 30_000_000);
+            said.push(t.disagrees_with(&forward(0.3, 0.0), &limits));
+        }
+        assert_eq!(said, [false, false, false, false, true, true, true, true]);
+        assert_eq!(t.disagreements(), 1);
+        assert!(!t.disagrees_with(&Twist::ZERO, &limits));
+    }
 
     /// A track of a station 2 m ahead, coming closer at 0.3 m/s: the vehicle drives 0.3 m/s.
     fn approaching_track(until: Duration) -> Track {

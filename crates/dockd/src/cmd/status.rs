@@ -4,7 +4,8 @@ use std::sync::atomic::Ordering::Relaxed;
 
 use dock_api::method::millis;
 use dock_api::method::status::{
-    ApiStatus, Cola2Report, HttpStatus, Latency, Params, ScannerStatus, SourceStatus, Status,
+    ApiStatus, Cola2Report, HttpStatus, Latency, Params, ScannerStatus, SourceStatus,
+    StationMotionStatus, Status,
 };
 use tokio::time::Instant;
 
@@ -44,6 +45,11 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
         http: http(shared),
         mqtt: shared.mqtt.as_ref().map(crate::mqtt::MqttState::report),
         odometry: lock(&shared.odometry).status(std::time::SystemTime::now()),
+        motion: lock(&shared.latest)
+            .stations
+            .values()
+            .filter_map(|r| r.station().map(StationMotionStatus::of))
+            .collect(),
     }
 }
 

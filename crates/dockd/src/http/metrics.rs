@@ -507,6 +507,20 @@ impl DaemonCollector {
                 "1 while the filter holds the latest pose back as a possible outlier.",
                 gauges(&|s| f64::from(u8::from(s.held))),
             ),
+            (
+                "dockd_station_motion_restarts",
+                "Restarts of the station's motion track (a pose it could not explain).",
+                Values::Counters(
+                    rows.iter()
+                        .map(|r| (label(&r.0), r.3.motion_restarts))
+                        .collect(),
+                ),
+            ),
+            (
+                "dockd_station_motion_disagrees",
+                "1 while fresh odometry and the station's poses disagree.",
+                gauges(&|s| f64::from(u8::from(s.motion_disagrees))),
+            ),
         ]
     }
 }
