@@ -4,8 +4,8 @@ use std::sync::atomic::Ordering::Relaxed;
 
 use dock_api::method::millis;
 use dock_api::method::status::{
-    ApiStatus, Cola2Report, HttpStatus, Latency, Params, ScannerStatus, SourceStatus, Status,
-    StreamState, TapeStatusJson,
+    ApiStatus, Cola2Report, HttpStatus, Latency, Params, ScannerStatus, SourceStatus,
+    StationMotionStatus, Status, StreamState, TapeStatusJson,
 };
 use dock_api::prelude::TapeStatusJsonExt;
 use tokio::time::Instant;
@@ -49,6 +49,11 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
             .as_ref()
             .map(crate::mqtt::state::MqttState::report),
         odometry: lock(&shared.odometry).status(std::time::SystemTime::now()),
+        motion: lock(&shared.latest)
+            .stations
+            .values()
+            .filter_map(|r| r.station().map(StationMotionStatus::of))
+            .collect(),
     }
 }
 
