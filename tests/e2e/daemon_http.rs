@@ -74,7 +74,7 @@ async fn read_to_close(s: &mut TcpStream) -> String {
 }
 
 fn get(path: &str) -> Vec<u8> {
-    format!("GET {path} HTTP/1.1\r\nhost: dockd\r\nconnection: close\r\n\r\n").into_bytes()
+    format!("GET {path} HTTP/1.1\r\nhost: localhost\r\nconnection: close\r\n\r\n").into_bytes()
 }
 
 fn status_line(answer: &str) -> &str {
@@ -87,11 +87,38 @@ async fn page_metrics_and_errors_are_answered_and_counted() {
     let page = exchange(d.http, &get("/")).await;
     assert_eq!(status_line(&page), "HTTP/1.1 200 OK", "{page:.200}");
     assert!(page.contains("text/html"), "{page:.300}");
-    assert!(page.contains("data-station") && page.contains("EventSource"));
+    let script = exchange(d.http, &get("/page.js")).await;
+    assert_eq!(status_line(&script), "HTTP/1.1 200 OK", "{script:.200}");
+    assert!(script.contains("text/javascript"), "{script:.300}");
+    assert!(script.contains("data-station") && script.contains("EventSource"));
+    let style = exchange(d.http, &get("/page.css")).await;
     assert!(
-        !page.contains("http://") && !page.contains("https://"),
-        "self-contained"
+        style.contains("text/css") && style.contains(".key span"),
+        "{style:.300}"
     );
+    for text in [&page, &script, &style] {
+        assert!(
+            !text.contains("http://") && !text.contains("https://"),
+            "self-contained"
+        );
+    }
+    // What the page's CSP allows is all it uses: no inline script, style or handler.
+    let body = dockd::http::PAGE;
+    assert!(body.contains("<script src=\"page.js\"></script>"), "{body}");
+    assert!(
+        body.contains("<link rel=\"stylesheet\" href=\"page.css\">"),
+        "{body}"
+    );
+    for inline in [
+        "<script>",
+        "<style",
+        "style=",
+        "onclick=",
+        "onload=",
+        "javascript:",
+    ] {
+        assert!(!body.contains(inline), "{inline:?} in the page");
+    }
     let metrics = exchange(d.http, &get("/metrics")).await;
     assert_eq!(status_line(&metrics), "HTTP/1.1 200 OK");
     assert!(metrics.contains("dockd_build_info{version=\""), "{metrics}");
@@ -104,7 +131,7 @@ async fn page_metrics_and_errors_are_answered_and_counted() {
     assert_eq!(status_line(&missing), "HTTP/1.1 404 Not Found", "{missing}");
     let post = exchange(
         d.http,
-        b"POST /metrics HTTP/1.1\r\nhost: x\r\ncontent-length: 2\r\nconnection: close\r\n\r\n{}",
+        b"POST /metrics HTTP/1.1\r\nhost: localhost\r\ncontent-length: 2\r\nconnection: close\r\n\r\n{}",
     )
     .await;
     assert_eq!(
@@ -114,7 +141,7 @@ async fn page_metrics_and_errors_are_answered_and_counted() {
     );
     // A request head over http.max_header_bytes (16 KiB by default).
     let huge = format!(
-        "GET / HTTP/1.1\r\nhost: x\r\nx-big: {}\r\n\r\n",
+        "GET / HTTP/1.1\r\nhost: localhost\r\nx-big: {}\r\n\r\n",
         "a".repeat(40_000)
     );
     let answer = exchange(d.http, huge.as_bytes()).await;
@@ -133,10 +160,10 @@ async fn page_metrics_and_errors_are_answered_and_counted() {
     let s = c.result("status", json!({})).await;
     let h = &s["http"];
     assert_eq!(h["listen"], json!(d.http.to_string()), "{s}");
-    assert_eq!(h["requests"], json!(4), "{h}");
+    assert_eq!(h["requests"], json!(6), "{h}");
     assert_eq!(h["errors"], json!(2), "{h}");
     assert!(h["connection_errors"].as_u64().unwrap() >= 2, "{h}");
-    assert_eq!(h["accepted"], json!(6), "{h}");
+    assert_eq!(h["accepted"], json!(8), "{h}");
     d.stop().await;
 }
 
@@ -146,12 +173,29 @@ async fn slow_and_surplus_clients_are_cut_off_while_the_api_is_served() {
     // A client that sends half a head and waits: disconnected after the timeout.
     let mut slow = TcpStream::connect(d.http).await.unwrap();
     slow.write_all(b"GET / HTTP/1.1\r\nhost:").await.unwrap();
-    let mut idle = TcpStream::connect(d.http).await.unwrap();
-    // Both slots are taken now: a third connection is answered 503 at once.
-    tokio::time::sleep(Duration::from_millis(50)).await;
+    let started = tokio::time::Instant::now();
+    let answer = read_to_close(&mut slow).await;
+    assert!(!answer.contains("200 OK"), "{answer}");
+    assert!(started.elapsed() < PATIENCE);
+    // Two live streams hold both slots, busy: a third connection is answered 503 at once.
+    let mut streams = Vec::new();
+    for _ in 0..2 {
+        let mut s = TcpStream::connect(d.http).await.unwrap();
+        s.write_all(b"GET /events HTTP/1.1\r\nhost: localhost\r\n\r\n")
+            .await
+            .unwrap();
+        let mut head = [0u8; 15];
+        s.read_exact(&mut head).await.unwrap();
+        assert_eq!(&head, b"HTTP/1.1 200 OK");
+        streams.push(s);
+    }
     let refused = exchange(d.http, &get("/")).await;
     assert!(
         status_line(&refused).starts_with("HTTP/1.1 503"),
+        "{refused}"
+    );
+    assert!(
+        refused.contains("x-content-type-options: nosniff"),
         "{refused}"
     );
     let mut c = Client::connect(d.api).await;
@@ -159,14 +203,114 @@ async fn slow_and_surplus_clients_are_cut_off_while_the_api_is_served() {
         c.result("status", json!({})).await["http"]["refused"],
         json!(1)
     );
-    let started = tokio::time::Instant::now();
-    let answer = read_to_close(&mut slow).await;
-    assert!(!answer.contains("200 OK"), "{answer}");
-    let _ = read_to_close(&mut idle).await;
-    assert!(started.elapsed() < PATIENCE);
-    // Their slots are free again.
-    let page = exchange(d.http, &get("/")).await;
-    assert_eq!(status_line(&page), "HTTP/1.1 200 OK");
+    // Their slots are free again once they go.
+    drop(streams);
+    let deadline = tokio::time::Instant::now() + PATIENCE;
+    loop {
+        let page = exchange(d.http, &get("/")).await;
+        if status_line(&page) == "HTTP/1.1 200 OK" {
+            break;
+        }
+        assert!(tokio::time::Instant::now() < deadline, "{page}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    d.stop().await;
+}
+
+/// 16 connections (the default cap) opened and left idle, each reopened as soon as it is
+/// closed: a new client still gets its page, every time, because the connection idle longest
+/// makes room for it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reopened_idle_sockets_do_not_keep_a_new_client_out() {
+    let d = start("").await;
+    let stop = CancellationToken::new();
+    let hog = {
+        let (addr, stop) = (d.http, stop.clone());
+        tokio::spawn(async move {
+            let mut held: Vec<TcpStream> = Vec::new();
+            let mut opened = 0u32;
+            while !stop.is_cancelled() && opened < 100_000 {
+                // An evicted socket reads 0 bytes (closed): let it go and open another.
+                held.retain(|s| {
+                    let mut b = [0u8; 64];
+                    matches!(s.try_read(&mut b), Err(e) if e.kind() == std::io::ErrorKind::WouldBlock)
+                });
+                while held.len() < 16 {
+                    if let Ok(s) = TcpStream::connect(addr).await {
+                        held.push(s);
+                        opened += 1;
+                    }
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+            opened
+        })
+    };
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    for round in 0..10 {
+        let page = exchange(d.http, &get("/")).await;
+        assert_eq!(
+            status_line(&page),
+            "HTTP/1.1 200 OK",
+            "round {round}: {page:.200}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    stop.cancel();
+    let opened = hog.await.unwrap();
+    let mut c = Client::connect(d.api).await;
+    let h = c.result("status", json!({})).await["http"].clone();
+    eprintln!("16 idle sockets reopened ({opened} opened): {h}");
+    assert!(h["evicted"].as_u64().unwrap() >= 10, "{h}");
+    assert_eq!(h["refused"], json!(0), "{h}");
+    d.stop().await;
+}
+
+/// A request for another host name (a DNS-rebinding page) gets 421 and no data; every answer
+/// carries the CSP and nosniff; `http.allowed_hosts` adds names.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn only_own_host_names_are_answered_and_every_answer_is_locked_down() {
+    let d = start("allowed_hosts = [\"agv-17.plant\"]").await;
+    let ask = |host: &str, path: &str| {
+        format!("GET {path} HTTP/1.1\r\nhost: {host}\r\nconnection: close\r\n\r\n").into_bytes()
+    };
+    for path in ["/metrics", "/events", "/"] {
+        let a = exchange(d.http, &ask("attacker.example", path)).await;
+        assert_eq!(status_line(&a), "HTTP/1.1 421 Misdirected Request", "{a}");
+        let body = a.split("\r\n\r\n").nth(1).unwrap_or("");
+        assert!(
+            body.starts_with("this server answers only its own host names"),
+            "{a}"
+        );
+    }
+    let port = d.http.port();
+    for host in [
+        format!("127.0.0.1:{port}"),
+        format!("localhost:{port}"),
+        "LOCALHOST".to_string(),
+        format!("agv-17.plant:{port}"),
+        format!("[::1]:{port}"),
+    ] {
+        let a = exchange(d.http, &ask(&host, "/metrics")).await;
+        assert_eq!(status_line(&a), "HTTP/1.1 200 OK", "{host}: {a:.200}");
+    }
+    let no_host = exchange(d.http, b"GET /metrics HTTP/1.0\r\n\r\n").await;
+    assert!(status_line(&no_host).contains("421"), "{no_host}");
+    for path in ["/", "/page.js", "/metrics", "/nope"] {
+        let a = exchange(d.http, &get(path)).await;
+        let head = a.split("\r\n\r\n").next().unwrap().to_ascii_lowercase();
+        assert!(
+            head.contains(&format!("content-security-policy: {}", dockd::http::CSP)),
+            "{path}: {head}"
+        );
+        assert!(
+            head.contains("x-content-type-options: nosniff"),
+            "{path}: {head}"
+        );
+    }
+    let mut c = Client::connect(d.api).await;
+    let h = c.result("status", json!({})).await["http"].clone();
+    assert_eq!(h["misdirected"], json!(4), "{h}");
     d.stop().await;
 }
 
@@ -177,7 +321,7 @@ async fn the_live_stream_sends_frames_with_the_scan_and_stations() {
     let scans = cycled(frames, 20, 1);
     send_scans(&d.udp, &scans, PACE).await;
     let mut s = TcpStream::connect(d.http).await.unwrap();
-    s.write_all(b"GET /events HTTP/1.1\r\nhost: x\r\n\r\n")
+    s.write_all(b"GET /events HTTP/1.1\r\nhost: localhost\r\n\r\n")
         .await
         .unwrap();
     let mut buf = Vec::new();
@@ -232,7 +376,7 @@ async fn a_live_stream_that_stops_reading_is_closed_and_counted() {
     let socket = tokio::net::TcpSocket::new_v4().unwrap();
     socket.set_recv_buffer_size(4096).unwrap();
     let mut s = socket.connect(d.http).await.unwrap();
-    s.write_all(b"GET /events HTTP/1.1\r\nhost: x\r\n\r\n")
+    s.write_all(b"GET /events HTTP/1.1\r\nhost: localhost\r\n\r\n")
         .await
         .unwrap();
     let mut c = Client::connect(d.api).await;

@@ -63,7 +63,7 @@ impl Odo {
 
     async fn metrics(&self) -> String {
         let mut s = TcpStream::connect(self.http).await.unwrap();
-        s.write_all(b"GET /metrics HTTP/1.1\r\nhost: dockd\r\nconnection: close\r\n\r\n")
+        s.write_all(b"GET /metrics HTTP/1.1\r\nhost: localhost\r\nconnection: close\r\n\r\n")
             .await
             .unwrap();
         let mut out = Vec::new();
@@ -324,7 +324,7 @@ async fn bad_samples_are_refused(d: &Odo, twist: &dock_detect::Twist) {
     assert_eq!(
         o["rejected_by"],
         json!({"not_finite": 1, "too_fast": 2, "stale": 1, "future": 1, "out_of_order": 1,
-            "unauthenticated": 1}),
+            "unauthenticated": 1, "not_owner": 0}),
         "{o}"
     );
     let m = d.metrics().await;
@@ -335,6 +335,90 @@ async fn bad_samples_are_refused(d: &Odo, twist: &dock_detect::Twist) {
     ] {
         assert!(m.contains(line), "{line} in {m}");
     }
+}
+
+/// Two authenticated senders: the vehicle's odometry, and a second connection pushing the
+/// opposite twist 50 times a second. The second is refused (-32011) every time, and the docking
+/// poses meet the same bounds as with one sender; once the first disconnects, the second may
+/// send.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_odometry_sender_is_refused_and_changes_nothing() {
+    let fixture = "moving-turn";
+    let d = Odo::start(fixture, "motion_track = false").await;
+    let mut watcher = Client::connect(d.api).await;
+    watcher
+        .result("subscribe", json!({"topics": ["scans"]}))
+        .await;
+    let twist = scene_twist(fixture);
+    let stop = CancellationToken::new();
+    let owner = tokio::spawn(push_odometry(d.api, d.secret.clone(), twist, stop.clone()));
+    let mut status = Client::connect(d.api).await;
+    crate::daemon::wait_status(&mut status, "odometry flowing", |s| {
+        s["odometry"]["accepted"].as_u64() >= Some(5)
+    })
+    .await;
+    let wrong = dock_detect::Twist {
+        vx: -twist.vx,
+        vy: -twist.vy,
+        wz: -twist.wz,
+    };
+    let mut other = Client::connect(d.api).await;
+    other.auth(&d.secret).await;
+    let v = other.call("odometry", odometry(&wrong, unix_now())).await;
+    assert_eq!(error(&v).0, -32011, "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("another connection"),
+        "{v}"
+    );
+    let intruder = tokio::spawn(push_odometry(d.api, d.secret.clone(), wrong, stop.clone()));
+    let scans = capture_scans(fixture);
+    let udp = d.udp.clone();
+    let sender = tokio::spawn(async move { send_scans(&udp, &scans, PACE).await });
+    let lines = station_lines(&mut watcher, 40, Instant::now() + 2 * PATIENCE).await;
+    sender.await.unwrap();
+    stop.cancel();
+    let (sent, refused) = owner.await.unwrap();
+    let (intruder_sent, intruder_refused) = intruder.await.unwrap();
+    assert_eq!(
+        refused, 0,
+        "the owner's samples are all accepted ({sent} sent)"
+    );
+    assert!(intruder_sent >= 30, "{intruder_sent}");
+    assert_eq!(
+        intruder_refused, intruder_sent,
+        "every intruding sample refused"
+    );
+    assert!(lines.len() >= 36, "{} of 40 scans showed AS1", lines.len());
+    for (_, l) in &lines {
+        let s = &l["stations"][0];
+        assert!((f(&s["twist"], "wz") - twist.wz).abs() < 1e-6, "{s}");
+    }
+    let (bias, spread) = dock_stats(fixture, &lines);
+    let msg = format!("dock with a second sender refused: bias {bias:?} spread {spread:?}");
+    eprintln!("{fixture} {msg}");
+    assert!(bias[0].abs() <= 0.5e-3 && bias[1].abs() <= 0.5e-3, "{msg}");
+    assert!(spread[0] <= 0.45e-3 && spread[1] <= 0.45e-3, "{msg}");
+    let s = status.result("status", json!({})).await;
+    assert_eq!(
+        s["odometry"]["rejected_by"]["not_owner"],
+        json!(intruder_sent + 1),
+        "{s}"
+    );
+    // The owner has disconnected: the other connection may send now (once the daemon has
+    // seen the owner's connection close).
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        let v = other.call("odometry", odometry(&twist, unix_now())).await;
+        if v["result"]["accepted"] == json!(true) {
+            break;
+        }
+        assert!(Instant::now() < deadline, "still refused: {v}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    d.stop().await;
 }
 
 /// Bad odometry is refused and counted; while good odometry flows the station objects say

@@ -881,6 +881,19 @@ fn http_is_off_when_absent_and_its_caps_default_or_are_checked() {
     assert_eq!(err.key, "http.max_clients");
     let err = fail(&BASE.replacen("[[scanner]]", "[http]\nmax_clients = 3\n[[scanner]]", 1));
     assert!(err.to_string().contains("listen"), "{err}");
+    assert!(h.allowed_hosts.is_empty());
+    let h = parse(
+        &with("allowed_hosts = [\"AGV-17.plant\", \"[fd00::7]:7080\"]"),
+        "t",
+    )
+    .unwrap()
+    .http
+    .unwrap();
+    assert_eq!(h.allowed_hosts, ["agv-17.plant", "[fd00::7]:7080"]);
+    let err = fail(&with("allowed_hosts = [\"ok\", \"evil.example/x\"]"));
+    assert_eq!(err.key, "http.allowed_hosts[1]", "{err}");
+    assert_eq!(err.location.map(|l| l.line), Some(6), "{err}");
+    assert!(err.to_string().contains("is not a host name"), "{err}");
 }
 
 /// BASE with an `[mqtt]` table of `body` appended; the table starts on line 33.
@@ -900,6 +913,7 @@ fn mqtt_table_is_read_with_its_defaults() {
     assert_eq!(m.vehicle, "agv-17");
     assert_eq!(m.rate_hz, 10);
     assert_eq!(m.keep_alive, std::time::Duration::from_secs(15));
+    assert_eq!(m.max_age, std::time::Duration::from_millis(150));
     assert_eq!(
         (&m.ca_file, &m.username, &m.password_file),
         (&None, &None, &None)
@@ -982,6 +996,12 @@ fn mqtt_mistakes_name_key_line_and_reason() {
             "mqtt.keep_alive_s",
             36,
             "1 to 65535 s",
+        ),
+        (
+            "broker = \"h:1\"\nvehicle = \"a\"\nmax_age_ms = 0",
+            "mqtt.max_age_ms",
+            36,
+            "1 to 60000 ms",
         ),
         (
             "broker = \"h:1\"\nvehicle = \"a\"\npassword_file = \"/p\"",

@@ -421,7 +421,7 @@ fn browsers(http: SocketAddr, n: usize) -> impl Drop {
         .map(|_| {
             let (stop, bytes) = (stop.clone(), bytes.clone());
             let mut s = TcpStream::connect(http).expect("http connect");
-            s.write_all(b"GET /events HTTP/1.1\r\nhost: bench\r\n\r\n")
+            s.write_all(b"GET /events HTTP/1.1\r\nhost: localhost\r\n\r\n")
                 .unwrap();
             s.set_read_timeout(Some(Duration::from_millis(100)))
                 .unwrap();

@@ -85,6 +85,17 @@ impl Intake {
         self.gate.status(unix(now))
     }
 
+    /// Queues an accepted sample for the pipeline without waiting; false (and counted as
+    /// dropped) when the queue is full, which means the pipeline thread is stuck (see
+    /// [`ODOMETRY_QUEUE`]).
+    fn push(&mut self, at: Duration, twist: dock_detect::Twist) -> bool {
+        let queued = self.queue.try_send((at, twist)).is_ok();
+        if !queued {
+            self.gate.dropped();
+        }
+        queued
+    }
+
     /// Whether `connection` may send at `now`: it owns the odometry, or nobody does (or the
     /// owner has been quiet for [`OWNER_QUIET`]).
     fn owns(&self, connection: u64, now: Instant) -> Result<(), RpcError> {
@@ -134,11 +145,7 @@ pub fn execute(p: Params, shared: &Shared, connection: u64) -> Result<Accepted, 
             intake.owner = Some((connection, received));
             let age = wall - p.time;
             let at = Duration::try_from_secs_f64((since - age).max(0.0)).unwrap_or_default();
-            // Never waits: full means the pipeline thread is stuck (see ODOMETRY_QUEUE).
-            let queued = intake.queue.try_send((at, twist)).is_ok();
-            if !queued {
-                intake.gate.dropped();
-            }
+            let queued = intake.push(at, twist);
             Ok(Accepted {
                 accepted: queued,
                 age_s: dock_api::json::round_to(age, 1e-6),
@@ -172,5 +179,32 @@ mod tests {
         intake.owns(3, t0).unwrap_err();
         intake.release(1);
         intake.owns(3, t0).unwrap();
+    }
+
+    #[tokio::test]
+    async fn a_sample_that_finds_the_queue_full_is_not_accepted() {
+        let (tx, _rx) = mpsc::channel(1);
+        let mut intake = Intake::new(tx);
+        let twist = dock_detect::Twist {
+            vx: 0.1,
+            vy: 0.0,
+            wz: 0.0,
+        };
+        let now = unix(SystemTime::now());
+        let p = Params {
+            vx: 0.1,
+            vy: 0.0,
+            wz: 0.0,
+            time: now,
+        };
+        intake.gate.check(&p, now, 1.0).unwrap();
+        assert!(intake.push(Duration::from_secs(1), twist));
+        intake.gate.check(&p, now, 1.0).unwrap();
+        assert!(
+            !intake.push(Duration::from_secs(1), twist),
+            "the queue holds one"
+        );
+        let s = intake.status(SystemTime::now());
+        assert_eq!((s.accepted, s.dropped), (1, 1), "{s:?}");
     }
 }

@@ -385,6 +385,7 @@ fn odometry_metrics(status: &Status) -> Vec<Family> {
         ("future", r.future),
         ("out_of_order", r.out_of_order),
         ("unauthenticated", r.unauthenticated),
+        ("not_owner", r.not_owner),
     ]
     .into_iter()
     .map(|(reason, v)| ([("reason", reason.to_string())], v))
