@@ -373,15 +373,23 @@ async fn a_second_odometry_sender_is_refused_and_changes_nothing() {
             .contains("another connection"),
         "{v}"
     );
-    let intruder = tokio::spawn(push_odometry(d.api, d.secret.clone(), wrong, stop.clone()));
+    let stop_intruder = CancellationToken::new();
+    let intruder = tokio::spawn(push_odometry(
+        d.api,
+        d.secret.clone(),
+        wrong,
+        stop_intruder.clone(),
+    ));
     let scans = capture_scans(fixture);
     let udp = d.udp.clone();
     let sender = tokio::spawn(async move { send_scans(&udp, &scans, PACE).await });
     let lines = station_lines(&mut watcher, 40, Instant::now() + 2 * PATIENCE).await;
     sender.await.unwrap();
+    // The intruder first: once the owner has gone, its samples would be taken.
+    stop_intruder.cancel();
+    let (intruder_sent, intruder_refused) = intruder.await.unwrap();
     stop.cancel();
     let (sent, refused) = owner.await.unwrap();
-    let (intruder_sent, intruder_refused) = intruder.await.unwrap();
     assert_eq!(
         refused, 0,
         "the owner's samples are all accepted ({sent} sent)"

@@ -93,3 +93,98 @@ fn a_port_in_use_is_said_once_with_status_1() {
     assert_eq!(stderr.matches(&said).count(), 1, "{stderr}");
     assert!(stderr.contains("(check [api] listen)"), "{stderr}");
 }
+
+/// Runs dockd on the example with `[api] token_file = token`; its exit status and stderr,
+/// within 10 s (killed after: a start that hangs fails the test).
+fn with_token_file(token: &Path) -> (Option<i32>, String) {
+    let text = example().replacen(
+        "[api]\n",
+        &format!("[api]\ntoken_file = {:?}\n", token.display().to_string()),
+        1,
+    );
+    let dir = token.parent().unwrap();
+    let path = dir.join("dockd.toml");
+    std::fs::write(&path, text).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--config")
+        .arg(&path)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    let code = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s.code();
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("dockd did not refuse {} within 10 s", token.display());
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    (code, stderr)
+}
+
+/// A token file that is a symlink, a FIFO, another user's, readable by others or too short:
+/// dockd refuses to start with status 2 and one line naming the file and the rule; the FIFO
+/// does not hang it.
+#[test]
+fn a_token_file_that_breaks_the_rule_stops_the_start_with_status_2() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = std::env::temp_dir().join(format!("dockd-startup-{}-tokens", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
+    let good = "0123456789abcdef0123456789abcdef\n";
+    let file = |name: &str, text: &str, mode: u32| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+        p
+    };
+    let link = dir.join("link");
+    std::os::unix::fs::symlink("/proc/sys/kernel/ostype", &link).unwrap();
+    let fifo = dir.join("fifo");
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    std::fs::set_permissions(&fifo, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let mut cases = vec![
+        (link, "is a symbolic link"),
+        (fifo, "is not a regular file (a FIFO)"),
+        (file("open", good, 0o644), "mode 0644"),
+        (
+            file("short", "0123456789\n", 0o600),
+            "10 characters, fewer than the 32",
+        ),
+    ];
+    let theirs = file("theirs", good, 0o600);
+    if std::os::unix::fs::chown(&theirs, Some(65534), None).is_ok() {
+        cases.push((theirs, "owned by uid 65534"));
+    }
+    for (token, rule) in &cases {
+        let (code, stderr) = with_token_file(token);
+        assert_eq!(code, Some(2), "{}: {stderr}", token.display());
+        let lines: Vec<&str> = stderr
+            .lines()
+            .filter(|l| l.starts_with("dockd: "))
+            .collect();
+        assert_eq!(lines.len(), 1, "{stderr}");
+        assert!(
+            lines[0].contains(&format!("api.token_file {}: ", token.display()))
+                && lines[0].contains(rule),
+            "{}: {stderr}",
+            token.display()
+        );
+    }
+    assert!(cases.len() >= 4);
+    let _ = std::fs::remove_dir_all(&dir);
+}
