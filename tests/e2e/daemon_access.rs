@@ -103,6 +103,17 @@ async fn reset_needs_auth_and_a_wrong_token_is_refused() {
     assert_eq!(code(&v), -32602, "the token is required: {v}");
     let v = c.call("reset", json!({"station": "AS1"})).await;
     assert_eq!(code(&v), -32006, "a failed auth unlocks nothing: {v}");
+    // Right after a wrong token even the right one is not looked at: one try a second.
+    let v = c.call("auth", json!({"token": d.secret})).await;
+    assert_eq!(code(&v), -32007, "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("without checking"),
+        "{v}"
+    );
+    tokio::time::sleep(std::time::Duration::from_millis(1050)).await;
     c.auth(&d.secret).await;
     let r = c.result("reset", json!({"station": "AS1"})).await;
     assert_eq!(r, json!({"station": "AS1", "reset": true}));
@@ -111,7 +122,7 @@ async fn reset_needs_auth_and_a_wrong_token_is_refused() {
     let v = other.call("reset", json!({"station": "AS1"})).await;
     assert_eq!(code(&v), -32006, "{v}");
     let s = other.result("status", json!({})).await;
-    assert_eq!(s["api"]["auth_failures"], json!(1), "{s}");
+    assert_eq!(s["api"]["auth_failures"], json!(2), "{s}");
     assert_eq!(s["api"]["unauthenticated"], json!(3), "{s}");
     d.stop().await;
 }
