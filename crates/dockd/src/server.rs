@@ -308,14 +308,7 @@ impl Bound {
             }
         }
         tracker.spawn(monitor::run(shared.clone(), shutdown.clone()));
-        if let (Some(m), Some(secrets)) = (&config.mqtt, mqtt_secrets) {
-            tracker.spawn(mqtt::run(
-                shared.clone(),
-                m.clone(),
-                secrets,
-                shutdown.clone(),
-            ));
-        }
+        spawn_mqtt(&tracker, &shared, &config, mqtt_secrets, &shutdown);
         if let Some(interval) = systemd::watchdog_interval() {
             tracker.spawn(systemd::watchdog(
                 shared.clone(),
@@ -357,6 +350,20 @@ impl Bound {
         tracker.close();
         tracker.wait().await;
         info!("dockd stopped");
+    }
+}
+
+/// Starts the MQTT bridge when `[mqtt]` is configured.
+fn spawn_mqtt(
+    tracker: &TaskTracker,
+    shared: &Arc<Shared>,
+    config: &Config,
+    secrets: Option<mqtt::Secrets>,
+    shutdown: &CancellationToken,
+) {
+    if let (Some(m), Some(secrets)) = (&config.mqtt, secrets) {
+        let bridge = mqtt::run(shared.clone(), m.clone(), secrets, shutdown.clone());
+        tracker.spawn(bridge);
     }
 }
 

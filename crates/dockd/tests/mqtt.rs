@@ -660,7 +660,7 @@ fn bad_credentials_are_a_clear_error_and_good_ones_connect() {
     std::fs::set_permissions(&open, std::os::unix::fs::PermissionsExt::from_mode(0o644)).unwrap();
     for (file, why) in [
         (dir.join("absent"), "cannot open it"),
-        (fifo, "not a regular file (a FIFO)"),
+        (fifo, "is not a regular file (a FIFO)"),
         (open, "mode 0644"),
     ] {
         let (code, stderr) = refused_start("bad-file", &creds("agv-z", &file));

@@ -188,3 +188,45 @@ fn a_token_file_that_breaks_the_rule_stops_the_start_with_status_2() {
     assert!(cases.len() >= 4);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Under `prlimit --nofile=200`, `[http] max_clients = 1000` cannot be served beside the API's
+/// 64: dockd refuses to start (status 2) and names both caps and the limit.
+#[test]
+fn caps_beyond_the_descriptor_limit_stop_the_start_naming_every_cap() {
+    if Command::new("prlimit").arg("--version").output().is_err() {
+        panic!("prlimit (util-linux) is needed for this test");
+    }
+    let text = example().replacen(
+        "[codes]",
+        "[http]\nlisten = \"127.0.0.1:0\"\nmax_clients = 1000\n\n[codes]",
+        1,
+    );
+    let dir = std::env::temp_dir().join(format!("dockd-startup-{}-nofile", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("dockd.toml");
+    std::fs::write(
+        &path,
+        text.replace("127.0.0.1:7070", "127.0.0.1:0")
+            .replace("127.0.0.1:6060", "127.0.0.1:0"),
+    )
+    .unwrap();
+    let out = Command::new("prlimit")
+        .arg("--nofile=200")
+        .arg(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--config")
+        .arg(&path)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("dockd: "))
+        .unwrap_or_default();
+    assert!(
+        line.contains("api.max_clients = 64 + http.max_clients = 1000")
+            && line.contains("may open only 200"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
