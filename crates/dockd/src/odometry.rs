@@ -78,6 +78,17 @@ impl OdometryInbox {
         self.gate.status(unix(now))
     }
 
+    /// Queues an accepted sample for the pipeline without waiting; false (and counted as
+    /// dropped) when the queue is full, which means the pipeline thread is stuck (see
+    /// [`ODOMETRY_QUEUE`]).
+    pub(crate) fn push(&mut self, at: Duration, twist: dock_detect::Twist) -> bool {
+        let queued = self.queue.try_send((at, twist)).is_ok();
+        if !queued {
+            self.gate.dropped();
+        }
+        queued
+    }
+
     /// Whether `connection` may send at `now`: it owns the odometry, or nobody does (or the
     /// owner has been quiet for [`OWNER_QUIET`]).
     pub(crate) fn owns(&self, connection: u64, now: Instant) -> Result<(), RpcError> {
@@ -126,5 +137,32 @@ mod tests {
         intake.owns(3, t0).unwrap_err();
         intake.release(1);
         intake.owns(3, t0).unwrap();
+    }
+
+    #[tokio::test]
+    async fn a_sample_that_finds_the_queue_full_is_not_accepted() {
+        let (tx, _rx) = mpsc::channel(1);
+        let mut intake = OdometryInbox::new(tx);
+        let twist = dock_detect::Twist {
+            vx: 0.1,
+            vy: 0.0,
+            wz: 0.0,
+        };
+        let now = unix(SystemTime::now());
+        let p = Params {
+            vx: 0.1,
+            vy: 0.0,
+            wz: 0.0,
+            time: now,
+        };
+        intake.gate.check(&p, now, 1.0).unwrap();
+        assert!(intake.push(Duration::from_secs(1), twist));
+        intake.gate.check(&p, now, 1.0).unwrap();
+        assert!(
+            !intake.push(Duration::from_secs(1), twist),
+            "the queue holds one"
+        );
+        let s = intake.status(SystemTime::now());
+        assert_eq!((s.accepted, s.dropped), (1, 1), "{s:?}");
     }
 }

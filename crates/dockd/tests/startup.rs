@@ -173,4 +173,140 @@ fn the_configuration_is_given_once() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--config"));
+
+/// Runs dockd on the example with `[api] token_file = token`; its exit status and stderr,
+/// within 10 s (killed after: a start that hangs fails the test).
+fn with_token_file(token: &Path) -> (Option<i32>, String) {
+    let text = example().replacen(
+        "[api]\n",
+        &format!("[api]\ntoken_file = {:?}\n", token.display().to_string()),
+        1,
+    );
+    let dir = token.parent().unwrap();
+    let path = dir.join("dockd.toml");
+    std::fs::write(&path, text).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--config")
+        .arg(&path)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    let code = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s.code();
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("dockd did not refuse {} within 10 s", token.display());
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    (code, stderr)
+}
+
+/// A token file that is a symlink, a FIFO, another user's, readable by others or too short:
+/// dockd refuses to start with status 2 and one line naming the file and the rule; the FIFO
+/// does not hang it.
+#[test]
+fn a_token_file_that_breaks_the_rule_stops_the_start_with_status_2() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = std::env::temp_dir().join(format!("dockd-startup-{}-tokens", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
+    let good = "0123456789abcdef0123456789abcdef\n";
+    let file = |name: &str, text: &str, mode: u32| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+        p
+    };
+    let link = dir.join("link");
+    std::os::unix::fs::symlink("/proc/sys/kernel/ostype", &link).unwrap();
+    let fifo = dir.join("fifo");
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    std::fs::set_permissions(&fifo, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let mut cases = vec![
+        (link, "is a symbolic link"),
+        (fifo, "is not a regular file (a FIFO)"),
+        (file("open", good, 0o644), "mode 0644"),
+        (
+            file("short", "0123456789\n", 0o600),
+            "10 characters, fewer than the 32",
+        ),
+    ];
+    let theirs = file("theirs", good, 0o600);
+    if std::os::unix::fs::chown(&theirs, Some(65534), None).is_ok() {
+        cases.push((theirs, "owned by uid 65534"));
+    }
+    for (token, rule) in &cases {
+        let (code, stderr) = with_token_file(token);
+        assert_eq!(code, Some(2), "{}: {stderr}", token.display());
+        let lines: Vec<&str> = stderr
+            .lines()
+            .filter(|l| l.starts_with("dockd: "))
+            .collect();
+        assert_eq!(lines.len(), 1, "{stderr}");
+        assert!(
+            lines[0].contains(&format!("api.token_file {}: ", token.display()))
+                && lines[0].contains(rule),
+            "{}: {stderr}",
+            token.display()
+        );
+    }
+    assert!(cases.len() >= 4);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Under `prlimit --nofile=200`, `[http] max_clients = 1000` cannot be served beside the API's
+/// 64: dockd refuses to start (status 2) and names both caps and the limit.
+#[test]
+fn caps_beyond_the_descriptor_limit_stop_the_start_naming_every_cap() {
+    if Command::new("prlimit").arg("--version").output().is_err() {
+        panic!("prlimit (util-linux) is needed for this test");
+    }
+    let text = example().replacen(
+        "[codes]",
+        "[http]\nlisten = \"127.0.0.1:0\"\nmax_clients = 1000\n\n[codes]",
+        1,
+    );
+    let dir = std::env::temp_dir().join(format!("dockd-startup-{}-nofile", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("dockd.toml");
+    std::fs::write(
+        &path,
+        text.replace("127.0.0.1:7070", "127.0.0.1:0")
+            .replace("127.0.0.1:6060", "127.0.0.1:0"),
+    )
+    .unwrap();
+    let out = Command::new("prlimit")
+        .arg("--nofile=200")
+        .arg(env!("CARGO_BIN_EXE_dockd"))
+        .arg("--config")
+        .arg(&path)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("dockd: "))
+        .unwrap_or_default();
+    assert!(
+        line.contains("api.max_clients = 64 + http.max_clients = 1000")
+            && line.contains("may open only 200"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

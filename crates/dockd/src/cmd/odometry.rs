@@ -44,11 +44,7 @@ pub fn execute(p: Params, shared: &Shared, connection: u64) -> Result<Accepted, 
             intake.owner = Some((connection, received));
             let age = wall - p.time;
             let at = Duration::try_from_secs_f64((since - age).max(0.0)).unwrap_or_default();
-            // Never waits: full means the pipeline thread is stuck (see ODOMETRY_QUEUE).
-            let queued = intake.queue.try_send((at, twist)).is_ok();
-            if !queued {
-                intake.gate.dropped();
-            }
+            let queued = intake.push(at, twist);
             Ok(Accepted {
                 accepted: queued,
                 age_s: dock_api::json::round_to(age, 1e-6),
