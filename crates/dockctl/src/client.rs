@@ -445,7 +445,8 @@ fn print_bridges(out: &mut Out, s: &Status) -> anyhow::Result<()> {
         None => out.line("http off (no [http] table)")?,
     }
     let Some(m) = &s.mqtt else {
-        return Ok(out.line("mqtt off (no [mqtt] table)")?);
+        out.line("mqtt off (no [mqtt] table)")?;
+        return Ok(());
     };
     out.line(&format!(
         "mqtt {}  vehicle {}  {}  published {}  dropped {}  reconnects {}",

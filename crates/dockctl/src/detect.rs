@@ -153,13 +153,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         };
         let mut lines = Vec::new();
         let code = none.report(&warnings, &summary, &mut lines)?;
-        drop(warnings);
         err.write_all(&lines)?;
         crate::scans::read_outcome(read_error, "detect", &path, &mut err)?;
         return Ok(code);
     }
     warnings.release()?;
-    drop(warnings);
     writeln!(err, "{summary}")?;
     for (i, name) in pipeline.scanner_names().enumerate() {
         if let Some(c) = pipeline.counters(i) {
