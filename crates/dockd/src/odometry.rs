@@ -121,6 +121,7 @@ pub(crate) fn unix(t: SystemTime) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dock_api::method::odometry::Params;
 
     #[tokio::test]
     async fn a_second_connection_is_refused_until_the_owner_goes_quiet_or_leaves() {

@@ -173,6 +173,7 @@ fn the_configuration_is_given_once() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--config"));
+}
 
 /// Runs dockd on the example with `[api] token_file = token`; its exit status and stderr,
 /// within 10 s (killed after: a start that hangs fails the test).
