@@ -254,7 +254,7 @@ impl Hosts {
 
     fn allows(&self, host: &str) -> bool {
         let name = host_name(host).to_ascii_lowercase();
-        self.0.iter().any(|n| *n == name)
+        self.0.contains(&name)
     }
 }
 
