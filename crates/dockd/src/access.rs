@@ -1,6 +1,8 @@
 //! Who may do what, checked at start: the token that control methods need (read from
-//! `[api] token_file`, created with a random token when absent), the file-descriptor limit
-//! against every listener's cap (`api.max_clients`, `http.max_clients`, ...), and a warning when the API listens beyond loopback.
+//! `[api] token_file` under the secret-file rule of [`crate::secret`], created with a random
+//! token when absent), the file-descriptor limit against every listener's cap
+//! (`api.max_clients`, `http.max_clients`, the scanners, the broker), and a warning when the API
+//! listens beyond loopback.
 
 use std::io::Write;
 use std::net::SocketAddr;
