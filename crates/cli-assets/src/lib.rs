@@ -12,8 +12,11 @@ use std::path::{Path, PathBuf};
 
 use clap_complete::Shell;
 
+/// The file name a shell's completion loader looks for, from the binary's name.
+type FileName = fn(&str) -> String;
+
 /// The shells completions are written for, and the file name each one's loader looks for.
-const SHELLS: [(Shell, fn(&str) -> String); 3] = [
+const SHELLS: [(Shell, FileName); 3] = [
     (Shell::Bash, |bin| bin.to_string()),
     (Shell::Zsh, |bin| format!("_{bin}")),
     (Shell::Fish, |bin| format!("{bin}.fish")),

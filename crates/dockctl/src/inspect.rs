@@ -248,7 +248,7 @@ mod tests {
     fn run_on(name: &str, beams: bool) -> (Summary, Vec<Value>, String) {
         let reader = CaptureReader::open(fixture(name)).unwrap();
         let (mut out, mut err) = (Vec::new(), Vec::new());
-        let (s, e) = inspect(reader, beams, &mut out, &mut err).unwrap();
+        let (s, e) = inspect(reader, beams, &mut out, &mut Warnings::new(&mut err)).unwrap();
         assert!(e.is_none());
         let lines = String::from_utf8(out).unwrap();
         let lines = lines
@@ -322,7 +322,7 @@ mod tests {
         let bytes = std::fs::read(fixture("nanoscan3-layout.pcap")).unwrap();
         let reader = CaptureReader::new(std::io::Cursor::new(bytes[..3000].to_vec())).unwrap();
         let (mut out, mut err) = (Vec::new(), Vec::new());
-        let (s, e) = inspect(reader, false, &mut out, &mut err).unwrap();
+        let (s, e) = inspect(reader, false, &mut out, &mut Warnings::new(&mut err)).unwrap();
         assert!(
             matches!(e, Some(CaptureError::Truncated { records: 1 })),
             "{e:?}"
