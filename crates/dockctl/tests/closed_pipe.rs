@@ -146,13 +146,13 @@ fn daemon_commands_end_quietly_when_the_reader_goes_away_and_exit_statuses_diffe
     // A panic before the end cancels the daemon, so the test fails instead of hanging.
     let _stop_on_drop = token.clone().drop_guard();
 
-    // Before any scan: nothing to show (1), dockd refuses (3), dockd not there (2).
+    // Before any scan: nothing to show (1, `scan` too), dockd refuses (3), dockd not there (2).
     let o = dockctl(&["stations", "--addr", &api]);
     assert_eq!(o.status.code(), Some(1), "{o:?}");
     let o = dockctl(&["stations", "--addr", &api, "--json"]);
     assert_eq!(o.status.code(), Some(1), "{o:?}");
     let o = dockctl(&["scan", "--addr", &api]);
-    assert_eq!(o.status.code(), Some(3), "{o:?}");
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
     let o = dockctl(&["verify", "AS1", "--addr", &api, "--timeout-ms", "100"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(3), "{err}");

@@ -311,10 +311,12 @@ fn inspect_warns_on_a_cut_off_file_and_refuses_a_non_capture() {
     let ds = datagrams(77);
     let frames: Vec<Vec<u8>> = ds.iter().map(|d| sll2(&ipv4_udp(d))).collect();
     let file = pcap_be_ns_sll2(&frames);
-    // Cut inside the last record: four datagrams were read, the scan stays incomplete.
+    // Cut inside the last record: four datagrams were read, the scan stays incomplete, so
+    // there is nothing to show (exit 1), and the cut is said.
     let out = inspect("cut.pcap", &file[..file.len() - 100], false);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("no scan to show"), "{stderr}");
     assert!(out.stdout.is_empty());
     assert!(
         stderr.contains("datagrams=4 scans=0 incomplete=1"),
