@@ -158,6 +158,11 @@ pub struct StationJson {
     /// Standard error of `tape_bias` (m); null when it is configured or not yet measured.
     #[serde(default)]
     pub tape_bias_std: Option<f64>,
+    /// The health of the station's markers' tape over its last detections (written by the
+    /// daemon after the fit, see `dock_api::health::MarkerHealthJson`). Absent when not
+    /// tracked (`dockctl detect`, the studies).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub marker_health: Option<crate::health::MarkerHealthJson>,
 }
 
 /// Where a scan's twist came from, in order of preference.
@@ -475,6 +480,7 @@ mod tests {
                 },
                 tape_bias: 0.003,
                 tape_bias_std: Some(0.0001),
+                marker_health: None,
             }],
             pose_offset_s: 0.022,
             host_time: None,

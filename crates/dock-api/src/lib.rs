@@ -2,6 +2,8 @@
 //!
 //! - [`pipeline`]: a reassembled data-output instance → the detector → a [`json::DetectLine`]
 //!   (with [`pipeline::to_scan`], the beams as the detector sees them). `now` is an argument.
+//! - [`health`]: the scanner's health from its scans (conditions, beams flagged, cut-off paths)
+//!   and the markers' health DTO.
 //! - [`clock`]: the scanner clock on the host clock (a software PLL, pure).
 //! - [`json`]: the detect line's DTOs and the rounding of every number written.
 //! - [`picture`]: [`picture::ScanPicture`], the `scan` method's reply and `dockctl plot`'s input.
@@ -17,8 +19,10 @@
 #![forbid(unsafe_code)]
 
 pub mod clock;
+pub mod health;
 pub mod json;
 pub mod live;
+pub mod marker_health;
 pub mod method;
 pub mod picture;
 pub mod pipeline;

@@ -250,6 +250,9 @@ detector_table! {
     max_rms_m: f64,
     min_fit_points: usize,
     motion_track: bool,
+    marker_degraded_margin: f64,
+    marker_health_window: usize,
+    marker_unreadable_after: usize,
 }
 
 #[cfg(test)]

@@ -54,6 +54,8 @@ pub struct CodedFace {
     pub point_range: Range<usize>,
     /// Observed length (m).
     pub length: f64,
+    /// Bits in the code.
+    pub bits: u32,
     /// The model face length it matched (m).
     pub model_length: f64,
     /// The fitted line, directed from `from` to `to`.
@@ -63,6 +65,13 @@ pub struct CodedFace {
     /// Smallest |statistic − threshold| over the sub-faces (raw units; for the reflector bit,
     /// |fraction − 0.5| × 255): how clearly the code was read.
     pub margin: f64,
+    /// Dimmest 1 sub-face's statistic minus the brightest 0 sub-face's (same units as
+    /// `margin`), or infinity when every bit reads the same ([`Reading::split`]).
+    pub split: f64,
+    /// The bit whose statistic lies nearest the threshold (the one `margin` comes from), and
+    /// the dimmest 1 bit (the one `split` starts from; 0 when no bit reads 1): bit 0 is the
+    /// most significant, at `from`.
+    pub weakest_bits: [u32; 2],
     /// The model face it was paired with; `None` if it fits no marker.
     pub assignment: Option<FaceAssignment>,
 }
@@ -73,6 +82,8 @@ impl CodedFace {
         std::mem::swap(&mut self.from, &mut self.to);
         std::mem::swap(&mut self.code, &mut self.reversed_code);
         self.line.direction = -self.line.direction;
+        let last = self.bits.saturating_sub(1);
+        self.weakest_bits = self.weakest_bits.map(|b| last.saturating_sub(b));
     }
 }
 
@@ -271,6 +282,9 @@ pub struct Reading {
     /// Dimmest 1 sub-face's statistic minus the brightest 0 sub-face's (same units), or
     /// infinity when every bit reads the same.
     pub split: f64,
+    /// The bit (0 = the first read, at the segment's `from`) nearest the threshold, and the
+    /// dimmest 1 bit (0 when no bit reads 1).
+    pub weakest_bits: [u32; 2],
 }
 
 /// Collects into `values` the reflectivities of the points on sub-face `k` of `seg` (0 at
@@ -321,6 +335,7 @@ pub fn read_code(
     let mut margin = f64::INFINITY;
     let mut dimmest_one = f64::INFINITY;
     let mut brightest_zero = f64::NEG_INFINITY;
+    let mut weakest_bits = [0u32; 2];
     for k in 0..bits {
         let reflectors = subface_values(p, points, seg, model_length, bits, k, values);
         if values.len() < p.min_subface_points {
@@ -345,12 +360,19 @@ pub fn read_code(
             Threshold::Value { .. } => stat > value,
         };
         if bit {
-            dimmest_one = dimmest_one.min(stat);
+            if stat < dimmest_one {
+                dimmest_one = stat;
+                weakest_bits[1] = k;
+            }
         } else {
             brightest_zero = brightest_zero.max(stat);
         }
         code = (code << 1) | bit as u32;
-        margin = margin.min((stat - value).abs());
+        let m = (stat - value).abs();
+        if m < margin {
+            margin = m;
+            weakest_bits[0] = k;
+        }
     }
     let split = if dimmest_one.is_finite() && brightest_zero.is_finite() {
         dimmest_one - brightest_zero
@@ -361,6 +383,7 @@ pub fn read_code(
         code,
         margin,
         split,
+        weakest_bits,
     })
 }
 
@@ -403,30 +426,31 @@ pub fn required_split(p: &DetectorParams, threshold: Threshold) -> f64 {
     }
 }
 
-/// Builds the coded face of segment `index` read as `code` in scan order.
-#[allow(clippy::too_many_arguments)] // One call site; a struct would only rename these.
+/// Builds the coded face of segment `index` read as `reading` in scan order.
 pub fn coded_face(
     index: usize,
     seg: &Segment,
-    code: u32,
+    reading: &Reading,
     bits: u32,
     model_length: f64,
     spacing: f64,
-    margin: f64,
 ) -> CodedFace {
     CodedFace {
         segment: index,
-        code,
-        reversed_code: reverse_bits(code, bits),
+        code: reading.code,
+        reversed_code: reverse_bits(reading.code, bits),
         from: seg.from,
         to: seg.to,
         points: seg.points.len(),
         point_range: seg.points.clone(),
         length: seg.length,
+        bits,
         model_length,
         line: seg.line,
         spacing,
-        margin,
+        margin: reading.margin,
+        split: reading.split,
+        weakest_bits: reading.weakest_bits,
         assignment: None,
     }
 }

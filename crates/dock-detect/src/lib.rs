@@ -285,8 +285,7 @@ impl Detector {
                     counts.undecodable += 1;
                     continue;
                 };
-                let (c, margin) = (reading.code, reading.margin);
-                if margin < code::required_margin(p, th) {
+                if reading.margin < code::required_margin(p, th) {
                     counts.low_margin += 1;
                     continue;
                 }
@@ -300,7 +299,7 @@ impl Detector {
                     .find(|(x, _)| *x == l)
                     .expect("l comes from lengths")
                     .1;
-                let mut face = code::coded_face(si, seg, c, self.bits, l, sp, margin);
+                let mut face = code::coded_face(si, seg, &reading, self.bits, l, sp);
                 if codes.contains(&face.code) {
                     faces.push(face);
                 } else if codes.contains(&face.reversed_code) {

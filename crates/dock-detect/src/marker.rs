@@ -360,6 +360,7 @@ mod tests {
             points: 50,
             point_range: 0..50,
             length: (to - from).norm(),
+            bits: 3,
             model_length: m.length(),
             line: Line {
                 point: nalgebra::center(&from, &to),
@@ -367,6 +368,8 @@ mod tests {
             },
             spacing: 0.002,
             margin: 100.0,
+            split: f64::INFINITY,
+            weakest_bits: [0, 0],
             assignment: None,
         }
     }

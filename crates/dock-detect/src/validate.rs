@@ -28,6 +28,10 @@ pub const MAX_FACES_PER_MARKER: usize = 8;
 /// surely a typo and would move every tape point off its face.
 pub const MAX_TAPE_CORRECTION_M: f64 = 0.05;
 
+/// Most detections the marker health's window may span: each face of every marker keeps one
+/// number per detection of it (1024 is half a minute of a docking approach at 30 ms).
+pub const MAX_MARKER_HEALTH_WINDOW: usize = 1024;
+
 /// Two faces meet at a corner when their ends are closer than this (m) in the model.
 pub const CORNER_EPS_M: f64 = 1e-3;
 
@@ -247,6 +251,20 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
             why: "must be in [0, 1]",
         });
     }
+    if !(0.0..=2.0).contains(&p.marker_degraded_margin) {
+        return Err(ModelError::Param {
+            name: "marker_degraded_margin",
+            value: p.marker_degraded_margin,
+            why: "must be in [0, 2] (a fraction of half the tape/paper contrast)",
+        });
+    }
+    if !(1..=MAX_MARKER_HEALTH_WINDOW).contains(&p.marker_health_window) {
+        return Err(ModelError::Param {
+            name: "marker_health_window",
+            value: p.marker_health_window as f64,
+            why: "must be in [1, 1024] detections",
+        });
+    }
     if !(0.0..=1.0).contains(&p.min_separability) {
         return Err(ModelError::Param {
             name: "min_separability",
@@ -258,6 +276,7 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
         ("min_segment_points", p.min_segment_points, 3usize),
         ("min_subface_points", p.min_subface_points, 1),
         ("max_iterations", p.max_iterations, 1),
+        ("marker_unreadable_after", p.marker_unreadable_after, 1),
         ("min_fit_points", p.min_fit_points, 3),
     ];
     for (name, value, min) in counts {

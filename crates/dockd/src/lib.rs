@@ -19,6 +19,7 @@ pub mod codec;
 pub mod cola2;
 pub mod connection;
 pub mod fanout;
+pub mod health;
 pub mod http;
 pub mod intake;
 pub mod limits;

@@ -57,6 +57,9 @@ pub struct ScannerCounters {
     pub pipeline_errors: AtomicU64,
     /// Scans in which at least one station was found.
     pub detections: AtomicU64,
+    /// Changes of the scanner's health or of the marker health of stations its scans showed
+    /// (`crate::health`): the MQTT bridge republishes `status` on each.
+    pub health_changes: AtomicU64,
 }
 
 impl ScannerCounters {
@@ -269,6 +272,8 @@ pub struct ScanRecord {
     pub tape: Option<dock_api::pipeline::TapeStatus>,
     /// The scanner's clock filter after this scan (`crate::clock`).
     pub clock: dock_api::clock::ClockSnapshot,
+    /// The scanner's health after this scan (`crate::health`), on the clock of `Shared::started`.
+    pub health: dock_api::health::HealthTracker,
 }
 
 /// A detect line and when its scan came in.

@@ -64,6 +64,8 @@ struct Own {
     /// The scan record the latest replaced, when nobody else held it: the next is written
     /// into it.
     spare_record: Option<Arc<ScanRecord>>,
+    /// Each scanner's health and the stations' marker health (`crate::health`).
+    health: crate::health::HealthWork,
 }
 
 /// Past lines the worker keeps for reuse: each scanner's latest and each station's are held by
@@ -207,6 +209,7 @@ pub async fn run(
         stations_note_len: 0,
         lines: Vec::with_capacity(LINES_KEPT),
         spare_record: None,
+        health: crate::health::HealthWork::new(shared.scanners.len()),
     };
     let mut pipeline = Some(pipeline);
     let mut heartbeat = tokio::time::interval(HEARTBEAT);
@@ -335,6 +338,9 @@ fn process(
         .ok_or_else(|| fail(format!("scanner {} has no clock filter", job.scanner)))?;
     crate::clock::stamp(clock, fill, &instance, job.wall);
     let clock = clock.snapshot();
+    let health = own
+        .health
+        .on_scan(shared, job.scanner, &instance, now, pipeline, fill);
     // Scans go out first: they are the latency-critical notification. The line is serialized
     // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's
     // queue shares these bytes.
@@ -383,6 +389,7 @@ fn process(
             at,
             tape: pipeline.tape(job.scanner),
             clock,
+            health,
         });
         // The previous record is dropped (or kept for the next) after the lock is released.
         let previous = lock(&me.latest_scan).replace(scan);

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::health::MarkerHealthJson;
 use crate::json::{CorrectionJson, MotionSource, PoseJson, StationJson, TwistJson};
 
 /// `stations` optionally narrows to one station.
@@ -38,6 +39,10 @@ pub struct StationEntry {
     /// The filter holds this scan's pose back as a possible outlier ([`StationJson::held`]).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub held: bool,
+    /// The health of the station's markers' tape ([`StationJson::marker_health`]); absent when
+    /// not tracked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub marker_health: Option<MarkerHealthJson>,
     /// Names of the markers used.
     pub markers: Vec<String>,
     /// Where the scan's twist came from ([`StationJson::motion`]).
@@ -73,6 +78,7 @@ impl StationEntry {
             dock: s.dock,
             dock_filtered: s.dock_filtered,
             held: s.held,
+            marker_health: s.marker_health.clone(),
             markers: s.markers.clone(),
             motion: s.motion,
             points: s.points,
@@ -106,6 +112,8 @@ struct EntryOf<'a> {
     dock_filtered: &'a PoseJson,
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     held: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    marker_health: &'a Option<MarkerHealthJson>,
     markers: &'a [String],
     motion: MotionSource,
     points: usize,
@@ -125,6 +133,7 @@ fn entries_of<S: serde::Serializer>(stations: &&[StationJson], ser: S) -> Result
         dock: &s.dock,
         dock_filtered: &s.dock_filtered,
         held: s.held,
+        marker_health: &s.marker_health,
         markers: &s.markers,
         motion: s.motion,
         points: s.points,
@@ -177,6 +186,7 @@ mod tests {
             twist: TwistJson::default(),
             tape_bias: 0.003,
             tape_bias_std: Some(0.0001),
+            marker_health: None,
         };
         for held in [false, true] {
             s.held = held;
@@ -209,6 +219,7 @@ mod tests {
             twist: TwistJson::default(),
             tape_bias: 0.0,
             tape_bias_std: None,
+            marker_health: None,
         };
         let mut b = a.clone();
         b.station = "AS2".into();

@@ -32,6 +32,10 @@ pub struct Status {
     /// Odometry pushed with the `odometry` method: accepted, refused per reason, the newest.
     #[serde(default)]
     pub odometry: super::odometry::OdometryStatus,
+    /// Per station detected since start, the health of its markers' tape (as in its latest
+    /// station object's `marker_health`), by station name.
+    #[serde(default)]
+    pub marker_health: std::collections::BTreeMap<String, crate::health::MarkerHealthJson>,
 }
 
 /// The HTTP server in `status`.
@@ -139,6 +143,15 @@ pub struct ScannerStatus {
     /// `host_time` comes from. Null before the first scan. An addition to the contract.
     #[serde(default)]
     pub clock: Option<ClockStatus>,
+    /// The scanner's health from its latest scan (`dock_api::health`); null before the first
+    /// scan. `health.general_system_state` is false when the scans carry no general system
+    /// state block (then the conditions are null).
+    #[serde(default)]
+    pub health: Option<crate::health::HealthJson>,
+    /// What the device said about itself over CoLa2 on the current connection (the same as
+    /// `cola2.device`); null without `[scanner.cola2]` or before it was read.
+    #[serde(default)]
+    pub identity: Option<DeviceInfo>,
 }
 
 /// A scanner's clock filter in `status` (see `docs/api.md`, `host_time`).
@@ -371,4 +384,24 @@ pub struct DeviceInfo {
     pub serial: Option<String>,
     /// Firmware version (variable 4).
     pub firmware: Option<String>,
+    /// Order (part) number (variable 14).
+    #[serde(default)]
+    pub part_number: Option<String>,
+    /// Device name (variable 17), as set in Safety Designer.
+    #[serde(default)]
+    pub device_name: Option<String>,
+    /// Project name (variable 18).
+    #[serde(default)]
+    pub project_name: Option<String>,
+    /// The configuration's overall checksum (variable 28, bytes 52–55, little-endian), as 8
+    /// hexadecimal digits: changes whenever the safety configuration does.
+    #[serde(default)]
+    pub config_checksum: Option<String>,
+    /// The configuration's application checksum (variable 28, bytes 36–39), 8 hex digits.
+    #[serde(default)]
+    pub application_checksum: Option<String>,
+    /// When the configuration was last transferred to the device (variable 28: days since
+    /// 1972-01-01 and milliseconds of the day), RFC 3339 UTC.
+    #[serde(default)]
+    pub config_transferred: Option<String>,
 }

@@ -258,6 +258,7 @@ faces = [
             at: Instant::now(),
             tape: None,
             clock: dock_api::clock::ClockSync::new().snapshot(),
+            health: Default::default(),
         }
     }
 

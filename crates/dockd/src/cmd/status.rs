@@ -44,6 +44,7 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
         http: http(shared),
         mqtt: shared.mqtt.as_ref().map(crate::mqtt::MqttState::report),
         odometry: lock(&shared.odometry).status(std::time::SystemTime::now()),
+        marker_health: crate::health::marker_health(shared),
     }
 }
 
@@ -120,5 +121,9 @@ fn scanner(s: &ScannerState, started: Instant, now: Instant) -> ScannerStatus {
         cola2,
         tape: record.as_ref().and_then(|r| r.tape).map(Into::into),
         clock: record.as_ref().and_then(|r| crate::clock::status(&r.clock)),
+        health: record
+            .as_ref()
+            .and_then(|r| r.health.to_json(now.saturating_duration_since(started))),
+        identity: lock(&s.cola2).as_ref().and_then(|c| c.device.clone()),
     }
 }

@@ -247,6 +247,7 @@ pub async fn arm(
         Some(VariableValue::FirmwareVersion(s)) => Some(s),
         _ => None,
     };
+    let identity = identity(&mut c).await?;
     step(Cola2State::Configuring);
     // The interface type follows the type code, as SICK's driver does; EFI-pro (0) otherwise.
     let interface_type = match type_code.as_ref().and_then(|t| t.interface()) {
@@ -283,5 +284,44 @@ pub async fn arm(
         type_code: type_code.map(|t| t.0),
         serial,
         firmware,
+        ..identity
+    })
+}
+
+/// Reads the rest of the device's identity (best effort, as the type code): part number, device
+/// and project name, the configuration's checksums and transfer time.
+async fn identity(c: &mut Client<'_>) -> Result<DeviceInfo, SessionError> {
+    let text = |v: Option<VariableValue>| v.and_then(|v| v.as_str().map(str::to_owned));
+    let part_number = text(
+        c.read_optional("read part number", VariableIndex::ORDER_NUMBER)
+            .await?,
+    );
+    let device_name = text(
+        c.read_optional("read device name", VariableIndex::DEVICE_NAME)
+            .await?,
+    );
+    let project_name = text(
+        c.read_optional("read project name", VariableIndex::PROJECT_NAME)
+            .await?,
+    );
+    let meta = match c
+        .read_optional(
+            "read configuration metadata",
+            VariableIndex::CONFIG_METADATA,
+        )
+        .await?
+    {
+        Some(VariableValue::ConfigMetadata(m)) => Some(m),
+        _ => None,
+    };
+    Ok(DeviceInfo {
+        part_number,
+        device_name,
+        project_name,
+        config_checksum: meta.map(|m| format!("{:08X}", m.overall_checksum)),
+        application_checksum: meta.map(|m| format!("{:08X}", m.application_checksum)),
+        config_transferred: meta
+            .map(|m| dock_api::json::device_timestamp(m.transfer_date, m.transfer_time)),
+        ..DeviceInfo::default()
     })
 }

@@ -20,4 +20,6 @@ pub use request::{
     CHANGE_COMM_SETTINGS, CommSettings, FIND_ME, Features, InterfaceType, Request, RequestError,
     RequestFrame,
 };
-pub use variables::{DeviceStatus, TypeCode, TypeCodeInterface, VariableIndex, VariableValue};
+pub use variables::{
+    ConfigMetadata, DeviceStatus, TypeCode, TypeCodeInterface, VariableIndex, VariableValue,
+};

@@ -24,6 +24,82 @@ impl VariableIndex {
     pub const DEVICE_NAME: VariableIndex = VariableIndex(17);
     /// Project name (string).
     pub const PROJECT_NAME: VariableIndex = VariableIndex(18);
+    /// Configuration metadata: modification and transfer time, checksums ([`ConfigMetadata`]).
+    pub const CONFIG_METADATA: VariableIndex = VariableIndex(28);
+}
+
+/// Variable 28, the safety configuration's metadata (sick-protocol.md §6.5), as SICK's base
+/// driver reads it (little-endian; ROS1 reads the checksums big-endian). Dates are days since
+/// 1972-01-01, times milliseconds since midnight, as in the data-output header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ConfigMetadata {
+    /// Bytes 0–3.
+    pub version: [u8; 4],
+    /// Byte 4, u16: last modification, date.
+    pub modification_date: u16,
+    /// Byte 8, u32: last modification, time of day.
+    pub modification_time: u32,
+    /// Byte 12, u16: last transfer to the device, date.
+    pub transfer_date: u16,
+    /// Byte 16, u32: last transfer, time of day.
+    pub transfer_time: u32,
+    /// Byte 36, u32: application checksum.
+    pub application_checksum: u32,
+    /// Byte 52, u32: overall checksum.
+    pub overall_checksum: u32,
+    /// Bytes 68–83: integrity hash (MD5 per PyCola).
+    pub integrity_hash: [u8; 16],
+}
+
+impl ConfigMetadata {
+    /// Bytes of the variable's data as encoded (the decoder needs at least
+    /// [`ConfigMetadata::MIN_LEN`]).
+    pub const LEN: usize = 84;
+    /// Bytes up to the overall checksum, the least the decoder accepts (the hash is then zero).
+    pub const MIN_LEN: usize = 56;
+
+    /// Decodes the data of variable 28.
+    pub fn decode(data: &[u8]) -> Result<ConfigMetadata, VariableError> {
+        if data.len() < Self::MIN_LEN {
+            return Err(VariableError::Truncated {
+                index: VariableIndex::CONFIG_METADATA,
+                needed: Self::MIN_LEN,
+                found: data.len(),
+            });
+        }
+        let u16_at = |o: usize| u16::from_le_bytes([data[o], data[o + 1]]);
+        let u32_at =
+            |o: usize| u32::from_le_bytes([data[o], data[o + 1], data[o + 2], data[o + 3]]);
+        let mut integrity_hash = [0u8; 16];
+        if let Some(h) = data.get(68..84) {
+            integrity_hash.copy_from_slice(h);
+        }
+        Ok(ConfigMetadata {
+            version: [data[0], data[1], data[2], data[3]],
+            modification_date: u16_at(4),
+            modification_time: u32_at(8),
+            transfer_date: u16_at(12),
+            transfer_time: u32_at(16),
+            application_checksum: u32_at(36),
+            overall_checksum: u32_at(52),
+            integrity_hash,
+        })
+    }
+
+    /// Appends the 84-byte data (reserved bytes zero).
+    pub fn encode(&self, out: &mut Vec<u8>) {
+        let start = out.len();
+        out.resize(start + Self::LEN, 0);
+        let d = &mut out[start..];
+        d[0..4].copy_from_slice(&self.version);
+        d[4..6].copy_from_slice(&self.modification_date.to_le_bytes());
+        d[8..12].copy_from_slice(&self.modification_time.to_le_bytes());
+        d[12..14].copy_from_slice(&self.transfer_date.to_le_bytes());
+        d[16..20].copy_from_slice(&self.transfer_time.to_le_bytes());
+        d[36..40].copy_from_slice(&self.application_checksum.to_le_bytes());
+        d[52..56].copy_from_slice(&self.overall_checksum.to_le_bytes());
+        d[68..84].copy_from_slice(&self.integrity_hash);
+    }
 }
 
 impl core::fmt::Display for VariableIndex {
@@ -103,6 +179,8 @@ pub enum VariableValue {
     DeviceName(String),
     /// Index 18.
     ProjectName(String),
+    /// Index 28.
+    ConfigMetadata(ConfigMetadata),
     /// Any other index, raw.
     Other(VariableIndex, Vec<u8>),
 }
@@ -160,6 +238,9 @@ impl VariableValue {
             VariableIndex::ORDER_NUMBER => VariableValue::OrderNumber(s()?),
             VariableIndex::DEVICE_NAME => VariableValue::DeviceName(s()?),
             VariableIndex::PROJECT_NAME => VariableValue::ProjectName(s()?),
+            VariableIndex::CONFIG_METADATA => {
+                VariableValue::ConfigMetadata(ConfigMetadata::decode(data)?)
+            }
             VariableIndex::DEVICE_STATUS => match data.first() {
                 Some(b) => VariableValue::DeviceStatus(DeviceStatus(*b)),
                 None => {
@@ -205,6 +286,10 @@ impl VariableValue {
             VariableValue::DeviceStatus(s) => {
                 d.push(s.0);
                 VariableIndex::DEVICE_STATUS
+            }
+            VariableValue::ConfigMetadata(m) => {
+                m.encode(&mut d);
+                VariableIndex::CONFIG_METADATA
             }
             VariableValue::Other(i, data) => {
                 d.extend_from_slice(data);
