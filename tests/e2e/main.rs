@@ -8,6 +8,7 @@ mod daemon_clients;
 mod daemon_clock;
 mod daemon_cola2;
 mod daemon_faults;
+mod daemon_health;
 mod daemon_hostile;
 mod daemon_http;
 mod daemon_odometry;

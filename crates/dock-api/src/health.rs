@@ -86,6 +86,8 @@ impl Condition {
 /// What one scan says of the scanner's health: fixed-size, `Copy`, read without allocation.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ScanHealth {
+    /// The scan's number (data-output header), to tell which scan the health is from.
+    pub scan_number: u32,
     /// Whether the scan carried a general system state block (all the fields below but the
     /// beam counts and `fields_interrupted` are zero without it).
     pub general_system_state: bool,
@@ -111,7 +113,10 @@ pub struct ScanHealth {
 impl ScanHealth {
     /// Reads the health of one scan.
     pub fn from_instance(instance: &Instance<'_>) -> ScanHealth {
-        let mut h = ScanHealth::default();
+        let mut h = ScanHealth {
+            scan_number: instance.header().scan_number,
+            ..ScanHealth::default()
+        };
         if let Some(s) = instance.system_state() {
             h.general_system_state = true;
             h.conditions = (s.state_flags & 0x3F) | ((s.error_flags & 0x03) << 6);
@@ -281,6 +286,8 @@ pub fn path_numbers(bits: u32) -> Vec<u8> {
 /// A scanner's health in `status` (`ScannerStatus::health`), from its latest scan.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct HealthJson {
+    /// The device's scan number of the scan this health is from (the latest).
+    pub scan_number: u32,
     /// Whether the latest scan carried the general system state block. Without it (the data
     /// output's feature mask leaves it out) the conditions, cut-off paths and monitoring cases
     /// are unknown and null.
@@ -357,6 +364,7 @@ impl HealthJson {
         let c = |c: Condition| gss.then(|| h.condition(c));
         let ms = |c: Condition| crate::method::millis(now.saturating_sub(since[c as usize]));
         HealthJson {
+            scan_number: h.scan_number,
             general_system_state: gss,
             run_mode: c(Condition::RunMode),
             standby: c(Condition::Standby),

@@ -431,6 +431,9 @@ pub fn status(a: StatusArgs) -> anyhow::Result<ExitCode> {
     for sc in &s.scanners {
         print_scanner(&mut out, sc)?;
     }
+    for (station, m) in &s.marker_health {
+        out.line(&crate::health::marker_line(station, m))?;
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -469,6 +472,9 @@ fn print_scanner(
             l.last_seen_ms
         ))?,
         None => out.line("  source not locked (no scan yet, or the last sender fell silent)")?,
+    }
+    if let Some(line) = crate::health::scanner_line(sc) {
+        out.line(&line)?;
     }
     if let Some(l) = &sc.latency_us {
         out.line(&format!(

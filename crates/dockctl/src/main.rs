@@ -12,6 +12,7 @@ mod calibrate;
 mod client;
 mod detect;
 mod fleet;
+mod health;
 mod inspect;
 mod odometry;
 mod out;

@@ -217,3 +217,16 @@ pub fn marker_health(shared: &Shared) -> BTreeMap<String, MarkerHealthJson> {
         })
         .collect()
 }
+
+/// Whether any scanner's health or marker health changed since `seen` (the sum of their
+/// `health_changes` counters the caller saw last, updated).
+pub fn changed_since(shared: &Shared, seen: &mut u64) -> bool {
+    let now: u64 = shared
+        .scanners
+        .iter()
+        .map(|s| s.counters.health_changes.load(Relaxed))
+        .sum();
+    let changed = now != *seen;
+    *seen = now;
+    changed
+}

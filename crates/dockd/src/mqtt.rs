@@ -405,6 +405,7 @@ impl Bridge<'_> {
         let mut sent = HashMap::new();
         let mut states: Vec<&'static str> = vec!["waiting"; self.shared.scanners.len()];
         let mut last_status = Instant::now();
+        let mut health_changes = 0;
         loop {
             tokio::select! {
                 biased;
@@ -435,6 +436,7 @@ impl Bridge<'_> {
                         changed |= new != *old;
                         *old = new;
                     }
+                    changed |= crate::health::changed_since(&self.shared, &mut health_changes);
                     if changed || now.saturating_duration_since(last_status) >= limits::MQTT_STATUS_PERIOD {
                         self.status();
                         last_status = now;

@@ -8,6 +8,7 @@
 //! - [`serve`]: a CoLa2 TCP server that streams data output where ChangeCommSettings says.
 //!   ([`serve`], timed replay and the binary need the default feature `net`, which brings
 //!   tokio; without it the crate is the pure synthesis.)
+//! - [`condition`]: scene keys for the device's health conditions and the markers' tape wear.
 //! - [`faults`]: seeded drop / duplicate / reorder / corrupt / truncate / garbage.
 //!
 //! Every byte it sends comes from `sick_proto`'s encoders, so what the parser is tested
@@ -15,6 +16,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod condition;
 pub mod device;
 pub mod faults;
 pub mod material;

@@ -15,6 +15,7 @@ use dock_detect::{Mount, Pose, StationModel};
 use nalgebra::{Point2, Vector2};
 use serde::Deserialize;
 
+use crate::condition::{ConditionFile, DeviceHealth, WearFile};
 use crate::device::Device;
 use crate::faults::FaultConfig;
 use crate::material::{MaterialSpec, Materials};
@@ -107,6 +108,9 @@ pub struct Scene {
     pub materials: Materials,
     /// Faults to inject into the datagram stream.
     pub faults: FaultConfig,
+    /// What the device reports about itself (conditions, beam flags) and its markers' wear
+    /// (`[[condition]]`, `[[wear]]`, `general_system_state`; see [`crate::condition`]).
+    pub health: DeviceHealth,
     /// Seed used when the command line gives none.
     pub seed: u64,
     /// Number of scans (per scanner) when the command line gives none.
@@ -304,6 +308,11 @@ struct SceneFile {
     materials: BTreeMap<String, MaterialSpec>,
     #[serde(default)]
     faults: FaultConfig,
+    general_system_state: Option<bool>,
+    #[serde(default)]
+    condition: Vec<ConditionFile>,
+    #[serde(default)]
+    wear: Vec<WearFile>,
     #[serde(default)]
     station: Vec<StationFile>,
     #[serde(default)]
@@ -509,6 +518,15 @@ impl Scene {
         file.faults
             .validate()
             .map_err(|m| at.invalid("faults", m))?;
+        let names: Vec<String> = scanners.iter().map(|s| s.name.clone()).collect();
+        let health = DeviceHealth::parse(
+            file.general_system_state,
+            &file.condition,
+            &file.wear,
+            &names,
+            &stations,
+        )
+        .map_err(|(key, m)| at.invalid(&key, m))?;
         let scans = parse_scans(at, file.scans)?;
         let start_unix = parse_start_time(at, file.start_time.as_deref())?;
 
@@ -525,6 +543,7 @@ impl Scene {
             reflectivity,
             materials,
             faults: file.faults,
+            health,
             seed: file.seed.unwrap_or(1),
             scans,
             start_unix,

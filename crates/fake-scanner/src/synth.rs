@@ -256,10 +256,33 @@ fn render_scan(scene: &Scene, world: &World, si: usize, st: &mut ScannerState, k
         }
         None => at_start * sc.mount.pose,
     };
-    let beams = sweep(scene, world, sc, &scanner_pose, &mut st.rng, &mut face_hits);
+    let tape = |t: FaceTag| scene.health.tape_factor(t.station, t.marker, k);
+    let mut beams = sweep(
+        scene,
+        world,
+        sc,
+        &scanner_pose,
+        &mut st.rng,
+        &mut face_hits,
+        &tape,
+    );
+    if scene.health.flags_beams() {
+        for (i, b) in beams.iter_mut().enumerate() {
+            b.status.0 |= scene.health.beam_flags(si, k, i);
+        }
+    }
+    let system_state = scene.health.general_system_state.then(|| {
+        let (state_flags, error_flags) = scene.health.flags(si, k);
+        GeneralSystemState {
+            state_flags,
+            error_flags,
+            monitoring_cases: [1, 0, 0, 0],
+            ..GeneralSystemState::default()
+        }
+    });
 
     let created = timing.created;
-    let bytes = encode_scan(sc, st, created, beams.clone());
+    let bytes = encode_scan(sc, st, created, beams.clone(), system_state);
     let datagrams = send_datagrams(sc, st.identification, &bytes, timing.first_send);
     let truth = ScanTruth {
         scanner: sc.name.clone(),
@@ -336,6 +359,7 @@ fn sweep(
     scanner_pose: &dyn Fn(usize) -> Pose,
     rng: &mut ChaCha8Rng,
     face_hits: &mut [Vec<Vec<u32>>],
+    tape: &dyn Fn(FaceTag) -> f64,
 ) -> Vec<BeamRecord> {
     let dev = &sc.device;
     let mirror = if sc.mount.upside_down { -1.0 } else { 1.0 };
@@ -414,6 +438,13 @@ fn sweep(
             }
             _ => centre,
         };
+        // A worn marker's tape returns less (its paper is not tape: no range bias).
+        let echo = echo.map(|mut e| {
+            if let Some(t) = e.tag.filter(|_| e.biased) {
+                e.strength *= tape(t);
+            }
+            e
+        });
         beams.push(beam_record(scene, dev, echo, &draws, face_hits));
     }
     beams
@@ -470,6 +501,7 @@ fn encode_scan(
     st: &ScannerState,
     created: Duration,
     beams: Vec<BeamRecord>,
+    system_state: Option<GeneralSystemState>,
 ) -> Vec<u8> {
     let dev = &sc.device;
     let (date_days, time_ms) = device_stamp(created);
@@ -489,12 +521,8 @@ fn encode_scan(
     };
     let instance = OwnedInstance {
         header,
-        system_state: Some(GeneralSystemState {
-            // Run mode active, no errors.
-            state_flags: 0x01,
-            monitoring_cases: [1, 0, 0, 0],
-            ..GeneralSystemState::default()
-        }),
+        // Run mode active and no errors unless the scene's `[[condition]]`s say otherwise.
+        system_state,
         derived: Some(DerivedValues {
             multiplication_factor: 1,
             num_beams: dev.beams,

@@ -147,6 +147,7 @@ impl Collector for DaemonCollector {
         )?;
         table(&mut encoder, scanner_metrics(&status))?;
         table(&mut encoder, clock_metrics(&status))?;
+        super::health_metrics::encode(&mut encoder, &status)?;
         self.latency(&mut encoder)?;
         table(&mut encoder, self.stations())?;
         table(&mut encoder, api_metrics(&status))?;

@@ -19,6 +19,7 @@
 //! from what the pipeline already keeps (`Shared::scanners[i].latest_scan`), at most
 //! [`live::FRAME_PERIOD`] apart and only while a page is open.
 
+mod health_metrics;
 pub mod live;
 pub mod metrics;
 
