@@ -439,9 +439,9 @@ impl HealthJson {
 /// A station's marker health (`marker_health` of a station object and of `status`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct MarkerHealthJson {
-    /// `ok`, `degraded` (a face's bit reads with less margin than
-    /// `[marker_health] degraded_margin`), `unreadable` (a marker the station showed before
-    /// was not read in the last `[marker_health] unreadable_after` detections of the station),
+    /// `ok`, `degraded` (a face's tape returns more than `[detector] marker_degraded_loss`
+    /// less than the best it has shown), `unreadable` (a marker the station showed before was
+    /// not read in the last `[detector] marker_unreadable_after` detections of the station),
     /// or `unknown` (too few detections yet).
     pub state: MarkerHealthState,
     /// The weakest marker (degraded or unreadable); null when `ok`.
@@ -450,16 +450,15 @@ pub struct MarkerHealthJson {
     /// Its weakest face (0-based, in the marker's model order); null when `ok` or unreadable.
     #[serde(default)]
     pub face: Option<usize>,
-    /// The bit of that face read with the least margin (0 = most significant, at the face's
-    /// `from`); null when `ok` or unreadable.
+    /// The dimmest tape bit of that face (0 = most significant, at the face's `from`); null
+    /// when `ok` or unreadable.
     #[serde(default)]
     pub bit: Option<u32>,
-    /// The weakest face's margin over the last detections: the bit's reflectivity statistic's
-    /// distance from the scan's threshold, as a fraction of half the tape/paper contrast (1 ≈
-    /// as clear as the classes' means; the detector refuses a face below its
-    /// `min_code_margin`). Null before a face was read.
+    /// The weakest face's tape return over its last `marker_health_window` detections as a
+    /// fraction of the best it has shown (1: as bright as ever). Null until a face's window
+    /// filled, and when unreadable.
     #[serde(default)]
-    pub margin: Option<f64>,
+    pub level: Option<f64>,
 }
 
 /// The word of [`MarkerHealthJson::state`].

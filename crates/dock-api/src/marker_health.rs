@@ -2,20 +2,22 @@
 //! tracked over a station's last detections, so that worn, dirty or painted-over tape is
 //! reported `degraded` while its code still reads, before the day it does not.
 //!
-//! A face's margin ([`face_margin`]) is the smaller of two distances, each as a fraction of half
-//! the scan's tape/paper contrast (the two Otsu classes' means; half the reflector-bit scale with
-//! that threshold):
-//! - the bit nearest the threshold: its statistic's distance from it (at 0 the bit flips), and
-//! - the face's split (dimmest 1 minus brightest 0) less the split the detector requires
-//!   (`min_bit_contrast` of the contrast; at 0 the detector refuses the face).
+//! A face's tape level ([`face_level`]) is its dimmest tape bit's reflectivity statistic in a
+//! scan (raw units, as the detector reads the bits). Per face, the tracker keeps the mean over
+//! its last `marker_health_window` detections and the best such mean it has seen (its
+//! reference: the tape as bright as it has been); a face whose mean falls more than
+//! `marker_degraded_loss` below its reference is `degraded`. Worn, dirty or painted tape returns
+//! less; the detector loses a face whose tape falls to the scan's threshold, which with the
+//! default tuning happens at about a quarter to a half less return (docs/markers.md), so the
+//! default 15 % reports it well before. The paper bits are not part of it: Otsu's cut sits
+//! close to the paper class on every clean face, so their distance to it says nothing of wear.
 //!
-//! Per face, the mean margin over its last `marker_health_window` detections is compared with
-//! `marker_degraded_margin`. A marker the station showed before that is missing from the last
-//! `marker_unreadable_after` detections of its station is `unreadable`. Everything here is sized
-//! when the tracker is built (from the station models and the parameters) and allocates nothing
-//! per scan; `now` is not needed: the window counts detections.
+//! A marker the station showed before that is missing from the last `marker_unreadable_after`
+//! detections of its station is `unreadable`. Everything here is sized when the tracker is
+//! built (from the station models and the parameters) and allocates nothing per scan; `now` is
+//! not needed: the windows count detections.
 
-use dock_detect::code::{CodedFace, Threshold, required_split};
+use dock_detect::code::CodedFace;
 use dock_detect::{DetectorParams, ScanFeatures, StationModel};
 
 use crate::health::{MarkerHealthJson, MarkerHealthState};
@@ -24,15 +26,11 @@ use crate::health::{MarkerHealthJson, MarkerHealthState};
 /// `marker_health_window`).
 pub const MAX_WINDOW: usize = dock_detect::validate::MAX_MARKER_HEALTH_WINDOW;
 
-/// Fewest margins a face needs before its mean is judged: a face seen once or twice at a
-/// grazing angle says little.
-pub const MIN_SAMPLES: usize = 4;
-
 /// What the tracker needs of the detector's parameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MarkerHealthParams {
-    /// A face whose mean margin falls below this is degraded.
-    pub degraded_margin: f64,
+    /// A face whose mean level falls this fraction below its reference is degraded.
+    pub degraded_loss: f64,
     /// Detections each face's mean runs over (1..=[`MAX_WINDOW`]).
     pub window: usize,
     /// A marker absent from this many consecutive detections of its station is unreadable.
@@ -43,51 +41,30 @@ impl MarkerHealthParams {
     /// From `[detector]`.
     pub fn of(p: &DetectorParams) -> MarkerHealthParams {
         MarkerHealthParams {
-            degraded_margin: p.marker_degraded_margin,
+            degraded_loss: p.marker_degraded_loss,
             window: p.marker_health_window.clamp(1, MAX_WINDOW),
             unreadable_after: p.marker_unreadable_after.max(1),
         }
     }
 }
 
-/// A face's margin in this scan and the bit it comes from (0 = most significant, at the
-/// face's `from`); `None` with a fixed threshold (its classes are unknown).
-pub fn face_margin(
-    p: &DetectorParams,
-    threshold: Threshold,
-    face: &CodedFace,
-) -> Option<(f64, u32)> {
-    let half = match threshold {
-        Threshold::Value {
-            contrast: Some(c), ..
-        } => 0.5 * c,
-        Threshold::Value { contrast: None, .. } => return None,
-        Threshold::ReflectorBit => 127.5,
-    };
-    if !(half > 0.0) {
-        return None;
-    }
-    let to_threshold = face.margin / half;
-    let split = if face.split.is_finite() {
-        (face.split - required_split(p, threshold)) / half
-    } else {
-        f64::INFINITY
-    };
-    Some(if to_threshold <= split {
-        (to_threshold, face.weakest_bits[0])
-    } else {
-        (split, face.weakest_bits[1])
-    })
+/// A face's tape level in this scan and the bit it comes from (its dimmest 1, 0 = most
+/// significant, at the face's `from`); `None` for a face without a 1 bit.
+pub fn face_level(face: &CodedFace) -> Option<(f64, u32)> {
+    (face.tape_level.is_finite() && face.tape_level > 0.0)
+        .then_some((face.tape_level, face.weakest_bits[1]))
 }
 
-/// One face's last margins (a ring of `window` numbers) and their sum.
+/// One face's last levels (a ring of `window` numbers), their sum and the reference.
 #[derive(Clone, Debug)]
 struct FaceTrack {
     ring: Vec<f64>,
     next: usize,
     filled: usize,
     sum: f64,
-    /// The bit the latest margin came from.
+    /// The best full-window mean seen; 0 before the window first filled.
+    reference: f64,
+    /// The bit the latest level came from.
     bit: u32,
 }
 
@@ -98,11 +75,12 @@ impl FaceTrack {
             next: 0,
             filled: 0,
             sum: 0.0,
+            reference: 0.0,
             bit: 0,
         }
     }
 
-    fn push(&mut self, margin: f64, bit: u32) {
+    fn push(&mut self, level: f64, bit: u32) {
         let window = self.ring.len();
         let Some(slot) = self.ring.get_mut(self.next) else {
             return;
@@ -112,14 +90,19 @@ impl FaceTrack {
         } else {
             self.filled += 1;
         }
-        *slot = margin;
-        self.sum += margin;
+        *slot = level;
+        self.sum += level;
         self.next = (self.next + 1) % window;
         self.bit = bit;
+        if self.filled == window {
+            self.reference = self.reference.max(self.sum / window as f64);
+        }
     }
 
-    fn mean(&self) -> Option<f64> {
-        (self.filled >= MIN_SAMPLES.min(self.ring.len())).then(|| self.sum / self.filled as f64)
+    /// The mean level as a fraction of the reference, once the window filled.
+    fn ratio(&self) -> Option<f64> {
+        (self.filled == self.ring.len() && self.reference > 0.0)
+            .then(|| self.sum / self.filled as f64 / self.reference)
     }
 }
 
@@ -143,8 +126,8 @@ pub struct MarkerHealth {
     pub face: Option<usize>,
     /// The bit of that face nearest to failing.
     pub bit: Option<u32>,
-    /// The weakest face's mean margin (of every face with enough detections).
-    pub margin: Option<f64>,
+    /// The weakest face's mean level as a fraction of its reference (1: as bright as ever).
+    pub level: Option<f64>,
 }
 
 /// Per station of a detector, its markers' faces' margins over the last detections.
@@ -182,12 +165,11 @@ impl MarkerHealthTracker {
         self.params
     }
 
-    /// Takes in one detection of station `station`: the margins of `features`' faces paired
+    /// Takes in one detection of station `station`: the levels of `features`' faces paired
     /// with its markers for which `used` says true (the markers its fit used), and which of
     /// its markers were used; returns its health after it.
     pub fn detected(
         &mut self,
-        p: &DetectorParams,
         station: usize,
         features: &ScanFeatures,
         used: impl Fn(usize) -> bool,
@@ -196,20 +178,18 @@ impl MarkerHealthTracker {
         let Some((markers, health)) = self.stations.get_mut(station) else {
             return MarkerHealth::default();
         };
-        if let Some(th) = features.threshold {
-            for f in &features.faces {
-                let Some(a) = f
-                    .assignment
-                    .filter(|a| a.station == station && used(a.marker))
-                else {
-                    continue;
-                };
-                let face = markers
-                    .get_mut(a.marker)
-                    .and_then(|m| m.faces.get_mut(a.face));
-                if let (Some(track), Some((m, bit))) = (face, face_margin(p, th, f)) {
-                    track.push(m, bit);
-                }
+        for f in &features.faces {
+            let Some(a) = f
+                .assignment
+                .filter(|a| a.station == station && used(a.marker))
+            else {
+                continue;
+            };
+            let face = markers
+                .get_mut(a.marker)
+                .and_then(|m| m.faces.get_mut(a.face));
+            if let (Some(track), Some((level, bit))) = (face, face_level(f)) {
+                track.push(level, bit);
             }
         }
         for (i, m) in markers.iter_mut().enumerate() {
@@ -247,7 +227,7 @@ impl MarkerHealthTracker {
         }
         j.face = h.face;
         j.bit = h.bit;
-        j.margin = h.margin.map(|m| crate::json::round_to(m, 1e-3));
+        j.level = h.level.map(|m| crate::json::round_to(m, 1e-3));
     }
 }
 
@@ -266,25 +246,25 @@ fn judge(markers: &[MarkerTrack], params: MarkerHealthParams) -> MarkerHealth {
     let mut weakest: Option<(f64, usize, usize, u32)> = None;
     for (mi, m) in markers.iter().enumerate() {
         for (fi, f) in m.faces.iter().enumerate() {
-            if let Some(mean) = f.mean()
-                && weakest.is_none_or(|w| mean < w.0)
+            if let Some(ratio) = f.ratio()
+                && weakest.is_none_or(|w| ratio < w.0)
             {
-                weakest = Some((mean, mi, fi, f.bit));
+                weakest = Some((ratio, mi, fi, f.bit));
             }
         }
     }
     match weakest {
         None => MarkerHealth::default(),
-        Some((mean, m, f, bit)) if mean < params.degraded_margin => MarkerHealth {
+        Some((ratio, m, f, bit)) if ratio < 1.0 - params.degraded_loss => MarkerHealth {
             state: MarkerHealthState::Degraded,
             marker: Some(m),
             face: Some(f),
             bit: Some(bit),
-            margin: Some(mean),
+            level: Some(ratio),
         },
-        Some((mean, ..)) => MarkerHealth {
+        Some((ratio, ..)) => MarkerHealth {
             state: MarkerHealthState::Ok,
-            margin: Some(mean),
+            level: Some(ratio),
             ..MarkerHealth::default()
         },
     }

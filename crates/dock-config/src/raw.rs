@@ -250,7 +250,7 @@ detector_table! {
     max_rms_m: f64,
     min_fit_points: usize,
     motion_track: bool,
-    marker_degraded_margin: f64,
+    marker_degraded_loss: f64,
     marker_health_window: usize,
     marker_unreadable_after: usize,
 }

@@ -72,6 +72,10 @@ pub struct CodedFace {
     /// the dimmest 1 bit (the one `split` starts from; 0 when no bit reads 1): bit 0 is the
     /// most significant, at `from`.
     pub weakest_bits: [u32; 2],
+    /// The dimmest 1 sub-face's statistic (raw units; the reflector fraction × 255 with that
+    /// threshold), infinity when no bit reads 1: how brightly the face's tape returns, which
+    /// wear, dirt and paint lower (`dock_api::marker_health`).
+    pub tape_level: f64,
     /// The model face it was paired with; `None` if it fits no marker.
     pub assignment: Option<FaceAssignment>,
 }
@@ -285,6 +289,8 @@ pub struct Reading {
     /// The bit (0 = the first read, at the segment's `from`) nearest the threshold, and the
     /// dimmest 1 bit (0 when no bit reads 1).
     pub weakest_bits: [u32; 2],
+    /// The dimmest 1 sub-face's statistic, infinity when no bit reads 1.
+    pub tape_level: f64,
 }
 
 /// Collects into `values` the reflectivities of the points on sub-face `k` of `seg` (0 at
@@ -384,6 +390,7 @@ pub fn read_code(
         margin,
         split,
         weakest_bits,
+        tape_level: dimmest_one,
     })
 }
 
@@ -451,6 +458,7 @@ pub fn coded_face(
         margin: reading.margin,
         split: reading.split,
         weakest_bits: reading.weakest_bits,
+        tape_level: reading.tape_level,
         assignment: None,
     }
 }

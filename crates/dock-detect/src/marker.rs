@@ -370,6 +370,7 @@ mod tests {
             margin: 100.0,
             split: f64::INFINITY,
             weakest_bits: [0, 0],
+            tape_level: 200.0,
             assignment: None,
         }
     }

@@ -116,11 +116,11 @@ pub struct DetectorParams {
     /// when no fresh odometry is pushed. Off, only odometry moves the beams (else none); the
     /// pipeline (`dock-api`) reads it, the detector does not.
     pub motion_track: bool,
-    /// Marker health: a face whose bits read, on average over its last
-    /// `marker_health_window` detections, with less margin than this is `degraded` (the
-    /// margin as a fraction of half the tape/paper contrast; the detector refuses a face at 0).
-    /// The pipeline's caller (dockd) reads it, the detector does not; see docs/markers.md.
-    pub marker_degraded_margin: f64,
+    /// Marker health: a face whose tape returns, on average over its last
+    /// `marker_health_window` detections, this fraction less than the best it has shown is
+    /// `degraded`. The pipeline's caller (dockd) reads it, the detector does not; see
+    /// docs/markers.md.
+    pub marker_degraded_loss: f64,
     /// Marker health: detections each face's mean margin runs over.
     pub marker_health_window: usize,
     /// Marker health: a marker read before and missing from this many consecutive detections
@@ -163,7 +163,7 @@ impl Default for DetectorParams {
             max_rms_m: 0.01,
             min_fit_points: 12,
             motion_track: true,
-            marker_degraded_margin: 0.25,
+            marker_degraded_loss: 0.15,
             marker_health_window: 16,
             marker_unreadable_after: 30,
         }

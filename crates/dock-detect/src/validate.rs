@@ -251,11 +251,11 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
             why: "must be in [0, 1]",
         });
     }
-    if !(0.0..=2.0).contains(&p.marker_degraded_margin) {
+    if !(p.marker_degraded_loss > 0.0 && p.marker_degraded_loss < 1.0) {
         return Err(ModelError::Param {
-            name: "marker_degraded_margin",
-            value: p.marker_degraded_margin,
-            why: "must be in [0, 2] (a fraction of half the tape/paper contrast)",
+            name: "marker_degraded_loss",
+            value: p.marker_degraded_loss,
+            why: "must be in (0, 1) (a fraction of the tape's best return)",
         });
     }
     if !(1..=MAX_MARKER_HEALTH_WINDOW).contains(&p.marker_health_window) {

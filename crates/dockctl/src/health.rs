@@ -93,10 +93,10 @@ fn rest(h: &HealthJson) -> String {
 
 /// A station's marker health line.
 pub fn marker_line(station: &str, m: &MarkerHealthJson) -> String {
-    let margin = m.margin.map_or("-".into(), |v| format!("{v:.2}"));
+    let margin = m.level.map_or("-".into(), |v| format!("{v:.2}"));
     match m.state {
         MarkerHealthState::Degraded => format!(
-            "station {station}: markers degraded: marker {} face {} bit {} margin {margin} (clean or replace the tape, see docs/markers.md)",
+            "station {station}: markers degraded: marker {} face {} bit {} tape return {margin} of its best (clean or replace the tape, see docs/markers.md)",
             m.marker.as_deref().unwrap_or("?"),
             m.face.map_or("?".into(), |f| f.to_string()),
             m.bit.map_or("?".into(), |b| b.to_string()),
@@ -106,7 +106,7 @@ pub fn marker_line(station: &str, m: &MarkerHealthJson) -> String {
             m.marker.as_deref().unwrap_or("?")
         ),
         s => format!(
-            "station {station}: markers {}  weakest margin {margin}",
+            "station {station}: markers {}  weakest tape return {margin} of its best",
             s.name()
         ),
     }

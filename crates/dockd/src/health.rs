@@ -115,7 +115,7 @@ impl HealthWork {
                     .get(m)
                     .is_some_and(|mm| st.markers.iter().any(|n| *n == mm.name))
             };
-            let after = tracker.detected(detector.params(), si, features, used);
+            let after = tracker.detected(si, features, used);
             if before.state != after.state || before.marker != after.marker {
                 log_marker(&model.name, model, &after);
                 changed = true;
@@ -198,10 +198,10 @@ fn log_marker(station: &str, model: &dock_detect::StationModel, h: &MarkerHealth
     match h.state {
         dock_api::health::MarkerHealthState::Degraded
         | dock_api::health::MarkerHealthState::Unreadable => {
-            warn!(station, state, marker, face = ?h.face, bit = ?h.bit, margin = ?h.margin,
+            warn!(station, state, marker, face = ?h.face, bit = ?h.bit, level = ?h.level,
                 "marker health")
         }
-        _ => info!(station, state, margin = ?h.margin, "marker health"),
+        _ => info!(station, state, level = ?h.level, "marker health"),
     }
 }
 

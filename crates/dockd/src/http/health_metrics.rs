@@ -10,7 +10,7 @@
 //! - `dockd_scanner_monitoring_case{scanner,table}`: the current case of tables 1–4;
 //! - `dockd_scanner_info{scanner,type_code,serial,firmware,...} 1` once CoLa2 read the identity;
 //! - `dockd_marker_health{station,state}` 1 for the station's current state (0 for the others),
-//!   `dockd_marker_margin{station}`: its weakest face's mean margin.
+//!   `dockd_marker_level{station}`: its weakest face's tape return as a fraction of its best.
 
 use dock_api::health::MarkerHealthState;
 use dock_api::method::status::Status;
@@ -126,7 +126,7 @@ fn identity(encoder: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), 
     Ok(())
 }
 
-/// `dockd_marker_health` and `dockd_marker_margin`, per station with a marker health.
+/// `dockd_marker_health` and `dockd_marker_level`, per station with a marker health.
 fn markers(encoder: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), std::fmt::Error> {
     const STATES: [MarkerHealthState; 4] = [
         MarkerHealthState::Unknown,
@@ -144,7 +144,7 @@ fn markers(encoder: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), s
             ];
             states.push((labels, i64::from(h.state == s)));
         }
-        if let Some(m) = h.margin {
+        if let Some(m) = h.level {
             margins.push(([("station", station.clone())], m));
         }
     }
@@ -155,9 +155,9 @@ fn markers(encoder: &mut DescriptorEncoder<'_>, status: &Status) -> Result<(), s
         &states,
     )?;
     let mut family = encoder.encode_descriptor(
-        "dockd_marker_margin",
-        "The weakest face's mean margin over its last detections (fraction of half the \
-         tape/paper contrast).",
+        "dockd_marker_level",
+        "The weakest face's tape return over its last detections, as a fraction of the best it \
+         has shown.",
         None,
         MetricType::Gauge,
     )?;
