@@ -33,6 +33,20 @@ fn capture(n: usize) -> Vec<Datagram> {
         .collect()
 }
 
+/// The body of `GET path` from the HTTP server at `addr`.
+async fn http_get(addr: &str, path: &str) -> String {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let req = format!("GET {path} HTTP/1.1\r\nhost: dockd\r\nconnection: close\r\n\r\n");
+    s.write_all(req.as_bytes()).await.unwrap();
+    let mut out = Vec::new();
+    tokio::time::timeout(crate::daemon::PATIENCE, s.read_to_end(&mut out))
+        .await
+        .expect("answered")
+        .unwrap();
+    String::from_utf8_lossy(&out).into_owned()
+}
+
 fn cola2(s: &Value) -> &Value {
     &s["scanners"][0]["cola2"]
 }
@@ -51,6 +65,7 @@ async fn dockd_arms_the_scanner_and_re_arms_it_after_restart_and_silence() {
         "silence_timeout_ms = 400\nrequest_timeout_ms = 1000\nbackoff_initial_ms = 50\nbackoff_max_ms = 400",
     );
     assert!(config.contains("[scanner.cola2]"), "{config}");
+    let config = config.replacen("[codes]", "[http]\nlisten = \"127.0.0.1:0\"\n\n[codes]", 1);
     let d = start(&config).await;
     let mut c = Client::connect(d.api).await;
 
@@ -62,6 +77,25 @@ async fn dockd_arms_the_scanner_and_re_arms_it_after_restart_and_silence() {
     assert_eq!(dev["type_code"], "MICS3-CBAZ55ZA1P01", "{s}");
     assert_eq!(dev["serial"], "21470000");
     assert_eq!(dev["firmware"], "V1.1.0");
+    // The rest of the identity, read once per connection, also per scanner in `status`.
+    let id = &s["scanners"][0]["identity"];
+    assert_eq!(id, dev, "{s}");
+    assert_eq!(id["part_number"], "1075843", "{s}");
+    assert_eq!(id["device_name"], "fake-scanner", "{s}");
+    assert_eq!(id["project_name"], "dockd test cell", "{s}");
+    assert_eq!(id["config_checksum"], "C0FFEE42", "{s}");
+    assert_eq!(id["application_checksum"], "1A2B3C4D", "{s}");
+    assert_eq!(id["config_transferred"], "2026-12-13T10:01:00.000Z", "{s}");
+    let metrics = http_get(s["http"]["listen"].as_str().unwrap(), "/metrics").await;
+    assert!(
+        metrics.contains(
+            "dockd_scanner_info{scanner=\"front\",type_code=\"MICS3-CBAZ55ZA1P01\",\
+             serial=\"21470000\",firmware=\"V1.1.0\",part_number=\"1075843\",\
+             device_name=\"fake-scanner\",project_name=\"dockd test cell\",\
+             config_checksum=\"C0FFEE42\"} 1"
+        ),
+        "{metrics}"
+    );
     let port = d.udp[0].port();
     assert_eq!(
         fake.stats().target,

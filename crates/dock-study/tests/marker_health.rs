@@ -53,23 +53,6 @@ fn wear_run(marker: &str) -> Wear {
             .markers
             .iter()
             .any(|m| m.station == station && m.marker == worn);
-        if std::env::var("MH_DEBUG").is_ok() {
-            if let Some(dock_detect::Threshold::Value {
-                value,
-                contrast: Some(c),
-                ..
-            }) = features.threshold
-            {
-                for f in &features.faces {
-                    if let Some(a) = f.assignment {
-                        eprintln!(
-                            "k {k} th {value:.1} c {c:.1} m{} f{} code {} margin {:.1} split {:.1} bits {:?}",
-                            a.marker, a.face, f.code, f.margin, f.split, f.weakest_bits
-                        );
-                    }
-                }
-            }
-        }
         if !read && out.lost.is_none() {
             out.lost = Some(k);
         }
@@ -78,9 +61,6 @@ fn wear_run(marker: &str) -> Wear {
                 continue;
             }
             let h = tracker.detected(station, &features, |m| fit.markers.contains(&m));
-            if std::env::var("MH_DEBUG").is_ok() {
-                eprintln!("k {k} {h:?}");
-            }
             if k < 10 {
                 assert_ne!(h.state, MarkerHealthState::Degraded, "scan {k}: {h:?}");
             }
@@ -154,8 +134,9 @@ fn clean_markers_are_not_degraded_in_the_quick_false_positive_scenes() {
 #[test]
 #[ignore = "100 000 scans: run in release"]
 fn clean_markers_are_never_degraded_in_the_false_positive_study() {
-    let (scans, fits, degraded) = false_positive_scenes(&FpSize::full());
+    let size = FpSize::full();
+    let (scans, fits, degraded) = false_positive_scenes(&size);
     eprintln!("{scans} scans, {fits} fits of the real station, {degraded} degraded");
-    assert_eq!(scans, 100_000);
+    assert_eq!(scans, size.scenes * size.scans_per_scene);
     assert_eq!(degraded, 0);
 }

@@ -23,8 +23,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
 use sick_proto::cola2::{
-    CommSettings, DeviceStatus, ErrorCode, Features, Reply, ReplyFrame, Request, RequestError,
-    RequestFrame, TypeCode, VariableIndex, VariableValue, frame_len,
+    CommSettings, ConfigMetadata, DeviceStatus, ErrorCode, Features, Reply, ReplyFrame, Request,
+    RequestError, RequestFrame, TypeCode, VariableIndex, VariableValue, frame_len,
 };
 use sick_proto::encode::{Layout, OwnedInstance, fragment};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -63,6 +63,12 @@ pub struct DeviceInfo {
     pub status: u8,
     /// Variable 17.
     pub device_name: String,
+    /// Variable 14.
+    pub part_number: String,
+    /// Variable 18.
+    pub project_name: String,
+    /// Variable 28: the configuration's checksums and modification / transfer times.
+    pub config: ConfigMetadata,
 }
 
 impl Default for DeviceInfo {
@@ -73,6 +79,19 @@ impl Default for DeviceInfo {
             type_code: "MICS3-CBAZ55ZA1P01".into(),
             status: DeviceStatus::NORMAL_OPERATION.0,
             device_name: "fake-scanner".into(),
+            part_number: "1075843".into(),
+            project_name: "dockd test cell".into(),
+            config: ConfigMetadata {
+                version: *b"R\x01\x00\x00",
+                // 2026-12-13 10:00:00 UTC, days since 1972-01-01 and ms of the day.
+                modification_date: 20070,
+                modification_time: 36_000_000,
+                transfer_date: 20070,
+                transfer_time: 36_060_000,
+                application_checksum: 0x1A2B_3C4D,
+                overall_checksum: 0xC0FF_EE42,
+                integrity_hash: [0x5A; 16],
+            },
         }
     }
 }
@@ -495,6 +514,9 @@ fn variable(d: &DeviceInfo, index: VariableIndex) -> Option<VariableValue> {
         VariableIndex::TYPE_CODE => VariableValue::TypeCode(TypeCode(d.type_code.clone())),
         VariableIndex::DEVICE_STATUS => VariableValue::DeviceStatus(DeviceStatus(d.status)),
         VariableIndex::DEVICE_NAME => VariableValue::DeviceName(d.device_name.clone()),
+        VariableIndex::ORDER_NUMBER => VariableValue::OrderNumber(d.part_number.clone()),
+        VariableIndex::PROJECT_NAME => VariableValue::ProjectName(d.project_name.clone()),
+        VariableIndex::CONFIG_METADATA => VariableValue::ConfigMetadata(d.config),
         _ => return None,
     })
 }
