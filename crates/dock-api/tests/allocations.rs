@@ -1,7 +1,9 @@
 //! Steady-state pipeline processing allocates nothing: the scan streams of `tests/stream`
 //! (both-legs standing, moving-turn with the track's twist, two-scanners fused), each through
-//! its pipeline with one reused detect line (`Pipeline::on_instance_into`) and a clock filter
-//! stamping its `host_time` (`clock::stamp_line`), as dockd's worker runs them: once to warm
+//! its pipeline with one reused detect line (`Pipeline::on_instance_into`), a clock filter
+//! stamping its `host_time` (`clock::stamp_line`) and the scanner and marker health trackers
+//! (`health`, `marker_health`) writing the station objects' `marker_health`, as dockd's worker
+//! runs them: once to warm
 //! the buffers up, then once more later by the capture's length, counted. Heap blocks are
 //! counted by dhat's allocator (this file is its own test binary with a single test: dhat
 //! allows one profiler per process).
@@ -15,6 +17,8 @@ mod stream;
 use std::hint::black_box;
 
 use dock_api::clock::{self, ClockSync};
+use dock_api::health::{HealthTracker, ScanHealth};
+use dock_api::marker_health::{MarkerHealthParams, MarkerHealthTracker};
 use dock_api::{DetectLine, Pipeline};
 use sick_proto::Instance;
 
@@ -28,10 +32,57 @@ fn blocks() -> u64 {
     dhat::HeapStats::get().total_blocks
 }
 
+/// What dockd's worker tracks besides the pipeline: each scanner's health, the stations'
+/// marker health (`dockd::health`, the same calls).
+struct Health {
+    scanners: Vec<HealthTracker>,
+    markers: MarkerHealthTracker,
+}
+
+impl Health {
+    fn new(pipeline: &Pipeline) -> Health {
+        let d = pipeline.detector();
+        Health {
+            scanners: vec![HealthTracker::default(); pipeline.scanner_names().len()],
+            markers: MarkerHealthTracker::new(d.stations(), MarkerHealthParams::of(d.params())),
+        }
+    }
+
+    fn on_scan(
+        &mut self,
+        pipeline: &Pipeline,
+        scanner: usize,
+        inst: &Instance<'_>,
+        now: std::time::Duration,
+        line: &mut DetectLine,
+    ) {
+        black_box(self.scanners[scanner].update(ScanHealth::from_instance(inst), now));
+        let d = pipeline.detector();
+        let Some(features) = pipeline.features(scanner) else {
+            return;
+        };
+        for st in &mut line.stations {
+            let Some(si) = d.stations().iter().position(|m| m.name == st.station) else {
+                continue;
+            };
+            let model = &d.stations()[si];
+            let used = |m: usize| {
+                model
+                    .markers
+                    .get(m)
+                    .is_some_and(|mm| st.markers.contains(&mm.name))
+            };
+            let h = self.markers.detected(si, features, used);
+            MarkerHealthTracker::write(&h, model, &mut st.marker_health);
+        }
+    }
+}
+
 /// Runs `scans` into the reused `line`; the station objects written.
 fn run(
     pipeline: &mut Pipeline,
     clocks: &mut [ClockSync],
+    health: &mut Health,
     line: &mut DetectLine,
     scans: &[stream::Scan],
 ) -> usize {
@@ -44,6 +95,7 @@ fn run(
         let receipt = i64::try_from(scan.at.as_nanos()).unwrap_or(i64::MAX);
         let len = inst.as_bytes().len();
         clock::stamp_line(&mut clocks[scan.scanner], line, inst.header(), len, receipt);
+        health.on_scan(pipeline, scan.scanner, &inst, scan.at, line);
         stations += line.stations.len();
         black_box(&*line);
     }
@@ -59,9 +111,22 @@ fn steady_state_pipeline_processing_allocates_nothing() {
         let second = s.repetition(1);
         let mut clocks = vec![ClockSync::new(); s.pipeline.scanner_names().len()];
         let mut line = DetectLine::default();
-        let warm = run(&mut s.pipeline, &mut clocks, &mut line, &s.scans);
+        let mut health = Health::new(&s.pipeline);
+        let warm = run(
+            &mut s.pipeline,
+            &mut clocks,
+            &mut health,
+            &mut line,
+            &s.scans,
+        );
         let before = blocks();
-        let stations = run(&mut s.pipeline, &mut clocks, &mut line, &second);
+        let stations = run(
+            &mut s.pipeline,
+            &mut clocks,
+            &mut health,
+            &mut line,
+            &second,
+        );
         let n = blocks() - before;
         // The station was found as often as in the first pass (the fixtures show it in every
         // scan of the scanner that sees it), and the clock filter maps the scans.

@@ -113,7 +113,7 @@ impl HealthWork {
                 model
                     .markers
                     .get(m)
-                    .is_some_and(|mm| st.markers.iter().any(|n| *n == mm.name))
+                    .is_some_and(|mm| st.markers.contains(&mm.name))
             };
             let after = tracker.detected(si, features, used);
             if before.state != after.state || before.marker != after.marker {

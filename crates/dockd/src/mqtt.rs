@@ -436,7 +436,7 @@ impl Bridge<'_> {
                         changed |= new != *old;
                         *old = new;
                     }
-                    changed |= crate::health::changed_since(&self.shared, &mut health_changes);
+                    changed |= crate::health::changed_since(self.shared, &mut health_changes);
                     if changed || now.saturating_duration_since(last_status) >= limits::MQTT_STATUS_PERIOD {
                         self.status();
                         last_status = now;
