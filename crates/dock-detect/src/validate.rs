@@ -251,20 +251,7 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
             why: "must be in [0, 1]",
         });
     }
-    if !(p.marker_degraded_loss > 0.0 && p.marker_degraded_loss < 1.0) {
-        return Err(ModelError::Param {
-            name: "marker_degraded_loss",
-            value: p.marker_degraded_loss,
-            why: "must be in (0, 1) (a fraction of the tape's best return)",
-        });
-    }
-    if !(1..=MAX_MARKER_HEALTH_WINDOW).contains(&p.marker_health_window) {
-        return Err(ModelError::Param {
-            name: "marker_health_window",
-            value: p.marker_health_window as f64,
-            why: "must be in [1, 1024] detections",
-        });
-    }
+    validate_marker_health(p)?;
     if !(0.0..=1.0).contains(&p.min_separability) {
         return Err(ModelError::Param {
             name: "min_separability",
@@ -287,6 +274,25 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
                 why: "is below its minimum (3 for point counts, 1 otherwise)",
             });
         }
+    }
+    Ok(())
+}
+
+/// The marker health keys of `[detector]` (read by the pipeline's caller, not the detector).
+fn validate_marker_health(p: &DetectorParams) -> Result<(), ModelError> {
+    if !(p.marker_degraded_loss > 0.0 && p.marker_degraded_loss < 1.0) {
+        return Err(ModelError::Param {
+            name: "marker_degraded_loss",
+            value: p.marker_degraded_loss,
+            why: "must be in (0, 1) (a fraction of the tape's best return)",
+        });
+    }
+    if !(1..=MAX_MARKER_HEALTH_WINDOW).contains(&p.marker_health_window) {
+        return Err(ModelError::Param {
+            name: "marker_health_window",
+            value: p.marker_health_window as f64,
+            why: "must be in [1, 1024] detections",
+        });
     }
     Ok(())
 }
