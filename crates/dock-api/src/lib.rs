@@ -2,6 +2,8 @@
 //!
 //! - [`pipeline`]: a reassembled data-output instance → the detector → a [`json::DetectLine`]
 //!   (with [`pipeline::to_scan`], the beams as the detector sees them). `now` is an argument.
+//! - [`health`]: the scanner's health from its scans (conditions, beams flagged, cut-off paths)
+//!   and the markers' health DTO.
 //! - [`clock`]: the scanner clock on the host clock (a software PLL, pure).
 //! - [`json`], [`picture`], [`live`], [`method`], [`rpc`]: the API contract
 //!   (`dock-contract`), re-exported under these paths, with what makes its values from the
@@ -16,7 +18,9 @@
 #![forbid(unsafe_code)]
 
 pub mod clock;
+pub mod health;
 mod json_ext;
+pub mod marker_health;
 pub mod method;
 mod picture_build;
 pub mod pipeline;

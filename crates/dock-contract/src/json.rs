@@ -172,6 +172,11 @@ pub struct StationJson {
     /// still used; this says it is in doubt. An addition to the contract.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub motion_disagrees: bool,
+    /// The health of the station's markers' tape over its last detections (written by the
+    /// daemon after the fit, see `dock_api::health::MarkerHealthJson`). Absent when not
+    /// tracked (`dockctl detect`, the studies).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub marker_health: Option<crate::health::MarkerHealthJson>,
 }
 
 /// Why a station object's motion is what it is.

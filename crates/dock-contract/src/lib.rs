@@ -16,6 +16,7 @@
 #![forbid(unsafe_code)]
 
 pub mod endpoint;
+pub mod health;
 pub mod json;
 pub mod live;
 pub mod method;

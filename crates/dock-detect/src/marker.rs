@@ -406,6 +406,7 @@ mod tests {
             points: 50,
             point_range: 0..50,
             length: (to - from).norm(),
+            bits: 3,
             model_length: m.length(),
             line: Line {
                 point: nalgebra::center(&from, &to),
@@ -413,6 +414,9 @@ mod tests {
             },
             spacing: 0.002,
             margin: 100.0,
+            split: f64::INFINITY,
+            weakest_bits: [0, 0],
+            tape_level: 200.0,
             assignment: None,
         }
     }

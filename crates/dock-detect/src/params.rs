@@ -116,6 +116,16 @@ pub struct DetectorParams {
     /// when no fresh odometry is pushed. Off, only odometry moves the beams (else none); the
     /// pipeline (`dock-api`) reads it, the detector does not.
     pub motion_track: bool,
+    /// Marker health: a face whose tape returns, on average over its last
+    /// `marker_health_window` detections, this fraction less than the best it has shown is
+    /// `degraded`. The pipeline's caller (dockd) reads it, the detector does not; see
+    /// docs/markers.md.
+    pub marker_degraded_loss: f64,
+    /// Marker health: detections each face's mean margin runs over.
+    pub marker_health_window: usize,
+    /// Marker health: a marker read before and missing from this many consecutive detections
+    /// of its station is `unreadable`.
+    pub marker_unreadable_after: usize,
 }
 
 impl Default for DetectorParams {
@@ -153,6 +163,9 @@ impl Default for DetectorParams {
             max_rms_m: 0.01,
             min_fit_points: 12,
             motion_track: true,
+            marker_degraded_loss: 0.15,
+            marker_health_window: 16,
+            marker_unreadable_after: 30,
         }
     }
 }

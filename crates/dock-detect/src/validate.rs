@@ -28,6 +28,10 @@ pub const MAX_FACES_PER_MARKER: usize = 8;
 /// surely a typo and would move every tape point off its face.
 pub const MAX_TAPE_CORRECTION_M: f64 = 0.05;
 
+/// Most detections the marker health's window may span: each face of every marker keeps one
+/// number per detection of it (1024 is half a minute of a docking approach at 30 ms).
+pub const MAX_MARKER_HEALTH_WINDOW: usize = 1024;
+
 /// Two faces meet at a corner when their ends are closer than this (m) in the model.
 pub const CORNER_EPS_M: f64 = 1e-3;
 
@@ -247,6 +251,7 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
             why: "must be in [0, 1]",
         });
     }
+    validate_marker_health(p)?;
     if !(0.0..=1.0).contains(&p.min_separability) {
         return Err(ModelError::Param {
             name: "min_separability",
@@ -258,6 +263,7 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
         ("min_segment_points", p.min_segment_points, 3usize),
         ("min_subface_points", p.min_subface_points, 1),
         ("max_iterations", p.max_iterations, 1),
+        ("marker_unreadable_after", p.marker_unreadable_after, 1),
         ("min_fit_points", p.min_fit_points, 3),
     ];
     for (name, value, min) in counts {
@@ -268,6 +274,25 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
                 why: "is below its minimum (3 for point counts, 1 otherwise)",
             });
         }
+    }
+    Ok(())
+}
+
+/// The marker health keys of `[detector]` (read by the pipeline's caller, not the detector).
+fn validate_marker_health(p: &DetectorParams) -> Result<(), ModelError> {
+    if !(p.marker_degraded_loss > 0.0 && p.marker_degraded_loss < 1.0) {
+        return Err(ModelError::Param {
+            name: "marker_degraded_loss",
+            value: p.marker_degraded_loss,
+            why: "must be in (0, 1) (a fraction of the tape's best return)",
+        });
+    }
+    if !(1..=MAX_MARKER_HEALTH_WINDOW).contains(&p.marker_health_window) {
+        return Err(ModelError::Param {
+            name: "marker_health_window",
+            value: p.marker_health_window as f64,
+            why: "must be in [1, 1024] detections",
+        });
     }
     Ok(())
 }

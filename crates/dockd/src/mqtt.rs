@@ -446,6 +446,7 @@ impl Bridge<'_> {
         let mut states =
             vec![dock_api::method::status::StreamState::Waiting; self.shared.scanners.len()];
         let mut last_status = Instant::now();
+        let mut health_changes = 0;
         loop {
             tokio::select! {
                 biased;
@@ -477,6 +478,7 @@ impl Bridge<'_> {
                         changed |= new != *old;
                         *old = new;
                     }
+                    changed |= crate::health::changed_since(self.shared, &mut health_changes);
                     if changed || now.saturating_duration_since(last_status) >= limits::MQTT_STATUS_PERIOD {
                         self.status();
                         last_status = now;

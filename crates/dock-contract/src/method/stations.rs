@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::health::MarkerHealthJson;
 use crate::json::{
     CorrectionJson, MotionSource, MotionState, PoseJson, RestartReason, StationJson, TwistJson,
 };
@@ -40,6 +41,10 @@ pub struct StationEntry {
     /// The filter holds this scan's pose back as a possible outlier ([`StationJson::held`]).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub held: bool,
+    /// The health of the station's markers' tape ([`StationJson::marker_health`]); absent when
+    /// not tracked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub marker_health: Option<MarkerHealthJson>,
     /// Names of the markers used.
     pub markers: Vec<String>,
     /// Where the scan's twist came from ([`StationJson::motion`]).
@@ -87,6 +92,7 @@ impl StationEntry {
             dock: s.dock,
             dock_filtered: s.dock_filtered,
             held: s.held,
+            marker_health: s.marker_health.clone(),
             markers: s.markers.clone(),
             motion: s.motion,
             motion_disagrees: s.motion_disagrees,
@@ -124,6 +130,8 @@ struct EntryOf<'a> {
     dock_filtered: &'a PoseJson,
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     held: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    marker_health: &'a Option<MarkerHealthJson>,
     markers: &'a [String],
     motion: MotionSource,
     #[serde(skip_serializing_if = "std::ops::Not::not")]
@@ -149,6 +157,7 @@ fn entries_of<S: serde::Serializer>(stations: &&[StationJson], ser: S) -> Result
         dock: &s.dock,
         dock_filtered: &s.dock_filtered,
         held: s.held,
+        marker_health: &s.marker_health,
         markers: &s.markers,
         motion: s.motion,
         motion_disagrees: s.motion_disagrees,

@@ -54,6 +54,7 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
             .values()
             .filter_map(|r| r.station().map(StationMotionStatus::of))
             .collect(),
+        marker_health: crate::health::marker_health(shared),
     }
 }
 
@@ -135,5 +136,9 @@ fn scanner(s: &ScannerState, started: Instant, now: Instant) -> ScannerStatus {
             .and_then(|r| r.tape)
             .map(TapeStatusJson::from_tape),
         clock: record.as_ref().and_then(|r| crate::clock::status(&r.clock)),
+        health: record
+            .as_ref()
+            .and_then(|r| r.health.to_json(now.saturating_duration_since(started))),
+        identity: lock(&s.cola2).as_ref().and_then(|c| c.device.clone()),
     }
 }

@@ -1,0 +1,325 @@
+//! The scanner's health as its data output reports it (the general system state block, the
+//! beams' status bits, the intrusion block), tracked over scans with how long each condition has
+//! held; and the DTOs `status` shows it with.
+//!
+//! [`ScanHealth::from_instance`] reads one scan; [`HealthTracker::update`] keeps the latest and
+//! the instant each condition took its value, and says which conditions changed. Both are pure
+//! (`now` is an argument), copy fixed-size values only and allocate nothing: the daemon runs them
+//! on every scan. The DTOs ([`HealthJson`]) are built only when `status` is asked for.
+
+use std::time::Duration;
+
+use sick_proto::Instance;
+use sick_proto::wire::intrusion::MAX_PATHS;
+
+/// The beam status bit "contamination" (sick-protocol.md §4).
+const BEAM_CONTAMINATION: u8 = 0x10;
+/// The beam status bit "contamination warning".
+const BEAM_CONTAMINATION_WARNING: u8 = 0x20;
+
+/// The general system state's boolean conditions, in the order of [`Condition::ALL`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Condition {
+    /// Byte 0 bit 0: the safety function runs.
+    RunMode,
+    /// Byte 0 bit 1: standby (sleep) mode.
+    Standby,
+    /// Byte 0 bit 2: the optics cover is contaminated (warning).
+    ContaminationWarning,
+    /// Byte 0 bit 3: the optics cover is contaminated (error: the device switches off).
+    ContaminationError,
+    /// Byte 0 bit 4: reference contour status.
+    ReferenceContour,
+    /// Byte 0 bit 5: manipulation detected.
+    Manipulation,
+    /// Byte 15 bit 0: application error.
+    ApplicationError,
+    /// Byte 15 bit 1: device error.
+    DeviceError,
+}
+
+/// How many [`Condition`]s there are.
+pub use dock_contract::health::CONDITIONS;
+
+impl Condition {
+    /// Every condition, in the order of their bits in [`ScanHealth::conditions`].
+    pub const ALL: [Condition; CONDITIONS] = [
+        Condition::RunMode,
+        Condition::Standby,
+        Condition::ContaminationWarning,
+        Condition::ContaminationError,
+        Condition::ReferenceContour,
+        Condition::Manipulation,
+        Condition::ApplicationError,
+        Condition::DeviceError,
+    ];
+
+    /// The name in `status`, `/metrics` and the log (snake case).
+    pub fn name(self) -> &'static str {
+        match self {
+            Condition::RunMode => "run_mode",
+            Condition::Standby => "standby",
+            Condition::ContaminationWarning => "contamination_warning",
+            Condition::ContaminationError => "contamination_error",
+            Condition::ReferenceContour => "reference_contour",
+            Condition::Manipulation => "manipulation",
+            Condition::ApplicationError => "application_error",
+            Condition::DeviceError => "device_error",
+        }
+    }
+
+    /// Whether the condition being set is a fault to act on (everything but `run_mode`, whose
+    /// fault is being cleared; see docs/commissioning.md).
+    pub fn is_fault_when(self, set: bool) -> bool {
+        match self {
+            Condition::RunMode => !set,
+            _ => set,
+        }
+    }
+
+    fn bit(self) -> u8 {
+        1 << (self as u8)
+    }
+}
+
+/// What one scan says of the scanner's health: fixed-size, `Copy`, read without allocation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ScanHealth {
+    /// The scan's number (data-output header), to tell which scan the health is from.
+    pub scan_number: u32,
+    /// Whether the scan carried a general system state block (all the fields below but the
+    /// beam counts and `fields_interrupted` are zero without it).
+    pub general_system_state: bool,
+    /// The conditions, bit `c as u8` for each [`Condition`] `c`.
+    pub conditions: u8,
+    /// Safe cut-off paths (bit 0 = path 1), bytes 1–3 of the block.
+    pub safe_cut_off_paths: u32,
+    /// Non-safe cut-off paths, bytes 4–6.
+    pub non_safe_cut_off_paths: u32,
+    /// Cut-off paths that require a reset, bytes 7–9.
+    pub reset_required_cut_off_paths: u32,
+    /// The current monitoring case of tables 1–4.
+    pub monitoring_case: [u8; 4],
+    /// Beams with the contamination warning status bit; `None` without a measurement block.
+    pub beams_contamination_warning: Option<u32>,
+    /// Beams with the contamination (error) status bit; `None` without a measurement block.
+    pub beams_contamination: Option<u32>,
+    /// Cut-off paths (bit 0 = path 1) whose field holds at least one beam; `None` when the
+    /// scan carried no intrusion block (or its records do not parse).
+    pub fields_interrupted: Option<u32>,
+}
+
+impl ScanHealth {
+    /// Reads the health of one scan.
+    pub fn from_instance(instance: &Instance<'_>) -> ScanHealth {
+        let mut h = ScanHealth {
+            scan_number: instance.header().scan_number,
+            ..ScanHealth::default()
+        };
+        if let Some(s) = instance.system_state() {
+            h.general_system_state = true;
+            h.conditions = (s.state_flags & 0x3F) | ((s.error_flags & 0x03) << 6);
+            h.safe_cut_off_paths = s.safe_cut_off_paths.0;
+            h.non_safe_cut_off_paths = s.non_safe_cut_off_paths.0;
+            h.reset_required_cut_off_paths = s.reset_required_cut_off_paths.0;
+            h.monitoring_case = s.monitoring_cases;
+        }
+        if let Some(m) = instance.measurement() {
+            // The status byte is the fourth of each 4-byte record.
+            let (mut warning, mut error) = (0u32, 0u32);
+            for r in m.as_bytes().as_chunks::<4>().0 {
+                warning += u32::from(r[3] & BEAM_CONTAMINATION_WARNING != 0);
+                error += u32::from(r[3] & BEAM_CONTAMINATION != 0);
+            }
+            h.beams_contamination_warning = Some(warning);
+            h.beams_contamination = Some(error);
+        }
+        h.fields_interrupted = instance.intrusion().and_then(|i| {
+            let mut paths = 0u32;
+            for p in i.paths() {
+                let p = p.ok()?;
+                if p.index < MAX_PATHS && p.flags.iter().any(|&b| b != 0) {
+                    paths |= 1 << p.index;
+                }
+            }
+            Some(paths)
+        });
+        h
+    }
+
+    /// Whether condition `c` is set (false without a general system state block).
+    pub fn condition(&self, c: Condition) -> bool {
+        self.conditions & c.bit() != 0
+    }
+}
+
+/// A change of one condition between two scans, for the log and the notification.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConditionChange {
+    /// Which.
+    pub condition: Condition,
+    /// Its new value.
+    pub set: bool,
+    /// How long it held its old value (from the first scan that showed it, or from the first
+    /// scan of the tracker).
+    pub held: Duration,
+}
+
+/// The latest scan's health and when each condition took its value.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct HealthTracker {
+    latest: Option<ScanHealth>,
+    /// Per condition, the `now` of the first scan that showed its current value.
+    since: [Duration; CONDITIONS],
+    /// When the general system state block appeared or went away.
+    block_since: Duration,
+}
+
+/// What [`HealthTracker::update`] found changed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct HealthChanges {
+    /// The conditions that changed (bit as in [`ScanHealth::conditions`]).
+    pub conditions: u8,
+    /// Their values now (same bits).
+    pub values: u8,
+    /// Per condition that changed, how long it had held its old value.
+    pub held: [Duration; CONDITIONS],
+    /// Whether the general system state block appeared or went away.
+    pub block: bool,
+    /// Whether the open cut-off paths, the monitoring case or the interrupted fields changed.
+    pub paths: bool,
+}
+
+impl HealthChanges {
+    /// Whether anything `status` subscribers should hear of changed.
+    pub fn any(&self) -> bool {
+        self.conditions != 0 || self.block || self.paths
+    }
+
+    /// One record per condition that changed, in [`Condition::ALL`] order.
+    pub fn iter(&self) -> impl Iterator<Item = ConditionChange> + '_ {
+        Condition::ALL
+            .into_iter()
+            .filter(|c| self.conditions & c.bit() != 0)
+            .map(|c| ConditionChange {
+                condition: c,
+                set: self.values & c.bit() != 0,
+                held: self.held[c as usize],
+            })
+    }
+}
+
+impl HealthTracker {
+    /// Takes in `scan` at `now` (the scan's arrival on the caller's clock) and returns what
+    /// changed since the scan before. The first scan changes nothing (there is nothing to log).
+    pub fn update(&mut self, scan: ScanHealth, now: Duration) -> HealthChanges {
+        let Some(old) = self.latest.replace(scan) else {
+            self.since = [now; CONDITIONS];
+            self.block_since = now;
+            return HealthChanges::default();
+        };
+        let mut ch = HealthChanges {
+            conditions: old.conditions ^ scan.conditions,
+            values: scan.conditions,
+            held: [Duration::ZERO; CONDITIONS],
+            block: old.general_system_state != scan.general_system_state,
+            paths: (
+                old.safe_cut_off_paths,
+                old.non_safe_cut_off_paths,
+                old.reset_required_cut_off_paths,
+                old.monitoring_case,
+                old.fields_interrupted,
+            ) != (
+                scan.safe_cut_off_paths,
+                scan.non_safe_cut_off_paths,
+                scan.reset_required_cut_off_paths,
+                scan.monitoring_case,
+                scan.fields_interrupted,
+            ),
+        };
+        if ch.block {
+            self.block_since = now;
+            // Without the block the conditions are unknown, not cleared: no change is logged.
+            ch.conditions = 0;
+            self.since = [now; CONDITIONS];
+        }
+        for c in Condition::ALL {
+            if ch.conditions & c.bit() != 0 {
+                let i = c as usize;
+                ch.held[i] = now.saturating_sub(self.since[i]);
+                self.since[i] = now;
+            }
+        }
+        ch
+    }
+
+    /// When the general system state block last appeared or went away (or the first scan).
+    pub fn block_since(&self) -> Duration {
+        self.block_since
+    }
+
+    /// The latest scan's health, `None` before the first.
+    pub fn latest(&self) -> Option<&ScanHealth> {
+        self.latest.as_ref()
+    }
+
+    /// Per condition, the `now` of the first scan that showed its current value.
+    pub fn since(&self) -> &[Duration; CONDITIONS] {
+        &self.since
+    }
+
+    /// The DTO at `now` (same clock as `update`'s).
+    pub fn to_json(&self, now: Duration) -> Option<HealthJson> {
+        self.latest.map(|h| health_json(&h, &self.since, now))
+    }
+}
+
+/// The path numbers (1-based) set in a cut-off path bitset.
+pub fn path_numbers(bits: u32) -> Vec<u8> {
+    (0..24u8)
+        .filter(|i| bits & (1 << i) != 0)
+        .map(|i| i + 1)
+        .collect()
+}
+
+pub use dock_contract::health::{
+    ConditionsSince, CutOffPathsJson, HealthJson, MarkerHealthJson, MarkerHealthState,
+};
+
+/// The DTO of `h`, whose conditions took their values at `since`, at `now`.
+pub fn health_json(h: &ScanHealth, since: &[Duration; CONDITIONS], now: Duration) -> HealthJson {
+    let gss = h.general_system_state;
+    let c = |c: Condition| gss.then(|| h.condition(c));
+    let ms = |c: Condition| crate::method::millis(now.saturating_sub(since[c as usize]));
+    HealthJson {
+        scan_number: h.scan_number,
+        general_system_state: gss,
+        run_mode: c(Condition::RunMode),
+        standby: c(Condition::Standby),
+        contamination_warning: c(Condition::ContaminationWarning),
+        contamination_error: c(Condition::ContaminationError),
+        reference_contour: c(Condition::ReferenceContour),
+        manipulation: c(Condition::Manipulation),
+        application_error: c(Condition::ApplicationError),
+        device_error: c(Condition::DeviceError),
+        beams_contamination_warning: h.beams_contamination_warning,
+        beams_contamination: h.beams_contamination,
+        cut_off_paths: gss.then(|| CutOffPathsJson {
+            safe: path_numbers(h.safe_cut_off_paths),
+            non_safe: path_numbers(h.non_safe_cut_off_paths),
+            reset_required: path_numbers(h.reset_required_cut_off_paths),
+        }),
+        monitoring_case: gss.then_some(h.monitoring_case),
+        fields_interrupted: h.fields_interrupted.map(path_numbers),
+        since_ms: ConditionsSince {
+            run_mode: ms(Condition::RunMode),
+            standby: ms(Condition::Standby),
+            contamination_warning: ms(Condition::ContaminationWarning),
+            contamination_error: ms(Condition::ContaminationError),
+            reference_contour: ms(Condition::ReferenceContour),
+            manipulation: ms(Condition::Manipulation),
+            application_error: ms(Condition::ApplicationError),
+            device_error: ms(Condition::DeviceError),
+        },
+    }
+}
