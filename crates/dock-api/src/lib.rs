@@ -2,6 +2,7 @@
 //!
 //! - [`pipeline`]: a reassembled data-output instance → the detector → a [`json::DetectLine`]
 //!   (with [`pipeline::to_scan`], the beams as the detector sees them). `now` is an argument.
+//! - [`beams`]: the `beams` notification (every beam of a scan, for the bridges' scans).
 //! - [`clock`]: the scanner clock on the host clock (a software PLL, pure).
 //! - [`json`]: the detect line's DTOs and the rounding of every number written.
 //! - [`picture`]: [`picture::ScanPicture`], the `scan` method's reply and `dockctl plot`'s input.
@@ -16,6 +17,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod beams;
 pub mod clock;
 pub mod json;
 pub mod live;

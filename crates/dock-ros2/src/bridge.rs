@@ -50,6 +50,8 @@ pub struct Options {
     /// The odometry topic whose twists go to dockd (relative to the namespace, e.g. `odom`);
     /// `None`: no subscription, nothing forwarded.
     pub odom_topic: Option<String>,
+    /// The scanners' LaserScan, tf_static and diagnostics ([`crate::sensors`]).
+    pub sensors: crate::sensors::SensorOptions,
 }
 
 /// Channels to the dockd client.
@@ -61,7 +63,14 @@ pub struct Links {
     pub odometry: mpsc::Sender<OdometryParams>,
     /// Detection on/off.
     pub active: watch::Sender<bool>,
+    /// `beams` notifications from dockd (the scanners' scans).
+    pub beams: mpsc::Receiver<dock_api::beams::BeamsNote>,
+    /// `status` notifications from dockd (for diagnostics).
+    pub status: mpsc::Receiver<crate::diagnostics::StatusView>,
 }
+
+/// How often `diagnostics` is published (ROS's diagnostic_updater default: 1 Hz).
+pub const DIAGNOSTICS_PERIOD: Duration = Duration::from_secs(1);
 
 /// QoS of everything published: what Nav2's docking server subscribes `detected_dock_pose`
 /// with (reliable, volatile, keep last 10).
@@ -84,7 +93,7 @@ pub fn odom_qos() -> QosProfile {
 /// The absolute name of `rel` (e.g. `dockd/markers`) in the namespace `ns` (e.g. `/` or
 /// `/agv1`): `/dockd/markers`, `/agv1/dockd/markers`. Resolved here because ros2-client's
 /// relative names in the root namespace come out as `rt//name` on the wire.
-fn name(ns: &str, rel: &str) -> anyhow::Result<Name> {
+pub(crate) fn name(ns: &str, rel: &str) -> anyhow::Result<Name> {
     let (dir, base) = rel.rsplit_once('/').unwrap_or(("", rel));
     let mut space = ns.trim_end_matches('/').to_owned();
     if !dir.is_empty() {
@@ -142,6 +151,39 @@ struct Logs {
     missing: Every,
 }
 
+impl Publishers {
+    fn new(node: &mut Node) -> anyhow::Result<Publishers> {
+        Ok(Publishers {
+            pose: publisher(node, "detected_dock_pose", pose_type())?,
+            markers: publisher(
+                node,
+                "dockd/markers",
+                MessageTypeName::new("visualization_msgs", "MarkerArray"),
+            )?,
+            corrections: HashMap::new(),
+        })
+    }
+}
+
+/// The subscription of the odometry topic, if one is forwarded.
+fn odom_subscription(
+    node: &mut Node,
+    topic: Option<&str>,
+) -> anyhow::Result<Option<ros2_client::Subscription<Odometry>>> {
+    let Some(topic) = topic else { return Ok(None) };
+    let t = node
+        .create_topic(
+            &name(node.namespace(), topic)?,
+            MessageTypeName::new("nav_msgs", "Odometry"),
+            &odom_qos(),
+        )
+        .map_err(|e| anyhow::anyhow!("topic {topic}: {e:?}"))?;
+    let sub = node
+        .create_subscription::<Odometry>(&t, None)
+        .map_err(|e| anyhow::anyhow!("subscription {topic}: {e:?}"))?;
+    Ok(Some(sub))
+}
+
 /// Runs the node until `shutdown`.
 pub async fn run(
     opts: Options,
@@ -159,31 +201,8 @@ pub async fn run(
         .spinner()
         .map_err(|e| anyhow::anyhow!("ROS spinner: {e:?}"))?;
     let spin = tokio::spawn(spinner.spin());
-    let pubs = Publishers {
-        pose: publisher(&mut node, "detected_dock_pose", pose_type())?,
-        markers: publisher(
-            &mut node,
-            "dockd/markers",
-            MessageTypeName::new("visualization_msgs", "MarkerArray"),
-        )?,
-        corrections: HashMap::new(),
-    };
-    let odom = match &opts.odom_topic {
-        Some(topic) => {
-            let t = node
-                .create_topic(
-                    &name(node.namespace(), topic)?,
-                    MessageTypeName::new("nav_msgs", "Odometry"),
-                    &odom_qos(),
-                )
-                .map_err(|e| anyhow::anyhow!("topic {topic}: {e:?}"))?;
-            let sub = node
-                .create_subscription::<Odometry>(&t, None)
-                .map_err(|e| anyhow::anyhow!("subscription {topic}: {e:?}"))?;
-            Some(sub)
-        }
-        None => None,
-    };
+    let pubs = Publishers::new(&mut node)?;
+    let odom = odom_subscription(&mut node, opts.odom_topic.as_deref())?;
     let trigger = ServiceTypeName::new("std_srvs", "Trigger");
     let service = |node: &mut Node, n: &str| {
         node.create_server::<TriggerRequest, TriggerResponse>(
@@ -195,29 +214,14 @@ pub async fn run(
         )
         .map_err(|e| anyhow::anyhow!("service {n}: {e:?}"))
     };
+    let mut sensors = crate::sensors::Sensors::new(&mut node, opts.sensors.clone())?;
+    let mut diagnostics = tokio::time::interval(DIAGNOSTICS_PERIOD);
     let start = service(&mut node, "dockd/start_detection")?;
     let stop = service(&mut node, "dockd/stop_detection")?;
     info!(domain = opts.domain, namespace = %opts.namespace, frame = %opts.frame,
         station = opts.station.as_deref().unwrap_or("(any)"), pose = ?opts.pose,
         odom = opts.odom_topic.as_deref().unwrap_or("(not forwarded)"), "ROS node up");
-    let every = |s| Every::new(Duration::from_secs(s));
-    let mut st = State {
-        node,
-        opts,
-        pubs,
-        last_station: None,
-        last_stamp: None,
-        logs: Logs {
-            stamp: every(10),
-            publish: every(10),
-            odom: every(10),
-            stations: every(60),
-            missing: every(10),
-        },
-        published: 0,
-        odom_forwarded: 0,
-        odom_skipped: 0,
-    };
+    let mut st = State::new(node, opts, pubs);
     let mut odom_stream = match &odom {
         Some(sub) => sub.async_stream().boxed(),
         None => futures::stream::pending().boxed(),
@@ -237,6 +241,15 @@ pub async fn run(
                     st.on_line(&line).await;
                 }
             }
+            note = links.beams.recv() => {
+                let Some(note) = note else { break };
+                sensors.on_beams(&mut st.node, note).await;
+            }
+            s = links.status.recv() => {
+                let Some(s) = s else { break };
+                sensors.on_status(s);
+            }
+            _ = diagnostics.tick() => sensors.tick().await,
             o = odom_stream.next() => {
                 if let Some(o) = o {
                     let odo = o.map(|(m, _)| m).map_err(|e| format!("{e:?}"));
@@ -280,7 +293,14 @@ fn log_graph(g: &GraphEvent) {
     let Some(topic) = e.name.as_deref() else {
         return;
     };
-    let ours = ["detected_dock_pose", "odom", "dockd/"];
+    let ours = [
+        "detected_dock_pose",
+        "odom",
+        "dockd/",
+        "/scan",
+        "tf_static",
+        "diagnostics",
+    ];
     if ours.iter().any(|t| topic.contains(t)) {
         info!(topic, kind = ?e.kind, type_name = e.type_name.as_deref().unwrap_or("?"),
             node = %e.node_name, "DDS peer {what}");
@@ -288,6 +308,27 @@ fn log_graph(g: &GraphEvent) {
 }
 
 impl State {
+    fn new(node: Node, opts: Options, pubs: Publishers) -> State {
+        let every = |s| Every::new(Duration::from_secs(s));
+        State {
+            node,
+            opts,
+            pubs,
+            last_station: None,
+            last_stamp: None,
+            logs: Logs {
+                stamp: every(10),
+                publish: every(10),
+                odom: every(10),
+                stations: every(60),
+                missing: every(10),
+            },
+            published: 0,
+            odom_forwarded: 0,
+            odom_skipped: 0,
+        }
+    }
+
     /// Publishes what one detect line shows.
     async fn on_line(&mut self, line: &DetectLine) {
         if line.stations.is_empty() && line.markers.is_empty() {

@@ -24,7 +24,9 @@ use tracing::{info, warn};
 use crate::limit::Every;
 
 /// The longest line accepted from dockd. A detect line with many stations and faces is a few
-/// kB; dockd's `scan` results (points of 2751 beams) stay under 1 MiB and are never asked for.
+/// kB, a `beams` notification of 2751 beams 22 kB (of the most a scan holds, 16 382 beams,
+/// 131 kB); dockd's `scan` results (points of 2751 beams) stay under 1 MiB and are never asked
+/// for.
 pub const MAX_LINE: usize = 1 << 20;
 
 /// First wait before reconnecting; doubled after each failure up to [`BACKOFF_MAX`].
@@ -117,6 +119,14 @@ pub struct Client {
     pub odometry: mpsc::Receiver<OdometryParams>,
     /// Whether detection is on (subscribed to `scans`).
     pub active: watch::Receiver<bool>,
+    /// Topics subscribed for the whole connection, whether detection is on or not (`beams`
+    /// for the scanners' scans, `status` for diagnostics).
+    pub topics: Vec<&'static str>,
+    /// `beams` notifications go here; full means the ROS side is behind and the scan is
+    /// dropped.
+    pub beams: mpsc::Sender<dock_api::beams::BeamsNote>,
+    /// `status` notifications go here (the same when full).
+    pub status: mpsc::Sender<crate::diagnostics::StatusView>,
 }
 
 /// Any message from dockd: a notification (`method`) or an answer (`id`).
@@ -237,6 +247,17 @@ impl Client {
         while self.odometry.try_recv().is_ok() {}
         let mut subscribed = false;
         info!(dockd = %addr, "dockd: connected");
+        for topic in self.topics.clone() {
+            let params = serde_json::json!({ "topics": [topic] });
+            match call(&mut conn, &mut next_id, "subscribe", Some(params)).await {
+                Ok(()) => info!(dockd = %addr, topic, "dockd: subscribed"),
+                // An older dockd without the topic: the rest still works.
+                Err(Ended::Refused { code, message, .. }) => {
+                    warn!(dockd = %addr, topic, code, %message, "dockd refused the topic; its ROS topics stay silent")
+                }
+                Err(e) => return Err(e),
+            }
+        }
         loop {
             let want = *self.active.borrow_and_update();
             if want != subscribed {
@@ -323,6 +344,34 @@ impl Client {
                     Err(e) => {
                         if let Some(suppressed) = logs.malformed.check(now) {
                             warn!(cause = %e, suppressed, "dockd: scan notification not a detect line");
+                        }
+                    }
+                }
+            }
+            (Some("beams"), Some(params), _) => {
+                match serde_json::from_str::<dock_api::beams::BeamsNote>(params.get()) {
+                    Ok(note) => {
+                        if self.beams.try_send(note).is_err()
+                            && let Some(suppressed) = logs.behind.check(now)
+                        {
+                            warn!(suppressed, "ROS side behind: scan dropped");
+                        }
+                    }
+                    Err(e) => {
+                        if let Some(suppressed) = logs.malformed.check(now) {
+                            warn!(cause = %e, suppressed, "dockd: beams notification not readable");
+                        }
+                    }
+                }
+            }
+            (Some("status"), Some(params), _) => {
+                match serde_json::from_str::<crate::diagnostics::StatusView>(params.get()) {
+                    Ok(s) => {
+                        let _ = self.status.try_send(s);
+                    }
+                    Err(e) => {
+                        if let Some(suppressed) = logs.malformed.check(now) {
+                            warn!(cause = %e, suppressed, "dockd: status notification not readable");
                         }
                     }
                 }

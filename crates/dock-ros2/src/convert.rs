@@ -23,7 +23,7 @@ pub enum StampError {
     /// jumped, `status` `clock`), or a dockd older than the bridge (before issue 10 lines had
     /// no `host_time` until the filter locked, the first second).
     #[error(
-        "detect line of scan {scan_number} has no host_time (dockd's clock filter held it back: \
+        "scan {scan_number} has no host_time (dockd's clock filter held it back: \
          the scanner's clock jumped? see `dockctl status`; or dockd too old); not published"
     )]
     Missing {
@@ -31,7 +31,7 @@ pub enum StampError {
         scan_number: u32,
     },
     /// `host_time` is not RFC 3339.
-    #[error("detect line of scan {scan_number}: host_time {text:?} is not RFC 3339: {cause}")]
+    #[error("scan {scan_number}: host_time {text:?} is not RFC 3339: {cause}")]
     Malformed {
         /// The scan.
         scan_number: u32,
@@ -41,7 +41,7 @@ pub enum StampError {
         cause: String,
     },
     /// Before 1970 or after 2038 (ROS's `Time.sec` is an i32).
-    #[error("detect line of scan {scan_number}: host_time {text:?} is outside ROS Time's range")]
+    #[error("scan {scan_number}: host_time {text:?} is outside ROS Time's range")]
     OutOfRange {
         /// The scan.
         scan_number: u32,
@@ -52,11 +52,13 @@ pub enum StampError {
 
 /// The ROS stamp of a detect line: its `host_time`.
 pub fn stamp(line: &DetectLine) -> Result<Time, StampError> {
-    let scan_number = line.scan_number;
-    let text = line
-        .host_time
-        .as_deref()
-        .ok_or(StampError::Missing { scan_number })?;
+    host_stamp(line.host_time.as_deref(), line.scan_number)
+}
+
+/// The ROS stamp of a `host_time` dockd sent about scan `scan_number` (a detect line's, or a
+/// `beams` notification's first beam).
+pub fn host_stamp(host_time: Option<&str>, scan_number: u32) -> Result<Time, StampError> {
+    let text = host_time.ok_or(StampError::Missing { scan_number })?;
     let at = time::OffsetDateTime::parse(text, &time::format_description::well_known::Rfc3339)
         .map_err(|e| StampError::Malformed {
             scan_number,

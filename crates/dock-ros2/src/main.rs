@@ -12,12 +12,23 @@ use tracing::{error, info};
 mod bridge;
 mod client;
 mod convert;
+mod diagnostics;
 mod limit;
 mod msg;
+mod scan;
+mod sensors;
+mod tf;
 
 /// Detect lines waiting for the ROS side: a few scans (30 ms each); older ones are dropped
 /// rather than published late.
 const LINE_QUEUE: usize = 8;
+
+/// Scans (`beams` notifications, 30 ms each) waiting for the ROS side; older ones are dropped
+/// rather than published late.
+const BEAMS_QUEUE: usize = 4;
+
+/// `status` notifications waiting for the ROS side (one a second, or on a change).
+const STATUS_QUEUE: usize = 4;
 
 /// Odometry messages waiting for dockd (odometry comes at 20–100 Hz; a second's worth).
 const ODOMETRY_QUEUE: usize = 64;
@@ -71,6 +82,23 @@ struct Args {
     /// Start with detection stopped (until the start service is called).
     #[arg(long)]
     stopped: bool,
+    /// Do not publish the scanners' scans (`<scanner>/scan`) nor their mounts (`tf_static`);
+    /// dockd then sends no beams.
+    #[arg(long)]
+    no_scans: bool,
+    /// Do not publish `diagnostics`.
+    #[arg(long)]
+    no_diagnostics: bool,
+    /// The scans' `range_min` (m): valid beams nearer than this are -inf (REP 117).
+    #[arg(long, default_value_t = 0.1, value_name = "M")]
+    range_min: f32,
+    /// The scans' `range_max` (m): valid beams farther than this are +inf. The scanner's
+    /// range: 40 m for microScan3, nanoScan3 and outdoorScan3 up to type code 55, 64 m for 90.
+    #[arg(long, default_value_t = 40.0, value_name = "M")]
+    range_max: f32,
+    /// The scans' QoS: `reliable` (keep last 1, as SICK's driver) or `best-effort`.
+    #[arg(long, value_enum, default_value_t = sensors::ScanReliability::Reliable)]
+    scan_reliability: sensors::ScanReliability,
 }
 
 /// The service mappings ROS 2's RMWs use.
@@ -112,6 +140,11 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
+    let (min, max) = (args.range_min, args.range_max);
+    anyhow::ensure!(
+        min.is_finite() && max.is_finite() && 0.0 <= min && min < max,
+        "--range-min {min} and --range-max {max}: need 0 <= range-min < range-max, both finite"
+    );
     let token_file = args.token_file.clone().unwrap_or_else(|| {
         dock_config::defaults::token_file(std::env::var_os("RUNTIME_DIRECTORY").as_deref())
     });
@@ -121,12 +154,24 @@ fn run(args: Args) -> anyhow::Result<()> {
         let (lines_tx, lines_rx) = mpsc::channel(LINE_QUEUE);
         let (odo_tx, odo_rx) = mpsc::channel(ODOMETRY_QUEUE);
         let (active_tx, active_rx) = watch::channel(!args.stopped);
+        let (beams_tx, beams_rx) = mpsc::channel(BEAMS_QUEUE);
+        let (status_tx, status_rx) = mpsc::channel(STATUS_QUEUE);
+        let mut topics = Vec::new();
+        if !args.no_scans {
+            topics.push("beams");
+        }
+        if !args.no_diagnostics {
+            topics.push("status");
+        }
         let client = client::Client {
             addr: args.dockd,
             token_file: Some(token_file),
             lines: lines_tx,
             odometry: odo_rx,
             active: active_rx,
+            topics,
+            beams: beams_tx,
+            status: status_tx,
         };
         let c = tokio::spawn(client.run(shutdown.clone()));
         let namespace = format!("/{}", args.namespace.trim_start_matches('/'));
@@ -134,16 +179,28 @@ fn run(args: Args) -> anyhow::Result<()> {
             domain: args.domain_id,
             namespace,
             node: args.node_name,
-            frame: args.frame_id,
+            frame: args.frame_id.clone(),
             station: args.station,
             pose: args.pose,
             services: args.service_mapping.into(),
             odom_topic: (!args.no_odometry).then(|| args.odom_topic.clone()),
+            sensors: sensors::SensorOptions {
+                scans: !args.no_scans,
+                diagnostics: !args.no_diagnostics,
+                frame: args.frame_id,
+                ranges: scan::Ranges {
+                    min: args.range_min,
+                    max: args.range_max,
+                },
+                reliability: args.scan_reliability,
+            },
         };
         let links = bridge::Links {
             lines: lines_rx,
             odometry: odo_tx,
             active: active_tx,
+            beams: beams_rx,
+            status: status_rx,
         };
         let s = shutdown.clone();
         tokio::spawn(async move {

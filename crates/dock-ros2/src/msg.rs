@@ -275,6 +275,105 @@ pub struct TriggerResponse {
 }
 impl Message for TriggerResponse {}
 
+/// `sensor_msgs/msg/LaserScan`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LaserScan {
+    /// Stamp (the first beam) and frame (the scanner's).
+    pub header: Header,
+    /// Angle of the first beam (rad, counter-clockwise, 0 = the frame's x axis).
+    pub angle_min: f32,
+    /// Angle of the last beam (rad).
+    pub angle_max: f32,
+    /// Angle between beams (rad).
+    pub angle_increment: f32,
+    /// Time between beams (s).
+    pub time_increment: f32,
+    /// Time between scans (s).
+    pub scan_time: f32,
+    /// Shortest range measured (m).
+    pub range_min: f32,
+    /// Longest range measured (m).
+    pub range_max: f32,
+    /// Per beam (m); +inf, -inf and NaN as REP 117 says.
+    pub ranges: Vec<f32>,
+    /// Per beam, the device's reflectivity.
+    pub intensities: Vec<f32>,
+}
+impl Message for LaserScan {}
+
+/// `geometry_msgs/msg/Transform`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    /// Translation (m).
+    pub translation: Vector3,
+    /// Rotation, a unit quaternion.
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/msg/TransformStamped`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    /// Stamp and the parent frame.
+    pub header: Header,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// The child frame in the parent frame.
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/msg/TFMessage`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TfMessage {
+    /// The transforms.
+    pub transforms: Vec<TransformStamped>,
+}
+impl Message for TfMessage {}
+
+/// `diagnostic_msgs/msg/KeyValue`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct KeyValue {
+    /// What is measured.
+    pub key: String,
+    /// Its value.
+    pub value: String,
+}
+
+/// `diagnostic_msgs/msg/DiagnosticStatus`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticStatus {
+    /// [`DiagnosticStatus::OK`], `WARN`, `ERROR` or `STALE` (ROS's `byte`: an octet).
+    pub level: u8,
+    /// The component's name.
+    pub name: String,
+    /// A sentence on its state.
+    pub message: String,
+    /// Which piece of hardware.
+    pub hardware_id: String,
+    /// Details.
+    pub values: Vec<KeyValue>,
+}
+
+impl DiagnosticStatus {
+    /// Level OK.
+    pub const OK: u8 = 0;
+    /// Level WARN.
+    pub const WARN: u8 = 1;
+    /// Level ERROR.
+    pub const ERROR: u8 = 2;
+    /// Level STALE.
+    pub const STALE: u8 = 3;
+}
+
+/// `diagnostic_msgs/msg/DiagnosticArray`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    /// Stamp (publishing time) and an empty frame.
+    pub header: Header,
+    /// One status per component.
+    pub status: Vec<DiagnosticStatus>,
+}
+impl Message for DiagnosticArray {}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -401,5 +500,79 @@ mod tests {
             hex(&TriggerRequest::default()),
             reference("trigger_request")
         );
+    }
+
+    #[test]
+    fn laser_scan_bytes_are_rosbags_bytes() {
+        let scan = LaserScan {
+            header: header(1_797_156_000, 562_877_000, "front_laser"),
+            angle_min: -2.399_827_7,
+            angle_max: 2.399_827_7,
+            angle_increment: 0.001_745_329_3,
+            time_increment: 1.1e-5,
+            scan_time: 0.03,
+            range_min: 0.1,
+            range_max: 40.0,
+            ranges: vec![1.5, f32::INFINITY, f32::NAN, f32::NEG_INFINITY, 12.345],
+            intensities: vec![0.0, 255.0, 17.0, 3.0, 200.0],
+        };
+        assert_eq!(hex(&scan), reference("laser_scan"));
+    }
+
+    #[test]
+    fn tf_message_bytes_are_rosbags_bytes() {
+        let t = |child: &str, x, y, rotation| TransformStamped {
+            header: header(1_797_156_000, 562_877_000, "base_link"),
+            child_frame_id: child.into(),
+            transform: Transform {
+                translation: Vector3 { x, y, z: 0.0 },
+                rotation,
+            },
+        };
+        let msg = TfMessage {
+            transforms: vec![
+                t("front_laser", 0.3, 0.0, Quaternion::from_yaw(0.25)),
+                t(
+                    "rear_laser",
+                    -0.3,
+                    0.1,
+                    Quaternion {
+                        x: 0.0,
+                        y: 1.0,
+                        z: 0.0,
+                        w: 0.0,
+                    },
+                ),
+            ],
+        };
+        assert_eq!(hex(&msg), reference("tf_message"));
+    }
+
+    #[test]
+    fn diagnostic_array_bytes_are_rosbags_bytes() {
+        let kv = |k: &str, v: &str| KeyValue {
+            key: k.into(),
+            value: v.into(),
+        };
+        let msg = DiagnosticArray {
+            header: header(1_797_156_001, 0, ""),
+            status: vec![
+                DiagnosticStatus {
+                    level: DiagnosticStatus::WARN,
+                    name: "dockd: scanner front".into(),
+                    message: "contamination warning".into(),
+                    hardware_id: "front".into(),
+                    values: vec![kv("state", "streaming"), kv("scans", "1234")],
+                },
+                DiagnosticStatus {
+                    level: DiagnosticStatus::OK,
+                    name: "dockd: station AS1".into(),
+                    message: "markers ok".into(),
+                    hardware_id: String::new(),
+                    values: vec![],
+                },
+            ],
+        };
+        assert_eq!(hex(&msg), reference("diagnostic_array"));
     }
 }

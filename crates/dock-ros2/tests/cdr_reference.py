@@ -87,6 +87,46 @@ def cases():
     yield "marker_array", T["visualization_msgs/msg/MarkerArray"](markers=[marker]), "visualization_msgs/msg/MarkerArray"
     yield "trigger_response", T["std_srvs/msg/Trigger_Response"](success=True, message="detection started"), "std_srvs/msg/Trigger_Response"
     yield "trigger_request", T["std_srvs/msg/Trigger_Request"](structure_needs_at_least_one_member=0), "std_srvs/msg/Trigger_Request"
+    scan = T["sensor_msgs/msg/LaserScan"](
+        header=header(1797156000, 562877000, "front_laser"),
+        angle_min=-2.3998277,
+        angle_max=2.3998277,
+        angle_increment=0.0017453293,
+        time_increment=1.1e-5,
+        scan_time=0.03,
+        range_min=0.1,
+        range_max=40.0,
+        ranges=np.array([1.5, math.inf, math.nan, -math.inf, 12.345], dtype=np.float32),
+        intensities=np.array([0.0, 255.0, 17.0, 3.0, 200.0], dtype=np.float32),
+    )
+    yield "laser_scan", scan, "sensor_msgs/msg/LaserScan"
+
+    def transform(child, x, y, rotation):
+        return T["geometry_msgs/msg/TransformStamped"](
+            header=header(1797156000, 562877000, "base_link"),
+            child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](translation=vec(x, y, 0.0), rotation=rotation),
+        )
+
+    Q = T["geometry_msgs/msg/Quaternion"]
+    tf = T["tf2_msgs/msg/TFMessage"](
+        transforms=[
+            transform("front_laser", 0.3, 0.0, Q(x=0.0, y=0.0, z=math.sin(0.125), w=math.cos(0.125))),
+            transform("rear_laser", -0.3, 0.1, Q(x=0.0, y=1.0, z=0.0, w=0.0)),
+        ]
+    )
+    yield "tf_message", tf, "tf2_msgs/msg/TFMessage"
+    KV = T["diagnostic_msgs/msg/KeyValue"]
+    S = T["diagnostic_msgs/msg/DiagnosticStatus"]
+    diag = T["diagnostic_msgs/msg/DiagnosticArray"](
+        header=header(1797156001, 0, ""),
+        status=[
+            S(level=1, name="dockd: scanner front", message="contamination warning", hardware_id="front",
+              values=[KV(key="state", value="streaming"), KV(key="scans", value="1234")]),
+            S(level=0, name="dockd: station AS1", message="markers ok", hardware_id="", values=[]),
+        ],
+    )
+    yield "diagnostic_array", diag, "diagnostic_msgs/msg/DiagnosticArray"
 
 
 for name, msg, typename in cases():

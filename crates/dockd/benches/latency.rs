@@ -17,9 +17,11 @@
 //!
 //! Each round gets a fresh daemon, so that the in-daemon window and the CPU time hold that
 //! round's scans only. The rounds (`DOCKD_BENCH_ROUNDS`, comma-separated,
-//! `SUBSCRIBERS:poll|threads[:BROWSERS[:stations|scans[:tcp|unix]]]`, default
+//! `SUBSCRIBERS:poll|threads[:BROWSERS[:stations|scans|beams[:tcp|unix]]]`, default
 //! `1:poll,100:poll,1000:poll,100:poll:0:stations:unix,1:poll:0:scans,100:poll:0:scans,1:poll:10,100:threads`) are a
-//! number of subscribers, how the bench reads them, open pages, the topic and the transport
+//! number of subscribers, how the bench reads them, open pages, the topic (`beams`: the ROS 2
+//! bridge's subscription, `scans` and `beams`; the summary gives what it adds per scan over a
+//! `scans` round with as many subscribers, against the paced pipeline) and the transport
 //! (`tcp`, the default: `[api] listen`; `unix`: the daemon's `[api] socket`, poll readers
 //! only):
 //! - `poll`: all subscribers from one thread (a current-thread tokio runtime on non-blocking
@@ -66,6 +68,9 @@ enum Topic {
     Stations,
     /// `scans`: one notification per processed scan, the whole detect line.
     Scans,
+    /// `scans` and `beams` (what the ROS 2 bridge subscribes to for its `LaserScan`): per
+    /// scan a detect line and the scan's beams; the latency is the `beams` notification's.
+    Beams,
 }
 
 impl Topic {
@@ -78,6 +83,9 @@ impl Topic {
             Topic::Scans => {
                 b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"scans\"]},\"id\":1}\n"
             }
+            Topic::Beams => {
+                b"{\"jsonrpc\":\"2.0\",\"method\":\"subscribe\",\"params\":{\"topics\":[\"scans\",\"beams\"]},\"id\":1}\n"
+            }
         }
     }
 
@@ -86,6 +94,7 @@ impl Topic {
         match self {
             Topic::Stations => b"{\"jsonrpc\":\"2.0\",\"method\":\"stations\"",
             Topic::Scans => b"{\"jsonrpc\":\"2.0\",\"method\":\"scan\"",
+            Topic::Beams => b"{\"jsonrpc\":\"2.0\",\"method\":\"beams\"",
         }
     }
 }
@@ -452,6 +461,8 @@ struct Measured {
     in_daemon_p99_us: Option<f64>,
     cpu_per_scan_us: f64,
     rss_kb: Option<u64>,
+    /// Over the daemon's Unix socket.
+    unix: bool,
 }
 
 /// With `DOCKD_BENCH_PERF=DIR`: `perf record -g` on the daemon for the round's sending, into
@@ -694,6 +705,7 @@ fn round(scans: &[Vec<Vec<u8>>], spec: Round, follow: &Follow) -> Measured {
         in_daemon_p99_us: l["p99"].as_f64(),
         cpu_per_scan_us: per_scan_us(cpu),
         rss_kb,
+        unix: transport == Transport::Unix,
     }
 }
 
@@ -880,6 +892,36 @@ fn summary(rounds: &[Measured], offline_us: f64, paced_us: Option<f64>) {
             );
         }
     }
+    beams_cost(rounds, paced_us);
+}
+
+/// What `beams` rounds add per scan over the `scans` round with as many subscribers (and
+/// pages and transport): the cost of the scans' beams, against the paced pipeline's CPU per
+/// scan (target: at most half of it for one subscriber).
+fn beams_cost(rounds: &[Measured], paced_us: Option<f64>) {
+    for b in rounds.iter().filter(|m| m.topic == Topic::Beams) {
+        let Some(s) = rounds.iter().find(|m| {
+            m.topic == Topic::Scans
+                && m.subscribers == b.subscribers
+                && m.pages == b.pages
+                && m.unix == b.unix
+        }) else {
+            continue;
+        };
+        let added = b.cpu_per_scan_us - s.cpu_per_scan_us;
+        let against = paced_us.map_or(String::new(), |p| {
+            let target = if b.subscribers == 1 {
+                " (target <= 50 %)"
+            } else {
+                ""
+            };
+            format!(", {:.0} % of the paced pipeline{target}", 100.0 * added / p)
+        });
+        println!(
+            "  {}: beams add {added:.0} us CPU per scan over {}{against}",
+            b.label, s.label
+        );
+    }
 }
 
 /// How a round's subscribers reach the daemon.
@@ -892,7 +934,7 @@ enum Transport {
 }
 
 /// One round of `DOCKD_BENCH_ROUNDS`:
-/// `SUBSCRIBERS:poll|threads[:BROWSERS[:stations|scans[:tcp|unix]]]`.
+/// `SUBSCRIBERS:poll|threads[:BROWSERS[:stations|scans|beams[:tcp|unix]]]`.
 #[derive(Clone, Copy, Debug)]
 struct Round {
     subscribers: usize,
@@ -927,7 +969,8 @@ fn rounds() -> Vec<Round> {
             let topic = match parts.next().unwrap_or("stations") {
                 "stations" => Topic::Stations,
                 "scans" => Topic::Scans,
-                t => panic!("DOCKD_BENCH_ROUNDS: {t:?} is neither stations nor scans"),
+                "beams" => Topic::Beams,
+                t => panic!("DOCKD_BENCH_ROUNDS: {t:?} is none of stations, scans, beams"),
             };
             let transport = match parts.next().unwrap_or("tcp") {
                 "tcp" => Transport::Tcp,
@@ -977,7 +1020,7 @@ fn main() {
         .into_iter()
         .map(|spec| {
             let order = match spec.topic {
-                Topic::Scans => every.clone(),
+                Topic::Scans | Topic::Beams => every.clone(),
                 Topic::Stations => with_station.clone(),
             };
             round(&scans, spec, &Follow::new(spec.topic, order))

@@ -60,7 +60,7 @@ pub struct Connection {
     /// The writing side, shared with the publishers: every line goes through it.
     outlet: Arc<Outlet>,
     /// Subscribed topics, by [`index`].
-    topics: [bool; 3],
+    topics: [bool; Topic::ALL.len()],
     lost_total: u64,
     /// Lines taken from the outlet at once, written in one vectored write (reused).
     batch: Vec<Bytes>,
@@ -94,7 +94,7 @@ impl Connection {
             peer,
             reader: FramedRead::new(r, codec),
             outlet: Outlet::new(w, shared.caps.subscriber_queue),
-            topics: [false; 3],
+            topics: [false; Topic::ALL.len()],
             lost_total: 0,
             batch: Vec::with_capacity(MAX_LINES),
             pending: FuturesUnordered::new(),
@@ -382,7 +382,7 @@ impl Connection {
     /// `subscribe`: answered first, then registered with the fan-out, so that the answer
     /// precedes the topic's first notification on the wire.
     async fn subscribe(&mut self, id: Option<Id>, topics: &[Topic]) -> Result<(), ConnectionError> {
-        let mut new = [false; 3];
+        let mut new = [false; Topic::ALL.len()];
         for t in topics {
             let i = index(*t);
             if !self.topics[i] {

@@ -19,7 +19,7 @@ use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 use std::sync::{Arc, Mutex};
 
 use bytes::Bytes;
-use dock_api::method::subscribe::Topic;
+use dock_api::method::subscribe::{TOPICS, Topic};
 use tokio::sync::Notify;
 
 use crate::state::lock;
@@ -31,6 +31,7 @@ pub fn index(t: Topic) -> usize {
         Topic::Scans => 0,
         Topic::Stations => 1,
         Topic::Status => 2,
+        Topic::Beams => 3,
     }
 }
 
@@ -48,22 +49,22 @@ struct Queued {
 #[derive(Debug)]
 struct Backlog {
     /// Topics whose notifications the connection takes.
-    subscribed: [bool; 3],
+    subscribed: [bool; TOPICS],
     /// The connection task owns the socket: it has lines to write or is writing them. While
     /// set, the fan-out only queues.
     busy: bool,
     /// Lines for the connection task, oldest first; a partly written line is first.
     queue: VecDeque<Queued>,
     /// Notifications of each topic in `queue`.
-    queued: [usize; 3],
+    queued: [usize; TOPICS],
     /// Notifications of each topic dropped since the connection task last took the count.
-    lost: [u64; 3],
+    lost: [u64; TOPICS],
 }
 
 /// What [`Outlet::take`] found besides the lines.
 #[derive(Debug, Default)]
 pub struct Taken {
-    lost: [u64; 3],
+    lost: [u64; TOPICS],
 }
 
 impl Taken {
@@ -94,11 +95,11 @@ impl Outlet {
         Arc::new(Outlet {
             writer,
             state: Mutex::new(Backlog {
-                subscribed: [false; 3],
+                subscribed: [false; TOPICS],
                 busy: false,
                 queue: VecDeque::new(),
-                queued: [0; 3],
-                lost: [0; 3],
+                queued: [0; TOPICS],
+                lost: [0; TOPICS],
             }),
             cap: cap.max(1),
             wake: Notify::new(),
@@ -196,7 +197,7 @@ impl Outlet {
     /// fan-out.
     pub fn take(&self, batch: &mut Vec<Bytes>, max: usize) -> Option<Taken> {
         let mut b = lock(&self.state);
-        if b.queue.is_empty() && b.lost == [0; 3] {
+        if b.queue.is_empty() && b.lost == [0; TOPICS] {
             b.busy = false;
             return None;
         }

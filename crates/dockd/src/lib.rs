@@ -12,6 +12,7 @@
 #![forbid(unsafe_code)]
 
 pub mod access;
+pub mod beams;
 pub mod check;
 pub mod clock;
 pub mod cmd;

@@ -319,6 +319,8 @@ pub struct Topics {
     pub stations: TopicChannel,
     /// Daemon status, on change and periodically (`status` notifications).
     pub status: TopicChannel,
+    /// Every beam of every scan (`beams` notifications, [`crate::beams`]).
+    pub beams: TopicChannel,
 }
 
 impl Topics {
@@ -333,6 +335,7 @@ impl Topics {
             Topic::Scans => &self.scans,
             Topic::Stations => &self.stations,
             Topic::Status => &self.status,
+            Topic::Beams => &self.beams,
         }
     }
 }

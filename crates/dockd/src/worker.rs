@@ -64,6 +64,8 @@ struct Own {
     /// The scan record the latest replaced, when nobody else held it: the next is written
     /// into it.
     spare_record: Option<Arc<ScanRecord>>,
+    /// Writes `beams` notifications (its scratch buffers reused from scan to scan).
+    beams: dock_api::beams::BeamsWriter,
 }
 
 /// Past lines the worker keeps for reuse: each scanner's latest and each station's are held by
@@ -116,6 +118,19 @@ impl Own {
             },
             None => Arc::new(record),
         }
+    }
+
+    /// The scan's `beams` notification, when someone subscribed ([`crate::beams`]).
+    fn publish_beams(
+        &mut self,
+        shared: &Shared,
+        pipeline: &Pipeline,
+        scanner: usize,
+        line: &DetectLine,
+        instance: &sick_proto::Instance<'_>,
+    ) {
+        let (clock, mount) = (self.clocks.get(scanner), pipeline.mount(scanner));
+        crate::beams::publish(shared, &mut self.beams, clock, line, instance, mount);
     }
 
     /// Hands the waiting odometry samples to the pipeline.
@@ -207,6 +222,7 @@ pub async fn run(
         stations_note_len: 0,
         lines: Vec::with_capacity(LINES_KEPT),
         spare_record: None,
+        beams: Default::default(),
     };
     let mut pipeline = Some(pipeline);
     let mut heartbeat = tokio::time::interval(HEARTBEAT);
@@ -346,6 +362,7 @@ fn process(
     if let Some(n) = scan_note {
         shared.topics.publish(Topic::Scans, &n);
     }
+    own.publish_beams(shared, pipeline, job.scanner, &line, &instance);
     let at = job.received;
     let record = LineRecord {
         line: line.clone(),

@@ -1,7 +1,10 @@
-//! `subscribe` / `unsubscribe`: topics `scans`, `stations`, `status`. The connection keeps the
+//! `subscribe` / `unsubscribe`: topics `scans`, `stations`, `status`, `beams`. The connection keeps the
 //! subscriptions; these types only parse and answer. Also the `lost` notification.
 
 use serde::{Deserialize, Serialize};
+
+/// How many topics there are.
+pub const TOPICS: usize = 4;
 
 /// A notification topic.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -13,11 +16,14 @@ pub enum Topic {
     Stations,
     /// Daemon status, on change and every second: `status` notifications.
     Status,
+    /// Every beam of every scan: `beams` notifications ([`crate::beams`]), written only while
+    /// someone subscribes.
+    Beams,
 }
 
 impl Topic {
     /// All topics.
-    pub const ALL: [Topic; 3] = [Topic::Scans, Topic::Stations, Topic::Status];
+    pub const ALL: [Topic; TOPICS] = [Topic::Scans, Topic::Stations, Topic::Status, Topic::Beams];
 
     /// The topic's name on the wire.
     pub fn name(self) -> &'static str {
@@ -25,6 +31,7 @@ impl Topic {
             Topic::Scans => "scans",
             Topic::Stations => "stations",
             Topic::Status => "status",
+            Topic::Beams => "beams",
         }
     }
 }
@@ -56,7 +63,7 @@ pub struct Subscribed {
 /// The `lost` notification: a slow subscriber's queue overflowed and lost its oldest entries.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Lost {
-    /// The topic (`scans`, `stations`, `status`).
+    /// The topic (`scans`, `stations`, `status`, `beams`).
     pub topic: String,
     /// Notifications lost this time.
     pub lost: u64,
