@@ -33,8 +33,11 @@ const STATUS_QUEUE: usize = 4;
 /// Odometry messages waiting for dockd (odometry comes at 20–100 Hz; a second's worth).
 const ODOMETRY_QUEUE: usize = 64;
 
-/// Log filter without RUST_LOG: RustDDS narrates discovery at info level; its warnings stay.
-const DEFAULT_LOG: &str = "info,rustdds=warn,ros2_client=warn";
+/// Log filter without RUST_LOG: RustDDS narrates discovery at info level; its warnings stay,
+/// but for its UDP sender's, which warns of every datagram over 1500 bytes: a LaserScan (22 kB
+/// for 2751 beams) goes out whole where the interface's MTU allows (loopback), fragmented
+/// (DATA_FRAG) to the MTU elsewhere.
+const DEFAULT_LOG: &str = "info,rustdds=warn,rustdds::network::udp_sender=error,ros2_client=warn";
 
 /// Publishes dockd's docking pose on ROS 2 (`detected_dock_pose` for Nav2's docking server).
 #[derive(Debug, Parser)]
