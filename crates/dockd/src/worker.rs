@@ -66,6 +66,8 @@ struct Own {
     spare_record: Option<Arc<ScanRecord>>,
     /// Writes `beams` notifications (its scratch buffers reused from scan to scan).
     beams: dock_api::beams::BeamsWriter,
+    /// Each scanner's health and the stations' marker health (`crate::health`).
+    health: crate::health::HealthWork,
 }
 
 /// Past lines the worker keeps for reuse: each scanner's latest and each station's are held by
@@ -223,6 +225,7 @@ pub async fn run(
         lines: Vec::with_capacity(LINES_KEPT),
         spare_record: None,
         beams: Default::default(),
+        health: crate::health::HealthWork::new(shared.scanners.len()),
     };
     let mut pipeline = Some(pipeline);
     let mut heartbeat = tokio::time::interval(HEARTBEAT);
@@ -351,6 +354,9 @@ fn process(
         .ok_or_else(|| fail(format!("scanner {} has no clock filter", job.scanner)))?;
     crate::clock::stamp(clock, fill, &instance, job.wall);
     let clock = clock.snapshot();
+    let health = own
+        .health
+        .on_scan(shared, job.scanner, &instance, now, pipeline, fill);
     // Scans go out first: they are the latency-critical notification. The line is serialized
     // straight from the DTO (the field order of `dockctl detect`), once; every subscriber's
     // queue shares these bytes.
@@ -400,6 +406,7 @@ fn process(
             at,
             tape: pipeline.tape(job.scanner),
             clock,
+            health,
         });
         // The previous record is dropped (or kept for the next) after the lock is released.
         let previous = lock(&me.latest_scan).replace(scan);
