@@ -247,7 +247,7 @@ pub async fn run(
             }
             s = links.status.recv() => {
                 let Some(s) = s else { break };
-                sensors.on_status(s);
+                sensors.on_status(s).await;
             }
             _ = diagnostics.tick() => sensors.tick().await,
             o = odom_stream.next() => {

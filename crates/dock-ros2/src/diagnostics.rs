@@ -1,7 +1,8 @@
 //! dockd's `status` to `diagnostic_msgs/DiagnosticArray`: pure, no I/O.
 //!
 //! The bridge keeps the latest `status` notification (dockd sends one on every change and every
-//! second) and publishes `diagnostics` from it once a second: per scanner one status named
+//! second) and publishes `diagnostics` from it once a second, and at once when a status's
+//! level changes ([`levels`]): per scanner one status named
 //! `dockd: scanner <name>`, per station with a marker health one named `dockd: station <name>`.
 //! The levels (docs/ros2.md, "Diagnostics"):
 //!
@@ -317,6 +318,21 @@ pub fn station_status(station: &str, m: &MarkerHealthView) -> DiagnosticStatus {
     }
 }
 
+/// Each status's level from the conditions `s` shows (the scanners' state and health, the
+/// stations' marker health; not the counters, which need the last diagnostics), in the order
+/// of [`diagnostic_array`]: a change is published at once, not at the next second.
+pub fn levels(s: &StatusView) -> Vec<(String, u8)> {
+    let scanners = s.scanners.iter().take(MAX_ENTRIES).map(|sc| {
+        let d = scanner_status(sc, None);
+        (d.name, d.level)
+    });
+    let stations = s.marker_health.iter().map(|(n, m)| {
+        let d = station_status(n, m);
+        (d.name, d.level)
+    });
+    scanners.chain(stations).take(MAX_ENTRIES).collect()
+}
+
 /// The DiagnosticArray of the latest `status` (`age`: how long ago it came; `None`: none
 /// yet), stamped `at`; `before`: each scanner's counters at the last diagnostics, updated.
 pub fn diagnostic_array(
@@ -460,6 +476,20 @@ mod tests {
         );
         let a = diagnostic_array(None, &mut BTreeMap::new(), Time::default());
         assert_eq!((a.status.len(), a.status[0].level), (1, D::STALE));
+    }
+
+    #[test]
+    fn levels_follow_the_conditions_not_the_counters() {
+        let s = view(STREAMING);
+        let mut more = s.clone();
+        more.scanners[0].counters.incomplete = 9;
+        assert_eq!(levels(&s), levels(&more));
+        assert_eq!(levels(&s), [("dockd: scanner front".to_string(), D::OK)]);
+        let warn = STREAMING.replace(
+            r#""last_scan_age_ms":12"#,
+            r#""last_scan_age_ms":12,"health":{"general_system_state":true,"contamination_warning":true}"#,
+        );
+        assert_eq!(levels(&view(&warn))[0].1, D::WARN);
     }
 
     #[test]

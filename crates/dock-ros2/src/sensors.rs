@@ -1,7 +1,8 @@
 //! The scanner side of the bridge: per scanner its `LaserScan` on `<scanner>/scan` (from
 //! dockd's `beams` notifications), the scanners' mounts on `tf_static`, and `diagnostics` once
-//! a second from dockd's `status` notifications. Fed by the main loop of [`crate::bridge`]
-//! (which owns the node: a scanner's publisher is made when its first scan comes).
+//! a second and at once when a level changes (from dockd's `status` notifications). Fed by the
+//! main loop of [`crate::bridge`] (which owns the node: a scanner's publisher is made when its
+//! first scan comes).
 
 use std::collections::{BTreeMap, HashMap};
 use std::time::{Duration, SystemTime};
@@ -101,6 +102,8 @@ pub struct Sensors {
     status: Option<(StatusView, Instant)>,
     /// Each scanner's counters at the last diagnostics.
     counters: BTreeMap<String, Counters>,
+    /// The levels of the latest `status` ([`crate::diagnostics::levels`]).
+    levels: Vec<(String, u8)>,
     beams: Beams,
     scratch: Vec<u8>,
     logs: Logs,
@@ -143,6 +146,7 @@ impl Sensors {
             mounts: BTreeMap::new(),
             status: None,
             counters: BTreeMap::new(),
+            levels: Vec::new(),
             beams: Beams::default(),
             scratch: Vec::new(),
             logs: Logs {
@@ -228,12 +232,18 @@ impl Sensors {
         }
     }
 
-    /// Keeps the latest `status`.
-    pub fn on_status(&mut self, s: StatusView) {
+    /// Keeps the latest `status`; publishes `diagnostics` at once when it changes a level (a
+    /// condition set or cleared, a scanner silent or back).
+    pub async fn on_status(&mut self, s: StatusView) {
+        let levels = crate::diagnostics::levels(&s);
         self.status = Some((s, Instant::now()));
+        if levels != self.levels {
+            self.levels = levels;
+            self.tick().await;
+        }
     }
 
-    /// Publishes `diagnostics` from the latest `status` (called once a second).
+    /// Publishes `diagnostics` from the latest `status` (once a second, and on a change).
     pub async fn tick(&mut self) {
         let Some(p) = &self.diagnostics else { return };
         let now = Instant::now();

@@ -20,13 +20,18 @@ readers using ROS 2's type names:
   rad) within 1e-6 rad; time_increment and scan_time are the derived values'; the frame is
   `<scanner>_laser`; the stamp equals the host_time of the scan's first beam that dockd gives
   on its own API (`beams` topic) within 1 µs, and lies `pose_offset_s` before the detect line's
-  host_time (its last beam) within 10 µs (the clock filter's drift over one scan).
+  host_time (its last beam) within the clock filter's drift over one scan (at most 1000 ppm of
+  it, 30 µs, plus the two µs roundings).
 - `rt/tf_static` (`tf2_msgs::msg::dds_::TFMessage_`, reliable, transient local), read by a
   participant that joins after the bridge published: base_link → front_laser and → rear_laser
   are the mounts of the fixture's dockd.toml.
 - `rt/diagnostics` (`diagnostic_msgs::msg::dds_::DiagnosticArray_`): once a second, both
   scanners OK while the replay streams; after the replay stops, each turns ERROR ("no scan")
-  within dockd's silence timeout plus 2 s (while streaming a scanner may be WARN only for a
+  within dockd's silence timeout plus 2 s. Then dockd restarts on fake-scanner's both-legs scene
+  rendered with a contamination warning from scan 60 to scan 130 (decoded here from the
+  capture's general system state): the scanner's status turns WARN ("contamination warning")
+  within 2 s of the arrival of scan 60 on the test's own API client, never before, and drops
+  the warning within 2 s of scan 130 (while streaming a scanner may be WARN only for a
   counter that grew, e.g. scans a loaded host made dockd drop).
 
 It prints `N passed, N failed`. Logs: target/ros2-scans/*.log.
@@ -52,7 +57,10 @@ LOGDIR = os.path.join(TARGET, "ros2-scans")
 RUNTIME = os.path.join(LOGDIR, "run")
 MIN_SCANS = 30
 # Every wait is bounded: the whole test takes well under this.
-DEADLINE_S = 60.0
+DEADLINE_S = 120.0
+# The contamination scene: the scanner reports a contamination warning from this scan (0-based)
+# to the one before CLEAR, of SCENE_SCANS.
+WARN_FROM, WARN_CLEAR, SCENE_SCANS = 60, 130, 200
 RANGE_MIN, RANGE_MAX = 0.1, 40.0
 CYCLONE_XML = """<CycloneDDS><Domain Id="any"><General><Interfaces>
 <NetworkInterface address="127.0.0.1"/></Interfaces><AllowMulticast>false</AllowMulticast>
@@ -97,6 +105,7 @@ class CaptureScan:
     interbeam_us: int
     scan_time_ms: int
     beams: list  # (distance, reflectivity, status)
+    state: int  # the general system state's first byte (0 without the block)
 
 
 def udp_datagrams(path):
@@ -147,7 +156,9 @@ def capture_scans(path):
         start, res, interbeam = struct.unpack_from("<iiI", inst, doff + 8)
         n = struct.unpack_from("<I", inst, moff)[0]
         beams = [struct.unpack_from("<HBB", inst, moff + 4 + 4 * i) for i in range(n)]
-        scans[(port, scan_number)] = CaptureScan(scan_number, factor, start, res, interbeam, scan_time, beams)
+        goff, gsize = struct.unpack_from("<HH", inst, 32)
+        state = inst[goff] if gsize else 0
+        scans[(port, scan_number)] = CaptureScan(scan_number, factor, start, res, interbeam, scan_time, beams, state)
     numbers = [k[1] for k in scans]
     return scans, min(numbers), max(numbers) - min(numbers) + 1
 
@@ -262,6 +273,7 @@ class Api(threading.Thread):
         super().__init__(daemon=True)
         self.first = {}  # (scanner, sec, usec) -> scan number
         self.lines = {}  # (scanner, scan number) -> (host_time, pose_offset_s)
+        self.arrived = {}  # (scanner, scan number) -> when its beams came (monotonic)
         self.lock = threading.Lock()
 
     def run(self):
@@ -283,6 +295,7 @@ class Api(threading.Thread):
         with self.lock:
             if msg.get("method") == "beams":
                 self.first[(p["scanner"],) + parse_time(p["host_time"])] = p["scan_number"]
+                self.arrived.setdefault((p["scanner"], p["scan_number"]), time.monotonic())
             elif msg.get("method") == "scan":
                 self.lines[(p["scanner"], p["scan_number"])] = (p["host_time"], p["pose_offset_s"])
 
@@ -359,7 +372,10 @@ def verify_one(scanner, s, api, capture, lo, span, ports, worst):
         sec, usec = parse_time(line[0])
         off = abs((sec - h.stamp.sec) + (usec * 1e-6 - h.stamp.nanosec * 1e-9) - line[1])
         worst["last"] = max(worst["last"], off)
-        if off > 10e-6:
+        # The filter maps both ends of the scan with its drift estimate, which a looped replay on
+        # a loaded host makes a few hundred ppm: allowed up to 1000 ppm over the scan, and the
+        # two µs roundings. The last beam instead of the first would be 30 ms off.
+        if off > line[1] * 1e-3 + 2e-6:
             problems.append(f"stamp {off * 1e6:.1f} us from the detect line's host_time - pose_offset_s")
     return problems
 
@@ -414,6 +430,79 @@ def diagnostics_levels(reader, seconds):
     return levels
 
 
+def contamination_scene():
+    """fake-scanner's both-legs scene with a contamination warning from WARN_FROM to WARN_CLEAR,
+    rendered to a capture and its dockd.toml."""
+    scenes = os.path.join(ROOT, "fixtures", "scenes")
+    text = open(os.path.join(scenes, "both-legs.toml")).read()
+    text = text.replace('config = "as1.dockd.toml"', "config = %s" % json.dumps(os.path.join(scenes, "as1.dockd.toml")), 1)
+    text += f'\n[[condition]]\nname = "contamination_warning"\nfrom_scan = {WARN_FROM}\nto_scan = {WARN_CLEAR}\n'
+    out = os.path.join(LOGDIR, "contamination")
+    os.makedirs(out, exist_ok=True)
+    scene = os.path.join(out, "scene.toml")
+    with open(scene, "w") as f:
+        f.write(text)
+    subprocess.run([os.path.join(BIN, "fake-scanner"), "synth", scene, "--out", out, "--scans", str(SCENE_SCANS)],
+                   check=True, capture_output=True, timeout=120)
+    return out
+
+
+def first_at(levels, want):
+    """When the first (level, message) of `levels` (monotonic time, level, message) met `want`."""
+    return next((t for t, l, m in levels if want(l, m)), None)
+
+
+def contamination(diag, api, logs, procs):
+    """A contamination warning the scanner reports turns its diagnostics WARN within 2 s of the
+    scan that first carries it (as the test's own API client received it), and OK again after
+    the scan that clears it."""
+    out = contamination_scene()
+    capture, _, _ = capture_scans(os.path.join(out, "capture.pcap"))
+    config = tomllib.load(open(os.path.join(out, "dockd.toml"), "rb"))
+    port = int(config["scanner"][0]["listen"].rsplit(":", 1)[1])
+    flagged = sorted(sn for (p, sn), c in capture.items() if p == port and c.state & 0x04)
+    numbers = sorted(sn for (p, sn) in capture if p == port)
+    check("contamination scene: the capture reports the warning from its scan to the clearing one",
+          flagged == numbers[WARN_FROM:WARN_CLEAR], f"{len(flagged)} scans flagged")
+    with api.lock:
+        api.arrived.clear()  # the first dockd's scans had the same numbers
+    dockd = spawn("dockd", ["--config", os.path.join(out, "dockd.toml")], logs["dockd"])
+    procs.append(dockd)
+    # Until the bridge reads the new dockd: its only scanner waits for a first scan.
+    end = time.monotonic() + 15.0
+    while time.monotonic() < end:
+        names = {st.name: st.level for a in diag.take(N=10) for st in a.status}
+        if names.get("dockd: scanner front") == 3 and "dockd: scanner rear" not in names:
+            break
+        time.sleep(0.05)
+    replay = spawn("fake-scanner", ["replay", os.path.join(out, "capture.pcap"), "--map", f"{port}=127.0.0.1:{port}"],
+                   logs["replay"])
+    procs.append(replay)
+    levels = []
+    end = time.monotonic() + SCENE_SCANS * 0.0303 + 4.0
+    while time.monotonic() < end:
+        for a in diag.take(N=10):
+            for st in a.status:
+                if st.name == "dockd: scanner front":
+                    levels.append((time.monotonic(), st.level, st.message))
+        time.sleep(0.02)
+    with api.lock:
+        t_warn = api.arrived.get(("front", numbers[WARN_FROM]))
+        t_clear = api.arrived.get(("front", numbers[WARN_CLEAR]))
+    said = first_at(levels, lambda l, m: l == 1 and "contamination warning" in m)
+    if not check("contamination: the warning's scan and the clearing one reached dockd's API",
+                 t_warn is not None and t_clear is not None):
+        return
+    early = [x for x in levels if x[0] < t_warn and "contamination" in x[2]]
+    check("contamination: diagnostics WARN within 2 s of the scan that reports it",
+          said is not None and not early and said - t_warn <= 2.0,
+          f"WARN {None if said is None else round(said - t_warn, 3)} s after the scan; before it: {early[:1]}")
+    cleared = first_at([x for x in levels if x[0] > t_clear], lambda l, m: "contamination" not in m)
+    check("contamination: back without the warning within 2 s of the clearing scan",
+          cleared is not None and cleared - t_clear <= 2.0,
+          f"{None if cleared is None else round(cleared - t_clear, 3)} s; last: {levels[-1:]}")
+
+
 def main():
     in_namespace()
     setup_loopback()
@@ -454,7 +543,7 @@ def main():
                        logs["replay"])
         procs.append(replay)
         got = {n: [] for n in ports}
-        end = time.monotonic() + DEADLINE_S / 2
+        end = time.monotonic() + DEADLINE_S / 4
         while min(len(v) for v in got.values()) < MIN_SCANS and time.monotonic() < end:
             for n, r in readers.items():
                 got[n] += r.take(N=20)
@@ -477,6 +566,9 @@ def main():
         for n in ports:
             lv = stopped.get(f"dockd: scanner {n}", [])
             check(f"diagnostics: {n} ERROR once its scans stop", any(l == 2 and "no scan" in m for l, m in lv), repr(lv[-3:]))
+        dockd.terminate()
+        dockd.wait(timeout=10)
+        contamination(diag, api, logs, procs)
         check("bridge never exited", bridge.poll() is None)
     finally:
         for p in procs:
