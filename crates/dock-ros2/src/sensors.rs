@@ -4,7 +4,7 @@
 //! main loop of [`crate::bridge`] (which owns the node: a scanner's publisher is made when its
 //! first scan comes).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::time::{Duration, SystemTime};
 
 use dock_api::beams::{Beams, BeamsNote, MountJson};
@@ -94,6 +94,8 @@ struct Logs {
 pub struct Sensors {
     opts: SensorOptions,
     scans: HashMap<String, Publisher<LaserScan>>,
+    /// Scanners whose topic could not be made (not a ROS name): not tried again per scan.
+    refused: HashSet<String>,
     tf: Option<Publisher<TfMessage>>,
     diagnostics: Option<Publisher<DiagnosticArray>>,
     /// Each scanner's mount as its latest scan gave it.
@@ -141,6 +143,7 @@ impl Sensors {
         Ok(Sensors {
             opts,
             scans: HashMap::new(),
+            refused: HashSet::new(),
             tf,
             diagnostics,
             mounts: BTreeMap::new(),
@@ -197,7 +200,10 @@ impl Sensors {
         if self.scans.contains_key(scanner) {
             return true;
         }
-        if self.scans.len() >= MAX_SCANNERS {
+        if self.refused.contains(scanner) {
+            return false;
+        }
+        if self.scans.len() + self.refused.len() >= MAX_SCANNERS {
             if let Some(suppressed) = self.logs.scanners.check(now) {
                 warn!(%scanner, suppressed, limit = MAX_SCANNERS, "too many scanners; no scan topic for this one");
             }
@@ -212,9 +218,8 @@ impl Sensors {
                 true
             }
             Err(e) => {
-                if let Some(suppressed) = self.logs.scanners.check(now) {
-                    warn!(%scanner, cause = %e, suppressed, "no scan topic for this scanner (not a valid ROS name?)");
-                }
+                warn!(%scanner, cause = %e, "no scan topic for this scanner (not a valid ROS name?)");
+                self.refused.insert(scanner.to_owned());
                 false
             }
         }
