@@ -899,13 +899,20 @@ fn summary(rounds: &[Measured], offline_us: f64, paced_us: Option<f64>) {
 /// pages and transport): the cost of the scans' beams, against the paced pipeline's CPU per
 /// scan (target: at most half of it for one subscriber).
 fn beams_cost(rounds: &[Measured], paced_us: Option<f64>) {
-    for b in rounds.iter().filter(|m| m.topic == Topic::Beams) {
-        let Some(s) = rounds.iter().find(|m| {
+    for (i, b) in rounds
+        .iter()
+        .enumerate()
+        .filter(|(_, m)| m.topic == Topic::Beams)
+    {
+        // The nearest such round before it (rounds may alternate), else the first after.
+        let like = |m: &&Measured| {
             m.topic == Topic::Scans
                 && m.subscribers == b.subscribers
                 && m.pages == b.pages
                 && m.unix == b.unix
-        }) else {
+        };
+        let before = rounds[..i].iter().rev().find(like);
+        let Some(s) = before.or_else(|| rounds[i..].iter().find(like)) else {
             continue;
         };
         let added = b.cpu_per_scan_us - s.cpu_per_scan_us;
