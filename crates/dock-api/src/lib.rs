@@ -2,6 +2,7 @@
 //!
 //! - [`pipeline`]: a reassembled data-output instance → the detector → a [`json::DetectLine`]
 //!   (with [`pipeline::to_scan`], the beams as the detector sees them). `now` is an argument.
+//! - [`beams`]: the `beams` notification (every beam of a scan, for the bridges' scans).
 //! - [`health`]: the scanner's health from its scans (conditions, beams flagged, cut-off paths)
 //!   and the markers' health DTO.
 //! - [`clock`]: the scanner clock on the host clock (a software PLL, pure).
@@ -17,6 +18,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod beams;
 pub mod clock;
 pub mod health;
 mod json_ext;

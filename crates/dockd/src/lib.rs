@@ -13,6 +13,7 @@
 
 pub mod accept;
 pub mod access;
+pub mod beams;
 pub mod check;
 pub mod clock;
 pub mod cmd;
