@@ -7,8 +7,9 @@
 //! no marker has, Ls with model codes at 60° or 120°, with faces of 0.15 or 0.30 m, with a gap
 //! at the corner, and mirror images of the model markers. Half of the scenes also hold the
 //! real station in front of the vehicle, so bait must not disturb a real detection either.
-//! Half of each half moves ([`moving`]: forward at up to 0.3 m/s, turning up to 5°/s, every
-//! beam cast from the vehicle's pose at its own instant). Every scan goes through the whole
+//! The first scenes run a second time with the vehicle moving ([`run_scene_of`]: forward at
+//! up to 0.3 m/s, turning up to 5°/s, every beam cast from the vehicle's pose at its own
+//! instant). Every scan goes through the whole
 //! pipeline the daemon runs (`dock_api::Pipeline::on_instance`: detector, tape
 //! self-calibration, station track and filter, the scene's configuration, no odometry), and
 //! the detect line's markers and station objects are judged against the scan's truth.
@@ -99,8 +100,10 @@ impl Bait {
 /// How big the study is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct FpSize {
-    /// Scenes.
+    /// Scenes, the vehicle standing.
     pub scenes: usize,
+    /// Of those, how many run again with the vehicle moving (the first ones).
+    pub moving_scenes: usize,
     /// Scans rendered per scene (the vehicle stands still; the noise differs).
     pub scans_per_scene: usize,
     /// Index of the first scene. Scenes are drawn from their index, so another range is an
@@ -109,10 +112,11 @@ pub struct FpSize {
 }
 
 impl FpSize {
-    /// The full study: 100 000 scans.
+    /// The full study: 100 000 scans standing, 50 000 moving.
     pub fn full() -> FpSize {
         FpSize {
             scenes: 5000,
+            moving_scenes: 2500,
             scans_per_scene: 20,
             first: 0,
         }
@@ -122,6 +126,7 @@ impl FpSize {
     pub fn quick() -> FpSize {
         FpSize {
             scenes: 24,
+            moving_scenes: 24,
             scans_per_scene: 4,
             first: 0,
         }
@@ -535,17 +540,12 @@ pub const MOVING_MAX_M_S: f64 = 0.3;
 /// Largest turn rate of a moving scene (deg/s).
 pub const MOVING_MAX_DEG_S: f64 = 5.0;
 
-/// Scene `index` moves (a constant twist, every beam cast at its own instant) when its index
-/// is 2 or 3 modulo 4: half of the station scenes and half of the others.
-pub fn moving(index: usize) -> bool {
-    index % 4 >= 2
-}
-
-/// The scene of `index` as run: [`bait_scene`], driving forward at up to [`MOVING_MAX_M_S`]
-/// and ±[`MOVING_MAX_DEG_S`] from the same start pose when [`moving`].
-pub fn run_scene_of(setup: &Setup, index: usize) -> Result<BaitScene, StudyError> {
+/// The scene of `index` as run: [`bait_scene`], and when `moving` driving forward from the
+/// same start pose at up to [`MOVING_MAX_M_S`] and ±[`MOVING_MAX_DEG_S`] (a constant twist
+/// drawn from the index, every beam cast at its own instant).
+pub fn run_scene_of(setup: &Setup, index: usize, moving: bool) -> Result<BaitScene, StudyError> {
     let mut bs = bait_scene(setup, index)?;
-    if let (true, Vehicle::Static(start)) = (moving(index), &bs.scene.vehicle) {
+    if let (true, Vehicle::Static(start)) = (moving, &bs.scene.vehicle) {
         let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(SEED ^ 0x0707, index as u64));
         let twist = dock_detect::Twist {
             vx: rng.random_range(0.05..=MOVING_MAX_M_S),
@@ -565,8 +565,13 @@ pub fn run_scene_of(setup: &Setup, index: usize) -> Result<BaitScene, StudyError
 /// Runs scene `index` through the whole pipeline the daemon runs (`dock_api::Pipeline`: the
 /// detector, the tape self-calibration, the station track, the filter), fresh per scene; the
 /// truth of each scan from the fake scanner (at its last beam when the vehicle moves).
-pub fn run_scene(setup: &Setup, index: usize, size: &FpSize) -> Result<FpResult, StudyError> {
-    let bs = run_scene_of(setup, index)?;
+pub fn run_scene(
+    setup: &Setup,
+    index: usize,
+    size: &FpSize,
+    moving: bool,
+) -> Result<FpResult, StudyError> {
+    let bs = run_scene_of(setup, index, moving)?;
     let mut out = FpResult {
         scenes: 1,
         ..FpResult::default()
@@ -588,7 +593,7 @@ pub fn run_scene(setup: &Setup, index: usize, size: &FpSize) -> Result<FpResult,
     let mut line = dock_api::json::DetectLine::default();
     for (k, frame) in render(&bs.scene, seed, size.scans_per_scene).enumerate() {
         out.scans += 1;
-        out.moving_scans += usize::from(moving(index));
+        out.moving_scans += usize::from(moving);
         let instance = sick_proto::Instance::parse(&frame.instance)
             .map_err(|source| StudyError::Instance { scan: k, source })?;
         let now = frame.datagrams.last().map_or(Duration::ZERO, |d| d.time);
@@ -710,10 +715,13 @@ fn offend_tape(out: &mut FpResult, scene: usize, scan: usize, bias: f64) {
     }
 }
 
-/// Runs the whole study on `threads` threads.
+/// Runs the whole study on `threads` threads: `size.scenes` scenes standing, then the first
+/// `size.moving_scenes` of them again moving.
 pub fn run(setup: &Setup, size: &FpSize, threads: usize) -> Result<FpResult, StudyError> {
-    let parts = crate::par::map(size.scenes, threads, |i| {
-        run_scene(setup, size.first + i, size)
+    let parts = crate::par::map(size.scenes + size.moving_scenes, threads, |i| {
+        let moving = i >= size.scenes;
+        let k = if moving { i - size.scenes } else { i };
+        run_scene(setup, size.first + k, size, moving)
     });
     let mut total = FpResult::default();
     for p in parts {
@@ -728,7 +736,7 @@ pub fn markdown(r: &FpResult, size: &FpSize, seconds: f64, threads: usize) -> St
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{} scenes (from index {}) × {} scans = **{} scans** of 2751 beams (microScan3, \
+        "{} scene runs (from index {}) × {} scans = **{} scans** of 2751 beams (microScan3, \
          σ = {} mm + {} mm/m, tape bias and mixed pixels on), {} of them moving, through the \
          whole pipeline (`dock_api::Pipeline`: detector, tape self-calibration, station track, \
          filter), seed {SEED:#x}, {seconds:.0} s on {threads} threads.\n",

@@ -58,7 +58,11 @@ fn quick_false_positive_study_finds_no_false_marker_or_station() {
     let setup = Setup::both_legs().expect("the both-legs scene loads");
     let size = FpSize::quick();
     let r = false_positives::run(&setup, &size, dock_study::par::threads()).expect("study runs");
-    assert_eq!(r.scans, size.scenes * size.scans_per_scene);
+    assert_eq!(
+        r.scans,
+        (size.scenes + size.moving_scenes) * size.scans_per_scene
+    );
+    assert_eq!(r.moving_scans, size.moving_scenes * size.scans_per_scene);
     // The bait is really there and really read: coded faces are found in the scans.
     for (k, b) in Bait::ALL.iter().enumerate() {
         assert!(r.placed[k] > 0, "no {b:?} placed");
@@ -100,7 +104,7 @@ fn the_scenes_that_once_made_false_markers_make_none() {
     let count = |setup: &Setup| {
         let mut found = (0, 0, 0, 0);
         for &i in &ONCE_FALSE {
-            let r = run_scene(setup, i, &size).expect("scene runs");
+            let r = run_scene(setup, i, &size, false).expect("scene runs");
             found.0 += r.false_markers;
             found.1 += r.false_stations;
             found.2 += r.true_markers;
@@ -122,6 +126,8 @@ fn the_scenes_that_once_made_false_markers_make_none() {
         off.detector.stations().to_vec(),
     )
     .expect("valid");
+    // The pipeline builds its detector from the configuration.
+    off.config.detector.min_bit_contrast = 0.0;
     let (markers_off, stations_off, true_off, filtered_off) = count(&off);
     assert!(
         markers_off >= ONCE_FALSE.len() && stations_off > 0,

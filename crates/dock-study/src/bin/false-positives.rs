@@ -21,6 +21,9 @@ struct Args {
     /// Number of scenes (overrides the size).
     #[arg(long)]
     scenes: Option<usize>,
+    /// Scenes run a second time moving (overrides the size; at most --scenes).
+    #[arg(long)]
+    moving_scenes: Option<usize>,
     /// Scans per scene (overrides the size).
     #[arg(long)]
     scans: Option<usize>,
@@ -42,6 +45,10 @@ fn main() -> anyhow::Result<()> {
     if let Some(n) = args.scenes {
         size.scenes = n;
     }
+    if let Some(n) = args.moving_scenes {
+        size.moving_scenes = n;
+    }
+    size.moving_scenes = size.moving_scenes.min(size.scenes);
     if let Some(n) = args.scans {
         size.scans_per_scene = n;
     }
