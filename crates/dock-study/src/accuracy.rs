@@ -313,6 +313,68 @@ pub fn run_scene(
     })
 }
 
+/// The index in the detector's stations of the base scene's (first) placed station.
+fn detector_station(setup: &Setup) -> Result<usize, StudyError> {
+    let no_station = || StudyError::NoStation {
+        scene: setup.scene.origin.clone(),
+    };
+    let name = &setup
+        .scene
+        .stations
+        .first()
+        .ok_or_else(no_station)?
+        .model
+        .name;
+    setup
+        .detector
+        .stations()
+        .iter()
+        .position(|s| &s.name == name)
+        .ok_or_else(no_station)
+}
+
+/// The face beams of a run's station with marker indices of the detector's model `model`
+/// (station `ds`), matched by name.
+fn model_beams(
+    run: &RunScene,
+    world: &World,
+    model: &dock_detect::StationModel,
+    ds: usize,
+) -> Vec<crb::FaceBeam> {
+    let world_model = &run.scene.stations[0].model;
+    crb::face_beams(&run.scene, world, 0, &run.vehicle)
+        .into_iter()
+        .filter(|b| b.station == 0)
+        .filter_map(|mut b| {
+            let name = &world_model.markers.get(b.marker)?.name;
+            b.marker = model.markers.iter().position(|m| &m.name == name)?;
+            b.station = ds;
+            Some(b)
+        })
+        .collect()
+}
+
+impl CellResult {
+    /// Nothing measured yet in `cell`.
+    fn empty(cell: Cell, window: usize) -> CellResult {
+        CellResult {
+            cell,
+            scans: 0,
+            detected: 0,
+            identity_errors: 0,
+            gross: 0,
+            markers_used: 0,
+            faces_used: 0,
+            bias: [None; 3],
+            sigma: [None; 3],
+            crb: [None; 3],
+            filtered_bias: [None; 3],
+            filtered_sigma: [None; 3],
+            window,
+        }
+    }
+}
+
 /// Runs one cell (`index` seeds it).
 pub fn run_cell(
     setup: &Setup,
@@ -322,39 +384,10 @@ pub fn run_cell(
 ) -> Result<CellResult, StudyError> {
     let detector = &setup.detector;
     let mount = setup.mount("front")?;
-    let station_name = &setup
-        .scene
-        .stations
-        .first()
-        .ok_or_else(|| StudyError::NoStation {
-            scene: setup.scene.origin.clone(),
-        })?
-        .model
-        .name;
-    let ds = detector
-        .stations()
-        .iter()
-        .position(|s| &s.name == station_name)
-        .ok_or_else(|| StudyError::NoStation {
-            scene: setup.scene.origin.clone(),
-        })?;
+    let ds = detector_station(setup)?;
     let model = &detector.stations()[ds];
     let window = model.filter_window;
-    let mut out = CellResult {
-        cell: *cell,
-        scans: 0,
-        detected: 0,
-        identity_errors: 0,
-        gross: 0,
-        markers_used: 0,
-        faces_used: 0,
-        bias: [None; 3],
-        sigma: [None; 3],
-        crb: [None; 3],
-        filtered_bias: [None; 3],
-        filtered_sigma: [None; 3],
-        window,
-    };
+    let mut out = CellResult::empty(*cell, window);
     let mut pooled = [Pooled::default(); 3];
     let mut pooled_f = [Pooled::default(); 3];
     let mut crb_var = [Running::default(); 3];
@@ -362,17 +395,7 @@ pub fn run_cell(
         let run = run_scene(setup, cell, index, block)?;
         let world = World::build(&run.scene);
         let world_model = &run.scene.stations[0].model;
-        // Face beams with marker indices of the detector's model (matched by name).
-        let beams: Vec<crb::FaceBeam> = crb::face_beams(&run.scene, &world, 0, &run.vehicle)
-            .into_iter()
-            .filter(|b| b.station == 0)
-            .filter_map(|mut b| {
-                let name = &world_model.markers.get(b.marker)?.name;
-                b.marker = model.markers.iter().position(|m| &m.name == name)?;
-                b.station = ds;
-                Some(b)
-            })
-            .collect();
+        let beams = model_beams(&run, &world, model, ds);
         let noise = RangeNoise::of(&run.scene);
         let mut bounds: HashMap<Vec<(usize, usize)>, Option<Matrix3<f64>>> = HashMap::new();
         let mut filter = DockFilter::new(window);
@@ -524,6 +547,43 @@ fn ratio(v: Option<f64>) -> String {
     v.map_or_else(|| "–".into(), |v| format!("{v:.2}"))
 }
 
+/// The comparison with the paper's Table 4 (appended to `s`).
+fn paper_table(s: &mut String, results: &[CellResult]) {
+    use std::fmt::Write;
+    // Beside the paper: the cells nearest its conditions (1–2 m, sensor effects on).
+    let _ = writeln!(*s, "### Beside the paper's Table 4 (σ per detection)\n");
+    let _ = writeln!(*s, "| source | condition | σx (mm) | σy (mm) | σyaw (°) |");
+    let _ = writeln!(*s, "|---|---|---:|---:|---:|");
+    for (what, x, y, yaw) in PAPER_TABLE4 {
+        let _ = writeln!(
+            *s,
+            "| paper, Table 4 (mean of 12 runs) | {what} | {:.1} | {:.1} | {:.3} |",
+            x * 1e3,
+            y * 1e3,
+            yaw
+        );
+    }
+    for r in results.iter().filter(|r| {
+        r.cell.effects == Effects::Real
+            && (r.cell.range == 1.0 || r.cell.range == 2.0)
+            && r.cell.incidence_deg == 30.0
+    }) {
+        let _ = writeln!(
+            *s,
+            "| dockd (this study) | {}, {} m, {}°, tape+mixed | {} | {} | {} |",
+            match r.cell.legs {
+                Legs::Both => "both legs",
+                Legs::One => "one leg",
+            },
+            r.cell.range,
+            r.cell.incidence_deg,
+            mm(r.sigma[0]),
+            mm(r.sigma[1]),
+            deg(r.sigma[2]),
+        );
+    }
+}
+
 /// The generated part of the document: the comparison with the paper and the two tables.
 pub fn markdown(results: &[CellResult], size: &Size) -> String {
     use std::fmt::Write;
@@ -541,38 +601,7 @@ pub fn markdown(results: &[CellResult], size: &Size) -> String {
         SIGMA0_M * 1e3,
         SIGMA1_M_PER_M * 1e3,
     );
-    // Beside the paper: the cells nearest its conditions (1–2 m, sensor effects on).
-    let _ = writeln!(s, "### Beside the paper's Table 4 (σ per detection)\n");
-    let _ = writeln!(s, "| source | condition | σx (mm) | σy (mm) | σyaw (°) |");
-    let _ = writeln!(s, "|---|---|---:|---:|---:|");
-    for (what, x, y, yaw) in PAPER_TABLE4 {
-        let _ = writeln!(
-            s,
-            "| paper, Table 4 (mean of 12 runs) | {what} | {:.1} | {:.1} | {:.3} |",
-            x * 1e3,
-            y * 1e3,
-            yaw
-        );
-    }
-    for r in results.iter().filter(|r| {
-        r.cell.effects == Effects::Real
-            && (r.cell.range == 1.0 || r.cell.range == 2.0)
-            && r.cell.incidence_deg == 30.0
-    }) {
-        let _ = writeln!(
-            s,
-            "| dockd (this study) | {}, {} m, {}°, tape+mixed | {} | {} | {} |",
-            match r.cell.legs {
-                Legs::Both => "both legs",
-                Legs::One => "one leg",
-            },
-            r.cell.range,
-            r.cell.incidence_deg,
-            mm(r.sigma[0]),
-            mm(r.sigma[1]),
-            deg(r.sigma[2]),
-        );
-    }
+    paper_table(&mut s, results);
     let _ = writeln!(
         s,
         "\n### Per scan\n\n`det` = detection rate, `id` = identity errors (markers found that are \
@@ -624,25 +653,32 @@ pub fn markdown(results: &[CellResult], size: &Size) -> String {
             ratio(worst),
         );
     }
+    filtered_table(&mut s, results);
+    s
+}
+
+/// The table after the filter (appended to `s`).
+fn filtered_table(s: &mut String, results: &[CellResult]) {
+    use std::fmt::Write;
     let window = results.first().map_or(5, |r| r.window);
     let _ = writeln!(
-        s,
+        *s,
         "\n### After the filter (moving average of {window})\n\n`√(CRB/{window})` is the bound \
          for the mean of {window} independent scans.\n"
     );
     let _ = writeln!(
-        s,
+        *s,
         "| legs | effects | range m | inc ° | bias x mm | bias y mm | bias yaw ° | σx mm | σy mm | \
          σyaw ° | √(CRB/{window}) x | √(CRB/{window}) y | √(CRB/{window}) yaw ° |"
     );
     let _ = writeln!(
-        s,
+        *s,
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     );
     let n = (window as f64).sqrt();
     for r in results {
         let _ = writeln!(
-            s,
+            *s,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.cell.legs.name(),
             r.cell.effects.name(),
@@ -659,7 +695,6 @@ pub fn markdown(results: &[CellResult], size: &Size) -> String {
             deg(r.crb[2].map(|v| v / n)),
         );
     }
-    s
 }
 
 /// Replaces the text between `<!-- BEGIN {tag} -->` and `<!-- END {tag} -->` in `doc` with

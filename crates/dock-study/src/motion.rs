@@ -48,7 +48,7 @@ pub enum Kind {
     },
     /// `lead` scans of `before`, then `after` at once (a stop, a start, a new turn rate) or,
     /// with `ramp_s` > 0, ramping linearly from one to the other over `ramp_s` seconds; then
-    /// `tail` scans (counted from the change) in all.
+    /// `tail` scans of `after`.
     Change {
         /// The twist before the change.
         before: Twist,
@@ -58,7 +58,7 @@ pub enum Kind {
         ramp_s: f64,
         /// Scans before the change.
         lead: u32,
-        /// Scans from the change on.
+        /// Scans of `after` (after the ramp, if any).
         tail: u32,
     },
     /// One twist for `scans` scans (zero: standing).
@@ -265,25 +265,18 @@ fn vehicle(p: &MotionProfile, mount_x: f64, rng: &mut ChaCha8Rng) -> (Vehicle, u
         } => {
             let start = start_pose(rng, 2.3, mount_x);
             let mut segs = vec![segment(lead, before, false, None)];
+            let mut scans = (lead + tail) as usize;
             if ramp_s > 0.0 {
-                let ramp = Segment {
+                segs.push(Segment {
                     duration: Duration::from_secs_f64(ramp_s),
                     twist: after,
                     ramp: true,
                     jump: None,
-                };
-                let rest = tail
-                    .saturating_sub((ramp_s / CYCLE_S).round() as u32)
-                    .max(1);
-                segs.push(ramp);
-                segs.push(segment(rest, after, false, None));
-            } else {
-                segs.push(segment(tail, after, false, None));
+                });
+                scans += (ramp_s / CYCLE_S).ceil() as usize;
             }
-            (
-                Vehicle::Profile(Profile::new(start, segs)),
-                (lead + tail) as usize,
-            )
+            segs.push(segment(tail, after, false, None));
+            (Vehicle::Profile(Profile::new(start, segs)), scans)
         }
         Kind::Steady { twist: t, scans } => {
             let start = start_pose(rng, if t.vx > 0.0 { 2.3 } else { 1.6 }, mount_x);
