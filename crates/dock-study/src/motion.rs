@@ -507,7 +507,8 @@ pub struct ErrorStats {
     pub n: usize,
     /// Mean error (m, m, rad).
     pub bias: Error3,
-    /// Standard deviation of the error about its mean (m, m, rad; 0 for one scan).
+    /// Standard deviation of the error, pooled within captures (m, m, rad; 0 without two
+    /// scans of one capture).
     pub sigma: Error3,
     /// Largest position error (m).
     pub worst_m: f64,
@@ -516,21 +517,37 @@ pub struct ErrorStats {
 }
 
 impl ErrorStats {
-    /// Over `errors`.
-    pub fn of<'a>(errors: impl Iterator<Item = &'a Error3>) -> ErrorStats {
-        let mut runs = [crate::stats::Running::default(); 3];
+    /// Over `errors`, each with its capture: the spread is pooled within captures (each about
+    /// its own mean, as the accuracy study pools within runs), so that the beam pattern's bias,
+    /// which differs from one start pose to the next, does not count as spread.
+    pub fn of<'a>(errors: impl Iterator<Item = (usize, &'a Error3)>) -> ErrorStats {
+        use crate::stats::{Pooled, Running};
+        let mut pooled = [Pooled::default(); 3];
+        let mut group = [Running::default(); 3];
+        let mut current = None;
         let mut out = ErrorStats::default();
-        for e in errors {
-            for (r, v) in runs.iter_mut().zip(e) {
-                r.push(*v);
+        for (capture, e) in errors {
+            if current.is_some_and(|c| c != capture) {
+                for (p, g) in pooled.iter_mut().zip(&group) {
+                    p.add_group(g);
+                }
+                group = [Running::default(); 3];
+            }
+            current = Some(capture);
+            for a in 0..3 {
+                group[a].push(e[a]);
+                pooled[a].push_value(e[a]);
             }
             out.worst_m = out.worst_m.max(e[0].hypot(e[1]));
             out.worst_rad = out.worst_rad.max(e[2].abs());
         }
-        out.n = runs[0].count() as usize;
-        for (a, r) in runs.iter().enumerate() {
-            out.bias[a] = r.mean().unwrap_or(0.0);
-            out.sigma[a] = r.variance().map_or(0.0, f64::sqrt);
+        for (p, g) in pooled.iter_mut().zip(&group) {
+            p.add_group(g);
+        }
+        out.n = pooled[0].count() as usize;
+        for (a, p) in pooled.iter().enumerate() {
+            out.bias[a] = p.mean().unwrap_or(0.0);
+            out.sigma[a] = p.sigma().unwrap_or(0.0);
         }
         out
     }
@@ -563,11 +580,16 @@ impl Summary {
     /// Over `records`.
     pub fn of<'a>(records: impl Iterator<Item = &'a ScanRecord> + Clone) -> Summary {
         let st = || records.clone().filter_map(|r| r.station.as_ref());
+        let by = || {
+            records
+                .clone()
+                .filter_map(|r| Some((r.capture, r.station.as_ref()?)))
+        };
         Summary {
             scans: records.clone().count(),
-            pose: ErrorStats::of(st().map(|s| &s.pose)),
-            dock: ErrorStats::of(st().map(|s| &s.dock)),
-            filtered: ErrorStats::of(st().map(|s| &s.filtered)),
+            pose: ErrorStats::of(by().map(|(c, s)| (c, &s.pose))),
+            dock: ErrorStats::of(by().map(|(c, s)| (c, &s.dock))),
+            filtered: ErrorStats::of(by().map(|(c, s)| (c, &s.filtered))),
             moving: st().filter(|s| s.reports_moving()).count(),
             max_speed: st()
                 .map(|s| s.twist.vx.hypot(s.twist.vy))
@@ -744,7 +766,8 @@ pub fn markdown(
          objects' `dock` and `dock_filtered` minus the truth at the scan's last beam, in \
          base_link; \"scans since\" counts from the first scan whose last beam is at or after \
          the change (1 = that scan); `moving` counts station objects whose motion is not \
-         `none` with a twist that is not zero. Changes come after 30 scans (0.9 s) of the \
+         `none` with a twist that is not zero; σ is pooled within captures (each about its own \
+         mean), bias is the mean over all. Changes come after 30 scans (0.9 s) of the \
          motion before; ramps last 1 s; steady captures last 60 scans (standing 100) from a \
          start 2.3 m (standing 1.6 m) from the station; jump poses are 1.2–2.2 m from it, up to \
          25° off its normal.\n",

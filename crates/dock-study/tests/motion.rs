@@ -66,21 +66,22 @@ fn assert_jumps_hold(name: &str) {
         "{name}: found in {:.3}",
         found(&records)
     );
-    assert_eq!(all.wrong_markers, 0, "{name}: wrong markers");
-    assert_eq!(all.false_stations, 0, "{name}: false stations");
-    assert_eq!(
-        all.moving,
-        0,
-        "{name}: {} of {} scans reported moving (up to {:.2} m/s, {:.1}°/s)",
+    let holds = all.wrong_markers == 0
+        && all.false_stations == 0
+        && all.moving == 0
+        && all.pose.worst_m <= JUMP_POSE_M;
+    assert!(
+        holds,
+        "{name}: {} wrong markers, {} false stations, {} of {} scans reported moving (up to \
+         {:.2} m/s, {:.1}°/s), worst station pose error {:.2} mm (≤ {:.1})",
+        all.wrong_markers,
+        all.false_stations,
         all.moving,
         all.scans,
         all.max_speed,
-        all.max_turn.to_degrees()
-    );
-    assert!(
-        all.pose.worst_m <= JUMP_POSE_M,
-        "{name}: worst station pose error {:.2} mm",
-        all.pose.worst_m * 1e3
+        all.max_turn.to_degrees(),
+        all.pose.worst_m * 1e3,
+        JUMP_POSE_M * 1e3
     );
 }
 
@@ -104,11 +105,15 @@ fn pose_jumps_while_moving_give_no_wrong_marker_false_station_or_impossible_twis
         "found in {:.3}",
         found(&records)
     );
-    assert_eq!(all.wrong_markers, 0, "wrong markers");
-    assert_eq!(all.false_stations, 0, "false stations");
+    let holds = all.wrong_markers == 0
+        && all.false_stations == 0
+        && all.max_speed <= MAX_SPEED_M_S
+        && all.max_turn.to_degrees() <= MAX_TURN_DEG_S;
     assert!(
-        all.max_speed <= MAX_SPEED_M_S && all.max_turn.to_degrees() <= MAX_TURN_DEG_S,
-        "reported {:.2} m/s, {:.1}°/s",
+        holds,
+        "{} wrong markers, {} false stations, reported up to {:.2} m/s, {:.1}°/s",
+        all.wrong_markers,
+        all.false_stations,
         all.max_speed,
         all.max_turn.to_degrees()
     );
