@@ -591,6 +591,7 @@ pub fn run_scene(
         })?;
     let seed = mix_seed(SEED ^ 0x5eed, index as u64);
     let mut line = dock_api::json::DetectLine::default();
+    let listed = out.offences.len();
     for (k, frame) in render(&bs.scene, seed, size.scans_per_scene).enumerate() {
         out.scans += 1;
         out.moving_scans += usize::from(moving);
@@ -602,6 +603,11 @@ pub fn run_scene(
         let tape = pipeline.tape(scanner);
         count_tape(&mut out, &bs, tape.as_ref(), index, k);
         count_line(&mut out, &frame.truth, &line, index, k);
+    }
+    if moving {
+        for o in &mut out.offences[listed..] {
+            o.what.push_str(" (moving)");
+        }
     }
     Ok(out)
 }
@@ -744,9 +750,9 @@ pub fn markdown(r: &FpResult, size: &FpSize, seconds: f64, threads: usize) -> St
         size.first,
         size.scans_per_scene,
         r.scans,
-        r.moving_scans,
         SIGMA0_M * 1e3,
-        SIGMA1_M_PER_M * 1e3
+        SIGMA1_M_PER_M * 1e3,
+        r.moving_scans,
     );
     let _ = writeln!(s, "| count | value |");
     let _ = writeln!(s, "|---|---:|");
