@@ -193,8 +193,8 @@ impl Track {
     pub fn forget_other_tape(&mut self, tape: f64) -> bool {
         let other = self
             .poses
-            .iter()
-            .any(|p| (p.tape - tape).abs() > TRACK_TAPE_CHANGE_M);
+            .back()
+            .is_some_and(|p| (p.tape - tape).abs() > TRACK_TAPE_CHANGE_M);
         if other {
             self.poses.clear();
         }
@@ -543,8 +543,8 @@ pub const DISAGREE_RAD_S: f64 = 3.0 * std::f64::consts::PI / 180.0;
 /// station's own motion.
 pub const DISAGREE_MIN_POSES: usize = 5;
 
-/// A track's poses compare only when their fits took tape corrections within this (m) of each
-/// other: the correction moves the fitted station along the beams by about its own change,
+/// A track's poses compare only when consecutive fits took tape corrections within this (m) of
+/// each other (a larger step forgets the poses before it): the correction moves the fitted station along the beams by about its own change,
 /// so a self-calibration that converges (0 to 2–3 mm within the first scans of a station) is
 /// a step in the poses that no motion made, and a line through it shows a phantom speed.
 /// 0.2 mm is below one fit's noise (0.3 mm); a drift below it from scan to scan (the estimate
