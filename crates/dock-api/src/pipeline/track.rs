@@ -28,6 +28,14 @@ pub const TRACK_WINDOW: usize = 10;
 /// change is compensated again.
 pub const TRACK_MIN_POSES: usize = 3;
 
+/// After a restart, a track estimates a twist from this many poses: the restart is confirmed
+/// by the scan after the change, so the change's second and third scans make it, and the
+/// fourth scan is compensated again. With two poses the slope's error is the fits' noise
+/// alone (σ·√2 / 30 ms, 17 mm/s for σ = 0.36 mm: a vehicle at 0.3 m/s shows 17 σ), which
+/// moves the station's beams by 0.2 mm on average; standing still it is 5 σ from zero in
+/// 6·10⁻⁷ of the estimates.
+pub const TRACK_MIN_POSES_RESTARTED: usize = 2;
+
 /// A track's motion counts only when at least one of its rates (the station's apparent speed
 /// along x or y, the turn rate) is this many standard errors from zero, the errors measured
 /// from the poses' own scatter about the fitted line and never below what the fits'
@@ -211,7 +219,12 @@ impl Track {
             return None;
         }
         let line = self.line(TRACK_WINDOW)?;
-        if line.n < TRACK_MIN_POSES {
+        let min = if self.restarted.is_some() {
+            TRACK_MIN_POSES_RESTARTED
+        } else {
+            TRACK_MIN_POSES
+        };
+        if line.n < min {
             return None;
         }
         let [vx, vy, wz, ux, uy] = line.slopes();
@@ -667,6 +680,20 @@ impl Line {
     }
 }
 
+/// How far `pose` is from `predicted` beyond `turn` across the predicted station's bearing
+/// (m): a change of turn rate moves a station at range r by α·r across its bearing (the
+/// station turns about the vehicle), never along it, so a miss along the bearing (a start or
+/// a stop of a station ahead) has only the vehicle's linear acceleration to explain it.
+fn beyond_turn(pose: &Pose, predicted: &Pose, turn: f64) -> f64 {
+    let m = pose.translation.vector - predicted.translation.vector;
+    let Some(along) = predicted.translation.vector.try_normalize(1e-9) else {
+        return (m.norm() - turn).max(0.0);
+    };
+    let m_along = m.dot(&along);
+    let m_across = (m - along * m_along).norm();
+    m_along.hypot((m_across - turn).max(0.0))
+}
+
 /// `tw` within the vehicle's speed and turn-rate limits.
 pub fn within_limits(tw: &Twist, limits: &VehicleConfig) -> bool {
     tw.is_finite() && tw.vx.hypot(tw.vy) <= limits.max_speed && tw.wz.abs() <= limits.max_turn_rate
@@ -712,13 +739,16 @@ impl Track {
         }
         let line = self.line(TRACK_CHECK_POSES)?;
         let tau = -dt;
-        let (d, dyaw) = miss(&line.pose_at(tau));
+        let predicted = line.pose_at(tau);
+        let (_, dyaw) = miss(&predicted);
         let spread = line.spread_at(tau);
         // A constant acceleration since the poses' mean instant opens at most ½·a·D² from the
-        // line through them; the station's apparent acceleration adds α·r of the turn.
+        // line through them: the vehicle's own (any direction) and, across the station's
+        // bearing only, α·r of the turn's (see `beyond_turn`).
         let lag = 0.5 * (line.tau_mean - tau).powi(2);
-        let accel = limits.max_accel + limits.max_angular_accel * r;
-        let fits = d <= gate(sigma.xy, line.sigma.xy, spread) + accel * lag
+        let turn = limits.max_angular_accel * r * lag;
+        let d = beyond_turn(pose, &predicted, turn);
+        let fits = d <= gate(sigma.xy, line.sigma.xy, spread) + limits.max_accel * lag
             && dyaw <= gate(sigma.yaw, line.sigma.yaw, spread) + limits.max_angular_accel * lag;
         (!fits).then_some(RestartReason::Change)
     }
