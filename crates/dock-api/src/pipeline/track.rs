@@ -557,12 +557,15 @@ pub const DISAGREE_RAD_S: f64 = 3.0 * std::f64::consts::PI / 180.0;
 pub const DISAGREE_MIN_POSES: usize = 5;
 
 /// A track's poses compare only when consecutive fits took tape corrections within this (m) of
-/// each other (a larger step forgets the poses before it): the correction moves the fitted station along the beams by about its own change,
-/// so a self-calibration that converges (0 to 2–3 mm within the first scans of a station) is
-/// a step in the poses that no motion made, and a line through it shows a phantom speed.
-/// 0.2 mm is below one fit's noise (0.3 mm); a drift below it from scan to scan (the estimate
-/// taking in faces) is at most 7 mm/s, below [`TRACK_STILL_M_S`].
-pub const TRACK_TAPE_CHANGE_M: f64 = 2e-4;
+/// each other (a larger step forgets the poses before it): the correction moves the fitted
+/// station along the beams by about its own change, so a self-calibration that converges (0 to
+/// 2–3 mm within the first scans of a station) is a step in the poses that no motion made, and
+/// a line through it shows a phantom speed. A step δ below it tilts the line through
+/// [`TRACK_WINDOW`] poses by at most δ·12.5 / (82.5 · 30 ms) ≈ 5 δ per second: 2.5 mm/s for
+/// 0.5 mm, a quarter of [`TRACK_STILL_M_S`], and 0.03 mm of smear over a sweep. The estimate
+/// wanders by up to 0.25 mm from one scan to the next while driving; a smaller limit forgets
+/// a moving track for that noise, and the next scans go uncompensated (5 mm at 0.5 m/s).
+pub const TRACK_TAPE_CHANGE_M: f64 = 5e-4;
 
 /// A fitted station pose as a track takes it.
 #[derive(Clone, Copy, Debug, PartialEq)]
