@@ -232,10 +232,20 @@ impl Track {
             .iter()
             .any(|f| f.slope.abs() > TRACK_SIGNIFICANCE * f.se);
         let still = ux.hypot(uy) < TRACK_STILL_M_S && wz.abs() < TRACK_STILL_RAD_S;
+        // A turn rate the poses do not tell from zero is none: the vehicle's motion is then
+        // the station's apparent velocity alone (the turn rate of a short track is its
+        // noisiest rate, 1.2°/s from two poses, 70 mm/s at a station 2 m away).
+        let turning = line.fit[2].slope.abs() > TRACK_SIGNIFICANCE * line.fit[2].se;
         Some(if still || !significant {
             Twist::ZERO
-        } else {
+        } else if turning {
             Twist { vx, vy, wz }
+        } else {
+            Twist {
+                vx: ux,
+                vy: uy,
+                wz: 0.0,
+            }
         })
     }
 
