@@ -269,7 +269,8 @@ impl Track {
             .filter(|tp| tp.scanner == newest.scanner);
         for (slot, tp) in samples.iter_mut().zip(own.take(max_poses)) {
             let tau = (newest.instant_ns - tp.instant_ns) as f64 * 1e-9;
-            let l = Twist::from_motion(&(tp.pose * sn_inv), 1.0).unwrap_or(Twist::ZERO);
+            let l = Twist::from_motion(&(at_tape(tp, newest.tape) * sn_inv), 1.0)
+                .unwrap_or(Twist::ZERO);
             *slot = (
                 tau,
                 [l.vx, l.vy, l.wz, l.vx - l.wz * p.y, l.vy + l.wz * p.x],
@@ -397,6 +398,21 @@ impl Track {
     pub fn is_empty(&self) -> bool {
         self.poses.is_empty()
     }
+}
+
+/// `tp`'s pose as a fit under tape correction `tape` would have found it: a larger correction
+/// shortens the tape points' ranges, which moves the fitted station towards the vehicle by
+/// about the change, along its bearing (the scanner's offset from base_link is neglected: a
+/// 0.25 mm change off by a few degrees). The track's line then takes every pose under the
+/// newest correction, and the self-calibration's wander from scan to scan is not averaged
+/// into it as noise: steady 0.1 m/s with 2°/s, `dock_filtered` σ 0.300 → below 0.3 mm
+/// (the opposite sign gives 0.332).
+fn at_tape(tp: &TrackPose, tape: f64) -> Pose {
+    let mut pose = tp.pose;
+    if let Some(u) = pose.translation.vector.try_normalize(1e-9) {
+        pose.translation.vector -= u * (tape - tp.tape);
+    }
+    pose
 }
 
 /// One quantity's least-squares line against τ.
