@@ -1020,6 +1020,60 @@ mod tests {
         }
     }
 
+    /// The turn's allowance covers a miss across the station's bearing, never along it.
+    #[test]
+    fn the_turn_allowance_is_across_the_bearing_only() {
+        let predicted = Pose::translation(2.0, 0.0);
+        let along = Pose::translation(2.004, 0.0);
+        let across = Pose::translation(2.0, 0.004);
+        assert!((beyond_turn(&along, &predicted, 0.005) - 0.004).abs() < 1e-12);
+        assert_eq!(beyond_turn(&across, &predicted, 0.005), 0.0);
+        assert!((beyond_turn(&across, &predicted, 0.003) - 0.001).abs() < 1e-12);
+    }
+
+    /// After a restart two poses give the new motion; a fresh track needs three.
+    #[test]
+    fn a_restarted_track_gives_a_twist_from_two_poses() {
+        let pose_at = |k: u32| Pose::translation(2.0 - 0.3 * 0.03 * f64::from(k), 0.0);
+        let at = |k: u32| Duration::from_millis(1000 + 30 * u64::from(k));
+        let ns = |k: u32| i64::try_from(at(k).as_nanos()).unwrap();
+        let mut fresh = Track::default();
+        let mut restarted = Track::default();
+        restarted.push(pose_at(0), at(0), 0, ns(0));
+        restarted.restart(RestartReason::Change);
+        for k in 1..3 {
+            fresh.push(pose_at(k), at(k), 0, ns(k));
+            restarted.push(pose_at(k), at(k), 0, ns(k));
+        }
+        assert_eq!(fresh.twist(at(2)), None);
+        let tw = restarted.twist(at(2)).expect("two poses after a restart");
+        assert!((tw.vx - 0.3).abs() < 1e-9 && tw.wz == 0.0, "{tw:?}");
+    }
+
+    /// Poses fitted under different tape corrections enter the line under the newest one: a
+    /// standing station whose correction grew by 0.3 mm reads no motion.
+    #[test]
+    fn poses_are_compared_under_the_newest_tape_correction() {
+        let mut t = Track::default();
+        for k in 0..5u32 {
+            let tape = 2.0e-3 + 0.075e-3 * f64::from(k);
+            let fit = TrackFit {
+                pose: Pose::translation(2.0 - tape, 0.0),
+                sigma: PoseSigma::FLOOR,
+                tape,
+            };
+            let now = Duration::from_millis(1000 + 30 * u64::from(k));
+            t.push_fit(&fit, now, 0, i64::try_from(now.as_nanos()).unwrap());
+        }
+        assert_eq!(t.twist(Duration::from_millis(1120)), Some(Twist::ZERO));
+        let line = t.line(TRACK_WINDOW).unwrap();
+        assert!(
+            line.slopes().iter().all(|v| v.abs() < 1e-9),
+            "{:?}",
+            line.slopes()
+        );
+    }
+
     /// A track whose twist is beyond the vehicle's limits is never used: it restarts, and the
     /// scan takes no motion.
     #[test]
