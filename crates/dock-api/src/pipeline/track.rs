@@ -28,6 +28,14 @@ pub const TRACK_WINDOW: usize = 10;
 /// change is compensated again.
 pub const TRACK_MIN_POSES: usize = 3;
 
+/// After a restart, a track estimates a twist from this many poses: the restart is confirmed
+/// by the scan after the change, so the change's second and third scans make it, and the
+/// fourth scan is compensated again. With two poses the slope's error is the fits' noise
+/// alone (σ·√2 / 30 ms, 17 mm/s for σ = 0.36 mm: a vehicle at 0.3 m/s shows 17 σ), which
+/// moves the station's beams by 0.2 mm on average; standing still it is 5 σ from zero in
+/// 6·10⁻⁷ of the estimates.
+pub const TRACK_MIN_POSES_RESTARTED: usize = 2;
+
 /// A track's motion counts only when at least one of its rates (the station's apparent speed
 /// along x or y, the turn rate) is this many standard errors from zero, the errors measured
 /// from the poses' own scatter about the fitted line and never below what the fits'
@@ -193,8 +201,8 @@ impl Track {
     pub fn forget_other_tape(&mut self, tape: f64) -> bool {
         let other = self
             .poses
-            .iter()
-            .any(|p| (p.tape - tape).abs() > TRACK_TAPE_CHANGE_M);
+            .back()
+            .is_some_and(|p| (p.tape - tape).abs() > TRACK_TAPE_CHANGE_M);
         if other {
             self.poses.clear();
         }
@@ -211,7 +219,12 @@ impl Track {
             return None;
         }
         let line = self.line(TRACK_WINDOW)?;
-        if line.n < TRACK_MIN_POSES {
+        let min = if self.restarted.is_some() {
+            TRACK_MIN_POSES_RESTARTED
+        } else {
+            TRACK_MIN_POSES
+        };
+        if line.n < min {
             return None;
         }
         let [vx, vy, wz, ux, uy] = line.slopes();
@@ -219,10 +232,20 @@ impl Track {
             .iter()
             .any(|f| f.slope.abs() > TRACK_SIGNIFICANCE * f.se);
         let still = ux.hypot(uy) < TRACK_STILL_M_S && wz.abs() < TRACK_STILL_RAD_S;
+        // A turn rate the poses do not tell from zero is none: the vehicle's motion is then
+        // the station's apparent velocity alone (the turn rate of a short track is its
+        // noisiest rate, 1.2°/s from two poses, 70 mm/s at a station 2 m away).
+        let turning = line.fit[2].slope.abs() > TRACK_SIGNIFICANCE * line.fit[2].se;
         Some(if still || !significant {
             Twist::ZERO
-        } else {
+        } else if turning {
             Twist { vx, vy, wz }
+        } else {
+            Twist {
+                vx: ux,
+                vy: uy,
+                wz: 0.0,
+            }
         })
     }
 
@@ -246,7 +269,8 @@ impl Track {
             .filter(|tp| tp.scanner == newest.scanner);
         for (slot, tp) in samples.iter_mut().zip(own.take(max_poses)) {
             let tau = (newest.instant_ns - tp.instant_ns) as f64 * 1e-9;
-            let l = Twist::from_motion(&(tp.pose * sn_inv), 1.0).unwrap_or(Twist::ZERO);
+            let l = Twist::from_motion(&(at_tape(tp, newest.tape) * sn_inv), 1.0)
+                .unwrap_or(Twist::ZERO);
             *slot = (
                 tau,
                 [l.vx, l.vy, l.wz, l.vx - l.wz * p.y, l.vy + l.wz * p.x],
@@ -374,6 +398,21 @@ impl Track {
     pub fn is_empty(&self) -> bool {
         self.poses.is_empty()
     }
+}
+
+/// `tp`'s pose as a fit under tape correction `tape` would have found it: a larger correction
+/// shortens the tape points' ranges, which moves the fitted station towards the vehicle by
+/// about the change, along its bearing (the scanner's offset from base_link is neglected: a
+/// 0.25 mm change off by a few degrees). The track's line then takes every pose under the
+/// newest correction, and the self-calibration's wander from scan to scan is not averaged
+/// into it as noise: steady 0.1 m/s with 2°/s, `dock_filtered` σ 0.300 → below 0.3 mm
+/// (the opposite sign gives 0.332).
+fn at_tape(tp: &TrackPose, tape: f64) -> Pose {
+    let mut pose = tp.pose;
+    if let Some(u) = pose.translation.vector.try_normalize(1e-9) {
+        pose.translation.vector -= u * (tape - tp.tape);
+    }
+    pose
 }
 
 /// One quantity's least-squares line against τ.
@@ -543,13 +582,16 @@ pub const DISAGREE_RAD_S: f64 = 3.0 * std::f64::consts::PI / 180.0;
 /// station's own motion.
 pub const DISAGREE_MIN_POSES: usize = 5;
 
-/// A track's poses compare only when their fits took tape corrections within this (m) of each
-/// other: the correction moves the fitted station along the beams by about its own change,
-/// so a self-calibration that converges (0 to 2–3 mm within the first scans of a station) is
-/// a step in the poses that no motion made, and a line through it shows a phantom speed.
-/// 0.2 mm is below one fit's noise (0.3 mm); a drift below it from scan to scan (the estimate
-/// taking in faces) is at most 7 mm/s, below [`TRACK_STILL_M_S`].
-pub const TRACK_TAPE_CHANGE_M: f64 = 2e-4;
+/// A track's poses compare only when consecutive fits took tape corrections within this (m) of
+/// each other (a larger step forgets the poses before it): the correction moves the fitted
+/// station along the beams by about its own change, so a self-calibration that converges (0 to
+/// 2–3 mm within the first scans of a station) is a step in the poses that no motion made, and
+/// a line through it shows a phantom speed. A step δ below it tilts the line through
+/// [`TRACK_WINDOW`] poses by at most δ·12.5 / (82.5 · 30 ms) ≈ 5 δ per second: 2.5 mm/s for
+/// 0.5 mm, a quarter of [`TRACK_STILL_M_S`], and 0.03 mm of smear over a sweep. The estimate
+/// wanders by up to 0.25 mm from one scan to the next while driving; a smaller limit forgets
+/// a moving track for that noise, and the next scans go uncompensated (5 mm at 0.5 m/s).
+pub const TRACK_TAPE_CHANGE_M: f64 = 5e-4;
 
 /// A fitted station pose as a track takes it.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -667,6 +709,20 @@ impl Line {
     }
 }
 
+/// How far `pose` is from `predicted` beyond `turn` across the predicted station's bearing
+/// (m): a change of turn rate moves a station at range r by α·r across its bearing (the
+/// station turns about the vehicle), never along it, so a miss along the bearing (a start or
+/// a stop of a station ahead) has only the vehicle's linear acceleration to explain it.
+fn beyond_turn(pose: &Pose, predicted: &Pose, turn: f64) -> f64 {
+    let m = pose.translation.vector - predicted.translation.vector;
+    let Some(along) = predicted.translation.vector.try_normalize(1e-9) else {
+        return (m.norm() - turn).max(0.0);
+    };
+    let m_along = m.dot(&along);
+    let m_across = (m - along * m_along).norm();
+    m_along.hypot((m_across - turn).max(0.0))
+}
+
 /// `tw` within the vehicle's speed and turn-rate limits.
 pub fn within_limits(tw: &Twist, limits: &VehicleConfig) -> bool {
     tw.is_finite() && tw.vx.hypot(tw.vy) <= limits.max_speed && tw.wz.abs() <= limits.max_turn_rate
@@ -712,13 +768,16 @@ impl Track {
         }
         let line = self.line(TRACK_CHECK_POSES)?;
         let tau = -dt;
-        let (d, dyaw) = miss(&line.pose_at(tau));
+        let predicted = line.pose_at(tau);
+        let (_, dyaw) = miss(&predicted);
         let spread = line.spread_at(tau);
         // A constant acceleration since the poses' mean instant opens at most ½·a·D² from the
-        // line through them; the station's apparent acceleration adds α·r of the turn.
+        // line through them: the vehicle's own (any direction) and, across the station's
+        // bearing only, α·r of the turn's (see `beyond_turn`).
         let lag = 0.5 * (line.tau_mean - tau).powi(2);
-        let accel = limits.max_accel + limits.max_angular_accel * r;
-        let fits = d <= gate(sigma.xy, line.sigma.xy, spread) + accel * lag
+        let turn = limits.max_angular_accel * r * lag;
+        let d = beyond_turn(pose, &predicted, turn);
+        let fits = d <= gate(sigma.xy, line.sigma.xy, spread) + limits.max_accel * lag
             && dyaw <= gate(sigma.yaw, line.sigma.yaw, spread) + limits.max_angular_accel * lag;
         (!fits).then_some(RestartReason::Change)
     }
@@ -959,6 +1018,60 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The turn's allowance covers a miss across the station's bearing, never along it.
+    #[test]
+    fn the_turn_allowance_is_across_the_bearing_only() {
+        let predicted = Pose::translation(2.0, 0.0);
+        let along = Pose::translation(2.004, 0.0);
+        let across = Pose::translation(2.0, 0.004);
+        assert!((beyond_turn(&along, &predicted, 0.005) - 0.004).abs() < 1e-12);
+        assert_eq!(beyond_turn(&across, &predicted, 0.005), 0.0);
+        assert!((beyond_turn(&across, &predicted, 0.003) - 0.001).abs() < 1e-12);
+    }
+
+    /// After a restart two poses give the new motion; a fresh track needs three.
+    #[test]
+    fn a_restarted_track_gives_a_twist_from_two_poses() {
+        let pose_at = |k: u32| Pose::translation(2.0 - 0.3 * 0.03 * f64::from(k), 0.0);
+        let at = |k: u32| Duration::from_millis(1000 + 30 * u64::from(k));
+        let ns = |k: u32| i64::try_from(at(k).as_nanos()).unwrap();
+        let mut fresh = Track::default();
+        let mut restarted = Track::default();
+        restarted.push(pose_at(0), at(0), 0, ns(0));
+        restarted.restart(RestartReason::Change);
+        for k in 1..3 {
+            fresh.push(pose_at(k), at(k), 0, ns(k));
+            restarted.push(pose_at(k), at(k), 0, ns(k));
+        }
+        assert_eq!(fresh.twist(at(2)), None);
+        let tw = restarted.twist(at(2)).expect("two poses after a restart");
+        assert!((tw.vx - 0.3).abs() < 1e-9 && tw.wz == 0.0, "{tw:?}");
+    }
+
+    /// Poses fitted under different tape corrections enter the line under the newest one: a
+    /// standing station whose correction grew by 0.3 mm reads no motion.
+    #[test]
+    fn poses_are_compared_under_the_newest_tape_correction() {
+        let mut t = Track::default();
+        for k in 0..5u32 {
+            let tape = 2.0e-3 + 0.075e-3 * f64::from(k);
+            let fit = TrackFit {
+                pose: Pose::translation(2.0 - tape, 0.0),
+                sigma: PoseSigma::FLOOR,
+                tape,
+            };
+            let now = Duration::from_millis(1000 + 30 * u64::from(k));
+            t.push_fit(&fit, now, 0, i64::try_from(now.as_nanos()).unwrap());
+        }
+        assert_eq!(t.twist(Duration::from_millis(1120)), Some(Twist::ZERO));
+        let line = t.line(TRACK_WINDOW).unwrap();
+        assert!(
+            line.slopes().iter().all(|v| v.abs() < 1e-9),
+            "{:?}",
+            line.slopes()
+        );
     }
 
     /// A track whose twist is beyond the vehicle's limits is never used: it restarts, and the
