@@ -19,6 +19,12 @@ pub fn execute(_: Params, shared: &Shared) -> Status {
 
 /// The status at `now` (also what `status` notifications carry).
 pub fn snapshot(shared: &Shared, now: Instant) -> Status {
+    // Its own statement: the lock on `latest` ends here, before `marker_health` takes it.
+    let motion = lock(&shared.latest)
+        .stations
+        .values()
+        .filter_map(|r| r.station().map(StationMotionStatus::of))
+        .collect();
     let a = &shared.api;
     Status {
         version: env!("CARGO_PKG_VERSION").to_string(),
@@ -49,11 +55,7 @@ pub fn snapshot(shared: &Shared, now: Instant) -> Status {
             .as_ref()
             .map(crate::mqtt::state::MqttState::report),
         odometry: lock(&shared.odometry).status(std::time::SystemTime::now()),
-        motion: lock(&shared.latest)
-            .stations
-            .values()
-            .filter_map(|r| r.station().map(StationMotionStatus::of))
-            .collect(),
+        motion,
         marker_health: crate::health::marker_health(shared),
     }
 }
