@@ -99,6 +99,8 @@ async fn every_subscriber_gets_the_same_detect_line_and_shutdown_ends_them_all()
     let udp = bound.scanner_addrs()[0];
     let shutdown = CancellationToken::new();
     let daemon = tokio::spawn(bound.run(shutdown.clone()));
+    // A failed assertion stops the daemon too, so the test fails instead of hanging.
+    let _stop_on_drop = shutdown.clone().drop_guard();
 
     let mut clients = Vec::new();
     for _ in 0..SUBSCRIBERS {
@@ -131,7 +133,7 @@ async fn every_subscriber_gets_the_same_detect_line_and_shutdown_ends_them_all()
     }
     // The daemon adds the host's receipt time, which the offline pipeline cannot know.
     assert_eq!(
-        without_host_time(&got[0][0]),
+        without_marker_health(&without_host_time(&got[0][0])),
         expected,
         "the first scan's notification"
     );
@@ -183,4 +185,34 @@ fn without_host_time(line: &str) -> String {
         .find('"')
         .map_or(line.len(), |j| at + KEY.len() + j + 1);
     format!("{}{}", &line[..at], &line[end..])
+}
+
+/// `line` without its station objects' `"marker_health":{…}` members: the daemon tracks the
+/// markers' health over detections, which the offline pipeline does not.
+fn without_marker_health(line: &str) -> String {
+    const KEY: &str = ",\"marker_health\":{";
+    let mut out = String::with_capacity(line.len());
+    let mut rest = line;
+    while let Some(at) = rest.find(KEY) {
+        out.push_str(&rest[..at]);
+        let body = &rest[at + KEY.len()..];
+        let mut depth = 1usize;
+        let mut end = body.len();
+        for (i, c) in body.char_indices() {
+            match c {
+                '{' => depth += 1,
+                '}' => {
+                    depth -= 1;
+                    if depth == 0 {
+                        end = i + 1;
+                        break;
+                    }
+                }
+                _ => {}
+            }
+        }
+        rest = &body[end..];
+    }
+    out.push_str(rest);
+    out
 }
