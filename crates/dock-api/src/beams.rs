@@ -42,42 +42,23 @@
 use base64::Engine as _;
 use base64::engine::general_purpose::STANDARD;
 use bytes::Bytes;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use sick_proto::Instance;
+
+pub use dock_contract::beams::{Beams, BeamsError, BeamsNote, MAX_BEAMS, METHOD, MountJson};
 
 use crate::json::DetectLine;
 use crate::prelude::PoseJsonExt;
 
-/// The notification's method name (and its topic's, in `subscribe`).
-pub const METHOD: &str = "beams";
-
-/// The most beams a notification may hold: a measurement block holds at most 16 382 (65 535
-/// bytes: a 4-byte count, then 4 bytes a beam), so a client refuses a larger count.
-pub const MAX_BEAMS: usize = 16_382;
-
-/// The scanner's mounting in a `beams` notification.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct MountJson {
-    /// The scanner frame's origin in base_link (m).
-    pub x: f64,
-    /// The scanner frame's origin in base_link (m).
-    pub y: f64,
-    /// The scanner frame's x axis in base_link (rad).
-    pub yaw: f64,
-    /// Mounted head-down: the scanner's y axis and beam angles are mirrored.
-    pub upside_down: bool,
-}
-
-impl MountJson {
-    /// From the detector's mount, rounded as every length and angle written.
-    pub fn from_mount(m: &dock_detect::Mount) -> MountJson {
-        let p = crate::json::PoseJson::from_pose(&m.pose);
-        MountJson {
-            x: p.x,
-            y: p.y,
-            yaw: p.yaw,
-            upside_down: m.upside_down,
-        }
+/// A scanner's mount as the notification writes it: the detector's mount, rounded as every
+/// length and angle written.
+pub fn mount_json(m: &dock_detect::Mount) -> MountJson {
+    let p = crate::json::PoseJson::from_pose(&m.pose);
+    MountJson {
+        x: p.x,
+        y: p.y,
+        yaw: p.yaw,
+        upside_down: m.upside_down,
     }
 }
 
@@ -147,7 +128,7 @@ impl BeamsWriter {
                 .to_radians(),
             time_increment: f64::from(derived.interbeam_period_us) * 1e-6,
             scan_time: f64::from(derived.scan_time_ms) * 1e-3,
-            mount: MountJson::from_mount(mount),
+            mount: mount_json(mount),
         };
         let mut out = Vec::with_capacity(self.last_len + 256);
         out.extend_from_slice(PREFIX);
@@ -202,132 +183,10 @@ fn push_field(out: &mut Vec<u8>, name: &str, data: &[u8]) {
     out.push(b'"');
 }
 
-/// A `beams` notification's params as a client reads them (the arrays still encoded; see
-/// [`BeamsNote::decode_into`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct BeamsNote {
-    /// Configured scanner name.
-    pub scanner: String,
-    /// The device's scan number.
-    pub scan_number: u32,
-    /// The device's per-channel sequence number.
-    pub sequence: u32,
-    /// Device time of the scan (its first beam), RFC 3339 UTC with milliseconds.
-    pub timestamp: String,
-    /// The first beam on the host's clock (RFC 3339 UTC, µs); absent for a scan the clock
-    /// filter held back.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub host_time: Option<String>,
-    /// Beams in the scan.
-    pub beams: usize,
-    /// Raw distance × factor = mm.
-    pub multiplication_factor: u16,
-    /// Angle of beam 0 in the scanner frame (rad, counter-clockwise, 0 = front).
-    pub angle_min: f64,
-    /// Angle between beams (rad).
-    pub angle_increment: f64,
-    /// Time between beams (s).
-    pub time_increment: f64,
-    /// Scan cycle (s).
-    pub scan_time: f64,
-    /// The scanner frame in base_link.
-    pub mount: MountJson,
-    /// Base64 of the ranges (f32 LE, m).
-    pub ranges: String,
-    /// Base64 of the reflectivity bytes.
-    pub reflectivity: String,
-    /// Base64 of the status bytes.
-    pub status: String,
-}
-
-/// A scan's beams, decoded.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Beams {
-    /// Distance × factor (m), per beam.
-    pub ranges: Vec<f32>,
-    /// Reflectivity, per beam.
-    pub reflectivity: Vec<u8>,
-    /// Status bits, per beam (see [`sick_proto::wire::measurement::BeamStatus`]).
-    pub status: Vec<u8>,
-}
-
-/// Why a `beams` notification's arrays could not be read.
-#[derive(Debug, thiserror::Error, PartialEq)]
-pub enum BeamsError {
-    /// More beams than a measurement block can hold.
-    #[error("beams: {beams} beams, more than a scan holds ({MAX_BEAMS})")]
-    TooMany {
-        /// The count announced.
-        beams: usize,
-    },
-    /// A field is not base64.
-    #[error("beams: `{field}` is not base64: {cause}")]
-    Base64 {
-        /// The field.
-        field: &'static str,
-        /// The decoder's complaint.
-        cause: String,
-    },
-    /// A field decodes to the wrong number of bytes for `beams`.
-    #[error("beams: `{field}` holds {got} bytes, {want} expected for the beams count")]
-    Length {
-        /// The field.
-        field: &'static str,
-        /// Bytes decoded.
-        got: usize,
-        /// Bytes `beams` asks for.
-        want: usize,
-    },
-}
-
-impl BeamsNote {
-    /// Decodes the three arrays into `out` (its buffers reused), checking each against
-    /// `beams`.
-    pub fn decode_into(&self, out: &mut Beams, scratch: &mut Vec<u8>) -> Result<(), BeamsError> {
-        let n = self.beams;
-        if n > MAX_BEAMS {
-            return Err(BeamsError::TooMany { beams: n });
-        }
-        decode("ranges", &self.ranges, 4 * n, scratch)?;
-        out.ranges.clear();
-        out.ranges.extend(
-            scratch
-                .as_chunks::<4>()
-                .0
-                .iter()
-                .map(|c| f32::from_le_bytes(*c)),
-        );
-        decode("reflectivity", &self.reflectivity, n, &mut out.reflectivity)?;
-        decode("status", &self.status, n, &mut out.status)
-    }
-}
-
-fn decode(
-    field: &'static str,
-    text: &str,
-    want: usize,
-    out: &mut Vec<u8>,
-) -> Result<(), BeamsError> {
-    out.clear();
-    STANDARD
-        .decode_vec(text, out)
-        .map_err(|e| BeamsError::Base64 {
-            field,
-            cause: e.to_string(),
-        })?;
-    if out.len() != want {
-        return Err(BeamsError::Length {
-            field,
-            got: out.len(),
-            want,
-        });
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use base64::engine::general_purpose::STANDARD;
     use sick_proto::encode::{Layout, OwnedInstance};
     use sick_proto::wire::derived::DerivedValues;
     use sick_proto::wire::measurement::{BeamRecord, BeamStatus};
@@ -404,8 +263,17 @@ mod tests {
                 upside_down: true
             }
         );
-        let mut beams = Beams::default();
-        n.decode_into(&mut beams, &mut Vec::new()).unwrap();
+        let ranges = STANDARD.decode(&n.ranges).unwrap();
+        let beams = Beams {
+            ranges: ranges
+                .as_chunks::<4>()
+                .0
+                .iter()
+                .map(|c| f32::from_le_bytes(*c))
+                .collect(),
+            reflectivity: STANDARD.decode(&n.reflectivity).unwrap(),
+            status: STANDARD.decode(&n.status).unwrap(),
+        };
         let m = instance.measurement().unwrap();
         assert_eq!(beams.ranges.len(), 2751);
         for (i, b) in m.iter().enumerate() {
@@ -451,7 +319,7 @@ mod tests {
     }
 
     #[test]
-    fn a_scan_without_beams_gives_no_note_and_bad_arrays_are_refused() {
+    fn a_scan_without_beams_gives_no_note() {
         let bytes = OwnedInstance::default().encode();
         let instance = Instance::parse(&bytes).unwrap();
         let mount = dock_detect::Mount::default();
@@ -460,42 +328,5 @@ mod tests {
                 .note(&line(), &instance, &mount, None)
                 .is_none()
         );
-
-        let bytes = scan(10, 1);
-        let instance = Instance::parse(&bytes).unwrap();
-        let note = BeamsWriter::default()
-            .note(&line(), &instance, &mount, None)
-            .unwrap();
-        let v: serde_json::Value = serde_json::from_slice(&note).unwrap();
-        let good: BeamsNote = serde_json::from_value(v["params"].clone()).unwrap();
-        let mut out = Beams::default();
-        let mut n = good.clone();
-        n.beams = 11;
-        let e = n.decode_into(&mut out, &mut Vec::new()).unwrap_err();
-        assert_eq!(
-            e,
-            BeamsError::Length {
-                field: "ranges",
-                got: 40,
-                want: 44
-            }
-        );
-        let mut n = good.clone();
-        n.status = "not base64!".into();
-        let e = n.decode_into(&mut out, &mut Vec::new()).unwrap_err();
-        assert!(
-            matches!(
-                e,
-                BeamsError::Base64 {
-                    field: "status",
-                    ..
-                }
-            ),
-            "{e}"
-        );
-        let mut n = good;
-        n.beams = MAX_BEAMS + 1;
-        let e = n.decode_into(&mut out, &mut Vec::new()).unwrap_err();
-        assert!(e.to_string().contains("more than a scan holds"), "{e}");
     }
 }

@@ -15,6 +15,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod beams;
 pub mod endpoint;
 pub mod health;
 pub mod json;

@@ -64,7 +64,7 @@ pub struct Links {
     /// Detection on/off.
     pub active: watch::Sender<bool>,
     /// `beams` notifications from dockd (the scanners' scans).
-    pub beams: mpsc::Receiver<dock_api::beams::BeamsNote>,
+    pub beams: mpsc::Receiver<dock_contract::beams::BeamsNote>,
     /// `status` notifications from dockd (for diagnostics).
     pub status: mpsc::Receiver<crate::diagnostics::StatusView>,
 }

@@ -124,7 +124,7 @@ pub struct Client {
     pub topics: Vec<&'static str>,
     /// `beams` notifications go here; full means the ROS side is behind and the scan is
     /// dropped.
-    pub beams: mpsc::Sender<dock_api::beams::BeamsNote>,
+    pub beams: mpsc::Sender<dock_contract::beams::BeamsNote>,
     /// `status` notifications go here (the same when full).
     pub status: mpsc::Sender<crate::diagnostics::StatusView>,
 }
@@ -354,7 +354,7 @@ impl Client {
                 }
             }
             (Some("beams"), Some(params), _) => {
-                match serde_json::from_str::<dock_api::beams::BeamsNote>(params.get()) {
+                match serde_json::from_str::<dock_contract::beams::BeamsNote>(params.get()) {
                     Ok(note) => {
                         if self.beams.try_send(note).is_err()
                             && let Some(suppressed) = logs.behind.check(now)

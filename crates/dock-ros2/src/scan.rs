@@ -15,9 +15,10 @@
 //!
 //! and `intensities[i]` is its reflectivity, whatever its status.
 
-use dock_api::beams::{Beams, BeamsNote};
+use dock_contract::beams::{Beams, BeamsNote};
 use sick_proto::wire::measurement::BeamStatus;
 
+use crate::beams::DecodeBeams as _;
 use crate::convert::{StampError, host_stamp};
 use crate::msg::{Header, LaserScan};
 
@@ -65,7 +66,7 @@ pub enum ScanError {
         /// The scan.
         scan_number: u32,
         /// What was wrong.
-        cause: dock_api::beams::BeamsError,
+        cause: dock_contract::beams::BeamsError,
     },
     /// A scan without beams says nothing a LaserScan could carry.
     #[error("scanner {scanner}, scan {scan_number}: no beams")]
@@ -125,7 +126,7 @@ pub fn laser_scan(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dock_api::beams::MountJson;
+    use dock_contract::beams::MountJson;
 
     const R: Ranges = Ranges {
         min: 0.1,

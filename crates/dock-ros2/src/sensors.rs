@@ -7,7 +7,7 @@
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::time::{Duration, SystemTime};
 
-use dock_api::beams::{Beams, BeamsNote, MountJson};
+use dock_contract::beams::{Beams, BeamsNote, MountJson};
 use ros2_client::{
     MessageTypeName, Node, Publisher, QosProfile,
     qos::{Durability, History, WhenFull},

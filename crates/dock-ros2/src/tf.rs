@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 
-use dock_api::beams::MountJson;
+use dock_contract::beams::MountJson;
 
 use crate::msg::{Header, Quaternion, TfMessage, Time, Transform, TransformStamped, Vector3};
 use crate::scan::laser_frame;
