@@ -17,7 +17,7 @@
 use std::collections::HashMap;
 
 use dock_detect::geometry::{pose, wrap_angle, yaw_of};
-use dock_detect::{DockFilter, Pose};
+use dock_detect::{DockFilter, Pose, ScanFeatures, StationModel};
 use fake_scanner::scene::{Noise, Scene, Vehicle};
 use fake_scanner::synth::render;
 use fake_scanner::world::World;
@@ -313,15 +313,8 @@ pub fn run_scene(
     })
 }
 
-/// Runs one cell (`index` seeds it).
-pub fn run_cell(
-    setup: &Setup,
-    cell: &Cell,
-    index: usize,
-    size: &Size,
-) -> Result<CellResult, StudyError> {
-    let detector = &setup.detector;
-    let mount = setup.mount("front")?;
+/// The detector's index of the scene's (first) station, matched by name.
+fn study_station(setup: &Setup) -> Result<usize, StudyError> {
     let station_name = &setup
         .scene
         .stations
@@ -331,30 +324,92 @@ pub fn run_cell(
         })?
         .model
         .name;
-    let ds = detector
+    setup
+        .detector
         .stations()
         .iter()
         .position(|s| &s.name == station_name)
         .ok_or_else(|| StudyError::NoStation {
             scene: setup.scene.origin.clone(),
-        })?;
+        })
+}
+
+impl CellResult {
+    /// A cell's result before its first scan.
+    fn empty(cell: Cell, window: usize) -> CellResult {
+        CellResult {
+            cell,
+            scans: 0,
+            detected: 0,
+            identity_errors: 0,
+            gross: 0,
+            markers_used: 0,
+            faces_used: 0,
+            bias: [None; 3],
+            sigma: [None; 3],
+            crb: [None; 3],
+            filtered_bias: [None; 3],
+            filtered_sigma: [None; 3],
+            window,
+        }
+    }
+}
+
+/// Face beams with marker indices of the detector's model (matched by name).
+fn model_face_beams(
+    run: &RunScene,
+    world: &World,
+    model: &StationModel,
+    ds: usize,
+) -> Vec<crb::FaceBeam> {
+    let world_model = &run.scene.stations[0].model;
+    crb::face_beams(&run.scene, world, 0, &run.vehicle)
+        .into_iter()
+        .filter(|b| b.station == 0)
+        .filter_map(|mut b| {
+            let name = &world_model.markers.get(b.marker)?.name;
+            b.marker = model.markers.iter().position(|m| &m.name == name)?;
+            b.station = ds;
+            Some(b)
+        })
+        .collect()
+}
+
+/// The markers of a scan that are not the marker they claim (station `ds`, `model` in the
+/// detector, `world_model` in the scene, the station at `truth`).
+fn identity_errors(
+    features: &ScanFeatures,
+    model: &StationModel,
+    ds: usize,
+    world_model: &StationModel,
+    truth: &Pose,
+) -> usize {
+    features
+        .markers
+        .iter()
+        .filter(|m| {
+            !(m.station == ds
+                && model.markers.get(m.marker).is_some_and(|mm| {
+                    world_model.markers.iter().any(|w| w.name == mm.name)
+                        && (m.centre - *truth * mm.centre).norm() <= IDENTITY_TOL_M
+                }))
+        })
+        .count()
+}
+
+/// Runs one cell (`index` seeds it).
+pub fn run_cell(
+    setup: &Setup,
+    cell: &Cell,
+    index: usize,
+    size: &Size,
+) -> Result<CellResult, StudyError> {
+    let detector = &setup.detector;
+    let mount = setup.mount("front")?;
+    let ds = study_station(setup)?;
     let model = &detector.stations()[ds];
     let window = model.filter_window;
-    let mut out = CellResult {
-        cell: *cell,
-        scans: 0,
-        detected: 0,
-        identity_errors: 0,
-        gross: 0,
-        markers_used: 0,
-        faces_used: 0,
-        bias: [None; 3],
-        sigma: [None; 3],
-        crb: [None; 3],
-        filtered_bias: [None; 3],
-        filtered_sigma: [None; 3],
-        window,
-    };
+    let mut out = CellResult::empty(*cell, window);
     let mut pooled = [Pooled::default(); 3];
     let mut pooled_f = [Pooled::default(); 3];
     let mut crb_var = [Running::default(); 3];
@@ -362,17 +417,7 @@ pub fn run_cell(
         let run = run_scene(setup, cell, index, block)?;
         let world = World::build(&run.scene);
         let world_model = &run.scene.stations[0].model;
-        // Face beams with marker indices of the detector's model (matched by name).
-        let beams: Vec<crb::FaceBeam> = crb::face_beams(&run.scene, &world, 0, &run.vehicle)
-            .into_iter()
-            .filter(|b| b.station == 0)
-            .filter_map(|mut b| {
-                let name = &world_model.markers.get(b.marker)?.name;
-                b.marker = model.markers.iter().position(|m| &m.name == name)?;
-                b.station = ds;
-                Some(b)
-            })
-            .collect();
+        let beams = model_face_beams(&run, &world, model, ds);
         let noise = RangeNoise::of(&run.scene);
         let mut bounds: HashMap<Vec<(usize, usize)>, Option<Matrix3<f64>>> = HashMap::new();
         let mut filter = DockFilter::new(window);
@@ -383,16 +428,7 @@ pub fn run_cell(
         for (k, frame) in render(&run.scene, seed, size.scans).enumerate() {
             out.scans += 1;
             let features = crate::frame_features(detector, &mount, &frame, k)?;
-            for m in &features.markers {
-                let ok = m.station == ds
-                    && model.markers.get(m.marker).is_some_and(|mm| {
-                        world_model.markers.iter().any(|w| w.name == mm.name)
-                            && (m.centre - run.truth * mm.centre).norm() <= IDENTITY_TOL_M
-                    });
-                if !ok {
-                    out.identity_errors += 1;
-                }
-            }
+            out.identity_errors += identity_errors(&features, model, ds, world_model, &run.truth);
             let fits = detector.fit(&[&features]);
             let Some(fit) = fits.iter().find(|f| f.station == ds) else {
                 continue;
@@ -541,6 +577,15 @@ pub fn markdown(results: &[CellResult], size: &Size) -> String {
         SIGMA0_M * 1e3,
         SIGMA1_M_PER_M * 1e3,
     );
+    beside_the_paper(&mut s, results);
+    per_scan(&mut s, results);
+    after_the_filter(&mut s, results);
+    s
+}
+
+/// The section beside the paper's Table 4: the cells nearest its conditions.
+fn beside_the_paper(s: &mut String, results: &[CellResult]) {
+    use std::fmt::Write;
     // Beside the paper: the cells nearest its conditions (1–2 m, sensor effects on).
     let _ = writeln!(s, "### Beside the paper's Table 4 (σ per detection)\n");
     let _ = writeln!(s, "| source | condition | σx (mm) | σy (mm) | σyaw (°) |");
@@ -573,6 +618,11 @@ pub fn markdown(results: &[CellResult], size: &Size) -> String {
             deg(r.sigma[2]),
         );
     }
+}
+
+/// The per-scan table: one row per cell.
+fn per_scan(s: &mut String, results: &[CellResult]) {
+    use std::fmt::Write;
     let _ = writeln!(
         s,
         "\n### Per scan\n\n`det` = detection rate, `id` = identity errors (markers found that are \
@@ -624,6 +674,11 @@ pub fn markdown(results: &[CellResult], size: &Size) -> String {
             ratio(worst),
         );
     }
+}
+
+/// The table after the filter: one row per cell.
+fn after_the_filter(s: &mut String, results: &[CellResult]) {
+    use std::fmt::Write;
     let window = results.first().map_or(5, |r| r.window);
     let _ = writeln!(
         s,
@@ -659,7 +714,6 @@ pub fn markdown(results: &[CellResult], size: &Size) -> String {
             deg(r.crb[2].map(|v| v / n)),
         );
     }
-    s
 }
 
 /// Replaces the text between `<!-- BEGIN {tag} -->` and `<!-- END {tag} -->` in `doc` with

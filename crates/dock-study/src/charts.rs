@@ -43,6 +43,52 @@ fn legs_label(l: Legs) -> &'static str {
 const BOTH: RGBColor = RGBColor(31, 119, 180);
 const ONE: RGBColor = RGBColor(214, 39, 40);
 
+/// One sigma-vs-range series: its legs, its effects, and per range (sorted) the measured σ
+/// and √CRB, in the panel's unit.
+type SigmaSeries = (Legs, Effects, Vec<(f64, f64, f64)>);
+
+/// The four series of panel `a` (0 x, 1 y, 2 yaw; lengths times `scale`, the yaw in degrees).
+fn panel_series(results: &[CellResult], a: usize, scale: f64) -> [SigmaSeries; 4] {
+    let conv = |v: f64| if a == 2 { v.to_degrees() } else { v * scale };
+    let pick = |legs: Legs, effects: Effects| -> Vec<(f64, f64, f64)> {
+        let mut v: Vec<(f64, f64, f64)> = results
+            .iter()
+            .filter(|r| {
+                r.cell.legs == legs
+                    && r.cell.effects == effects
+                    && r.cell.incidence_deg == SIGMA_PLOT_INCIDENCE_DEG
+            })
+            .filter_map(|r| Some((r.cell.range, conv(r.sigma[a]?), conv(r.crb[a]?))))
+            .collect();
+        v.sort_by(|p, q| p.0.total_cmp(&q.0));
+        v
+    };
+    [
+        (Legs::Both, Effects::Clean),
+        (Legs::Both, Effects::Real),
+        (Legs::One, Effects::Clean),
+        (Legs::One, Effects::Real),
+    ]
+    .map(|(l, f)| (l, f, pick(l, f)))
+}
+
+/// The log axis' bounds for `series`: their positive values with a margin, or a default when
+/// there are none.
+fn log_bounds(series: &[SigmaSeries; 4]) -> (f64, f64) {
+    let all: Vec<f64> = series
+        .iter()
+        .flat_map(|s| s.2.iter().flat_map(|p| [p.1, p.2]))
+        .filter(|v| *v > 0.0)
+        .collect();
+    let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = all.iter().copied().fold(0.0, f64::max);
+    if lo.is_finite() && hi > lo {
+        (lo / 1.5, hi * 1.5)
+    } else {
+        (0.001, 10.0)
+    }
+}
+
 /// σ of x, y and yaw per scan against range, with the Cramér-Rao bound, at
 /// [`SIGMA_PLOT_INCIDENCE_DEG`].
 pub fn sigma_vs_range(results: &[CellResult], path: &Path) -> Result<(), ChartError> {
@@ -66,39 +112,8 @@ pub fn sigma_vs_range(results: &[CellResult], path: &Path) -> Result<(), ChartEr
         ("yaw", 1.0, "σyaw (°)"),
     ];
     for (a, (area, (name, scale, ylabel))) in panels.iter().zip(axes).enumerate() {
-        let conv = |v: f64| if a == 2 { v.to_degrees() } else { v * scale };
-        let pick = |legs: Legs, effects: Effects| -> Vec<(f64, f64, f64)> {
-            let mut v: Vec<(f64, f64, f64)> = results
-                .iter()
-                .filter(|r| {
-                    r.cell.legs == legs
-                        && r.cell.effects == effects
-                        && r.cell.incidence_deg == SIGMA_PLOT_INCIDENCE_DEG
-                })
-                .filter_map(|r| Some((r.cell.range, conv(r.sigma[a]?), conv(r.crb[a]?))))
-                .collect();
-            v.sort_by(|p, q| p.0.total_cmp(&q.0));
-            v
-        };
-        let series = [
-            (Legs::Both, Effects::Clean),
-            (Legs::Both, Effects::Real),
-            (Legs::One, Effects::Clean),
-            (Legs::One, Effects::Real),
-        ]
-        .map(|(l, f)| (l, f, pick(l, f)));
-        let all: Vec<f64> = series
-            .iter()
-            .flat_map(|s| s.2.iter().flat_map(|p| [p.1, p.2]))
-            .filter(|v| *v > 0.0)
-            .collect();
-        let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
-        let hi = all.iter().copied().fold(0.0, f64::max);
-        let (lo, hi) = if lo.is_finite() && hi > lo {
-            (lo / 1.5, hi * 1.5)
-        } else {
-            (0.001, 10.0)
-        };
+        let series = panel_series(results, a, scale);
+        let (lo, hi) = log_bounds(&series);
         let xmax = results.iter().map(|r| r.cell.range).fold(1.0, f64::max) + 0.2;
         let mut chart = ChartBuilder::on(area)
             .caption(name, ("sans-serif", 18))
