@@ -1,5 +1,6 @@
 //! Reading pcap and pcapng files into UDP datagrams.
 
+use std::borrow::Cow;
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read};
 use std::net::SocketAddrV4;
@@ -300,49 +301,13 @@ impl<R: Read> CaptureReader<R> {
                         }
                         Some(Ok(b)) => b,
                     };
-                    let iface = |interfaces: &Vec<Interface>, id: u32| {
-                        interfaces
-                            .get(id as usize)
-                            .copied()
-                            .ok_or(CaptureError::UnknownInterface { interface: id })
-                    };
-                    let found = match block {
-                        Block::SectionHeader(_) => {
-                            interfaces.clear();
-                            continue;
-                        }
-                        Block::InterfaceDescription(idb) => {
-                            let resol = idb.options.iter().find_map(|o| match o {
-                                InterfaceDescriptionOption::IfTsResol(r) => Some(*r),
-                                _ => None,
-                            });
-                            interfaces.push(Interface {
-                                link: LinkType::from_linktype(u32::from(idb.linktype)),
-                                units_per_sec: units_per_sec(resol.unwrap_or(6)),
-                            });
-                            continue;
-                        }
-                        Block::EnhancedPacket(epb) => {
-                            // pcap-file stores the raw count of units as nanoseconds.
-                            let units = epb.timestamp.as_nanos();
-                            iface(interfaces, epb.interface_id).map(|i| (units, i, epb.data))
-                        }
-                        Block::Packet(pb) => iface(interfaces, u32::from(pb.interface_id))
-                            .map(|i| (u128::from(pb.timestamp), i, pb.data)),
-                        Block::SimplePacket(spb) => iface(interfaces, 0).map(|i| (0, i, spb.data)),
-                        _ => continue,
-                    };
-                    match found {
-                        Err(e) => {
+                    match ng_packet(block, interfaces) {
+                        None => continue,
+                        Some(Err(e)) => {
                             self.done = true;
                             return Some(Err(e));
                         }
-                        Ok((units, i, data)) => {
-                            let nanos =
-                                units.saturating_mul(1_000_000_000) / i.units_per_sec.max(1);
-                            let ts = Duration::from_nanos(u64::try_from(nanos).unwrap_or(u64::MAX));
-                            (ts, i.link, data)
-                        }
+                        Some(Ok(packet)) => packet,
                     }
                 }
             };
@@ -362,6 +327,55 @@ impl<R: Read> CaptureReader<R> {
         self.done = true;
         None
     }
+}
+
+/// A captured packet: its time, its link type and its frame's bytes.
+type Packet<'a> = (Duration, LinkType, Cow<'a, [u8]>);
+
+/// A pcapng block as a packet: its time, link type and data; `None` for a block that is not
+/// a packet (a section header or interface description, recorded in `interfaces`, or any
+/// other block).
+fn ng_packet<'a>(
+    block: Block<'a>,
+    interfaces: &mut Vec<Interface>,
+) -> Option<Result<Packet<'a>, CaptureError>> {
+    let iface = |interfaces: &Vec<Interface>, id: u32| {
+        interfaces
+            .get(id as usize)
+            .copied()
+            .ok_or(CaptureError::UnknownInterface { interface: id })
+    };
+    let found = match block {
+        Block::SectionHeader(_) => {
+            interfaces.clear();
+            return None;
+        }
+        Block::InterfaceDescription(idb) => {
+            let resol = idb.options.iter().find_map(|o| match o {
+                InterfaceDescriptionOption::IfTsResol(r) => Some(*r),
+                _ => None,
+            });
+            interfaces.push(Interface {
+                link: LinkType::from_linktype(u32::from(idb.linktype)),
+                units_per_sec: units_per_sec(resol.unwrap_or(6)),
+            });
+            return None;
+        }
+        Block::EnhancedPacket(epb) => {
+            // pcap-file stores the raw count of units as nanoseconds.
+            let units = epb.timestamp.as_nanos();
+            iface(interfaces, epb.interface_id).map(|i| (units, i, epb.data))
+        }
+        Block::Packet(pb) => iface(interfaces, u32::from(pb.interface_id))
+            .map(|i| (u128::from(pb.timestamp), i, pb.data)),
+        Block::SimplePacket(spb) => iface(interfaces, 0).map(|i| (0, i, spb.data)),
+        _ => return None,
+    };
+    Some(found.map(|(units, i, data)| {
+        let nanos = units.saturating_mul(1_000_000_000) / i.units_per_sec.max(1);
+        let ts = Duration::from_nanos(u64::try_from(nanos).unwrap_or(u64::MAX));
+        (ts, i.link, data)
+    }))
 }
 
 impl<R: Read> Iterator for CaptureReader<R> {
