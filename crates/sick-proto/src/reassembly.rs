@@ -327,23 +327,11 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             .position(|((k, i), _)| *i == id && *k == source);
 
         let Some(at) = found else {
-            if let Some(pos) = self
-                .recent
-                .iter()
-                .position(|((k, i), _, _)| *i == id && *k == source)
-            {
-                let done = &self.recent[pos].2;
-                let off = h.fragment_offset as usize;
-                let same = done.len() == h.total_length as usize
-                    && done.get(off..off + payload.len()) == Some(payload);
-                if same {
-                    return Outcome::Duplicate {
-                        source,
-                        identification: id,
-                    };
-                }
-                // Same identification, different bytes: the source restarted its counter.
-                self.recent.remove(pos);
+            if self.repeats_recent(&source, &h, payload) {
+                return Outcome::Duplicate {
+                    source,
+                    identification: id,
+                };
             }
             if h.total_length > self.limits.max_scan_bytes {
                 let max = self.limits.max_scan_bytes;
@@ -410,6 +398,28 @@ impl<K: Eq + Hash + Clone> Reassembler<K> {
             // Unreachable: a rejected entry returned above.
             State::Rejected => reject(source, RejectReason::AlreadyRejected),
         }
+    }
+
+    /// Whether a datagram of an identification not in flight repeats a scan completed
+    /// recently (same bytes at its offset). The same identification with different bytes
+    /// means the source restarted its counter: the completed scan is forgotten.
+    fn repeats_recent(&mut self, source: &K, h: &DatagramHeader, payload: &[u8]) -> bool {
+        let id = h.identification;
+        let Some(pos) = self
+            .recent
+            .iter()
+            .position(|((k, i), _, _)| *i == id && k == source)
+        else {
+            return false;
+        };
+        let done = &self.recent[pos].2;
+        let off = h.fragment_offset as usize;
+        let same = done.len() == h.total_length as usize
+            && done.get(off..off + payload.len()) == Some(payload);
+        if !same {
+            self.recent.remove(pos);
+        }
+        same
     }
 
     /// A datagram of an identification not in flight: completes at once, or takes a slot
