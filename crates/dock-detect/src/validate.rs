@@ -167,46 +167,7 @@ fn canonical(code: u32, bits: u32) -> u32 {
 
 /// Checks the parameters for values that would make the detector meaningless.
 pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
-    let positive = [
-        ("max_range_m", p.max_range_m),
-        ("noise_sigma_m", p.noise_sigma_m),
-        ("break_lambda_deg", p.break_lambda_deg),
-        ("split_min_m", p.split_min_m),
-        ("length_tol_m", p.length_tol_m),
-        ("angle_tol_deg", p.angle_tol_deg),
-        ("corner_tol_m", p.corner_tol_m),
-        ("marker_spacing_tol_m", p.marker_spacing_tol_m),
-        ("marker_yaw_tol_deg", p.marker_yaw_tol_deg),
-        ("outlier_sigma_k", p.outlier_sigma_k),
-        ("max_rms_m", p.max_rms_m),
-    ];
-    for (name, value) in positive {
-        if !(value.is_finite() && value > 0.0) {
-            return Err(ModelError::Param {
-                name,
-                value,
-                why: "must be a finite number above 0",
-            });
-        }
-    }
-    let non_negative = [
-        ("min_range_m", p.min_range_m),
-        ("noise_sigma_per_m", p.noise_sigma_per_m),
-        ("tape_bias_m", p.tape_bias_m),
-        ("break_sigma_k", p.break_sigma_k),
-        ("split_sigma_k", p.split_sigma_k),
-        ("min_contrast", p.min_contrast),
-        ("reflectivity_threshold", p.reflectivity_threshold),
-    ];
-    for (name, value) in non_negative {
-        if !(value.is_finite() && value >= 0.0) {
-            return Err(ModelError::Param {
-                name,
-                value,
-                why: "must be a finite number, 0 or more",
-            });
-        }
-    }
+    validate_signs(p)?;
     if !(p.tape_range_correction_m.is_finite()
         && p.tape_range_correction_m.abs() <= MAX_TAPE_CORRECTION_M)
     {
@@ -259,6 +220,56 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
             why: "must be in [0, 1]",
         });
     }
+    validate_counts(p)
+}
+
+/// The keys that must be finite and above 0, and those that must be finite and 0 or more.
+fn validate_signs(p: &DetectorParams) -> Result<(), ModelError> {
+    let positive = [
+        ("max_range_m", p.max_range_m),
+        ("noise_sigma_m", p.noise_sigma_m),
+        ("break_lambda_deg", p.break_lambda_deg),
+        ("split_min_m", p.split_min_m),
+        ("length_tol_m", p.length_tol_m),
+        ("angle_tol_deg", p.angle_tol_deg),
+        ("corner_tol_m", p.corner_tol_m),
+        ("marker_spacing_tol_m", p.marker_spacing_tol_m),
+        ("marker_yaw_tol_deg", p.marker_yaw_tol_deg),
+        ("outlier_sigma_k", p.outlier_sigma_k),
+        ("max_rms_m", p.max_rms_m),
+    ];
+    for (name, value) in positive {
+        if !(value.is_finite() && value > 0.0) {
+            return Err(ModelError::Param {
+                name,
+                value,
+                why: "must be a finite number above 0",
+            });
+        }
+    }
+    let non_negative = [
+        ("min_range_m", p.min_range_m),
+        ("noise_sigma_per_m", p.noise_sigma_per_m),
+        ("tape_bias_m", p.tape_bias_m),
+        ("break_sigma_k", p.break_sigma_k),
+        ("split_sigma_k", p.split_sigma_k),
+        ("min_contrast", p.min_contrast),
+        ("reflectivity_threshold", p.reflectivity_threshold),
+    ];
+    for (name, value) in non_negative {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(ModelError::Param {
+                name,
+                value,
+                why: "must be a finite number, 0 or more",
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The counts and their minimums.
+fn validate_counts(p: &DetectorParams) -> Result<(), ModelError> {
     let counts = [
         ("min_segment_points", p.min_segment_points, 3usize),
         ("min_subface_points", p.min_subface_points, 1),
