@@ -28,6 +28,9 @@ pub fn load(path: &Path) -> anyhow::Result<Vec<(Duration, Twist)>> {
     parse(std::io::BufReader::new(file), &name.to_string())
 }
 
+/// The shape of a sample line, as errors name it.
+const SAMPLE_SHAPE: &str = "{\"time\": UNIX_S, \"vx\": M_S, \"vy\": M_S, \"wz\": RAD_S}";
+
 /// [`load`] on any reader; `name` names it in errors.
 pub fn parse(reader: impl BufRead, name: &str) -> anyhow::Result<Vec<(Duration, Twist)>> {
     let mut samples: Vec<(Duration, Twist)> = Vec::new();
@@ -42,10 +45,7 @@ pub fn parse(reader: impl BufRead, name: &str) -> anyhow::Result<Vec<(Duration, 
             bail!("odometry file {name} line {n}: longer than {MAX_LINE} bytes; one sample a line");
         }
         let p: Params = serde_json::from_str(&line).with_context(|| {
-            format!(
-                "odometry file {name} line {n}: not a sample {{\"time\": UNIX_S, \"vx\": M_S, \
-                 \"vy\": M_S, \"wz\": RAD_S}}"
-            )
+            format!("odometry file {name} line {n}: not a sample {SAMPLE_SHAPE}")
         })?;
         let twist = check_twist(p.vx, p.vy, p.wz)
             .with_context(|| format!("odometry file {name} line {n}"))?;

@@ -233,38 +233,7 @@ pub async fn run(
         tokio::select! {
             biased;
             _ = shutdown.cancelled() => return,
-            Some(c) = control.recv() => match c {
-                Control::Reset { station, reply } => {
-                    let ok = pipeline.as_mut().is_some_and(|p| p.reset(&station));
-                    if ok {
-                        let now = tokio::time::Instant::now();
-                        if let Some(suppressed) = log_now(&shared.clients.log_reset, now) {
-                            info!(%station, suppressed, "station filter reset");
-                        }
-                    }
-                    let _ = reply.send(ok);
-                }
-                Control::Reload { config: new, reply } => {
-                    // In place: stations whose model did not change keep their filter window.
-                    let r = match pipeline.as_mut() {
-                        Some(p) => p.reload(&new),
-                        None => Pipeline::new(&new).map(|p| pipeline = Some(p)),
-                    };
-                    match r {
-                        Ok(()) => {
-                            let names: Vec<&str> =
-                                new.stations.iter().map(|s| s.name.as_str()).collect();
-                            lock(&shared.latest)
-                                .stations
-                                .retain(|k, _| names.contains(&k.as_str()));
-                            let _ = reply.send(Ok(()));
-                        }
-                        Err(e) => {
-                            let _ = reply.send(Err(e));
-                        }
-                    }
-                }
-            },
+            Some(c) = control.recv() => on_control(&shared, &mut pipeline, c),
             job = jobs.recv() => {
                 let Some(job) = job else { return };
                 let Some(mut p) = pipeline.take() else { return };
@@ -307,6 +276,41 @@ pub async fn run(
         shared
             .worker_heartbeat_ns
             .store(shared.since_start_ns(Instant::now()), Relaxed);
+    }
+}
+
+/// A control request from the API: a station's reset or a reload of the configuration.
+fn on_control(shared: &Shared, pipeline: &mut Option<Pipeline>, c: Control) {
+    match c {
+        Control::Reset { station, reply } => {
+            let ok = pipeline.as_mut().is_some_and(|p| p.reset(&station));
+            if ok {
+                let now = tokio::time::Instant::now();
+                if let Some(suppressed) = log_now(&shared.clients.log_reset, now) {
+                    info!(%station, suppressed, "station filter reset");
+                }
+            }
+            let _ = reply.send(ok);
+        }
+        Control::Reload { config: new, reply } => {
+            // In place: stations whose model did not change keep their filter window.
+            let r = match pipeline.as_mut() {
+                Some(p) => p.reload(&new),
+                None => Pipeline::new(&new).map(|p| *pipeline = Some(p)),
+            };
+            match r {
+                Ok(()) => {
+                    let names: Vec<&str> = new.stations.iter().map(|s| s.name.as_str()).collect();
+                    lock(&shared.latest)
+                        .stations
+                        .retain(|k, _| names.contains(&k.as_str()));
+                    let _ = reply.send(Ok(()));
+                }
+                Err(e) => {
+                    let _ = reply.send(Err(e));
+                }
+            }
+        }
     }
 }
 
