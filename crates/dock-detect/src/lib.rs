@@ -252,19 +252,7 @@ impl Detector {
         spacing.clear();
         for (i, s) in segments.iter().enumerate() {
             let sp = code::beam_spacing(s, &scanner, res);
-            let matched = self
-                .lengths
-                .iter()
-                .map(|(l, _)| *l)
-                .filter(|l| {
-                    s.length <= l + p.length_tol_m && s.length >= l - 2.0 * sp - p.length_tol_m
-                })
-                .min_by(|a, b| {
-                    (s.length - (a - sp))
-                        .abs()
-                        .total_cmp(&(s.length - (b - sp)).abs())
-                });
-            match matched {
+            match self.matched_length(s, sp) {
                 Some(l) if cands.len() < code::MAX_CANDIDATE_FACES => {
                     cands.push((i, l));
                     spacing.push(sp);
@@ -318,6 +306,21 @@ impl Detector {
         out.threshold = threshold;
         out.counts = counts;
         out.tape = TapeCorrection::Fixed(p.tape_range_correction_m);
+    }
+
+    /// The model face length a segment of length `s.length` can be (beam spacing `sp` at
+    /// its ends): the nearest within the length tolerance, `None` when none is.
+    fn matched_length(&self, s: &segment::Segment, sp: f64) -> Option<f64> {
+        let p = &self.params;
+        self.lengths
+            .iter()
+            .map(|(l, _)| *l)
+            .filter(|l| s.length <= l + p.length_tol_m && s.length >= l - 2.0 * sp - p.length_tol_m)
+            .min_by(|a, b| {
+                (s.length - (a - sp))
+                    .abs()
+                    .total_cmp(&(s.length - (b - sp)).abs())
+            })
     }
 
     /// The tape-bias samples of this scan's paired mixed-code faces (see [`tape`]).

@@ -4,7 +4,7 @@
 use thiserror::Error;
 
 use crate::geometry::{PARALLEL_EPS, direction};
-use crate::model::StationModel;
+use crate::model::{MarkerModel, StationModel};
 use crate::params::DetectorParams;
 
 /// Most bits per face: at 16 bits a 0.21 m face has 13 mm sub-faces, 1.5 beams each at 2 m
@@ -381,51 +381,70 @@ pub fn validate_stations(
                     max: MAX_FACES_PER_MARKER,
                 });
             }
-            for (k, f) in m.faces.iter().enumerate() {
-                for v in [f.from.x, f.from.y, f.to.x, f.to.y] {
-                    finite(&format!("marker {:?} face {k}", m.name), v)?;
-                }
-                let length = f.length();
-                if length < MIN_FACE_LENGTH_M {
-                    return Err(ModelError::FaceLength {
-                        station: s.name.clone(),
-                        marker: m.name.clone(),
-                        face: k,
-                        length,
-                        min: MIN_FACE_LENGTH_M,
-                    });
-                }
-                if bits < 32 && f.code >> bits != 0 {
-                    return Err(ModelError::CodeTooWide {
-                        station: s.name.clone(),
-                        marker: m.name.clone(),
-                        face: k,
-                        code: f.code,
-                        bits,
-                    });
-                }
-            }
-            // A full pose needs two faces that are not parallel.
-            let dirs: Vec<_> = m
-                .faces
-                .iter()
-                .filter_map(|f| direction(f.to - f.from))
-                .collect();
-            let non_parallel = dirs.iter().enumerate().any(|(a, da)| {
-                dirs[a + 1..]
-                    .iter()
-                    .any(|db| da.perp(db).abs() > PARALLEL_EPS)
-            });
-            if !non_parallel {
-                return Err(ModelError::Degenerate {
-                    station: s.name.clone(),
-                    marker: m.name.clone(),
-                    faces: m.faces.len(),
-                });
-            }
+            validate_faces(bits, &s.name, m)?;
         }
     }
     check_arrangements(bits, stations, angle_tol_deg, length_tol_m)
+}
+
+/// A finite value, or the error naming `what` of `station`.
+fn check_finite(station: &str, what: &str, v: f64) -> Result<(), ModelError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(ModelError::NotFinite {
+            station: station.to_string(),
+            what: what.to_string(),
+        })
+    }
+}
+
+/// A marker's faces (of `station`): finite, long enough, codes within `bits`, and two of them
+/// not parallel.
+fn validate_faces(bits: u32, station: &str, m: &MarkerModel) -> Result<(), ModelError> {
+    for (k, f) in m.faces.iter().enumerate() {
+        for v in [f.from.x, f.from.y, f.to.x, f.to.y] {
+            check_finite(station, &format!("marker {:?} face {k}", m.name), v)?;
+        }
+        let length = f.length();
+        if length < MIN_FACE_LENGTH_M {
+            return Err(ModelError::FaceLength {
+                station: station.to_string(),
+                marker: m.name.clone(),
+                face: k,
+                length,
+                min: MIN_FACE_LENGTH_M,
+            });
+        }
+        if bits < 32 && f.code >> bits != 0 {
+            return Err(ModelError::CodeTooWide {
+                station: station.to_string(),
+                marker: m.name.clone(),
+                face: k,
+                code: f.code,
+                bits,
+            });
+        }
+    }
+    // A full pose needs two faces that are not parallel.
+    let dirs: Vec<_> = m
+        .faces
+        .iter()
+        .filter_map(|f| direction(f.to - f.from))
+        .collect();
+    let non_parallel = dirs.iter().enumerate().any(|(a, da)| {
+        dirs[a + 1..]
+            .iter()
+            .any(|db| da.perp(db).abs() > PARALLEL_EPS)
+    });
+    if !non_parallel {
+        return Err(ModelError::Degenerate {
+            station: station.to_string(),
+            marker: m.name.clone(),
+            faces: m.faces.len(),
+        });
+    }
+    Ok(())
 }
 
 /// Refuses two markers (in any stations) holding a face pair with the same codes (either
