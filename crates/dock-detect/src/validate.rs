@@ -4,7 +4,7 @@
 use thiserror::Error;
 
 use crate::geometry::{PARALLEL_EPS, direction};
-use crate::model::StationModel;
+use crate::model::{MarkerModel, StationModel};
 use crate::params::DetectorParams;
 
 /// Most bits per face: at 16 bits a 0.21 m face has 13 mm sub-faces, 1.5 beams each at 2 m
@@ -167,46 +167,7 @@ fn canonical(code: u32, bits: u32) -> u32 {
 
 /// Checks the parameters for values that would make the detector meaningless.
 pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
-    let positive = [
-        ("max_range_m", p.max_range_m),
-        ("noise_sigma_m", p.noise_sigma_m),
-        ("break_lambda_deg", p.break_lambda_deg),
-        ("split_min_m", p.split_min_m),
-        ("length_tol_m", p.length_tol_m),
-        ("angle_tol_deg", p.angle_tol_deg),
-        ("corner_tol_m", p.corner_tol_m),
-        ("marker_spacing_tol_m", p.marker_spacing_tol_m),
-        ("marker_yaw_tol_deg", p.marker_yaw_tol_deg),
-        ("outlier_sigma_k", p.outlier_sigma_k),
-        ("max_rms_m", p.max_rms_m),
-    ];
-    for (name, value) in positive {
-        if !(value.is_finite() && value > 0.0) {
-            return Err(ModelError::Param {
-                name,
-                value,
-                why: "must be a finite number above 0",
-            });
-        }
-    }
-    let non_negative = [
-        ("min_range_m", p.min_range_m),
-        ("noise_sigma_per_m", p.noise_sigma_per_m),
-        ("tape_bias_m", p.tape_bias_m),
-        ("break_sigma_k", p.break_sigma_k),
-        ("split_sigma_k", p.split_sigma_k),
-        ("min_contrast", p.min_contrast),
-        ("reflectivity_threshold", p.reflectivity_threshold),
-    ];
-    for (name, value) in non_negative {
-        if !(value.is_finite() && value >= 0.0) {
-            return Err(ModelError::Param {
-                name,
-                value,
-                why: "must be a finite number, 0 or more",
-            });
-        }
-    }
+    validate_signs(p)?;
     if !(p.tape_range_correction_m.is_finite()
         && p.tape_range_correction_m.abs() <= MAX_TAPE_CORRECTION_M)
     {
@@ -259,6 +220,56 @@ pub fn validate_params(p: &DetectorParams) -> Result<(), ModelError> {
             why: "must be in [0, 1]",
         });
     }
+    validate_counts(p)
+}
+
+/// The keys that must be finite and above 0, and those that must be finite and 0 or more.
+fn validate_signs(p: &DetectorParams) -> Result<(), ModelError> {
+    let positive = [
+        ("max_range_m", p.max_range_m),
+        ("noise_sigma_m", p.noise_sigma_m),
+        ("break_lambda_deg", p.break_lambda_deg),
+        ("split_min_m", p.split_min_m),
+        ("length_tol_m", p.length_tol_m),
+        ("angle_tol_deg", p.angle_tol_deg),
+        ("corner_tol_m", p.corner_tol_m),
+        ("marker_spacing_tol_m", p.marker_spacing_tol_m),
+        ("marker_yaw_tol_deg", p.marker_yaw_tol_deg),
+        ("outlier_sigma_k", p.outlier_sigma_k),
+        ("max_rms_m", p.max_rms_m),
+    ];
+    for (name, value) in positive {
+        if !(value.is_finite() && value > 0.0) {
+            return Err(ModelError::Param {
+                name,
+                value,
+                why: "must be a finite number above 0",
+            });
+        }
+    }
+    let non_negative = [
+        ("min_range_m", p.min_range_m),
+        ("noise_sigma_per_m", p.noise_sigma_per_m),
+        ("tape_bias_m", p.tape_bias_m),
+        ("break_sigma_k", p.break_sigma_k),
+        ("split_sigma_k", p.split_sigma_k),
+        ("min_contrast", p.min_contrast),
+        ("reflectivity_threshold", p.reflectivity_threshold),
+    ];
+    for (name, value) in non_negative {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(ModelError::Param {
+                name,
+                value,
+                why: "must be a finite number, 0 or more",
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The counts and their minimums.
+fn validate_counts(p: &DetectorParams) -> Result<(), ModelError> {
     let counts = [
         ("min_segment_points", p.min_segment_points, 3usize),
         ("min_subface_points", p.min_subface_points, 1),
@@ -370,51 +381,70 @@ pub fn validate_stations(
                     max: MAX_FACES_PER_MARKER,
                 });
             }
-            for (k, f) in m.faces.iter().enumerate() {
-                for v in [f.from.x, f.from.y, f.to.x, f.to.y] {
-                    finite(&format!("marker {:?} face {k}", m.name), v)?;
-                }
-                let length = f.length();
-                if length < MIN_FACE_LENGTH_M {
-                    return Err(ModelError::FaceLength {
-                        station: s.name.clone(),
-                        marker: m.name.clone(),
-                        face: k,
-                        length,
-                        min: MIN_FACE_LENGTH_M,
-                    });
-                }
-                if bits < 32 && f.code >> bits != 0 {
-                    return Err(ModelError::CodeTooWide {
-                        station: s.name.clone(),
-                        marker: m.name.clone(),
-                        face: k,
-                        code: f.code,
-                        bits,
-                    });
-                }
-            }
-            // A full pose needs two faces that are not parallel.
-            let dirs: Vec<_> = m
-                .faces
-                .iter()
-                .filter_map(|f| direction(f.to - f.from))
-                .collect();
-            let non_parallel = dirs.iter().enumerate().any(|(a, da)| {
-                dirs[a + 1..]
-                    .iter()
-                    .any(|db| da.perp(db).abs() > PARALLEL_EPS)
-            });
-            if !non_parallel {
-                return Err(ModelError::Degenerate {
-                    station: s.name.clone(),
-                    marker: m.name.clone(),
-                    faces: m.faces.len(),
-                });
-            }
+            validate_faces(bits, &s.name, m)?;
         }
     }
     check_arrangements(bits, stations, angle_tol_deg, length_tol_m)
+}
+
+/// A finite value, or the error naming `what` of `station`.
+fn check_finite(station: &str, what: &str, v: f64) -> Result<(), ModelError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(ModelError::NotFinite {
+            station: station.to_string(),
+            what: what.to_string(),
+        })
+    }
+}
+
+/// A marker's faces (of `station`): finite, long enough, codes within `bits`, and two of them
+/// not parallel.
+fn validate_faces(bits: u32, station: &str, m: &MarkerModel) -> Result<(), ModelError> {
+    for (k, f) in m.faces.iter().enumerate() {
+        for v in [f.from.x, f.from.y, f.to.x, f.to.y] {
+            check_finite(station, &format!("marker {:?} face {k}", m.name), v)?;
+        }
+        let length = f.length();
+        if length < MIN_FACE_LENGTH_M {
+            return Err(ModelError::FaceLength {
+                station: station.to_string(),
+                marker: m.name.clone(),
+                face: k,
+                length,
+                min: MIN_FACE_LENGTH_M,
+            });
+        }
+        if bits < 32 && f.code >> bits != 0 {
+            return Err(ModelError::CodeTooWide {
+                station: station.to_string(),
+                marker: m.name.clone(),
+                face: k,
+                code: f.code,
+                bits,
+            });
+        }
+    }
+    // A full pose needs two faces that are not parallel.
+    let dirs: Vec<_> = m
+        .faces
+        .iter()
+        .filter_map(|f| direction(f.to - f.from))
+        .collect();
+    let non_parallel = dirs.iter().enumerate().any(|(a, da)| {
+        dirs[a + 1..]
+            .iter()
+            .any(|db| da.perp(db).abs() > PARALLEL_EPS)
+    });
+    if !non_parallel {
+        return Err(ModelError::Degenerate {
+            station: station.to_string(),
+            marker: m.name.clone(),
+            faces: m.faces.len(),
+        });
+    }
+    Ok(())
 }
 
 /// Refuses two markers (in any stations) holding a face pair with the same codes (either
