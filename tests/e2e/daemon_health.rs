@@ -72,7 +72,7 @@ fn scene() -> Scene {
 
 async fn metrics(http: &str) -> String {
     let mut s = TcpStream::connect(http).await.unwrap();
-    s.write_all(b"GET /metrics HTTP/1.1\r\nhost: dockd\r\nconnection: close\r\n\r\n")
+    s.write_all(b"GET /metrics HTTP/1.1\r\nhost: localhost\r\nconnection: close\r\n\r\n")
         .await
         .unwrap();
     let mut out = Vec::new();

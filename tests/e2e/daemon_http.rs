@@ -409,7 +409,7 @@ async fn a_live_stream_that_stops_reading_is_closed_and_counted() {
 /// Opens `/events` and reads its first frame.
 async fn first_frame(http: SocketAddr) -> (TcpStream, Value) {
     let mut s = TcpStream::connect(http).await.unwrap();
-    s.write_all(b"GET /events HTTP/1.1\r\nhost: x\r\n\r\n")
+    s.write_all(b"GET /events HTTP/1.1\r\nhost: localhost\r\n\r\n")
         .await
         .unwrap();
     let mut buf = Vec::new();

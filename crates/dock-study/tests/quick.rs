@@ -98,7 +98,6 @@ fn quick_false_positive_study_finds_no_false_marker_or_station() {
 const ONCE_FALSE: [usize; 10] = [1444, 1726, 2001, 2577, 3148, 3267, 3355, 3675, 3865, 4004];
 
 #[test]
-#[ignore = "through the whole pipeline (the station track gating the tape self-calibration) these scenes give 0 false markers with min_bit_contrast = 0 too, so the test no longer shows what the check removes; it needs scenes that do"]
 fn the_scenes_that_once_made_false_markers_make_none() {
     use dock_study::false_positives::{FpSize, run_scene};
     let size = FpSize::full();

@@ -134,7 +134,10 @@ async fn answers_the_variables_the_daemon_reads() {
     assert!(
         matches!(value(read(15).await, 15).unwrap().1, VariableValue::DeviceStatus(s) if s.0 == 3)
     );
-    assert_eq!(read(18).await, Reply::Error(ErrorCode::UNKNOWN_VARIABLE));
+    assert_eq!(
+        value(read(18).await, 18).unwrap().1.as_str(),
+        Some("dockd test cell")
+    );
     assert_eq!(
         read(0x2710).await,
         Reply::Error(ErrorCode::UNKNOWN_VARIABLE)
