@@ -240,7 +240,7 @@ async fn dockd_arms_a_scanner_that_refuses_once_and_hangs_up_after_every_command
     // What dockd sent, connection by connection: a session, then one command in it.
     let log = state.log.lock().unwrap().clone();
     let conns = state.conns.load(Ordering::SeqCst);
-    assert_eq!(conns, 8, "two attempts of four commands: {log:#?}");
+    assert_eq!(conns, 16, "two attempts of eight commands: {log:#?}");
     let mut commands = Vec::new();
     for conn in 1..=conns {
         let seen: Vec<&Seen> = log.iter().filter(|s| s.conn == conn).collect();
@@ -261,6 +261,12 @@ async fn dockd_arms_a_scanner_that_refuses_once_and_hangs_up_after_every_command
         (*b"RI", Some(13)),
         (*b"RI", Some(3)),
         (*b"RI", Some(4)),
+        // The rest of the identity: part number, device name, project name, configuration
+        // metadata (best effort: an unknown variable is no error).
+        (*b"RI", Some(14)),
+        (*b"RI", Some(17)),
+        (*b"RI", Some(18)),
+        (*b"RI", Some(28)),
         (*b"MI", Some(0xB0)),
     ];
     assert_eq!(commands, [attempt, attempt].concat());
