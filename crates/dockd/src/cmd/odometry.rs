@@ -9,8 +9,8 @@
 //!
 //! One vehicle has one odometry: the first authenticated connection that sends a sample owns
 //! it until it disconnects or sends nothing for [`OWNER_QUIET`]; samples from any other
-//! connection meanwhile are refused ([`code::ODOMETRY_OWNED`]), so that two senders cannot
-//! interleave their twists (or one with a clock ahead lock the other out).
+//! connection meanwhile are refused ([`dock_api::rpc::code::ODOMETRY_OWNED`]), so that two
+//! senders cannot interleave their twists (or one with a clock ahead lock the other out).
 
 use std::time::{Duration, SystemTime};
 
