@@ -1,6 +1,6 @@
 //! Man pages and shell completions of a binary, from its clap definition.
 //!
-//! Each shipped binary has a hidden `--generate-assets DIR` option that calls [`write`];
+//! Each shipped binary has a hidden `--generate-assets DIR` option that calls [`write()`];
 //! `scripts/package.sh` runs it on the built binaries and puts the files into the Debian
 //! package. Generated from the same definition that parses the command line, the pages and
 //! completions cannot drift from the options the binary accepts.
