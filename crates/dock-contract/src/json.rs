@@ -74,8 +74,8 @@ pub struct DetectLine {
     #[serde(default)]
     pub pose_offset_s: f64,
     /// The instant `timestamp + pose_offset_s` on the host's clock, as RFC 3339 UTC with
-    /// microseconds (see [`host_timestamp`]): the scanner's clock filter's mapping
-    /// ([`crate::clock`]; the daemon's wall clock, `dockctl detect`'s capture stamps), from
+    /// microseconds (see `host_timestamp`): the scanner's clock filter's mapping
+    /// (`crate::clock`; the daemon's wall clock, `dockctl detect`'s capture stamps), from
     /// the first scan on (until the filter is locked, the first 32 scans and after a jump of
     /// the scanner's clock, with the larger bound of `ClockSync::estimate`). Absent for a scan
     /// the filter held back.

@@ -75,7 +75,7 @@ pub enum PipelineError {
     },
 }
 
-/// See [`Pipeline::scanner_for`]; usable on a configuration alone.
+/// See [`super::Pipeline::scanner_for`]; usable on a configuration alone.
 pub fn scanner_for<'a>(
     scanners: impl IntoIterator<Item = &'a ScannerConfig>,
     dst_port: u16,

@@ -123,7 +123,7 @@ pub struct Track {
 }
 
 impl Default for Track {
-    /// An empty track whose pose buffer is reserved whole ([`TRACK_HELD`]), so that pushing
+    /// An empty track whose pose buffer is reserved whole (`TRACK_HELD`), so that pushing
     /// never allocates.
     fn default() -> Track {
         Track {
@@ -333,7 +333,7 @@ impl Track {
 
     /// Forgets the poses because the newest could not be explained, and counts it; the
     /// station reports `reason` until the track gives a twist again. The poses before are kept
-    /// aside until the next restart or [`Track::restore_if_fits`] (when a restart is already
+    /// aside until the next restart or `Track::restore_if_fits` (when a restart is already
     /// waiting for confirmation, the poses aside stay those before it).
     pub fn restart(&mut self, reason: RestartReason) {
         if self.pending.is_none() {
